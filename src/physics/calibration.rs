@@ -1,0 +1,725 @@
+//! Calibration of the paper's Δh (s1 pushed outwards along its arm, δ1 = (Δh, 0, 0)) from a
+//! rotation dataset: the gradiometer's readings at one station (centre c, world) at M ≥ 2
+//! headings about world Z (the paper's §3.2, Eq 12–14).
+//!
+//! - Known source, [`CalibrationModel::Linearized`]: the paper's method — least squares of
+//!   (measured row 1 − Eq 7) over Δh. Eq 7 is first order in h/|r|, so the fit is biased.
+//! - Known source, [`CalibrationModel::Exact`]: the same objective with the exact model, the
+//!   dipole field at s1's real position c + R(s1 + Δh x̂) and at s3; unbiased.
+//! - [`calibrate_blind`]: source unknown. The source's position and moment and Δh are fitted
+//!   together to all twelve raw readings of every heading, started from Euler on one heading.
+//!
+//! Units: positions m (world), moments A·m² (world), readings T (sensor frame), row 1 in T/m
+//! (gradiometer frame). Internally residuals are scaled to nT/m and nT.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::dipole::Dipole;
+use super::euler::{EulerError, SourceEstimate, euler_from_readings};
+use super::fit::{Residuals, least_squares};
+use super::gradiometer::{Pose, Readings, measured_rows};
+use super::{MU0_OVER_4PI, Mat3, PhysicsError, Vec3, check_finite};
+
+/// Which model of the measured row 1 the fit uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibrationModel {
+    /// Eq 7, the paper's linearisation.
+    Linearized,
+    /// The dipole field at the displaced sensor's real position.
+    Exact,
+}
+
+/// One heading of a rotation dataset: heading θ (degrees) and the four readings (T, sensor
+/// frame, s1..s4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotation {
+    pub heading_deg: f64,
+    pub readings: Readings,
+}
+
+/// The fitted Δh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationResult {
+    /// Δh, m.
+    pub delta_h: f64,
+    /// Its standard error, m (σ from the residuals); `None` if not determined.
+    pub delta_h_std: Option<f64>,
+    /// RMS of (measured row 1 − model row 1) at the solution, T/m.
+    pub residual_rms: f64,
+    /// Levenberg–Marquardt iterations.
+    pub iterations: usize,
+    pub converged: bool,
+    pub model: CalibrationModel,
+}
+
+/// Blind calibration: Δh and the source found with it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlindCalibration {
+    /// Δh and its fit; `residual_rms` is that of row 1 (T/m) with the fitted source and model
+    /// `Exact`.
+    pub calibration: CalibrationResult,
+    /// The fitted source (m, A·m², world).
+    pub source: Dipole,
+    /// Standard errors of the position (m) and moment (A·m²) components.
+    pub position_std: [Option<f64>; 3],
+    pub moment_std: [Option<f64>; 3],
+    /// RMS of the raw-reading residuals, T.
+    pub reading_residual_rms: f64,
+}
+
+const NT: f64 = 1e9;
+
+/// Eq 7: the linearised row 1 (G′_xx, G′_xy, G′_xz) in T/m, gradiometer frame, for the centre
+/// at `rel` = (x, y, z) relative to the source (m, gradiometer frame), moment `m` (A·m²,
+/// gradiometer frame), half-baseline h and Δh (m). With Q = 2hx + hΔh + xΔh, L = 2h + Δh:
+/// row = μ0/(4π r⁷ 2h) · K M with
+/// K = [[(9r² − 15x²)Q, 3yr²L − 15xyQ, 3zr²L − 15xzQ],
+///      [3yr²L − 15xyQ, (3r² − 15y²)Q, −15yzQ],
+///      [3zr²L − 15xzQ, −15yzQ, (3r² − 15z²)Q]].
+/// At Δh = 0 it is Eq 3's row 1 at the centre. It is affine in Δh.
+pub fn eq7_row1(rel: &Vec3, m: &Vec3, h: f64, delta_h: f64) -> Vec3 {
+    let x = rel.x;
+    let q = 2.0 * h * x + h * delta_h + x * delta_h;
+    let l = 2.0 * h + delta_h;
+    eq7_kernel(rel, m, h, q, l)
+}
+
+/// ∂(Eq 7)/∂Δh, T/m per m: Eq 7's kernel with Q → h + x and L → 1.
+pub fn eq7_row1_d_delta_h(rel: &Vec3, m: &Vec3, h: f64) -> Vec3 {
+    eq7_kernel(rel, m, h, h + rel.x, 1.0)
+}
+
+fn eq7_kernel(rel: &Vec3, m: &Vec3, h: f64, q: f64, l: f64) -> Vec3 {
+    let (x, y, z) = (rel.x, rel.y, rel.z);
+    let r2 = rel.norm_squared();
+    let r7 = r2 * r2 * r2 * r2.sqrt();
+    let k = MU0_OVER_4PI / (r7 * 2.0 * h);
+    let kxy = 3.0 * y * r2 * l - 15.0 * x * y * q;
+    let kxz = 3.0 * z * r2 * l - 15.0 * x * z * q;
+    let kyz = -15.0 * y * z * q;
+    let kmat = Mat3::new(
+        (9.0 * r2 - 15.0 * x * x) * q,
+        kxy,
+        kxz,
+        kxy,
+        (3.0 * r2 - 15.0 * y * y) * q,
+        kyz,
+        kxz,
+        kyz,
+        (3.0 * r2 - 15.0 * z * z) * q,
+    );
+    kmat * m * k
+}
+
+fn check_dataset(h: f64, centre: &Vec3, rotations: &[Rotation]) -> Result<(), PhysicsError> {
+    if !h.is_finite() {
+        return Err(PhysicsError::NonFinite {
+            what: "half_baseline",
+        });
+    }
+    if h <= 0.0 {
+        return Err(PhysicsError::NonPositiveBaseline(h));
+    }
+    check_finite(centre, "station position")?;
+    if rotations.len() < 2 {
+        return Err(PhysicsError::TooFewHeadings {
+            got: rotations.len(),
+            need: 2,
+        });
+    }
+    for r in rotations {
+        if !r.heading_deg.is_finite() {
+            return Err(PhysicsError::NonFinite { what: "heading" });
+        }
+        for b in &r.readings {
+            check_finite(b, "reading")?;
+        }
+    }
+    let first = rotations[0].heading_deg.rem_euclid(360.0);
+    if rotations
+        .iter()
+        .all(|r| (r.heading_deg.rem_euclid(360.0) - first).abs() < 1e-9)
+    {
+        return Err(PhysicsError::HeadingsNotDistinct);
+    }
+    Ok(())
+}
+
+/// Per-heading quantities of the known-source fit, computed once.
+struct Heading {
+    rot: Mat3,
+    /// Measured row 1, T/m.
+    row1: Vec3,
+    /// Rᵀ B(s3's world position) / 2h, T/m (exact model).
+    b3_term: Vec3,
+    /// (x, y, z) of Eq 7 and the moment in the gradiometer frame (linearised model).
+    rel: Vec3,
+    moment: Vec3,
+}
+
+struct KnownSource<'a> {
+    h: f64,
+    centre: Vec3,
+    source: &'a Dipole,
+    model: CalibrationModel,
+    headings: Vec<Heading>,
+}
+
+impl KnownSource<'_> {
+    fn s1_world(&self, hd: &Heading, delta_h: f64) -> Vec3 {
+        self.centre + hd.rot * Vec3::new(self.h + delta_h, 0.0, 0.0)
+    }
+
+    /// Model row 1 (T/m) at one heading.
+    fn row1(&self, hd: &Heading, delta_h: f64) -> Vec3 {
+        match self.model {
+            CalibrationModel::Linearized => eq7_row1(&hd.rel, &hd.moment, self.h, delta_h),
+            CalibrationModel::Exact => {
+                let b1 = hd.rot.transpose() * self.source.field(&self.s1_world(hd, delta_h));
+                b1 / (2.0 * self.h) - hd.b3_term
+            }
+        }
+    }
+
+    fn d_row1(&self, hd: &Heading, delta_h: f64) -> Vec3 {
+        match self.model {
+            CalibrationModel::Linearized => eq7_row1_d_delta_h(&hd.rel, &hd.moment, self.h),
+            CalibrationModel::Exact => {
+                let g = self.source.gradient(&self.s1_world(hd, delta_h));
+                hd.rot.transpose() * g * hd.rot.column(0) / (2.0 * self.h)
+            }
+        }
+    }
+}
+
+impl Residuals for KnownSource<'_> {
+    fn n_params(&self) -> usize {
+        1
+    }
+    fn n_residuals(&self) -> usize {
+        3 * self.headings.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        for (i, hd) in self.headings.iter().enumerate() {
+            let r = (hd.row1 - self.row1(hd, x[0])) * NT;
+            out.fixed_rows_mut::<3>(3 * i).copy_from(&r);
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
+        for (i, hd) in self.headings.iter().enumerate() {
+            let d = self.d_row1(hd, x[0]) * -NT;
+            jac.fixed_view_mut::<3, 1>(3 * i, 0).copy_from(&d);
+        }
+    }
+}
+
+/// Fit Δh (m) with a known source (m, A·m², world) from a rotation dataset at `centre` (m,
+/// world) with half-baseline `h` (m): minimise Σ‖measured row 1 − model row 1‖² (Eq 14).
+pub fn calibrate_known_source(
+    h: f64,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    source: &Dipole,
+    model: CalibrationModel,
+) -> Result<CalibrationResult, PhysicsError> {
+    check_dataset(h, centre, rotations)?;
+    check_finite(&source.position, "source position")?;
+    check_finite(&source.moment, "source moment")?;
+    let distance = (centre - source.position).norm();
+    if distance <= 2.0 * h {
+        return Err(PhysicsError::SensorAtSource {
+            sensor: 1,
+            distance,
+        });
+    }
+    let headings = rotations
+        .iter()
+        .map(|r| {
+            let pose = Pose::new(*centre, r.heading_deg);
+            let rot = pose.rotation();
+            let s3 = centre + rot * Vec3::new(-h, 0.0, 0.0);
+            Heading {
+                rot,
+                row1: measured_rows(&r.readings, h).0,
+                b3_term: rot.transpose() * source.field(&s3) / (2.0 * h),
+                rel: rot.transpose() * (centre - source.position),
+                moment: rot.transpose() * source.moment,
+            }
+        })
+        .collect();
+    let problem = KnownSource {
+        h,
+        centre: *centre,
+        source,
+        model,
+        headings,
+    };
+    let out = least_squares(&problem, DVector::from_element(1, 0.0), None);
+    Ok(CalibrationResult {
+        delta_h: out.x[0],
+        delta_h_std: out.std[0],
+        residual_rms: out.residual_rms / NT,
+        iterations: out.iterations,
+        converged: out.converged,
+        model,
+    })
+}
+
+/// Blind problem: x = (source position (3), moment (3), Δh).
+struct Blind<'a> {
+    h: f64,
+    centre: Vec3,
+    background: Vec3,
+    rotations: &'a [Rotation],
+    rots: Vec<Mat3>,
+}
+
+impl Blind<'_> {
+    fn sensor(&self, rot: &Mat3, k: usize, delta_h: f64) -> Vec3 {
+        let mut s = super::gradiometer::nominal_position(self.h, k);
+        if k == 0 {
+            s.x += delta_h;
+        }
+        self.centre + rot * s
+    }
+    fn dipole(x: &DVector<f64>) -> Dipole {
+        Dipole::new(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]))
+    }
+}
+
+impl Residuals for Blind<'_> {
+    fn n_params(&self) -> usize {
+        7
+    }
+    fn n_residuals(&self) -> usize {
+        12 * self.rotations.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        let d = Self::dipole(x);
+        for (i, (rot, r)) in self.rots.iter().zip(self.rotations).enumerate() {
+            for k in 0..4 {
+                let b = rot.transpose() * (d.field(&self.sensor(rot, k, x[6])) + self.background);
+                let res = (r.readings[k] - b) * NT;
+                out.fixed_rows_mut::<3>(12 * i + 3 * k).copy_from(&res);
+            }
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
+        let d = Self::dipole(x);
+        for (i, rot) in self.rots.iter().enumerate() {
+            for k in 0..4 {
+                let p = self.sensor(rot, k, x[6]);
+                let row = 12 * i + 3 * k;
+                let g = d.gradient(&p);
+                let rt = rot.transpose();
+                // residual = reading − Rᵀ B(p − s): ∂/∂s = +Rᵀ G, ∂/∂M = −Rᵀ K.
+                jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rt * g * NT));
+                jac.fixed_view_mut::<3, 3>(row, 3)
+                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                if k == 0 {
+                    let dd = rt * g * rot.column(0) * -NT;
+                    jac.fixed_view_mut::<3, 1>(row, 6).copy_from(&dd);
+                }
+            }
+        }
+    }
+}
+
+/// Blind calibration: fit the source (position m and moment A·m², world) and Δh (m) together
+/// to the raw readings of every heading, with a known uniform `background` (T, world).
+/// Starts from Euler (nominal geometry) on the first heading where it succeeds, with Δh = 0.
+pub fn calibrate_blind(
+    h: f64,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    background: &Vec3,
+) -> Result<BlindCalibration, PhysicsError> {
+    check_dataset(h, centre, rotations)?;
+    check_finite(background, "background")?;
+    let start = rotations
+        .iter()
+        .find_map(|r| {
+            let pose = Pose::new(*centre, r.heading_deg);
+            let bg = pose.rotation().transpose() * background;
+            euler_from_readings(&r.readings, h, &bg)
+                .ok()
+                .map(|s| SourceEstimate::from_euler(&s, &pose))
+        })
+        .ok_or(PhysicsError::BadStart(
+            "Euler fails on every heading (singular tensor)",
+        ))?;
+    let problem = Blind {
+        h,
+        centre: *centre,
+        background: *background,
+        rotations,
+        rots: rotations
+            .iter()
+            .map(|r| Pose::new(*centre, r.heading_deg).rotation())
+            .collect(),
+    };
+    let x0 = DVector::from_vec(vec![
+        start.position.x,
+        start.position.y,
+        start.position.z,
+        start.moment.x,
+        start.moment.y,
+        start.moment.z,
+        0.0,
+    ]);
+    let out = least_squares(&problem, x0, None);
+    let source = Blind::dipole(&out.x);
+    let delta_h = out.x[6];
+    // Row-1 residual with the fitted source, for a figure comparable with the known-source fits.
+    let mut sum2 = 0.0;
+    for (rot, r) in problem.rots.iter().zip(rotations) {
+        let b1 = rot.transpose() * source.field(&problem.sensor(rot, 0, delta_h));
+        let b3 = rot.transpose() * source.field(&problem.sensor(rot, 2, delta_h));
+        let model = (b1 - b3) / (2.0 * h);
+        sum2 += (measured_rows(&r.readings, h).0 - model).norm_squared();
+    }
+    let row_rms = (sum2 / (3 * rotations.len()) as f64).sqrt();
+    Ok(BlindCalibration {
+        calibration: CalibrationResult {
+            delta_h,
+            delta_h_std: out.std[6],
+            residual_rms: if row_rms.is_finite() {
+                row_rms
+            } else {
+                f64::INFINITY
+            },
+            iterations: out.iterations,
+            converged: out.converged,
+            model: CalibrationModel::Exact,
+        },
+        source,
+        position_std: [out.std[0], out.std[1], out.std[2]],
+        moment_std: [out.std[3], out.std[4], out.std[5]],
+        reading_residual_rms: out.residual_rms / NT,
+    })
+}
+
+/// Readings for a rotation dataset: the real instrument (offsets included) at `centre` at each
+/// heading. A convenience over [`crate::physics::survey::simulate`] for tests and `reproduce`.
+pub fn rotation_dataset(
+    gradiometer: &super::gradiometer::CrossGradiometer,
+    model: &super::dipole::FieldModel,
+    centre: &Vec3,
+    headings_deg: &[f64],
+    noise: Option<super::survey::Noise>,
+) -> Result<Vec<Rotation>, PhysicsError> {
+    let poses: Vec<Pose> = headings_deg
+        .iter()
+        .map(|h| Pose::new(*centre, *h))
+        .collect();
+    let readings = super::survey::simulate(gradiometer, model, &poses, noise)?;
+    Ok(headings_deg
+        .iter()
+        .zip(readings)
+        .map(|(h, readings)| Rotation {
+            heading_deg: *h,
+            readings,
+        })
+        .collect())
+}
+
+/// The paper's headings: every 30° from 0° to 330°.
+pub fn paper_headings() -> Vec<f64> {
+    (0..12).map(|i| 30.0 * i as f64).collect()
+}
+
+impl From<EulerError> for PhysicsError {
+    fn from(_: EulerError) -> Self {
+        PhysicsError::BadStart("Euler fails (singular tensor)")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::dipole::FieldModel;
+    use crate::physics::gradiometer::CrossGradiometer;
+    use crate::physics::survey::Noise;
+
+    const TABLE1: [f64; 8] = [0.001, 0.002, 0.003, 0.004, 0.005, 0.007, 0.008, 0.01];
+
+    fn source() -> Dipole {
+        Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6))
+    }
+
+    fn dataset(dh: f64, centre: Vec3, noise: Option<Noise>) -> Vec<Rotation> {
+        let g = CrossGradiometer::with_delta_h(0.5, dh).unwrap();
+        rotation_dataset(
+            &g,
+            &FieldModel::single(source()),
+            &centre,
+            &paper_headings(),
+            noise,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn eq7_at_zero_delta_h_is_eq3_row1() {
+        let s = source();
+        for c in [
+            Vec3::new(20.0, 20.0, 100.0),
+            Vec3::new(-300.0, 20.0, 100.0),
+            Vec3::new(5.0, -3.0, 8.0),
+        ] {
+            let row = eq7_row1(&(c - s.position), &s.moment, 0.5, 0.0);
+            let g = s.gradient(&c);
+            // Row 1 of Eq 4 is ∂B/∂x: (G_xx, G_yx, G_zx) = (G_xx, G_xy, G_xz) by symmetry.
+            for j in 0..3 {
+                assert!(
+                    (row[j] - g[(j, 0)]).abs() < 1e-12 * g.norm(),
+                    "{j}: {} vs {}",
+                    row[j],
+                    g[(j, 0)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn eq7_derivative_matches_finite_difference() {
+        let s = source();
+        let rel = Vec3::new(20.0, 20.0, 100.0);
+        let d = eq7_row1_d_delta_h(&rel, &s.moment, 0.5);
+        let fd =
+            (eq7_row1(&rel, &s.moment, 0.5, 1e-3) - eq7_row1(&rel, &s.moment, 0.5, -1e-3)) / 2e-3;
+        assert!((d - fd).norm() < 1e-8 * d.norm());
+    }
+
+    #[test]
+    fn eq7_tracks_the_exact_row_to_first_order() {
+        // Independent route: Eq 7 against the finite-difference row of the exact field.
+        let s = source();
+        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+        let pose = Pose::new(Vec3::new(20.0, 20.0, 100.0), 0.0);
+        let r = g.readings(&FieldModel::single(s), &pose).unwrap();
+        let exact = measured_rows(&r, 0.5).0;
+        let lin = eq7_row1(&pose.centre, &s.moment, 0.5, 0.005);
+        let rel = (exact - lin).norm() / exact.norm();
+        assert!(rel < 1e-3, "{rel}");
+    }
+
+    #[test]
+    fn exact_recovers_every_table1_delta_h_noise_free() {
+        for centre in [Vec3::new(20.0, 20.0, 100.0), Vec3::new(-300.0, 20.0, 100.0)] {
+            for dh in TABLE1 {
+                let data = dataset(dh, centre, None);
+                let c =
+                    calibrate_known_source(0.5, &centre, &data, &source(), CalibrationModel::Exact)
+                        .unwrap();
+                assert!(c.converged);
+                assert!(
+                    (c.delta_h - dh).abs() < 1e-9,
+                    "{centre:?} {dh}: {}",
+                    c.delta_h
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn linearized_is_biased_low_at_the_near_station() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        for dh in TABLE1 {
+            let data = dataset(dh, centre, None);
+            let c = calibrate_known_source(
+                0.5,
+                &centre,
+                &data,
+                &source(),
+                CalibrationModel::Linearized,
+            )
+            .unwrap();
+            let bias = dh - c.delta_h;
+            assert!((4e-5..=6e-5).contains(&bias), "Δh {dh}: bias {bias}");
+        }
+    }
+
+    #[test]
+    fn exact_with_one_picotesla_noise_is_micrometric() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let mut errs = vec![];
+        let mut z2 = 0.0;
+        let seeds = 40;
+        for seed in 0..seeds {
+            let data = dataset(0.005, centre, Some(Noise { sigma: 1e-12, seed }));
+            let c = calibrate_known_source(0.5, &centre, &data, &source(), CalibrationModel::Exact)
+                .unwrap();
+            errs.push((c.delta_h - 0.005).abs());
+            z2 += ((c.delta_h - 0.005) / c.delta_h_std.unwrap()).powi(2);
+        }
+        errs.sort_by(f64::total_cmp);
+        let median = errs[errs.len() / 2];
+        assert!(median <= 1e-5, "median {median}");
+        let z_rms = (z2 / seeds as f64).sqrt();
+        assert!((0.7..1.3).contains(&z_rms), "error/std RMS {z_rms}");
+    }
+
+    #[test]
+    fn blind_recovers_delta_h_and_source() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let seeds = 12;
+        let mut z2 = 0.0;
+        for seed in 0..seeds {
+            let data = dataset(
+                0.005,
+                centre,
+                Some(Noise {
+                    sigma: 1e-12,
+                    seed: 100 + seed,
+                }),
+            );
+            let b = calibrate_blind(0.5, &centre, &data, &Vec3::zeros()).unwrap();
+            assert!(b.calibration.converged);
+            let e = b.calibration.delta_h - 0.005;
+            assert!(e.abs() <= 2e-5, "seed {seed}: Δh error {e}");
+            assert!((b.source.position - source().position).norm() <= 0.01);
+            z2 += (e / b.calibration.delta_h_std.unwrap()).powi(2);
+        }
+        let z_rms = (z2 / seeds as f64).sqrt();
+        assert!((0.5..1.6).contains(&z_rms), "error/std RMS {z_rms}");
+    }
+
+    #[test]
+    fn blind_noise_free_is_exact() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let data = dataset(0.005, centre, None);
+        let b = calibrate_blind(0.5, &centre, &data, &Vec3::zeros()).unwrap();
+        assert!((b.calibration.delta_h - 0.005).abs() < 1e-9);
+        assert!((b.source.position - source().position).norm() < 1e-6);
+        assert!((b.source.moment - source().moment).norm() < 1e-6 * 4.5e7);
+    }
+
+    #[test]
+    fn blind_jacobian_matches_finite_differences() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let data = dataset(0.005, centre, None);
+        let p = Blind {
+            h: 0.5,
+            centre,
+            background: Vec3::zeros(),
+            rotations: &data,
+            rots: data
+                .iter()
+                .map(|r| Pose::new(centre, r.heading_deg).rotation())
+                .collect(),
+        };
+        let x = DVector::from_vec(vec![0.3, -0.2, 0.5, 4.4e7, 2e5, 9e5, 0.004]);
+        let mut jac = DMatrix::zeros(p.n_residuals(), 7);
+        p.jacobian(&x, &mut jac);
+        for j in 0..7 {
+            let step = if j < 3 {
+                1e-3
+            } else if j < 6 {
+                1e2
+            } else {
+                1e-5
+            };
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[j] += step;
+            xm[j] -= step;
+            let mut rp = DVector::zeros(p.n_residuals());
+            let mut rm = DVector::zeros(p.n_residuals());
+            p.residuals(&xp, &mut rp);
+            p.residuals(&xm, &mut rm);
+            let fd = (rp - rm) / (2.0 * step);
+            let col = jac.column(j);
+            assert!((fd - col).norm() <= 1e-6 * col.norm(), "column {j}");
+        }
+    }
+
+    #[test]
+    fn exact_jacobian_matches_finite_difference() {
+        let centre = Vec3::new(-300.0, 20.0, 100.0);
+        let data = dataset(0.005, centre, None);
+        let s = source();
+        for model in [CalibrationModel::Exact, CalibrationModel::Linearized] {
+            let headings = data
+                .iter()
+                .map(|r| {
+                    let rot = Pose::new(centre, r.heading_deg).rotation();
+                    Heading {
+                        rot,
+                        row1: measured_rows(&r.readings, 0.5).0,
+                        b3_term: rot.transpose()
+                            * s.field(&(centre + rot * Vec3::new(-0.5, 0.0, 0.0)))
+                            / 1.0,
+                        rel: rot.transpose() * centre,
+                        moment: rot.transpose() * s.moment,
+                    }
+                })
+                .collect();
+            let p = KnownSource {
+                h: 0.5,
+                centre,
+                source: &s,
+                model,
+                headings,
+            };
+            let x = DVector::from_element(1, 0.003);
+            let mut jac = DMatrix::zeros(p.n_residuals(), 1);
+            p.jacobian(&x, &mut jac);
+            let mut rp = DVector::zeros(p.n_residuals());
+            let mut rm = DVector::zeros(p.n_residuals());
+            p.residuals(&DVector::from_element(1, 0.003 + 1e-6), &mut rp);
+            p.residuals(&DVector::from_element(1, 0.003 - 1e-6), &mut rm);
+            let fd = (rp - rm) / 2e-6;
+            assert!(
+                (fd - jac.column(0)).norm() <= 1e-6 * jac.column(0).norm(),
+                "{model:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn degenerate_datasets_are_refused() {
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let data = dataset(0.005, centre, None);
+        let s = source();
+        assert_eq!(
+            calibrate_known_source(0.5, &centre, &data[..1], &s, CalibrationModel::Exact),
+            Err(PhysicsError::TooFewHeadings { got: 1, need: 2 })
+        );
+        assert_eq!(
+            calibrate_known_source(0.0, &centre, &data, &s, CalibrationModel::Exact),
+            Err(PhysicsError::NonPositiveBaseline(0.0))
+        );
+        let mut bad = data.clone();
+        bad[3].readings[1].z = f64::INFINITY;
+        assert!(matches!(
+            calibrate_blind(0.5, &centre, &bad, &Vec3::zeros()),
+            Err(PhysicsError::NonFinite { .. })
+        ));
+        let zero: Vec<Rotation> = data
+            .iter()
+            .map(|r| Rotation {
+                heading_deg: r.heading_deg,
+                readings: [Vec3::zeros(); 4],
+            })
+            .collect();
+        assert!(matches!(
+            calibrate_blind(0.5, &centre, &zero, &Vec3::zeros()),
+            Err(PhysicsError::BadStart(_))
+        ));
+        let same: Vec<Rotation> = data
+            .iter()
+            .map(|r| Rotation {
+                heading_deg: 0.0,
+                ..*r
+            })
+            .collect();
+        assert_eq!(
+            calibrate_blind(0.5, &centre, &same, &Vec3::zeros()),
+            Err(PhysicsError::HeadingsNotDistinct)
+        );
+        // Known source at the station: refused, not a NaN.
+        let at = Dipole::new(centre, s.moment);
+        assert!(calibrate_known_source(0.5, &centre, &data, &at, CalibrationModel::Exact).is_err());
+    }
+}
