@@ -15,9 +15,11 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::dipole::Dipole;
+use super::dipole::FieldModel;
 use super::euler::{EulerError, SourceEstimate, euler_from_readings};
 use super::fit::{Residuals, least_squares};
-use super::gradiometer::{Pose, Readings, measured_rows};
+use super::gradiometer::{CrossGradiometer, Pose, Readings, measured_rows};
+use super::inversion::{SourceProblem, solve};
 use super::{MU0_OVER_4PI, Mat3, PhysicsError, Vec3, check_finite};
 
 /// Which model of the measured row 1 the fit uses.
@@ -265,66 +267,6 @@ pub fn calibrate_known_source(
     })
 }
 
-/// Blind problem: x = (source position (3), moment (3), Δh).
-struct Blind<'a> {
-    h: f64,
-    centre: Vec3,
-    background: Vec3,
-    rotations: &'a [Rotation],
-    rots: Vec<Mat3>,
-}
-
-impl Blind<'_> {
-    fn sensor(&self, rot: &Mat3, k: usize, delta_h: f64) -> Vec3 {
-        let mut s = super::gradiometer::nominal_position(self.h, k);
-        if k == 0 {
-            s.x += delta_h;
-        }
-        self.centre + rot * s
-    }
-    fn dipole(x: &DVector<f64>) -> Dipole {
-        Dipole::new(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]))
-    }
-}
-
-impl Residuals for Blind<'_> {
-    fn n_params(&self) -> usize {
-        7
-    }
-    fn n_residuals(&self) -> usize {
-        12 * self.rotations.len()
-    }
-    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
-        let d = Self::dipole(x);
-        for (i, (rot, r)) in self.rots.iter().zip(self.rotations).enumerate() {
-            for k in 0..4 {
-                let b = rot.transpose() * (d.field(&self.sensor(rot, k, x[6])) + self.background);
-                let res = (r.readings[k] - b) * NT;
-                out.fixed_rows_mut::<3>(12 * i + 3 * k).copy_from(&res);
-            }
-        }
-    }
-    fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
-        let d = Self::dipole(x);
-        for (i, rot) in self.rots.iter().enumerate() {
-            for k in 0..4 {
-                let p = self.sensor(rot, k, x[6]);
-                let row = 12 * i + 3 * k;
-                let g = d.gradient(&p);
-                let rt = rot.transpose();
-                // residual = reading − Rᵀ B(p − s): ∂/∂s = +Rᵀ G, ∂/∂M = −Rᵀ K.
-                jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rt * g * NT));
-                jac.fixed_view_mut::<3, 3>(row, 3)
-                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
-                if k == 0 {
-                    let dd = rt * g * rot.column(0) * -NT;
-                    jac.fixed_view_mut::<3, 1>(row, 6).copy_from(&dd);
-                }
-            }
-        }
-    }
-}
-
 /// Blind calibration: fit the source (position m and moment A·m², world) and Δh (m) together
 /// to the raw readings of every heading, with a known uniform `background` (T, world).
 /// Starts from Euler (nominal geometry) on the first heading where it succeeds, with Δh = 0.
@@ -348,35 +290,25 @@ pub fn calibrate_blind(
         .ok_or(PhysicsError::BadStart(
             "Euler fails on every heading (singular tensor)",
         ))?;
-    let problem = Blind {
-        h,
-        centre: *centre,
-        background: *background,
-        rotations,
-        rots: rotations
-            .iter()
-            .map(|r| Pose::new(*centre, r.heading_deg).rotation())
-            .collect(),
-    };
-    let x0 = DVector::from_vec(vec![
-        start.position.x,
-        start.position.y,
-        start.position.z,
-        start.moment.x,
-        start.moment.y,
-        start.moment.z,
-        0.0,
-    ]);
-    let out = least_squares(&problem, x0, None);
-    let source = Blind::dipole(&out.x);
-    let delta_h = out.x[6];
+    let nominal = CrossGradiometer::nominal(h)?;
+    let poses: Vec<Pose> = rotations
+        .iter()
+        .map(|r| Pose::new(*centre, r.heading_deg))
+        .collect();
+    let readings: Vec<Readings> = rotations.iter().map(|r| r.readings).collect();
+    let problem = SourceProblem::new(&nominal, &poses, &readings, *background, true, false);
+    let start = Dipole::new(start.position, start.moment);
+    let (out, source, delta_h, _) = solve(&problem, problem.start_vector(&start, 0.0), None);
     // Row-1 residual with the fitted source, for a figure comparable with the known-source fits.
+    let fitted = CrossGradiometer::with_delta_h(h, delta_h).map_err(|_| {
+        PhysicsError::BadStart("blind fit diverged: |Δh| reached the half-baseline")
+    })?;
+    let model = FieldModel::single(source);
     let mut sum2 = 0.0;
-    for (rot, r) in problem.rots.iter().zip(rotations) {
-        let b1 = rot.transpose() * source.field(&problem.sensor(rot, 0, delta_h));
-        let b3 = rot.transpose() * source.field(&problem.sensor(rot, 2, delta_h));
-        let model = (b1 - b3) / (2.0 * h);
-        sum2 += (measured_rows(&r.readings, h).0 - model).norm_squared();
+    for (pose, r) in poses.iter().zip(rotations) {
+        let modelled = fitted.readings(&model, pose)?;
+        let row = measured_rows(&modelled, h).0;
+        sum2 += (measured_rows(&r.readings, h).0 - row).norm_squared();
     }
     let row_rms = (sum2 / (3 * rotations.len()) as f64).sqrt();
     Ok(BlindCalibration {
@@ -437,8 +369,6 @@ impl From<EulerError> for PhysicsError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::physics::dipole::FieldModel;
-    use crate::physics::gradiometer::CrossGradiometer;
     use crate::physics::survey::Noise;
 
     const TABLE1: [f64; 8] = [0.001, 0.002, 0.003, 0.004, 0.005, 0.007, 0.008, 0.01];
@@ -593,45 +523,6 @@ mod tests {
         assert!((b.calibration.delta_h - 0.005).abs() < 1e-9);
         assert!((b.source.position - source().position).norm() < 1e-6);
         assert!((b.source.moment - source().moment).norm() < 1e-6 * 4.5e7);
-    }
-
-    #[test]
-    fn blind_jacobian_matches_finite_differences() {
-        let centre = Vec3::new(20.0, 20.0, 100.0);
-        let data = dataset(0.005, centre, None);
-        let p = Blind {
-            h: 0.5,
-            centre,
-            background: Vec3::zeros(),
-            rotations: &data,
-            rots: data
-                .iter()
-                .map(|r| Pose::new(centre, r.heading_deg).rotation())
-                .collect(),
-        };
-        let x = DVector::from_vec(vec![0.3, -0.2, 0.5, 4.4e7, 2e5, 9e5, 0.004]);
-        let mut jac = DMatrix::zeros(p.n_residuals(), 7);
-        p.jacobian(&x, &mut jac);
-        for j in 0..7 {
-            let step = if j < 3 {
-                1e-3
-            } else if j < 6 {
-                1e2
-            } else {
-                1e-5
-            };
-            let mut xp = x.clone();
-            let mut xm = x.clone();
-            xp[j] += step;
-            xm[j] -= step;
-            let mut rp = DVector::zeros(p.n_residuals());
-            let mut rm = DVector::zeros(p.n_residuals());
-            p.residuals(&xp, &mut rp);
-            p.residuals(&xm, &mut rm);
-            let fd = (rp - rm) / (2.0 * step);
-            let col = jac.column(j);
-            assert!((fd - col).norm() <= 1e-6 * col.norm(), "column {j}");
-        }
     }
 
     #[test]

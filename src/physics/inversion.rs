@@ -1,4 +1,718 @@
-pub struct BackgroundMode;
-pub struct NonlinearFit;
-pub fn fit_joint() {}
-pub fn fit_sample() {}
+//! Nonlinear localisation: fit a dipole's position and moment to the raw readings at the
+//! sensors' real positions (offsets included), started from Euler — per sample, or jointly to
+//! every sample of a survey, optionally with a uniform background field B0 as three more
+//! parameters. The same residual model, with Δh as a seventh parameter, is the blind
+//! calibration of [`crate::physics::calibration`].
+//!
+//! Model: reading_k = Rᵀ (B_dipole(c + R(s_k + δ_k)) + B0) (T, sensor frame). Parameters are
+//! world frame: position m, moment A·m², B0 T. Standard errors come from the Jacobian at the
+//! solution, σ estimated from the residuals unless given.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::dipole::Dipole;
+use super::euler::{
+    EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler,
+};
+use super::fit::{FitOutcome, Residuals, least_squares};
+use super::gradiometer::{CrossGradiometer, Pose, Readings};
+use super::{Mat3, PhysicsError, Vec3, check_finite};
+
+/// How the joint fit treats the uniform background field (T, world).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BackgroundMode {
+    /// Known: subtracted from every reading.
+    Known(Vec3),
+    /// Unknown: fitted as three more parameters, starting from the given value.
+    Estimate { initial: Vec3 },
+}
+
+/// A fitted source with its uncertainties.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NonlinearFit {
+    /// Position (m) and moment (A·m²), world.
+    pub source: Dipole,
+    pub position_std: [Option<f64>; 3],
+    pub moment_std: [Option<f64>; 3],
+    /// The background used (known) or fitted (T, world).
+    pub background: Vec3,
+    /// Standard errors of the fitted background (T); `None` when it was known.
+    pub background_std: Option<[Option<f64>; 3]>,
+    /// RMS of the reading residuals, T.
+    pub residual_rms: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+const NT: f64 = 1e9;
+
+/// One station's geometry, computed once: Rᵀ, the sensors' world positions (offsets included,
+/// Δh = 0) and R x̂, the direction s1 moves when Δh grows.
+struct Station {
+    rt: Mat3,
+    sensors: [Vec3; 4],
+    arm1: Vec3,
+}
+
+/// The residual model shared by nonlinear localisation and blind calibration. Parameter
+/// layout: position (3), moment (3), then Δh (1) if `fit_delta_h`, then B0 (3) if fitted.
+pub(crate) struct SourceProblem<'a> {
+    stations: Vec<Station>,
+    readings: &'a [Readings],
+    background: Vec3,
+    fit_delta_h: bool,
+    fit_background: bool,
+}
+
+impl<'a> SourceProblem<'a> {
+    pub(crate) fn new(
+        gradiometer: &CrossGradiometer,
+        poses: &[Pose],
+        readings: &'a [Readings],
+        background: Vec3,
+        fit_delta_h: bool,
+        fit_background: bool,
+    ) -> Self {
+        let stations = poses
+            .iter()
+            .map(|p| {
+                let rot = p.rotation();
+                Station {
+                    rt: rot.transpose(),
+                    sensors: gradiometer.sensor_world_positions(p),
+                    arm1: rot.column(0).into(),
+                }
+            })
+            .collect();
+        Self {
+            stations,
+            readings,
+            background,
+            fit_delta_h,
+            fit_background,
+        }
+    }
+
+    fn bg_index(&self) -> usize {
+        6 + usize::from(self.fit_delta_h)
+    }
+
+    fn unpack(&self, x: &DVector<f64>) -> (Dipole, f64, Vec3) {
+        let d = Dipole::new(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]));
+        let dh = if self.fit_delta_h { x[6] } else { 0.0 };
+        let bg = if self.fit_background {
+            let i = self.bg_index();
+            Vec3::new(x[i], x[i + 1], x[i + 2])
+        } else {
+            self.background
+        };
+        (d, dh, bg)
+    }
+
+    fn sensor(st: &Station, k: usize, dh: f64) -> Vec3 {
+        if k == 0 {
+            st.sensors[0] + st.arm1 * dh
+        } else {
+            st.sensors[k]
+        }
+    }
+
+    pub(crate) fn start_vector(&self, start: &Dipole, delta_h: f64) -> DVector<f64> {
+        let mut x = vec![
+            start.position.x,
+            start.position.y,
+            start.position.z,
+            start.moment.x,
+            start.moment.y,
+            start.moment.z,
+        ];
+        if self.fit_delta_h {
+            x.push(delta_h);
+        }
+        if self.fit_background {
+            x.extend(self.background.iter());
+        }
+        DVector::from_vec(x)
+    }
+}
+
+impl Residuals for SourceProblem<'_> {
+    fn n_params(&self) -> usize {
+        6 + usize::from(self.fit_delta_h) + 3 * usize::from(self.fit_background)
+    }
+    fn n_residuals(&self) -> usize {
+        12 * self.stations.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        let (d, dh, bg) = self.unpack(x);
+        for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
+            for (k, reading) in r.iter().enumerate() {
+                let b = st.rt * (d.field(&Self::sensor(st, k, dh)) + bg);
+                out.fixed_rows_mut::<3>(12 * i + 3 * k)
+                    .copy_from(&((reading - b) * NT));
+            }
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
+        let (d, dh, _) = self.unpack(x);
+        let bi = self.bg_index();
+        for (i, st) in self.stations.iter().enumerate() {
+            for k in 0..4 {
+                let p = Self::sensor(st, k, dh);
+                let row = 12 * i + 3 * k;
+                let (_, g) = d.field_and_gradient(&p);
+                let rtg = st.rt * g;
+                // residual = reading − Rᵀ(B(p − s) + B0): ∂/∂s = +Rᵀ G, ∂/∂M = −Rᵀ K,
+                // ∂/∂Δh = −Rᵀ G R x̂ (s1 only), ∂/∂B0 = −Rᵀ.
+                jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rtg * NT));
+                jac.fixed_view_mut::<3, 3>(row, 3)
+                    .copy_from(&(st.rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                if self.fit_delta_h && k == 0 {
+                    jac.fixed_view_mut::<3, 1>(row, 6)
+                        .copy_from(&(rtg * st.arm1 * -NT));
+                }
+                if self.fit_background {
+                    jac.fixed_view_mut::<3, 3>(row, bi)
+                        .copy_from(&(st.rt * -NT));
+                }
+            }
+        }
+    }
+}
+
+/// Solve a [`SourceProblem`] from `x0`; σ (T) per reading axis if known.
+pub(crate) fn solve(
+    problem: &SourceProblem<'_>,
+    x0: DVector<f64>,
+    sigma: Option<f64>,
+) -> (FitOutcome, Dipole, f64, Vec3) {
+    let out = least_squares(problem, x0, sigma.map(|s| s * NT));
+    let (d, dh, bg) = problem.unpack(&out.x);
+    (out, d, dh, bg)
+}
+
+fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) -> NonlinearFit {
+    let background_std = problem.fit_background.then(|| {
+        let i = problem.bg_index();
+        [out.std[i], out.std[i + 1], out.std[i + 2]]
+    });
+    NonlinearFit {
+        source: d,
+        position_std: [out.std[0], out.std[1], out.std[2]],
+        moment_std: [out.std[3], out.std[4], out.std[5]],
+        background: bg,
+        background_std,
+        residual_rms: out.residual_rms / NT,
+        iterations: out.iterations,
+        converged: out.converged,
+    }
+}
+
+fn check_inputs(
+    poses: &[Pose],
+    readings: &[Readings],
+    background: &Vec3,
+) -> Result<(), PhysicsError> {
+    if poses.is_empty() || poses.len() != readings.len() {
+        return Err(PhysicsError::NoSamples);
+    }
+    check_finite(background, "background")?;
+    for (p, r) in poses.iter().zip(readings) {
+        p.check()?;
+        for b in r {
+            check_finite(b, "reading")?;
+        }
+    }
+    Ok(())
+}
+
+fn check_sigma(sigma: Option<f64>) -> Result<(), PhysicsError> {
+    match sigma {
+        Some(s) if !s.is_finite() || s <= 0.0 => Err(PhysicsError::InvalidSigma(s)),
+        _ => Ok(()),
+    }
+}
+
+/// Fit one sample's twelve readings (T, sensor frame) at `pose` from `start`, with a known
+/// uniform `background` (T, world) and optional reading σ (T).
+pub fn fit_sample(
+    gradiometer: &CrossGradiometer,
+    pose: &Pose,
+    readings: &Readings,
+    background: &Vec3,
+    start: &Dipole,
+    sigma: Option<f64>,
+) -> Result<NonlinearFit, PhysicsError> {
+    check_inputs(
+        std::slice::from_ref(pose),
+        std::slice::from_ref(readings),
+        background,
+    )?;
+    check_sigma(sigma)?;
+    check_finite(&start.position, "start position")?;
+    check_finite(&start.moment, "start moment")?;
+    let samples = std::slice::from_ref(readings);
+    let problem = SourceProblem::new(
+        gradiometer,
+        std::slice::from_ref(pose),
+        samples,
+        *background,
+        false,
+        false,
+    );
+    let (out, d, _, bg) = solve(&problem, problem.start_vector(start, 0.0), sigma);
+    Ok(to_fit(&problem, &out, d, bg))
+}
+
+/// Nonlinear localisation of one sample started from Euler with the first-order offset
+/// correction. Euler's failure (a singular tensor) is returned as such.
+pub fn localize_nonlinear(
+    gradiometer: &CrossGradiometer,
+    correction: &FirstOrderCorrection,
+    pose: &Pose,
+    readings: &Readings,
+    background: &Vec3,
+    sigma: Option<f64>,
+) -> Result<(SourceEstimate, NonlinearFit), NonlinearError> {
+    let euler = localize_euler(
+        gradiometer,
+        pose,
+        readings,
+        background,
+        OffsetHandling::FirstOrder(correction),
+    )?;
+    let start = Dipole::new(euler.position, euler.moment);
+    let fit = fit_sample(gradiometer, pose, readings, background, &start, sigma)?;
+    Ok((euler, fit))
+}
+
+/// Why a nonlinear localisation gave no answer.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NonlinearError {
+    #[error(transparent)]
+    Euler(#[from] EulerError),
+    #[error(transparent)]
+    Input(#[from] PhysicsError),
+}
+
+/// Component-wise median of the Euler estimates of a survey (first-order corrected): a robust
+/// starting point for the joint fit. `None` if Euler fails everywhere.
+pub fn median_euler_start(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    background: &Vec3,
+) -> Result<Option<Dipole>, PhysicsError> {
+    let corr = FirstOrderCorrection::new(gradiometer)?;
+    let est: Vec<SourceEstimate> = poses
+        .iter()
+        .zip(readings)
+        .filter_map(|(p, r)| {
+            localize_euler(
+                gradiometer,
+                p,
+                r,
+                background,
+                OffsetHandling::FirstOrder(&corr),
+            )
+            .ok()
+        })
+        .collect();
+    if est.is_empty() {
+        return Ok(None);
+    }
+    let median = |f: &dyn Fn(&SourceEstimate) -> f64| {
+        let mut v: Vec<f64> = est.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok(Some(Dipole::new(
+        Vec3::new(
+            median(&|e| e.position.x),
+            median(&|e| e.position.y),
+            median(&|e| e.position.z),
+        ),
+        Vec3::new(
+            median(&|e| e.moment.x),
+            median(&|e| e.moment.y),
+            median(&|e| e.moment.z),
+        ),
+    )))
+}
+
+/// Euler deconvolution with an unknown uniform background, over a whole survey: the
+/// structural-index-3 Euler equation G (c − s) = −3 (B − B0) is linear in the source position s
+/// and B0 (world frame), three equations a station, solved by least squares. The moment is then
+/// the median of Eq 6 on the anomaly B − B0. Returns (source, B0), or `None` when the stations do
+/// not determine them (fewer than two usable stations, or a singular system).
+pub fn euler_background_start(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+) -> Result<Option<(Dipole, Vec3)>, PhysicsError> {
+    let corr = FirstOrderCorrection::new(gradiometer)?;
+    let mut ata = nalgebra::Matrix6::<f64>::zeros();
+    let mut atb = nalgebra::Vector6::<f64>::zeros();
+    let mut world = Vec::with_capacity(poses.len());
+    for (p, r) in poses.iter().zip(readings) {
+        let (t, b) = corr.apply(r);
+        let rot = p.rotation();
+        let gw = rot * t * rot.transpose();
+        let bw = rot * b;
+        if !gw.iter().chain(bw.iter()).all(|v| v.is_finite()) {
+            continue;
+        }
+        // G s + 3 B0 = G c + 3 B: rows [G | 3I], one station's three equations.
+        let rhs = gw * p.centre + bw * 3.0;
+        let mut a = nalgebra::Matrix3x6::<f64>::zeros();
+        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&gw);
+        a.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(Mat3::identity() * 3.0));
+        ata += a.transpose() * a;
+        atb += a.transpose() * rhs;
+        world.push((p.centre, bw));
+    }
+    if world.len() < 2 {
+        return Ok(None);
+    }
+    // Column scaling before the solve: the position block is ~‖G‖², the B0 block ~9.
+    let d = nalgebra::Vector6::from_fn(|i, _| ata[(i, i)].sqrt());
+    if d.iter().any(|v| *v == 0.0 || !v.is_finite()) {
+        return Ok(None);
+    }
+    let dinv = nalgebra::Matrix6::from_diagonal(&d.map(|v| 1.0 / v));
+    let Some(sol) = (dinv * ata * dinv).lu().solve(&(dinv * atb)) else {
+        return Ok(None);
+    };
+    let x = dinv * sol;
+    let s = Vec3::new(x[0], x[1], x[2]);
+    let b0 = Vec3::new(x[3], x[4], x[5]);
+    let mut m: Vec<Vec3> = world
+        .iter()
+        .map(|(c, bw)| super::euler::moment_from_field(&(c - s), &(bw - b0)))
+        .filter(|m| m.iter().all(|v| v.is_finite()))
+        .collect();
+    if m.is_empty() || !s.iter().chain(b0.iter()).all(|v| v.is_finite()) {
+        return Ok(None);
+    }
+    let mut med = Vec3::zeros();
+    for i in 0..3 {
+        m.sort_by(|a, b| a[i].total_cmp(&b[i]));
+        med[i] = m[m.len() / 2][i];
+    }
+    Ok(Some((Dipole::new(s, med), b0)))
+}
+
+/// Joint fit of one source to every sample of a survey (readings T, sensor frame, at `poses`),
+/// with the background known or fitted. Starts from `start`, or from the median Euler estimate.
+pub fn fit_joint(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    background: BackgroundMode,
+    start: Option<Dipole>,
+    sigma: Option<f64>,
+) -> Result<NonlinearFit, PhysicsError> {
+    let (bg0, fit_bg) = match background {
+        BackgroundMode::Known(b) => (b, false),
+        BackgroundMode::Estimate { initial } => (initial, true),
+    };
+    check_inputs(poses, readings, &bg0)?;
+    check_sigma(sigma)?;
+    let start = match (start, fit_bg) {
+        (Some(s), _) => s,
+        (None, false) => median_euler_start(gradiometer, poses, readings, &bg0)?.ok_or(
+            PhysicsError::BadStart("Euler fails on every sample (singular tensor)"),
+        )?,
+        (None, true) => {
+            let (s, b) = euler_background_start(gradiometer, poses, readings)?.ok_or(
+                PhysicsError::BadStart("the survey does not determine a source and a background"),
+            )?;
+            return fit_joint(
+                gradiometer,
+                poses,
+                readings,
+                BackgroundMode::Estimate { initial: b },
+                Some(s),
+                sigma,
+            );
+        }
+    };
+    check_finite(&start.position, "start position")?;
+    check_finite(&start.moment, "start moment")?;
+    let problem = SourceProblem::new(gradiometer, poses, readings, bg0, false, fit_bg);
+    let (out, d, _, bg) = solve(&problem, problem.start_vector(&start, 0.0), sigma);
+    Ok(to_fit(&problem, &out, d, bg))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::dipole::FieldModel;
+    use crate::physics::survey::{Noise, line_stations, simulate};
+
+    fn source() -> Dipole {
+        Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6))
+    }
+
+    fn line() -> Vec<Pose> {
+        line_stations(
+            Vec3::new(-300.0, 20.0, 100.0),
+            Vec3::new(300.0, 20.0, 100.0),
+            100,
+            0.0,
+        )
+        .unwrap()
+    }
+
+    fn per_sample_max_error(g: &CrossGradiometer, model: &FieldModel, noise: Option<Noise>) -> f64 {
+        let st = line();
+        let r = simulate(g, model, &st, noise).unwrap();
+        let corr = FirstOrderCorrection::new(g).unwrap();
+        st.iter()
+            .zip(&r)
+            .map(|(p, rd)| {
+                let (_, fit) =
+                    localize_nonlinear(g, &corr, p, rd, &model.background, None).unwrap();
+                assert!(fit.converged);
+                (fit.source.position - source().position).norm()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn nonlinear_fit_is_exact_noise_free() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let m = per_sample_max_error(&g, &FieldModel::single(source()), None);
+        assert!(m < 1e-6, "max error {m}");
+    }
+
+    #[test]
+    fn nonlinear_fit_with_true_offsets_removes_delta_h() {
+        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+        let m = per_sample_max_error(&g, &FieldModel::single(source()), None);
+        assert!(m < 1e-6, "max error {m}");
+    }
+
+    #[test]
+    fn nonlinear_fit_with_background_known() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let model = FieldModel {
+            dipoles: vec![source()],
+            background: Vec3::new(2e-5, -3e-6, 4.5e-5),
+        };
+        let m = per_sample_max_error(&g, &model, None);
+        assert!(m < 1e-6, "max error {m}");
+    }
+
+    #[test]
+    fn joint_fit_is_millimetric_with_one_picotesla() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let st = line();
+        let model = FieldModel::single(source());
+        let mut z2 = 0.0;
+        let seeds = 10;
+        for seed in 0..seeds {
+            let r = simulate(&g, &model, &st, Some(Noise { sigma: 1e-12, seed })).unwrap();
+            let fit = fit_joint(
+                &g,
+                &st,
+                &r,
+                BackgroundMode::Known(Vec3::zeros()),
+                None,
+                None,
+            )
+            .unwrap();
+            assert!(fit.converged);
+            let e = fit.source.position - source().position;
+            assert!(e.norm() <= 1e-3, "seed {seed}: {e:?}");
+            // Residual RMS is the noise σ.
+            assert!(
+                (fit.residual_rms / 1e-12 - 1.0).abs() < 0.1,
+                "{}",
+                fit.residual_rms
+            );
+            for i in 0..3 {
+                z2 += (e[i] / fit.position_std[i].unwrap()).powi(2);
+            }
+        }
+        let z_rms = (z2 / (3 * seeds) as f64).sqrt();
+        assert!((0.7..1.3).contains(&z_rms), "error/std RMS {z_rms}");
+    }
+
+    #[test]
+    fn joint_fit_estimates_the_background() {
+        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+        let st = line();
+        let b0 = Vec3::new(2e-5, -3e-6, 4.5e-5);
+        let model = FieldModel {
+            dipoles: vec![source()],
+            background: b0,
+        };
+        let r = simulate(
+            &g,
+            &model,
+            &st,
+            Some(Noise {
+                sigma: 1e-12,
+                seed: 3,
+            }),
+        )
+        .unwrap();
+        // Start the background at zero, as a user who does not know it would.
+        let fit = fit_joint(
+            &g,
+            &st,
+            &r,
+            BackgroundMode::Estimate {
+                initial: Vec3::zeros(),
+            },
+            None,
+            None,
+        );
+        let fit = fit.unwrap();
+        assert!(fit.converged);
+        assert!(
+            (fit.source.position - source().position).norm() < 1e-2,
+            "{:?}",
+            fit.source.position
+        );
+        assert!(
+            (fit.background - b0).norm() < 1e-12,
+            "{:?}",
+            fit.background - b0
+        );
+        assert!(
+            fit.background_std
+                .unwrap()
+                .iter()
+                .all(|s| s.unwrap() < 1e-12)
+        );
+    }
+
+    #[test]
+    fn euler_with_background_finds_source_and_background() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let b0 = Vec3::new(2e-5, -3e-6, 4.5e-5);
+        let model = FieldModel {
+            dipoles: vec![source()],
+            background: b0,
+        };
+        let st = line();
+        let r = simulate(&g, &model, &st, None).unwrap();
+        let (s, b) = euler_background_start(&g, &st, &r).unwrap().unwrap();
+        assert!(
+            (s.position - source().position).norm() < 0.05,
+            "{:?}",
+            s.position
+        );
+        assert!((b - b0).norm() < 1e-3 * b0.norm(), "{:?}", b - b0);
+        assert!((s.moment - source().moment).norm() < 1e-2 * source().moment.norm());
+        // Plain Euler with the background left in is nowhere near.
+        let plain = median_euler_start(&g, &st, &r, &Vec3::zeros())
+            .unwrap()
+            .unwrap();
+        assert!((plain.position - source().position).norm() > 10.0);
+    }
+
+    #[test]
+    fn per_sample_standard_errors_are_honest() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let model = FieldModel::single(source());
+        let pose = Pose::new(Vec3::new(20.0, 20.0, 100.0), 0.0);
+        let corr = FirstOrderCorrection::new(&g).unwrap();
+        let clean = g.readings(&model, &pose).unwrap();
+        let mut z2 = 0.0;
+        let n = 60;
+        for seed in 0..n {
+            let mut r = [clean];
+            crate::physics::survey::add_noise(&mut r, Noise { sigma: 1e-12, seed }).unwrap();
+            // σ given: with 12 readings and 6 parameters an estimated σ is itself too noisy.
+            let (_, fit) =
+                localize_nonlinear(&g, &corr, &pose, &r[0], &Vec3::zeros(), Some(1e-12)).unwrap();
+            let e = fit.source.position - source().position;
+            for i in 0..3 {
+                z2 += (e[i] / fit.position_std[i].unwrap()).powi(2);
+            }
+        }
+        let z_rms = (z2 / (3 * n) as f64).sqrt();
+        assert!((0.8..1.2).contains(&z_rms), "error/std RMS {z_rms}");
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_with_background_and_delta_h() {
+        let g = CrossGradiometer::with_delta_h(0.5, 0.002).unwrap();
+        let poses = [
+            Pose::new(Vec3::new(20.0, 20.0, 100.0), 30.0),
+            Pose::new(Vec3::new(-50.0, 20.0, 100.0), 0.0),
+        ];
+        let r = [[Vec3::zeros(); 4]; 2];
+        let p = SourceProblem::new(&g, &poses, &r, Vec3::new(1e-5, 0.0, 4e-5), true, true);
+        let x = DVector::from_vec(vec![
+            0.3, -0.2, 0.5, 4.4e7, 2e5, 9e5, 0.004, 1e-5, 2e-6, 4e-5,
+        ]);
+        let n = p.n_params();
+        let mut jac = DMatrix::zeros(p.n_residuals(), n);
+        p.jacobian(&x, &mut jac);
+        for j in 0..n {
+            let step = [1e-3, 1e-3, 1e-3, 1e2, 1e2, 1e2, 1e-5, 1e-9, 1e-9, 1e-9][j];
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[j] += step;
+            xm[j] -= step;
+            let (mut rp, mut rm) = (
+                DVector::zeros(p.n_residuals()),
+                DVector::zeros(p.n_residuals()),
+            );
+            p.residuals(&xp, &mut rp);
+            p.residuals(&xm, &mut rm);
+            let fd = (rp - rm) / (2.0 * step);
+            assert!(
+                (fd - jac.column(j)).norm() <= 1e-6 * jac.column(j).norm(),
+                "column {j}"
+            );
+        }
+    }
+
+    #[test]
+    fn degenerate_inputs_are_errors() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let pose = Pose::new(Vec3::new(0.0, 0.0, 100.0), 0.0);
+        let corr = FirstOrderCorrection::new(&g).unwrap();
+        let zero = [Vec3::zeros(); 4];
+        assert!(matches!(
+            localize_nonlinear(&g, &corr, &pose, &zero, &Vec3::zeros(), None),
+            Err(NonlinearError::Euler(EulerError::Singular { .. }))
+        ));
+        assert_eq!(
+            fit_joint(
+                &g,
+                &[pose],
+                &[zero],
+                BackgroundMode::Known(Vec3::zeros()),
+                None,
+                None
+            ),
+            Err(PhysicsError::BadStart(
+                "Euler fails on every sample (singular tensor)"
+            ))
+        );
+        assert_eq!(
+            fit_joint(
+                &g,
+                &[],
+                &[],
+                BackgroundMode::Known(Vec3::zeros()),
+                None,
+                None
+            ),
+            Err(PhysicsError::NoSamples)
+        );
+        let mut nan = zero;
+        nan[0].x = f64::NAN;
+        assert!(fit_sample(&g, &pose, &nan, &Vec3::zeros(), &source(), None).is_err());
+        assert_eq!(
+            fit_sample(&g, &pose, &zero, &Vec3::zeros(), &source(), Some(-1.0)),
+            Err(PhysicsError::InvalidSigma(-1.0))
+        );
+    }
+}

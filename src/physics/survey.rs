@@ -175,7 +175,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(first, again[0][0]);
-        assert!(first.iter().all(|x| x.abs() < 6.0 && *x != 0.0));
+        let pinned = Vec3::new(
+            4.779_812_383_510_217e-1,
+            1.334_070_610_231_808,
+            -2.108_666_832_710_303e-1,
+        );
+        assert!((first - pinned).norm() < 1e-15, "{first:?}");
     }
 
     #[test]
