@@ -1,0 +1,560 @@
+//! `magtensor reproduce`: the paper's simulations (Yan, Ma & Liu 2020, §4) run through our core,
+//! side by side with the paper's published numbers — Table 1 (Δh estimates at two stations) and
+//! the summaries of Fig 4a, Fig 4b and Fig 6 — each noise-free and with σ = 1 pT at a fixed
+//! seed. Where our numbers differ from the paper's, the report says so and why.
+
+use serde::Serialize;
+
+use crate::physics::calibration::{paper_headings, rotation_dataset};
+use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, localize_euler};
+use crate::physics::inversion::{BackgroundMode, fit_joint, localize_nonlinear};
+use crate::physics::{
+    CalibrationModel, CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Vec3,
+    calibrate_blind, calibrate_known_source, line_stations, simulate,
+};
+
+/// The paper's Table 1: preset Δh and the published estimates at (20, 20, 100) m and
+/// (−300, 20, 100) m.
+pub const TABLE1_PRESET: [f64; 8] = [0.001, 0.002, 0.003, 0.004, 0.005, 0.007, 0.008, 0.01];
+pub const TABLE1_PAPER_NEAR: [f64; 8] = [
+    0.0007, 0.0017, 0.0027, 0.0036, 0.0045, 0.0062, 0.0071, 0.0089,
+];
+pub const TABLE1_PAPER_FAR: [f64; 8] = [
+    0.001, 0.0019, 0.0029, 0.0039, 0.0049, 0.0068, 0.0077, 0.0096,
+];
+/// σ of the noisy runs: the paper's "precision of 1 pT", in T.
+pub const SIGMA: f64 = 1e-12;
+/// The fixed seed of the noisy runs.
+pub const SEED: u64 = 2020;
+/// h = 0.5 m.
+pub const HALF_BASELINE: f64 = 0.5;
+
+/// The paper's target: at the origin, M = (4.5e7, 1e5, 1e6) A·m².
+pub fn paper_source() -> Dipole {
+    Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6))
+}
+
+/// The §4.1 line: 100 stations from (−300, 20, 100) to (300, 20, 100) m, heading 0.
+pub fn paper_line() -> Vec<Pose> {
+    line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        100,
+        0.0,
+    )
+    .unwrap_or_default()
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1Row {
+    pub preset_m: f64,
+    pub paper_m: f64,
+    pub linearized_m: f64,
+    pub exact_m: f64,
+    pub blind_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1Station {
+    pub station_m: [f64; 3],
+    pub noise_free: Vec<Table1Row>,
+    pub sigma_1pt: Vec<Table1Row>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ErrorSummary {
+    pub max_location_error_m: f64,
+    pub median_location_error_m: f64,
+    pub max_moment_error_am2: f64,
+    pub median_moment_error_am2: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FigureSummary {
+    /// Stable name of the row: fig4a, fig4b, fig6_paper_sign, fig6_paper_delta_h,
+    /// fig6_linearized, fig6_exact, nonlinear, joint.
+    pub key: &'static str,
+    pub figure: &'static str,
+    pub what: String,
+    pub paper: &'static str,
+    pub noise_free: ErrorSummary,
+    pub sigma_1pt: ErrorSummary,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub sigma_t: f64,
+    pub seed: u64,
+    pub table1: Vec<Table1Station>,
+    pub figures: Vec<FigureSummary>,
+    /// Δh estimated at (20, 20, 100) m with σ = 1 pT, by each model: what Fig 6 corrects with.
+    pub fig6_delta_h_m: Fig6DeltaH,
+    pub notes: Vec<String>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Fig6DeltaH {
+    pub paper: f64,
+    pub linearized: f64,
+    pub exact: f64,
+}
+
+fn table1_station(centre: Vec3, paper: &[f64; 8]) -> Result<Table1Station, PhysicsError> {
+    let model = FieldModel::single(paper_source());
+    let run = |noise: Option<Noise>| -> Result<Vec<Table1Row>, PhysicsError> {
+        TABLE1_PRESET
+            .iter()
+            .zip(paper)
+            .enumerate()
+            .map(|(i, (&dh, &paper_m))| {
+                let g = CrossGradiometer::with_delta_h(HALF_BASELINE, dh)?;
+                let noise = noise.map(|n| Noise {
+                    seed: n.seed + i as u64,
+                    ..n
+                });
+                let data = rotation_dataset(&g, &model, &centre, &paper_headings(), noise)?;
+                let fit =
+                    |m| calibrate_known_source(HALF_BASELINE, &centre, &data, &paper_source(), m);
+                Ok(Table1Row {
+                    preset_m: dh,
+                    paper_m,
+                    linearized_m: fit(CalibrationModel::Linearized)?.delta_h,
+                    exact_m: fit(CalibrationModel::Exact)?.delta_h,
+                    blind_m: calibrate_blind(HALF_BASELINE, &centre, &data, &Vec3::zeros())?
+                        .calibration
+                        .delta_h,
+                })
+            })
+            .collect()
+    };
+    Ok(Table1Station {
+        station_m: centre.into(),
+        noise_free: run(None)?,
+        sigma_1pt: run(Some(Noise {
+            sigma: SIGMA,
+            seed: SEED,
+        }))?,
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// Summary of per-station (location, moment) error norms.
+pub fn summarise(errors: &[(f64, f64)]) -> ErrorSummary {
+    ErrorSummary {
+        max_location_error_m: errors.iter().map(|e| e.0).fold(0.0, f64::max),
+        median_location_error_m: median(errors.iter().map(|e| e.0).collect()),
+        max_moment_error_am2: errors.iter().map(|e| e.1).fold(0.0, f64::max),
+        median_moment_error_am2: median(errors.iter().map(|e| e.1).collect()),
+    }
+}
+
+/// How the line is localised for one figure.
+#[derive(Clone, Copy)]
+enum Method {
+    /// Euler with the nominal geometry.
+    Nominal,
+    /// Euler with the first-order correction of this Δh.
+    Corrected(f64),
+    /// Per-sample nonlinear fit with the true offsets.
+    Nonlinear,
+    /// Joint fit of one source to the whole line with the true offsets.
+    Joint,
+}
+
+fn line_errors(
+    true_dh: f64,
+    method: Method,
+    noise: Option<Noise>,
+) -> Result<ErrorSummary, PhysicsError> {
+    let src = paper_source();
+    let model = FieldModel::single(src);
+    let real = CrossGradiometer::with_delta_h(HALF_BASELINE, true_dh)?;
+    let stations = paper_line();
+    let readings = simulate(&real, &model, &stations, noise)?;
+    let zero = Vec3::zeros();
+    let errs: Vec<(f64, f64)> = match method {
+        Method::Joint => {
+            let fit = fit_joint(
+                &real,
+                &stations,
+                &readings,
+                BackgroundMode::Known(zero),
+                None,
+                None,
+            )?;
+            vec![(
+                (fit.source.position - src.position).norm(),
+                (fit.source.moment - src.moment).norm(),
+            )]
+        }
+        Method::Nonlinear => {
+            let corr = FirstOrderCorrection::new(&real)?;
+            stations
+                .iter()
+                .zip(&readings)
+                .filter_map(|(p, r)| localize_nonlinear(&real, &corr, p, r, &zero, None).ok())
+                .map(|(_, f)| {
+                    (
+                        (f.source.position - src.position).norm(),
+                        (f.source.moment - src.moment).norm(),
+                    )
+                })
+                .collect()
+        }
+        Method::Nominal | Method::Corrected(_) => {
+            let dh = if let Method::Corrected(d) = method {
+                d
+            } else {
+                0.0
+            };
+            let used = CrossGradiometer::with_delta_h(HALF_BASELINE, dh)?;
+            let corr = FirstOrderCorrection::new(&used)?;
+            let handling = if matches!(method, Method::Nominal) {
+                OffsetHandling::Ignore
+            } else {
+                OffsetHandling::FirstOrder(&corr)
+            };
+            stations
+                .iter()
+                .zip(&readings)
+                .filter_map(|(p, r)| localize_euler(&used, p, r, &zero, handling).ok())
+                .map(|e| {
+                    let err = e.error_against(&src);
+                    (err.location_norm(), err.moment_norm())
+                })
+                .collect()
+        }
+    };
+    Ok(summarise(&errs))
+}
+
+fn figure(
+    key: &'static str,
+    figure: &'static str,
+    what: String,
+    paper: &'static str,
+    true_dh: f64,
+    method: Method,
+) -> Result<FigureSummary, PhysicsError> {
+    Ok(FigureSummary {
+        key,
+        figure,
+        what,
+        paper,
+        noise_free: line_errors(true_dh, method, None)?,
+        sigma_1pt: line_errors(
+            true_dh,
+            method,
+            Some(Noise {
+                sigma: SIGMA,
+                seed: SEED,
+            }),
+        )?,
+    })
+}
+
+/// Run every simulation of the report.
+pub fn run() -> Result<Report, PhysicsError> {
+    let near = Vec3::new(20.0, 20.0, 100.0);
+    let far = Vec3::new(-300.0, 20.0, 100.0);
+    let table1 = vec![
+        table1_station(near, &TABLE1_PAPER_NEAR)?,
+        table1_station(far, &TABLE1_PAPER_FAR)?,
+    ];
+    // Fig 6 corrects the line with the Δh = 0.005 m estimate from the near station (noisy).
+    let row5 = &table1[0].sigma_1pt[4];
+    let fig6 = Fig6DeltaH {
+        paper: row5.paper_m,
+        linearized: row5.linearized_m,
+        exact: row5.exact_m,
+    };
+    let figures = vec![
+        figure(
+            "fig4a",
+            "4a",
+            "Euler, Δh = 0".into(),
+            "location < 0.2 m, moment < 5e4 A·m²",
+            0.0,
+            Method::Nominal,
+        )?,
+        figure(
+            "fig4b",
+            "4b",
+            "Euler, Δh = 0.005 m, nominal geometry".into(),
+            "location up to 2 m, moment up to 6e5 A·m²",
+            0.005,
+            Method::Nominal,
+        )?,
+        figure(
+            "fig6_paper_sign",
+            "6",
+            format!(
+                "Eq 17 with the paper's sign (as −Δh), paper's Δh = {}",
+                fig6.paper
+            ),
+            "about Fig 4a's errors",
+            0.005,
+            Method::Corrected(-fig6.paper),
+        )?,
+        figure(
+            "fig6_paper_delta_h",
+            "6",
+            format!("Eq 17, sign fixed, with the paper's Δh = {}", fig6.paper),
+            "-",
+            0.005,
+            Method::Corrected(fig6.paper),
+        )?,
+        figure(
+            "fig6_linearized",
+            "6",
+            format!(
+                "Eq 17, sign fixed, with our linearized Δh = {:.6}",
+                fig6.linearized
+            ),
+            "-",
+            0.005,
+            Method::Corrected(fig6.linearized),
+        )?,
+        figure(
+            "fig6_exact",
+            "6",
+            format!("Eq 17, sign fixed, with our exact Δh = {:.6}", fig6.exact),
+            "-",
+            0.005,
+            Method::Corrected(fig6.exact),
+        )?,
+        figure(
+            "nonlinear",
+            "ours",
+            "Nonlinear per-sample fit with the true offsets".into(),
+            "-",
+            0.005,
+            Method::Nonlinear,
+        )?,
+        figure(
+            "joint",
+            "ours",
+            "Joint fit of one source to the whole line".into(),
+            "-",
+            0.005,
+            Method::Joint,
+        )?,
+    ];
+    let notes = notes(&table1, &figures);
+    Ok(Report {
+        sigma_t: SIGMA,
+        seed: SEED,
+        table1,
+        figures,
+        fig6_delta_h_m: fig6,
+        notes,
+    })
+}
+
+/// Plain statements of where our numbers and the paper's differ, computed from the report.
+fn notes(table1: &[Table1Station], figures: &[FigureSummary]) -> Vec<String> {
+    let fig = |key: &str| figures.iter().find(|f| f.key == key).unwrap_or(&figures[0]);
+    let mut n = vec![];
+    let near = &table1[0];
+    let bias: Vec<f64> = near
+        .noise_free
+        .iter()
+        .map(|r| r.preset_m - r.linearized_m)
+        .collect();
+    let exact_err = near
+        .noise_free
+        .iter()
+        .map(|r| (r.exact_m - r.preset_m).abs())
+        .fold(0.0, f64::max);
+    n.push(format!(
+        "Table 1, (20, 20, 100) m: noise-free, the paper's own model (Eq 7) is biased low by {:.1e} to {:.1e} m for every Δh — Eq 7 is first order in h/|r|. The paper's estimates are {:.0e} to {:.0e} m low, several times more: the rest of its error is not the model's bias (its noise draw or its solver). The exact model recovers every Δh to {:.0e} m.",
+        bias.iter().cloned().fold(f64::INFINITY, f64::min),
+        bias.iter().cloned().fold(0.0, f64::max),
+        near.noise_free.iter().map(|r| r.preset_m - r.paper_m).fold(f64::INFINITY, f64::min),
+        near.noise_free.iter().map(|r| r.preset_m - r.paper_m).fold(0.0, f64::max),
+        exact_err.max(1e-15),
+    ));
+    let noisy_exact = near
+        .sigma_1pt
+        .iter()
+        .map(|r| (r.exact_m - r.preset_m).abs())
+        .fold(0.0, f64::max);
+    let noisy_blind = near
+        .sigma_1pt
+        .iter()
+        .map(|r| (r.blind_m - r.preset_m).abs())
+        .fold(0.0, f64::max);
+    n.push(format!(
+        "Table 1 with σ = 1 pT: exact errors ≤ {noisy_exact:.1e} m, blind (source unknown) ≤ {noisy_blind:.1e} m, against the paper's 3e-4 to 1.1e-3 m at the near station."
+    ));
+    let far = &table1[1];
+    let far_bias = far
+        .noise_free
+        .iter()
+        .map(|r| (r.preset_m - r.linearized_m).abs())
+        .fold(0.0, f64::max);
+    let far_blind = far
+        .sigma_1pt
+        .iter()
+        .map(|r| (r.blind_m - r.preset_m).abs())
+        .fold(0.0, f64::max);
+    let src = paper_source();
+    let ratio = src.gradient(&Vec3::from(near.station_m)).norm()
+        / src.gradient(&Vec3::from(far.station_m)).norm();
+    n.push(format!(
+        "Table 1, (−300, 20, 100) m: the linearised bias shrinks to {far_bias:.1e} m far from the target, as the paper says; but the gradient there is {ratio:.0}× weaker, so with σ = 1 pT every model's error grows (blind up to {far_blind:.1e} m): the far station is the worse place to calibrate, not the better."
+    ));
+    let f4a = fig("fig4a");
+    n.push(format!(
+        "Fig 4a: noise-free Euler errs by at most {:.3} m (finite differences); with σ = 1 pT the far ends reach {:.2} m, so the paper's \"< 0.2 m\" holds only for weaker noise than σ = 1 pT.",
+        f4a.noise_free.max_location_error_m, f4a.sigma_1pt.max_location_error_m
+    ));
+    let f4b = fig("fig4b");
+    n.push(format!(
+        "Fig 4b: Δh = 0.005 m costs {:.2} m at the line's ends noise-free ({:.2} m with noise), the paper's \"up to 2 m\".",
+        f4b.noise_free.max_location_error_m, f4b.sigma_1pt.max_location_error_m
+    ));
+    n.push(format!(
+        "Fig 6: Eq 17's sign is wrong in the paper (G − G′ ≈ −G Δh/2h): applied as printed it doubles the error ({:.2} m noise-free). With the sign fixed, correcting with our exact Δh brings the maximum to {:.3} m (median {:.1e} m) noise-free; the nonlinear fit with the offsets reaches {:.1e} m, and the joint fit {:.1e} m with σ = 1 pT.",
+        fig("fig6_paper_sign").noise_free.max_location_error_m,
+        fig("fig6_exact").noise_free.max_location_error_m,
+        fig("fig6_exact").noise_free.median_location_error_m,
+        fig("nonlinear").noise_free.max_location_error_m,
+        fig("joint").sigma_1pt.max_location_error_m
+    ));
+    n
+}
+
+/// The report as aligned text.
+pub fn render_text(r: &Report) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "magtensor reproduce — Yan, Ma & Liu, Sensors 2020, 20, 1290, §4"
+    );
+    let _ = writeln!(
+        s,
+        "target at the origin, M = (4.5e7, 1e5, 1e6) A·m², h = 0.5 m, 12 headings every 30°; noisy runs σ = {} pT, seed {}",
+        r.sigma_t * 1e12,
+        r.seed
+    );
+    for st in &r.table1 {
+        for (label, rows) in [("noise-free", &st.noise_free), ("σ = 1 pT", &st.sigma_1pt)] {
+            let _ = writeln!(
+                s,
+                "\nTable 1 at ({}, {}, {}) m, {label}: estimated Δh (m)",
+                st.station_m[0], st.station_m[1], st.station_m[2]
+            );
+            let _ = writeln!(
+                s,
+                "{:>8} {:>8} {:>12} {:>12} {:>12}   {:>9} {:>9} {:>9}",
+                "preset",
+                "paper",
+                "linearized",
+                "exact",
+                "blind",
+                "err lin",
+                "err exact",
+                "err blind"
+            );
+            for row in rows.iter() {
+                let _ = writeln!(
+                    s,
+                    "{:>8} {:>8} {:>12.7} {:>12.7} {:>12.7}   {:>9.1e} {:>9.1e} {:>9.1e}",
+                    row.preset_m,
+                    row.paper_m,
+                    row.linearized_m,
+                    row.exact_m,
+                    row.blind_m,
+                    (row.linearized_m - row.preset_m).abs(),
+                    (row.exact_m - row.preset_m).abs(),
+                    (row.blind_m - row.preset_m).abs()
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nThe §4.1 line, 100 stations from (−300, 20, 100) to (300, 20, 100) m: location (m) and moment (A·m²) errors"
+    );
+    let _ = writeln!(
+        s,
+        "{:<4} {:<70} {:>9} {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} {:>9}",
+        "fig",
+        "what",
+        "max loc",
+        "med loc",
+        "max mom",
+        "med mom",
+        "max loc",
+        "med loc",
+        "max mom",
+        "med mom"
+    );
+    let _ = writeln!(
+        s,
+        "{:<4} {:<70} {:^39} | {:^39}",
+        "", "", "noise-free", "σ = 1 pT"
+    );
+    for f in &r.figures {
+        let a = &f.noise_free;
+        let b = &f.sigma_1pt;
+        let _ = writeln!(
+            s,
+            "{:<4} {:<70} {:>9.2e} {:>9.2e} {:>9.2e} {:>9.2e} | {:>9.2e} {:>9.2e} {:>9.2e} {:>9.2e}",
+            f.figure,
+            f.what,
+            a.max_location_error_m,
+            a.median_location_error_m,
+            a.max_moment_error_am2,
+            a.median_moment_error_am2,
+            b.max_location_error_m,
+            b.median_location_error_m,
+            b.max_moment_error_am2,
+            b.median_moment_error_am2
+        );
+        if f.paper != "-" {
+            let _ = writeln!(s, "{:<4}   paper: {}", "", f.paper);
+        }
+    }
+    let _ = writeln!(s, "\nWhere we differ from the paper, and why:");
+    for note in &r.notes {
+        let _ = writeln!(s, "- {note}");
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_reproduces_the_papers_shape() {
+        let r = run().unwrap();
+        // Noise-free exact calibration is exact; linearised is biased low by 4–6e-5 m near.
+        for row in &r.table1[0].noise_free {
+            assert!((row.exact_m - row.preset_m).abs() < 1e-9);
+            assert!((4e-5..6e-5).contains(&(row.preset_m - row.linearized_m)));
+            assert!((row.blind_m - row.preset_m).abs() < 1e-9);
+        }
+        let fig = |k: &str| r.figures.iter().find(|f| f.key == k).unwrap();
+        // Fig 4b noise-free: about 1.5 m at the ends; Fig 6 corrected below 0.25 m.
+        assert!((1.3..1.7).contains(&fig("fig4b").noise_free.max_location_error_m));
+        assert!(fig("fig6_paper_sign").noise_free.max_location_error_m > 2.5);
+        assert!(fig("fig6_exact").noise_free.max_location_error_m < 0.25);
+        assert!(fig("nonlinear").noise_free.max_location_error_m < 1e-6);
+        assert!(fig("joint").sigma_1pt.max_location_error_m < 1e-3);
+        let text = render_text(&r);
+        assert!(text.contains("Table 1 at (20, 20, 100) m, noise-free"));
+        assert_eq!(r.notes.len(), 6);
+    }
+}
