@@ -1,1 +1,213 @@
-fn main() {}
+//! Criterion benchmarks of the numerical core, one thread. Peers: magba's `dipole_B_batch` is
+//! run beside ours in the same process on the same points.
+//!
+//! Run: `cargo bench --bench core`; numbers are recorded in BENCHMARKS.md.
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use magtensor::physics::calibration::{paper_headings, rotation_dataset};
+use magtensor::physics::dipole::dipole_field_batch;
+use magtensor::physics::euler::{FirstOrderCorrection, euler_from_readings};
+use magtensor::physics::inversion::localize_nonlinear;
+use magtensor::physics::{
+    BackgroundMode, CalibrationModel, CrossGradiometer, Dipole, FieldModel, Noise, Vec3,
+    calibrate_blind, calibrate_known_source, fit_joint, line_stations, simulate,
+};
+use nalgebra::{Point3, UnitQuaternion};
+use std::hint::black_box;
+
+fn source() -> Dipole {
+    Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6))
+}
+
+fn points(n: usize) -> Vec<Vec3> {
+    (0..n)
+        .map(|i| {
+            let t = i as f64 / n as f64;
+            Vec3::new(-300.0 + 600.0 * t, 20.0 + 5.0 * (7.0 * t).sin(), 100.0 + t)
+        })
+        .collect()
+}
+
+fn field(c: &mut Criterion) {
+    const N: usize = 4096;
+    let pts = points(N);
+    let src = source();
+    let mut g = c.benchmark_group("dipole_field");
+    g.throughput(Throughput::Elements(N as u64));
+    let mut out = vec![Vec3::zeros(); N];
+    g.bench_function("magtensor_batch", |b| {
+        b.iter(|| {
+            dipole_field_batch(black_box(&src), black_box(&pts), &mut out);
+            black_box(&out);
+        })
+    });
+    let mpts: Vec<Point3<f64>> = pts.iter().map(|p| Point3::from(*p)).collect();
+    let mut mout = vec![Vec3::zeros(); N];
+    g.bench_function("magba_dipole_B_batch", |b| {
+        b.iter(|| {
+            magba::fields::dipole_B_batch(
+                black_box(&mpts),
+                Point3::origin(),
+                UnitQuaternion::identity(),
+                black_box(src.moment),
+                &mut mout,
+            );
+            black_box(&mout);
+        })
+    });
+    g.finish();
+}
+
+fn euler(c: &mut Criterion) {
+    const N: usize = 4096;
+    let g = CrossGradiometer::nominal(0.5).unwrap();
+    let st = line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        N,
+        0.0,
+    )
+    .unwrap();
+    let readings = simulate(&g, &FieldModel::single(source()), &st, None).unwrap();
+    let mut grp = c.benchmark_group("euler");
+    grp.throughput(Throughput::Elements(N as u64));
+    grp.bench_function("from_readings_with_moment", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for r in black_box(&readings) {
+                if let Ok(s) = euler_from_readings(r, 0.5, &Vec3::zeros()) {
+                    acc += s.offset.x + s.moment.x;
+                }
+            }
+            black_box(acc)
+        })
+    });
+    let corr =
+        FirstOrderCorrection::new(&CrossGradiometer::with_delta_h(0.5, 0.005).unwrap()).unwrap();
+    grp.bench_function("corrected_with_moment", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for r in black_box(&readings) {
+                let (t, f) = corr.apply(r);
+                if let Ok(s) = magtensor::physics::euler::euler(&t, &f) {
+                    acc += s.offset.x + s.moment.x;
+                }
+            }
+            black_box(acc)
+        })
+    });
+    grp.finish();
+}
+
+fn calibration(c: &mut Criterion) {
+    let centre = Vec3::new(20.0, 20.0, 100.0);
+    let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+    let data = rotation_dataset(
+        &g,
+        &FieldModel::single(source()),
+        &centre,
+        &paper_headings(),
+        Some(Noise {
+            sigma: 1e-12,
+            seed: 1,
+        }),
+    )
+    .unwrap();
+    let mut grp = c.benchmark_group("calibration_12_headings");
+    grp.bench_function("exact", |b| {
+        b.iter(|| {
+            calibrate_known_source(
+                0.5,
+                &centre,
+                black_box(&data),
+                &source(),
+                CalibrationModel::Exact,
+            )
+        })
+    });
+    grp.bench_function("linearized", |b| {
+        b.iter(|| {
+            calibrate_known_source(
+                0.5,
+                &centre,
+                black_box(&data),
+                &source(),
+                CalibrationModel::Linearized,
+            )
+        })
+    });
+    grp.bench_function("blind", |b| {
+        b.iter(|| calibrate_blind(0.5, &centre, black_box(&data), &Vec3::zeros()))
+    });
+    grp.finish();
+}
+
+fn inversion(c: &mut Criterion) {
+    let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+    let model = FieldModel::single(source());
+    let st = line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        100,
+        0.0,
+    )
+    .unwrap();
+    let readings = simulate(
+        &g,
+        &model,
+        &st,
+        Some(Noise {
+            sigma: 1e-12,
+            seed: 2,
+        }),
+    )
+    .unwrap();
+    let corr = FirstOrderCorrection::new(&g).unwrap();
+    let mut grp = c.benchmark_group("inversion");
+    grp.bench_function("nonlinear_per_sample", |b| {
+        b.iter(|| {
+            localize_nonlinear(
+                &g,
+                &corr,
+                &st[60],
+                black_box(&readings[60]),
+                &Vec3::zeros(),
+                None,
+            )
+        })
+    });
+    grp.bench_function("joint_100_stations", |b| {
+        b.iter_batched(
+            || (),
+            |_| {
+                fit_joint(
+                    &g,
+                    &st,
+                    black_box(&readings),
+                    BackgroundMode::Known(Vec3::zeros()),
+                    None,
+                    None,
+                )
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    grp.bench_function("joint_100_stations_with_background", |b| {
+        b.iter(|| {
+            fit_joint(
+                &g,
+                &st,
+                black_box(&readings),
+                BackgroundMode::Estimate {
+                    initial: Vec3::zeros(),
+                },
+                None,
+                None,
+            )
+        })
+    });
+    grp.finish();
+}
+
+criterion_group!(benches, field, euler, calibration, inversion);
+criterion_main!(benches);
