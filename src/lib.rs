@@ -1,8 +1,23 @@
 //! magtensor: locate magnetic dipoles with a cross-shaped tensor gradiometer and calibrate the
-//! gradiometer's sensor positions. `physics` is the numerical core; `reproduce` runs the
-//! paper's simulations through it.
+//! gradiometer's sensor positions.
+//!
+//! - [`physics`]: the numerical core (SI, nalgebra, no I/O).
+//! - [`jobs`]: the three jobs — request and response types, validation, units — that every
+//!   transport calls.
+//! - [`wire`], [`proto`]: protobuf types and their conversion to the job types.
+//! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port.
+//! - [`config`], [`telemetry`]: options, logs, metrics.
+//! - [`reproduce`]: the paper's simulations side by side with ours.
 #![forbid(unsafe_code)]
 #![deny(rust_2018_idioms)]
 
+pub mod config;
+pub mod grpc;
+pub mod http;
+pub mod jobs;
 pub mod physics;
+pub mod proto;
 pub mod reproduce;
+pub mod startup;
+pub mod telemetry;
+pub mod wire;

@@ -1,4 +1,5 @@
 use clap::{Parser, Subcommand};
+use magtensor::config::ServeConfig;
 use std::process::ExitCode;
 
 /// Cross-shaped magnetic tensor gradiometer: dipole localisation and sensor-position calibration.
@@ -11,36 +12,81 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve REST (JSON and protobuf) and gRPC on one port.
+    Serve(ServeConfig),
     /// Print the paper's Table 1 and Fig 4a/4b/6 summaries side by side with ours.
     Reproduce {
         /// Print the report as JSON instead of text.
         #[arg(long)]
         json: bool,
     },
+    /// Print the OpenAPI document (what openapi/openapi.json holds).
+    Openapi,
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Reproduce { json } => match magtensor::reproduce::run() {
-            Ok(report) if json => match serde_json::to_string_pretty(&report) {
-                Ok(s) => {
-                    println!("{s}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("magtensor: cannot encode the report: {e}");
-                    ExitCode::FAILURE
-                }
-            },
-            Ok(report) => {
-                print!("{}", magtensor::reproduce::render_text(&report));
-                ExitCode::SUCCESS
-            }
+    match Cli::parse().command {
+        Command::Serve(config) => serve(config),
+        Command::Reproduce { json } => reproduce(json),
+        Command::Openapi => {
+            println!("{}", magtensor::http::openapi_json());
+            ExitCode::SUCCESS
+        }
+    }
+}
+
+fn serve(config: ServeConfig) -> ExitCode {
+    magtensor::telemetry::init_logs(config.log_format, &config.log);
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("magtensor: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(async {
+        let app = match magtensor::startup::Application::build(&config).await {
+            Ok(a) => a,
             Err(e) => {
                 eprintln!("magtensor: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        match app.local_addr() {
+            Ok(addr) => tracing::info!(%addr, "listening (REST and gRPC)"),
+            Err(e) => tracing::warn!("cannot read the bound address: {e}"),
+        }
+        match app.run_until(magtensor::startup::shutdown_signal()).await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("magtensor: server error: {e}");
                 ExitCode::FAILURE
             }
-        },
+        }
+    })
+}
+
+fn reproduce(json: bool) -> ExitCode {
+    let report = match magtensor::reproduce::run() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("magtensor: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if json {
+        match serde_json::to_string_pretty(&report) {
+            Ok(s) => println!("{s}"),
+            Err(e) => {
+                eprintln!("magtensor: cannot encode the report: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    } else {
+        print!("{}", magtensor::reproduce::render_text(&report));
     }
+    ExitCode::SUCCESS
 }

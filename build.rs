@@ -1,0 +1,17 @@
+//! Compiles `proto/` without a system protoc: protox parses the .proto files into a descriptor
+//! set, tonic-prost-build generates the messages, server and client from it, and the encoded
+//! set is written to OUT_DIR for gRPC server reflection.
+use prost::Message;
+use std::path::PathBuf;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    println!("cargo:rerun-if-changed=proto");
+    let fds = protox::compile(["magtensor/v1/magtensor.proto"], ["proto"])?;
+    let out = PathBuf::from(std::env::var("OUT_DIR")?);
+    std::fs::write(out.join("magtensor_descriptor.bin"), fds.encode_to_vec())?;
+    tonic_prost_build::configure()
+        .build_server(true)
+        .build_client(true)
+        .compile_fds(fds)?;
+    Ok(())
+}

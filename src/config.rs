@@ -1,0 +1,101 @@
+//! The service's configuration: every option is a command-line flag with an environment
+//! variable, read and validated here, once, before anything starts.
+
+use clap::{Args, ValueEnum};
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use crate::jobs::Limits;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+/// `magtensor serve` options.
+#[derive(Debug, Clone, Args)]
+pub struct ServeConfig {
+    /// Address to listen on, REST (HTTP/1.1 and h2c) and gRPC together.
+    #[arg(long, env = "MAGTENSOR_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: SocketAddr,
+    /// Job worker threads; 0 means one per core.
+    #[arg(long, env = "MAGTENSOR_WORKERS", default_value_t = 0)]
+    pub workers: usize,
+    /// Jobs running or waiting at once; more are refused with 503 / RESOURCE_EXHAUSTED.
+    #[arg(long, env = "MAGTENSOR_MAX_JOBS", default_value_t = 64)]
+    pub max_jobs: usize,
+    /// Largest request body (REST) or message (gRPC), bytes.
+    #[arg(long, env = "MAGTENSOR_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
+    pub max_body_bytes: usize,
+    /// Most samples of a localize job, or stations/points of a simulate job.
+    #[arg(long, env = "MAGTENSOR_MAX_SAMPLES", default_value_t = 1_000_000)]
+    pub max_samples: usize,
+    /// Most rotations of a calibrate job.
+    #[arg(long, env = "MAGTENSOR_MAX_ROTATIONS", default_value_t = 10_000)]
+    pub max_rotations: usize,
+    /// Most samples of a joint fit.
+    #[arg(long, env = "MAGTENSOR_MAX_JOINT_SAMPLES", default_value_t = 200_000)]
+    pub max_joint_samples: usize,
+    /// Time limit of one request, seconds.
+    #[arg(long, env = "MAGTENSOR_REQUEST_TIMEOUT", default_value_t = 30.0)]
+    pub request_timeout: f64,
+    /// Log format.
+    #[arg(long, env = "MAGTENSOR_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    /// Log filter (tracing's EnvFilter syntax).
+    #[arg(long, env = "MAGTENSOR_LOG", default_value = "info")]
+    pub log: String,
+}
+
+impl ServeConfig {
+    /// The defaults, listening on `listen` (tests bind 127.0.0.1:0).
+    pub fn with_listen(listen: SocketAddr) -> Self {
+        Self {
+            listen,
+            workers: 0,
+            max_jobs: 64,
+            max_body_bytes: 64 * 1024 * 1024,
+            max_samples: 1_000_000,
+            max_rotations: 10_000,
+            max_joint_samples: 200_000,
+            request_timeout: 30.0,
+            log_format: LogFormat::Text,
+            log: "info".into(),
+        }
+    }
+
+    /// Check every value; a bad one stops start-up with a message naming it.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.max_jobs == 0 {
+            return Err("--max-jobs must be at least 1".into());
+        }
+        if self.max_body_bytes < 1024 {
+            return Err("--max-body-bytes must be at least 1024".into());
+        }
+        if self.max_samples == 0 || self.max_rotations < 2 || self.max_joint_samples == 0 {
+            return Err(
+                "--max-samples and --max-joint-samples must be >= 1, --max-rotations >= 2".into(),
+            );
+        }
+        if !(self.request_timeout.is_finite()
+            && self.request_timeout > 0.0
+            && self.request_timeout <= 86_400.0)
+        {
+            return Err("--request-timeout must be a number of seconds in (0, 86400]".into());
+        }
+        Ok(())
+    }
+
+    pub fn limits(&self) -> Limits {
+        Limits {
+            max_samples: self.max_samples,
+            max_rotations: self.max_rotations,
+            max_joint_samples: self.max_joint_samples,
+        }
+    }
+
+    pub fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.request_timeout)
+    }
+}

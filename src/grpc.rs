@@ -1,0 +1,208 @@
+//! The gRPC adapter: `magtensor.v1.Magtensor` on tonic. Unary calls convert the message into
+//! the job request type, run the job on the pool and convert back; `LocalizeStream` validates
+//! its first message once and answers each later message, in order, with its estimates.
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Instant;
+
+use futures_util::Stream;
+use tokio::sync::mpsc;
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Code, Request, Response, Status, Streaming};
+
+use crate::jobs::calibrate::{CalibrateRequest, calibrate};
+use crate::jobs::localize::{LocalizeRequest, Setup, localize};
+use crate::jobs::pool::JobPool;
+use crate::jobs::simulate::{SimulateRequest, simulate};
+use crate::jobs::{JobError, JobErrorKind};
+use crate::proto as pb;
+use crate::proto::localize_stream_request::Kind;
+use crate::wire::{FromProto, StreamConfigSpec, ToProto, stream_samples};
+
+/// A job error as a gRPC status: the same title and detail as the REST problem.
+pub fn status(e: &JobError) -> Status {
+    let code = match e.kind {
+        JobErrorKind::Malformed | JobErrorKind::Invalid | JobErrorKind::UnsupportedMediaType => {
+            Code::InvalidArgument
+        }
+        JobErrorKind::TooLarge | JobErrorKind::Overloaded => Code::ResourceExhausted,
+        JobErrorKind::Timeout => Code::DeadlineExceeded,
+        JobErrorKind::Internal => Code::Internal,
+    };
+    Status::new(code, format!("{}: {}", e.title, e.detail))
+}
+
+pub struct MagtensorService {
+    pool: JobPool,
+}
+
+impl MagtensorService {
+    pub fn new(pool: JobPool) -> Self {
+        Self { pool }
+    }
+}
+
+fn record(method: &'static str, start: Instant, result: &Result<impl Sized, Status>) {
+    let code = match result {
+        Ok(_) => "OK".to_string(),
+        Err(s) => format!("{:?}", s.code()),
+    };
+    metrics::counter!("magtensor_grpc_requests_total", "method" => method, "code" => code)
+        .increment(1);
+    metrics::histogram!("magtensor_grpc_request_duration_seconds", "method" => method)
+        .record(start.elapsed().as_secs_f64());
+}
+
+type EstimateStream =
+    Pin<Box<dyn Stream<Item = Result<pb::LocalizeStreamResponse, Status>> + Send + 'static>>;
+
+const STREAM_TITLE: &str = "invalid stream samples";
+
+#[tonic::async_trait]
+impl pb::magtensor_server::Magtensor for MagtensorService {
+    async fn simulate(
+        &self,
+        request: Request<pb::SimulateRequest>,
+    ) -> Result<Response<pb::SimulateResponse>, Status> {
+        let start = Instant::now();
+        let p = request.into_inner();
+        let out = self
+            .pool
+            .run("simulate", move |ctx| {
+                Ok(simulate(&SimulateRequest::from_proto(p)?, ctx)?.to_proto())
+            })
+            .await
+            .map(Response::new)
+            .map_err(|e| status(&e));
+        record("Simulate", start, &out);
+        out
+    }
+
+    async fn localize(
+        &self,
+        request: Request<pb::LocalizeRequest>,
+    ) -> Result<Response<pb::LocalizeResponse>, Status> {
+        let start = Instant::now();
+        let p = request.into_inner();
+        let out = self
+            .pool
+            .run("localize", move |ctx| {
+                Ok(localize(&LocalizeRequest::from_proto(p)?, ctx)?.to_proto())
+            })
+            .await
+            .map(Response::new)
+            .map_err(|e| status(&e));
+        record("Localize", start, &out);
+        out
+    }
+
+    async fn calibrate(
+        &self,
+        request: Request<pb::CalibrateRequest>,
+    ) -> Result<Response<pb::CalibrateResponse>, Status> {
+        let start = Instant::now();
+        let p = request.into_inner();
+        let out = self
+            .pool
+            .run("calibrate", move |ctx| {
+                Ok(calibrate(&CalibrateRequest::from_proto(p)?, ctx)?.to_proto())
+            })
+            .await
+            .map(Response::new)
+            .map_err(|e| status(&e));
+        record("Calibrate", start, &out);
+        out
+    }
+
+    type LocalizeStreamStream = EstimateStream;
+
+    async fn localize_stream(
+        &self,
+        request: Request<Streaming<pb::LocalizeStreamRequest>>,
+    ) -> Result<Response<Self::LocalizeStreamStream>, Status> {
+        let mut inbound = request.into_inner();
+        let (tx, rx) = mpsc::channel(8);
+        let pool = self.pool.clone();
+        tokio::spawn(async move {
+            let mut setup: Option<Arc<Setup>> = None;
+            let mut index = 0usize;
+            while let Some(message) = inbound.next().await {
+                let reply = match message {
+                    Err(s) => Err(s),
+                    Ok(m) => step(&pool, &mut setup, &mut index, m).await,
+                };
+                let failed = reply.is_err();
+                if let Some(reply) = reply.transpose() {
+                    if tx.send(reply).await.is_err() || failed {
+                        break;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(
+            Box::pin(ReceiverStream::new(rx)) as EstimateStream
+        ))
+    }
+}
+
+/// One message of a stream: a config (no reply) or a batch of samples (one reply).
+async fn step(
+    pool: &JobPool,
+    setup: &mut Option<Arc<Setup>>,
+    index: &mut usize,
+    message: pb::LocalizeStreamRequest,
+) -> Result<Option<pb::LocalizeStreamResponse>, Status> {
+    match message.kind {
+        Some(Kind::Config(c)) => {
+            if setup.is_some() {
+                return Err(Status::invalid_argument(
+                    "invalid stream: the config may be sent only once, first",
+                ));
+            }
+            let spec = StreamConfigSpec::from_proto(c).map_err(|e| status(&e))?;
+            let s = Setup::new(
+                &spec.gradiometer,
+                spec.method,
+                spec.background_nt,
+                spec.sigma_nt,
+                "/config",
+                "invalid stream config",
+            )
+            .map_err(|e| status(&e))?;
+            *setup = Some(Arc::new(s));
+            Ok(None)
+        }
+        Some(Kind::Samples(batch)) => {
+            let Some(s) = setup.clone() else {
+                return Err(Status::invalid_argument(
+                    "invalid stream: the first message must be a config",
+                ));
+            };
+            let first = *index;
+            let specs = stream_samples(&batch, first).map_err(|e| status(&e))?;
+            *index += specs.len();
+            let start = Instant::now();
+            let estimates = pool
+                .run_waiting("localize_stream", move |ctx| {
+                    ctx.check_deadline()?;
+                    let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
+                    Ok(samples
+                        .iter()
+                        .map(|(p, r)| s.estimate(p, r).to_proto())
+                        .collect())
+                })
+                .await
+                .map_err(|e| status(&e));
+            record("LocalizeStream", start, &estimates);
+            Ok(Some(pb::LocalizeStreamResponse {
+                first_index: first as u64,
+                estimates: estimates?,
+            }))
+        }
+        None => Err(Status::invalid_argument(
+            "invalid stream: a message must hold a config or samples",
+        )),
+    }
+}

@@ -1,0 +1,177 @@
+//! Content negotiation for the job endpoints: the request body is JSON (`application/json`, the
+//! default when no Content-Type is sent) or protobuf (`application/x-protobuf`), and the answer
+//! is protobuf when `Accept` asks for `application/x-protobuf`, JSON otherwise. Decoding and
+//! encoding run on the job pool with the job, not on the async runtime.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request};
+use axum::http::{HeaderMap, header};
+use prost::Message;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use super::problem::ApiError;
+use crate::jobs::{FieldError, JobError, JobErrorKind};
+use crate::wire::{FromProto, ToProto};
+
+pub const PROTOBUF: &str = "application/x-protobuf";
+pub const JSON: &str = "application/json";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Protobuf,
+}
+
+impl Format {
+    pub fn content_type(&self) -> &'static str {
+        match self {
+            Format::Json => JSON,
+            Format::Protobuf => PROTOBUF,
+        }
+    }
+}
+
+/// A job request body, not yet decoded, with the formats in and out.
+pub struct Negotiated {
+    pub bytes: Bytes,
+    pub input: Format,
+    pub output: Format,
+}
+
+fn media_type(h: &HeaderMap, name: header::HeaderName) -> Option<String> {
+    h.get(name)
+        .and_then(|v| v.to_str().ok())
+        .map(|s| s.to_ascii_lowercase())
+}
+
+impl<S: Send + Sync> FromRequest<S> for Negotiated {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let headers = req.headers().clone();
+        let input = match media_type(&headers, header::CONTENT_TYPE) {
+            None => Format::Json,
+            Some(ct) => {
+                let essence = ct.split(';').next().unwrap_or("").trim().to_string();
+                match essence.as_str() {
+                    JSON => Format::Json,
+                    PROTOBUF | "application/protobuf" => Format::Protobuf,
+                    other => {
+                        return Err(ApiError(JobError::new(
+                            JobErrorKind::UnsupportedMediaType,
+                            "unsupported media type",
+                            format!(
+                                "Content-Type {other:?}: send application/json or application/x-protobuf"
+                            ),
+                        )));
+                    }
+                }
+            }
+        };
+        let output = match media_type(&headers, header::ACCEPT) {
+            Some(a) if a.contains(PROTOBUF) || a.contains("application/protobuf") => {
+                Format::Protobuf
+            }
+            _ => Format::Json,
+        };
+        let bytes = Bytes::from_request(req, state).await.map_err(|rejection| {
+            let status = rejection.status();
+            let kind = if status == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
+                JobErrorKind::TooLarge
+            } else {
+                JobErrorKind::Malformed
+            };
+            ApiError(JobError::new(
+                kind,
+                if kind == JobErrorKind::TooLarge {
+                    "request body too large"
+                } else {
+                    "unreadable request body"
+                },
+                if kind == JobErrorKind::TooLarge {
+                    "the body is larger than the limit --max-body-bytes".to_string()
+                } else {
+                    rejection.body_text()
+                },
+            ))
+        })?;
+        Ok(Self {
+            bytes,
+            input,
+            output,
+        })
+    }
+}
+
+/// RFC 6901 pointer from serde_path_to_error's path; for a missing field, the field itself.
+fn pointer(path: &serde_path_to_error::Path, message: &str) -> String {
+    use serde_path_to_error::Segment;
+    let mut p = String::new();
+    for seg in path.iter() {
+        match seg {
+            Segment::Seq { index } => p.push_str(&format!("/{index}")),
+            Segment::Map { key } => {
+                p.push_str(&format!("/{}", key.replace('~', "~0").replace('/', "~1")))
+            }
+            Segment::Enum { variant } => p.push_str(&format!("/{variant}")),
+            Segment::Unknown => {}
+        }
+    }
+    if let Some(rest) = message.strip_prefix("missing field `") {
+        if let Some(field) = rest.split('`').next() {
+            p.push('/');
+            p.push_str(field);
+        }
+    }
+    p
+}
+
+impl Negotiated {
+    /// Decode the body into a job request.
+    pub fn decode<T: DeserializeOwned + FromProto>(&self) -> Result<T, JobError> {
+        match self.input {
+            Format::Json => {
+                let de = &mut serde_json::Deserializer::from_slice(&self.bytes);
+                let value = serde_path_to_error::deserialize(de).map_err(|e| {
+                    let inner = e.inner();
+                    match inner.classify() {
+                        serde_json::error::Category::Data => {
+                            let msg = inner.to_string();
+                            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
+                            JobError::invalid(
+                                "invalid request",
+                                vec![FieldError {
+                                    pointer: pointer(e.path(), &msg),
+                                    detail: msg,
+                                }],
+                            )
+                        }
+                        _ => JobError::malformed(format!("not valid JSON: {inner}")),
+                    }
+                })?;
+                Ok(value)
+            }
+            Format::Protobuf => {
+                let p = T::Proto::decode(self.bytes.as_ref()).map_err(|e| {
+                    JobError::malformed(format!("not a valid protobuf message: {e}"))
+                })?;
+                T::from_proto(p)
+            }
+        }
+    }
+
+    /// Encode a job response in the negotiated format.
+    pub fn encode<T: Serialize + ToProto>(&self, value: &T) -> Result<Bytes, JobError> {
+        match self.output {
+            Format::Json => serde_json::to_vec(value).map(Bytes::from).map_err(|e| {
+                JobError::new(
+                    JobErrorKind::Internal,
+                    "cannot encode the response",
+                    e.to_string(),
+                )
+            }),
+            Format::Protobuf => Ok(Bytes::from(value.to_proto().encode_to_vec())),
+        }
+    }
+}

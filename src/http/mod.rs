@@ -1,0 +1,256 @@
+//! The REST adapter: decode (JSON or protobuf), call a job on the pool, encode. Also health,
+//! readiness, Prometheus metrics, the OpenAPI document and Swagger UI.
+
+pub mod body;
+pub mod problem;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use metrics_exporter_prometheus::PrometheusHandle;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use utoipa::{OpenApi, ToSchema};
+use utoipa_swagger_ui::SwaggerUi;
+
+use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
+use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
+use crate::jobs::pool::JobPool;
+use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
+use crate::jobs::{JobContext, JobError};
+use crate::wire::{FromProto, ToProto};
+use body::Negotiated;
+use problem::{ApiError, Problem, problem};
+
+/// What every handler shares.
+#[derive(Clone)]
+pub struct AppState {
+    pub pool: JobPool,
+    pub metrics: PrometheusHandle,
+    /// False once shutdown has begun.
+    pub ready: Arc<AtomicBool>,
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "magtensor",
+        description = "Locate magnetic dipoles with a cross-shaped tensor gradiometer and calibrate its sensor positions. Positions m (world), readings nT (sensor frame, s1..s4), gradients nT/m, moments A·m², angles degrees. Every endpoint of /v1 also takes and gives protobuf (application/x-protobuf; see proto/magtensor/v1/magtensor.proto)."
+    ),
+    paths(simulate, localize, calibrate, healthz, readyz, metrics_text),
+    components(schemas(Problem, Health))
+)]
+pub struct ApiDoc;
+
+/// The OpenAPI document as pretty JSON (what `openapi/openapi.json` holds).
+pub fn openapi_json() -> String {
+    ApiDoc::openapi().to_pretty_json().unwrap_or_default()
+}
+
+async fn run_job<Req, Resp>(
+    state: &AppState,
+    name: &'static str,
+    body: Negotiated,
+    job: fn(&Req, &JobContext) -> Result<Resp, JobError>,
+) -> Response
+where
+    Req: DeserializeOwned + FromProto + Send + 'static,
+    Resp: Serialize + ToProto + Send + 'static,
+{
+    let content_type = body.output.content_type();
+    let result = state
+        .pool
+        .run(name, move |ctx| {
+            let req: Req = body.decode()?;
+            let resp = job(&req, ctx)?;
+            body.encode(&resp)
+        })
+        .await;
+    match result {
+        Ok(bytes) => {
+            let mut r = (StatusCode::OK, bytes).into_response();
+            r.headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+            r
+        }
+        Err(e) => ApiError(e).into_response(),
+    }
+}
+
+/// Simulate survey readings (offsets, noise, background) and Euler's estimates from them.
+#[utoipa::path(
+    post,
+    path = "/v1/simulate",
+    request_body(
+        content(
+            (SimulateRequest = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )
+    ),
+    responses(
+        (status = 200, description = "Simulated samples and their estimates", content(
+            (SimulateResponse = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )),
+        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    ),
+    tag = "jobs"
+)]
+async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
+    run_job(&state, "simulate", body, crate::jobs::simulate::simulate).await
+}
+
+/// Locate the source from raw four-sensor readings, per sample and optionally jointly.
+#[utoipa::path(
+    post,
+    path = "/v1/localize",
+    request_body(
+        content(
+            (LocalizeRequest = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )
+    ),
+    responses(
+        (status = 200, description = "One estimate per sample, and the joint fit if asked", content(
+            (LocalizeResponse = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )),
+        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    ),
+    tag = "jobs"
+)]
+async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
+    run_job(&state, "localize", body, crate::jobs::localize::localize).await
+}
+
+/// Fit Δh from a rotation dataset, with a known source or blind.
+#[utoipa::path(
+    post,
+    path = "/v1/calibrate",
+    request_body(
+        content(
+            (CalibrateRequest = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )
+    ),
+    responses(
+        (status = 200, description = "The fitted Δh", content(
+            (CalibrateResponse = "application/json"),
+            (Vec<u8> = "application/x-protobuf")
+        )),
+        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    ),
+    tag = "jobs"
+)]
+async fn calibrate(State(state): State<AppState>, body: Negotiated) -> Response {
+    run_job(&state, "calibrate", body, crate::jobs::calibrate::calibrate).await
+}
+
+/// Health and readiness answers.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Health {
+    /// "ok", or why not.
+    pub status: String,
+    /// Jobs running or waiting.
+    pub jobs_in_flight: usize,
+}
+
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)), tag = "ops")]
+async fn healthz(State(state): State<AppState>) -> axum::Json<Health> {
+    axum::Json(Health {
+        status: "ok".into(),
+        jobs_in_flight: state.pool.in_flight(),
+    })
+}
+
+/// Readiness: not shutting down and a job slot is free.
+#[utoipa::path(
+    get,
+    path = "/readyz",
+    responses(
+        (status = 200, body = Health),
+        (status = 503, body = Health, description = "Shutting down, or every job slot taken")
+    ),
+    tag = "ops"
+)]
+async fn readyz(State(state): State<AppState>) -> Response {
+    let in_flight = state.pool.in_flight();
+    let (status, why) = if !state.ready.load(Ordering::Relaxed) {
+        (StatusCode::SERVICE_UNAVAILABLE, "shutting down")
+    } else if in_flight >= state.pool.max_jobs() {
+        (StatusCode::SERVICE_UNAVAILABLE, "every job slot is taken")
+    } else {
+        (StatusCode::OK, "ok")
+    };
+    (
+        status,
+        axum::Json(Health {
+            status: why.into(),
+            jobs_in_flight: in_flight,
+        }),
+    )
+        .into_response()
+}
+
+/// Prometheus metrics: requests by route and status, latency histograms, job sizes,
+/// rejected-for-load counts.
+#[utoipa::path(get, path = "/metrics", responses((status = 200, content_type = "text/plain", body = String)), tag = "ops")]
+async fn metrics_text(State(state): State<AppState>) -> Response {
+    let mut r = state.metrics.render().into_response();
+    r.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("text/plain; version=0.0.4"),
+    );
+    r
+}
+
+/// The REST routes, with the body limit applied to them alone (gRPC has its own).
+pub fn router(state: AppState, max_body_bytes: usize) -> Router {
+    let jobs = Router::new()
+        .route("/v1/simulate", post(simulate))
+        .route("/v1/localize", post(localize))
+        .route("/v1/calibrate", post(calibrate))
+        .layer(DefaultBodyLimit::max(max_body_bytes));
+    Router::new()
+        .merge(jobs)
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics_text))
+        .merge(SwaggerUi::new("/docs").url("/openapi.json", ApiDoc::openapi()))
+        .with_state(state)
+}
+
+/// 404 for anything else, as a problem.
+pub async fn not_found(uri: axum::http::Uri) -> Response {
+    problem(
+        StatusCode::NOT_FOUND,
+        "not found",
+        format!("no route for {}", uri.path()),
+    )
+}
+
+/// 405 for a known path with the wrong method.
+pub async fn method_not_allowed() -> Response {
+    problem(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method not allowed",
+        "this path takes another method (see /openapi.json)",
+    )
+}

@@ -1,0 +1,99 @@
+//! Job errors: what went wrong, in terms a client can act on. Every transport maps them once:
+//! REST to RFC 9457 problem details, gRPC to a status with the same detail.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// One offending field: an RFC 6901 JSON pointer into the request and the rule it broke.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct FieldError {
+    /// e.g. `/samples/17/readings_nt/2`.
+    pub pointer: String,
+    pub detail: String,
+}
+
+/// The class of an error, which decides its HTTP status and gRPC code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobErrorKind {
+    /// The body is not JSON or protobuf at all (400 / INVALID_ARGUMENT).
+    Malformed,
+    /// The body parses but breaks a rule (422 / INVALID_ARGUMENT).
+    Invalid,
+    /// The body is larger than the limit (413 / RESOURCE_EXHAUSTED).
+    TooLarge,
+    /// Content-Type not JSON or protobuf (415 / INVALID_ARGUMENT).
+    UnsupportedMediaType,
+    /// The server is at capacity (503 + Retry-After / RESOURCE_EXHAUSTED).
+    Overloaded,
+    /// The job ran past its time limit (503 / DEADLINE_EXCEEDED).
+    Timeout,
+    /// A bug: should never be seen (500 / INTERNAL).
+    Internal,
+}
+
+/// A job's failure: a title, a detail, and the offending fields.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{title}: {detail}")]
+pub struct JobError {
+    pub kind: JobErrorKind,
+    pub title: String,
+    pub detail: String,
+    pub errors: Vec<FieldError>,
+}
+
+impl JobError {
+    pub fn new(kind: JobErrorKind, title: impl Into<String>, detail: impl Into<String>) -> Self {
+        Self {
+            kind,
+            title: title.into(),
+            detail: detail.into(),
+            errors: vec![],
+        }
+    }
+
+    /// 422 with the offending fields; the detail lists them.
+    pub fn invalid(title: &str, errors: Vec<FieldError>) -> Self {
+        let detail = errors
+            .iter()
+            .map(|e| format!("{}: {}", e.pointer, e.detail))
+            .collect::<Vec<_>>()
+            .join("; ");
+        Self {
+            kind: JobErrorKind::Invalid,
+            title: title.to_string(),
+            detail,
+            errors,
+        }
+    }
+
+    /// 422 for one field.
+    pub fn field(title: &str, pointer: impl Into<String>, detail: impl Into<String>) -> Self {
+        Self::invalid(
+            title,
+            vec![FieldError {
+                pointer: pointer.into(),
+                detail: detail.into(),
+            }],
+        )
+    }
+
+    pub fn malformed(detail: impl Into<String>) -> Self {
+        Self::new(JobErrorKind::Malformed, "malformed request body", detail)
+    }
+
+    pub fn timeout() -> Self {
+        Self::new(
+            JobErrorKind::Timeout,
+            "request timed out",
+            "the job ran past the per-request time limit (--request-timeout)",
+        )
+    }
+
+    pub fn overloaded() -> Self {
+        Self::new(
+            JobErrorKind::Overloaded,
+            "server at capacity",
+            "every job slot is taken (--max-jobs); retry shortly",
+        )
+    }
+}

@@ -1,0 +1,400 @@
+//! `localize`: raw four-sensor readings to source estimates, per sample (Euler with the
+//! first-order offset correction, or the nonlinear fit at the sensors' real positions) and,
+//! when asked, one joint fit of a single source to every sample, optionally with the
+//! background. A sample that cannot be localised gets its own status; it does not fail the job.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::{
+    Check, Diagnostics, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status,
+    V3, arr, finite, reading_residual_nt, sample, schema, std3,
+};
+use crate::physics::euler::{EulerError, FirstOrderCorrection, OffsetHandling, localize_euler};
+use crate::physics::inversion::fit_sample;
+use crate::physics::{
+    BackgroundMode, CrossGradiometer, Dipole, PhysicsError, Pose, Readings, Vec3, fit_joint,
+};
+
+/// Per-sample method.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Euler deconvolution (Eq 5–6), first-order correction of known offsets.
+    #[default]
+    Euler,
+    /// Levenberg–Marquardt fit of position and moment to the twelve readings at the sensors'
+    /// real positions, started from Euler; with standard errors.
+    Nonlinear,
+}
+
+impl Method {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Method::Euler => "euler",
+            Method::Nonlinear => "nonlinear",
+        }
+    }
+
+    /// Parse the wire name; "" is the default.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "" | "euler" => Some(Method::Euler),
+            "nonlinear" => Some(Method::Nonlinear),
+            _ => None,
+        }
+    }
+}
+
+/// Locate the source from raw readings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LocalizeRequest {
+    /// Known `sensor_offsets_m` are corrected for: first order for `euler`, exactly for
+    /// `nonlinear` and the joint fit.
+    pub gradiometer: GradiometerSpec,
+    #[schema(min_items = 1)]
+    pub samples: Vec<SampleSpec>,
+    #[serde(default)]
+    pub method: Method,
+    /// Also fit one source to every sample together.
+    #[serde(default)]
+    pub joint: bool,
+    /// Known uniform background, nT, world: subtracted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub background_nt: Option<V3>,
+    /// Fit the background as three more parameters of the joint fit (needs `joint`).
+    #[serde(default)]
+    pub estimate_background: bool,
+    /// Reading noise σ, nT, for the standard errors; estimated from the residuals when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub sigma_nt: Option<f64>,
+}
+
+/// One source fitted to every sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct JointFit {
+    #[schema(schema_with = schema::vec3)]
+    pub source_position_m: V3,
+    #[schema(schema_with = schema::vec3)]
+    pub moment_am2: V3,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub position_std_m: Option<V3>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub moment_std_am2: Option<V3>,
+    /// The background used (given) or fitted, nT, world.
+    #[schema(schema_with = schema::vec3)]
+    pub background_nt: V3,
+    /// Standard errors of the fitted background, nT (only when estimated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub background_std_nt: Option<V3>,
+    pub residual_rms_nt: f64,
+    pub iterations: u32,
+    pub converged: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LocalizeResponse {
+    /// One per sample, in order.
+    pub estimates: Vec<Estimate>,
+    /// Present when `joint` was asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint: Option<JointFit>,
+}
+
+const TITLE: &str = "invalid localize request";
+const CHUNK: usize = 8192;
+
+/// A validated per-sample set-up: what a stream's first message fixes.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub gradiometer: CrossGradiometer,
+    pub correction: FirstOrderCorrection,
+    pub method: Method,
+    /// T, world.
+    pub background: Vec3,
+    /// T.
+    pub sigma: Option<f64>,
+}
+
+impl Setup {
+    /// Validate the gradiometer, background and σ; pointers are under `base`.
+    pub fn new(
+        gradiometer: &GradiometerSpec,
+        method: Method,
+        background_nt: Option<V3>,
+        sigma_nt: Option<f64>,
+        base: &str,
+        title: &str,
+    ) -> Result<Self, JobError> {
+        let mut c = Check::default();
+        let g = c.gradiometer(&format!("{base}/gradiometer"), gradiometer);
+        let background = background_nt
+            .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
+            .unwrap_or_else(Vec3::zeros);
+        if let Some(s) = sigma_nt {
+            if !s.is_finite() || s <= 0.0 {
+                c.fail(
+                    format!("{base}/sigma_nt"),
+                    "must be a finite number > 0 (nT)",
+                );
+            }
+        }
+        c.finish(title)?;
+        let gradiometer = g.ok_or_else(|| {
+            JobError::field(title, format!("{base}/gradiometer"), "invalid gradiometer")
+        })?;
+        let correction = FirstOrderCorrection::new(&gradiometer).map_err(|e| {
+            JobError::field(
+                title,
+                format!("{base}/gradiometer/sensor_offsets_m"),
+                e.to_string(),
+            )
+        })?;
+        Ok(Self {
+            gradiometer,
+            correction,
+            method,
+            background,
+            sigma: sigma_nt.map(|s| s * NT),
+        })
+    }
+
+    /// Validate a batch of samples (pointers `{base}/{i}/…`, `i` from `offset`).
+    pub fn samples(
+        &self,
+        samples: &[SampleSpec],
+        base: &str,
+        offset: usize,
+        title: &str,
+    ) -> Result<Vec<(Pose, Readings)>, JobError> {
+        let mut c = Check::default();
+        let out = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| sample(&mut c, offset + i, s, base))
+            .collect();
+        c.finish(title)?;
+        Ok(out)
+    }
+
+    /// One sample's estimate.
+    pub fn estimate(&self, pose: &Pose, readings: &Readings) -> Estimate {
+        let euler = match localize_euler(
+            &self.gradiometer,
+            pose,
+            readings,
+            &self.background,
+            OffsetHandling::FirstOrder(&self.correction),
+        ) {
+            Ok(e) => e,
+            Err(e) => {
+                let status = match e {
+                    EulerError::Singular { .. } => Status::Singular,
+                    EulerError::NonFinite => Status::Failed,
+                };
+                let condition = match e {
+                    EulerError::Singular { condition_number } => finite(condition_number),
+                    EulerError::NonFinite => None,
+                };
+                return Estimate::without_source(
+                    status,
+                    Diagnostics {
+                        tensor_condition_number: condition,
+                        message: Some(e.to_string()),
+                        ..Diagnostics::default()
+                    },
+                );
+            }
+        };
+        let start = Dipole::new(euler.position, euler.moment);
+        let mut est = Estimate {
+            status: Status::Ok,
+            source_position_m: Some(arr(&euler.position)),
+            moment_am2: Some(arr(&euler.moment)),
+            range_m: Some(euler.range),
+            position_std_m: None,
+            moment_std_am2: None,
+            diagnostics: Diagnostics {
+                tensor_condition_number: finite(euler.condition_number),
+                residual_rms_nt: reading_residual_nt(
+                    &self.gradiometer,
+                    pose,
+                    readings,
+                    &start,
+                    &self.background,
+                ),
+                ..Diagnostics::default()
+            },
+            location_error_m: None,
+            moment_error_am2: None,
+            location_error_vector_m: None,
+            moment_error_vector_am2: None,
+        };
+        if self.method == Method::Nonlinear {
+            match fit_sample(
+                &self.gradiometer,
+                pose,
+                readings,
+                &self.background,
+                &start,
+                self.sigma,
+            ) {
+                Ok(fit)
+                    if fit
+                        .source
+                        .position
+                        .iter()
+                        .chain(fit.source.moment.iter())
+                        .all(|v| v.is_finite()) =>
+                {
+                    est.source_position_m = Some(arr(&fit.source.position));
+                    est.moment_am2 = Some(arr(&fit.source.moment));
+                    est.range_m = Some((pose.centre - fit.source.position).norm());
+                    est.position_std_m = std3(&fit.position_std);
+                    est.moment_std_am2 = std3(&fit.moment_std);
+                    est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
+                    est.diagnostics.iterations =
+                        Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
+                    est.diagnostics.converged = Some(fit.converged);
+                    if !fit.converged {
+                        est.status = Status::Failed;
+                        est.diagnostics.message = Some("the nonlinear fit did not converge".into());
+                    }
+                }
+                Ok(_) => {
+                    est.status = Status::Failed;
+                    est.diagnostics.converged = Some(false);
+                    est.diagnostics.message =
+                        Some("the nonlinear fit diverged; the Euler estimate is shown".into());
+                }
+                Err(e) => {
+                    est.status = Status::Failed;
+                    est.diagnostics.message = Some(e.to_string());
+                }
+            }
+        }
+        est
+    }
+}
+
+/// Run a localize job.
+pub fn localize(req: &LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
+    let setup = Setup::new(
+        &req.gradiometer,
+        req.method,
+        req.background_nt,
+        req.sigma_nt,
+        "",
+        TITLE,
+    )?;
+    let mut c = Check::default();
+    c.count(
+        "/samples",
+        req.samples.len(),
+        1,
+        ctx.limits.max_samples,
+        "samples",
+        "--max-samples",
+    );
+    if req.estimate_background && !req.joint {
+        c.fail(
+            "/estimate_background",
+            "needs joint = true: the background is a parameter of the joint fit",
+        );
+    }
+    if req.joint && req.samples.len() > ctx.limits.max_joint_samples {
+        c.fail(
+            "/samples",
+            format!(
+                "a joint fit takes at most {} samples (limit --max-joint-samples), got {}",
+                ctx.limits.max_joint_samples,
+                req.samples.len()
+            ),
+        );
+    }
+    c.finish(TITLE)?;
+    let samples = setup.samples(&req.samples, "/samples", 0, TITLE)?;
+    metrics::histogram!("magtensor_job_samples", "job" => "localize").record(samples.len() as f64);
+    let mut estimates = Vec::with_capacity(samples.len());
+    for chunk in samples.chunks(CHUNK) {
+        ctx.check_deadline()?;
+        let part: Vec<Estimate> = if chunk.len() > 64 {
+            chunk
+                .par_iter()
+                .map(|(p, r)| setup.estimate(p, r))
+                .collect()
+        } else {
+            chunk.iter().map(|(p, r)| setup.estimate(p, r)).collect()
+        };
+        estimates.extend(part);
+    }
+    let joint = if req.joint {
+        ctx.check_deadline()?;
+        Some(joint_fit(&setup, &samples, req.estimate_background)?)
+    } else {
+        None
+    };
+    Ok(LocalizeResponse { estimates, joint })
+}
+
+fn joint_fit(
+    setup: &Setup,
+    samples: &[(Pose, Readings)],
+    estimate_background: bool,
+) -> Result<JointFit, JobError> {
+    let (poses, readings): (Vec<Pose>, Vec<Readings>) = samples.iter().copied().unzip();
+    let mode = if estimate_background {
+        BackgroundMode::Estimate {
+            initial: setup.background,
+        }
+    } else {
+        BackgroundMode::Known(setup.background)
+    };
+    let fit = fit_joint(
+        &setup.gradiometer,
+        &poses,
+        &readings,
+        mode,
+        None,
+        setup.sigma,
+    )
+    .map_err(|e| match e {
+        PhysicsError::BadStart(why) => JobError::field(
+            TITLE,
+            "/samples",
+            format!("the joint fit cannot start: {why}"),
+        ),
+        other => JobError::field(TITLE, "/samples", other.to_string()),
+    })?;
+    let finite3 = |v: &Vec3| v.iter().all(|x| x.is_finite());
+    if !finite3(&fit.source.position) || !finite3(&fit.source.moment) || !finite3(&fit.background) {
+        return Err(JobError::field(
+            TITLE,
+            "/samples",
+            "the joint fit diverged: the samples do not determine one dipole",
+        ));
+    }
+    let nt = |v: &Vec3| [v.x / NT, v.y / NT, v.z / NT];
+    Ok(JointFit {
+        source_position_m: arr(&fit.source.position),
+        moment_am2: arr(&fit.source.moment),
+        position_std_m: std3(&fit.position_std),
+        moment_std_am2: std3(&fit.moment_std),
+        background_nt: nt(&fit.background),
+        background_std_nt: fit
+            .background_std
+            .as_ref()
+            .and_then(std3)
+            .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT]),
+        residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::MAX),
+        iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
+        converged: fit.converged,
+    })
+}

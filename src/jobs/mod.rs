@@ -1,0 +1,368 @@
+//! The three jobs of the service — simulate, localize, calibrate — as plain functions from a
+//! request type to a response type. Each module holds its request and result types (the JSON
+//! contract, with their OpenAPI schemas), their validation, the unit conversion at the edge
+//! (nT ↔ T, nT/m ↔ T/m) and the call into [`crate::physics`]. REST (JSON and protobuf) and gRPC
+//! all call exactly these functions; the transports only decode and encode.
+
+pub mod calibrate;
+pub mod error;
+pub mod localize;
+pub mod pool;
+pub mod schema;
+pub mod simulate;
+
+pub use error::{FieldError, JobError, JobErrorKind};
+
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+use utoipa::ToSchema;
+
+use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3};
+
+/// A vector `[x, y, z]` at the API edge.
+pub type V3 = [f64; 3];
+
+/// nT → T.
+pub const NT: f64 = 1e-9;
+
+/// Limits on the size of one job, configurable at start-up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Samples of a localize job, stations or line points of a simulate job.
+    pub max_samples: usize,
+    /// Rotations of a calibrate job.
+    pub max_rotations: usize,
+    /// Samples of a joint fit (its Jacobian is 12 × samples × 9 numbers).
+    pub max_joint_samples: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_samples: 1_000_000,
+            max_rotations: 10_000,
+            max_joint_samples: 200_000,
+        }
+    }
+}
+
+/// What a job may use: its limits and the instant by which it must be done.
+#[derive(Debug, Clone, Copy)]
+pub struct JobContext {
+    pub limits: Limits,
+    pub deadline: Option<Instant>,
+}
+
+impl JobContext {
+    pub fn new(limits: Limits) -> Self {
+        Self {
+            limits,
+            deadline: None,
+        }
+    }
+
+    /// Fail with a timeout once the deadline has passed; jobs call this between chunks.
+    pub fn check_deadline(&self) -> Result<(), JobError> {
+        match self.deadline {
+            Some(d) if Instant::now() >= d => Err(JobError::timeout()),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The gradiometer: half-baseline h (m) and optional per-sensor offsets (m, gradiometer frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GradiometerSpec {
+    /// h, m: s1 and s3 are 2h apart. Must be > 0.
+    #[schema(exclusive_minimum = 0.0, example = 0.5)]
+    pub half_baseline_m: f64,
+    /// δ_k, m, gradiometer frame, s1..s4; absent means all zero. Each must be shorter than h.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3x4_nullable)]
+    pub sensor_offsets_m: Option<[V3; 4]>,
+}
+
+/// A point dipole: position (m, world) and moment (A·m², world).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DipoleSpec {
+    #[schema(schema_with = schema::vec3)]
+    pub position_m: V3,
+    #[schema(schema_with = schema::vec3)]
+    pub moment_am2: V3,
+}
+
+/// One station's raw readings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SampleSpec {
+    /// Centre of the gradiometer, m, world.
+    #[schema(schema_with = schema::vec3)]
+    pub position_m: V3,
+    /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// Four readings, nT, sensor frame, s1..s4.
+    #[schema(schema_with = schema::vec3x4)]
+    pub readings_nt: [V3; 4],
+}
+
+/// Status of one sample's estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Located.
+    Ok,
+    /// The tensor is singular or too ill-conditioned for Euler.
+    Singular,
+    /// The nonlinear fit did not converge.
+    Failed,
+}
+
+impl Status {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Singular => "singular",
+            Status::Failed => "failed",
+        }
+    }
+}
+
+/// How a sample's estimate came about.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Diagnostics {
+    /// 1-norm condition number of the tensor Euler inverted (absent if it is infinite).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensor_condition_number: Option<f64>,
+    /// RMS of the twelve readings minus the estimated dipole's field, nT.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual_rms_nt: Option<f64>,
+    /// Levenberg–Marquardt iterations (nonlinear method).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<u32>,
+    /// Whether the nonlinear fit converged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub converged: Option<bool>,
+    /// Why the status is not "ok".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+}
+
+/// One sample's estimate of the source. In `simulate`, also its error against the truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Estimate {
+    pub status: Status,
+    /// Source position, m, world.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub source_position_m: Option<V3>,
+    /// Moment, A·m², world.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub moment_am2: Option<V3>,
+    /// Distance from the gradiometer's centre to the source, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_m: Option<f64>,
+    /// Standard errors of the position, m (nonlinear method).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub position_std_m: Option<V3>,
+    /// Standard errors of the moment, A·m² (nonlinear method).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub moment_std_am2: Option<V3>,
+    pub diagnostics: Diagnostics,
+    /// |truth − estimate| of the position, m (simulate only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub location_error_m: Option<f64>,
+    /// |truth − estimate| of the moment, A·m² (simulate only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moment_error_am2: Option<f64>,
+    /// truth − estimate, m, world (simulate only; Eq 15).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub location_error_vector_m: Option<V3>,
+    /// truth − estimate, A·m², world (simulate only; Eq 16).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub moment_error_vector_am2: Option<V3>,
+}
+
+impl Estimate {
+    /// An estimate with no source: a sample Euler could not invert.
+    pub fn without_source(status: Status, diagnostics: Diagnostics) -> Self {
+        Self {
+            status,
+            source_position_m: None,
+            moment_am2: None,
+            range_m: None,
+            position_std_m: None,
+            moment_std_am2: None,
+            diagnostics,
+            location_error_m: None,
+            moment_error_am2: None,
+            location_error_vector_m: None,
+            moment_error_vector_am2: None,
+        }
+    }
+}
+
+pub(crate) fn v3(v: &V3) -> Vec3 {
+    Vec3::new(v[0], v[1], v[2])
+}
+
+pub(crate) fn arr(v: &Vec3) -> V3 {
+    [v.x, v.y, v.z]
+}
+
+/// Standard errors as a vector when all three are determined.
+pub(crate) fn std3(s: &[Option<f64>; 3]) -> Option<V3> {
+    match s {
+        [Some(a), Some(b), Some(c)] => Some([*a, *b, *c]),
+        _ => None,
+    }
+}
+
+/// A finite number or nothing (JSON has no infinity).
+pub(crate) fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+/// Collects validation failures, each with the JSON pointer of the offending field, and stops
+/// collecting after a hundred so that a bad million-sample body gives a bounded answer.
+#[derive(Debug, Default)]
+pub(crate) struct Check {
+    errors: Vec<FieldError>,
+}
+
+const MAX_FIELD_ERRORS: usize = 100;
+
+impl Check {
+    pub(crate) fn fail(&mut self, pointer: impl Into<String>, detail: impl Into<String>) {
+        if self.errors.len() < MAX_FIELD_ERRORS {
+            self.errors.push(FieldError {
+                pointer: pointer.into(),
+                detail: detail.into(),
+            });
+        }
+    }
+
+    pub(crate) fn ok(&self) -> bool {
+        self.errors.is_empty()
+    }
+
+    /// Every component finite; the pointer of the first bad one names its index.
+    pub(crate) fn finite3(&mut self, pointer: impl Fn() -> String, v: &V3) -> Vec3 {
+        for (i, x) in v.iter().enumerate() {
+            if !x.is_finite() {
+                self.fail(format!("{}/{i}", pointer()), "must be a finite number");
+            }
+        }
+        v3(v)
+    }
+
+    pub(crate) fn finite(&mut self, pointer: impl Fn() -> String, x: f64) -> f64 {
+        if !x.is_finite() {
+            self.fail(pointer(), "must be a finite number");
+        }
+        x
+    }
+
+    /// Four readings (nT) into T.
+    pub(crate) fn readings(&mut self, pointer: impl Fn() -> String, r: &[V3; 4]) -> Readings {
+        std::array::from_fn(|k| self.finite3(|| format!("{}/{k}", pointer()), &r[k]) * NT)
+    }
+
+    pub(crate) fn gradiometer(
+        &mut self,
+        pointer: &str,
+        g: &GradiometerSpec,
+    ) -> Option<CrossGradiometer> {
+        let h = g.half_baseline_m;
+        if !h.is_finite() || h <= 0.0 {
+            self.fail(
+                format!("{pointer}/half_baseline_m"),
+                "must be a finite number > 0 (m)",
+            );
+            return None;
+        }
+        let offsets = match &g.sensor_offsets_m {
+            None => [Vec3::zeros(); 4],
+            Some(o) => std::array::from_fn(|k| {
+                self.finite3(|| format!("{pointer}/sensor_offsets_m/{k}"), &o[k])
+            }),
+        };
+        for (k, d) in offsets.iter().enumerate() {
+            if d.iter().all(|x| x.is_finite()) && d.norm() >= h {
+                self.fail(
+                    format!("{pointer}/sensor_offsets_m/{k}"),
+                    format!("|offset| must be smaller than half_baseline_m = {h} m"),
+                );
+            }
+        }
+        if !self.ok() {
+            return None;
+        }
+        CrossGradiometer::new(h, offsets).ok()
+    }
+
+    pub(crate) fn dipole(&mut self, pointer: &str, d: &DipoleSpec) -> Dipole {
+        Dipole::new(
+            self.finite3(|| format!("{pointer}/position_m"), &d.position_m),
+            self.finite3(|| format!("{pointer}/moment_am2"), &d.moment_am2),
+        )
+    }
+
+    pub(crate) fn count(
+        &mut self,
+        pointer: &str,
+        n: usize,
+        min: usize,
+        max: usize,
+        what: &str,
+        limit: &str,
+    ) {
+        if n < min {
+            self.fail(pointer, format!("needs at least {min} {what}, got {n}"));
+        } else if n > max {
+            self.fail(
+                pointer,
+                format!("at most {max} {what} per request (limit {limit}), got {n}"),
+            );
+        }
+    }
+
+    pub(crate) fn finish(self, title: &str) -> Result<(), JobError> {
+        if self.errors.is_empty() {
+            Ok(())
+        } else {
+            Err(JobError::invalid(title, self.errors))
+        }
+    }
+}
+
+/// A validated sample: pose and readings in SI.
+pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) -> (Pose, Readings) {
+    let centre = check.finite3(|| format!("{base}/{i}/position_m"), &s.position_m);
+    let heading = check.finite(|| format!("{base}/{i}/heading_deg"), s.heading_deg);
+    let readings = check.readings(|| format!("{base}/{i}/readings_nt"), &s.readings_nt);
+    (Pose::new(centre, heading), readings)
+}
+
+/// RMS (nT) of readings minus the field of `d` at the gradiometer's real sensor positions.
+pub(crate) fn reading_residual_nt(
+    g: &CrossGradiometer,
+    pose: &Pose,
+    readings: &Readings,
+    d: &Dipole,
+    background: &Vec3,
+) -> Option<f64> {
+    let rt = pose.rotation().transpose();
+    let mut sum = 0.0;
+    for (k, p) in g.sensor_world_positions(pose).iter().enumerate() {
+        sum += (readings[k] - rt * (d.field(p) + background)).norm_squared();
+    }
+    finite((sum / 12.0).sqrt() / NT)
+}

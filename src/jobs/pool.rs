@@ -1,0 +1,125 @@
+//! The job pool: jobs are CPU work, so they run on a rayon pool of their own (a large job spreads
+//! over every core), never on the async runtime. A bounded number of jobs may be running or
+//! waiting at once; past that a job is refused at once (503 / RESOURCE_EXHAUSTED) instead of
+//! queueing without bound. Each job gets a deadline it checks between chunks of work.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::{Semaphore, oneshot};
+
+use super::{JobContext, JobError, JobErrorKind, Limits};
+
+#[derive(Clone)]
+pub struct JobPool {
+    pool: Arc<rayon::ThreadPool>,
+    slots: Arc<Semaphore>,
+    max_jobs: usize,
+    timeout: Duration,
+    limits: Limits,
+}
+
+impl JobPool {
+    /// `threads` workers (0: one per core), at most `max_jobs` jobs admitted at once.
+    pub fn new(
+        threads: usize,
+        max_jobs: usize,
+        timeout: Duration,
+        limits: Limits,
+    ) -> Result<Self, rayon::ThreadPoolBuildError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("magtensor-job-{i}"))
+            .build()?;
+        Ok(Self {
+            pool: Arc::new(pool),
+            slots: Arc::new(Semaphore::new(max_jobs)),
+            max_jobs,
+            timeout,
+            limits,
+        })
+    }
+
+    /// Jobs running or waiting now.
+    pub fn in_flight(&self) -> usize {
+        self.max_jobs - self.slots.available_permits()
+    }
+
+    pub fn max_jobs(&self) -> usize {
+        self.max_jobs
+    }
+
+    pub fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// Run `job` on the pool, or refuse it at once when every slot is taken.
+    pub async fn run<T, F>(&self, job_name: &'static str, job: F) -> Result<T, JobError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&JobContext) -> Result<T, JobError> + Send + 'static,
+    {
+        let Ok(permit) = self.slots.clone().try_acquire_owned() else {
+            metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
+            return Err(JobError::overloaded());
+        };
+        self.spawn(job_name, permit, job).await
+    }
+
+    /// Run `job` once a slot is free, waiting up to the request timeout for one: the
+    /// back-pressure a stream wants (its client slows down instead of losing the stream).
+    pub async fn run_waiting<T, F>(&self, job_name: &'static str, job: F) -> Result<T, JobError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&JobContext) -> Result<T, JobError> + Send + 'static,
+    {
+        let permit = match tokio::time::timeout(self.timeout, self.slots.clone().acquire_owned())
+            .await
+        {
+            Ok(Ok(p)) => p,
+            _ => {
+                metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
+                return Err(JobError::overloaded());
+            }
+        };
+        self.spawn(job_name, permit, job).await
+    }
+
+    async fn spawn<T, F>(
+        &self,
+        job_name: &'static str,
+        permit: tokio::sync::OwnedSemaphorePermit,
+        job: F,
+    ) -> Result<T, JobError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&JobContext) -> Result<T, JobError> + Send + 'static,
+    {
+        let span = tracing::Span::current();
+        let ctx = JobContext {
+            limits: self.limits,
+            deadline: Some(Instant::now() + self.timeout),
+        };
+        let (tx, rx) = oneshot::channel();
+        self.pool.spawn(move || {
+            let _entered = span.enter();
+            let result = catch_unwind(AssertUnwindSafe(|| job(&ctx)));
+            // The slot is free only when the work is really done, even after a timeout.
+            drop(permit);
+            let _ = tx.send(result);
+        });
+        // A job checks its deadline between chunks; the grace covers the last chunk.
+        match tokio::time::timeout(self.timeout + Duration::from_secs(1), rx).await {
+            Ok(Ok(Ok(result))) => result,
+            Ok(Ok(Err(_))) | Ok(Err(_)) => {
+                tracing::error!(job = job_name, "job panicked");
+                Err(JobError::new(
+                    JobErrorKind::Internal,
+                    "internal error",
+                    "the job failed unexpectedly",
+                ))
+            }
+            Err(_) => Err(JobError::timeout()),
+        }
+    }
+}

@@ -1,0 +1,342 @@
+//! `simulate`: readings of the real instrument (offsets included) along a line or at a list of
+//! stations, optional seeded noise and background, and — by default — what Euler with the
+//! nominal geometry makes of them, with its error against the truth (the paper's Fig 4b when
+//! the offsets are not zero).
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::{
+    Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
+    V3, arr, finite, reading_residual_nt, schema,
+};
+use crate::physics::euler::{OffsetHandling, SourceEstimate, localize_euler};
+use crate::physics::gradiometer::{centre_field, tensor_from_readings};
+use crate::physics::survey::add_noise;
+use crate::physics::{
+    CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Readings, Vec3, line_stations,
+};
+
+/// A straight survey line: `points` stations evenly spaced from `start_m` to `end_m` inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LineSpec {
+    #[schema(schema_with = schema::vec3)]
+    pub start_m: V3,
+    #[schema(schema_with = schema::vec3)]
+    pub end_m: V3,
+    /// Number of stations, ≥ 1.
+    #[schema(minimum = 1)]
+    pub points: u64,
+    /// Heading of every station, degrees. Default 0.
+    #[serde(default)]
+    pub heading_deg: f64,
+}
+
+/// One station: centre (m, world) and heading (degrees).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StationSpec {
+    #[schema(schema_with = schema::vec3)]
+    pub position_m: V3,
+    #[serde(default)]
+    pub heading_deg: f64,
+}
+
+/// Seeded Gaussian noise, σ per axis per sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSpec {
+    /// σ, nT, ≥ 0.
+    #[schema(minimum = 0.0, example = 0.001)]
+    pub sigma_nt: f64,
+    /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// Simulate a survey.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SimulateRequest {
+    pub gradiometer: GradiometerSpec,
+    pub source: DipoleSpec,
+    /// A straight line; give exactly one of `line` and `stations`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<LineSpec>,
+    /// A list of stations; give exactly one of `line` and `stations`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stations: Option<Vec<StationSpec>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseSpec>,
+    /// Uniform background field added to every reading, nT, world.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = schema::vec3_nullable)]
+    pub background_nt: Option<V3>,
+    /// Localise each sample with Euler and the nominal geometry. Default true.
+    #[serde(default = "yes")]
+    pub localize: bool,
+}
+
+/// One simulated station.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SimulatedSample {
+    #[schema(schema_with = schema::vec3)]
+    pub position_m: V3,
+    pub heading_deg: f64,
+    /// Readings, nT, sensor frame, s1..s4 (offsets, noise and background included).
+    #[schema(schema_with = schema::vec3x4)]
+    pub readings_nt: [V3; 4],
+    /// Eq 4 tensor from the readings with the nominal geometry, nT/m, gradiometer frame, rows.
+    #[schema(schema_with = schema::mat3)]
+    pub tensor_nt_per_m: [V3; 3],
+    /// Centre field B̄ = mean of the four readings, nT, gradiometer frame.
+    #[schema(schema_with = schema::vec3)]
+    pub field_nt: V3,
+    /// Euler with the nominal geometry (offsets unknown to the user), background subtracted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<Estimate>,
+}
+
+/// Max and median of the errors over the samples whose status is ok.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Summary {
+    pub max_location_error_m: f64,
+    pub median_location_error_m: f64,
+    pub max_moment_error_am2: f64,
+    pub median_moment_error_am2: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+impl Summary {
+    /// From (location error m, moment error A·m²) pairs; `None` when there are none.
+    pub fn from_errors(errors: &[(f64, f64)]) -> Option<Self> {
+        (!errors.is_empty()).then(|| Self {
+            max_location_error_m: errors.iter().map(|e| e.0).fold(0.0, f64::max),
+            median_location_error_m: median(errors.iter().map(|e| e.0).collect()),
+            max_moment_error_am2: errors.iter().map(|e| e.1).fold(0.0, f64::max),
+            median_moment_error_am2: median(errors.iter().map(|e| e.1).collect()),
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SimulateResponse {
+    pub samples: Vec<SimulatedSample>,
+    /// Absent when `localize` is false or no sample could be localised.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub summary: Option<Summary>,
+}
+
+const TITLE: &str = "invalid simulate request";
+/// Samples per parallel chunk; the deadline is checked between chunks.
+const CHUNK: usize = 8192;
+
+struct Plan {
+    gradiometer: CrossGradiometer,
+    model: FieldModel,
+    stations: Vec<Pose>,
+    noise: Option<Noise>,
+}
+
+fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
+    let mut c = Check::default();
+    let gradiometer = c.gradiometer("/gradiometer", &req.gradiometer);
+    let source = c.dipole("/source", &req.source);
+    let background = req
+        .background_nt
+        .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
+        .unwrap_or_else(Vec3::zeros);
+    let max = ctx.limits.max_samples;
+    let stations = match (&req.line, &req.stations) {
+        (Some(_), Some(_)) | (None, None) => {
+            c.fail("/line", "give exactly one of line and stations");
+            vec![]
+        }
+        (Some(l), None) => {
+            let start = c.finite3(|| "/line/start_m".into(), &l.start_m);
+            let end = c.finite3(|| "/line/end_m".into(), &l.end_m);
+            let heading = c.finite(|| "/line/heading_deg".into(), l.heading_deg);
+            let n = usize::try_from(l.points).unwrap_or(usize::MAX);
+            c.count("/line/points", n, 1, max, "points", "--max-samples");
+            if c.ok() {
+                line_stations(start, end, n, heading).unwrap_or_default()
+            } else {
+                vec![]
+            }
+        }
+        (None, Some(s)) => {
+            c.count("/stations", s.len(), 1, max, "stations", "--max-samples");
+            s.iter()
+                .enumerate()
+                .map(|(i, st)| {
+                    let p = c.finite3(|| format!("/stations/{i}/position_m"), &st.position_m);
+                    Pose::new(
+                        p,
+                        c.finite(|| format!("/stations/{i}/heading_deg"), st.heading_deg),
+                    )
+                })
+                .collect()
+        }
+    };
+    let noise = req.noise.map(|n| {
+        if !n.sigma_nt.is_finite() || n.sigma_nt < 0.0 {
+            c.fail("/noise/sigma_nt", "must be a finite number >= 0 (nT)");
+        }
+        Noise {
+            sigma: n.sigma_nt * NT,
+            seed: n.seed,
+        }
+    });
+    c.finish(TITLE)?;
+    let gradiometer =
+        gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
+    Ok(Plan {
+        gradiometer,
+        model: FieldModel {
+            dipoles: vec![source],
+            background,
+        },
+        stations,
+        noise,
+    })
+}
+
+fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
+    let nominal = plan.gradiometer.without_offsets();
+    let truth = &plan.model.dipoles[0];
+    match localize_euler(
+        &nominal,
+        pose,
+        readings,
+        &plan.model.background,
+        OffsetHandling::Ignore,
+    ) {
+        Ok(e) => with_error(
+            e,
+            truth,
+            reading_residual_nt(
+                &nominal,
+                pose,
+                readings,
+                &Dipole::new(e.position, e.moment),
+                &plan.model.background,
+            ),
+        ),
+        Err(err) => Estimate::without_source(
+            Status::Singular,
+            Diagnostics {
+                message: Some(err.to_string()),
+                ..Diagnostics::default()
+            },
+        ),
+    }
+}
+
+fn with_error(e: SourceEstimate, truth: &Dipole, residual: Option<f64>) -> Estimate {
+    let err = e.error_against(truth);
+    Estimate {
+        status: Status::Ok,
+        source_position_m: Some(arr(&e.position)),
+        moment_am2: Some(arr(&e.moment)),
+        range_m: Some(e.range),
+        position_std_m: None,
+        moment_std_am2: None,
+        diagnostics: Diagnostics {
+            tensor_condition_number: finite(e.condition_number),
+            residual_rms_nt: residual,
+            ..Diagnostics::default()
+        },
+        location_error_m: Some(err.location_norm()),
+        moment_error_am2: Some(err.moment_norm()),
+        location_error_vector_m: Some(arr(&err.location)),
+        moment_error_vector_am2: Some(arr(&err.moment)),
+    }
+}
+
+fn nt3(v: &Vec3) -> V3 {
+    [v.x / NT, v.y / NT, v.z / NT]
+}
+
+/// Run a simulate job.
+pub fn simulate(req: &SimulateRequest, ctx: &JobContext) -> Result<SimulateResponse, JobError> {
+    let plan = validate(req, ctx)?;
+    metrics::histogram!("magtensor_job_samples", "job" => "simulate")
+        .record(plan.stations.len() as f64);
+    let mut readings = Vec::with_capacity(plan.stations.len());
+    for chunk in plan.stations.chunks(CHUNK) {
+        ctx.check_deadline()?;
+        let part: Result<Vec<Readings>, (usize, PhysicsError)> = chunk
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                plan.gradiometer
+                    .readings(&plan.model, p)
+                    .map_err(|e| (i, e))
+            })
+            .collect();
+        match part {
+            Ok(r) => readings.extend(r),
+            Err((i, e)) => {
+                let index = readings.len() + i;
+                let pointer = if req.line.is_some() {
+                    "/line".to_string()
+                } else {
+                    format!("/stations/{index}/position_m")
+                };
+                return Err(JobError::field(
+                    TITLE,
+                    pointer,
+                    format!("station {index}: {e}"),
+                ));
+            }
+        }
+    }
+    if let Some(noise) = plan.noise {
+        add_noise(&mut readings, noise)
+            .map_err(|e| JobError::field(TITLE, "/noise/sigma_nt", e.to_string()))?;
+    }
+    let h = plan.gradiometer.half_baseline();
+    let mut samples = Vec::with_capacity(readings.len());
+    for (poses, rs) in plan.stations.chunks(CHUNK).zip(readings.chunks(CHUNK)) {
+        ctx.check_deadline()?;
+        let part: Vec<SimulatedSample> = poses
+            .par_iter()
+            .zip(rs)
+            .map(|(p, r)| {
+                let t = tensor_from_readings(r, h);
+                SimulatedSample {
+                    position_m: arr(&p.centre),
+                    heading_deg: p.heading_deg,
+                    readings_nt: std::array::from_fn(|k| nt3(&r[k])),
+                    tensor_nt_per_m: std::array::from_fn(|i| nt3(&t.row(i).transpose())),
+                    field_nt: nt3(&centre_field(r)),
+                    estimate: req.localize.then(|| estimate(&plan, p, r)),
+                }
+            })
+            .collect();
+        samples.extend(part);
+    }
+    let errors: Vec<(f64, f64)> = samples
+        .iter()
+        .filter_map(|s| s.estimate.as_ref())
+        .filter_map(|e| Some((e.location_error_m?, e.moment_error_am2?)))
+        .collect();
+    Ok(SimulateResponse {
+        samples,
+        summary: Summary::from_errors(&errors),
+    })
+}

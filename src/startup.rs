@@ -1,0 +1,168 @@
+//! Building and running the server: one listener, REST and gRPC on it together (HTTP/1.1 and
+//! h2c), with request ids, traces, metrics and graceful shutdown. `Application::build` binds
+//! the port (0 picks a free one, as the tests do) before anything is served.
+
+use axum::Router;
+use axum::extract::{MatchedPath, Request};
+use axum::http::HeaderName;
+use axum::middleware::Next;
+use axum::response::Response;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+use tokio::net::TcpListener;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::{DefaultOnResponse, TraceLayer};
+
+use crate::config::ServeConfig;
+use crate::grpc::MagtensorService;
+use crate::http::{self, AppState};
+use crate::jobs::pool::JobPool;
+use crate::proto;
+
+pub struct Application {
+    listener: TcpListener,
+    router: Router,
+    state: AppState,
+}
+
+const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+
+/// The gRPC paths, the only ones that get their own metrics label besides the REST routes.
+const GRPC_PATHS: [&str; 4] = [
+    "/magtensor.v1.Magtensor/Simulate",
+    "/magtensor.v1.Magtensor/Localize",
+    "/magtensor.v1.Magtensor/Calibrate",
+    "/magtensor.v1.Magtensor/LocalizeStream",
+];
+
+async fn track(req: Request, next: Next) -> Response {
+    let start = Instant::now();
+    let path = req.uri().path();
+    let route = if let Some(p) = GRPC_PATHS.iter().find(|p| **p == path) {
+        (*p).to_string()
+    } else if let Some(m) = req.extensions().get::<MatchedPath>() {
+        m.as_str().to_string()
+    } else {
+        "unmatched".to_string()
+    };
+    let resp = next.run(req).await;
+    let status = resp.status().as_u16().to_string();
+    metrics::counter!("magtensor_http_requests_total", "route" => route.clone(), "status" => status).increment(1);
+    metrics::histogram!("magtensor_http_request_duration_seconds", "route" => route)
+        .record(start.elapsed().as_secs_f64());
+    resp
+}
+
+impl Application {
+    pub async fn build(config: &ServeConfig) -> Result<Self, String> {
+        config.validate()?;
+        let pool = JobPool::new(
+            config.workers,
+            config.max_jobs,
+            config.timeout(),
+            config.limits(),
+        )
+        .map_err(|e| format!("cannot start the job pool: {e}"))?;
+        let state = AppState {
+            pool: pool.clone(),
+            metrics: crate::telemetry::metrics(),
+            ready: Arc::new(AtomicBool::new(true)),
+        };
+
+        let (health_reporter, health) = tonic_health::server::health_reporter();
+        health_reporter
+            .set_serving::<proto::magtensor_server::MagtensorServer<MagtensorService>>()
+            .await;
+        let reflection_v1 = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()
+            .map_err(|e| format!("reflection: {e}"))?;
+        let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1alpha()
+            .map_err(|e| format!("reflection: {e}"))?;
+        let grpc = proto::magtensor_server::MagtensorServer::new(MagtensorService::new(pool))
+            .max_decoding_message_size(config.max_body_bytes)
+            .max_encoding_message_size(usize::MAX);
+        let grpc_router = tonic::service::Routes::new(grpc)
+            .add_service(health)
+            .add_service(reflection_v1)
+            .add_service(reflection_v1alpha)
+            .prepare()
+            .into_axum_router();
+
+        // Merge first (both sides' fallbacks would clash), then set ours.
+        let router = http::router(state.clone(), config.max_body_bytes)
+            .merge(grpc_router)
+            .fallback(http::not_found)
+            .method_not_allowed_fallback(http::method_not_allowed)
+            .layer(axum::middleware::from_fn(track))
+            .layer(PropagateRequestIdLayer::new(REQUEST_ID))
+            .layer(
+                TraceLayer::new_for_http()
+                    .make_span_with(|req: &Request| {
+                        let id = req.headers().get(REQUEST_ID).and_then(|v| v.to_str().ok()).unwrap_or("-");
+                        tracing::info_span!("request", method = %req.method(), path = %req.uri().path(), request_id = %id)
+                    })
+                    .on_response(DefaultOnResponse::new().level(tracing::Level::INFO)),
+            )
+            .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid));
+
+        let listener = TcpListener::bind(config.listen)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", config.listen))?;
+        Ok(Self {
+            listener,
+            router,
+            state,
+        })
+    }
+
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.listener.local_addr()
+    }
+
+    /// Serve until `shutdown` completes, then stop accepting, finish in-flight requests and
+    /// return.
+    pub async fn run_until(
+        self,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> std::io::Result<()> {
+        let ready = self.state.ready.clone();
+        let signal = async move {
+            shutdown.await;
+            ready.store(false, Ordering::Relaxed);
+            tracing::info!("shutting down: finishing in-flight requests");
+        };
+        axum::serve(self.listener, self.router)
+            .with_graceful_shutdown(signal)
+            .await
+    }
+}
+
+/// Completes on SIGTERM or Ctrl-C.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,53 @@
+//! Logs (tracing, text or JSON) and the Prometheus recorder. Both are process-wide: they are
+//! installed once, whatever number of servers a process (a test) starts.
+
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
+use std::sync::OnceLock;
+use tracing_subscriber::EnvFilter;
+
+use crate::config::LogFormat;
+
+/// Install the log subscriber (first call wins).
+pub fn init_logs(format: LogFormat, filter: &str) {
+    let filter = EnvFilter::try_new(filter).unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_target(false);
+    let _ = match format {
+        LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(true)
+            .try_init(),
+        LogFormat::Text => builder.try_init(),
+    };
+}
+
+static HANDLE: OnceLock<PrometheusHandle> = OnceLock::new();
+
+/// The process's Prometheus handle, installing the recorder on first use.
+pub fn metrics() -> PrometheusHandle {
+    HANDLE
+        .get_or_init(|| {
+            let latency = [
+                0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5,
+                1.0, 2.5, 5.0, 10.0, 30.0,
+            ];
+            let sizes = [1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6];
+            let recorder = PrometheusBuilder::new()
+                .set_buckets_for_metric(Matcher::Suffix("duration_seconds".into()), &latency)
+                .and_then(|b| {
+                    b.set_buckets_for_metric(Matcher::Full("magtensor_job_samples".into()), &sizes)
+                })
+                .map(|b| b.build_recorder());
+            match recorder {
+                Ok(r) => {
+                    let handle = r.handle();
+                    let _ = metrics::set_global_recorder(r);
+                    handle
+                }
+                Err(_) => PrometheusBuilder::new().build_recorder().handle(),
+            }
+        })
+        .clone()
+}
