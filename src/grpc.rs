@@ -134,10 +134,10 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
                     Ok(m) => step(&pool, &mut setup, &mut index, m).await,
                 };
                 let failed = reply.is_err();
-                if let Some(reply) = reply.transpose() {
-                    if tx.send(reply).await.is_err() || failed {
-                        break;
-                    }
+                if let Some(reply) = reply.transpose()
+                    && (tx.send(reply).await.is_err() || failed)
+                {
+                    break;
                 }
             }
         });

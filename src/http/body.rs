@@ -118,11 +118,11 @@ fn pointer(path: &serde_path_to_error::Path, message: &str) -> String {
             Segment::Unknown => {}
         }
     }
-    if let Some(rest) = message.strip_prefix("missing field `") {
-        if let Some(field) = rest.split('`').next() {
-            p.push('/');
-            p.push_str(field);
-        }
+    if let Some(rest) = message.strip_prefix("missing field `")
+        && let Some(field) = rest.split('`').next()
+    {
+        p.push('/');
+        p.push_str(field);
     }
     p
 }

@@ -138,13 +138,13 @@ impl Setup {
         let background = background_nt
             .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
             .unwrap_or_else(Vec3::zeros);
-        if let Some(s) = sigma_nt {
-            if !s.is_finite() || s <= 0.0 {
-                c.fail(
-                    format!("{base}/sigma_nt"),
-                    "must be a finite number > 0 (nT)",
-                );
-            }
+        if let Some(s) = sigma_nt
+            && (!s.is_finite() || s <= 0.0)
+        {
+            c.fail(
+                format!("{base}/sigma_nt"),
+                "must be a finite number > 0 (nT)",
+            );
         }
         c.finish(title)?;
         let gradiometer = g.ok_or_else(|| {

@@ -1,0 +1,205 @@
+//! Start the real server on a free port and build requests from the paper's scenario.
+use magtensor::config::ServeConfig;
+use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
+use magtensor::jobs::localize::{LocalizeRequest, Method};
+use magtensor::jobs::simulate::{LineSpec, SimulateRequest, SimulateResponse};
+use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
+use magtensor::proto::magtensor_client::MagtensorClient;
+use magtensor::startup::Application;
+use std::net::SocketAddr;
+use tokio::sync::oneshot;
+use tonic::transport::Channel;
+
+pub struct TestApp {
+    pub addr: SocketAddr,
+    pub http: reqwest::Client,
+    shutdown: Option<oneshot::Sender<()>>,
+    pub server: Option<tokio::task::JoinHandle<std::io::Result<()>>>,
+}
+
+impl TestApp {
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{}", self.addr, path)
+    }
+
+    pub async fn grpc(&self) -> MagtensorClient<Channel> {
+        MagtensorClient::connect(format!("http://{}", self.addr))
+            .await
+            .expect("gRPC connect")
+            .max_decoding_message_size(usize::MAX)
+    }
+
+    pub async fn channel(&self) -> Channel {
+        Channel::from_shared(format!("http://{}", self.addr))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap()
+    }
+
+    /// Begin a graceful shutdown.
+    pub fn shutdown(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+    }
+
+    pub async fn post_json<T: serde::Serialize>(&self, path: &str, body: &T) -> reqwest::Response {
+        self.http
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .expect("request")
+    }
+
+    pub async fn post_raw(
+        &self,
+        path: &str,
+        content_type: &str,
+        body: Vec<u8>,
+    ) -> reqwest::Response {
+        self.http
+            .post(self.url(path))
+            .header("content-type", content_type)
+            .body(body)
+            .send()
+            .await
+            .expect("request")
+    }
+}
+
+impl Drop for TestApp {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+pub async fn spawn_app() -> TestApp {
+    spawn_with(|_| {}).await
+}
+
+pub async fn spawn_with(tune: impl FnOnce(&mut ServeConfig)) -> TestApp {
+    let mut config = ServeConfig::with_listen("127.0.0.1:0".parse().unwrap());
+    tune(&mut config);
+    let app = Application::build(&config).await.expect("build");
+    let addr = app.local_addr().unwrap();
+    let (tx, rx) = oneshot::channel();
+    let server = tokio::spawn(app.run_until(async move {
+        let _ = rx.await;
+    }));
+    TestApp {
+        addr,
+        http: reqwest::Client::new(),
+        shutdown: Some(tx),
+        server: Some(server),
+    }
+}
+
+pub fn paper_source() -> DipoleSpec {
+    DipoleSpec {
+        position_m: [0.0; 3],
+        moment_am2: [4.5e7, 1e5, 1e6],
+    }
+}
+
+pub fn delta_h_gradiometer(dh: f64) -> GradiometerSpec {
+    GradiometerSpec {
+        half_baseline_m: 0.5,
+        sensor_offsets_m: Some([[dh, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
+    }
+}
+
+pub fn nominal_gradiometer() -> GradiometerSpec {
+    GradiometerSpec {
+        half_baseline_m: 0.5,
+        sensor_offsets_m: None,
+    }
+}
+
+/// The paper's §4.1 line with Δh = `dh` and optional noise (nT).
+pub fn paper_line(dh: f64, points: u64) -> SimulateRequest {
+    SimulateRequest {
+        gradiometer: delta_h_gradiometer(dh),
+        source: paper_source(),
+        line: Some(LineSpec {
+            start_m: [-300.0, 20.0, 100.0],
+            end_m: [300.0, 20.0, 100.0],
+            points,
+            heading_deg: 0.0,
+        }),
+        stations: None,
+        noise: None,
+        background_nt: None,
+        localize: true,
+    }
+}
+
+pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
+    sim.samples
+        .iter()
+        .map(|s| SampleSpec {
+            position_m: s.position_m,
+            heading_deg: s.heading_deg,
+            readings_nt: s.readings_nt,
+        })
+        .collect()
+}
+
+pub fn localize_request(
+    samples: Vec<SampleSpec>,
+    gradiometer: GradiometerSpec,
+    method: Method,
+    joint: bool,
+) -> LocalizeRequest {
+    LocalizeRequest {
+        gradiometer,
+        samples,
+        method,
+        joint,
+        background_nt: None,
+        estimate_background: false,
+        sigma_nt: None,
+    }
+}
+
+/// Noise-free rotation dataset at (20, 20, 100) m, 12 headings, from the core.
+pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> CalibrateRequest {
+    use magtensor::physics::calibration::{paper_headings, rotation_dataset};
+    use magtensor::physics::{CrossGradiometer, Dipole, FieldModel, Vec3};
+    let g = CrossGradiometer::with_delta_h(0.5, dh).unwrap();
+    let src = Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6));
+    let centre = Vec3::new(20.0, 20.0, 100.0);
+    let data = rotation_dataset(
+        &g,
+        &FieldModel::single(src),
+        &centre,
+        &paper_headings(),
+        None,
+    )
+    .unwrap();
+    CalibrateRequest {
+        gradiometer: nominal_gradiometer(),
+        position_m: [20.0, 20.0, 100.0],
+        rotations: data
+            .iter()
+            .map(|r| RotationSpec {
+                heading_deg: r.heading_deg,
+                readings_nt: std::array::from_fn(|k| {
+                    [
+                        r.readings[k].x * 1e9,
+                        r.readings[k].y * 1e9,
+                        r.readings[k].z * 1e9,
+                    ]
+                }),
+            })
+            .collect(),
+        source,
+        model,
+        background_nt: None,
+    }
+}
+
+pub fn norm(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}

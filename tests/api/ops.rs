@@ -1,0 +1,207 @@
+//! Operations: health, readiness, metrics, docs, request ids, the OpenAPI file, load shedding,
+//! time limits and graceful shutdown.
+use crate::helpers::*;
+use magtensor::http::problem::Problem;
+use magtensor::jobs::localize::Method;
+use magtensor::jobs::simulate::SimulateResponse;
+use std::time::Duration;
+
+#[tokio::test]
+async fn health_readiness_metrics_and_docs() {
+    let app = spawn_app().await;
+    let r = app.http.get(app.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let r = app.http.get(app.url("/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let _ = app.post_json("/v1/simulate", &paper_line(0.0, 2)).await;
+    let m = app
+        .http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        m.contains("magtensor_http_requests_total{route=\"/v1/simulate\",status=\"200\"}"),
+        "{m}"
+    );
+    assert!(m.contains("magtensor_http_request_duration_seconds_bucket"));
+    assert!(m.contains("magtensor_job_samples_bucket{job=\"simulate\""));
+    let docs = app.http.get(app.url("/docs/")).send().await.unwrap();
+    assert_eq!(docs.status(), 200);
+    assert!(docs.text().await.unwrap().contains("swagger"));
+    let spec: serde_json::Value = app
+        .http
+        .get(app.url("/openapi.json"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(spec["paths"]["/v1/localize"]["post"].is_object());
+    let nf = app.http.get(app.url("/nowhere")).send().await.unwrap();
+    assert_eq!(nf.status(), 404);
+    assert_eq!(nf.headers()["content-type"], "application/problem+json");
+    let wrong = app.http.get(app.url("/v1/localize")).send().await.unwrap();
+    assert_eq!(wrong.status(), 405);
+}
+
+#[tokio::test]
+async fn request_ids_are_kept_or_made() {
+    let app = spawn_app().await;
+    let r = app
+        .http
+        .get(app.url("/healthz"))
+        .header("x-request-id", "abc-123")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["x-request-id"], "abc-123");
+    let r = app.http.get(app.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.headers()["x-request-id"].len(), 36);
+}
+
+#[test]
+fn committed_openapi_matches_the_code() {
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
+            .unwrap();
+    let generated = magtensor::http::openapi_json();
+    assert!(
+        committed.trim() == generated.trim(),
+        "openapi/openapi.json is stale: run `cargo run --release -- openapi > openapi/openapi.json`"
+    );
+}
+
+/// A job that keeps a worker busy for a while: nonlinear fits of many samples.
+async fn slow_request(app: &TestApp, samples: usize) -> magtensor::jobs::localize::LocalizeRequest {
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.005, 100))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let base = samples_of(&sim);
+    let many = (0..samples).map(|i| base[i % base.len()]).collect();
+    localize_request(many, delta_h_gradiometer(0.005), Method::Nonlinear, false)
+}
+
+async fn wait_for_in_flight(app: &TestApp, n: usize) {
+    for _ in 0..2000 {
+        let h: serde_json::Value = app
+            .http
+            .get(app.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if h["jobs_in_flight"].as_u64() == Some(n as u64) {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    panic!("never saw {n} jobs in flight");
+}
+
+#[tokio::test]
+async fn a_full_pool_sheds_at_once_with_retry_after() {
+    let app = spawn_with(|c| {
+        c.max_jobs = 1;
+        c.workers = 1;
+    })
+    .await;
+    let req = slow_request(&app, 40_000).await;
+    let busy = {
+        let (http, url, req) = (app.http.clone(), app.url("/v1/localize"), req.clone());
+        tokio::spawn(async move { http.post(url).json(&req).send().await.unwrap().status() })
+    };
+    wait_for_in_flight(&app, 1).await;
+    let r = app
+        .post_json(
+            "/v1/calibrate",
+            &rotation_request(
+                0.005,
+                Some(paper_source()),
+                magtensor::jobs::calibrate::Model::Exact,
+            ),
+        )
+        .await;
+    assert_eq!(r.status(), 503);
+    assert_eq!(r.headers()["retry-after"], "1");
+    let p: Problem = r.json().await.unwrap();
+    assert!(p.detail.contains("--max-jobs"));
+    let ready = app.http.get(app.url("/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 503);
+    let grpc = app
+        .grpc()
+        .await
+        .calibrate(magtensor::wire::request::calibrate(&rotation_request(
+            0.005,
+            None,
+            magtensor::jobs::calibrate::Model::Exact,
+        )))
+        .await;
+    assert_eq!(grpc.unwrap_err().code(), tonic::Code::ResourceExhausted);
+    assert_eq!(busy.await.unwrap(), 200);
+    let m = app
+        .http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(m.contains("magtensor_jobs_rejected_total"), "{m}");
+    // Served normally again.
+    let r = app.post_json("/v1/simulate", &paper_line(0.0, 2)).await;
+    assert_eq!(r.status(), 200);
+}
+
+#[tokio::test]
+async fn a_job_past_its_time_limit_is_stopped() {
+    let app = spawn_with(|c| {
+        c.request_timeout = 0.02;
+        c.workers = 1;
+    })
+    .await;
+    let req = slow_request(&app, 200_000).await;
+    let r = app.post_json("/v1/localize", &req).await;
+    assert_eq!(r.status(), 503);
+    let p: Problem = r.json().await.unwrap();
+    assert_eq!(p.title, "request timed out");
+}
+
+#[tokio::test]
+async fn shutdown_lets_an_in_flight_request_finish() {
+    let mut app = spawn_with(|c| c.workers = 1).await;
+    let req = slow_request(&app, 20_000).await;
+    let inflight = {
+        let (http, url) = (app.http.clone(), app.url("/v1/localize"));
+        tokio::spawn(async move {
+            let r = http.post(url).json(&req).send().await.unwrap();
+            (
+                r.status(),
+                r.json::<magtensor::jobs::localize::LocalizeResponse>()
+                    .await
+                    .unwrap()
+                    .estimates
+                    .len(),
+            )
+        })
+    };
+    wait_for_in_flight(&app, 1).await;
+    app.shutdown();
+    let (status, n) = inflight.await.unwrap();
+    assert_eq!(status, 200);
+    assert_eq!(n, 20_000);
+    let server = app.server.take().unwrap();
+    server.await.unwrap().unwrap();
+    // And the port no longer answers.
+    assert!(app.http.get(app.url("/healthz")).send().await.is_err());
+}

@@ -1,0 +1,345 @@
+//! Happy paths over REST, JSON and protobuf, with the numbers checked.
+use crate::helpers::*;
+use magtensor::jobs::calibrate::{CalibrateResponse, Model};
+use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::simulate::SimulateResponse;
+use magtensor::jobs::{SampleSpec, Status};
+use magtensor::proto as pb;
+use magtensor::wire::request;
+use prost::Message;
+
+#[tokio::test]
+async fn simulate_shows_the_effect_of_delta_h() {
+    let app = spawn_app().await;
+    let resp = app.post_json("/v1/simulate", &paper_line(0.005, 100)).await;
+    assert_eq!(resp.status(), 200);
+    assert_eq!(resp.headers()["content-type"], "application/json");
+    let sim: SimulateResponse = resp.json().await.unwrap();
+    assert_eq!(sim.samples.len(), 100);
+    let s = sim.summary.unwrap();
+    // Fig 4b noise-free: about 1.5 m at the ends of the line.
+    assert!((1.3..1.7).contains(&s.max_location_error_m), "{s:?}");
+    let first = sim.samples[0].estimate.as_ref().unwrap();
+    assert_eq!(first.status, Status::Ok);
+    assert!(first.location_error_m.unwrap() > 1.0);
+    // Readings in nT: about 236 nT at the line's start (checked against the core directly).
+    assert!(
+        (sim.samples[0].field_nt[0] - 236.08).abs() < 0.01,
+        "{:?}",
+        sim.samples[0].field_nt
+    );
+}
+
+#[tokio::test]
+async fn simulate_noise_is_seeded_and_background_is_added() {
+    let app = spawn_app().await;
+    let mut req = paper_line(0.0, 10);
+    req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
+        sigma_nt: 0.0001,
+        seed: 9,
+    });
+    req.background_nt = Some([20000.0, 0.0, 45000.0]);
+    let a: SimulateResponse = app
+        .post_json("/v1/simulate", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let b: SimulateResponse = app
+        .post_json("/v1/simulate", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(a, b);
+    assert!((a.samples[0].field_nt[2] - 45000.0).abs() < 200.0);
+    // The estimate subtracts the known background: still about the finite-difference error.
+    assert!(a.summary.unwrap().max_location_error_m < 0.3);
+}
+
+#[tokio::test]
+async fn localize_corrects_offsets_first_order_and_exactly() {
+    let app = spawn_app().await;
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.005, 100))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let samples = samples_of(&sim);
+    let euler: LocalizeResponse = app
+        .post_json(
+            "/v1/localize",
+            &localize_request(
+                samples.clone(),
+                delta_h_gradiometer(0.005),
+                Method::Euler,
+                false,
+            ),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let max = euler
+        .estimates
+        .iter()
+        .map(|e| norm(&e.source_position_m.unwrap(), &[0.0; 3]))
+        .fold(0.0, f64::max);
+    assert!(max < 0.25, "first-order corrected max {max}");
+    let nonlinear: LocalizeResponse = app
+        .post_json(
+            "/v1/localize",
+            &localize_request(
+                samples.clone(),
+                delta_h_gradiometer(0.005),
+                Method::Nonlinear,
+                true,
+            ),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    for e in &nonlinear.estimates {
+        assert_eq!(e.status, Status::Ok);
+        assert!(norm(&e.source_position_m.unwrap(), &[0.0; 3]) < 1e-6);
+        assert_eq!(e.diagnostics.converged, Some(true));
+    }
+    let joint = nonlinear.joint.unwrap();
+    assert!(joint.converged);
+    assert!(norm(&joint.source_position_m, &[0.0; 3]) < 1e-6);
+    assert!(norm(&joint.moment_am2, &[4.5e7, 1e5, 1e6]) < 1.0);
+}
+
+#[tokio::test]
+async fn localize_estimates_the_background_in_the_joint_fit() {
+    let app = spawn_app().await;
+    let mut sim_req = paper_line(0.0, 100);
+    sim_req.background_nt = Some([20000.0, -3000.0, 45000.0]);
+    sim_req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
+        sigma_nt: 0.001,
+        seed: 4,
+    });
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &sim_req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let mut req = localize_request(samples_of(&sim), nominal_gradiometer(), Method::Euler, true);
+    req.estimate_background = true;
+    let out: LocalizeResponse = app
+        .post_json("/v1/localize", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let j = out.joint.unwrap();
+    assert!(
+        norm(&j.background_nt, &[20000.0, -3000.0, 45000.0]) < 1e-3,
+        "{:?}",
+        j.background_nt
+    );
+    assert!(norm(&j.source_position_m, &[0.0; 3]) < 0.01);
+    assert!(j.background_std_nt.is_some());
+}
+
+#[tokio::test]
+async fn a_singular_sample_gets_its_own_status() {
+    let app = spawn_app().await;
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.0, 3))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let mut samples = samples_of(&sim);
+    samples.insert(
+        1,
+        SampleSpec {
+            position_m: [0.0, 0.0, 100.0],
+            heading_deg: 0.0,
+            readings_nt: [[0.0; 3]; 4],
+        },
+    );
+    let out: LocalizeResponse = app
+        .post_json(
+            "/v1/localize",
+            &localize_request(samples, nominal_gradiometer(), Method::Nonlinear, false),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    let statuses: Vec<Status> = out.estimates.iter().map(|e| e.status).collect();
+    assert_eq!(
+        statuses,
+        vec![Status::Ok, Status::Singular, Status::Ok, Status::Ok]
+    );
+    assert!(out.estimates[1].source_position_m.is_none());
+}
+
+#[tokio::test]
+async fn calibrate_recovers_delta_h_exact_linearized_and_blind() {
+    let app = spawn_app().await;
+    let exact: CalibrateResponse = app
+        .post_json(
+            "/v1/calibrate",
+            &rotation_request(0.005, Some(paper_source()), Model::Exact),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        (exact.delta_h_m - 0.005).abs() < 1e-9,
+        "{}",
+        exact.delta_h_m
+    );
+    assert!(exact.converged);
+    let lin: CalibrateResponse = app
+        .post_json(
+            "/v1/calibrate",
+            &rotation_request(0.005, Some(paper_source()), Model::Linearized),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        (4e-5..6e-5).contains(&(0.005 - lin.delta_h_m)),
+        "{}",
+        lin.delta_h_m
+    );
+    assert_eq!(lin.model, Model::Linearized);
+    let blind: CalibrateResponse = app
+        .post_json(
+            "/v1/calibrate",
+            &rotation_request(0.005, None, Model::Exact),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!((blind.delta_h_m - 0.005).abs() < 1e-9);
+    assert!(norm(&blind.source.position_m, &[0.0; 3]) < 1e-6);
+    assert!(blind.source.position_std_m.is_some());
+}
+
+#[tokio::test]
+async fn the_three_transports_give_identical_numbers() {
+    let app = spawn_app().await;
+    let mut sim_req = paper_line(0.003, 20);
+    sim_req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
+        sigma_nt: 0.001,
+        seed: 1,
+    });
+    let sim_json: SimulateResponse = app
+        .post_json("/v1/simulate", &sim_req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let resp = app
+        .http
+        .post(app.url("/v1/simulate"))
+        .header("content-type", "application/x-protobuf")
+        .header("accept", "application/x-protobuf")
+        .body(request::simulate(&sim_req).encode_to_vec())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.headers()["content-type"], "application/x-protobuf");
+    let sim_pb: SimulateResponse = pb::SimulateResponse::decode(resp.bytes().await.unwrap())
+        .unwrap()
+        .into();
+    let mut grpc = app.grpc().await;
+    let sim_grpc: SimulateResponse = grpc
+        .simulate(request::simulate(&sim_req))
+        .await
+        .unwrap()
+        .into_inner()
+        .into();
+    assert_eq!(sim_json, sim_pb);
+    assert_eq!(sim_json, sim_grpc);
+
+    let loc_req = localize_request(
+        samples_of(&sim_json),
+        delta_h_gradiometer(0.003),
+        Method::Nonlinear,
+        true,
+    );
+    let loc_json: LocalizeResponse = app
+        .post_json("/v1/localize", &loc_req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let resp = app
+        .http
+        .post(app.url("/v1/localize"))
+        .header("content-type", "application/x-protobuf")
+        .header("accept", "application/x-protobuf")
+        .body(request::localize(&loc_req).encode_to_vec())
+        .send()
+        .await
+        .unwrap();
+    let loc_pb: LocalizeResponse = pb::LocalizeResponse::decode(resp.bytes().await.unwrap())
+        .unwrap()
+        .into();
+    let loc_grpc: LocalizeResponse = grpc
+        .localize(request::localize(&loc_req))
+        .await
+        .unwrap()
+        .into_inner()
+        .into();
+    assert_eq!(loc_json, loc_pb);
+    assert_eq!(loc_json, loc_grpc);
+    assert!(loc_json.joint.is_some());
+
+    let cal_req = rotation_request(0.004, None, Model::Exact);
+    let cal_json: CalibrateResponse = app
+        .post_json("/v1/calibrate", &cal_req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let resp = app
+        .http
+        .post(app.url("/v1/calibrate"))
+        .header("content-type", "application/x-protobuf")
+        .header("accept", "application/x-protobuf")
+        .body(request::calibrate(&cal_req).encode_to_vec())
+        .send()
+        .await
+        .unwrap();
+    let cal_pb: CalibrateResponse = pb::CalibrateResponse::decode(resp.bytes().await.unwrap())
+        .unwrap()
+        .into();
+    let cal_grpc: CalibrateResponse = grpc
+        .calibrate(request::calibrate(&cal_req))
+        .await
+        .unwrap()
+        .into_inner()
+        .into();
+    assert_eq!(cal_json, cal_pb);
+    assert_eq!(cal_json, cal_grpc);
+    assert!((cal_json.delta_h_m - 0.004).abs() < 1e-9);
+}
+
+#[tokio::test]
+async fn protobuf_in_json_out_works_too() {
+    let app = spawn_app().await;
+    let req = rotation_request(0.002, Some(paper_source()), Model::Exact);
+    let resp = app
+        .post_raw(
+            "/v1/calibrate",
+            "application/x-protobuf",
+            request::calibrate(&req).encode_to_vec(),
+        )
+        .await;
+    assert_eq!(resp.status(), 200);
+    let out: CalibrateResponse = resp.json().await.unwrap();
+    assert!((out.delta_h_m - 0.002).abs() < 1e-9);
+}
