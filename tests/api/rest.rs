@@ -347,16 +347,24 @@ async fn protobuf_in_json_out_works_too() {
 #[tokio::test]
 async fn the_readme_examples_work() {
     let app = spawn_app().await;
-    let read = |name: &str| std::fs::read(format!("{}/examples/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let r = app.post_raw("/v1/simulate", "application/json", read("simulate.json")).await;
+    let read = |name: &str| {
+        std::fs::read(format!("{}/examples/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    };
+    let r = app
+        .post_raw("/v1/simulate", "application/json", read("simulate.json"))
+        .await;
     assert_eq!(r.status(), 200);
     let sim: SimulateResponse = r.json().await.unwrap();
     assert!(sim.summary.unwrap().max_location_error_m > 1.3);
-    let r = app.post_raw("/v1/localize", "application/json", read("localize.json")).await;
+    let r = app
+        .post_raw("/v1/localize", "application/json", read("localize.json"))
+        .await;
     let loc: LocalizeResponse = r.json().await.unwrap();
     // Readings rounded to 1 pT: the nonlinear fit lands within a millimetre.
     assert!(norm(&loc.estimates[0].source_position_m.unwrap(), &[0.0; 3]) < 1e-3);
-    let r = app.post_raw("/v1/calibrate", "application/json", read("calibrate.json")).await;
+    let r = app
+        .post_raw("/v1/calibrate", "application/json", read("calibrate.json"))
+        .await;
     let cal: CalibrateResponse = r.json().await.unwrap();
     assert!((cal.delta_h_m - 0.005).abs() < 1e-8, "{}", cal.delta_h_m);
 }
