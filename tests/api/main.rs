@@ -1,7 +1,9 @@
 //! Integration tests: the real server on port 0, driven over HTTP (reqwest) and gRPC (tonic),
 //! as a client would.
 mod errors;
+mod fuzz;
 mod grpc;
 mod helpers;
 mod ops;
+mod properties;
 mod rest;
