@@ -109,13 +109,12 @@ const TITLE: &str = "invalid calibrate request";
 /// Run a calibrate job.
 pub fn calibrate(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
     let mut c = Check::default();
-    let h = req.gradiometer.half_baseline_m;
-    if !h.is_finite() || h <= 0.0 {
-        c.fail(
+    let h = c
+        .half_baseline(
             "/gradiometer/half_baseline_m",
-            "must be a finite number > 0 (m)",
-        );
-    }
+            req.gradiometer.half_baseline_m,
+        )
+        .unwrap_or(1.0);
     if req
         .gradiometer
         .sensor_offsets_m

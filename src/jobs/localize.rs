@@ -70,7 +70,7 @@ pub struct LocalizeRequest {
     pub estimate_background: bool,
     /// Reading noise σ, nT, for the standard errors; estimated from the residuals when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(exclusive_minimum = 0.0)]
+    #[schema(minimum = 1e-9)]
     pub sigma_nt: Option<f64>,
 }
 
@@ -109,6 +109,8 @@ pub struct LocalizeResponse {
 }
 
 const TITLE: &str = "invalid localize request";
+/// Smallest σ a request may give, nT (1e-18 T): below it σ² underflows in the fit.
+pub const MIN_SIGMA_NT: f64 = 1e-9;
 const CHUNK: usize = 8192;
 
 /// A validated per-sample set-up: what a stream's first message fixes.
@@ -139,11 +141,11 @@ impl Setup {
             .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
             .unwrap_or_else(Vec3::zeros);
         if let Some(s) = sigma_nt
-            && (!s.is_finite() || s <= 0.0)
+            && (!s.is_finite() || s < MIN_SIGMA_NT)
         {
             c.fail(
                 format!("{base}/sigma_nt"),
-                "must be a finite number > 0 (nT)",
+                format!("must be a finite number >= {MIN_SIGMA_NT} (nT)"),
             );
         }
         c.finish(title)?;
@@ -280,7 +282,7 @@ impl Setup {
                 }
             }
         }
-        est
+        est.sanitized()
     }
 }
 

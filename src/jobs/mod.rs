@@ -25,6 +25,10 @@ pub type V3 = [f64; 3];
 /// nT → T.
 pub const NT: f64 = 1e-9;
 
+/// The half-baselines a request may give, m: a cross from 2 mm to 200 m across.
+pub const MIN_HALF_BASELINE_M: f64 = 1e-3;
+pub const MAX_HALF_BASELINE_M: f64 = 100.0;
+
 /// Limits on the size of one job, configurable at start-up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -74,8 +78,8 @@ impl JobContext {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct GradiometerSpec {
-    /// h, m: s1 and s3 are 2h apart. Must be > 0.
-    #[schema(exclusive_minimum = 0.0, example = 0.5)]
+    /// h, m: s1 and s3 are 2h apart. From 0.001 to 100.
+    #[schema(minimum = 0.001, maximum = 100.0, example = 0.5)]
     pub half_baseline_m: f64,
     /// δ_k, m, gradiometer frame, s1..s4; absent means all zero. Each must be shorter than h.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -191,6 +195,38 @@ pub struct Estimate {
 }
 
 impl Estimate {
+    /// Every number finite; otherwise the estimate is `failed` with no numbers (extreme input
+    /// can overflow f64, and JSON has no infinity).
+    pub fn sanitized(self) -> Self {
+        let v = |o: &Option<V3>| o.is_none_or(|v| v.iter().all(|x| x.is_finite()));
+        let f = |o: &Option<f64>| o.is_none_or(|x| x.is_finite());
+        let d = &self.diagnostics;
+        let ok = v(&self.source_position_m)
+            && v(&self.moment_am2)
+            && f(&self.range_m)
+            && v(&self.position_std_m)
+            && v(&self.moment_std_am2)
+            && f(&d.tensor_condition_number)
+            && f(&d.residual_rms_nt)
+            && f(&self.location_error_m)
+            && f(&self.moment_error_am2)
+            && v(&self.location_error_vector_m)
+            && v(&self.moment_error_vector_am2);
+        if ok {
+            self
+        } else {
+            Self::without_source(
+                Status::Failed,
+                Diagnostics {
+                    message: Some(
+                        "the numbers overflow: the input is outside any physical range".into(),
+                    ),
+                    ..Diagnostics::default()
+                },
+            )
+        }
+    }
+
     /// An estimate with no source: a sample Euler could not invert.
     pub fn without_source(status: Status, diagnostics: Diagnostics) -> Self {
         Self {
@@ -275,19 +311,25 @@ impl Check {
         std::array::from_fn(|k| self.finite3(|| format!("{}/{k}", pointer()), &r[k]) * NT)
     }
 
+    /// h must lie in [`MIN_HALF_BASELINE_M`, `MAX_HALF_BASELINE_M`].
+    pub(crate) fn half_baseline(&mut self, pointer: &str, h: f64) -> Option<f64> {
+        if h.is_finite() && (MIN_HALF_BASELINE_M..=MAX_HALF_BASELINE_M).contains(&h) {
+            Some(h)
+        } else {
+            self.fail(
+                pointer,
+                format!("must be a number from {MIN_HALF_BASELINE_M} to {MAX_HALF_BASELINE_M} (m)"),
+            );
+            None
+        }
+    }
+
     pub(crate) fn gradiometer(
         &mut self,
         pointer: &str,
         g: &GradiometerSpec,
     ) -> Option<CrossGradiometer> {
-        let h = g.half_baseline_m;
-        if !h.is_finite() || h <= 0.0 {
-            self.fail(
-                format!("{pointer}/half_baseline_m"),
-                "must be a finite number > 0 (m)",
-            );
-            return None;
-        }
+        let h = self.half_baseline(&format!("{pointer}/half_baseline_m"), g.half_baseline_m)?;
         let offsets = match &g.sensor_offsets_m {
             None => [Vec3::zeros(); 4],
             Some(o) => std::array::from_fn(|k| {

@@ -51,3 +51,12 @@ pub fn vec3x4_nullable() -> Schema {
 pub fn mat3() -> Schema {
     array_of(vec3(), 3)
 }
+
+/// An unsigned 64-bit integer, 0 to 2⁶⁴ − 1 (a noise seed).
+pub fn uint64() -> Schema {
+    ObjectBuilder::new()
+        .schema_type(Type::Integer)
+        .minimum(Some(0usize))
+        .maximum(Some(u64::MAX as usize))
+        .into()
+}

@@ -53,6 +53,7 @@ pub struct NoiseSpec {
     pub sigma_nt: f64,
     /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
     #[serde(default)]
+    #[schema(schema_with = schema::uint64)]
     pub seed: u64,
 }
 
@@ -71,6 +72,7 @@ pub struct SimulateRequest {
     pub line: Option<LineSpec>,
     /// A list of stations; give exactly one of `line` and `stations`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(min_items = 1)]
     pub stations: Option<Vec<StationSpec>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseSpec>,
@@ -324,10 +326,25 @@ pub fn simulate(req: &SimulateRequest, ctx: &JobContext) -> Result<SimulateRespo
                     readings_nt: std::array::from_fn(|k| nt3(&r[k])),
                     tensor_nt_per_m: std::array::from_fn(|i| nt3(&t.row(i).transpose())),
                     field_nt: nt3(&centre_field(r)),
-                    estimate: req.localize.then(|| estimate(&plan, p, r)),
+                    estimate: req.localize.then(|| estimate(&plan, p, r).sanitized()),
                 }
             })
             .collect();
+        let finite = |v: &V3| v.iter().all(|x| x.is_finite());
+        if let Some(i) = part.iter().position(|s| {
+            !(s.readings_nt.iter().all(finite)
+                && s.tensor_nt_per_m.iter().all(finite)
+                && finite(&s.field_nt))
+        }) {
+            return Err(JobError::field(
+                TITLE,
+                "/source/moment_am2",
+                format!(
+                    "the field overflows at station {}: the input is outside any physical range",
+                    samples.len() + i
+                ),
+            ));
+        }
         samples.extend(part);
     }
     let errors: Vec<(f64, f64)> = samples
