@@ -6,7 +6,10 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;
 
-use futures_util::Stream;
+use futures_util::future::Either;
+use futures_util::stream::FuturesOrdered;
+use futures_util::{Future, Stream};
+use rayon::prelude::*;
 use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
@@ -71,7 +74,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         let out = self
             .pool
             .run("simulate", move |ctx| {
-                Ok(simulate(&SimulateRequest::from_proto(p)?, ctx)?.to_proto())
+                Ok(simulate(SimulateRequest::from_proto(p)?, ctx)?.to_proto())
             })
             .await
             .map(Response::new)
@@ -89,7 +92,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         let out = self
             .pool
             .run("localize", move |ctx| {
-                Ok(localize(&LocalizeRequest::from_proto(p)?, ctx)?.to_proto())
+                Ok(localize(LocalizeRequest::from_proto(p)?, ctx)?.to_proto())
             })
             .await
             .map(Response::new)
@@ -107,7 +110,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         let out = self
             .pool
             .run("calibrate", move |ctx| {
-                Ok(calibrate(&CalibrateRequest::from_proto(p)?, ctx)?.to_proto())
+                Ok(calibrate(CalibrateRequest::from_proto(p)?, ctx)?.to_proto())
             })
             .await
             .map(Response::new)
@@ -126,18 +129,39 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         let (tx, rx) = mpsc::channel(8);
         let pool = self.pool.clone();
         tokio::spawn(async move {
+            // Up to PIPELINE batches are worked on at once (decoding the next while the last is
+            // computed and sent); FuturesOrdered keeps the answers in order.
             let mut setup: Option<Arc<Setup>> = None;
             let mut index = 0usize;
-            while let Some(message) = inbound.next().await {
-                let reply = match message {
-                    Err(s) => Err(s),
-                    Ok(m) => step(&pool, &mut setup, &mut index, m).await,
-                };
-                let failed = reply.is_err();
-                if let Some(reply) = reply.transpose()
-                    && (tx.send(reply).await.is_err() || failed)
-                {
-                    break;
+            let mut pending = FuturesOrdered::new();
+            let mut reading = true;
+            loop {
+                tokio::select! {
+                    biased;
+                    Some(reply) = pending.next(), if !pending.is_empty() => {
+                        let failed = matches!(reply, Err(_));
+                        if tx.send(reply).await.is_err() || failed {
+                            break;
+                        }
+                    }
+                    message = inbound.next(), if reading && pending.len() < PIPELINE => {
+                        match message {
+                            None => reading = false,
+                            Some(Err(s)) => {
+                                reading = false;
+                                pending.push_back(Either::Left(std::future::ready(Err(s))));
+                            }
+                            Some(Ok(m)) => match step(&pool, &mut setup, &mut index, m) {
+                                Ok(None) => {}
+                                Ok(Some(work)) => pending.push_back(Either::Right(work)),
+                                Err(s) => {
+                                    reading = false;
+                                    pending.push_back(Either::Left(std::future::ready(Err(s))));
+                                }
+                            },
+                        }
+                    }
+                    else => break,
                 }
             }
         });
@@ -147,13 +171,19 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
     }
 }
 
-/// One message of a stream: a config (no reply) or a batch of samples (one reply).
-async fn step(
+/// Batches of one stream worked on at once.
+const PIPELINE: usize = 4;
+
+type BatchReply = Pin<Box<dyn Future<Output = Result<pb::LocalizeStreamResponse, Status>> + Send>>;
+
+/// One message of a stream: a config (no reply) or a batch of samples (the work that will
+/// produce its reply).
+fn step(
     pool: &JobPool,
     setup: &mut Option<Arc<Setup>>,
     index: &mut usize,
     message: pb::LocalizeStreamRequest,
-) -> Result<Option<pb::LocalizeStreamResponse>, Status> {
+) -> Result<Option<BatchReply>, Status> {
     match message.kind {
         Some(Kind::Config(c)) => {
             if setup.is_some() {
@@ -182,24 +212,32 @@ async fn step(
             };
             let first = *index;
             let specs = stream_samples(&batch, first).map_err(|e| status(&e))?;
+            drop(batch);
             *index += specs.len();
-            let start = Instant::now();
-            let estimates = pool
-                .run_waiting("localize_stream", move |ctx| {
-                    ctx.check_deadline()?;
-                    let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
-                    Ok(samples
-                        .iter()
-                        .map(|(p, r)| s.estimate(p, r).to_proto())
-                        .collect())
+            let pool = pool.clone();
+            Ok(Some(Box::pin(async move {
+                let start = Instant::now();
+                let estimates = pool
+                    .run_waiting("localize_stream", move |ctx| {
+                        ctx.check_deadline()?;
+                        let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
+                        let one = |(p, r): &(crate::physics::Pose, crate::physics::Readings)| {
+                            s.estimate(p, r).to_proto()
+                        };
+                        Ok(if samples.len() > 64 {
+                            samples.par_iter().map(one).collect()
+                        } else {
+                            samples.iter().map(one).collect()
+                        })
+                    })
+                    .await
+                    .map_err(|e| status(&e));
+                record("LocalizeStream", start, &estimates);
+                Ok(pb::LocalizeStreamResponse {
+                    first_index: first as u64,
+                    estimates: estimates?,
                 })
-                .await
-                .map_err(|e| status(&e));
-            record("LocalizeStream", start, &estimates);
-            Ok(Some(pb::LocalizeStreamResponse {
-                first_index: first as u64,
-                estimates: estimates?,
-            }))
+            })))
         }
         None => Err(Status::invalid_argument(
             "invalid stream: a message must hold a config or samples",

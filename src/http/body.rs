@@ -127,51 +127,124 @@ fn pointer(path: &serde_path_to_error::Path, message: &str) -> String {
     p
 }
 
-impl Negotiated {
-    /// Decode the body into a job request.
-    pub fn decode<T: DeserializeOwned + FromProto>(&self) -> Result<T, JobError> {
-        match self.input {
-            Format::Json => {
-                let de = &mut serde_json::Deserializer::from_slice(&self.bytes);
-                let value = serde_path_to_error::deserialize(de).map_err(|e| {
-                    let inner = e.inner();
-                    match inner.classify() {
-                        serde_json::error::Category::Data => {
-                            let msg = inner.to_string();
-                            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
-                            JobError::invalid(
-                                "invalid request",
-                                vec![FieldError {
-                                    pointer: pointer(e.path(), &msg),
-                                    detail: msg,
-                                }],
-                            )
-                        }
-                        _ => JobError::malformed(format!("not valid JSON: {inner}")),
-                    }
-                })?;
-                Ok(value)
+fn json_error(e: serde_path_to_error::Error<serde_json::Error>) -> JobError {
+    let inner = e.inner();
+    match inner.classify() {
+        serde_json::error::Category::Data => {
+            let msg = inner.to_string();
+            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
+            JobError::invalid(
+                "invalid request",
+                vec![FieldError {
+                    pointer: pointer(e.path(), &msg),
+                    detail: msg,
+                }],
+            )
+        }
+        _ => JobError::malformed(format!("not valid JSON: {inner}")),
+    }
+}
+
+/// Decode a body into a job request; the bytes are dropped as soon as they are read. JSON is
+/// parsed once the fast way, and again with path tracking only when it fails, for the pointer.
+pub fn decode<T: DeserializeOwned + FromProto>(bytes: Bytes, input: Format) -> Result<T, JobError> {
+    match input {
+        Format::Json => match serde_json::from_slice(&bytes) {
+            Ok(v) => Ok(v),
+            Err(_) => {
+                let de = &mut serde_json::Deserializer::from_slice(&bytes);
+                match serde_path_to_error::deserialize::<_, T>(de) {
+                    Ok(v) => Ok(v),
+                    Err(e) => Err(json_error(e)),
+                }
             }
-            Format::Protobuf => {
-                let p = T::Proto::decode(self.bytes.as_ref()).map_err(|e| {
-                    JobError::malformed(format!("not a valid protobuf message: {e}"))
-                })?;
-                T::from_proto(p)
-            }
+        },
+        Format::Protobuf => {
+            let p = T::Proto::decode(bytes.as_ref())
+                .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;
+            drop(bytes);
+            T::from_proto(p)
         }
     }
+}
 
-    /// Encode a job response in the negotiated format.
-    pub fn encode<T: Serialize + ToProto>(&self, value: &T) -> Result<Bytes, JobError> {
-        match self.output {
-            Format::Json => serde_json::to_vec(value).map(Bytes::from).map_err(|e| {
-                JobError::new(
-                    JobErrorKind::Internal,
-                    "cannot encode the response",
-                    e.to_string(),
-                )
-            }),
-            Format::Protobuf => Ok(Bytes::from(value.to_proto().encode_to_vec())),
+fn internal(e: serde_json::Error) -> JobError {
+    JobError::new(
+        JobErrorKind::Internal,
+        "cannot encode the response",
+        e.to_string(),
+    )
+}
+
+/// Items per chunk of a parallel JSON encoding.
+const JSON_CHUNK: usize = 4096;
+
+/// `items` as the inside of a JSON array, encoded in parallel chunks (rayon: the caller is on
+/// the job pool). Joined in order, the chunks are exactly serde_json's encoding of the items.
+fn json_array<T: Serialize + Sync>(items: &[T]) -> Result<Vec<Bytes>, JobError> {
+    use rayon::prelude::*;
+    items
+        .par_chunks(JSON_CHUNK)
+        .enumerate()
+        .map(|(i, chunk)| {
+            let mut out = Vec::with_capacity(chunk.len() * 256);
+            for (j, item) in chunk.iter().enumerate() {
+                if i > 0 || j > 0 {
+                    out.push(b',');
+                }
+                serde_json::to_writer(&mut out, item).map_err(internal)?;
+            }
+            Ok(Bytes::from(out))
+        })
+        .collect()
+}
+
+/// A response's JSON as chunks: the big arrays are encoded in parallel, and the answer is sent
+/// chunk by chunk without being copied into one buffer.
+pub trait JsonChunks: Serialize {
+    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        serde_json::to_vec(self)
+            .map(|v| vec![Bytes::from(v)])
+            .map_err(internal)
+    }
+}
+
+impl JsonChunks for crate::jobs::calibrate::CalibrateResponse {}
+
+impl JsonChunks for crate::jobs::localize::LocalizeResponse {
+    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
+        out.extend(json_array(&self.estimates)?);
+        let mut tail = b"]".to_vec();
+        if let Some(j) = &self.joint {
+            tail.extend_from_slice(b",\"joint\":");
+            serde_json::to_writer(&mut tail, j).map_err(internal)?;
         }
+        tail.push(b'}');
+        out.push(Bytes::from(tail));
+        Ok(out)
+    }
+}
+
+impl JsonChunks for crate::jobs::simulate::SimulateResponse {
+    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        let mut out = vec![Bytes::from_static(b"{\"samples\":[")];
+        out.extend(json_array(&self.samples)?);
+        let mut tail = b"]".to_vec();
+        if let Some(s) = &self.summary {
+            tail.extend_from_slice(b",\"summary\":");
+            serde_json::to_writer(&mut tail, s).map_err(internal)?;
+        }
+        tail.push(b'}');
+        out.push(Bytes::from(tail));
+        Ok(out)
+    }
+}
+
+/// Encode a job response in `output`'s format, as chunks of the body.
+pub fn encode<T: JsonChunks + ToProto>(value: &T, output: Format) -> Result<Vec<Bytes>, JobError> {
+    match output {
+        Format::Json => value.json_chunks(),
+        Format::Protobuf => Ok(vec![Bytes::from(value.to_proto().encode_to_vec())]),
     }
 }

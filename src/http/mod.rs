@@ -23,7 +23,7 @@ use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
 use crate::jobs::{JobContext, JobError};
 use crate::wire::{FromProto, ToProto};
-use body::Negotiated;
+use body::{JsonChunks, Negotiated};
 use problem::{ApiError, Problem, problem};
 
 /// What every handler shares.
@@ -55,24 +55,32 @@ async fn run_job<Req, Resp>(
     state: &AppState,
     name: &'static str,
     body: Negotiated,
-    job: fn(&Req, &JobContext) -> Result<Resp, JobError>,
+    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
 ) -> Response
 where
     Req: DeserializeOwned + FromProto + Send + 'static,
-    Resp: Serialize + ToProto + Send + 'static,
+    Resp: JsonChunks + ToProto + Send + 'static,
 {
-    let content_type = body.output.content_type();
+    let Negotiated {
+        bytes,
+        input,
+        output,
+    } = body;
+    let content_type = output.content_type();
     let result = state
         .pool
         .run(name, move |ctx| {
-            let req: Req = body.decode()?;
-            let resp = job(&req, ctx)?;
-            body.encode(&resp)
+            let req: Req = body::decode(bytes, input)?;
+            let resp = job(req, ctx)?;
+            body::encode(&resp, output)
         })
         .await;
     match result {
-        Ok(bytes) => {
-            let mut r = (StatusCode::OK, bytes).into_response();
+        Ok(chunks) => {
+            let stream = futures_util::stream::iter(
+                chunks.into_iter().map(Ok::<_, std::convert::Infallible>),
+            );
+            let mut r = (StatusCode::OK, axum::body::Body::from_stream(stream)).into_response();
             r.headers_mut()
                 .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
             r

@@ -107,7 +107,8 @@ pub struct CalibrateResponse {
 const TITLE: &str = "invalid calibrate request";
 
 /// Run a calibrate job.
-pub fn calibrate(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+    let req = &req;
     let mut c = Check::default();
     let h = c
         .half_baseline(

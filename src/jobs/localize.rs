@@ -287,7 +287,8 @@ impl Setup {
 }
 
 /// Run a localize job.
-pub fn localize(req: &LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
+/// The request is taken by value so that its samples are freed once validated.
+pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
     let setup = Setup::new(
         &req.gradiometer,
         req.method,
@@ -323,6 +324,8 @@ pub fn localize(req: &LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespo
     }
     c.finish(TITLE)?;
     let samples = setup.samples(&req.samples, "/samples", 0, TITLE)?;
+    let (joint, estimate_background) = (req.joint, req.estimate_background);
+    drop(req);
     metrics::histogram!("magtensor_job_samples", "job" => "localize").record(samples.len() as f64);
     let mut estimates = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(CHUNK) {
@@ -337,9 +340,9 @@ pub fn localize(req: &LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespo
         };
         estimates.extend(part);
     }
-    let joint = if req.joint {
+    let joint = if joint {
         ctx.check_deadline()?;
-        Some(joint_fit(&setup, &samples, req.estimate_background)?)
+        Some(joint_fit(&setup, &samples, estimate_background)?)
     } else {
         None
     };

@@ -274,7 +274,8 @@ fn nt3(v: &Vec3) -> V3 {
 }
 
 /// Run a simulate job.
-pub fn simulate(req: &SimulateRequest, ctx: &JobContext) -> Result<SimulateResponse, JobError> {
+pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateResponse, JobError> {
+    let req = &req;
     let plan = validate(req, ctx)?;
     metrics::histogram!("magtensor_job_samples", "job" => "simulate")
         .record(plan.stations.len() as f64);

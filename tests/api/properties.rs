@@ -81,11 +81,11 @@ proptest! {
 
     #[test]
     fn simulate_then_localize_recovers_the_source(s in scene()) {
-        let sim = simulate(&simulate_at(&s, vec![StationSpec { position_m: s.station, heading_deg: s.heading }]), &ctx()).unwrap();
+        let sim = simulate(simulate_at(&s, vec![StationSpec { position_m: s.station, heading_deg: s.heading }]), &ctx()).unwrap();
         let euler = sim.samples[0].estimate.as_ref().unwrap();
         prop_assume!(euler.status == Status::Ok && euler.diagnostics.tensor_condition_number.unwrap() < 1e4);
         let req = localize_request(samples_of(&sim), GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: Some(s.offsets) }, Method::Nonlinear, false);
-        let out = localize(&req, &ctx()).unwrap();
+        let out = localize(req, &ctx()).unwrap();
         let e = &out.estimates[0];
         prop_assert_eq!(e.status, Status::Ok);
         let range = norm(&s.station, &s.source.position_m);
@@ -101,7 +101,7 @@ proptest! {
         let mut sim_req = simulate_at(&s, stations);
         sim_req.gradiometer.sensor_offsets_m = Some(offsets);
         sim_req.localize = false;
-        let sim = simulate(&sim_req, &ctx()).unwrap();
+        let sim = simulate(sim_req, &ctx()).unwrap();
         let rotations = sim.samples.iter().map(|x| RotationSpec { heading_deg: x.heading_deg, readings_nt: x.readings_nt }).collect();
         let req = CalibrateRequest {
             gradiometer: GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: None },
@@ -111,7 +111,7 @@ proptest! {
             model: Model::Exact,
             background_nt: None,
         };
-        let out = calibrate(&req, &ctx()).unwrap();
+        let out = calibrate(req, &ctx()).unwrap();
         prop_assert!((out.delta_h_m - dh * s.h).abs() < 1e-9, "Δh {} vs {}", out.delta_h_m, dh * s.h);
         prop_assert!(out.converged);
     }
@@ -126,7 +126,7 @@ proptest! {
         rt.block_on(async {
             let app = spawn_app().await;
             let stations = (0..5).map(|k| StationSpec { position_m: [s.station[0] + 3.0 * k as f64, s.station[1], s.station[2]], heading_deg: s.heading }).collect();
-            let sim = simulate(&simulate_at(&s, stations), &ctx()).unwrap();
+            let sim = simulate(simulate_at(&s, stations), &ctx()).unwrap();
             let req = localize_request(samples_of(&sim), GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: Some(s.offsets) }, method, false);
             let json: LocalizeResponse = app.post_json("/v1/localize", &req).await.json().await.unwrap();
             let resp = app.http.post(app.url("/v1/localize"))

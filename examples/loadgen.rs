@@ -1,0 +1,558 @@
+//! The project's own load generator, for what `oha` cannot do: gRPC (unary and the stream), bulk
+//! jobs in three encodings against serde_json's parse-only rate, and mixed traffic for soak and
+//! overload runs. Loopback only; every mode is bounded in count or time and stops by itself.
+//!
+//! ```sh
+//! cargo run --release --example loadgen -- bulk   --addr 127.0.0.1:8080 --samples 100000 --reps 5
+//! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000
+//! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8
+//! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
+//! ```
+//! Each prints one JSON object with its figures.
+
+use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
+use magtensor::jobs::localize::{LocalizeRequest, Method};
+use magtensor::jobs::simulate::{LineSpec, SimulateRequest};
+use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
+use magtensor::physics::{
+    CrossGradiometer, Dipole, FieldModel, Noise, Vec3, line_stations, simulate,
+};
+use magtensor::proto as pb;
+use magtensor::proto::magtensor_client::MagtensorClient;
+use magtensor::wire::request;
+use prost::Message;
+use serde_json::json;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::Mutex;
+
+fn arg(args: &[String], name: &str, default: &str) -> String {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .cloned()
+        .unwrap_or_else(|| default.to_string())
+}
+
+/// `n` noise-free-plus-1-pT samples along the paper's line, Δh = 5 mm.
+fn samples(n: usize) -> Vec<SampleSpec> {
+    let g = CrossGradiometer::with_delta_h(0.5, 0.005).expect("gradiometer");
+    let src = FieldModel::single(Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6)));
+    let st = line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        n,
+        0.0,
+    )
+    .expect("line");
+    let r = simulate(
+        &g,
+        &src,
+        &st,
+        Some(Noise {
+            sigma: 1e-12,
+            seed: 1,
+        }),
+    )
+    .expect("simulate");
+    st.iter()
+        .zip(r)
+        .map(|(p, r)| SampleSpec {
+            position_m: [p.centre.x, p.centre.y, p.centre.z],
+            heading_deg: p.heading_deg,
+            readings_nt: std::array::from_fn(|k| [r[k].x * 1e9, r[k].y * 1e9, r[k].z * 1e9]),
+        })
+        .collect()
+}
+
+fn gradiometer() -> GradiometerSpec {
+    GradiometerSpec {
+        half_baseline_m: 0.5,
+        sensor_offsets_m: Some([[0.005, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
+    }
+}
+
+fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
+    LocalizeRequest {
+        gradiometer: gradiometer(),
+        samples: s,
+        method,
+        joint: false,
+        background_nt: None,
+        estimate_background: false,
+        sigma_nt: None,
+    }
+}
+
+fn calibrate_req() -> CalibrateRequest {
+    let s = samples(1)[0];
+    let rotations = (0..12)
+        .map(|k| RotationSpec {
+            heading_deg: 30.0 * k as f64,
+            readings_nt: s.readings_nt,
+        })
+        .collect();
+    CalibrateRequest {
+        gradiometer: GradiometerSpec {
+            half_baseline_m: 0.5,
+            sensor_offsets_m: None,
+        },
+        position_m: s.position_m,
+        rotations,
+        source: Some(DipoleSpec {
+            position_m: [0.0; 3],
+            moment_am2: [4.5e7, 1e5, 1e6],
+        }),
+        model: Model::Exact,
+        background_nt: None,
+    }
+}
+
+fn simulate_req() -> SimulateRequest {
+    SimulateRequest {
+        gradiometer: gradiometer(),
+        source: DipoleSpec {
+            position_m: [0.0; 3],
+            moment_am2: [4.5e7, 1e5, 1e6],
+        },
+        line: Some(LineSpec {
+            start_m: [-300.0, 20.0, 100.0],
+            end_m: [300.0, 20.0, 100.0],
+            points: 20,
+            heading_deg: 0.0,
+        }),
+        stations: None,
+        noise: None,
+        background_nt: None,
+        localize: true,
+    }
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 - 1.0) * p).round() as usize]
+}
+
+async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
+    MagtensorClient::connect(format!("http://{addr}"))
+        .await
+        .expect("gRPC connect")
+        .max_decoding_message_size(usize::MAX)
+        .max_encoding_message_size(usize::MAX)
+}
+
+async fn bulk(addr: &str, n: usize, reps: usize) {
+    let req = localize_req(samples(n), Method::Euler);
+    let json_body = serde_json::to_vec(&req).expect("json");
+    let pb_body = request::localize(&req).encode_to_vec();
+    // Parse-only: serde_json alone into the request type, on one thread.
+    let t = Instant::now();
+    for _ in 0..reps {
+        let r: LocalizeRequest = serde_json::from_slice(&json_body).expect("parse");
+        assert_eq!(r.samples.len(), n);
+    }
+    let parse_rate = (n * reps) as f64 / t.elapsed().as_secs_f64();
+    let http = reqwest::Client::new();
+    let url = format!("http://{addr}/v1/localize");
+    let rate = |elapsed: Duration| (n * reps) as f64 / elapsed.as_secs_f64();
+    let t = Instant::now();
+    let mut json_resp_bytes = 0;
+    for _ in 0..reps {
+        let r = http
+            .post(&url)
+            .header("content-type", "application/json")
+            .body(json_body.clone())
+            .send()
+            .await
+            .expect("send");
+        assert_eq!(r.status(), 200);
+        json_resp_bytes = r.bytes().await.expect("body").len();
+    }
+    let json_rate = rate(t.elapsed());
+    let t = Instant::now();
+    let mut pb_resp_bytes = 0;
+    for _ in 0..reps {
+        let r = http
+            .post(&url)
+            .header("content-type", "application/x-protobuf")
+            .header("accept", "application/x-protobuf")
+            .body(pb_body.clone())
+            .send()
+            .await
+            .expect("send");
+        assert_eq!(r.status(), 200);
+        pb_resp_bytes = r.bytes().await.expect("body").len();
+    }
+    let pb_rate = rate(t.elapsed());
+    let mut client = grpc(addr).await;
+    let msg = request::localize(&req);
+    let t = Instant::now();
+    for _ in 0..reps {
+        let r = client.localize(msg.clone()).await.expect("grpc");
+        assert_eq!(r.into_inner().estimates.len(), n);
+    }
+    let grpc_rate = rate(t.elapsed());
+    println!(
+        "{}",
+        json!({
+            "mode": "bulk", "samples": n, "reps": reps,
+            "json_body_bytes": json_body.len(), "protobuf_body_bytes": pb_body.len(),
+            "json_response_bytes": json_resp_bytes, "protobuf_response_bytes": pb_resp_bytes,
+            "parse_only_samples_per_s": parse_rate,
+            "json_end_to_end_samples_per_s": json_rate,
+            "protobuf_rest_samples_per_s": pb_rate,
+            "grpc_samples_per_s": grpc_rate,
+            "json_over_parse_only": json_rate / parse_rate,
+            "protobuf_over_json": pb_rate / json_rate,
+            "grpc_over_json": grpc_rate / json_rate,
+        })
+    );
+}
+
+async fn stream(addr: &str, n: usize, batch: usize) {
+    use pb::localize_stream_request::Kind;
+    let base = samples(1000);
+    let msgs: Vec<pb::LocalizeStreamRequest> = (0..n.div_ceil(batch))
+        .map(|b| {
+            let start = b * batch;
+            let len = batch.min(n - start);
+            pb::LocalizeStreamRequest {
+                kind: Some(Kind::Samples(pb::SampleBatch {
+                    samples: (start..start + len)
+                        .map(|i| request::sample(&base[i % base.len()]))
+                        .collect(),
+                })),
+            }
+        })
+        .collect();
+    let config = pb::LocalizeStreamRequest {
+        kind: Some(Kind::Config(pb::StreamConfig {
+            gradiometer: Some(request::gradiometer(&gradiometer())),
+            method: "euler".into(),
+            background_nt: None,
+            sigma_nt: None,
+        })),
+    };
+    let mut client = grpc(addr).await;
+    let t = Instant::now();
+    let outbound = tokio_stream::iter(std::iter::once(config).chain(msgs));
+    let mut inbound = client
+        .localize_stream(outbound)
+        .await
+        .expect("stream")
+        .into_inner();
+    let mut got = 0usize;
+    let mut ok = 0usize;
+    while let Some(r) = inbound.message().await.expect("message") {
+        got += r.estimates.len();
+        ok += r.estimates.iter().filter(|e| e.status == "ok").count();
+    }
+    let secs = t.elapsed().as_secs_f64();
+    assert_eq!(got, n);
+    println!(
+        "{}",
+        json!({"mode": "stream", "samples": n, "batch": batch, "seconds": secs, "samples_per_s": n as f64 / secs, "ok": ok})
+    );
+}
+
+#[derive(Default)]
+struct Tally {
+    by_outcome: std::collections::BTreeMap<String, u64>,
+    ok_latency: Vec<f64>,
+    shed_latency: Vec<f64>,
+    errors: u64,
+}
+
+/// Mixed traffic over every endpoint, REST (JSON and protobuf) and gRPC, from `concurrency`
+/// workers for `seconds`. Counts outcomes; 503 / RESOURCE_EXHAUSTED are deliberate shedding.
+async fn mixed(addr: &str, seconds: f64, concurrency: usize) {
+    let http = reqwest::Client::new();
+    let small = localize_req(samples(1), Method::Euler);
+    let medium = localize_req(samples(200), Method::Nonlinear);
+    let sim = simulate_req();
+    let cal = calibrate_req();
+    let bodies = Arc::new((
+        serde_json::to_vec(&small).expect("json"),
+        request::localize(&medium).encode_to_vec(),
+        serde_json::to_vec(&sim).expect("json"),
+        serde_json::to_vec(&cal).expect("json"),
+        request::localize(&small),
+        request::calibrate(&cal),
+    ));
+    let tally = Arc::new(Mutex::new(Tally::default()));
+    let stop = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut workers = vec![];
+    for w in 0..concurrency {
+        let (http, bodies, tally, addr) = (
+            http.clone(),
+            bodies.clone(),
+            tally.clone(),
+            addr.to_string(),
+        );
+        workers.push(tokio::spawn(async move {
+            let mut client = grpc(&addr).await;
+            let mut i = w;
+            while Instant::now() < stop {
+                let t = Instant::now();
+                let outcome: Result<String, String> = match i % 6 {
+                    0 => {
+                        rest(
+                            &http,
+                            &addr,
+                            "/v1/localize",
+                            "application/json",
+                            bodies.0.clone(),
+                        )
+                        .await
+                    }
+                    1 => {
+                        rest(
+                            &http,
+                            &addr,
+                            "/v1/localize",
+                            "application/x-protobuf",
+                            bodies.1.clone(),
+                        )
+                        .await
+                    }
+                    2 => {
+                        rest(
+                            &http,
+                            &addr,
+                            "/v1/simulate",
+                            "application/json",
+                            bodies.2.clone(),
+                        )
+                        .await
+                    }
+                    3 => {
+                        rest(
+                            &http,
+                            &addr,
+                            "/v1/calibrate",
+                            "application/json",
+                            bodies.3.clone(),
+                        )
+                        .await
+                    }
+                    4 => code(client.localize(bodies.4.clone()).await.map(|_| ())),
+                    _ => code(client.calibrate(bodies.5.clone()).await.map(|_| ())),
+                };
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                let mut tl = tally.lock().await;
+                match outcome {
+                    Ok(o) => {
+                        if o == "503" || o == "ResourceExhausted" {
+                            tl.shed_latency.push(ms);
+                        } else if o == "200" || o == "Ok" {
+                            tl.ok_latency.push(ms);
+                        }
+                        *tl.by_outcome.entry(o).or_default() += 1;
+                    }
+                    Err(e) => {
+                        tl.errors += 1;
+                        *tl.by_outcome.entry(format!("error: {e}")).or_default() += 1;
+                    }
+                }
+                i += 1;
+            }
+        }));
+    }
+    for w in workers {
+        let _ = w.await;
+    }
+    let mut t = tally.lock().await;
+    let total: u64 = t.by_outcome.values().sum();
+    let ok = t.ok_latency.len();
+    let shed = t.shed_latency.len();
+    let (p50, p99) = (
+        percentile(&mut t.ok_latency, 0.5),
+        percentile(&mut t.ok_latency, 0.99),
+    );
+    let shed_p99 = percentile(&mut t.shed_latency, 0.99);
+    println!(
+        "{}",
+        json!({
+            "mode": "mixed", "seconds": seconds, "concurrency": concurrency, "requests": total,
+            "requests_per_s": total as f64 / seconds, "ok": ok, "shed": shed, "errors": t.errors,
+            "outcomes": t.by_outcome, "ok_p50_ms": p50, "ok_p99_ms": p99, "shed_p99_ms": shed_p99,
+        })
+    );
+}
+
+async fn rest(
+    http: &reqwest::Client,
+    addr: &str,
+    path: &str,
+    ct: &str,
+    body: Vec<u8>,
+) -> Result<String, String> {
+    let r = http
+        .post(format!("http://{addr}{path}"))
+        .header("content-type", ct)
+        .body(body)
+        .send()
+        .await
+        .map_err(|e| e.to_string())?;
+    let status = r.status().as_u16();
+    r.bytes().await.map_err(|e| e.to_string())?;
+    Ok(status.to_string())
+}
+
+fn code(r: Result<(), tonic::Status>) -> Result<String, String> {
+    match r {
+        Ok(()) => Ok("Ok".into()),
+        Err(s) if s.code() == tonic::Code::Unavailable || s.code() == tonic::Code::Unknown => {
+            Err(s.to_string())
+        }
+        Err(s) => Ok(format!("{:?}", s.code())),
+    }
+}
+
+/// `requests` slow requests at once, for the shutdown check: prints how many came back 200.
+/// The caller sends SIGTERM to the server once `inflight-started` is printed.
+async fn inflight(addr: &str, requests: usize) {
+    let http = reqwest::Client::new();
+    let body = Arc::new(
+        serde_json::to_vec(&localize_req(samples(20_000), Method::Nonlinear)).expect("json"),
+    );
+    let mut tasks = vec![];
+    for _ in 0..requests {
+        let (http, body, addr) = (http.clone(), body.clone(), addr.to_string());
+        tasks.push(tokio::spawn(async move {
+            rest(
+                &http,
+                &addr,
+                "/v1/localize",
+                "application/json",
+                body.to_vec(),
+            )
+            .await
+        }));
+    }
+    // Give every request time to reach the server before the caller signals it.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    eprintln!("inflight-started");
+    let mut outcomes = std::collections::BTreeMap::<String, u64>::new();
+    for t in tasks {
+        let o = match t.await {
+            Ok(Ok(s)) => s,
+            Ok(Err(e)) => format!("error: {e}"),
+            Err(e) => format!("panic: {e}"),
+        };
+        *outcomes.entry(o).or_default() += 1;
+    }
+    let ok = outcomes.get("200").copied().unwrap_or(0);
+    println!(
+        "{}",
+        json!({"mode": "inflight", "requests": requests, "ok": ok, "lost": requests as u64 - ok, "outcomes": outcomes})
+    );
+}
+
+#[tokio::main]
+async fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let mode = args.get(1).cloned().unwrap_or_default();
+    let addr = arg(&args, "--addr", "127.0.0.1:8080");
+    match mode.as_str() {
+        "bulk" => {
+            bulk(
+                &addr,
+                arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
+                arg(&args, "--reps", "5").parse().unwrap_or(5),
+            )
+            .await
+        }
+        "stream" => {
+            stream(
+                &addr,
+                arg(&args, "--samples", "2000000")
+                    .parse()
+                    .unwrap_or(2_000_000),
+                arg(&args, "--batch", "1000").parse().unwrap_or(1000),
+            )
+            .await
+        }
+        "mixed" => {
+            mixed(
+                &addr,
+                arg(&args, "--seconds", "10").parse().unwrap_or(10.0),
+                arg(&args, "--concurrency", "8").parse().unwrap_or(8),
+            )
+            .await
+        }
+        "stages" => stages(arg(&args, "--samples", "100000").parse().unwrap_or(100_000)),
+        "inflight" => inflight(&addr, arg(&args, "--requests", "16").parse().unwrap_or(16)).await,
+        _ => {
+            eprintln!("usage: loadgen bulk|stream|mixed|inflight --addr HOST:PORT [options]");
+            std::process::exit(2);
+        }
+    }
+}
+
+/// In-process stage timings of one bulk job (no HTTP): decode, job, encode.
+pub fn stages(n: usize) {
+    use magtensor::jobs::{JobContext, Limits};
+    let req = localize_req(samples(n), Method::Euler);
+    let body = serde_json::to_vec(&req).expect("json");
+    let t = Instant::now();
+    let parsed: LocalizeRequest = serde_json::from_slice(&body).expect("parse");
+    let parse = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let de = &mut serde_json::Deserializer::from_slice(&body);
+    let _parsed2: LocalizeRequest = serde_path_to_error::deserialize(de).expect("parse");
+    let parse_path = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let out =
+        magtensor::jobs::localize::localize(parsed.clone(), &JobContext::new(Limits::default()))
+            .expect("job");
+    let job = t.elapsed().as_secs_f64();
+    let setup = magtensor::jobs::localize::Setup::new(
+        &parsed.gradiometer,
+        parsed.method,
+        None,
+        None,
+        "",
+        "x",
+    )
+    .expect("setup");
+    let t = Instant::now();
+    let validated = setup
+        .samples(&parsed.samples, "/samples", 0, "x")
+        .expect("samples");
+    let validate = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let ests: Vec<_> = validated
+        .iter()
+        .map(|(p, r)| setup.estimate(p, r))
+        .collect();
+    let estimate_serial = t.elapsed().as_secs_f64();
+    drop(ests);
+    let t = Instant::now();
+    let mut acc = 0.0;
+    for (p, r) in &validated {
+        if let Ok(e) = magtensor::physics::localize_euler(
+            &setup.gradiometer,
+            p,
+            r,
+            &Vec3::zeros(),
+            magtensor::physics::euler::OffsetHandling::FirstOrder(&setup.correction),
+        ) {
+            acc += e.range;
+        }
+    }
+    let euler_only = t.elapsed().as_secs_f64();
+    eprintln!(
+        "validate {validate} estimate_serial {estimate_serial} euler_only {euler_only} {acc}"
+    );
+    let t = Instant::now();
+    let enc = serde_json::to_vec(&out).expect("enc");
+    let encode = t.elapsed().as_secs_f64();
+    println!(
+        "{}",
+        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "response_bytes": enc.len()})
+    );
+}
