@@ -49,8 +49,8 @@ impl<S: Send + Sync> FromRequest<S> for Negotiated {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let headers = req.headers().clone();
-        let input = match media_type(&headers, header::CONTENT_TYPE) {
+        let headers = req.headers();
+        let input = match media_type(headers, header::CONTENT_TYPE) {
             None => Format::Json,
             Some(ct) => {
                 let essence = ct.split(';').next().unwrap_or("").trim().to_string();
@@ -69,7 +69,7 @@ impl<S: Send + Sync> FromRequest<S> for Negotiated {
                 }
             }
         };
-        let output = match media_type(&headers, header::ACCEPT) {
+        let output = match media_type(headers, header::ACCEPT) {
             Some(a) if a.contains(PROTOBUF) || a.contains("application/protobuf") => {
                 Format::Protobuf
             }

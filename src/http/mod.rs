@@ -21,7 +21,10 @@ use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
 use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
-use crate::jobs::{JobContext, JobError};
+use crate::jobs::{JobContext, JobError, JobRequest};
+
+/// Bodies up to this size are decoded on the I/O thread (a few microseconds).
+const INLINE_BODY_BYTES: usize = 8 * 1024;
 use crate::wire::{FromProto, ToProto};
 use body::{JsonChunks, Negotiated};
 use problem::{ApiError, Problem, problem};
@@ -58,7 +61,7 @@ async fn run_job<Req, Resp>(
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
 ) -> Response
 where
-    Req: DeserializeOwned + FromProto + Send + 'static,
+    Req: DeserializeOwned + FromProto + JobRequest + Send + 'static,
     Resp: JsonChunks + ToProto + Send + 'static,
 {
     let Negotiated {
@@ -67,20 +70,41 @@ where
         output,
     } = body;
     let content_type = output.content_type();
-    let result = state
-        .pool
-        .run(name, move |ctx| {
-            let req: Req = body::decode(bytes, input)?;
-            let resp = job(req, ctx)?;
-            body::encode(&resp, output)
-        })
-        .await;
+    let result = if bytes.len() <= INLINE_BODY_BYTES {
+        // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
+        match body::decode::<Req>(bytes, input) {
+            Err(e) => Err(e),
+            Ok(req) if req.is_cheap() => state
+                .pool
+                .run_inline(name, |ctx| body::encode(&job(req, ctx)?, output)),
+            Ok(req) => {
+                state
+                    .pool
+                    .run(name, move |ctx| body::encode(&job(req, ctx)?, output))
+                    .await
+            }
+        }
+    } else {
+        state
+            .pool
+            .run(name, move |ctx| {
+                let req: Req = body::decode(bytes, input)?;
+                let resp = job(req, ctx)?;
+                body::encode(&resp, output)
+            })
+            .await
+    };
     match result {
-        Ok(chunks) => {
-            let stream = futures_util::stream::iter(
-                chunks.into_iter().map(Ok::<_, std::convert::Infallible>),
-            );
-            let mut r = (StatusCode::OK, axum::body::Body::from_stream(stream)).into_response();
+        Ok(mut chunks) => {
+            // One chunk goes out with a Content-Length; several as a stream, without a copy.
+            let body = if chunks.len() == 1 {
+                axum::body::Body::from(chunks.pop().unwrap_or_default())
+            } else {
+                axum::body::Body::from_stream(futures_util::stream::iter(
+                    chunks.into_iter().map(Ok::<_, std::convert::Infallible>),
+                ))
+            };
+            let mut r = (StatusCode::OK, body).into_response();
             r.headers_mut()
                 .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
             r

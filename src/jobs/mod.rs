@@ -19,6 +19,33 @@ use utoipa::ToSchema;
 
 use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3};
 
+/// What a transport needs to know of a job request before running it.
+pub trait JobRequest {
+    /// True when the job takes a few microseconds (a handful of samples by Euler, a known-source
+    /// calibration): it is then run where the request was decoded instead of on the pool.
+    fn is_cheap(&self) -> bool;
+}
+
+impl JobRequest for localize::LocalizeRequest {
+    fn is_cheap(&self) -> bool {
+        self.method == localize::Method::Euler && !self.joint && self.samples.len() <= 16
+    }
+}
+
+impl JobRequest for calibrate::CalibrateRequest {
+    fn is_cheap(&self) -> bool {
+        self.source.is_some() && self.rotations.len() <= 64
+    }
+}
+
+impl JobRequest for simulate::SimulateRequest {
+    fn is_cheap(&self) -> bool {
+        let n = self.line.map(|l| l.points).unwrap_or(0) as usize
+            + self.stations.as_ref().map_or(0, Vec::len);
+        n <= 16
+    }
+}
+
 /// A vector `[x, y, z]` at the API edge.
 pub type V3 = [f64; 3];
 

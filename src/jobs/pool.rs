@@ -66,6 +66,31 @@ impl JobPool {
         self.spawn(job_name, permit, job).await
     }
 
+    /// Run a job of a few microseconds where the caller is, holding a slot like any job: the
+    /// hop to the pool and back would cost more than the job itself.
+    pub fn run_inline<T>(
+        &self,
+        job_name: &'static str,
+        job: impl FnOnce(&JobContext) -> Result<T, JobError>,
+    ) -> Result<T, JobError> {
+        let Ok(_permit) = self.slots.clone().try_acquire_owned() else {
+            metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
+            return Err(JobError::overloaded());
+        };
+        let ctx = JobContext {
+            limits: self.limits,
+            deadline: Some(Instant::now() + self.timeout),
+        };
+        catch_unwind(AssertUnwindSafe(|| job(&ctx))).unwrap_or_else(|_| {
+            tracing::error!(job = job_name, "job panicked");
+            Err(JobError::new(
+                JobErrorKind::Internal,
+                "internal error",
+                "the job failed unexpectedly",
+            ))
+        })
+    }
+
     /// Run `job` once a slot is free, waiting up to the request timeout for one: the
     /// back-pressure a stream wants (its client slows down instead of losing the stream).
     pub async fn run_waiting<T, F>(&self, job_name: &'static str, job: F) -> Result<T, JobError>
