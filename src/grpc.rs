@@ -139,6 +139,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
                 tokio::select! {
                     biased;
                     Some(reply) = pending.next(), if !pending.is_empty() => {
+                        let reply: Result<pb::LocalizeStreamResponse, Status> = reply;
                         let failed = reply.is_err();
                         if tx.send(reply).await.is_err() || failed {
                             break;
