@@ -144,7 +144,7 @@ async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
         .max_encoding_message_size(usize::MAX)
 }
 
-async fn bulk(addr: &str, n: usize, reps: usize) {
+async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
     let req = localize_req(samples(n), Method::Euler);
     let json_body = serde_json::to_vec(&req).expect("json");
     let pb_body = request::localize(&req).encode_to_vec();
@@ -172,6 +172,13 @@ async fn bulk(addr: &str, n: usize, reps: usize) {
         json_resp_bytes = r.bytes().await.expect("body").len();
     }
     let json_rate = rate(t.elapsed());
+    if only_json {
+        println!(
+            "{}",
+            json!({"mode": "bulk-json", "samples": n, "reps": reps, "json_body_bytes": json_body.len(), "json_end_to_end_samples_per_s": json_rate})
+        );
+        return;
+    }
     let t = Instant::now();
     let mut pb_resp_bytes = 0;
     for _ in 0..reps {
@@ -463,6 +470,7 @@ async fn main() {
                 &addr,
                 arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
                 arg(&args, "--reps", "5").parse().unwrap_or(5),
+                args.iter().any(|a| a == "--only-json"),
             )
             .await
         }
@@ -553,6 +561,6 @@ pub fn stages(n: usize) {
     let encode = t.elapsed().as_secs_f64();
     println!(
         "{}",
-        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "response_bytes": enc.len()})
+        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len()})
     );
 }

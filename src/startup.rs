@@ -122,6 +122,17 @@ impl Application {
             )
             .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid));
 
+        // The Prometheus recorder keeps histogram samples until upkeep folds them into buckets:
+        // without it, memory grows with every request between scrapes.
+        let handle = state.metrics.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(std::time::Duration::from_secs(5));
+            loop {
+                tick.tick().await;
+                handle.run_upkeep();
+            }
+        });
+
         let listener = TcpListener::bind(config.listen)
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", config.listen))?;

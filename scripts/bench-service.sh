@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Service benchmarks (loopback only, bounded): small-request ratio with oha, bulk 100,000-sample
+# jobs as JSON / protobuf over REST / gRPC against serde_json's parse-only rate, the stream, and
+# peak RSS while serving the JSON job. Installs oha from crates.io if missing. Prints JSON lines.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_PER_RUN="${BENCH_SECONDS:-10}"
+CONCURRENCY="${BENCH_CONCURRENCY:-16}"
+command -v oha >/dev/null 2>&1 || [ -x "$HOME/.cargo/bin/oha" ] || cargo install oha --locked
+OHA=$(command -v oha || echo "$HOME/.cargo/bin/oha")
+cargo build --release --quiet --bin magtensor --example loadgen
+LOADGEN=./target/release/examples/loadgen
+
+start() {
+  log=$(mktemp)
+  ./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info "$@" >"$log" 2>&1 &
+  server=$!
+  for _ in $(seq 1 100); do
+    addr=$(grep -o '"addr":"[0-9.:]*"' "$log" | head -n1 | cut -d'"' -f4 || true)
+    [ -n "$addr" ] && return 0
+    sleep 0.1
+  done
+  echo "server did not start" >&2; cat "$log" >&2; exit 1
+}
+stop() { kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true; }
+trap stop EXIT
+
+# 1. Small requests: one-sample Euler localize over GET /healthz, same client and concurrency.
+start
+body=$(mktemp)
+python3 - "$body" <<'PY'
+import json, sys
+d = json.load(open("examples/localize.json")); d["method"] = "euler"
+json.dump(d, open(sys.argv[1], "w"))
+PY
+"$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >/tmp/magtensor-oha-healthz.json
+"$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
+  -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >/tmp/magtensor-oha-localize.json
+python3 - <<'PY'
+import json
+h = json.load(open("/tmp/magtensor-oha-healthz.json")); l = json.load(open("/tmp/magtensor-oha-localize.json"))
+hr, lr = h["summary"]["requestsPerSec"], l["summary"]["requestsPerSec"]
+print(json.dumps({"mode": "small", "healthz_rps": hr, "localize_one_rps": lr, "ratio": lr / hr,
+                  "healthz_status": h["statusCodeDistribution"], "localize_status": l["statusCodeDistribution"],
+                  "localize_p99_ms": l["latencyPercentiles"]["p99"] * 1e3}))
+PY
+
+# 2. Bulk: 100,000 samples in three encodings, and the parse-only rate.
+"$LOADGEN" bulk --addr "$addr" --samples 100000 --reps 5
+# 3. The stream over one connection.
+"$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000
+stop
+
+# 4. Peak RSS of a fresh server serving the JSON job (VmHWM), against the body size.
+start
+base=$(grep VmRSS /proc/$server/status | awk '{print $2}')
+out=$("$LOADGEN" bulk --addr "$addr" --samples 100000 --reps 3 --only-json)
+peak=$(grep VmHWM /proc/$server/status | awk '{print $2}')
+python3 - "$out" "$base" "$peak" <<'PY'
+import json, sys
+o = json.loads(sys.argv[1]); base, peak = int(sys.argv[2]) * 1024, int(sys.argv[3]) * 1024
+print(json.dumps({"mode": "memory", "json_body_bytes": o["json_body_bytes"], "rss_at_start_bytes": base,
+                  "peak_rss_bytes": peak, "peak_over_body": peak / o["json_body_bytes"],
+                  "json_end_to_end_samples_per_s": o["json_end_to_end_samples_per_s"]}))
+PY

@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# Load and faults, loopback only, bounded in time: a soak of mixed traffic (every endpoint, REST
+# and gRPC) at capacity with RSS sampled every 5 s; an overload at 4x that concurrency with the
+# rejection p99 and a normal request right after; SIGTERM with requests in flight. JSON lines.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SOAK_SECONDS="${SOAK_SECONDS:-60}"
+OVERLOAD_SECONDS="${OVERLOAD_SECONDS:-30}"
+CAPACITY="${CAPACITY:-4}"      # concurrent clients that keep both cores busy
+MAX_JOBS="${MAX_JOBS:-8}"      # job slots: past them the server sheds
+cargo build --release --quiet --bin magtensor --example loadgen
+LOADGEN=./target/release/examples/loadgen
+
+start() {
+  log=$(mktemp)
+  ./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info \
+    --max-jobs "$MAX_JOBS" "$@" >"$log" 2>&1 &
+  server=$!
+  for _ in $(seq 1 100); do
+    addr=$(grep -o '"addr":"[0-9.:]*"' "$log" | head -n1 | cut -d'"' -f4 || true)
+    [ -n "$addr" ] && return 0
+    sleep 0.1
+  done
+  echo "server did not start" >&2; cat "$log" >&2; exit 1
+}
+rss() { grep VmRSS /proc/$server/status | awk '{print $2}'; }
+trap 'kill $server 2>/dev/null || true' EXIT
+
+# Soak.
+start
+samples=()
+( for _ in $(seq 1 $((SOAK_SECONDS / 5))); do sleep 5; grep VmRSS /proc/$server/status | awk '{print $2}'; done ) >/tmp/magtensor-rss.txt &
+sampler=$!
+"$LOADGEN" mixed --addr "$addr" --seconds "$SOAK_SECONDS" --concurrency "$CAPACITY" >/tmp/magtensor-soak.json
+wait $sampler || true
+python3 - <<'PY'
+import json
+s = json.load(open("/tmp/magtensor-soak.json"))
+rss = [int(x) * 1024 for x in open("/tmp/magtensor-rss.txt").read().split()]
+s["mode"] = "soak"; s["rss_bytes_every_5s"] = rss
+s["rss_growth_second_half_bytes"] = (rss[-1] - rss[len(rss) // 2]) if len(rss) > 1 else 0
+print(json.dumps(s))
+PY
+
+# Overload: 4x the soak's concurrency; then one normal request within a second.
+"$LOADGEN" mixed --addr "$addr" --seconds "$OVERLOAD_SECONDS" --concurrency $((CAPACITY * 4)) >/tmp/magtensor-overload.json
+t0=$(date +%s.%N)
+code=000
+for _ in $(seq 1 100); do
+  code=$(curl -s -o /dev/null -w '%{http_code}' -H 'content-type: application/json' -d @examples/calibrate.json "http://$addr/v1/calibrate" || true)
+  [ "$code" = 200 ] && break
+  sleep 0.01
+done
+t1=$(date +%s.%N)
+alive=$(kill -0 $server 2>/dev/null && echo true || echo false)
+python3 - "$code" "$t0" "$t1" "$alive" <<'PY'
+import json, sys
+s = json.load(open("/tmp/magtensor-overload.json"))
+s["mode"] = "overload"; s["server_alive"] = sys.argv[4] == "true"
+s["first_normal_answer_after_s"] = float(sys.argv[3]) - float(sys.argv[2]); s["first_normal_status"] = sys.argv[1]
+print(json.dumps(s))
+PY
+kill $server; wait $server 2>/dev/null || true
+
+# Shutdown under load: SIGTERM while slow requests fill every job slot; none may be lost.
+start --workers 2
+"$LOADGEN" inflight --addr "$addr" --requests "$MAX_JOBS" >/tmp/magtensor-inflight.json 2>/tmp/magtensor-inflight.err &
+client=$!
+for _ in $(seq 1 200); do grep -q inflight-started /tmp/magtensor-inflight.err && break; sleep 0.05; done
+kill -TERM $server
+wait $client
+set +e; wait $server; exit_code=$?; set -e
+python3 - "$exit_code" <<'PY'
+import json, sys
+s = json.load(open("/tmp/magtensor-inflight.json"))
+s["mode"] = "shutdown"; s["server_exit_code"] = int(sys.argv[1])
+print(json.dumps(s))
+PY
