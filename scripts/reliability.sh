@@ -11,24 +11,11 @@ MAX_JOBS="${MAX_JOBS:-8}"      # job slots: past them the server sheds
 cargo build --release --quiet --bin magtensor --example loadgen
 LOADGEN=./target/release/examples/loadgen
 
-start() {
-  log=$(mktemp)
-  ./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info \
-    --max-jobs "$MAX_JOBS" "$@" >"$log" 2>&1 &
-  server=$!
-  for _ in $(seq 1 100); do
-    addr=$(grep -o '"addr":"[0-9.:]*"' "$log" | head -n1 | cut -d'"' -f4 || true)
-    [ -n "$addr" ] && return 0
-    sleep 0.1
-  done
-  echo "server did not start" >&2; cat "$log" >&2; exit 1
-}
-rss() { grep VmRSS /proc/$server/status | awk '{print $2}'; }
+source scripts/lib.sh
 trap 'kill $server 2>/dev/null || true' EXIT
 
 # Soak.
-start
-samples=()
+start --max-jobs "$MAX_JOBS"
 ( for _ in $(seq 1 $((SOAK_SECONDS / 5))); do sleep 5; grep VmRSS /proc/$server/status | awk '{print $2}'; done ) >/tmp/magtensor-rss.txt &
 sampler=$!
 "$LOADGEN" mixed --addr "$addr" --seconds "$SOAK_SECONDS" --concurrency "$CAPACITY" >/tmp/magtensor-soak.json
@@ -63,7 +50,7 @@ PY
 kill $server; wait $server 2>/dev/null || true
 
 # Shutdown under load: SIGTERM while slow requests fill every job slot; none may be lost.
-start --workers 2
+start --max-jobs "$MAX_JOBS" --workers 2
 "$LOADGEN" inflight --addr "$addr" --requests "$MAX_JOBS" >/tmp/magtensor-inflight.json 2>/tmp/magtensor-inflight.err &
 client=$!
 for _ in $(seq 1 200); do grep -q inflight-started /tmp/magtensor-inflight.err && break; sleep 0.05; done

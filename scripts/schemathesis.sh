@@ -16,17 +16,9 @@ if [ ! -x "$VENV/bin/schemathesis" ]; then
 fi
 
 cargo build --release --quiet --bin magtensor
-log=$(mktemp)
-./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json >"$log" 2>&1 &
-server=$!
-trap 'kill $server 2>/dev/null || true; rm -f "$log"' EXIT
-addr=""
-for _ in $(seq 1 100); do
-  addr=$(grep -o '"addr":"[0-9.:]*"' "$log" | head -n1 | cut -d'"' -f4 || true)
-  [ -n "$addr" ] && break
-  sleep 0.1
-done
-[ -n "$addr" ] || { echo "server did not start"; cat "$log"; exit 1; }
+source scripts/lib.sh
+start
+trap 'kill $server 2>/dev/null || true' EXIT
 
 "$VENV/bin/schemathesis" run "http://$addr/openapi.json" \
   --checks all --exclude-checks positive_data_acceptance \

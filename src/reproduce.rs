@@ -5,6 +5,8 @@
 
 use serde::Serialize;
 
+use crate::jobs::simulate::Summary;
+
 use crate::physics::calibration::{paper_headings, rotation_dataset};
 use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, localize_euler};
 use crate::physics::inversion::{BackgroundMode, fit_joint, localize_nonlinear};
@@ -61,13 +63,8 @@ pub struct Table1Station {
     pub sigma_1pt: Vec<Table1Row>,
 }
 
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct ErrorSummary {
-    pub max_location_error_m: f64,
-    pub median_location_error_m: f64,
-    pub max_moment_error_am2: f64,
-    pub median_moment_error_am2: f64,
-}
+/// Max and median location and moment errors over a line: the same summary `simulate` gives.
+pub type ErrorSummary = crate::jobs::simulate::Summary;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct FigureSummary {
@@ -135,25 +132,6 @@ fn table1_station(centre: Vec3, paper: &[f64; 8]) -> Result<Table1Station, Physi
             seed: SEED,
         }))?,
     })
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => 0.0,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
-/// Summary of per-station (location, moment) error norms.
-pub fn summarise(errors: &[(f64, f64)]) -> ErrorSummary {
-    ErrorSummary {
-        max_location_error_m: errors.iter().map(|e| e.0).fold(0.0, f64::max),
-        median_location_error_m: median(errors.iter().map(|e| e.0).collect()),
-        max_moment_error_am2: errors.iter().map(|e| e.1).fold(0.0, f64::max),
-        median_moment_error_am2: median(errors.iter().map(|e| e.1).collect()),
-    }
 }
 
 /// How the line is localised for one figure.
@@ -233,7 +211,7 @@ fn line_errors(
                 .collect()
         }
     };
-    Ok(summarise(&errs))
+    Summary::from_errors(&errs).ok_or(PhysicsError::NoSamples)
 }
 
 fn figure(

@@ -40,9 +40,10 @@ impl JobRequest for calibrate::CalibrateRequest {
 
 impl JobRequest for simulate::SimulateRequest {
     fn is_cheap(&self) -> bool {
-        let n = self.line.map(|l| l.points).unwrap_or(0) as usize
-            + self.stations.as_ref().map_or(0, Vec::len);
-        n <= 16
+        // Saturating: `points` comes from the request and is not validated yet.
+        let points = self.line.map_or(0, |l| l.points);
+        let stations = self.stations.as_ref().map_or(0, Vec::len) as u64;
+        points.saturating_add(stations) <= 16
     }
 }
 
@@ -428,10 +429,12 @@ pub(crate) fn reading_residual_nt(
     d: &Dipole,
     background: &Vec3,
 ) -> Option<f64> {
-    let rt = pose.rotation().transpose();
+    let rot = pose.rotation();
+    let rt = rot.transpose();
     let mut sum = 0.0;
-    for (k, p) in g.sensor_world_positions(pose).iter().enumerate() {
-        sum += (readings[k] - rt * (d.field(p) + background)).norm_squared();
+    for (k, reading) in readings.iter().enumerate() {
+        let p = pose.centre + rot * g.sensor_position(k);
+        sum += (reading - rt * (d.field(&p) + background)).norm_squared();
     }
     finite((sum / 12.0).sqrt() / NT)
 }

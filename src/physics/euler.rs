@@ -195,7 +195,11 @@ pub struct SourceEstimate {
 impl SourceEstimate {
     /// World-frame estimate from Euler's gradiometer-frame answer at `pose`.
     pub fn from_euler(sol: &EulerSolution, pose: &Pose) -> Self {
-        let r = pose.rotation();
+        Self::from_euler_rotated(sol, pose, &pose.rotation())
+    }
+
+    /// The same with R = Rz(θ) of `pose` already computed.
+    fn from_euler_rotated(sol: &EulerSolution, pose: &Pose, r: &Mat3) -> Self {
         Self {
             position: pose.centre - r * sol.offset,
             moment: r * sol.moment,
@@ -263,7 +267,7 @@ pub fn localize_euler(
             euler(&t, &(b - bg))?
         }
     };
-    Ok(SourceEstimate::from_euler(&sol, pose))
+    Ok(SourceEstimate::from_euler_rotated(&sol, pose, &rot))
 }
 
 #[cfg(test)]

@@ -133,6 +133,11 @@ async fn rules_are_enforced_with_pointers() {
         ),
         (
             "/v1/simulate",
+            json!({"gradiometer": {"half_baseline_m": 0.5}, "source": {"position_m": [0,0,0], "moment_am2": [1,0,0]}, "line": {"start_m": [0,0,10], "end_m": [1,0,10], "points": u64::MAX}, "stations": [{"position_m": [0,0,10]}]}),
+            "/line",
+        ),
+        (
+            "/v1/simulate",
             json!({"gradiometer": {"half_baseline_m": 0.5}, "source": {"position_m": [0,0,0], "moment_am2": [1,0,0]}, "stations": [{"position_m": [0,0,10]}], "noise": {"sigma_nt": -1}}),
             "/noise/sigma_nt",
         ),
