@@ -553,9 +553,6 @@ pub fn stages(n: usize) {
         }
     }
     let euler_only = t.elapsed().as_secs_f64();
-    eprintln!(
-        "validate {validate} estimate_serial {estimate_serial} euler_only {euler_only} {acc}"
-    );
     let t = Instant::now();
     let enc = serde_json::to_vec(&out).expect("enc");
     let encode = t.elapsed().as_secs_f64();
