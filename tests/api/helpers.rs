@@ -53,6 +53,25 @@ impl TestApp {
             .expect("request")
     }
 
+    /// POST a protobuf message asking for protobuf back, and decode the answer.
+    pub async fn post_protobuf<M: prost::Message, R: prost::Message + Default>(
+        &self,
+        path: &str,
+        msg: &M,
+    ) -> R {
+        let resp = self
+            .http
+            .post(self.url(path))
+            .header("content-type", "application/x-protobuf")
+            .header("accept", "application/x-protobuf")
+            .body(msg.encode_to_vec())
+            .send()
+            .await
+            .expect("request");
+        assert_eq!(resp.headers()["content-type"], "application/x-protobuf");
+        R::decode(resp.bytes().await.expect("body")).expect("protobuf answer")
+    }
+
     pub async fn post_raw(
         &self,
         path: &str,

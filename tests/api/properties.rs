@@ -10,7 +10,6 @@ use magtensor::jobs::{DipoleSpec, GradiometerSpec, JobContext, Limits, Status};
 use magtensor::proto as pb;
 use magtensor::wire::request;
 use proptest::prelude::*;
-use prost::Message;
 
 #[derive(Debug, Clone)]
 struct Scene {
@@ -129,12 +128,10 @@ proptest! {
             let sim = simulate(simulate_at(&s, stations), &ctx()).unwrap();
             let req = localize_request(samples_of(&sim), GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: Some(s.offsets) }, method, false);
             let json: LocalizeResponse = app.post_json("/v1/localize", &req).await.json().await.unwrap();
-            let resp = app.http.post(app.url("/v1/localize"))
-                .header("content-type", "application/x-protobuf")
-                .header("accept", "application/x-protobuf")
-                .body(request::localize(&req).encode_to_vec())
-                .send().await.unwrap();
-            let proto: LocalizeResponse = pb::LocalizeResponse::decode(resp.bytes().await.unwrap()).unwrap().into();
+            let proto: LocalizeResponse = app
+        .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&req))
+        .await
+        .into();
             let grpc: LocalizeResponse = app.grpc().await.localize(request::localize(&req)).await.unwrap().into_inner().into();
             assert_eq!(&json, &proto);
             assert_eq!(&json, &grpc);

@@ -241,18 +241,9 @@ async fn the_three_transports_give_identical_numbers() {
         .json()
         .await
         .unwrap();
-    let resp = app
-        .http
-        .post(app.url("/v1/simulate"))
-        .header("content-type", "application/x-protobuf")
-        .header("accept", "application/x-protobuf")
-        .body(request::simulate(&sim_req).encode_to_vec())
-        .send()
+    let sim_pb: SimulateResponse = app
+        .post_protobuf::<_, pb::SimulateResponse>("/v1/simulate", &request::simulate(&sim_req))
         .await
-        .unwrap();
-    assert_eq!(resp.headers()["content-type"], "application/x-protobuf");
-    let sim_pb: SimulateResponse = pb::SimulateResponse::decode(resp.bytes().await.unwrap())
-        .unwrap()
         .into();
     let mut grpc = app.grpc().await;
     let sim_grpc: SimulateResponse = grpc
@@ -276,17 +267,9 @@ async fn the_three_transports_give_identical_numbers() {
         .json()
         .await
         .unwrap();
-    let resp = app
-        .http
-        .post(app.url("/v1/localize"))
-        .header("content-type", "application/x-protobuf")
-        .header("accept", "application/x-protobuf")
-        .body(request::localize(&loc_req).encode_to_vec())
-        .send()
+    let loc_pb: LocalizeResponse = app
+        .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&loc_req))
         .await
-        .unwrap();
-    let loc_pb: LocalizeResponse = pb::LocalizeResponse::decode(resp.bytes().await.unwrap())
-        .unwrap()
         .into();
     let loc_grpc: LocalizeResponse = grpc
         .localize(request::localize(&loc_req))
@@ -305,17 +288,9 @@ async fn the_three_transports_give_identical_numbers() {
         .json()
         .await
         .unwrap();
-    let resp = app
-        .http
-        .post(app.url("/v1/calibrate"))
-        .header("content-type", "application/x-protobuf")
-        .header("accept", "application/x-protobuf")
-        .body(request::calibrate(&cal_req).encode_to_vec())
-        .send()
+    let cal_pb: CalibrateResponse = app
+        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(&cal_req))
         .await
-        .unwrap();
-    let cal_pb: CalibrateResponse = pb::CalibrateResponse::decode(resp.bytes().await.unwrap())
-        .unwrap()
         .into();
     let cal_grpc: CalibrateResponse = grpc
         .calibrate(request::calibrate(&cal_req))
