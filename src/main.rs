@@ -35,7 +35,23 @@ fn main() -> ExitCode {
     }
 }
 
+/// glibc gives each thread a malloc arena of its own and keeps what is freed in it, so a 30 MB job
+/// decoded on one thread and encoded on another leaves memory resident in both: peak RSS was 6.4×
+/// the JSON body of a 100,000-sample job with the default, 2.8× with one arena, at the same speed
+/// (BENCHMARKS.md). One arena, unless `MALLOC_ARENA_MAX` asks for another number.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn one_malloc_arena() {
+    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
+        // SAFETY: mallopt only sets an allocator parameter, and no other thread exists yet.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, 1);
+        }
+    }
+}
+
 fn serve(config: ServeConfig) -> ExitCode {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    one_malloc_arena();
     magtensor::telemetry::init_logs(config.log_format, &config.log);
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
