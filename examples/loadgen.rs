@@ -4,13 +4,14 @@
 //!
 //! ```sh
 //! cargo run --release --example loadgen -- bulk   --addr 127.0.0.1:8080 --samples 100000 --reps 5
-//! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000
+//! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000 [--columns]
 //! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8
 //! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
 //! ```
 //! Each prints one JSON object with its figures.
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
+use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeRequest, Method};
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
@@ -76,6 +77,7 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
     LocalizeRequest {
         gradiometer: gradiometer(),
         samples: s,
+        sample_columns: None,
         method,
         joint: false,
         background_nt: None,
@@ -179,21 +181,32 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
         );
         return;
     }
-    let t = Instant::now();
-    let mut pb_resp_bytes = 0;
-    for _ in 0..reps {
-        let r = http
-            .post(&url)
-            .header("content-type", "application/x-protobuf")
-            .header("accept", "application/x-protobuf")
-            .body(pb_body.clone())
-            .send()
-            .await
-            .expect("send");
-        assert_eq!(r.status(), 200);
-        pb_resp_bytes = r.bytes().await.expect("body").len();
-    }
-    let pb_rate = rate(t.elapsed());
+    let mut cols_req = req.clone();
+    cols_req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
+    cols_req.samples = vec![];
+    let pb_cols_body = request::localize(&cols_req).encode_to_vec();
+    let rest_pb = |body: Vec<u8>| {
+        let (http, url) = (http.clone(), url.clone());
+        async move {
+            let t = Instant::now();
+            let mut len = 0;
+            for _ in 0..reps {
+                let r = http
+                    .post(&url)
+                    .header("content-type", "application/x-protobuf")
+                    .header("accept", "application/x-protobuf")
+                    .body(body.clone())
+                    .send()
+                    .await
+                    .expect("send");
+                assert_eq!(r.status(), 200);
+                len = r.bytes().await.expect("body").len();
+            }
+            (rate(t.elapsed()), len)
+        }
+    };
+    let (pb_rate, pb_resp_bytes) = rest_pb(pb_body.clone()).await;
+    let (pb_cols_rate, pb_cols_resp_bytes) = rest_pb(pb_cols_body.clone()).await;
     let mut client = grpc(addr).await;
     let msg = request::localize(&req);
     let t = Instant::now();
@@ -202,36 +215,64 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
         assert_eq!(r.into_inner().estimates.len(), n);
     }
     let grpc_rate = rate(t.elapsed());
+    let msg = request::localize(&cols_req);
+    let t = Instant::now();
+    for _ in 0..reps {
+        let r = client.localize(msg.clone()).await.expect("grpc");
+        let cols = r.into_inner().estimate_columns.expect("columns");
+        assert_eq!(cols.status.len(), n);
+    }
+    let grpc_cols_rate = rate(t.elapsed());
     println!(
         "{}",
         json!({
             "mode": "bulk", "samples": n, "reps": reps,
             "json_body_bytes": json_body.len(), "protobuf_body_bytes": pb_body.len(),
+            "protobuf_columns_body_bytes": pb_cols_body.len(),
             "json_response_bytes": json_resp_bytes, "protobuf_response_bytes": pb_resp_bytes,
+            "protobuf_columns_response_bytes": pb_cols_resp_bytes,
             "parse_only_samples_per_s": parse_rate,
             "json_end_to_end_samples_per_s": json_rate,
             "protobuf_rest_samples_per_s": pb_rate,
+            "protobuf_rest_columns_samples_per_s": pb_cols_rate,
             "grpc_samples_per_s": grpc_rate,
+            "grpc_columns_samples_per_s": grpc_cols_rate,
             "json_over_parse_only": json_rate / parse_rate,
             "protobuf_over_json": pb_rate / json_rate,
+            "protobuf_columns_over_json": pb_cols_rate / json_rate,
             "grpc_over_json": grpc_rate / json_rate,
+            "grpc_columns_over_json": grpc_cols_rate / json_rate,
         })
     );
 }
 
-async fn stream(addr: &str, n: usize, batch: usize) {
+async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
     use pb::localize_stream_request::Kind;
     let base = samples(1000);
     let msgs: Vec<pb::LocalizeStreamRequest> = (0..n.div_ceil(batch))
         .map(|b| {
             let start = b * batch;
             let len = batch.min(n - start);
+            let specs: Vec<SampleSpec> =
+                (start..start + len).map(|i| base[i % base.len()]).collect();
+            let batch = if columns {
+                let c = SampleColumns::from_samples(&specs);
+                pb::SampleBatch {
+                    samples: vec![],
+                    columns: Some(pb::SampleColumns {
+                        position_m: c.position_m,
+                        heading_deg: c.heading_deg,
+                        readings_nt: c.readings_nt,
+                    }),
+                }
+            } else {
+                pb::SampleBatch {
+                    samples: specs.iter().map(request::sample).collect(),
+                    columns: None,
+                }
+            };
             pb::LocalizeStreamRequest {
-                kind: Some(Kind::Samples(pb::SampleBatch {
-                    samples: (start..start + len)
-                        .map(|i| request::sample(&base[i % base.len()]))
-                        .collect(),
-                })),
+                kind: Some(Kind::Samples(batch)),
             }
         })
         .collect();
@@ -256,12 +297,20 @@ async fn stream(addr: &str, n: usize, batch: usize) {
     while let Some(r) = inbound.message().await.expect("message") {
         got += r.estimates.len();
         ok += r.estimates.iter().filter(|e| e.status == "ok").count();
+        if let Some(c) = r.estimate_columns {
+            got += c.status.len();
+            ok += c
+                .status
+                .iter()
+                .filter(|s| **s == pb::EstimateStatus::Ok as i32)
+                .count();
+        }
     }
     let secs = t.elapsed().as_secs_f64();
     assert_eq!(got, n);
     println!(
         "{}",
-        json!({"mode": "stream", "samples": n, "batch": batch, "seconds": secs, "samples_per_s": n as f64 / secs, "ok": ok})
+        json!({"mode": "stream", "form": if columns { "columns" } else { "rows" }, "samples": n, "batch": batch, "seconds": secs, "samples_per_s": n as f64 / secs, "ok": ok})
     );
 }
 
@@ -481,6 +530,7 @@ async fn main() {
                     .parse()
                     .unwrap_or(2_000_000),
                 arg(&args, "--batch", "1000").parse().unwrap_or(1000),
+                args.iter().any(|a| a == "--columns"),
             )
             .await
         }

@@ -19,7 +19,8 @@ use crate::jobs::calibrate::{CalibrateRequest, calibrate};
 use crate::jobs::localize::{LocalizeRequest, Setup, localize};
 use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, simulate};
-use crate::jobs::{JobError, JobErrorKind};
+use crate::jobs::{Check, JobError, JobErrorKind};
+use crate::physics::{Pose, Readings};
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
 use crate::wire::{FromProto, StreamConfigSpec, ToProto, stream_samples};
@@ -175,6 +176,12 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
 /// Batches of one stream worked on at once.
 const PIPELINE: usize = 4;
 
+/// A stream batch, shape-checked, waiting for the pool.
+enum StreamWork {
+    Rows(Vec<crate::jobs::SampleSpec>),
+    Columns(crate::jobs::columns::SampleColumns),
+}
+
 type BatchReply = Pin<Box<dyn Future<Output = Result<pb::LocalizeStreamResponse, Status>> + Send>>;
 
 /// One message of a stream: a config (no reply) or a batch of samples (the work that will
@@ -212,32 +219,63 @@ fn step(
                 ));
             };
             let first = *index;
-            let specs = stream_samples(&batch, first).map_err(|e| status(&e))?;
-            drop(batch);
-            *index += specs.len();
+            let work = match batch.columns {
+                Some(cols) => {
+                    if !batch.samples.is_empty() {
+                        return Err(Status::invalid_argument(
+                            "invalid stream samples: /samples/columns: give samples or columns, not both",
+                        ));
+                    }
+                    let cols = crate::wire::sample_columns(cols);
+                    let mut c = Check::default();
+                    cols.check_shape(&mut c, "/samples/columns");
+                    c.finish(STREAM_TITLE).map_err(|e| status(&e))?;
+                    *index += cols.len();
+                    StreamWork::Columns(cols)
+                }
+                None => {
+                    let specs = stream_samples(&batch, first).map_err(|e| status(&e))?;
+                    *index += specs.len();
+                    StreamWork::Rows(specs)
+                }
+            };
             let pool = pool.clone();
             Ok(Some(Box::pin(async move {
                 let start = Instant::now();
-                let estimates = pool
+                let reply = pool
                     .run_waiting("localize_stream", move |ctx| {
                         ctx.check_deadline()?;
-                        let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
-                        let one = |(p, r): &(crate::physics::Pose, crate::physics::Readings)| {
-                            s.estimate(p, r).to_proto()
+                        let mut reply = pb::LocalizeStreamResponse {
+                            first_index: first as u64,
+                            ..Default::default()
                         };
-                        Ok(if samples.len() > 64 {
-                            samples.par_iter().map(one).collect()
-                        } else {
-                            samples.iter().map(one).collect()
-                        })
+                        match work {
+                            StreamWork::Rows(specs) => {
+                                let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
+                                drop(specs);
+                                let one = |(p, r): &(Pose, Readings)| s.estimate(p, r).to_proto();
+                                reply.estimates = if samples.len() > 64 {
+                                    samples.par_iter().map(one).collect()
+                                } else {
+                                    samples.iter().map(one).collect()
+                                };
+                            }
+                            StreamWork::Columns(cols) => {
+                                let mut c = Check::default();
+                                let samples =
+                                    cols.validate(&mut c, "/samples/columns", 0..cols.len());
+                                c.finish(STREAM_TITLE)?;
+                                drop(cols);
+                                reply.estimate_columns =
+                                    Some(s.estimate_columns(&samples, first, ctx)?.to_proto());
+                            }
+                        }
+                        Ok(reply)
                     })
                     .await
                     .map_err(|e| status(&e));
-                record("LocalizeStream", start, &estimates);
-                Ok(pb::LocalizeStreamResponse {
-                    first_index: first as u64,
-                    estimates: estimates?,
-                })
+                record("LocalizeStream", start, &reply);
+                reply
             })))
         }
         None => Err(Status::invalid_argument(

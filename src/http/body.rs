@@ -213,6 +213,11 @@ impl JsonChunks for crate::jobs::calibrate::CalibrateResponse {}
 
 impl JsonChunks for crate::jobs::localize::LocalizeResponse {
     fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        if self.estimates.is_empty() {
+            return serde_json::to_vec(self)
+                .map(|v| vec![Bytes::from(v)])
+                .map_err(internal);
+        }
         let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
         out.extend(json_array(&self.estimates)?);
         let mut tail = b"]".to_vec();

@@ -7,6 +7,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::columns::{EstimateColumns, SampleColumns};
 use super::{
     Check, Diagnostics, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status,
     V3, arr, finite, reading_residual_nt, sample, schema, std3,
@@ -54,8 +55,13 @@ pub struct LocalizeRequest {
     /// Known `sensor_offsets_m` are corrected for: first order for `euler`, exactly for
     /// `nonlinear` and the joint fit.
     pub gradiometer: GradiometerSpec,
-    #[schema(min_items = 1)]
+    /// The samples as objects, or (not both) as columns in `sample_columns`.
+    #[serde(default)]
     pub samples: Vec<SampleSpec>,
+    /// The samples as flat arrays, the compact form of a bulk job; the answer then comes in
+    /// `estimate_columns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_columns: Option<SampleColumns>,
     #[serde(default)]
     pub method: Method,
     /// Also fit one source to every sample together.
@@ -101,8 +107,12 @@ pub struct JointFit {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct LocalizeResponse {
-    /// One per sample, in order.
+    /// One per sample, in order (for samples sent as objects).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub estimates: Vec<Estimate>,
+    /// For samples sent as `sample_columns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate_columns: Option<EstimateColumns>,
     /// Present when `joint` was asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<JointFit>,
@@ -112,6 +122,8 @@ const TITLE: &str = "invalid localize request";
 /// Smallest σ a request may give, nT (1e-18 T): below it σ² underflows in the fit.
 pub const MIN_SIGMA_NT: f64 = 1e-9;
 const CHUNK: usize = 8192;
+/// Fewer samples than this are worked on in one thread.
+const PARALLEL_FROM: usize = 64;
 
 /// A validated per-sample set-up: what a stream's first message fixes.
 #[derive(Debug, Clone)]
@@ -284,6 +296,62 @@ impl Setup {
         }
         est.sanitized()
     }
+
+    /// Every sample's estimate, in order, in parallel chunks (the deadline checked between).
+    pub fn estimates(
+        &self,
+        samples: &[(Pose, Readings)],
+        ctx: &JobContext,
+    ) -> Result<Vec<Estimate>, JobError> {
+        let mut estimates = Vec::with_capacity(samples.len());
+        for chunk in samples.chunks(CHUNK) {
+            ctx.check_deadline()?;
+            if chunk.len() > PARALLEL_FROM {
+                let part: Vec<Estimate> =
+                    chunk.par_iter().map(|(p, r)| self.estimate(p, r)).collect();
+                estimates.extend(part);
+            } else {
+                estimates.extend(chunk.iter().map(|(p, r)| self.estimate(p, r)));
+            }
+        }
+        Ok(estimates)
+    }
+
+    /// Every sample's estimate as columns; `first` is the index of `samples[0]` (for the
+    /// messages' indices).
+    pub fn estimate_columns(
+        &self,
+        samples: &[(Pose, Readings)],
+        first: usize,
+        ctx: &JobContext,
+    ) -> Result<EstimateColumns, JobError> {
+        let nonlinear = self.method == Method::Nonlinear;
+        let part = |at: usize, sub: &[(Pose, Readings)]| {
+            let mut cols = EstimateColumns::with_capacity(sub.len(), nonlinear);
+            for (j, (p, r)) in sub.iter().enumerate() {
+                cols.push(at + j, self.estimate(p, r), nonlinear);
+            }
+            cols
+        };
+        let mut out = EstimateColumns::with_capacity(samples.len(), nonlinear);
+        for (ci, chunk) in samples.chunks(CHUNK).enumerate() {
+            ctx.check_deadline()?;
+            let at = first + ci * CHUNK;
+            if chunk.len() > PARALLEL_FROM {
+                let parts: Vec<EstimateColumns> = chunk
+                    .par_chunks(PARALLEL_FROM)
+                    .enumerate()
+                    .map(|(k, sub)| part(at + k * PARALLEL_FROM, sub))
+                    .collect();
+                for p in parts {
+                    out.append(p);
+                }
+            } else {
+                out.append(part(at, chunk));
+            }
+        }
+        Ok(out)
+    }
 }
 
 /// Run a localize job.
@@ -298,9 +366,22 @@ pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespon
         TITLE,
     )?;
     let mut c = Check::default();
+    let (n, pointer) = match &req.sample_columns {
+        Some(cols) => {
+            if !req.samples.is_empty() {
+                c.fail(
+                    "/sample_columns",
+                    "give samples or sample_columns, not both",
+                );
+            }
+            cols.check_shape(&mut c, "/sample_columns");
+            (cols.len(), "/sample_columns")
+        }
+        None => (req.samples.len(), "/samples"),
+    };
     c.count(
-        "/samples",
-        req.samples.len(),
+        pointer,
+        n,
         1,
         ctx.limits.max_samples,
         "samples",
@@ -312,41 +393,45 @@ pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespon
             "needs joint = true: the background is a parameter of the joint fit",
         );
     }
-    if req.joint && req.samples.len() > ctx.limits.max_joint_samples {
+    if req.joint && n > ctx.limits.max_joint_samples {
         c.fail(
-            "/samples",
+            pointer,
             format!(
-                "a joint fit takes at most {} samples (limit --max-joint-samples), got {}",
+                "a joint fit takes at most {} samples (limit --max-joint-samples), got {n}",
                 ctx.limits.max_joint_samples,
-                req.samples.len()
             ),
         );
     }
     c.finish(TITLE)?;
-    let samples = setup.samples(&req.samples, "/samples", 0, TITLE)?;
+    let samples = match &req.sample_columns {
+        Some(cols) => {
+            let mut c = Check::default();
+            let v = cols.validate(&mut c, "/sample_columns", 0..n);
+            c.finish(TITLE)?;
+            v
+        }
+        None => setup.samples(&req.samples, "/samples", 0, TITLE)?,
+    };
     let (joint, estimate_background) = (req.joint, req.estimate_background);
+    let columnar = req.sample_columns.is_some();
     drop(req);
     metrics::histogram!("magtensor_job_samples", "job" => "localize").record(samples.len() as f64);
-    let mut estimates = Vec::with_capacity(samples.len());
-    for chunk in samples.chunks(CHUNK) {
-        ctx.check_deadline()?;
-        let part: Vec<Estimate> = if chunk.len() > 64 {
-            chunk
-                .par_iter()
-                .map(|(p, r)| setup.estimate(p, r))
-                .collect()
-        } else {
-            chunk.iter().map(|(p, r)| setup.estimate(p, r)).collect()
-        };
-        estimates.extend(part);
-    }
+    let (estimates, estimate_columns) = if columnar {
+        (Vec::new(), Some(setup.estimate_columns(&samples, 0, ctx)?))
+    } else {
+        (setup.estimates(&samples, ctx)?, None)
+    };
     let joint = if joint {
         ctx.check_deadline()?;
         Some(joint_fit(&setup, &samples, estimate_background)?)
     } else {
         None
     };
-    Ok(LocalizeResponse { estimates, joint })
+    Ok(LocalizeResponse {
+        estimates,
+        estimate_columns,
+        joint,
+    })
 }
 
 fn joint_fit(

@@ -5,6 +5,7 @@
 //! all call exactly these functions; the transports only decode and encode.
 
 pub mod calibrate;
+pub mod columns;
 pub mod error;
 pub mod localize;
 pub mod pool;

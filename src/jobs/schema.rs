@@ -60,3 +60,10 @@ pub fn uint64() -> Schema {
         .maximum(Some(u64::MAX as usize))
         .into()
 }
+
+/// A flat column of numbers in which an absent value is `null`.
+pub fn nullable_numbers() -> Schema {
+    ArrayBuilder::new()
+        .items(ArrayItems::RefOrSchema(Box::new(nullable(number()).into())))
+        .into()
+}

@@ -40,6 +40,79 @@ async fn a_bad_reading_is_named_by_its_pointer() {
 }
 
 #[tokio::test]
+async fn bad_sample_columns_are_named_by_column_and_index() {
+    let app = spawn_app().await;
+    let g = json!({"half_baseline_m": 0.5});
+    let cols = |n: usize| json!({"position_m": vec![1.0; 3 * n], "readings_nt": vec![2.0; 12 * n]});
+    // Both forms at once.
+    let mut body = twenty_samples();
+    body["sample_columns"] = cols(2);
+    let p = problem(app.post_json("/v1/localize", &body).await, 422).await;
+    assert_eq!(pointers(&p), vec!["/sample_columns"]);
+    // Lengths that disagree.
+    let mut c = cols(2);
+    c["readings_nt"] = json!(vec![2.0; 37]);
+    c["heading_deg"] = json!([0.0]);
+    let p = problem(
+        app.post_json(
+            "/v1/localize",
+            &json!({"gradiometer": g, "sample_columns": c}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(
+        pointers(&p),
+        vec![
+            "/sample_columns/readings_nt",
+            "/sample_columns/position_m",
+            "/sample_columns/heading_deg"
+        ]
+    );
+    // No samples in either form.
+    let p = problem(
+        app.post_json(
+            "/v1/localize",
+            &json!({"gradiometer": g, "sample_columns": cols(0)}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(pointers(&p), vec!["/sample_columns"]);
+    // A non-finite value over protobuf, named by its index in its column.
+    let mut req = localize_request(vec![], nominal_gradiometer(), Method::Euler, false);
+    req.sample_columns = Some(magtensor::jobs::columns::SampleColumns {
+        position_m: vec![1.0; 9],
+        heading_deg: vec![],
+        readings_nt: vec![2.0; 36],
+    });
+    let mut msg = request::localize(&req);
+    if let Some(c) = msg.sample_columns.as_mut() {
+        c.readings_nt[29] = f64::INFINITY;
+        c.position_m[4] = f64::NAN;
+    }
+    let p = problem(
+        app.post_raw(
+            "/v1/localize",
+            "application/x-protobuf",
+            msg.encode_to_vec(),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(
+        pointers(&p),
+        vec![
+            "/sample_columns/position_m/4",
+            "/sample_columns/readings_nt/29"
+        ]
+    );
+}
+
+#[tokio::test]
 async fn non_finite_protobuf_values_are_named() {
     let app = spawn_app().await;
     let mut req = localize_request(vec![], nominal_gradiometer(), Method::Euler, false);
@@ -255,7 +328,10 @@ async fn grpc_stream_errors_are_invalid_argument() {
     // Samples before any config.
     let msgs = vec![pb::LocalizeStreamRequest {
         kind: Some(pb::localize_stream_request::Kind::Samples(
-            pb::SampleBatch { samples: vec![] },
+            pb::SampleBatch {
+                samples: vec![],
+                columns: None,
+            },
         )),
     }];
     let mut out = client

@@ -1,5 +1,6 @@
 //! gRPC: health, reflection (v1 and v1alpha), and the stream.
 use crate::helpers::*;
+use magtensor::jobs::columns::{EstimateColumns, SampleColumns};
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::SimulateResponse;
 use magtensor::proto as pb;
@@ -142,7 +143,10 @@ async fn the_stream_answers_each_batch_in_order_with_the_unary_numbers() {
     for n in [1, 4, 10, 15] {
         let batch = samples[at..at + n].iter().map(request::sample).collect();
         msgs.push(pb::LocalizeStreamRequest {
-            kind: Some(Kind::Samples(pb::SampleBatch { samples: batch })),
+            kind: Some(Kind::Samples(pb::SampleBatch {
+                samples: batch,
+                columns: None,
+            })),
         });
         at += n;
     }
@@ -160,4 +164,63 @@ async fn the_stream_answers_each_batch_in_order_with_the_unary_numbers() {
     }
     assert_eq!(firsts, vec![0, 1, 5, 15]);
     assert_eq!(got, unary.estimates);
+}
+
+#[tokio::test]
+async fn a_stream_of_column_batches_gives_the_row_numbers() {
+    let app = spawn_app().await;
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.005, 30))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let samples = samples_of(&sim);
+    let g = delta_h_gradiometer(0.005);
+    let rows: LocalizeResponse = app
+        .post_json(
+            "/v1/localize",
+            &localize_request(samples.clone(), g.clone(), Method::Euler, false),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    use pb::localize_stream_request::Kind;
+    let mut msgs = vec![pb::LocalizeStreamRequest {
+        kind: Some(Kind::Config(pb::StreamConfig {
+            gradiometer: Some(request::gradiometer(&g)),
+            method: "euler".into(),
+            background_nt: None,
+            sigma_nt: None,
+        })),
+    }];
+    for part in samples.chunks(7) {
+        let c = SampleColumns::from_samples(part);
+        msgs.push(pb::LocalizeStreamRequest {
+            kind: Some(Kind::Samples(pb::SampleBatch {
+                samples: vec![],
+                columns: Some(pb::SampleColumns {
+                    position_m: c.position_m,
+                    heading_deg: c.heading_deg,
+                    readings_nt: c.readings_nt,
+                }),
+            })),
+        });
+    }
+    let mut client = app.grpc().await;
+    let mut stream = client
+        .localize_stream(tokio_stream::iter(msgs))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut firsts = vec![];
+    let mut got = EstimateColumns::default();
+    while let Some(r) = stream.message().await.unwrap() {
+        firsts.push(r.first_index);
+        assert!(r.estimates.is_empty());
+        got.append(r.estimate_columns.expect("columns answer columns").into());
+    }
+    assert_eq!(firsts, vec![0, 7, 14, 21, 28]);
+    assert_columns_match_rows(&got, &rows.estimates);
 }

@@ -1,9 +1,10 @@
 //! Start the real server on a free port and build requests from the paper's scenario.
 use magtensor::config::ServeConfig;
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
+use magtensor::jobs::columns::EstimateColumns;
 use magtensor::jobs::localize::{LocalizeRequest, Method};
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest, SimulateResponse};
-use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
+use magtensor::jobs::{DipoleSpec, Estimate, GradiometerSpec, SampleSpec};
 use magtensor::proto::magtensor_client::MagtensorClient;
 use magtensor::startup::Application;
 use std::net::SocketAddr;
@@ -174,6 +175,7 @@ pub fn localize_request(
     LocalizeRequest {
         gradiometer,
         samples,
+        sample_columns: None,
         method,
         joint,
         background_nt: None,
@@ -221,4 +223,51 @@ pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> Ca
 
 pub fn norm(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Columns hold, value for value, what the row form gives (bit-identical: the same code ran).
+pub fn assert_columns_match_rows(cols: &EstimateColumns, rows: &[Estimate]) {
+    assert_eq!(cols.len(), rows.len());
+    let same = |col: &[f64], k: usize, row: Option<&[f64]>| match row {
+        Some(v) => assert_eq!(&col[k * v.len()..(k + 1) * v.len()], v),
+        None => assert!(col[k * 3..k * 3 + 3].iter().all(|x| x.is_nan())),
+    };
+    let one = |col: &[f64], k: usize, row: Option<f64>| match row {
+        Some(v) => assert_eq!(col[k], v),
+        None => assert!(col[k].is_nan()),
+    };
+    for (k, e) in rows.iter().enumerate() {
+        assert_eq!(cols.status[k], e.status, "status of {k}");
+        same(
+            &cols.source_position_m,
+            k,
+            e.source_position_m.as_ref().map(|v| &v[..]),
+        );
+        same(&cols.moment_am2, k, e.moment_am2.as_ref().map(|v| &v[..]));
+        one(&cols.range_m, k, e.range_m);
+        one(
+            &cols.tensor_condition_number,
+            k,
+            e.diagnostics.tensor_condition_number,
+        );
+        one(&cols.residual_rms_nt, k, e.diagnostics.residual_rms_nt);
+        if !cols.position_std_m.is_empty() {
+            same(
+                &cols.position_std_m,
+                k,
+                e.position_std_m.as_ref().map(|v| &v[..]),
+            );
+            same(
+                &cols.moment_std_am2,
+                k,
+                e.moment_std_am2.as_ref().map(|v| &v[..]),
+            );
+        }
+        let message = cols
+            .messages
+            .iter()
+            .find(|m| m.index == k as u64)
+            .map(|m| m.message.clone());
+        assert_eq!(message, e.diagnostics.message, "message of {k}");
+    }
 }

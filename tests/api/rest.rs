@@ -1,6 +1,7 @@
 //! Happy paths over REST, JSON and protobuf, with the numbers checked.
 use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateResponse, Model};
+use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::SimulateResponse;
 use magtensor::jobs::{SampleSpec, Status};
@@ -301,6 +302,68 @@ async fn the_three_transports_give_identical_numbers() {
     assert_eq!(cal_json, cal_pb);
     assert_eq!(cal_json, cal_grpc);
     assert!((cal_json.delta_h_m - 0.004).abs() < 1e-9);
+}
+
+#[tokio::test]
+async fn sample_columns_give_the_row_numbers_over_every_transport() {
+    let app = spawn_app().await;
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.003, 12))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let mut samples = samples_of(&sim);
+    // A singular sample among them: its columns hold NaN (null in JSON) and a message.
+    samples.insert(
+        5,
+        SampleSpec {
+            position_m: [0.0, 0.0, 100.0],
+            heading_deg: 0.0,
+            readings_nt: [[0.0; 3]; 4],
+        },
+    );
+    for method in [Method::Euler, Method::Nonlinear] {
+        let rows_req = localize_request(samples.clone(), delta_h_gradiometer(0.003), method, true);
+        let rows: LocalizeResponse = app
+            .post_json("/v1/localize", &rows_req)
+            .await
+            .json()
+            .await
+            .unwrap();
+        let mut cols_req = rows_req.clone();
+        cols_req.samples = vec![];
+        cols_req.sample_columns = Some(SampleColumns::from_samples(&samples));
+        let json: LocalizeResponse = app
+            .post_json("/v1/localize", &cols_req)
+            .await
+            .json()
+            .await
+            .unwrap();
+        let protobuf: LocalizeResponse = app
+            .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&cols_req))
+            .await
+            .into();
+        let grpc: LocalizeResponse = app
+            .grpc()
+            .await
+            .localize(request::localize(&cols_req))
+            .await
+            .unwrap()
+            .into_inner()
+            .into();
+        for out in [&json, &protobuf, &grpc] {
+            assert!(out.estimates.is_empty());
+            let cols = out
+                .estimate_columns
+                .as_ref()
+                .expect("columns answer columns");
+            assert_columns_match_rows(cols, &rows.estimates);
+            assert_eq!(out.joint, rows.joint);
+            assert_eq!(cols.status[5], Status::Singular);
+            assert_eq!(cols.position_std_m.is_empty(), method == Method::Euler);
+        }
+    }
 }
 
 #[tokio::test]

@@ -1,0 +1,343 @@
+//! Samples and estimates as columns: the compact form of a bulk `localize` job. A sample is
+//! sixteen numbers; as columns they are three flat arrays (packed repeated doubles in protobuf,
+//! which decode at memory speed) instead of a hundred thousand small objects. A request that
+//! sends `sample_columns` gets `estimate_columns` back, with the same numbers the row form
+//! gives (the tests compare them).
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::{Check, Estimate, NT, SampleSpec, Status, schema};
+use crate::physics::{Pose, Readings, Vec3};
+
+/// Samples as flat arrays. Sample `i` is `position_m[3i..3i+3]` (m, world),
+/// `heading_deg[i]` (degrees; empty for all 0) and `readings_nt[12i..12i+12]`
+/// (nT, sensor frame: s1 x, y, z, s2 x, y, z, s3 …, s4 …).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SampleColumns {
+    /// 3 per sample: x, y, z of the gradiometer's centre, m, world.
+    #[schema(min_items = 3)]
+    pub position_m: Vec<f64>,
+    /// 1 per sample, degrees, or empty when every heading is 0.
+    #[serde(default)]
+    pub heading_deg: Vec<f64>,
+    /// 12 per sample: s1..s4, x, y, z each, nT, sensor frame.
+    #[schema(min_items = 12)]
+    pub readings_nt: Vec<f64>,
+}
+
+impl SampleColumns {
+    /// The same samples as columns.
+    pub fn from_samples(samples: &[SampleSpec]) -> Self {
+        let mut c = Self {
+            position_m: Vec::with_capacity(3 * samples.len()),
+            heading_deg: Vec::with_capacity(samples.len()),
+            readings_nt: Vec::with_capacity(12 * samples.len()),
+        };
+        for s in samples {
+            c.position_m.extend(s.position_m);
+            c.heading_deg.push(s.heading_deg);
+            c.readings_nt.extend(s.readings_nt.iter().flatten());
+        }
+        c
+    }
+
+    /// The number of samples the readings hold.
+    pub fn len(&self) -> usize {
+        self.readings_nt.len() / 12
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.readings_nt.is_empty()
+    }
+
+    /// Check the column lengths against each other (pointers under `base`).
+    pub(crate) fn check_shape(&self, c: &mut Check, base: &str) {
+        let n = self.len();
+        if self.readings_nt.len() % 12 != 0 {
+            c.fail(
+                format!("{base}/readings_nt"),
+                format!(
+                    "must hold 12 numbers per sample, got {}",
+                    self.readings_nt.len()
+                ),
+            );
+        }
+        if self.position_m.len() != 3 * n {
+            c.fail(
+                format!("{base}/position_m"),
+                format!(
+                    "must hold 3 numbers per sample ({} for {n} samples), got {}",
+                    3 * n,
+                    self.position_m.len()
+                ),
+            );
+        }
+        if !self.heading_deg.is_empty() && self.heading_deg.len() != n {
+            c.fail(
+                format!("{base}/heading_deg"),
+                format!(
+                    "must be empty or hold 1 number per sample ({n}), got {}",
+                    self.heading_deg.len()
+                ),
+            );
+        }
+    }
+
+    /// Samples `range` as poses and readings in SI; every number must be finite (the pointer
+    /// names the index in its column). Call after `check_shape` passed.
+    pub(crate) fn validate(
+        &self,
+        c: &mut Check,
+        base: &str,
+        range: std::ops::Range<usize>,
+    ) -> Vec<(Pose, Readings)> {
+        range
+            .map(|i| {
+                let p = &self.position_m[3 * i..3 * i + 3];
+                let centre = Vec3::new(
+                    c.finite(|| format!("{base}/position_m/{}", 3 * i), p[0]),
+                    c.finite(|| format!("{base}/position_m/{}", 3 * i + 1), p[1]),
+                    c.finite(|| format!("{base}/position_m/{}", 3 * i + 2), p[2]),
+                );
+                let heading = match self.heading_deg.get(i) {
+                    Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), *h),
+                    None => 0.0,
+                };
+                let r = &self.readings_nt[12 * i..12 * i + 12];
+                let readings = std::array::from_fn(|k| {
+                    Vec3::from_fn(|j, _| {
+                        let at = 12 * i + 3 * k + j;
+                        c.finite(|| format!("{base}/readings_nt/{at}"), r[3 * k + j]) * NT
+                    })
+                });
+                (Pose::new(centre, heading), readings)
+            })
+            .collect()
+    }
+}
+
+/// Why estimate `index` is not "ok".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct IndexedMessage {
+    pub index: u64,
+    pub message: String,
+}
+
+/// Estimates as flat arrays, one entry (or three) per sample, in order. A value a sample does
+/// not have (no source for a singular sample, an infinite condition number) is `null` in JSON
+/// and NaN in protobuf (and here). The standard errors, iterations and convergence are given for the
+/// nonlinear method only (empty otherwise).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct EstimateColumns {
+    pub status: Vec<Status>,
+    /// 3 per sample, m, world.
+    #[serde(deserialize_with = "nan_for_null")]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub source_position_m: Vec<f64>,
+    /// 3 per sample, A·m², world.
+    #[serde(deserialize_with = "nan_for_null")]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub moment_am2: Vec<f64>,
+    /// 1 per sample, m.
+    #[serde(deserialize_with = "nan_for_null")]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub range_m: Vec<f64>,
+    /// 1 per sample.
+    #[serde(deserialize_with = "nan_for_null")]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub tensor_condition_number: Vec<f64>,
+    /// 1 per sample, nT.
+    #[serde(deserialize_with = "nan_for_null")]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub residual_rms_nt: Vec<f64>,
+    /// 3 per sample (nonlinear), m.
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub position_std_m: Vec<f64>,
+    /// 3 per sample (nonlinear), A·m².
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(schema_with = schema::nullable_numbers)]
+    pub moment_std_am2: Vec<f64>,
+    /// 1 per sample (nonlinear).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub iterations: Vec<u32>,
+    /// 1 per sample (nonlinear).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub converged: Vec<bool>,
+    /// Only for the samples that have a message, in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub messages: Vec<IndexedMessage>,
+}
+
+fn push3(col: &mut Vec<f64>, v: &Option<[f64; 3]>) {
+    col.extend(v.unwrap_or([f64::NAN; 3]));
+}
+
+/// JSON's `null` back into NaN (serde_json writes NaN as `null`).
+fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+}
+
+impl EstimateColumns {
+    pub fn with_capacity(n: usize, nonlinear: bool) -> Self {
+        let per = |k: usize, on: bool| if on { k * n } else { 0 };
+        Self {
+            status: Vec::with_capacity(n),
+            source_position_m: Vec::with_capacity(3 * n),
+            moment_am2: Vec::with_capacity(3 * n),
+            range_m: Vec::with_capacity(n),
+            tensor_condition_number: Vec::with_capacity(n),
+            residual_rms_nt: Vec::with_capacity(n),
+            position_std_m: Vec::with_capacity(per(3, nonlinear)),
+            moment_std_am2: Vec::with_capacity(per(3, nonlinear)),
+            iterations: Vec::with_capacity(per(1, nonlinear)),
+            converged: Vec::with_capacity(per(1, nonlinear)),
+            messages: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.status.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.status.is_empty()
+    }
+
+    /// Append estimate `index`; `nonlinear` fills the nonlinear-only columns.
+    pub fn push(&mut self, index: usize, e: Estimate, nonlinear: bool) {
+        self.status.push(e.status);
+        push3(&mut self.source_position_m, &e.source_position_m);
+        push3(&mut self.moment_am2, &e.moment_am2);
+        self.range_m.push(e.range_m.unwrap_or(f64::NAN));
+        let d = e.diagnostics;
+        self.tensor_condition_number
+            .push(d.tensor_condition_number.unwrap_or(f64::NAN));
+        self.residual_rms_nt
+            .push(d.residual_rms_nt.unwrap_or(f64::NAN));
+        if nonlinear {
+            push3(&mut self.position_std_m, &e.position_std_m);
+            push3(&mut self.moment_std_am2, &e.moment_std_am2);
+            self.iterations.push(d.iterations.unwrap_or(0));
+            self.converged.push(d.converged.unwrap_or(false));
+        }
+        if let Some(message) = d.message {
+            self.messages.push(IndexedMessage {
+                index: index as u64,
+                message,
+            });
+        }
+    }
+
+    /// Append `other`, whose estimates follow this one's.
+    pub fn append(&mut self, mut other: EstimateColumns) {
+        self.status.append(&mut other.status);
+        self.source_position_m.append(&mut other.source_position_m);
+        self.moment_am2.append(&mut other.moment_am2);
+        self.range_m.append(&mut other.range_m);
+        self.tensor_condition_number
+            .append(&mut other.tensor_condition_number);
+        self.residual_rms_nt.append(&mut other.residual_rms_nt);
+        self.position_std_m.append(&mut other.position_std_m);
+        self.moment_std_am2.append(&mut other.moment_std_am2);
+        self.iterations.append(&mut other.iterations);
+        self.converged.append(&mut other.converged);
+        self.messages.append(&mut other.messages);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::Diagnostics;
+
+    fn spec(i: usize) -> SampleSpec {
+        let x = i as f64;
+        SampleSpec {
+            position_m: [x, x + 0.5, 100.0],
+            heading_deg: 10.0 * x,
+            readings_nt: std::array::from_fn(|k| [x + k as f64, -(k as f64), 2.0 * x]),
+        }
+    }
+
+    #[test]
+    fn columns_hold_the_samples_in_order_and_validate_back_to_them() {
+        let specs: Vec<SampleSpec> = (0..5).map(spec).collect();
+        let cols = SampleColumns::from_samples(&specs);
+        assert_eq!(cols.len(), 5);
+        assert_eq!(
+            cols.readings_nt[12 * 3 + 3 * 2 + 1],
+            specs[3].readings_nt[2][1]
+        );
+        let mut c = Check::default();
+        cols.check_shape(&mut c, "/c");
+        let from_cols = cols.validate(&mut c, "/c", 0..5);
+        let mut c2 = Check::default();
+        let from_rows: Vec<_> = specs
+            .iter()
+            .enumerate()
+            .map(|(i, s)| crate::jobs::sample(&mut c2, i, s, "/s"))
+            .collect();
+        assert!(c.ok() && c2.ok());
+        assert_eq!(from_cols, from_rows);
+    }
+
+    #[test]
+    fn bad_columns_name_the_column_and_the_index() {
+        let mut cols = SampleColumns::from_samples(&[spec(0), spec(1)]);
+        cols.readings_nt[12 + 7] = f64::NAN;
+        let mut c = Check::default();
+        cols.check_shape(&mut c, "/c");
+        assert!(c.ok());
+        cols.validate(&mut c, "/c", 0..2);
+        let e = c.finish("t").unwrap_err();
+        assert_eq!(e.errors[0].pointer, "/c/readings_nt/19");
+
+        cols.position_m.pop();
+        cols.heading_deg.push(0.0);
+        let mut c = Check::default();
+        cols.check_shape(&mut c, "/c");
+        let e = c.finish("t").unwrap_err();
+        let pointers: Vec<&str> = e.errors.iter().map(|f| f.pointer.as_str()).collect();
+        assert_eq!(pointers, ["/c/position_m", "/c/heading_deg"]);
+    }
+
+    #[test]
+    fn absent_values_are_nan_here_and_null_in_json() {
+        let mut cols = EstimateColumns::with_capacity(2, false);
+        let ok = Estimate {
+            source_position_m: Some([1.0, 2.0, 3.0]),
+            range_m: Some(4.0),
+            ..Estimate::without_source(Status::Ok, Diagnostics::default())
+        };
+        cols.push(0, ok, false);
+        let singular = Estimate::without_source(
+            Status::Singular,
+            Diagnostics {
+                message: Some("why".into()),
+                ..Diagnostics::default()
+            },
+        );
+        cols.push(1, singular, false);
+        assert_eq!(cols.source_position_m[..3], [1.0, 2.0, 3.0]);
+        assert!(cols.source_position_m[3..].iter().all(|x| x.is_nan()));
+        let json = serde_json::to_value(&cols).unwrap();
+        assert_eq!(json["range_m"], serde_json::json!([4.0, null]));
+        assert_eq!(json["status"], serde_json::json!(["ok", "singular"]));
+        assert_eq!(json["messages"][0]["index"], 1);
+        let back: EstimateColumns = serde_json::from_value(json).unwrap();
+        assert_eq!(back.range_m[0], 4.0);
+        assert!(back.range_m[1].is_nan());
+    }
+}
