@@ -55,7 +55,7 @@ impl SampleColumns {
     /// Check the column lengths against each other (pointers under `base`).
     pub(crate) fn check_shape(&self, c: &mut Check, base: &str) {
         let n = self.len();
-        if self.readings_nt.len() % 12 != 0 {
+        if !self.readings_nt.len().is_multiple_of(12) {
             c.fail(
                 format!("{base}/readings_nt"),
                 format!(
