@@ -606,8 +606,29 @@ pub fn stages(n: usize) {
     let t = Instant::now();
     let enc = serde_json::to_vec(&out).expect("enc");
     let encode = t.elapsed().as_secs_f64();
+    // The protobuf columns path, in process: decode, job, encode.
+    let mut cols_req = parsed.clone();
+    cols_req.sample_columns = Some(SampleColumns::from_samples(&cols_req.samples));
+    cols_req.samples = vec![];
+    let pb_body = request::localize(&cols_req).encode_to_vec();
+    let reps = 5;
+    let (mut pb_decode, mut pb_job, mut pb_encode) = (0.0, 0.0, 0.0);
+    for _ in 0..reps {
+        let t = Instant::now();
+        let msg = pb::LocalizeRequest::decode(pb_body.as_slice()).expect("decode");
+        let req = <LocalizeRequest as magtensor::wire::FromProto>::from_proto(msg).expect("from");
+        pb_decode += t.elapsed().as_secs_f64() / reps as f64;
+        let t = Instant::now();
+        let out = magtensor::jobs::localize::localize(req, &JobContext::new(Limits::default()))
+            .expect("job");
+        pb_job += t.elapsed().as_secs_f64() / reps as f64;
+        let t = Instant::now();
+        let bytes = magtensor::wire::ToProto::to_proto(&out).encode_to_vec();
+        pb_encode += t.elapsed().as_secs_f64() / reps as f64;
+        assert!(bytes.len() > n);
+    }
     println!(
         "{}",
-        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len()})
+        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len(), "protobuf_columns_decode_s": pb_decode, "protobuf_columns_job_s": pb_job, "protobuf_columns_encode_s": pb_encode})
     );
 }

@@ -19,7 +19,7 @@ use crate::jobs::calibrate::{CalibrateRequest, calibrate};
 use crate::jobs::localize::{LocalizeRequest, Setup, localize};
 use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, simulate};
-use crate::jobs::{Check, JobError, JobErrorKind};
+use crate::jobs::{Check, JobError, JobErrorKind, validate_samples};
 use crate::physics::{Pose, Readings};
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
@@ -261,10 +261,11 @@ fn step(
                                 };
                             }
                             StreamWork::Columns(cols) => {
-                                let mut c = Check::default();
+                                // Pointers index the batch's own columns.
                                 let samples =
-                                    cols.validate(&mut c, "/samples/columns", 0..cols.len());
-                                c.finish(STREAM_TITLE)?;
+                                    validate_samples(cols.len(), STREAM_TITLE, |c, i| {
+                                        cols.sample(c, "/samples/columns", i)
+                                    })?;
                                 drop(cols);
                                 reply.estimate_columns =
                                     Some(s.estimate_columns(&samples, first, ctx)?.to_proto());

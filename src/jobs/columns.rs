@@ -85,36 +85,24 @@ impl SampleColumns {
         }
     }
 
-    /// Samples `range` as poses and readings in SI; every number must be finite (the pointer
-    /// names the index in its column). Call after `check_shape` passed.
-    pub(crate) fn validate(
-        &self,
-        c: &mut Check,
-        base: &str,
-        range: std::ops::Range<usize>,
-    ) -> Vec<(Pose, Readings)> {
-        range
-            .map(|i| {
-                let p = &self.position_m[3 * i..3 * i + 3];
-                let centre = Vec3::new(
-                    c.finite(|| format!("{base}/position_m/{}", 3 * i), p[0]),
-                    c.finite(|| format!("{base}/position_m/{}", 3 * i + 1), p[1]),
-                    c.finite(|| format!("{base}/position_m/{}", 3 * i + 2), p[2]),
-                );
-                let heading = match self.heading_deg.get(i) {
-                    Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), *h),
-                    None => 0.0,
-                };
-                let r = &self.readings_nt[12 * i..12 * i + 12];
-                let readings = std::array::from_fn(|k| {
-                    Vec3::from_fn(|j, _| {
-                        let at = 12 * i + 3 * k + j;
-                        c.finite(|| format!("{base}/readings_nt/{at}"), r[3 * k + j]) * NT
-                    })
-                });
-                (Pose::new(centre, heading), readings)
+    /// Sample `i` as pose and readings in SI; every number must be finite (the pointer names
+    /// the index in its column). Call after `check_shape` passed.
+    pub(crate) fn sample(&self, c: &mut Check, base: &str, i: usize) -> (Pose, Readings) {
+        let p = &self.position_m[3 * i..3 * i + 3];
+        let centre =
+            Vec3::from_fn(|j, _| c.finite(|| format!("{base}/position_m/{}", 3 * i + j), p[j]));
+        let heading = match self.heading_deg.get(i) {
+            Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), *h),
+            None => 0.0,
+        };
+        let r = &self.readings_nt[12 * i..12 * i + 12];
+        let readings = std::array::from_fn(|k| {
+            Vec3::from_fn(|j, _| {
+                let at = 12 * i + 3 * k + j;
+                c.finite(|| format!("{base}/readings_nt/{at}"), r[3 * k + j]) * NT
             })
-            .collect()
+        });
+        (Pose::new(centre, heading), readings)
     }
 }
 
@@ -282,7 +270,7 @@ mod tests {
         );
         let mut c = Check::default();
         cols.check_shape(&mut c, "/c");
-        let from_cols = cols.validate(&mut c, "/c", 0..5);
+        let from_cols: Vec<_> = (0..5).map(|i| cols.sample(&mut c, "/c", i)).collect();
         let mut c2 = Check::default();
         let from_rows: Vec<_> = specs
             .iter()
@@ -300,7 +288,8 @@ mod tests {
         let mut c = Check::default();
         cols.check_shape(&mut c, "/c");
         assert!(c.ok());
-        cols.validate(&mut c, "/c", 0..2);
+        cols.sample(&mut c, "/c", 0);
+        cols.sample(&mut c, "/c", 1);
         let e = c.finish("t").unwrap_err();
         assert_eq!(e.errors[0].pointer, "/c/readings_nt/19");
 

@@ -10,7 +10,7 @@ use utoipa::ToSchema;
 use super::columns::{EstimateColumns, SampleColumns};
 use super::{
     Check, Diagnostics, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status,
-    V3, arr, finite, reading_residual_nt, sample, schema, std3,
+    V3, arr, finite, reading_residual_nt, sample, schema, std3, validate_samples,
 };
 use crate::physics::euler::{EulerError, FirstOrderCorrection, OffsetHandling, localize_euler};
 use crate::physics::inversion::fit_sample;
@@ -188,14 +188,9 @@ impl Setup {
         offset: usize,
         title: &str,
     ) -> Result<Vec<(Pose, Readings)>, JobError> {
-        let mut c = Check::default();
-        let out = samples
-            .iter()
-            .enumerate()
-            .map(|(i, s)| sample(&mut c, offset + i, s, base))
-            .collect();
-        c.finish(title)?;
-        Ok(out)
+        validate_samples(samples.len(), title, |c, i| {
+            sample(c, offset + i, &samples[i], base)
+        })
     }
 
     /// One sample's estimate.
@@ -404,12 +399,7 @@ pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespon
     }
     c.finish(TITLE)?;
     let samples = match &req.sample_columns {
-        Some(cols) => {
-            let mut c = Check::default();
-            let v = cols.validate(&mut c, "/sample_columns", 0..n);
-            c.finish(TITLE)?;
-            v
-        }
+        Some(cols) => validate_samples(n, TITLE, |c, i| cols.sample(c, "/sample_columns", i))?,
         None => setup.samples(&req.samples, "/samples", 0, TITLE)?,
     };
     let (joint, estimate_background) = (req.joint, req.estimate_background);

@@ -422,7 +422,39 @@ pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) ->
     (Pose::new(centre, heading), readings)
 }
 
+/// Validate samples `0..n` with `one`, on every core when there are many: that pass only keeps
+/// whether each sample is valid; if one is not, a serial pass names the fields, in order.
+pub(crate) fn validate_samples(
+    n: usize,
+    title: &str,
+    one: impl Fn(&mut Check, usize) -> (Pose, Readings) + Sync,
+) -> Result<Vec<(Pose, Readings)>, JobError> {
+    use rayon::prelude::*;
+    const PARALLEL_FROM: usize = 1024;
+    if n > PARALLEL_FROM {
+        let valid: Option<Vec<(Pose, Readings)>> = (0..n)
+            .into_par_iter()
+            .with_min_len(PARALLEL_FROM)
+            .map(|i| {
+                let mut c = Check::default();
+                let v = one(&mut c, i);
+                c.ok().then_some(v)
+            })
+            .collect();
+        if let Some(v) = valid {
+            return Ok(v);
+        }
+    }
+    let mut c = Check::default();
+    let v = (0..n).map(|i| one(&mut c, i)).collect();
+    c.finish(title)?;
+    Ok(v)
+}
+
 /// RMS (nT) of readings minus the field of `d` at the gradiometer's real sensor positions.
+/// `d` (m, A·m²) and `background` (T) are in the world frame; the readings in the sensor frame.
+/// Evaluated in the gradiometer frame: Rᵀ B_d(c + R s) = B_d′(s) with d′ = (Rᵀ(p − c), Rᵀ m),
+/// the dipole field being rotation-covariant, so no sensor position or field is rotated.
 pub(crate) fn reading_residual_nt(
     g: &CrossGradiometer,
     pose: &Pose,
@@ -430,12 +462,52 @@ pub(crate) fn reading_residual_nt(
     d: &Dipole,
     background: &Vec3,
 ) -> Option<f64> {
-    let rot = pose.rotation();
-    let rt = rot.transpose();
+    let rt = pose.rotation().transpose();
+    let local = Dipole::new(rt * (d.position - pose.centre), rt * d.moment);
+    let bg = rt * background;
     let mut sum = 0.0;
     for (k, reading) in readings.iter().enumerate() {
-        let p = pose.centre + rot * g.sensor_position(k);
-        sum += (reading - rt * (d.field(&p) + background)).norm_squared();
+        sum += (reading - local.field(&g.sensor_position(k)) - bg).norm_squared();
     }
     finite((sum / 12.0).sqrt() / NT)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::FieldModel;
+
+    /// The gradiometer-frame residual against the world-frame forward model (readings rotated
+    /// into the sensor frame from world fields at world sensor positions).
+    #[test]
+    fn residual_matches_the_world_frame_forward_model() {
+        let g = CrossGradiometer::new(
+            0.5,
+            [
+                Vec3::new(0.004, -0.002, 0.001),
+                Vec3::zeros(),
+                Vec3::new(0.0, 0.003, 0.0),
+                Vec3::zeros(),
+            ],
+        )
+        .unwrap();
+        let d = Dipole::new(Vec3::new(3.0, -2.0, 1.0), Vec3::new(4.5e7, 1e5, 1e6));
+        let bg = Vec3::new(2e-5, -1e-5, 4e-5);
+        let model = FieldModel {
+            dipoles: vec![d],
+            background: bg,
+        };
+        for heading in [0.0, 37.0, 200.0] {
+            let pose = Pose::new(Vec3::new(20.0, 20.0, 100.0), heading);
+            let mut r = g.readings(&model, &pose).unwrap();
+            let exact = reading_residual_nt(&g, &pose, &r, &d, &bg).unwrap();
+            assert!(exact < 1e-9, "{exact} nT");
+            // Known misfits: the RMS of 12 components of 3, 4, 0 / 0, 0, 12 nT ... by hand.
+            r[0] += Vec3::new(3.0, 4.0, 0.0) * NT;
+            r[3] += Vec3::new(0.0, 0.0, 12.0) * NT;
+            let rms = reading_residual_nt(&g, &pose, &r, &d, &bg).unwrap();
+            let want = ((25.0 + 144.0) / 12.0f64).sqrt();
+            assert!((rms - want).abs() < 1e-6, "{rms} vs {want}");
+        }
+    }
 }
