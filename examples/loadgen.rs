@@ -560,6 +560,14 @@ pub fn stages(n: usize) {
     let parsed: LocalizeRequest = serde_json::from_slice(&body).expect("parse");
     let parse = t.elapsed().as_secs_f64();
     let t = Instant::now();
+    let split: LocalizeRequest =
+        magtensor::http::json::parse_split(&body, "samples", |r: &mut LocalizeRequest, v| {
+            r.samples = v
+        })
+        .expect("parallel parse");
+    let parse_parallel = t.elapsed().as_secs_f64();
+    assert_eq!(split, parsed);
+    let t = Instant::now();
     let de = &mut serde_json::Deserializer::from_slice(&body);
     let _parsed2: LocalizeRequest = serde_path_to_error::deserialize(de).expect("parse");
     let parse_path = t.elapsed().as_secs_f64();
@@ -629,6 +637,6 @@ pub fn stages(n: usize) {
     }
     println!(
         "{}",
-        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len(), "protobuf_columns_decode_s": pb_decode, "protobuf_columns_job_s": pb_job, "protobuf_columns_encode_s": pb_encode})
+        json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_parallel_s": parse_parallel, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len(), "protobuf_columns_decode_s": pb_decode, "protobuf_columns_job_s": pb_job, "protobuf_columns_encode_s": pb_encode})
     );
 }

@@ -145,20 +145,50 @@ fn json_error(e: serde_path_to_error::Error<serde_json::Error>) -> JobError {
     }
 }
 
+/// A job request whose large JSON bodies may be parsed on every core (`super::json`).
+pub trait ParallelJson: Sized {
+    fn parse_parallel(_body: &[u8]) -> Option<Self> {
+        None
+    }
+}
+
+impl ParallelJson for crate::jobs::simulate::SimulateRequest {}
+impl ParallelJson for crate::jobs::calibrate::CalibrateRequest {}
+
+impl ParallelJson for crate::jobs::localize::LocalizeRequest {
+    fn parse_parallel(body: &[u8]) -> Option<Self> {
+        super::json::parse_split(body, "samples", |r: &mut Self, samples| r.samples = samples)
+    }
+}
+
+/// JSON bodies from this size are tried in parallel first.
+const PARALLEL_JSON_BYTES: usize = 1 << 20;
+
 /// Decode a body into a job request; the bytes are dropped as soon as they are read. JSON is
-/// parsed once the fast way, and again with path tracking only when it fails, for the pointer.
-pub fn decode<T: DeserializeOwned + FromProto>(bytes: Bytes, input: Format) -> Result<T, JobError> {
+/// parsed the fast way (a large body on every core), and again serially with path tracking
+/// only when that fails, for the pointer.
+pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
+    bytes: Bytes,
+    input: Format,
+) -> Result<T, JobError> {
     match input {
-        Format::Json => match serde_json::from_slice(&bytes) {
-            Ok(v) => Ok(v),
-            Err(_) => {
-                let de = &mut serde_json::Deserializer::from_slice(&bytes);
-                match serde_path_to_error::deserialize::<_, T>(de) {
-                    Ok(v) => Ok(v),
-                    Err(e) => Err(json_error(e)),
+        Format::Json => {
+            if bytes.len() >= PARALLEL_JSON_BYTES
+                && let Some(v) = T::parse_parallel(&bytes)
+            {
+                return Ok(v);
+            }
+            match serde_json::from_slice(&bytes) {
+                Ok(v) => Ok(v),
+                Err(_) => {
+                    let de = &mut serde_json::Deserializer::from_slice(&bytes);
+                    match serde_path_to_error::deserialize::<_, T>(de) {
+                        Ok(v) => Ok(v),
+                        Err(e) => Err(json_error(e)),
+                    }
                 }
             }
-        },
+        }
         Format::Protobuf => {
             let p = T::Proto::decode(bytes.as_ref())
                 .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;

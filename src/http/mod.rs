@@ -2,6 +2,7 @@
 //! readiness, Prometheus metrics, the OpenAPI document and Swagger UI.
 
 pub mod body;
+pub mod json;
 pub mod problem;
 
 use axum::Router;
@@ -61,7 +62,7 @@ async fn run_job<Req, Resp>(
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
 ) -> Response
 where
-    Req: DeserializeOwned + FromProto + JobRequest + Send + 'static,
+    Req: DeserializeOwned + FromProto + body::ParallelJson + JobRequest + Send + 'static,
     Resp: JsonChunks + ToProto + Send + 'static,
 {
     let Negotiated {

@@ -39,6 +39,29 @@ async fn a_bad_reading_is_named_by_its_pointer() {
     assert_eq!(pointers(&p), vec!["/samples/17/readings_nt/2/1"]);
 }
 
+/// Bodies of 1 MiB and more are parsed on every core; an error in one still gets its pointer.
+#[tokio::test]
+async fn a_large_body_names_its_bad_reading_too() {
+    let app = spawn_app().await;
+    let s: Vec<Value> = (0..12000)
+        .map(|i| json!({"position_m": [i as f64, 20.0, 100.0], "heading_deg": 0, "readings_nt": [[1.5, 2.25, 3.125], [1.5, 2.25, 3.125], [1.5, 2.25, 3.125], [1.5, 2.25, 3.125]]}))
+        .collect();
+    let mut body = json!({"gradiometer": {"half_baseline_m": 0.5}, "samples": s});
+    assert!(serde_json::to_vec(&body).unwrap().len() > 1 << 20);
+    body["samples"][4321]["readings_nt"][2][1] = json!("x");
+    let p = problem(app.post_json("/v1/localize", &body).await, 422).await;
+    assert_eq!(pointers(&p), vec!["/samples/4321/readings_nt/2/1"]);
+    body["samples"][4321]["readings_nt"][2][1] = json!(7.75);
+    let text = body.to_string().replace("7.75", "1e400");
+    let p = problem(
+        app.post_raw("/v1/localize", "application/json", text.into_bytes())
+            .await,
+        400,
+    )
+    .await;
+    assert!(p.detail.contains("number out of range"), "{}", p.detail);
+}
+
 #[tokio::test]
 async fn bad_sample_columns_are_named_by_column_and_index() {
     let app = spawn_app().await;

@@ -366,6 +366,37 @@ async fn sample_columns_give_the_row_numbers_over_every_transport() {
     }
 }
 
+/// A body over 1 MiB takes the parallel JSON parse: the numbers are protobuf's, exactly.
+#[tokio::test]
+async fn a_large_json_body_gives_the_protobuf_numbers() {
+    let app = spawn_app().await;
+    let sim: SimulateResponse = app
+        .post_json("/v1/simulate", &paper_line(0.003, 6000))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let req = localize_request(
+        samples_of(&sim),
+        delta_h_gradiometer(0.003),
+        Method::Euler,
+        false,
+    );
+    assert!(serde_json::to_vec(&req).unwrap().len() > 1 << 20);
+    let json: LocalizeResponse = app
+        .post_json("/v1/localize", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let protobuf: LocalizeResponse = app
+        .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&req))
+        .await
+        .into();
+    assert_eq!(json.estimates.len(), 6000);
+    assert_eq!(json, protobuf);
+}
+
 #[tokio::test]
 async fn protobuf_in_json_out_works_too() {
     let app = spawn_app().await;
