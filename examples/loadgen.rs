@@ -148,21 +148,27 @@ async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
 
 async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
     let req = localize_req(samples(n), Method::Euler);
-    let json_body = serde_json::to_vec(&req).expect("json");
-    let pb_body = request::localize(&req).encode_to_vec();
+    // Bytes: a repetition's clone is a reference count, not a 31 MB copy in the timing.
+    let json_body = axum::body::Bytes::from(serde_json::to_vec(&req).expect("json"));
+    let pb_body = axum::body::Bytes::from(request::localize(&req).encode_to_vec());
+    // Every rate is n over the median of `reps` timed repetitions: the machine is shared and
+    // noisy, and a median is what one slow repetition does not move.
+    let median_rate = |mut secs: Vec<f64>| n as f64 / percentile(&mut secs, 0.5);
     // Parse-only: serde_json alone into the request type, on one thread.
-    let t = Instant::now();
+    let mut secs = vec![];
     for _ in 0..reps {
+        let t = Instant::now();
         let r: LocalizeRequest = serde_json::from_slice(&json_body).expect("parse");
+        secs.push(t.elapsed().as_secs_f64());
         assert_eq!(r.samples.len(), n);
     }
-    let parse_rate = (n * reps) as f64 / t.elapsed().as_secs_f64();
+    let parse_rate = median_rate(secs);
     let http = reqwest::Client::new();
     let url = format!("http://{addr}/v1/localize");
-    let rate = |elapsed: Duration| (n * reps) as f64 / elapsed.as_secs_f64();
-    let t = Instant::now();
+    let mut secs = vec![];
     let mut json_resp_bytes = 0;
     for _ in 0..reps {
+        let t = Instant::now();
         let r = http
             .post(&url)
             .header("content-type", "application/json")
@@ -172,8 +178,9 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
             .expect("send");
         assert_eq!(r.status(), 200);
         json_resp_bytes = r.bytes().await.expect("body").len();
+        secs.push(t.elapsed().as_secs_f64());
     }
-    let json_rate = rate(t.elapsed());
+    let json_rate = median_rate(secs);
     if only_json {
         println!(
             "{}",
@@ -184,13 +191,14 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
     let mut cols_req = req.clone();
     cols_req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
     cols_req.samples = vec![];
-    let pb_cols_body = request::localize(&cols_req).encode_to_vec();
-    let rest_pb = |body: Vec<u8>| {
+    let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
+    let rest_pb = |body: axum::body::Bytes| {
         let (http, url) = (http.clone(), url.clone());
         async move {
-            let t = Instant::now();
+            let mut secs = vec![];
             let mut len = 0;
             for _ in 0..reps {
+                let t = Instant::now();
                 let r = http
                     .post(&url)
                     .header("content-type", "application/x-protobuf")
@@ -201,28 +209,33 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
                     .expect("send");
                 assert_eq!(r.status(), 200);
                 len = r.bytes().await.expect("body").len();
+                secs.push(t.elapsed().as_secs_f64());
             }
-            (rate(t.elapsed()), len)
+            (median_rate(secs), len)
         }
     };
     let (pb_rate, pb_resp_bytes) = rest_pb(pb_body.clone()).await;
     let (pb_cols_rate, pb_cols_resp_bytes) = rest_pb(pb_cols_body.clone()).await;
     let mut client = grpc(addr).await;
     let msg = request::localize(&req);
-    let t = Instant::now();
+    let mut secs = vec![];
     for _ in 0..reps {
+        let t = Instant::now();
         let r = client.localize(msg.clone()).await.expect("grpc");
         assert_eq!(r.into_inner().estimates.len(), n);
+        secs.push(t.elapsed().as_secs_f64());
     }
-    let grpc_rate = rate(t.elapsed());
+    let grpc_rate = median_rate(secs);
     let msg = request::localize(&cols_req);
-    let t = Instant::now();
+    let mut secs = vec![];
     for _ in 0..reps {
+        let t = Instant::now();
         let r = client.localize(msg.clone()).await.expect("grpc");
         let cols = r.into_inner().estimate_columns.expect("columns");
         assert_eq!(cols.status.len(), n);
+        secs.push(t.elapsed().as_secs_f64());
     }
-    let grpc_cols_rate = rate(t.elapsed());
+    let grpc_cols_rate = median_rate(secs);
     println!(
         "{}",
         json!({

@@ -39,6 +39,7 @@ PY
 "$LOADGEN" bulk --addr "$addr" --samples 100000 --reps 5
 # 3. The stream over one connection.
 "$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000
+"$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000 --columns
 stop
 
 # 4. Peak RSS of a fresh server serving the JSON job (VmHWM), against the body size.

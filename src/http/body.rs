@@ -147,8 +147,9 @@ fn json_error(e: serde_path_to_error::Error<serde_json::Error>) -> JobError {
 
 /// A job request whose large JSON bodies may be parsed on every core (`super::json`).
 pub trait ParallelJson: Sized {
-    fn parse_parallel(_body: &[u8]) -> Option<Self> {
-        None
+    /// The request, or the body back to be parsed serially.
+    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
+        Err(body)
     }
 }
 
@@ -156,8 +157,16 @@ impl ParallelJson for crate::jobs::simulate::SimulateRequest {}
 impl ParallelJson for crate::jobs::calibrate::CalibrateRequest {}
 
 impl ParallelJson for crate::jobs::localize::LocalizeRequest {
-    fn parse_parallel(body: &[u8]) -> Option<Self> {
-        super::json::parse_split(body, "samples", |r: &mut Self, samples| r.samples = samples)
+    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
+        match super::json::parse_runs::<Self, crate::jobs::SampleSpec>(&body, "samples") {
+            Some((mut req, runs)) => {
+                // The body goes before the runs are joined: the peak is one copy of the samples less.
+                drop(body);
+                req.samples = super::json::concat(runs);
+                Ok(req)
+            }
+            None => Err(body),
+        }
     }
 }
 
@@ -173,11 +182,14 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
 ) -> Result<T, JobError> {
     match input {
         Format::Json => {
-            if bytes.len() >= PARALLEL_JSON_BYTES
-                && let Some(v) = T::parse_parallel(&bytes)
-            {
-                return Ok(v);
-            }
+            let bytes = if bytes.len() >= PARALLEL_JSON_BYTES {
+                match T::parse_parallel(bytes) {
+                    Ok(v) => return Ok(v),
+                    Err(bytes) => bytes,
+                }
+            } else {
+                bytes
+            };
             match serde_json::from_slice(&bytes) {
                 Ok(v) => Ok(v),
                 Err(_) => {

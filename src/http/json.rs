@@ -186,9 +186,10 @@ fn layout(b: &[u8], key: &[u8]) -> Option<Layout> {
     }
 }
 
-/// Parse `b`, an object of type `T` whose array under `key` holds `E`s, on every core; `put`
-/// sets the parsed elements into the value parsed from the rest. `None`: parse it serially.
-pub fn parse_split<T, E>(b: &[u8], key: &str, put: impl FnOnce(&mut T, Vec<E>)) -> Option<T>
+/// Parse `b`, an object of type `T` whose array under `key` holds `E`s, on every core: the value
+/// parsed from the rest (the array empty) and the array's elements in runs, in order. `None`:
+/// parse it serially.
+pub fn parse_runs<T, E>(b: &[u8], key: &str) -> Option<(T, Vec<Vec<E>>)>
 where
     T: DeserializeOwned,
     E: DeserializeOwned + Send,
@@ -217,12 +218,27 @@ where
     let mut rest = Vec::with_capacity(b.len() - (l.close - l.open) + 2);
     rest.extend_from_slice(&b[..=l.open]);
     rest.extend_from_slice(&b[l.close..]);
-    let mut value: T = serde_json::from_slice(&rest).ok()?;
+    let value: T = serde_json::from_slice(&rest).ok()?;
+    Some((value, parts))
+}
+
+/// The runs as one vector, in order.
+pub fn concat<E>(parts: Vec<Vec<E>>) -> Vec<E> {
     let mut all = Vec::with_capacity(parts.iter().map(Vec::len).sum());
     for p in parts {
         all.extend(p);
     }
-    put(&mut value, all);
+    all
+}
+
+/// [`parse_runs`], the elements set into the value by `put`.
+pub fn parse_split<T, E>(b: &[u8], key: &str, put: impl FnOnce(&mut T, Vec<E>)) -> Option<T>
+where
+    T: DeserializeOwned,
+    E: DeserializeOwned + Send,
+{
+    let (mut value, parts) = parse_runs(b, key)?;
+    put(&mut value, concat(parts));
     Some(value)
 }
 
