@@ -272,11 +272,7 @@ async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
                 let c = SampleColumns::from_samples(&specs);
                 pb::SampleBatch {
                     samples: vec![],
-                    columns: Some(pb::SampleColumns {
-                        position_m: c.position_m,
-                        heading_deg: c.heading_deg,
-                        readings_nt: c.readings_nt,
-                    }),
+                    columns: Some(request::sample_columns(&c)),
                 }
             } else {
                 pb::SampleBatch {

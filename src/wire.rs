@@ -619,15 +619,19 @@ pub mod request {
         }
     }
 
+    pub fn sample_columns(c: &SampleColumns) -> pb::SampleColumns {
+        pb::SampleColumns {
+            position_m: c.position_m.clone(),
+            heading_deg: c.heading_deg.clone(),
+            readings_nt: c.readings_nt.clone(),
+        }
+    }
+
     pub fn localize(r: &LocalizeRequest) -> pb::LocalizeRequest {
         pb::LocalizeRequest {
             gradiometer: Some(gradiometer(&r.gradiometer)),
             samples: r.samples.iter().map(sample).collect(),
-            sample_columns: r.sample_columns.clone().map(|c| pb::SampleColumns {
-                position_m: c.position_m,
-                heading_deg: c.heading_deg,
-                readings_nt: c.readings_nt,
-            }),
+            sample_columns: r.sample_columns.as_ref().map(sample_columns),
             method: r.method.as_str().to_string(),
             joint: r.joint,
             background_nt: pvo(&r.background_nt),

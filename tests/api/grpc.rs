@@ -200,11 +200,7 @@ async fn a_stream_of_column_batches_gives_the_row_numbers() {
         msgs.push(pb::LocalizeStreamRequest {
             kind: Some(Kind::Samples(pb::SampleBatch {
                 samples: vec![],
-                columns: Some(pb::SampleColumns {
-                    position_m: c.position_m,
-                    heading_deg: c.heading_deg,
-                    readings_nt: c.readings_nt,
-                }),
+                columns: Some(request::sample_columns(&c)),
             })),
         });
     }
