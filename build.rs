@@ -12,6 +12,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         .build_server(true)
         .build_client(true)
+        // Hand-written for a fast packed-double decode (src/proto/packed.rs).
+        .extern_path(
+            ".magtensor.v1.SampleColumns",
+            "crate::proto::packed::SampleColumns",
+        )
         .compile_fds(fds)?;
     Ok(())
 }

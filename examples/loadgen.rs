@@ -146,7 +146,40 @@ async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
         .max_encoding_message_size(usize::MAX)
 }
 
-async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
+/// Only the protobuf columns job over REST (for profiling that path).
+async fn bulk_columns(
+    http: &reqwest::Client,
+    url: &str,
+    req: &LocalizeRequest,
+    reps: usize,
+    median_rate: impl Fn(Vec<f64>) -> f64,
+) {
+    let mut cols_req = req.clone();
+    cols_req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
+    cols_req.samples = vec![];
+    let body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
+    let mut secs = vec![];
+    for _ in 0..reps {
+        let t = Instant::now();
+        let r = http
+            .post(url)
+            .header("content-type", "application/x-protobuf")
+            .header("accept", "application/x-protobuf")
+            .body(body.clone())
+            .send()
+            .await
+            .expect("send");
+        assert_eq!(r.status(), 200);
+        r.bytes().await.expect("body");
+        secs.push(t.elapsed().as_secs_f64());
+    }
+    println!(
+        "{}",
+        json!({"mode": "bulk-protobuf-columns", "samples": cols_req.sample_columns.as_ref().map_or(0, |c| c.len()), "reps": reps, "protobuf_rest_columns_samples_per_s": median_rate(secs)})
+    );
+}
+
+async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: bool) {
     let req = localize_req(samples(n), Method::Euler);
     // Bytes: a repetition's clone is a reference count, not a 31 MB copy in the timing.
     let json_body = axum::body::Bytes::from(serde_json::to_vec(&req).expect("json"));
@@ -165,6 +198,10 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool) {
     let parse_rate = median_rate(secs);
     let http = reqwest::Client::new();
     let url = format!("http://{addr}/v1/localize");
+    if only_columns {
+        bulk_columns(&http, &url, &req, reps, median_rate).await;
+        return;
+    }
     let mut secs = vec![];
     let mut json_resp_bytes = 0;
     for _ in 0..reps {
@@ -529,6 +566,7 @@ async fn main() {
                 arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
                 arg(&args, "--reps", "5").parse().unwrap_or(5),
                 args.iter().any(|a| a == "--only-json"),
+                args.iter().any(|a| a == "--only-columns"),
             )
             .await
         }

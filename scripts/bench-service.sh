@@ -12,35 +12,52 @@ cargo build --release --quiet --bin magtensor --example loadgen
 LOADGEN=./target/release/examples/loadgen
 
 source scripts/lib.sh
+# BENCH_ONLY=small,bulk,stream,memory (comma-separated) runs only those parts; all by default.
+part() { [ -z "${BENCH_ONLY:-}" ] || [[ ",$BENCH_ONLY," == *",$1,"* ]]; }
 stop() { kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true; }
 trap stop EXIT
 
 # 1. Small requests: one-sample Euler localize over GET /healthz, same client and concurrency.
 start
+if part small; then
 body=$(mktemp)
 python3 - "$body" <<'PY'
 import json, sys
 d = json.load(open("examples/localize.json")); d["method"] = "euler"
 json.dump(d, open(sys.argv[1], "w"))
 PY
-"$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >/tmp/magtensor-oha-healthz.json
-"$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
-  -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >/tmp/magtensor-oha-localize.json
-python3 - <<'PY'
-import json
-h = json.load(open("/tmp/magtensor-oha-healthz.json")); l = json.load(open("/tmp/magtensor-oha-localize.json"))
-hr, lr = h["summary"]["requestsPerSec"], l["summary"]["requestsPerSec"]
-print(json.dumps({"mode": "small", "healthz_rps": hr, "localize_one_rps": lr, "ratio": lr / hr,
-                  "healthz_status": h["statusCodeDistribution"], "localize_status": l["statusCodeDistribution"],
-                  "localize_p99_ms": l["latencyPercentiles"]["p99"] * 1e3}))
+# Alternate the two, BENCH_REPEATS pairs, and report the median ratio: this machine's speed drifts.
+for i in $(seq 1 "${BENCH_REPEATS:-3}"); do
+  "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >"/tmp/magtensor-oha-healthz-$i.json"
+  "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
+    -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >"/tmp/magtensor-oha-localize-$i.json"
+done
+python3 - "${BENCH_REPEATS:-3}" <<'PY'
+import json, statistics, sys
+n = int(sys.argv[1])
+h = [json.load(open(f"/tmp/magtensor-oha-healthz-{i}.json")) for i in range(1, n + 1)]
+l = [json.load(open(f"/tmp/magtensor-oha-localize-{i}.json")) for i in range(1, n + 1)]
+hr = [x["summary"]["requestsPerSec"] for x in h]; lr = [x["summary"]["requestsPerSec"] for x in l]
+ratios = [b / a for a, b in zip(hr, lr)]
+print(json.dumps({"mode": "small", "healthz_rps": hr, "localize_one_rps": lr, "ratios": ratios,
+                  "ratio_median": statistics.median(ratios),
+                  "healthz_status": [x["statusCodeDistribution"] for x in h],
+                  "localize_status": [x["statusCodeDistribution"] for x in l],
+                  "localize_p99_ms": [x["latencyPercentiles"]["p99"] * 1e3 for x in l]}))
 PY
+fi
 
 # 2. Bulk: 100,000 samples in three encodings, and the parse-only rate.
-"$LOADGEN" bulk --addr "$addr" --samples 100000 --reps 5
+if part bulk; then
+  "$LOADGEN" bulk --addr "$addr" --samples 100000 --reps 5
+fi
 # 3. The stream over one connection.
-"$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000
-"$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000 --columns
+if part stream; then
+  "$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000
+  "$LOADGEN" stream --addr "$addr" --samples 4000000 --batch 1000 --columns
+fi
 stop
+part memory || exit 0
 
 # 4. Peak RSS of a fresh server serving the JSON job (VmHWM), against the body size.
 start

@@ -2,7 +2,7 @@
 # start [serve flags...]: sets $server (pid) and $addr (host:port).
 start() {
   log=$(mktemp)
-  ./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info "$@" >"$log" 2>&1 &
+  env ${SERVER_ENV:-X=1} ./target/release/magtensor serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info "$@" >"$log" 2>&1 &
   server=$!
   for _ in $(seq 1 100); do
     addr=$(grep -o '"addr":"[0-9.:]*"' "$log" | head -n1 | cut -d'"' -f4 || true)

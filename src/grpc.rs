@@ -19,7 +19,7 @@ use crate::jobs::calibrate::{CalibrateRequest, calibrate};
 use crate::jobs::localize::{LocalizeRequest, Setup, localize};
 use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, simulate};
-use crate::jobs::{Check, JobError, JobErrorKind, validate_samples};
+use crate::jobs::{Check, JobError, JobErrorKind};
 use crate::physics::{Pose, Readings};
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
@@ -262,13 +262,12 @@ fn step(
                             }
                             StreamWork::Columns(cols) => {
                                 // Pointers index the batch's own columns.
-                                let samples =
-                                    validate_samples(cols.len(), STREAM_TITLE, |c, i| {
-                                        cols.sample(c, "/samples/columns", i)
-                                    })?;
-                                drop(cols);
-                                reply.estimate_columns =
-                                    Some(s.estimate_columns(&samples, first, ctx)?.to_proto());
+                                cols.validate("/samples/columns", STREAM_TITLE)?;
+                                let by = |i| cols.sample_si(i);
+                                reply.estimate_columns = Some(
+                                    s.estimate_columns_by(cols.len(), by, first, ctx)?
+                                        .to_proto(),
+                                );
                             }
                         }
                         Ok(reply)

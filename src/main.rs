@@ -35,23 +35,47 @@ fn main() -> ExitCode {
     }
 }
 
-/// glibc gives each thread a malloc arena of its own and keeps what is freed in it, so a 30 MB job
-/// decoded on one thread and encoded on another leaves memory resident in both: peak RSS was 6.4×
-/// the JSON body of a 100,000-sample job with the default, 2.8× with one arena, at the same speed
-/// (BENCHMARKS.md). One arena, unless `MALLOC_ARENA_MAX` asks for another number.
+/// The server allocates with jemalloc, one arena, and keeps the pages it frees until the job pool
+/// goes idle, then gives them back (`release_free_memory`). Measured on the 100,000-sample jobs
+/// (BENCHMARKS.md): glibc's malloc with its arena per thread kept a job decoded on one thread
+/// and encoded on another resident in both (peak 6.4× the JSON body); with one arena it
+/// serialised small requests on its lock (34 µs of server CPU per one-sample request, 25 µs
+/// with jemalloc); jemalloc's default decay returned a job's pages while the next job was
+/// faulting them back in (516,000 page faults in one `loadgen bulk`, 43,000 without decay).
+/// `_RJEM_MALLOC_CONF` in the environment overrides these options.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn one_malloc_arena() {
-    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
-        // SAFETY: mallopt only sets an allocator parameter, and no other thread exists yet.
-        unsafe {
-            libc::mallopt(libc::M_ARENA_MAX, 1);
-        }
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
+/// jemalloc reads this C string (`const char *malloc_conf`, prefixed `_rjem_`) when it starts.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[unsafe(export_name = "_rjem_malloc_conf")]
+#[used]
+static MALLOC_CONF: &[u8; 46] = b"narenas:1,dirty_decay_ms:-1,muzzy_decay_ms:-1\0";
+
+/// Return every arena's free pages to the system (mallctl `arena.<MALLCTL_ARENAS_ALL>.purge`).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn release_free_memory() {
+    // SAFETY: a NUL-terminated name, and no old or new value: the mallctl contract for a
+    // void command.
+    let rc = unsafe {
+        tikv_jemalloc_sys::mallctl(
+            c"arena.4096.purge".as_ptr(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            0,
+        )
+    };
+    if rc != 0 {
+        tracing::warn!(rc, "jemalloc purge failed");
     }
 }
 
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn release_free_memory() {}
+
 fn serve(config: ServeConfig) -> ExitCode {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    one_malloc_arena();
     magtensor::telemetry::init_logs(config.log_format, &config.log);
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -65,7 +89,7 @@ fn serve(config: ServeConfig) -> ExitCode {
     };
     runtime.block_on(async {
         let app = match magtensor::startup::Application::build(&config).await {
-            Ok(a) => a,
+            Ok(a) => a.on_idle(release_free_memory),
             Err(e) => {
                 eprintln!("magtensor: {e}");
                 return ExitCode::FAILURE;

@@ -27,7 +27,14 @@ pub struct Application {
     listener: TcpListener,
     router: Router,
     state: AppState,
+    on_idle: IdleHook,
 }
+
+/// What to run once the pool has gone idle after work (see `Application::on_idle`).
+type IdleHook = Arc<std::sync::OnceLock<Box<dyn Fn() + Send + Sync>>>;
+
+/// How often the upkeep task runs: Prometheus upkeep, and the idle hook when due.
+const UPKEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(5);
 
 const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 
@@ -125,11 +132,23 @@ impl Application {
         // The Prometheus recorder keeps histogram samples until upkeep folds them into buckets:
         // without it, memory grows with every request between scrapes.
         let handle = state.metrics.clone();
+        let on_idle: IdleHook = Arc::default();
+        let (hook, pool) = (on_idle.clone(), state.pool.clone());
         tokio::spawn(async move {
-            let mut tick = tokio::time::interval(std::time::Duration::from_secs(5));
+            let mut tick = tokio::time::interval(UPKEEP_EVERY);
+            let mut seen = pool.admitted();
             loop {
                 tick.tick().await;
                 handle.run_upkeep();
+                // Jobs were admitted since the last look and none is running now.
+                let admitted = pool.admitted();
+                if admitted != seen
+                    && pool.in_flight() == 0
+                    && let Some(f) = hook.get()
+                {
+                    seen = admitted;
+                    f();
+                }
             }
         });
 
@@ -140,7 +159,21 @@ impl Application {
             listener,
             router,
             state,
+            on_idle,
         })
+    }
+
+    /// Run `f` on the upkeep task (every few seconds) when jobs have run since its last call
+    /// and none is running now: the binary returns the allocator's free pages to the system
+    /// there. Only the first hook set is kept.
+    pub fn on_idle(self, f: impl Fn() + Send + Sync + 'static) -> Self {
+        let _ = self.on_idle.set(Box::new(f));
+        self
+    }
+
+    /// The whole stack (layers, REST and gRPC), to be driven in process (the service benchmark).
+    pub fn router(&self) -> Router {
+        self.router.clone()
     }
 
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {

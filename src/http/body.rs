@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use super::problem::ApiError;
-use crate::jobs::{FieldError, JobError, JobErrorKind};
+use crate::jobs::{FieldError, JobContext, JobError, JobErrorKind};
 use crate::wire::{FromProto, ToProto};
 
 pub const PROTOBUF: &str = "application/x-protobuf";
@@ -39,10 +39,16 @@ pub struct Negotiated {
     pub output: Format,
 }
 
-fn media_type(h: &HeaderMap, name: header::HeaderName) -> Option<String> {
-    h.get(name)
-        .and_then(|v| v.to_str().ok())
-        .map(|s| s.to_ascii_lowercase())
+fn header_str(h: &HeaderMap, name: header::HeaderName) -> Option<&str> {
+    h.get(name).and_then(|v| v.to_str().ok())
+}
+
+/// `haystack` contains `needle` (lowercase ASCII), ignoring ASCII case.
+fn contains_ignore_case(haystack: &str, needle: &str) -> bool {
+    haystack
+        .as_bytes()
+        .windows(needle.len())
+        .any(|w| w.eq_ignore_ascii_case(needle.as_bytes()))
 }
 
 impl<S: Send + Sync> FromRequest<S> for Negotiated {
@@ -50,13 +56,17 @@ impl<S: Send + Sync> FromRequest<S> for Negotiated {
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
         let headers = req.headers();
-        let input = match media_type(headers, header::CONTENT_TYPE) {
+        let input = match header_str(headers, header::CONTENT_TYPE) {
             None => Format::Json,
             Some(ct) => {
-                let essence = ct.split(';').next().unwrap_or("").trim().to_string();
-                match essence.as_str() {
-                    JSON => Format::Json,
-                    PROTOBUF | "application/protobuf" => Format::Protobuf,
+                let essence = ct.split(';').next().unwrap_or("").trim();
+                match essence {
+                    e if e.eq_ignore_ascii_case(JSON) => Format::Json,
+                    e if e.eq_ignore_ascii_case(PROTOBUF)
+                        || e.eq_ignore_ascii_case("application/protobuf") =>
+                    {
+                        Format::Protobuf
+                    }
                     other => {
                         return Err(ApiError(JobError::new(
                             JobErrorKind::UnsupportedMediaType,
@@ -69,8 +79,11 @@ impl<S: Send + Sync> FromRequest<S> for Negotiated {
                 }
             }
         };
-        let output = match media_type(headers, header::ACCEPT) {
-            Some(a) if a.contains(PROTOBUF) || a.contains("application/protobuf") => {
+        let output = match header_str(headers, header::ACCEPT) {
+            Some(a)
+                if contains_ignore_case(a, PROTOBUF)
+                    || contains_ignore_case(a, "application/protobuf") =>
+            {
                 Format::Protobuf
             }
             _ => Format::Json,
@@ -223,21 +236,26 @@ const JSON_CHUNK: usize = 4096;
 
 /// `items` as the inside of a JSON array, encoded in parallel chunks (rayon: the caller is on
 /// the job pool). Joined in order, the chunks are exactly serde_json's encoding of the items.
+/// One chunk is encoded where the caller is: a hop to the pool costs more than a few items.
 fn json_array<T: Serialize + Sync>(items: &[T]) -> Result<Vec<Bytes>, JobError> {
     use rayon::prelude::*;
+    let chunk = |i: usize, chunk: &[T]| {
+        let mut out = Vec::with_capacity(chunk.len() * 384);
+        for (j, item) in chunk.iter().enumerate() {
+            if i > 0 || j > 0 {
+                out.push(b',');
+            }
+            serde_json::to_writer(&mut out, item).map_err(internal)?;
+        }
+        Ok(Bytes::from(out))
+    };
+    if items.len() <= JSON_CHUNK {
+        return Ok(vec![chunk(0, items)?]);
+    }
     items
         .par_chunks(JSON_CHUNK)
         .enumerate()
-        .map(|(i, chunk)| {
-            let mut out = Vec::with_capacity(chunk.len() * 256);
-            for (j, item) in chunk.iter().enumerate() {
-                if i > 0 || j > 0 {
-                    out.push(b',');
-                }
-                serde_json::to_writer(&mut out, item).map_err(internal)?;
-            }
-            Ok(Bytes::from(out))
-        })
+        .map(|(i, c)| chunk(i, c))
         .collect()
 }
 
@@ -288,10 +306,185 @@ impl JsonChunks for crate::jobs::simulate::SimulateResponse {
     }
 }
 
+/// A job request whose JSON answer can be written while the job runs, run by run of samples,
+/// instead of being built whole and encoded after (less memory, one pass over the estimates).
+pub trait FusedJson: Sized {
+    /// The JSON answer, or the request back when this one is built and encoded the usual way.
+    #[allow(clippy::result_large_err)]
+    fn fused_json(self, _ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
+        Err(self)
+    }
+}
+
+impl FusedJson for crate::jobs::simulate::SimulateRequest {}
+impl FusedJson for crate::jobs::calibrate::CalibrateRequest {}
+
+impl FusedJson for crate::jobs::localize::LocalizeRequest {
+    fn fused_json(self, ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
+        if self.sample_columns.is_some() {
+            return Err(self);
+        }
+        Ok(localize_json(self, ctx, JSON_CHUNK))
+    }
+}
+
+/// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
+/// `localize(req)`'s response (the objects form; test below).
+fn localize_json(
+    req: crate::jobs::localize::LocalizeRequest,
+    ctx: &JobContext,
+    run: usize,
+) -> Result<Vec<Bytes>, JobError> {
+    let job = crate::jobs::localize::prepare(req, ctx)?;
+    let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
+    out.extend(
+        job.setup
+            .map_runs(&job.samples, run, ctx, |first, estimates| {
+                let mut buf = Vec::with_capacity(run.min(job.samples.len()) * 384);
+                for (j, e) in estimates.enumerate() {
+                    if first + j > 0 {
+                        buf.push(b',');
+                    }
+                    serde_json::to_writer(&mut buf, &e).map_err(internal)?;
+                }
+                Ok(Bytes::from(buf))
+            })?,
+    );
+    let mut tail = b"]".to_vec();
+    if let Some(j) = job.joint(ctx)? {
+        tail.extend_from_slice(b",\"joint\":");
+        serde_json::to_writer(&mut tail, &j).map_err(internal)?;
+    }
+    tail.push(b'}');
+    out.push(Bytes::from(tail));
+    Ok(out)
+}
+
+/// Run `job` on `req` and encode its answer in `output`'s format, as chunks of the body.
+pub fn run<Req: FusedJson, Resp: JsonChunks + ToProto>(
+    req: Req,
+    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
+    output: Format,
+    ctx: &JobContext,
+) -> Result<Vec<Bytes>, JobError> {
+    let req = match output {
+        Format::Json => match req.fused_json(ctx) {
+            Ok(answer) => return answer,
+            Err(req) => req,
+        },
+        Format::Protobuf => req,
+    };
+    encode(&job(req, ctx)?, output)
+}
+
+/// A response body sent chunk by chunk, without copying them into one buffer, and with its
+/// exact length known (a `Content-Length`, not chunked transfer encoding).
+pub struct Chunks {
+    chunks: std::collections::VecDeque<Bytes>,
+    remaining: u64,
+}
+
+impl Chunks {
+    pub fn new(chunks: Vec<Bytes>) -> Self {
+        let remaining = chunks.iter().map(|c| c.len() as u64).sum();
+        Self {
+            chunks: chunks.into_iter().filter(|c| !c.is_empty()).collect(),
+            remaining,
+        }
+    }
+}
+
+impl http_body::Body for Chunks {
+    type Data = Bytes;
+    type Error = std::convert::Infallible;
+
+    fn poll_frame(
+        mut self: std::pin::Pin<&mut Self>,
+        _: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Result<http_body::Frame<Bytes>, Self::Error>>> {
+        let next = self.chunks.pop_front();
+        if let Some(c) = &next {
+            self.remaining -= c.len() as u64;
+        }
+        std::task::Poll::Ready(next.map(|c| Ok(http_body::Frame::data(c))))
+    }
+
+    fn is_end_stream(&self) -> bool {
+        self.chunks.is_empty()
+    }
+
+    fn size_hint(&self) -> http_body::SizeHint {
+        http_body::SizeHint::with_exact(self.remaining)
+    }
+}
+
 /// Encode a job response in `output`'s format, as chunks of the body.
 pub fn encode<T: JsonChunks + ToProto>(value: &T, output: Format) -> Result<Vec<Bytes>, JobError> {
     match output {
         Format::Json => value.json_chunks(),
         Format::Protobuf => Ok(vec![Bytes::from(value.to_proto().encode_to_vec())]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::localize::{LocalizeRequest, localize};
+    use crate::jobs::{Limits, SampleSpec};
+
+    fn request(n: usize, joint: bool) -> LocalizeRequest {
+        let mut req: LocalizeRequest =
+            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+        let base = req.samples[0];
+        req.samples = (0..n)
+            .map(|i| {
+                let f = 1.0 + 0.01 * i as f64;
+                SampleSpec {
+                    position_m: [20.0 + i as f64, 20.0, 100.0],
+                    heading_deg: 7.0 * i as f64,
+                    // Every fifth sample reads nothing: singular, with a message.
+                    readings_nt: base
+                        .readings_nt
+                        .map(|r| r.map(|x| if i % 5 == 3 { 0.0 } else { x * f })),
+                }
+            })
+            .collect();
+        req.method = crate::jobs::localize::Method::Euler;
+        req.joint = joint;
+        req
+    }
+
+    #[test]
+    fn the_fused_localize_json_is_serde_jsons_encoding_of_the_response() {
+        let ctx = JobContext::new(Limits::default());
+        for (n, run, joint) in [
+            (1, 4096, false),
+            (10, 3, true),
+            (10, 10, false),
+            (9, 4, false),
+        ] {
+            let req = request(n, joint);
+            let expect = serde_json::to_vec(&localize(req.clone(), &ctx).unwrap()).unwrap();
+            let chunks = localize_json(req, &ctx, run).unwrap();
+            assert_eq!(chunks.len(), 2 + n.div_ceil(run));
+            let got: Vec<u8> = chunks.concat();
+            assert_eq!(
+                String::from_utf8(got).unwrap(),
+                String::from_utf8(expect).unwrap()
+            );
+        }
+    }
+
+    #[test]
+    fn chunks_carry_their_exact_length() {
+        use http_body::Body;
+        let body = Chunks::new(vec![
+            Bytes::from_static(b"ab"),
+            Bytes::new(),
+            Bytes::from_static(b"cde"),
+        ]);
+        assert_eq!(body.size_hint().exact(), Some(5));
+        assert!(!body.is_end_stream());
+        assert!(Chunks::new(vec![]).is_end_stream());
     }
 }

@@ -62,7 +62,13 @@ async fn run_job<Req, Resp>(
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
 ) -> Response
 where
-    Req: DeserializeOwned + FromProto + body::ParallelJson + JobRequest + Send + 'static,
+    Req: DeserializeOwned
+        + FromProto
+        + body::ParallelJson
+        + body::FusedJson
+        + JobRequest
+        + Send
+        + 'static,
     Resp: JsonChunks + ToProto + Send + 'static,
 {
     let Negotiated {
@@ -77,11 +83,11 @@ where
             Err(e) => Err(e),
             Ok(req) if req.is_cheap() => state
                 .pool
-                .run_inline(name, |ctx| body::encode(&job(req, ctx)?, output)),
+                .run_inline(name, |ctx| body::run(req, job, output, ctx)),
             Ok(req) => {
                 state
                     .pool
-                    .run(name, move |ctx| body::encode(&job(req, ctx)?, output))
+                    .run(name, move |ctx| body::run(req, job, output, ctx))
                     .await
             }
         }
@@ -90,21 +96,13 @@ where
             .pool
             .run(name, move |ctx| {
                 let req: Req = body::decode(bytes, input)?;
-                let resp = job(req, ctx)?;
-                body::encode(&resp, output)
+                body::run(req, job, output, ctx)
             })
             .await
     };
     match result {
-        Ok(mut chunks) => {
-            // One chunk goes out with a Content-Length; several as a stream, without a copy.
-            let body = if chunks.len() == 1 {
-                axum::body::Body::from(chunks.pop().unwrap_or_default())
-            } else {
-                axum::body::Body::from_stream(futures_util::stream::iter(
-                    chunks.into_iter().map(Ok::<_, std::convert::Infallible>),
-                ))
-            };
+        Ok(chunks) => {
+            let body = axum::body::Body::new(body::Chunks::new(chunks));
             let mut r = (StatusCode::OK, body).into_response();
             r.headers_mut()
                 .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));

@@ -85,6 +85,40 @@ impl SampleColumns {
         }
     }
 
+    /// Every number finite: the one check a sample needs (shape checked first), made in one
+    /// pass over the columns; a failure is then named field by field by `validate`.
+    pub(crate) fn all_finite(&self) -> bool {
+        self.position_m
+            .iter()
+            .chain(&self.heading_deg)
+            .chain(&self.readings_nt)
+            .all(|x| x.is_finite())
+    }
+
+    /// Sample `i` in SI (the centre m, the heading °, the readings T), of columns whose shape
+    /// was checked.
+    pub(crate) fn sample_si(&self, i: usize) -> (Pose, Readings) {
+        let p = &self.position_m[3 * i..3 * i + 3];
+        let heading = self.heading_deg.get(i).copied().unwrap_or(0.0);
+        let r = &self.readings_nt[12 * i..12 * i + 12];
+        let readings =
+            std::array::from_fn(|k| Vec3::new(r[3 * k], r[3 * k + 1], r[3 * k + 2]) * NT);
+        (Pose::new(Vec3::new(p[0], p[1], p[2]), heading), readings)
+    }
+
+    /// Fail `title` naming every non-finite number (pointers under `base`), in order; Ok when
+    /// all are finite.
+    pub(crate) fn validate(&self, base: &str, title: &str) -> Result<(), super::JobError> {
+        if self.all_finite() {
+            return Ok(());
+        }
+        let mut c = Check::default();
+        for i in 0..self.len() {
+            self.sample(&mut c, base, i);
+        }
+        c.finish(title)
+    }
+
     /// Sample `i` as pose and readings in SI; every number must be finite (the pointer names
     /// the index in its column). Call after `check_shape` passed.
     pub(crate) fn sample(&self, c: &mut Check, base: &str, i: usize) -> (Pose, Readings) {
@@ -279,6 +313,25 @@ mod tests {
             .collect();
         assert!(c.ok() && c2.ok());
         assert_eq!(from_cols, from_rows);
+    }
+
+    #[test]
+    fn the_fast_route_gives_the_checked_samples() {
+        let cols = SampleColumns::from_samples(&(0..7).map(spec).collect::<Vec<_>>());
+        assert!(cols.all_finite());
+        assert!(cols.validate("/c", "t").is_ok());
+        let mut c = Check::default();
+        for i in 0..7 {
+            assert_eq!(cols.sample_si(i), cols.sample(&mut c, "/c", i));
+        }
+        assert!(c.ok());
+        let mut bad = cols.clone();
+        bad.heading_deg[4] = f64::INFINITY;
+        bad.position_m[20] = f64::NAN;
+        assert!(!bad.all_finite());
+        let e = bad.validate("/c", "t").unwrap_err();
+        let at: Vec<_> = e.errors.iter().map(|f| f.pointer.as_str()).collect();
+        assert_eq!(at, ["/c/heading_deg/4", "/c/position_m/20"]);
     }
 
     #[test]

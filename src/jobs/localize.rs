@@ -312,6 +312,31 @@ impl Setup {
         Ok(estimates)
     }
 
+    /// `f` applied to every run of `len` samples' estimates (the index of the run's first
+    /// sample, and its estimates in order), runs in parallel when there are several; the
+    /// results in order. The deadline is checked before each run.
+    pub fn map_runs<T: Send>(
+        &self,
+        samples: &[(Pose, Readings)],
+        len: usize,
+        ctx: &JobContext,
+        f: impl Fn(usize, &mut dyn Iterator<Item = Estimate>) -> Result<T, JobError> + Sync,
+    ) -> Result<Vec<T>, JobError> {
+        let len = len.max(1);
+        let run = |k: usize, sub: &[(Pose, Readings)]| {
+            ctx.check_deadline()?;
+            f(k * len, &mut sub.iter().map(|(p, r)| self.estimate(p, r)))
+        };
+        if samples.len() <= len {
+            return Ok(vec![run(0, samples)?]);
+        }
+        samples
+            .par_chunks(len)
+            .enumerate()
+            .map(|(k, sub)| run(k, sub))
+            .collect()
+    }
+
     /// Every sample's estimate as columns; `first` is the index of `samples[0]` (for the
     /// messages' indices).
     pub fn estimate_columns(
@@ -320,38 +345,71 @@ impl Setup {
         first: usize,
         ctx: &JobContext,
     ) -> Result<EstimateColumns, JobError> {
+        self.estimate_columns_by(samples.len(), |i| samples[i], first, ctx)
+    }
+
+    /// The estimates of samples `sample(0..n)` as columns, built run by run in parallel.
+    pub fn estimate_columns_by(
+        &self,
+        n: usize,
+        sample: impl Fn(usize) -> (Pose, Readings) + Sync,
+        first: usize,
+        ctx: &JobContext,
+    ) -> Result<EstimateColumns, JobError> {
         let nonlinear = self.method == Method::Nonlinear;
-        let part = |at: usize, sub: &[(Pose, Readings)]| {
-            let mut cols = EstimateColumns::with_capacity(sub.len(), nonlinear);
-            for (j, (p, r)) in sub.iter().enumerate() {
-                cols.push(at + j, self.estimate(p, r), nonlinear);
+        let part = |from: usize, to: usize| {
+            let mut cols = EstimateColumns::with_capacity(to - from, nonlinear);
+            for i in from..to {
+                let (p, r) = sample(i);
+                cols.push(first + i, self.estimate(&p, &r), nonlinear);
             }
             cols
         };
-        let mut out = EstimateColumns::with_capacity(samples.len(), nonlinear);
-        for (ci, chunk) in samples.chunks(CHUNK).enumerate() {
+        let mut out = EstimateColumns::with_capacity(n, nonlinear);
+        for start in (0..n).step_by(CHUNK) {
             ctx.check_deadline()?;
-            let at = first + ci * CHUNK;
-            if chunk.len() > PARALLEL_FROM {
-                let parts: Vec<EstimateColumns> = chunk
-                    .par_chunks(PARALLEL_FROM)
-                    .enumerate()
-                    .map(|(k, sub)| part(at + k * PARALLEL_FROM, sub))
+            let end = (start + CHUNK).min(n);
+            if end - start > PARALLEL_FROM {
+                let parts: Vec<EstimateColumns> = (start..end)
+                    .into_par_iter()
+                    .step_by(PARALLEL_FROM)
+                    .map(|from| part(from, (from + PARALLEL_FROM).min(end)))
                     .collect();
                 for p in parts {
                     out.append(p);
                 }
             } else {
-                out.append(part(at, chunk));
+                out.append(part(start, end));
             }
         }
         Ok(out)
     }
 }
 
-/// Run a localize job.
-/// The request is taken by value so that its samples are freed once validated.
-pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
+/// A validated localize job: what is left is the work on its samples.
+pub struct Prepared {
+    pub setup: Setup,
+    pub samples: Vec<(Pose, Readings)>,
+    joint: bool,
+    estimate_background: bool,
+    /// The samples as they came in columns (the answer then goes as columns); `samples` is
+    /// then empty unless the joint fit needs it.
+    pub columns: Option<SampleColumns>,
+}
+
+impl Prepared {
+    /// The joint fit, when asked for.
+    pub fn joint(&self, ctx: &JobContext) -> Result<Option<JointFit>, JobError> {
+        if !self.joint {
+            return Ok(None);
+        }
+        ctx.check_deadline()?;
+        joint_fit(&self.setup, &self.samples, self.estimate_background).map(Some)
+    }
+}
+
+/// Validate a localize request (taken by value so that its samples are freed once validated).
+pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
     let setup = Setup::new(
         &req.gradiometer,
         req.method,
@@ -398,29 +456,48 @@ pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespon
         );
     }
     c.finish(TITLE)?;
-    let samples = match &req.sample_columns {
-        Some(cols) => validate_samples(n, TITLE, |c, i| cols.sample(c, "/sample_columns", i))?,
-        None => setup.samples(&req.samples, "/samples", 0, TITLE)?,
-    };
     let (joint, estimate_background) = (req.joint, req.estimate_background);
-    let columnar = req.sample_columns.is_some();
-    drop(req);
-    metrics::histogram!("magtensor_job_samples", "job" => "localize").record(samples.len() as f64);
-    let (estimates, estimate_columns) = if columnar {
-        (Vec::new(), Some(setup.estimate_columns(&samples, 0, ctx)?))
-    } else {
-        (setup.estimates(&samples, ctx)?, None)
+    metrics::histogram!("magtensor_job_samples", "job" => "localize").record(n as f64);
+    // Columns are checked in one pass and read straight into the estimates; the joint fit
+    // alone needs them as samples.
+    let (samples, columns) = match req.sample_columns {
+        Some(cols) => {
+            cols.validate("/sample_columns", TITLE)?;
+            let samples = if joint {
+                (0..n).map(|i| cols.sample_si(i)).collect()
+            } else {
+                Vec::new()
+            };
+            (samples, Some(cols))
+        }
+        None => (setup.samples(&req.samples, "/samples", 0, TITLE)?, None),
     };
-    let joint = if joint {
-        ctx.check_deadline()?;
-        Some(joint_fit(&setup, &samples, estimate_background)?)
+    Ok(Prepared {
+        setup,
+        samples,
+        joint,
+        estimate_background,
+        columns,
+    })
+}
+
+/// Run a localize job.
+pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
+    let job = prepare(req, ctx)?;
+    let (estimates, estimate_columns) = if let Some(cols) = &job.columns {
+        let n = cols.len();
+        let by = |i| cols.sample_si(i);
+        (
+            Vec::new(),
+            Some(job.setup.estimate_columns_by(n, by, 0, ctx)?),
+        )
     } else {
-        None
+        (job.setup.estimates(&job.samples, ctx)?, None)
     };
     Ok(LocalizeResponse {
         estimates,
         estimate_columns,
-        joint,
+        joint: job.joint(ctx)?,
     })
 }
 

@@ -5,6 +5,7 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::{Semaphore, oneshot};
 
@@ -14,6 +15,8 @@ use super::{JobContext, JobError, JobErrorKind, Limits};
 pub struct JobPool {
     pool: Arc<rayon::ThreadPool>,
     slots: Arc<Semaphore>,
+    /// Jobs admitted since start.
+    admitted: Arc<AtomicU64>,
     max_jobs: usize,
     timeout: Duration,
     limits: Limits,
@@ -34,6 +37,7 @@ impl JobPool {
         Ok(Self {
             pool: Arc::new(pool),
             slots: Arc::new(Semaphore::new(max_jobs)),
+            admitted: Arc::new(AtomicU64::new(0)),
             max_jobs,
             timeout,
             limits,
@@ -43,6 +47,11 @@ impl JobPool {
     /// Jobs running or waiting now.
     pub fn in_flight(&self) -> usize {
         self.max_jobs - self.slots.available_permits()
+    }
+
+    /// Jobs admitted since the pool started.
+    pub fn admitted(&self) -> u64 {
+        self.admitted.load(Ordering::Relaxed)
     }
 
     pub fn max_jobs(&self) -> usize {
@@ -63,6 +72,7 @@ impl JobPool {
             metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
             return Err(JobError::overloaded());
         };
+        self.admitted.fetch_add(1, Ordering::Relaxed);
         self.spawn(job_name, permit, job).await
     }
 
@@ -77,6 +87,7 @@ impl JobPool {
             metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
             return Err(JobError::overloaded());
         };
+        self.admitted.fetch_add(1, Ordering::Relaxed);
         let ctx = JobContext {
             limits: self.limits,
             deadline: Some(Instant::now() + self.timeout),
@@ -107,6 +118,7 @@ impl JobPool {
                 return Err(JobError::overloaded());
             }
         };
+        self.admitted.fetch_add(1, Ordering::Relaxed);
         self.spawn(job_name, permit, job).await
     }
 

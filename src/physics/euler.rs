@@ -144,6 +144,14 @@ impl FirstOrderCorrection {
     pub fn new(gradiometer: &CrossGradiometer) -> Result<Self, PhysicsError> {
         let h = gradiometer.half_baseline();
         let d = gradiometer.offsets();
+        if d.iter().all(|o| *o == Vec3::zeros()) {
+            // No offsets: the system is the identity (m1 = u1, m2 = u2), nothing to invert.
+            return Ok(Self {
+                h,
+                inverse: Matrix6::identity(),
+                mean_offset: Vec3::zeros(),
+            });
+        }
         let p1 = Vec3::x() + (d[0] - d[2]) / (2.0 * h);
         let p2 = Vec3::y() + (d[1] - d[3]) / (2.0 * h);
         let mut l = Matrix6::zeros();
@@ -412,6 +420,27 @@ mod tests {
             assert!((t[(1, j)] - m2[j]).abs() < 1e-12);
         }
         assert!((t[(2, 2)] + t[(0, 0)] + t[(1, 1)]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn without_offsets_the_correction_is_eq4_and_continuous() {
+        let readings = [
+            Vec3::new(3.0, -2.0, 1.0),
+            Vec3::new(0.5, 0.25, -4.0),
+            Vec3::new(-1.0, 7.0, 2.0),
+            Vec3::new(2.0, 1.0, 1.0),
+        ];
+        let nominal = CrossGradiometer::nominal(0.5).unwrap();
+        let (t, b) = FirstOrderCorrection::new(&nominal)
+            .unwrap()
+            .apply(&readings);
+        assert!((t - tensor_from_readings(&readings, 0.5)).norm() < 1e-15);
+        assert!((b - centre_field(&readings)).norm() < 1e-15);
+        // The general route (a 6×6 inverse) with offsets of 1 nm lands on the same numbers.
+        let tiny = CrossGradiometer::new(0.5, [Vec3::new(1e-9, 0.0, 0.0); 4]).unwrap();
+        let (t2, b2) = FirstOrderCorrection::new(&tiny).unwrap().apply(&readings);
+        assert!((t - t2).norm() < 1e-7 * t.norm(), "{}", (t - t2).norm());
+        assert!((b - b2).norm() < 1e-7 * b.norm());
     }
 
     #[test]

@@ -205,3 +205,39 @@ async fn shutdown_lets_an_in_flight_request_finish() {
     // And the port no longer answers.
     assert!(app.http.get(app.url("/healthz")).send().await.is_err());
 }
+
+#[tokio::test]
+async fn the_idle_hook_runs_once_after_jobs_and_not_before() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let calls = Arc::new(AtomicUsize::new(0));
+    let config = magtensor::config::ServeConfig::with_listen("127.0.0.1:0".parse().unwrap());
+    let seen = calls.clone();
+    let app = magtensor::startup::Application::build(&config)
+        .await
+        .unwrap()
+        .on_idle(move || {
+            seen.fetch_add(1, Ordering::SeqCst);
+        });
+    let addr = app.local_addr().unwrap();
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(app.run_until(async move {
+        let _ = rx.await;
+    }));
+    // The upkeep task ticks at once and then every 5 s: nothing has run yet.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(calls.load(Ordering::SeqCst), 0);
+    let r = reqwest::Client::new()
+        .post(format!("http://{addr}/v1/simulate"))
+        .json(&paper_line(0.005, 8))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    // The next tick sees a job since the last look and none running: one call; later ticks,
+    // with no new job, none.
+    tokio::time::sleep(Duration::from_millis(10_500)).await;
+    assert_eq!(calls.load(Ordering::SeqCst), 1);
+    let _ = tx.send(());
+    let _ = server.await;
+}

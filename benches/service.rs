@@ -1,0 +1,77 @@
+//! What the service adds to a request in process: the full router (request id, trace, metrics,
+//! negotiation, the job) driven with `tower::ServiceExt::oneshot`, no sockets. `GET /healthz`
+//! against a one-sample Euler `localize`, the pair the small-request ratio of BENCHMARKS.md
+//! compares over HTTP.
+
+use axum::body::Body;
+use axum::http::Request;
+use criterion::{Criterion, criterion_group, criterion_main};
+use magtensor::config::ServeConfig;
+use magtensor::startup::Application;
+use tower::ServiceExt;
+
+fn small_body() -> String {
+    let mut v: serde_json::Value =
+        serde_json::from_str(include_str!("../examples/localize.json")).expect("example");
+    v["method"] = serde_json::json!("euler");
+    v.to_string()
+}
+
+fn service(c: &mut Criterion) {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let config = ServeConfig::with_listen("127.0.0.1:0".parse().expect("addr"));
+    let app = rt.block_on(Application::build(&config)).expect("app");
+    let router = app.router();
+    let body = small_body();
+    let mut g = c.benchmark_group("service_in_process");
+    g.bench_function("healthz", |b| {
+        b.iter(|| {
+            rt.block_on(async {
+                let req = Request::get("/healthz").body(Body::empty()).expect("req");
+                let resp = router.clone().oneshot(req).await.expect("infallible");
+                axum::body::to_bytes(resp.into_body(), usize::MAX)
+                    .await
+                    .expect("body")
+            })
+        })
+    });
+    g.bench_function("localize_one_sample_euler", |b| {
+        b.iter(|| {
+            rt.block_on(async {
+                let req = Request::post("/v1/localize")
+                    .header("content-type", "application/json")
+                    .body(Body::from(body.clone()))
+                    .expect("req");
+                let resp = router.clone().oneshot(req).await.expect("infallible");
+                assert_eq!(resp.status(), 200);
+                axum::body::to_bytes(resp.into_body(), usize::MAX)
+                    .await
+                    .expect("body")
+            })
+        })
+    });
+    g.bench_function("localize_no_samples_422", |b| {
+        b.iter(|| {
+            rt.block_on(async {
+                let req = Request::post("/v1/localize")
+                    .header("content-type", "application/json")
+                    .body(Body::from(
+                        r#"{"gradiometer":{"half_baseline_m":0.5},"samples":[]}"#,
+                    ))
+                    .expect("req");
+                let resp = router.clone().oneshot(req).await.expect("infallible");
+                assert_eq!(resp.status(), 422);
+                axum::body::to_bytes(resp.into_body(), usize::MAX)
+                    .await
+                    .expect("body")
+            })
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, service);
+criterion_main!(benches);
