@@ -2,6 +2,9 @@
 # Run:   docker run --rm -p 8080:8080 magtensor
 FROM rust:1.88-slim-bookworm AS build
 WORKDIR /src
+# jemalloc (the server's allocator) is built from source: it needs make.
+RUN apt-get update && apt-get install -y --no-install-recommends make \
+    && rm -rf /var/lib/apt/lists/*
 COPY Cargo.toml Cargo.lock build.rs ./
 COPY proto proto
 COPY src src

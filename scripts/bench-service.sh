@@ -27,24 +27,56 @@ d = json.load(open("examples/localize.json")); d["method"] = "euler"
 json.dump(d, open(sys.argv[1], "w"))
 PY
 # Alternate the two, BENCH_REPEATS pairs, and report the median ratio: this machine's speed drifts.
+# The server's CPU time (utime + stime, clock ticks) is read around each run: CPU per request.
+cpu() { awk '{print $14 + $15}' "/proc/$server/stat"; }
 for i in $(seq 1 "${BENCH_REPEATS:-3}"); do
+  c0=$(cpu)
   "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >"/tmp/magtensor-oha-healthz-$i.json"
+  c1=$(cpu)
   "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
     -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >"/tmp/magtensor-oha-localize-$i.json"
+  c2=$(cpu)
+  echo "$((c1 - c0)) $((c2 - c1))" >"/tmp/magtensor-oha-cpu-$i.txt"
 done
-python3 - "${BENCH_REPEATS:-3}" <<'PY'
+python3 - "${BENCH_REPEATS:-3}" "$(getconf CLK_TCK)" <<'PY'
 import json, statistics, sys
-n = int(sys.argv[1])
+n, tick = int(sys.argv[1]), int(sys.argv[2])
 h = [json.load(open(f"/tmp/magtensor-oha-healthz-{i}.json")) for i in range(1, n + 1)]
 l = [json.load(open(f"/tmp/magtensor-oha-localize-{i}.json")) for i in range(1, n + 1)]
+cpu = [list(map(int, open(f"/tmp/magtensor-oha-cpu-{i}.txt").read().split())) for i in range(1, n + 1)]
 hr = [x["summary"]["requestsPerSec"] for x in h]; lr = [x["summary"]["requestsPerSec"] for x in l]
+count = lambda x: sum(x["statusCodeDistribution"].values())
+us = lambda ticks, x: ticks / tick / count(x) * 1e6
 ratios = [b / a for a, b in zip(hr, lr)]
 print(json.dumps({"mode": "small", "healthz_rps": hr, "localize_one_rps": lr, "ratios": ratios,
                   "ratio_median": statistics.median(ratios),
+                  "server_cpu_us_per_healthz": [us(c[0], x) for c, x in zip(cpu, h)],
+                  "server_cpu_us_per_localize": [us(c[1], x) for c, x in zip(cpu, l)],
                   "healthz_status": [x["statusCodeDistribution"] for x in h],
                   "localize_status": [x["statusCodeDistribution"] for x in l],
                   "localize_p99_ms": [x["latencyPercentiles"]["p99"] * 1e3 for x in l]}))
 PY
+  # Floors: the same POST body to a route that does not read it (405), and a localize body that
+  # is read and parsed but refused (422, no job): what HTTP and the body alone cost.
+  if [ -n "${BENCH_FLOORS:-}" ]; then
+    empty=$(mktemp)
+    echo '{"gradiometer":{"half_baseline_m":0.5},"samples":[]}' >"$empty"
+    for target in "405 $body /healthz" "422 $empty /v1/localize"; do
+      read -r code file path <<<"$target"
+      c0=$(cpu)
+      "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
+        -H 'content-type: application/json' -D "$file" "http://$addr$path" >/tmp/magtensor-oha-floor.json
+      c1=$(cpu)
+      python3 - "$code" "$((c1 - c0))" "$(getconf CLK_TCK)" <<'PY'
+import json, sys
+x = json.load(open("/tmp/magtensor-oha-floor.json"))
+n = sum(x["statusCodeDistribution"].values())
+print(json.dumps({"mode": "small-floor", "answer": sys.argv[1], "rps": x["summary"]["requestsPerSec"],
+                  "status": x["statusCodeDistribution"],
+                  "server_cpu_us_per_request": int(sys.argv[2]) / int(sys.argv[3]) / n * 1e6}))
+PY
+    done
+  fi
 fi
 
 # 2. Bulk: 100,000 samples in three encodings, and the parse-only rate.

@@ -45,6 +45,14 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
         Method::Nonlinear,
         true,
     );
+    // The columns form too: its packed doubles have a hand-written decoder.
+    let mut cols = loc.clone();
+    let three = [cols.samples[0]; 3];
+    cols.sample_columns = Some(magtensor::jobs::columns::SampleColumns::from_samples(
+        &three,
+    ));
+    cols.samples.clear();
+    cols.joint = false;
     let mut cal = rotation_request(0.005, Some(paper_source()), Model::Exact);
     cal.rotations.truncate(3);
     vec![
@@ -57,6 +65,11 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
             "/v1/localize",
             serde_json::to_vec(&loc).unwrap(),
             request::localize(&loc).encode_to_vec(),
+        ),
+        (
+            "/v1/localize",
+            serde_json::to_vec(&cols).unwrap(),
+            request::localize(&cols).encode_to_vec(),
         ),
         (
             "/v1/calibrate",
