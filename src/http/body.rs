@@ -337,10 +337,11 @@ fn localize_json(
 ) -> Result<Vec<Bytes>, JobError> {
     let job = crate::jobs::localize::prepare(req, ctx)?;
     let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
+    let n = job.len();
     out.extend(
         job.setup
-            .map_runs(&job.samples, run, ctx, |first, estimates| {
-                let mut buf = Vec::with_capacity(run.min(job.samples.len()) * 384);
+            .map_runs(n, |i| job.sample(i), run, ctx, |first, estimates| {
+                let mut buf = Vec::with_capacity(run.min(n) * 384);
                 for (j, e) in estimates.enumerate() {
                     if first + j > 0 {
                         buf.push(b',');

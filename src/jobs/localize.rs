@@ -292,49 +292,59 @@ impl Setup {
         est.sanitized()
     }
 
-    /// Every sample's estimate, in order, in parallel chunks (the deadline checked between).
-    pub fn estimates(
+    /// The estimates of samples `sample(0..n)`, in order, in parallel chunks (the deadline
+    /// checked between).
+    pub fn estimates_by(
         &self,
-        samples: &[(Pose, Readings)],
+        n: usize,
+        sample: impl Fn(usize) -> (Pose, Readings) + Sync,
         ctx: &JobContext,
     ) -> Result<Vec<Estimate>, JobError> {
-        let mut estimates = Vec::with_capacity(samples.len());
-        for chunk in samples.chunks(CHUNK) {
+        let one = |i| {
+            let (p, r) = sample(i);
+            self.estimate(&p, &r)
+        };
+        let mut estimates = Vec::with_capacity(n);
+        for start in (0..n).step_by(CHUNK) {
             ctx.check_deadline()?;
-            if chunk.len() > PARALLEL_FROM {
-                let part: Vec<Estimate> =
-                    chunk.par_iter().map(|(p, r)| self.estimate(p, r)).collect();
+            let end = (start + CHUNK).min(n);
+            if end - start > PARALLEL_FROM {
+                let part: Vec<Estimate> = (start..end).into_par_iter().map(one).collect();
                 estimates.extend(part);
             } else {
-                estimates.extend(chunk.iter().map(|(p, r)| self.estimate(p, r)));
+                estimates.extend((start..end).map(one));
             }
         }
         Ok(estimates)
     }
 
-    /// `f` applied to every run of `len` samples' estimates (the index of the run's first
-    /// sample, and its estimates in order), runs in parallel when there are several; the
-    /// results in order. The deadline is checked before each run.
+    /// `f` applied to every run of `len` of the samples `sample(0..n)`: the index of the run's
+    /// first sample and its estimates in order. Runs go in parallel when there are several;
+    /// the results come in order. The deadline is checked before each run.
     pub fn map_runs<T: Send>(
         &self,
-        samples: &[(Pose, Readings)],
+        n: usize,
+        sample: impl Fn(usize) -> (Pose, Readings) + Sync,
         len: usize,
         ctx: &JobContext,
         f: impl Fn(usize, &mut dyn Iterator<Item = Estimate>) -> Result<T, JobError> + Sync,
     ) -> Result<Vec<T>, JobError> {
         let len = len.max(1);
-        let run = |k: usize, sub: &[(Pose, Readings)]| {
+        let run = |from: usize| {
             ctx.check_deadline()?;
-            f(k * len, &mut sub.iter().map(|(p, r)| self.estimate(p, r)))
+            let to = (from + len).min(n);
+            f(
+                from,
+                &mut (from..to).map(|i| {
+                    let (p, r) = sample(i);
+                    self.estimate(&p, &r)
+                }),
+            )
         };
-        if samples.len() <= len {
-            return Ok(vec![run(0, samples)?]);
+        if n <= len {
+            return Ok(vec![run(0)?]);
         }
-        samples
-            .par_chunks(len)
-            .enumerate()
-            .map(|(k, sub)| run(k, sub))
-            .collect()
+        (0..n).into_par_iter().step_by(len).map(run).collect()
     }
 
     /// Every sample's estimate as columns; `first` is the index of `samples[0]` (for the
@@ -386,25 +396,54 @@ impl Setup {
     }
 }
 
-/// A validated localize job: what is left is the work on its samples.
+/// The samples of a validated job, as they came.
+enum Input {
+    Rows(Vec<SampleSpec>),
+    Columns(SampleColumns),
+}
+
+/// A validated localize job: what is left is the work on its samples, which are read from the
+/// request as they are needed (in SI) rather than copied out first.
 pub struct Prepared {
     pub setup: Setup,
-    pub samples: Vec<(Pose, Readings)>,
+    input: Input,
     joint: bool,
     estimate_background: bool,
-    /// The samples as they came in columns (the answer then goes as columns); `samples` is
-    /// then empty unless the joint fit needs it.
-    pub columns: Option<SampleColumns>,
 }
 
 impl Prepared {
+    pub fn len(&self) -> usize {
+        match &self.input {
+            Input::Rows(r) => r.len(),
+            Input::Columns(c) => c.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The samples came as columns (the answer then goes as columns).
+    pub fn is_columnar(&self) -> bool {
+        matches!(self.input, Input::Columns(_))
+    }
+
+    /// Sample `i`: centre m and heading, world; readings T, sensor frame.
+    pub fn sample(&self, i: usize) -> (Pose, Readings) {
+        match &self.input {
+            Input::Rows(r) => super::sample_si(&r[i]),
+            Input::Columns(c) => c.sample_si(i),
+        }
+    }
+
     /// The joint fit, when asked for.
     pub fn joint(&self, ctx: &JobContext) -> Result<Option<JointFit>, JobError> {
         if !self.joint {
             return Ok(None);
         }
         ctx.check_deadline()?;
-        joint_fit(&self.setup, &self.samples, self.estimate_background).map(Some)
+        let samples: Vec<(Pose, Readings)> = (0..self.len()).map(|i| self.sample(i)).collect();
+        joint_fit(&self.setup, &samples, self.estimate_background).map(Some)
     }
 }
 
@@ -458,41 +497,36 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
     c.finish(TITLE)?;
     let (joint, estimate_background) = (req.joint, req.estimate_background);
     metrics::histogram!("magtensor_job_samples", "job" => "localize").record(n as f64);
-    // Columns are checked in one pass and read straight into the estimates; the joint fit
-    // alone needs them as samples.
-    let (samples, columns) = match req.sample_columns {
+    // Every number finite is all a sample needs: checked in one pass, and when a number is not,
+    // a field-by-field pass names it. The samples are then read straight into the estimates.
+    let input = match req.sample_columns {
         Some(cols) => {
             cols.validate("/sample_columns", TITLE)?;
-            let samples = if joint {
-                (0..n).map(|i| cols.sample_si(i)).collect()
-            } else {
-                Vec::new()
-            };
-            (samples, Some(cols))
+            Input::Columns(cols)
         }
-        None => (setup.samples(&req.samples, "/samples", 0, TITLE)?, None),
+        None => {
+            if !super::all_finite(&req.samples) {
+                setup.samples(&req.samples, "/samples", 0, TITLE)?;
+            }
+            Input::Rows(req.samples)
+        }
     };
     Ok(Prepared {
         setup,
-        samples,
+        input,
         joint,
         estimate_background,
-        columns,
     })
 }
 
 /// Run a localize job.
 pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
     let job = prepare(req, ctx)?;
-    let (estimates, estimate_columns) = if let Some(cols) = &job.columns {
-        let n = cols.len();
-        let by = |i| cols.sample_si(i);
-        (
-            Vec::new(),
-            Some(job.setup.estimate_columns_by(n, by, 0, ctx)?),
-        )
+    let (n, by) = (job.len(), |i| job.sample(i));
+    let (estimates, estimate_columns) = if job.is_columnar() {
+        (Vec::new(), Some(job.setup.estimate_columns_by(n, by, 0, ctx)?))
     } else {
-        (job.setup.estimates(&job.samples, ctx)?, None)
+        (job.setup.estimates_by(n, by, ctx)?, None)
     };
     Ok(LocalizeResponse {
         estimates,

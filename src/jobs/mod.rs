@@ -422,6 +422,28 @@ pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) ->
     (Pose::new(centre, heading), readings)
 }
 
+/// Every number of every sample finite: all `sample` checks, in one pass (on every core for
+/// many samples).
+pub(crate) fn all_finite(samples: &[SampleSpec]) -> bool {
+    use rayon::prelude::*;
+    let finite = |s: &SampleSpec| {
+        s.position_m.iter().all(|x| x.is_finite())
+            && s.heading_deg.is_finite()
+            && s.readings_nt.iter().flatten().all(|x| x.is_finite())
+    };
+    if samples.len() > 4096 {
+        samples.par_iter().with_min_len(4096).all(finite)
+    } else {
+        samples.iter().all(finite)
+    }
+}
+
+/// A sample whose numbers are finite, in SI: centre m and heading, world; readings T.
+pub(crate) fn sample_si(s: &SampleSpec) -> (Pose, Readings) {
+    let readings = s.readings_nt.map(|r| v3(&r) * NT);
+    (Pose::new(v3(&s.position_m), s.heading_deg), readings)
+}
+
 /// Validate samples `0..n` with `one`, on every core when there are many: that pass only keeps
 /// whether each sample is valid; if one is not, a serial pass names the fields, in order.
 pub(crate) fn validate_samples(
@@ -476,6 +498,28 @@ pub(crate) fn reading_residual_nt(
 mod tests {
     use super::*;
     use crate::physics::FieldModel;
+
+    #[test]
+    fn the_one_pass_check_and_conversion_agree_with_the_field_by_field_ones() {
+        let spec = |i: usize| SampleSpec {
+            position_m: [i as f64, -2.0, 100.0 + i as f64],
+            heading_deg: 13.0 * i as f64,
+            readings_nt: std::array::from_fn(|k| [k as f64, i as f64 * 0.5, -3.0]),
+        };
+        let mut specs: Vec<SampleSpec> = (0..5000).map(spec).collect();
+        assert!(all_finite(&specs) && all_finite(&specs[..3]));
+        let mut c = Check::default();
+        for (i, s) in specs.iter().enumerate().take(50) {
+            assert_eq!(sample_si(s), sample(&mut c, i, s, "/s"));
+        }
+        assert!(c.ok());
+        // One bad number anywhere, in the serial and in the parallel pass.
+        specs[4999].readings_nt[3][2] = f64::NAN;
+        assert!(!all_finite(&specs));
+        specs[4999].readings_nt[3][2] = 0.0;
+        specs[2].heading_deg = f64::INFINITY;
+        assert!(!all_finite(&specs[..3]) && !all_finite(&specs));
+    }
 
     /// The gradiometer-frame residual against the world-frame forward model (readings rotated
     /// into the sensor frame from world fields at world sensor positions).
