@@ -78,6 +78,7 @@ impl Application {
             pool: pool.clone(),
             metrics: crate::telemetry::metrics(),
             ready: Arc::new(AtomicBool::new(true)),
+            max_body_bytes: config.max_body_bytes,
         };
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -105,7 +106,7 @@ impl Application {
             .into_axum_router();
 
         // Merge first (both sides' fallbacks would clash), then set ours.
-        let router = http::router(state.clone(), config.max_body_bytes)
+        let router = http::router(state.clone())
             .merge(grpc_router)
             .fallback(http::not_found)
             .method_not_allowed_fallback(http::method_not_allowed)

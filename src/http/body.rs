@@ -51,10 +51,10 @@ fn contains_ignore_case(haystack: &str, needle: &str) -> bool {
         .any(|w| w.eq_ignore_ascii_case(needle.as_bytes()))
 }
 
-impl<S: Send + Sync> FromRequest<S> for Negotiated {
+impl FromRequest<super::AppState> for Negotiated {
     type Rejection = ApiError;
 
-    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+    async fn from_request(req: Request, state: &super::AppState) -> Result<Self, Self::Rejection> {
         let headers = req.headers();
         let input = match header_str(headers, header::CONTENT_TYPE) {
             None => Format::Json,
@@ -88,33 +88,70 @@ impl<S: Send + Sync> FromRequest<S> for Negotiated {
             }
             _ => Format::Json,
         };
-        let bytes = Bytes::from_request(req, state).await.map_err(|rejection| {
-            let status = rejection.status();
-            let kind = if status == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
-                JobErrorKind::TooLarge
-            } else {
-                JobErrorKind::Malformed
-            };
-            ApiError(JobError::new(
-                kind,
-                if kind == JobErrorKind::TooLarge {
-                    "request body too large"
-                } else {
-                    "unreadable request body"
-                },
-                if kind == JobErrorKind::TooLarge {
-                    "the body is larger than the limit --max-body-bytes".to_string()
-                } else {
-                    rejection.body_text()
-                },
-            ))
-        })?;
+        let bytes = read_body(req, state.max_body_bytes).await?;
         Ok(Self {
             bytes,
             input,
             output,
         })
     }
+}
+
+/// The body, at most `limit` bytes. One frame is kept as it came; several are copied as they
+/// arrive into one buffer sized by the `Content-Length` (each frame freed once copied: a large
+/// body is held once, not once in frames and again joined).
+async fn read_body(req: Request, limit: usize) -> Result<Bytes, ApiError> {
+    use http_body_util::BodyExt;
+    let too_large = || {
+        ApiError(JobError::new(
+            JobErrorKind::TooLarge,
+            "request body too large",
+            "the body is larger than the limit --max-body-bytes",
+        ))
+    };
+    let declared = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > limit as u64) {
+        return Err(too_large());
+    }
+    let mut body = req.into_body();
+    let mut first: Option<Bytes> = None;
+    let mut joined: Option<bytes::BytesMut> = None;
+    let mut len = 0usize;
+    while let Some(frame) = body.frame().await {
+        let frame = frame.map_err(|e| {
+            ApiError(JobError::new(
+                JobErrorKind::Malformed,
+                "unreadable request body",
+                e.to_string(),
+            ))
+        })?;
+        let Ok(data) = frame.into_data() else {
+            continue;
+        };
+        len += data.len();
+        if len > limit {
+            return Err(too_large());
+        }
+        match (&mut joined, first.take()) {
+            (Some(buf), _) => buf.extend_from_slice(&data),
+            (None, None) => first = Some(data),
+            (None, Some(one)) => {
+                let capacity = declared.map_or(len, |n| n as usize).max(len);
+                let mut buf = bytes::BytesMut::with_capacity(capacity);
+                buf.extend_from_slice(&one);
+                buf.extend_from_slice(&data);
+                joined = Some(buf);
+            }
+        }
+    }
+    Ok(match joined {
+        Some(buf) => buf.freeze(),
+        None => first.unwrap_or_default(),
+    })
 }
 
 /// RFC 6901 pointer from serde_path_to_error's path; for a missing field, the field itself.
@@ -205,11 +242,13 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
             };
             match serde_json::from_slice(&bytes) {
                 Ok(v) => Ok(v),
-                Err(_) => {
+                Err(first) => {
+                    // Again with the path tracked, for the pointer of a data error.
                     let de = &mut serde_json::Deserializer::from_slice(&bytes);
                     match serde_path_to_error::deserialize::<_, T>(de) {
-                        Ok(v) => Ok(v),
                         Err(e) => Err(json_error(e)),
+                        // Only trailing characters fail the first parse and not this one.
+                        Ok(_) => Err(JobError::malformed(format!("not valid JSON: {first}"))),
                     }
                 }
             }
@@ -338,19 +377,22 @@ fn localize_json(
     let job = crate::jobs::localize::prepare(req, ctx)?;
     let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
     let n = job.len();
-    out.extend(
-        job.setup
-            .map_runs(n, |i| job.sample(i), run, ctx, |first, estimates| {
-                let mut buf = Vec::with_capacity(run.min(n) * 384);
-                for (j, e) in estimates.enumerate() {
-                    if first + j > 0 {
-                        buf.push(b',');
-                    }
-                    serde_json::to_writer(&mut buf, &e).map_err(internal)?;
+    out.extend(job.setup.map_runs(
+        n,
+        |i| job.sample(i),
+        run,
+        ctx,
+        |first, estimates| {
+            let mut buf = Vec::with_capacity(run.min(n) * 384);
+            for (j, e) in estimates.enumerate() {
+                if first + j > 0 {
+                    buf.push(b',');
                 }
-                Ok(Bytes::from(buf))
-            })?,
-    );
+                serde_json::to_writer(&mut buf, &e).map_err(internal)?;
+            }
+            Ok(Bytes::from(buf))
+        },
+    )?);
     let mut tail = b"]".to_vec();
     if let Some(j) = job.joint(ctx)? {
         tail.extend_from_slice(b",\"joint\":");

@@ -6,7 +6,7 @@ pub mod json;
 pub mod problem;
 
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, State};
+use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -37,6 +37,8 @@ pub struct AppState {
     pub metrics: PrometheusHandle,
     /// False once shutdown has begun.
     pub ready: Arc<AtomicBool>,
+    /// Largest REST job body, bytes (`--max-body-bytes`).
+    pub max_body_bytes: usize,
 }
 
 #[derive(OpenApi)]
@@ -252,15 +254,13 @@ async fn metrics_text(State(state): State<AppState>) -> Response {
     r
 }
 
-/// The REST routes, with the body limit applied to them alone (gRPC has its own).
-pub fn router(state: AppState, max_body_bytes: usize) -> Router {
-    let jobs = Router::new()
+/// The REST routes. The job routes' body limit (`AppState::max_body_bytes`) is applied where
+/// the body is read (`body::Negotiated`); gRPC has its own.
+pub fn router(state: AppState) -> Router {
+    Router::new()
         .route("/v1/simulate", post(simulate))
         .route("/v1/localize", post(localize))
         .route("/v1/calibrate", post(calibrate))
-        .layer(DefaultBodyLimit::max(max_body_bytes));
-    Router::new()
-        .merge(jobs)
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics_text))

@@ -524,7 +524,10 @@ pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeRespon
     let job = prepare(req, ctx)?;
     let (n, by) = (job.len(), |i| job.sample(i));
     let (estimates, estimate_columns) = if job.is_columnar() {
-        (Vec::new(), Some(job.setup.estimate_columns_by(n, by, 0, ctx)?))
+        (
+            Vec::new(),
+            Some(job.setup.estimate_columns_by(n, by, 0, ctx)?),
+        )
     } else {
         (job.setup.estimates_by(n, by, ctx)?, None)
     };

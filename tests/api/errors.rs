@@ -392,3 +392,97 @@ async fn grpc_stream_errors_are_invalid_argument() {
         err.message()
     );
 }
+
+/// A raw HTTP/1.1 request with a chunked body (no Content-Length): the status and the body.
+async fn chunked_post(app: &TestApp, path: &str, body: &[u8], chunk: usize) -> (u16, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(app.addr).await.unwrap();
+    let mut req = format!(
+        "POST {path} HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\n\
+         transfer-encoding: chunked\r\nconnection: close\r\n\r\n"
+    )
+    .into_bytes();
+    for part in body.chunks(chunk) {
+        req.extend(format!("{:x}\r\n", part.len()).into_bytes());
+        req.extend_from_slice(part);
+        req.extend_from_slice(b"\r\n");
+    }
+    req.extend_from_slice(b"0\r\n\r\n");
+    // The server may answer 413 and close before it has read everything.
+    let _ = s.write_all(&req).await;
+    let mut out = Vec::new();
+    let _ = s.read_to_end(&mut out).await;
+    let text = String::from_utf8_lossy(&out).to_string();
+    let status = text.get(9..12).and_then(|c| c.parse().ok()).unwrap_or(0);
+    (status, text)
+}
+
+#[tokio::test]
+async fn a_body_in_many_chunks_is_read_whole_and_held_to_the_limit() {
+    let app = spawn_with(|c| c.max_body_bytes = 64 * 1024).await;
+    let req = localize_request(
+        samples_of(
+            &app.post_json("/v1/simulate", &paper_line(0.0, 30))
+                .await
+                .json()
+                .await
+                .unwrap(),
+        ),
+        nominal_gradiometer(),
+        Method::Euler,
+        false,
+    );
+    let body = serde_json::to_vec(&req).unwrap();
+    assert!(body.len() > 8 * 1024 && body.len() < 64 * 1024);
+    let whole: Value = app
+        .post_json("/v1/localize", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    // 97-byte chunks: the body arrives in many frames and is joined.
+    let (status, text) = chunked_post(&app, "/v1/localize", &body, 97).await;
+    assert_eq!(status, 200, "{text}");
+    let answer = text.split("\r\n\r\n").nth(1).unwrap_or("");
+    let got: Value = serde_json::from_str(answer).unwrap();
+    assert_eq!(got, whole);
+    // Over the limit with no Content-Length to refuse it by: 413 once the limit is passed.
+    let big = vec![b' '; 70 * 1024];
+    let (status, text) = chunked_post(&app, "/v1/localize", &big, 4096).await;
+    assert_eq!(status, 413, "{text}");
+    assert!(text.contains("--max-body-bytes"));
+}
+
+#[tokio::test]
+async fn a_valid_body_with_anything_after_it_is_malformed() {
+    let app = spawn_app().await;
+    let sim = serde_json::to_vec(&paper_line(0.0, 4)).unwrap();
+    let cal = serde_json::to_vec(&rotation_request(
+        0.005,
+        Some(paper_source()),
+        magtensor::jobs::calibrate::Model::Exact,
+    ))
+    .unwrap();
+    let loc = include_bytes!("../../examples/localize.json").to_vec();
+    // A large body (over 1 MiB) goes through the parallel parse first.
+    let mut big: Value = serde_json::from_slice(&loc).unwrap();
+    let sample = big["samples"][0].clone();
+    big["samples"] = Value::Array(vec![sample; 6000]);
+    let big = serde_json::to_vec(&big).unwrap();
+    assert!(big.len() > 1 << 20);
+    for (path, body) in [
+        ("/v1/simulate", sim),
+        ("/v1/calibrate", cal),
+        ("/v1/localize", loc),
+        ("/v1/localize", big),
+    ] {
+        let ok = app.post_raw(path, "application/json", body.clone()).await;
+        assert_eq!(ok.status(), 200, "{path}");
+        for tail in [&b"{}"[..], b"x", b" 1", b"]"] {
+            let mut bad = body.clone();
+            bad.extend_from_slice(tail);
+            let p = problem(app.post_raw(path, "application/json", bad).await, 400).await;
+            assert!(p.detail.contains("trailing"), "{path}: {}", p.detail);
+        }
+    }
+}
