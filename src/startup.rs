@@ -35,6 +35,8 @@ type IdleHook = Arc<std::sync::OnceLock<Box<dyn Fn() + Send + Sync>>>;
 
 /// How often the upkeep task runs: Prometheus upkeep, and the idle hook when due.
 const UPKEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(5);
+/// The idle hook also runs this often on a pool that is never idle.
+const IDLE_HOOK_AT_LEAST_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
 
 const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 
@@ -138,16 +140,19 @@ impl Application {
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(UPKEEP_EVERY);
             let mut seen = pool.admitted();
+            let mut last = Instant::now();
             loop {
                 tick.tick().await;
                 handle.run_upkeep();
-                // Jobs were admitted since the last look and none is running now.
+                // Jobs were admitted since the last call, and none is running now or the pool
+                // has been busy for a minute.
                 let admitted = pool.admitted();
                 if admitted != seen
-                    && pool.in_flight() == 0
+                    && (pool.in_flight() == 0 || last.elapsed() >= IDLE_HOOK_AT_LEAST_EVERY)
                     && let Some(f) = hook.get()
                 {
                     seen = admitted;
+                    last = Instant::now();
                     f();
                 }
             }
@@ -164,9 +169,9 @@ impl Application {
         })
     }
 
-    /// Run `f` on the upkeep task (every few seconds) when jobs have run since its last call
-    /// and none is running now: the binary returns the allocator's free pages to the system
-    /// there. Only the first hook set is kept.
+    /// Run `f` on the upkeep task (every 5 s) when jobs have run since its last call and none
+    /// is running now, or, on a pool never idle, once a minute: the binary returns the
+    /// allocator's free pages to the system there. Only the first hook set is kept.
     pub fn on_idle(self, f: impl Fn() + Send + Sync + 'static) -> Self {
         let _ = self.on_idle.set(Box::new(f));
         self
