@@ -146,37 +146,12 @@ async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
         .max_encoding_message_size(usize::MAX)
 }
 
-/// Only the protobuf columns job over REST (for profiling that path).
-async fn bulk_columns(
-    http: &reqwest::Client,
-    url: &str,
-    req: &LocalizeRequest,
-    reps: usize,
-    median_rate: impl Fn(Vec<f64>) -> f64,
-) {
-    let mut cols_req = req.clone();
-    cols_req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
-    cols_req.samples = vec![];
-    let body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
-    let mut secs = vec![];
-    for _ in 0..reps {
-        let t = Instant::now();
-        let r = http
-            .post(url)
-            .header("content-type", "application/x-protobuf")
-            .header("accept", "application/x-protobuf")
-            .body(body.clone())
-            .send()
-            .await
-            .expect("send");
-        assert_eq!(r.status(), 200);
-        r.bytes().await.expect("body");
-        secs.push(t.elapsed().as_secs_f64());
-    }
-    println!(
-        "{}",
-        json!({"mode": "bulk-protobuf-columns", "samples": cols_req.sample_columns.as_ref().map_or(0, |c| c.len()), "reps": reps, "protobuf_rest_columns_samples_per_s": median_rate(secs)})
-    );
+/// The same request with its samples as columns.
+fn as_columns(req: &LocalizeRequest) -> LocalizeRequest {
+    let mut cols = req.clone();
+    cols.sample_columns = Some(SampleColumns::from_samples(&req.samples));
+    cols.samples = vec![];
+    cols
 }
 
 async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: bool) {
@@ -198,8 +173,37 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: 
     let parse_rate = median_rate(secs);
     let http = reqwest::Client::new();
     let url = format!("http://{addr}/v1/localize");
+    let cols_req = as_columns(&req);
+    let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
+    let rest_pb = |body: axum::body::Bytes| {
+        let (http, url) = (http.clone(), url.clone());
+        async move {
+            let mut secs = vec![];
+            let mut len = 0;
+            for _ in 0..reps {
+                let t = Instant::now();
+                let r = http
+                    .post(&url)
+                    .header("content-type", "application/x-protobuf")
+                    .header("accept", "application/x-protobuf")
+                    .body(body.clone())
+                    .send()
+                    .await
+                    .expect("send");
+                assert_eq!(r.status(), 200);
+                len = r.bytes().await.expect("body").len();
+                secs.push(t.elapsed().as_secs_f64());
+            }
+            (median_rate(secs), len)
+        }
+    };
     if only_columns {
-        bulk_columns(&http, &url, &req, reps, median_rate).await;
+        // Only the protobuf columns job over REST (for profiling that path).
+        let (rate, _) = rest_pb(pb_cols_body).await;
+        println!(
+            "{}",
+            json!({"mode": "bulk-protobuf-columns", "samples": n, "reps": reps, "protobuf_rest_columns_samples_per_s": rate})
+        );
         return;
     }
     let mut secs = vec![];
@@ -225,32 +229,6 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: 
         );
         return;
     }
-    let mut cols_req = req.clone();
-    cols_req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
-    cols_req.samples = vec![];
-    let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
-    let rest_pb = |body: axum::body::Bytes| {
-        let (http, url) = (http.clone(), url.clone());
-        async move {
-            let mut secs = vec![];
-            let mut len = 0;
-            for _ in 0..reps {
-                let t = Instant::now();
-                let r = http
-                    .post(&url)
-                    .header("content-type", "application/x-protobuf")
-                    .header("accept", "application/x-protobuf")
-                    .body(body.clone())
-                    .send()
-                    .await
-                    .expect("send");
-                assert_eq!(r.status(), 200);
-                len = r.bytes().await.expect("body").len();
-                secs.push(t.elapsed().as_secs_f64());
-            }
-            (median_rate(secs), len)
-        }
-    };
     let (pb_rate, pb_resp_bytes) = rest_pb(pb_body.clone()).await;
     let (pb_cols_rate, pb_cols_resp_bytes) = rest_pb(pb_cols_body.clone()).await;
     let mut client = grpc(addr).await;
@@ -662,9 +640,7 @@ pub fn stages(n: usize) {
     let enc = serde_json::to_vec(&out).expect("enc");
     let encode = t.elapsed().as_secs_f64();
     // The protobuf columns path, in process: decode, job, encode.
-    let mut cols_req = parsed.clone();
-    cols_req.sample_columns = Some(SampleColumns::from_samples(&cols_req.samples));
-    cols_req.samples = vec![];
+    let cols_req = as_columns(&parsed);
     let pb_body = request::localize(&cols_req).encode_to_vec();
     let reps = 5;
     let (mut pb_decode, mut pb_job, mut pb_encode) = (0.0, 0.0, 0.0);

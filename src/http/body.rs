@@ -310,25 +310,8 @@ pub trait JsonChunks: Serialize {
 
 impl JsonChunks for crate::jobs::calibrate::CalibrateResponse {}
 
-impl JsonChunks for crate::jobs::localize::LocalizeResponse {
-    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
-        if self.estimates.is_empty() {
-            return serde_json::to_vec(self)
-                .map(|v| vec![Bytes::from(v)])
-                .map_err(internal);
-        }
-        let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
-        out.extend(json_array(&self.estimates)?);
-        let mut tail = b"]".to_vec();
-        if let Some(j) = &self.joint {
-            tail.extend_from_slice(b",\"joint\":");
-            serde_json::to_writer(&mut tail, j).map_err(internal)?;
-        }
-        tail.push(b'}');
-        out.push(Bytes::from(tail));
-        Ok(out)
-    }
-}
+// Its objects form is written by `FusedJson`; what is left (columns) is a few flat arrays.
+impl JsonChunks for crate::jobs::localize::LocalizeResponse {}
 
 impl JsonChunks for crate::jobs::simulate::SimulateResponse {
     fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {

@@ -121,9 +121,9 @@ pub struct LocalizeResponse {
 const TITLE: &str = "invalid localize request";
 /// Smallest σ a request may give, nT (1e-18 T): below it σ² underflows in the fit.
 pub const MIN_SIGMA_NT: f64 = 1e-9;
-const CHUNK: usize = 8192;
-/// Fewer samples than this are worked on in one thread.
-const PARALLEL_FROM: usize = 64;
+/// Samples per run of `Setup::map_runs` for the estimates and their columns: fewer are worked
+/// on in one thread.
+const RUN: usize = 64;
 
 /// A validated per-sample set-up: what a stream's first message fixes.
 #[derive(Debug, Clone)]
@@ -292,28 +292,17 @@ impl Setup {
         est.sanitized()
     }
 
-    /// The estimates of samples `sample(0..n)`, in order, in parallel chunks (the deadline
-    /// checked between).
+    /// The estimates of samples `sample(0..n)`, in order.
     pub fn estimates_by(
         &self,
         n: usize,
         sample: impl Fn(usize) -> (Pose, Readings) + Sync,
         ctx: &JobContext,
     ) -> Result<Vec<Estimate>, JobError> {
-        let one = |i| {
-            let (p, r) = sample(i);
-            self.estimate(&p, &r)
-        };
+        let runs = self.map_runs(n, sample, RUN, ctx, |_, e| Ok(e.collect::<Vec<_>>()))?;
         let mut estimates = Vec::with_capacity(n);
-        for start in (0..n).step_by(CHUNK) {
-            ctx.check_deadline()?;
-            let end = (start + CHUNK).min(n);
-            if end - start > PARALLEL_FROM {
-                let part: Vec<Estimate> = (start..end).into_par_iter().map(one).collect();
-                estimates.extend(part);
-            } else {
-                estimates.extend((start..end).map(one));
-            }
+        for run in runs {
+            estimates.extend(run);
         }
         Ok(estimates)
     }
@@ -347,17 +336,6 @@ impl Setup {
         (0..n).into_par_iter().step_by(len).map(run).collect()
     }
 
-    /// Every sample's estimate as columns; `first` is the index of `samples[0]` (for the
-    /// messages' indices).
-    pub fn estimate_columns(
-        &self,
-        samples: &[(Pose, Readings)],
-        first: usize,
-        ctx: &JobContext,
-    ) -> Result<EstimateColumns, JobError> {
-        self.estimate_columns_by(samples.len(), |i| samples[i], first, ctx)
-    }
-
     /// The estimates of samples `sample(0..n)` as columns, built run by run in parallel.
     pub fn estimate_columns_by(
         &self,
@@ -367,30 +345,16 @@ impl Setup {
         ctx: &JobContext,
     ) -> Result<EstimateColumns, JobError> {
         let nonlinear = self.method == Method::Nonlinear;
-        let part = |from: usize, to: usize| {
-            let mut cols = EstimateColumns::with_capacity(to - from, nonlinear);
-            for i in from..to {
-                let (p, r) = sample(i);
-                cols.push(first + i, self.estimate(&p, &r), nonlinear);
+        let runs = self.map_runs(n, sample, RUN, ctx, |from, estimates| {
+            let mut cols = EstimateColumns::with_capacity(RUN.min(n), nonlinear);
+            for (j, e) in estimates.enumerate() {
+                cols.push(first + from + j, e, nonlinear);
             }
-            cols
-        };
+            Ok(cols)
+        })?;
         let mut out = EstimateColumns::with_capacity(n, nonlinear);
-        for start in (0..n).step_by(CHUNK) {
-            ctx.check_deadline()?;
-            let end = (start + CHUNK).min(n);
-            if end - start > PARALLEL_FROM {
-                let parts: Vec<EstimateColumns> = (start..end)
-                    .into_par_iter()
-                    .step_by(PARALLEL_FROM)
-                    .map(|from| part(from, (from + PARALLEL_FROM).min(end)))
-                    .collect();
-                for p in parts {
-                    out.append(p);
-                }
-            } else {
-                out.append(part(start, end));
-            }
+        for run in runs {
+            out.append(run);
         }
         Ok(out)
     }
