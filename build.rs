@@ -12,10 +12,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         .build_server(true)
         .build_client(true)
-        // Hand-written for a fast packed-double decode (src/proto/packed.rs).
+        // Hand-written for a fast packed-double decode and encode (src/proto/packed.rs).
         .extern_path(
             ".magtensor.v1.SampleColumns",
             "crate::proto::packed::SampleColumns",
+        )
+        // The job's own answer type, with a hand-written Message (src/proto/packed.rs).
+        .extern_path(
+            ".magtensor.v1.EstimateColumns",
+            "crate::jobs::columns::EstimateColumns",
         )
         .compile_fds(fds)?;
     Ok(())

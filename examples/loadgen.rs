@@ -326,7 +326,7 @@ async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
             ok += c
                 .status
                 .iter()
-                .filter(|s| **s == pb::EstimateStatus::Ok as i32)
+                .filter(|s| **s == magtensor::jobs::Status::Ok)
                 .count();
         }
     }
@@ -569,11 +569,35 @@ async fn main() {
         }
         "stages" => stages(arg(&args, "--samples", "100000").parse().unwrap_or(100_000)),
         "inflight" => inflight(&addr, arg(&args, "--requests", "16").parse().unwrap_or(16)).await,
+        "body" => body(
+            arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
+            &arg(&args, "--format", "json"),
+            &arg(&args, "--out", "body.bin"),
+        ),
         _ => {
-            eprintln!("usage: loadgen bulk|stream|mixed|inflight --addr HOST:PORT [options]");
+            eprintln!(
+                "usage: loadgen bulk|stream|mixed|inflight|stages|body --addr HOST:PORT [options]"
+            );
             std::process::exit(2);
         }
     }
+}
+
+/// Write the bulk job's body to `out`, for other clients (curl, oha): `format` is json,
+/// json-columns, protobuf or protobuf-columns.
+fn body(n: usize, format: &str, out: &str) {
+    let req = localize_req(samples(n), Method::Euler);
+    let bytes = match format {
+        "json" => serde_json::to_vec(&req).expect("json"),
+        "json-columns" => serde_json::to_vec(&as_columns(&req)).expect("json"),
+        "protobuf" => request::localize(&req).encode_to_vec(),
+        "protobuf-columns" => request::localize(&as_columns(&req)).encode_to_vec(),
+        _ => {
+            eprintln!("--format json|json-columns|protobuf|protobuf-columns");
+            std::process::exit(2);
+        }
+    };
+    std::fs::write(out, &bytes).expect("write the body");
 }
 
 /// In-process stage timings of one bulk job (no HTTP): decode, job, encode.

@@ -93,7 +93,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         let out = self
             .pool
             .run("localize", move |ctx| {
-                Ok(localize(LocalizeRequest::from_proto(p)?, ctx)?.to_proto())
+                Ok(localize(LocalizeRequest::from_proto(p)?, ctx)?.into_proto())
             })
             .await
             .map(Response::new)
@@ -264,10 +264,8 @@ fn step(
                                 // Pointers index the batch's own columns.
                                 cols.validate("/samples/columns", STREAM_TITLE)?;
                                 let by = |i| cols.sample_si(i);
-                                reply.estimate_columns = Some(
-                                    s.estimate_columns_by(cols.len(), by, first, ctx)?
-                                        .to_proto(),
-                                );
+                                reply.estimate_columns =
+                                    Some(s.estimate_columns_by(cols.len(), by, first, ctx)?);
                             }
                         }
                         Ok(reply)

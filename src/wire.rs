@@ -7,7 +7,7 @@
 use crate::jobs::calibrate::{
     CalibrateRequest, CalibrateResponse, CalibratedSource, Model, RotationSpec,
 };
-use crate::jobs::columns::{EstimateColumns, IndexedMessage, SampleColumns};
+use crate::jobs::columns::SampleColumns;
 use crate::jobs::localize::{JointFit, LocalizeRequest, LocalizeResponse, Method};
 use crate::jobs::simulate::{
     LineSpec, NoiseSpec, SimulateRequest, SimulateResponse, SimulatedSample, StationSpec, Summary,
@@ -28,6 +28,14 @@ pub trait FromProto: Sized {
 pub trait ToProto {
     type Proto: prost::Message;
     fn to_proto(&self) -> Self::Proto;
+    /// The same, consuming `self`: what an answer with large columns overrides to move them
+    /// instead of copying them.
+    fn into_proto(self) -> Self::Proto
+    where
+        Self: Sized,
+    {
+        self.to_proto()
+    }
 }
 
 /// Collects protobuf shape errors with their pointers.
@@ -285,77 +293,6 @@ pub fn sample_columns(c: pb::SampleColumns) -> SampleColumns {
     }
 }
 
-fn status_to_proto(s: Status) -> pb::EstimateStatus {
-    match s {
-        Status::Ok => pb::EstimateStatus::Ok,
-        Status::Singular => pb::EstimateStatus::Singular,
-        Status::Failed => pb::EstimateStatus::Failed,
-    }
-}
-
-impl ToProto for EstimateColumns {
-    type Proto = pb::EstimateColumns;
-    fn to_proto(&self) -> pb::EstimateColumns {
-        pb::EstimateColumns {
-            status: self
-                .status
-                .iter()
-                .map(|s| status_to_proto(*s) as i32)
-                .collect(),
-            source_position_m: self.source_position_m.clone(),
-            moment_am2: self.moment_am2.clone(),
-            range_m: self.range_m.clone(),
-            tensor_condition_number: self.tensor_condition_number.clone(),
-            residual_rms_nt: self.residual_rms_nt.clone(),
-            position_std_m: self.position_std_m.clone(),
-            moment_std_am2: self.moment_std_am2.clone(),
-            iterations: self.iterations.clone(),
-            converged: self.converged.clone(),
-            messages: self
-                .messages
-                .iter()
-                .map(|m| pb::IndexedMessage {
-                    index: m.index,
-                    message: m.message.clone(),
-                })
-                .collect(),
-        }
-    }
-}
-
-impl From<pb::EstimateColumns> for EstimateColumns {
-    fn from(p: pb::EstimateColumns) -> Self {
-        EstimateColumns {
-            status: p
-                .status
-                .iter()
-                .map(|s| match pb::EstimateStatus::try_from(*s) {
-                    Ok(pb::EstimateStatus::Ok) => Status::Ok,
-                    Ok(pb::EstimateStatus::Singular) => Status::Singular,
-                    _ => Status::Failed,
-                })
-                .collect(),
-            source_position_m: p.source_position_m,
-            moment_am2: p.moment_am2,
-            range_m: p.range_m,
-            tensor_condition_number: p.tensor_condition_number,
-            residual_rms_nt: p.residual_rms_nt,
-            position_std_m: p.position_std_m,
-            moment_std_am2: p.moment_std_am2,
-            iterations: p.iterations,
-            converged: p.converged,
-            messages: p
-                .messages
-                .into_iter()
-                .map(|m| IndexedMessage {
-                    index: m.index,
-                    message: m.message,
-                })
-                .collect(),
-        }
-    }
-}
-
 impl ToProto for Estimate {
     type Proto = pb::Estimate;
     fn to_proto(&self) -> pb::Estimate {
@@ -413,7 +350,7 @@ impl ToProto for LocalizeResponse {
     fn to_proto(&self) -> pb::LocalizeResponse {
         pb::LocalizeResponse {
             estimates: self.estimates.iter().map(ToProto::to_proto).collect(),
-            estimate_columns: self.estimate_columns.as_ref().map(ToProto::to_proto),
+            estimate_columns: self.estimate_columns.clone(),
             joint: self.joint.as_ref().map(|j| pb::JointFit {
                 source_position_m: Some(pv(&j.source_position_m)),
                 moment_am2: Some(pv(&j.moment_am2)),
@@ -425,6 +362,14 @@ impl ToProto for LocalizeResponse {
                 iterations: j.iterations,
                 converged: j.converged,
             }),
+        }
+    }
+
+    fn into_proto(mut self) -> pb::LocalizeResponse {
+        let columns = self.estimate_columns.take();
+        pb::LocalizeResponse {
+            estimate_columns: columns,
+            ..self.to_proto()
         }
     }
 }
@@ -526,7 +471,7 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
     fn from(p: pb::LocalizeResponse) -> Self {
         LocalizeResponse {
             estimates: p.estimates.iter().map(estimate_from_proto).collect(),
-            estimate_columns: p.estimate_columns.map(EstimateColumns::from),
+            estimate_columns: p.estimate_columns,
             joint: p.joint.map(|j| JointFit {
                 source_position_m: v0(&j.source_position_m),
                 moment_am2: v0(&j.moment_am2),

@@ -400,7 +400,7 @@ pub fn run<Req: FusedJson, Resp: JsonChunks + ToProto>(
         },
         Format::Protobuf => req,
     };
-    encode(&job(req, ctx)?, output)
+    encode(job(req, ctx)?, output)
 }
 
 /// A response body sent chunk by chunk, without copying them into one buffer, and with its
@@ -445,10 +445,10 @@ impl http_body::Body for Chunks {
 }
 
 /// Encode a job response in `output`'s format, as chunks of the body.
-pub fn encode<T: JsonChunks + ToProto>(value: &T, output: Format) -> Result<Vec<Bytes>, JobError> {
+pub fn encode<T: JsonChunks + ToProto>(value: T, output: Format) -> Result<Vec<Bytes>, JobError> {
     match output {
         Format::Json => value.json_chunks(),
-        Format::Protobuf => Ok(vec![Bytes::from(value.to_proto().encode_to_vec())]),
+        Format::Protobuf => Ok(vec![Bytes::from(value.into_proto().encode_to_vec())]),
     }
 }
 

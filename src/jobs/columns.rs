@@ -88,11 +88,9 @@ impl SampleColumns {
     /// Every number finite: the one check a sample needs (shape checked first), made in one
     /// pass over the columns; a failure is then named field by field by `validate`.
     pub(crate) fn all_finite(&self) -> bool {
-        self.position_m
+        [&self.position_m, &self.heading_deg, &self.readings_nt]
             .iter()
-            .chain(&self.heading_deg)
-            .chain(&self.readings_nt)
-            .all(|x| x.is_finite())
+            .all(|c| super::all_finite_f64(c))
     }
 
     /// Sample `i` in SI (the centre m, the heading °, the readings T), of columns whose shape
@@ -201,10 +199,6 @@ pub struct EstimateColumns {
     pub messages: Vec<IndexedMessage>,
 }
 
-fn push3(col: &mut Vec<f64>, v: &Option<[f64; 3]>) {
-    col.extend(v.unwrap_or([f64::NAN; 3]));
-}
-
 /// JSON's `null` back into NaN (serde_json writes NaN as `null`).
 fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
     let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
@@ -237,28 +231,38 @@ impl EstimateColumns {
         self.status.is_empty()
     }
 
-    /// Append estimate `index`; `nonlinear` fills the nonlinear-only columns.
-    pub fn push(&mut self, index: usize, e: Estimate, nonlinear: bool) {
-        self.status.push(e.status);
-        push3(&mut self.source_position_m, &e.source_position_m);
-        push3(&mut self.moment_am2, &e.moment_am2);
-        self.range_m.push(e.range_m.unwrap_or(f64::NAN));
-        let d = e.diagnostics;
-        self.tensor_condition_number
-            .push(d.tensor_condition_number.unwrap_or(f64::NAN));
-        self.residual_rms_nt
-            .push(d.residual_rms_nt.unwrap_or(f64::NAN));
-        if nonlinear {
-            push3(&mut self.position_std_m, &e.position_std_m);
-            push3(&mut self.moment_std_am2, &e.moment_std_am2);
-            self.iterations.push(d.iterations.unwrap_or(0));
-            self.converged.push(d.converged.unwrap_or(false));
+    /// `n` estimates to be written through [`EstimateColumns::view_mut`] (every entry is
+    /// overwritten there; the zeros are only a start).
+    pub fn filled(n: usize, nonlinear: bool) -> Self {
+        let per = |k: usize| if nonlinear { k * n } else { 0 };
+        Self {
+            status: vec![Status::Ok; n],
+            source_position_m: vec![0.0; 3 * n],
+            moment_am2: vec![0.0; 3 * n],
+            range_m: vec![0.0; n],
+            tensor_condition_number: vec![0.0; n],
+            residual_rms_nt: vec![0.0; n],
+            position_std_m: vec![0.0; per(3)],
+            moment_std_am2: vec![0.0; per(3)],
+            iterations: vec![0; per(1)],
+            converged: vec![false; per(1)],
+            messages: Vec::new(),
         }
-        if let Some(message) = d.message {
-            self.messages.push(IndexedMessage {
-                index: index as u64,
-                message,
-            });
+    }
+
+    /// Every column of every estimate, mutably, to be cut into runs written in parallel.
+    pub(crate) fn view_mut(&mut self) -> ColumnsMut<'_> {
+        ColumnsMut {
+            status: &mut self.status,
+            source_position_m: &mut self.source_position_m,
+            moment_am2: &mut self.moment_am2,
+            range_m: &mut self.range_m,
+            tensor_condition_number: &mut self.tensor_condition_number,
+            residual_rms_nt: &mut self.residual_rms_nt,
+            position_std_m: &mut self.position_std_m,
+            moment_std_am2: &mut self.moment_std_am2,
+            iterations: &mut self.iterations,
+            converged: &mut self.converged,
         }
     }
 
@@ -276,6 +280,96 @@ impl EstimateColumns {
         self.iterations.append(&mut other.iterations);
         self.converged.append(&mut other.converged);
         self.messages.append(&mut other.messages);
+    }
+}
+
+/// Estimates `0..len()` of some columns, mutably (the nonlinear-only columns are empty when
+/// the method is Euler).
+pub(crate) struct ColumnsMut<'a> {
+    status: &'a mut [Status],
+    source_position_m: &'a mut [f64],
+    moment_am2: &'a mut [f64],
+    range_m: &'a mut [f64],
+    tensor_condition_number: &'a mut [f64],
+    residual_rms_nt: &'a mut [f64],
+    position_std_m: &'a mut [f64],
+    moment_std_am2: &'a mut [f64],
+    iterations: &'a mut [u32],
+    converged: &'a mut [bool],
+}
+
+/// The first `k` entries of `*v` (`per` values each), leaving the rest in `*v`; an empty
+/// column stays empty.
+fn front<'a, T>(v: &mut &'a mut [T], k: usize, per: usize) -> &'a mut [T] {
+    if v.is_empty() {
+        return &mut [];
+    }
+    let (a, b) = std::mem::take(v).split_at_mut(k * per);
+    *v = b;
+    a
+}
+
+impl<'a> ColumnsMut<'a> {
+    pub(crate) fn len(&self) -> usize {
+        self.status.len()
+    }
+
+    /// Estimates `0..k` as a view of their own; `self` keeps the rest.
+    pub(crate) fn split_front(&mut self, k: usize) -> ColumnsMut<'a> {
+        ColumnsMut {
+            status: front(&mut self.status, k, 1),
+            source_position_m: front(&mut self.source_position_m, k, 3),
+            moment_am2: front(&mut self.moment_am2, k, 3),
+            range_m: front(&mut self.range_m, k, 1),
+            tensor_condition_number: front(&mut self.tensor_condition_number, k, 1),
+            residual_rms_nt: front(&mut self.residual_rms_nt, k, 1),
+            position_std_m: front(&mut self.position_std_m, k, 3),
+            moment_std_am2: front(&mut self.moment_std_am2, k, 3),
+            iterations: front(&mut self.iterations, k, 1),
+            converged: front(&mut self.converged, k, 1),
+        }
+    }
+
+    /// Write an estimate with a source and no message at `j`: position (m), moment (A·m²),
+    /// range (m), all finite; condition number and residual (nT) NaN when absent.
+    pub(crate) fn set_located(
+        &mut self,
+        j: usize,
+        position: [f64; 3],
+        moment: [f64; 3],
+        range: f64,
+        condition: f64,
+        residual_nt: f64,
+    ) {
+        self.status[j] = Status::Ok;
+        self.source_position_m[3 * j..3 * j + 3].copy_from_slice(&position);
+        self.moment_am2[3 * j..3 * j + 3].copy_from_slice(&moment);
+        self.range_m[j] = range;
+        self.tensor_condition_number[j] = condition;
+        self.residual_rms_nt[j] = residual_nt;
+    }
+
+    /// Write estimate `e` at `j` (absent values as NaN; the nonlinear-only columns when they
+    /// are there); its message, if any, is given back.
+    pub(crate) fn set(&mut self, j: usize, e: Estimate) -> Option<String> {
+        let nan3 = [f64::NAN; 3];
+        self.status[j] = e.status;
+        self.source_position_m[3 * j..3 * j + 3]
+            .copy_from_slice(&e.source_position_m.unwrap_or(nan3));
+        self.moment_am2[3 * j..3 * j + 3].copy_from_slice(&e.moment_am2.unwrap_or(nan3));
+        self.range_m[j] = e.range_m.unwrap_or(f64::NAN);
+        let d = e.diagnostics;
+        self.tensor_condition_number[j] = d.tensor_condition_number.unwrap_or(f64::NAN);
+        self.residual_rms_nt[j] = d.residual_rms_nt.unwrap_or(f64::NAN);
+        if !self.iterations.is_empty() {
+            self.position_std_m[3 * j..3 * j + 3]
+                .copy_from_slice(&e.position_std_m.unwrap_or(nan3));
+            self.moment_std_am2[3 * j..3 * j + 3]
+                .copy_from_slice(&e.moment_std_am2.unwrap_or(nan3));
+            self.iterations[j] = d.iterations.unwrap_or(0);
+            self.converged[j] = d.converged.unwrap_or(false);
+        }
+        d.message
     }
 }
 
@@ -357,13 +451,12 @@ mod tests {
 
     #[test]
     fn absent_values_are_nan_here_and_null_in_json() {
-        let mut cols = EstimateColumns::with_capacity(2, false);
+        let mut cols = EstimateColumns::filled(2, false);
         let ok = Estimate {
             source_position_m: Some([1.0, 2.0, 3.0]),
             range_m: Some(4.0),
             ..Estimate::without_source(Status::Ok, Diagnostics::default())
         };
-        cols.push(0, ok, false);
         let singular = Estimate::without_source(
             Status::Singular,
             Diagnostics {
@@ -371,7 +464,15 @@ mod tests {
                 ..Diagnostics::default()
             },
         );
-        cols.push(1, singular, false);
+        let mut view = cols.view_mut();
+        let mut first = view.split_front(1);
+        assert_eq!((first.len(), view.len()), (1, 1));
+        assert_eq!(first.set(0, ok), None);
+        assert_eq!(view.set(0, singular).as_deref(), Some("why"));
+        cols.messages.push(IndexedMessage {
+            index: 1,
+            message: "why".into(),
+        });
         assert_eq!(cols.source_position_m[..3], [1.0, 2.0, 3.0]);
         assert!(cols.source_position_m[3..].iter().all(|x| x.is_nan()));
         let json = serde_json::to_value(&cols).unwrap();

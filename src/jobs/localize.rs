@@ -7,12 +7,14 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::columns::{EstimateColumns, SampleColumns};
+use super::columns::{ColumnsMut, EstimateColumns, IndexedMessage, SampleColumns};
 use super::{
     Check, Diagnostics, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status,
     V3, arr, finite, reading_residual_nt, sample, schema, std3, validate_samples,
 };
-use crate::physics::euler::{EulerError, FirstOrderCorrection, OffsetHandling, localize_euler};
+use crate::physics::euler::{
+    EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler_rotated,
+};
 use crate::physics::inversion::fit_sample;
 use crate::physics::{
     BackgroundMode, CrossGradiometer, Dipole, PhysicsError, Pose, Readings, Vec3, fit_joint,
@@ -193,103 +195,119 @@ impl Setup {
         })
     }
 
+    /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and
+    /// heading, world; readings T, sensor frame. The rotation is built once for both.
+    fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+        let rot = pose.rotation();
+        let e = localize_euler_rotated(
+            &self.gradiometer,
+            pose,
+            &rot,
+            readings,
+            &self.background,
+            OffsetHandling::FirstOrder(&self.correction),
+        )?;
+        let residual_nt = reading_residual_nt(
+            &self.gradiometer,
+            pose,
+            &rot,
+            readings,
+            &Dipole::new(e.position, e.moment),
+            &self.background,
+        );
+        Ok(EulerRow {
+            euler: e,
+            residual_nt,
+        })
+    }
+
     /// One sample's estimate.
     pub fn estimate(&self, pose: &Pose, readings: &Readings) -> Estimate {
-        let euler = match localize_euler(
+        let row = match self.euler_row(pose, readings) {
+            Ok(row) => row,
+            Err(e) => return euler_failure(e),
+        };
+        let mut est = row.estimate();
+        if self.method == Method::Nonlinear {
+            self.refine(&mut est, &row, pose, readings);
+        }
+        est.sanitized()
+    }
+
+    /// Write sample `j`'s estimate into `cols` (a located Euler estimate straight, the rest
+    /// through [`Estimate`]); its message, if any, is given back.
+    fn estimate_into(
+        &self,
+        pose: &Pose,
+        readings: &Readings,
+        cols: &mut ColumnsMut<'_>,
+        j: usize,
+    ) -> Option<String> {
+        if self.method == Method::Nonlinear {
+            return cols.set(j, self.estimate(pose, readings));
+        }
+        match self.euler_row(pose, readings) {
+            Ok(row) if row.is_finite() => {
+                let e = &row.euler;
+                cols.set_located(
+                    j,
+                    arr(&e.position),
+                    arr(&e.moment),
+                    e.range,
+                    finite(e.condition_number).unwrap_or(f64::NAN),
+                    finite(row.residual_nt).unwrap_or(f64::NAN),
+                );
+                None
+            }
+            Ok(row) => cols.set(j, row.estimate().sanitized()),
+            Err(e) => cols.set(j, euler_failure(e)),
+        }
+    }
+
+    /// The nonlinear fit started from Euler's answer, in place of it in `est`.
+    fn refine(&self, est: &mut Estimate, row: &EulerRow, pose: &Pose, readings: &Readings) {
+        let start = Dipole::new(row.euler.position, row.euler.moment);
+        match fit_sample(
             &self.gradiometer,
             pose,
             readings,
             &self.background,
-            OffsetHandling::FirstOrder(&self.correction),
+            &start,
+            self.sigma,
         ) {
-            Ok(e) => e,
-            Err(e) => {
-                let status = match e {
-                    EulerError::Singular { .. } => Status::Singular,
-                    EulerError::NonFinite => Status::Failed,
-                };
-                let condition = match e {
-                    EulerError::Singular { condition_number } => finite(condition_number),
-                    EulerError::NonFinite => None,
-                };
-                return Estimate::without_source(
-                    status,
-                    Diagnostics {
-                        tensor_condition_number: condition,
-                        message: Some(e.to_string()),
-                        ..Diagnostics::default()
-                    },
-                );
+            Ok(fit)
+                if fit
+                    .source
+                    .position
+                    .iter()
+                    .chain(fit.source.moment.iter())
+                    .all(|v| v.is_finite()) =>
+            {
+                est.source_position_m = Some(arr(&fit.source.position));
+                est.moment_am2 = Some(arr(&fit.source.moment));
+                est.range_m = Some((pose.centre - fit.source.position).norm());
+                est.position_std_m = std3(&fit.position_std);
+                est.moment_std_am2 = std3(&fit.moment_std);
+                est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
+                est.diagnostics.iterations =
+                    Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
+                est.diagnostics.converged = Some(fit.converged);
+                if !fit.converged {
+                    est.status = Status::Failed;
+                    est.diagnostics.message = Some("the nonlinear fit did not converge".into());
+                }
             }
-        };
-        let start = Dipole::new(euler.position, euler.moment);
-        let mut est = Estimate {
-            status: Status::Ok,
-            source_position_m: Some(arr(&euler.position)),
-            moment_am2: Some(arr(&euler.moment)),
-            range_m: Some(euler.range),
-            position_std_m: None,
-            moment_std_am2: None,
-            diagnostics: Diagnostics {
-                tensor_condition_number: finite(euler.condition_number),
-                residual_rms_nt: reading_residual_nt(
-                    &self.gradiometer,
-                    pose,
-                    readings,
-                    &start,
-                    &self.background,
-                ),
-                ..Diagnostics::default()
-            },
-            location_error_m: None,
-            moment_error_am2: None,
-            location_error_vector_m: None,
-            moment_error_vector_am2: None,
-        };
-        if self.method == Method::Nonlinear {
-            match fit_sample(
-                &self.gradiometer,
-                pose,
-                readings,
-                &self.background,
-                &start,
-                self.sigma,
-            ) {
-                Ok(fit)
-                    if fit
-                        .source
-                        .position
-                        .iter()
-                        .chain(fit.source.moment.iter())
-                        .all(|v| v.is_finite()) =>
-                {
-                    est.source_position_m = Some(arr(&fit.source.position));
-                    est.moment_am2 = Some(arr(&fit.source.moment));
-                    est.range_m = Some((pose.centre - fit.source.position).norm());
-                    est.position_std_m = std3(&fit.position_std);
-                    est.moment_std_am2 = std3(&fit.moment_std);
-                    est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
-                    est.diagnostics.iterations =
-                        Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
-                    est.diagnostics.converged = Some(fit.converged);
-                    if !fit.converged {
-                        est.status = Status::Failed;
-                        est.diagnostics.message = Some("the nonlinear fit did not converge".into());
-                    }
-                }
-                Ok(_) => {
-                    est.status = Status::Failed;
-                    est.diagnostics.converged = Some(false);
-                    est.diagnostics.message =
-                        Some("the nonlinear fit diverged; the Euler estimate is shown".into());
-                }
-                Err(e) => {
-                    est.status = Status::Failed;
-                    est.diagnostics.message = Some(e.to_string());
-                }
+            Ok(_) => {
+                est.status = Status::Failed;
+                est.diagnostics.converged = Some(false);
+                est.diagnostics.message =
+                    Some("the nonlinear fit diverged; the Euler estimate is shown".into());
+            }
+            Err(e) => {
+                est.status = Status::Failed;
+                est.diagnostics.message = Some(e.to_string());
             }
         }
-        est.sanitized()
     }
 
     /// The estimates of samples `sample(0..n)`, in order.
@@ -336,7 +354,8 @@ impl Setup {
         (0..n).into_par_iter().step_by(len).map(run).collect()
     }
 
-    /// The estimates of samples `sample(0..n)` as columns, built run by run in parallel.
+    /// The estimates of samples `sample(0..n)` as columns, written run by run in parallel
+    /// into columns made once; messages name samples from `first`.
     pub fn estimate_columns_by(
         &self,
         n: usize,
@@ -344,20 +363,91 @@ impl Setup {
         first: usize,
         ctx: &JobContext,
     ) -> Result<EstimateColumns, JobError> {
-        let nonlinear = self.method == Method::Nonlinear;
-        let runs = self.map_runs(n, sample, RUN, ctx, |from, estimates| {
-            let mut cols = EstimateColumns::with_capacity(RUN.min(n), nonlinear);
-            for (j, e) in estimates.enumerate() {
-                cols.push(first + from + j, e, nonlinear);
-            }
-            Ok(cols)
-        })?;
-        let mut out = EstimateColumns::with_capacity(n, nonlinear);
-        for run in runs {
-            out.append(run);
+        let mut out = EstimateColumns::filled(n, self.method == Method::Nonlinear);
+        let mut rest = out.view_mut();
+        let mut runs = Vec::with_capacity(n.div_ceil(RUN));
+        while rest.len() > 0 {
+            let from = n - rest.len();
+            runs.push((from, rest.split_front(RUN.min(rest.len()))));
         }
+        let run = |(from, mut cols): (usize, ColumnsMut<'_>)| {
+            ctx.check_deadline()?;
+            let mut messages = vec![];
+            for j in 0..cols.len() {
+                let (p, r) = sample(from + j);
+                if let Some(message) = self.estimate_into(&p, &r, &mut cols, j) {
+                    messages.push(IndexedMessage {
+                        index: (first + from + j) as u64,
+                        message,
+                    });
+                }
+            }
+            Ok::<_, JobError>(messages)
+        };
+        let messages: Vec<Vec<IndexedMessage>> = if runs.len() > 1 {
+            runs.into_par_iter().map(run).collect::<Result<_, _>>()?
+        } else {
+            runs.into_iter().map(run).collect::<Result<_, _>>()?
+        };
+        out.messages = messages.concat();
         Ok(out)
     }
+}
+
+/// Euler's answer for one sample (world frame) and the RMS of its readings' residual, nT (not
+/// finite when the numbers overflow).
+struct EulerRow {
+    euler: SourceEstimate,
+    residual_nt: f64,
+}
+
+impl EulerRow {
+    /// Position, moment and range all finite: what a reported source needs.
+    fn is_finite(&self) -> bool {
+        let e = &self.euler;
+        e.position
+            .iter()
+            .chain(e.moment.iter())
+            .all(|x| x.is_finite())
+            && e.range.is_finite()
+    }
+
+    fn estimate(&self) -> Estimate {
+        let e = &self.euler;
+        Estimate {
+            status: Status::Ok,
+            source_position_m: Some(arr(&e.position)),
+            moment_am2: Some(arr(&e.moment)),
+            range_m: Some(e.range),
+            position_std_m: None,
+            moment_std_am2: None,
+            diagnostics: Diagnostics {
+                tensor_condition_number: finite(e.condition_number),
+                residual_rms_nt: finite(self.residual_nt),
+                ..Diagnostics::default()
+            },
+            location_error_m: None,
+            moment_error_am2: None,
+            location_error_vector_m: None,
+            moment_error_vector_am2: None,
+        }
+    }
+}
+
+/// The estimate of a sample Euler could not invert.
+fn euler_failure(e: EulerError) -> Estimate {
+    let (status, condition) = match e {
+        EulerError::Singular { condition_number } => (Status::Singular, finite(condition_number)),
+        EulerError::NonFinite => (Status::Failed, None),
+    };
+    Estimate::without_source(
+        status,
+        Diagnostics {
+            tensor_condition_number: condition,
+            message: Some(e.to_string()),
+            ..Diagnostics::default()
+        },
+    )
 }
 
 /// The samples of a validated job, as they came.
@@ -555,4 +645,71 @@ fn joint_fit(
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::Limits;
+
+    /// Columns written straight (a located Euler estimate) are the columns of the estimates
+    /// written one by one through `Estimate`: located and singular samples, Euler and
+    /// nonlinear.
+    #[test]
+    fn the_columns_fast_path_writes_what_the_estimates_say() {
+        let base: LocalizeRequest =
+            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+        let r0 = base.samples[0];
+        let samples: Vec<(Pose, Readings)> = (0..200)
+            .map(|i| {
+                let f = match i % 7 {
+                    3 => 0.0,   // nothing read: singular
+                    5 => 1e300, // the determinant overflows: singular too
+                    _ => 1.0 + 0.01 * i as f64,
+                };
+                let spec = SampleSpec {
+                    position_m: [i as f64, 20.0, 100.0],
+                    heading_deg: 11.0 * i as f64,
+                    readings_nt: r0.readings_nt.map(|r| r.map(|x| x * f)),
+                };
+                super::super::sample_si(&spec)
+            })
+            .collect();
+        let ctx = JobContext::new(Limits::default());
+        for method in [Method::Euler, Method::Nonlinear] {
+            let setup = Setup::new(&base.gradiometer, method, None, None, "", "t").unwrap();
+            let by = |i: usize| samples[i];
+            let fast = setup.estimate_columns_by(200, by, 10, &ctx).unwrap();
+            let mut slow = EstimateColumns::filled(200, method == Method::Nonlinear);
+            let mut view = slow.view_mut();
+            let mut messages = vec![];
+            for (i, (p, r)) in samples.iter().enumerate() {
+                if let Some(message) = view.set(i, setup.estimate(p, r)) {
+                    messages.push(IndexedMessage {
+                        index: 10 + i as u64,
+                        message,
+                    });
+                }
+            }
+            slow.messages = messages;
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(fast.status, slow.status);
+            assert_eq!(bits(&fast.source_position_m), bits(&slow.source_position_m));
+            assert_eq!(bits(&fast.moment_am2), bits(&slow.moment_am2));
+            assert_eq!(bits(&fast.range_m), bits(&slow.range_m));
+            assert_eq!(
+                bits(&fast.tensor_condition_number),
+                bits(&slow.tensor_condition_number)
+            );
+            assert_eq!(bits(&fast.residual_rms_nt), bits(&slow.residual_rms_nt));
+            assert_eq!(bits(&fast.position_std_m), bits(&slow.position_std_m));
+            assert_eq!(fast.iterations, slow.iterations);
+            assert_eq!(fast.messages, slow.messages);
+            // Both kinds are there, and every singular sample has its message.
+            let count = |s: Status| fast.status.iter().filter(|x| **x == s).count();
+            assert!(count(Status::Ok) > 100, "{method:?}");
+            assert_eq!(count(Status::Singular), 29 + 28, "{method:?}");
+            assert!(fast.messages.len() >= 29 + 28);
+        }
+    }
 }

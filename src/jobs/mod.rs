@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Instant;
 use utoipa::ToSchema;
 
-use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3};
+use crate::physics::{CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3};
 
 /// What a transport needs to know of a job request before running it.
 pub trait JobRequest {
@@ -438,6 +438,19 @@ pub(crate) fn all_finite(samples: &[SampleSpec]) -> bool {
     }
 }
 
+/// Every number of `xs` finite: a block at a time with no early exit inside it, which the
+/// compiler turns into vector instructions; blocks on every core for long slices.
+pub(crate) fn all_finite_f64(xs: &[f64]) -> bool {
+    use rayon::prelude::*;
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    let block = |c: &[f64]| c.iter().fold(true, |ok, x| ok & (x.to_bits() & EXP != EXP));
+    if xs.len() > 1 << 17 {
+        xs.par_chunks(1 << 15).all(block)
+    } else {
+        xs.chunks(1 << 10).all(block)
+    }
+}
+
 /// A sample whose numbers are finite, in SI: centre m and heading, world; readings T.
 pub(crate) fn sample_si(s: &SampleSpec) -> (Pose, Readings) {
     let readings = s.readings_nt.map(|r| v3(&r) * NT);
@@ -474,30 +487,57 @@ pub(crate) fn validate_samples(
 }
 
 /// RMS (nT) of readings minus the field of `d` at the gradiometer's real sensor positions.
-/// `d` (m, A·m²) and `background` (T) are in the world frame; the readings in the sensor frame.
-/// Evaluated in the gradiometer frame: Rᵀ B_d(c + R s) = B_d′(s) with d′ = (Rᵀ(p − c), Rᵀ m),
-/// the dipole field being rotation-covariant, so no sensor position or field is rotated.
+/// `d` (m, A·m²) and `background` (T) are in the world frame; the readings in the sensor frame;
+/// `rot` is R = Rz(θ) of `pose`. Evaluated in the gradiometer frame: Rᵀ B_d(c + R s) = B_d′(s)
+/// with d′ = (Rᵀ(p − c), Rᵀ m), the dipole field being rotation-covariant, so no sensor
+/// position or field is rotated. Not finite when the numbers overflow.
 pub(crate) fn reading_residual_nt(
     g: &CrossGradiometer,
     pose: &Pose,
+    rot: &Mat3,
     readings: &Readings,
     d: &Dipole,
     background: &Vec3,
-) -> Option<f64> {
-    let rt = pose.rotation().transpose();
+) -> f64 {
+    let rt = rot.transpose();
     let local = Dipole::new(rt * (d.position - pose.centre), rt * d.moment);
     let bg = rt * background;
     let mut sum = 0.0;
     for (k, reading) in readings.iter().enumerate() {
         sum += (reading - local.field(&g.sensor_position(k)) - bg).norm_squared();
     }
-    finite((sum / 12.0).sqrt() / NT)
+    (sum / 12.0).sqrt() / NT
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::physics::FieldModel;
+
+    #[test]
+    fn the_block_finiteness_check_is_is_finite() {
+        for n in [0usize, 1, 7, 1024, 1025, (1 << 17) + 5] {
+            let mut xs: Vec<f64> = (0..n).map(|i| (i as f64).sin() * 1e300).collect();
+            assert!(all_finite_f64(&xs), "{n}");
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -f64::NAN] {
+                for at in [0, n / 2, n.saturating_sub(1)] {
+                    if n == 0 {
+                        continue;
+                    }
+                    let keep = xs[at];
+                    xs[at] = bad;
+                    assert!(!all_finite_f64(&xs), "{n} {at} {bad}");
+                    xs[at] = keep;
+                }
+            }
+            // The largest finite numbers and subnormals are finite.
+            if n > 2 {
+                xs[0] = f64::MAX;
+                xs[1] = -f64::MIN_POSITIVE / 2.0;
+                assert!(all_finite_f64(&xs));
+            }
+        }
+    }
 
     #[test]
     fn the_one_pass_check_and_conversion_agree_with_the_field_by_field_ones() {
@@ -544,12 +584,12 @@ mod tests {
         for heading in [0.0, 37.0, 200.0] {
             let pose = Pose::new(Vec3::new(20.0, 20.0, 100.0), heading);
             let mut r = g.readings(&model, &pose).unwrap();
-            let exact = reading_residual_nt(&g, &pose, &r, &d, &bg).unwrap();
+            let exact = reading_residual_nt(&g, &pose, &pose.rotation(), &r, &d, &bg);
             assert!(exact < 1e-9, "{exact} nT");
             // Known misfits: the RMS of 12 components of 3, 4, 0 / 0, 0, 12 nT ... by hand.
             r[0] += Vec3::new(3.0, 4.0, 0.0) * NT;
             r[3] += Vec3::new(0.0, 0.0, 12.0) * NT;
-            let rms = reading_residual_nt(&g, &pose, &r, &d, &bg).unwrap();
+            let rms = reading_residual_nt(&g, &pose, &pose.rotation(), &r, &d, &bg);
             let want = ((25.0 + 144.0) / 12.0f64).sqrt();
             assert!((rms - want).abs() < 1e-6, "{rms} vs {want}");
         }

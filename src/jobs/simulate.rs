@@ -11,7 +11,7 @@ use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
     V3, arr, finite, reading_residual_nt, schema,
 };
-use crate::physics::euler::{OffsetHandling, SourceEstimate, localize_euler};
+use crate::physics::euler::{OffsetHandling, SourceEstimate, localize_euler_rotated};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::survey::add_noise;
 use crate::physics::{
@@ -220,9 +220,11 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
 fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
     let nominal = plan.gradiometer.without_offsets();
     let truth = &plan.model.dipoles[0];
-    match localize_euler(
+    let rot = pose.rotation();
+    match localize_euler_rotated(
         &nominal,
         pose,
+        &rot,
         readings,
         &plan.model.background,
         OffsetHandling::Ignore,
@@ -230,13 +232,14 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
         Ok(e) => with_error(
             e,
             truth,
-            reading_residual_nt(
+            finite(reading_residual_nt(
                 &nominal,
                 pose,
+                &rot,
                 readings,
                 &Dipole::new(e.position, e.moment),
                 &plan.model.background,
-            ),
+            )),
         ),
         Err(err) => Estimate::without_source(
             Status::Singular,

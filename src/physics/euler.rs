@@ -260,13 +260,32 @@ pub fn localize_euler(
     background: &Vec3,
     offsets: OffsetHandling<'_>,
 ) -> Result<SourceEstimate, EulerError> {
+    localize_euler_rotated(
+        gradiometer,
+        pose,
+        &pose.rotation(),
+        readings,
+        background,
+        offsets,
+    )
+}
+
+/// [`localize_euler`] with R = Rz(θ) of `pose` already computed (`rot`, gradiometer frame to
+/// world), for a caller that needs R again.
+pub fn localize_euler_rotated(
+    gradiometer: &CrossGradiometer,
+    pose: &Pose,
+    rot: &Mat3,
+    readings: &Readings,
+    background: &Vec3,
+    offsets: OffsetHandling<'_>,
+) -> Result<SourceEstimate, EulerError> {
     if !readings.iter().all(|b| b.iter().all(|x| x.is_finite()))
         || !pose.centre.iter().all(|x| x.is_finite())
         || !pose.heading_deg.is_finite()
     {
         return Err(EulerError::NonFinite);
     }
-    let rot = pose.rotation();
     let bg = rot.transpose() * background;
     let sol = match offsets {
         OffsetHandling::Ignore => euler_from_readings(readings, gradiometer.half_baseline(), &bg)?,
@@ -275,7 +294,7 @@ pub fn localize_euler(
             euler(&t, &(b - bg))?
         }
     };
-    Ok(SourceEstimate::from_euler_rotated(&sol, pose, &rot))
+    Ok(SourceEstimate::from_euler_rotated(&sol, pose, rot))
 }
 
 #[cfg(test)]

@@ -1,14 +1,22 @@
-//! `SampleColumns` with a hand-written `prost::Message`: prost decodes a packed
-//! `repeated double` value by value into a Vec that grows as it goes, and a bulk job's
-//! columns are megabytes. Here a packed field is read with one reservation and one pass over
-//! the bytes. Anything else (unpacked values, a bad length, a truncated buffer) goes to prost's
-//! own routine, which also makes every error prost's. The wire format is the generated one's
-//! (`proto/magtensor/v1/magtensor.proto`, `message SampleColumns`); `build.rs` points the
-//! generated code here with `extern_path`.
+//! `SampleColumns` and `EstimateColumns` with hand-written `prost::Message`s: prost decodes a
+//! packed `repeated double` value by value into a Vec that grows as it goes and encodes it
+//! value by value, and a bulk job's columns are megabytes. Here a packed field is read with one
+//! reservation and one pass over the bytes, and written a block of values at a time. Anything
+//! else on decode (unpacked values, a bad length, a truncated buffer) goes to prost's own
+//! routine, which also makes every error prost's. The wire format is the generated one's
+//! (`proto/magtensor/v1/magtensor.proto`, `message SampleColumns`, `message EstimateColumns`);
+//! `build.rs` points the generated code here with `extern_path`. `EstimateColumns` is the job's
+//! own type: the answer of a columns job is encoded without a copy into another type.
 
 use prost::bytes::{Buf, BufMut};
-use prost::encoding::{DecodeContext, WireType, decode_varint, double, skip_field};
+use prost::encoding::{
+    DecodeContext, WireType, bool as pbool, decode_varint, double, encode_key, encode_varint,
+    encoded_len_varint, int32, key_len, message, skip_field, uint32,
+};
 use prost::{DecodeError, Message};
+
+use crate::jobs::Status;
+use crate::jobs::columns::{EstimateColumns, IndexedMessage};
 
 /// Samples as flat columns (see the .proto): 3 doubles per sample for `position_m`, 1 for
 /// `heading_deg`, 12 for `readings_nt`.
@@ -23,9 +31,9 @@ const NAME: &str = "SampleColumns";
 
 impl Message for SampleColumns {
     fn encode_raw(&self, buf: &mut impl BufMut) {
-        double::encode_packed(1, &self.position_m, buf);
-        double::encode_packed(2, &self.heading_deg, buf);
-        double::encode_packed(3, &self.readings_nt, buf);
+        put_doubles(1, &self.position_m, buf);
+        put_doubles(2, &self.heading_deg, buf);
+        put_doubles(3, &self.readings_nt, buf);
     }
 
     fn merge_field(
@@ -57,6 +65,176 @@ impl Message for SampleColumns {
         self.position_m.clear();
         self.heading_deg.clear();
         self.readings_nt.clear();
+    }
+}
+
+/// A packed `repeated double` field (nothing when empty, as prost writes it), 64 values to a
+/// block.
+fn put_doubles(tag: u32, values: &[f64], buf: &mut impl BufMut) {
+    if values.is_empty() {
+        return;
+    }
+    encode_key(tag, WireType::LengthDelimited, buf);
+    encode_varint(8 * values.len() as u64, buf);
+    let mut block = [0u8; 512];
+    for chunk in values.chunks(64) {
+        for (b, x) in block.chunks_exact_mut(8).zip(chunk) {
+            b.copy_from_slice(&x.to_le_bytes());
+        }
+        buf.put_slice(&block[..8 * chunk.len()]);
+    }
+}
+
+/// The wire number of a status (`enum EstimateStatus`).
+fn status_number(s: Status) -> u8 {
+    match s {
+        Status::Ok => 1,
+        Status::Singular => 2,
+        Status::Failed => 3,
+    }
+}
+
+/// A status from its wire number; unspecified or unknown numbers are `failed`.
+fn status_from_number(n: i32) -> Status {
+    match n {
+        1 => Status::Ok,
+        2 => Status::Singular,
+        _ => Status::Failed,
+    }
+}
+
+/// An `IndexedMessage`'s fields: index (uint64, 1) and message (string, 2), proto3 defaults
+/// left out.
+fn indexed_len(m: &IndexedMessage) -> usize {
+    let index = if m.index != 0 {
+        key_len(1) + encoded_len_varint(m.index)
+    } else {
+        0
+    };
+    let text = if m.message.is_empty() {
+        0
+    } else {
+        key_len(2) + encoded_len_varint(m.message.len() as u64) + m.message.len()
+    };
+    index + text
+}
+
+const ESTIMATES: &str = "EstimateColumns";
+
+impl Message for EstimateColumns {
+    fn encode_raw(&self, buf: &mut impl BufMut) {
+        if !self.status.is_empty() {
+            // Every status number is one byte as a varint.
+            encode_key(1, WireType::LengthDelimited, buf);
+            encode_varint(self.status.len() as u64, buf);
+            let mut block = [0u8; 512];
+            for chunk in self.status.chunks(512) {
+                for (b, s) in block.iter_mut().zip(chunk) {
+                    *b = status_number(*s);
+                }
+                buf.put_slice(&block[..chunk.len()]);
+            }
+        }
+        put_doubles(2, &self.source_position_m, buf);
+        put_doubles(3, &self.moment_am2, buf);
+        put_doubles(4, &self.range_m, buf);
+        put_doubles(5, &self.tensor_condition_number, buf);
+        put_doubles(6, &self.residual_rms_nt, buf);
+        put_doubles(7, &self.position_std_m, buf);
+        put_doubles(8, &self.moment_std_am2, buf);
+        uint32::encode_packed(9, &self.iterations, buf);
+        pbool::encode_packed(10, &self.converged, buf);
+        for m in &self.messages {
+            encode_key(11, WireType::LengthDelimited, buf);
+            encode_varint(indexed_len(m) as u64, buf);
+            if m.index != 0 {
+                prost::encoding::uint64::encode(1, &m.index, buf);
+            }
+            if !m.message.is_empty() {
+                prost::encoding::string::encode(2, &m.message, buf);
+            }
+        }
+    }
+
+    fn merge_field(
+        &mut self,
+        tag: u32,
+        wire_type: WireType,
+        buf: &mut impl Buf,
+        ctx: DecodeContext,
+    ) -> Result<(), DecodeError> {
+        let named = |name: &'static str| {
+            move |mut e: DecodeError| {
+                e.push(ESTIMATES, name);
+                e
+            }
+        };
+        let doubles = match tag {
+            1 => {
+                let mut numbers = vec![];
+                int32::merge_repeated(wire_type, &mut numbers, buf, ctx)
+                    .map_err(named("status"))?;
+                self.status
+                    .extend(numbers.into_iter().map(status_from_number));
+                return Ok(());
+            }
+            2 => (&mut self.source_position_m, "source_position_m"),
+            3 => (&mut self.moment_am2, "moment_am2"),
+            4 => (&mut self.range_m, "range_m"),
+            5 => (&mut self.tensor_condition_number, "tensor_condition_number"),
+            6 => (&mut self.residual_rms_nt, "residual_rms_nt"),
+            7 => (&mut self.position_std_m, "position_std_m"),
+            8 => (&mut self.moment_std_am2, "moment_std_am2"),
+            9 => {
+                return uint32::merge_repeated(wire_type, &mut self.iterations, buf, ctx)
+                    .map_err(named("iterations"));
+            }
+            10 => {
+                return pbool::merge_repeated(wire_type, &mut self.converged, buf, ctx)
+                    .map_err(named("converged"));
+            }
+            11 => {
+                let mut m = super::IndexedMessage::default();
+                message::merge(wire_type, &mut m, buf, ctx).map_err(named("messages"))?;
+                self.messages.push(IndexedMessage {
+                    index: m.index,
+                    message: m.message,
+                });
+                return Ok(());
+            }
+            _ => return skip_field(wire_type, tag, buf, ctx),
+        };
+        merge_doubles(doubles.0, wire_type, buf, ctx).map_err(named(doubles.1))
+    }
+
+    fn encoded_len(&self) -> usize {
+        let status = if self.status.is_empty() {
+            0
+        } else {
+            key_len(1) + encoded_len_varint(self.status.len() as u64) + self.status.len()
+        };
+        status
+            + double::encoded_len_packed(2, &self.source_position_m)
+            + double::encoded_len_packed(3, &self.moment_am2)
+            + double::encoded_len_packed(4, &self.range_m)
+            + double::encoded_len_packed(5, &self.tensor_condition_number)
+            + double::encoded_len_packed(6, &self.residual_rms_nt)
+            + double::encoded_len_packed(7, &self.position_std_m)
+            + double::encoded_len_packed(8, &self.moment_std_am2)
+            + uint32::encoded_len_packed(9, &self.iterations)
+            + pbool::encoded_len_packed(10, &self.converged)
+            + self
+                .messages
+                .iter()
+                .map(|m| {
+                    let len = indexed_len(m);
+                    key_len(11) + encoded_len_varint(len as u64) + len
+                })
+                .sum::<usize>()
+    }
+
+    fn clear(&mut self) {
+        *self = Self::default();
     }
 }
 
@@ -186,5 +364,120 @@ mod tests {
         let mut v = vec![0x20, 0x05];
         v.extend(reference(&columns(2)));
         assert_eq!(SampleColumns::decode(v.as_slice()).unwrap(), columns(2));
+    }
+
+    fn estimates(n: usize, nonlinear: bool) -> EstimateColumns {
+        let x = |i: usize| (i as f64).cos() * 1e3 + 0.25;
+        let per = |k: usize| if nonlinear { k * n } else { 0 };
+        EstimateColumns {
+            status: (0..n)
+                .map(|i| [Status::Ok, Status::Singular, Status::Failed][i % 3])
+                .collect(),
+            source_position_m: (0..3 * n).map(x).collect(),
+            moment_am2: (0..3 * n).map(|i| x(i + 1)).collect(),
+            range_m: (0..n).map(|i| x(i + 2)).collect(),
+            tensor_condition_number: (0..n).map(|i| x(i + 3)).collect(),
+            residual_rms_nt: (0..n)
+                .map(|i| if i % 4 == 1 { f64::NAN } else { x(i + 4) })
+                .collect(),
+            position_std_m: (0..per(3)).map(|i| x(i + 5)).collect(),
+            moment_std_am2: (0..per(3)).map(|i| x(i + 6)).collect(),
+            iterations: (0..per(1)).map(|i| i as u32 % 7).collect(),
+            converged: (0..per(1)).map(|i| i % 5 != 0).collect(),
+            messages: (0..n)
+                .filter(|i| i % 3 != 0)
+                .map(|i| IndexedMessage {
+                    index: i as u64,
+                    message: if i % 6 == 5 {
+                        String::new()
+                    } else {
+                        format!("why {i}")
+                    },
+                })
+                .collect(),
+        }
+    }
+
+    /// What prost's generated code writes for the .proto's `EstimateColumns`: its own encoders,
+    /// field by field (packed, proto3 defaults left out).
+    fn estimates_reference(c: &EstimateColumns) -> Vec<u8> {
+        let mut v = vec![];
+        let numbers: Vec<i32> = c.status.iter().map(|s| status_number(*s) as i32).collect();
+        int32::encode_packed(1, &numbers, &mut v);
+        double::encode_packed(2, &c.source_position_m, &mut v);
+        double::encode_packed(3, &c.moment_am2, &mut v);
+        double::encode_packed(4, &c.range_m, &mut v);
+        double::encode_packed(5, &c.tensor_condition_number, &mut v);
+        double::encode_packed(6, &c.residual_rms_nt, &mut v);
+        double::encode_packed(7, &c.position_std_m, &mut v);
+        double::encode_packed(8, &c.moment_std_am2, &mut v);
+        uint32::encode_packed(9, &c.iterations, &mut v);
+        pbool::encode_packed(10, &c.converged, &mut v);
+        for m in &c.messages {
+            let pm = crate::proto::IndexedMessage {
+                index: m.index,
+                message: m.message.clone(),
+            };
+            message::encode(11, &pm, &mut v);
+        }
+        v
+    }
+
+    /// NaN-aware equality of two estimate columns (the bits of every double).
+    fn same(a: &EstimateColumns, b: &EstimateColumns) -> bool {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let doubles = |c: &EstimateColumns| {
+            [
+                bits(&c.source_position_m),
+                bits(&c.moment_am2),
+                bits(&c.range_m),
+                bits(&c.tensor_condition_number),
+                bits(&c.residual_rms_nt),
+                bits(&c.position_std_m),
+                bits(&c.moment_std_am2),
+            ]
+        };
+        a.status == b.status
+            && doubles(a) == doubles(b)
+            && a.iterations == b.iterations
+            && a.converged == b.converged
+            && a.messages == b.messages
+    }
+
+    #[test]
+    fn estimate_columns_encode_as_prost_does_and_decode_back() {
+        for (n, nonlinear) in [(0, false), (1, false), (600, false), (200, true)] {
+            let c = estimates(n, nonlinear);
+            let bytes = estimates_reference(&c);
+            assert_eq!(c.encode_to_vec(), bytes, "{n} {nonlinear}");
+            assert_eq!(c.encoded_len(), bytes.len());
+            let back = EstimateColumns::decode(bytes.as_slice()).unwrap();
+            assert!(same(&back, &c), "{n} {nonlinear}");
+            // Split anywhere: the same columns.
+            for at in [1, bytes.len() / 3, bytes.len().saturating_sub(5)] {
+                if at == 0 || at >= bytes.len() {
+                    continue;
+                }
+                let (a, b) = bytes.split_at(at);
+                assert!(same(&EstimateColumns::decode(a.chain(b)).unwrap(), &c));
+            }
+        }
+    }
+
+    #[test]
+    fn unknown_statuses_are_failed_and_bad_estimate_columns_are_errors() {
+        let mut v = vec![];
+        int32::encode_packed(1, &[0, 1, 2, 3, 9], &mut v);
+        let c = EstimateColumns::decode(v.as_slice()).unwrap();
+        use Status::*;
+        assert_eq!(c.status, [Failed, Ok, Singular, Failed, Failed]);
+        let bytes = estimates_reference(&estimates(4, true));
+        let errors = (1..bytes.len())
+            .filter(|cut| EstimateColumns::decode(&bytes[..*cut]).is_err())
+            .count();
+        // Only a cut at a field's end is a (shorter) valid message: 10 columns and 2 messages.
+        assert_eq!(errors, bytes.len() - 1 - 11);
+        let e = EstimateColumns::decode([0x12, 0x03, 1, 2, 3].as_slice()).unwrap_err();
+        assert!(e.to_string().contains("source_position_m"), "{e}");
     }
 }

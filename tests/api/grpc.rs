@@ -215,7 +215,7 @@ async fn a_stream_of_column_batches_gives_the_row_numbers() {
     while let Some(r) = stream.message().await.unwrap() {
         firsts.push(r.first_index);
         assert!(r.estimates.is_empty());
-        got.append(r.estimate_columns.expect("columns answer columns").into());
+        got.append(r.estimate_columns.expect("columns answer columns"));
     }
     assert_eq!(firsts, vec![0, 7, 14, 21, 28]);
     assert_columns_match_rows(&got, &rows.estimates);
