@@ -678,7 +678,7 @@ pub fn stages(n: usize) {
             .expect("job");
         pb_job += t.elapsed().as_secs_f64() / reps as f64;
         let t = Instant::now();
-        let bytes = magtensor::wire::ToProto::to_proto(&out).encode_to_vec();
+        let bytes = magtensor::wire::ToProto::into_proto(out).encode_to_vec();
         pb_encode += t.elapsed().as_secs_f64() / reps as f64;
         assert!(bytes.len() > n);
     }

@@ -17,6 +17,7 @@ use crate::jobs::{
     V3,
 };
 use crate::proto as pb;
+use prost::Message;
 
 /// A job request that can come as protobuf.
 pub trait FromProto: Sized {
@@ -35,6 +36,15 @@ pub trait ToProto {
         Self: Sized,
     {
         self.to_proto()
+    }
+
+    /// The protobuf encoding as chunks of a body (one, unless an answer hands large columns
+    /// over without copying them).
+    fn proto_chunks(self) -> Vec<bytes::Bytes>
+    where
+        Self: Sized,
+    {
+        vec![bytes::Bytes::from(self.into_proto().encode_to_vec())]
     }
 }
 
@@ -371,6 +381,17 @@ impl ToProto for LocalizeResponse {
             estimate_columns: columns,
             ..self.to_proto()
         }
+    }
+
+    /// Fields 1 and 2 encoded, then the columns (field 3) as they are: prost's field order,
+    /// so the bytes are `encode_to_vec`'s (test in tests/api).
+    fn proto_chunks(mut self) -> Vec<bytes::Bytes> {
+        let Some(columns) = self.estimate_columns.take() else {
+            return vec![bytes::Bytes::from(self.into_proto().encode_to_vec())];
+        };
+        let mut out = vec![bytes::Bytes::from(self.to_proto().encode_to_vec())];
+        columns.into_field_chunks(3, &mut out);
+        out
     }
 }
 

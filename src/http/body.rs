@@ -448,7 +448,7 @@ impl http_body::Body for Chunks {
 pub fn encode<T: JsonChunks + ToProto>(value: T, output: Format) -> Result<Vec<Bytes>, JobError> {
     match output {
         Format::Json => value.json_chunks(),
-        Format::Protobuf => Ok(vec![Bytes::from(value.into_proto().encode_to_vec())]),
+        Format::Protobuf => Ok(value.proto_chunks()),
     }
 }
 
@@ -498,6 +498,24 @@ mod tests {
                 String::from_utf8(got).unwrap(),
                 String::from_utf8(expect).unwrap()
             );
+        }
+    }
+
+    #[test]
+    fn a_columns_answer_in_chunks_is_its_protobuf_encoding() {
+        let ctx = JobContext::new(Limits::default());
+        for joint in [false, true] {
+            let mut req = request(300, joint);
+            req.sample_columns = Some(crate::jobs::columns::SampleColumns::from_samples(
+                &req.samples,
+            ));
+            req.samples = vec![];
+            let out = localize(req, &ctx).unwrap();
+            assert!(out.estimate_columns.is_some());
+            let whole = out.clone().into_proto().encode_to_vec();
+            let chunks = out.proto_chunks();
+            assert!(chunks.len() > 5);
+            assert_eq!(chunks.concat(), whole);
         }
     }
 

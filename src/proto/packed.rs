@@ -8,7 +8,7 @@
 //! `build.rs` points the generated code here with `extern_path`. `EstimateColumns` is the job's
 //! own type: the answer of a columns job is encoded without a copy into another type.
 
-use prost::bytes::{Buf, BufMut};
+use prost::bytes::{Buf, BufMut, Bytes};
 use prost::encoding::{
     DecodeContext, WireType, bool as pbool, decode_varint, double, encode_key, encode_varint,
     encoded_len_varint, int32, key_len, message, skip_field, uint32,
@@ -235,6 +235,68 @@ impl Message for EstimateColumns {
 
     fn clear(&mut self) {
         *self = Self::default();
+    }
+}
+
+/// A column of doubles as the bytes of its packed field's payload, owned (no copy where the
+/// machine is little-endian, as the wire is).
+struct LeDoubles(Vec<f64>);
+
+impl AsRef<[u8]> for LeDoubles {
+    fn as_ref(&self) -> &[u8] {
+        bytemuck::cast_slice(&self.0)
+    }
+}
+
+/// The packed field `tag` of `values` as body chunks: its key and length, then the values.
+fn doubles_chunks(tag: u32, values: Vec<f64>, out: &mut Vec<Bytes>) {
+    if values.is_empty() {
+        return;
+    }
+    let mut head = Vec::with_capacity(12);
+    encode_key(tag, WireType::LengthDelimited, &mut head);
+    encode_varint(8 * values.len() as u64, &mut head);
+    out.push(Bytes::from(head));
+    if cfg!(target_endian = "little") {
+        out.push(Bytes::from_owner(LeDoubles(values)));
+    } else {
+        let mut v = Vec::with_capacity(8 * values.len());
+        for x in &values {
+            v.extend_from_slice(&x.to_le_bytes());
+        }
+        out.push(Bytes::from(v));
+    }
+}
+
+impl EstimateColumns {
+    /// The encoding of `self` as a field `tag` of an enclosing message (key, length, the
+    /// message), as body chunks: the columns of doubles are handed over as they are, not
+    /// copied. The bytes are exactly `encode_length_delimited`'s after the key.
+    pub fn into_field_chunks(self, tag: u32, out: &mut Vec<Bytes>) {
+        let mut head = Vec::with_capacity(32);
+        encode_key(tag, WireType::LengthDelimited, &mut head);
+        encode_varint(self.encoded_len() as u64, &mut head);
+        // The status column: small, one byte per sample.
+        let rest = EstimateColumns {
+            status: self.status,
+            ..EstimateColumns::default()
+        };
+        rest.encode_raw(&mut head);
+        out.push(Bytes::from(head));
+        doubles_chunks(2, self.source_position_m, out);
+        doubles_chunks(3, self.moment_am2, out);
+        doubles_chunks(4, self.range_m, out);
+        doubles_chunks(5, self.tensor_condition_number, out);
+        doubles_chunks(6, self.residual_rms_nt, out);
+        doubles_chunks(7, self.position_std_m, out);
+        doubles_chunks(8, self.moment_std_am2, out);
+        let tail = EstimateColumns {
+            iterations: self.iterations,
+            converged: self.converged,
+            messages: self.messages,
+            ..EstimateColumns::default()
+        };
+        out.push(Bytes::from(tail.encode_to_vec()));
     }
 }
 
@@ -479,5 +541,19 @@ mod tests {
         assert_eq!(errors, bytes.len() - 1 - 11);
         let e = EstimateColumns::decode([0x12, 0x03, 1, 2, 3].as_slice()).unwrap_err();
         assert!(e.to_string().contains("source_position_m"), "{e}");
+    }
+
+    #[test]
+    fn estimate_columns_as_chunks_are_their_encoding() {
+        for (n, nonlinear) in [(0, false), (3, false), (500, true)] {
+            let c = estimates(n, nonlinear);
+            let mut expect = vec![];
+            message::encode(3, &c, &mut expect);
+            let mut chunks = vec![Bytes::from_static(b"\x10\x01")];
+            c.clone().into_field_chunks(3, &mut chunks);
+            let got: Vec<u8> = chunks.concat();
+            assert_eq!(got[..2], [0x10, 0x01]);
+            assert_eq!(got[2..], expect[..], "{n} {nonlinear}");
+        }
     }
 }
