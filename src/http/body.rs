@@ -254,9 +254,10 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
             }
         }
         Format::Protobuf => {
-            let p = T::Proto::decode(bytes.as_ref())
+            // Decoded from the `Bytes` themselves: a packed column keeps its bytes in the body
+            // instead of being copied out (proto::packed).
+            let p = T::Proto::decode(bytes)
                 .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;
-            drop(bytes);
             T::from_proto(p)
         }
     }

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::doubles::Doubles;
 use super::{Check, Estimate, NT, SampleSpec, Status, schema};
 use crate::physics::{Pose, Readings, Vec3};
 
@@ -17,30 +18,33 @@ use crate::physics::{Pose, Readings, Vec3};
 #[serde(deny_unknown_fields)]
 pub struct SampleColumns {
     /// 3 per sample: x, y, z of the gradiometer's centre, m, world.
-    #[schema(min_items = 3)]
-    pub position_m: Vec<f64>,
+    #[schema(value_type = Vec<f64>, min_items = 3)]
+    pub position_m: Doubles,
     /// 1 per sample, degrees, or empty when every heading is 0.
     #[serde(default)]
-    pub heading_deg: Vec<f64>,
+    #[schema(value_type = Vec<f64>)]
+    pub heading_deg: Doubles,
     /// 12 per sample: s1..s4, x, y, z each, nT, sensor frame.
-    #[schema(min_items = 12)]
-    pub readings_nt: Vec<f64>,
+    #[schema(value_type = Vec<f64>, min_items = 12)]
+    pub readings_nt: Doubles,
 }
 
 impl SampleColumns {
     /// The same samples as columns.
     pub fn from_samples(samples: &[SampleSpec]) -> Self {
-        let mut c = Self {
-            position_m: Vec::with_capacity(3 * samples.len()),
-            heading_deg: Vec::with_capacity(samples.len()),
-            readings_nt: Vec::with_capacity(12 * samples.len()),
-        };
+        let mut position_m = Vec::with_capacity(3 * samples.len());
+        let mut heading_deg = Vec::with_capacity(samples.len());
+        let mut readings_nt = Vec::with_capacity(12 * samples.len());
         for s in samples {
-            c.position_m.extend(s.position_m);
-            c.heading_deg.push(s.heading_deg);
-            c.readings_nt.extend(s.readings_nt.iter().flatten());
+            position_m.extend(s.position_m);
+            heading_deg.push(s.heading_deg);
+            readings_nt.extend(s.readings_nt.iter().flatten());
         }
-        c
+        Self {
+            position_m: position_m.into(),
+            heading_deg: heading_deg.into(),
+            readings_nt: readings_nt.into(),
+        }
     }
 
     /// The number of samples the readings hold.
@@ -90,15 +94,15 @@ impl SampleColumns {
     pub(crate) fn all_finite(&self) -> bool {
         [&self.position_m, &self.heading_deg, &self.readings_nt]
             .iter()
-            .all(|c| super::all_finite_f64(c))
+            .all(|c| c.all_finite())
     }
 
     /// Sample `i` in SI (the centre m, the heading °, the readings T), of columns whose shape
     /// was checked.
     pub(crate) fn sample_si(&self, i: usize) -> (Pose, Readings) {
-        let p = &self.position_m[3 * i..3 * i + 3];
-        let heading = self.heading_deg.get(i).copied().unwrap_or(0.0);
-        let r = &self.readings_nt[12 * i..12 * i + 12];
+        let p: [f64; 3] = self.position_m.read(3 * i);
+        let heading = self.heading_deg.get(i).unwrap_or(0.0);
+        let r: [f64; 12] = self.readings_nt.read(12 * i);
         let readings =
             std::array::from_fn(|k| Vec3::new(r[3 * k], r[3 * k + 1], r[3 * k + 2]) * NT);
         (Pose::new(Vec3::new(p[0], p[1], p[2]), heading), readings)
@@ -120,14 +124,14 @@ impl SampleColumns {
     /// Sample `i` as pose and readings in SI; every number must be finite (the pointer names
     /// the index in its column). Call after `check_shape` passed.
     pub(crate) fn sample(&self, c: &mut Check, base: &str, i: usize) -> (Pose, Readings) {
-        let p = &self.position_m[3 * i..3 * i + 3];
+        let p: [f64; 3] = self.position_m.read(3 * i);
         let centre =
             Vec3::from_fn(|j, _| c.finite(|| format!("{base}/position_m/{}", 3 * i + j), p[j]));
         let heading = match self.heading_deg.get(i) {
-            Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), *h),
+            Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), h),
             None => 0.0,
         };
-        let r = &self.readings_nt[12 * i..12 * i + 12];
+        let r: [f64; 12] = self.readings_nt.read(12 * i);
         let readings = std::array::from_fn(|k| {
             Vec3::from_fn(|j, _| {
                 let at = 12 * i + 3 * k + j;
@@ -393,8 +397,8 @@ mod tests {
         let cols = SampleColumns::from_samples(&specs);
         assert_eq!(cols.len(), 5);
         assert_eq!(
-            cols.readings_nt[12 * 3 + 3 * 2 + 1],
-            specs[3].readings_nt[2][1]
+            cols.readings_nt.get(12 * 3 + 3 * 2 + 1),
+            Some(specs[3].readings_nt[2][1])
         );
         let mut c = Check::default();
         cols.check_shape(&mut c, "/c");
@@ -420,8 +424,8 @@ mod tests {
         }
         assert!(c.ok());
         let mut bad = cols.clone();
-        bad.heading_deg[4] = f64::INFINITY;
-        bad.position_m[20] = f64::NAN;
+        bad.heading_deg.make_mut()[4] = f64::INFINITY;
+        bad.position_m.make_mut()[20] = f64::NAN;
         assert!(!bad.all_finite());
         let e = bad.validate("/c", "t").unwrap_err();
         let at: Vec<_> = e.errors.iter().map(|f| f.pointer.as_str()).collect();
@@ -431,7 +435,7 @@ mod tests {
     #[test]
     fn bad_columns_name_the_column_and_the_index() {
         let mut cols = SampleColumns::from_samples(&[spec(0), spec(1)]);
-        cols.readings_nt[12 + 7] = f64::NAN;
+        cols.readings_nt.make_mut()[12 + 7] = f64::NAN;
         let mut c = Check::default();
         cols.check_shape(&mut c, "/c");
         assert!(c.ok());
@@ -440,8 +444,8 @@ mod tests {
         let e = c.finish("t").unwrap_err();
         assert_eq!(e.errors[0].pointer, "/c/readings_nt/19");
 
-        cols.position_m.pop();
-        cols.heading_deg.push(0.0);
+        cols.position_m.make_mut().pop();
+        cols.heading_deg.make_mut().push(0.0);
         let mut c = Check::default();
         cols.check_shape(&mut c, "/c");
         let e = c.finish("t").unwrap_err();

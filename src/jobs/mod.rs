@@ -6,6 +6,7 @@
 
 pub mod calibrate;
 pub mod columns;
+pub mod doubles;
 pub mod error;
 pub mod localize;
 pub mod pool;
@@ -448,6 +449,25 @@ pub(crate) fn all_finite_f64(xs: &[f64]) -> bool {
         xs.par_chunks(1 << 15).all(block)
     } else {
         xs.chunks(1 << 10).all(block)
+    }
+}
+
+/// Every little-endian double in `b` (a whole number of them) finite, as
+/// [`all_finite_f64`] checks them.
+pub(crate) fn all_finite_le(b: &[u8]) -> bool {
+    use rayon::prelude::*;
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    let block = |c: &[u8]| {
+        c.chunks_exact(8).fold(true, |ok, x| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(x);
+            ok & (u64::from_le_bytes(a) & EXP != EXP)
+        })
+    };
+    if b.len() > 8 << 17 {
+        b.par_chunks(8 << 15).all(block)
+    } else {
+        b.chunks(8 << 10).all(block)
     }
 }
 

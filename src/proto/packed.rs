@@ -17,23 +17,24 @@ use prost::{DecodeError, Message};
 
 use crate::jobs::Status;
 use crate::jobs::columns::{EstimateColumns, IndexedMessage};
+use crate::jobs::doubles::Doubles;
 
 /// Samples as flat columns (see the .proto): 3 doubles per sample for `position_m`, 1 for
 /// `heading_deg`, 12 for `readings_nt`.
 #[derive(Clone, PartialEq, Default, Debug)]
 pub struct SampleColumns {
-    pub position_m: Vec<f64>,
-    pub heading_deg: Vec<f64>,
-    pub readings_nt: Vec<f64>,
+    pub position_m: Doubles,
+    pub heading_deg: Doubles,
+    pub readings_nt: Doubles,
 }
 
 const NAME: &str = "SampleColumns";
 
 impl Message for SampleColumns {
     fn encode_raw(&self, buf: &mut impl BufMut) {
-        put_doubles(1, &self.position_m, buf);
-        put_doubles(2, &self.heading_deg, buf);
-        put_doubles(3, &self.readings_nt, buf);
+        put_column(1, &self.position_m, buf);
+        put_column(2, &self.heading_deg, buf);
+        put_column(3, &self.readings_nt, buf);
     }
 
     fn merge_field(
@@ -49,23 +50,68 @@ impl Message for SampleColumns {
             3 => (&mut self.readings_nt, "readings_nt"),
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
-        merge_doubles(field, wire_type, buf, ctx).map_err(|mut e| {
+        merge_column(field, wire_type, buf, ctx).map_err(|mut e| {
             e.push(NAME, name);
             e
         })
     }
 
     fn encoded_len(&self) -> usize {
-        double::encoded_len_packed(1, &self.position_m)
-            + double::encoded_len_packed(2, &self.heading_deg)
-            + double::encoded_len_packed(3, &self.readings_nt)
+        column_len(1, &self.position_m)
+            + column_len(2, &self.heading_deg)
+            + column_len(3, &self.readings_nt)
     }
 
     fn clear(&mut self) {
-        self.position_m.clear();
-        self.heading_deg.clear();
-        self.readings_nt.clear();
+        *self = Self::default();
     }
+}
+
+/// A column as a packed field: its bytes as they came when it came off the wire.
+fn put_column(tag: u32, values: &Doubles, buf: &mut impl BufMut) {
+    match values {
+        Doubles::Owned(v) => put_doubles(tag, v, buf),
+        Doubles::Wire(b) if !b.is_empty() => {
+            encode_key(tag, WireType::LengthDelimited, buf);
+            encode_varint(b.len() as u64, buf);
+            buf.put_slice(b);
+        }
+        Doubles::Wire(_) => {}
+    }
+}
+
+fn column_len(tag: u32, values: &Doubles) -> usize {
+    match values.len() {
+        0 => 0,
+        n => key_len(tag) + encoded_len_varint(8 * n as u64) + 8 * n,
+    }
+}
+
+/// A column's field: the first packed run of a column is kept as the buffer's own bytes (no
+/// copy when the buffer is `Bytes`, as a request body is); anything more is appended to owned
+/// values.
+fn merge_column(
+    out: &mut Doubles,
+    wire_type: WireType,
+    buf: &mut impl Buf,
+    ctx: DecodeContext,
+) -> Result<(), DecodeError> {
+    if out.is_empty() && wire_type == WireType::LengthDelimited {
+        let mut peek = buf.chunk();
+        let before = peek.len();
+        if let Ok(len) = decode_varint(&mut peek) {
+            let header = before - peek.len();
+            let body = buf.remaining() - header;
+            if len % 8 == 0 && len <= body as u64 {
+                buf.advance(header);
+                if let Some(d) = Doubles::from_wire(buf.copy_to_bytes(len as usize)) {
+                    *out = d;
+                    return Ok(());
+                }
+            }
+        }
+    }
+    merge_doubles(out.make_mut(), wire_type, buf, ctx)
 }
 
 /// A packed `repeated double` field (nothing when empty, as prost writes it), 64 values to a
@@ -355,9 +401,9 @@ mod tests {
     /// prost's own encoders (packed).
     fn reference(c: &SampleColumns) -> Vec<u8> {
         let mut v = vec![];
-        double::encode_packed(1, &c.position_m, &mut v);
-        double::encode_packed(2, &c.heading_deg, &mut v);
-        double::encode_packed(3, &c.readings_nt, &mut v);
+        double::encode_packed(1, &c.position_m.to_vec(), &mut v);
+        double::encode_packed(2, &c.heading_deg.to_vec(), &mut v);
+        double::encode_packed(3, &c.readings_nt.to_vec(), &mut v);
         v
     }
 
@@ -392,17 +438,38 @@ mod tests {
                 "split at {at}"
             );
         }
-        // Unpacked: each value its own fixed64 field; and a packed field given twice appends.
+        // Unpacked: each value its own fixed64 field; and a packed field given twice appends
+        // (the packed run after the unpacked values, and one packed run after another).
+        let h = c.heading_deg.to_vec();
         let mut v = vec![];
-        for x in &c.heading_deg {
+        for x in &h {
             double::encode(2, x, &mut v);
         }
-        double::encode_packed(2, &c.heading_deg, &mut v);
+        double::encode_packed(2, &h, &mut v);
         let d = SampleColumns::decode(v.as_slice()).unwrap();
-        assert_eq!(
-            d.heading_deg,
-            [c.heading_deg.clone(), c.heading_deg].concat()
-        );
+        assert_eq!(d.heading_deg.to_vec(), [h.clone(), h.clone()].concat());
+        let mut v = vec![];
+        double::encode_packed(2, &h, &mut v);
+        double::encode_packed(2, &h[..2], &mut v);
+        let d = SampleColumns::decode(Bytes::from(v)).unwrap();
+        assert_eq!(d.heading_deg.to_vec(), [&h[..], &h[..2]].concat());
+    }
+
+    #[test]
+    fn a_packed_column_decoded_from_bytes_stays_in_them() {
+        let c = columns(50);
+        let body = Bytes::from(reference(&c));
+        let d = SampleColumns::decode(body.clone()).unwrap();
+        assert_eq!(d, c);
+        let Doubles::Wire(r) = &d.readings_nt else {
+            panic!("readings copied out of the body");
+        };
+        // The same memory as the body's, at the column's place in it.
+        let at = r.as_ptr() as usize - body.as_ptr() as usize;
+        assert_eq!(&body[at..at + r.len()], &r[..]);
+        assert_eq!(r.len(), 8 * 12 * 50);
+        // Encoded again, the bytes are the same.
+        assert_eq!(d.encode_to_vec(), body);
     }
 
     #[test]
@@ -410,8 +477,8 @@ mod tests {
         let c = columns(3);
         let bytes = reference(&c);
         // Field boundaries: a cut there is a shorter valid message, anywhere else an error.
-        let first = double::encoded_len_packed(1, &c.position_m);
-        let second = first + double::encoded_len_packed(2, &c.heading_deg);
+        let first = column_len(1, &c.position_m);
+        let second = first + column_len(2, &c.heading_deg);
         for cut in 1..bytes.len() {
             let r = SampleColumns::decode(&bytes[..cut]);
             assert_eq!(r.is_ok(), cut == first || cut == second, "cut at {cut}");

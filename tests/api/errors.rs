@@ -107,14 +107,14 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
     // A non-finite value over protobuf, named by its index in its column.
     let mut req = localize_request(vec![], nominal_gradiometer(), Method::Euler, false);
     req.sample_columns = Some(magtensor::jobs::columns::SampleColumns {
-        position_m: vec![1.0; 9],
-        heading_deg: vec![],
-        readings_nt: vec![2.0; 36],
+        position_m: vec![1.0; 9].into(),
+        heading_deg: Default::default(),
+        readings_nt: vec![2.0; 36].into(),
     });
     let mut msg = request::localize(&req);
     if let Some(c) = msg.sample_columns.as_mut() {
-        c.readings_nt[29] = f64::INFINITY;
-        c.position_m[4] = f64::NAN;
+        c.readings_nt.make_mut()[29] = f64::INFINITY;
+        c.position_m.make_mut()[4] = f64::NAN;
     }
     let p = problem(
         app.post_raw(
