@@ -1,18 +1,25 @@
 //! A large JSON body whose bulk is one array (a localize job's `samples`) is parsed on every
-//! core: a scan of the JSON structure finds the array and cuts it into runs of whole elements,
-//! serde_json parses each run on its own, and the rest of the object is parsed with an empty
-//! array in the array's place. The scan tracks strings and nesting exactly, so for valid JSON the
-//! runs are the array's elements (and whatever the cuts, a value is only accepted when every
-//! run and the rest parse, which makes the whole body valid JSON with that value); for anything else (the key spelled with escapes, a duplicate
-//! key, a run or the rest that does not parse) the answer is `None` and the caller parses the body
-//! serially, which also gives the error its pointer. Accepting here therefore means serde_json
-//! accepts the same body serially, with the same value.
+//! core: the array is cut into runs of whole elements, serde_json parses each run on its own,
+//! and the rest of the object is parsed with an empty array in the array's place.
+//!
+//! The structure is scanned exactly outside the array (strings and nesting tracked), and inside
+//! it only near the cuts: a cut is made at the first `}` `,` `{` (whitespace allowed) after
+//! every `CUT_BYTES` of the array, and the array's end is found by an exact scan of the last
+//! run alone. A cut in the wrong place (inside a string that holds `},{`) cannot change the
+//! answer: a value is only accepted when every run parses whole as a list of elements and the
+//! rest parses too. By induction from the array's first element, each run's elements are then
+//! exactly the ones serde_json reads serially from that place, and the byte after each is the
+//! comma (or, after the last, the `]`) the cut says; so the whole body is valid JSON with that
+//! value. Anything else (the key spelled with escapes, a duplicate key, a run or the rest that
+//! does not parse) gives `None` and the caller parses the body serially, which also gives the
+//! error its pointer. Accepting here therefore means serde_json accepts the same body
+//! serially, with the same value.
 
 use rayon::prelude::*;
 use serde::de::DeserializeOwned;
 
-/// Elements per run parsed by one task.
-const RUN: usize = 2048;
+/// Bytes of the array per run parsed by one task (about 1,600 localize samples).
+const CUT_BYTES: usize = 512 << 10;
 /// A worker's run buffer is kept up to this size between bodies.
 const MAX_KEPT_BUFFER: usize = 4 << 20;
 
@@ -21,12 +28,14 @@ thread_local! {
 }
 
 /// Where the array under the top-level `key` is: `open` is its `[`, `close` its `]`, and
-/// `cuts[i]` the index of the comma that ends run `i` (every `RUN`-th element).
+/// `cuts[i]` the index of the comma that ends run `i`.
 #[derive(Debug, PartialEq)]
 struct Layout {
     open: usize,
     close: usize,
     cuts: Vec<usize>,
+    /// Bytes per element of the last run (which was scanned element by element).
+    element_bytes: usize,
 }
 
 fn skip_ws(b: &[u8], mut i: usize) -> usize {
@@ -110,15 +119,39 @@ fn skip_value(b: &[u8], i: usize) -> Option<usize> {
     }
 }
 
-/// The array at `b[open]` (a `[`) of objects: its closing bracket and the run cuts. An
-/// element that is not an object gives `None` (the serial parse will say what is wrong).
-fn scan_array(b: &[u8], open: usize) -> Option<(usize, Vec<usize>)> {
-    let mut cuts = Vec::new();
-    let mut i = skip_ws(b, open + 1);
-    if b.get(i) == Some(&b']') {
-        return Some((i, cuts));
+/// The first `}` at or after `from` followed by a comma and a `{` (whitespace allowed around
+/// the comma): the comma's index. A place to cut an array of objects between two elements.
+fn next_cut(b: &[u8], from: usize) -> Option<usize> {
+    let mut i = from;
+    loop {
+        let k = i + memchr::memchr(b'}', b.get(i..)?)?;
+        let comma = skip_ws(b, k + 1);
+        if b.get(comma) == Some(&b',') && b.get(skip_ws(b, comma + 1)) == Some(&b'{') {
+            return Some(comma);
+        }
+        i = k + 1;
     }
-    let mut elements = 0usize;
+}
+
+/// The array at `b[open]` (a `[`) of objects: its closing bracket and the run cuts, one after
+/// every `cut_bytes` of it. Only the last run is scanned element by element (for the `]`); an
+/// element there that is not an object gives `None` (the serial parse will say what is wrong).
+fn cut_array(b: &[u8], open: usize, cut_bytes: usize) -> Option<(usize, Vec<usize>, usize)> {
+    let mut cuts: Vec<usize> = Vec::new();
+    let mut at = open + 1 + cut_bytes;
+    while at < b.len() {
+        let Some(c) = next_cut(b, at) else { break };
+        cuts.push(c);
+        at = c + cut_bytes;
+    }
+    // The end: element by element from the last cut, until the `]`. (If that cut is not
+    // between two elements, this fails or the runs do not parse: the serial parse follows.)
+    let start = cuts.last().map_or(open + 1, |c| c + 1);
+    let mut i = skip_ws(b, start);
+    if cuts.is_empty() && b.get(i) == Some(&b']') {
+        return Some((i, cuts, 1));
+    }
+    let mut elements = 0;
     loop {
         if b.get(i) != Some(&b'{') {
             return None;
@@ -126,20 +159,15 @@ fn scan_array(b: &[u8], open: usize) -> Option<(usize, Vec<usize>)> {
         i = skip_ws(b, skip_object(b, i)?);
         elements += 1;
         match b.get(i)? {
-            b',' => {
-                if elements.is_multiple_of(RUN) {
-                    cuts.push(i);
-                }
-                i = skip_ws(b, i + 1);
-            }
-            b']' => return Some((i, cuts)),
+            b',' => i = skip_ws(b, i + 1),
+            b']' => return Some((i, cuts, ((i - start) / elements).max(1))),
             _ => return None,
         }
     }
 }
 
-/// Find the array under the top-level `key` of the object `b`.
-fn layout(b: &[u8], key: &[u8]) -> Option<Layout> {
+/// Find the array under the top-level `key` of the object `b`, cut every `cut_bytes`.
+fn layout(b: &[u8], key: &[u8], cut_bytes: usize) -> Option<Layout> {
     let mut i = skip_ws(b, 0);
     if b.get(i) != Some(&b'{') {
         return None;
@@ -167,11 +195,12 @@ fn layout(b: &[u8], key: &[u8]) -> Option<Layout> {
             if found.is_some() || b.get(i) != Some(&b'[') {
                 return None;
             }
-            let (close, cuts) = scan_array(b, i)?;
+            let (close, cuts, element_bytes) = cut_array(b, i, cut_bytes)?;
             found = Some(Layout {
                 open: i,
                 close,
                 cuts,
+                element_bytes,
             });
             i = close + 1;
         } else {
@@ -194,7 +223,15 @@ where
     T: DeserializeOwned,
     E: DeserializeOwned + Send,
 {
-    let l = layout(b, key.as_bytes())?;
+    parse_runs_cut(b, key, CUT_BYTES)
+}
+
+fn parse_runs_cut<T, E>(b: &[u8], key: &str, cut_bytes: usize) -> Option<(T, Vec<Vec<E>>)>
+where
+    T: DeserializeOwned,
+    E: DeserializeOwned + Send,
+{
+    let l = layout(b, key.as_bytes(), cut_bytes)?;
     let mut starts = vec![l.open + 1];
     starts.extend(l.cuts.iter().map(|c| c + 1));
     let mut ends = l.cuts.clone();
@@ -209,7 +246,10 @@ where
                 buf.push(b'[');
                 buf.extend_from_slice(&b[s..e]);
                 buf.push(b']');
-                let parsed = serde_json::from_slice::<Vec<E>>(buf).ok();
+                // Sized from the last run's elements (a tenth more): the runs' vectors do not
+                // grow by copies, each worker taking the allocator's lock again and again.
+                let capacity = (e - s) / l.element_bytes * 11 / 10 + 1;
+                let parsed = parse_vec::<E>(buf, capacity);
                 buf.shrink_to(MAX_KEPT_BUFFER);
                 parsed
             })
@@ -220,6 +260,37 @@ where
     rest.extend_from_slice(&b[l.close..]);
     let value: T = serde_json::from_slice(&rest).ok()?;
     Some((value, parts))
+}
+
+/// A JSON array of `E`s, whole, into a vector made with `capacity`.
+fn parse_vec<E: DeserializeOwned>(b: &[u8], capacity: usize) -> Option<Vec<E>> {
+    use serde::de::{DeserializeSeed, SeqAccess, Visitor};
+    struct Sized<E>(usize, std::marker::PhantomData<E>);
+    impl<'de, E: serde::Deserialize<'de>> Visitor<'de> for Sized<E> {
+        type Value = Vec<E>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("an array")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<E>, A::Error> {
+            let mut v = Vec::with_capacity(self.0);
+            while let Some(e) = seq.next_element()? {
+                v.push(e);
+            }
+            Ok(v)
+        }
+    }
+    impl<'de, E: serde::Deserialize<'de>> DeserializeSeed<'de> for Sized<E> {
+        type Value = Vec<E>;
+        fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Vec<E>, D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+    let mut de = serde_json::Deserializer::from_slice(b);
+    let v = Sized(capacity, std::marker::PhantomData)
+        .deserialize(&mut de)
+        .ok()?;
+    de.end().ok()?;
+    Some(v)
 }
 
 /// The runs as one vector, in order.
@@ -256,8 +327,11 @@ mod tests {
         name: Option<String>,
     }
 
+    /// Cut every 300 bytes: many runs from a small body.
     fn split(body: &str) -> Option<Doc> {
-        parse_split(body.as_bytes(), "items", |d: &mut Doc, v| d.items = v)
+        let (mut d, parts) = parse_runs_cut::<Doc, Value>(body.as_bytes(), "items", 300)?;
+        d.items = concat(parts);
+        Some(d)
     }
 
     fn serial(body: &str) -> Option<Doc> {
@@ -266,28 +340,67 @@ mod tests {
 
     #[test]
     fn the_split_parse_is_the_serial_parse() {
-        let items: Vec<Value> = (0..3 * RUN + 17)
-            .map(|i| json!({"a": [i, -1.5e3], "s": format!("x],{{\"y\\\"[{i}"), "n": null}))
+        let items: Vec<Value> = (0..500)
+            .map(|i| json!({"a": [i, -1.5e3], "s": format!("x],{{\"y\\\"[{i}"), "n": null, "o": {"p": [{"q": i}]}}))
             .collect();
         for body in [
             json!({"name": "n", "items": items}).to_string(),
             json!({"items": items, "name": "}]"}).to_string(),
             serde_json::to_string_pretty(&json!({"items": items})).unwrap(),
             json!({"items": []}).to_string(),
+            json!({"items": items[..1]}).to_string(),
         ] {
             let s = serial(&body).unwrap();
             assert_eq!(split(&body).unwrap(), s);
         }
+        // The body as it is sent, at the real cut size: several runs.
+        let body =
+            json!({"items": (0..60_000).map(|i| json!({"v": [i, 0.5]})).collect::<Vec<_>>()})
+                .to_string();
+        assert!(
+            !layout(body.as_bytes(), b"items", CUT_BYTES)
+                .unwrap()
+                .cuts
+                .is_empty()
+        );
+        assert_eq!(
+            parse_split(body.as_bytes(), "items", |d: &mut Doc, v| d.items = v),
+            serial(&body)
+        );
+    }
+
+    /// Strings that hold `},{` put cuts in the wrong places: the answer is then the serial
+    /// parse's or none, never another value.
+    #[test]
+    fn a_cut_in_the_wrong_place_never_changes_the_value() {
+        let mut wrong = 0;
+        for k in 0..40 {
+            let items: Vec<Value> = (0..300)
+                .map(|i| {
+                    let s = "},{".repeat((i * 7 + k) % 5) + &" ".repeat(k);
+                    json!({"a": [i], "s": s, "t": format!("}}, {{\"a\":[{i}]}}")})
+                })
+                .collect();
+            let body = json!({"items": items, "name": "m"}).to_string();
+            let s = serial(&body).unwrap();
+            match split(&body) {
+                Some(d) => assert_eq!(d, s),
+                None => wrong += 1,
+            }
+        }
+        // Some did cut inside a string (and were refused).
+        assert!(wrong > 0);
     }
 
     #[test]
     fn anything_unusual_goes_to_the_serial_parse() {
-        let big: Vec<Value> = (0..RUN + 3).map(|i| json!({"v": [i]})).collect();
+        let big: Vec<Value> = (0..403).map(|i| json!({"v": [i]})).collect();
         let ok = json!({"items": big}).to_string();
         assert_eq!(split(&ok).unwrap(), serial(&ok).unwrap());
         for body in [
             // Escaped key, duplicate key, not an array, trailing garbage, broken element,
-            // trailing comma, unknown field, not an object, truncated, an element not an object.
+            // trailing comma, unknown field, not an object, truncated, a last element not an
+            // object.
             ok.replacen("\"items\"", "\"it\\u0065ms\"", 1),
             format!("{{\"items\": [], {}", &ok[1..]),
             r#"{"items": 5}"#.to_string(),
@@ -297,12 +410,16 @@ mod tests {
             ok.replacen('{', "{\"z\": 1, ", 1),
             "[1, 2]".to_string(),
             ok[..ok.len() - 3].to_string(),
-            ok.replacen("{\"v\":[1]}", "[1]", 1),
+            ok.replacen("{\"v\":[402]}", "[402]", 1),
         ] {
             assert_eq!(split(&body), None, "{}", &body[..body.len().min(80)]);
         }
+        // An element that is not an object inside a run is serde_json's to take: the value is
+        // the serial one.
+        let inner = ok.replacen("{\"v\":[1]}", "[1]", 1);
+        assert_eq!(split(&inner).unwrap(), serial(&inner).unwrap());
         // The escaped key is still the field for serde_json, serially.
         let escaped = ok.replacen("\"items\"", "\"it\\u0065ms\"", 1);
-        assert_eq!(serial(&escaped).unwrap().items.len(), RUN + 3);
+        assert_eq!(serial(&escaped).unwrap().items.len(), 403);
     }
 }
