@@ -154,122 +154,128 @@ fn as_columns(req: &LocalizeRequest) -> LocalizeRequest {
     cols
 }
 
+/// Read a whole answer, chunk by chunk as it arrives (a client that parses as it reads needs
+/// no copy of it in one buffer): its length.
+async fn drain(mut r: reqwest::Response) -> usize {
+    let mut len = 0;
+    while let Some(c) = r.chunk().await.expect("body") {
+        len += c.len();
+    }
+    len
+}
+
 async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: bool) {
     let req = localize_req(samples(n), Method::Euler);
+    let cols_req = as_columns(&req);
     // Bytes: a repetition's clone is a reference count, not a 31 MB copy in the timing.
     let json_body = axum::body::Bytes::from(serde_json::to_vec(&req).expect("json"));
     let pb_body = axum::body::Bytes::from(request::localize(&req).encode_to_vec());
-    // Every rate is n over the median of `reps` timed repetitions: the machine is shared and
-    // noisy, and a median is what one slow repetition does not move.
-    let median_rate = |mut secs: Vec<f64>| n as f64 / percentile(&mut secs, 0.5);
-    // Parse-only: serde_json alone into the request type, on one thread.
-    let mut secs = vec![];
-    for _ in 0..reps {
-        let t = Instant::now();
-        let r: LocalizeRequest = serde_json::from_slice(&json_body).expect("parse");
-        secs.push(t.elapsed().as_secs_f64());
-        assert_eq!(r.samples.len(), n);
-    }
-    let parse_rate = median_rate(secs);
+    let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
+    let (msg, cols_msg) = (request::localize(&req), request::localize(&cols_req));
     let http = reqwest::Client::new();
     let url = format!("http://{addr}/v1/localize");
-    let cols_req = as_columns(&req);
-    let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
-    let rest_pb = |body: axum::body::Bytes| {
+    let rest = |body: axum::body::Bytes, protobuf: bool| {
         let (http, url) = (http.clone(), url.clone());
         async move {
-            let mut secs = vec![];
-            let mut len = 0;
-            for _ in 0..reps {
-                let t = Instant::now();
-                let r = http
-                    .post(&url)
-                    .header("content-type", "application/x-protobuf")
-                    .header("accept", "application/x-protobuf")
-                    .body(body.clone())
-                    .send()
-                    .await
-                    .expect("send");
-                assert_eq!(r.status(), 200);
-                len = r.bytes().await.expect("body").len();
-                secs.push(t.elapsed().as_secs_f64());
-            }
-            (median_rate(secs), len)
+            let ct = if protobuf {
+                "application/x-protobuf"
+            } else {
+                "application/json"
+            };
+            let t = Instant::now();
+            let r = http
+                .post(&url)
+                .header("content-type", ct)
+                .header("accept", ct)
+                .body(body)
+                .send()
+                .await
+                .expect("send");
+            assert_eq!(r.status(), 200);
+            let len = drain(r).await;
+            (t.elapsed().as_secs_f64(), len)
         }
     };
-    if only_columns {
-        // Only the protobuf columns job over REST (for profiling that path).
-        let (rate, _) = rest_pb(pb_cols_body).await;
-        println!(
-            "{}",
-            json!({"mode": "bulk-protobuf-columns", "samples": n, "reps": reps, "protobuf_rest_columns_samples_per_s": rate})
-        );
-        return;
-    }
-    let mut secs = vec![];
-    let mut json_resp_bytes = 0;
-    for _ in 0..reps {
-        let t = Instant::now();
-        let r = http
-            .post(&url)
-            .header("content-type", "application/json")
-            .body(json_body.clone())
-            .send()
-            .await
-            .expect("send");
-        assert_eq!(r.status(), 200);
-        json_resp_bytes = r.bytes().await.expect("body").len();
-        secs.push(t.elapsed().as_secs_f64());
-    }
-    let json_rate = median_rate(secs);
-    if only_json {
-        println!(
-            "{}",
-            json!({"mode": "bulk-json", "samples": n, "reps": reps, "json_body_bytes": json_body.len(), "json_end_to_end_samples_per_s": json_rate})
-        );
-        return;
-    }
-    let (pb_rate, pb_resp_bytes) = rest_pb(pb_body.clone()).await;
-    let (pb_cols_rate, pb_cols_resp_bytes) = rest_pb(pb_cols_body.clone()).await;
+    // Each repetition times every form in turn, so that the machine's drift (its speed moves by
+    // tens of percent over minutes) falls on all of them alike; every rate is n over the
+    // median of the repetitions, and every ratio the median of the repetitions' ratios.
     let mut client = grpc(addr).await;
-    let msg = request::localize(&req);
-    let mut secs = vec![];
+    let (mut parse, mut json, mut pb, mut pb_cols, mut g, mut g_cols) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut json_len, mut pb_len, mut pb_cols_len) = (0, 0, 0);
     for _ in 0..reps {
+        if only_columns {
+            pb_cols.push(rest(pb_cols_body.clone(), true).await.0);
+            continue;
+        }
+        // Parse-only: serde_json alone into the request type, on one thread.
+        let t = Instant::now();
+        let r: LocalizeRequest = serde_json::from_slice(&json_body).expect("parse");
+        parse.push(t.elapsed().as_secs_f64());
+        assert_eq!(r.samples.len(), n);
+        drop(r);
+        let (secs, len) = rest(json_body.clone(), false).await;
+        json.push(secs);
+        json_len = len;
+        if only_json {
+            continue;
+        }
+        let (secs, len) = rest(pb_body.clone(), true).await;
+        pb.push(secs);
+        pb_len = len;
+        let (secs, len) = rest(pb_cols_body.clone(), true).await;
+        pb_cols.push(secs);
+        pb_cols_len = len;
         let t = Instant::now();
         let r = client.localize(msg.clone()).await.expect("grpc");
         assert_eq!(r.into_inner().estimates.len(), n);
-        secs.push(t.elapsed().as_secs_f64());
-    }
-    let grpc_rate = median_rate(secs);
-    let msg = request::localize(&cols_req);
-    let mut secs = vec![];
-    for _ in 0..reps {
+        g.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let r = client.localize(msg.clone()).await.expect("grpc");
+        let r = client.localize(cols_msg.clone()).await.expect("grpc");
         let cols = r.into_inner().estimate_columns.expect("columns");
         assert_eq!(cols.status.len(), n);
-        secs.push(t.elapsed().as_secs_f64());
+        g_cols.push(t.elapsed().as_secs_f64());
     }
-    let grpc_cols_rate = median_rate(secs);
+    let rate = |secs: &[f64]| n as f64 / percentile(&mut secs.to_vec(), 0.5);
+    // Median over the repetitions of (rate of `a`) / (rate of `b`) = b's time / a's time.
+    let ratio = |a: &[f64], b: &[f64]| {
+        let mut r: Vec<f64> = a.iter().zip(b).map(|(x, y)| y / x).collect();
+        percentile(&mut r, 0.5)
+    };
+    if only_columns {
+        // Only the protobuf columns job over REST (for profiling that path).
+        println!(
+            "{}",
+            json!({"mode": "bulk-protobuf-columns", "samples": n, "reps": reps, "protobuf_rest_columns_samples_per_s": rate(&pb_cols)})
+        );
+        return;
+    }
+    if only_json {
+        println!(
+            "{}",
+            json!({"mode": "bulk-json", "samples": n, "reps": reps, "json_body_bytes": json_body.len(), "json_end_to_end_samples_per_s": rate(&json)})
+        );
+        return;
+    }
     println!(
         "{}",
         json!({
             "mode": "bulk", "samples": n, "reps": reps,
             "json_body_bytes": json_body.len(), "protobuf_body_bytes": pb_body.len(),
             "protobuf_columns_body_bytes": pb_cols_body.len(),
-            "json_response_bytes": json_resp_bytes, "protobuf_response_bytes": pb_resp_bytes,
-            "protobuf_columns_response_bytes": pb_cols_resp_bytes,
-            "parse_only_samples_per_s": parse_rate,
-            "json_end_to_end_samples_per_s": json_rate,
-            "protobuf_rest_samples_per_s": pb_rate,
-            "protobuf_rest_columns_samples_per_s": pb_cols_rate,
-            "grpc_samples_per_s": grpc_rate,
-            "grpc_columns_samples_per_s": grpc_cols_rate,
-            "json_over_parse_only": json_rate / parse_rate,
-            "protobuf_over_json": pb_rate / json_rate,
-            "protobuf_columns_over_json": pb_cols_rate / json_rate,
-            "grpc_over_json": grpc_rate / json_rate,
-            "grpc_columns_over_json": grpc_cols_rate / json_rate,
+            "json_response_bytes": json_len, "protobuf_response_bytes": pb_len,
+            "protobuf_columns_response_bytes": pb_cols_len,
+            "parse_only_samples_per_s": rate(&parse),
+            "json_end_to_end_samples_per_s": rate(&json),
+            "protobuf_rest_samples_per_s": rate(&pb),
+            "protobuf_rest_columns_samples_per_s": rate(&pb_cols),
+            "grpc_samples_per_s": rate(&g),
+            "grpc_columns_samples_per_s": rate(&g_cols),
+            "json_over_parse_only": ratio(&json, &parse),
+            "protobuf_over_json": ratio(&pb, &json),
+            "protobuf_columns_over_json": ratio(&pb_cols, &json),
+            "grpc_over_json": ratio(&g, &json),
+            "grpc_columns_over_json": ratio(&g_cols, &json),
         })
     );
 }

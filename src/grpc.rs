@@ -262,10 +262,17 @@ fn step(
                             }
                             StreamWork::Columns(cols) => {
                                 // Pointers index the batch's own columns.
-                                cols.validate("/samples/columns", STREAM_TITLE)?;
+                                let check = |from, to| {
+                                    cols.check_range(from, to, "/samples/columns", STREAM_TITLE)
+                                };
                                 let by = |i| cols.sample_si(i);
-                                reply.estimate_columns =
-                                    Some(s.estimate_columns_by(cols.len(), by, first, ctx)?);
+                                reply.estimate_columns = Some(s.estimate_columns_by(
+                                    cols.len(),
+                                    by,
+                                    check,
+                                    first,
+                                    ctx,
+                                )?);
                             }
                         }
                         Ok(reply)

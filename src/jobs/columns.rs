@@ -108,6 +108,25 @@ impl SampleColumns {
         (Pose::new(Vec3::new(p[0], p[1], p[2]), heading), readings)
     }
 
+    /// Samples `from..to` all finite, or the error naming every non-finite number of the
+    /// columns (`validate`), for columns whose shape was checked.
+    pub(crate) fn check_range(
+        &self,
+        from: usize,
+        to: usize,
+        base: &str,
+        title: &str,
+    ) -> Result<(), super::JobError> {
+        let heading_ok = self.heading_deg.is_empty() || self.heading_deg.range_finite(from, to);
+        if self.position_m.range_finite(3 * from, 3 * to)
+            && heading_ok
+            && self.readings_nt.range_finite(12 * from, 12 * to)
+        {
+            return Ok(());
+        }
+        self.validate(base, title)
+    }
+
     /// Fail `title` naming every non-finite number (pointers under `base`), in order; Ok when
     /// all are finite.
     pub(crate) fn validate(&self, base: &str, title: &str) -> Result<(), super::JobError> {

@@ -111,6 +111,14 @@ impl Doubles {
         }
     }
 
+    /// Values `from..to` finite (within the column).
+    pub fn range_finite(&self, from: usize, to: usize) -> bool {
+        match self {
+            Doubles::Owned(v) => super::all_finite_f64(&v[from..to]),
+            Doubles::Wire(b) => super::all_finite_le(&b[8 * from..8 * to]),
+        }
+    }
+
     /// Every value finite, a block at a time (see [`super::all_finite_f64`]).
     pub fn all_finite(&self) -> bool {
         match self {
@@ -161,6 +169,8 @@ mod tests {
         let mut m = w.clone();
         m.make_mut()[7] = f64::NAN;
         assert!(w.all_finite() && !m.all_finite());
+        assert!(m.range_finite(0, 7) && m.range_finite(8, 40) && !m.range_finite(7, 8));
+        assert!(!wire(&m.to_vec()).range_finite(5, 9));
         assert!(!wire(&[1.0, f64::INFINITY]).all_finite());
         assert!(Doubles::from_wire(Bytes::from_static(&[0; 7])).is_none());
     }

@@ -355,11 +355,14 @@ impl Setup {
     }
 
     /// The estimates of samples `sample(0..n)` as columns, written run by run in parallel
-    /// into columns made once; messages name samples from `first`.
+    /// into columns made once; messages name samples from `first`. `check(from, to)` runs
+    /// before samples `from..to` are read (their finiteness, checked while they are in cache
+    /// rather than in a pass of its own); its error is the job's.
     pub fn estimate_columns_by(
         &self,
         n: usize,
         sample: impl Fn(usize) -> (Pose, Readings) + Sync,
+        check: impl Fn(usize, usize) -> Result<(), JobError> + Sync,
         first: usize,
         ctx: &JobContext,
     ) -> Result<EstimateColumns, JobError> {
@@ -372,6 +375,7 @@ impl Setup {
         }
         let run = |(from, mut cols): (usize, ColumnsMut<'_>)| {
             ctx.check_deadline()?;
+            check(from, from + cols.len())?;
             let mut messages = vec![];
             for j in 0..cols.len() {
                 let (p, r) = sample(from + j);
@@ -554,10 +558,8 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
     // Every number finite is all a sample needs: checked in one pass, and when a number is not,
     // a field-by-field pass names it. The samples are then read straight into the estimates.
     let input = match req.sample_columns {
-        Some(cols) => {
-            cols.validate("/sample_columns", TITLE)?;
-            Input::Columns(cols)
-        }
+        // Checked run by run as the estimates read them (`localize`).
+        Some(cols) => Input::Columns(cols),
         None => {
             if !super::all_finite(&req.samples) {
                 setup.samples(&req.samples, "/samples", 0, TITLE)?;
@@ -577,13 +579,13 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
 pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
     let job = prepare(req, ctx)?;
     let (n, by) = (job.len(), |i| job.sample(i));
-    let (estimates, estimate_columns) = if job.is_columnar() {
-        (
-            Vec::new(),
-            Some(job.setup.estimate_columns_by(n, by, 0, ctx)?),
-        )
-    } else {
-        (job.setup.estimates_by(n, by, ctx)?, None)
+    let (estimates, estimate_columns) = match &job.input {
+        Input::Columns(cols) => {
+            let check = |from, to| cols.check_range(from, to, "/sample_columns", TITLE);
+            let columns = job.setup.estimate_columns_by(n, by, check, 0, ctx)?;
+            (Vec::new(), Some(columns))
+        }
+        Input::Rows(_) => (job.setup.estimates_by(n, by, ctx)?, None),
     };
     Ok(LocalizeResponse {
         estimates,
@@ -679,7 +681,9 @@ mod tests {
         for method in [Method::Euler, Method::Nonlinear] {
             let setup = Setup::new(&base.gradiometer, method, None, None, "", "t").unwrap();
             let by = |i: usize| samples[i];
-            let fast = setup.estimate_columns_by(200, by, 10, &ctx).unwrap();
+            let fast = setup
+                .estimate_columns_by(200, by, |_, _| Ok(()), 10, &ctx)
+                .unwrap();
             let mut slow = EstimateColumns::filled(200, method == Method::Nonlinear);
             let mut view = slow.view_mut();
             let mut messages = vec![];
