@@ -147,6 +147,11 @@ async fn read_body(req: Request, limit: usize) -> Result<Bytes, ApiError> {
                 joined = Some(buf);
             }
         }
+        if declared == Some(len as u64) {
+            // All the declared bytes are in: hyper has read the body to its end, and waiting
+            // for the end-of-body frame would cost another turn of the connection's task.
+            break;
+        }
     }
     Ok(match joined {
         Some(buf) => buf.freeze(),
