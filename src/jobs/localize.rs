@@ -417,24 +417,7 @@ impl EulerRow {
     }
 
     fn estimate(&self) -> Estimate {
-        let e = &self.euler;
-        Estimate {
-            status: Status::Ok,
-            source_position_m: Some(arr(&e.position)),
-            moment_am2: Some(arr(&e.moment)),
-            range_m: Some(e.range),
-            position_std_m: None,
-            moment_std_am2: None,
-            diagnostics: Diagnostics {
-                tensor_condition_number: finite(e.condition_number),
-                residual_rms_nt: finite(self.residual_nt),
-                ..Diagnostics::default()
-            },
-            location_error_m: None,
-            moment_error_am2: None,
-            location_error_vector_m: None,
-            moment_error_vector_am2: None,
-        }
+        Estimate::located(&self.euler, finite(self.residual_nt))
     }
 }
 

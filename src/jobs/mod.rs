@@ -257,6 +257,22 @@ impl Estimate {
         }
     }
 
+    /// Euler's located source (world frame) with its readings' residual (nT), status ok.
+    pub(crate) fn located(e: &crate::physics::SourceEstimate, residual_nt: Option<f64>) -> Self {
+        Self {
+            status: Status::Ok,
+            source_position_m: Some(arr(&e.position)),
+            moment_am2: Some(arr(&e.moment)),
+            range_m: Some(e.range),
+            diagnostics: Diagnostics {
+                tensor_condition_number: finite(e.condition_number),
+                residual_rms_nt: residual_nt,
+                ..Diagnostics::default()
+            },
+            ..Self::without_source(Status::Ok, Diagnostics::default())
+        }
+    }
+
     /// An estimate with no source: a sample Euler could not invert.
     pub fn without_source(status: Status, diagnostics: Diagnostics) -> Self {
         Self {

@@ -254,21 +254,11 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
 fn with_error(e: SourceEstimate, truth: &Dipole, residual: Option<f64>) -> Estimate {
     let err = e.error_against(truth);
     Estimate {
-        status: Status::Ok,
-        source_position_m: Some(arr(&e.position)),
-        moment_am2: Some(arr(&e.moment)),
-        range_m: Some(e.range),
-        position_std_m: None,
-        moment_std_am2: None,
-        diagnostics: Diagnostics {
-            tensor_condition_number: finite(e.condition_number),
-            residual_rms_nt: residual,
-            ..Diagnostics::default()
-        },
         location_error_m: Some(err.location_norm()),
         moment_error_am2: Some(err.moment_norm()),
         location_error_vector_m: Some(arr(&err.location)),
         moment_error_vector_am2: Some(arr(&err.moment)),
+        ..Estimate::located(&e, residual)
     }
 }
 

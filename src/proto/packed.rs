@@ -96,20 +96,14 @@ fn merge_column(
     buf: &mut impl Buf,
     ctx: DecodeContext,
 ) -> Result<(), DecodeError> {
-    if out.is_empty() && wire_type == WireType::LengthDelimited {
-        let mut peek = buf.chunk();
-        let before = peek.len();
-        if let Ok(len) = decode_varint(&mut peek) {
-            let header = before - peek.len();
-            let body = buf.remaining() - header;
-            if len % 8 == 0 && len <= body as u64 {
-                buf.advance(header);
-                if let Some(d) = Doubles::from_wire(buf.copy_to_bytes(len as usize)) {
-                    *out = d;
-                    return Ok(());
-                }
-            }
+    if out.is_empty()
+        && let Some(len) = packed_doubles_len(wire_type, buf)
+    {
+        // A whole number of doubles: `packed_doubles_len` checked it.
+        if let Some(d) = Doubles::from_wire(buf.copy_to_bytes(len)) {
+            *out = d;
         }
+        return Ok(());
     }
     merge_doubles(out.make_mut(), wire_type, buf, ctx)
 }
@@ -346,6 +340,26 @@ impl EstimateColumns {
     }
 }
 
+/// A packed run of doubles next in `buf` (a length-delimited field whose length, read from
+/// the current chunk, is a whole number of doubles within the buffer): its length in bytes,
+/// with the length consumed. Anything else: `None` and nothing consumed (prost's own routine
+/// then reads it, or says what is wrong).
+fn packed_doubles_len(wire_type: WireType, buf: &mut impl Buf) -> Option<usize> {
+    if wire_type != WireType::LengthDelimited {
+        return None;
+    }
+    let mut peek = buf.chunk();
+    let before = peek.len();
+    let len = decode_varint(&mut peek).ok()?;
+    let header = before - peek.len();
+    let body = buf.remaining() - header;
+    if len % 8 != 0 || len > body as u64 {
+        return None;
+    }
+    buf.advance(header);
+    Some(len as usize)
+}
+
 /// Append a `repeated double` field's values to `out`.
 fn merge_doubles(
     out: &mut Vec<f64>,
@@ -353,19 +367,9 @@ fn merge_doubles(
     buf: &mut impl Buf,
     ctx: DecodeContext,
 ) -> Result<(), DecodeError> {
-    if wire_type == WireType::LengthDelimited {
-        // Peek at the length in the current chunk without consuming it.
-        let mut peek = buf.chunk();
-        let before = peek.len();
-        if let Ok(len) = decode_varint(&mut peek) {
-            let header = before - peek.len();
-            let body = buf.remaining() - header;
-            if len % 8 == 0 && len <= body as u64 {
-                buf.advance(header);
-                read_doubles(out, buf, len as usize);
-                return Ok(());
-            }
-        }
+    if let Some(len) = packed_doubles_len(wire_type, buf) {
+        read_doubles(out, buf, len);
+        return Ok(());
     }
     double::merge_repeated(wire_type, out, buf, ctx)
 }
