@@ -671,12 +671,13 @@ pub fn stages(n: usize) {
     let encode = t.elapsed().as_secs_f64();
     // The protobuf columns path, in process: decode, job, encode.
     let cols_req = as_columns(&parsed);
-    let pb_body = request::localize(&cols_req).encode_to_vec();
+    // As the server has it: `Bytes`, so that packed columns stay in the body (no copy).
+    let pb_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
     let reps = 5;
     let (mut pb_decode, mut pb_job, mut pb_encode) = (0.0, 0.0, 0.0);
     for _ in 0..reps {
         let t = Instant::now();
-        let msg = pb::LocalizeRequest::decode(pb_body.as_slice()).expect("decode");
+        let msg = pb::LocalizeRequest::decode(pb_body.clone()).expect("decode");
         let req = <LocalizeRequest as magtensor::wire::FromProto>::from_proto(msg).expect("from");
         pb_decode += t.elapsed().as_secs_f64() / reps as f64;
         let t = Instant::now();
@@ -684,9 +685,10 @@ pub fn stages(n: usize) {
             .expect("job");
         pb_job += t.elapsed().as_secs_f64() / reps as f64;
         let t = Instant::now();
-        let bytes = magtensor::wire::ToProto::into_proto(out).encode_to_vec();
+        // As the server answers: the columns handed over as chunks of the body.
+        let chunks = magtensor::wire::ToProto::proto_chunks(out);
         pb_encode += t.elapsed().as_secs_f64() / reps as f64;
-        assert!(bytes.len() > n);
+        assert!(chunks.iter().map(|c| c.len()).sum::<usize>() > n);
     }
     println!(
         "{}",
