@@ -10,10 +10,10 @@ use utoipa::ToSchema;
 use super::columns::{ColumnsMut, EstimateColumns, IndexedMessage, SampleColumns};
 use super::{
     Check, Diagnostics, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status,
-    V3, arr, finite, reading_residual_nt, sample, schema, std3, validate_samples,
+    V3, arr, finite, reading_residual_local_nt, sample, schema, std3, validate_samples,
 };
 use crate::physics::euler::{
-    EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler_rotated,
+    EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
 use crate::physics::inversion::fit_sample;
 use crate::physics::{
@@ -199,7 +199,7 @@ impl Setup {
     /// heading, world; readings T, sensor frame. The rotation is built once for both.
     fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
         let rot = pose.rotation();
-        let e = localize_euler_rotated(
+        let (sol, bg) = euler_at(
             &self.gradiometer,
             pose,
             &rot,
@@ -207,17 +207,11 @@ impl Setup {
             &self.background,
             OffsetHandling::FirstOrder(&self.correction),
         )?;
-        let residual_nt = reading_residual_nt(
-            &self.gradiometer,
-            pose,
-            &rot,
-            readings,
-            &Dipole::new(e.position, e.moment),
-            &self.background,
-        );
+        // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
+        let local = Dipole::new(-sol.offset, sol.moment);
         Ok(EulerRow {
-            euler: e,
-            residual_nt,
+            euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
+            residual_nt: reading_residual_local_nt(&self.gradiometer, readings, &local, &bg),
         })
     }
 
@@ -636,6 +630,48 @@ fn joint_fit(
 mod tests {
     use super::*;
     use crate::jobs::Limits;
+
+    /// The residual taken in the gradiometer frame from Euler's own answer is the one of the
+    /// world-frame estimate, rotated back (`reading_residual_nt`), to rounding.
+    #[test]
+    fn the_residual_in_the_gradiometer_frame_is_the_world_frames() {
+        let base: LocalizeRequest =
+            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+        let r0 = base.samples[0];
+        let setup = Setup::new(
+            &base.gradiometer,
+            Method::Euler,
+            Some([30.0, -20.0, 45.0]),
+            None,
+            "",
+            "t",
+        )
+        .unwrap();
+        for i in 0..50 {
+            let spec = SampleSpec {
+                position_m: [i as f64 - 25.0, 20.0, 100.0],
+                heading_deg: 37.0 * i as f64,
+                readings_nt: r0.readings_nt.map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
+            };
+            let (p, r) = super::super::sample_si(&spec);
+            let row = setup.euler_row(&p, &r).unwrap();
+            let e = &row.euler;
+            let world = super::super::reading_residual_nt(
+                &setup.gradiometer,
+                &p,
+                &p.rotation(),
+                &r,
+                &Dipole::new(e.position, e.moment),
+                &setup.background,
+            );
+            assert!(row.residual_nt > 0.0);
+            assert!(
+                (row.residual_nt - world).abs() <= 1e-9 * world.max(1e-3),
+                "{i}: {} vs {world}",
+                row.residual_nt
+            );
+        }
+    }
 
     /// Columns written straight (a located Euler estimate) are the columns of the estimates
     /// written one by one through `Estimate`: located and singular samples, Euler and

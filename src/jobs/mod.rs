@@ -537,12 +537,22 @@ pub(crate) fn reading_residual_nt(
 ) -> f64 {
     let rt = rot.transpose();
     let local = Dipole::new(rt * (d.position - pose.centre), rt * d.moment);
-    let bg = rt * background;
+    reading_residual_local_nt(g, readings, &local, &(rt * background))
+}
+
+/// [`reading_residual_nt`] with the dipole `local` (m from the centre, A·m²) and the background
+/// `bg` (T) already in the gradiometer frame: sqrt(Σₖ |Bₖ − B_local(sₖ + δₖ) − bg|² / 12), nT.
+pub(crate) fn reading_residual_local_nt(
+    g: &CrossGradiometer,
+    readings: &Readings,
+    local: &Dipole,
+    bg: &Vec3,
+) -> f64 {
     let mut sum = 0.0;
     for (k, reading) in readings.iter().enumerate() {
         sum += (reading - local.field(&g.sensor_position(k)) - bg).norm_squared();
     }
-    (sum / 12.0).sqrt() / NT
+    (sum * (1.0 / 12.0)).sqrt() * (1.0 / NT)
 }
 
 #[cfg(test)]

@@ -207,7 +207,7 @@ impl SourceEstimate {
     }
 
     /// The same with R = Rz(θ) of `pose` already computed.
-    fn from_euler_rotated(sol: &EulerSolution, pose: &Pose, r: &Mat3) -> Self {
+    pub fn from_euler_rotated(sol: &EulerSolution, pose: &Pose, r: &Mat3) -> Self {
         Self {
             position: pose.centre - r * sol.offset,
             moment: r * sol.moment,
@@ -280,6 +280,20 @@ pub fn localize_euler_rotated(
     background: &Vec3,
     offsets: OffsetHandling<'_>,
 ) -> Result<SourceEstimate, EulerError> {
+    let (sol, _) = euler_at(gradiometer, pose, rot, readings, background, offsets)?;
+    Ok(SourceEstimate::from_euler_rotated(&sol, pose, rot))
+}
+
+/// Euler's own answer for [`localize_euler_rotated`]: the gradiometer-frame solution, and the
+/// background in that frame, Rᵀ·background (T), that was subtracted from the centre field.
+pub fn euler_at(
+    gradiometer: &CrossGradiometer,
+    pose: &Pose,
+    rot: &Mat3,
+    readings: &Readings,
+    background: &Vec3,
+    offsets: OffsetHandling<'_>,
+) -> Result<(EulerSolution, Vec3), EulerError> {
     if !readings.iter().all(|b| b.iter().all(|x| x.is_finite()))
         || !pose.centre.iter().all(|x| x.is_finite())
         || !pose.heading_deg.is_finite()
@@ -294,7 +308,7 @@ pub fn localize_euler_rotated(
             euler(&t, &(b - bg))?
         }
     };
-    Ok(SourceEstimate::from_euler_rotated(&sol, pose, rot))
+    Ok((sol, bg))
 }
 
 #[cfg(test)]
