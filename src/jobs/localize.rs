@@ -651,7 +651,9 @@ mod tests {
             let spec = SampleSpec {
                 position_m: [i as f64 - 25.0, 20.0, 100.0],
                 heading_deg: 37.0 * i as f64,
-                readings_nt: r0.readings_nt.map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
+                readings_nt: r0
+                    .readings_nt
+                    .map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
             };
             let (p, r) = super::super::sample_si(&spec);
             let row = setup.euler_row(&p, &r).unwrap();
