@@ -229,23 +229,6 @@ fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::E
 }
 
 impl EstimateColumns {
-    pub fn with_capacity(n: usize, nonlinear: bool) -> Self {
-        let per = |k: usize, on: bool| if on { k * n } else { 0 };
-        Self {
-            status: Vec::with_capacity(n),
-            source_position_m: Vec::with_capacity(3 * n),
-            moment_am2: Vec::with_capacity(3 * n),
-            range_m: Vec::with_capacity(n),
-            tensor_condition_number: Vec::with_capacity(n),
-            residual_rms_nt: Vec::with_capacity(n),
-            position_std_m: Vec::with_capacity(per(3, nonlinear)),
-            moment_std_am2: Vec::with_capacity(per(3, nonlinear)),
-            iterations: Vec::with_capacity(per(1, nonlinear)),
-            converged: Vec::with_capacity(per(1, nonlinear)),
-            messages: Vec::new(),
-        }
-    }
-
     pub fn len(&self) -> usize {
         self.status.len()
     }

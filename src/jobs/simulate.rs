@@ -11,7 +11,7 @@ use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
     V3, arr, finite, reading_residual_nt, schema,
 };
-use crate::physics::euler::{OffsetHandling, SourceEstimate, localize_euler_rotated};
+use crate::physics::euler::{OffsetHandling, SourceEstimate, euler_at};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::survey::add_noise;
 use crate::physics::{
@@ -221,14 +221,16 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
     let nominal = plan.gradiometer.without_offsets();
     let truth = &plan.model.dipoles[0];
     let rot = pose.rotation();
-    match localize_euler_rotated(
+    match euler_at(
         &nominal,
         pose,
         &rot,
         readings,
         &plan.model.background,
         OffsetHandling::Ignore,
-    ) {
+    )
+    .map(|(sol, _)| SourceEstimate::from_euler_rotated(&sol, pose, &rot))
+    {
         Ok(e) => with_error(
             e,
             truth,

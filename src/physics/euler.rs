@@ -260,32 +260,14 @@ pub fn localize_euler(
     background: &Vec3,
     offsets: OffsetHandling<'_>,
 ) -> Result<SourceEstimate, EulerError> {
-    localize_euler_rotated(
-        gradiometer,
-        pose,
-        &pose.rotation(),
-        readings,
-        background,
-        offsets,
-    )
+    let rot = pose.rotation();
+    let (sol, _) = euler_at(gradiometer, pose, &rot, readings, background, offsets)?;
+    Ok(SourceEstimate::from_euler_rotated(&sol, pose, &rot))
 }
 
-/// [`localize_euler`] with R = Rz(θ) of `pose` already computed (`rot`, gradiometer frame to
-/// world), for a caller that needs R again.
-pub fn localize_euler_rotated(
-    gradiometer: &CrossGradiometer,
-    pose: &Pose,
-    rot: &Mat3,
-    readings: &Readings,
-    background: &Vec3,
-    offsets: OffsetHandling<'_>,
-) -> Result<SourceEstimate, EulerError> {
-    let (sol, _) = euler_at(gradiometer, pose, rot, readings, background, offsets)?;
-    Ok(SourceEstimate::from_euler_rotated(&sol, pose, rot))
-}
-
-/// Euler's own answer for [`localize_euler_rotated`]: the gradiometer-frame solution, and the
-/// background in that frame, Rᵀ·background (T), that was subtracted from the centre field.
+/// Euler's own answer for [`localize_euler`], with R = Rz(θ) of `pose` given (`rot`, for a
+/// caller that needs it again): the gradiometer-frame solution, and the background in that
+/// frame, Rᵀ·background (T), that was subtracted from the centre field.
 pub fn euler_at(
     gradiometer: &CrossGradiometer,
     pose: &Pose,
