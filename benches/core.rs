@@ -96,6 +96,26 @@ fn euler(c: &mut Criterion) {
             black_box(acc)
         })
     });
+    // As the service does it for each sample: finiteness, the rotation of the pose, the
+    // corrected Euler and the world-frame estimate.
+    let g5 = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+    grp.bench_function("localize_euler_corrected_world", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (p, r) in black_box(&st).iter().zip(black_box(&readings)) {
+                if let Ok(e) = magtensor::physics::localize_euler(
+                    &g5,
+                    p,
+                    r,
+                    &Vec3::zeros(),
+                    magtensor::physics::euler::OffsetHandling::FirstOrder(&corr),
+                ) {
+                    acc += e.position.x + e.moment.x;
+                }
+            }
+            black_box(acc)
+        })
+    });
     grp.finish();
 }
 

@@ -574,6 +574,10 @@ async fn main() {
             .await
         }
         "stages" => stages(arg(&args, "--samples", "100000").parse().unwrap_or(100_000)),
+        "columns-job" => columns_job(
+            arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
+            arg(&args, "--reps", "20").parse().unwrap_or(20),
+        ),
         "inflight" => inflight(&addr, arg(&args, "--requests", "16").parse().unwrap_or(16)).await,
         "body" => body(
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
@@ -582,7 +586,7 @@ async fn main() {
         ),
         _ => {
             eprintln!(
-                "usage: loadgen bulk|stream|mixed|inflight|stages|body --addr HOST:PORT [options]"
+                "usage: loadgen bulk|stream|mixed|inflight|stages|columns-job|body --addr HOST:PORT [options]"
             );
             std::process::exit(2);
         }
@@ -604,6 +608,41 @@ fn body(n: usize, format: &str, out: &str) {
         }
     };
     std::fs::write(out, &bytes).expect("write the body");
+}
+
+/// The protobuf columns job alone, in process on one thread (a pool of one): nanoseconds of CPU
+/// per sample, the minimum and the median of `reps` runs. What to profile the per-sample path with.
+pub fn columns_job(n: usize, reps: usize) {
+    use magtensor::jobs::{JobContext, Limits};
+    let req = as_columns(&localize_req(samples(n), Method::Euler));
+    let body = axum::body::Bytes::from(request::localize(&req).encode_to_vec());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let mut ns: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let msg = pb::LocalizeRequest::decode(body.clone()).expect("decode");
+            let req =
+                <LocalizeRequest as magtensor::wire::FromProto>::from_proto(msg).expect("from");
+            let t = Instant::now();
+            let out = pool.install(|| {
+                magtensor::jobs::localize::localize(req, &JobContext::new(Limits::default()))
+            });
+            let dt = t.elapsed().as_secs_f64();
+            assert!(
+                out.expect("job")
+                    .estimate_columns
+                    .is_some_and(|c| c.len() == n)
+            );
+            dt / n as f64 * 1e9
+        })
+        .collect();
+    ns.sort_by(f64::total_cmp);
+    println!(
+        "{}",
+        json!({"mode": "columns-job", "samples": n, "reps": ns.len(), "ns_per_sample_min": ns[0], "ns_per_sample_median": ns[ns.len() / 2]})
+    );
 }
 
 /// In-process stage timings of one bulk job (no HTTP): decode, job, encode.

@@ -17,7 +17,7 @@ use crate::physics::euler::{
 };
 use crate::physics::inversion::fit_sample;
 use crate::physics::{
-    BackgroundMode, CrossGradiometer, Dipole, PhysicsError, Pose, Readings, Vec3, fit_joint,
+    BackgroundMode, CrossGradiometer, Dipole, Mat3, PhysicsError, Pose, Readings, Vec3, fit_joint,
 };
 
 /// Per-sample method.
@@ -198,11 +198,20 @@ impl Setup {
     /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and
     /// heading, world; readings T, sensor frame. The rotation is built once for both.
     fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
-        let rot = pose.rotation();
+        self.euler_row_rotated(pose, readings, &pose.rotation())
+    }
+
+    /// [`Setup::euler_row`] with R = Rz(θ) of `pose` given.
+    fn euler_row_rotated(
+        &self,
+        pose: &Pose,
+        readings: &Readings,
+        rot: &Mat3,
+    ) -> Result<EulerRow, EulerError> {
         let (sol, bg) = euler_at(
             &self.gradiometer,
             pose,
-            &rot,
+            rot,
             readings,
             &self.background,
             OffsetHandling::FirstOrder(&self.correction),
@@ -210,7 +219,7 @@ impl Setup {
         // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
         let local = Dipole::new(-sol.offset, sol.moment);
         Ok(EulerRow {
-            euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
+            euler: SourceEstimate::from_euler_rotated(&sol, pose, rot),
             residual_nt: reading_residual_local_nt(&self.gradiometer, readings, &local, &bg),
         })
     }
@@ -229,18 +238,20 @@ impl Setup {
     }
 
     /// Write sample `j`'s estimate into `cols` (a located Euler estimate straight, the rest
-    /// through [`Estimate`]); its message, if any, is given back.
+    /// through [`Estimate`]). Given back: its message, if any, and whether Euler found a number
+    /// of the sample (or one derived from it) not finite.
     fn estimate_into(
         &self,
         pose: &Pose,
         readings: &Readings,
         cols: &mut ColumnsMut<'_>,
         j: usize,
-    ) -> Option<String> {
+        rotations: &mut Rotations,
+    ) -> (Option<String>, bool) {
         if self.method == Method::Nonlinear {
-            return cols.set(j, self.estimate(pose, readings));
+            return (cols.set(j, self.estimate(pose, readings)), false);
         }
-        match self.euler_row(pose, readings) {
+        match self.euler_row_rotated(pose, readings, rotations.of(pose)) {
             Ok(row) if row.is_finite() => {
                 let e = &row.euler;
                 cols.set_located(
@@ -251,10 +262,10 @@ impl Setup {
                     finite(e.condition_number).unwrap_or(f64::NAN),
                     finite(row.residual_nt).unwrap_or(f64::NAN),
                 );
-                None
+                (None, false)
             }
-            Ok(row) => cols.set(j, row.estimate().sanitized()),
-            Err(e) => cols.set(j, euler_failure(e)),
+            Ok(row) => (cols.set(j, row.estimate().sanitized()), false),
+            Err(e) => (cols.set(j, euler_failure(e)), e == EulerError::NonFinite),
         }
     }
 
@@ -349,9 +360,11 @@ impl Setup {
     }
 
     /// The estimates of samples `sample(0..n)` as columns, written run by run in parallel
-    /// into columns made once; messages name samples from `first`. `check(from, to)` runs
-    /// before samples `from..to` are read (their finiteness, checked while they are in cache
-    /// rather than in a pass of its own); its error is the job's.
+    /// into columns made once; messages name samples from `first`. `check(from, to)` judges
+    /// the input of samples `from..to` (their finiteness); its error is the job's. Euler finds
+    /// a sample's numbers not finite on its way (`EulerError::NonFinite`, which every non-finite
+    /// position, heading or reading gives), so for it `check` runs only for a run in which
+    /// Euler found one, after the run; for the nonlinear method, before each run.
     pub fn estimate_columns_by(
         &self,
         n: usize,
@@ -369,16 +382,25 @@ impl Setup {
         }
         let run = |(from, mut cols): (usize, ColumnsMut<'_>)| {
             ctx.check_deadline()?;
-            check(from, from + cols.len())?;
-            let mut messages = vec![];
+            let to = from + cols.len();
+            if self.method == Method::Nonlinear {
+                check(from, to)?;
+            }
+            let (mut messages, mut non_finite) = (vec![], false);
+            let mut rotations = Rotations::default();
             for j in 0..cols.len() {
                 let (p, r) = sample(from + j);
-                if let Some(message) = self.estimate_into(&p, &r, &mut cols, j) {
+                let (message, nf) = self.estimate_into(&p, &r, &mut cols, j, &mut rotations);
+                non_finite |= nf;
+                if let Some(message) = message {
                     messages.push(IndexedMessage {
                         index: (first + from + j) as u64,
                         message,
                     });
                 }
+            }
+            if non_finite {
+                check(from, to)?;
             }
             Ok::<_, JobError>(messages)
         };
@@ -389,6 +411,23 @@ impl Setup {
         };
         out.messages = messages.concat();
         Ok(out)
+    }
+}
+
+/// R = Rz(θ) (`Pose::rotation`) of the last heading asked for: a survey line keeps its heading,
+/// and sin/cos is the dearest part of a pose. The same heading, bit for bit, gives the same R.
+#[derive(Default)]
+struct Rotations {
+    last: Option<(u64, Mat3)>,
+}
+
+impl Rotations {
+    fn of(&mut self, pose: &Pose) -> &Mat3 {
+        let bits = pose.heading_deg.to_bits();
+        if self.last.is_some_and(|(b, _)| b != bits) {
+            self.last = None;
+        }
+        &self.last.get_or_insert_with(|| (bits, pose.rotation())).1
     }
 }
 
@@ -692,7 +731,8 @@ mod tests {
                 };
                 let spec = SampleSpec {
                     position_m: [i as f64, 20.0, 100.0],
-                    heading_deg: 11.0 * i as f64,
+                    // Runs of three equal headings: the rotation is kept, then changed.
+                    heading_deg: 11.0 * (i / 3) as f64,
                     readings_nt: r0.readings_nt.map(|r| r.map(|x| x * f)),
                 };
                 super::super::sample_si(&spec)
@@ -735,6 +775,71 @@ mod tests {
             assert!(count(Status::Ok) > 100, "{method:?}");
             assert_eq!(count(Status::Singular), 29 + 28, "{method:?}");
             assert!(fast.messages.len() >= 29 + 28);
+        }
+    }
+
+    /// A number of the columns that is not finite fails the job naming it, wherever it is
+    /// (first sample, a run in the middle, the last sample; each column), for both methods;
+    /// Euler meets it on its way, the nonlinear method's runs are checked before they start.
+    #[test]
+    fn a_non_finite_column_number_fails_the_job_naming_it() {
+        let mut base: LocalizeRequest =
+            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+        let n = 300;
+        let specs: Vec<SampleSpec> = (0..n)
+            .map(|i| SampleSpec {
+                position_m: [i as f64 - 150.0, 20.0, 100.0],
+                heading_deg: 5.0,
+                ..base.samples[0]
+            })
+            .collect();
+        base.sample_columns = Some(SampleColumns::from_samples(&specs));
+        base.samples.clear();
+        let ctx = JobContext::new(Limits::default());
+        for method in [Method::Euler, Method::Nonlinear] {
+            let mut ok = base.clone();
+            ok.method = method;
+            let out = localize(ok, &ctx).unwrap();
+            assert_eq!(out.estimate_columns.map(|c| c.len()), Some(n));
+            for (column, index) in [
+                ("position_m", 0),
+                ("heading_deg", 130),
+                ("readings_nt", 12 * (n - 1) + 11),
+                ("readings_nt", 12 * 77 + 4),
+            ] {
+                for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let mut req = base.clone();
+                    req.method = method;
+                    if let Some(cols) = req.sample_columns.as_mut() {
+                        let c = match column {
+                            "position_m" => &mut cols.position_m,
+                            "heading_deg" => &mut cols.heading_deg,
+                            _ => &mut cols.readings_nt,
+                        };
+                        c.make_mut()[index] = bad;
+                    }
+                    let e = localize(req, &ctx).unwrap_err();
+                    let at: Vec<&str> = e.errors.iter().map(|f| f.pointer.as_str()).collect();
+                    assert_eq!(
+                        at,
+                        [format!("/sample_columns/{column}/{index}")],
+                        "{method:?} {bad}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The kept rotation is the pose's own, bit for bit, and follows a change of heading.
+    #[test]
+    fn the_kept_rotation_is_the_poses() {
+        let mut kept = Rotations::default();
+        for h in [0.0, 0.0, -0.0, 30.0, 30.0, 1e-300, f64::NAN, 30.0] {
+            let pose = Pose::new(Vec3::zeros(), h);
+            let want = pose.rotation();
+            let got = *kept.of(&pose);
+            let bits = |m: &Mat3| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{h}");
         }
     }
 }

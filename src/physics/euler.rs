@@ -45,8 +45,10 @@ pub enum EulerError {
 /// It inverts Eq 1 exactly (frame: any, as long as r and b share it).
 #[inline]
 pub fn moment_from_field(r: &Vec3, b: &Vec3) -> Vec3 {
+    /// 2π/μ0 (A/(T·m)), folded once: a product instead of a division per sample.
+    const TWO_PI_OVER_MU0: f64 = 2.0 * std::f64::consts::PI / MU0;
     let r2 = r.norm_squared();
-    let k = 2.0 * std::f64::consts::PI * r2.sqrt() / MU0;
+    let k = TWO_PI_OVER_MU0 * r2.sqrt();
     (r * (3.0 * r.dot(b)) - b * (2.0 * r2)) * k
 }
 
