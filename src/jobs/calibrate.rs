@@ -156,8 +156,7 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         );
     }
     c.finish(TITLE)?;
-    metrics::histogram!("magtensor_job_samples", "job" => "calibrate")
-        .record(rotations.len() as f64);
+    super::record_job_samples(super::JobKind::Calibrate, rotations.len());
     ctx.check_deadline()?;
     let map = |e: PhysicsError| match e {
         PhysicsError::TooFewHeadings { .. }

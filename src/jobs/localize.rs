@@ -570,7 +570,7 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
     }
     c.finish(TITLE)?;
     let (joint, estimate_background) = (req.joint, req.estimate_background);
-    metrics::histogram!("magtensor_job_samples", "job" => "localize").record(n as f64);
+    super::record_job_samples(super::JobKind::Localize, n);
     // Every number finite is all a sample needs: checked in one pass, and when a number is not,
     // a field-by-field pass names it. The samples are then read straight into the estimates.
     let input = match req.sample_columns {

@@ -555,6 +555,27 @@ pub(crate) fn reading_residual_local_nt(
     (sum * (1.0 / 12.0)).sqrt() * (1.0 / NT)
 }
 
+/// The jobs whose sizes `magtensor_job_samples` counts.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum JobKind {
+    Simulate,
+    Localize,
+    Calibrate,
+}
+
+/// Record a job's size (samples, stations, rotations) in `magtensor_job_samples{job}`. The
+/// handles are registered once, after the process's recorder is installed
+/// (`telemetry::metrics`), so that no request pays for the registry's lookup of its key.
+pub(crate) fn record_job_samples(kind: JobKind, n: usize) {
+    static HANDLES: std::sync::OnceLock<[metrics::Histogram; 3]> = std::sync::OnceLock::new();
+    let handles = HANDLES.get_or_init(|| {
+        crate::telemetry::metrics();
+        ["simulate", "localize", "calibrate"]
+            .map(|job| metrics::histogram!("magtensor_job_samples", "job" => job))
+    });
+    handles[kind as usize].record(n as f64);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

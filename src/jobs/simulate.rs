@@ -272,8 +272,7 @@ fn nt3(v: &Vec3) -> V3 {
 pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateResponse, JobError> {
     let req = &req;
     let plan = validate(req, ctx)?;
-    metrics::histogram!("magtensor_job_samples", "job" => "simulate")
-        .record(plan.stations.len() as f64);
+    super::record_job_samples(super::JobKind::Simulate, plan.stations.len());
     let mut readings = Vec::with_capacity(plan.stations.len());
     for chunk in plan.stations.chunks(CHUNK) {
         ctx.check_deadline()?;
