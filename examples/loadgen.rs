@@ -164,7 +164,14 @@ async fn drain(mut r: reqwest::Response) -> usize {
     len
 }
 
-async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: bool) {
+async fn bulk(
+    addr: &str,
+    n: usize,
+    reps: usize,
+    only_json: bool,
+    only_columns: bool,
+    only_grpc_columns: bool,
+) {
     let req = localize_req(samples(n), Method::Euler);
     let cols_req = as_columns(&req);
     // Bytes: a repetition's clone is a reference count, not a 31 MB copy in the timing.
@@ -208,6 +215,14 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: 
             pb_cols.push(rest(pb_cols_body.clone(), true).await.0);
             continue;
         }
+        if only_grpc_columns {
+            let t = Instant::now();
+            let r = client.localize(cols_msg.clone()).await.expect("grpc");
+            let cols = r.into_inner().estimate_columns.expect("columns");
+            assert_eq!(cols.status.len(), n);
+            g_cols.push(t.elapsed().as_secs_f64());
+            continue;
+        }
         // Parse-only: serde_json alone into the request type, on one thread.
         let t = Instant::now();
         let r: LocalizeRequest = serde_json::from_slice(&json_body).expect("parse");
@@ -242,6 +257,14 @@ async fn bulk(addr: &str, n: usize, reps: usize, only_json: bool, only_columns: 
         let mut r: Vec<f64> = a.iter().zip(b).map(|(x, y)| y / x).collect();
         percentile(&mut r, 0.5)
     };
+    if only_grpc_columns {
+        // Only the columns job over gRPC (for profiling that path).
+        println!(
+            "{}",
+            json!({"mode": "bulk-grpc-columns", "samples": n, "reps": reps, "grpc_columns_samples_per_s": rate(&g_cols)})
+        );
+        return;
+    }
     if only_columns {
         // Only the protobuf columns job over REST (for profiling that path).
         println!(
@@ -551,6 +574,7 @@ async fn main() {
                 arg(&args, "--reps", "5").parse().unwrap_or(5),
                 args.iter().any(|a| a == "--only-json"),
                 args.iter().any(|a| a == "--only-columns"),
+                args.iter().any(|a| a == "--only-grpc-columns"),
             )
             .await
         }

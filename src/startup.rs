@@ -7,6 +7,7 @@ use axum::extract::{MatchedPath, Request};
 use axum::http::HeaderName;
 use axum::middleware::Next;
 use axum::response::Response;
+use axum::serve::ListenerExt;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -198,7 +199,14 @@ impl Application {
             ready.store(false, Ordering::Relaxed);
             tracing::info!("shutting down: finishing in-flight requests");
         };
-        axum::serve(self.listener, self.router)
+        // TCP_NODELAY: an answer's last segment, and HTTP/2's small frames (window updates,
+        // headers), go out at once instead of waiting for the peer's delayed ACK (Nagle).
+        let listener = self.listener.tap_io(|tcp| {
+            if let Err(e) = tcp.set_nodelay(true) {
+                tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+            }
+        });
+        axum::serve(listener, self.router)
             .with_graceful_shutdown(signal)
             .await
     }
