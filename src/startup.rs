@@ -7,12 +7,11 @@ use axum::extract::{MatchedPath, Request};
 use axum::http::HeaderName;
 use axum::middleware::Next;
 use axum::response::Response;
-use axum::serve::ListenerExt;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::net::TcpListener;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
@@ -199,17 +198,89 @@ impl Application {
             ready.store(false, Ordering::Relaxed);
             tracing::info!("shutting down: finishing in-flight requests");
         };
-        // TCP_NODELAY: an answer's last segment, and HTTP/2's small frames (window updates,
-        // headers), go out at once instead of waiting for the peer's delayed ACK (Nagle).
-        let listener = self.listener.tap_io(|tcp| {
-            if let Err(e) = tcp.set_nodelay(true) {
-                tracing::debug!(error = %e, "cannot set TCP_NODELAY");
-            }
-        });
-        axum::serve(listener, self.router)
-            .with_graceful_shutdown(signal)
-            .await
+        serve(self.listener, self.router, signal).await;
+        Ok(())
     }
+}
+
+/// HTTP/2 flow-control windows: a bulk job's message (tens of MB) flows without waiting for a
+/// window update every megabyte (hyper's server default).
+const H2_STREAM_WINDOW: u32 = 8 << 20;
+const H2_CONNECTION_WINDOW: u32 = 16 << 20;
+/// Largest HTTP/2 frame a client may send: fewer frames (and turns of the connection) per MB.
+const H2_MAX_FRAME: u32 = 1 << 20;
+/// What a connection buffers of an answer before the socket takes it.
+const H2_SEND_BUFFER: usize = 4 << 20;
+
+/// axum's `serve` with graceful shutdown, plus what it does not set: TCP_NODELAY (an answer's
+/// last segment and HTTP/2's small frames go out at once instead of waiting for the peer's
+/// delayed ACK) and HTTP/2 windows and frames sized for bulk messages. On `signal`: stop
+/// accepting, let every connection finish its in-flight requests, then return.
+async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output = ()>) {
+    use hyper_util::rt::{TokioExecutor, TokioIo};
+    use hyper_util::server::conn::auto::Builder;
+    use hyper_util::service::TowerToHyperService;
+    use tower::ServiceExt;
+
+    let mut builder = Builder::new(TokioExecutor::new());
+    builder
+        .http2()
+        .enable_connect_protocol()
+        .initial_stream_window_size(H2_STREAM_WINDOW)
+        .initial_connection_window_size(H2_CONNECTION_WINDOW)
+        .max_frame_size(H2_MAX_FRAME)
+        .max_send_buf_size(H2_SEND_BUFFER);
+    let builder = Arc::new(builder);
+    // Connections hold a receiver; dropping the sender tells them to shut down gracefully.
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(());
+    // Every connection holds a clone; `closed()` completes when the last one is done.
+    let (done_tx, done_rx) = tokio::sync::watch::channel(());
+    let mut signal = std::pin::pin!(signal);
+    loop {
+        let (tcp, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of file descriptors and the like: wait rather than spin.
+                    tracing::warn!(error = %e, "accept failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+            _ = &mut signal => break,
+        };
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+        }
+        let service = TowerToHyperService::new(router.clone().map_request(
+            |req: axum::http::Request<hyper::body::Incoming>| req.map(axum::body::Body::new),
+        ));
+        let (builder, mut stop_rx, done_rx) = (builder.clone(), stop_rx.clone(), done_rx.clone());
+        tokio::spawn(async move {
+            let conn = builder.serve_connection_with_upgrades(TokioIo::new(tcp), service);
+            let mut conn = std::pin::pin!(conn);
+            let mut stopping = false;
+            loop {
+                tokio::select! {
+                    result = conn.as_mut() => {
+                        if let Err(e) = result {
+                            tracing::trace!(error = %e, ?peer, "connection ended");
+                        }
+                        break;
+                    }
+                    _ = stop_rx.changed(), if !stopping => {
+                        stopping = true;
+                        conn.as_mut().graceful_shutdown();
+                    }
+                }
+            }
+            drop(done_rx);
+        });
+    }
+    drop(stop_tx);
+    drop(done_rx);
+    drop(listener);
+    done_tx.closed().await;
 }
 
 /// Completes on SIGTERM or Ctrl-C.
