@@ -76,12 +76,12 @@ impl Application {
             config.limits(),
         )
         .map_err(|e| format!("cannot start the job pool: {e}"))?;
-        let state = AppState {
+        let state = AppState::new(http::Shared {
             pool: pool.clone(),
             metrics: crate::telemetry::metrics(),
             ready: Arc::new(AtomicBool::new(true)),
             max_body_bytes: config.max_body_bytes,
-        };
+        });
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
         health_reporter

@@ -30,9 +30,25 @@ use crate::wire::{FromProto, ToProto};
 use body::{JsonChunks, Negotiated};
 use problem::{ApiError, Problem, problem};
 
-/// What every handler shares.
+/// What every handler shares, behind one reference count: a handler's copy of the state is one
+/// atomic increment (the counts of shared `Arc`s are contended between the cores).
 #[derive(Clone)]
-pub struct AppState {
+pub struct AppState(Arc<Shared>);
+
+impl AppState {
+    pub fn new(shared: Shared) -> Self {
+        Self(Arc::new(shared))
+    }
+}
+
+impl std::ops::Deref for AppState {
+    type Target = Shared;
+    fn deref(&self) -> &Shared {
+        &self.0
+    }
+}
+
+pub struct Shared {
     pub pool: JobPool,
     pub metrics: PrometheusHandle,
     /// False once shutdown has begun.

@@ -83,7 +83,8 @@ impl JobPool {
         job_name: &'static str,
         job: impl FnOnce(&JobContext) -> Result<T, JobError>,
     ) -> Result<T, JobError> {
-        let Ok(_permit) = self.slots.clone().try_acquire_owned() else {
+        // Borrowed: the permit lives only for this call (no reference count to touch).
+        let Ok(_permit) = self.slots.try_acquire() else {
             metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
             return Err(JobError::overloaded());
         };
