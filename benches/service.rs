@@ -53,6 +53,24 @@ fn service(c: &mut Criterion) {
             })
         })
     });
+    // As hyper hands a body to the handler: not there at the first poll (the handler waits
+    // and is polled again), then in one frame.
+    g.bench_function("localize_one_sample_euler_body_late", |b| {
+        b.iter(|| {
+            rt.block_on(async {
+                let req = Request::post("/v1/localize")
+                    .header("content-type", "application/json")
+                    .header("content-length", body.len().to_string())
+                    .body(Body::new(Late::new(body.clone())))
+                    .expect("req");
+                let resp = router.clone().oneshot(req).await.expect("infallible");
+                assert_eq!(resp.status(), 200);
+                axum::body::to_bytes(resp.into_body(), usize::MAX)
+                    .await
+                    .expect("body")
+            })
+        })
+    });
     g.bench_function("localize_no_samples_422", |b| {
         b.iter(|| {
             rt.block_on(async {
@@ -71,6 +89,38 @@ fn service(c: &mut Criterion) {
         })
     });
     g.finish();
+}
+
+/// A body whose one frame is not ready at the first poll.
+struct Late {
+    data: Option<axum::body::Bytes>,
+    polled: bool,
+}
+
+impl Late {
+    fn new(s: String) -> Self {
+        Self {
+            data: Some(s.into()),
+            polled: false,
+        }
+    }
+}
+
+impl http_body::Body for Late {
+    type Data = axum::body::Bytes;
+    type Error = std::convert::Infallible;
+
+    fn poll_frame(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Result<http_body::Frame<Self::Data>, Self::Error>>> {
+        if !self.polled {
+            self.polled = true;
+            cx.waker().wake_by_ref();
+            return std::task::Poll::Pending;
+        }
+        std::task::Poll::Ready(self.data.take().map(|d| Ok(http_body::Frame::data(d))))
+    }
 }
 
 criterion_group!(benches, service);

@@ -7,7 +7,11 @@
 //! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000 [--columns]
 //! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8
 //! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
+//! cargo run --release --example loadgen -- stages --samples 100000        # in process, no HTTP
+//! cargo run --release --example loadgen -- columns-job --samples 100000 --reps 20   # one thread
 //! ```
+//! `bulk` takes `--only-json`, `--only-columns` (protobuf over REST) or `--only-grpc-columns` to
+//! time one form alone (for profiling it).
 //! Each prints one JSON object with its figures.
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
