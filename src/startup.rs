@@ -212,53 +212,6 @@ const H2_MAX_FRAME: u32 = 1 << 20;
 /// What a connection buffers of an answer before the socket takes it.
 const H2_SEND_BUFFER: usize = 4 << 20;
 
-/// A `POST` whose declared body is at most this many bytes is read before the request enters
-/// the stack.
-const EARLY_BODY_BYTES: u64 = 8 << 10;
-
-/// The request, with a small declared body already read: hyper hands a body to the handler
-/// only after its first poll, and the whole stack (layers, trace span, router) would be polled
-/// again for it. Anything else (no or a larger `Content-Length`, streams) goes as it came; a
-/// body that fails to arrive goes in as that failure, for the handler to answer.
-async fn with_small_body<B>(req: axum::http::Request<B>) -> axum::extract::Request
-where
-    B: http_body::Body<Data = bytes::Bytes> + Unpin + Send + 'static,
-    B::Error: Into<axum::BoxError> + Send + 'static,
-{
-    use http_body_util::BodyExt;
-    let declared = req
-        .headers()
-        .get(axum::http::header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
-    let Some(declared) = declared.filter(|n| (1..=EARLY_BODY_BYTES).contains(n)) else {
-        return req.map(axum::body::Body::new);
-    };
-    if req.method() != axum::http::Method::POST {
-        return req.map(axum::body::Body::new);
-    }
-    let (parts, mut body) = req.into_parts();
-    let mut data = bytes::BytesMut::with_capacity(declared as usize);
-    while (data.len() as u64) < declared {
-        match body.frame().await {
-            Some(Ok(frame)) => {
-                if let Ok(d) = frame.into_data() {
-                    data.extend_from_slice(&d);
-                }
-            }
-            Some(Err(e)) => {
-                // What came, then the failure.
-                let frames = [Ok(http_body::Frame::data(data.freeze())), Err(e)];
-                let failed = http_body_util::StreamBody::new(futures_util::stream::iter(frames));
-                return axum::extract::Request::from_parts(parts, axum::body::Body::new(failed));
-            }
-            None => break,
-        }
-    }
-    // Past the declared length, hyper itself fails the body; what is here is the body.
-    axum::extract::Request::from_parts(parts, axum::body::Body::from(data.freeze()))
-}
-
 /// axum's `serve` with graceful shutdown, plus what it does not set: TCP_NODELAY (an answer's
 /// last segment and HTTP/2's small frames go out at once instead of waiting for the peer's
 /// delayed ACK) and HTTP/2 windows and frames sized for bulk messages. On `signal`: stop
@@ -266,6 +219,7 @@ where
 async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output = ()>) {
     use hyper_util::rt::{TokioExecutor, TokioIo};
     use hyper_util::server::conn::auto::Builder;
+    use hyper_util::service::TowerToHyperService;
     use tower::ServiceExt;
 
     let mut builder = Builder::new(TokioExecutor::new());
@@ -298,11 +252,9 @@ async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output
         if let Err(e) = tcp.set_nodelay(true) {
             tracing::debug!(error = %e, "cannot set TCP_NODELAY");
         }
-        let router = router.clone();
-        let service = hyper::service::service_fn(move |req| {
-            let router = router.clone();
-            async move { router.oneshot(with_small_body(req).await).await }
-        });
+        let service = TowerToHyperService::new(router.clone().map_request(
+            |req: axum::http::Request<hyper::body::Incoming>| req.map(axum::body::Body::new),
+        ));
         let (builder, mut stop_rx, done_rx) = (builder.clone(), stop_rx.clone(), done_rx.clone());
         tokio::spawn(async move {
             let conn = builder.serve_connection_with_upgrades(TokioIo::new(tcp), service);
@@ -350,70 +302,5 @@ pub async fn shutdown_signal() {
     tokio::select! {
         _ = ctrl_c => {},
         _ = term => {},
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use http_body_util::BodyExt;
-
-    type Frame = Result<http_body::Frame<bytes::Bytes>, std::io::Error>;
-    type TestBody =
-        http_body_util::StreamBody<futures_util::stream::Iter<std::vec::IntoIter<Frame>>>;
-
-    /// A body of `frames`, then an error if `fail`.
-    fn body(frames: &[&'static [u8]], fail: bool) -> TestBody {
-        let mut v: Vec<Frame> = frames
-            .iter()
-            .map(|f| Ok(http_body::Frame::data(bytes::Bytes::from_static(f))))
-            .collect();
-        if fail {
-            v.push(Err(std::io::Error::other("reset")));
-        }
-        http_body_util::StreamBody::new(futures_util::stream::iter(v))
-    }
-
-    fn post<B>(len: Option<usize>, b: B) -> axum::http::Request<B> {
-        let mut r = axum::http::Request::post("/v1/localize");
-        if let Some(n) = len {
-            r = r.header("content-length", n.to_string());
-        }
-        r.body(b).unwrap()
-    }
-
-    /// A small declared body is read whole (in any number of frames) before the stack; a
-    /// failing one keeps what came and then fails; others are not read here.
-    #[tokio::test]
-    async fn a_small_body_is_read_first_and_a_failure_kept() {
-        let r = with_small_body(post(Some(11), body(&[b"hello", b" ", b"world"], false))).await;
-        let got = r.into_body().collect().await.unwrap().to_bytes();
-        assert_eq!(&got[..], b"hello world");
-
-        let r = with_small_body(post(Some(11), body(&[b"hello"], true))).await;
-        let mut b = r.into_body();
-        let first = b.frame().await.unwrap().unwrap().into_data().unwrap();
-        assert_eq!(&first[..], b"hello");
-        let err = b.frame().await.unwrap().unwrap_err();
-        assert!(err.to_string().contains("reset"), "{err}");
-
-        // Too large, undeclared or empty: handed on unread (the frames are still there).
-        for len in [Some(EARLY_BODY_BYTES as usize + 1), None, Some(0)] {
-            let r = with_small_body(post(len, body(&[b"abc"], false))).await;
-            let got = r.into_body().collect().await.unwrap().to_bytes();
-            assert_eq!(&got[..], b"abc", "{len:?}");
-        }
-        // Not a POST: handed on unread.
-        let get = axum::http::Request::get("/healthz")
-            .header("content-length", "3")
-            .body(body(&[b"abc"], false))
-            .unwrap();
-        let got = with_small_body(get)
-            .await
-            .into_body()
-            .collect()
-            .await
-            .unwrap();
-        assert_eq!(&got.to_bytes()[..], b"abc");
     }
 }
