@@ -27,66 +27,42 @@ fn service(c: &mut Criterion) {
     let router = app.router();
     let body = small_body();
     let mut g = c.benchmark_group("service_in_process");
+    // One request through the whole router, its status checked, its answer read whole.
+    let one = |req: Request<Body>, status: u16| {
+        rt.block_on(async {
+            let resp = router.clone().oneshot(req).await.expect("infallible");
+            assert_eq!(resp.status(), status);
+            axum::body::to_bytes(resp.into_body(), usize::MAX)
+                .await
+                .expect("body")
+        })
+    };
+    let post = || Request::post("/v1/localize").header("content-type", "application/json");
     g.bench_function("healthz", |b| {
         b.iter(|| {
-            rt.block_on(async {
-                let req = Request::get("/healthz").body(Body::empty()).expect("req");
-                let resp = router.clone().oneshot(req).await.expect("infallible");
-                axum::body::to_bytes(resp.into_body(), usize::MAX)
-                    .await
-                    .expect("body")
-            })
+            one(
+                Request::get("/healthz").body(Body::empty()).expect("req"),
+                200,
+            )
         })
     });
     g.bench_function("localize_one_sample_euler", |b| {
-        b.iter(|| {
-            rt.block_on(async {
-                let req = Request::post("/v1/localize")
-                    .header("content-type", "application/json")
-                    .body(Body::from(body.clone()))
-                    .expect("req");
-                let resp = router.clone().oneshot(req).await.expect("infallible");
-                assert_eq!(resp.status(), 200);
-                axum::body::to_bytes(resp.into_body(), usize::MAX)
-                    .await
-                    .expect("body")
-            })
-        })
+        b.iter(|| one(post().body(Body::from(body.clone())).expect("req"), 200))
     });
     // As hyper hands a body to the handler: not there at the first poll (the handler waits
     // and is polled again), then in one frame.
     g.bench_function("localize_one_sample_euler_body_late", |b| {
         b.iter(|| {
-            rt.block_on(async {
-                let req = Request::post("/v1/localize")
-                    .header("content-type", "application/json")
-                    .header("content-length", body.len().to_string())
-                    .body(Body::new(Late::new(body.clone())))
-                    .expect("req");
-                let resp = router.clone().oneshot(req).await.expect("infallible");
-                assert_eq!(resp.status(), 200);
-                axum::body::to_bytes(resp.into_body(), usize::MAX)
-                    .await
-                    .expect("body")
-            })
+            let req = post()
+                .header("content-length", body.len().to_string())
+                .body(Body::new(Late::new(body.clone())))
+                .expect("req");
+            one(req, 200)
         })
     });
     g.bench_function("localize_no_samples_422", |b| {
-        b.iter(|| {
-            rt.block_on(async {
-                let req = Request::post("/v1/localize")
-                    .header("content-type", "application/json")
-                    .body(Body::from(
-                        r#"{"gradiometer":{"half_baseline_m":0.5},"samples":[]}"#,
-                    ))
-                    .expect("req");
-                let resp = router.clone().oneshot(req).await.expect("infallible");
-                assert_eq!(resp.status(), 422);
-                axum::body::to_bytes(resp.into_body(), usize::MAX)
-                    .await
-                    .expect("body")
-            })
-        })
+        let empty = r#"{"gradiometer":{"half_baseline_m":0.5},"samples":[]}"#;
+        b.iter(|| one(post().body(Body::from(empty)).expect("req"), 422))
     });
     g.finish();
 }
