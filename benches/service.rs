@@ -99,5 +99,25 @@ impl http_body::Body for Late {
     }
 }
 
-criterion_group!(benches, service);
+/// The one-sample localize's own work, without the stack: the JSON body decoded into the
+/// request, and the job run with its JSON answer written (what the service adds to a request
+/// besides HTTP).
+fn handler_parts(c: &mut Criterion) {
+    use magtensor::http::body::{Format, decode, run};
+    use magtensor::jobs::localize::{LocalizeRequest, localize};
+    let body = axum::body::Bytes::from(small_body());
+    let ctx = magtensor::jobs::JobContext::new(Default::default());
+    let mut g = c.benchmark_group("localize_one_sample_parts");
+    g.bench_function("decode_json", |b| {
+        b.iter(|| decode::<LocalizeRequest>(body.clone(), Format::Json).expect("decodes"))
+    });
+    let req = decode::<LocalizeRequest>(body.clone(), Format::Json).expect("decodes");
+    // Includes a clone of the request (tens of ns), the job takes it by value.
+    g.bench_function("run_json_answer", |b| {
+        b.iter(|| run(req.clone(), localize, Format::Json, &ctx).expect("runs"))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, service, handler_parts);
 criterion_main!(benches);

@@ -357,39 +357,49 @@ impl FusedJson for crate::jobs::localize::LocalizeRequest {
 }
 
 /// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
-/// `localize(req)`'s response (the objects form; test below).
+/// `localize(req)`'s response (the objects form; test below). The object's head goes at the
+/// start of the first run's buffer and its tail at the end of the last: a small answer is one
+/// buffer, one frame of the body.
 fn localize_json(
     req: crate::jobs::localize::LocalizeRequest,
     ctx: &JobContext,
     run: usize,
 ) -> Result<Vec<Bytes>, JobError> {
+    const HEAD: &[u8] = b"{\"estimates\":[";
     let job = crate::jobs::localize::prepare(req, ctx)?;
-    let mut out = vec![Bytes::from_static(b"{\"estimates\":[")];
     let n = job.len();
-    out.extend(job.setup.map_runs(
+    let mut runs = job.setup.map_runs(
         n,
         |i| job.sample(i),
         run,
         ctx,
         |first, estimates| {
-            let mut buf = Vec::with_capacity(run.min(n) * 384);
+            let mut buf = Vec::with_capacity(run.min(n) * 384 + HEAD.len() + 2);
+            if first == 0 {
+                buf.extend_from_slice(HEAD);
+            }
             for (j, e) in estimates.enumerate() {
                 if first + j > 0 {
                     buf.push(b',');
                 }
-                serde_json::to_writer(&mut buf, &e).map_err(internal)?;
+                super::write::estimate(&mut buf, &e);
             }
-            Ok(Bytes::from(buf))
+            Ok(buf)
         },
-    )?);
-    let mut tail = b"]".to_vec();
-    if let Some(j) = job.joint(ctx)? {
+    )?;
+    let joint = job.joint(ctx)?;
+    let mut tail = match runs.pop() {
+        Some(last) => last,
+        None => HEAD.to_vec(),
+    };
+    tail.push(b']');
+    if let Some(j) = joint {
         tail.extend_from_slice(b",\"joint\":");
         serde_json::to_writer(&mut tail, &j).map_err(internal)?;
     }
     tail.push(b'}');
-    out.push(Bytes::from(tail));
-    Ok(out)
+    runs.push(tail);
+    Ok(runs.into_iter().map(Bytes::from).collect())
 }
 
 /// Run `job` on `req` and encode its answer in `output`'s format, as chunks of the body.
@@ -419,10 +429,10 @@ pub struct Chunks {
 impl Chunks {
     pub fn new(chunks: Vec<Bytes>) -> Self {
         let remaining = chunks.iter().map(|c| c.len() as u64).sum();
-        Self {
-            chunks: chunks.into_iter().filter(|c| !c.is_empty()).collect(),
-            remaining,
-        }
+        // The vector's own buffer (no allocation).
+        let mut chunks = std::collections::VecDeque::from(chunks);
+        chunks.retain(|c| !c.is_empty());
+        Self { chunks, remaining }
     }
 }
 
@@ -498,7 +508,8 @@ mod tests {
             let req = request(n, joint);
             let expect = serde_json::to_vec(&localize(req.clone(), &ctx).unwrap()).unwrap();
             let chunks = localize_json(req, &ctx, run).unwrap();
-            assert_eq!(chunks.len(), 2 + n.div_ceil(run));
+            // One buffer per run, the object's head and tail in the first and last.
+            assert_eq!(chunks.len(), n.div_ceil(run));
             let got: Vec<u8> = chunks.concat();
             assert_eq!(
                 String::from_utf8(got).unwrap(),

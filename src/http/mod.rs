@@ -4,6 +4,7 @@
 pub mod body;
 pub mod json;
 pub mod problem;
+pub mod write;
 
 use axum::Router;
 use axum::extract::State;

@@ -112,7 +112,7 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
     let mut c = Check::default();
     let h = c
         .half_baseline(
-            "/gradiometer/half_baseline_m",
+            || "/gradiometer/half_baseline_m".into(),
             req.gradiometer.half_baseline_m,
         )
         .unwrap_or(1.0);

@@ -150,7 +150,7 @@ impl Setup {
         title: &str,
     ) -> Result<Self, JobError> {
         let mut c = Check::default();
-        let g = c.gradiometer(&format!("{base}/gradiometer"), gradiometer);
+        let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
         let background = background_nt
             .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
             .unwrap_or_else(Vec3::zeros);

@@ -358,34 +358,38 @@ impl Check {
     }
 
     /// h must lie in [`MIN_HALF_BASELINE_M`, `MAX_HALF_BASELINE_M`].
-    pub(crate) fn half_baseline(&mut self, pointer: &str, h: f64) -> Option<f64> {
+    pub(crate) fn half_baseline(&mut self, pointer: impl Fn() -> String, h: f64) -> Option<f64> {
         if h.is_finite() && (MIN_HALF_BASELINE_M..=MAX_HALF_BASELINE_M).contains(&h) {
             Some(h)
         } else {
             self.fail(
-                pointer,
+                pointer(),
                 format!("must be a number from {MIN_HALF_BASELINE_M} to {MAX_HALF_BASELINE_M} (m)"),
             );
             None
         }
     }
 
+    /// The gradiometer, pointers under `pointer()` (built only for an error).
     pub(crate) fn gradiometer(
         &mut self,
-        pointer: &str,
+        pointer: impl Fn() -> String,
         g: &GradiometerSpec,
     ) -> Option<CrossGradiometer> {
-        let h = self.half_baseline(&format!("{pointer}/half_baseline_m"), g.half_baseline_m)?;
+        let h = self.half_baseline(
+            || format!("{}/half_baseline_m", pointer()),
+            g.half_baseline_m,
+        )?;
         let offsets = match &g.sensor_offsets_m {
             None => [Vec3::zeros(); 4],
             Some(o) => std::array::from_fn(|k| {
-                self.finite3(|| format!("{pointer}/sensor_offsets_m/{k}"), &o[k])
+                self.finite3(|| format!("{}/sensor_offsets_m/{k}", pointer()), &o[k])
             }),
         };
         for (k, d) in offsets.iter().enumerate() {
             if d.iter().all(|x| x.is_finite()) && d.norm() >= h {
                 self.fail(
-                    format!("{pointer}/sensor_offsets_m/{k}"),
+                    format!("{}/sensor_offsets_m/{k}", pointer()),
                     format!("|offset| must be smaller than half_baseline_m = {h} m"),
                 );
             }

@@ -89,10 +89,9 @@ impl JobPool {
             return Err(JobError::overloaded());
         };
         self.admitted.fetch_add(1, Ordering::Relaxed);
-        let ctx = JobContext {
-            limits: self.limits,
-            deadline: Some(Instant::now() + self.timeout),
-        };
+        // No deadline: a job of microseconds cannot reach the request timeout, and reading the
+        // clock for it (and again at each check) would cost more than the checks are worth.
+        let ctx = JobContext::new(self.limits);
         catch_unwind(AssertUnwindSafe(|| job(&ctx))).unwrap_or_else(|_| {
             tracing::error!(job = job_name, "job panicked");
             Err(JobError::new(

@@ -156,7 +156,7 @@ struct Plan {
 
 fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     let mut c = Check::default();
-    let gradiometer = c.gradiometer("/gradiometer", &req.gradiometer);
+    let gradiometer = c.gradiometer(|| "/gradiometer".into(), &req.gradiometer);
     let source = c.dipole("/source", &req.source);
     let background = req
         .background_nt

@@ -1,0 +1,216 @@
+//! JSON of the per-sample estimate written by hand, byte for byte what serde_json writes for
+//! it (test below): keys as literals instead of escaped one character at a time, numbers by
+//! serde_json's own formatter. It is the answer of every sample of a JSON `localize`, so its
+//! cost is most of the answer's.
+
+use serde_json::ser::{CompactFormatter, Formatter};
+
+use crate::jobs::{Diagnostics, Estimate, Status, V3};
+
+/// `e` as serde_json writes it (`serde_json::to_writer(out, e)`), appended to `out`.
+pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
+    out.extend_from_slice(match e.status {
+        Status::Ok => b"{\"status\":\"ok\"",
+        Status::Singular => b"{\"status\":\"singular\"",
+        Status::Failed => b"{\"status\":\"failed\"",
+    });
+    opt3(out, b",\"source_position_m\":", &e.source_position_m);
+    opt3(out, b",\"moment_am2\":", &e.moment_am2);
+    opt(out, b",\"range_m\":", e.range_m);
+    opt3(out, b",\"position_std_m\":", &e.position_std_m);
+    opt3(out, b",\"moment_std_am2\":", &e.moment_std_am2);
+    out.extend_from_slice(b",\"diagnostics\":");
+    diagnostics(out, &e.diagnostics);
+    opt(out, b",\"location_error_m\":", e.location_error_m);
+    opt(out, b",\"moment_error_am2\":", e.moment_error_am2);
+    opt3(
+        out,
+        b",\"location_error_vector_m\":",
+        &e.location_error_vector_m,
+    );
+    opt3(
+        out,
+        b",\"moment_error_vector_am2\":",
+        &e.moment_error_vector_am2,
+    );
+    out.push(b'}');
+}
+
+fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
+    // Each present field after the first is preceded by a comma.
+    let mut sep: &[u8] = b"{";
+    let mut key = |out: &mut Vec<u8>, k: &[u8]| {
+        out.extend_from_slice(sep);
+        out.extend_from_slice(k);
+        sep = b",";
+    };
+    if let Some(x) = d.tensor_condition_number {
+        key(out, b"\"tensor_condition_number\":");
+        f64(out, x);
+    }
+    if let Some(x) = d.residual_rms_nt {
+        key(out, b"\"residual_rms_nt\":");
+        f64(out, x);
+    }
+    if let Some(n) = d.iterations {
+        key(out, b"\"iterations\":");
+        let _ = CompactFormatter.write_u32(out, n);
+    }
+    if let Some(b) = d.converged {
+        key(out, b"\"converged\":");
+        out.extend_from_slice(if b { b"true" } else { b"false" });
+    }
+    if let Some(m) = &d.message {
+        key(out, b"\"message\":");
+        string(out, m);
+    }
+    if sep == b"{" {
+        out.push(b'{');
+    }
+    out.push(b'}');
+}
+
+fn opt(out: &mut Vec<u8>, key: &[u8], x: Option<f64>) {
+    if let Some(x) = x {
+        out.extend_from_slice(key);
+        f64(out, x);
+    }
+}
+
+fn opt3(out: &mut Vec<u8>, key: &[u8], v: &Option<V3>) {
+    if let Some([a, b, c]) = v {
+        out.extend_from_slice(key);
+        out.push(b'[');
+        f64(out, *a);
+        out.push(b',');
+        f64(out, *b);
+        out.push(b',');
+        f64(out, *c);
+        out.push(b']');
+    }
+}
+
+/// As serde_json: a finite number by its formatter, anything else `null`.
+fn f64(out: &mut Vec<u8>, x: f64) {
+    if x.is_finite() {
+        // Writing into a Vec cannot fail.
+        let _ = CompactFormatter.write_f64(out, x);
+    } else {
+        out.extend_from_slice(b"null");
+    }
+}
+
+/// A JSON string, escaped as serde_json escapes it (by serde_json: messages are rare).
+fn string(out: &mut Vec<u8>, s: &str) {
+    let _ = serde_json::to_writer(out, s);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>(),
+            Just(0.0),
+            Just(-0.0),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(1e300),
+            Just(-4.9e-324),
+            -1e6..1e6f64,
+        ]
+    }
+
+    fn v3() -> impl Strategy<Value = Option<V3>> {
+        proptest::option::of([number(), number(), number()])
+    }
+
+    fn estimate_strategy() -> impl Strategy<Value = Estimate> {
+        let status = prop_oneof![
+            Just(Status::Ok),
+            Just(Status::Singular),
+            Just(Status::Failed)
+        ];
+        let diagnostics = (
+            proptest::option::of(number()),
+            proptest::option::of(number()),
+            proptest::option::of(any::<u32>()),
+            proptest::option::of(any::<bool>()),
+            proptest::option::of(prop_oneof![
+                Just("a \"quoted\" \\ message\n\t\u{1}\u{7f}é✓".to_string()),
+                any::<String>()
+            ]),
+        )
+            .prop_map(
+                |(tensor_condition_number, residual_rms_nt, iterations, converged, message)| {
+                    Diagnostics {
+                        tensor_condition_number,
+                        residual_rms_nt,
+                        iterations,
+                        converged,
+                        message,
+                    }
+                },
+            );
+        (
+            status,
+            (v3(), v3(), proptest::option::of(number()), v3(), v3()),
+            diagnostics,
+            (
+                proptest::option::of(number()),
+                proptest::option::of(number()),
+                v3(),
+                v3(),
+            ),
+        )
+            .prop_map(
+                |(status, (p, m, r, ps, ms), diagnostics, (le, me, lv, mv))| Estimate {
+                    status,
+                    source_position_m: p,
+                    moment_am2: m,
+                    range_m: r,
+                    position_std_m: ps,
+                    moment_std_am2: ms,
+                    diagnostics,
+                    location_error_m: le,
+                    moment_error_am2: me,
+                    location_error_vector_m: lv,
+                    moment_error_vector_am2: mv,
+                },
+            )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #[test]
+        fn an_estimate_is_written_as_serde_json_writes_it(e in estimate_strategy()) {
+            let mut got = b"[1,".to_vec();
+            estimate(&mut got, &e);
+            let mut expect = b"[1,".to_vec();
+            serde_json::to_writer(&mut expect, &e).expect("serializable");
+            prop_assert_eq!(String::from_utf8(got).expect("utf8"), String::from_utf8(expect).expect("utf8"));
+        }
+    }
+
+    #[test]
+    fn every_optional_field_absent_and_present() {
+        let none = Estimate {
+            status: Status::Singular,
+            source_position_m: None,
+            moment_am2: None,
+            range_m: None,
+            position_std_m: None,
+            moment_std_am2: None,
+            diagnostics: Diagnostics::default(),
+            location_error_m: None,
+            moment_error_am2: None,
+            location_error_vector_m: None,
+            moment_error_vector_am2: None,
+        };
+        let mut got = Vec::new();
+        estimate(&mut got, &none);
+        assert_eq!(got, br#"{"status":"singular","diagnostics":{}}"#);
+    }
+}
