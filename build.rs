@@ -12,6 +12,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         .build_server(true)
         .build_client(true)
+        // prost's codec with decode errors as INVALID_ARGUMENT and answers encoded into a
+        // buffer of their full length (src/grpc/codec.rs).
+        .codec_path("crate::grpc::codec::ProtoCodec")
         // Hand-written for a fast packed-double decode and encode (src/proto/packed.rs).
         .extern_path(
             ".magtensor.v1.SampleColumns",

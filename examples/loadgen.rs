@@ -168,6 +168,54 @@ async fn drain(mut r: reqwest::Response) -> usize {
     len
 }
 
+/// A message in gRPC's framing (uncompressed flag, length, bytes): what a client sends.
+fn grpc_frame(message: &[u8]) -> axum::body::Bytes {
+    let mut b = Vec::with_capacity(5 + message.len());
+    b.push(0);
+    b.extend_from_slice(&(message.len() as u32).to_be_bytes());
+    b.extend_from_slice(message);
+    b.into()
+}
+
+/// One unary `Localize` over `channel` with an encoded, framed message, its answer read frame
+/// by frame as it arrives and not decoded — as the REST client treats its bodies, so that the
+/// forms compare the server, not the client's decoding on the cores they share. The call must
+/// end with grpc-status 0; the answer's length (framing included) is returned.
+async fn grpc_raw(
+    channel: &tonic::transport::Channel,
+    addr: &str,
+    framed: axum::body::Bytes,
+) -> usize {
+    use http_body_util::BodyExt;
+    use tower::{Service, ServiceExt};
+    let req = axum::http::Request::post(format!("http://{addr}/magtensor.v1.Magtensor/Localize"))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(tonic::body::Body::new(http_body_util::Full::new(framed)))
+        .expect("request");
+    let mut ch = channel.clone();
+    let resp = ch
+        .ready()
+        .await
+        .expect("ready")
+        .call(req)
+        .await
+        .expect("call");
+    assert_eq!(resp.status(), 200);
+    let mut body = resp.into_body();
+    let (mut len, mut status) = (0, None);
+    while let Some(frame) = body.frame().await {
+        let frame = frame.expect("frame");
+        if let Some(d) = frame.data_ref() {
+            len += d.len();
+        } else if let Some(t) = frame.trailers_ref() {
+            status = t.get("grpc-status").map(|v| v.as_bytes().to_vec());
+        }
+    }
+    assert_eq!(status.as_deref(), Some(&b"0"[..]), "gRPC status");
+    len
+}
+
 async fn bulk(
     addr: &str,
     n: usize,
@@ -182,7 +230,12 @@ async fn bulk(
     let json_body = axum::body::Bytes::from(serde_json::to_vec(&req).expect("json"));
     let pb_body = axum::body::Bytes::from(request::localize(&req).encode_to_vec());
     let pb_cols_body = axum::body::Bytes::from(request::localize(&cols_req).encode_to_vec());
-    let (msg, cols_msg) = (request::localize(&req), request::localize(&cols_req));
+    let (grpc_body, grpc_cols_body) = (grpc_frame(&pb_body), grpc_frame(&pb_cols_body));
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .expect("endpoint")
+        .connect()
+        .await
+        .expect("gRPC connect");
     let http = reqwest::Client::new();
     let url = format!("http://{addr}/v1/localize");
     let rest = |body: axum::body::Bytes, protobuf: bool| {
@@ -210,10 +263,9 @@ async fn bulk(
     // Each repetition times every form in turn, so that the machine's drift (its speed moves by
     // tens of percent over minutes) falls on all of them alike; every rate is n over the
     // median of the repetitions, and every ratio the median of the repetitions' ratios.
-    let mut client = grpc(addr).await;
     let (mut parse, mut json, mut pb, mut pb_cols, mut g, mut g_cols) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
-    let (mut json_len, mut pb_len, mut pb_cols_len) = (0, 0, 0);
+    let (mut json_len, mut pb_len, mut pb_cols_len, mut g_cols_len) = (0, 0, 0, 0);
     for _ in 0..reps {
         if only_columns {
             pb_cols.push(rest(pb_cols_body.clone(), true).await.0);
@@ -221,9 +273,7 @@ async fn bulk(
         }
         if only_grpc_columns {
             let t = Instant::now();
-            let r = client.localize(cols_msg.clone()).await.expect("grpc");
-            let cols = r.into_inner().estimate_columns.expect("columns");
-            assert_eq!(cols.status.len(), n);
+            g_cols_len = grpc_raw(&channel, addr, grpc_cols_body.clone()).await;
             g_cols.push(t.elapsed().as_secs_f64());
             continue;
         }
@@ -246,14 +296,18 @@ async fn bulk(
         pb_cols.push(secs);
         pb_cols_len = len;
         let t = Instant::now();
-        let r = client.localize(msg.clone()).await.expect("grpc");
-        assert_eq!(r.into_inner().estimates.len(), n);
+        let len = grpc_raw(&channel, addr, grpc_body.clone()).await;
         g.push(t.elapsed().as_secs_f64());
+        // The same message as the protobuf REST answer, in gRPC's framing.
+        assert_eq!(len, 5 + pb_len, "gRPC answer against REST's");
         let t = Instant::now();
-        let r = client.localize(cols_msg.clone()).await.expect("grpc");
-        let cols = r.into_inner().estimate_columns.expect("columns");
-        assert_eq!(cols.status.len(), n);
+        g_cols_len = grpc_raw(&channel, addr, grpc_cols_body.clone()).await;
         g_cols.push(t.elapsed().as_secs_f64());
+        assert_eq!(
+            g_cols_len,
+            5 + pb_cols_len,
+            "gRPC columns answer against REST's"
+        );
     }
     let rate = |secs: &[f64]| n as f64 / percentile(&mut secs.to_vec(), 0.5);
     // Median over the repetitions of (rate of `a`) / (rate of `b`) = b's time / a's time.
@@ -265,7 +319,7 @@ async fn bulk(
         // Only the columns job over gRPC (for profiling that path).
         println!(
             "{}",
-            json!({"mode": "bulk-grpc-columns", "samples": n, "reps": reps, "grpc_columns_samples_per_s": rate(&g_cols)})
+            json!({"mode": "bulk-grpc-columns", "samples": n, "reps": reps, "grpc_columns_response_bytes": g_cols_len, "grpc_columns_samples_per_s": rate(&g_cols)})
         );
         return;
     }

@@ -2,6 +2,8 @@
 //! the job request type, run the job on the pool and convert back; `LocalizeStream` validates
 //! its first message once and answers each later message, in order, with its estimates.
 
+pub mod codec;
+
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;

@@ -1,6 +1,7 @@
 //! Inputs nobody planned for: arbitrary bytes, truncated and mutated valid bodies (JSON and
 //! protobuf) into each endpoint. Never a 5xx, never a hang: a 4xx problem+json, or a 200 when
-//! the mutation happens to leave a valid request.
+//! the mutation happens to leave a valid request. Over gRPC the same messages into each unary
+//! method: INVALID_ARGUMENT with a message, or OK.
 use crate::helpers::*;
 use magtensor::jobs::calibrate::Model;
 use magtensor::jobs::localize::Method;
@@ -121,6 +122,101 @@ async fn truncated_and_mutated_bodies_never_break_an_endpoint() {
                 }
                 check(&app, path, ct, m, "mutated").await;
             }
+        }
+    }
+}
+
+/// Bytes sent as a gRPC message as they are, and the answer's message bytes kept as they are.
+#[derive(Clone, Default)]
+struct RawCodec;
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawCodec;
+    type Decoder = RawCodec;
+    fn encoder(&mut self) -> Self::Encoder {
+        RawCodec
+    }
+    fn decoder(&mut self) -> Self::Decoder {
+        RawCodec
+    }
+}
+
+impl tonic::codec::Encoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        use bytes::BufMut;
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<Vec<u8>>, tonic::Status> {
+        use bytes::Buf;
+        Ok(Some(src.copy_to_bytes(src.remaining()).to_vec()))
+    }
+}
+
+/// One unary gRPC call with `body` as the message: OK, or INVALID_ARGUMENT with a message.
+async fn check_grpc(app: &TestApp, method: &str, body: Vec<u8>, what: &str) -> tonic::Code {
+    let mut grpc = tonic::client::Grpc::new(app.channel().await);
+    grpc.ready().await.expect("ready");
+    let path = format!("/magtensor.v1.Magtensor/{method}")
+        .parse()
+        .expect("path");
+    let code = match grpc.unary(tonic::Request::new(body), path, RawCodec).await {
+        Ok(_) => tonic::Code::Ok,
+        Err(s) => {
+            assert!(!s.message().is_empty(), "{what} into {method}: no message");
+            s.code()
+        }
+    };
+    assert!(
+        matches!(code, tonic::Code::Ok | tonic::Code::InvalidArgument),
+        "{what} into {method}: {code:?}"
+    );
+    code
+}
+
+#[tokio::test]
+async fn arbitrary_truncated_and_mutated_grpc_messages_are_invalid_arguments() {
+    let app = spawn_app().await;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let methods = ["Simulate", "Localize", "Localize", "Calibrate"];
+    for (method, (_, _, pb)) in methods.into_iter().zip(valid_bodies()) {
+        assert_eq!(
+            check_grpc(&app, method, pb.clone(), "the valid message").await,
+            tonic::Code::Ok
+        );
+        // Not protobuf at all: a field of wire type 7, which does not exist.
+        assert_eq!(
+            check_grpc(&app, method, vec![0x0f, 0xff, 0xff], "wire type 7").await,
+            tonic::Code::InvalidArgument
+        );
+        for _ in 0..60 {
+            let n = rng.random_range(0..400);
+            let body: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+            check_grpc(&app, method, body, "random bytes").await;
+            let cut = rng.random_range(0..pb.len());
+            check_grpc(&app, method, pb[..cut].to_vec(), "truncated").await;
+            let mut m = pb.clone();
+            for _ in 0..rng.random_range(1..6) {
+                let at = rng.random_range(0..m.len());
+                m[at] ^= 1 << rng.random_range(0..8);
+            }
+            check_grpc(&app, method, m, "mutated").await;
         }
     }
 }
