@@ -18,7 +18,15 @@ stop() { kill "$server" 2>/dev/null || true; wait "$server" 2>/dev/null || true;
 trap stop EXIT
 
 # 1. Small requests: one-sample Euler localize over GET /healthz, same client and concurrency.
-start
+# BENCH_PIN=1: the server on CPU 0 and oha on CPU 1 for this part (client and server no longer
+# take each other's core; the rest runs unpinned).
+CLIENT_WRAP=""
+if part small && [ -n "${BENCH_PIN:-}" ]; then
+  SERVER_WRAP="taskset -c 0" start
+  CLIENT_WRAP="taskset -c 1"
+else
+  start
+fi
 if part small; then
 body=$(mktemp)
 python3 - "$body" <<'PY'
@@ -31,14 +39,14 @@ PY
 cpu() { awk '{print $14 + $15}' "/proc/$server/stat"; }
 for i in $(seq 1 "${BENCH_REPEATS:-3}"); do
   c0=$(cpu)
-  "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >"/tmp/magtensor-oha-healthz-$i.json"
+  $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >"/tmp/magtensor-oha-healthz-$i.json"
   c1=$(cpu)
-  "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
+  $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
     -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >"/tmp/magtensor-oha-localize-$i.json"
   c2=$(cpu)
   echo "$((c1 - c0)) $((c2 - c1))" >"/tmp/magtensor-oha-cpu-$i.txt"
 done
-python3 - "${BENCH_REPEATS:-3}" "$(getconf CLK_TCK)" <<'PY'
+python3 - "${BENCH_REPEATS:-3}" "$(getconf CLK_TCK)" "${BENCH_PIN:-}" <<'PY'
 import json, statistics, sys
 n, tick = int(sys.argv[1]), int(sys.argv[2])
 h = [json.load(open(f"/tmp/magtensor-oha-healthz-{i}.json")) for i in range(1, n + 1)]
@@ -48,7 +56,7 @@ hr = [x["summary"]["requestsPerSec"] for x in h]; lr = [x["summary"]["requestsPe
 count = lambda x: sum(x["statusCodeDistribution"].values())
 us = lambda ticks, x: ticks / tick / count(x) * 1e6
 ratios = [b / a for a, b in zip(hr, lr)]
-print(json.dumps({"mode": "small", "healthz_rps": hr, "localize_one_rps": lr, "ratios": ratios,
+print(json.dumps({"mode": "small", "pinned": bool(sys.argv[3]), "healthz_rps": hr, "localize_one_rps": lr, "ratios": ratios,
                   "ratio_median": statistics.median(ratios),
                   "server_cpu_us_per_healthz": [us(c[0], x) for c, x in zip(cpu, h)],
                   "server_cpu_us_per_localize": [us(c[1], x) for c, x in zip(cpu, l)],
@@ -64,7 +72,7 @@ PY
     for target in "405 $body /healthz" "422 $empty /v1/localize"; do
       read -r code file path <<<"$target"
       c0=$(cpu)
-      "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
+      $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
         -H 'content-type: application/json' -D "$file" "http://$addr$path" >/tmp/magtensor-oha-floor.json
       c1=$(cpu)
       python3 - "$code" "$((c1 - c0))" "$(getconf CLK_TCK)" <<'PY'
@@ -77,6 +85,10 @@ print(json.dumps({"mode": "small-floor", "answer": sys.argv[1], "rps": x["summar
 PY
     done
   fi
+fi
+if part small && [ -n "${BENCH_PIN:-}" ]; then
+  stop
+  SERVER_WRAP="" start
 fi
 
 # 2. Bulk: 100,000 samples in three encodings, and the parse-only rate.
