@@ -11,7 +11,10 @@
 //! cargo run --release --example loadgen -- columns-job --samples 100000 --reps 20   # one thread
 //! ```
 //! `bulk` takes `--only-json`, `--only-columns` (protobuf over REST) or `--only-grpc-columns` to
-//! time one form alone (for profiling it).
+//! time one form alone (for profiling it). Every bulk form sends a body encoded once and reads
+//! the answer as it arrives without decoding it (gRPC: a framed message over tonic's channel,
+//! the answer's frames counted and its `grpc-status` checked), so that the forms compare the
+//! server and not the client's decoding on the cores they share.
 //! Each prints one JSON object with its figures.
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
