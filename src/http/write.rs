@@ -70,6 +70,8 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
     out.push(b'}');
 }
 
+// Inlined where they are called, so that each key is a copy of known length, not a call.
+#[inline(always)]
 fn opt(out: &mut Vec<u8>, key: &[u8], x: Option<f64>) {
     if let Some(x) = x {
         out.extend_from_slice(key);
@@ -77,6 +79,7 @@ fn opt(out: &mut Vec<u8>, key: &[u8], x: Option<f64>) {
     }
 }
 
+#[inline(always)]
 fn opt3(out: &mut Vec<u8>, key: &[u8], v: &Option<V3>) {
     if let Some([a, b, c]) = v {
         out.extend_from_slice(key);
