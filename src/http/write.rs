@@ -37,20 +37,22 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
 }
 
 fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
+    out.push(b'{');
+    let start = out.len();
     // Each present field after the first is preceded by a comma.
-    let mut sep: &[u8] = b"{";
-    let mut key = |out: &mut Vec<u8>, k: &[u8]| {
-        out.extend_from_slice(sep);
+    let key = |out: &mut Vec<u8>, k: &[u8]| {
+        if out.len() > start {
+            out.push(b',');
+        }
         out.extend_from_slice(k);
-        sep = b",";
     };
     if let Some(x) = d.tensor_condition_number {
         key(out, b"\"tensor_condition_number\":");
-        f64(out, x);
+        number(out, x);
     }
     if let Some(x) = d.residual_rms_nt {
         key(out, b"\"residual_rms_nt\":");
-        f64(out, x);
+        number(out, x);
     }
     if let Some(n) = d.iterations {
         key(out, b"\"iterations\":");
@@ -64,9 +66,6 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
         key(out, b"\"message\":");
         string(out, m);
     }
-    if sep == b"{" {
-        out.push(b'{');
-    }
     out.push(b'}');
 }
 
@@ -75,7 +74,7 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
 fn opt(out: &mut Vec<u8>, key: &[u8], x: Option<f64>) {
     if let Some(x) = x {
         out.extend_from_slice(key);
-        f64(out, x);
+        number(out, x);
     }
 }
 
@@ -84,17 +83,17 @@ fn opt3(out: &mut Vec<u8>, key: &[u8], v: &Option<V3>) {
     if let Some([a, b, c]) = v {
         out.extend_from_slice(key);
         out.push(b'[');
-        f64(out, *a);
+        number(out, *a);
         out.push(b',');
-        f64(out, *b);
+        number(out, *b);
         out.push(b',');
-        f64(out, *c);
+        number(out, *c);
         out.push(b']');
     }
 }
 
 /// As serde_json: a finite number by its formatter, anything else `null`.
-fn f64(out: &mut Vec<u8>, x: f64) {
+fn number(out: &mut Vec<u8>, x: f64) {
     if x.is_finite() {
         // Writing into a Vec cannot fail.
         let _ = CompactFormatter.write_f64(out, x);
