@@ -16,8 +16,9 @@ use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
 use crate::physics::inversion::fit_sample;
+use crate::physics::lanes::{BATCH, EulerLanes, EulerOut, StationLanes, run_batch};
 use crate::physics::{
-    BackgroundMode, CrossGradiometer, Dipole, Mat3, PhysicsError, Pose, Readings, Vec3, fit_joint,
+    BackgroundMode, CrossGradiometer, Dipole, PhysicsError, Pose, Readings, Vec3, fit_joint,
 };
 
 /// Per-sample method.
@@ -137,6 +138,8 @@ pub struct Setup {
     pub background: Vec3,
     /// T.
     pub sigma: Option<f64>,
+    /// The gradiometer, correction and background as Euler's lanes use them.
+    lanes: EulerLanes,
 }
 
 impl Setup {
@@ -174,6 +177,7 @@ impl Setup {
             )
         })?;
         Ok(Self {
+            lanes: EulerLanes::new(&gradiometer, &correction, &background),
             gradiometer,
             correction,
             method,
@@ -196,22 +200,28 @@ impl Setup {
     }
 
     /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and
-    /// heading, world; readings T, sensor frame. The rotation is built once for both.
+    /// heading, world; readings T, sensor frame. The lanes' arithmetic on one lane (bit for bit
+    /// what a batch of the columns path gives the sample), or, when it finds the sample
+    /// unfit, the checked path, which says why.
     fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
-        self.euler_row_rotated(pose, readings, &pose.rotation())
+        let mut st = StationLanes::<1>::default();
+        st.set(0, &pose.centre, pose.sin_cos(), readings);
+        let out = self.lanes.run(&st);
+        if out.ok[0] {
+            Ok(EulerRow::lane(&out, 0))
+        } else {
+            self.euler_row_checked(pose, readings)
+        }
     }
 
-    /// [`Setup::euler_row`] with R = Rz(θ) of `pose` given.
-    fn euler_row_rotated(
-        &self,
-        pose: &Pose,
-        readings: &Readings,
-        rot: &Mat3,
-    ) -> Result<EulerRow, EulerError> {
+    /// [`Setup::euler_row`] by `euler_at`, every check in its place: a sample the lanes found
+    /// unfit (not finite, singular) gets its error, or its row when it is fit after all.
+    fn euler_row_checked(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+        let rot = pose.rotation();
         let (sol, bg) = euler_at(
             &self.gradiometer,
             pose,
-            rot,
+            &rot,
             readings,
             &self.background,
             OffsetHandling::FirstOrder(&self.correction),
@@ -219,7 +229,7 @@ impl Setup {
         // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
         let local = Dipole::new(-sol.offset, sol.moment);
         Ok(EulerRow {
-            euler: SourceEstimate::from_euler_rotated(&sol, pose, rot),
+            euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
             residual_nt: reading_residual_local_nt(&self.gradiometer, readings, &local, &bg),
         })
     }
@@ -237,21 +247,15 @@ impl Setup {
         est.sanitized()
     }
 
-    /// Write sample `j`'s estimate into `cols` (a located Euler estimate straight, the rest
+    /// Write Euler's outcome for sample `j` into `cols` (a located estimate straight, the rest
     /// through [`Estimate`]). Given back: its message, if any, and whether Euler found a number
     /// of the sample (or one derived from it) not finite.
-    fn estimate_into(
-        &self,
-        pose: &Pose,
-        readings: &Readings,
+    fn write_euler(
+        row: Result<EulerRow, EulerError>,
         cols: &mut ColumnsMut<'_>,
         j: usize,
-        rotations: &mut Rotations,
     ) -> (Option<String>, bool) {
-        if self.method == Method::Nonlinear {
-            return (cols.set(j, self.estimate(pose, readings)), false);
-        }
-        match self.euler_row_rotated(pose, readings, rotations.of(pose)) {
+        match row {
             Ok(row) if row.is_finite() => {
                 let e = &row.euler;
                 cols.set_located(
@@ -266,6 +270,49 @@ impl Setup {
             }
             Ok(row) => (cols.set(j, row.estimate().sanitized()), false),
             Err(e) => (cols.set(j, euler_failure(e)), e == EulerError::NonFinite),
+        }
+    }
+
+    /// Euler on samples `from..from + cols.len()` into `cols`, [`BATCH`] at a time (the last
+    /// batch padded with its last sample); `report(j, message, non_finite)` for each.
+    fn euler_batches(
+        &self,
+        from: usize,
+        sample: &impl Fn(usize) -> (Pose, Readings),
+        cols: &mut ColumnsMut<'_>,
+        mut report: impl FnMut(usize, Option<String>, bool),
+    ) {
+        let mut rotations = Rotations::default();
+        let mut st = StationLanes::<BATCH>::default();
+        let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
+        let n = cols.len();
+        for first in (0..n).step_by(BATCH) {
+            let count = BATCH.min(n - first);
+            for (l, k) in kept.iter_mut().enumerate() {
+                *k = sample(from + first + l.min(count - 1));
+                st.set(l, &k.0.centre, rotations.of(&k.0), &k.1);
+            }
+            let out = run_batch(&self.lanes, &st);
+            for (l, (p, r)) in kept.iter().enumerate().take(count) {
+                if out.ok[l] {
+                    // What `write_euler` does with `EulerRow::lane(&out, l)`, straight.
+                    let (position, moment) = out.source(l);
+                    let residual = out.residual_rms.0[l] * (1.0 / NT);
+                    cols.set_located(
+                        first + l,
+                        position,
+                        moment,
+                        out.range.0[l],
+                        out.condition_number.0[l],
+                        finite(residual).unwrap_or(f64::NAN),
+                    );
+                    report(first + l, None, false);
+                } else {
+                    let row = self.euler_row_checked(p, r);
+                    let (message, non_finite) = Self::write_euler(row, cols, first + l);
+                    report(first + l, message, non_finite);
+                }
+            }
         }
     }
 
@@ -387,10 +434,7 @@ impl Setup {
                 check(from, to)?;
             }
             let (mut messages, mut non_finite) = (vec![], false);
-            let mut rotations = Rotations::default();
-            for j in 0..cols.len() {
-                let (p, r) = sample(from + j);
-                let (message, nf) = self.estimate_into(&p, &r, &mut cols, j, &mut rotations);
+            let mut report = |j: usize, message: Option<String>, nf: bool| {
                 non_finite |= nf;
                 if let Some(message) = message {
                     messages.push(IndexedMessage {
@@ -398,6 +442,14 @@ impl Setup {
                         message,
                     });
                 }
+            };
+            if self.method == Method::Nonlinear {
+                for j in 0..cols.len() {
+                    let (p, r) = sample(from + j);
+                    report(j, cols.set(j, self.estimate(&p, &r)), false);
+                }
+            } else {
+                self.euler_batches(from, &sample, &mut cols, &mut report);
             }
             if non_finite {
                 check(from, to)?;
@@ -414,20 +466,21 @@ impl Setup {
     }
 }
 
-/// R = Rz(θ) (`Pose::rotation`) of the last heading asked for: a survey line keeps its heading,
-/// and sin/cos is the dearest part of a pose. The same heading, bit for bit, gives the same R.
+/// sin θ and cos θ (`Pose::sin_cos`) of the last heading asked for: a survey line keeps its
+/// heading, and sin/cos is the dearest part of a pose. The same heading, bit for bit, gives the
+/// same pair.
 #[derive(Default)]
 struct Rotations {
-    last: Option<(u64, Mat3)>,
+    last: Option<(u64, (f64, f64))>,
 }
 
 impl Rotations {
-    fn of(&mut self, pose: &Pose) -> &Mat3 {
+    fn of(&mut self, pose: &Pose) -> (f64, f64) {
         let bits = pose.heading_deg.to_bits();
         if self.last.is_some_and(|(b, _)| b != bits) {
             self.last = None;
         }
-        &self.last.get_or_insert_with(|| (bits, pose.rotation())).1
+        self.last.get_or_insert_with(|| (bits, pose.sin_cos())).1
     }
 }
 
@@ -451,6 +504,20 @@ impl EulerRow {
 
     fn estimate(&self) -> Estimate {
         Estimate::located(&self.euler, finite(self.residual_nt))
+    }
+
+    /// Lane `l` of the lanes' answer.
+    fn lane<const L: usize>(out: &EulerOut<L>, l: usize) -> Self {
+        let (position, moment) = out.source(l);
+        Self {
+            euler: SourceEstimate {
+                position: position.into(),
+                moment: moment.into(),
+                range: out.range.0[l],
+                condition_number: out.condition_number.0[l],
+            },
+            residual_nt: out.residual_rms.0[l] * (1.0 / NT),
+        }
     }
 }
 
@@ -830,16 +897,19 @@ mod tests {
         }
     }
 
-    /// The kept rotation is the pose's own, bit for bit, and follows a change of heading.
+    /// The kept sin and cos are the pose's own, bit for bit, and follow a change of heading.
     #[test]
     fn the_kept_rotation_is_the_poses() {
         let mut kept = Rotations::default();
         for h in [0.0, 0.0, -0.0, 30.0, 30.0, 1e-300, f64::NAN, 30.0] {
             let pose = Pose::new(Vec3::zeros(), h);
-            let want = pose.rotation();
-            let got = *kept.of(&pose);
-            let bits = |m: &Mat3| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&got), bits(&want), "{h}");
+            let (s, c) = pose.sin_cos();
+            let (ks, kc) = kept.of(&pose);
+            assert_eq!(
+                (ks.to_bits(), kc.to_bits()),
+                (s.to_bits(), c.to_bits()),
+                "{h}"
+            );
         }
     }
 }

@@ -40,13 +40,14 @@ pub enum EulerError {
     NonFinite,
 }
 
+/// 2π/μ0 (A/(T·m)), Eq 6's factor, folded once: a product instead of a division per sample.
+pub(crate) const TWO_PI_OVER_MU0: f64 = 2.0 * std::f64::consts::PI / MU0;
+
 /// Eq 6 with the 1/μ0 the paper drops: the moment (A·m²) of a dipole whose field at r (m,
 /// from source to observer) is `b` (T): M = (2π |r| / μ0) (3 r rᵀ − 2 |r|² I) b.
 /// It inverts Eq 1 exactly (frame: any, as long as r and b share it).
 #[inline]
 pub fn moment_from_field(r: &Vec3, b: &Vec3) -> Vec3 {
-    /// 2π/μ0 (A/(T·m)), folded once: a product instead of a division per sample.
-    const TWO_PI_OVER_MU0: f64 = 2.0 * std::f64::consts::PI / MU0;
     let r2 = r.norm_squared();
     let k = TWO_PI_OVER_MU0 * r2.sqrt();
     (r * (3.0 * r.dot(b)) - b * (2.0 * r2)) * k
@@ -175,6 +176,17 @@ impl FirstOrderCorrection {
             inverse,
             mean_offset: (d[0] + d[1] + d[2] + d[3]) * 0.25,
         })
+    }
+
+    /// The 6×6 matrix that takes the measured rows (m1, m2) to the nominal ones (u1, u2): the
+    /// identity when there are no offsets.
+    pub fn inverse(&self) -> &Matrix6<f64> {
+        &self.inverse
+    }
+
+    /// δ̄, the mean of the four offsets, m, gradiometer frame.
+    pub fn mean_offset(&self) -> &Vec3 {
+        &self.mean_offset
     }
 
     /// The corrected Eq 4 tensor (T/m) and centre field (T), gradiometer frame.

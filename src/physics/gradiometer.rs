@@ -33,8 +33,14 @@ impl Pose {
 
     /// R = Rz(θ): takes gradiometer-frame vectors to world-frame vectors.
     pub fn rotation(&self) -> Mat3 {
-        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        let (s, c) = self.sin_cos();
         Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+    }
+
+    /// (sin θ, cos θ) of the heading: R = [[c, −s, 0], [s, c, 0], [0, 0, 1]].
+    #[inline]
+    pub fn sin_cos(&self) -> (f64, f64) {
+        self.heading_deg.to_radians().sin_cos()
     }
 
     pub(crate) fn check(&self) -> Result<(), PhysicsError> {

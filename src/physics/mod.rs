@@ -13,6 +13,8 @@
 //! - [`survey`]: station lists and seeded noisy simulation.
 //! - [`euler`]: Euler deconvolution (Eq 5), the moment (Eq 6), errors (Eq 15–16), and the
 //!   first-order offset correction (Eq 17, sign fixed).
+//! - [`lanes`]: Euler with the offset correction and its residual on several stations at
+//!   once (plain arrays, one station per vector lane): the localize job's fast path.
 //! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10) and the tensor-error ratio.
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
@@ -24,6 +26,7 @@ pub mod euler;
 mod fit;
 pub mod gradiometer;
 pub mod inversion;
+pub mod lanes;
 pub mod sensitivity;
 pub mod survey;
 

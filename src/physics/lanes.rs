@@ -1,0 +1,605 @@
+//! Euler (Eq 4–6) with the first-order offset correction, the source in the world and the RMS
+//! residual of the readings, for `L` stations at once: the same arithmetic as
+//! [`euler_at`](super::euler::euler_at) + [`SourceEstimate::from_euler_rotated`] + the residual
+//! of the localize job, written lane by lane so that the compiler keeps `L` stations in one
+//! vector register (SoA). [`EulerLanes::run`] with `L = 1` is the scalar form; every lane of any
+//! `L` gives the same bits as `L = 1` on the same station (each lane is the same sequence of
+//! IEEE operations, no fused multiply-add), so a sample's answer does not depend on the batch it
+//! came in.
+//!
+//! Units and frames: readings T, sensor (= gradiometer) frame, s1..s4; centre m, world; the
+//! heading as sin θ and cos θ of R = Rz(θ); the background T, world. Out: the source position
+//! m, world; its moment A·m², world; the range |r| m; the 1-norm condition number of the
+//! corrected tensor; the RMS over the twelve readings of Bₖ − B_dipole(sₖ + δₖ) − Rᵀ·background,
+//! T. A lane is `ok` only when every check of [`euler`](super::euler::euler) passes and the
+//! answer is finite; the others are for the caller to redo with the checked path, which says
+//! why (non-finite input, singular tensor).
+//!
+//! [`SourceEstimate::from_euler_rotated`]: super::euler::SourceEstimate::from_euler_rotated
+
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+use super::euler::{FirstOrderCorrection, MAX_CONDITION_NUMBER, TWO_PI_OVER_MU0};
+use super::{CrossGradiometer, MU0_OVER_4PI, Vec3};
+
+/// `L` numbers, one per station; the arithmetic is lane by lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lane<const L: usize>(pub [f64; L]);
+
+impl<const L: usize> Lane<L> {
+    #[inline(always)]
+    pub fn splat(x: f64) -> Self {
+        Self([x; L])
+    }
+
+    // Plain loops, not `std::array::from_fn`: everything here must inline into the caller
+    // compiled for the vector unit (a function left out of line is compiled without it).
+    #[inline(always)]
+    fn zip(mut self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        for l in 0..L {
+            self.0[l] = f(self.0[l], o.0[l]);
+        }
+        self
+    }
+
+    #[inline(always)]
+    fn map(mut self, f: impl Fn(f64) -> f64) -> Self {
+        for l in 0..L {
+            self.0[l] = f(self.0[l]);
+        }
+        self
+    }
+
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+
+    #[inline(always)]
+    fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        self.zip(o, f64::max)
+    }
+}
+
+macro_rules! lane_op {
+    ($trait:ident, $method:ident, $op:tt) => {
+        impl<const L: usize> $trait for Lane<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, o: Self) -> Self {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+        impl<const L: usize> $trait<f64> for Lane<L> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, o: f64) -> Self {
+                self.map(|a| a $op o)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl<const L: usize> Neg for Lane<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.map(|a| -a)
+    }
+}
+
+type V3<const L: usize> = [Lane<L>; 3];
+
+#[inline(always)]
+fn dot<const L: usize>(a: &V3<L>, b: &V3<L>) -> Lane<L> {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Adds x·0 of every number in `xs` to `acc`: 0 stays 0 while every x is finite, and becomes
+/// NaN at the first that is not (∞·0 and NaN·0 are NaN). Cheaper than lane-wise flags.
+#[inline(always)]
+fn add_finite_probe<const L: usize>(acc: &mut Lane<L>, xs: &[Lane<L>]) {
+    for x in xs {
+        *acc = *acc + *x * 0.0;
+    }
+}
+
+/// The 1-norm (largest column sum of magnitudes) of a 3×3 matrix given by rows.
+#[inline(always)]
+fn one_norm<const L: usize>(m: &[V3<L>; 3]) -> Lane<L> {
+    let col = |j: usize| m[0][j].abs() + m[1][j].abs() + m[2][j].abs();
+    Lane::splat(0.0).max(col(0)).max(col(1)).max(col(2))
+}
+
+/// `L` stations: what [`EulerLanes::run`] reads.
+#[derive(Debug, Clone, Copy)]
+pub struct StationLanes<const L: usize> {
+    /// Centre of the gradiometer, m, world.
+    pub centre: V3<L>,
+    /// sin θ and cos θ of the heading (R = Rz(θ)).
+    pub sin: Lane<L>,
+    pub cos: Lane<L>,
+    /// Readings s1..s4, T, sensor frame.
+    pub readings: [V3<L>; 4],
+}
+
+impl<const L: usize> StationLanes<L> {
+    /// Station `l` of the lanes set from scalars.
+    #[inline]
+    pub fn set(&mut self, l: usize, centre: &Vec3, (sin, cos): (f64, f64), readings: &[Vec3; 4]) {
+        for i in 0..3 {
+            self.centre[i].0[l] = centre[i];
+        }
+        self.sin.0[l] = sin;
+        self.cos.0[l] = cos;
+        for (k, r) in readings.iter().enumerate() {
+            for i in 0..3 {
+                self.readings[k][i].0[l] = r[i];
+            }
+        }
+    }
+}
+
+impl<const L: usize> Default for StationLanes<L> {
+    fn default() -> Self {
+        let z = Lane::splat(0.0);
+        Self {
+            centre: [z; 3],
+            sin: z,
+            cos: Lane::splat(1.0),
+            readings: [[z; 3]; 4],
+        }
+    }
+}
+
+/// `L` answers of [`EulerLanes::run`].
+#[derive(Debug, Clone, Copy)]
+pub struct EulerOut<const L: usize> {
+    /// Source position, m, world.
+    pub position: V3<L>,
+    /// Moment, A·m², world.
+    pub moment: V3<L>,
+    /// |r|, m: from the centre to the source.
+    pub range: Lane<L>,
+    /// 1-norm condition number of the tensor inverted.
+    pub condition_number: Lane<L>,
+    /// RMS residual of the twelve readings, T.
+    pub residual_rms: Lane<L>,
+    /// Every check passed and the answer is finite.
+    pub ok: [bool; L],
+}
+
+impl<const L: usize> EulerOut<L> {
+    /// Lane `l`'s position and moment as arrays.
+    pub fn source(&self, l: usize) -> ([f64; 3], [f64; 3]) {
+        (self.position.map(|x| x.0[l]), self.moment.map(|x| x.0[l]))
+    }
+}
+
+/// A gradiometer and its first-order correction, a known background, as the lanes use them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EulerLanes {
+    /// 1/(2h), 1/m.
+    inv_baseline: f64,
+    /// The correction's 6×6 inverse by rows, or `None` when it is the identity (no offsets).
+    inverse: Option<[[f64; 6]; 6]>,
+    /// δ̄, m, gradiometer frame; `None` when zero.
+    mean_offset: Option<[f64; 3]>,
+    /// s_k + δ_k, m, gradiometer frame.
+    sensors: [[f64; 3]; 4],
+    /// T, world.
+    background: [f64; 3],
+}
+
+impl EulerLanes {
+    /// `correction` must be the one made of `gradiometer`; `background` T, world.
+    pub fn new(
+        gradiometer: &CrossGradiometer,
+        correction: &FirstOrderCorrection,
+        background: &Vec3,
+    ) -> Self {
+        let inverse = correction.inverse();
+        let identity = inverse == &nalgebra::Matrix6::identity();
+        let mean = correction.mean_offset();
+        Self {
+            inv_baseline: 0.5 / gradiometer.half_baseline(),
+            inverse: (!identity)
+                .then(|| std::array::from_fn(|i| std::array::from_fn(|j| inverse[(i, j)]))),
+            mean_offset: (*mean != Vec3::zeros()).then(|| [mean.x, mean.y, mean.z]),
+            sensors: std::array::from_fn(|k| {
+                let s = gradiometer.sensor_position(k);
+                [s.x, s.y, s.z]
+            }),
+            background: [background.x, background.y, background.z],
+        }
+    }
+
+    /// The stations' answers (module docs).
+    #[inline(always)]
+    pub fn run<const L: usize>(&self, st: &StationLanes<L>) -> EulerOut<L> {
+        let (c, s) = (st.cos, st.sin);
+        let mut probe = Lane::splat(0.0);
+        add_finite_probe(&mut probe, &st.centre);
+        add_finite_probe(&mut probe, &[c, s]);
+        for r in &st.readings {
+            add_finite_probe(&mut probe, r);
+        }
+        // Rᵀ·background, gradiometer frame.
+        let [gx, gy, gz] = self.background;
+        let bg = [c * gx + s * gy, c * gy - s * gx, Lane::splat(gz)];
+        // The measured rows (Eq 4) and the nominal rows the correction gives back.
+        let r = &st.readings;
+        let k = self.inv_baseline;
+        let m = [
+            (r[0][0] - r[2][0]) * k,
+            (r[0][1] - r[2][1]) * k,
+            (r[0][2] - r[2][2]) * k,
+            (r[1][0] - r[3][0]) * k,
+            (r[1][1] - r[3][1]) * k,
+            (r[1][2] - r[3][2]) * k,
+        ];
+        let u = match &self.inverse {
+            None => m,
+            Some(a) => {
+                let mut u = m;
+                for (ui, ai) in u.iter_mut().zip(a) {
+                    let mut acc = m[0] * ai[0];
+                    for j in 1..6 {
+                        acc = acc + m[j] * ai[j];
+                    }
+                    *ui = acc;
+                }
+                u
+            }
+        };
+        let t: [V3<L>; 3] = [
+            [u[0], u[1], u[2]],
+            [u[3], u[4], u[5]],
+            [u[2], u[5], -u[0] - u[4]],
+        ];
+        // Centre field, less Tᵀ·δ̄ and the background.
+        let mut b = bg;
+        for (i, bi) in b.iter_mut().enumerate() {
+            let centre = (r[0][i] + r[1][i] + r[2][i] + r[3][i]) * 0.25;
+            let corrected = match &self.mean_offset {
+                None => centre,
+                Some(d) => centre - (t[0][i] * d[0] + t[1][i] * d[1] + t[2][i] * d[2]),
+            };
+            *bi = corrected - bg[i];
+        }
+        for row in &t {
+            add_finite_probe(&mut probe, row);
+        }
+        add_finite_probe(&mut probe, &b);
+        // Eq 5: r = −3 G⁻¹ B̄, G⁻¹ by cofactors.
+        let c00 = t[1][1] * t[2][2] - t[1][2] * t[2][1];
+        let c01 = t[1][2] * t[2][0] - t[1][0] * t[2][2];
+        let c02 = t[1][0] * t[2][1] - t[1][1] * t[2][0];
+        let det = t[0][0] * c00 + t[0][1] * c01 + t[0][2] * c02;
+        let inv_det = Lane::splat(1.0) / det;
+        let inv: [V3<L>; 3] = [
+            [
+                c00,
+                t[0][2] * t[2][1] - t[0][1] * t[2][2],
+                t[0][1] * t[1][2] - t[0][2] * t[1][1],
+            ],
+            [
+                c01,
+                t[0][0] * t[2][2] - t[0][2] * t[2][0],
+                t[0][2] * t[1][0] - t[0][0] * t[1][2],
+            ],
+            [
+                c02,
+                t[0][1] * t[2][0] - t[0][0] * t[2][1],
+                t[0][0] * t[1][1] - t[0][1] * t[1][0],
+            ],
+        ];
+        let mut inv = inv;
+        for x in inv.iter_mut().flatten() {
+            *x = *x * inv_det;
+        }
+        let condition_number = one_norm(&t) * one_norm(&inv);
+        let offset: V3<L> = [
+            dot(&inv[0], &b) * -3.0,
+            dot(&inv[1], &b) * -3.0,
+            dot(&inv[2], &b) * -3.0,
+        ];
+        // Eq 6 with 1/μ0.
+        let r2 = dot(&offset, &offset);
+        let range = r2.sqrt();
+        let kk = range * TWO_PI_OVER_MU0;
+        let ob = dot(&offset, &b) * 3.0;
+        let two_r2 = r2 * 2.0;
+        let mut moment = offset;
+        for (i, mi) in moment.iter_mut().enumerate() {
+            *mi = (offset[i] * ob - b[i] * two_r2) * kk;
+        }
+        // World: the source at c − R r, the moment R m.
+        let rot = |v: &V3<L>| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]];
+        let ro = rot(&offset);
+        let position = [
+            st.centre[0] - ro[0],
+            st.centre[1] - ro[1],
+            st.centre[2] - ro[2],
+        ];
+        let moment_world = rot(&moment);
+        // Residual: the source at −r from the centre, each sensor at s_k + δ_k (Eq 1).
+        let mut sum = Lane::splat(0.0);
+        for (k, sk) in self.sensors.iter().enumerate() {
+            let p: V3<L> = [offset[0] + sk[0], offset[1] + sk[1], offset[2] + sk[2]];
+            let inv_r2 = Lane::splat(1.0) / dot(&p, &p);
+            let inv_r3 = inv_r2.sqrt() * inv_r2;
+            let mr3 = dot(&moment, &p) * 3.0 * inv_r2;
+            let scale = inv_r3 * MU0_OVER_4PI;
+            let mut d = p;
+            for (i, di) in d.iter_mut().enumerate() {
+                *di = r[k][i] - (p[i] * mr3 - moment[i]) * scale - bg[i];
+            }
+            sum = sum + dot(&d, &d);
+        }
+        let residual_rms = (sum * (1.0 / 12.0)).sqrt();
+        add_finite_probe(&mut probe, &position);
+        add_finite_probe(&mut probe, &moment_world);
+        add_finite_probe(&mut probe, &[range, det, condition_number]);
+        let mut ok = [false; L];
+        for (l, ok) in ok.iter_mut().enumerate() {
+            // `probe == 0` also says det and κ are finite; κ ≤ MAX is false for NaN.
+            *ok = probe.0[l] == 0.0
+                && det.0[l] != 0.0
+                && condition_number.0[l] <= MAX_CONDITION_NUMBER
+                && r2.0[l] != 0.0;
+        }
+        EulerOut {
+            position,
+            moment: moment_world,
+            range,
+            condition_number,
+            residual_rms,
+            ok,
+        }
+    }
+}
+
+/// Stations per call of [`run_batch`].
+pub const BATCH: usize = 4;
+
+/// [`EulerLanes::run`] on [`BATCH`] stations, compiled for the best vector unit of the machine
+/// it runs on (AVX2 where there is one, found at run time; SSE2 otherwise).
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+pub fn run_batch(lanes: &EulerLanes, st: &StationLanes<BATCH>) -> EulerOut<BATCH> {
+    lanes.run(st)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::euler::{OffsetHandling, SourceEstimate, euler_at};
+    use crate::physics::{Dipole, FieldModel, Pose, Readings};
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A gradiometer with offsets (or none), a source 20–200 m away, a heading and a background:
+    /// the readings the forward model gives there, and the set-up.
+    fn station(
+        rng: &mut ChaCha8Rng,
+        offsets: bool,
+    ) -> (EulerLanes, CrossGradiometer, Vec3, Pose, Readings) {
+        let h = rng.random_range(0.1..1.0);
+        let mut d = [Vec3::zeros(); 4];
+        if offsets {
+            for dk in &mut d {
+                *dk = Vec3::new(
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                ) * h;
+            }
+        }
+        let g = CrossGradiometer::new(h, d).unwrap();
+        let background = Vec3::new(
+            rng.random_range(-5e-5..5e-5),
+            rng.random_range(-5e-5..5e-5),
+            rng.random_range(-5e-5..5e-5),
+        );
+        let unit = Vec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize();
+        let centre = Vec3::new(
+            rng.random_range(-500.0..500.0),
+            rng.random_range(-500.0..500.0),
+            10.0,
+        );
+        let source = Dipole::new(
+            centre + unit * rng.random_range(20.0..200.0),
+            Vec3::new(
+                rng.random_range(-1e7..1e7),
+                rng.random_range(-1e7..1e7),
+                rng.random_range(-1e7..1e7),
+            ),
+        );
+        let pose = Pose::new(centre, rng.random_range(-360.0..360.0));
+        let model = FieldModel {
+            dipoles: vec![source],
+            background,
+        };
+        let readings = g.readings(&model, &pose).unwrap();
+        let correction = FirstOrderCorrection::new(&g).unwrap();
+        (
+            EulerLanes::new(&g, &correction, &background),
+            g,
+            background,
+            pose,
+            readings,
+        )
+    }
+
+    fn one(lanes: &EulerLanes, pose: &Pose, readings: &Readings) -> EulerOut<1> {
+        let mut st = StationLanes::<1>::default();
+        st.set(0, &pose.centre, pose.sin_cos(), readings);
+        lanes.run(&st)
+    }
+
+    /// Each lane of a batch (run for this machine's vector unit) is the one-lane answer, bit for
+    /// bit, for fit and unfit stations alike (non-finite, all-zero, overflowing readings).
+    #[test]
+    fn every_lane_of_a_batch_is_the_one_lane_answer() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut unfit = 0;
+        for trial in 0..500 {
+            let (lanes, ..) = station(&mut rng, trial % 2 == 0);
+            let mut st = StationLanes::<BATCH>::default();
+            let mut stations = vec![];
+            for l in 0..BATCH {
+                let (_, _, _, pose, mut readings) = station(&mut rng, false);
+                match rng.random_range(0..12) {
+                    0 => readings[l % 4][l % 3] = f64::NAN,
+                    1 => readings = [Vec3::zeros(); 4],
+                    2 => readings[1] *= 1e300,
+                    _ => {}
+                }
+                st.set(l, &pose.centre, pose.sin_cos(), &readings);
+                stations.push((pose, readings));
+            }
+            let out = run_batch(&lanes, &st);
+            for (l, (pose, readings)) in stations.iter().enumerate() {
+                let o = one(&lanes, pose, readings);
+                // NaN is NaN whatever its sign and payload (the vector unit's may differ).
+                let canon = |x: f64| {
+                    if x.is_nan() {
+                        f64::NAN.to_bits()
+                    } else {
+                        x.to_bits()
+                    }
+                };
+                let bits = |x: &Lane<1>| canon(x.0[0]);
+                let lane_bits = |x: &Lane<BATCH>| canon(x.0[l]);
+                for i in 0..3 {
+                    assert_eq!(bits(&o.position[i]), lane_bits(&out.position[i]));
+                    assert_eq!(bits(&o.moment[i]), lane_bits(&out.moment[i]));
+                }
+                assert_eq!(bits(&o.range), lane_bits(&out.range));
+                assert_eq!(bits(&o.condition_number), lane_bits(&out.condition_number));
+                assert_eq!(bits(&o.residual_rms), lane_bits(&out.residual_rms));
+                assert_eq!(o.ok[0], out.ok[l]);
+                unfit += usize::from(!out.ok[l]);
+            }
+        }
+        assert!((100..1000).contains(&unfit), "{unfit} unfit lanes");
+    }
+
+    /// The lanes against the checked path (`euler_at`, the world estimate) and a residual taken
+    /// in the world frame: the same numbers to rounding, with and without offsets.
+    #[test]
+    fn the_lanes_give_the_checked_paths_numbers() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..400 {
+            let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1);
+            let o = one(&lanes, &pose, &readings);
+            assert!(o.ok[0], "{trial}");
+            let rot = pose.rotation();
+            let correction = FirstOrderCorrection::new(&g).unwrap();
+            let (sol, _) = euler_at(
+                &g,
+                &pose,
+                &rot,
+                &readings,
+                &background,
+                OffsetHandling::FirstOrder(&correction),
+            )
+            .unwrap();
+            let want = SourceEstimate::from_euler_rotated(&sol, &pose, &rot);
+            let (position, moment) = o.source(0);
+            let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-10 * scale;
+            for i in 0..3 {
+                assert!(
+                    close(position[i], want.position[i], want.range.max(1.0)),
+                    "{trial}"
+                );
+                assert!(
+                    close(moment[i], want.moment[i], want.moment.norm()),
+                    "{trial}"
+                );
+            }
+            assert!(close(o.range.0[0], want.range, want.range));
+            assert!(close(
+                o.condition_number.0[0],
+                sol.condition_number,
+                sol.condition_number
+            ));
+            // Residual, world frame: the estimate's field at c + R(s_k + δ_k), rotated back.
+            let model = FieldModel {
+                dipoles: vec![Dipole::new(want.position, want.moment)],
+                background,
+            };
+            let predicted = g.readings(&model, &pose).unwrap();
+            let sum: f64 = (0..4)
+                .map(|k| (readings[k] - predicted[k]).norm_squared())
+                .sum();
+            let world = (sum / 12.0).sqrt();
+            let scale = readings.iter().map(|r| r.norm()).fold(0.0, f64::max);
+            assert!(
+                (o.residual_rms.0[0] - world).abs() <= 1e-12 * scale,
+                "{trial}"
+            );
+            // Euler's first-order answer is not exact: the residual is there but small.
+            assert!(o.residual_rms.0[0] > 0.0 && o.residual_rms.0[0] < 0.05 * scale);
+        }
+    }
+
+    /// What the checked path refuses, the lanes do not call fit: a non-finite number anywhere,
+    /// no field at all, a singular tensor, a non-finite heading.
+    #[test]
+    fn unfit_stations_are_not_ok() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (lanes, _, _, pose, readings) = station(&mut rng, true);
+        assert!(one(&lanes, &pose, &readings).ok[0]);
+        for k in 0..4 {
+            for i in 0..3 {
+                for bad in [f64::NAN, f64::INFINITY] {
+                    let mut r = readings;
+                    r[k][i] = bad;
+                    assert!(!one(&lanes, &pose, &r).ok[0], "{k} {i} {bad}");
+                }
+            }
+        }
+        let mut p = pose;
+        p.centre.y = f64::NAN;
+        assert!(!one(&lanes, &p, &readings).ok[0]);
+        p = pose;
+        p.heading_deg = f64::INFINITY;
+        assert!(!one(&lanes, &p, &readings).ok[0]);
+        // A uniform field: no gradient, the tensor is zero.
+        assert!(!one(&lanes, &pose, &[Vec3::new(1e-6, 2e-6, 3e-6); 4]).ok[0]);
+        // G = diag(a, −a(1 − ε), −εa) (zero trace), ε = 1e-14: κ ≈ 2/ε, over the limit; with
+        // ε = 1e-6 the same tensor is fit.
+        let nominal = EulerLanes::new(
+            &CrossGradiometer::nominal(0.5).unwrap(),
+            &FirstOrderCorrection::new(&CrossGradiometer::nominal(0.5).unwrap()).unwrap(),
+            &Vec3::zeros(),
+        );
+        let diag = |eps: f64| {
+            let mut r = [Vec3::new(1e-7, 2e-7, 3e-7); 4];
+            r[0].x += 0.5e-6;
+            r[2].x -= 0.5e-6;
+            r[1].y -= 0.5e-6 * (1.0 - eps);
+            r[3].y += 0.5e-6 * (1.0 - eps);
+            r
+        };
+        let o = one(&nominal, &pose, &diag(1e-14));
+        assert!(!o.ok[0]);
+        assert!(o.condition_number.0[0] > MAX_CONDITION_NUMBER);
+        assert!(one(&nominal, &pose, &diag(1e-6)).ok[0]);
+    }
+}
