@@ -141,6 +141,8 @@ pub struct FirstOrderCorrection {
     h: f64,
     inverse: Matrix6<f64>,
     mean_offset: Vec3,
+    /// No offsets: `inverse` is the identity and `mean_offset` zero.
+    identity: bool,
 }
 
 impl FirstOrderCorrection {
@@ -153,6 +155,7 @@ impl FirstOrderCorrection {
                 h,
                 inverse: Matrix6::identity(),
                 mean_offset: Vec3::zeros(),
+                identity: true,
             });
         }
         let p1 = Vec3::x() + (d[0] - d[2]) / (2.0 * h);
@@ -175,13 +178,14 @@ impl FirstOrderCorrection {
             h,
             inverse,
             mean_offset: (d[0] + d[1] + d[2] + d[3]) * 0.25,
+            identity: false,
         })
     }
 
-    /// The 6×6 matrix that takes the measured rows (m1, m2) to the nominal ones (u1, u2): the
-    /// identity when there are no offsets.
-    pub fn inverse(&self) -> &Matrix6<f64> {
-        &self.inverse
+    /// The 6×6 matrix that takes the measured rows (m1, m2) to the nominal ones (u1, u2), or
+    /// `None` when there are no offsets (it is the identity then).
+    pub fn inverse(&self) -> Option<&Matrix6<f64>> {
+        (!self.identity).then_some(&self.inverse)
     }
 
     /// δ̄, the mean of the four offsets, m, gradiometer frame.

@@ -207,13 +207,12 @@ impl EulerLanes {
         correction: &FirstOrderCorrection,
         background: &Vec3,
     ) -> Self {
-        let inverse = correction.inverse();
-        let identity = inverse == &nalgebra::Matrix6::identity();
         let mean = correction.mean_offset();
         Self {
             inv_baseline: 0.5 / gradiometer.half_baseline(),
-            inverse: (!identity)
-                .then(|| std::array::from_fn(|i| std::array::from_fn(|j| inverse[(i, j)]))),
+            inverse: correction
+                .inverse()
+                .map(|a| std::array::from_fn(|i| std::array::from_fn(|j| a[(i, j)]))),
             mean_offset: (*mean != Vec3::zeros()).then(|| [mean.x, mean.y, mean.z]),
             sensors: std::array::from_fn(|k| {
                 let s = gradiometer.sensor_position(k);
