@@ -365,28 +365,27 @@ fn localize_json(
     ctx: &JobContext,
     run: usize,
 ) -> Result<Vec<Bytes>, JobError> {
+    use crate::jobs::localize::Outcome;
     const HEAD: &[u8] = b"{\"estimates\":[";
     let job = crate::jobs::localize::prepare(req, ctx)?;
     let n = job.len();
-    let mut runs = job.setup.map_runs(
-        n,
-        |i| job.sample(i),
-        run,
-        ctx,
-        |first, estimates| {
-            let mut buf = Vec::with_capacity(run.min(n) * 384 + HEAD.len() + 2);
-            if first == 0 {
-                buf.extend_from_slice(HEAD);
-            }
-            for (j, e) in estimates.enumerate() {
-                if first + j > 0 {
+    let mut runs = job.setup.map_runs(n, run, ctx, |from, to| {
+        let mut buf = Vec::with_capacity((to - from) * 384 + HEAD.len() + 2);
+        if from == 0 {
+            buf.extend_from_slice(HEAD);
+        }
+        job.setup
+            .outcomes(from, to, &|i| job.sample(i), |i, outcome| {
+                if i > 0 {
                     buf.push(b',');
                 }
-                super::write::estimate(&mut buf, &e);
-            }
-            Ok(buf)
-        },
-    )?;
+                match outcome {
+                    Outcome::Located(l) => super::write::located(&mut buf, &l),
+                    Outcome::Other(e, _) => super::write::estimate(&mut buf, &e),
+                }
+            });
+        Ok(buf)
+    })?;
     let joint = job.joint(ctx)?;
     let mut tail = match runs.pop() {
         Some(last) => last,

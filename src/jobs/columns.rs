@@ -99,6 +99,7 @@ impl SampleColumns {
 
     /// Sample `i` in SI (the centre m, the heading °, the readings T), of columns whose shape
     /// was checked.
+    #[inline]
     pub(crate) fn sample_si(&self, i: usize) -> (Pose, Readings) {
         let p: [f64; 3] = self.position_m.read(3 * i);
         let heading = self.heading_deg.get(i).unwrap_or(0.0);

@@ -247,72 +247,85 @@ impl Setup {
         est.sanitized()
     }
 
-    /// Write Euler's outcome for sample `j` into `cols` (a located estimate straight, the rest
-    /// through [`Estimate`]). Given back: its message, if any, and whether Euler found a number
-    /// of the sample (or one derived from it) not finite.
-    fn write_euler(
-        row: Result<EulerRow, EulerError>,
-        cols: &mut ColumnsMut<'_>,
-        j: usize,
-    ) -> (Option<String>, bool) {
-        match row {
+    /// The outcome of Euler's checked path for one sample.
+    fn checked_outcome(&self, pose: &Pose, readings: &Readings) -> Outcome {
+        match self.euler_row_checked(pose, readings) {
             Ok(row) if row.is_finite() => {
                 let e = &row.euler;
-                cols.set_located(
-                    j,
-                    arr(&e.position),
-                    arr(&e.moment),
-                    e.range,
-                    finite(e.condition_number).unwrap_or(f64::NAN),
-                    finite(row.residual_nt).unwrap_or(f64::NAN),
-                );
-                (None, false)
+                Outcome::Located(Located {
+                    position: arr(&e.position),
+                    moment: arr(&e.moment),
+                    range: e.range,
+                    condition_number: e.condition_number,
+                    residual_nt: finite(row.residual_nt),
+                })
             }
-            Ok(row) => (cols.set(j, row.estimate().sanitized()), false),
-            Err(e) => (cols.set(j, euler_failure(e)), e == EulerError::NonFinite),
+            Ok(row) => Outcome::Other(Box::new(row.estimate().sanitized()), false),
+            Err(e) => Outcome::Other(Box::new(euler_failure(e)), e == EulerError::NonFinite),
         }
     }
 
-    /// Euler on samples `from..from + cols.len()` into `cols`, [`BATCH`] at a time (the last
-    /// batch padded with its last sample); `report(j, message, non_finite)` for each.
-    fn euler_batches(
+    /// The outcomes of samples `from..to`, in order, each given to `visit(i, outcome)`. Euler
+    /// runs [`BATCH`] samples at a time in vector lanes (the last batch padded with its last
+    /// sample), a sample the lanes find unfit by the checked path; the nonlinear method sample
+    /// by sample ([`Setup::estimate`]).
+    pub(crate) fn outcomes(
         &self,
         from: usize,
+        to: usize,
         sample: &impl Fn(usize) -> (Pose, Readings),
-        cols: &mut ColumnsMut<'_>,
-        mut report: impl FnMut(usize, Option<String>, bool),
+        mut visit: impl FnMut(usize, Outcome),
     ) {
+        if self.method == Method::Nonlinear {
+            for i in from..to {
+                let (p, r) = sample(i);
+                visit(i, Outcome::Other(Box::new(self.estimate(&p, &r)), false));
+            }
+            return;
+        }
         let mut rotations = Rotations::default();
         let mut st = StationLanes::<BATCH>::default();
         let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
-        let n = cols.len();
-        for first in (0..n).step_by(BATCH) {
-            let count = BATCH.min(n - first);
+        let whole = from + (to - from) / BATCH * BATCH;
+        for first in (from..whole).step_by(BATCH) {
             for (l, k) in kept.iter_mut().enumerate() {
-                *k = sample(from + first + l.min(count - 1));
+                *k = sample(first + l);
                 st.set(l, &k.0.centre, rotations.of(&k.0), &k.1);
             }
             let out = run_batch(&self.lanes, &st);
-            for (l, (p, r)) in kept.iter().enumerate().take(count) {
-                if out.ok[l] {
-                    // What `write_euler` does with `EulerRow::lane(&out, l)`, straight.
-                    let (position, moment) = out.source(l);
-                    let residual = out.residual_rms.0[l] * (1.0 / NT);
-                    cols.set_located(
-                        first + l,
-                        position,
-                        moment,
-                        out.range.0[l],
-                        out.condition_number.0[l],
-                        finite(residual).unwrap_or(f64::NAN),
-                    );
-                    report(first + l, None, false);
-                } else {
-                    let row = self.euler_row_checked(p, r);
-                    let (message, non_finite) = Self::write_euler(row, cols, first + l);
-                    report(first + l, message, non_finite);
-                }
+            for (l, (p, r)) in kept.iter().enumerate() {
+                visit(first + l, self.lane_outcome(&out, l, p, r));
             }
+        }
+        // The rest one lane each (a small job is one sample: no padding to a batch).
+        let mut one = StationLanes::<1>::default();
+        for i in whole..to {
+            let (p, r) = sample(i);
+            one.set(0, &p.centre, rotations.of(&p), &r);
+            visit(i, self.lane_outcome(&self.lanes.run(&one), 0, &p, &r));
+        }
+    }
+
+    /// Lane `l` of `out` (station `pose`, `readings`) as an outcome.
+    #[inline(always)]
+    fn lane_outcome<const L: usize>(
+        &self,
+        out: &EulerOut<L>,
+        l: usize,
+        pose: &Pose,
+        readings: &Readings,
+    ) -> Outcome {
+        if out.ok[l] {
+            let (position, moment) = out.source(l);
+            Outcome::Located(Located {
+                position,
+                moment,
+                range: out.range.0[l],
+                condition_number: out.condition_number.0[l],
+                residual_nt: finite(out.residual_rms.0[l] * (1.0 / NT)),
+            })
+        } else {
+            self.checked_outcome(pose, readings)
         }
     }
 
@@ -369,7 +382,11 @@ impl Setup {
         sample: impl Fn(usize) -> (Pose, Readings) + Sync,
         ctx: &JobContext,
     ) -> Result<Vec<Estimate>, JobError> {
-        let runs = self.map_runs(n, sample, RUN, ctx, |_, e| Ok(e.collect::<Vec<_>>()))?;
+        let runs = self.map_runs(n, RUN, ctx, |from, to| {
+            let mut run = Vec::with_capacity(to - from);
+            self.outcomes(from, to, &sample, |_, o| run.push(o.into_estimate()));
+            Ok(run)
+        })?;
         let mut estimates = Vec::with_capacity(n);
         for run in runs {
             estimates.extend(run);
@@ -377,28 +394,20 @@ impl Setup {
         Ok(estimates)
     }
 
-    /// `f` applied to every run of `len` of the samples `sample(0..n)`: the index of the run's
-    /// first sample and its estimates in order. Runs go in parallel when there are several;
-    /// the results come in order. The deadline is checked before each run.
+    /// `f(from, to)` for every run `from..to` of `len` of the samples `0..n` (their outcomes
+    /// are [`Setup::outcomes`]). Runs go in parallel when there are several; the results come
+    /// in order. The deadline is checked before each run.
     pub fn map_runs<T: Send>(
         &self,
         n: usize,
-        sample: impl Fn(usize) -> (Pose, Readings) + Sync,
         len: usize,
         ctx: &JobContext,
-        f: impl Fn(usize, &mut dyn Iterator<Item = Estimate>) -> Result<T, JobError> + Sync,
+        f: impl Fn(usize, usize) -> Result<T, JobError> + Sync,
     ) -> Result<Vec<T>, JobError> {
         let len = len.max(1);
         let run = |from: usize| {
             ctx.check_deadline()?;
-            let to = (from + len).min(n);
-            f(
-                from,
-                &mut (from..to).map(|i| {
-                    let (p, r) = sample(i);
-                    self.estimate(&p, &r)
-                }),
-            )
+            f(from, (from + len).min(n))
         };
         if n <= len {
             return Ok(vec![run(0)?]);
@@ -434,23 +443,32 @@ impl Setup {
                 check(from, to)?;
             }
             let (mut messages, mut non_finite) = (vec![], false);
-            let mut report = |j: usize, message: Option<String>, nf: bool| {
-                non_finite |= nf;
+            self.outcomes(from, to, &sample, |i, outcome| {
+                let j = i - from;
+                let message = match outcome {
+                    Outcome::Located(l) => {
+                        cols.set_located(
+                            j,
+                            l.position,
+                            l.moment,
+                            l.range,
+                            l.condition_number,
+                            l.residual_nt.unwrap_or(f64::NAN),
+                        );
+                        None
+                    }
+                    Outcome::Other(e, nf) => {
+                        non_finite |= nf;
+                        cols.set(j, *e)
+                    }
+                };
                 if let Some(message) = message {
                     messages.push(IndexedMessage {
-                        index: (first + from + j) as u64,
+                        index: (first + i) as u64,
                         message,
                     });
                 }
-            };
-            if self.method == Method::Nonlinear {
-                for j in 0..cols.len() {
-                    let (p, r) = sample(from + j);
-                    report(j, cols.set(j, self.estimate(&p, &r)), false);
-                }
-            } else {
-                self.euler_batches(from, &sample, &mut cols, &mut report);
-            }
+            });
             if non_finite {
                 check(from, to)?;
             }
@@ -521,6 +539,45 @@ impl EulerRow {
     }
 }
 
+/// A located Euler estimate (the columns and the JSON writer take it without an [`Estimate`]):
+/// position m and moment A·m², world; range m; condition number; residual nT (`None` when it
+/// is not finite). Every number but the residual is finite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Located {
+    pub position: V3,
+    pub moment: V3,
+    pub range: f64,
+    pub condition_number: f64,
+    pub residual_nt: Option<f64>,
+}
+
+/// One sample's outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Outcome {
+    Located(Located),
+    /// Any other estimate (boxed: rare for Euler), and whether Euler found a number of the
+    /// sample not finite.
+    Other(Box<Estimate>, bool),
+}
+
+impl Outcome {
+    /// The estimate, as [`Setup::estimate`] gives it.
+    pub(crate) fn into_estimate(self) -> Estimate {
+        match self {
+            Outcome::Located(l) => Estimate::located(
+                &SourceEstimate {
+                    position: l.position.into(),
+                    moment: l.moment.into(),
+                    range: l.range,
+                    condition_number: l.condition_number,
+                },
+                l.residual_nt,
+            ),
+            Outcome::Other(e, _) => *e,
+        }
+    }
+}
+
 /// The estimate of a sample Euler could not invert.
 fn euler_failure(e: EulerError) -> Estimate {
     let (status, condition) = match e {
@@ -570,6 +627,7 @@ impl Prepared {
     }
 
     /// Sample `i`: centre m and heading, world; readings T, sensor frame.
+    #[inline]
     pub fn sample(&self, i: usize) -> (Pose, Readings) {
         match &self.input {
             Input::Rows(r) => super::sample_si(&r[i]),
