@@ -284,17 +284,20 @@ impl Setup {
             return;
         }
         let mut rotations = Rotations::default();
-        let mut st = StationLanes::<BATCH>::default();
-        let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
         let whole = from + (to - from) / BATCH * BATCH;
-        for first in (from..whole).step_by(BATCH) {
-            for (l, k) in kept.iter_mut().enumerate() {
-                *k = sample(first + l);
-                st.set(l, &k.0.centre, rotations.of(&k.0), &k.1);
-            }
-            let out = run_batch(&self.lanes, &st);
-            for (l, (p, r)) in kept.iter().enumerate() {
-                visit(first + l, self.lane_outcome(&out, l, p, r));
+        if whole > from {
+            // Made only for a batch: a kilobyte to set up is much of a one-sample job.
+            let mut st = StationLanes::<BATCH>::default();
+            let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
+            for first in (from..whole).step_by(BATCH) {
+                for (l, k) in kept.iter_mut().enumerate() {
+                    *k = sample(first + l);
+                    st.set(l, &k.0.centre, rotations.of(&k.0), &k.1);
+                }
+                let out = run_batch(&self.lanes, &st);
+                for (l, (p, r)) in kept.iter().enumerate() {
+                    visit(first + l, self.lane_outcome(&out, l, p, r));
+                }
             }
         }
         // The rest one lane each (a small job is one sample: no padding to a batch).
