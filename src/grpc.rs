@@ -11,7 +11,6 @@ use std::time::Instant;
 use futures_util::future::Either;
 use futures_util::stream::FuturesOrdered;
 use futures_util::{Future, Stream};
-use rayon::prelude::*;
 use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
@@ -22,7 +21,6 @@ use crate::jobs::localize::{LocalizeRequest, Setup, localize};
 use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, simulate};
 use crate::jobs::{Check, JobError, JobErrorKind};
-use crate::physics::{Pose, Readings};
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
 use crate::wire::{FromProto, StreamConfigSpec, ToProto, stream_samples};
@@ -255,12 +253,11 @@ fn step(
                             StreamWork::Rows(specs) => {
                                 let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
                                 drop(specs);
-                                let one = |(p, r): &(Pose, Readings)| s.estimate(p, r).to_proto();
-                                reply.estimates = if samples.len() > 64 {
-                                    samples.par_iter().map(one).collect()
-                                } else {
-                                    samples.iter().map(one).collect()
-                                };
+                                reply.estimates = s
+                                    .estimates_by(samples.len(), |i| samples[i], ctx)?
+                                    .iter()
+                                    .map(|e| e.to_proto())
+                                    .collect();
                             }
                             StreamWork::Columns(cols) => {
                                 // Pointers index the batch's own columns.
