@@ -204,14 +204,20 @@ impl Setup {
     /// what a batch of the columns path gives the sample), or, when it finds the sample
     /// unfit, the checked path, which says why.
     fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
-        let mut st = StationLanes::<1>::default();
-        st.set(0, &pose.centre, pose.sin_cos(), readings);
-        let out = self.lanes.run(&st);
+        let out = self.one_lane(pose, pose.sin_cos(), readings);
         if out.ok[0] {
             Ok(EulerRow::lane(&out, 0))
         } else {
             self.euler_row_checked(pose, readings)
         }
+    }
+
+    /// The lanes on one sample, with (sin θ, cos θ) of its heading.
+    #[inline]
+    fn one_lane(&self, pose: &Pose, sin_cos: (f64, f64), readings: &Readings) -> EulerOut<1> {
+        let mut st = StationLanes::<1>::default();
+        st.set(0, &pose.centre, sin_cos, readings);
+        self.lanes.run(&st)
     }
 
     /// [`Setup::euler_row`] by `euler_at`, every check in its place: a sample the lanes found
@@ -250,25 +256,16 @@ impl Setup {
     /// The outcome of Euler's checked path for one sample.
     fn checked_outcome(&self, pose: &Pose, readings: &Readings) -> Outcome {
         match self.euler_row_checked(pose, readings) {
-            Ok(row) if row.is_finite() => {
-                let e = &row.euler;
-                Outcome::Located(Located {
-                    position: arr(&e.position),
-                    moment: arr(&e.moment),
-                    range: e.range,
-                    condition_number: e.condition_number,
-                    residual_nt: finite(row.residual_nt),
-                })
-            }
+            Ok(row) if row.is_finite() => Outcome::Located(row.located()),
             Ok(row) => Outcome::Other(Box::new(row.estimate().sanitized()), false),
             Err(e) => Outcome::Other(Box::new(euler_failure(e)), e == EulerError::NonFinite),
         }
     }
 
     /// The outcomes of samples `from..to`, in order, each given to `visit(i, outcome)`. Euler
-    /// runs [`BATCH`] samples at a time in vector lanes (the last batch padded with its last
-    /// sample), a sample the lanes find unfit by the checked path; the nonlinear method sample
-    /// by sample ([`Setup::estimate`]).
+    /// runs [`BATCH`] samples at a time in vector lanes (the rest one lane each), a sample the
+    /// lanes find unfit by the checked path; the nonlinear method sample by sample
+    /// ([`Setup::estimate`]).
     pub(crate) fn outcomes(
         &self,
         from: usize,
@@ -301,11 +298,10 @@ impl Setup {
             }
         }
         // The rest one lane each (a small job is one sample: no padding to a batch).
-        let mut one = StationLanes::<1>::default();
         for i in whole..to {
             let (p, r) = sample(i);
-            one.set(0, &p.centre, rotations.of(&p), &r);
-            visit(i, self.lane_outcome(&self.lanes.run(&one), 0, &p, &r));
+            let out = self.one_lane(&p, rotations.of(&p), &r);
+            visit(i, self.lane_outcome(&out, 0, &p, &r));
         }
     }
 
@@ -319,6 +315,7 @@ impl Setup {
         readings: &Readings,
     ) -> Outcome {
         if out.ok[l] {
+            // What `EulerRow::lane(out, l).located()` gives, without the vectors between.
             let (position, moment) = out.source(l);
             Outcome::Located(Located {
                 position,
@@ -525,6 +522,18 @@ impl EulerRow {
 
     fn estimate(&self) -> Estimate {
         Estimate::located(&self.euler, finite(self.residual_nt))
+    }
+
+    /// The located estimate of a row whose numbers are finite ([`EulerRow::is_finite`]).
+    fn located(&self) -> Located {
+        let e = &self.euler;
+        Located {
+            position: arr(&e.position),
+            moment: arr(&e.moment),
+            range: e.range,
+            condition_number: e.condition_number,
+            residual_nt: finite(self.residual_nt),
+        }
     }
 
     /// Lane `l` of the lanes' answer.
