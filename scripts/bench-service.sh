@@ -34,57 +34,67 @@ import json, sys
 d = json.load(open("examples/localize.json")); d["method"] = "euler"
 json.dump(d, open(sys.argv[1], "w"))
 PY
-# Alternate the two, BENCH_REPEATS pairs, and report the median ratio: this machine's speed drifts.
-# The server's CPU time (utime + stime, clock ticks) is read around each run: CPU per request.
+# The targets of a round: /healthz and the one-sample job; with BENCH_FLOORS=1 also the same POST
+# body to a route that does not read it (405) and a localize body that is read and parsed but
+# refused (422, no job): what HTTP and the body alone cost.
+empty=$(mktemp)
+echo '{"gradiometer":{"half_baseline_m":0.5},"samples":[]}' >"$empty"
+targets="healthz localize"
+[ -z "${BENCH_FLOORS:-}" ] || targets="$targets floor405 floor422"
+run_target() {
+  case "$1" in
+    healthz) set -- "http://$addr/healthz" ;;
+    localize) set -- -m POST -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" ;;
+    floor405) set -- -m POST -H 'content-type: application/json' -D "$body" "http://$addr/healthz" ;;
+    floor422) set -- -m POST -H 'content-type: application/json' -D "$empty" "http://$addr/v1/localize" ;;
+  esac
+  $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "$@"
+}
+# BENCH_REPEATS rounds (7 by default), each running every target once in an order rotated from
+# round to round; a ratio is the median over rounds of the ratio within a round (this machine's
+# speed drifts between rounds). Around each run, the server's CPU time (utime + stime from /proc,
+# clock ticks) and the client's (bash's `time`): CPU per request on each side.
 cpu() { awk '{print $14 + $15}' "/proc/$server/stat"; }
-for i in $(seq 1 "${BENCH_REPEATS:-3}"); do
-  c0=$(cpu)
-  $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json "http://$addr/healthz" >"/tmp/magtensor-oha-healthz-$i.json"
-  c1=$(cpu)
-  $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
-    -H 'content-type: application/json' -D "$body" "http://$addr/v1/localize" >"/tmp/magtensor-oha-localize-$i.json"
-  c2=$(cpu)
-  echo "$((c1 - c0)) $((c2 - c1))" >"/tmp/magtensor-oha-cpu-$i.txt"
+TIMEFORMAT='%U %S'
+rounds="${BENCH_REPEATS:-7}"
+for i in $(seq 1 "$rounds"); do
+  order=$(echo "$targets" | tr ' ' '\n' | awk -v r="$i" '{a[NR] = $0} END {for (k = 0; k < NR; k++) print a[(k + r) % NR + 1]}')
+  for t in $order; do
+    c0=$(cpu)
+    { time run_target "$t" >"/tmp/magtensor-oha-$t-$i.json"; } 2>"/tmp/magtensor-oha-client-$t-$i.txt"
+    c1=$(cpu)
+    echo "$((c1 - c0))" >"/tmp/magtensor-oha-server-$t-$i.txt"
+  done
 done
-python3 - "${BENCH_REPEATS:-3}" "$(getconf CLK_TCK)" "${BENCH_PIN:-}" <<'PY'
+python3 - "$rounds" "$(getconf CLK_TCK)" "${BENCH_PIN:-}" "$targets" "$CONCURRENCY" "$SECONDS_PER_RUN" <<'PY'
 import json, statistics, sys
-n, tick = int(sys.argv[1]), int(sys.argv[2])
-h = [json.load(open(f"/tmp/magtensor-oha-healthz-{i}.json")) for i in range(1, n + 1)]
-l = [json.load(open(f"/tmp/magtensor-oha-localize-{i}.json")) for i in range(1, n + 1)]
-cpu = [list(map(int, open(f"/tmp/magtensor-oha-cpu-{i}.txt").read().split())) for i in range(1, n + 1)]
-hr = [x["summary"]["requestsPerSec"] for x in h]; lr = [x["summary"]["requestsPerSec"] for x in l]
-count = lambda x: sum(x["statusCodeDistribution"].values())
-us = lambda ticks, x: ticks / tick / count(x) * 1e6
-ratios = [b / a for a, b in zip(hr, lr)]
-print(json.dumps({"mode": "small", "pinned": bool(sys.argv[3]), "healthz_rps": hr, "localize_one_rps": lr, "ratios": ratios,
-                  "ratio_median": statistics.median(ratios),
-                  "server_cpu_us_per_healthz": [us(c[0], x) for c, x in zip(cpu, h)],
-                  "server_cpu_us_per_localize": [us(c[1], x) for c, x in zip(cpu, l)],
-                  "healthz_status": [x["statusCodeDistribution"] for x in h],
-                  "localize_status": [x["statusCodeDistribution"] for x in l],
-                  "localize_p99_ms": [x["latencyPercentiles"]["p99"] * 1e3 for x in l]}))
+n, tick, pinned, targets = int(sys.argv[1]), int(sys.argv[2]), bool(sys.argv[3]), sys.argv[4].split()
+med = lambda xs: round(statistics.median(xs), 3)
+runs = {t: [] for t in targets}
+for t in targets:
+    for i in range(1, n + 1):
+        x = json.load(open(f"/tmp/magtensor-oha-{t}-{i}.json"))
+        count = sum(x["statusCodeDistribution"].values())
+        server = int(open(f"/tmp/magtensor-oha-server-{t}-{i}.txt").read()) / tick
+        client = sum(map(float, open(f"/tmp/magtensor-oha-client-{t}-{i}.txt").read().split()))
+        runs[t].append({"rps": x["summary"]["requestsPerSec"], "status": x["statusCodeDistribution"],
+                        "server_us": server / count * 1e6, "client_us": client / count * 1e6,
+                        "p99_ms": x["latencyPercentiles"]["p99"] * 1e3})
+out = {"mode": "small", "pinned": pinned, "connections": int(sys.argv[5]), "seconds": int(sys.argv[6]), "rounds": n}
+for t in targets:
+    r = runs[t]
+    out[t] = {"rps": [round(x["rps"]) for x in r], "rps_median": med([x["rps"] for x in r]),
+              "server_cpu_us_per_request": med([x["server_us"] for x in r]),
+              "client_cpu_us_per_request": med([x["client_us"] for x in r]),
+              "p99_ms_median": med([x["p99_ms"] for x in r]),
+              "status": sorted({k for x in r for k in x["status"]})}
+    if t != "healthz":
+        ratios = [a["rps"] / h["rps"] for a, h in zip(r, runs["healthz"])]
+        out[t]["ratio_to_healthz"] = [round(q, 3) for q in ratios]
+        out[t]["ratio_median"] = med(ratios)
+out["ratio_median"] = out["localize"]["ratio_median"]
+print(json.dumps(out))
 PY
-  # Floors: the same POST body to a route that does not read it (405), and a localize body that
-  # is read and parsed but refused (422, no job): what HTTP and the body alone cost.
-  if [ -n "${BENCH_FLOORS:-}" ]; then
-    empty=$(mktemp)
-    echo '{"gradiometer":{"half_baseline_m":0.5},"samples":[]}' >"$empty"
-    for target in "405 $body /healthz" "422 $empty /v1/localize"; do
-      read -r code file path <<<"$target"
-      c0=$(cpu)
-      $CLIENT_WRAP "$OHA" -z "${SECONDS_PER_RUN}s" -c "$CONCURRENCY" --no-tui --output-format json -m POST \
-        -H 'content-type: application/json' -D "$file" "http://$addr$path" >/tmp/magtensor-oha-floor.json
-      c1=$(cpu)
-      python3 - "$code" "$((c1 - c0))" "$(getconf CLK_TCK)" <<'PY'
-import json, sys
-x = json.load(open("/tmp/magtensor-oha-floor.json"))
-n = sum(x["statusCodeDistribution"].values())
-print(json.dumps({"mode": "small-floor", "answer": sys.argv[1], "rps": x["summary"]["requestsPerSec"],
-                  "status": x["statusCodeDistribution"],
-                  "server_cpu_us_per_request": int(sys.argv[2]) / int(sys.argv[3]) / n * 1e6}))
-PY
-    done
-  fi
 fi
 if part small && [ -n "${BENCH_PIN:-}" ]; then
   stop
