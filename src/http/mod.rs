@@ -104,20 +104,20 @@ where
                 .pool
                 .run_inline(name, |ctx| body::run(req, job, output, ctx)),
             Ok(req) => {
-                state
-                    .pool
-                    .run(name, move |ctx| body::run(req, job, output, ctx))
-                    .await
+                Box::pin(
+                    state
+                        .pool
+                        .run(name, move |ctx| body::run(req, job, output, ctx)),
+                )
+                .await
             }
         }
     } else {
-        state
-            .pool
-            .run(name, move |ctx| {
-                let req: Req = body::decode(bytes, input)?;
-                body::run(req, job, output, ctx)
-            })
-            .await
+        Box::pin(state.pool.run(name, move |ctx| {
+            let req: Req = body::decode(bytes, input)?;
+            body::run(req, job, output, ctx)
+        }))
+        .await
     };
     match result {
         Ok(chunks) => {
@@ -301,4 +301,26 @@ pub async fn method_not_allowed() -> Response {
         "method not allowed",
         "this path takes another method (see /openapi.json)",
     )
+}
+
+#[cfg(test)]
+mod tests {
+    fn future_size<A, B, F: std::future::Future>(_: fn(A, B) -> F) -> usize {
+        std::mem::size_of::<F>()
+    }
+
+    /// A job handler's future is moved (copied) several times on its way into the router's
+    /// boxes on every request; the pool's future, with its timer and the request it captures,
+    /// is boxed apart so that a small inline job does not copy it (1,328 bytes unboxed, 496
+    /// boxed, rustc 1.95).
+    #[test]
+    fn job_handler_futures_stay_small() {
+        for (name, size) in [
+            ("localize", future_size(super::localize)),
+            ("simulate", future_size(super::simulate)),
+            ("calibrate", future_size(super::calibrate)),
+        ] {
+            assert!(size <= 768, "{name}'s handler future is {size} bytes");
+        }
+    }
 }
