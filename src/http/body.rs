@@ -54,53 +54,78 @@ fn contains_ignore_case(haystack: &str, needle: &str) -> bool {
 impl FromRequest<super::AppState> for Negotiated {
     type Rejection = ApiError;
 
-    async fn from_request(req: Request, state: &super::AppState) -> Result<Self, Self::Rejection> {
-        let headers = req.headers();
-        let input = match header_str(headers, header::CONTENT_TYPE) {
-            None => Format::Json,
-            Some(ct) => {
-                let essence = ct.split(';').next().unwrap_or("").trim();
-                match essence {
-                    e if e.eq_ignore_ascii_case(JSON) => Format::Json,
-                    e if e.eq_ignore_ascii_case(PROTOBUF)
-                        || e.eq_ignore_ascii_case("application/protobuf") =>
-                    {
-                        Format::Protobuf
-                    }
-                    other => {
-                        return Err(ApiError(JobError::new(
-                            JobErrorKind::UnsupportedMediaType,
-                            "unsupported media type",
-                            format!(
-                                "Content-Type {other:?}: send application/json or application/x-protobuf"
-                            ),
-                        )));
-                    }
-                }
-            }
-        };
-        let output = match header_str(headers, header::ACCEPT) {
-            Some(a)
-                if contains_ignore_case(a, PROTOBUF)
-                    || contains_ignore_case(a, "application/protobuf") =>
-            {
-                Format::Protobuf
-            }
-            _ => Format::Json,
-        };
-        let bytes = read_body(req, state.max_body_bytes).await?;
-        Ok(Self {
-            bytes,
-            input,
-            output,
-        })
+    /// The headers are read here, before the future: the future then holds only the body, not
+    /// the whole request (an `async fn` keeps its arguments for its whole life, and the
+    /// future is copied on its way into the router's boxes on every request).
+    fn from_request(
+        req: Request,
+        state: &super::AppState,
+    ) -> impl Future<Output = Result<Self, Self::Rejection>> + Send {
+        let formats = formats(req.headers());
+        let declared = req
+            .headers()
+            .get(header::CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.parse::<u64>().ok());
+        let limit = state.max_body_bytes;
+        let body = req.into_body();
+        async move {
+            let (input, output) = formats?;
+            let bytes = read_body(body, declared, limit).await?;
+            Ok(Self {
+                bytes,
+                input,
+                output,
+            })
+        }
     }
 }
 
-/// The body, at most `limit` bytes. One frame is kept as it came; several are copied as they
-/// arrive into one buffer sized by the `Content-Length` (each frame freed once copied: a large
-/// body is held once, not once in frames and again joined).
-async fn read_body(req: Request, limit: usize) -> Result<Bytes, ApiError> {
+/// The body's format from `Content-Type` (JSON when absent) and the answer's from `Accept`.
+fn formats(headers: &HeaderMap) -> Result<(Format, Format), ApiError> {
+    let input = match header_str(headers, header::CONTENT_TYPE) {
+        None => Format::Json,
+        Some(ct) => {
+            let essence = ct.split(';').next().unwrap_or("").trim();
+            match essence {
+                e if e.eq_ignore_ascii_case(JSON) => Format::Json,
+                e if e.eq_ignore_ascii_case(PROTOBUF)
+                    || e.eq_ignore_ascii_case("application/protobuf") =>
+                {
+                    Format::Protobuf
+                }
+                other => {
+                    return Err(ApiError(JobError::new(
+                        JobErrorKind::UnsupportedMediaType,
+                        "unsupported media type",
+                        format!(
+                            "Content-Type {other:?}: send application/json or application/x-protobuf"
+                        ),
+                    )));
+                }
+            }
+        }
+    };
+    let output = match header_str(headers, header::ACCEPT) {
+        Some(a)
+            if contains_ignore_case(a, PROTOBUF)
+                || contains_ignore_case(a, "application/protobuf") =>
+        {
+            Format::Protobuf
+        }
+        _ => Format::Json,
+    };
+    Ok((input, output))
+}
+
+/// The body, at most `limit` bytes (`declared`: its `Content-Length`). One frame is kept as it
+/// came; several are copied as they arrive into one buffer sized by the `Content-Length` (each
+/// frame freed once copied: a large body is held once, not once in frames and again joined).
+async fn read_body(
+    mut body: axum::body::Body,
+    declared: Option<u64>,
+    limit: usize,
+) -> Result<Bytes, ApiError> {
     use http_body_util::BodyExt;
     let too_large = || {
         ApiError(JobError::new(
@@ -109,15 +134,9 @@ async fn read_body(req: Request, limit: usize) -> Result<Bytes, ApiError> {
             "the body is larger than the limit --max-body-bytes",
         ))
     };
-    let declared = req
-        .headers()
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<u64>().ok());
     if declared.is_some_and(|n| n > limit as u64) {
         return Err(too_large());
     }
-    let mut body = req.into_body();
     let mut first: Option<Bytes> = None;
     let mut joined: Option<bytes::BytesMut> = None;
     let mut len = 0usize;

@@ -313,6 +313,23 @@ mod tests {
     /// boxes on every request; the pool's future, with its timer and the request it captures,
     /// is boxed apart so that a small inline job does not copy it (1,328 bytes unboxed, 496
     /// boxed, rustc 1.95).
+    fn extractor_future_size<A, F: std::future::Future>(
+        _: fn(A, &'static super::AppState) -> F,
+    ) -> usize {
+        std::mem::size_of::<F>()
+    }
+
+    /// The same for the body extractor: it keeps the body, not the request (920 bytes when it
+    /// kept the request, 296 now, rustc 1.95).
+    #[test]
+    fn the_body_extractor_future_is_small() {
+        use axum::extract::FromRequest;
+        let size = extractor_future_size(
+            <super::body::Negotiated as FromRequest<super::AppState>>::from_request,
+        );
+        assert!(size <= 384, "the body extractor's future is {size} bytes");
+    }
+
     #[test]
     fn job_handler_futures_stay_small() {
         for (name, size) in [
