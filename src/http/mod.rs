@@ -104,20 +104,20 @@ where
                 .pool
                 .run_inline(name, |ctx| body::run(req, job, output, ctx)),
             Ok(req) => {
-                Box::pin(
-                    state
-                        .pool
-                        .run(name, move |ctx| body::run(req, job, output, ctx)),
-                )
-                .await
+                state
+                    .pool
+                    .run(name, move |ctx| body::run(req, job, output, ctx))
+                    .await
             }
         }
     } else {
-        Box::pin(state.pool.run(name, move |ctx| {
-            let req: Req = body::decode(bytes, input)?;
-            body::run(req, job, output, ctx)
-        }))
-        .await
+        state
+            .pool
+            .run(name, move |ctx| {
+                let req: Req = body::decode(bytes, input)?;
+                body::run(req, job, output, ctx)
+            })
+            .await
     };
     match result {
         Ok(chunks) => {
@@ -309,14 +309,25 @@ mod tests {
         std::mem::size_of::<F>()
     }
 
-    /// A job handler's future is moved (copied) several times on its way into the router's
-    /// boxes on every request; the pool's future, with its timer and the request it captures,
-    /// is boxed apart so that a small inline job does not copy it (1,328 bytes unboxed, 496
-    /// boxed, rustc 1.95).
     fn extractor_future_size<A, F: std::future::Future>(
         _: fn(A, &'static super::AppState) -> F,
     ) -> usize {
         std::mem::size_of::<F>()
+    }
+
+    /// A job handler's future is moved (copied) several times on its way into the router's
+    /// boxes on every request; the pool's future, with its timer and the request it captures,
+    /// is boxed (`JobPool::run`) so that a small inline job does not copy it (1,328 bytes
+    /// unboxed, 496 boxed, rustc 1.95).
+    #[test]
+    fn job_handler_futures_stay_small() {
+        for (name, size) in [
+            ("localize", future_size(super::localize)),
+            ("simulate", future_size(super::simulate)),
+            ("calibrate", future_size(super::calibrate)),
+        ] {
+            assert!(size <= 768, "{name}'s handler future is {size} bytes");
+        }
     }
 
     /// The same for the body extractor: it keeps the body, not the request (920 bytes when it
@@ -328,16 +339,5 @@ mod tests {
             <super::body::Negotiated as FromRequest<super::AppState>>::from_request,
         );
         assert!(size <= 384, "the body extractor's future is {size} bytes");
-    }
-
-    #[test]
-    fn job_handler_futures_stay_small() {
-        for (name, size) in [
-            ("localize", future_size(super::localize)),
-            ("simulate", future_size(super::simulate)),
-            ("calibrate", future_size(super::calibrate)),
-        ] {
-            assert!(size <= 768, "{name}'s handler future is {size} bytes");
-        }
     }
 }

@@ -4,6 +4,7 @@
 //! queueing without bound. Each job gets a deadline it checks between chunks of work.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -62,18 +63,27 @@ impl JobPool {
         self.limits
     }
 
-    /// Run `job` on the pool, or refuse it at once when every slot is taken.
-    pub async fn run<T, F>(&self, job_name: &'static str, job: F) -> Result<T, JobError>
+    /// Run `job` on the pool, or refuse it at once when every slot is taken. The future is
+    /// boxed: with its timer and the job it captures it is over a kilobyte, and a caller's
+    /// future that holds it (a handler with a small inline branch too) would be copied whole
+    /// on its way into the router's boxes on every request.
+    pub fn run<T, F>(
+        &self,
+        job_name: &'static str,
+        job: F,
+    ) -> Pin<Box<dyn Future<Output = Result<T, JobError>> + Send + '_>>
     where
         T: Send + 'static,
         F: FnOnce(&JobContext) -> Result<T, JobError> + Send + 'static,
     {
-        let Ok(permit) = self.slots.clone().try_acquire_owned() else {
-            metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
-            return Err(JobError::overloaded());
-        };
-        self.admitted.fetch_add(1, Ordering::Relaxed);
-        self.spawn(job_name, permit, job).await
+        Box::pin(async move {
+            let Ok(permit) = self.slots.clone().try_acquire_owned() else {
+                metrics::counter!("magtensor_jobs_rejected_total", "job" => job_name, "reason" => "overload").increment(1);
+                return Err(JobError::overloaded());
+            };
+            self.admitted.fetch_add(1, Ordering::Relaxed);
+            self.spawn(job_name, permit, job).await
+        })
     }
 
     /// Run a job of a few microseconds where the caller is, holding a slot like any job: the
