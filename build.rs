@@ -15,12 +15,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // prost's codec with decode errors as INVALID_ARGUMENT and answers encoded into a
         // buffer of their full length (src/grpc/codec.rs).
         .codec_path("crate::grpc::codec::ProtoCodec")
-        // Hand-written for a fast packed-double decode and encode (src/proto/packed.rs).
+        // The job's own column types, with hand-written Messages for a fast packed-double
+        // decode and encode (src/proto/packed.rs).
         .extern_path(
             ".magtensor.v1.SampleColumns",
-            "crate::proto::packed::SampleColumns",
+            "crate::jobs::columns::SampleColumns",
         )
-        // The job's own answer type, with a hand-written Message (src/proto/packed.rs).
         .extern_path(
             ".magtensor.v1.EstimateColumns",
             "crate::jobs::columns::EstimateColumns",

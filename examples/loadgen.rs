@@ -26,7 +26,7 @@ use magtensor::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, Vec3, line_stations, simulate,
 };
 use magtensor::proto as pb;
-use magtensor::proto::magtensor_client::MagtensorClient;
+use magtensor::proto::magtensor_service_client::MagtensorServiceClient;
 use magtensor::wire::request;
 use prost::Message;
 use serde_json::json;
@@ -133,7 +133,7 @@ fn simulate_req() -> SimulateRequest {
         stations: None,
         noise: None,
         background_nt: None,
-        localize: true,
+        skip_estimates: false,
     }
 }
 
@@ -145,8 +145,8 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[((v.len() as f64 - 1.0) * p).round() as usize]
 }
 
-async fn grpc(addr: &str) -> MagtensorClient<tonic::transport::Channel> {
-    MagtensorClient::connect(format!("http://{addr}"))
+async fn grpc(addr: &str) -> MagtensorServiceClient<tonic::transport::Channel> {
+    MagtensorServiceClient::connect(format!("http://{addr}"))
         .await
         .expect("gRPC connect")
         .max_decoding_message_size(usize::MAX)
@@ -191,11 +191,13 @@ async fn grpc_raw(
 ) -> usize {
     use http_body_util::BodyExt;
     use tower::{Service, ServiceExt};
-    let req = axum::http::Request::post(format!("http://{addr}/magtensor.v1.Magtensor/Localize"))
-        .header("content-type", "application/grpc")
-        .header("te", "trailers")
-        .body(tonic::body::Body::new(http_body_util::Full::new(framed)))
-        .expect("request");
+    let req = axum::http::Request::post(format!(
+        "http://{addr}/magtensor.v1.MagtensorService/Localize"
+    ))
+    .header("content-type", "application/grpc")
+    .header("te", "trailers")
+    .body(tonic::body::Body::new(http_body_util::Full::new(framed)))
+    .expect("request");
     let mut ch = channel.clone();
     let resp = ch
         .ready()
@@ -365,7 +367,6 @@ async fn bulk(
 }
 
 async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
-    use pb::localize_stream_request::Kind;
     let base = samples(1000);
     let msgs: Vec<pb::LocalizeStreamRequest> = (0..n.div_ceil(batch))
         .map(|b| {
@@ -373,31 +374,14 @@ async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
             let len = batch.min(n - start);
             let specs: Vec<SampleSpec> =
                 (start..start + len).map(|i| base[i % base.len()]).collect();
-            let batch = if columns {
-                let c = SampleColumns::from_samples(&specs);
-                pb::SampleBatch {
-                    samples: vec![],
-                    columns: Some(request::sample_columns(&c)),
-                }
+            if columns {
+                request::column_batch(SampleColumns::from_samples(&specs))
             } else {
-                pb::SampleBatch {
-                    samples: specs.iter().map(request::sample).collect(),
-                    columns: None,
-                }
-            };
-            pb::LocalizeStreamRequest {
-                kind: Some(Kind::Samples(batch)),
+                request::batch(&specs)
             }
         })
         .collect();
-    let config = pb::LocalizeStreamRequest {
-        kind: Some(Kind::Config(pb::StreamConfig {
-            gradiometer: Some(request::gradiometer(&gradiometer())),
-            method: "euler".into(),
-            background_nt: None,
-            sigma_nt: None,
-        })),
-    };
+    let config = request::stream_config(&gradiometer(), Method::Euler, None, None);
     let mut client = grpc(addr).await;
     let t = Instant::now();
     let outbound = tokio_stream::iter(std::iter::once(config).chain(msgs));
@@ -410,7 +394,11 @@ async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
     let mut ok = 0usize;
     while let Some(r) = inbound.message().await.expect("message") {
         got += r.estimates.len();
-        ok += r.estimates.iter().filter(|e| e.status == "ok").count();
+        ok += r
+            .estimates
+            .iter()
+            .filter(|e| e.status == pb::EstimateStatus::Ok as i32)
+            .count();
         if let Some(c) = r.estimate_columns {
             got += c.status.len();
             ok += c

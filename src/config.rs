@@ -40,6 +40,11 @@ pub struct ServeConfig {
     /// Time limit of one request, seconds.
     #[arg(long, env = "MAGTENSOR_REQUEST_TIMEOUT", default_value_t = 30.0)]
     pub request_timeout: f64,
+    /// Seconds between SIGTERM and closing the listener: `/readyz` answers 503 at once and
+    /// requests are served as usual meanwhile, so that a load balancer stops routing here
+    /// before the port closes. Then in-flight requests finish.
+    #[arg(long, env = "MAGTENSOR_SHUTDOWN_DELAY", default_value_t = 0.0)]
+    pub shutdown_delay: f64,
     /// Log format.
     #[arg(long, env = "MAGTENSOR_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -60,6 +65,7 @@ impl ServeConfig {
             max_rotations: 10_000,
             max_joint_samples: 200_000,
             request_timeout: 30.0,
+            shutdown_delay: 0.0,
             log_format: LogFormat::Text,
             log: "info".into(),
         }
@@ -83,6 +89,9 @@ impl ServeConfig {
             && self.request_timeout <= 86_400.0)
         {
             return Err("--request-timeout must be a number of seconds in (0, 86400]".into());
+        }
+        if !(self.shutdown_delay.is_finite() && (0.0..=3600.0).contains(&self.shutdown_delay)) {
+            return Err("--shutdown-delay must be a number of seconds in [0, 3600]".into());
         }
         Ok(())
     }

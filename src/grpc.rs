@@ -1,6 +1,7 @@
-//! The gRPC adapter: `magtensor.v1.Magtensor` on tonic. Unary calls convert the message into
-//! the job request type, run the job on the pool and convert back; `LocalizeStream` validates
-//! its first message once and answers each later message, in order, with its estimates.
+//! The gRPC adapter: `magtensor.v1.MagtensorService` on tonic. Unary calls convert the message
+//! into the job request type, run the job on the pool and convert back; `LocalizeStream`
+//! validates its first message once and answers each later message, in order, with its
+//! estimates or, when the batch is invalid, with the problem (the stream goes on).
 
 pub mod codec;
 
@@ -23,9 +24,12 @@ use crate::jobs::simulate::{SimulateRequest, simulate};
 use crate::jobs::{Check, JobError, JobErrorKind};
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
-use crate::wire::{FromProto, StreamConfigSpec, ToProto, stream_samples};
+use crate::proto::sample_batch::Input;
+use crate::wire::{FromProto, StreamConfigSpec, ToProto, problem, stream_samples};
+use tonic_types::{ErrorDetails, FieldViolation, StatusExt};
 
-/// A job error as a gRPC status: the same title and detail as the REST problem.
+/// A job error as a gRPC status: the same title and detail as the REST problem, and its
+/// offending fields as `google.rpc.BadRequest` field violations (`field` is the JSON pointer).
 pub fn status(e: &JobError) -> Status {
     let code = match e.kind {
         JobErrorKind::Malformed | JobErrorKind::Invalid | JobErrorKind::UnsupportedMediaType => {
@@ -35,19 +39,31 @@ pub fn status(e: &JobError) -> Status {
         JobErrorKind::Timeout => Code::DeadlineExceeded,
         JobErrorKind::Internal => Code::Internal,
     };
-    Status::new(code, format!("{}: {}", e.title, e.detail))
+    let message = format!("{}: {}", e.title, e.detail);
+    if e.errors.is_empty() {
+        return Status::new(code, message);
+    }
+    let violations: Vec<FieldViolation> = e
+        .errors
+        .iter()
+        .map(|f| FieldViolation::new(f.pointer.clone(), f.detail.clone()))
+        .collect();
+    Status::with_error_details(code, message, ErrorDetails::with_bad_request(violations))
 }
 
-pub struct MagtensorService {
+/// `magtensor.v1.MagtensorService` over the job pool.
+pub struct Service {
     pool: JobPool,
 }
 
-impl MagtensorService {
+impl Service {
     pub fn new(pool: JobPool) -> Self {
         Self { pool }
     }
 }
 
+/// Count a finished call once, labelled with its gRPC status (`code`: "OK",
+/// "InvalidArgument", …), and its duration.
 fn record(method: &'static str, start: Instant, result: &Result<impl Sized, Status>) {
     let code = match result {
         Ok(_) => "OK".to_string(),
@@ -65,7 +81,7 @@ type EstimateStream =
 const STREAM_TITLE: &str = "invalid stream samples";
 
 #[tonic::async_trait]
-impl pb::magtensor_server::Magtensor for MagtensorService {
+impl pb::magtensor_service_server::MagtensorService for Service {
     async fn simulate(
         &self,
         request: Request<pb::SimulateRequest>,
@@ -126,6 +142,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
         &self,
         request: Request<Streaming<pb::LocalizeStreamRequest>>,
     ) -> Result<Response<Self::LocalizeStreamStream>, Status> {
+        let start = Instant::now();
         let mut inbound = request.into_inner();
         let (tx, rx) = mpsc::channel(8);
         let pool = self.pool.clone();
@@ -136,13 +153,21 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
             let mut index = 0usize;
             let mut pending = FuturesOrdered::new();
             let mut reading = true;
+            // How the call ends: OK, or the status that ended it.
+            let mut outcome: Result<(), Status> = Ok(());
             loop {
                 tokio::select! {
                     biased;
                     Some(reply) = pending.next(), if !pending.is_empty() => {
                         let reply: Result<pb::LocalizeStreamResponse, Status> = reply;
-                        let failed = reply.is_err();
-                        if tx.send(reply).await.is_err() || failed {
+                        if let Err(s) = &reply {
+                            outcome = Err(s.clone());
+                        }
+                        if tx.send(reply).await.is_err() {
+                            outcome = Err(Status::cancelled("the client went away"));
+                            break;
+                        }
+                        if outcome.is_err() {
                             break;
                         }
                     }
@@ -166,6 +191,7 @@ impl pb::magtensor_server::Magtensor for MagtensorService {
                     else => break,
                 }
             }
+            record("LocalizeStream", start, &outcome);
         });
         Ok(Response::new(
             Box::pin(ReceiverStream::new(rx)) as EstimateStream
@@ -184,106 +210,138 @@ enum StreamWork {
 
 type BatchReply = Pin<Box<dyn Future<Output = Result<pb::LocalizeStreamResponse, Status>> + Send>>;
 
+/// The answer of a batch that was refused: its problem in place of its estimates.
+fn refused(first: usize, e: &JobError) -> pb::LocalizeStreamResponse {
+    pb::LocalizeStreamResponse {
+        first_index: first as u64,
+        error: Some(problem(e)),
+        ..Default::default()
+    }
+}
+
+/// Count a batch's outcome ("ok", "refused", "failed").
+fn count_batch(outcome: &'static str) {
+    metrics::counter!("magtensor_grpc_stream_batches_total", "outcome" => outcome).increment(1);
+}
+
+/// The reply to a message refused before any work.
+fn refuse_now(first: usize, e: &JobError) -> BatchReply {
+    count_batch("refused");
+    Box::pin(std::future::ready(Ok(refused(first, e))))
+}
+
 /// One message of a stream: a config (no reply) or a batch of samples (the work that will
-/// produce its reply).
+/// produce its reply). Before a valid config every error ends the stream; after it, a message
+/// that is not a valid batch gets a reply holding its problem, and the stream goes on. Every
+/// batch's samples count in the stream's indices, refused or not.
 fn step(
     pool: &JobPool,
     setup: &mut Option<Arc<Setup>>,
     index: &mut usize,
     message: pb::LocalizeStreamRequest,
 ) -> Result<Option<BatchReply>, Status> {
-    match message.kind {
-        Some(Kind::Config(c)) => {
-            if setup.is_some() {
-                return Err(Status::invalid_argument(
-                    "invalid stream: the config may be sent only once, first",
-                ));
-            }
-            let spec = StreamConfigSpec::from_proto(c).map_err(|e| status(&e))?;
-            let s = Setup::new(
-                &spec.gradiometer,
-                spec.method,
-                spec.background_nt,
-                spec.sigma_nt,
+    let Some(s) = setup.clone() else {
+        let Some(Kind::Config(c)) = message.kind else {
+            return Err(status(&JobError::field(
+                "invalid stream",
                 "/config",
-                "invalid stream config",
-            )
-            .map_err(|e| status(&e))?;
-            *setup = Some(Arc::new(s));
-            Ok(None)
+                "the first message must be a config",
+            )));
+        };
+        let spec = StreamConfigSpec::from_proto(c).map_err(|e| status(&e))?;
+        let s = Setup::new(
+            &spec.gradiometer,
+            spec.method,
+            spec.background_nt,
+            spec.sigma_nt,
+            "/config",
+            "invalid stream config",
+        )
+        .map_err(|e| status(&e))?;
+        *setup = Some(Arc::new(s));
+        return Ok(None);
+    };
+    let first = *index;
+    let batch = match message.kind {
+        Some(Kind::Batch(b)) => b,
+        Some(Kind::Config(_)) => {
+            let e = JobError::field(
+                "invalid stream",
+                "/config",
+                "the config may be sent only once, first",
+            );
+            return Ok(Some(refuse_now(first, &e)));
         }
-        Some(Kind::Samples(batch)) => {
-            let Some(s) = setup.clone() else {
-                return Err(Status::invalid_argument(
-                    "invalid stream: the first message must be a config",
-                ));
-            };
-            let first = *index;
-            let work = match batch.columns {
-                Some(cols) => {
-                    if !batch.samples.is_empty() {
-                        return Err(Status::invalid_argument(
-                            "invalid stream samples: /samples/columns: give samples or columns, not both",
-                        ));
+        None => {
+            let e = JobError::field(
+                "invalid stream",
+                "/batch",
+                "a message must hold a config or a batch",
+            );
+            return Ok(Some(refuse_now(first, &e)));
+        }
+    };
+    let work = match batch.input {
+        Some(Input::Columns(cols)) => {
+            *index += cols.len();
+            let mut c = Check::default();
+            cols.check_shape(&mut c, "/samples/columns");
+            if let Err(e) = c.finish(STREAM_TITLE) {
+                return Ok(Some(refuse_now(first, &e)));
+            }
+            StreamWork::Columns(cols)
+        }
+        Some(Input::Samples(list)) => {
+            *index += list.samples.len();
+            match stream_samples(&list.samples, first) {
+                Ok(specs) => StreamWork::Rows(specs),
+                Err(e) => return Ok(Some(refuse_now(first, &e))),
+            }
+        }
+        None => {
+            let e = JobError::field(STREAM_TITLE, "/samples", "a batch needs samples or columns");
+            return Ok(Some(refuse_now(first, &e)));
+        }
+    };
+    let pool = pool.clone();
+    Ok(Some(Box::pin(async move {
+        let reply = pool
+            .run_waiting("localize_stream", move |ctx| {
+                ctx.check_deadline()?;
+                let mut reply = pb::LocalizeStreamResponse {
+                    first_index: first as u64,
+                    ..Default::default()
+                };
+                match work {
+                    StreamWork::Rows(specs) => {
+                        let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
+                        drop(specs);
+                        reply.estimates = s
+                            .estimates_by(samples.len(), |i| samples[i], ctx)?
+                            .iter()
+                            .map(|e| e.to_proto())
+                            .collect();
                     }
-                    let cols = crate::wire::sample_columns(cols);
-                    let mut c = Check::default();
-                    cols.check_shape(&mut c, "/samples/columns");
-                    c.finish(STREAM_TITLE).map_err(|e| status(&e))?;
-                    *index += cols.len();
-                    StreamWork::Columns(cols)
+                    StreamWork::Columns(cols) => {
+                        // Pointers index the batch's own columns.
+                        let check =
+                            |from, to| cols.check_range(from, to, "/samples/columns", STREAM_TITLE);
+                        let by = |i| cols.sample_si(i);
+                        reply.estimate_columns =
+                            Some(s.estimate_columns_by(cols.len(), by, check, first, ctx)?);
+                    }
                 }
-                None => {
-                    let specs = stream_samples(&batch, first).map_err(|e| status(&e))?;
-                    *index += specs.len();
-                    StreamWork::Rows(specs)
-                }
-            };
-            let pool = pool.clone();
-            Ok(Some(Box::pin(async move {
-                let start = Instant::now();
-                let reply = pool
-                    .run_waiting("localize_stream", move |ctx| {
-                        ctx.check_deadline()?;
-                        let mut reply = pb::LocalizeStreamResponse {
-                            first_index: first as u64,
-                            ..Default::default()
-                        };
-                        match work {
-                            StreamWork::Rows(specs) => {
-                                let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
-                                drop(specs);
-                                reply.estimates = s
-                                    .estimates_by(samples.len(), |i| samples[i], ctx)?
-                                    .iter()
-                                    .map(|e| e.to_proto())
-                                    .collect();
-                            }
-                            StreamWork::Columns(cols) => {
-                                // Pointers index the batch's own columns.
-                                let check = |from, to| {
-                                    cols.check_range(from, to, "/samples/columns", STREAM_TITLE)
-                                };
-                                let by = |i| cols.sample_si(i);
-                                reply.estimate_columns = Some(s.estimate_columns_by(
-                                    cols.len(),
-                                    by,
-                                    check,
-                                    first,
-                                    ctx,
-                                )?);
-                            }
-                        }
-                        Ok(reply)
-                    })
-                    .await
-                    .map_err(|e| status(&e));
-                record("LocalizeStream", start, &reply);
-                reply
-            })))
-        }
-        None => Err(Status::invalid_argument(
-            "invalid stream: a message must hold a config or samples",
-        )),
-    }
+                Ok(reply)
+            })
+            .await;
+        // A batch the job found invalid (a number that is not finite) is answered with its
+        // problem; anything else (the time limit) ends the stream with its status.
+        let (reply, outcome) = match reply {
+            Ok(r) => (Ok(r), "ok"),
+            Err(e) if e.kind == JobErrorKind::Invalid => (Ok(refused(first, &e)), "refused"),
+            Err(e) => (Err(status(&e)), "failed"),
+        };
+        count_batch(outcome);
+        reply
+    })))
 }

@@ -5,7 +5,6 @@
 tonic::include_proto!("magtensor.v1");
 
 pub mod packed;
-pub use packed::SampleColumns;
 
 /// The encoded `FileDescriptorSet` of `magtensor.v1`, for reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("magtensor_descriptor");

@@ -18,7 +18,7 @@ use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetReques
 use tower_http::trace::{DefaultOnResponse, TraceLayer};
 
 use crate::config::ServeConfig;
-use crate::grpc::MagtensorService;
+use crate::grpc::Service as GrpcService;
 use crate::http::{self, AppState};
 use crate::jobs::pool::JobPool;
 use crate::proto;
@@ -28,6 +28,8 @@ pub struct Application {
     router: Router,
     state: AppState,
     on_idle: IdleHook,
+    /// How long the server keeps serving, not ready, between the signal and closing.
+    shutdown_delay: Duration,
 }
 
 /// What to run once the pool has gone idle after work (see `Application::on_idle`).
@@ -40,20 +42,19 @@ const IDLE_HOOK_AT_LEAST_EVERY: std::time::Duration = std::time::Duration::from_
 
 const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 
-/// The gRPC paths, the only ones that get their own metrics label besides the REST routes.
-const GRPC_PATHS: [&str; 4] = [
-    "/magtensor.v1.Magtensor/Simulate",
-    "/magtensor.v1.Magtensor/Localize",
-    "/magtensor.v1.Magtensor/Calibrate",
-    "/magtensor.v1.Magtensor/LocalizeStream",
-];
-
+/// `magtensor_http_requests_total{route, status}` and the request duration, for REST. gRPC calls
+/// are left to the gRPC service, which counts each once with its gRPC status (an HTTP status
+/// says nothing of a gRPC call's outcome: it is 200 whatever the call's status).
 async fn track(req: Request, next: Next) -> Response {
+    let is_grpc = req
+        .headers()
+        .get(axum::http::header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(b"application/grpc"));
+    if is_grpc {
+        return next.run(req).await;
+    }
     let start = Instant::now();
-    let path = req.uri().path();
-    let route = if let Some(p) = GRPC_PATHS.iter().find(|p| **p == path) {
-        (*p).to_string()
-    } else if let Some(m) = req.extensions().get::<MatchedPath>() {
+    let route = if let Some(m) = req.extensions().get::<MatchedPath>() {
         m.as_str().to_string()
     } else {
         "unmatched".to_string()
@@ -85,7 +86,7 @@ impl Application {
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
         health_reporter
-            .set_serving::<proto::magtensor_server::MagtensorServer<MagtensorService>>()
+            .set_serving::<proto::magtensor_service_server::MagtensorServiceServer<GrpcService>>()
             .await;
         let reflection_v1 = tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
@@ -97,9 +98,10 @@ impl Application {
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
             .build_v1alpha()
             .map_err(|e| format!("reflection: {e}"))?;
-        let grpc = proto::magtensor_server::MagtensorServer::new(MagtensorService::new(pool))
-            .max_decoding_message_size(config.max_body_bytes)
-            .max_encoding_message_size(usize::MAX);
+        let grpc =
+            proto::magtensor_service_server::MagtensorServiceServer::new(GrpcService::new(pool))
+                .max_decoding_message_size(config.max_body_bytes)
+                .max_encoding_message_size(usize::MAX);
         let grpc_router = tonic::service::Routes::new(grpc)
             .add_service(health)
             .add_service(reflection_v1)
@@ -166,6 +168,7 @@ impl Application {
             router,
             state,
             on_idle,
+            shutdown_delay: Duration::from_secs_f64(config.shutdown_delay),
         })
     }
 
@@ -192,10 +195,17 @@ impl Application {
         self,
         shutdown: impl Future<Output = ()> + Send + 'static,
     ) -> std::io::Result<()> {
-        let ready = self.state.ready.clone();
+        let (ready, delay) = (self.state.ready.clone(), self.shutdown_delay);
         let signal = async move {
             shutdown.await;
             ready.store(false, Ordering::Relaxed);
+            if !delay.is_zero() {
+                tracing::info!(
+                    seconds = delay.as_secs_f64(),
+                    "shutting down: not ready, serving until the delay is over"
+                );
+                tokio::time::sleep(delay).await;
+            }
             tracing::info!("shutting down: finishing in-flight requests");
         };
         serve(self.listener, self.router, signal).await;

@@ -7,7 +7,6 @@
 use crate::jobs::calibrate::{
     CalibrateRequest, CalibrateResponse, CalibratedSource, Model, RotationSpec,
 };
-use crate::jobs::columns::SampleColumns;
 use crate::jobs::localize::{JointFit, LocalizeRequest, LocalizeResponse, Method};
 use crate::jobs::simulate::{
     LineSpec, NoiseSpec, SimulateRequest, SimulateResponse, SimulatedSample, StationSpec, Summary,
@@ -17,6 +16,8 @@ use crate::jobs::{
     V3,
 };
 use crate::proto as pb;
+use crate::proto::localize_request::Input;
+use crate::proto::simulate_request::Survey;
 use prost::Message;
 
 /// A job request that can come as protobuf.
@@ -121,6 +122,21 @@ impl Shape {
             .collect()
     }
 
+    /// The method's wire number; unspecified is Euler, the default.
+    fn method(&mut self, number: i32, pointer: &str) -> Method {
+        match pb::Method::try_from(number) {
+            Ok(pb::Method::Unspecified | pb::Method::Euler) => Method::Euler,
+            Ok(pb::Method::Nonlinear) => Method::Nonlinear,
+            Err(_) => {
+                self.fail(
+                    pointer.to_string(),
+                    "must be METHOD_EULER or METHOD_NONLINEAR (or unset)",
+                );
+                Method::Euler
+            }
+        }
+    }
+
     fn finish<T>(self, title: &str, value: T) -> Result<T, JobError> {
         if self.errors.is_empty() {
             Ok(value)
@@ -142,6 +158,39 @@ fn pvo(v: &Option<V3>) -> Option<pb::Vec3> {
     v.as_ref().map(pv)
 }
 
+/// A status as its wire enum.
+pub fn status_to_proto(s: Status) -> pb::EstimateStatus {
+    match s {
+        Status::Ok => pb::EstimateStatus::Ok,
+        Status::Singular => pb::EstimateStatus::Singular,
+        Status::Failed => pb::EstimateStatus::Failed,
+    }
+}
+
+/// A method as its wire enum (never unspecified).
+pub fn method_to_proto(m: Method) -> pb::Method {
+    match m {
+        Method::Euler => pb::Method::Euler,
+        Method::Nonlinear => pb::Method::Nonlinear,
+    }
+}
+
+/// A job error's field violations as the wire's problem (a refused stream batch).
+pub fn problem(e: &JobError) -> pb::Problem {
+    pb::Problem {
+        title: e.title.clone(),
+        detail: e.detail.clone(),
+        field_violations: e
+            .errors
+            .iter()
+            .map(|f| pb::FieldViolation {
+                pointer: f.pointer.clone(),
+                detail: f.detail.clone(),
+            })
+            .collect(),
+    }
+}
+
 impl FromProto for SimulateRequest {
     type Proto = pb::SimulateRequest;
     fn from_proto(p: pb::SimulateRequest) -> Result<Self, JobError> {
@@ -151,22 +200,30 @@ impl FromProto for SimulateRequest {
         if source.is_none() {
             s.fail("/source".into(), "is required");
         }
-        let line = p.line.as_ref().map(|l| LineSpec {
-            start_m: s.vec(&l.start_m, || "/line/start_m".into()),
-            end_m: s.vec(&l.end_m, || "/line/end_m".into()),
-            points: l.points,
-            heading_deg: l.heading_deg,
-        });
-        let stations = (!p.stations.is_empty()).then(|| {
-            p.stations
-                .iter()
-                .enumerate()
-                .map(|(i, st)| StationSpec {
-                    position_m: s.vec(&st.position_m, || format!("/stations/{i}/position_m")),
-                    heading_deg: st.heading_deg,
-                })
-                .collect()
-        });
+        let (line, stations) = match &p.survey {
+            Some(Survey::Line(l)) => {
+                let line = LineSpec {
+                    start_m: s.vec(&l.start_m, || "/line/start_m".into()),
+                    end_m: s.vec(&l.end_m, || "/line/end_m".into()),
+                    points: l.points,
+                    heading_deg: l.heading_deg,
+                };
+                (Some(line), None)
+            }
+            Some(Survey::Stations(list)) => {
+                let stations = list
+                    .stations
+                    .iter()
+                    .enumerate()
+                    .map(|(i, st)| StationSpec {
+                        position_m: s.vec(&st.position_m, || format!("/stations/{i}/position_m")),
+                        heading_deg: st.heading_deg,
+                    })
+                    .collect();
+                (None, Some(stations))
+            }
+            None => (None, None),
+        };
         let req = SimulateRequest {
             gradiometer,
             source: source.unwrap_or(DipoleSpec {
@@ -180,7 +237,7 @@ impl FromProto for SimulateRequest {
                 seed: n.seed,
             }),
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
-            localize: p.localize.unwrap_or(true),
+            skip_estimates: p.skip_estimates,
         };
         s.finish("invalid simulate request", req)
     }
@@ -191,15 +248,16 @@ impl FromProto for LocalizeRequest {
     fn from_proto(p: pb::LocalizeRequest) -> Result<Self, JobError> {
         let mut s = Shape::default();
         let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
-        let samples = s.samples(&p.samples, "/samples");
-        let method = Method::parse(&p.method).unwrap_or_else(|| {
-            s.fail("/method".into(), "must be \"euler\" or \"nonlinear\"");
-            Method::Euler
-        });
+        let method = s.method(p.method, "/method");
+        let (samples, sample_columns) = match p.input {
+            Some(Input::Samples(list)) => (s.samples(&list.samples, "/samples"), None),
+            Some(Input::SampleColumns(cols)) => (Vec::new(), Some(cols)),
+            None => (Vec::new(), None),
+        };
         let req = LocalizeRequest {
             gradiometer,
             samples,
-            sample_columns: p.sample_columns.map(sample_columns),
+            sample_columns,
             method,
             joint: p.joint,
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
@@ -226,10 +284,17 @@ impl FromProto for CalibrateRequest {
             })
             .collect();
         let source = s.dipole(&p.source, "/source");
-        let model = Model::parse(&p.model).unwrap_or_else(|| {
-            s.fail("/model".into(), "must be \"exact\" or \"linearized\"");
-            Model::Exact
-        });
+        let model = match pb::CalibrationModel::try_from(p.model) {
+            Ok(pb::CalibrationModel::Unspecified | pb::CalibrationModel::Exact) => Model::Exact,
+            Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+            Err(_) => {
+                s.fail(
+                    "/model".into(),
+                    "must be CALIBRATION_MODEL_EXACT or CALIBRATION_MODEL_LINEARIZED (or unset)",
+                );
+                Model::Exact
+            }
+        };
         let req = CalibrateRequest {
             gradiometer,
             position_m,
@@ -255,13 +320,7 @@ impl FromProto for StreamConfigSpec {
     fn from_proto(p: pb::StreamConfig) -> Result<Self, JobError> {
         let mut s = Shape::default();
         let gradiometer = s.gradiometer(&p.gradiometer, "/config/gradiometer");
-        let method = Method::parse(&p.method).unwrap_or_else(|| {
-            s.fail(
-                "/config/method".into(),
-                "must be \"euler\" or \"nonlinear\"",
-            );
-            Method::Euler
-        });
+        let method = s.method(p.method, "/config/method");
         let cfg = StreamConfigSpec {
             gradiometer,
             method,
@@ -272,14 +331,13 @@ impl FromProto for StreamConfigSpec {
     }
 }
 
-/// A stream's batch of samples; pointers are `/samples/{index in the stream}/…`.
+/// A stream's batch of samples as messages; pointers are `/samples/{index in the stream}/…`.
 pub fn stream_samples(
-    batch: &pb::SampleBatch,
+    samples: &[pb::Sample],
     first_index: usize,
 ) -> Result<Vec<SampleSpec>, JobError> {
     let mut s = Shape::default();
-    let out = batch
-        .samples
+    let out = samples
         .iter()
         .enumerate()
         .map(|(i, smp)| {
@@ -294,21 +352,12 @@ pub fn stream_samples(
     s.finish("invalid stream samples", out)
 }
 
-/// Columns move over as they are: protobuf's packed doubles are the same arrays.
-pub fn sample_columns(c: pb::SampleColumns) -> SampleColumns {
-    SampleColumns {
-        position_m: c.position_m,
-        heading_deg: c.heading_deg,
-        readings_nt: c.readings_nt,
-    }
-}
-
 impl ToProto for Estimate {
     type Proto = pb::Estimate;
     fn to_proto(&self) -> pb::Estimate {
         let d = &self.diagnostics;
         pb::Estimate {
-            status: self.status.as_str().to_string(),
+            status: status_to_proto(self.status) as i32,
             source_position_m: pvo(&self.source_position_m),
             moment_am2: pvo(&self.moment_am2),
             range_m: self.range_m,
@@ -404,7 +453,10 @@ impl ToProto for CalibrateResponse {
             residual_rms_nt_per_m: self.residual_rms_nt_per_m,
             iterations: self.iterations,
             converged: self.converged,
-            model: self.model.as_str().to_string(),
+            model: match self.model {
+                Model::Exact => pb::CalibrationModel::Exact,
+                Model::Linearized => pb::CalibrationModel::Linearized,
+            } as i32,
             source: Some(pb::CalibratedSource {
                 position_m: Some(pv(&self.source.position_m)),
                 moment_am2: Some(pv(&self.source.moment_am2)),
@@ -430,9 +482,9 @@ fn v0(p: &Option<pb::Vec3>) -> V3 {
 pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
     let d = e.diagnostics.clone().unwrap_or_default();
     Estimate {
-        status: match e.status.as_str() {
-            "ok" => Status::Ok,
-            "singular" => Status::Singular,
+        status: match pb::EstimateStatus::try_from(e.status) {
+            Ok(pb::EstimateStatus::Ok) => Status::Ok,
+            Ok(pb::EstimateStatus::Singular) => Status::Singular,
             _ => Status::Failed,
         },
         source_position_m: v(&e.source_position_m),
@@ -517,7 +569,10 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             residual_rms_nt_per_m: p.residual_rms_nt_per_m,
             iterations: p.iterations,
             converged: p.converged,
-            model: Model::parse(&p.model).unwrap_or_default(),
+            model: match pb::CalibrationModel::try_from(p.model) {
+                Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+                _ => Model::Exact,
+            },
             source: CalibratedSource {
                 position_m: v0(&s.position_m),
                 moment_am2: v0(&s.moment_am2),
@@ -531,6 +586,9 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
 /// Job requests as protobuf, for clients of the service (tests, load generators, examples).
 pub mod request {
     use super::*;
+    use crate::jobs::columns::SampleColumns;
+    use crate::proto::localize_stream_request::Kind;
+    use crate::proto::sample_batch::Input as BatchInput;
 
     pub fn gradiometer(g: &GradiometerSpec) -> pb::Gradiometer {
         pb::Gradiometer {
@@ -561,48 +619,95 @@ pub mod request {
         pb::SimulateRequest {
             gradiometer: Some(gradiometer(&r.gradiometer)),
             source: Some(dipole(&r.source)),
-            line: r.line.map(|l| pb::Line {
-                start_m: Some(pv(&l.start_m)),
-                end_m: Some(pv(&l.end_m)),
-                points: l.points,
-                heading_deg: l.heading_deg,
-            }),
-            stations: r
-                .stations
-                .iter()
-                .flatten()
-                .map(|s| pb::Station {
-                    position_m: Some(pv(&s.position_m)),
-                    heading_deg: s.heading_deg,
-                })
-                .collect(),
+            survey: match (&r.line, &r.stations) {
+                (Some(l), _) => Some(Survey::Line(pb::Line {
+                    start_m: Some(pv(&l.start_m)),
+                    end_m: Some(pv(&l.end_m)),
+                    points: l.points,
+                    heading_deg: l.heading_deg,
+                })),
+                (None, Some(st)) => Some(Survey::Stations(pb::StationList {
+                    stations: st
+                        .iter()
+                        .map(|s| pb::Station {
+                            position_m: Some(pv(&s.position_m)),
+                            heading_deg: s.heading_deg,
+                        })
+                        .collect(),
+                })),
+                (None, None) => None,
+            },
             noise: r.noise.map(|n| pb::Noise {
                 sigma_nt: n.sigma_nt,
                 seed: n.seed,
             }),
             background_nt: pvo(&r.background_nt),
-            localize: Some(r.localize),
-        }
-    }
-
-    pub fn sample_columns(c: &SampleColumns) -> pb::SampleColumns {
-        pb::SampleColumns {
-            position_m: c.position_m.clone(),
-            heading_deg: c.heading_deg.clone(),
-            readings_nt: c.readings_nt.clone(),
+            skip_estimates: r.skip_estimates,
         }
     }
 
     pub fn localize(r: &LocalizeRequest) -> pb::LocalizeRequest {
         pb::LocalizeRequest {
             gradiometer: Some(gradiometer(&r.gradiometer)),
-            samples: r.samples.iter().map(sample).collect(),
-            sample_columns: r.sample_columns.as_ref().map(sample_columns),
-            method: r.method.as_str().to_string(),
+            input: match &r.sample_columns {
+                Some(c) => Some(Input::SampleColumns(c.clone())),
+                None => Some(Input::Samples(pb::SampleList {
+                    samples: r.samples.iter().map(sample).collect(),
+                })),
+            },
+            method: method_to_proto(r.method) as i32,
             joint: r.joint,
             background_nt: pvo(&r.background_nt),
             estimate_background: r.estimate_background,
             sigma_nt: r.sigma_nt,
+        }
+    }
+
+    /// A stream's batch of samples as messages.
+    pub fn batch(samples: &[SampleSpec]) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Batch(pb::SampleBatch {
+                input: Some(BatchInput::Samples(pb::SampleList {
+                    samples: samples.iter().map(sample).collect(),
+                })),
+            })),
+        }
+    }
+
+    /// A stream's batch of samples as columns.
+    pub fn column_batch(columns: SampleColumns) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Batch(pb::SampleBatch {
+                input: Some(BatchInput::Columns(columns)),
+            })),
+        }
+    }
+
+    /// A stream's first message.
+    pub fn stream_config(
+        g: &GradiometerSpec,
+        method: Method,
+        background_nt: Option<V3>,
+        sigma_nt: Option<f64>,
+    ) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Config(pb::StreamConfig {
+                gradiometer: Some(gradiometer(g)),
+                method: method_to_proto(method) as i32,
+                background_nt: pvo(&background_nt),
+                sigma_nt,
+            })),
+        }
+    }
+
+    /// The samples of a localize request sent as messages (empty for columns).
+    pub fn samples_mut(r: &mut pb::LocalizeRequest) -> &mut Vec<pb::Sample> {
+        if !matches!(r.input, Some(Input::Samples(_))) {
+            r.input = Some(Input::Samples(pb::SampleList::default()));
+        }
+        match &mut r.input {
+            Some(Input::Samples(list)) => &mut list.samples,
+            _ => unreachable!("set just above"),
         }
     }
 
@@ -619,7 +724,10 @@ pub mod request {
                 })
                 .collect(),
             source: r.source.as_ref().map(dipole),
-            model: r.model.as_str().to_string(),
+            model: match r.model {
+                Model::Exact => pb::CalibrationModel::Exact,
+                Model::Linearized => pb::CalibrationModel::Linearized,
+            } as i32,
             background_nt: pvo(&r.background_nt),
         }
     }

@@ -68,10 +68,16 @@ impl FromRequest<super::AppState> for Negotiated {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.parse::<u64>().ok());
         let limit = state.max_body_bytes;
+        // A client that waits for `100 Continue` has not sent the body: it reads a refusal at
+        // once, and nothing need be discarded.
+        let drain = !req
+            .headers()
+            .get(header::EXPECT)
+            .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));
         let body = req.into_body();
         async move {
             let (input, output) = formats?;
-            let bytes = read_body(body, declared, limit).await?;
+            let bytes = read_body(body, declared, limit, drain).await?;
             Ok(Self {
                 bytes,
                 input,
@@ -118,13 +124,39 @@ fn formats(headers: &HeaderMap) -> Result<(Format, Format), ApiError> {
     Ok((input, output))
 }
 
+/// What the server reads and throws away of a body over the limit before it answers 413, and
+/// for how long: a client that writes its whole body before reading (Python's urllib, most
+/// blocking clients) then reads the 413 instead of failing on a connection closed under it.
+/// Past either bound the answer goes out and the connection closes.
+const DISCARD_BYTES: u64 = 64 << 20;
+const DISCARD_TIME: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Read and drop the rest of `body`, within [`DISCARD_BYTES`] and [`DISCARD_TIME`].
+async fn discard(mut body: axum::body::Body) {
+    use http_body_util::BodyExt;
+    let drain = async {
+        let mut read = 0u64;
+        while let Some(Ok(frame)) = body.frame().await {
+            if let Ok(data) = frame.into_data() {
+                read += data.len() as u64;
+                if read > DISCARD_BYTES {
+                    return;
+                }
+            }
+        }
+    };
+    let _ = tokio::time::timeout(DISCARD_TIME, drain).await;
+}
+
 /// The body, at most `limit` bytes (`declared`: its `Content-Length`). One frame is kept as it
 /// came; several are copied as they arrive into one buffer sized by the `Content-Length` (each
 /// frame freed once copied: a large body is held once, not once in frames and again joined).
+/// A body over the limit is refused; with `drain`, after reading the rest of it ([`discard`]).
 async fn read_body(
     mut body: axum::body::Body,
     declared: Option<u64>,
     limit: usize,
+    drain: bool,
 ) -> Result<Bytes, ApiError> {
     use http_body_util::BodyExt;
     let too_large = || {
@@ -135,6 +167,9 @@ async fn read_body(
         ))
     };
     if declared.is_some_and(|n| n > limit as u64) {
+        if drain && declared.is_some_and(|n| n <= DISCARD_BYTES) {
+            Box::pin(discard(body)).await;
+        }
         return Err(too_large());
     }
     let mut first: Option<Bytes> = None;
@@ -153,6 +188,9 @@ async fn read_body(
         };
         len += data.len();
         if len > limit {
+            if drain {
+                Box::pin(discard(body)).await;
+            }
             return Err(too_large());
         }
         match (&mut joined, first.take()) {

@@ -230,24 +230,24 @@ async fn healthz(State(state): State<AppState>) -> axum::Json<Health> {
     })
 }
 
-/// Readiness: not shutting down and a job slot is free.
+/// Readiness: the process takes traffic (it has started and is not draining). A busy server
+/// is still ready: saturation is answered per job (503 + Retry-After), so that an orchestrator
+/// does not pull a loaded replica out of its service exactly when it is loaded.
 #[utoipa::path(
     get,
     path = "/readyz",
     responses(
         (status = 200, body = Health),
-        (status = 503, body = Health, description = "Shutting down, or every job slot taken")
+        (status = 503, body = Health, description = "Shutting down (draining)")
     ),
     tag = "ops"
 )]
 async fn readyz(State(state): State<AppState>) -> Response {
     let in_flight = state.pool.in_flight();
-    let (status, why) = if !state.ready.load(Ordering::Relaxed) {
-        (StatusCode::SERVICE_UNAVAILABLE, "shutting down")
-    } else if in_flight >= state.pool.max_jobs() {
-        (StatusCode::SERVICE_UNAVAILABLE, "every job slot is taken")
-    } else {
+    let (status, why) = if state.ready.load(Ordering::Relaxed) {
         (StatusCode::OK, "ok")
+    } else {
+        (StatusCode::SERVICE_UNAVAILABLE, "shutting down")
     };
     (
         status,

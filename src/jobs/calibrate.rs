@@ -23,23 +23,6 @@ pub enum Model {
     Linearized,
 }
 
-impl Model {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Model::Exact => "exact",
-            Model::Linearized => "linearized",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "" | "exact" => Some(Model::Exact),
-            "linearized" => Some(Model::Linearized),
-            _ => None,
-        }
-    }
-}
-
 /// One heading of the rotation dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]

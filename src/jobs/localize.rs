@@ -33,24 +33,6 @@ pub enum Method {
     Nonlinear,
 }
 
-impl Method {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Method::Euler => "euler",
-            Method::Nonlinear => "nonlinear",
-        }
-    }
-
-    /// Parse the wire name; "" is the default.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "" | "euler" => Some(Method::Euler),
-            "nonlinear" => Some(Method::Nonlinear),
-            _ => None,
-        }
-    }
-}
-
 /// Locate the source from raw readings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]

@@ -154,16 +154,6 @@ pub enum Status {
     Failed,
 }
 
-impl Status {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Status::Ok => "ok",
-            Status::Singular => "singular",
-            Status::Failed => "failed",
-        }
-    }
-}
-
 /// How a sample's estimate came about.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Diagnostics {

@@ -57,10 +57,6 @@ pub struct NoiseSpec {
     pub seed: u64,
 }
 
-fn yes() -> bool {
-    true
-}
-
 /// Simulate a survey.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -80,9 +76,10 @@ pub struct SimulateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(schema_with = schema::vec3_nullable)]
     pub background_nt: Option<V3>,
-    /// Localise each sample with Euler and the nominal geometry. Default true.
-    #[serde(default = "yes")]
-    pub localize: bool,
+    /// Readings only: leave out the per-sample estimates (Euler with the nominal geometry)
+    /// and the summary. Default false.
+    #[serde(default)]
+    pub skip_estimates: bool,
 }
 
 /// One simulated station.
@@ -138,7 +135,7 @@ impl Summary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SimulateResponse {
     pub samples: Vec<SimulatedSample>,
-    /// Absent when `localize` is false or no sample could be localised.
+    /// Absent with `skip_estimates` or when no sample could be localised.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub summary: Option<Summary>,
 }
@@ -321,7 +318,7 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
                     readings_nt: std::array::from_fn(|k| nt3(&r[k])),
                     tensor_nt_per_m: std::array::from_fn(|i| nt3(&t.row(i).transpose())),
                     field_nt: nt3(&centre_field(r)),
-                    estimate: req.localize.then(|| estimate(&plan, p, r).sanitized()),
+                    estimate: (!req.skip_estimates).then(|| estimate(&plan, p, r).sanitized()),
                 }
             })
             .collect();

@@ -5,8 +5,8 @@
 //! else on decode (unpacked values, a bad length, a truncated buffer) goes to prost's own
 //! routine, which also makes every error prost's. The wire format is the generated one's
 //! (`proto/magtensor/v1/magtensor.proto`, `message SampleColumns`, `message EstimateColumns`);
-//! `build.rs` points the generated code here with `extern_path`. `EstimateColumns` is the job's
-//! own type: the answer of a columns job is encoded without a copy into another type.
+//! `build.rs` points the generated code at the job's own types with `extern_path`, so a
+//! columns request is decoded into, and its answer encoded from, the types the job uses.
 
 use prost::bytes::{Buf, BufMut, Bytes};
 use prost::encoding::{
@@ -16,17 +16,8 @@ use prost::encoding::{
 use prost::{DecodeError, Message};
 
 use crate::jobs::Status;
-use crate::jobs::columns::{EstimateColumns, IndexedMessage};
+use crate::jobs::columns::{EstimateColumns, IndexedMessage, SampleColumns};
 use crate::jobs::doubles::Doubles;
-
-/// Samples as flat columns (see the .proto): 3 doubles per sample for `position_m`, 1 for
-/// `heading_deg`, 12 for `readings_nt`.
-#[derive(Clone, PartialEq, Default, Debug)]
-pub struct SampleColumns {
-    pub position_m: Doubles,
-    pub heading_deg: Doubles,
-    pub readings_nt: Doubles,
-}
 
 const NAME: &str = "SampleColumns";
 

@@ -112,7 +112,7 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
         readings_nt: vec![2.0; 36].into(),
     });
     let mut msg = request::localize(&req);
-    if let Some(c) = msg.sample_columns.as_mut() {
+    if let Some(pb::localize_request::Input::SampleColumns(c)) = msg.input.as_mut() {
         c.readings_nt.make_mut()[29] = f64::INFINITY;
         c.position_m.make_mut()[4] = f64::NAN;
     }
@@ -147,8 +147,8 @@ async fn non_finite_protobuf_values_are_named() {
         });
     }
     let mut msg = request::localize(&req);
-    msg.samples[17].readings_nt[2].y = f64::NAN;
-    msg.samples[3].heading_deg = f64::INFINITY;
+    request::samples_mut(&mut msg)[17].readings_nt[2].y = f64::NAN;
+    request::samples_mut(&mut msg)[3].heading_deg = f64::INFINITY;
     let p = problem(
         app.post_raw(
             "/v1/localize",
@@ -163,7 +163,8 @@ async fn non_finite_protobuf_values_are_named() {
         pointers(&p),
         vec!["/samples/3/heading_deg", "/samples/17/readings_nt/2/1"]
     );
-    // Over gRPC: INVALID_ARGUMENT with the same detail.
+    // Over gRPC: INVALID_ARGUMENT with the same detail, and the same pointers as
+    // google.rpc.BadRequest field violations.
     let err = app.grpc().await.localize(msg).await.unwrap_err();
     assert_eq!(err.code(), tonic::Code::InvalidArgument);
     assert!(
@@ -172,9 +173,23 @@ async fn non_finite_protobuf_values_are_named() {
         "{}",
         err.message()
     );
+    use tonic_types::StatusExt;
+    let bad = err.get_details_bad_request().expect("a BadRequest detail");
+    let fields: Vec<(&str, &str)> = bad
+        .field_violations
+        .iter()
+        .map(|v| (v.field.as_str(), v.description.as_str()))
+        .collect();
+    assert_eq!(
+        fields,
+        vec![
+            ("/samples/3/heading_deg", "must be a finite number"),
+            ("/samples/17/readings_nt/2/1", "must be a finite number")
+        ]
+    );
     // Three readings instead of four, in protobuf.
     let mut msg = request::localize(&req);
-    msg.samples[5].readings_nt.pop();
+    request::samples_mut(&mut msg)[5].readings_nt.pop();
     let p = problem(
         app.post_raw(
             "/v1/localize",
@@ -349,14 +364,7 @@ async fn grpc_stream_errors_are_invalid_argument() {
     let app = spawn_app().await;
     let mut client = app.grpc().await;
     // Samples before any config.
-    let msgs = vec![pb::LocalizeStreamRequest {
-        kind: Some(pb::localize_stream_request::Kind::Samples(
-            pb::SampleBatch {
-                samples: vec![],
-                columns: None,
-            },
-        )),
-    }];
+    let msgs = vec![request::batch(&[])];
     let mut out = client
         .localize_stream(tokio_stream::iter(msgs))
         .await
@@ -371,7 +379,7 @@ async fn grpc_stream_errors_are_invalid_argument() {
             half_baseline_m: -1.0,
             sensor_offsets_m: vec![],
         }),
-        method: "euler".into(),
+        method: pb::Method::Euler as i32,
         background_nt: None,
         sigma_nt: None,
     };
@@ -484,5 +492,50 @@ async fn a_valid_body_with_anything_after_it_is_malformed() {
             let p = problem(app.post_raw(path, "application/json", bad).await, 400).await;
             assert!(p.detail.contains("trailing"), "{path}: {}", p.detail);
         }
+    }
+}
+
+/// A blocking client that writes its whole body before it reads (as Python's urllib does)
+/// reads the 413 problem: the server reads and discards the rest of a body over the limit
+/// before answering, whether the body declares its length or comes in chunks.
+#[tokio::test]
+async fn a_client_that_writes_its_whole_body_first_reads_the_413() {
+    let app = spawn_with(|c| c.max_body_bytes = 1 << 20).await;
+    let addr = app.addr;
+    for chunked in [false, true] {
+        let (wrote, status, text) = tokio::task::spawn_blocking(move || {
+            use std::io::{Read, Write};
+            // 32 MiB: far more than the loopback socket buffers take before the server reads.
+            let body = vec![b' '; 32 << 20];
+            let mut req = String::from(
+                "POST /v1/localize HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\n\
+                 connection: close\r\n",
+            )
+            .into_bytes();
+            if chunked {
+                req.extend_from_slice(b"transfer-encoding: chunked\r\n\r\n");
+                for part in body.chunks(1 << 16) {
+                    req.extend(format!("{:x}\r\n", part.len()).into_bytes());
+                    req.extend_from_slice(part);
+                    req.extend_from_slice(b"\r\n");
+                }
+                req.extend_from_slice(b"0\r\n\r\n");
+            } else {
+                req.extend(format!("content-length: {}\r\n\r\n", body.len()).into_bytes());
+                req.extend_from_slice(&body);
+            }
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            let wrote = s.write_all(&req).map_err(|e| e.to_string());
+            let mut out = Vec::new();
+            let _ = s.read_to_end(&mut out);
+            let text = String::from_utf8_lossy(&out).to_string();
+            let status: u16 = text.get(9..12).and_then(|c| c.parse().ok()).unwrap_or(0);
+            (wrote, status, text)
+        })
+        .await
+        .unwrap();
+        assert_eq!(wrote, Ok(()), "chunked {chunked}: the write failed");
+        assert_eq!(status, 413, "chunked {chunked}: {text}");
+        assert!(text.contains("--max-body-bytes"), "{text}");
     }
 }

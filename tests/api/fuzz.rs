@@ -173,7 +173,7 @@ impl tonic::codec::Decoder for RawCodec {
 async fn check_grpc(app: &TestApp, method: &str, body: Vec<u8>, what: &str) -> tonic::Code {
     let mut grpc = tonic::client::Grpc::new(app.channel().await);
     grpc.ready().await.expect("ready");
-    let path = format!("/magtensor.v1.Magtensor/{method}")
+    let path = format!("/magtensor.v1.MagtensorService/{method}")
         .parse()
         .expect("path");
     let code = match grpc.unary(tonic::Request::new(body), path, RawCodec).await {

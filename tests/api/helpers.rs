@@ -5,7 +5,7 @@ use magtensor::jobs::columns::EstimateColumns;
 use magtensor::jobs::localize::{LocalizeRequest, Method};
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest, SimulateResponse};
 use magtensor::jobs::{DipoleSpec, Estimate, GradiometerSpec, SampleSpec};
-use magtensor::proto::magtensor_client::MagtensorClient;
+use magtensor::proto::magtensor_service_client::MagtensorServiceClient;
 use magtensor::startup::Application;
 use std::net::SocketAddr;
 use tokio::sync::oneshot;
@@ -23,8 +23,8 @@ impl TestApp {
         format!("http://{}{}", self.addr, path)
     }
 
-    pub async fn grpc(&self) -> MagtensorClient<Channel> {
-        MagtensorClient::connect(format!("http://{}", self.addr))
+    pub async fn grpc(&self) -> MagtensorServiceClient<Channel> {
+        MagtensorServiceClient::connect(format!("http://{}", self.addr))
             .await
             .expect("gRPC connect")
             .max_decoding_message_size(usize::MAX)
@@ -151,7 +151,7 @@ pub fn paper_line(dh: f64, points: u64) -> SimulateRequest {
         stations: None,
         noise: None,
         background_nt: None,
-        localize: true,
+        skip_estimates: false,
     }
 }
 

@@ -135,8 +135,9 @@ async fn a_full_pool_sheds_at_once_with_retry_after() {
     assert_eq!(r.headers()["retry-after"], "1");
     let p: Problem = r.json().await.unwrap();
     assert!(p.detail.contains("--max-jobs"));
+    // Busy is not unready: the replica stays in its service.
     let ready = app.http.get(app.url("/readyz")).send().await.unwrap();
-    assert_eq!(ready.status(), 503);
+    assert_eq!(ready.status(), 200);
     let grpc = app
         .grpc()
         .await
@@ -240,4 +241,102 @@ async fn the_idle_hook_runs_once_after_jobs_and_not_before() {
     assert_eq!(calls.load(Ordering::SeqCst), 1);
     let _ = tx.send(());
     let _ = server.await;
+}
+
+/// With `--shutdown-delay`, SIGTERM makes `/readyz` 503 at once while requests are still
+/// served; once the delay is over the port closes.
+#[tokio::test]
+async fn the_shutdown_delay_serves_while_not_ready_then_closes() {
+    let mut app = spawn_with(|c| c.shutdown_delay = 1.5).await;
+    assert_eq!(
+        app.http
+            .get(app.url("/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    app.shutdown();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let ready = app.http.get(app.url("/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 503);
+    let h: serde_json::Value = ready.json().await.unwrap();
+    assert_eq!(h["status"], "shutting down");
+    // A new connection is still accepted and a job still runs.
+    let fresh = reqwest::Client::new();
+    let r = fresh
+        .post(app.url("/v1/simulate"))
+        .json(&paper_line(0.0, 2))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let server = app.server.take().unwrap();
+    tokio::time::timeout(Duration::from_secs(5), server)
+        .await
+        .expect("the server stops after the delay")
+        .unwrap()
+        .unwrap();
+    assert!(
+        reqwest::Client::new()
+            .get(app.url("/healthz"))
+            .send()
+            .await
+            .is_err()
+    );
+}
+
+/// A gRPC call is counted once, in `magtensor_grpc_requests_total` with its gRPC status, and
+/// not also as an HTTP request with status 200.
+#[tokio::test]
+async fn grpc_calls_are_counted_once_with_their_status() {
+    let app = spawn_app().await;
+    let mut bad = magtensor::wire::request::localize(&localize_request(
+        vec![],
+        nominal_gradiometer(),
+        Method::Euler,
+        false,
+    ));
+    bad.method = 77;
+    let before = metric(
+        &app,
+        "magtensor_grpc_requests_total{method=\"Localize\",code=\"InvalidArgument\"}",
+    )
+    .await;
+    let err = app.grpc().await.localize(bad).await.unwrap_err();
+    assert_eq!(err.code(), tonic::Code::InvalidArgument);
+    let after = metric(
+        &app,
+        "magtensor_grpc_requests_total{method=\"Localize\",code=\"InvalidArgument\"}",
+    )
+    .await;
+    assert_eq!(after - before, 1.0);
+    let text = app
+        .http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(!text.contains("route=\"/magtensor.v1"), "{text}");
+}
+
+/// The value of one series in `/metrics` (0 when absent).
+async fn metric(app: &TestApp, series: &str) -> f64 {
+    let text = app
+        .http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix(series))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0.0)
 }

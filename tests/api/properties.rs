@@ -71,7 +71,7 @@ fn simulate_at(s: &Scene, stations: Vec<StationSpec>) -> SimulateRequest {
         stations: Some(stations),
         noise: None,
         background_nt: None,
-        localize: true,
+        skip_estimates: false,
     }
 }
 
@@ -99,7 +99,7 @@ proptest! {
         let stations = (0..8).map(|k| StationSpec { position_m: s.station, heading_deg: s.heading + 45.0 * k as f64 }).collect();
         let mut sim_req = simulate_at(&s, stations);
         sim_req.gradiometer.sensor_offsets_m = Some(offsets);
-        sim_req.localize = false;
+        sim_req.skip_estimates = true;
         let sim = simulate(sim_req, &ctx()).unwrap();
         let rotations = sim.samples.iter().map(|x| RotationSpec { heading_deg: x.heading_deg, readings_nt: x.readings_nt }).collect();
         let req = CalibrateRequest {
