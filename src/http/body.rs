@@ -124,22 +124,23 @@ fn formats(headers: &HeaderMap) -> Result<(Format, Format), ApiError> {
     Ok((input, output))
 }
 
-/// What the server reads and throws away of a body over the limit before it answers 413, and
-/// for how long: a client that writes its whole body before reading (Python's urllib, most
-/// blocking clients) then reads the 413 instead of failing on a connection closed under it.
-/// Past either bound the answer goes out and the connection closes.
+/// How much more than the limit the server reads and throws away of a body over the limit
+/// before it answers 413, and for how long: a client that writes its whole body before reading
+/// (Python's urllib, most blocking clients) then reads the 413 instead of failing on a
+/// connection closed under it. Past either bound the answer goes out and the connection
+/// closes.
 const DISCARD_BYTES: u64 = 64 << 20;
 const DISCARD_TIME: std::time::Duration = std::time::Duration::from_secs(5);
 
-/// Read and drop the rest of `body`, within [`DISCARD_BYTES`] and [`DISCARD_TIME`].
-async fn discard(mut body: axum::body::Body) {
+/// Read and drop the rest of `body`, within `budget` bytes and [`DISCARD_TIME`].
+async fn discard(mut body: axum::body::Body, budget: u64) {
     use http_body_util::BodyExt;
     let drain = async {
         let mut read = 0u64;
         while let Some(Ok(frame)) = body.frame().await {
             if let Ok(data) = frame.into_data() {
                 read += data.len() as u64;
-                if read > DISCARD_BYTES {
+                if read > budget {
                     return;
                 }
             }
@@ -166,9 +167,11 @@ async fn read_body(
             "the body is larger than the limit --max-body-bytes",
         ))
     };
-    if declared.is_some_and(|n| n > limit as u64) {
-        if drain && declared.is_some_and(|n| n <= DISCARD_BYTES) {
-            Box::pin(discard(body)).await;
+    // A body of up to the limit and DISCARD_BYTES more is read to its end before the refusal.
+    let budget = limit as u64 + DISCARD_BYTES;
+    if let Some(n) = declared.filter(|n| *n > limit as u64) {
+        if drain && n <= budget {
+            Box::pin(discard(body, n)).await;
         }
         return Err(too_large());
     }
@@ -189,7 +192,7 @@ async fn read_body(
         len += data.len();
         if len > limit {
             if drain {
-                Box::pin(discard(body)).await;
+                Box::pin(discard(body, budget.saturating_sub(len as u64))).await;
             }
             return Err(too_large());
         }

@@ -295,7 +295,7 @@ async fn an_invalid_batch_gets_its_problem_and_the_stream_goes_on() {
     assert_eq!(got, want);
 }
 
-/// A 100,000-sample answer as messages is about 7 MB: over the 4 MiB a gRPC client takes by
+/// A 100,000-sample answer as messages is 9.1 MB: over the 4 MiB a gRPC client takes by
 /// default, and whole for a client whose limit is raised (as the README says to).
 #[tokio::test]
 async fn a_large_answer_needs_a_client_with_a_raised_message_limit() {
