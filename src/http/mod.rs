@@ -3,6 +3,7 @@
 
 pub mod body;
 pub mod json;
+pub mod openapi;
 pub mod problem;
 pub mod write;
 
@@ -18,6 +19,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use utoipa::{OpenApi, ToSchema};
 use utoipa_swagger_ui::SwaggerUi;
+
+use openapi::Refine;
 
 use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
@@ -65,7 +68,8 @@ pub struct Shared {
         description = "Locate magnetic dipoles with a cross-shaped tensor gradiometer and calibrate its sensor positions. Positions m (world), readings nT (sensor frame, s1..s4), gradients nT/m, moments A·m², angles degrees. Every endpoint of /v1 also takes and gives protobuf (application/x-protobuf; see proto/magtensor/v1/magtensor.proto)."
     ),
     paths(simulate, localize, calibrate, healthz, readyz, metrics_text),
-    components(schemas(Problem, Health))
+    components(schemas(Problem, Health)),
+    modifiers(&Refine)
 )]
 pub struct ApiDoc;
 
@@ -138,13 +142,13 @@ where
     request_body(
         content(
             (SimulateRequest = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )
     ),
     responses(
         (status = 200, description = "Simulated samples and their estimates", content(
             (SimulateResponse = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
@@ -165,13 +169,13 @@ async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
     request_body(
         content(
             (LocalizeRequest = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )
     ),
     responses(
         (status = 200, description = "One estimate per sample, and the joint fit if asked", content(
             (LocalizeResponse = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
@@ -192,13 +196,13 @@ async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
     request_body(
         content(
             (CalibrateRequest = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )
     ),
     responses(
         (status = 200, description = "The fitted Δh", content(
             (CalibrateResponse = "application/json"),
-            (Vec<u8> = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf")
         )),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
@@ -222,7 +226,7 @@ pub struct Health {
 }
 
 /// Liveness: the process answers.
-#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)), tag = "ops")]
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "The process answers", body = Health)), tag = "ops")]
 async fn healthz(State(state): State<AppState>) -> axum::Json<Health> {
     axum::Json(Health {
         status: "ok".into(),
@@ -237,7 +241,7 @@ async fn healthz(State(state): State<AppState>) -> axum::Json<Health> {
     get,
     path = "/readyz",
     responses(
-        (status = 200, body = Health),
+        (status = 200, description = "Takes traffic", body = Health),
         (status = 503, body = Health, description = "Shutting down (draining)")
     ),
     tag = "ops"
@@ -261,7 +265,7 @@ async fn readyz(State(state): State<AppState>) -> Response {
 
 /// Prometheus metrics: requests by route and status, latency histograms, job sizes,
 /// rejected-for-load counts.
-#[utoipa::path(get, path = "/metrics", responses((status = 200, content_type = "text/plain", body = String)), tag = "ops")]
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text format", content_type = "text/plain", body = String)), tag = "ops")]
 async fn metrics_text(State(state): State<AppState>) -> Response {
     let mut r = state.metrics.render().into_response();
     r.headers_mut().insert(

@@ -14,8 +14,11 @@ pub struct Problem {
     /// Always `about:blank`: the status and title say it all.
     #[serde(rename = "type")]
     pub kind: String,
+    /// A short summary of the problem type, e.g. "invalid localize request".
     pub title: String,
+    /// The HTTP status code.
     pub status: u16,
+    /// What went wrong with this request: every violation in one line.
     pub detail: String,
     /// The offending fields, for invalid input.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -30,7 +30,7 @@ pub struct RotationSpec {
     /// Degrees about world Z.
     pub heading_deg: f64,
     /// Four readings, nT, sensor frame, s1..s4.
-    #[schema(schema_with = schema::vec3x4)]
+    #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
 }
 
@@ -41,7 +41,7 @@ pub struct CalibrateRequest {
     /// Only `half_baseline_m` is used: the offsets are what is being calibrated.
     pub gradiometer: GradiometerSpec,
     /// The station (centre of the gradiometer), m, world.
-    #[schema(schema_with = schema::vec3)]
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
     /// At least two headings, not all equal.
     #[schema(min_items = 2)]
@@ -49,26 +49,31 @@ pub struct CalibrateRequest {
     /// The known source; absent means blind calibration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<DipoleSpec>,
+    /// Model of row 1: `exact` (default, unbiased) or `linearized` (the paper's Eq 7; needs `source`).
     #[serde(default)]
     pub model: Model,
     /// Known uniform background, nT, world (it cancels in row 1; the blind fit uses it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
 }
 
 /// The source the calibration used (given) or found (blind, with standard errors).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct CalibratedSource {
-    #[schema(schema_with = schema::vec3)]
+    /// Position, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
-    #[schema(schema_with = schema::vec3)]
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
     pub moment_am2: V3,
+    /// Standard errors of the position, m, world axes (blind only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub position_std_m: Option<V3>,
+    /// Standard errors of the moment, A·m², world axes (blind only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub moment_std_am2: Option<V3>,
 }
 
@@ -81,9 +86,13 @@ pub struct CalibrateResponse {
     pub delta_h_std_m: Option<f64>,
     /// RMS of measured minus modelled row 1, nT/m.
     pub residual_rms_nt_per_m: f64,
+    /// Iterations of the fit.
     pub iterations: u32,
+    /// Whether the fit converged.
     pub converged: bool,
+    /// The model used.
     pub model: Model,
+    /// The source used (given) or found (blind).
     pub source: CalibratedSource,
 }
 

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::doubles::Doubles;
-use super::{Check, Estimate, NT, SampleSpec, Status, schema};
+use super::{Check, Estimate, NT, SampleSpec, Status};
 use crate::physics::{Pose, Readings, Vec3};
 
 /// Samples as flat arrays. Sample `i` is `position_m[3i..3i+3]` (m, world),
@@ -165,7 +165,9 @@ impl SampleColumns {
 /// Why estimate `index` is not "ok".
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct IndexedMessage {
+    /// Index of the sample (in a stream: counted from its first sample).
     pub index: u64,
+    /// Why the estimate is not ok.
     pub message: String,
 }
 
@@ -175,26 +177,27 @@ pub struct IndexedMessage {
 /// nonlinear method only (empty otherwise).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct EstimateColumns {
+    /// 1 per sample: `ok`, `singular` or `failed`.
     pub status: Vec<Status>,
     /// 3 per sample, m, world.
     #[serde(deserialize_with = "nan_for_null")]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub source_position_m: Vec<f64>,
     /// 3 per sample, A·m², world.
     #[serde(deserialize_with = "nan_for_null")]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub moment_am2: Vec<f64>,
     /// 1 per sample, m.
     #[serde(deserialize_with = "nan_for_null")]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub range_m: Vec<f64>,
     /// 1 per sample.
     #[serde(deserialize_with = "nan_for_null")]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub tensor_condition_number: Vec<f64>,
     /// 1 per sample, nT.
     #[serde(deserialize_with = "nan_for_null")]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub residual_rms_nt: Vec<f64>,
     /// 3 per sample (nonlinear), m.
     #[serde(
@@ -202,7 +205,7 @@ pub struct EstimateColumns {
         skip_serializing_if = "Vec::is_empty",
         deserialize_with = "nan_for_null"
     )]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub position_std_m: Vec<f64>,
     /// 3 per sample (nonlinear), A·m².
     #[serde(
@@ -210,7 +213,7 @@ pub struct EstimateColumns {
         skip_serializing_if = "Vec::is_empty",
         deserialize_with = "nan_for_null"
     )]
-    #[schema(schema_with = schema::nullable_numbers)]
+    #[schema(value_type = Vec<Option<f64>>)]
     pub moment_std_am2: Vec<f64>,
     /// 1 per sample (nonlinear).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -9,6 +9,7 @@ use utoipa::ToSchema;
 pub struct FieldError {
     /// e.g. `/samples/17/readings_nt/2`.
     pub pointer: String,
+    /// The rule the field broke.
     pub detail: String,
 }
 

@@ -47,6 +47,7 @@ pub struct LocalizeRequest {
     /// `estimate_columns`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_columns: Option<SampleColumns>,
+    /// Per-sample method: `euler` (default) or `nonlinear`.
     #[serde(default)]
     pub method: Method,
     /// Also fit one source to every sample together.
@@ -54,7 +55,7 @@ pub struct LocalizeRequest {
     pub joint: bool,
     /// Known uniform background, nT, world: subtracted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
     /// Fit the background as three more parameters of the joint fit (needs `joint`).
     #[serde(default)]
@@ -68,25 +69,32 @@ pub struct LocalizeRequest {
 /// One source fitted to every sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JointFit {
-    #[schema(schema_with = schema::vec3)]
+    /// Source position, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub source_position_m: V3,
-    #[schema(schema_with = schema::vec3)]
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
     pub moment_am2: V3,
+    /// Standard errors of the position, m, world axes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub position_std_m: Option<V3>,
+    /// Standard errors of the moment, A·m², world axes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub moment_std_am2: Option<V3>,
     /// The background used (given) or fitted, nT, world.
-    #[schema(schema_with = schema::vec3)]
+    #[schema(value_type = schema::Vec3)]
     pub background_nt: V3,
     /// Standard errors of the fitted background, nT (only when estimated).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub background_std_nt: Option<V3>,
+    /// RMS of the readings minus the fitted model, nT.
     pub residual_rms_nt: f64,
+    /// Levenberg–Marquardt iterations.
     pub iterations: u32,
+    /// Whether the fit converged.
     pub converged: bool,
 }
 

@@ -113,7 +113,7 @@ pub struct GradiometerSpec {
     pub half_baseline_m: f64,
     /// δ_k, m, gradiometer frame, s1..s4; absent means all zero. Each must be shorter than h.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3x4_nullable)]
+    #[schema(value_type = Option<schema::Vec3x4>)]
     pub sensor_offsets_m: Option<[V3; 4]>,
 }
 
@@ -121,9 +121,11 @@ pub struct GradiometerSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DipoleSpec {
-    #[schema(schema_with = schema::vec3)]
+    /// Position, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
-    #[schema(schema_with = schema::vec3)]
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
     pub moment_am2: V3,
 }
 
@@ -132,13 +134,13 @@ pub struct DipoleSpec {
 #[serde(deny_unknown_fields)]
 pub struct SampleSpec {
     /// Centre of the gradiometer, m, world.
-    #[schema(schema_with = schema::vec3)]
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
     /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
     #[serde(default)]
     pub heading_deg: f64,
     /// Four readings, nT, sensor frame, s1..s4.
-    #[schema(schema_with = schema::vec3x4)]
+    #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
 }
 
@@ -177,26 +179,28 @@ pub struct Diagnostics {
 /// One sample's estimate of the source. In `simulate`, also its error against the truth.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Estimate {
+    /// `ok`, `singular` (Euler cannot invert the tensor) or `failed` (the nonlinear fit did not converge, or the numbers overflow).
     pub status: Status,
     /// Source position, m, world.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub source_position_m: Option<V3>,
     /// Moment, A·m², world.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub moment_am2: Option<V3>,
     /// Distance from the gradiometer's centre to the source, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_m: Option<f64>,
     /// Standard errors of the position, m (nonlinear method).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub position_std_m: Option<V3>,
     /// Standard errors of the moment, A·m² (nonlinear method).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub moment_std_am2: Option<V3>,
+    /// How the estimate came about.
     pub diagnostics: Diagnostics,
     /// |truth − estimate| of the position, m (simulate only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -206,11 +210,11 @@ pub struct Estimate {
     pub moment_error_am2: Option<f64>,
     /// truth − estimate, m, world (simulate only; Eq 15).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub location_error_vector_m: Option<V3>,
     /// truth − estimate, A·m², world (simulate only; Eq 16).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub moment_error_vector_am2: Option<V3>,
 }
 

@@ -1,9 +1,45 @@
 //! OpenAPI schemas of the vector shapes: `[x, y, z]` as an array of exactly three numbers,
-//! four readings as exactly four of those, a 3×3 matrix as three rows.
+//! four readings as exactly four of those, a 3×3 matrix as three rows. Fields name them with
+//! `#[schema(value_type = schema::Vec3)]` (a `$ref` beside which the field's doc comment stays
+//! its description); the unit and frame are the field's.
+use utoipa::openapi::RefOr;
 use utoipa::openapi::schema::{
-    ArrayBuilder, ArrayItems, KnownFormat, ObjectBuilder, OneOfBuilder, Schema, SchemaFormat,
-    SchemaType, Type,
+    ArrayBuilder, ArrayItems, KnownFormat, ObjectBuilder, Schema, SchemaFormat, Type,
 };
+
+/// A schema-only type: the OpenAPI component `$name`, built by `$build`.
+macro_rules! shape {
+    ($name:ident, $build:ident, $doc:literal) => {
+        #[doc = $doc]
+        pub struct $name;
+        impl utoipa::PartialSchema for $name {
+            fn schema() -> RefOr<Schema> {
+                let mut s = $build();
+                if let Schema::Array(a) = &mut s {
+                    a.description = Some($doc.into());
+                }
+                s.into()
+            }
+        }
+        impl utoipa::ToSchema for $name {}
+    };
+}
+
+shape!(
+    Vec3,
+    vec3,
+    "A vector [x, y, z]; its unit and frame are those of the field that holds it."
+);
+shape!(
+    Vec3x4,
+    vec3x4,
+    "One [x, y, z] per sensor, in the order s1, s2, s3, s4."
+);
+shape!(
+    Mat3,
+    mat3,
+    "A 3×3 matrix as three rows [[xx, xy, xz], [yx, yy, yz], [zx, zy, zz]]."
+);
 
 fn number() -> Schema {
     ObjectBuilder::new()
@@ -20,21 +56,9 @@ fn array_of(items: Schema, n: usize) -> Schema {
         .into()
 }
 
-fn nullable(s: Schema) -> Schema {
-    OneOfBuilder::new()
-        .item(s)
-        .item(ObjectBuilder::new().schema_type(SchemaType::Type(Type::Null)))
-        .into()
-}
-
 /// `[x, y, z]`.
 pub fn vec3() -> Schema {
     array_of(number(), 3)
-}
-
-/// `[x, y, z]` or null.
-pub fn vec3_nullable() -> Schema {
-    nullable(vec3())
 }
 
 /// Four `[x, y, z]`, s1..s4.
@@ -42,28 +66,20 @@ pub fn vec3x4() -> Schema {
     array_of(vec3(), 4)
 }
 
-/// Four `[x, y, z]` or null.
-pub fn vec3x4_nullable() -> Schema {
-    nullable(vec3x4())
-}
-
 /// A 3×3 matrix as three rows.
 pub fn mat3() -> Schema {
     array_of(vec3(), 3)
 }
 
-/// An unsigned 64-bit integer, 0 to 2⁶⁴ − 1 (a noise seed).
-pub fn uint64() -> Schema {
+/// The noise seed: an unsigned 64-bit integer, 0 to 2⁶⁴ − 1.
+pub fn seed() -> Schema {
     ObjectBuilder::new()
         .schema_type(Type::Integer)
+        .description(Some(
+            "Seed of the ChaCha8 generator, 0 to 2⁶⁴ − 1: the same seed gives the same readings \
+             on every machine. Default 0.",
+        ))
         .minimum(Some(0usize))
         .maximum(Some(u64::MAX as usize))
-        .into()
-}
-
-/// A flat column of numbers in which an absent value is `null`.
-pub fn nullable_numbers() -> Schema {
-    ArrayBuilder::new()
-        .items(ArrayItems::RefOrSchema(Box::new(nullable(number()).into())))
         .into()
 }

@@ -22,9 +22,11 @@ use crate::physics::{
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LineSpec {
-    #[schema(schema_with = schema::vec3)]
+    /// First station, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub start_m: V3,
-    #[schema(schema_with = schema::vec3)]
+    /// Last station, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub end_m: V3,
     /// Number of stations, ≥ 1.
     #[schema(minimum = 1)]
@@ -38,8 +40,10 @@ pub struct LineSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StationSpec {
-    #[schema(schema_with = schema::vec3)]
+    /// Centre of the gradiometer, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
+    /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
     #[serde(default)]
     pub heading_deg: f64,
 }
@@ -53,7 +57,7 @@ pub struct NoiseSpec {
     pub sigma_nt: f64,
     /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
     #[serde(default)]
-    #[schema(schema_with = schema::uint64)]
+    #[schema(schema_with = schema::seed)]
     pub seed: u64,
 }
 
@@ -61,7 +65,9 @@ pub struct NoiseSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateRequest {
+    /// The real instrument, offsets included (Euler's estimates use its nominal geometry).
     pub gradiometer: GradiometerSpec,
+    /// The source.
     pub source: DipoleSpec,
     /// A straight line; give exactly one of `line` and `stations`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -70,11 +76,12 @@ pub struct SimulateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(min_items = 1)]
     pub stations: Option<Vec<StationSpec>>,
+    /// Seeded Gaussian reading noise; absent means none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseSpec>,
     /// Uniform background field added to every reading, nT, world.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(schema_with = schema::vec3_nullable)]
+    #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
     /// Readings only: leave out the per-sample estimates (Euler with the nominal geometry)
     /// and the summary. Default false.
@@ -85,17 +92,19 @@ pub struct SimulateRequest {
 /// One simulated station.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SimulatedSample {
-    #[schema(schema_with = schema::vec3)]
+    /// Centre of the gradiometer, m, world.
+    #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
+    /// Heading about world Z, degrees.
     pub heading_deg: f64,
     /// Readings, nT, sensor frame, s1..s4 (offsets, noise and background included).
-    #[schema(schema_with = schema::vec3x4)]
+    #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
     /// Eq 4 tensor from the readings with the nominal geometry, nT/m, gradiometer frame, rows.
-    #[schema(schema_with = schema::mat3)]
+    #[schema(value_type = schema::Mat3)]
     pub tensor_nt_per_m: [V3; 3],
     /// Centre field B̄ = mean of the four readings, nT, gradiometer frame.
-    #[schema(schema_with = schema::vec3)]
+    #[schema(value_type = schema::Vec3)]
     pub field_nt: V3,
     /// Euler with the nominal geometry (offsets unknown to the user), background subtracted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -105,9 +114,13 @@ pub struct SimulatedSample {
 /// Max and median of the errors over the samples whose status is ok.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Summary {
+    /// Largest |truth − estimate| of the position, m.
     pub max_location_error_m: f64,
+    /// Median |truth − estimate| of the position, m.
     pub median_location_error_m: f64,
+    /// Largest |truth − estimate| of the moment, A·m².
     pub max_moment_error_am2: f64,
+    /// Median |truth − estimate| of the moment, A·m².
     pub median_moment_error_am2: f64,
 }
 
@@ -134,6 +147,7 @@ impl Summary {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SimulateResponse {
+    /// One per station, in order.
     pub samples: Vec<SimulatedSample>,
     /// Absent with `skip_estimates` or when no sample could be localised.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -340,3 +340,48 @@ async fn metric(app: &TestApp, series: &str) -> f64 {
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or(0.0)
 }
+
+/// Every property of every schema in the OpenAPI document has a description (the units and
+/// frames live there), the protobuf bodies are binary strings, the examples are the bodies in
+/// `examples/`, and a 503 declares its Retry-After.
+#[test]
+fn the_openapi_document_describes_every_property() {
+    let doc: serde_json::Value = serde_json::from_str(&magtensor::http::openapi_json()).unwrap();
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    let mut missing = vec![];
+    let mut total = 0;
+    for (name, schema) in schemas {
+        for (field, p) in schema["properties"].as_object().into_iter().flatten() {
+            total += 1;
+            if p["description"].as_str().is_none_or(str::is_empty) {
+                missing.push(format!("{name}.{field}"));
+            }
+        }
+    }
+    assert!(total > 100, "{total} properties");
+    assert!(missing.is_empty(), "no description: {missing:?}");
+    assert_eq!(schemas["Protobuf"]["type"], "string");
+    assert_eq!(schemas["Protobuf"]["format"], "binary");
+    for (path, file) in [
+        ("/v1/simulate", "simulate.json"),
+        ("/v1/localize", "localize.json"),
+        ("/v1/calibrate", "calibrate.json"),
+    ] {
+        let op = &doc["paths"][path]["post"];
+        let examples = op["requestBody"]["content"]["application/json"]["examples"]
+            .as_object()
+            .unwrap();
+        let want: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(format!("{}/examples/{file}", env!("CARGO_MANIFEST_DIR")))
+                .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(examples.values().next().unwrap()["value"], want, "{path}");
+        assert!(op["responses"]["503"]["headers"]["Retry-After"].is_object());
+        assert!(op["responses"]["200"]["headers"]["x-request-id"].is_object());
+        assert_eq!(
+            op["requestBody"]["content"]["application/x-protobuf"]["schema"]["$ref"],
+            "#/components/schemas/Protobuf"
+        );
+    }
+}
