@@ -14,15 +14,7 @@ async fn health_readiness_metrics_and_docs() {
     let r = app.http.get(app.url("/readyz")).send().await.unwrap();
     assert_eq!(r.status(), 200);
     let _ = app.post_json("/v1/simulate", &paper_line(0.0, 2)).await;
-    let m = app
-        .http
-        .get(app.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&app).await;
     assert!(
         m.contains("magtensor_http_requests_total{route=\"/v1/simulate\",status=\"200\"}"),
         "{m}"
@@ -149,15 +141,7 @@ async fn a_full_pool_sheds_at_once_with_retry_after() {
         .await;
     assert_eq!(grpc.unwrap_err().code(), tonic::Code::ResourceExhausted);
     assert_eq!(busy.await.unwrap(), 200);
-    let m = app
-        .http
-        .get(app.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&app).await;
     assert!(m.contains("magtensor_jobs_rejected_total"), "{m}");
     // Served normally again.
     let r = app.post_json("/v1/simulate", &paper_line(0.0, 2)).await;
@@ -312,29 +296,13 @@ async fn grpc_calls_are_counted_once_with_their_status() {
     )
     .await;
     assert_eq!(after - before, 1.0);
-    let text = app
-        .http
-        .get(app.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(&app).await;
     assert!(!text.contains("route=\"/magtensor.v1"), "{text}");
 }
 
 /// The value of one series in `/metrics` (0 when absent).
 async fn metric(app: &TestApp, series: &str) -> f64 {
-    let text = app
-        .http
-        .get(app.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = metrics_text(app).await;
     text.lines()
         .find_map(|l| l.strip_prefix(series))
         .and_then(|v| v.trim().parse().ok())
@@ -384,4 +352,16 @@ fn the_openapi_document_describes_every_property() {
             "#/components/schemas/Protobuf"
         );
     }
+}
+
+/// The whole `/metrics` text.
+async fn metrics_text(app: &TestApp) -> String {
+    app.http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
 }
