@@ -9,6 +9,8 @@ COPY Cargo.toml Cargo.lock build.rs ./
 COPY proto proto
 COPY src src
 COPY benches benches
+# The OpenAPI document embeds the example bodies (src/http/openapi.rs).
+COPY examples examples
 RUN cargo build --release --locked --bin magtensor
 
 FROM debian:bookworm-slim
