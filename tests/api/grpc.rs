@@ -2,7 +2,6 @@
 use crate::helpers::*;
 use magtensor::jobs::columns::{EstimateColumns, SampleColumns};
 use magtensor::jobs::localize::{LocalizeResponse, Method};
-use magtensor::jobs::simulate::SimulateResponse;
 use magtensor::proto as pb;
 use magtensor::wire::{estimate_from_proto, request};
 use tokio_stream::StreamExt;
@@ -108,13 +107,7 @@ async fn reflection_lists_the_services_in_v1_and_v1alpha() {
 #[tokio::test]
 async fn the_stream_answers_each_batch_in_order_with_the_unary_numbers() {
     let app = spawn_app().await;
-    let sim: SimulateResponse = app
-        .post_json("/v1/simulate", &paper_line(0.005, 30))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let samples = samples_of(&sim);
+    let samples = app.line_samples(0.005, 30).await;
     let unary: LocalizeResponse = app
         .post_json(
             "/v1/localize",
@@ -160,13 +153,7 @@ async fn the_stream_answers_each_batch_in_order_with_the_unary_numbers() {
 #[tokio::test]
 async fn a_stream_of_column_batches_gives_the_row_numbers() {
     let app = spawn_app().await;
-    let sim: SimulateResponse = app
-        .post_json("/v1/simulate", &paper_line(0.005, 30))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let samples = samples_of(&sim);
+    let samples = app.line_samples(0.005, 30).await;
     let g = delta_h_gradiometer(0.005);
     let rows: LocalizeResponse = app
         .post_json(
@@ -204,13 +191,7 @@ async fn a_stream_of_column_batches_gives_the_row_numbers() {
 #[tokio::test]
 async fn an_invalid_batch_gets_its_problem_and_the_stream_goes_on() {
     let app = spawn_app().await;
-    let sim: SimulateResponse = app
-        .post_json("/v1/simulate", &paper_line(0.0, 12))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let samples = samples_of(&sim);
+    let samples = app.line_samples(0.0, 12).await;
     let g = nominal_gradiometer();
     let unary: LocalizeResponse = app
         .post_json(
@@ -300,13 +281,7 @@ async fn an_invalid_batch_gets_its_problem_and_the_stream_goes_on() {
 #[tokio::test]
 async fn a_large_answer_needs_a_client_with_a_raised_message_limit() {
     let app = spawn_app().await;
-    let sim: SimulateResponse = app
-        .post_json("/v1/simulate", &paper_line(0.0, 100))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let base = samples_of(&sim);
+    let base = app.line_samples(0.0, 100).await;
     let samples: Vec<_> = (0..100_000).map(|i| base[i % base.len()]).collect();
     let req = request::localize(&localize_request(
         samples,

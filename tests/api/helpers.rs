@@ -155,6 +155,20 @@ pub fn paper_line(dh: f64, points: u64) -> SimulateRequest {
     }
 }
 
+impl TestApp {
+    /// The samples of the paper's line with Δh = `dh` m and `points` stations, as the server
+    /// simulates them (noise-free).
+    pub async fn line_samples(&self, dh: f64, points: u64) -> Vec<SampleSpec> {
+        let sim: SimulateResponse = self
+            .post_json("/v1/simulate", &paper_line(dh, points))
+            .await
+            .json()
+            .await
+            .unwrap();
+        samples_of(&sim)
+    }
+}
+
 pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
     sim.samples
         .iter()

@@ -3,7 +3,6 @@
 use crate::helpers::*;
 use magtensor::http::problem::Problem;
 use magtensor::jobs::localize::Method;
-use magtensor::jobs::simulate::SimulateResponse;
 use std::time::Duration;
 
 #[tokio::test]
@@ -70,13 +69,7 @@ fn committed_openapi_matches_the_code() {
 
 /// A job that keeps a worker busy for a while: nonlinear fits of many samples.
 async fn slow_request(app: &TestApp, samples: usize) -> magtensor::jobs::localize::LocalizeRequest {
-    let sim: SimulateResponse = app
-        .post_json("/v1/simulate", &paper_line(0.005, 100))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let base = samples_of(&sim);
+    let base = app.line_samples(0.005, 100).await;
     let many = (0..samples).map(|i| base[i % base.len()]).collect();
     localize_request(many, delta_h_gradiometer(0.005), Method::Nonlinear, false)
 }
