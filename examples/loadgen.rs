@@ -752,10 +752,10 @@ pub fn stages(n: usize) {
         "x",
     )
     .expect("setup");
+    let batch = magtensor::jobs::localize::Batch::rows(parsed.samples.clone(), "/samples", 0, "x");
     let t = Instant::now();
-    let validated = setup
-        .samples(&parsed.samples, "/samples", 0, "x")
-        .expect("samples");
+    batch.check(0, batch.len()).expect("samples");
+    let validated: Vec<_> = (0..batch.len()).map(|i| batch.sample(i)).collect();
     let validate = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let ests: Vec<_> = validated

@@ -1,17 +1,12 @@
 //! The service's configuration: every option is a command-line flag with an environment
 //! variable, read and validated here, once, before anything starts.
 
-use clap::{Args, ValueEnum};
+use clap::Args;
 use std::net::SocketAddr;
 use std::time::Duration;
 
 use crate::jobs::Limits;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum LogFormat {
-    Text,
-    Json,
-}
+use crate::telemetry::LogFormat;
 
 /// `magtensor serve` options.
 #[derive(Debug, Clone, Args)]

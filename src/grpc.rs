@@ -18,13 +18,14 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Code, Request, Response, Status, Streaming};
 
 use crate::jobs::calibrate::{CalibrateRequest, calibrate};
-use crate::jobs::localize::{LocalizeRequest, Setup, localize};
-use crate::jobs::pool::JobPool;
+use crate::jobs::localize::{self, Batch, Columns, LocalizeRequest, Rows, Setup};
 use crate::jobs::simulate::{SimulateRequest, simulate};
-use crate::jobs::{Check, JobError, JobErrorKind};
+use crate::jobs::{JobError, JobErrorKind};
+use crate::pool::JobPool;
 use crate::proto as pb;
 use crate::proto::localize_stream_request::Kind;
 use crate::proto::sample_batch::Input;
+use crate::telemetry::sized;
 use crate::wire::{FromProto, StreamConfigSpec, ToProto, problem, stream_samples};
 use tonic_types::{ErrorDetails, FieldViolation, StatusExt};
 
@@ -91,7 +92,8 @@ impl pb::magtensor_service_server::MagtensorService for Service {
         let out = self
             .pool
             .run("simulate", move |ctx| {
-                Ok(simulate(SimulateRequest::from_proto(p)?, ctx)?.to_proto())
+                let req = SimulateRequest::from_proto(p)?;
+                Ok(sized(req, |r| simulate(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)
@@ -109,7 +111,8 @@ impl pb::magtensor_service_server::MagtensorService for Service {
         let out = self
             .pool
             .run("localize", move |ctx| {
-                Ok(localize(LocalizeRequest::from_proto(p)?, ctx)?.into_proto())
+                let req = LocalizeRequest::from_proto(p)?;
+                Ok(sized(req, |r| localize::localize(r, ctx))?.into_proto())
             })
             .await
             .map(Response::new)
@@ -127,7 +130,8 @@ impl pb::magtensor_service_server::MagtensorService for Service {
         let out = self
             .pool
             .run("calibrate", move |ctx| {
-                Ok(calibrate(CalibrateRequest::from_proto(p)?, ctx)?.to_proto())
+                let req = CalibrateRequest::from_proto(p)?;
+                Ok(sized(req, |r| calibrate(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)
@@ -202,12 +206,6 @@ impl pb::magtensor_service_server::MagtensorService for Service {
 /// Batches of one stream worked on at once.
 const PIPELINE: usize = 4;
 
-/// A stream batch, shape-checked, waiting for the pool.
-enum StreamWork {
-    Rows(Vec<crate::jobs::SampleSpec>),
-    Columns(crate::jobs::columns::SampleColumns),
-}
-
 type BatchReply = Pin<Box<dyn Future<Output = Result<pb::LocalizeStreamResponse, Status>> + Send>>;
 
 /// The answer of a batch that was refused: its problem in place of its estimates.
@@ -281,20 +279,18 @@ fn step(
             return Ok(Some(refuse_now(first, &e)));
         }
     };
-    let work = match batch.input {
+    let batch = match batch.input {
         Some(Input::Columns(cols)) => {
             *index += cols.len();
-            let mut c = Check::default();
-            cols.check_shape(&mut c, "/samples/columns");
-            if let Err(e) = c.finish(STREAM_TITLE) {
-                return Ok(Some(refuse_now(first, &e)));
+            match Batch::columns(cols, "/samples/columns", first, STREAM_TITLE) {
+                Ok(batch) => batch,
+                Err(e) => return Ok(Some(refuse_now(first, &e))),
             }
-            StreamWork::Columns(cols)
         }
         Some(Input::Samples(list)) => {
             *index += list.samples.len();
             match stream_samples(&list.samples, first) {
-                Ok(specs) => StreamWork::Rows(specs),
+                Ok(specs) => Batch::rows(specs, "/samples", first, STREAM_TITLE),
                 Err(e) => return Ok(Some(refuse_now(first, &e))),
             }
         }
@@ -307,31 +303,18 @@ fn step(
     Ok(Some(Box::pin(async move {
         let reply = pool
             .run_waiting("localize_stream", move |ctx| {
-                ctx.check_deadline()?;
-                let mut reply = pb::LocalizeStreamResponse {
-                    first_index: first as u64,
-                    ..Default::default()
+                let none = || Ok(None);
+                let answer = if batch.is_columnar() {
+                    localize::run(&s, &batch, Columns::new(first), ctx, none)?
+                } else {
+                    localize::run(&s, &batch, Rows, ctx, none)?
                 };
-                match work {
-                    StreamWork::Rows(specs) => {
-                        let samples = s.samples(&specs, "/samples", first, STREAM_TITLE)?;
-                        drop(specs);
-                        reply.estimates = s
-                            .estimates_by(samples.len(), |i| samples[i], ctx)?
-                            .iter()
-                            .map(|e| e.to_proto())
-                            .collect();
-                    }
-                    StreamWork::Columns(cols) => {
-                        // Pointers index the batch's own columns.
-                        let check =
-                            |from, to| cols.check_range(from, to, "/samples/columns", STREAM_TITLE);
-                        let by = |i| cols.sample_si(i);
-                        reply.estimate_columns =
-                            Some(s.estimate_columns_by(cols.len(), by, check, first, ctx)?);
-                    }
-                }
-                Ok(reply)
+                Ok(pb::LocalizeStreamResponse {
+                    first_index: first as u64,
+                    estimates: answer.estimates.iter().map(|e| e.to_proto()).collect(),
+                    estimate_columns: answer.estimate_columns,
+                    error: None,
+                })
             })
             .await;
         // A batch the job found invalid (a number that is not finite) is answered with its

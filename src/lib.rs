@@ -3,7 +3,7 @@
 //!
 //! - [`physics`]: the numerical core (SI, nalgebra, no I/O).
 //! - [`jobs`]: the three jobs — request and response types, validation, units — that every
-//!   transport calls.
+//!   transport calls; [`pool`] runs them; [`doubles`] holds a column of numbers as it came.
 //! - [`wire`], [`proto`]: protobuf types and their conversion to the job types.
 //! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port.
 //! - [`config`], [`telemetry`]: options, logs, metrics.
@@ -12,10 +12,12 @@
 #![deny(rust_2018_idioms)]
 
 pub mod config;
+pub mod doubles;
 pub mod grpc;
 pub mod http;
 pub mod jobs;
 pub mod physics;
+pub mod pool;
 pub mod proto;
 pub mod reproduce;
 pub mod startup;

@@ -20,7 +20,7 @@ use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use crate::config::ServeConfig;
 use crate::grpc::Service as GrpcService;
 use crate::http::{self, AppState};
-use crate::jobs::pool::JobPool;
+use crate::pool::JobPool;
 use crate::proto;
 
 pub struct Application {

@@ -1,11 +1,21 @@
 //! Logs (tracing, text or JSON) and the Prometheus recorder. Both are process-wide: they are
-//! installed once, whatever number of servers a process (a test) starts.
+//! installed once, whatever number of servers a process (a test) starts. The jobs know nothing
+//! of either: the transports and the pool record what they see.
 
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 use std::sync::OnceLock;
 use tracing_subscriber::EnvFilter;
 
-use crate::config::LogFormat;
+use crate::jobs::{JobError, JobRequest};
+
+/// How log lines are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// One human-readable line an event.
+    Text,
+    /// One JSON object a line, the span's fields flattened in.
+    Json,
+}
 
 /// Install the log subscriber (first call wins).
 pub fn init_logs(format: LogFormat, filter: &str) {
@@ -50,4 +60,31 @@ pub fn metrics() -> PrometheusHandle {
             }
         })
         .clone()
+}
+
+/// Run `job` on `req`; when it succeeds, record the request's size (samples, stations or
+/// rotations) in `magtensor_job_samples{job}`.
+pub fn sized<Req: JobRequest, T>(
+    req: Req,
+    job: impl FnOnce(Req) -> Result<T, JobError>,
+) -> Result<T, JobError> {
+    let n = req.size();
+    let out = job(req)?;
+    record_job_samples(Req::NAME, n);
+    Ok(out)
+}
+
+/// Record the size of a job that ran in `magtensor_job_samples{job}`; `job` is "simulate",
+/// "localize" or "calibrate". The handles are registered once, after the recorder is installed,
+/// so that no request pays for the registry's lookup of its key.
+fn record_job_samples(job: &'static str, n: usize) {
+    const JOBS: [&str; 3] = ["simulate", "localize", "calibrate"];
+    static HANDLES: OnceLock<[metrics::Histogram; 3]> = OnceLock::new();
+    let handles = HANDLES.get_or_init(|| {
+        metrics();
+        JOBS.map(|job| metrics::histogram!("magtensor_job_samples", "job" => job))
+    });
+    if let Some(k) = JOBS.iter().position(|j| *j == job) {
+        handles[k].record(n as f64);
+    }
 }

@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use super::problem::ApiError;
-use crate::jobs::{FieldError, JobContext, JobError, JobErrorKind};
+use crate::jobs::{FieldError, JobContext, JobError, JobErrorKind, JobRequest};
 use crate::wire::{FromProto, ToProto};
 
 pub const PROTOBUF: &str = "application/x-protobuf";
@@ -417,65 +417,99 @@ impl FusedJson for crate::jobs::localize::LocalizeRequest {
 }
 
 /// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
-/// `localize(req)`'s response (the objects form; test below). The object's head goes at the
-/// start of the first run's buffer and its tail at the end of the last: a small answer is one
-/// buffer, one frame of the body.
+/// `localize(req)`'s response (the objects form; test below).
 fn localize_json(
     req: crate::jobs::localize::LocalizeRequest,
     ctx: &JobContext,
     run: usize,
 ) -> Result<Vec<Bytes>, JobError> {
-    use crate::jobs::localize::Outcome;
-    const HEAD: &[u8] = b"{\"estimates\":[";
-    let job = crate::jobs::localize::prepare(req, ctx)?;
-    let n = job.len();
-    let mut runs = job.setup.map_runs(n, run, ctx, |from, to| {
-        let mut buf = Vec::with_capacity((to - from) * 384 + HEAD.len() + 2);
-        if from == 0 {
-            buf.extend_from_slice(HEAD);
+    crate::jobs::localize::prepare(req, ctx)?.run(JsonWriter { run }, ctx)
+}
+
+/// The localize sink that writes the JSON answer as the estimates are made, a buffer a run of
+/// `run` samples. The object's head goes at the start of the first run's buffer and its tail at
+/// the end of the last: a small answer is one buffer, one frame of the body.
+struct JsonWriter {
+    run: usize,
+}
+
+const LOCALIZE_HEAD: &[u8] = b"{\"estimates\":[";
+
+/// One run's JSON: its estimates, each after a comma but the job's first.
+struct JsonRun(Vec<u8>);
+
+impl crate::jobs::localize::RunSink for JsonRun {
+    type Done = Vec<u8>;
+
+    fn put(&mut self, i: usize, estimate: &crate::jobs::Estimate) {
+        if i > 0 {
+            self.0.push(b',');
         }
-        job.setup
-            .outcomes(from, to, &|i| job.sample(i), |i, outcome| {
-                if i > 0 {
-                    buf.push(b',');
-                }
-                match outcome {
-                    Outcome::Located(l) => super::write::located(&mut buf, &l),
-                    Outcome::Other(e, _) => super::write::estimate(&mut buf, &e),
-                }
-            });
-        Ok(buf)
-    })?;
-    let joint = job.joint(ctx)?;
-    let mut tail = match runs.pop() {
-        Some(last) => last,
-        None => HEAD.to_vec(),
-    };
-    tail.push(b']');
-    if let Some(j) = joint {
-        tail.extend_from_slice(b",\"joint\":");
-        serde_json::to_writer(&mut tail, &j).map_err(internal)?;
+        super::write::estimate(&mut self.0, estimate);
     }
-    tail.push(b'}');
-    runs.push(tail);
-    Ok(runs.into_iter().map(Bytes::from).collect())
+
+    fn done(self) -> Vec<u8> {
+        self.0
+    }
+}
+
+impl crate::jobs::localize::Sink for JsonWriter {
+    type Done = Vec<u8>;
+    type Run<'a> = JsonRun;
+    type Output = Vec<Bytes>;
+
+    fn run_len(&self) -> usize {
+        self.run
+    }
+
+    fn runs(&mut self, n: usize, _: crate::jobs::localize::Method) -> Vec<JsonRun> {
+        let run = self.run.max(1);
+        (0..n.div_ceil(run))
+            .map(|k| {
+                let mut buf =
+                    Vec::with_capacity(run.min(n - k * run) * 384 + LOCALIZE_HEAD.len() + 2);
+                if k == 0 {
+                    buf.extend_from_slice(LOCALIZE_HEAD);
+                }
+                JsonRun(buf)
+            })
+            .collect()
+    }
+
+    fn finish(
+        self,
+        mut runs: Vec<Vec<u8>>,
+        joint: Option<crate::jobs::localize::JointFit>,
+    ) -> Result<Vec<Bytes>, JobError> {
+        let mut tail = runs.pop().unwrap_or_else(|| LOCALIZE_HEAD.to_vec());
+        tail.push(b']');
+        if let Some(j) = joint {
+            tail.extend_from_slice(b",\"joint\":");
+            serde_json::to_writer(&mut tail, &j).map_err(internal)?;
+        }
+        tail.push(b'}');
+        runs.push(tail);
+        Ok(runs.into_iter().map(Bytes::from).collect())
+    }
 }
 
 /// Run `job` on `req` and encode its answer in `output`'s format, as chunks of the body.
-pub fn run<Req: FusedJson, Resp: JsonChunks + ToProto>(
+pub fn run<Req: FusedJson + JobRequest, Resp: JsonChunks + ToProto>(
     req: Req,
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
     output: Format,
     ctx: &JobContext,
 ) -> Result<Vec<Bytes>, JobError> {
-    let req = match output {
-        Format::Json => match req.fused_json(ctx) {
-            Ok(answer) => return answer,
-            Err(req) => req,
-        },
-        Format::Protobuf => req,
-    };
-    encode(job(req, ctx)?, output)
+    crate::telemetry::sized(req, |req| {
+        let req = match output {
+            Format::Json => match req.fused_json(ctx) {
+                Ok(answer) => return answer,
+                Err(req) => req,
+            },
+            Format::Protobuf => req,
+        };
+        encode(job(req, ctx)?, output)
+    })
 }
 
 /// A response body sent chunk by chunk, without copying them into one buffer, and with its

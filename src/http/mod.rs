@@ -24,9 +24,9 @@ use openapi::Refine;
 
 use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
-use crate::jobs::pool::JobPool;
 use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
 use crate::jobs::{JobContext, JobError, JobRequest};
+use crate::pool::JobPool;
 
 /// Bodies up to this size are decoded on the I/O thread (a few microseconds).
 const INLINE_BODY_BYTES: usize = 8 * 1024;

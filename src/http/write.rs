@@ -5,7 +5,6 @@
 
 use serde_json::ser::{CompactFormatter, Formatter};
 
-use crate::jobs::localize::Located;
 use crate::jobs::{Diagnostics, Estimate, Status, V3};
 
 /// `e` as serde_json writes it (`serde_json::to_writer(out, e)`), appended to `out`.
@@ -35,19 +34,6 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
         &e.moment_error_vector_am2,
     );
     out.push(b'}');
-}
-
-/// A located Euler estimate as serde_json writes its [`Estimate`]
-/// (`Outcome::Located(l).into_estimate()`), appended to `out`.
-pub(crate) fn located(out: &mut Vec<u8>, l: &Located) {
-    out.extend_from_slice(b"{\"status\":\"ok\"");
-    opt3(out, b",\"source_position_m\":", &Some(l.position));
-    opt3(out, b",\"moment_am2\":", &Some(l.moment));
-    opt(out, b",\"range_m\":", Some(l.range));
-    out.extend_from_slice(b",\"diagnostics\":{\"tensor_condition_number\":");
-    number(out, l.condition_number);
-    opt(out, b",\"residual_rms_nt\":", l.residual_nt);
-    out.extend_from_slice(b"}}");
 }
 
 fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
@@ -206,35 +192,6 @@ mod tests {
             estimate(&mut got, &e);
             let mut expect = b"[1,".to_vec();
             serde_json::to_writer(&mut expect, &e).expect("serializable");
-            prop_assert_eq!(String::from_utf8(got).expect("utf8"), String::from_utf8(expect).expect("utf8"));
-        }
-    }
-
-    fn finite() -> impl Strategy<Value = f64> {
-        prop_oneof![
-            any::<f64>().prop_filter("finite", |x| x.is_finite()),
-            -1e6..1e6f64
-        ]
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(1000))]
-        /// A located estimate is written as serde_json writes the estimate it stands for.
-        #[test]
-        fn a_located_estimate_is_written_as_its_estimate(
-            position in [finite(), finite(), finite()],
-            moment in [finite(), finite(), finite()],
-            range in finite(),
-            condition_number in finite(),
-            residual_nt in proptest::option::of(finite()),
-        ) {
-            let l = Located { position, moment, range, condition_number, residual_nt };
-            let mut got = Vec::new();
-            located(&mut got, &l);
-            let expect = serde_json::to_vec(
-                &crate::jobs::localize::Outcome::Located(l).into_estimate(),
-            )
-            .expect("serializable");
             prop_assert_eq!(String::from_utf8(got).expect("utf8"), String::from_utf8(expect).expect("utf8"));
         }
     }

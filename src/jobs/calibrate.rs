@@ -5,9 +5,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::{
-    Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, V3, arr, finite, schema, std3,
-};
+use super::spec::{arr, finite, std3};
+use super::{Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, V3, schema};
 use crate::physics::{
     CalibrationModel, PhysicsError, Rotation, Vec3, calibrate_blind, calibrate_known_source,
 };
@@ -98,6 +97,18 @@ pub struct CalibrateResponse {
 
 const TITLE: &str = "invalid calibrate request";
 
+impl super::JobRequest for CalibrateRequest {
+    const NAME: &'static str = "calibrate";
+
+    fn is_cheap(&self) -> bool {
+        self.source.is_some() && self.rotations.len() <= 64
+    }
+
+    fn size(&self) -> usize {
+        self.rotations.len()
+    }
+}
+
 /// Run a calibrate job.
 pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
     let req = &req;
@@ -148,7 +159,6 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         );
     }
     c.finish(TITLE)?;
-    super::record_job_samples(super::JobKind::Calibrate, rotations.len());
     ctx.check_deadline()?;
     let map = |e: PhysicsError| match e {
         PhysicsError::TooFewHeadings { .. }

@@ -7,8 +7,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::doubles::Doubles;
 use super::{Check, Estimate, NT, SampleSpec, Status};
+use crate::doubles::Doubles;
 use crate::physics::{Pose, Readings, Vec3};
 
 /// Samples as flat arrays. Sample `i` is `position_m[3i..3i+3]` (m, world),
@@ -340,35 +340,17 @@ impl<'a> ColumnsMut<'a> {
         }
     }
 
-    /// Write an estimate with a source and no message at `j`: position (m), moment (A·m²),
-    /// range (m), all finite; condition number and residual (nT) NaN when absent.
-    pub(crate) fn set_located(
-        &mut self,
-        j: usize,
-        position: [f64; 3],
-        moment: [f64; 3],
-        range: f64,
-        condition: f64,
-        residual_nt: f64,
-    ) {
-        self.status[j] = Status::Ok;
-        self.source_position_m[3 * j..3 * j + 3].copy_from_slice(&position);
-        self.moment_am2[3 * j..3 * j + 3].copy_from_slice(&moment);
-        self.range_m[j] = range;
-        self.tensor_condition_number[j] = condition;
-        self.residual_rms_nt[j] = residual_nt;
-    }
-
     /// Write estimate `e` at `j` (absent values as NaN; the nonlinear-only columns when they
     /// are there); its message, if any, is given back.
-    pub(crate) fn set(&mut self, j: usize, e: Estimate) -> Option<String> {
+    #[inline]
+    pub(crate) fn set(&mut self, j: usize, e: &Estimate) -> Option<String> {
         let nan3 = [f64::NAN; 3];
         self.status[j] = e.status;
         self.source_position_m[3 * j..3 * j + 3]
             .copy_from_slice(&e.source_position_m.unwrap_or(nan3));
         self.moment_am2[3 * j..3 * j + 3].copy_from_slice(&e.moment_am2.unwrap_or(nan3));
         self.range_m[j] = e.range_m.unwrap_or(f64::NAN);
-        let d = e.diagnostics;
+        let d = &e.diagnostics;
         self.tensor_condition_number[j] = d.tensor_condition_number.unwrap_or(f64::NAN);
         self.residual_rms_nt[j] = d.residual_rms_nt.unwrap_or(f64::NAN);
         if !self.iterations.is_empty() {
@@ -379,7 +361,7 @@ impl<'a> ColumnsMut<'a> {
             self.iterations[j] = d.iterations.unwrap_or(0);
             self.converged[j] = d.converged.unwrap_or(false);
         }
-        d.message
+        d.message.clone()
     }
 }
 
@@ -413,7 +395,7 @@ mod tests {
         let from_rows: Vec<_> = specs
             .iter()
             .enumerate()
-            .map(|(i, s)| crate::jobs::sample(&mut c2, i, s, "/s"))
+            .map(|(i, s)| crate::jobs::check::sample(&mut c2, i, s, "/s"))
             .collect();
         assert!(c.ok() && c2.ok());
         assert_eq!(from_cols, from_rows);
@@ -477,8 +459,8 @@ mod tests {
         let mut view = cols.view_mut();
         let mut first = view.split_front(1);
         assert_eq!((first.len(), view.len()), (1, 1));
-        assert_eq!(first.set(0, ok), None);
-        assert_eq!(view.set(0, singular).as_deref(), Some("why"));
+        assert_eq!(first.set(0, &ok), None);
+        assert_eq!(view.set(0, &singular).as_deref(), Some("why"));
         cols.messages.push(IndexedMessage {
             index: 1,
             message: "why".into(),

@@ -7,15 +7,17 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::spec::{arr, finite};
 use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
-    V3, arr, finite, reading_residual_nt, schema,
+    V3, schema,
 };
 use crate::physics::euler::{OffsetHandling, SourceEstimate, euler_at};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::survey::add_noise;
 use crate::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Readings, Vec3, line_stations,
+    reading_residual_rms,
 };
 
 /// A straight survey line: `points` stations evenly spaced from `start_m` to `end_m` inclusive.
@@ -245,14 +247,16 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
         Ok(e) => with_error(
             e,
             truth,
-            finite(reading_residual_nt(
-                &nominal,
-                pose,
-                &rot,
-                readings,
-                &Dipole::new(e.position, e.moment),
-                &plan.model.background,
-            )),
+            finite(
+                reading_residual_rms(
+                    &nominal,
+                    pose,
+                    &rot,
+                    readings,
+                    &Dipole::new(e.position, e.moment),
+                    &plan.model.background,
+                ) * (1.0 / NT),
+            ),
         ),
         Err(err) => Estimate::without_source(
             Status::Singular,
@@ -279,11 +283,27 @@ fn nt3(v: &Vec3) -> V3 {
     [v.x / NT, v.y / NT, v.z / NT]
 }
 
+impl super::JobRequest for SimulateRequest {
+    const NAME: &'static str = "simulate";
+
+    fn is_cheap(&self) -> bool {
+        self.size() <= 16
+    }
+
+    /// Line points and stations (the request is not validated yet: saturating).
+    fn size(&self) -> usize {
+        let points = self.line.map_or(0, |l| l.points);
+        let stations = self.stations.as_ref().map_or(0, Vec::len);
+        usize::try_from(points)
+            .unwrap_or(usize::MAX)
+            .saturating_add(stations)
+    }
+}
+
 /// Run a simulate job.
 pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateResponse, JobError> {
     let req = &req;
     let plan = validate(req, ctx)?;
-    super::record_job_samples(super::JobKind::Simulate, plan.stations.len());
     let mut readings = Vec::with_capacity(plan.stations.len());
     for chunk in plan.stations.chunks(CHUNK) {
         ctx.check_deadline()?;

@@ -15,6 +15,7 @@
 //!   first-order offset correction (Eq 17, sign fixed).
 //! - [`lanes`]: Euler with the offset correction and its residual on several stations at
 //!   once (plain arrays, one station per vector lane): the localize job's fast path.
+//! - [`residual`]: how well a dipole explains a sample's readings (the misfit diagnostic).
 //! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10) and the tensor-error ratio.
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
@@ -27,6 +28,7 @@ mod fit;
 pub mod gradiometer;
 pub mod inversion;
 pub mod lanes;
+pub mod residual;
 pub mod sensitivity;
 pub mod survey;
 
@@ -38,6 +40,7 @@ pub use dipole::{Dipole, FieldModel};
 pub use euler::{EulerSolution, LocationError, SourceEstimate, localize_euler};
 pub use gradiometer::{CrossGradiometer, Pose, Readings};
 pub use inversion::{BackgroundMode, NonlinearFit, fit_joint, fit_sample};
+pub use residual::{reading_residual_rms, reading_residual_rms_local};
 pub use survey::{Noise, line_stations, simulate};
 
 /// 3-vector in SI units; which frame it lives in is said where it is used.

@@ -15,9 +15,9 @@ use prost::encoding::{
 };
 use prost::{DecodeError, Message};
 
+use crate::doubles::Doubles;
 use crate::jobs::Status;
 use crate::jobs::columns::{EstimateColumns, IndexedMessage, SampleColumns};
-use crate::jobs::doubles::Doubles;
 
 const NAME: &str = "SampleColumns";
 

@@ -1,7 +1,8 @@
-//! A column of doubles as a job reads it: owned (from JSON, or built), or the little-endian
-//! bytes of a protobuf packed field as they came in the request body. A bulk protobuf job's
-//! columns are megabytes, and its body is already in memory: the values are read from it where
-//! they are instead of being copied out first.
+//! A column of doubles as a job reads it: owned (from JSON, or built), or little-endian bytes
+//! borrowed from a received buffer (a protobuf packed field is laid out so, in the request
+//! body). A bulk protobuf job's columns are megabytes, and its body is already in memory: the
+//! values are read from it where they are instead of being copied out first. This module knows
+//! the byte layout; the jobs see only values.
 
 use bytes::Bytes;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -114,17 +115,50 @@ impl Doubles {
     /// Values `from..to` finite (within the column).
     pub fn range_finite(&self, from: usize, to: usize) -> bool {
         match self {
-            Doubles::Owned(v) => super::all_finite_f64(&v[from..to]),
-            Doubles::Wire(b) => super::all_finite_le(&b[8 * from..8 * to]),
+            Doubles::Owned(v) => all_finite_f64(&v[from..to]),
+            Doubles::Wire(b) => all_finite_le(&b[8 * from..8 * to]),
         }
     }
 
-    /// Every value finite, a block at a time (see [`super::all_finite_f64`]).
+    /// Every value finite, a block at a time (see [`all_finite_f64`]).
     pub fn all_finite(&self) -> bool {
         match self {
-            Doubles::Owned(v) => super::all_finite_f64(v),
-            Doubles::Wire(b) => super::all_finite_le(b),
+            Doubles::Owned(v) => all_finite_f64(v),
+            Doubles::Wire(b) => all_finite_le(b),
         }
+    }
+}
+
+/// Every number of `xs` finite: a block at a time with no early exit inside it, which the
+/// compiler turns into vector instructions; blocks on every core for long slices.
+fn all_finite_f64(xs: &[f64]) -> bool {
+    use rayon::prelude::*;
+    let block = |c: &[f64]| c.iter().fold(true, |ok, x| ok & (x.to_bits() & EXP != EXP));
+    if xs.len() > 1 << 17 {
+        xs.par_chunks(1 << 15).all(block)
+    } else {
+        xs.chunks(1 << 10).all(block)
+    }
+}
+
+/// The exponent bits of an f64: all set for an infinity or a NaN.
+const EXP: u64 = 0x7ff0_0000_0000_0000;
+
+/// Every little-endian double in `b` (a whole number of them) finite, as [`all_finite_f64`]
+/// checks them.
+fn all_finite_le(b: &[u8]) -> bool {
+    use rayon::prelude::*;
+    let block = |c: &[u8]| {
+        c.chunks_exact(8).fold(true, |ok, x| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(x);
+            ok & (u64::from_le_bytes(a) & EXP != EXP)
+        })
+    };
+    if b.len() > 8 << 17 {
+        b.par_chunks(8 << 15).all(block)
+    } else {
+        b.chunks(8 << 10).all(block)
     }
 }
 
@@ -173,5 +207,31 @@ mod tests {
         assert!(!wire(&m.to_vec()).range_finite(5, 9));
         assert!(!wire(&[1.0, f64::INFINITY]).all_finite());
         assert!(Doubles::from_wire(Bytes::from_static(&[0; 7])).is_none());
+    }
+
+    #[test]
+    fn the_block_finiteness_check_is_is_finite() {
+        for n in [0usize, 1, 7, 1024, 1025, (1 << 17) + 5] {
+            let mut xs: Vec<f64> = (0..n).map(|i| (i as f64).sin() * 1e300).collect();
+            assert!(all_finite_f64(&xs) && wire(&xs).all_finite(), "{n}");
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -f64::NAN] {
+                for at in [0, n / 2, n.saturating_sub(1)] {
+                    if n == 0 {
+                        continue;
+                    }
+                    let keep = xs[at];
+                    xs[at] = bad;
+                    assert!(!all_finite_f64(&xs), "{n} {at} {bad}");
+                    assert!(!wire(&xs).all_finite(), "{n} {at} {bad}");
+                    xs[at] = keep;
+                }
+            }
+            // The largest finite numbers and subnormals are finite.
+            if n > 2 {
+                xs[0] = f64::MAX;
+                xs[1] = -f64::MIN_POSITIVE / 2.0;
+                assert!(all_finite_f64(&xs) && wire(&xs).all_finite());
+            }
+        }
     }
 }

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::{Semaphore, oneshot};
 
-use super::{JobContext, JobError, JobErrorKind, Limits};
+use crate::jobs::{JobContext, JobError, JobErrorKind, Limits};
 
 #[derive(Clone)]
 pub struct JobPool {

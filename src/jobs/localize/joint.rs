@@ -1,0 +1,67 @@
+//! The joint fit: one source (and, when asked, the uniform background) fitted to every sample
+//! of a job at the sensors' real positions.
+
+use super::TITLE;
+use super::request::JointFit;
+use super::setup::Setup;
+use crate::jobs::spec::{arr, finite, std3};
+use crate::jobs::{JobError, NT};
+use crate::physics::{BackgroundMode, PhysicsError, Pose, Readings, Vec3, fit_joint};
+
+/// Fit one dipole to `samples` (centre m and heading, world; readings T), with `setup`'s
+/// gradiometer, background (T, world; fitted too with `estimate_background`) and σ; the answer
+/// in the contract's units (m, A·m², nT, world).
+pub(super) fn joint_fit(
+    setup: &Setup,
+    samples: &[(Pose, Readings)],
+    estimate_background: bool,
+) -> Result<JointFit, JobError> {
+    let (poses, readings): (Vec<Pose>, Vec<Readings>) = samples.iter().copied().unzip();
+    let mode = if estimate_background {
+        BackgroundMode::Estimate {
+            initial: setup.background,
+        }
+    } else {
+        BackgroundMode::Known(setup.background)
+    };
+    let fit = fit_joint(
+        &setup.gradiometer,
+        &poses,
+        &readings,
+        mode,
+        None,
+        setup.sigma,
+    )
+    .map_err(|e| match e {
+        PhysicsError::BadStart(why) => JobError::field(
+            TITLE,
+            "/samples",
+            format!("the joint fit cannot start: {why}"),
+        ),
+        other => JobError::field(TITLE, "/samples", other.to_string()),
+    })?;
+    let finite3 = |v: &Vec3| v.iter().all(|x| x.is_finite());
+    if !finite3(&fit.source.position) || !finite3(&fit.source.moment) || !finite3(&fit.background) {
+        return Err(JobError::field(
+            TITLE,
+            "/samples",
+            "the joint fit diverged: the samples do not determine one dipole",
+        ));
+    }
+    let nt = |v: &Vec3| [v.x / NT, v.y / NT, v.z / NT];
+    Ok(JointFit {
+        source_position_m: arr(&fit.source.position),
+        moment_am2: arr(&fit.source.moment),
+        position_std_m: std3(&fit.position_std),
+        moment_std_am2: std3(&fit.moment_std),
+        background_nt: nt(&fit.background),
+        background_std_nt: fit
+            .background_std
+            .as_ref()
+            .and_then(std3)
+            .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT]),
+        residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::MAX),
+        iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
+        converged: fit.converged,
+    })
+}

@@ -1,0 +1,298 @@
+//! The localize pipeline: one function, [`run`], takes validated samples through the
+//! per-sample methods into a [`Sink`] — the estimates as rows, as columns, the JSON answer
+//! written as it goes, a stream batch's answer. REST JSON, REST protobuf, unary gRPC and the
+//! stream all run a job through it; they differ only in the sink.
+//!
+//! The samples are cut into runs (of the sink's length) worked on in parallel; the deadline is
+//! checked before each run. A sample's numbers are checked on the way: Euler finds a number that
+//! is not finite itself (`EulerError::NonFinite`, which every non-finite position, heading or
+//! reading gives), so a run is checked only when Euler found one; the nonlinear method's runs
+//! are checked before they start. A number that is not finite fails the whole job, naming every
+//! such number of the batch.
+
+use rayon::prelude::*;
+
+use super::TITLE;
+use super::joint::joint_fit;
+use super::request::{JointFit, LocalizeRequest, Method};
+use super::setup::Setup;
+use crate::jobs::check::{sample, sample_si};
+use crate::jobs::columns::SampleColumns;
+use crate::jobs::{Check, Estimate, JobContext, JobError, SampleSpec};
+use crate::physics::{Pose, Readings};
+
+/// Where the outcomes of a job's samples go. [`run`] asks for one writer a run of
+/// [`Sink::run_len`] samples ([`Sink::runs`]), fills the writers in parallel, each with its
+/// samples in order, then gives what they left, in order, to [`Sink::finish`].
+pub trait Sink {
+    /// What a run's writer leaves once its samples are written.
+    type Done: Send;
+    /// The writer of one run of samples.
+    type Run<'a>: RunSink<Done = Self::Done>
+    where
+        Self: 'a;
+    /// The answer.
+    type Output;
+
+    /// Samples a run.
+    fn run_len(&self) -> usize;
+
+    /// The writers of the runs of samples `0..n`: `n.div_ceil(run_len())` of them, run `k`
+    /// for samples `k·run_len()..` up to `n`; `method` is the job's.
+    fn runs(&mut self, n: usize, method: Method) -> Vec<Self::Run<'_>>;
+
+    /// The answer, from what the runs left (in order) and the joint fit when it was asked for.
+    fn finish(
+        self,
+        runs: Vec<Self::Done>,
+        joint: Option<JointFit>,
+    ) -> Result<Self::Output, JobError>;
+}
+
+/// The writer of one run of samples.
+pub trait RunSink: Send {
+    /// What the writer leaves.
+    type Done;
+    /// The estimate of sample `i` (counted from the batch's first sample); the run's samples
+    /// come in order.
+    fn put(&mut self, i: usize, estimate: &Estimate);
+    /// Done writing.
+    fn done(self) -> Self::Done;
+}
+
+/// The samples as they came.
+enum Input {
+    Rows(Vec<SampleSpec>),
+    Columns(SampleColumns),
+}
+
+/// A batch of samples whose shape is valid (their numbers are checked as they are read), with
+/// what its errors are named by.
+pub struct Batch {
+    input: Input,
+    /// The JSON pointer of the samples: `/samples`, `/sample_columns`, `/samples/columns`.
+    base: &'static str,
+    /// The index of the batch's first sample: in the pointers of rows, in the columns'
+    /// messages (a stream's batches count on from each other).
+    first: usize,
+    title: &'static str,
+}
+
+impl Batch {
+    /// Samples as objects, under `base`, their indices from `first`.
+    pub fn rows(
+        samples: Vec<SampleSpec>,
+        base: &'static str,
+        first: usize,
+        title: &'static str,
+    ) -> Self {
+        Self {
+            input: Input::Rows(samples),
+            base,
+            first,
+            title,
+        }
+    }
+
+    /// Samples as columns under `base` (their pointers index the columns themselves), the
+    /// messages' indices from `first`; refused when the columns' lengths do not agree.
+    pub fn columns(
+        columns: SampleColumns,
+        base: &'static str,
+        first: usize,
+        title: &'static str,
+    ) -> Result<Self, JobError> {
+        let mut c = Check::default();
+        columns.check_shape(&mut c, base);
+        c.finish(title)?;
+        Ok(Self {
+            input: Input::Columns(columns),
+            base,
+            first,
+            title,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        match &self.input {
+            Input::Rows(r) => r.len(),
+            Input::Columns(c) => c.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The samples came as columns (the answer then goes as columns).
+    pub fn is_columnar(&self) -> bool {
+        matches!(self.input, Input::Columns(_))
+    }
+
+    /// The index of the batch's first sample.
+    pub fn first(&self) -> usize {
+        self.first
+    }
+
+    /// Sample `i`: centre m and heading, world; readings T, sensor frame (numbers unchecked).
+    #[inline]
+    pub fn sample(&self, i: usize) -> (Pose, Readings) {
+        match &self.input {
+            Input::Rows(r) => sample_si(&r[i]),
+            Input::Columns(c) => c.sample_si(i),
+        }
+    }
+
+    /// Every number of samples `from..to` finite, or the error naming every number of the
+    /// batch that is not.
+    pub fn check(&self, from: usize, to: usize) -> Result<(), JobError> {
+        match &self.input {
+            Input::Columns(c) => c.check_range(from, to, self.base, self.title),
+            Input::Rows(r) => {
+                let finite = |s: &SampleSpec| {
+                    s.position_m.iter().all(|x| x.is_finite())
+                        && s.heading_deg.is_finite()
+                        && s.readings_nt.iter().flatten().all(|x| x.is_finite())
+                };
+                if r[from..to].iter().all(finite) {
+                    return Ok(());
+                }
+                let mut c = Check::default();
+                for (i, s) in r.iter().enumerate() {
+                    sample(&mut c, self.first + i, s, self.base);
+                }
+                c.finish(self.title)
+            }
+        }
+    }
+}
+
+/// Run the batch's samples through `setup`'s method into `sink`; `joint` (called once every
+/// sample is done and checked) gives the joint fit, if any. The one way a localize job runs.
+pub fn run<S: Sink>(
+    setup: &Setup,
+    batch: &Batch,
+    mut sink: S,
+    ctx: &JobContext,
+    joint: impl FnOnce() -> Result<Option<JointFit>, JobError>,
+) -> Result<S::Output, JobError> {
+    let n = batch.len();
+    let len = sink.run_len().max(1);
+    let runs = sink.runs(n, setup.method);
+    let work = |(k, mut writer): (usize, S::Run<'_>)| {
+        ctx.check_deadline()?;
+        let (from, to) = (k * len, ((k + 1) * len).min(n));
+        if setup.method == Method::Nonlinear {
+            batch.check(from, to)?;
+        }
+        let mut non_finite = false;
+        setup.outcomes(from, to, &|i| batch.sample(i), |i, estimate, nf| {
+            non_finite |= nf;
+            writer.put(i, estimate);
+        });
+        if non_finite {
+            batch.check(from, to)?;
+        }
+        Ok::<_, JobError>(writer.done())
+    };
+    let done: Vec<S::Done> = if runs.len() > 1 {
+        runs.into_par_iter()
+            .enumerate()
+            .map(work)
+            .collect::<Result<_, _>>()?
+    } else {
+        runs.into_iter()
+            .enumerate()
+            .map(work)
+            .collect::<Result<_, _>>()?
+    };
+    let joint = joint()?;
+    sink.finish(done, joint)
+}
+
+/// A validated localize request.
+pub struct Prepared {
+    pub setup: Setup,
+    pub batch: Batch,
+    joint: bool,
+    estimate_background: bool,
+}
+
+impl Prepared {
+    /// Run the job into `sink` ([`run`]), with the joint fit when it was asked for.
+    pub fn run<S: Sink>(&self, sink: S, ctx: &JobContext) -> Result<S::Output, JobError> {
+        run(&self.setup, &self.batch, sink, ctx, || self.joint(ctx))
+    }
+
+    /// The joint fit, when asked for (every sample checked).
+    fn joint(&self, ctx: &JobContext) -> Result<Option<JointFit>, JobError> {
+        if !self.joint {
+            return Ok(None);
+        }
+        ctx.check_deadline()?;
+        let samples: Vec<(Pose, Readings)> = (0..self.batch.len())
+            .map(|i| self.batch.sample(i))
+            .collect();
+        joint_fit(&self.setup, &samples, self.estimate_background).map(Some)
+    }
+}
+
+/// Validate a localize request (taken by value: its samples move into the job).
+pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
+    let setup = Setup::new(
+        &req.gradiometer,
+        req.method,
+        req.background_nt,
+        req.sigma_nt,
+        "",
+        TITLE,
+    )?;
+    let mut c = Check::default();
+    let (n, pointer) = match &req.sample_columns {
+        Some(cols) => {
+            if !req.samples.is_empty() {
+                c.fail(
+                    "/sample_columns",
+                    "give samples or sample_columns, not both",
+                );
+            }
+            cols.check_shape(&mut c, "/sample_columns");
+            (cols.len(), "/sample_columns")
+        }
+        None => (req.samples.len(), "/samples"),
+    };
+    c.count(
+        pointer,
+        n,
+        1,
+        ctx.limits.max_samples,
+        "samples",
+        "--max-samples",
+    );
+    if req.estimate_background && !req.joint {
+        c.fail(
+            "/estimate_background",
+            "needs joint = true: the background is a parameter of the joint fit",
+        );
+    }
+    if req.joint && n > ctx.limits.max_joint_samples {
+        c.fail(
+            pointer,
+            format!(
+                "a joint fit takes at most {} samples (limit --max-joint-samples), got {n}",
+                ctx.limits.max_joint_samples,
+            ),
+        );
+    }
+    c.finish(TITLE)?;
+    let batch = match req.sample_columns {
+        Some(cols) => Batch::columns(cols, "/sample_columns", 0, TITLE)?,
+        None => Batch::rows(req.samples, "/samples", 0, TITLE),
+    };
+    Ok(Prepared {
+        setup,
+        batch,
+        joint: req.joint,
+        estimate_background: req.estimate_background,
+    })
+}

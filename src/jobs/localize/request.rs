@@ -1,0 +1,129 @@
+//! The localize contract: the request, its answer and the joint fit's, with their OpenAPI
+//! schemas.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::jobs::columns::{EstimateColumns, SampleColumns};
+use crate::jobs::{Estimate, GradiometerSpec, JobRequest, SampleSpec, V3, schema};
+
+/// Per-sample method.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Euler deconvolution (Eq 5–6), first-order correction of known offsets.
+    #[default]
+    Euler,
+    /// Levenberg–Marquardt fit of position and moment to the twelve readings at the sensors'
+    /// real positions, started from Euler; with standard errors.
+    Nonlinear,
+}
+
+/// Locate the source from raw readings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LocalizeRequest {
+    /// Known `sensor_offsets_m` are corrected for: first order for `euler`, exactly for
+    /// `nonlinear` and the joint fit.
+    pub gradiometer: GradiometerSpec,
+    /// The samples as objects, or (not both) as columns in `sample_columns`.
+    #[serde(default)]
+    pub samples: Vec<SampleSpec>,
+    /// The samples as flat arrays, the compact form of a bulk job; the answer then comes in
+    /// `estimate_columns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_columns: Option<SampleColumns>,
+    /// Per-sample method: `euler` (default) or `nonlinear`.
+    #[serde(default)]
+    pub method: Method,
+    /// Also fit one source to every sample together.
+    #[serde(default)]
+    pub joint: bool,
+    /// Known uniform background, nT, world: subtracted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub background_nt: Option<V3>,
+    /// Fit the background as three more parameters of the joint fit (needs `joint`).
+    #[serde(default)]
+    pub estimate_background: bool,
+    /// Reading noise σ, nT, for the standard errors; estimated from the residuals when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1e-9)]
+    pub sigma_nt: Option<f64>,
+}
+
+/// One source fitted to every sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct JointFit {
+    /// Source position, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub source_position_m: V3,
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
+    pub moment_am2: V3,
+    /// Standard errors of the position, m, world axes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub position_std_m: Option<V3>,
+    /// Standard errors of the moment, A·m², world axes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub moment_std_am2: Option<V3>,
+    /// The background used (given) or fitted, nT, world.
+    #[schema(value_type = schema::Vec3)]
+    pub background_nt: V3,
+    /// Standard errors of the fitted background, nT (only when estimated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub background_std_nt: Option<V3>,
+    /// RMS of the readings minus the fitted model, nT.
+    pub residual_rms_nt: f64,
+    /// Levenberg–Marquardt iterations.
+    pub iterations: u32,
+    /// Whether the fit converged.
+    pub converged: bool,
+}
+
+/// The answer of a localize job: the estimates in the form the samples came in, and the joint
+/// fit when it was asked for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LocalizeResponse {
+    /// One per sample, in order (for samples sent as objects).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub estimates: Vec<Estimate>,
+    /// For samples sent as `sample_columns`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate_columns: Option<EstimateColumns>,
+    /// Present when `joint` was asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint: Option<JointFit>,
+}
+
+/// Smallest σ a request may give, nT (1e-18 T): below it σ² underflows in the fit.
+pub const MIN_SIGMA_NT: f64 = 1e-9;
+
+impl LocalizeRequest {
+    /// The number of samples, in whichever form they came (shape unchecked).
+    pub fn len(&self) -> usize {
+        match &self.sample_columns {
+            Some(c) => c.len(),
+            None => self.samples.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl JobRequest for LocalizeRequest {
+    const NAME: &'static str = "localize";
+
+    fn is_cheap(&self) -> bool {
+        self.method == Method::Euler && !self.joint && self.len() <= 16
+    }
+
+    fn size(&self) -> usize {
+        self.len()
+    }
+}

@@ -1,0 +1,342 @@
+//! A localize job's set-up — the gradiometer, the method, the background, σ, validated once
+//! (a stream's first message fixes it for every batch) — and what it makes of one sample:
+//! Euler with the first-order offset correction (in vector lanes, four samples at a time, with
+//! the checked path for a sample the lanes find unfit), then, for the nonlinear method, the
+//! Levenberg–Marquardt fit started from Euler's answer.
+
+use super::request::{MIN_SIGMA_NT, Method};
+use crate::jobs::spec::{arr, finite, std3};
+use crate::jobs::{Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, Status, V3};
+use crate::physics::euler::{
+    EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
+};
+use crate::physics::inversion::fit_sample;
+use crate::physics::lanes::{BATCH, EulerLanes, EulerOut, StationLanes, run_batch};
+use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3, reading_residual_rms_local};
+
+/// A validated per-sample set-up: what a stream's first message fixes.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub gradiometer: CrossGradiometer,
+    pub correction: FirstOrderCorrection,
+    pub method: Method,
+    /// T, world.
+    pub background: Vec3,
+    /// T.
+    pub sigma: Option<f64>,
+    /// The gradiometer, correction and background as Euler's lanes use them.
+    lanes: EulerLanes,
+}
+
+impl Setup {
+    /// Validate the gradiometer, background and σ; pointers are under `base`.
+    pub fn new(
+        gradiometer: &GradiometerSpec,
+        method: Method,
+        background_nt: Option<V3>,
+        sigma_nt: Option<f64>,
+        base: &str,
+        title: &str,
+    ) -> Result<Self, JobError> {
+        let mut c = Check::default();
+        let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
+        let background = background_nt
+            .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
+            .unwrap_or_else(Vec3::zeros);
+        if let Some(s) = sigma_nt
+            && (!s.is_finite() || s < MIN_SIGMA_NT)
+        {
+            c.fail(
+                format!("{base}/sigma_nt"),
+                format!("must be a finite number >= {MIN_SIGMA_NT} (nT)"),
+            );
+        }
+        c.finish(title)?;
+        let gradiometer = g.ok_or_else(|| {
+            JobError::field(title, format!("{base}/gradiometer"), "invalid gradiometer")
+        })?;
+        let correction = FirstOrderCorrection::new(&gradiometer).map_err(|e| {
+            JobError::field(
+                title,
+                format!("{base}/gradiometer/sensor_offsets_m"),
+                e.to_string(),
+            )
+        })?;
+        Ok(Self {
+            lanes: EulerLanes::new(&gradiometer, &correction, &background),
+            gradiometer,
+            correction,
+            method,
+            background,
+            sigma: sigma_nt.map(|s| s * NT),
+        })
+    }
+
+    /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and
+    /// heading, world; readings T, sensor frame. The lanes' arithmetic on one lane (bit for bit
+    /// what a batch of the columns path gives the sample), or, when it finds the sample
+    /// unfit, the checked path, which says why.
+    fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+        let out = self.one_lane(pose, pose.sin_cos(), readings);
+        if out.ok[0] {
+            Ok(EulerRow::lane(&out, 0))
+        } else {
+            self.euler_row_checked(pose, readings)
+        }
+    }
+
+    /// The lanes on one sample, with (sin θ, cos θ) of its heading.
+    #[inline]
+    fn one_lane(&self, pose: &Pose, sin_cos: (f64, f64), readings: &Readings) -> EulerOut<1> {
+        let mut st = StationLanes::<1>::default();
+        st.set(0, &pose.centre, sin_cos, readings);
+        self.lanes.run(&st)
+    }
+
+    /// [`Setup::euler_row`] by `euler_at`, every check in its place: a sample the lanes found
+    /// unfit (not finite, singular) gets its error, or its row when it is fit after all.
+    fn euler_row_checked(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+        let rot = pose.rotation();
+        let (sol, bg) = euler_at(
+            &self.gradiometer,
+            pose,
+            &rot,
+            readings,
+            &self.background,
+            OffsetHandling::FirstOrder(&self.correction),
+        )?;
+        // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
+        let local = Dipole::new(-sol.offset, sol.moment);
+        Ok(EulerRow {
+            euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
+            residual_nt: reading_residual_rms_local(&self.gradiometer, readings, &local, &bg)
+                * (1.0 / NT),
+        })
+    }
+
+    /// One sample's estimate.
+    pub fn estimate(&self, pose: &Pose, readings: &Readings) -> Estimate {
+        let row = match self.euler_row(pose, readings) {
+            Ok(row) => row,
+            Err(e) => return euler_failure(e),
+        };
+        let mut est = row.estimate();
+        if self.method == Method::Nonlinear {
+            self.refine(&mut est, &row, pose, readings);
+        }
+        est.sanitized()
+    }
+
+    /// The estimate of Euler's checked path for one sample, and whether Euler found one of its
+    /// numbers not finite.
+    fn checked_outcome(&self, pose: &Pose, readings: &Readings) -> (Estimate, bool) {
+        match self.euler_row_checked(pose, readings) {
+            Ok(row) => (row.estimate().sanitized(), false),
+            Err(e) => (euler_failure(e), e == EulerError::NonFinite),
+        }
+    }
+
+    /// The outcomes of samples `from..to`, in order, each given to `visit(i, outcome)`. Euler
+    /// runs [`BATCH`] samples at a time in vector lanes (the rest one lane each), a sample the
+    /// lanes find unfit by the checked path; the nonlinear method sample by sample
+    /// ([`Setup::estimate`]).
+    pub(crate) fn outcomes(
+        &self,
+        from: usize,
+        to: usize,
+        sample: &impl Fn(usize) -> (Pose, Readings),
+        mut visit: impl FnMut(usize, &Estimate, bool),
+    ) {
+        if self.method == Method::Nonlinear {
+            for i in from..to {
+                let (p, r) = sample(i);
+                visit(i, &self.estimate(&p, &r), false);
+            }
+            return;
+        }
+        let whole = from + (to - from) / BATCH * BATCH;
+        if whole > from {
+            // Made only for a batch: a kilobyte to set up is much of a one-sample job.
+            let mut st = StationLanes::<BATCH>::default();
+            let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
+            for first in (from..whole).step_by(BATCH) {
+                for (l, k) in kept.iter_mut().enumerate() {
+                    *k = sample(first + l);
+                    st.set(l, &k.0.centre, k.0.sin_cos(), &k.1);
+                }
+                let out = run_batch(&self.lanes, &st);
+                for (l, (p, r)) in kept.iter().enumerate() {
+                    let (e, non_finite) = self.lane_outcome(&out, l, p, r);
+                    visit(first + l, &e, non_finite);
+                }
+            }
+        }
+        // The rest one lane each (a small job is one sample: no padding to a batch).
+        for i in whole..to {
+            let (p, r) = sample(i);
+            let out = self.one_lane(&p, p.sin_cos(), &r);
+            let (e, non_finite) = self.lane_outcome(&out, 0, &p, &r);
+            visit(i, &e, non_finite);
+        }
+    }
+
+    /// Lane `l` of `out` (station `pose`, `readings`) as an outcome.
+    #[inline(always)]
+    fn lane_outcome<const L: usize>(
+        &self,
+        out: &EulerOut<L>,
+        l: usize,
+        pose: &Pose,
+        readings: &Readings,
+    ) -> (Estimate, bool) {
+        if out.ok[l] {
+            (EulerRow::lane(out, l).estimate(), false)
+        } else {
+            self.checked_outcome(pose, readings)
+        }
+    }
+
+    /// The nonlinear fit started from Euler's answer, in place of it in `est`.
+    fn refine(&self, est: &mut Estimate, row: &EulerRow, pose: &Pose, readings: &Readings) {
+        let start = Dipole::new(row.euler.position, row.euler.moment);
+        match fit_sample(
+            &self.gradiometer,
+            pose,
+            readings,
+            &self.background,
+            &start,
+            self.sigma,
+        ) {
+            Ok(fit)
+                if fit
+                    .source
+                    .position
+                    .iter()
+                    .chain(fit.source.moment.iter())
+                    .all(|v| v.is_finite()) =>
+            {
+                est.source_position_m = Some(arr(&fit.source.position));
+                est.moment_am2 = Some(arr(&fit.source.moment));
+                est.range_m = Some((pose.centre - fit.source.position).norm());
+                est.position_std_m = std3(&fit.position_std);
+                est.moment_std_am2 = std3(&fit.moment_std);
+                est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
+                est.diagnostics.iterations =
+                    Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
+                est.diagnostics.converged = Some(fit.converged);
+                if !fit.converged {
+                    est.status = Status::Failed;
+                    est.diagnostics.message = Some("the nonlinear fit did not converge".into());
+                }
+            }
+            Ok(_) => {
+                est.status = Status::Failed;
+                est.diagnostics.converged = Some(false);
+                est.diagnostics.message =
+                    Some("the nonlinear fit diverged; the Euler estimate is shown".into());
+            }
+            Err(e) => {
+                est.status = Status::Failed;
+                est.diagnostics.message = Some(e.to_string());
+            }
+        }
+    }
+}
+
+/// Euler's answer for one sample (world frame) and the RMS of its readings' residual, nT (not
+/// finite when the numbers overflow).
+struct EulerRow {
+    euler: SourceEstimate,
+    residual_nt: f64,
+}
+
+impl EulerRow {
+    #[inline]
+    fn estimate(&self) -> Estimate {
+        Estimate::located(&self.euler, finite(self.residual_nt))
+    }
+
+    /// Lane `l` of the lanes' answer.
+    #[inline]
+    fn lane<const L: usize>(out: &EulerOut<L>, l: usize) -> Self {
+        let (position, moment) = out.source(l);
+        Self {
+            euler: SourceEstimate {
+                position: position.into(),
+                moment: moment.into(),
+                range: out.range.0[l],
+                condition_number: out.condition_number.0[l],
+            },
+            residual_nt: out.residual_rms.0[l] * (1.0 / NT),
+        }
+    }
+}
+
+/// The estimate of a sample Euler could not invert.
+fn euler_failure(e: EulerError) -> Estimate {
+    let (status, condition) = match e {
+        EulerError::Singular { condition_number } => (Status::Singular, finite(condition_number)),
+        EulerError::NonFinite => (Status::Failed, None),
+    };
+    Estimate::without_source(
+        status,
+        Diagnostics {
+            tensor_condition_number: condition,
+            message: Some(e.to_string()),
+            ..Diagnostics::default()
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::SampleSpec;
+    use crate::jobs::check::sample_si;
+    use crate::jobs::localize::LocalizeRequest;
+    use crate::physics::reading_residual_rms;
+
+    /// The residual taken in the gradiometer frame from Euler's own answer is the one of the
+    /// world-frame estimate, rotated back (`reading_residual_rms`), to rounding.
+    #[test]
+    fn the_residual_in_the_gradiometer_frame_is_the_world_frames() {
+        let base: LocalizeRequest =
+            serde_json::from_str(include_str!("../../../examples/localize.json")).unwrap();
+        let r0 = base.samples[0];
+        let setup = Setup::new(
+            &base.gradiometer,
+            Method::Euler,
+            Some([30.0, -20.0, 45.0]),
+            None,
+            "",
+            "t",
+        )
+        .unwrap();
+        for i in 0..50 {
+            let spec = SampleSpec {
+                position_m: [i as f64 - 25.0, 20.0, 100.0],
+                heading_deg: 37.0 * i as f64,
+                readings_nt: r0
+                    .readings_nt
+                    .map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
+            };
+            let (p, r) = sample_si(&spec);
+            let row = setup.euler_row(&p, &r).unwrap();
+            let e = &row.euler;
+            let world = reading_residual_rms(
+                &setup.gradiometer,
+                &p,
+                &p.rotation(),
+                &r,
+                &Dipole::new(e.position, e.moment),
+                &setup.background,
+            ) / NT;
+            assert!(row.residual_nt > 0.0);
+            assert!(
+                (row.residual_nt - world).abs() <= 1e-9 * world.max(1e-3),
+                "{i}: {} vs {world}",
+                row.residual_nt
+            );
+        }
+    }
+}

@@ -1,0 +1,81 @@
+//! The pieces every job request is made of, at the API edge: vectors, the gradiometer, a
+//! dipole, a sample. Units are those of the contract (m, nT, A·m², degrees); the jobs convert
+//! to SI on validation.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::schema;
+use crate::physics::Vec3;
+
+/// A vector `[x, y, z]` at the API edge.
+pub type V3 = [f64; 3];
+
+/// nT → T.
+pub const NT: f64 = 1e-9;
+
+/// The half-baselines a request may give, m: a cross from 2 mm to 200 m across.
+pub const MIN_HALF_BASELINE_M: f64 = 1e-3;
+pub const MAX_HALF_BASELINE_M: f64 = 100.0;
+
+/// The gradiometer: half-baseline h (m) and optional per-sensor offsets (m, gradiometer frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct GradiometerSpec {
+    /// h, m: s1 and s3 are 2h apart. From 0.001 to 100.
+    #[schema(minimum = 0.001, maximum = 100.0, example = 0.5)]
+    pub half_baseline_m: f64,
+    /// δ_k, m, gradiometer frame, s1..s4; absent means all zero. Each must be shorter than h.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_offsets_m: Option<[V3; 4]>,
+}
+
+/// A point dipole: position (m, world) and moment (A·m², world).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DipoleSpec {
+    /// Position, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub position_m: V3,
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
+    pub moment_am2: V3,
+}
+
+/// One station's raw readings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SampleSpec {
+    /// Centre of the gradiometer, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub position_m: V3,
+    /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// Four readings, nT, sensor frame, s1..s4.
+    #[schema(value_type = schema::Vec3x4)]
+    pub readings_nt: [V3; 4],
+}
+
+/// `[x, y, z]` as a vector.
+pub(crate) fn v3(v: &V3) -> Vec3 {
+    Vec3::new(v[0], v[1], v[2])
+}
+
+pub(crate) fn arr(v: &Vec3) -> V3 {
+    [v.x, v.y, v.z]
+}
+
+/// Standard errors as a vector when all three are determined.
+pub(crate) fn std3(s: &[Option<f64>; 3]) -> Option<V3> {
+    match s {
+        [Some(a), Some(b), Some(c)] => Some([*a, *b, *c]),
+        _ => None,
+    }
+}
+
+/// A finite number or nothing (JSON has no infinity).
+pub(crate) fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
