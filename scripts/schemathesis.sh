@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Schemathesis (from PyPI) against the served /openapi.json: every operation, a bounded number
-# of examples, all checks but positive_data_acceptance (the physics refuses some schema-valid
-# requests on purpose: a sensor on the source, a rotation set Euler cannot start from, both or
-# neither of line and stations). Fails on any server error or response that breaks the schema.
-# Loopback only; stops by itself.
+# of examples, every check. Schema-valid data must be accepted: the built-in
+# positive_data_acceptance is replaced by schema_valid_data_is_accepted
+# (scripts/schemathesis_hooks.py), the same check with the service's cross-field rules (an
+# offset against h, a sensor on the source, equal headings, …) allowed as 422 and nothing else.
+# Fails on any server error, response that breaks the schema, or refusal of schema-valid data
+# that the schema does not explain. Loopback only; stops by itself.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EXAMPLES="${SCHEMATHESIS_EXAMPLES:-200}"
@@ -20,6 +22,6 @@ source scripts/lib.sh
 start
 trap 'kill $server 2>/dev/null || true' EXIT
 
-"$VENV/bin/schemathesis" run "http://$addr/openapi.json" \
+SCHEMATHESIS_HOOKS=scripts/schemathesis_hooks.py "$VENV/bin/schemathesis" run "http://$addr/openapi.json" \
   --checks all --exclude-checks positive_data_acceptance \
   --max-examples "$EXAMPLES" --seed "$SEED" --workers 2

@@ -31,6 +31,7 @@ pub struct LineSpec {
     #[schema(value_type = schema::Vec3)]
     pub end_m: V3,
     /// Number of stations, ≥ 1.
+    #[serde(deserialize_with = "super::spec::whole_number")]
     #[schema(minimum = 1)]
     pub points: u64,
     /// Heading of every station, degrees. Default 0.
@@ -58,7 +59,7 @@ pub struct NoiseSpec {
     #[schema(minimum = 0.0, example = 0.001)]
     pub sigma_nt: f64,
     /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "super::spec::whole_number")]
     #[schema(schema_with = schema::seed)]
     pub seed: u64,
 }
@@ -325,11 +326,14 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
                 } else {
                     format!("/stations/{index}/position_m")
                 };
-                return Err(JobError::field(
-                    TITLE,
-                    pointer,
-                    format!("station {index}: {e}"),
-                ));
+                // Finite inputs whose stations or fields are not: they overflow f64.
+                let why = match e {
+                    PhysicsError::NonFinite { .. } => {
+                        format!("station {index}: {e}: the input is outside any physical range")
+                    }
+                    _ => format!("station {index}: {e}"),
+                };
+                return Err(JobError::field(TITLE, pointer, why));
             }
         }
     }

@@ -79,3 +79,69 @@ pub(crate) fn std3(s: &[Option<f64>; 3]) -> Option<V3> {
 pub(crate) fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
+
+/// A count or a seed, u64: a JSON number whose value is a whole number from 0 to 2⁶⁴ − 1,
+/// written as an integer (`4207`) or not (`4207.0`, `4.207e3`) — JSON Schema's `integer` is
+/// any number with no fractional part, and clients that hold numbers as doubles write them so.
+pub(crate) fn whole_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    struct Whole;
+    impl serde::de::Visitor<'_> for Whole {
+        type Value = u64;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a whole number from 0 to 18446744073709551615")
+        }
+        fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<u64, E> {
+            Ok(v)
+        }
+        fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<u64, E> {
+            u64::try_from(v).map_err(|_| E::invalid_value(serde::de::Unexpected::Signed(v), &self))
+        }
+        fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<u64, E> {
+            // 2⁶⁴ is the first double past u64::MAX.
+            if v.fract() == 0.0 && (0.0..18_446_744_073_709_551_616.0).contains(&v) {
+                Ok(v as u64)
+            } else {
+                Err(E::invalid_value(serde::de::Unexpected::Float(v), &self))
+            }
+        }
+    }
+    d.deserialize_any(Whole)
+}
+
+#[cfg(test)]
+mod tests {
+    #[derive(serde::Deserialize, Debug)]
+    struct N {
+        #[serde(deserialize_with = "super::whole_number")]
+        n: u64,
+    }
+
+    fn n(json: &str) -> Result<u64, String> {
+        serde_json::from_str::<N>(json)
+            .map(|v| v.n)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_whole_number_may_be_written_as_a_float() {
+        assert_eq!(n(r#"{"n": 4207}"#), Ok(4207));
+        assert_eq!(n(r#"{"n": 4207.0}"#), Ok(4207));
+        assert_eq!(n(r#"{"n": 4.207e3}"#), Ok(4207));
+        assert_eq!(n(r#"{"n": 18446744073709551615}"#), Ok(u64::MAX));
+        assert_eq!(n(r#"{"n": 1e19}"#), Ok(10_000_000_000_000_000_000));
+        for bad in [
+            "4207.5",
+            "-1",
+            "-1.0",
+            "1.8446744073709552e19",
+            "\"7\"",
+            "null",
+        ] {
+            let e = n(&format!(r#"{{"n": {bad}}}"#)).unwrap_err();
+            assert!(
+                e.contains("whole number") || e.contains("invalid"),
+                "{bad}: {e}"
+            );
+        }
+    }
+}

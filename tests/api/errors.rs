@@ -539,3 +539,44 @@ async fn a_client_that_writes_its_whole_body_first_reads_the_413() {
         assert!(text.contains("--max-body-bytes"), "{text}");
     }
 }
+
+/// Finite numbers that overflow on the way are refused as outside any physical range, naming
+/// the field they came from; and a whole number written as a float (JSON Schema's `integer`)
+/// is taken as the count it is.
+#[tokio::test]
+async fn numbers_that_overflow_are_named_and_whole_floats_are_counts() {
+    let app = spawn_app().await;
+    let line = |start: f64, end: f64, points: Value| {
+        json!({
+            "gradiometer": {"half_baseline_m": 0.5},
+            "source": {"position_m": [0, 0, 0], "moment_am2": [0, 0, 1e6]},
+            "line": {"start_m": [start, 20, 100], "end_m": [end, 20, 100], "points": points},
+            "noise": {"sigma_nt": 0.01, "seed": 7.0},
+        })
+    };
+    let p = problem(
+        app.post_json("/v1/simulate", &line(-1.7e308, 1.7e308, json!(3)))
+            .await,
+        422,
+    )
+    .await;
+    assert_eq!(pointers(&p), vec!["/line"]);
+    assert!(
+        p.errors[0].detail.contains("outside any physical range"),
+        "{p:?}"
+    );
+    let ok: Value = app
+        .post_json("/v1/simulate", &line(-10.0, 10.0, json!(5.0)))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(ok["samples"].as_array().map(Vec::len), Some(5));
+    let p = problem(
+        app.post_json("/v1/simulate", &line(-10.0, 10.0, json!(5.5)))
+            .await,
+        422,
+    )
+    .await;
+    assert_eq!(pointers(&p), vec!["/line/points"]);
+}

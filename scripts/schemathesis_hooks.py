@@ -1,0 +1,65 @@
+"""Schemathesis hooks for magtensor: schema-valid data must be accepted.
+
+The built-in `positive_data_acceptance` check fails a schema-valid request that gets a 4xx. Our
+jobs refuse some schema-valid requests on purpose, by rules that relate fields to each other or
+to the physics, which a JSON Schema cannot say. This check is that one with those rules, and
+only those, allowed: a schema-valid request must get a 2xx, or a 422 every one of whose field
+errors is one of the rules below (matched on its detail). Any other refusal fails, naming it.
+"""
+
+import schemathesis
+from schemathesis.openapi.checks import RejectedPositiveData
+from schemathesis.specs.openapi.checks import _openapi_positive_data_acceptance
+
+# Each rule as the service words it (the start of a field error's detail, or a part of it).
+CROSS_FIELD_RULES = (
+    # An offset relates to the half-baseline.
+    "|offset| must be smaller than half_baseline_m",
+    # A sensor on the source: the dipole field is singular there (source vs. stations).
+    "is at a source",
+    # The background is a parameter of the joint fit.
+    "needs joint = true",
+    # Calibration: the headings must differ; blind calibration is exact only.
+    "the headings must not all be equal",
+    "blind calibration (no source) uses the exact model",
+    # Fits that the data do not determine.
+    "the joint fit cannot start",
+    "the joint fit diverged",
+    "fit cannot start",
+    # The columns' lengths relate to each other.
+    "numbers per sample",
+    "number per sample",
+    # Calibrate estimates the offset of a nominal gradiometer (the type is shared with the
+    # other jobs, which take offsets).
+    "leave the offsets out",
+    # Limits set at start-up (--max-samples, --max-rotations, --max-joint-samples).
+    "(limit --",
+    # The field overflows f64 for extreme moments at short range.
+    "outside any physical range",
+)
+
+
+def _explained(detail: str) -> bool:
+    return any(rule in detail for rule in CROSS_FIELD_RULES)
+
+
+@schemathesis.check
+def schema_valid_data_is_accepted(ctx, response, case):
+    """`positive_data_acceptance`, with the service's cross-field rules allowed as 422."""
+    try:
+        return _openapi_positive_data_acceptance(ctx, response, case)
+    except RejectedPositiveData:
+        if response.status_code != 422:
+            raise
+        try:
+            problem = response.json()
+        except ValueError:
+            raise AssertionError("a 422 without a JSON problem body") from None
+        errors = problem.get("errors") or [{"pointer": "", "detail": problem.get("detail", "")}]
+        unexplained = [e for e in errors if not _explained(e.get("detail", ""))]
+        if unexplained:
+            raise AssertionError(
+                "schema-valid data refused by a rule the schema does not say: "
+                + "; ".join(f"{e.get('pointer')}: {e.get('detail')}" for e in unexplained)
+            ) from None
+        return None
