@@ -8,3 +8,47 @@ pub mod packed;
 
 /// The encoded `FileDescriptorSet` of `magtensor.v1`, for reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("magtensor_descriptor");
+
+use crate::jobs::Status;
+use crate::jobs::calibrate::Model;
+use crate::jobs::localize::Method as JobMethod;
+
+impl From<Status> for EstimateStatus {
+    fn from(s: Status) -> Self {
+        match s {
+            Status::Ok => EstimateStatus::Ok,
+            Status::Singular => EstimateStatus::Singular,
+            Status::Failed => EstimateStatus::Failed,
+        }
+    }
+}
+
+impl EstimateStatus {
+    /// The status of a wire number; unspecified or unknown numbers are `failed` (a client
+    /// reading an answer from a newer server takes an estimate it does not know as unusable).
+    pub fn status_of(n: i32) -> Status {
+        match EstimateStatus::try_from(n) {
+            Ok(EstimateStatus::Ok) => Status::Ok,
+            Ok(EstimateStatus::Singular) => Status::Singular,
+            _ => Status::Failed,
+        }
+    }
+}
+
+impl From<JobMethod> for Method {
+    fn from(m: JobMethod) -> Self {
+        match m {
+            JobMethod::Euler => Method::Euler,
+            JobMethod::Nonlinear => Method::Nonlinear,
+        }
+    }
+}
+
+impl From<Model> for CalibrationModel {
+    fn from(m: Model) -> Self {
+        match m {
+            Model::Exact => CalibrationModel::Exact,
+            Model::Linearized => CalibrationModel::Linearized,
+        }
+    }
+}

@@ -12,8 +12,7 @@ use crate::jobs::simulate::{
     LineSpec, NoiseSpec, SimulateRequest, SimulateResponse, SimulatedSample, StationSpec, Summary,
 };
 use crate::jobs::{
-    Diagnostics, DipoleSpec, Estimate, FieldError, GradiometerSpec, JobError, SampleSpec, Status,
-    V3,
+    Diagnostics, DipoleSpec, Estimate, FieldError, GradiometerSpec, JobError, SampleSpec, V3,
 };
 use crate::proto as pb;
 use crate::proto::localize_request::Input;
@@ -156,23 +155,6 @@ fn pv(v: &V3) -> pb::Vec3 {
 
 fn pvo(v: &Option<V3>) -> Option<pb::Vec3> {
     v.as_ref().map(pv)
-}
-
-/// A status as its wire enum.
-pub fn status_to_proto(s: Status) -> pb::EstimateStatus {
-    match s {
-        Status::Ok => pb::EstimateStatus::Ok,
-        Status::Singular => pb::EstimateStatus::Singular,
-        Status::Failed => pb::EstimateStatus::Failed,
-    }
-}
-
-/// A method as its wire enum (never unspecified).
-pub fn method_to_proto(m: Method) -> pb::Method {
-    match m {
-        Method::Euler => pb::Method::Euler,
-        Method::Nonlinear => pb::Method::Nonlinear,
-    }
 }
 
 /// A job error's field violations as the wire's problem (a refused stream batch).
@@ -357,7 +339,7 @@ impl ToProto for Estimate {
     fn to_proto(&self) -> pb::Estimate {
         let d = &self.diagnostics;
         pb::Estimate {
-            status: status_to_proto(self.status) as i32,
+            status: pb::EstimateStatus::from(self.status) as i32,
             source_position_m: pvo(&self.source_position_m),
             moment_am2: pvo(&self.moment_am2),
             range_m: self.range_m,
@@ -453,10 +435,7 @@ impl ToProto for CalibrateResponse {
             residual_rms_nt_per_m: self.residual_rms_nt_per_m,
             iterations: self.iterations,
             converged: self.converged,
-            model: match self.model {
-                Model::Exact => pb::CalibrationModel::Exact,
-                Model::Linearized => pb::CalibrationModel::Linearized,
-            } as i32,
+            model: pb::CalibrationModel::from(self.model) as i32,
             source: Some(pb::CalibratedSource {
                 position_m: Some(pv(&self.source.position_m)),
                 moment_am2: Some(pv(&self.source.moment_am2)),
@@ -482,11 +461,7 @@ fn v0(p: &Option<pb::Vec3>) -> V3 {
 pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
     let d = e.diagnostics.clone().unwrap_or_default();
     Estimate {
-        status: match pb::EstimateStatus::try_from(e.status) {
-            Ok(pb::EstimateStatus::Ok) => Status::Ok,
-            Ok(pb::EstimateStatus::Singular) => Status::Singular,
-            _ => Status::Failed,
-        },
+        status: pb::EstimateStatus::status_of(e.status),
         source_position_m: v(&e.source_position_m),
         moment_am2: v(&e.moment_am2),
         range_m: e.range_m,
@@ -655,7 +630,7 @@ pub mod request {
                     samples: r.samples.iter().map(sample).collect(),
                 })),
             },
-            method: method_to_proto(r.method) as i32,
+            method: pb::Method::from(r.method) as i32,
             joint: r.joint,
             background_nt: pvo(&r.background_nt),
             estimate_background: r.estimate_background,
@@ -693,7 +668,7 @@ pub mod request {
         pb::LocalizeStreamRequest {
             kind: Some(Kind::Config(pb::StreamConfig {
                 gradiometer: Some(gradiometer(g)),
-                method: method_to_proto(method) as i32,
+                method: pb::Method::from(method) as i32,
                 background_nt: pvo(&background_nt),
                 sigma_nt,
             })),
@@ -724,10 +699,7 @@ pub mod request {
                 })
                 .collect(),
             source: r.source.as_ref().map(dipole),
-            model: match r.model {
-                Model::Exact => pb::CalibrationModel::Exact,
-                Model::Linearized => pb::CalibrationModel::Linearized,
-            } as i32,
+            model: pb::CalibrationModel::from(r.model) as i32,
             background_nt: pvo(&r.background_nt),
         }
     }

@@ -116,22 +116,9 @@ fn put_doubles(tag: u32, values: &[f64], buf: &mut impl BufMut) {
     }
 }
 
-/// The wire number of a status (`enum EstimateStatus`).
+/// The wire number of a status (`enum EstimateStatus`; each fits one varint byte).
 fn status_number(s: Status) -> u8 {
-    match s {
-        Status::Ok => 1,
-        Status::Singular => 2,
-        Status::Failed => 3,
-    }
-}
-
-/// A status from its wire number; unspecified or unknown numbers are `failed`.
-fn status_from_number(n: i32) -> Status {
-    match n {
-        1 => Status::Ok,
-        2 => Status::Singular,
-        _ => Status::Failed,
-    }
+    super::EstimateStatus::from(s) as u8
 }
 
 /// An `IndexedMessage`'s fields: index (uint64, 1) and message (string, 2), proto3 defaults
@@ -206,7 +193,7 @@ impl Message for EstimateColumns {
                 int32::merge_repeated(wire_type, &mut numbers, buf, ctx)
                     .map_err(named("status"))?;
                 self.status
-                    .extend(numbers.into_iter().map(status_from_number));
+                    .extend(numbers.into_iter().map(super::EstimateStatus::status_of));
                 return Ok(());
             }
             2 => (&mut self.source_position_m, "source_position_m"),
@@ -526,7 +513,13 @@ mod tests {
     /// field by field (packed, proto3 defaults left out).
     fn estimates_reference(c: &EstimateColumns) -> Vec<u8> {
         let mut v = vec![];
-        let numbers: Vec<i32> = c.status.iter().map(|s| status_number(*s) as i32).collect();
+        // The numbers of `enum EstimateStatus` in the .proto.
+        let number = |s: &Status| match s {
+            Status::Ok => 1,
+            Status::Singular => 2,
+            Status::Failed => 3,
+        };
+        let numbers: Vec<i32> = c.status.iter().map(number).collect();
         int32::encode_packed(1, &numbers, &mut v);
         double::encode_packed(2, &c.source_position_m, &mut v);
         double::encode_packed(3, &c.moment_am2, &mut v);
