@@ -598,6 +598,96 @@ mod tests {
         assert!(e.to_string().contains("source_position_m"), "{e}");
     }
 
+    use proptest::prelude::*;
+
+    /// Any double, NaNs and infinities included (by their bits).
+    fn any_f64() -> impl Strategy<Value = f64> {
+        any::<u64>().prop_map(f64::from_bits)
+    }
+
+    fn column(max: usize) -> impl Strategy<Value = Vec<f64>> {
+        prop::collection::vec(any_f64(), 0..max)
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    fn estimate_columns() -> impl Strategy<Value = EstimateColumns> {
+        let status = prop::sample::select(vec![Status::Ok, Status::Singular, Status::Failed]);
+        (
+            prop::collection::vec(status, 0..40),
+            [column(120), column(120), column(40), column(40)],
+            [column(40), column(120), column(120)],
+            prop::collection::vec(any::<u32>(), 0..40),
+            prop::collection::vec(any::<bool>(), 0..40),
+            prop::collection::vec((any::<u64>(), "[a-z é]{0,12}"), 0..8),
+        )
+            .prop_map(|(status, a, b, iterations, converged, messages)| {
+                let [
+                    source_position_m,
+                    moment_am2,
+                    range_m,
+                    tensor_condition_number,
+                ] = a;
+                let [residual_rms_nt, position_std_m, moment_std_am2] = b;
+                EstimateColumns {
+                    status,
+                    source_position_m,
+                    moment_am2,
+                    range_m,
+                    tensor_condition_number,
+                    residual_rms_nt,
+                    position_std_m,
+                    moment_std_am2,
+                    iterations,
+                    converged,
+                    messages: messages
+                        .into_iter()
+                        .map(|(index, message)| IndexedMessage { index, message })
+                        .collect(),
+                }
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(500))]
+        /// The plain path is prost's own packed encoders and decoders; the codec must give the
+        /// same bytes and the same values (by their bits), whatever the numbers, the lengths
+        /// and the place where the buffer is split.
+        #[test]
+        fn sample_columns_are_prosts_encoding_whatever_the_values(
+            p in column(300), h in column(100), r in column(1200), at in any::<prop::sample::Index>()
+        ) {
+            let c = SampleColumns { position_m: p.clone().into(), heading_deg: h.clone().into(), readings_nt: r.clone().into() };
+            let bytes = reference(&c);
+            prop_assert_eq!(c.encode_to_vec(), bytes.clone());
+            prop_assert_eq!(c.encoded_len(), bytes.len());
+            let whole = SampleColumns::decode(Bytes::from(bytes.clone())).expect("decodes");
+            let split_at = at.index(bytes.len() + 1);
+            let (a, b) = bytes.split_at(split_at);
+            let split = SampleColumns::decode(a.chain(b)).expect("decodes split");
+            for d in [whole, split] {
+                prop_assert_eq!(bits(&d.position_m.to_vec()), bits(&p));
+                prop_assert_eq!(bits(&d.heading_deg.to_vec()), bits(&h));
+                prop_assert_eq!(bits(&d.readings_nt.to_vec()), bits(&r));
+            }
+        }
+
+        #[test]
+        fn estimate_columns_are_prosts_encoding_whatever_the_values(c in estimate_columns()) {
+            let bytes = estimates_reference(&c);
+            prop_assert_eq!(c.encode_to_vec(), bytes.clone());
+            prop_assert_eq!(c.encoded_len(), bytes.len());
+            prop_assert!(same(&EstimateColumns::decode(bytes.as_slice()).expect("decodes"), &c));
+            let mut expect = vec![];
+            message::encode(3, &c, &mut expect);
+            let mut chunks = vec![];
+            c.into_field_chunks(3, &mut chunks);
+            prop_assert_eq!(chunks.concat(), expect);
+        }
+    }
+
     #[test]
     fn estimate_columns_as_chunks_are_their_encoding() {
         for (n, nonlinear) in [(0, false), (3, false), (500, true)] {
