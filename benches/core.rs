@@ -117,28 +117,38 @@ fn euler(c: &mut Criterion) {
         })
     });
     // The same work, plus the readings' residual, four stations per call in vector lanes
-    // (physics::lanes, the localize job's path): stations packed as the job packs them.
-    let lanes = magtensor::physics::lanes::EulerLanes::new(&g5, &corr, &Vec3::zeros());
-    grp.bench_function("lanes_corrected_world_residual", |b| {
-        use magtensor::physics::lanes::{BATCH, StationLanes, run_batch};
-        b.iter(|| {
-            let mut acc = 0.0;
-            let mut lane = StationLanes::<BATCH>::default();
-            let (st, readings) = (black_box(&st), black_box(&readings));
-            for (ps, rs) in st.chunks_exact(BATCH).zip(readings.chunks_exact(BATCH)) {
-                for (l, (p, r)) in ps.iter().zip(rs).enumerate() {
-                    lane.set(l, &p.centre, p.sin_cos(), r);
-                }
-                let out = run_batch(&lanes, &lane);
-                for l in 0..BATCH {
-                    if out.ok[l] {
-                        acc += out.position[0].0[l] + out.moment[0].0[l];
+    // (physics::lanes, the localize job's path): stations packed as the job packs them; and
+    // the same with each estimate's covariances under 1 pT of reading noise.
+    let plain = magtensor::physics::lanes::EulerLanes::new(&g5, &corr, &Vec3::zeros());
+    let noisy = plain.with_noise(&corr, 1e-12);
+    for (name, lanes) in [
+        ("lanes_corrected_world_residual", plain),
+        ("lanes_corrected_world_residual_covariance", noisy),
+    ] {
+        grp.bench_function(name, |b| {
+            use magtensor::physics::lanes::{BATCH, StationLanes, run_batch};
+            b.iter(|| {
+                let mut acc = 0.0;
+                let mut lane = StationLanes::<BATCH>::default();
+                let (st, readings) = (black_box(&st), black_box(&readings));
+                for (ps, rs) in st.chunks_exact(BATCH).zip(readings.chunks_exact(BATCH)) {
+                    for (l, (p, r)) in ps.iter().zip(rs).enumerate() {
+                        lane.set(l, &p.centre, p.sin_cos(), r);
+                    }
+                    let out = run_batch(&lanes, &lane);
+                    for l in 0..BATCH {
+                        if out.ok[l] {
+                            acc += out.position[0].0[l] + out.moment[0].0[l];
+                            if let Some(c) = &out.covariance {
+                                acc += c.position[0].0[l] + c.moment[2].0[l];
+                            }
+                        }
                     }
                 }
-            }
-            black_box(acc)
-        })
-    });
+                black_box(acc)
+            })
+        });
+    }
     grp.finish();
 }
 

@@ -20,7 +20,8 @@
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use super::euler::{FirstOrderCorrection, MAX_CONDITION_NUMBER, TWO_PI_OVER_MU0};
-use super::{CrossGradiometer, MU0_OVER_4PI, Vec3};
+use super::uncertainty::ReadingImages;
+use super::{CrossGradiometer, MU0_OVER_4PI, Mat3, Vec3};
 
 /// `L` numbers, one per station; the arithmetic is lane by lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -174,8 +175,149 @@ pub struct EulerOut<const L: usize> {
     pub condition_number: Lane<L>,
     /// RMS residual of the twelve readings, T.
     pub residual_rms: Lane<L>,
+    /// The estimate's covariances under the reading noise, world frame (when the lanes know
+    /// σ: [`EulerLanes::with_noise`]).
+    pub covariance: Option<CovarianceLanes<L>>,
     /// Every check passed and the answer is finite.
     pub ok: [bool; L],
+}
+
+/// The covariances of [`uncertainty`](super::uncertainty), world frame, `L` stations.
+#[derive(Debug, Clone, Copy)]
+pub struct CovarianceLanes<const L: usize> {
+    /// Of the source position, m²: xx, xy, xz, yy, yz, zz.
+    pub position: [Lane<L>; 6],
+    /// Variances of the moment, (A·m²)²: x, y, z.
+    pub moment: V3<L>,
+}
+
+impl<const L: usize> CovarianceLanes<L> {
+    /// Lane `l`'s position covariance as a matrix, m², and its moment variances, (A·m²)².
+    pub fn lane(&self, l: usize) -> (Mat3, Vec3) {
+        let p = self.position.map(|x| x.0[l]);
+        (
+            Mat3::new(p[0], p[1], p[2], p[1], p[3], p[4], p[2], p[4], p[5]),
+            Vec3::new(self.moment[0].0[l], self.moment[1].0[l], self.moment[2].0[l]),
+        )
+    }
+}
+
+/// R S Rᵀ of a symmetric S (xx, xy, xz, yy, yz, zz) for R = Rz(θ) given by cos θ and sin θ.
+#[inline(always)]
+fn rotate_symmetric<const L: usize>(c: Lane<L>, s: Lane<L>, m: &[Lane<L>; 6]) -> [Lane<L>; 6] {
+    let [xx, xy, xz, yy, yz, zz] = *m;
+    let (cc, ss, cs) = (c * c, s * s, c * s);
+    [
+        cc * xx - cs * xy * 2.0 + ss * yy,
+        cs * (xx - yy) + (cc - ss) * xy,
+        c * xz - s * yz,
+        ss * xx + cs * xy * 2.0 + cc * yy,
+        s * xz + c * yz,
+        zz,
+    ]
+}
+
+/// The pairs (c, d), c ≤ d, of a symmetric 3×3 matrix, in the order xx, xy, xz, yy, yz, zz.
+const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+/// The sums over the twelve unit readings that the covariances need, gradiometer frame, σ²
+/// folded in (module docs of [`uncertainty`](super::uncertainty), v_j = T_j r + 3β_j):
+/// σ² Σ_j v_j v_jᵀ and σ² Σ_j v_j β_jᵀ are polynomials in r whose coefficients depend on the
+/// gradiometer and σ only.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NoiseLanes {
+    /// σ² Σ_j (T_j r)(T_j r)ᵀ entry PAIRS[ab] = Σ_cd `quadratic[ab][cd]` r_c r_d (cd over PAIRS).
+    quadratic: [[f64; 6]; 6],
+    /// σ² Σ_j (T_j r) β_jᵀ entry (a, b) = Σ_c `linear[a][b][c]` r_c.
+    linear: [[[f64; 3]; 3]; 3],
+    /// σ² Σ_j β_j β_jᵀ, and 3 and 9 times it.
+    field: [[f64; 3]; 3],
+    field3: [[f64; 3]; 3],
+    field9: [[f64; 3]; 3],
+}
+
+impl NoiseLanes {
+    fn new(images: &ReadingImages, variance: f64) -> Self {
+        let (t, f) = (&images.tensor, &images.field);
+        let quadratic = PAIRS.map(|(a, b)| {
+            PAIRS.map(|(c, d)| {
+                let sum: f64 = (0..12)
+                    .map(|j| {
+                        let same = t[j][(a, c)] * t[j][(b, d)];
+                        if c == d {
+                            same
+                        } else {
+                            same + t[j][(a, d)] * t[j][(b, c)]
+                        }
+                    })
+                    .sum();
+                sum * variance
+            })
+        });
+        let linear = std::array::from_fn(|a| {
+            std::array::from_fn(|b| {
+                std::array::from_fn(|c| {
+                    (0..12).map(|j| t[j][(a, c)] * f[j][b]).sum::<f64>() * variance
+                })
+            })
+        });
+        let field: [[f64; 3]; 3] = std::array::from_fn(|a| {
+            std::array::from_fn(|b| (0..12).map(|j| f[j][a] * f[j][b]).sum::<f64>() * variance)
+        });
+        Self {
+            quadratic,
+            linear,
+            field,
+            field3: field.map(|r| r.map(|x| 3.0 * x)),
+            field9: field.map(|r| r.map(|x| 9.0 * x)),
+        }
+    }
+}
+
+type M3<const L: usize> = [V3<L>; 3];
+
+/// a·b of 3×3 matrices by rows.
+#[inline(always)]
+fn mat_mul<const L: usize>(a: &M3<L>, b: &M3<L>) -> M3<L> {
+    let mut out = *a;
+    for (o, ar) in out.iter_mut().zip(a) {
+        for (j, x) in o.iter_mut().enumerate() {
+            *x = ar[0] * b[0][j] + ar[1] * b[1][j] + ar[2] * b[2][j];
+        }
+    }
+    out
+}
+
+/// a·bᵀ, symmetric by construction where the caller knows it is, as PAIRS.
+#[inline(always)]
+fn mat_mul_t_sym<const L: usize>(a: &M3<L>, b: &M3<L>) -> [Lane<L>; 6] {
+    let mut out = [Lane::splat(0.0); 6];
+    for (o, &(i, j)) in out.iter_mut().zip(&PAIRS) {
+        *o = dot(&a[i], &b[j]);
+    }
+    out
+}
+
+#[inline(always)]
+fn mat_add<const L: usize>(a: &M3<L>, b: &M3<L>) -> M3<L> {
+    let mut out = *a;
+    for (o, br) in out.iter_mut().zip(b) {
+        for (x, y) in o.iter_mut().zip(br) {
+            *x = *x + *y;
+        }
+    }
+    out
+}
+
+#[inline(always)]
+fn splat3<const L: usize>(m: &[[f64; 3]; 3]) -> M3<L> {
+    let mut out = [[Lane::splat(0.0); 3]; 3];
+    for (o, mr) in out.iter_mut().zip(m) {
+        for (x, y) in o.iter_mut().zip(mr) {
+            *x = Lane::splat(*y);
+        }
+    }
+    out
 }
 
 impl<const L: usize> EulerOut<L> {
@@ -198,6 +340,8 @@ pub struct EulerLanes {
     sensors: [[f64; 3]; 4],
     /// T, world.
     background: [f64; 3],
+    /// The reading noise, when the covariances are wanted.
+    noise: Option<NoiseLanes>,
 }
 
 impl EulerLanes {
@@ -219,7 +363,19 @@ impl EulerLanes {
                 [s.x, s.y, s.z]
             }),
             background: [background.x, background.y, background.z],
+            noise: None,
         }
+    }
+
+    /// The same lanes that also give each estimate's covariances under independent reading
+    /// noise σ (`sigma`, T), by the images of the unit readings through `correction` (the one
+    /// these lanes were made with).
+    pub fn with_noise(mut self, correction: &FirstOrderCorrection, sigma: f64) -> Self {
+        self.noise = Some(NoiseLanes::new(
+            &ReadingImages::new(correction),
+            sigma * sigma,
+        ));
+        self
     }
 
     /// The stations' answers (module docs).
@@ -331,6 +487,12 @@ impl EulerLanes {
             st.centre[2] - ro[2],
         ];
         let moment_world = rot(&moment);
+        let covariance = match &self.noise {
+            Some(n) => Some(covariance_lanes(
+                n, &inv, &offset, &b, &moment, r2, kk, ob, c, s,
+            )),
+            None => None,
+        };
         // Residual: the source at −r from the centre, each sensor at s_k + δ_k (Eq 1).
         let mut sum = Lane::splat(0.0);
         for (k, sk) in self.sensors.iter().enumerate() {
@@ -363,8 +525,107 @@ impl EulerLanes {
             range,
             condition_number,
             residual_rms,
+            covariance,
             ok,
         }
+    }
+}
+
+/// The module docs of [`uncertainty`](super::uncertainty) lane by lane, summed over the
+/// readings in closed form: with S_vv = Σ_j v_j v_jᵀ, S_vβ = Σ_j v_j β_jᵀ, S_ββ = Σ_j β_j β_jᵀ,
+/// the position's covariance is σ² t⁻¹ S_vv t⁻ᵀ; the moment's is σ² [Q A] S [Q A]ᵀ with
+/// dM_j = Q v_j + A β_j, Q = −P t⁻¹, P = M rᵀ/|r|² + κ|r| (3(r·b) I + 3 r bᵀ − 4 b rᵀ) and
+/// A = κ|r| (3 r rᵀ − 2|r|² I). Rotated to the world by R = Rz(θ). `inv` is t⁻¹ by rows, `r`,
+/// `b`, `m` Euler's r, B̄ and moment (gradiometer frame), `r2` = |r|², `kr` = κ|r|,
+/// `rb3` = 3 r·b.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn covariance_lanes<const L: usize>(
+    n: &NoiseLanes,
+    inv: &M3<L>,
+    r: &V3<L>,
+    b: &V3<L>,
+    m: &V3<L>,
+    r2: Lane<L>,
+    kr: Lane<L>,
+    rb3: Lane<L>,
+    c: Lane<L>,
+    s: Lane<L>,
+) -> CovarianceLanes<L> {
+    let z = Lane::splat(0.0);
+    let mut rr = [z; 6];
+    for (x, &(i, j)) in rr.iter_mut().zip(&PAIRS) {
+        *x = r[i] * r[j];
+    }
+    // S_vv and S_vβ (module docs): X = Σ_j (T_j r) β_jᵀ.
+    let mut x = [[z; 3]; 3];
+    for (xa, la) in x.iter_mut().zip(&n.linear) {
+        for (xab, lab) in xa.iter_mut().zip(la) {
+            *xab = r[0] * lab[0] + r[1] * lab[1] + r[2] * lab[2];
+        }
+    }
+    let sbb = splat3::<L>(&n.field);
+    let mut svv = [[z; 3]; 3];
+    for (k, &(i, j)) in PAIRS.iter().enumerate() {
+        let q = &n.quadratic[k];
+        let mut acc = rr[0] * q[0];
+        for p in 1..6 {
+            acc = acc + rr[p] * q[p];
+        }
+        let v = acc + (x[i][j] + x[j][i]) * 3.0 + n.field9[i][j];
+        svv[i][j] = v;
+        svv[j][i] = v;
+    }
+    let mut svb = x;
+    for (row, fr) in svb.iter_mut().zip(&n.field3) {
+        for (e, f) in row.iter_mut().zip(fr) {
+            *e = *e + *f;
+        }
+    }
+    let position = mat_mul_t_sym(&mat_mul(inv, &svv), inv);
+    // P = u rᵀ + w bᵀ + 3κ|r|(r·b) I with u = M/|r|² − 4κ|r| b, w = 3κ|r| r; Q = −P t⁻¹;
+    // A = w rᵀ − 2κ|r||r|² I.
+    let inv_r2 = Lane::splat(1.0) / r2;
+    let mut u = [z; 3];
+    let mut w = [z; 3];
+    for i in 0..3 {
+        u[i] = m[i] * inv_r2 - kr * b[i] * 4.0;
+        w[i] = kr * r[i] * 3.0;
+    }
+    let (p_diag, a_diag) = (kr * rb3, kr * r2 * 2.0);
+    let mut p = [[z; 3]; 3];
+    let mut a = [[z; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            p[i][j] = u[i] * r[j] + w[i] * b[j];
+            a[i][j] = w[i] * r[j];
+        }
+        p[i][i] = p[i][i] + p_diag;
+        a[i][i] = a[i][i] - a_diag;
+    }
+    let mut q = mat_mul(&p, inv);
+    for x in q.iter_mut().flatten() {
+        *x = -*x;
+    }
+    let svb_t = [
+        [svb[0][0], svb[1][0], svb[2][0]],
+        [svb[0][1], svb[1][1], svb[2][1]],
+        [svb[0][2], svb[1][2], svb[2][2]],
+    ];
+    let z1 = mat_add(&mat_mul(&q, &svv), &mat_mul(&a, &svb_t));
+    let z2 = mat_add(&mat_mul(&q, &svb), &mat_mul(&a, &sbb));
+    // The moment's covariance, gradiometer frame: only xx, xy, yy and zz reach the world's
+    // variances under Rz.
+    let entry = |i: usize, j: usize| dot(&z1[i], &q[j]) + dot(&z2[i], &a[j]);
+    let (xx, xy, yy, zz) = (entry(0, 0), entry(0, 1), entry(1, 1), entry(2, 2));
+    let (cc, ss, cs2) = (c * c, s * s, c * s * 2.0);
+    CovarianceLanes {
+        position: rotate_symmetric(c, s, &position),
+        moment: [
+            cc * xx - cs2 * xy + ss * yy,
+            ss * xx + cs2 * xy + cc * yy,
+            zz,
+        ],
     }
 }
 
@@ -457,7 +718,13 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut unfit = 0;
         for trial in 0..500 {
-            let (lanes, ..) = station(&mut rng, trial % 2 == 0);
+            let (lanes, g, ..) = station(&mut rng, trial % 2 == 0);
+            // Every third trial with the covariances too.
+            let lanes = if trial % 3 == 0 {
+                lanes.with_noise(&FirstOrderCorrection::new(&g).unwrap(), 1e-12)
+            } else {
+                lanes
+            };
             let mut st = StationLanes::<BATCH>::default();
             let mut stations = vec![];
             for l in 0..BATCH {
@@ -491,6 +758,15 @@ mod tests {
                 assert_eq!(bits(&o.range), lane_bits(&out.range));
                 assert_eq!(bits(&o.condition_number), lane_bits(&out.condition_number));
                 assert_eq!(bits(&o.residual_rms), lane_bits(&out.residual_rms));
+                assert_eq!(o.covariance.is_some(), trial % 3 == 0);
+                if let (Some(a), Some(b)) = (&o.covariance, &out.covariance) {
+                    for i in 0..6 {
+                        assert_eq!(bits(&a.position[i]), lane_bits(&b.position[i]));
+                    }
+                    for i in 0..3 {
+                        assert_eq!(bits(&a.moment[i]), lane_bits(&b.moment[i]));
+                    }
+                }
                 assert_eq!(o.ok[0], out.ok[l]);
                 unfit += usize::from(!out.ok[l]);
             }
@@ -505,10 +781,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for trial in 0..400 {
             let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1);
-            let o = one(&lanes, &pose, &readings);
+            let correction = FirstOrderCorrection::new(&g).unwrap();
+            let sigma = 1e-11;
+            let o = one(&lanes.with_noise(&correction, sigma), &pose, &readings);
             assert!(o.ok[0], "{trial}");
             let rot = pose.rotation();
-            let correction = FirstOrderCorrection::new(&g).unwrap();
             let (sol, _) = euler_at(
                 &g,
                 &pose,
@@ -554,6 +831,25 @@ mod tests {
             );
             // Euler's first-order answer is not exact: the residual is there but small.
             assert!(o.residual_rms.0[0] > 0.0 && o.residual_rms.0[0] < 0.05 * scale);
+            // The covariances: the plain route (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ).
+            let (t, b) = correction.apply(&readings);
+            let b = b - rot.transpose() * background;
+            let images = crate::physics::uncertainty::ReadingImages::new(&correction);
+            let plain = crate::physics::uncertainty::euler_covariance(
+                &images, &t, &b, &sol, &rot, sigma,
+            )
+            .unwrap();
+            let (pos, mom) = o.covariance.expect("asked for").lane(0);
+            assert!(
+                (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),
+                "{trial}: {pos} vs {}",
+                plain.position
+            );
+            let plain_mom = plain.moment.diagonal();
+            assert!(
+                (mom - plain_mom).norm() <= 1e-9 * plain_mom.norm(),
+                "{trial}: {mom} vs {plain_mom}"
+            );
         }
     }
 

@@ -20,6 +20,7 @@
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
 //! - [`inversion`]: nonlinear per-sample and joint localisation with standard errors.
+//! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
 
 pub mod calibration;
 pub mod dipole;
@@ -31,6 +32,7 @@ pub mod lanes;
 pub mod residual;
 pub mod sensitivity;
 pub mod survey;
+pub mod uncertainty;
 
 pub use calibration::{
     BlindCalibration, CalibrationModel, CalibrationResult, Rotation, calibrate_blind,
