@@ -90,6 +90,7 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
         background_nt: None,
         estimate_background: false,
         sigma_nt: None,
+        max_relative_error: None,
     }
 }
 
@@ -746,6 +747,7 @@ pub fn stages(n: usize) {
     let setup = magtensor::jobs::localize::Setup::new(
         &parsed.gradiometer,
         parsed.method,
+        None,
         None,
         None,
         "",

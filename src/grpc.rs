@@ -252,6 +252,7 @@ fn step(
             spec.method,
             spec.background_nt,
             spec.sigma_nt,
+            spec.max_relative_error,
             "/config",
             "invalid stream config",
         )

@@ -17,6 +17,7 @@ impl From<Status> for EstimateStatus {
     fn from(s: Status) -> Self {
         match s {
             Status::Ok => EstimateStatus::Ok,
+            Status::Uncertain => EstimateStatus::Uncertain,
             Status::Singular => EstimateStatus::Singular,
             Status::Failed => EstimateStatus::Failed,
         }
@@ -29,6 +30,7 @@ impl EstimateStatus {
     pub fn status_of(n: i32) -> Status {
         match EstimateStatus::try_from(n) {
             Ok(EstimateStatus::Ok) => Status::Ok,
+            Ok(EstimateStatus::Uncertain) => Status::Uncertain,
             Ok(EstimateStatus::Singular) => Status::Singular,
             _ => Status::Failed,
         }

@@ -245,6 +245,7 @@ impl FromProto for LocalizeRequest {
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
             estimate_background: p.estimate_background,
             sigma_nt: p.sigma_nt,
+            max_relative_error: p.max_relative_error,
         };
         s.finish("invalid localize request", req)
     }
@@ -295,6 +296,7 @@ pub struct StreamConfigSpec {
     pub method: Method,
     pub background_nt: Option<V3>,
     pub sigma_nt: Option<f64>,
+    pub max_relative_error: Option<f64>,
 }
 
 impl FromProto for StreamConfigSpec {
@@ -308,6 +310,7 @@ impl FromProto for StreamConfigSpec {
             method,
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
             sigma_nt: p.sigma_nt,
+            max_relative_error: p.max_relative_error,
         };
         s.finish("invalid stream config", cfg)
     }
@@ -351,11 +354,21 @@ impl ToProto for Estimate {
                 iterations: d.iterations,
                 converged: d.converged,
                 message: d.message.clone(),
+                sigma_nt: d.sigma_nt,
+                sigma_dof: d.sigma_dof,
             }),
             location_error_m: self.location_error_m,
             moment_error_am2: self.moment_error_am2,
             location_error_vector_m: pvo(&self.location_error_vector_m),
             moment_error_vector_am2: pvo(&self.moment_error_vector_am2),
+            position_covariance_m2: self
+                .position_covariance_m2
+                .iter()
+                .flatten()
+                .map(pv)
+                .collect(),
+            predicted_location_error_m: self.predicted_location_error_m,
+            predicted_location_error_vector_m: pvo(&self.predicted_location_error_vector_m),
         }
     }
 }
@@ -473,11 +486,17 @@ pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
             iterations: d.iterations,
             converged: d.converged,
             message: d.message,
+            sigma_nt: d.sigma_nt,
+            sigma_dof: d.sigma_dof,
         },
         location_error_m: e.location_error_m,
         moment_error_am2: e.moment_error_am2,
         location_error_vector_m: v(&e.location_error_vector_m),
         moment_error_vector_am2: v(&e.moment_error_vector_am2),
+        position_covariance_m2: (e.position_covariance_m2.len() == 3)
+            .then(|| std::array::from_fn(|i| v0(&Some(e.position_covariance_m2[i])))),
+        predicted_location_error_m: e.predicted_location_error_m,
+        predicted_location_error_vector_m: v(&e.predicted_location_error_vector_m),
     }
 }
 
@@ -635,6 +654,7 @@ pub mod request {
             background_nt: pvo(&r.background_nt),
             estimate_background: r.estimate_background,
             sigma_nt: r.sigma_nt,
+            max_relative_error: r.max_relative_error,
         }
     }
 
@@ -658,7 +678,7 @@ pub mod request {
         }
     }
 
-    /// A stream's first message.
+    /// A stream's first message (the default `max_relative_error`).
     pub fn stream_config(
         g: &GradiometerSpec,
         method: Method,
@@ -671,6 +691,7 @@ pub mod request {
                 method: pb::Method::from(method) as i32,
                 background_nt: pvo(&background_nt),
                 sigma_nt,
+                max_relative_error: None,
             })),
         }
     }

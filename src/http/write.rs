@@ -11,6 +11,7 @@ use crate::jobs::{Diagnostics, Estimate, Status, V3};
 pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
     out.extend_from_slice(match e.status {
         Status::Ok => b"{\"status\":\"ok\"",
+        Status::Uncertain => b"{\"status\":\"uncertain\"",
         Status::Singular => b"{\"status\":\"singular\"",
         Status::Failed => b"{\"status\":\"failed\"",
     });
@@ -19,6 +20,15 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
     opt(out, b",\"range_m\":", e.range_m);
     opt3(out, b",\"position_std_m\":", &e.position_std_m);
     opt3(out, b",\"moment_std_am2\":", &e.moment_std_am2);
+    if let Some([a, b, c]) = &e.position_covariance_m2 {
+        out.extend_from_slice(b",\"position_covariance_m2\":[");
+        row(out, a);
+        out.push(b',');
+        row(out, b);
+        out.push(b',');
+        row(out, c);
+        out.push(b']');
+    }
     out.extend_from_slice(b",\"diagnostics\":");
     diagnostics(out, &e.diagnostics);
     opt(out, b",\"location_error_m\":", e.location_error_m);
@@ -33,7 +43,27 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
         b",\"moment_error_vector_am2\":",
         &e.moment_error_vector_am2,
     );
+    opt(
+        out,
+        b",\"predicted_location_error_m\":",
+        e.predicted_location_error_m,
+    );
+    opt3(
+        out,
+        b",\"predicted_location_error_vector_m\":",
+        &e.predicted_location_error_vector_m,
+    );
     out.push(b'}');
+}
+
+fn row(out: &mut Vec<u8>, [a, b, c]: &V3) {
+    out.push(b'[');
+    number(out, *a);
+    out.push(b',');
+    number(out, *b);
+    out.push(b',');
+    number(out, *c);
+    out.push(b']');
 }
 
 fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
@@ -61,6 +91,14 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
     if let Some(b) = d.converged {
         key(out, b"\"converged\":");
         out.extend_from_slice(if b { b"true" } else { b"false" });
+    }
+    if let Some(x) = d.sigma_nt {
+        key(out, b"\"sigma_nt\":");
+        number(out, x);
+    }
+    if let Some(n) = d.sigma_dof {
+        key(out, b"\"sigma_dof\":");
+        let _ = CompactFormatter.write_u32(out, n);
     }
     if let Some(m) = &d.message {
         key(out, b"\"message\":");
@@ -132,6 +170,7 @@ mod tests {
     fn estimate_strategy() -> impl Strategy<Value = Estimate> {
         let status = prop_oneof![
             Just(Status::Ok),
+            Just(Status::Uncertain),
             Just(Status::Singular),
             Just(Status::Failed)
         ];
@@ -140,18 +179,30 @@ mod tests {
             proptest::option::of(number()),
             proptest::option::of(any::<u32>()),
             proptest::option::of(any::<bool>()),
+            proptest::option::of(number()),
+            proptest::option::of(any::<u32>()),
             proptest::option::of(prop_oneof![
                 Just("a \"quoted\" \\ message\n\t\u{1}\u{7f}é✓".to_string()),
                 any::<String>()
             ]),
         )
             .prop_map(
-                |(tensor_condition_number, residual_rms_nt, iterations, converged, message)| {
+                |(
+                    tensor_condition_number,
+                    residual_rms_nt,
+                    iterations,
+                    converged,
+                    sigma_nt,
+                    sigma_dof,
+                    message,
+                )| {
                     Diagnostics {
                         tensor_condition_number,
                         residual_rms_nt,
                         iterations,
                         converged,
+                        sigma_nt,
+                        sigma_dof,
                         message,
                     }
                 },
@@ -166,20 +217,34 @@ mod tests {
                 v3(),
                 v3(),
             ),
+            (
+                proptest::option::of([
+                    [number(), number(), number()],
+                    [number(), number(), number()],
+                    [number(), number(), number()],
+                ]),
+                proptest::option::of(number()),
+                v3(),
+            ),
         )
             .prop_map(
-                |(status, (p, m, r, ps, ms), diagnostics, (le, me, lv, mv))| Estimate {
-                    status,
-                    source_position_m: p,
-                    moment_am2: m,
-                    range_m: r,
-                    position_std_m: ps,
-                    moment_std_am2: ms,
-                    diagnostics,
-                    location_error_m: le,
-                    moment_error_am2: me,
-                    location_error_vector_m: lv,
-                    moment_error_vector_am2: mv,
+                |(status, (p, m, r, ps, ms), diagnostics, (le, me, lv, mv), (cov, pe, pv))| {
+                    Estimate {
+                        status,
+                        source_position_m: p,
+                        moment_am2: m,
+                        range_m: r,
+                        position_std_m: ps,
+                        moment_std_am2: ms,
+                        diagnostics,
+                        location_error_m: le,
+                        moment_error_am2: me,
+                        location_error_vector_m: lv,
+                        moment_error_vector_am2: mv,
+                        position_covariance_m2: cov,
+                        predicted_location_error_m: pe,
+                        predicted_location_error_vector_m: pv,
+                    }
                 },
             )
     }
@@ -210,6 +275,9 @@ mod tests {
             moment_error_am2: None,
             location_error_vector_m: None,
             moment_error_vector_am2: None,
+            position_covariance_m2: None,
+            predicted_location_error_m: None,
+            predicted_location_error_vector_m: None,
         };
         let mut got = Vec::new();
         estimate(&mut got, &none);

@@ -171,13 +171,14 @@ pub struct IndexedMessage {
     pub message: String,
 }
 
-/// Estimates as flat arrays, one entry (or three) per sample, in order. A value a sample does
-/// not have (no source for a singular sample, an infinite condition number) is `null` in JSON
-/// and NaN in protobuf (and here). The standard errors, iterations and convergence are given for the
-/// nonlinear method only (empty otherwise).
+/// Estimates as flat arrays, one entry (or three, or nine) per sample, in order. A value a
+/// sample does not have (no source for a singular sample, an infinite condition number) is
+/// `null` in JSON and NaN in protobuf (and here). The standard errors, the covariance and σ are
+/// given for the nonlinear method or when `sigma_nt` is given, the iterations and convergence
+/// for the nonlinear method only (empty otherwise).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct EstimateColumns {
-    /// 1 per sample: `ok`, `singular` or `failed`.
+    /// 1 per sample: `ok`, `uncertain`, `singular` or `failed`.
     pub status: Vec<Status>,
     /// 3 per sample, m, world.
     #[serde(deserialize_with = "nan_for_null")]
@@ -199,7 +200,7 @@ pub struct EstimateColumns {
     #[serde(deserialize_with = "nan_for_null")]
     #[schema(value_type = Vec<Option<f64>>)]
     pub residual_rms_nt: Vec<f64>,
-    /// 3 per sample (nonlinear), m.
+    /// 3 per sample, m, world (the nonlinear method, or `sigma_nt` given).
     #[serde(
         default,
         skip_serializing_if = "Vec::is_empty",
@@ -207,7 +208,7 @@ pub struct EstimateColumns {
     )]
     #[schema(value_type = Vec<Option<f64>>)]
     pub position_std_m: Vec<f64>,
-    /// 3 per sample (nonlinear), A·m².
+    /// 3 per sample, A·m², world (as `position_std_m`).
     #[serde(
         default,
         skip_serializing_if = "Vec::is_empty",
@@ -224,6 +225,35 @@ pub struct EstimateColumns {
     /// Only for the samples that have a message, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub messages: Vec<IndexedMessage>,
+    /// 9 per sample, m², world, the position's covariance by rows (as `position_std_m`).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub position_covariance_m2: Vec<f64>,
+    /// 1 per sample, nT: the σ behind the standard errors (as `position_std_m`).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub sigma_nt: Vec<f64>,
+    /// 1 per sample: ν of a σ estimated from residuals, 0 when σ was given (as
+    /// `position_std_m`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sigma_dof: Vec<u32>,
+}
+
+/// Which of the optional columns an answer has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Iterations and convergence: the nonlinear method.
+    pub nonlinear: bool,
+    /// Standard errors, covariance and σ: the nonlinear method, or σ given.
+    pub uncertainty: bool,
 }
 
 /// JSON's `null` back into NaN (serde_json writes NaN as `null`).
@@ -243,8 +273,9 @@ impl EstimateColumns {
 
     /// `n` estimates to be written through [`EstimateColumns::view_mut`] (every entry is
     /// overwritten there; the zeros are only a start).
-    pub fn filled(n: usize, nonlinear: bool) -> Self {
-        let per = |k: usize| if nonlinear { k * n } else { 0 };
+    pub fn filled(n: usize, shape: Shape) -> Self {
+        let per = |k: usize| if shape.nonlinear { k * n } else { 0 };
+        let unc = |k: usize| if shape.uncertainty { k * n } else { 0 };
         Self {
             status: vec![Status::Ok; n],
             source_position_m: vec![0.0; 3 * n],
@@ -252,11 +283,14 @@ impl EstimateColumns {
             range_m: vec![0.0; n],
             tensor_condition_number: vec![0.0; n],
             residual_rms_nt: vec![0.0; n],
-            position_std_m: vec![0.0; per(3)],
-            moment_std_am2: vec![0.0; per(3)],
+            position_std_m: vec![0.0; unc(3)],
+            moment_std_am2: vec![0.0; unc(3)],
             iterations: vec![0; per(1)],
             converged: vec![false; per(1)],
             messages: Vec::new(),
+            position_covariance_m2: vec![0.0; unc(9)],
+            sigma_nt: vec![0.0; unc(1)],
+            sigma_dof: vec![0; unc(1)],
         }
     }
 
@@ -273,6 +307,9 @@ impl EstimateColumns {
             moment_std_am2: &mut self.moment_std_am2,
             iterations: &mut self.iterations,
             converged: &mut self.converged,
+            position_covariance_m2: &mut self.position_covariance_m2,
+            sigma_nt: &mut self.sigma_nt,
+            sigma_dof: &mut self.sigma_dof,
         }
     }
 
@@ -290,11 +327,15 @@ impl EstimateColumns {
         self.iterations.append(&mut other.iterations);
         self.converged.append(&mut other.converged);
         self.messages.append(&mut other.messages);
+        self.position_covariance_m2
+            .append(&mut other.position_covariance_m2);
+        self.sigma_nt.append(&mut other.sigma_nt);
+        self.sigma_dof.append(&mut other.sigma_dof);
     }
 }
 
-/// Estimates `0..len()` of some columns, mutably (the nonlinear-only columns are empty when
-/// the method is Euler).
+/// Estimates `0..len()` of some columns, mutably (the optional columns empty where the answer
+/// has none: [`Shape`]).
 pub(crate) struct ColumnsMut<'a> {
     status: &'a mut [Status],
     source_position_m: &'a mut [f64],
@@ -306,6 +347,9 @@ pub(crate) struct ColumnsMut<'a> {
     moment_std_am2: &'a mut [f64],
     iterations: &'a mut [u32],
     converged: &'a mut [bool],
+    position_covariance_m2: &'a mut [f64],
+    sigma_nt: &'a mut [f64],
+    sigma_dof: &'a mut [u32],
 }
 
 /// The first `k` entries of `*v` (`per` values each), leaving the rest in `*v`; an empty
@@ -337,11 +381,14 @@ impl<'a> ColumnsMut<'a> {
             moment_std_am2: front(&mut self.moment_std_am2, k, 3),
             iterations: front(&mut self.iterations, k, 1),
             converged: front(&mut self.converged, k, 1),
+            position_covariance_m2: front(&mut self.position_covariance_m2, k, 9),
+            sigma_nt: front(&mut self.sigma_nt, k, 1),
+            sigma_dof: front(&mut self.sigma_dof, k, 1),
         }
     }
 
-    /// Write estimate `e` at `j` (absent values as NaN; the nonlinear-only columns when they
-    /// are there); its message, if any, is given back.
+    /// Write estimate `e` at `j` (absent values as NaN; the optional columns when they are
+    /// there); its message, if any, is given back.
     #[inline]
     pub(crate) fn set(&mut self, j: usize, e: &Estimate) -> Option<String> {
         let nan3 = [f64::NAN; 3];
@@ -353,11 +400,19 @@ impl<'a> ColumnsMut<'a> {
         let d = &e.diagnostics;
         self.tensor_condition_number[j] = d.tensor_condition_number.unwrap_or(f64::NAN);
         self.residual_rms_nt[j] = d.residual_rms_nt.unwrap_or(f64::NAN);
-        if !self.iterations.is_empty() {
+        if !self.position_std_m.is_empty() {
             self.position_std_m[3 * j..3 * j + 3]
                 .copy_from_slice(&e.position_std_m.unwrap_or(nan3));
             self.moment_std_am2[3 * j..3 * j + 3]
                 .copy_from_slice(&e.moment_std_am2.unwrap_or(nan3));
+            let cov = e.position_covariance_m2.unwrap_or([nan3; 3]);
+            for (i, row) in cov.iter().enumerate() {
+                self.position_covariance_m2[9 * j + 3 * i..9 * j + 3 * i + 3].copy_from_slice(row);
+            }
+            self.sigma_nt[j] = d.sigma_nt.unwrap_or(f64::NAN);
+            self.sigma_dof[j] = d.sigma_dof.unwrap_or(0);
+        }
+        if !self.iterations.is_empty() {
             self.iterations[j] = d.iterations.unwrap_or(0);
             self.converged[j] = d.converged.unwrap_or(false);
         }
@@ -443,7 +498,13 @@ mod tests {
 
     #[test]
     fn absent_values_are_nan_here_and_null_in_json() {
-        let mut cols = EstimateColumns::filled(2, false);
+        let mut cols = EstimateColumns::filled(
+            2,
+            Shape {
+                nonlinear: false,
+                uncertainty: false,
+            },
+        );
         let ok = Estimate {
             source_position_m: Some([1.0, 2.0, 3.0]),
             range_m: Some(4.0),

@@ -4,14 +4,18 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::schema;
-use super::spec::{V3, arr, finite};
+use super::spec::{M3, V3, arr, finite};
 
 /// Status of one sample's estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
-    /// Located.
+    /// Located, and (where an uncertainty is known) the predicted 1-σ position error is within
+    /// `max_relative_error` × `range_m`.
     Ok,
+    /// Located, but the predicted 1-σ position error √trace(`position_covariance_m2`) exceeds
+    /// `max_relative_error` × `range_m`: the numbers are there, and not to be trusted.
+    Uncertain,
     /// The tensor is singular or too ill-conditioned for Euler.
     Singular,
     /// The nonlinear fit did not converge.
@@ -33,6 +37,15 @@ pub struct Diagnostics {
     /// Whether the nonlinear fit converged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub converged: Option<bool>,
+    /// The reading noise σ behind the standard errors, nT (per axis of each sensor): the
+    /// request's `sigma_nt`, or, for the nonlinear fit without it, the residuals' own
+    /// √(RSS/ν).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_nt: Option<f64>,
+    /// ν, the degrees of freedom of a σ estimated from the residuals (absent when σ was
+    /// given). The standard errors then include Student's factor √(ν/(ν − 2)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_dof: Option<u32>,
     /// Why the status is not "ok".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
@@ -41,7 +54,7 @@ pub struct Diagnostics {
 /// One sample's estimate of the source. In `simulate`, also its error against the truth.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Estimate {
-    /// `ok`, `singular` (Euler cannot invert the tensor) or `failed` (the nonlinear fit did not converge, or the numbers overflow).
+    /// `ok`; `uncertain` (located, but the predicted 1-σ position error exceeds `max_relative_error` × `range_m`); `singular` (Euler cannot invert the tensor); or `failed` (the nonlinear fit did not converge, or the numbers overflow).
     pub status: Status,
     /// Source position, m, world.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -54,14 +67,20 @@ pub struct Estimate {
     /// Distance from the gradiometer's centre to the source, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_m: Option<f64>,
-    /// Standard errors of the position, m (nonlinear method).
+    /// Standard errors of the position, m, world: Euler's by first-order propagation of the
+    /// reading noise `sigma_nt` (given in the request), the nonlinear fit's from its Jacobian.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub position_std_m: Option<V3>,
-    /// Standard errors of the moment, A·m² (nonlinear method).
+    /// Standard errors of the moment, A·m², world (as `position_std_m`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub moment_std_am2: Option<V3>,
+    /// Covariance of the position, m², world, 3 × 3 by rows (as `position_std_m`; its
+    /// diagonal is their squares).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3>)]
+    pub position_covariance_m2: Option<M3>,
     /// How the estimate came about.
     pub diagnostics: Diagnostics,
     /// |truth − estimate| of the position, m (simulate only).
@@ -78,6 +97,15 @@ pub struct Estimate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub moment_error_vector_am2: Option<V3>,
+    /// |predicted_location_error_vector_m|, m (simulate only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_location_error_m: Option<f64>,
+    /// The location error (truth − estimate, m, world) that the gradiometer's sensor offsets
+    /// cause to first order when Euler uses the nominal geometry: −R·dr with
+    /// dr = −G⁻¹(dG r + 3 dB̄) (simulate only, when the gradiometer has offsets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub predicted_location_error_vector_m: Option<V3>,
 }
 
 impl Estimate {
@@ -92,7 +120,13 @@ impl Estimate {
             && f(&self.range_m)
             && v(&self.position_std_m)
             && v(&self.moment_std_am2)
+            && self
+                .position_covariance_m2
+                .is_none_or(|m| m.iter().flatten().all(|x| x.is_finite()))
             && f(&d.tensor_condition_number)
+            && f(&d.sigma_nt)
+            && f(&self.predicted_location_error_m)
+            && v(&self.predicted_location_error_vector_m)
             && f(&d.residual_rms_nt)
             && f(&self.location_error_m)
             && f(&self.moment_error_am2)
@@ -140,11 +174,14 @@ impl Estimate {
             range_m: None,
             position_std_m: None,
             moment_std_am2: None,
+            position_covariance_m2: None,
             diagnostics,
             location_error_m: None,
             moment_error_am2: None,
             location_error_vector_m: None,
             moment_error_vector_am2: None,
+            predicted_location_error_m: None,
+            predicted_location_error_vector_m: None,
         }
     }
 }

@@ -10,6 +10,8 @@ use crate::physics::Vec3;
 
 /// A vector `[x, y, z]` at the API edge.
 pub type V3 = [f64; 3];
+/// A 3×3 matrix by rows.
+pub type M3 = [[f64; 3]; 3];
 
 /// nT → T.
 pub const NT: f64 = 1e-9;
@@ -65,6 +67,11 @@ pub(crate) fn v3(v: &V3) -> Vec3 {
 
 pub(crate) fn arr(v: &Vec3) -> V3 {
     [v.x, v.y, v.z]
+}
+
+/// A 3×3 matrix by rows.
+pub(crate) fn rows(m: &crate::physics::Mat3) -> M3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
 }
 
 /// Standard errors as a vector when all three are determined.

@@ -65,10 +65,24 @@ pub(crate) struct FitOutcome {
     /// Levenberg–Marquardt iterations (Jacobian evaluations).
     pub iterations: usize,
     pub converged: bool,
-    /// Standard error of each parameter, from σ² (JᵀJ)⁻¹, with σ the given residual σ (scaled
-    /// units) or, if none, the residuals' own √(RSS/(m − n)). `None` where a parameter is not
-    /// determined (a null direction of J) or m ≤ n with no σ given.
+    /// Standard error of each parameter, from σ² (JᵀJ)⁻¹ (see `sigma`). `None` where a
+    /// parameter is not determined (a null direction of J) or m ≤ n + 2 with no σ given.
     pub std: Vec<Option<f64>>,
+    /// σ² (JᵀJ)⁻¹ in the parameters' own units, when every parameter is determined.
+    pub covariance: Option<DMatrix<f64>>,
+    /// The σ behind the standard errors, scaled units: the one given, or the residuals' own
+    /// √(RSS/ν), ν = m − n.
+    pub sigma: Option<f64>,
+    /// ν, when σ was estimated from the residuals.
+    pub sigma_dof: Option<usize>,
+}
+
+/// The factor that makes standard errors built on a σ estimated from ν degrees of freedom
+/// honest: the error divided by such a standard error follows Student's t with ν degrees of
+/// freedom, whose variance is ν/(ν − 2), so the errors are scaled by √(ν/(ν − 2)) and the
+/// RMS of error/std over many draws is 1. Defined for ν > 2.
+pub(crate) fn t_scale(dof: usize) -> Option<f64> {
+    (dof > 2).then(|| (dof as f64 / (dof as f64 - 2.0)).sqrt())
 }
 
 /// Minimise ½‖r(x)‖² from `x0` and report the solution with its standard errors.
@@ -98,14 +112,23 @@ pub(crate) fn least_squares<R: Residuals>(
     } else {
         f64::INFINITY
     };
-    let sigma = sigma.or_else(|| (m > n).then(|| (rss / (m - n) as f64).sqrt()));
-    let std = match sigma {
+    // σ given, or estimated from the residuals with ν = m − n degrees of freedom; the
+    // standard errors then widened by the t factor (`t_scale`).
+    let (sigma, sigma_dof, scale) = match sigma {
+        Some(s) => (Some(s), None, Some(s)),
+        None => {
+            let dof = m.saturating_sub(n);
+            let s = (dof > 0).then(|| (rss / dof as f64).sqrt());
+            (s, s.map(|_| dof), s.zip(t_scale(dof)).map(|(s, t)| s * t))
+        }
+    };
+    let (std, covariance) = match scale {
         Some(s) if finite && s.is_finite() => {
             let mut jac = DMatrix::zeros(m, n);
             model.jacobian(&x, &mut jac);
             standard_errors(&jac, s)
         }
-        _ => vec![None; n],
+        _ => (vec![None; n], None),
     };
     FitOutcome {
         x,
@@ -113,15 +136,19 @@ pub(crate) fn least_squares<R: Residuals>(
         iterations: problem.jacobians.get(),
         converged,
         std,
+        covariance,
+        sigma,
+        sigma_dof,
     }
 }
 
-/// sqrt(diag(σ² (JᵀJ)⁻¹)) computed stably: columns scaled to unit norm, then an SVD, so that
-/// parameters of very different units (m and A·m²) do not ruin the conditioning.
-fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> Vec<Option<f64>> {
+/// sqrt(diag(σ² (JᵀJ)⁻¹)) and, when every parameter is determined, σ² (JᵀJ)⁻¹ itself,
+/// computed stably: columns scaled to unit norm, then an SVD, so that parameters of very
+/// different units (m and A·m²) do not ruin the conditioning.
+fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> (Vec<Option<f64>>, Option<DMatrix<f64>>) {
     let n = jac.ncols();
     if !all_finite(jac.iter()) {
-        return vec![None; n];
+        return (vec![None; n], None);
     }
     let scale: Vec<f64> = (0..n).map(|j| jac.column(j).norm()).collect();
     let mut js = jac.clone();
@@ -132,10 +159,15 @@ fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> Vec<Option<f64>> {
     }
     let svd = js.svd(false, true);
     let Some(v_t) = svd.v_t else {
-        return vec![None; n];
+        return (vec![None; n], None);
     };
     let smax = svd.singular_values.max();
-    (0..n)
+    let kept: Vec<bool> = svd
+        .singular_values
+        .iter()
+        .map(|s| *s > 1e-12 * smax)
+        .collect();
+    let std: Vec<Option<f64>> = (0..n)
         .map(|j| {
             if scale[j] == 0.0 {
                 return None;
@@ -143,7 +175,7 @@ fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> Vec<Option<f64>> {
             let mut var = 0.0;
             for (k, s) in svd.singular_values.iter().enumerate() {
                 let v = v_t[(k, j)];
-                if *s <= 1e-12 * smax {
+                if !kept[k] {
                     if v.abs() > 1e-9 {
                         return None;
                     }
@@ -154,7 +186,26 @@ fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> Vec<Option<f64>> {
             let std = sigma * var.sqrt() / scale[j];
             std.is_finite().then_some(std)
         })
-        .collect()
+        .collect();
+    let covariance = (std.iter().all(Option::is_some) && kept.iter().all(|k| *k)).then(|| {
+        // V diag(σ²/s²) Vᵀ in scaled columns, then back to the parameters' units.
+        let mut c = DMatrix::zeros(n, n);
+        for (k, s) in svd.singular_values.iter().enumerate() {
+            let w = (sigma / s) * (sigma / s);
+            for i in 0..n {
+                for j in 0..n {
+                    c[(i, j)] += w * v_t[(k, i)] * v_t[(k, j)];
+                }
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                c[(i, j)] /= scale[i] * scale[j];
+            }
+        }
+        c
+    });
+    (std, covariance.filter(|c| all_finite(c.iter())))
 }
 
 #[cfg(test)]
@@ -218,8 +269,13 @@ mod tests {
         let out = least_squares(&line, DVector::from_vec(vec![0.0]), Some(2.0));
         assert!((out.x[0] - 2.5).abs() < 1e-12);
         assert!((out.std[0].unwrap() - 1.0).abs() < 1e-12);
-        // Without σ it is estimated from the residuals: RSS = 5, m − n = 3.
+        assert!((out.covariance.as_ref().unwrap()[(0, 0)] - 1.0).abs() < 1e-12);
+        // Without σ it is estimated from the residuals: RSS = 5, ν = m − n = 3, and the
+        // standard error widened by √(ν/(ν − 2)) = √3.
         let out = least_squares(&line, DVector::from_vec(vec![0.0]), None);
-        assert!((out.std[0].unwrap() - (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        let sigma = (5.0f64 / 3.0).sqrt();
+        assert_eq!(out.sigma_dof, Some(3));
+        assert!((out.sigma.unwrap() - sigma).abs() < 1e-12);
+        assert!((out.std[0].unwrap() - sigma / 2.0 * 3f64.sqrt()).abs() < 1e-12);
     }
 }

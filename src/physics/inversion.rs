@@ -34,6 +34,13 @@ pub struct NonlinearFit {
     pub source: Dipole,
     pub position_std: [Option<f64>; 3],
     pub moment_std: [Option<f64>; 3],
+    /// Covariance of the position, m², world (when every parameter is determined).
+    pub position_covariance: Option<Mat3>,
+    /// The reading σ behind the standard errors, T: the one given, or the residuals' own.
+    pub sigma: Option<f64>,
+    /// Degrees of freedom of σ when it was estimated from the residuals (the standard errors
+    /// are then widened by √(ν/(ν − 2)), so that error/std has an RMS of 1 over draws).
+    pub sigma_dof: Option<usize>,
     /// The background used (known) or fitted (T, world).
     pub background: Vec3,
     /// Standard errors of the fitted background (T); `None` when it was known.
@@ -200,6 +207,12 @@ fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) ->
         source: d,
         position_std: [out.std[0], out.std[1], out.std[2]],
         moment_std: [out.std[3], out.std[4], out.std[5]],
+        position_covariance: out
+            .covariance
+            .as_ref()
+            .map(|c| c.fixed_view::<3, 3>(0, 0).into()),
+        sigma: out.sigma.map(|s| s / NT),
+        sigma_dof: out.sigma_dof,
         background: bg,
         background_std,
         residual_rms: out.residual_rms / NT,

@@ -197,7 +197,11 @@ impl<const L: usize> CovarianceLanes<L> {
         let p = self.position.map(|x| x.0[l]);
         (
             Mat3::new(p[0], p[1], p[2], p[1], p[3], p[4], p[2], p[4], p[5]),
-            Vec3::new(self.moment[0].0[l], self.moment[1].0[l], self.moment[2].0[l]),
+            Vec3::new(
+                self.moment[0].0[l],
+                self.moment[1].0[l],
+                self.moment[2].0[l],
+            ),
         )
     }
 }
@@ -835,10 +839,9 @@ mod tests {
             let (t, b) = correction.apply(&readings);
             let b = b - rot.transpose() * background;
             let images = crate::physics::uncertainty::ReadingImages::new(&correction);
-            let plain = crate::physics::uncertainty::euler_covariance(
-                &images, &t, &b, &sol, &rot, sigma,
-            )
-            .unwrap();
+            let plain =
+                crate::physics::uncertainty::euler_covariance(&images, &t, &b, &sol, &rot, sigma)
+                    .unwrap();
             let (pos, mom) = o.covariance.expect("asked for").lane(0);
             assert!(
                 (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),

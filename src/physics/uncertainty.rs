@@ -124,7 +124,7 @@ pub fn euler_covariance(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::physics::euler::{euler, euler_at, OffsetHandling, SourceEstimate};
+    use crate::physics::euler::{OffsetHandling, SourceEstimate, euler, euler_at};
     use crate::physics::{CrossGradiometer, Dipole, FieldModel, Pose};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -231,7 +231,10 @@ mod tests {
         let mstd = cov.moment_std();
         for i in 0..3 {
             let ratio = empirical[(i, i)].sqrt() / std[i];
-            assert!((0.9..1.1).contains(&ratio), "axis {i}: RMS error/std {ratio}");
+            assert!(
+                (0.9..1.1).contains(&ratio),
+                "axis {i}: RMS error/std {ratio}"
+            );
             let mratio = (msum[i] / n as f64).sqrt() / mstd[i];
             assert!((0.9..1.1).contains(&mratio), "moment axis {i}: {mratio}");
         }

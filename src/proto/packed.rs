@@ -172,6 +172,9 @@ impl Message for EstimateColumns {
                 prost::encoding::string::encode(2, &m.message, buf);
             }
         }
+        put_doubles(12, &self.position_covariance_m2, buf);
+        put_doubles(13, &self.sigma_nt, buf);
+        uint32::encode_packed(14, &self.sigma_dof, buf);
     }
 
     fn merge_field(
@@ -220,6 +223,12 @@ impl Message for EstimateColumns {
                 });
                 return Ok(());
             }
+            12 => (&mut self.position_covariance_m2, "position_covariance_m2"),
+            13 => (&mut self.sigma_nt, "sigma_nt"),
+            14 => {
+                return uint32::merge_repeated(wire_type, &mut self.sigma_dof, buf, ctx)
+                    .map_err(named("sigma_dof"));
+            }
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
         merge_doubles(doubles.0, wire_type, buf, ctx).map_err(named(doubles.1))
@@ -249,6 +258,9 @@ impl Message for EstimateColumns {
                     key_len(11) + encoded_len_varint(len as u64) + len
                 })
                 .sum::<usize>()
+            + double::encoded_len_packed(12, &self.position_covariance_m2)
+            + double::encoded_len_packed(13, &self.sigma_nt)
+            + uint32::encoded_len_packed(14, &self.sigma_dof)
     }
 
     fn clear(&mut self) {
@@ -312,6 +324,13 @@ impl EstimateColumns {
             iterations: self.iterations,
             converged: self.converged,
             messages: self.messages,
+            ..EstimateColumns::default()
+        };
+        out.push(Bytes::from(tail.encode_to_vec()));
+        doubles_chunks(12, self.position_covariance_m2, out);
+        doubles_chunks(13, self.sigma_nt, out);
+        let tail = EstimateColumns {
+            sigma_dof: self.sigma_dof,
             ..EstimateColumns::default()
         };
         out.push(Bytes::from(tail.encode_to_vec()));
@@ -482,7 +501,14 @@ mod tests {
         let per = |k: usize| if nonlinear { k * n } else { 0 };
         EstimateColumns {
             status: (0..n)
-                .map(|i| [Status::Ok, Status::Singular, Status::Failed][i % 3])
+                .map(|i| {
+                    [
+                        Status::Ok,
+                        Status::Singular,
+                        Status::Failed,
+                        Status::Uncertain,
+                    ][i % 4]
+                })
                 .collect(),
             source_position_m: (0..3 * n).map(x).collect(),
             moment_am2: (0..3 * n).map(|i| x(i + 1)).collect(),
@@ -506,6 +532,9 @@ mod tests {
                     },
                 })
                 .collect(),
+            position_covariance_m2: (0..3 * per(3)).map(|i| x(i + 8)).collect(),
+            sigma_nt: (0..per(1)).map(|i| x(i + 9)).collect(),
+            sigma_dof: (0..per(1)).map(|i| (i % 3) as u32 * 6).collect(),
         }
     }
 
@@ -518,6 +547,7 @@ mod tests {
             Status::Ok => 1,
             Status::Singular => 2,
             Status::Failed => 3,
+            Status::Uncertain => 4,
         };
         let numbers: Vec<i32> = c.status.iter().map(number).collect();
         int32::encode_packed(1, &numbers, &mut v);
@@ -537,6 +567,9 @@ mod tests {
             };
             message::encode(11, &pm, &mut v);
         }
+        double::encode_packed(12, &c.position_covariance_m2, &mut v);
+        double::encode_packed(13, &c.sigma_nt, &mut v);
+        uint32::encode_packed(14, &c.sigma_dof, &mut v);
         v
     }
 
@@ -552,6 +585,8 @@ mod tests {
                 bits(&c.residual_rms_nt),
                 bits(&c.position_std_m),
                 bits(&c.moment_std_am2),
+                bits(&c.position_covariance_m2),
+                bits(&c.sigma_nt),
             ]
         };
         a.status == b.status
@@ -559,6 +594,7 @@ mod tests {
             && a.iterations == b.iterations
             && a.converged == b.converged
             && a.messages == b.messages
+            && a.sigma_dof == b.sigma_dof
     }
 
     #[test]
@@ -584,16 +620,16 @@ mod tests {
     #[test]
     fn unknown_statuses_are_failed_and_bad_estimate_columns_are_errors() {
         let mut v = vec![];
-        int32::encode_packed(1, &[0, 1, 2, 3, 9], &mut v);
+        int32::encode_packed(1, &[0, 1, 2, 3, 4, 9], &mut v);
         let c = EstimateColumns::decode(v.as_slice()).unwrap();
         use Status::*;
-        assert_eq!(c.status, [Failed, Ok, Singular, Failed, Failed]);
+        assert_eq!(c.status, [Failed, Ok, Singular, Failed, Uncertain, Failed]);
         let bytes = estimates_reference(&estimates(4, true));
         let errors = (1..bytes.len())
             .filter(|cut| EstimateColumns::decode(&bytes[..*cut]).is_err())
             .count();
-        // Only a cut at a field's end is a (shorter) valid message: 10 columns and 2 messages.
-        assert_eq!(errors, bytes.len() - 1 - 11);
+        // Only a cut at a field's end is a (shorter) valid message: 13 columns and 2 messages.
+        assert_eq!(errors, bytes.len() - 1 - 14);
         let e = EstimateColumns::decode([0x12, 0x03, 1, 2, 3].as_slice()).unwrap_err();
         assert!(e.to_string().contains("source_position_m"), "{e}");
     }
@@ -614,7 +650,12 @@ mod tests {
     }
 
     fn estimate_columns() -> impl Strategy<Value = EstimateColumns> {
-        let status = prop::sample::select(vec![Status::Ok, Status::Singular, Status::Failed]);
+        let status = prop::sample::select(vec![
+            Status::Ok,
+            Status::Uncertain,
+            Status::Singular,
+            Status::Failed,
+        ]);
         (
             prop::collection::vec(status, 0..40),
             [column(120), column(120), column(40), column(40)],
@@ -622,32 +663,42 @@ mod tests {
             prop::collection::vec(any::<u32>(), 0..40),
             prop::collection::vec(any::<bool>(), 0..40),
             prop::collection::vec((any::<u64>(), "[a-z é]{0,12}"), 0..8),
+            (
+                column(360),
+                column(40),
+                prop::collection::vec(any::<u32>(), 0..40),
+            ),
         )
-            .prop_map(|(status, a, b, iterations, converged, messages)| {
-                let [
-                    source_position_m,
-                    moment_am2,
-                    range_m,
-                    tensor_condition_number,
-                ] = a;
-                let [residual_rms_nt, position_std_m, moment_std_am2] = b;
-                EstimateColumns {
-                    status,
-                    source_position_m,
-                    moment_am2,
-                    range_m,
-                    tensor_condition_number,
-                    residual_rms_nt,
-                    position_std_m,
-                    moment_std_am2,
-                    iterations,
-                    converged,
-                    messages: messages
-                        .into_iter()
-                        .map(|(index, message)| IndexedMessage { index, message })
-                        .collect(),
-                }
-            })
+            .prop_map(
+                |(status, a, b, iterations, converged, messages, (cov, sigma, dof))| {
+                    let [
+                        source_position_m,
+                        moment_am2,
+                        range_m,
+                        tensor_condition_number,
+                    ] = a;
+                    let [residual_rms_nt, position_std_m, moment_std_am2] = b;
+                    EstimateColumns {
+                        status,
+                        source_position_m,
+                        moment_am2,
+                        range_m,
+                        tensor_condition_number,
+                        residual_rms_nt,
+                        position_std_m,
+                        moment_std_am2,
+                        iterations,
+                        converged,
+                        messages: messages
+                            .into_iter()
+                            .map(|(index, message)| IndexedMessage { index, message })
+                            .collect(),
+                        position_covariance_m2: cov,
+                        sigma_nt: sigma,
+                        sigma_dof: dof,
+                    }
+                },
+            )
     }
 
     proptest! {

@@ -382,6 +382,7 @@ async fn grpc_stream_errors_are_invalid_argument() {
         method: pb::Method::Euler as i32,
         background_nt: None,
         sigma_nt: None,
+        max_relative_error: Some(-1.0),
     };
     let msgs = vec![pb::LocalizeStreamRequest {
         kind: Some(pb::localize_stream_request::Kind::Config(cfg)),
@@ -396,6 +397,11 @@ async fn grpc_stream_errors_are_invalid_argument() {
     assert!(
         err.message()
             .contains("/config/gradiometer/half_baseline_m"),
+        "{}",
+        err.message()
+    );
+    assert!(
+        err.message().contains("/config/max_relative_error"),
         "{}",
         err.message()
     );

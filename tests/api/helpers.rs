@@ -195,6 +195,7 @@ pub fn localize_request(
         background_nt: None,
         estimate_background: false,
         sigma_nt: None,
+        max_relative_error: None,
     }
 }
 

@@ -66,15 +66,19 @@ mod tests {
             })
             .collect();
         let ctx = JobContext::new(Limits::default());
-        for method in [Method::Euler, Method::Nonlinear] {
-            let setup = Setup::new(&base.gradiometer, method, None, None, "", "t").unwrap();
+        for (method, sigma) in [
+            (Method::Euler, None),
+            (Method::Euler, Some(0.01)),
+            (Method::Nonlinear, None),
+        ] {
+            let setup = Setup::new(&base.gradiometer, method, None, sigma, None, "", "t").unwrap();
             let batch = Batch::rows(specs.clone(), "/samples", 10, "t");
             let fast = run(&setup, &batch, Columns::new(10), &ctx, || Ok(None))
                 .unwrap()
                 .estimate_columns
                 .unwrap();
             let rows = run(&setup, &batch, Rows, &ctx, || Ok(None)).unwrap();
-            let mut slow = EstimateColumns::filled(200, method == Method::Nonlinear);
+            let mut slow = EstimateColumns::filled(200, setup.shape());
             let mut view = slow.view_mut();
             let mut messages = vec![];
             for (i, s) in specs.iter().enumerate() {
@@ -100,11 +104,24 @@ mod tests {
             );
             assert_eq!(bits(&fast.residual_rms_nt), bits(&slow.residual_rms_nt));
             assert_eq!(bits(&fast.position_std_m), bits(&slow.position_std_m));
+            assert_eq!(
+                bits(&fast.position_covariance_m2),
+                bits(&slow.position_covariance_m2)
+            );
+            assert_eq!(bits(&fast.sigma_nt), bits(&slow.sigma_nt));
+            assert_eq!(fast.sigma_dof, slow.sigma_dof);
+            assert_eq!(
+                fast.position_std_m.len(),
+                if setup.shape().uncertainty { 600 } else { 0 }
+            );
             assert_eq!(fast.iterations, slow.iterations);
             assert_eq!(fast.messages, slow.messages);
             // Both kinds are there, and every singular sample has its message.
             let count = |s: Status| fast.status.iter().filter(|x| **x == s).count();
-            assert!(count(Status::Ok) > 100, "{method:?}");
+            assert!(
+                count(Status::Ok) + count(Status::Uncertain) > 100,
+                "{method:?}"
+            );
             assert_eq!(count(Status::Singular), 29 + 28, "{method:?}");
             assert!(fast.messages.len() >= 29 + 28);
         }

@@ -17,7 +17,7 @@ use super::joint::joint_fit;
 use super::request::{JointFit, LocalizeRequest, Method};
 use super::setup::Setup;
 use crate::jobs::check::{sample, sample_si};
-use crate::jobs::columns::SampleColumns;
+use crate::jobs::columns::{SampleColumns, Shape};
 use crate::jobs::{Check, Estimate, JobContext, JobError, SampleSpec};
 use crate::physics::{Pose, Readings};
 
@@ -39,7 +39,7 @@ pub trait Sink {
 
     /// The writers of the runs of samples `0..n`: `n.div_ceil(run_len())` of them, run `k`
     /// for samples `k·run_len()..` up to `n`; `method` is the job's.
-    fn runs(&mut self, n: usize, method: Method) -> Vec<Self::Run<'_>>;
+    fn runs(&mut self, n: usize, shape: Shape) -> Vec<Self::Run<'_>>;
 
     /// The answer, from what the runs left (in order) and the joint fit when it was asked for.
     fn finish(
@@ -178,7 +178,7 @@ pub fn run<S: Sink>(
 ) -> Result<S::Output, JobError> {
     let n = batch.len();
     let len = sink.run_len().max(1);
-    let runs = sink.runs(n, setup.method);
+    let runs = sink.runs(n, setup.shape());
     let work = |(k, mut writer): (usize, S::Run<'_>)| {
         ctx.check_deadline()?;
         let (from, to) = (k * len, ((k + 1) * len).min(n));
@@ -244,6 +244,7 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         req.method,
         req.background_nt,
         req.sigma_nt,
+        req.max_relative_error,
         "",
         TITLE,
     )?;

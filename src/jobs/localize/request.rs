@@ -46,11 +46,23 @@ pub struct LocalizeRequest {
     /// Fit the background as three more parameters of the joint fit (needs `joint`).
     #[serde(default)]
     pub estimate_background: bool,
-    /// Reading noise σ, nT, for the standard errors; estimated from the residuals when absent.
+    /// Reading noise σ, nT, independent on each axis of each sensor. With it every estimate
+    /// carries standard errors and a position covariance (Euler's by first-order propagation
+    /// through Eq 4–6). Without it Euler reports none, and the nonlinear and joint fits
+    /// estimate σ from their residuals (`diagnostics.sigma_dof` says from how many degrees of
+    /// freedom).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1e-9)]
     pub sigma_nt: Option<f64>,
+    /// An estimate whose predicted 1-σ position error √trace(`position_covariance_m2`) exceeds
+    /// this fraction of its `range_m` has status `uncertain`. Default 0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub max_relative_error: Option<f64>,
 }
+
+/// The default of `max_relative_error`.
+pub const DEFAULT_MAX_RELATIVE_ERROR: f64 = 0.1;
 
 /// One source fitted to every sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -4,15 +4,18 @@
 //! the checked path for a sample the lanes find unfit), then, for the nonlinear method, the
 //! Levenberg–Marquardt fit started from Euler's answer.
 
-use super::request::{MIN_SIGMA_NT, Method};
-use crate::jobs::spec::{arr, finite, std3};
+use super::request::{DEFAULT_MAX_RELATIVE_ERROR, MIN_SIGMA_NT, Method};
+use crate::jobs::spec::{arr, finite, rows, std3};
 use crate::jobs::{Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, Status, V3};
 use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
 use crate::physics::inversion::fit_sample;
 use crate::physics::lanes::{BATCH, EulerLanes, EulerOut, StationLanes, run_batch};
-use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3, reading_residual_rms_local};
+use crate::physics::uncertainty::{ReadingImages, euler_covariance};
+use crate::physics::{
+    CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3, reading_residual_rms_local,
+};
 
 /// A validated per-sample set-up: what a stream's first message fixes.
 #[derive(Debug, Clone)]
@@ -24,17 +27,22 @@ pub struct Setup {
     pub background: Vec3,
     /// T.
     pub sigma: Option<f64>,
-    /// The gradiometer, correction and background as Euler's lanes use them.
+    /// An estimate whose predicted 1-σ position error exceeds this fraction of its range is
+    /// `uncertain`.
+    pub max_relative_error: f64,
+    /// The gradiometer, correction, background (and σ) as Euler's lanes use them.
     lanes: EulerLanes,
 }
 
 impl Setup {
-    /// Validate the gradiometer, background and σ; pointers are under `base`.
+    /// Validate the gradiometer, background, σ and the uncertain-status threshold; pointers
+    /// are under `base`.
     pub fn new(
         gradiometer: &GradiometerSpec,
         method: Method,
         background_nt: Option<V3>,
         sigma_nt: Option<f64>,
+        max_relative_error: Option<f64>,
         base: &str,
         title: &str,
     ) -> Result<Self, JobError> {
@@ -51,6 +59,14 @@ impl Setup {
                 format!("must be a finite number >= {MIN_SIGMA_NT} (nT)"),
             );
         }
+        if let Some(x) = max_relative_error
+            && !(x.is_finite() && x > 0.0)
+        {
+            c.fail(
+                format!("{base}/max_relative_error"),
+                "must be a finite number > 0 (a fraction of the range)",
+            );
+        }
         c.finish(title)?;
         let gradiometer = g.ok_or_else(|| {
             JobError::field(title, format!("{base}/gradiometer"), "invalid gradiometer")
@@ -62,13 +78,19 @@ impl Setup {
                 e.to_string(),
             )
         })?;
+        let sigma = sigma_nt.map(|s| s * NT);
+        let lanes = EulerLanes::new(&gradiometer, &correction, &background);
         Ok(Self {
-            lanes: EulerLanes::new(&gradiometer, &correction, &background),
+            lanes: match sigma {
+                Some(s) => lanes.with_noise(&correction, s),
+                None => lanes,
+            },
             gradiometer,
             correction,
             method,
             background,
-            sigma: sigma_nt.map(|s| s * NT),
+            sigma,
+            max_relative_error: max_relative_error.unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
         })
     }
 
@@ -107,10 +129,17 @@ impl Setup {
         )?;
         // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
         let local = Dipole::new(-sol.offset, sol.moment);
+        let covariance = self.sigma.and_then(|sigma| {
+            let (t, b) = self.correction.apply(readings);
+            let images = ReadingImages::new(&self.correction);
+            euler_covariance(&images, &t, &(b - bg), &sol, &rot, sigma)
+                .map(|c| (c.position, c.moment.diagonal()))
+        });
         Ok(EulerRow {
             euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
             residual_nt: reading_residual_rms_local(&self.gradiometer, readings, &local, &bg)
                 * (1.0 / NT),
+            covariance,
         })
     }
 
@@ -120,18 +149,48 @@ impl Setup {
             Ok(row) => row,
             Err(e) => return euler_failure(e),
         };
-        let mut est = row.estimate();
+        let mut est = row.estimate(self);
         if self.method == Method::Nonlinear {
             self.refine(&mut est, &row, pose, readings);
+            self.judge(&mut est);
         }
         est.sanitized()
+    }
+
+    /// The optional columns of this set-up's answers.
+    pub fn shape(&self) -> crate::jobs::columns::Shape {
+        let nonlinear = self.method == Method::Nonlinear;
+        crate::jobs::columns::Shape {
+            nonlinear,
+            uncertainty: nonlinear || self.sigma.is_some(),
+        }
+    }
+
+    /// `uncertain` for a located estimate whose predicted 1-σ position error √trace(Σ)
+    /// exceeds `max_relative_error` × its range.
+    #[inline]
+    fn judge(&self, est: &mut Estimate) {
+        let (Status::Ok, Some(cov), Some(range)) =
+            (est.status, &est.position_covariance_m2, est.range_m)
+        else {
+            return;
+        };
+        let error = (cov[0][0] + cov[1][1] + cov[2][2]).sqrt();
+        let limit = self.max_relative_error * range;
+        if error > limit {
+            est.status = Status::Uncertain;
+            est.diagnostics.message = Some(format!(
+                "the predicted 1-sigma position error {error:.3e} m exceeds \
+                 max_relative_error x range_m = {limit:.3e} m"
+            ));
+        }
     }
 
     /// The estimate of Euler's checked path for one sample, and whether Euler found one of its
     /// numbers not finite.
     fn checked_outcome(&self, pose: &Pose, readings: &Readings) -> (Estimate, bool) {
         match self.euler_row_checked(pose, readings) {
-            Ok(row) => (row.estimate().sanitized(), false),
+            Ok(row) => (row.estimate(self).sanitized(), false),
             Err(e) => (euler_failure(e), e == EulerError::NonFinite),
         }
     }
@@ -190,7 +249,7 @@ impl Setup {
         readings: &Readings,
     ) -> (Estimate, bool) {
         if out.ok[l] {
-            (EulerRow::lane(out, l).estimate(), false)
+            (EulerRow::lane(out, l).estimate(self), false)
         } else {
             self.checked_outcome(pose, readings)
         }
@@ -220,6 +279,10 @@ impl Setup {
                 est.range_m = Some((pose.centre - fit.source.position).norm());
                 est.position_std_m = std3(&fit.position_std);
                 est.moment_std_am2 = std3(&fit.moment_std);
+                est.position_covariance_m2 = fit.position_covariance.as_ref().map(rows);
+                est.diagnostics.sigma_nt = fit.sigma.and_then(|s| finite(s / NT));
+                est.diagnostics.sigma_dof =
+                    fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX));
                 est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
                 est.diagnostics.iterations =
                     Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
@@ -243,17 +306,27 @@ impl Setup {
     }
 }
 
-/// Euler's answer for one sample (world frame) and the RMS of its readings' residual, nT (not
-/// finite when the numbers overflow).
+/// Euler's answer for one sample (world frame), the RMS of its readings' residual, nT (not
+/// finite when the numbers overflow), and, when σ is known, the covariance of its position
+/// (m², world) and the variances of its moment ((A·m²)², world axes).
 struct EulerRow {
     euler: SourceEstimate,
     residual_nt: f64,
+    covariance: Option<(Mat3, Vec3)>,
 }
 
 impl EulerRow {
     #[inline]
-    fn estimate(&self) -> Estimate {
-        Estimate::located(&self.euler, finite(self.residual_nt))
+    fn estimate(&self, setup: &Setup) -> Estimate {
+        let mut e = Estimate::located(&self.euler, finite(self.residual_nt));
+        if let Some((position, moment)) = &self.covariance {
+            e.position_std_m = Some(arr(&position.diagonal().map(f64::sqrt)));
+            e.moment_std_am2 = Some(arr(&moment.map(f64::sqrt)));
+            e.position_covariance_m2 = Some(rows(position));
+            e.diagnostics.sigma_nt = setup.sigma.map(|s| s / NT);
+            setup.judge(&mut e);
+        }
+        e
     }
 
     /// Lane `l` of the lanes' answer.
@@ -268,6 +341,7 @@ impl EulerRow {
                 condition_number: out.condition_number.0[l],
             },
             residual_nt: out.residual_rms.0[l] * (1.0 / NT),
+            covariance: out.covariance.as_ref().map(|c| c.lane(l)),
         }
     }
 }
@@ -307,6 +381,7 @@ mod tests {
             &base.gradiometer,
             Method::Euler,
             Some([30.0, -20.0, 45.0]),
+            None,
             None,
             "",
             "t",

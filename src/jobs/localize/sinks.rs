@@ -2,8 +2,8 @@
 //! ([`Columns`]). The JSON writer, the third, is the REST adapter's (`http::body`).
 
 use super::pipeline::{RunSink, Sink};
-use super::request::{JointFit, LocalizeResponse, Method};
-use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage};
+use super::request::{JointFit, LocalizeResponse};
+use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage, Shape};
 use crate::jobs::{Estimate, JobError};
 
 /// Samples a run of the rows and the columns: fewer are worked on in one thread.
@@ -37,7 +37,7 @@ impl Sink for Rows {
         RUN
     }
 
-    fn runs(&mut self, n: usize, _: Method) -> Vec<RowsRun> {
+    fn runs(&mut self, n: usize, _: Shape) -> Vec<RowsRun> {
         (0..n.div_ceil(RUN))
             .map(|k| RowsRun(Vec::with_capacity(RUN.min(n - k * RUN))))
             .collect()
@@ -110,8 +110,8 @@ impl Sink for Columns {
         RUN
     }
 
-    fn runs(&mut self, n: usize, method: Method) -> Vec<ColumnsRun<'_>> {
-        self.out = EstimateColumns::filled(n, method == Method::Nonlinear);
+    fn runs(&mut self, n: usize, shape: Shape) -> Vec<ColumnsRun<'_>> {
+        self.out = EstimateColumns::filled(n, shape);
         let mut rest = self.out.view_mut();
         let mut runs = Vec::with_capacity(n.div_ceil(RUN));
         while rest.len() > 0 {
