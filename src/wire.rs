@@ -415,6 +415,9 @@ impl ToProto for LocalizeResponse {
                 residual_rms_nt: j.residual_rms_nt,
                 iterations: j.iterations,
                 converged: j.converged,
+                position_covariance_m2: j.position_covariance_m2.iter().flatten().map(pv).collect(),
+                sigma_nt: j.sigma_nt,
+                sigma_dof: j.sigma_dof,
             }),
         }
     }
@@ -493,8 +496,7 @@ pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
         moment_error_am2: e.moment_error_am2,
         location_error_vector_m: v(&e.location_error_vector_m),
         moment_error_vector_am2: v(&e.moment_error_vector_am2),
-        position_covariance_m2: (e.position_covariance_m2.len() == 3)
-            .then(|| std::array::from_fn(|i| v0(&Some(e.position_covariance_m2[i])))),
+        position_covariance_m2: rows_from_proto(&e.position_covariance_m2),
         predicted_location_error_m: e.predicted_location_error_m,
         predicted_location_error_vector_m: v(&e.predicted_location_error_vector_m),
     }
@@ -549,9 +551,17 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
                 residual_rms_nt: j.residual_rms_nt,
                 iterations: j.iterations,
                 converged: j.converged,
+                position_covariance_m2: rows_from_proto(&j.position_covariance_m2),
+                sigma_nt: j.sigma_nt,
+                sigma_dof: j.sigma_dof,
             }),
         }
     }
+}
+
+/// Three rows as a matrix (absent unless there are exactly three).
+fn rows_from_proto(r: &[pb::Vec3]) -> Option<crate::jobs::spec::M3> {
+    (r.len() == 3).then(|| std::array::from_fn(|i| [r[i].x, r[i].y, r[i].z]))
 }
 
 impl From<pb::CalibrateResponse> for CalibrateResponse {

@@ -101,8 +101,9 @@ pub struct Estimate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_location_error_m: Option<f64>,
     /// The location error (truth − estimate, m, world) that the gradiometer's sensor offsets
-    /// cause to first order when Euler uses the nominal geometry: −R·dr with
-    /// dr = −G⁻¹(dG r + 3 dB̄) (simulate only, when the gradiometer has offsets).
+    /// cause when Euler uses the nominal geometry: each sensor's reading moved by its first-order
+    /// change G(p_k)·δ_k (the source's gradient at the sensor), then Euler run exactly
+    /// (simulate only, when the gradiometer has offsets).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub predicted_location_error_vector_m: Option<V3>,
@@ -161,6 +162,27 @@ impl Estimate {
                 ..Diagnostics::default()
             },
             ..Self::without_source(Status::Ok, Diagnostics::default())
+        }
+    }
+
+    /// `uncertain` for an `ok` estimate whose predicted 1-σ position error √trace(Σ) exceeds
+    /// `max_relative_error` × its range (Σ its `position_covariance_m2`, m²); nothing changes
+    /// for an estimate without a covariance.
+    #[inline]
+    pub fn judge(&mut self, max_relative_error: f64) {
+        let (Status::Ok, Some(cov), Some(range)) =
+            (self.status, &self.position_covariance_m2, self.range_m)
+        else {
+            return;
+        };
+        let error = (cov[0][0] + cov[1][1] + cov[2][2]).sqrt();
+        let limit = max_relative_error * range;
+        if error > limit {
+            self.status = Status::Uncertain;
+            self.diagnostics.message = Some(format!(
+                "the predicted 1-sigma position error {error:.3e} m exceeds \
+                 max_relative_error x range_m = {limit:.3e} m"
+            ));
         }
     }
 

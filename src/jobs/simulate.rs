@@ -7,14 +7,17 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::spec::{arr, finite};
+use super::localize::DEFAULT_MAX_RELATIVE_ERROR;
+use super::spec::{arr, finite, rows};
 use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
     V3, schema,
 };
-use crate::physics::euler::{OffsetHandling, SourceEstimate, euler_at};
+use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
+use crate::physics::sensitivity::offset_location_error;
 use crate::physics::survey::add_noise;
+use crate::physics::uncertainty::{ReadingImages, euler_covariance};
 use crate::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Readings, Vec3, line_stations,
     reading_residual_rms,
@@ -114,7 +117,7 @@ pub struct SimulatedSample {
     pub estimate: Option<Estimate>,
 }
 
-/// Max and median of the errors over the samples whose status is ok.
+/// Max and median of the errors over the located samples (status ok or uncertain).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Summary {
     /// Largest |truth − estimate| of the position, m.
@@ -166,6 +169,8 @@ struct Plan {
     model: FieldModel,
     stations: Vec<Pose>,
     noise: Option<Noise>,
+    /// The unit readings' images through the nominal Eq 4 map (Euler's covariance).
+    images: ReadingImages,
 }
 
 fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
@@ -228,6 +233,10 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
         },
         stations,
         noise,
+        images: ReadingImages::new(
+            &FirstOrderCorrection::new(&gradiometer.without_offsets())
+                .map_err(|e| JobError::field(TITLE, "/gradiometer", e.to_string()))?,
+        ),
     })
 }
 
@@ -242,23 +251,39 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
         readings,
         &plan.model.background,
         OffsetHandling::Ignore,
-    )
-    .map(|(sol, _)| SourceEstimate::from_euler_rotated(&sol, pose, &rot))
-    {
-        Ok(e) => with_error(
-            e,
-            truth,
-            finite(
-                reading_residual_rms(
-                    &nominal,
-                    pose,
-                    &rot,
-                    readings,
-                    &Dipole::new(e.position, e.moment),
-                    &plan.model.background,
-                ) * (1.0 / NT),
-            ),
-        ),
+    ) {
+        Ok((sol, bg)) => {
+            let e = SourceEstimate::from_euler_rotated(&sol, pose, &rot);
+            let residual = reading_residual_rms(
+                &nominal,
+                pose,
+                &rot,
+                readings,
+                &Dipole::new(e.position, e.moment),
+                &plan.model.background,
+            ) * (1.0 / NT);
+            let mut est = with_error(e, truth, finite(residual));
+            // The noise's σ is known here: Euler's uncertainty under it.
+            if let Some(noise) = plan.noise.filter(|n| n.sigma > 0.0) {
+                let t = tensor_from_readings(readings, nominal.half_baseline());
+                let b = centre_field(readings) - bg;
+                if let Some(c) = euler_covariance(&plan.images, &t, &b, &sol, &rot, noise.sigma) {
+                    est.position_std_m = Some(arr(&c.position_std()));
+                    est.moment_std_am2 = Some(arr(&c.moment_std()));
+                    est.position_covariance_m2 = Some(rows(&c.position));
+                    est.diagnostics.sigma_nt = Some(noise.sigma / NT);
+                    est.judge(DEFAULT_MAX_RELATIVE_ERROR);
+                }
+            }
+            // What the offsets do to Euler on the nominal geometry, to first order.
+            if plan.gradiometer.has_offsets()
+                && let Ok(p) = offset_location_error(&plan.gradiometer, &plan.model, pose)
+            {
+                est.predicted_location_error_m = Some(p.norm());
+                est.predicted_location_error_vector_m = Some(arr(&p));
+            }
+            est
+        }
         Err(err) => Estimate::without_source(
             Status::Singular,
             Diagnostics {

@@ -491,6 +491,8 @@ impl EulerLanes {
             st.centre[2] - ro[2],
         ];
         let moment_world = rot(&moment);
+        // A plain match, not `Option::map`: nothing here may be left to a call out of line.
+        #[allow(clippy::manual_map)]
         let covariance = match &self.noise {
             Some(n) => Some(covariance_lanes(
                 n, &inv, &offset, &b, &moment, r2, kk, ob, c, s,

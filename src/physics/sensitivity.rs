@@ -57,6 +57,34 @@ pub fn predicted_location_error(
     Ok(pose.rotation() * dr)
 }
 
+/// The location error (m, world) that the gradiometer's offsets cause at `pose` when Euler uses
+/// the nominal geometry, for the scene `model`: each sensor's reading (gradiometer frame) moves
+/// by its first-order change dB_k = Rᵀ G(p_k) R δ_k, with G(p_k) the scene's gradient tensor
+/// (Eq 3, world) at the sensor's nominal world position p_k = c + R s_k; Euler (Eq 4–6) runs on
+/// the moved readings, and the change of err_location = r_true − r_estimated is R (r′ − r).
+/// Unlike [`predicted_location_error`] (the paper's Eq 8–10: the tensor at the centre, G⁻¹
+/// linearised) it stays right where the gradient varies across the cross or the tensor is
+/// badly conditioned — over the source on the paper's line, where G_xx passes through zero.
+pub fn offset_location_error(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+) -> Result<Vec3, SensitivityError> {
+    let nominal = gradiometer.without_offsets();
+    let readings = nominal.readings(model, pose)?;
+    let h = gradiometer.half_baseline();
+    let rot = pose.rotation();
+    let bg = rot.transpose() * model.background;
+    let mut moved = readings;
+    for (k, (b, d)) in moved.iter_mut().zip(gradiometer.offsets()).enumerate() {
+        let p = pose.centre + rot * nominal.sensor_position(k);
+        *b += rot.transpose() * model.gradient(&p) * (rot * d);
+    }
+    let solve = |r: &[Vec3; 4]| euler(&tensor_from_readings(r, h), &(centre_field(r) - bg));
+    let dr = solve(&moved)?.offset - solve(&readings)?.offset;
+    Ok(rot * dr)
+}
+
 /// The tensor-error ratio of Fig 5d at one station: for row 1 (the row s1 corrupts),
 /// (G′_xi − G_xi)/G_xi per component i = x, y, z (≈ Δh/2h for the paper's offset), and the
 /// ratio of norms ‖G′_x − G_x‖/‖G_x‖, where G′ comes from the real instrument's readings and
@@ -158,6 +186,45 @@ mod tests {
             (p - a).norm() < 0.02 * a.norm(),
             "predicted {p:?} actual {a:?}"
         );
+    }
+
+    /// With the gradient at each sensor and the inverse exact, the offsets' error matches the
+    /// simulated one within 5 % along the whole paper line at Δh = 5 mm wherever it is above
+    /// 0.1 m, and equals the paper's linear prediction at the line's ends.
+    #[test]
+    fn the_offset_error_with_an_exact_inverse_matches_along_the_line() {
+        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+        let mut compared = 0;
+        for i in 0..100 {
+            let pose = Pose::new(
+                Vec3::new(-300.0 + 600.0 * i as f64 / 99.0, 20.0, 100.0),
+                0.0,
+            );
+            let p = offset_location_error(&g, &scene(), &pose).unwrap();
+            let a = actual_change(&g, &pose);
+            // At a general offset too (all four sensors, every axis).
+            if i % 10 == 3 {
+                let mut d = [Vec3::new(0.002, -0.001, 0.003); 4];
+                d[2] = Vec3::new(-0.001, 0.002, 0.0);
+                let g4 = CrossGradiometer::new(0.5, d).unwrap();
+                let (p4, a4) = (
+                    offset_location_error(&g4, &scene(), &pose).unwrap(),
+                    actual_change(&g4, &pose),
+                );
+                assert!((p4 - a4).norm() < 0.05 * a4.norm(), "{i}: {p4:?} vs {a4:?}");
+            }
+            if a.norm() > 0.1 {
+                compared += 1;
+                assert!((p - a).norm() < 0.05 * a.norm(), "{i}: {p:?} vs {a:?}");
+            }
+        }
+        assert!(compared > 20, "{compared}");
+        let end = Pose::new(Vec3::new(-300.0, 20.0, 100.0), 0.0);
+        let (p, l) = (
+            offset_location_error(&g, &scene(), &end).unwrap(),
+            predicted_location_error(&g, &scene(), &end).unwrap(),
+        );
+        assert!((p - l).norm() < 0.05 * l.norm(), "{p:?} vs {l:?}");
     }
 
     #[test]

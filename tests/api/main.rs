@@ -7,3 +7,4 @@ mod helpers;
 mod ops;
 mod properties;
 mod rest;
+mod uncertainty;

@@ -63,5 +63,12 @@ pub(super) fn joint_fit(
         residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::MAX),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
+        position_covariance_m2: fit
+            .position_covariance
+            .as_ref()
+            .map(crate::jobs::spec::rows)
+            .filter(|m| m.iter().flatten().all(|x| x.is_finite())),
+        sigma_nt: fit.sigma.and_then(|s| finite(s / NT)),
+        sigma_dof: fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX)),
     })
 }

@@ -16,7 +16,9 @@ pub mod setup;
 pub mod sinks;
 
 pub use pipeline::{Batch, Prepared, RunSink, Sink, prepare, run};
-pub use request::{JointFit, LocalizeRequest, LocalizeResponse, MIN_SIGMA_NT, Method};
+pub use request::{
+    DEFAULT_MAX_RELATIVE_ERROR, JointFit, LocalizeRequest, LocalizeResponse, MIN_SIGMA_NT, Method,
+};
 pub use setup::Setup;
 pub use sinks::{Columns, Rows};
 

@@ -94,6 +94,17 @@ pub struct JointFit {
     pub iterations: u32,
     /// Whether the fit converged.
     pub converged: bool,
+    /// Covariance of the position, m², world, 3 × 3 by rows.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3>)]
+    pub position_covariance_m2: Option<crate::jobs::spec::M3>,
+    /// The reading σ behind the standard errors, nT: `sigma_nt`, or the residuals' own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_nt: Option<f64>,
+    /// ν of a σ estimated from the residuals (absent when σ was given); the standard errors
+    /// then include Student's factor √(ν/(ν − 2)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_dof: Option<u32>,
 }
 
 /// The answer of a localize job: the estimates in the form the samples came in, and the joint

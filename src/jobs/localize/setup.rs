@@ -166,24 +166,11 @@ impl Setup {
         }
     }
 
-    /// `uncertain` for a located estimate whose predicted 1-σ position error √trace(Σ)
-    /// exceeds `max_relative_error` × its range.
+    /// `uncertain` for a located estimate whose predicted error is too large
+    /// ([`Estimate::judge`]).
     #[inline]
     fn judge(&self, est: &mut Estimate) {
-        let (Status::Ok, Some(cov), Some(range)) =
-            (est.status, &est.position_covariance_m2, est.range_m)
-        else {
-            return;
-        };
-        let error = (cov[0][0] + cov[1][1] + cov[2][2]).sqrt();
-        let limit = self.max_relative_error * range;
-        if error > limit {
-            est.status = Status::Uncertain;
-            est.diagnostics.message = Some(format!(
-                "the predicted 1-sigma position error {error:.3e} m exceeds \
-                 max_relative_error x range_m = {limit:.3e} m"
-            ));
-        }
+        est.judge(self.max_relative_error);
     }
 
     /// The estimate of Euler's checked path for one sample, and whether Euler found one of its
