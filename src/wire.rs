@@ -457,6 +457,13 @@ impl ToProto for CalibrateResponse {
                 moment_am2: Some(pv(&self.source.moment_am2)),
                 position_std_m: pvo(&self.source.position_std_m),
                 moment_std_am2: pvo(&self.source.moment_std_am2),
+                position_covariance_m2: self
+                    .source
+                    .position_covariance_m2
+                    .iter()
+                    .flatten()
+                    .map(pv)
+                    .collect(),
             }),
         }
     }
@@ -582,6 +589,7 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
                 moment_am2: v0(&s.moment_am2),
                 position_std_m: v(&s.position_std_m),
                 moment_std_am2: v(&s.moment_std_am2),
+                position_covariance_m2: rows_from_proto(&s.position_covariance_m2),
             },
         }
     }

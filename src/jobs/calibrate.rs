@@ -74,6 +74,10 @@ pub struct CalibratedSource {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub moment_std_am2: Option<V3>,
+    /// Covariance of the position, m², world, 3 × 3 by rows (blind only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3>)]
+    pub position_covariance_m2: Option<super::spec::M3>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -181,6 +185,7 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
                 moment_am2: arr(&s.moment),
                 position_std_m: None,
                 moment_std_am2: None,
+                position_covariance_m2: None,
             };
             (fit, given)
         }
@@ -191,6 +196,11 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
                 moment_am2: arr(&b.source.moment),
                 position_std_m: std3(&b.position_std),
                 moment_std_am2: std3(&b.moment_std),
+                position_covariance_m2: b
+                    .position_covariance
+                    .as_ref()
+                    .map(super::spec::rows)
+                    .filter(|m| m.iter().flatten().all(|x| x.is_finite())),
             };
             (b.calibration, found)
         }

@@ -65,6 +65,8 @@ pub struct BlindCalibration {
     /// Standard errors of the position (m) and moment (A·m²) components.
     pub position_std: [Option<f64>; 3],
     pub moment_std: [Option<f64>; 3],
+    /// Covariance of the position, m², world (when every parameter is determined).
+    pub position_covariance: Option<super::Mat3>,
     /// RMS of the raw-reading residuals, T.
     pub reading_residual_rms: f64,
 }
@@ -327,6 +329,10 @@ pub fn calibrate_blind(
         source,
         position_std: [out.std[0], out.std[1], out.std[2]],
         moment_std: [out.std[3], out.std[4], out.std[5]],
+        position_covariance: out
+            .covariance
+            .as_ref()
+            .map(|c| c.fixed_view::<3, 3>(0, 0).into()),
         reading_residual_rms: out.residual_rms / NT,
     })
 }
@@ -494,7 +500,7 @@ mod tests {
     fn blind_recovers_delta_h_and_source() {
         let centre = Vec3::new(20.0, 20.0, 100.0);
         let seeds = 12;
-        let mut z2 = 0.0;
+        let (mut z2, mut chi2) = (0.0, 0.0);
         for seed in 0..seeds {
             let data = dataset(
                 0.005,
@@ -510,9 +516,20 @@ mod tests {
             assert!(e.abs() <= 2e-5, "seed {seed}: Δh error {e}");
             assert!((b.source.position - source().position).norm() <= 0.01);
             z2 += (e / b.calibration.delta_h_std.unwrap()).powi(2);
+            // The source's covariance: its diagonal is the standard errors squared, and the
+            // position error's Mahalanobis length eᵀC⁻¹e averages 3 (χ² of three degrees).
+            let c = b.position_covariance.expect("covariance");
+            for i in 0..3 {
+                let s = b.position_std[i].unwrap();
+                assert!((c[(i, i)] - s * s).abs() <= 1e-9 * s * s);
+            }
+            let d = b.source.position - source().position;
+            chi2 += (d.transpose() * c.try_inverse().unwrap() * d)[0];
         }
         let z_rms = (z2 / seeds as f64).sqrt();
         assert!((0.5..1.6).contains(&z_rms), "error/std RMS {z_rms}");
+        let per_dof = chi2 / (3 * seeds) as f64;
+        assert!((0.4..1.8).contains(&per_dof), "source χ²/dof {per_dof}");
     }
 
     #[test]
