@@ -56,6 +56,7 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
     out.push(b'}');
 }
 
+#[inline(always)]
 fn row(out: &mut Vec<u8>, [a, b, c]: &V3) {
     out.push(b'[');
     number(out, *a);
@@ -118,15 +119,9 @@ fn opt(out: &mut Vec<u8>, key: &[u8], x: Option<f64>) {
 
 #[inline(always)]
 fn opt3(out: &mut Vec<u8>, key: &[u8], v: &Option<V3>) {
-    if let Some([a, b, c]) = v {
+    if let Some(v) = v {
         out.extend_from_slice(key);
-        out.push(b'[');
-        number(out, *a);
-        out.push(b',');
-        number(out, *b);
-        out.push(b',');
-        number(out, *c);
-        out.push(b']');
+        row(out, v);
     }
 }
 

@@ -3,7 +3,7 @@
 //! and the predicted error of an offset that Euler ignores.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::{LocalizeRequest, LocalizeResponse, Method};
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, SimulateResponse, StationSpec};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
 use magtensor::proto as pb;
@@ -32,6 +32,12 @@ fn repeated_station(
         background_nt: None,
         skip_estimates: false,
     }
+}
+
+async fn localize(app: &TestApp, req: &LocalizeRequest) -> LocalizeResponse {
+    let resp = app.post_json("/v1/localize", req).await;
+    assert_eq!(resp.status(), 200);
+    resp.json().await.unwrap()
 }
 
 async fn simulate(app: &TestApp, req: &SimulateRequest) -> SimulateResponse {
@@ -90,24 +96,14 @@ async fn euler_standard_errors_are_the_spread_of_noise_draws() {
     )
     .await;
     let mut req = localize_request(samples_of(&clean), g.clone(), Method::Euler, false);
-    let reference: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let reference: LocalizeResponse = localize(&app, &req).await;
     // No σ, no uncertainty: Euler does not make one up.
     let r0 = &reference.estimates[0];
     assert!(r0.position_std_m.is_none() && r0.position_covariance_m2.is_none());
     assert!(r0.diagnostics.sigma_nt.is_none());
     req.samples = samples_of(&noisy);
     req.sigma_nt = Some(0.05);
-    let out: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let out: LocalizeResponse = localize(&app, &req).await;
     let located: Vec<&Estimate> = out.estimates.iter().collect();
     assert!(located.iter().all(|e| e.status == Status::Ok));
     assert!(located.iter().all(|e| e.diagnostics.sigma_nt == Some(0.05)));
@@ -130,12 +126,7 @@ async fn euler_standard_errors_are_the_spread_of_noise_draws() {
     // The same job as columns: the same standard errors and covariances.
     req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
     req.samples.clear();
-    let cols: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let cols: LocalizeResponse = localize(&app, &req).await;
     let cols = cols.estimate_columns.unwrap();
     assert_eq!(cols.position_covariance_m2.len(), 9 * 400);
     assert_columns_match_rows(&cols, &out.estimates);
@@ -178,12 +169,7 @@ async fn nonlinear_standard_errors_with_sigma_from_residuals_are_honest() {
     )
     .await;
     let req = localize_request(samples_of(&noisy), g, Method::Nonlinear, false);
-    let out: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let out: LocalizeResponse = localize(&app, &req).await;
     let located: Vec<&Estimate> = out.estimates.iter().collect();
     assert!(located.iter().all(|e| e.status == Status::Ok));
     assert!(located.iter().all(|e| e.diagnostics.sigma_dof == Some(6)));
@@ -232,12 +218,7 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     .await;
     let mut req = localize_request(samples_of(&sim), g.clone(), Method::Euler, false);
     req.sigma_nt = Some(0.05);
-    let out: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let out: LocalizeResponse = localize(&app, &req).await;
     let statuses: Vec<Status> = out.estimates.iter().map(|e| e.status).collect();
     let far = |s: &Status| matches!(s, Status::Uncertain | Status::Singular);
     assert_eq!(statuses[0], Status::Ok);
@@ -275,12 +256,7 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     assert_eq!(reply.estimate_columns.unwrap().status, expect);
     // A threshold of 10⁶ makes no sample uncertain; a threshold that is not > 0 is refused.
     req.max_relative_error = Some(1e6);
-    let relaxed: LocalizeResponse = app
-        .post_json("/v1/localize", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let relaxed: LocalizeResponse = localize(&app, &req).await;
     assert!(
         relaxed
             .estimates
