@@ -39,6 +39,18 @@ pub fn euler_offset_sensitivity(
     Ok(-(inv * (dg * r + db * 3.0)))
 }
 
+/// The nominal instrument's readings (T, sensor frame) at `pose` in the scene `model`, its
+/// half-baseline h (m) and the scene's background in the gradiometer frame, Rᵀ B0 (T).
+fn nominal_station(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+) -> Result<(super::Readings, f64, Vec3), SensitivityError> {
+    let readings = gradiometer.without_offsets().readings(model, pose)?;
+    let bg = pose.rotation().transpose() * model.background;
+    Ok((readings, gradiometer.half_baseline(), bg))
+}
+
 /// The location error (m, world) that the gradiometer's offsets predict at `pose` for the
 /// scene `model` (Fig 5a): the change of err_location = r_true − r_estimated that they cause,
 /// R dr with dr from [`euler_offset_sensitivity`] (the estimate c − R r moves by −R dr).
@@ -47,11 +59,8 @@ pub fn predicted_location_error(
     model: &FieldModel,
     pose: &Pose,
 ) -> Result<Vec3, SensitivityError> {
-    let nominal = gradiometer.without_offsets();
-    let readings = nominal.readings(model, pose)?;
-    let h = gradiometer.half_baseline();
+    let (readings, h, bg) = nominal_station(gradiometer, model, pose)?;
     let g = tensor_from_readings(&readings, h);
-    let bg = pose.rotation().transpose() * model.background;
     let b = centre_field(&readings) - bg;
     let dr = euler_offset_sensitivity(&g, &b, h, gradiometer.offsets())?;
     Ok(pose.rotation() * dr)
@@ -71,10 +80,8 @@ pub fn offset_location_error(
     pose: &Pose,
 ) -> Result<Vec3, SensitivityError> {
     let nominal = gradiometer.without_offsets();
-    let readings = nominal.readings(model, pose)?;
-    let h = gradiometer.half_baseline();
+    let (readings, h, bg) = nominal_station(gradiometer, model, pose)?;
     let rot = pose.rotation();
-    let bg = rot.transpose() * model.background;
     let mut moved = readings;
     for (k, (b, d)) in moved.iter_mut().zip(gradiometer.offsets()).enumerate() {
         let p = pose.centre + rot * nominal.sensor_position(k);
