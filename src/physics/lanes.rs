@@ -599,19 +599,21 @@ fn covariance_lanes<const L: usize>(
         w[i] = kr * r[i] * 3.0;
     }
     let (p_diag, a_diag) = (kr * rb3, kr * r2 * 2.0);
-    let mut p = [[z; 3]; 3];
+    // Q = −P t⁻¹ row by row: q_i = −(u_i (rᵀt⁻¹) + w_i (bᵀt⁻¹) + p_diag (t⁻¹)_i).
+    let mut rt = [z; 3];
+    let mut bt = [z; 3];
+    for j in 0..3 {
+        rt[j] = r[0] * inv[0][j] + r[1] * inv[1][j] + r[2] * inv[2][j];
+        bt[j] = b[0] * inv[0][j] + b[1] * inv[1][j] + b[2] * inv[2][j];
+    }
+    let mut q = [[z; 3]; 3];
     let mut a = [[z; 3]; 3];
     for i in 0..3 {
         for j in 0..3 {
-            p[i][j] = u[i] * r[j] + w[i] * b[j];
+            q[i][j] = -(u[i] * rt[j] + w[i] * bt[j] + p_diag * inv[i][j]);
             a[i][j] = w[i] * r[j];
         }
-        p[i][i] = p[i][i] + p_diag;
         a[i][i] = a[i][i] - a_diag;
-    }
-    let mut q = mat_mul(&p, inv);
-    for x in q.iter_mut().flatten() {
-        *x = -*x;
     }
     let svb_t = [
         [svb[0][0], svb[1][0], svb[2][0]],
