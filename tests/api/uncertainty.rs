@@ -273,9 +273,10 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     );
 }
 
-/// Along the paper's line with Δh = 5 mm, the first-order predicted location error of the
-/// ignored offset agrees with the error nominal Euler actually makes (less its finite-difference
-/// error, which the nominal instrument makes too) within 20 % wherever that exceeds 0.1 m.
+/// Along the paper's line with Δh = 5 mm, the predicted location error of the ignored offset
+/// agrees within 20 % with the error nominal Euler actually makes, both with and without its
+/// finite-difference error (which the nominal instrument makes too), wherever that exceeds
+/// 0.1 m.
 #[tokio::test]
 async fn the_predicted_error_of_an_ignored_offset_is_the_actual_one() {
     let app = spawn_app().await;
@@ -302,6 +303,8 @@ async fn the_predicted_error_of_an_ignored_offset_is_the_actual_one() {
                 norm(&p, &actual) <= 0.2 * actual_norm,
                 "predicted {p:?} vs actual {actual:?}"
             );
+            // And against nominal Euler's whole error, its finite-difference part included.
+            assert!(norm(&p, &a) <= 0.2 * norm(&a, &[0.0; 3]), "{p:?} vs {a:?}");
         }
     }
     assert!(compared >= 20, "{compared} stations compared");
