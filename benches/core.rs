@@ -96,6 +96,30 @@ fn euler(c: &mut Criterion) {
             black_box(acc)
         })
     });
+    // The plain route to an estimate's covariance (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ), after
+    // the corrected Euler: what the lanes' closed form replaces.
+    let images = magtensor::physics::uncertainty::ReadingImages::new(&corr);
+    grp.bench_function("corrected_with_moment_and_plain_covariance", |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (p, r) in black_box(&st).iter().zip(black_box(&readings)) {
+                let (t, f) = corr.apply(r);
+                if let Ok(s) = magtensor::physics::euler::euler(&t, &f)
+                    && let Some(c) = magtensor::physics::uncertainty::euler_covariance(
+                        &images,
+                        &t,
+                        &f,
+                        &s,
+                        &p.rotation(),
+                        1e-12,
+                    )
+                {
+                    acc += s.offset.x + c.position[(0, 0)] + c.moment[(2, 2)];
+                }
+            }
+            black_box(acc)
+        })
+    });
     // As the service does it for each sample: finiteness, the rotation of the pose, the
     // corrected Euler and the world-frame estimate.
     let g5 = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
