@@ -144,7 +144,10 @@ fn euler(c: &mut Criterion) {
     // (physics::lanes, the localize job's path): stations packed as the job packs them; and
     // the same with each estimate's covariances under 1 pT of reading noise.
     let plain = magtensor::physics::lanes::EulerLanes::new(&g5, &corr, &Vec3::zeros());
-    let noisy = plain.with_noise(&corr, 1e-12);
+    let noisy = plain.with_noise(
+        &magtensor::physics::uncertainty::ReadingImages::new(&corr),
+        1e-12,
+    );
     for (name, lanes) in [
         ("lanes_corrected_world_residual", plain),
         ("lanes_corrected_world_residual_covariance", noisy),

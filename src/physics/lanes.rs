@@ -372,13 +372,10 @@ impl EulerLanes {
     }
 
     /// The same lanes that also give each estimate's covariances under independent reading
-    /// noise σ (`sigma`, T), by the images of the unit readings through `correction` (the one
-    /// these lanes were made with).
-    pub fn with_noise(mut self, correction: &FirstOrderCorrection, sigma: f64) -> Self {
-        self.noise = Some(NoiseLanes::new(
-            &ReadingImages::new(correction),
-            sigma * sigma,
-        ));
+    /// noise σ (`sigma`, T), by the images of the unit readings through the correction these
+    /// lanes were made with (`ReadingImages::new` of it).
+    pub fn with_noise(mut self, images: &ReadingImages, sigma: f64) -> Self {
+        self.noise = Some(NoiseLanes::new(images, sigma * sigma));
         self
     }
 
@@ -729,7 +726,10 @@ mod tests {
             let (lanes, g, ..) = station(&mut rng, trial % 2 == 0);
             // Every third trial with the covariances too.
             let lanes = if trial % 3 == 0 {
-                lanes.with_noise(&FirstOrderCorrection::new(&g).unwrap(), 1e-12)
+                lanes.with_noise(
+                    &ReadingImages::new(&FirstOrderCorrection::new(&g).unwrap()),
+                    1e-12,
+                )
             } else {
                 lanes
             };
@@ -791,7 +791,8 @@ mod tests {
             let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1);
             let correction = FirstOrderCorrection::new(&g).unwrap();
             let sigma = 1e-11;
-            let o = one(&lanes.with_noise(&correction, sigma), &pose, &readings);
+            let images = ReadingImages::new(&correction);
+            let o = one(&lanes.with_noise(&images, sigma), &pose, &readings);
             assert!(o.ok[0], "{trial}");
             let rot = pose.rotation();
             let (sol, _) = euler_at(
@@ -842,7 +843,6 @@ mod tests {
             // The covariances: the plain route (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ).
             let (t, b) = correction.apply(&readings);
             let b = b - rot.transpose() * background;
-            let images = crate::physics::uncertainty::ReadingImages::new(&correction);
             let plain =
                 crate::physics::uncertainty::euler_covariance(&images, &t, &b, &sol, &rot, sigma)
                     .unwrap();

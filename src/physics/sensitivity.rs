@@ -79,12 +79,11 @@ pub fn offset_location_error(
     model: &FieldModel,
     pose: &Pose,
 ) -> Result<Vec3, SensitivityError> {
-    let nominal = gradiometer.without_offsets();
     let (readings, h, bg) = nominal_station(gradiometer, model, pose)?;
     let rot = pose.rotation();
     let mut moved = readings;
     for (k, (b, d)) in moved.iter_mut().zip(gradiometer.offsets()).enumerate() {
-        let p = pose.centre + rot * nominal.sensor_position(k);
+        let p = pose.centre + rot * gradiometer.nominal_position(k);
         *b += rot.transpose() * model.gradient(&p) * (rot * d);
     }
     let solve = |r: &[Vec3; 4]| euler(&tensor_from_readings(r, h), &(centre_field(r) - bg));

@@ -30,6 +30,9 @@ pub struct Setup {
     /// An estimate whose predicted 1-σ position error exceeds this fraction of its range is
     /// `uncertain`.
     pub max_relative_error: f64,
+    /// The unit readings' images through the correction, when σ is known (Euler's
+    /// covariance).
+    images: Option<ReadingImages>,
     /// The gradiometer, correction, background (and σ) as Euler's lanes use them.
     lanes: EulerLanes,
 }
@@ -80,11 +83,13 @@ impl Setup {
         })?;
         let sigma = sigma_nt.map(|s| s * NT);
         let lanes = EulerLanes::new(&gradiometer, &correction, &background);
+        let images = sigma.map(|_| ReadingImages::new(&correction));
         Ok(Self {
-            lanes: match sigma {
-                Some(s) => lanes.with_noise(&correction, s),
-                None => lanes,
+            lanes: match (sigma, &images) {
+                (Some(s), Some(images)) => lanes.with_noise(images, s),
+                _ => lanes,
             },
+            images,
             gradiometer,
             correction,
             method,
@@ -129,12 +134,14 @@ impl Setup {
         )?;
         // In the gradiometer frame, where Euler's answer is: the source at −r from the centre.
         let local = Dipole::new(-sol.offset, sol.moment);
-        let covariance = self.sigma.and_then(|sigma| {
-            let (t, b) = self.correction.apply(readings);
-            let images = ReadingImages::new(&self.correction);
-            euler_covariance(&images, &t, &(b - bg), &sol, &rot, sigma)
-                .map(|c| (c.position, c.moment.diagonal()))
-        });
+        let covariance = self
+            .sigma
+            .zip(self.images.as_ref())
+            .and_then(|(sigma, images)| {
+                let (t, b) = self.correction.apply(readings);
+                euler_covariance(images, &t, &(b - bg), &sol, &rot, sigma)
+                    .map(|c| (c.position, c.moment.diagonal()))
+            });
         Ok(EulerRow {
             euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
             residual_nt: reading_residual_rms_local(&self.gradiometer, readings, &local, &bg)
