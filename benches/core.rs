@@ -98,7 +98,7 @@ fn euler(c: &mut Criterion) {
     });
     // The plain route to an estimate's covariance (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ), after
     // the corrected Euler: what the lanes' closed form replaces.
-    let images = magtensor::physics::uncertainty::ReadingImages::new(&corr);
+    let images = magtensor::physics::uncertainty::ReadingImages::new(&corr, None);
     grp.bench_function("corrected_with_moment_and_plain_covariance", |b| {
         b.iter(|| {
             let mut acc = 0.0;
@@ -145,38 +145,78 @@ fn euler(c: &mut Criterion) {
     // the same with each estimate's covariances under 1 pT of reading noise.
     let plain = magtensor::physics::lanes::EulerLanes::new(&g5, &corr, &Vec3::zeros());
     let noisy = plain.with_noise(
-        &magtensor::physics::uncertainty::ReadingImages::new(&corr),
+        &magtensor::physics::uncertainty::ReadingImages::new(&corr, None),
         1e-12,
     );
+    use magtensor::physics::lanes::{Level, Tilted, run_batch, run_batch_tilted};
     for (name, lanes) in [
         ("lanes_corrected_world_residual", plain),
         ("lanes_corrected_world_residual_covariance", noisy),
     ] {
-        grp.bench_function(name, |b| {
-            use magtensor::physics::lanes::{BATCH, StationLanes, run_batch};
-            b.iter(|| {
-                let mut acc = 0.0;
-                let mut lane = StationLanes::<BATCH>::default();
-                let (st, readings) = (black_box(&st), black_box(&readings));
-                for (ps, rs) in st.chunks_exact(BATCH).zip(readings.chunks_exact(BATCH)) {
-                    for (l, (p, r)) in ps.iter().zip(rs).enumerate() {
-                        lane.set(l, &p.centre, p.sin_cos(), r);
-                    }
-                    let out = run_batch(&lanes, &lane);
-                    for l in 0..BATCH {
-                        if out.ok[l] {
-                            acc += out.position[0].0[l] + out.moment[0].0[l];
-                            if let Some(c) = &out.covariance {
-                                acc += c.position[0].0[l] + c.moment[2].0[l];
-                            }
+        bench_lanes::<Level<BATCH>>(&mut grp, name, &lanes, &st, &readings, run_batch);
+    }
+    // The real instrument: every station tilted (roll 8°, pitch −5°), every sensor with a
+    // full response (gains 1 % off the identity, biases 50 nT) undone in the lanes.
+    let tilted: Vec<_> = st
+        .iter()
+        .map(|p| magtensor::physics::Pose::with_attitude(p.centre, [8.0, -5.0, p.heading_deg]))
+        .collect();
+    let response = magtensor::physics::gradiometer::SensorResponse::new(
+        std::array::from_fn(|k| {
+            nalgebra::Matrix3::from_fn(|i, j| {
+                f64::from(u8::from(i == j)) + 0.01 * ((3 * i + j + k) as f64).sin()
+            })
+        }),
+        [Vec3::new(50e-9, -50e-9, 20e-9); 4],
+    )
+    .unwrap();
+    let real = g5.with_response(Some(response));
+    let real_readings = simulate(&real, &FieldModel::single(source()), &tilted, None).unwrap();
+    let real_lanes = magtensor::physics::lanes::EulerLanes::new(&real, &corr, &Vec3::zeros());
+    bench_lanes::<Tilted<BATCH>>(
+        &mut grp,
+        "lanes_tilted_response",
+        &real_lanes,
+        &tilted,
+        &real_readings,
+        run_batch_tilted,
+    );
+    grp.finish();
+}
+
+use magtensor::physics::lanes::{BATCH, EulerLanes, EulerOut, Frame, StationLanes};
+
+/// The lanes on every station, packed as the localize job packs them, `BATCH` per call.
+fn bench_lanes<F: Frame<BATCH>>(
+    grp: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    lanes: &EulerLanes,
+    st: &[magtensor::physics::Pose],
+    readings: &[magtensor::physics::Readings],
+    run: fn(&EulerLanes, &StationLanes<BATCH, F>) -> EulerOut<BATCH>,
+) {
+    grp.bench_function(name, |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            let mut lane = StationLanes::<BATCH, F>::default();
+            let (st, readings) = (black_box(st), black_box(readings));
+            for (ps, rs) in st.chunks_exact(BATCH).zip(readings.chunks_exact(BATCH)) {
+                for (l, (p, r)) in ps.iter().zip(rs).enumerate() {
+                    lane.set(l, p, r);
+                }
+                let out = run(lanes, &lane);
+                for l in 0..BATCH {
+                    if out.ok[l] {
+                        acc += out.position[0].0[l] + out.moment[0].0[l];
+                        if let Some(c) = &out.covariance {
+                            acc += c.position[0].0[l] + c.moment[2].0[l];
                         }
                     }
                 }
-                black_box(acc)
-            })
-        });
-    }
-    grp.finish();
+            }
+            black_box(acc)
+        })
+    });
 }
 
 fn calibration(c: &mut Criterion) {

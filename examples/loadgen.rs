@@ -67,7 +67,8 @@ fn samples(n: usize) -> Vec<SampleSpec> {
         .zip(r)
         .map(|(p, r)| SampleSpec {
             position_m: [p.centre.x, p.centre.y, p.centre.z],
-            heading_deg: p.heading_deg,
+            heading_deg: Some(p.heading_deg),
+            attitude_deg: None,
             readings_nt: std::array::from_fn(|k| [r[k].x * 1e9, r[k].y * 1e9, r[k].z * 1e9]),
         })
         .collect()
@@ -77,6 +78,8 @@ fn gradiometer() -> GradiometerSpec {
     GradiometerSpec {
         half_baseline_m: 0.5,
         sensor_offsets_m: Some([[0.005, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
+        sensor_gains: None,
+        sensor_biases_nt: None,
     }
 }
 
@@ -98,7 +101,8 @@ fn calibrate_req() -> CalibrateRequest {
     let s = samples(1)[0];
     let rotations = (0..12)
         .map(|k| RotationSpec {
-            heading_deg: 30.0 * k as f64,
+            heading_deg: Some(30.0 * k as f64),
+            attitude_deg: None,
             readings_nt: s.readings_nt,
         })
         .collect();
@@ -106,6 +110,8 @@ fn calibrate_req() -> CalibrateRequest {
         gradiometer: GradiometerSpec {
             half_baseline_m: 0.5,
             sensor_offsets_m: None,
+            sensor_gains: None,
+            sensor_biases_nt: None,
         },
         position_m: s.position_m,
         rotations,
@@ -121,15 +127,17 @@ fn calibrate_req() -> CalibrateRequest {
 fn simulate_req() -> SimulateRequest {
     SimulateRequest {
         gradiometer: gradiometer(),
-        source: DipoleSpec {
+        source: Some(DipoleSpec {
             position_m: [0.0; 3],
             moment_am2: [4.5e7, 1e5, 1e6],
-        },
+        }),
+        sources: None,
         line: Some(LineSpec {
             start_m: [-300.0, 20.0, 100.0],
             end_m: [300.0, 20.0, 100.0],
             points: 20,
-            heading_deg: 0.0,
+            heading_deg: None,
+            attitude_deg: None,
         }),
         stations: None,
         noise: None,

@@ -85,10 +85,7 @@ impl Shape {
     fn gradiometer(&mut self, g: &Option<pb::Gradiometer>, pointer: &str) -> GradiometerSpec {
         let Some(g) = g else {
             self.fail(pointer.to_string(), "is required");
-            return GradiometerSpec {
-                half_baseline_m: 0.0,
-                sensor_offsets_m: None,
-            };
+            return GradiometerSpec::nominal(0.0);
         };
         let sensor_offsets_m = if g.sensor_offsets_m.is_empty() {
             None
@@ -97,9 +94,39 @@ impl Shape {
                 format!("{pointer}/sensor_offsets_m")
             }))
         };
+        let sensor_gains = if g.sensor_gains.is_empty() {
+            None
+        } else if g.sensor_gains.len() != 4 {
+            self.fail(
+                format!("{pointer}/sensor_gains"),
+                "must hold exactly four matrices, s1..s4",
+            );
+            None
+        } else {
+            Some(std::array::from_fn(|k| {
+                let rows = &g.sensor_gains[k].rows;
+                if rows.len() != 3 {
+                    self.fail(
+                        format!("{pointer}/sensor_gains/{k}"),
+                        "must hold exactly three rows",
+                    );
+                    return [[0.0; 3]; 3];
+                }
+                std::array::from_fn(|i| [rows[i].x, rows[i].y, rows[i].z])
+            }))
+        };
+        let sensor_biases_nt = if g.sensor_biases_nt.is_empty() {
+            None
+        } else {
+            Some(self.four(&g.sensor_biases_nt, || {
+                format!("{pointer}/sensor_biases_nt")
+            }))
+        };
         GradiometerSpec {
             half_baseline_m: g.half_baseline_m,
             sensor_offsets_m,
+            sensor_gains: sensor_gains.map(Box::new),
+            sensor_biases_nt: sensor_biases_nt.map(Box::new),
         }
     }
 
@@ -113,10 +140,14 @@ impl Shape {
     fn samples(&mut self, s: &[pb::Sample], base: &str) -> Vec<SampleSpec> {
         s.iter()
             .enumerate()
-            .map(|(i, s)| SampleSpec {
-                position_m: self.vec(&s.position_m, || format!("{base}/{i}/position_m")),
-                heading_deg: s.heading_deg,
-                readings_nt: self.four(&s.readings_nt, || format!("{base}/{i}/readings_nt")),
+            .map(|(i, s)| {
+                let (heading_deg, attitude_deg) = angles(s.heading_deg, &s.attitude_deg);
+                SampleSpec {
+                    position_m: self.vec(&s.position_m, || format!("{base}/{i}/position_m")),
+                    heading_deg,
+                    attitude_deg,
+                    readings_nt: self.four(&s.readings_nt, || format!("{base}/{i}/readings_nt")),
+                }
             })
             .collect()
     }
@@ -142,6 +173,16 @@ impl Shape {
         } else {
             Err(JobError::invalid(title, self.errors))
         }
+    }
+}
+
+/// A message's heading and attitude as the JSON fields: proto3 cannot tell a heading of 0 from
+/// none, so with an attitude set a zero heading counts as absent (and a non-zero one as given
+/// twice, which validation refuses).
+fn angles(heading_deg: f64, attitude: &Option<pb::Vec3>) -> (Option<f64>, Option<V3>) {
+    match attitude {
+        Some(a) => ((heading_deg != 0.0).then_some(heading_deg), Some([a.x, a.y, a.z])),
+        None => (Some(heading_deg), None),
     }
 }
 
@@ -179,16 +220,21 @@ impl FromProto for SimulateRequest {
         let mut s = Shape::default();
         let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
         let source = s.dipole(&p.source, "/source");
-        if source.is_none() {
-            s.fail("/source".into(), "is required");
-        }
+        let sources: Vec<DipoleSpec> = p
+            .sources
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| s.dipole(&Some(*d), &format!("/sources/{i}")))
+            .collect();
         let (line, stations) = match &p.survey {
             Some(Survey::Line(l)) => {
+                let (heading_deg, attitude_deg) = angles(l.heading_deg, &l.attitude_deg);
                 let line = LineSpec {
                     start_m: s.vec(&l.start_m, || "/line/start_m".into()),
                     end_m: s.vec(&l.end_m, || "/line/end_m".into()),
                     points: l.points,
-                    heading_deg: l.heading_deg,
+                    heading_deg,
+                    attitude_deg,
                 };
                 (Some(line), None)
             }
@@ -197,9 +243,14 @@ impl FromProto for SimulateRequest {
                     .stations
                     .iter()
                     .enumerate()
-                    .map(|(i, st)| StationSpec {
-                        position_m: s.vec(&st.position_m, || format!("/stations/{i}/position_m")),
-                        heading_deg: st.heading_deg,
+                    .map(|(i, st)| {
+                        let (heading_deg, attitude_deg) = angles(st.heading_deg, &st.attitude_deg);
+                        StationSpec {
+                            position_m: s
+                                .vec(&st.position_m, || format!("/stations/{i}/position_m")),
+                            heading_deg,
+                            attitude_deg,
+                        }
                     })
                     .collect();
                 (None, Some(stations))
@@ -208,10 +259,8 @@ impl FromProto for SimulateRequest {
         };
         let req = SimulateRequest {
             gradiometer,
-            source: source.unwrap_or(DipoleSpec {
-                position_m: [0.0; 3],
-                moment_am2: [0.0; 3],
-            }),
+            source,
+            sources: (!sources.is_empty()).then_some(sources),
             line,
             stations,
             noise: p.noise.map(|n| NoiseSpec {
@@ -261,9 +310,13 @@ impl FromProto for CalibrateRequest {
             .rotations
             .iter()
             .enumerate()
-            .map(|(i, r)| RotationSpec {
-                heading_deg: r.heading_deg,
-                readings_nt: s.four(&r.readings_nt, || format!("/rotations/{i}/readings_nt")),
+            .map(|(i, r)| {
+                let (heading_deg, attitude_deg) = angles(r.heading_deg, &r.attitude_deg);
+                RotationSpec {
+                    heading_deg,
+                    attitude_deg,
+                    readings_nt: s.four(&r.readings_nt, || format!("/rotations/{i}/readings_nt")),
+                }
             })
             .collect();
         let source = s.dipole(&p.source, "/source");
@@ -327,9 +380,11 @@ pub fn stream_samples(
         .enumerate()
         .map(|(i, smp)| {
             let i = first_index + i;
+            let (heading_deg, attitude_deg) = angles(smp.heading_deg, &smp.attitude_deg);
             SampleSpec {
                 position_m: s.vec(&smp.position_m, || format!("/samples/{i}/position_m")),
-                heading_deg: smp.heading_deg,
+                heading_deg,
+                attitude_deg,
                 readings_nt: s.four(&smp.readings_nt, || format!("/samples/{i}/readings_nt")),
             }
         })
@@ -382,7 +437,8 @@ impl ToProto for SimulateResponse {
                 .iter()
                 .map(|s| pb::SimulatedSample {
                     position_m: Some(pv(&s.position_m)),
-                    heading_deg: s.heading_deg,
+                    heading_deg: s.heading_deg.unwrap_or(0.0),
+                    attitude_deg: pvo(&s.attitude_deg),
                     readings_nt: s.readings_nt.iter().map(pv).collect(),
                     tensor_nt_per_m: s.tensor_nt_per_m.iter().map(pv).collect(),
                     field_nt: Some(pv(&s.field_nt)),
@@ -521,7 +577,8 @@ impl From<pb::SimulateResponse> for SimulateResponse {
                 .iter()
                 .map(|s| SimulatedSample {
                     position_m: v0(&s.position_m),
-                    heading_deg: s.heading_deg,
+                    heading_deg: s.attitude_deg.is_none().then_some(s.heading_deg),
+                    attitude_deg: v(&s.attitude_deg),
                     readings_nt: four(&s.readings_nt),
                     tensor_nt_per_m: std::array::from_fn(|i| {
                         s.tensor_nt_per_m
@@ -609,14 +666,31 @@ pub mod request {
                 .sensor_offsets_m
                 .map(|o| o.iter().map(pv).collect())
                 .unwrap_or_default(),
+            sensor_gains: g
+                .sensor_gains
+                .as_deref()
+                .map(|c| {
+                    c.iter()
+                        .map(|m| pb::Matrix3 {
+                            rows: m.iter().map(pv).collect(),
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
+            sensor_biases_nt: g
+                .sensor_biases_nt
+                .as_deref()
+                .map(|b| b.iter().map(pv).collect())
+                .unwrap_or_default(),
         }
     }
 
     pub fn sample(s: &SampleSpec) -> pb::Sample {
         pb::Sample {
             position_m: Some(pv(&s.position_m)),
-            heading_deg: s.heading_deg,
+            heading_deg: s.heading_deg.unwrap_or(0.0),
             readings_nt: s.readings_nt.iter().map(pv).collect(),
+            attitude_deg: pvo(&s.attitude_deg),
         }
     }
 
@@ -630,20 +704,23 @@ pub mod request {
     pub fn simulate(r: &SimulateRequest) -> pb::SimulateRequest {
         pb::SimulateRequest {
             gradiometer: Some(gradiometer(&r.gradiometer)),
-            source: Some(dipole(&r.source)),
+            source: r.source.as_ref().map(dipole),
+            sources: r.sources.iter().flatten().map(dipole).collect(),
             survey: match (&r.line, &r.stations) {
                 (Some(l), _) => Some(Survey::Line(pb::Line {
                     start_m: Some(pv(&l.start_m)),
                     end_m: Some(pv(&l.end_m)),
                     points: l.points,
-                    heading_deg: l.heading_deg,
+                    heading_deg: l.heading_deg.unwrap_or(0.0),
+                    attitude_deg: pvo(&l.attitude_deg),
                 })),
                 (None, Some(st)) => Some(Survey::Stations(pb::StationList {
                     stations: st
                         .iter()
                         .map(|s| pb::Station {
                             position_m: Some(pv(&s.position_m)),
-                            heading_deg: s.heading_deg,
+                            heading_deg: s.heading_deg.unwrap_or(0.0),
+                            attitude_deg: pvo(&s.attitude_deg),
                         })
                         .collect(),
                 })),
@@ -733,8 +810,9 @@ pub mod request {
                 .rotations
                 .iter()
                 .map(|x| pb::Rotation {
-                    heading_deg: x.heading_deg,
+                    heading_deg: x.heading_deg.unwrap_or(0.0),
                     readings_nt: x.readings_nt.iter().map(pv).collect(),
+                    attitude_deg: pvo(&x.attitude_deg),
                 })
                 .collect(),
             source: r.source.as_ref().map(dipole),

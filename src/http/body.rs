@@ -576,7 +576,8 @@ mod tests {
                 let f = 1.0 + 0.01 * i as f64;
                 SampleSpec {
                     position_m: [20.0 + i as f64, 20.0, 100.0],
-                    heading_deg: 7.0 * i as f64,
+                    heading_deg: Some(7.0 * i as f64),
+                    attitude_deg: None,
                     // Every fifth sample reads nothing: singular, with a message.
                     readings_nt: base
                         .readings_nt

@@ -22,12 +22,17 @@ pub enum Model {
     Linearized,
 }
 
-/// One heading of the rotation dataset.
+/// One attitude of the rotation dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RotationSpec {
-    /// Degrees about world Z.
-    pub heading_deg: f64,
+    /// Degrees about world Z, the gradiometer level. Default 0. Not with `attitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]`, degrees, as a sample's. Not with `heading_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
     /// Four readings, nT, sensor frame, s1..s4.
     #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
@@ -146,9 +151,15 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         .rotations
         .iter()
         .enumerate()
-        .map(|(i, r)| Rotation {
-            heading_deg: c.finite(|| format!("/rotations/{i}/heading_deg"), r.heading_deg),
-            readings: c.readings(|| format!("/rotations/{i}/readings_nt"), &r.readings_nt),
+        .map(|(i, r)| {
+            let base = || format!("/rotations/{i}");
+            let pose = c.angles(&base, r.heading_deg, r.attitude_deg).pose(centre);
+            Rotation {
+                heading_deg: pose.heading_deg,
+                roll_deg: pose.roll_deg,
+                pitch_deg: pose.pitch_deg,
+                readings: c.readings(|| format!("/rotations/{i}/readings_nt"), &r.readings_nt),
+            }
         })
         .collect();
     let source = req.source.as_ref().map(|s| c.dipole("/source", s));

@@ -2,10 +2,12 @@
 //! with all of them.
 
 use super::spec::{
-    DipoleSpec, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT, SampleSpec, V3, v3,
+    Angles, DipoleSpec, GradiometerSpec, M3, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT,
+    SampleSpec, V3, v3,
 };
 use super::{FieldError, JobError};
-use crate::physics::{CrossGradiometer, Dipole, Pose, Readings, Vec3};
+use crate::physics::gradiometer::{MAX_GAIN_CONDITION, SensorResponse, gain_condition};
+use crate::physics::{CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3};
 
 /// Collects validation failures, each with the JSON pointer of the offending field, and stops
 /// collecting after a hundred so that a bad million-sample body gives a bounded answer.
@@ -89,10 +91,116 @@ impl Check {
                 );
             }
         }
+        let response = self.response(&pointer, g);
         if !self.ok() {
             return None;
         }
-        CrossGradiometer::new(h, offsets).ok()
+        Some(CrossGradiometer::new(h, offsets).ok()?.with_response(response))
+    }
+
+    /// The sensors' response of `g` (`None` when both gains and biases are absent): every
+    /// number finite, every gain's condition number at most [`MAX_GAIN_CONDITION`].
+    fn response(
+        &mut self,
+        pointer: &impl Fn() -> String,
+        g: &GradiometerSpec,
+    ) -> Option<SensorResponse> {
+        if g.sensor_gains.is_none() && g.sensor_biases_nt.is_none() {
+            return None;
+        }
+        let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let gains: [M3; 4] = g.sensor_gains.as_deref().copied().unwrap_or([identity; 4]);
+        let mut ok = true;
+        let gains: [Mat3; 4] = std::array::from_fn(|k| {
+            let at = || format!("{}/sensor_gains/{k}", pointer());
+            let m = &gains[k];
+            let finite = m.iter().flatten().all(|x| x.is_finite());
+            if !finite {
+                for (i, row) in m.iter().enumerate() {
+                    self.finite3(|| format!("{}/{i}", at()), row);
+                }
+                ok = false;
+                return Mat3::identity();
+            }
+            let c = Mat3::from_fn(|i, j| m[i][j]);
+            let condition = gain_condition(&c);
+            if !(condition <= MAX_GAIN_CONDITION) {
+                let why = if condition.is_finite() {
+                    format!(
+                        "the gain's condition number σ_max/σ_min is {condition:.4e}, more than \
+                         {MAX_GAIN_CONDITION}: it cannot be inverted reliably"
+                    )
+                } else {
+                    "the gain is singular: it cannot be inverted".to_string()
+                };
+                self.fail(at(), why);
+                ok = false;
+            }
+            c
+        });
+        let biases: [Vec3; 4] = match &g.sensor_biases_nt {
+            None => [Vec3::zeros(); 4],
+            Some(b) => std::array::from_fn(|k| {
+                self.finite3(|| format!("{}/sensor_biases_nt/{k}", pointer()), &b[k]) * NT
+            }),
+        };
+        if !ok || !self.ok() {
+            return None;
+        }
+        match SensorResponse::new(gains, biases) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                self.fail(format!("{}/sensor_gains", pointer()), e.to_string());
+                None
+            }
+        }
+    }
+
+    /// A pose from a centre and either a heading or an attitude (not both): pointers are
+    /// `{base}/position_m`, `{base}/heading_deg`, `{base}/attitude_deg`.
+    pub(crate) fn pose(
+        &mut self,
+        base: &dyn Fn() -> String,
+        position: &V3,
+        heading_deg: Option<f64>,
+        attitude_deg: Option<V3>,
+    ) -> (Pose, Angles) {
+        let centre = self.finite3(|| format!("{}/position_m", base()), position);
+        let angles = self.angles(base, heading_deg, attitude_deg);
+        (angles.pose(centre), angles)
+    }
+
+    /// A heading or an attitude, not both, every number finite: pointers `{base}/heading_deg`
+    /// and `{base}/attitude_deg`.
+    pub(crate) fn angles(
+        &mut self,
+        base: &dyn Fn() -> String,
+        heading_deg: Option<f64>,
+        attitude_deg: Option<V3>,
+    ) -> Angles {
+        let angles = match Angles::of(heading_deg, attitude_deg) {
+            Some(a) => a,
+            None => {
+                self.fail(
+                    format!("{}/heading_deg", base()),
+                    "give heading_deg or attitude_deg, not both",
+                );
+                self.fail(
+                    format!("{}/attitude_deg", base()),
+                    "give attitude_deg or heading_deg, not both",
+                );
+                Angles::Heading(0.0)
+            }
+        };
+        match angles {
+            Angles::Heading(h) => {
+                self.finite(|| format!("{}/heading_deg", base()), h);
+            }
+            Angles::Attitude(a) => {
+                self.finite3(|| format!("{}/attitude_deg", base()), &a);
+            }
+        }
+        angles
     }
 
     pub(crate) fn dipole(&mut self, pointer: &str, d: &DipoleSpec) -> Dipole {
@@ -132,16 +240,36 @@ impl Check {
 
 /// A validated sample: pose and readings in SI.
 pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) -> (Pose, Readings) {
-    let centre = check.finite3(|| format!("{base}/{i}/position_m"), &s.position_m);
-    let heading = check.finite(|| format!("{base}/{i}/heading_deg"), s.heading_deg);
+    let (pose, _) = check.pose(
+        &|| format!("{base}/{i}"),
+        &s.position_m,
+        s.heading_deg,
+        s.attitude_deg,
+    );
     let readings = check.readings(|| format!("{base}/{i}/readings_nt"), &s.readings_nt);
-    (Pose::new(centre, heading), readings)
+    (pose, readings)
 }
 
-/// A sample whose numbers are finite, in SI: centre m and heading, world; readings T.
+/// A sample whose numbers are finite and whose angles are not given twice, in SI: centre m
+/// and attitude, world; readings T.
 pub(crate) fn sample_si(s: &SampleSpec) -> (Pose, Readings) {
     let readings = s.readings_nt.map(|r| v3(&r) * NT);
-    (Pose::new(v3(&s.position_m), s.heading_deg), readings)
+    let angles = Angles::of(s.heading_deg, s.attitude_deg).unwrap_or(Angles::Heading(0.0));
+    (angles.pose(v3(&s.position_m)), readings)
+}
+
+/// The sample's numbers are all finite and its angles given at most once: what
+/// [`sample_si`] needs.
+pub(crate) fn sample_is_fit(s: &SampleSpec) -> bool {
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    finite(&s.position_m)
+        && s.readings_nt.iter().all(|r| finite(r))
+        && match (s.heading_deg, s.attitude_deg) {
+            (Some(_), Some(_)) => false,
+            (Some(h), None) => h.is_finite(),
+            (None, Some(a)) => finite(&a),
+            (None, None) => true,
+        }
 }
 
 #[cfg(test)]
@@ -154,7 +282,8 @@ mod tests {
         for i in 0..50 {
             let s = SampleSpec {
                 position_m: [i as f64, -2.0, 100.0 + i as f64],
-                heading_deg: 13.0 * i as f64,
+                heading_deg: Some(13.0 * i as f64),
+                attitude_deg: None,
                 readings_nt: std::array::from_fn(|k| [k as f64, i as f64 * 0.5, -3.0]),
             };
             let (pose, readings) = sample_si(&s);
@@ -169,12 +298,52 @@ mod tests {
         assert!(c.ok());
         let bad = SampleSpec {
             position_m: [0.0, f64::NAN, 0.0],
-            heading_deg: f64::INFINITY,
+            heading_deg: Some(f64::INFINITY),
+            attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
         };
         sample(&mut c, 7, &bad, "/s");
+        // An attitude: the pose's own angles, and the sample is fit.
+        let tilted = SampleSpec {
+            heading_deg: None,
+            attitude_deg: Some([3.0, -4.0, 50.0]),
+            ..bad
+        };
+        let tilted = SampleSpec {
+            position_m: [1.0, 2.0, 3.0],
+            ..tilted
+        };
+        assert!(sample_is_fit(&tilted));
+        let (pose, _) = sample_si(&tilted);
+        assert_eq!(
+            (pose.roll_deg, pose.pitch_deg, pose.heading_deg),
+            (3.0, -4.0, 50.0)
+        );
+        // Both angles: refused at both pointers, and not fit.
+        let both = SampleSpec {
+            heading_deg: Some(10.0),
+            ..tilted
+        };
+        assert!(!sample_is_fit(&both));
+        sample(&mut c, 8, &both, "/s");
+        // A non-finite attitude is named by its index.
+        let nan = SampleSpec {
+            attitude_deg: Some([0.0, f64::NAN, 0.0]),
+            ..tilted
+        };
+        assert!(!sample_is_fit(&nan));
+        sample(&mut c, 9, &nan, "/s");
         let e = c.finish("t").unwrap_err();
         let at: Vec<_> = e.errors.iter().map(|f| f.pointer.as_str()).collect();
-        assert_eq!(at, ["/s/7/position_m/1", "/s/7/heading_deg"]);
+        assert_eq!(
+            at,
+            [
+                "/s/7/position_m/1",
+                "/s/7/heading_deg",
+                "/s/8/heading_deg",
+                "/s/8/attitude_deg",
+                "/s/9/attitude_deg/1"
+            ]
+        );
     }
 }

@@ -12,8 +12,9 @@ use crate::doubles::Doubles;
 use crate::physics::{Pose, Readings, Vec3};
 
 /// Samples as flat arrays. Sample `i` is `position_m[3i..3i+3]` (m, world),
-/// `heading_deg[i]` (degrees; empty for all 0) and `readings_nt[12i..12i+12]`
-/// (nT, sensor frame: s1 x, y, z, s2 x, y, z, s3 …, s4 …).
+/// `heading_deg[i]` (degrees; empty for all 0) or `attitude_deg[3i..3i+3]` (roll, pitch,
+/// heading, degrees; not both columns) and `readings_nt[12i..12i+12]` (nT, sensor frame:
+/// s1 x, y, z, s2 x, y, z, s3 …, s4 …).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SampleColumns {
@@ -24,25 +25,39 @@ pub struct SampleColumns {
     #[serde(default)]
     #[schema(value_type = Vec<f64>)]
     pub heading_deg: Doubles,
+    /// 3 per sample: roll, pitch, heading, degrees (as a sample's `attitude_deg`), or empty.
+    /// Not with a non-empty `heading_deg`.
+    #[serde(default, skip_serializing_if = "Doubles::is_empty")]
+    #[schema(value_type = Vec<f64>)]
+    pub attitude_deg: Doubles,
     /// 12 per sample: s1..s4, x, y, z each, nT, sensor frame.
     #[schema(value_type = Vec<f64>, min_items = 12)]
     pub readings_nt: Doubles,
 }
 
 impl SampleColumns {
-    /// The same samples as columns.
+    /// The same samples as columns: an `attitude_deg` column when any sample has an attitude
+    /// (a heading h is then [0, 0, h]), a `heading_deg` column otherwise.
     pub fn from_samples(samples: &[SampleSpec]) -> Self {
+        let tilted = samples.iter().any(|s| s.attitude_deg.is_some());
         let mut position_m = Vec::with_capacity(3 * samples.len());
         let mut heading_deg = Vec::with_capacity(samples.len());
+        let mut attitude_deg = Vec::new();
         let mut readings_nt = Vec::with_capacity(12 * samples.len());
         for s in samples {
             position_m.extend(s.position_m);
-            heading_deg.push(s.heading_deg);
+            let h = s.heading_deg.unwrap_or(0.0);
+            if tilted {
+                attitude_deg.extend(s.attitude_deg.unwrap_or([0.0, 0.0, h]));
+            } else {
+                heading_deg.push(h);
+            }
             readings_nt.extend(s.readings_nt.iter().flatten());
         }
         Self {
             position_m: position_m.into(),
             heading_deg: heading_deg.into(),
+            attitude_deg: attitude_deg.into(),
             readings_nt: readings_nt.into(),
         }
     }
@@ -87,26 +102,56 @@ impl SampleColumns {
                 ),
             );
         }
+        if !self.attitude_deg.is_empty() && self.attitude_deg.len() != 3 * n {
+            c.fail(
+                format!("{base}/attitude_deg"),
+                format!(
+                    "must be empty or hold 3 numbers per sample ({} for {n} samples), got {}",
+                    3 * n,
+                    self.attitude_deg.len()
+                ),
+            );
+        }
+        if !self.heading_deg.is_empty() && !self.attitude_deg.is_empty() {
+            c.fail(
+                format!("{base}/heading_deg"),
+                "give heading_deg or attitude_deg, not both",
+            );
+            c.fail(
+                format!("{base}/attitude_deg"),
+                "give attitude_deg or heading_deg, not both",
+            );
+        }
     }
 
     /// Every number finite: the one check a sample needs (shape checked first), made in one
     /// pass over the columns; a failure is then named field by field by `validate`.
     pub(crate) fn all_finite(&self) -> bool {
-        [&self.position_m, &self.heading_deg, &self.readings_nt]
-            .iter()
-            .all(|c| c.all_finite())
+        [
+            &self.position_m,
+            &self.heading_deg,
+            &self.attitude_deg,
+            &self.readings_nt,
+        ]
+        .iter()
+        .all(|c| c.all_finite())
     }
 
-    /// Sample `i` in SI (the centre m, the heading °, the readings T), of columns whose shape
-    /// was checked.
+    /// Sample `i` in SI (the centre m, the attitude °, the readings T), of columns whose
+    /// shape was checked.
     #[inline]
     pub(crate) fn sample_si(&self, i: usize) -> (Pose, Readings) {
         let p: [f64; 3] = self.position_m.read(3 * i);
-        let heading = self.heading_deg.get(i).unwrap_or(0.0);
         let r: [f64; 12] = self.readings_nt.read(12 * i);
         let readings =
             std::array::from_fn(|k| Vec3::new(r[3 * k], r[3 * k + 1], r[3 * k + 2]) * NT);
-        (Pose::new(Vec3::new(p[0], p[1], p[2]), heading), readings)
+        let centre = Vec3::new(p[0], p[1], p[2]);
+        let pose = if self.attitude_deg.is_empty() {
+            Pose::new(centre, self.heading_deg.get(i).unwrap_or(0.0))
+        } else {
+            Pose::with_attitude(centre, self.attitude_deg.read(3 * i))
+        };
+        (pose, readings)
     }
 
     /// Samples `from..to` all finite, or the error naming every non-finite number of the
@@ -119,8 +164,11 @@ impl SampleColumns {
         title: &str,
     ) -> Result<(), super::JobError> {
         let heading_ok = self.heading_deg.is_empty() || self.heading_deg.range_finite(from, to);
+        let attitude_ok =
+            self.attitude_deg.is_empty() || self.attitude_deg.range_finite(3 * from, 3 * to);
         if self.position_m.range_finite(3 * from, 3 * to)
             && heading_ok
+            && attitude_ok
             && self.readings_nt.range_finite(12 * from, 12 * to)
         {
             return Ok(());
@@ -151,6 +199,13 @@ impl SampleColumns {
             Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), h),
             None => 0.0,
         };
+        let attitude = (!self.attitude_deg.is_empty()).then(|| {
+            let a: [f64; 3] = self.attitude_deg.read(3 * i);
+            for (j, x) in a.iter().enumerate() {
+                c.finite(|| format!("{base}/attitude_deg/{}", 3 * i + j), *x);
+            }
+            a
+        });
         let r: [f64; 12] = self.readings_nt.read(12 * i);
         let readings = std::array::from_fn(|k| {
             Vec3::from_fn(|j, _| {
@@ -158,7 +213,11 @@ impl SampleColumns {
                 c.finite(|| format!("{base}/readings_nt/{at}"), r[3 * k + j]) * NT
             })
         });
-        (Pose::new(centre, heading), readings)
+        let pose = match attitude {
+            Some(a) => Pose::with_attitude(centre, a),
+            None => Pose::new(centre, heading),
+        };
+        (pose, readings)
     }
 }
 
@@ -429,7 +488,8 @@ mod tests {
         let x = i as f64;
         SampleSpec {
             position_m: [x, x + 0.5, 100.0],
-            heading_deg: 10.0 * x,
+            heading_deg: Some(10.0 * x),
+            attitude_deg: None,
             readings_nt: std::array::from_fn(|k| [x + k as f64, -(k as f64), 2.0 * x]),
         }
     }

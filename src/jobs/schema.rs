@@ -40,6 +40,11 @@ shape!(
     mat3,
     "A 3×3 matrix as three rows [[xx, xy, xz], [yx, yy, yz], [zx, zy, zz]]."
 );
+shape!(
+    Mat3x4,
+    mat3x4,
+    "One 3×3 matrix (three rows) per sensor, in the order s1, s2, s3, s4."
+);
 
 fn number() -> Schema {
     ObjectBuilder::new()
@@ -69,6 +74,11 @@ pub fn vec3x4() -> Schema {
 /// A 3×3 matrix as three rows.
 pub fn mat3() -> Schema {
     array_of(vec3(), 3)
+}
+
+/// Four 3×3 matrices, s1..s4.
+pub fn mat3x4() -> Schema {
+    array_of(mat3(), 4)
 }
 
 /// The noise seed: an unsigned 64-bit integer, 0 to 2⁶⁴ − 1.

@@ -13,9 +13,10 @@ use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
     V3, schema,
 };
+use super::spec::Angles;
 use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
-use crate::physics::sensitivity::offset_location_error;
+use crate::physics::sensitivity::instrument_location_error;
 use crate::physics::survey::add_noise;
 use crate::physics::uncertainty::{ReadingImages, euler_covariance};
 use crate::physics::{
@@ -37,21 +38,32 @@ pub struct LineSpec {
     #[serde(deserialize_with = "super::spec::whole_number")]
     #[schema(minimum = 1)]
     pub points: u64,
-    /// Heading of every station, degrees. Default 0.
-    #[serde(default)]
-    pub heading_deg: f64,
+    /// Heading of every station, degrees, the gradiometer level. Default 0. Not with
+    /// `attitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]` of every station, degrees, as a sample's. Not with
+    /// `heading_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
 }
 
-/// One station: centre (m, world) and heading (degrees).
+/// One station: centre (m, world) and heading or attitude (degrees).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StationSpec {
     /// Centre of the gradiometer, m, world.
     #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
-    /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
-    #[serde(default)]
-    pub heading_deg: f64,
+    /// Heading about world Z, degrees, counter-clockwise seen from +Z; the gradiometer level.
+    /// Default 0. Not with `attitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]`, degrees, as a sample's. Not with `heading_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
 }
 
 /// Seeded Gaussian noise, σ per axis per sensor.
@@ -71,10 +83,17 @@ pub struct NoiseSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateRequest {
-    /// The real instrument, offsets included (Euler's estimates use its nominal geometry).
+    /// The real instrument, offsets and sensor response included (Euler's estimates assume
+    /// the nominal instrument: no offsets, ideal sensors).
     pub gradiometer: GradiometerSpec,
-    /// The source.
-    pub source: DipoleSpec,
+    /// The source; give exactly one of `source` and `sources`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<DipoleSpec>,
+    /// Several sources, whose fields add; each estimate's error is then against the source
+    /// nearest the gradiometer's centre. Give exactly one of `source` and `sources`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(min_items = 1)]
+    pub sources: Option<Vec<DipoleSpec>>,
     /// A straight line; give exactly one of `line` and `stations`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line: Option<LineSpec>,
@@ -101,9 +120,16 @@ pub struct SimulatedSample {
     /// Centre of the gradiometer, m, world.
     #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
-    /// Heading about world Z, degrees.
-    pub heading_deg: f64,
-    /// Readings, nT, sensor frame, s1..s4 (offsets, noise and background included).
+    /// Heading about world Z, degrees, as the request gave it (absent when it gave an
+    /// attitude).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]`, degrees, when the request gave an attitude.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
+    /// Readings, nT, sensor frame, s1..s4 (offsets, sensor response, noise and background
+    /// included).
     #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
     /// Eq 4 tensor from the readings with the nominal geometry, nT/m, gradiometer frame, rows.
@@ -112,7 +138,8 @@ pub struct SimulatedSample {
     /// Centre field B̄ = mean of the four readings, nT, gradiometer frame.
     #[schema(value_type = schema::Vec3)]
     pub field_nt: V3,
-    /// Euler with the nominal geometry (offsets unknown to the user), background subtracted.
+    /// Euler with the nominal instrument (offsets and response unknown to the user),
+    /// background subtracted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimate: Option<Estimate>,
 }
@@ -168,6 +195,8 @@ struct Plan {
     gradiometer: CrossGradiometer,
     model: FieldModel,
     stations: Vec<Pose>,
+    /// Per station, whether the request gave an attitude (the answer echoes it as given).
+    attitude_given: Vec<bool>,
     noise: Option<Noise>,
     /// The unit readings' images through the nominal Eq 4 map (Euler's covariance).
     images: ReadingImages,
@@ -176,41 +205,64 @@ struct Plan {
 fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     let mut c = Check::default();
     let gradiometer = c.gradiometer(|| "/gradiometer".into(), &req.gradiometer);
-    let source = c.dipole("/source", &req.source);
+    let sources = match (&req.source, &req.sources) {
+        (Some(s), None) => vec![c.dipole("/source", s)],
+        (None, Some(list)) => {
+            c.count("/sources", list.len(), 1, MAX_SOURCES, "sources", "of the service");
+            list.iter()
+                .enumerate()
+                .map(|(i, s)| c.dipole(&format!("/sources/{i}"), s))
+                .collect()
+        }
+        _ => {
+            c.fail("/source", "give exactly one of source and sources");
+            c.fail("/sources", "give exactly one of sources and source");
+            vec![]
+        }
+    };
     let background = req
         .background_nt
         .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
         .unwrap_or_else(Vec3::zeros);
     let max = ctx.limits.max_samples;
-    let stations = match (&req.line, &req.stations) {
+    let (stations, attitude_given): (Vec<Pose>, Vec<bool>) = match (&req.line, &req.stations) {
         (Some(_), Some(_)) | (None, None) => {
             c.fail("/line", "give exactly one of line and stations");
-            vec![]
+            (vec![], vec![])
         }
         (Some(l), None) => {
             let start = c.finite3(|| "/line/start_m".into(), &l.start_m);
             let end = c.finite3(|| "/line/end_m".into(), &l.end_m);
-            let heading = c.finite(|| "/line/heading_deg".into(), l.heading_deg);
+            let angles = c.angles(&|| "/line".into(), l.heading_deg, l.attitude_deg);
             let n = usize::try_from(l.points).unwrap_or(usize::MAX);
             c.count("/line/points", n, 1, max, "points", "--max-samples");
-            if c.ok() {
-                line_stations(start, end, n, heading).unwrap_or_default()
+            let poses = if c.ok() {
+                line_stations(start, end, n, 0.0)
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(|p| angles.pose(p.centre))
+                    .collect()
             } else {
                 vec![]
-            }
+            };
+            let given = matches!(angles, Angles::Attitude(_));
+            let flags = vec![given; poses.len()];
+            (poses, flags)
         }
         (None, Some(s)) => {
             c.count("/stations", s.len(), 1, max, "stations", "--max-samples");
             s.iter()
                 .enumerate()
                 .map(|(i, st)| {
-                    let p = c.finite3(|| format!("/stations/{i}/position_m"), &st.position_m);
-                    Pose::new(
-                        p,
-                        c.finite(|| format!("/stations/{i}/heading_deg"), st.heading_deg),
-                    )
+                    let (pose, angles) = c.pose(
+                        &|| format!("/stations/{i}"),
+                        &st.position_m,
+                        st.heading_deg,
+                        st.attitude_deg,
+                    );
+                    (pose, matches!(angles, Angles::Attitude(_)))
                 })
-                .collect()
+                .unzip()
         }
     };
     let noise = req.noise.map(|n| {
@@ -228,21 +280,35 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     Ok(Plan {
         gradiometer,
         model: FieldModel {
-            dipoles: vec![source],
+            dipoles: sources,
             background,
         },
         stations,
+        attitude_given,
         noise,
         images: ReadingImages::new(
-            &FirstOrderCorrection::new(&gradiometer.without_offsets())
+            &FirstOrderCorrection::new(&gradiometer.nominal_instrument())
                 .map_err(|e| JobError::field(TITLE, "/gradiometer", e.to_string()))?,
+            None,
         ),
     })
 }
 
+/// The most sources a simulate request may give.
+pub const MAX_SOURCES: usize = 1000;
+
+/// The source nearest `centre` (m, world): the one an estimate there is judged against.
+fn nearest<'a>(sources: &'a [Dipole], centre: &Vec3) -> &'a Dipole {
+    let d = |s: &Dipole| (s.position - centre).norm_squared();
+    sources
+        .iter()
+        .min_by(|a, b| d(a).total_cmp(&d(b)))
+        .unwrap_or(&sources[0])
+}
+
 fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
-    let nominal = plan.gradiometer.without_offsets();
-    let truth = &plan.model.dipoles[0];
+    let nominal = plan.gradiometer.nominal_instrument();
+    let truth = nearest(&plan.model.dipoles, &pose.centre);
     let rot = pose.rotation();
     match euler_at(
         &nominal,
@@ -275,9 +341,10 @@ fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
                     est.judge(DEFAULT_MAX_RELATIVE_ERROR);
                 }
             }
-            // What the offsets do to Euler on the nominal geometry, to first order.
-            if plan.gradiometer.has_offsets()
-                && let Ok(p) = offset_location_error(&plan.gradiometer, &plan.model, pose)
+            // What the offsets (to first order) and the response do to Euler on the nominal
+            // instrument.
+            if (plan.gradiometer.has_offsets() || plan.gradiometer.response().is_some())
+                && let Ok(p) = instrument_location_error(&plan.gradiometer, &plan.model, pose)
             {
                 est.predicted_location_error_m = Some(p.norm());
                 est.predicted_location_error_vector_m = Some(arr(&p));
@@ -368,16 +435,24 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
     }
     let h = plan.gradiometer.half_baseline();
     let mut samples = Vec::with_capacity(readings.len());
-    for (poses, rs) in plan.stations.chunks(CHUNK).zip(readings.chunks(CHUNK)) {
+    let chunks = plan.stations.chunks(CHUNK).zip(readings.chunks(CHUNK));
+    for ((poses, rs), given) in chunks.zip(plan.attitude_given.chunks(CHUNK)) {
         ctx.check_deadline()?;
         let part: Vec<SimulatedSample> = poses
             .par_iter()
             .zip(rs)
-            .map(|(p, r)| {
+            .zip(given)
+            .map(|((p, r), given)| {
                 let t = tensor_from_readings(r, h);
+                let (heading_deg, attitude_deg) = if *given {
+                    (None, Some(p.attitude_deg()))
+                } else {
+                    (Some(p.heading_deg), None)
+                };
                 SimulatedSample {
                     position_m: arr(&p.centre),
-                    heading_deg: p.heading_deg,
+                    heading_deg,
+                    attitude_deg,
                     readings_nt: std::array::from_fn(|k| nt3(&r[k])),
                     tensor_nt_per_m: std::array::from_fn(|i| nt3(&t.row(i).transpose())),
                     field_nt: nt3(&centre_field(r)),
@@ -393,7 +468,11 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
         }) {
             return Err(JobError::field(
                 TITLE,
-                "/source/moment_am2",
+                if req.sources.is_some() {
+                    "/sources"
+                } else {
+                    "/source/moment_am2"
+                },
                 format!(
                     "the field overflows at station {}: the input is outside any physical range",
                     samples.len() + i

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::schema;
-use crate::physics::Vec3;
+use crate::physics::{Pose, Vec3};
 
 /// A vector `[x, y, z]` at the API edge.
 pub type V3 = [f64; 3];
@@ -20,7 +20,9 @@ pub const NT: f64 = 1e-9;
 pub const MIN_HALF_BASELINE_M: f64 = 1e-3;
 pub const MAX_HALF_BASELINE_M: f64 = 100.0;
 
-/// The gradiometer: half-baseline h (m) and optional per-sensor offsets (m, gradiometer frame).
+/// The gradiometer: half-baseline h (m), optional per-sensor offsets (m, gradiometer frame)
+/// and the sensors' response: sensor k reports C_k · B + b_k of the field B it sees
+/// (gradiometer frame), C_k = `sensor_gains[k]`, b_k = `sensor_biases_nt[k]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct GradiometerSpec {
@@ -31,6 +33,28 @@ pub struct GradiometerSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3x4>)]
     pub sensor_offsets_m: Option<[V3; 4]>,
+    /// C_k, dimensionless, s1..s4, each a 3 × 3 matrix by rows (scale factors on the
+    /// diagonal, non-orthogonality and misalignment off it); absent means identity (ideal
+    /// sensors). Each must be finite with a condition number (σ_max/σ_min) of at most 1000.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3x4>)]
+    pub sensor_gains: Option<Box<[M3; 4]>>,
+    /// b_k, nT, s1..s4, in each sensor's own axes; absent means zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_biases_nt: Option<Box<[V3; 4]>>,
+}
+
+impl GradiometerSpec {
+    /// A gradiometer of half-baseline `h` with nominal sensors and no offsets.
+    pub fn nominal(half_baseline_m: f64) -> Self {
+        Self {
+            half_baseline_m,
+            sensor_offsets_m: None,
+            sensor_gains: None,
+            sensor_biases_nt: None,
+        }
+    }
 }
 
 /// A point dipole: position (m, world) and moment (A·m², world).
@@ -52,12 +76,54 @@ pub struct SampleSpec {
     /// Centre of the gradiometer, m, world.
     #[schema(value_type = schema::Vec3)]
     pub position_m: V3,
-    /// Heading about world Z, degrees, counter-clockwise seen from +Z. Default 0.
-    #[serde(default)]
-    pub heading_deg: f64,
+    /// Heading about world Z, degrees, counter-clockwise seen from +Z; the gradiometer level.
+    /// Default 0. Not with `attitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]`, degrees: R = Rz(heading)·Ry(pitch)·Rx(roll) takes the
+    /// gradiometer frame to the world (roll about the gradiometer's x axis, pitch about its y
+    /// axis). Not with `heading_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
     /// Four readings, nT, sensor frame, s1..s4.
     #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
+}
+
+/// A pose's angles at the API edge: a heading (level), or a full attitude.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Angles {
+    Heading(f64),
+    /// `[roll, pitch, heading]`, degrees.
+    Attitude(V3),
+}
+
+impl Angles {
+    /// From the two optional fields, when not both are given (neither: heading 0).
+    pub fn of(heading_deg: Option<f64>, attitude_deg: Option<V3>) -> Option<Self> {
+        match (heading_deg, attitude_deg) {
+            (Some(_), Some(_)) => None,
+            (None, Some(a)) => Some(Self::Attitude(a)),
+            (h, None) => Some(Self::Heading(h.unwrap_or(0.0))),
+        }
+    }
+
+    /// The pose at `centre` (m, world), numbers as they are.
+    pub fn pose(&self, centre: Vec3) -> Pose {
+        match *self {
+            Self::Heading(h) => Pose::new(centre, h),
+            Self::Attitude(a) => Pose::with_attitude(centre, a),
+        }
+    }
+
+    /// The two fields an answer echoes.
+    pub fn fields(&self) -> (Option<f64>, Option<V3>) {
+        match *self {
+            Self::Heading(h) => (Some(h), None),
+            Self::Attitude(a) => (None, Some(a)),
+        }
+    }
 }
 
 /// `[x, y, z]` as a vector.

@@ -31,12 +31,31 @@ pub enum CalibrationModel {
     Exact,
 }
 
-/// One heading of a rotation dataset: heading θ (degrees) and the four readings (T, sensor
-/// frame, s1..s4).
+/// One attitude of a rotation dataset: heading, roll and pitch (degrees, as in [`Pose`]; level
+/// when roll = pitch = 0) and the four readings (T, sensor frame, s1..s4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rotation {
     pub heading_deg: f64,
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
     pub readings: Readings,
+}
+
+impl Rotation {
+    /// A level rotation: heading only.
+    pub fn level(heading_deg: f64, readings: Readings) -> Self {
+        Self {
+            heading_deg,
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            readings,
+        }
+    }
+
+    /// The gradiometer's pose at `centre` (m, world).
+    pub fn pose(&self, centre: Vec3) -> Pose {
+        Pose::with_attitude(centre, [self.roll_deg, self.pitch_deg, self.heading_deg])
+    }
 }
 
 /// The fitted Δh.
@@ -132,17 +151,16 @@ fn check_dataset(h: f64, centre: &Vec3, rotations: &[Rotation]) -> Result<(), Ph
         });
     }
     for r in rotations {
-        if !r.heading_deg.is_finite() {
-            return Err(PhysicsError::NonFinite { what: "heading" });
-        }
+        r.pose(*centre).check()?;
         for b in &r.readings {
             check_finite(b, "reading")?;
         }
     }
-    let first = rotations[0].heading_deg.rem_euclid(360.0);
+    // Not all the same rotation (R equal to rounding, whatever the angles that gave it).
+    let first = rotations[0].pose(*centre).rotation();
     if rotations
         .iter()
-        .all(|r| (r.heading_deg.rem_euclid(360.0) - first).abs() < 1e-9)
+        .all(|r| (r.pose(*centre).rotation() - first).abs().max() < 1e-11)
     {
         return Err(PhysicsError::HeadingsNotDistinct);
     }
@@ -239,7 +257,7 @@ pub fn calibrate_known_source(
     let headings = rotations
         .iter()
         .map(|r| {
-            let pose = Pose::new(*centre, r.heading_deg);
+            let pose = r.pose(*centre);
             let rot = pose.rotation();
             let s3 = centre + rot * Vec3::new(-h, 0.0, 0.0);
             Heading {
@@ -283,7 +301,7 @@ pub fn calibrate_blind(
     let start = rotations
         .iter()
         .find_map(|r| {
-            let pose = Pose::new(*centre, r.heading_deg);
+            let pose = r.pose(*centre);
             let bg = pose.rotation().transpose() * background;
             euler_from_readings(&r.readings, h, &bg)
                 .ok()
@@ -295,7 +313,7 @@ pub fn calibrate_blind(
     let nominal = CrossGradiometer::nominal(h)?;
     let poses: Vec<Pose> = rotations
         .iter()
-        .map(|r| Pose::new(*centre, r.heading_deg))
+        .map(|r| r.pose(*centre))
         .collect();
     let readings: Vec<Readings> = rotations.iter().map(|r| r.readings).collect();
     let problem = SourceProblem::new(&nominal, &poses, &readings, *background, true, false);
@@ -354,10 +372,7 @@ pub fn rotation_dataset(
     Ok(headings_deg
         .iter()
         .zip(readings)
-        .map(|(h, readings)| Rotation {
-            heading_deg: *h,
-            readings,
-        })
+        .map(|(h, readings)| Rotation::level(*h, readings))
         .collect())
 }
 
@@ -607,8 +622,8 @@ mod tests {
         let zero: Vec<Rotation> = data
             .iter()
             .map(|r| Rotation {
-                heading_deg: r.heading_deg,
                 readings: [Vec3::zeros(); 4],
+                ..*r
             })
             .collect();
         assert!(matches!(

@@ -224,7 +224,7 @@ impl SourceEstimate {
         Self::from_euler_rotated(sol, pose, &pose.rotation())
     }
 
-    /// The same with R = Rz(θ) of `pose` already computed.
+    /// The same with R of `pose` already computed.
     pub fn from_euler_rotated(sol: &EulerSolution, pose: &Pose, r: &Mat3) -> Self {
         Self {
             position: pose.centre - r * sol.offset,
@@ -260,17 +260,20 @@ impl LocationError {
     }
 }
 
-/// How Euler treats the gradiometer's known offsets.
+/// How Euler treats the gradiometer's known offsets and sensor response.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OffsetHandling<'a> {
-    /// Use the nominal geometry (what a user who does not know the offsets gets).
+    /// Use the nominal instrument, the readings as they are (what a user who knows neither
+    /// the offsets nor the response gets).
     Ignore,
-    /// Apply a prepared first-order correction.
+    /// Undo the sensors' response (C_k⁻¹(reading − b_k)), then apply a prepared first-order
+    /// correction of the offsets.
     FirstOrder(&'a FirstOrderCorrection),
 }
 
 /// Locate the source from one station: Euler (Eq 5–6) on the readings (T, sensor frame) at
-/// `pose`, after subtracting the known uniform `background` (T, world) from the centre field.
+/// `pose`, after subtracting the known uniform `background` (T, world) from the centre field
+/// (and, with [`OffsetHandling::FirstOrder`], undoing the sensors' response first).
 pub fn localize_euler(
     gradiometer: &CrossGradiometer,
     pose: &Pose,
@@ -283,9 +286,9 @@ pub fn localize_euler(
     Ok(SourceEstimate::from_euler_rotated(&sol, pose, &rot))
 }
 
-/// Euler's own answer for [`localize_euler`], with R = Rz(θ) of `pose` given (`rot`, for a
-/// caller that needs it again): the gradiometer-frame solution, and the background in that
-/// frame, Rᵀ·background (T), that was subtracted from the centre field.
+/// Euler's own answer for [`localize_euler`], with R of `pose` given (`rot`, for a caller
+/// that needs it again): the gradiometer-frame solution, and the background in that frame,
+/// Rᵀ·background (T), that was subtracted from the centre field.
 pub fn euler_at(
     gradiometer: &CrossGradiometer,
     pose: &Pose,
@@ -295,8 +298,7 @@ pub fn euler_at(
     offsets: OffsetHandling<'_>,
 ) -> Result<(EulerSolution, Vec3), EulerError> {
     if !readings.iter().all(|b| b.iter().all(|x| x.is_finite()))
-        || !pose.centre.iter().all(|x| x.is_finite())
-        || !pose.heading_deg.is_finite()
+        || pose.check().is_err()
     {
         return Err(EulerError::NonFinite);
     }
@@ -304,7 +306,7 @@ pub fn euler_at(
     let sol = match offsets {
         OffsetHandling::Ignore => euler_from_readings(readings, gradiometer.half_baseline(), &bg)?,
         OffsetHandling::FirstOrder(c) => {
-            let (t, b) = c.apply(readings);
+            let (t, b) = c.apply(&gradiometer.undo_response(readings));
             euler(&t, &(b - bg))?
         }
     };

@@ -4,9 +4,12 @@
 //!
 //! Frames: the gradiometer frame has its origin at the centre of the cross; sensor k sits at
 //! its nominal place `s_k` (s1 = (+h,0,0), s2 = (0,+h,0), s3 = (−h,0,0), s4 = (0,−h,0)) plus its
-//! installation offset `δ_k`. At a [`Pose`] (centre c in the world, heading θ about world Z),
-//! sensor k is at `c + R(s_k + δ_k)` with R = Rz(θ), and reports `Rᵀ B` there (sensor axes are
-//! parallel to the gradiometer axes). All lengths in m, fields in T.
+//! installation offset `δ_k`. At a [`Pose`] (centre c in the world, attitude R from roll φ,
+//! pitch θ and heading ψ: R = Rz(ψ)·Ry(θ)·Rx(φ), gradiometer to world), sensor k is at
+//! `c + R(s_k + δ_k)` and sees `Rᵀ B` there, in the gradiometer frame. A real sensor reports
+//! that through its response ([`SensorResponse`]): `C_k · Rᵀ B + b_k`, with C_k its gain matrix
+//! (scale, non-orthogonality and misalignment) and b_k its bias; ideal sensors (C_k = I,
+//! b_k = 0) report `Rᵀ B`. All lengths in m, fields in T, angles in degrees.
 
 use super::dipole::FieldModel;
 use super::{Mat3, PhysicsError, Vec3, check_finite};
@@ -15,29 +18,66 @@ use super::{Mat3, PhysicsError, Vec3, check_finite};
 /// s1, s2, s3, s4.
 pub type Readings = [Vec3; 4];
 
-/// Where the gradiometer is and which way it points: centre (m, world) and heading θ
-/// (degrees, counter-clockwise about world Z seen from +Z).
+/// Where the gradiometer is and which way it points: centre (m, world) and attitude — roll φ
+/// about the gradiometer's x axis, pitch θ about its y axis, heading ψ about world Z
+/// (degrees; R = Rz(ψ)·Ry(θ)·Rx(φ) takes gradiometer-frame vectors to the world). A heading
+/// alone is roll = pitch = 0: the gradiometer level, turned counter-clockwise seen from +Z.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
     pub centre: Vec3,
     pub heading_deg: f64,
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
 }
 
 impl Pose {
+    /// A level pose: heading only.
     pub fn new(centre: Vec3, heading_deg: f64) -> Self {
         Self {
             centre,
             heading_deg,
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
         }
     }
 
-    /// R = Rz(θ): takes gradiometer-frame vectors to world-frame vectors.
-    pub fn rotation(&self) -> Mat3 {
-        let (s, c) = self.sin_cos();
-        Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+    /// A pose from `[roll, pitch, heading]`, degrees.
+    pub fn with_attitude(centre: Vec3, [roll_deg, pitch_deg, heading_deg]: [f64; 3]) -> Self {
+        Self {
+            centre,
+            heading_deg,
+            roll_deg,
+            pitch_deg,
+        }
     }
 
-    /// (sin θ, cos θ) of the heading: R = [[c, −s, 0], [s, c, 0], [0, 0, 1]].
+    /// `[roll, pitch, heading]`, degrees.
+    pub fn attitude_deg(&self) -> [f64; 3] {
+        [self.roll_deg, self.pitch_deg, self.heading_deg]
+    }
+
+    /// Roll and pitch both zero: R = Rz(ψ), and the level arithmetic applies.
+    #[inline]
+    pub fn is_level(&self) -> bool {
+        self.roll_deg == 0.0 && self.pitch_deg == 0.0
+    }
+
+    /// R = Rz(ψ)·Ry(θ)·Rx(φ): takes gradiometer-frame vectors to world-frame vectors. Level, it
+    /// is Rz(ψ) = [[c, −s, 0], [s, c, 0], [0, 0, 1]] exactly.
+    pub fn rotation(&self) -> Mat3 {
+        let (s, c) = self.sin_cos();
+        let rz = Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        if self.is_level() {
+            return rz;
+        }
+        let (sp, cp) = self.pitch_deg.to_radians().sin_cos();
+        let (sr, cr) = self.roll_deg.to_radians().sin_cos();
+        let ry = Mat3::new(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp);
+        let rx = Mat3::new(1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr);
+        rz * ry * rx
+    }
+
+    /// (sin ψ, cos ψ) of the heading: Rz = [[c, −s, 0], [s, c, 0], [0, 0, 1]].
     #[inline]
     pub fn sin_cos(&self) -> (f64, f64) {
         self.heading_deg.to_radians().sin_cos()
@@ -45,20 +85,130 @@ impl Pose {
 
     pub(crate) fn check(&self) -> Result<(), PhysicsError> {
         check_finite(&self.centre, "station position")?;
-        if self.heading_deg.is_finite() {
+        if self.heading_deg.is_finite() && self.roll_deg.is_finite() && self.pitch_deg.is_finite()
+        {
             Ok(())
         } else {
-            Err(PhysicsError::NonFinite { what: "heading" })
+            Err(PhysicsError::NonFinite { what: "attitude" })
         }
     }
 }
 
+/// The largest condition number σ_max/σ_min (2-norm) a sensor's gain matrix may have: past it
+/// the inverse C⁻¹ amplifies the reading noise more than a thousand-fold in some direction.
+pub const MAX_GAIN_CONDITION: f64 = 1e3;
+
+/// What the four sensors do to the field they see (gradiometer frame, T): sensor k reports
+/// `C_k · B + b_k`. C_k (dimensionless) holds the scale factors, non-orthogonality and
+/// misalignment of its three axes; b_k (T) its bias. [`SensorResponse::undo`] is
+/// `C_k⁻¹ (reading − b_k)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorResponse {
+    gains: [Mat3; 4],
+    biases: [Vec3; 4],
+    inverse_gains: [Mat3; 4],
+}
+
+/// Why a sensor response was refused: sensor (1-based) and the rule.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ResponseError {
+    #[error("sensor {sensor} gain must be finite")]
+    GainNotFinite { sensor: usize },
+    #[error("sensor {sensor} bias must be finite")]
+    BiasNotFinite { sensor: usize },
+    #[error(
+        "sensor {sensor} gain is singular or too ill-conditioned: condition number {condition:.3e} > {MAX_GAIN_CONDITION:e}"
+    )]
+    IllConditioned { sensor: usize, condition: f64 },
+}
+
+impl SensorResponse {
+    /// Gains C_k (each finite, condition number ≤ [`MAX_GAIN_CONDITION`]) and biases b_k (T).
+    pub fn new(gains: [Mat3; 4], biases: [Vec3; 4]) -> Result<Self, ResponseError> {
+        let mut inverse_gains = [Mat3::identity(); 4];
+        for k in 0..4 {
+            if !gains[k].iter().all(|x| x.is_finite()) {
+                return Err(ResponseError::GainNotFinite { sensor: k + 1 });
+            }
+            if !biases[k].iter().all(|x| x.is_finite()) {
+                return Err(ResponseError::BiasNotFinite { sensor: k + 1 });
+            }
+            let condition = gain_condition(&gains[k]);
+            let inverse = gains[k].try_inverse();
+            match inverse {
+                Some(inv) if condition <= MAX_GAIN_CONDITION && inv.iter().all(|x| x.is_finite()) => {
+                    inverse_gains[k] = inv
+                }
+                _ => {
+                    return Err(ResponseError::IllConditioned {
+                        sensor: k + 1,
+                        condition,
+                    });
+                }
+            }
+        }
+        Ok(Self {
+            gains,
+            biases,
+            inverse_gains,
+        })
+    }
+
+    /// C_k, dimensionless, sensor `k` 0-based.
+    pub fn gain(&self, k: usize) -> &Mat3 {
+        &self.gains[k]
+    }
+
+    /// C_k⁻¹.
+    pub fn inverse_gain(&self, k: usize) -> &Mat3 {
+        &self.inverse_gains[k]
+    }
+
+    /// b_k, T.
+    pub fn bias(&self, k: usize) -> &Vec3 {
+        &self.biases[k]
+    }
+
+    pub fn gains(&self) -> &[Mat3; 4] {
+        &self.gains
+    }
+
+    pub fn biases(&self) -> &[Vec3; 4] {
+        &self.biases
+    }
+
+    /// What sensor `k` reports of the field `b` it sees (T, gradiometer frame): C_k b + b_k.
+    #[inline]
+    pub fn apply(&self, k: usize, b: &Vec3) -> Vec3 {
+        self.gains[k] * b + self.biases[k]
+    }
+
+    /// The field the four sensors saw (T, gradiometer frame) from what they report:
+    /// C_k⁻¹ (reading_k − b_k).
+    #[inline]
+    pub fn undo(&self, readings: &Readings) -> Readings {
+        std::array::from_fn(|k| self.inverse_gains[k] * (readings[k] - self.biases[k]))
+    }
+}
+
+/// σ_max/σ_min of a 3×3 matrix (2-norm condition number); ∞ when singular or not finite.
+pub fn gain_condition(c: &Mat3) -> f64 {
+    if !c.iter().all(|x| x.is_finite()) {
+        return f64::INFINITY;
+    }
+    let sv = c.singular_values();
+    let (max, min) = (sv.max(), sv.min());
+    if min > 0.0 { max / min } else { f64::INFINITY }
+}
+
 /// A cross gradiometer: half-baseline h (m; the paper's "baseline length", s1 and s3 are 2h
-/// apart) and per-sensor installation offsets δ_k (m, gradiometer frame).
+/// apart), per-sensor installation offsets δ_k (m, gradiometer frame) and the sensors'
+/// response (none: ideal sensors).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CrossGradiometer {
     half_baseline: f64,
     offsets: [Vec3; 4],
+    response: Option<SensorResponse>,
 }
 
 impl CrossGradiometer {
@@ -86,7 +236,29 @@ impl CrossGradiometer {
         Ok(Self {
             half_baseline,
             offsets,
+            response: None,
         })
+    }
+
+    /// The same gradiometer with sensors that respond by `response` (`None`: ideal).
+    pub fn with_response(mut self, response: Option<SensorResponse>) -> Self {
+        self.response = response;
+        self
+    }
+
+    /// The sensors' response; `None` when they are ideal.
+    pub fn response(&self) -> Option<&SensorResponse> {
+        self.response.as_ref()
+    }
+
+    /// The field the sensors saw, T, gradiometer frame: C_k⁻¹ (reading_k − b_k), or the
+    /// readings themselves for ideal sensors.
+    #[inline]
+    pub fn undo_response(&self, readings: &Readings) -> Readings {
+        match &self.response {
+            Some(r) => r.undo(readings),
+            None => *readings,
+        }
     }
 
     /// A gradiometer with every sensor at its nominal place.
@@ -109,11 +281,21 @@ impl CrossGradiometer {
         &self.offsets
     }
 
-    /// The same geometry with no offsets: what a user who does not know them assumes.
+    /// The same instrument with no offsets (the response kept).
     pub fn without_offsets(&self) -> Self {
+        Self {
+            offsets: [Vec3::zeros(); 4],
+            ..*self
+        }
+    }
+
+    /// The nominal instrument of the same size: no offsets, ideal sensors — what a user who
+    /// knows neither assumes.
+    pub fn nominal_instrument(&self) -> Self {
         Self {
             half_baseline: self.half_baseline,
             offsets: [Vec3::zeros(); 4],
+            response: None,
         }
     }
 
@@ -137,8 +319,8 @@ impl CrossGradiometer {
         std::array::from_fn(|k| pose.centre + r * self.sensor_position(k))
     }
 
-    /// Noise-free readings at `pose` in the sensor frame (T): Rᵀ B(c + R(s_k + δ_k)).
-    /// Fails when a sensor sits on a dipole or the pose is not finite.
+    /// Noise-free readings at `pose` in the sensor frame (T): C_k Rᵀ B(c + R(s_k + δ_k)) + b_k
+    /// (Rᵀ B for ideal sensors). Fails when a sensor sits on a dipole or the pose is not finite.
     pub fn readings(&self, model: &FieldModel, pose: &Pose) -> Result<Readings, PhysicsError> {
         pose.check()?;
         let rot = pose.rotation();
@@ -153,7 +335,10 @@ impl CrossGradiometer {
                     distance,
                 });
             }
-            out[k] = b;
+            out[k] = match &self.response {
+                Some(resp) => resp.apply(k, &b),
+                None => b,
+            };
         }
         Ok(out)
     }

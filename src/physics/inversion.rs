@@ -4,7 +4,8 @@
 //! parameters. The same residual model, with Δh as a seventh parameter, is the blind
 //! calibration of [`crate::physics::calibration`].
 //!
-//! Model: reading_k = Rᵀ (B_dipole(c + R(s_k + δ_k)) + B0) (T, sensor frame). Parameters are
+//! Model: reading_k = C_k Rᵀ (B_dipole(c + R(s_k + δ_k)) + B0) + b_k (T, sensor frame; C_k
+//! and b_k the known sensor response, I and 0 for ideal sensors). Parameters are
 //! world frame: position m, moment A·m², B0 T. Standard errors come from the Jacobian at the
 //! solution, σ estimated from the residuals unless given.
 
@@ -53,10 +54,11 @@ pub struct NonlinearFit {
 
 const NT: f64 = 1e9;
 
-/// One station's geometry, computed once: Rᵀ, the sensors' world positions (offsets included,
-/// Δh = 0) and R x̂, the direction s1 moves when Δh grows.
+/// One station's geometry, computed once: per sensor C_k Rᵀ (world field to reading; Rᵀ for
+/// ideal sensors), the sensors' world positions (offsets included, Δh = 0) and R x̂, the
+/// direction s1 moves when Δh grows.
 struct Station {
-    rt: Mat3,
+    rt: [Mat3; 4],
     sensors: [Vec3; 4],
     arm1: Vec3,
 }
@@ -66,6 +68,8 @@ struct Station {
 pub(crate) struct SourceProblem<'a> {
     stations: Vec<Station>,
     readings: &'a [Readings],
+    /// b_k, T (none for ideal sensors).
+    biases: Option<[Vec3; 4]>,
     background: Vec3,
     fit_delta_h: bool,
     fit_background: bool,
@@ -84,8 +88,12 @@ impl<'a> SourceProblem<'a> {
             .iter()
             .map(|p| {
                 let rot = p.rotation();
+                let rt = rot.transpose();
                 Station {
-                    rt: rot.transpose(),
+                    rt: match gradiometer.response() {
+                        Some(resp) => std::array::from_fn(|k| resp.gain(k) * rt),
+                        None => [rt; 4],
+                    },
                     sensors: gradiometer.sensor_world_positions(p),
                     arm1: rot.column(0).into(),
                 }
@@ -94,6 +102,7 @@ impl<'a> SourceProblem<'a> {
         Self {
             stations,
             readings,
+            biases: gradiometer.response().map(|resp| *resp.biases()),
             background,
             fit_delta_h,
             fit_background,
@@ -154,7 +163,10 @@ impl Residuals for SourceProblem<'_> {
         let (d, dh, bg) = self.unpack(x);
         for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
             for (k, reading) in r.iter().enumerate() {
-                let b = st.rt * (d.field(&Self::sensor(st, k, dh)) + bg);
+                let mut b = st.rt[k] * (d.field(&Self::sensor(st, k, dh)) + bg);
+                if let Some(biases) = &self.biases {
+                    b += biases[k];
+                }
                 out.fixed_rows_mut::<3>(12 * i + 3 * k)
                     .copy_from(&((reading - b) * NT));
             }
@@ -168,19 +180,20 @@ impl Residuals for SourceProblem<'_> {
                 let p = Self::sensor(st, k, dh);
                 let row = 12 * i + 3 * k;
                 let (_, g) = d.field_and_gradient(&p);
-                let rtg = st.rt * g;
-                // residual = reading − Rᵀ(B(p − s) + B0): ∂/∂s = +Rᵀ G, ∂/∂M = −Rᵀ K,
-                // ∂/∂Δh = −Rᵀ G R x̂ (s1 only), ∂/∂B0 = −Rᵀ.
+                let rt = &st.rt[k];
+                let rtg = rt * g;
+                // residual = reading − C Rᵀ(B(p − s) + B0) − b: ∂/∂s = +C Rᵀ G,
+                // ∂/∂M = −C Rᵀ K, ∂/∂Δh = −C Rᵀ G R x̂ (s1 only), ∂/∂B0 = −C Rᵀ.
                 jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rtg * NT));
                 jac.fixed_view_mut::<3, 3>(row, 3)
-                    .copy_from(&(st.rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
                 if self.fit_delta_h && k == 0 {
                     jac.fixed_view_mut::<3, 1>(row, 6)
                         .copy_from(&(rtg * st.arm1 * -NT));
                 }
                 if self.fit_background {
                     jac.fixed_view_mut::<3, 3>(row, bi)
-                        .copy_from(&(st.rt * -NT));
+                        .copy_from(&(rt * -NT));
                 }
             }
         }
@@ -368,7 +381,7 @@ pub fn euler_background_start(
     let mut atb = nalgebra::Vector6::<f64>::zeros();
     let mut world = Vec::with_capacity(poses.len());
     for (p, r) in poses.iter().zip(readings) {
-        let (t, b) = corr.apply(r);
+        let (t, b) = corr.apply(&gradiometer.undo_response(r));
         let rot = p.rotation();
         let gw = rot * t * rot.transpose();
         let bw = rot * b;

@@ -21,7 +21,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use super::euler::{FirstOrderCorrection, MAX_CONDITION_NUMBER, TWO_PI_OVER_MU0};
 use super::uncertainty::ReadingImages;
-use super::{CrossGradiometer, MU0_OVER_4PI, Mat3, Vec3};
+use super::{CrossGradiometer, MU0_OVER_4PI, Mat3, Pose, Vec3};
 
 /// `L` numbers, one per station; the arithmetic is lane by lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -121,27 +121,164 @@ fn one_norm<const L: usize>(m: &[V3<L>; 3]) -> Lane<L> {
     Lane::splat(0.0).max(col(0)).max(col(1)).max(col(2))
 }
 
-/// `L` stations: what [`EulerLanes::run`] reads.
+/// How `L` stations' gradiometer frames turn into the world: [`Level`] (R = Rz(ψ), by sin ψ
+/// and cos ψ) or [`Tilted`] (any R, by its nine entries). The level form is the common case
+/// and costs less; a station is run in the form its pose needs.
+pub trait Frame<const L: usize>: Copy {
+    /// Every lane R = I.
+    fn identity() -> Self;
+    /// Lane `l` from `pose` (the level form reads only the heading).
+    fn set(&mut self, l: usize, pose: &Pose);
+    /// Adds x·0 of every number of the frame to `acc` ([`add_finite_probe`]).
+    fn probe(&self, acc: &mut Lane<L>);
+    /// R v: gradiometer frame to world.
+    fn to_world(&self, v: &V3<L>) -> V3<L>;
+    /// Rᵀ w of a world vector `w` the same for every lane.
+    fn to_sensor(&self, w: &[f64; 3]) -> V3<L>;
+    /// R S Rᵀ of a symmetric S given as [`PAIRS`].
+    fn symmetric_to_world(&self, s: &[Lane<L>; 6]) -> [Lane<L>; 6];
+    /// The diagonal of R S Rᵀ, S symmetric with entries `entry(i, j)` (i ≤ j); the level form
+    /// asks only for xx, xy, yy and zz.
+    fn variances_to_world(&self, entry: impl Fn(usize, usize) -> Lane<L>) -> V3<L>;
+}
+
+/// R = Rz(ψ) of level stations, by sin ψ and cos ψ.
 #[derive(Debug, Clone, Copy)]
-pub struct StationLanes<const L: usize> {
-    /// Centre of the gradiometer, m, world.
-    pub centre: V3<L>,
-    /// sin θ and cos θ of the heading (R = Rz(θ)).
+pub struct Level<const L: usize> {
     pub sin: Lane<L>,
     pub cos: Lane<L>,
+}
+
+impl<const L: usize> Frame<L> for Level<L> {
+    #[inline(always)]
+    fn identity() -> Self {
+        Self {
+            sin: Lane::splat(0.0),
+            cos: Lane::splat(1.0),
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, l: usize, pose: &Pose) {
+        let (s, c) = pose.sin_cos();
+        self.sin.0[l] = s;
+        self.cos.0[l] = c;
+    }
+
+    #[inline(always)]
+    fn probe(&self, acc: &mut Lane<L>) {
+        add_finite_probe(acc, &[self.cos, self.sin]);
+    }
+
+    #[inline(always)]
+    fn to_world(&self, v: &V3<L>) -> V3<L> {
+        let (c, s) = (self.cos, self.sin);
+        [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]]
+    }
+
+    #[inline(always)]
+    fn to_sensor(&self, w: &[f64; 3]) -> V3<L> {
+        let (c, s) = (self.cos, self.sin);
+        let [gx, gy, gz] = *w;
+        [c * gx + s * gy, c * gy - s * gx, Lane::splat(gz)]
+    }
+
+    #[inline(always)]
+    fn symmetric_to_world(&self, m: &[Lane<L>; 6]) -> [Lane<L>; 6] {
+        rotate_symmetric(self.cos, self.sin, m)
+    }
+
+    #[inline(always)]
+    fn variances_to_world(&self, entry: impl Fn(usize, usize) -> Lane<L>) -> V3<L> {
+        let (c, s) = (self.cos, self.sin);
+        let (xx, xy, yy, zz) = (entry(0, 0), entry(0, 1), entry(1, 1), entry(2, 2));
+        let (cc, ss, cs2) = (c * c, s * s, c * s * 2.0);
+        [cc * xx - cs2 * xy + ss * yy, ss * xx + cs2 * xy + cc * yy, zz]
+    }
+}
+
+/// Any R (a tilted gradiometer), by rows.
+#[derive(Debug, Clone, Copy)]
+pub struct Tilted<const L: usize> {
+    pub r: M3<L>,
+}
+
+impl<const L: usize> Frame<L> for Tilted<L> {
+    #[inline(always)]
+    fn identity() -> Self {
+        let (z, o) = (Lane::splat(0.0), Lane::splat(1.0));
+        Self {
+            r: [[o, z, z], [z, o, z], [z, z, o]],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, l: usize, pose: &Pose) {
+        let m = pose.rotation();
+        for i in 0..3 {
+            for j in 0..3 {
+                self.r[i][j].0[l] = m[(i, j)];
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn probe(&self, acc: &mut Lane<L>) {
+        for row in &self.r {
+            add_finite_probe(acc, row);
+        }
+    }
+
+    #[inline(always)]
+    fn to_world(&self, v: &V3<L>) -> V3<L> {
+        [dot(&self.r[0], v), dot(&self.r[1], v), dot(&self.r[2], v)]
+    }
+
+    #[inline(always)]
+    fn to_sensor(&self, w: &[f64; 3]) -> V3<L> {
+        let r = &self.r;
+        let mut out = [Lane::splat(0.0); 3];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = r[0][i] * w[0] + r[1][i] * w[1] + r[2][i] * w[2];
+        }
+        out
+    }
+
+    #[inline(always)]
+    fn symmetric_to_world(&self, m: &[Lane<L>; 6]) -> [Lane<L>; 6] {
+        let [xx, xy, xz, yy, yz, zz] = *m;
+        let full: M3<L> = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]];
+        let rs = mat_mul(&self.r, &full);
+        mat_mul_t_sym(&rs, &self.r)
+    }
+
+    #[inline(always)]
+    fn variances_to_world(&self, entry: impl Fn(usize, usize) -> Lane<L>) -> V3<L> {
+        let m = PAIRS.map(|(i, j)| entry(i, j));
+        let w = self.symmetric_to_world(&m);
+        [w[0], w[3], w[5]]
+    }
+}
+
+/// `L` stations: what [`EulerLanes::run`] reads.
+#[derive(Debug, Clone, Copy)]
+pub struct StationLanes<const L: usize, F> {
+    /// Centre of the gradiometer, m, world.
+    pub centre: V3<L>,
+    /// The gradiometer frame to the world.
+    pub frame: F,
     /// Readings s1..s4, T, sensor frame.
     pub readings: [V3<L>; 4],
 }
 
-impl<const L: usize> StationLanes<L> {
-    /// Station `l` of the lanes set from scalars.
+impl<const L: usize, F: Frame<L>> StationLanes<L, F> {
+    /// Station `l` of the lanes set from scalars: centre and attitude from `pose`.
     #[inline]
-    pub fn set(&mut self, l: usize, centre: &Vec3, (sin, cos): (f64, f64), readings: &[Vec3; 4]) {
+    pub fn set(&mut self, l: usize, pose: &Pose, readings: &[Vec3; 4]) {
         for i in 0..3 {
-            self.centre[i].0[l] = centre[i];
+            self.centre[i].0[l] = pose.centre[i];
         }
-        self.sin.0[l] = sin;
-        self.cos.0[l] = cos;
+        self.frame.set(l, pose);
         for (k, r) in readings.iter().enumerate() {
             for i in 0..3 {
                 self.readings[k][i].0[l] = r[i];
@@ -150,13 +287,12 @@ impl<const L: usize> StationLanes<L> {
     }
 }
 
-impl<const L: usize> Default for StationLanes<L> {
+impl<const L: usize, F: Frame<L>> Default for StationLanes<L, F> {
     fn default() -> Self {
         let z = Lane::splat(0.0);
         Self {
             centre: [z; 3],
-            sin: z,
-            cos: Lane::splat(1.0),
+            frame: F::identity(),
             readings: [[z; 3]; 4],
         }
     }
@@ -342,6 +478,9 @@ pub struct EulerLanes {
     mean_offset: Option<[f64; 3]>,
     /// s_k + δ_k, m, gradiometer frame.
     sensors: [[f64; 3]; 4],
+    /// Per sensor C_k⁻¹ by rows (9) and C_k⁻¹ b_k (3, T): the response undone first;
+    /// `None` for ideal sensors.
+    response: Option<[[f64; 12]; 4]>,
     /// T, world.
     background: [f64; 3],
     /// The reading noise, when the covariances are wanted.
@@ -366,6 +505,13 @@ impl EulerLanes {
                 let s = gradiometer.sensor_position(k);
                 [s.x, s.y, s.z]
             }),
+            response: gradiometer.response().map(|resp| {
+                std::array::from_fn(|k| {
+                    let inv = resp.inverse_gain(k);
+                    let ib = inv * resp.bias(k);
+                    std::array::from_fn(|n| if n < 9 { inv[(n / 3, n % 3)] } else { ib[n - 9] })
+                })
+            }),
             background: [background.x, background.y, background.z],
             noise: None,
         }
@@ -381,19 +527,29 @@ impl EulerLanes {
 
     /// The stations' answers (module docs).
     #[inline(always)]
-    pub fn run<const L: usize>(&self, st: &StationLanes<L>) -> EulerOut<L> {
-        let (c, s) = (st.cos, st.sin);
+    pub fn run<const L: usize, F: Frame<L>>(&self, st: &StationLanes<L, F>) -> EulerOut<L> {
+        let frame = &st.frame;
         let mut probe = Lane::splat(0.0);
         add_finite_probe(&mut probe, &st.centre);
-        add_finite_probe(&mut probe, &[c, s]);
+        frame.probe(&mut probe);
         for r in &st.readings {
             add_finite_probe(&mut probe, r);
         }
         // Rᵀ·background, gradiometer frame.
-        let [gx, gy, gz] = self.background;
-        let bg = [c * gx + s * gy, c * gy - s * gx, Lane::splat(gz)];
+        let bg = frame.to_sensor(&self.background);
+        // The field the sensors saw: C_k⁻¹ reading_k − C_k⁻¹ b_k.
+        let mut seen = st.readings;
+        if let Some(resp) = &self.response {
+            for (k, (out, a)) in seen.iter_mut().zip(resp).enumerate() {
+                let raw = &st.readings[k];
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = raw[0] * a[3 * i] + raw[1] * a[3 * i + 1] + raw[2] * a[3 * i + 2]
+                        - a[9 + i];
+                }
+            }
+        }
         // The measured rows (Eq 4) and the nominal rows the correction gives back.
-        let r = &st.readings;
+        let r = &seen;
         let k = self.inv_baseline;
         let m = [
             (r[0][0] - r[2][0]) * k,
@@ -480,19 +636,18 @@ impl EulerLanes {
             *mi = (offset[i] * ob - b[i] * two_r2) * kk;
         }
         // World: the source at c − R r, the moment R m.
-        let rot = |v: &V3<L>| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]];
-        let ro = rot(&offset);
+        let ro = frame.to_world(&offset);
         let position = [
             st.centre[0] - ro[0],
             st.centre[1] - ro[1],
             st.centre[2] - ro[2],
         ];
-        let moment_world = rot(&moment);
+        let moment_world = frame.to_world(&moment);
         // A plain match, not `Option::map`: nothing here may be left to a call out of line.
         #[allow(clippy::manual_map)]
         let covariance = match &self.noise {
             Some(n) => Some(covariance_lanes(
-                n, &inv, &offset, &b, &moment, r2, kk, ob, c, s,
+                n, &inv, &offset, &b, &moment, r2, kk, ob, frame,
             )),
             None => None,
         };
@@ -543,7 +698,7 @@ impl EulerLanes {
 /// `rb3` = 3 r·b.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn covariance_lanes<const L: usize>(
+fn covariance_lanes<const L: usize, F: Frame<L>>(
     n: &NoiseLanes,
     inv: &M3<L>,
     r: &V3<L>,
@@ -552,8 +707,7 @@ fn covariance_lanes<const L: usize>(
     r2: Lane<L>,
     kr: Lane<L>,
     rb3: Lane<L>,
-    c: Lane<L>,
-    s: Lane<L>,
+    frame: &F,
 ) -> CovarianceLanes<L> {
     let z = Lane::splat(0.0);
     let mut rr = [z; 6];
@@ -619,18 +773,11 @@ fn covariance_lanes<const L: usize>(
     ];
     let z1 = mat_add(&mat_mul(&q, &svv), &mat_mul(&a, &svb_t));
     let z2 = mat_add(&mat_mul(&q, &svb), &mat_mul(&a, &sbb));
-    // The moment's covariance, gradiometer frame: only xx, xy, yy and zz reach the world's
-    // variances under Rz.
+    // The moment's covariance, gradiometer frame, entry by entry as the frame asks.
     let entry = |i: usize, j: usize| dot(&z1[i], &q[j]) + dot(&z2[i], &a[j]);
-    let (xx, xy, yy, zz) = (entry(0, 0), entry(0, 1), entry(1, 1), entry(2, 2));
-    let (cc, ss, cs2) = (c * c, s * s, c * s * 2.0);
     CovarianceLanes {
-        position: rotate_symmetric(c, s, &position),
-        moment: [
-            cc * xx - cs2 * xy + ss * yy,
-            ss * xx + cs2 * xy + cc * yy,
-            zz,
-        ],
+        position: frame.symmetric_to_world(&position),
+        moment: frame.variances_to_world(entry),
     }
 }
 
@@ -640,7 +787,16 @@ pub const BATCH: usize = 4;
 /// [`EulerLanes::run`] on [`BATCH`] stations, compiled for the best vector unit of the machine
 /// it runs on (AVX2 where there is one, found at run time; SSE2 otherwise).
 #[multiversion::multiversion(targets("x86_64+avx2"))]
-pub fn run_batch(lanes: &EulerLanes, st: &StationLanes<BATCH>) -> EulerOut<BATCH> {
+pub fn run_batch(lanes: &EulerLanes, st: &StationLanes<BATCH, Level<BATCH>>) -> EulerOut<BATCH> {
+    lanes.run(st)
+}
+
+/// [`run_batch`] for tilted stations (any attitude).
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+pub fn run_batch_tilted(
+    lanes: &EulerLanes,
+    st: &StationLanes<BATCH, Tilted<BATCH>>,
+) -> EulerOut<BATCH> {
     lanes.run(st)
 }
 
@@ -648,15 +804,30 @@ pub fn run_batch(lanes: &EulerLanes, st: &StationLanes<BATCH>) -> EulerOut<BATCH
 mod tests {
     use super::*;
     use crate::physics::euler::{OffsetHandling, SourceEstimate, euler_at};
+    use crate::physics::gradiometer::SensorResponse;
     use crate::physics::{Dipole, FieldModel, Pose, Readings};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// A sensor response: gains within 1 % of the identity (scale, skew, misalignment), biases
+    /// up to 100 nT.
+    fn response(rng: &mut ChaCha8Rng) -> SensorResponse {
+        let gains = std::array::from_fn(|_| {
+            Mat3::identity() + Mat3::from_fn(|_, _| rng.random_range(-0.01..0.01))
+        });
+        let biases = std::array::from_fn(|_| {
+            Vec3::from_fn(|_, _| rng.random_range(-100.0..100.0)) * 1e-9
+        });
+        SensorResponse::new(gains, biases).unwrap()
+    }
+
     /// A gradiometer with offsets (or none), a source 20–200 m away, a heading and a background:
-    /// the readings the forward model gives there, and the set-up.
+    /// the readings the forward model gives there, and the set-up. `real`: the gradiometer
+    /// tilted up to 60° in roll and pitch, its sensors with a response.
     fn station(
         rng: &mut ChaCha8Rng,
         offsets: bool,
+        real: bool,
     ) -> (EulerLanes, CrossGradiometer, Vec3, Pose, Readings) {
         let h = rng.random_range(0.1..1.0);
         let mut d = [Vec3::zeros(); 4];
@@ -669,7 +840,9 @@ mod tests {
                 ) * h;
             }
         }
-        let g = CrossGradiometer::new(h, d).unwrap();
+        let g = CrossGradiometer::new(h, d)
+            .unwrap()
+            .with_response(real.then(|| response(rng)));
         let background = Vec3::new(
             rng.random_range(-5e-5..5e-5),
             rng.random_range(-5e-5..5e-5),
@@ -694,7 +867,13 @@ mod tests {
                 rng.random_range(-1e7..1e7),
             ),
         );
-        let pose = Pose::new(centre, rng.random_range(-360.0..360.0));
+        let heading = rng.random_range(-360.0..360.0);
+        let pose = if real {
+            let tilt = rng.random_range(-60.0..60.0);
+            Pose::with_attitude(centre, [tilt, rng.random_range(-60.0..60.0), heading])
+        } else {
+            Pose::new(centre, heading)
+        };
         let model = FieldModel {
             dipoles: vec![source],
             background,
@@ -710,43 +889,58 @@ mod tests {
         )
     }
 
+    /// One station in one lane, in the form its pose needs.
     fn one(lanes: &EulerLanes, pose: &Pose, readings: &Readings) -> EulerOut<1> {
-        let mut st = StationLanes::<1>::default();
-        st.set(0, &pose.centre, pose.sin_cos(), readings);
-        lanes.run(&st)
+        if pose.is_level() {
+            let mut st = StationLanes::<1, Level<1>>::default();
+            st.set(0, pose, readings);
+            lanes.run(&st)
+        } else {
+            let mut st = StationLanes::<1, Tilted<1>>::default();
+            st.set(0, pose, readings);
+            lanes.run(&st)
+        }
     }
 
     /// Each lane of a batch (run for this machine's vector unit) is the one-lane answer, bit for
-    /// bit, for fit and unfit stations alike (non-finite, all-zero, overflowing readings).
+    /// bit, for fit and unfit stations alike (non-finite, all-zero, overflowing readings), level
+    /// or tilted, ideal sensors or not.
     #[test]
     fn every_lane_of_a_batch_is_the_one_lane_answer() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut unfit = 0;
-        for trial in 0..500 {
-            let (lanes, g, ..) = station(&mut rng, trial % 2 == 0);
+        for trial in 0..1000 {
+            let real = trial % 4 >= 2;
+            let (lanes, g, ..) = station(&mut rng, trial % 2 == 0, real);
             // Every third trial with the covariances too.
             let lanes = if trial % 3 == 0 {
                 lanes.with_noise(
-                    &ReadingImages::new(&FirstOrderCorrection::new(&g).unwrap()),
+                    &ReadingImages::new(&FirstOrderCorrection::new(&g).unwrap(), g.response()),
                     1e-12,
                 )
             } else {
                 lanes
             };
-            let mut st = StationLanes::<BATCH>::default();
+            let mut st = StationLanes::<BATCH, Level<BATCH>>::default();
+            let mut tilted = StationLanes::<BATCH, Tilted<BATCH>>::default();
             let mut stations = vec![];
             for l in 0..BATCH {
-                let (_, _, _, pose, mut readings) = station(&mut rng, false);
+                let (_, _, _, pose, mut readings) = station(&mut rng, false, real);
                 match rng.random_range(0..12) {
                     0 => readings[l % 4][l % 3] = f64::NAN,
                     1 => readings = [Vec3::zeros(); 4],
                     2 => readings[1] *= 1e300,
                     _ => {}
                 }
-                st.set(l, &pose.centre, pose.sin_cos(), &readings);
+                st.set(l, &pose, &readings);
+                tilted.set(l, &pose, &readings);
                 stations.push((pose, readings));
             }
-            let out = run_batch(&lanes, &st);
+            let out = if real {
+                run_batch_tilted(&lanes, &tilted)
+            } else {
+                run_batch(&lanes, &st)
+            };
             for (l, (pose, readings)) in stations.iter().enumerate() {
                 let o = one(&lanes, pose, readings);
                 // NaN is NaN whatever its sign and payload (the vector unit's may differ).
@@ -779,19 +973,52 @@ mod tests {
                 unfit += usize::from(!out.ok[l]);
             }
         }
-        assert!((100..1000).contains(&unfit), "{unfit} unfit lanes");
+        assert!((200..2000).contains(&unfit), "{unfit} unfit lanes");
+    }
+
+    /// A level station in the tilted form gives the level form's numbers (to rounding): the
+    /// two forms are one rotation written two ways.
+    #[test]
+    fn the_tilted_form_of_a_level_station_is_the_level_form() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for trial in 0..200 {
+            let (lanes, g, _, pose, readings) = station(&mut rng, trial % 2 == 0, false);
+            let lanes = lanes.with_noise(
+                &ReadingImages::new(&FirstOrderCorrection::new(&g).unwrap(), None),
+                1e-12,
+            );
+            let level = one(&lanes, &pose, &readings);
+            let mut st = StationLanes::<1, Tilted<1>>::default();
+            st.set(0, &pose, &readings);
+            let tilted = lanes.run(&st);
+            let close = |a: &Lane<1>, b: &Lane<1>| {
+                (a.0[0] - b.0[0]).abs() <= 1e-12 * a.0[0].abs().max(b.0[0].abs()).max(1e-300)
+            };
+            for i in 0..3 {
+                assert!(close(&level.position[i], &tilted.position[i]), "{trial}");
+                assert!(close(&level.moment[i], &tilted.moment[i]), "{trial}");
+            }
+            assert!(close(&level.residual_rms, &tilted.residual_rms));
+            let (a, b) = (level.covariance.unwrap(), tilted.covariance.unwrap());
+            let (pa, ma) = a.lane(0);
+            let (pb, mb) = b.lane(0);
+            assert!((pa - pb).norm() <= 1e-10 * pa.norm(), "{trial}");
+            assert!((ma - mb).norm() <= 1e-10 * ma.norm(), "{trial}");
+        }
     }
 
     /// The lanes against the checked path (`euler_at`, the world estimate) and a residual taken
-    /// in the world frame: the same numbers to rounding, with and without offsets.
+    /// in the world frame: the same numbers to rounding, with and without offsets, level or
+    /// tilted, ideal sensors or not.
     #[test]
     fn the_lanes_give_the_checked_paths_numbers() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        for trial in 0..400 {
-            let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1);
+        for trial in 0..800 {
+            let real = trial % 4 >= 2;
+            let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1, real);
             let correction = FirstOrderCorrection::new(&g).unwrap();
             let sigma = 1e-11;
-            let images = ReadingImages::new(&correction);
+            let images = ReadingImages::new(&correction, g.response());
             let o = one(&lanes.with_noise(&images, sigma), &pose, &readings);
             assert!(o.ok[0], "{trial}");
             let rot = pose.rotation();
@@ -828,9 +1055,16 @@ mod tests {
                 dipoles: vec![Dipole::new(want.position, want.moment)],
                 background,
             };
+            // Of what the sensors saw: C_k⁻¹ (reading − prediction).
             let predicted = g.readings(&model, &pose).unwrap();
             let sum: f64 = (0..4)
-                .map(|k| (readings[k] - predicted[k]).norm_squared())
+                .map(|k| {
+                    let d = readings[k] - predicted[k];
+                    match g.response() {
+                        Some(r) => (r.inverse_gain(k) * d).norm_squared(),
+                        None => d.norm_squared(),
+                    }
+                })
                 .sum();
             let world = (sum / 12.0).sqrt();
             let scale = readings.iter().map(|r| r.norm()).fold(0.0, f64::max);
@@ -841,7 +1075,7 @@ mod tests {
             // Euler's first-order answer is not exact: the residual is there but small.
             assert!(o.residual_rms.0[0] > 0.0 && o.residual_rms.0[0] < 0.05 * scale);
             // The covariances: the plain route (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ).
-            let (t, b) = correction.apply(&readings);
+            let (t, b) = correction.apply(&g.undo_response(&readings));
             let b = b - rot.transpose() * background;
             let plain =
                 crate::physics::uncertainty::euler_covariance(&images, &t, &b, &sol, &rot, sigma)
@@ -853,8 +1087,10 @@ mod tests {
                 plain.position
             );
             let plain_mom = plain.moment.diagonal();
+            // The moment's variances sum terms that cancel to a part in ~10³ on some tilted
+            // stations: the two routes' rounding differs there by a part in 10⁹.
             assert!(
-                (mom - plain_mom).norm() <= 1e-9 * plain_mom.norm(),
+                (mom - plain_mom).norm() <= 1e-8 * plain_mom.norm(),
                 "{trial}: {mom} vs {plain_mom}"
             );
         }
@@ -865,7 +1101,7 @@ mod tests {
     #[test]
     fn unfit_stations_are_not_ok() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (lanes, _, _, pose, readings) = station(&mut rng, true);
+        let (lanes, _, _, pose, readings) = station(&mut rng, true, false);
         assert!(one(&lanes, &pose, &readings).ok[0]);
         for k in 0..4 {
             for i in 0..3 {
@@ -882,6 +1118,15 @@ mod tests {
         p = pose;
         p.heading_deg = f64::INFINITY;
         assert!(!one(&lanes, &p, &readings).ok[0]);
+        for bad in [f64::NAN, f64::INFINITY] {
+            p = pose;
+            p.pitch_deg = bad;
+            assert!(!one(&lanes, &p, &readings).ok[0]);
+            p = pose;
+            p.roll_deg = 1.0;
+            p.heading_deg = bad;
+            assert!(!one(&lanes, &p, &readings).ok[0]);
+        }
         // A uniform field: no gradient, the tensor is zero.
         assert!(!one(&lanes, &pose, &[Vec3::new(1e-6, 2e-6, 3e-6); 4]).ok[0]);
         // G = diag(a, −a(1 − ε), −εa) (zero trace), ε = 1e-14: κ ≈ 2/ε, over the limit; with

@@ -77,7 +77,7 @@ pub enum PhysicsError {
     #[error("at least {need} headings are needed, got {got}")]
     TooFewHeadings { got: usize, need: usize },
     /// Calibration headings must not all be the same.
-    #[error("the headings must not all be equal")]
+    #[error("the rotations must not all have the same attitude")]
     HeadingsNotDistinct,
     /// A survey must have at least one station.
     #[error("a survey needs at least one station")]

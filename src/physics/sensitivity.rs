@@ -46,7 +46,7 @@ fn nominal_station(
     model: &FieldModel,
     pose: &Pose,
 ) -> Result<(super::Readings, f64, Vec3), SensitivityError> {
-    let readings = gradiometer.without_offsets().readings(model, pose)?;
+    let readings = gradiometer.nominal_instrument().readings(model, pose)?;
     let bg = pose.rotation().transpose() * model.background;
     Ok((readings, gradiometer.half_baseline(), bg))
 }
@@ -66,15 +66,17 @@ pub fn predicted_location_error(
     Ok(pose.rotation() * dr)
 }
 
-/// The location error (m, world) that the gradiometer's offsets cause at `pose` when Euler uses
-/// the nominal geometry, for the scene `model`: each sensor's reading (gradiometer frame) moves
-/// by its first-order change dB_k = Rᵀ G(p_k) R δ_k, with G(p_k) the scene's gradient tensor
-/// (Eq 3, world) at the sensor's nominal world position p_k = c + R s_k; Euler (Eq 4–6) runs on
-/// the moved readings, and the change of err_location = r_true − r_estimated is R (r′ − r).
+/// The location error (m, world) that the gradiometer's offsets and sensor response cause at
+/// `pose` when Euler assumes the nominal instrument, for the scene `model`: each sensor sees
+/// its nominal reading B_k (gradiometer frame, background included) moved by the offset's
+/// first-order change Rᵀ G(p_k) R δ_k, with G(p_k) the scene's gradient tensor (Eq 3, world) at
+/// the sensor's nominal world position p_k = c + R s_k, and reports that through its response,
+/// C_k (B_k + Rᵀ G(p_k) R δ_k) + b_k; Euler (Eq 4–6) runs on those readings, and the change of
+/// err_location = r_true − r_estimated is R (r′ − r).
 /// Unlike [`predicted_location_error`] (the paper's Eq 8–10: the tensor at the centre, G⁻¹
 /// linearised) it stays right where the gradient varies across the cross or the tensor is
 /// badly conditioned — over the source on the paper's line, where G_xx passes through zero.
-pub fn offset_location_error(
+pub fn instrument_location_error(
     gradiometer: &CrossGradiometer,
     model: &FieldModel,
     pose: &Pose,
@@ -85,6 +87,9 @@ pub fn offset_location_error(
     for (k, (b, d)) in moved.iter_mut().zip(gradiometer.offsets()).enumerate() {
         let p = pose.centre + rot * gradiometer.nominal_position(k);
         *b += rot.transpose() * model.gradient(&p) * (rot * d);
+        if let Some(resp) = gradiometer.response() {
+            *b = resp.apply(k, b);
+        }
     }
     let solve = |r: &[Vec3; 4]| euler(&tensor_from_readings(r, h), &(centre_field(r) - bg));
     let dr = solve(&moved)?.offset - solve(&readings)?.offset;
@@ -206,7 +211,7 @@ mod tests {
                 Vec3::new(-300.0 + 600.0 * i as f64 / 99.0, 20.0, 100.0),
                 0.0,
             );
-            let p = offset_location_error(&g, &scene(), &pose).unwrap();
+            let p = instrument_location_error(&g, &scene(), &pose).unwrap();
             let a = actual_change(&g, &pose);
             // At a general offset too (all four sensors, every axis).
             if i % 10 == 3 {
@@ -214,7 +219,7 @@ mod tests {
                 d[2] = Vec3::new(-0.001, 0.002, 0.0);
                 let g4 = CrossGradiometer::new(0.5, d).unwrap();
                 let (p4, a4) = (
-                    offset_location_error(&g4, &scene(), &pose).unwrap(),
+                    instrument_location_error(&g4, &scene(), &pose).unwrap(),
                     actual_change(&g4, &pose),
                 );
                 assert!((p4 - a4).norm() < 0.05 * a4.norm(), "{i}: {p4:?} vs {a4:?}");
@@ -227,7 +232,7 @@ mod tests {
         assert!(compared > 20, "{compared}");
         let end = Pose::new(Vec3::new(-300.0, 20.0, 100.0), 0.0);
         let (p, l) = (
-            offset_location_error(&g, &scene(), &end).unwrap(),
+            instrument_location_error(&g, &scene(), &end).unwrap(),
             predicted_location_error(&g, &scene(), &end).unwrap(),
         );
         assert!((p - l).norm() < 0.05 * l.norm(), "{p:?} vs {l:?}");

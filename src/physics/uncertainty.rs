@@ -20,11 +20,14 @@
 //! small fraction of |r| — the regime where an estimate is worth having at all.
 
 use super::euler::{EulerSolution, FirstOrderCorrection, TWO_PI_OVER_MU0};
+use super::gradiometer::SensorResponse;
 use super::{Mat3, Vec3};
 
 /// The images (T_j, β_j) of the twelve unit readings, j = 3k + a (sensor k, axis a), through
 /// the linear map that makes Euler's tensor (T/m per T) and centre field (T per T) from the
-/// readings, gradiometer frame.
+/// raw readings, gradiometer frame: the sensors' response undone (a unit raw reading is the
+/// column a of C_k⁻¹ in the field sensor k saw; the bias is a constant and drops out), then
+/// Eq 4 with the offset correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReadingImages {
     pub tensor: [Mat3; 12],
@@ -32,13 +35,18 @@ pub struct ReadingImages {
 }
 
 impl ReadingImages {
-    /// The images through `correction` (the identity correction gives the plain Eq 4 map).
-    pub fn new(correction: &FirstOrderCorrection) -> Self {
+    /// The images through `response` (`None`: ideal sensors) and `correction` (the identity
+    /// correction gives the plain Eq 4 map).
+    pub fn new(correction: &FirstOrderCorrection, response: Option<&SensorResponse>) -> Self {
         let mut tensor = [Mat3::zeros(); 12];
         let mut field = [Vec3::zeros(); 12];
         for j in 0..12 {
             let mut unit = [Vec3::zeros(); 4];
-            unit[j / 3][j % 3] = 1.0;
+            let (k, a) = (j / 3, j % 3);
+            unit[k] = match response {
+                Some(r) => r.inverse_gain(k).column(a).into(),
+                None => Vec3::ith(a, 1.0),
+            };
             let (t, b) = correction.apply(&unit);
             tensor[j] = t;
             field[j] = b;
@@ -153,7 +161,7 @@ mod tests {
     fn the_jacobian_is_euler_differentiated() {
         for g in [CrossGradiometer::nominal(0.5).unwrap(), offsets()] {
             let corr = FirstOrderCorrection::new(&g).unwrap();
-            let images = ReadingImages::new(&corr);
+            let images = ReadingImages::new(&corr, None);
             let pose = Pose::new(Vec3::new(-120.0, 20.0, 100.0), 0.0);
             let x = g.readings(&scene(), &pose).unwrap();
             let solve = |x: &[Vec3; 4]| {
@@ -187,7 +195,7 @@ mod tests {
     fn the_covariance_is_the_spread_over_noise_draws() {
         let g = offsets();
         let corr = FirstOrderCorrection::new(&g).unwrap();
-        let images = ReadingImages::new(&corr);
+        let images = ReadingImages::new(&corr, None);
         let sigma = 50e-12; // 50 pT
         let pose = Pose::new(Vec3::new(-200.0, 20.0, 100.0), 35.0);
         let rot = pose.rotation();

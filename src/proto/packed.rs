@@ -26,6 +26,7 @@ impl Message for SampleColumns {
         put_column(1, &self.position_m, buf);
         put_column(2, &self.heading_deg, buf);
         put_column(3, &self.readings_nt, buf);
+        put_column(4, &self.attitude_deg, buf);
     }
 
     fn merge_field(
@@ -39,6 +40,7 @@ impl Message for SampleColumns {
             1 => (&mut self.position_m, "position_m"),
             2 => (&mut self.heading_deg, "heading_deg"),
             3 => (&mut self.readings_nt, "readings_nt"),
+            4 => (&mut self.attitude_deg, "attitude_deg"),
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
         merge_column(field, wire_type, buf, ctx).map_err(|mut e| {
@@ -51,6 +53,7 @@ impl Message for SampleColumns {
         column_len(1, &self.position_m)
             + column_len(2, &self.heading_deg)
             + column_len(3, &self.readings_nt)
+            + column_len(4, &self.attitude_deg)
     }
 
     fn clear(&mut self) {
@@ -405,6 +408,7 @@ mod tests {
         double::encode_packed(1, &c.position_m.to_vec(), &mut v);
         double::encode_packed(2, &c.heading_deg.to_vec(), &mut v);
         double::encode_packed(3, &c.readings_nt.to_vec(), &mut v);
+        double::encode_packed(4, &c.attitude_deg.to_vec(), &mut v);
         v
     }
 
@@ -414,6 +418,8 @@ mod tests {
             position_m: (0..3 * n).map(x).collect(),
             heading_deg: (0..n).map(|i| x(i + 7)).collect(),
             readings_nt: (0..12 * n).map(|i| x(i + 11)).collect(),
+            // Not a valid request (both angle columns), but every field of the codec.
+            attitude_deg: (0..3 * n).map(|i| x(i + 5)).collect(),
         }
     }
 
@@ -480,9 +486,14 @@ mod tests {
         // Field boundaries: a cut there is a shorter valid message, anywhere else an error.
         let first = column_len(1, &c.position_m);
         let second = first + column_len(2, &c.heading_deg);
+        let third = second + column_len(3, &c.readings_nt);
         for cut in 1..bytes.len() {
             let r = SampleColumns::decode(&bytes[..cut]);
-            assert_eq!(r.is_ok(), cut == first || cut == second, "cut at {cut}");
+            assert_eq!(
+                r.is_ok(),
+                cut == first || cut == second || cut == third,
+                "cut at {cut}"
+            );
         }
         // A packed length that is not a multiple of 8.
         let bad = [0x0a, 0x03, 1, 2, 3];
@@ -491,7 +502,7 @@ mod tests {
         let past = [0x0a, 0x10, 0, 0, 0, 0, 0, 0, 0, 0];
         assert!(SampleColumns::decode(past.as_slice()).is_err());
         // An unknown field is skipped.
-        let mut v = vec![0x20, 0x05];
+        let mut v = vec![0x28, 0x05];
         v.extend(reference(&columns(2)));
         assert_eq!(SampleColumns::decode(v.as_slice()).unwrap(), columns(2));
     }
@@ -708,9 +719,15 @@ mod tests {
         /// and the place where the buffer is split.
         #[test]
         fn sample_columns_are_prosts_encoding_whatever_the_values(
-            p in column(300), h in column(100), r in column(1200), at in any::<prop::sample::Index>()
+            p in column(300), h in column(100), r in column(1200), att in column(300),
+            at in any::<prop::sample::Index>()
         ) {
-            let c = SampleColumns { position_m: p.clone().into(), heading_deg: h.clone().into(), readings_nt: r.clone().into() };
+            let c = SampleColumns {
+                position_m: p.clone().into(),
+                heading_deg: h.clone().into(),
+                readings_nt: r.clone().into(),
+                attitude_deg: att.clone().into(),
+            };
             let bytes = reference(&c);
             prop_assert_eq!(c.encode_to_vec(), bytes.clone());
             prop_assert_eq!(c.encoded_len(), bytes.len());
@@ -722,6 +739,7 @@ mod tests {
                 prop_assert_eq!(bits(&d.position_m.to_vec()), bits(&p));
                 prop_assert_eq!(bits(&d.heading_deg.to_vec()), bits(&h));
                 prop_assert_eq!(bits(&d.readings_nt.to_vec()), bits(&r));
+                prop_assert_eq!(bits(&d.attitude_deg.to_vec()), bits(&att));
             }
         }
 

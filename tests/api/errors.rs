@@ -110,6 +110,7 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
         position_m: vec![1.0; 9].into(),
         heading_deg: Default::default(),
         readings_nt: vec![2.0; 36].into(),
+        attitude_deg: Default::default(),
     });
     let mut msg = request::localize(&req);
     if let Some(pb::localize_request::Input::SampleColumns(c)) = msg.input.as_mut() {
@@ -142,7 +143,8 @@ async fn non_finite_protobuf_values_are_named() {
     for i in 0..20 {
         req.samples.push(magtensor::jobs::SampleSpec {
             position_m: [i as f64, 20.0, 100.0],
-            heading_deg: 0.0,
+            heading_deg: Some(0.0),
+            attitude_deg: None,
             readings_nt: [[1.0, 2.0, 3.0]; 4],
         });
     }
@@ -377,7 +379,7 @@ async fn grpc_stream_errors_are_invalid_argument() {
     let cfg = pb::StreamConfig {
         gradiometer: Some(pb::Gradiometer {
             half_baseline_m: -1.0,
-            sensor_offsets_m: vec![],
+            ..Default::default()
         }),
         method: pb::Method::Euler as i32,
         background_nt: None,

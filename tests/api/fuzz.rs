@@ -34,7 +34,8 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
     let loc = localize_request(
         vec![magtensor::jobs::SampleSpec {
             position_m: [20.0, 20.0, 100.0],
-            heading_deg: 10.0,
+            heading_deg: Some(10.0),
+            attitude_deg: None,
             readings_nt: [
                 [-3480.0, 495.0, 2434.0],
                 [-3504.0, 497.0, 2379.0],

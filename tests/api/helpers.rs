@@ -127,6 +127,8 @@ pub fn delta_h_gradiometer(dh: f64) -> GradiometerSpec {
     GradiometerSpec {
         half_baseline_m: 0.5,
         sensor_offsets_m: Some([[dh, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
+        sensor_gains: None,
+        sensor_biases_nt: None,
     }
 }
 
@@ -134,6 +136,8 @@ pub fn nominal_gradiometer() -> GradiometerSpec {
     GradiometerSpec {
         half_baseline_m: 0.5,
         sensor_offsets_m: None,
+        sensor_gains: None,
+        sensor_biases_nt: None,
     }
 }
 
@@ -141,12 +145,14 @@ pub fn nominal_gradiometer() -> GradiometerSpec {
 pub fn paper_line(dh: f64, points: u64) -> SimulateRequest {
     SimulateRequest {
         gradiometer: delta_h_gradiometer(dh),
-        source: paper_source(),
+        source: Some(paper_source()),
+        sources: None,
         line: Some(LineSpec {
             start_m: [-300.0, 20.0, 100.0],
             end_m: [300.0, 20.0, 100.0],
             points,
-            heading_deg: 0.0,
+            heading_deg: None,
+            attitude_deg: None,
         }),
         stations: None,
         noise: None,
@@ -175,6 +181,7 @@ pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
         .map(|s| SampleSpec {
             position_m: s.position_m,
             heading_deg: s.heading_deg,
+            attitude_deg: s.attitude_deg,
             readings_nt: s.readings_nt,
         })
         .collect()
@@ -220,7 +227,8 @@ pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> Ca
         rotations: data
             .iter()
             .map(|r| RotationSpec {
-                heading_deg: r.heading_deg,
+                heading_deg: Some(r.heading_deg),
+                attitude_deg: None,
                 readings_nt: std::array::from_fn(|k| {
                     [
                         r.readings[k].x * 1e9,

@@ -65,8 +65,11 @@ fn simulate_at(s: &Scene, stations: Vec<StationSpec>) -> SimulateRequest {
         gradiometer: GradiometerSpec {
             half_baseline_m: s.h,
             sensor_offsets_m: Some(s.offsets),
+            sensor_gains: None,
+            sensor_biases_nt: None,
         },
-        source: s.source,
+        source: Some(s.source),
+        sources: None,
         line: None,
         stations: Some(stations),
         noise: None,
@@ -80,10 +83,10 @@ proptest! {
 
     #[test]
     fn simulate_then_localize_recovers_the_source(s in scene()) {
-        let sim = simulate(simulate_at(&s, vec![StationSpec { position_m: s.station, heading_deg: s.heading }]), &ctx()).unwrap();
+        let sim = simulate(simulate_at(&s, vec![StationSpec { position_m: s.station, heading_deg: Some(s.heading), attitude_deg: None }]), &ctx()).unwrap();
         let euler = sim.samples[0].estimate.as_ref().unwrap();
         prop_assume!(euler.status == Status::Ok && euler.diagnostics.tensor_condition_number.unwrap() < 1e4);
-        let req = localize_request(samples_of(&sim), GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: Some(s.offsets) }, Method::Nonlinear, false);
+        let req = localize_request(samples_of(&sim), GradiometerSpec { sensor_offsets_m: Some(s.offsets), ..GradiometerSpec::nominal(s.h) }, Method::Nonlinear, false);
         let out = localize(req, &ctx()).unwrap();
         let e = &out.estimates[0];
         prop_assert_eq!(e.status, Status::Ok);
@@ -96,14 +99,14 @@ proptest! {
     fn simulate_then_calibrate_recovers_delta_h(s in scene(), dh in -0.01..0.01f64) {
         let mut offsets = [[0.0; 3]; 4];
         offsets[0][0] = dh * s.h;
-        let stations = (0..8).map(|k| StationSpec { position_m: s.station, heading_deg: s.heading + 45.0 * k as f64 }).collect();
+        let stations = (0..8).map(|k| StationSpec { position_m: s.station, heading_deg: Some(s.heading + 45.0 * k as f64), attitude_deg: None }).collect();
         let mut sim_req = simulate_at(&s, stations);
         sim_req.gradiometer.sensor_offsets_m = Some(offsets);
         sim_req.skip_estimates = true;
         let sim = simulate(sim_req, &ctx()).unwrap();
-        let rotations = sim.samples.iter().map(|x| RotationSpec { heading_deg: x.heading_deg, readings_nt: x.readings_nt }).collect();
+        let rotations = sim.samples.iter().map(|x| RotationSpec { heading_deg: x.heading_deg, attitude_deg: x.attitude_deg, readings_nt: x.readings_nt }).collect();
         let req = CalibrateRequest {
-            gradiometer: GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: None },
+            gradiometer: GradiometerSpec::nominal(s.h),
             position_m: s.station,
             rotations,
             source: Some(s.source),
@@ -124,9 +127,9 @@ proptest! {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(async {
             let app = spawn_app().await;
-            let stations = (0..5).map(|k| StationSpec { position_m: [s.station[0] + 3.0 * k as f64, s.station[1], s.station[2]], heading_deg: s.heading }).collect();
+            let stations = (0..5).map(|k| StationSpec { position_m: [s.station[0] + 3.0 * k as f64, s.station[1], s.station[2]], heading_deg: Some(s.heading), attitude_deg: None }).collect();
             let sim = simulate(simulate_at(&s, stations), &ctx()).unwrap();
-            let req = localize_request(samples_of(&sim), GradiometerSpec { half_baseline_m: s.h, sensor_offsets_m: Some(s.offsets) }, method, false);
+            let req = localize_request(samples_of(&sim), GradiometerSpec { sensor_offsets_m: Some(s.offsets), ..GradiometerSpec::nominal(s.h) }, method, false);
             let json: LocalizeResponse = app.post_json("/v1/localize", &req).await.json().await.unwrap();
             let proto: LocalizeResponse = app
         .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&req))

@@ -160,7 +160,8 @@ async fn a_singular_sample_gets_its_own_status() {
         1,
         SampleSpec {
             position_m: [0.0, 0.0, 100.0],
-            heading_deg: 0.0,
+            heading_deg: Some(0.0),
+            attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
         },
     );
@@ -319,7 +320,8 @@ async fn sample_columns_give_the_row_numbers_over_every_transport() {
         5,
         SampleSpec {
             position_m: [0.0, 0.0, 100.0],
-            heading_deg: 0.0,
+            heading_deg: Some(0.0),
+            attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
         },
     );

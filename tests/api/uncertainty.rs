@@ -19,12 +19,14 @@ fn repeated_station(
 ) -> SimulateRequest {
     SimulateRequest {
         gradiometer,
-        source: paper_source(),
+        source: Some(paper_source()),
+        sources: None,
         line: None,
         stations: Some(vec![
             StationSpec {
                 position_m: at,
-                heading_deg,
+                heading_deg: Some(heading_deg),
+                attitude_deg: None,
             };
             n
         ]),
@@ -205,7 +207,8 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     ] {
         stations.push(StationSpec {
             position_m: [x, y, 100.0],
-            heading_deg: 15.0,
+            heading_deg: Some(15.0),
+            attitude_deg: None,
         });
     }
     let sim = simulate(

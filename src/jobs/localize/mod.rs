@@ -62,7 +62,8 @@ mod tests {
                 SampleSpec {
                     position_m: [i as f64, 20.0, 100.0],
                     // Runs of three equal headings: the rotation is kept, then changed.
-                    heading_deg: 11.0 * (i / 3) as f64,
+                    heading_deg: Some(11.0 * (i / 3) as f64),
+                    attitude_deg: None,
                     readings_nt: r0.readings_nt.map(|r| r.map(|x| x * f)),
                 }
             })
@@ -140,7 +141,8 @@ mod tests {
         let specs: Vec<SampleSpec> = (0..n)
             .map(|i| SampleSpec {
                 position_m: [i as f64 - 150.0, 20.0, 100.0],
-                heading_deg: 5.0,
+                heading_deg: Some(5.0),
+                attitude_deg: None,
                 ..base.samples[0]
             })
             .collect();
@@ -186,7 +188,7 @@ mod tests {
                                     format!("/samples/{i}/position_m/{k}")
                                 }
                                 "heading_deg" => {
-                                    s.heading_deg = bad;
+                                    s.heading_deg = Some(bad);
                                     format!("/samples/{i}/heading_deg")
                                 }
                                 _ => {

@@ -16,7 +16,7 @@ use super::TITLE;
 use super::joint::joint_fit;
 use super::request::{JointFit, LocalizeRequest, Method};
 use super::setup::Setup;
-use crate::jobs::check::{sample, sample_si};
+use crate::jobs::check::{sample, sample_is_fit, sample_si};
 use crate::jobs::columns::{SampleColumns, Shape};
 use crate::jobs::{Check, Estimate, JobContext, JobError, SampleSpec};
 use crate::physics::{Pose, Readings};
@@ -134,7 +134,7 @@ impl Batch {
         self.first
     }
 
-    /// Sample `i`: centre m and heading, world; readings T, sensor frame (numbers unchecked).
+    /// Sample `i`: centre m and attitude, world; readings T, sensor frame (numbers unchecked).
     #[inline]
     pub fn sample(&self, i: usize) -> (Pose, Readings) {
         match &self.input {
@@ -143,18 +143,13 @@ impl Batch {
         }
     }
 
-    /// Every number of samples `from..to` finite, or the error naming every number of the
-    /// batch that is not.
+    /// Every number of samples `from..to` finite (and no angle given twice), or the error naming
+    /// every field of the batch that is not.
     pub fn check(&self, from: usize, to: usize) -> Result<(), JobError> {
         match &self.input {
             Input::Columns(c) => c.check_range(from, to, self.base, self.title),
             Input::Rows(r) => {
-                let finite = |s: &SampleSpec| {
-                    s.position_m.iter().all(|x| x.is_finite())
-                        && s.heading_deg.is_finite()
-                        && s.readings_nt.iter().flatten().all(|x| x.is_finite())
-                };
-                if r[from..to].iter().all(finite) {
+                if r[from..to].iter().all(sample_is_fit) {
                     return Ok(());
                 }
                 let mut c = Check::default();

@@ -11,11 +11,21 @@ use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
 use crate::physics::inversion::fit_sample;
-use crate::physics::lanes::{BATCH, EulerLanes, EulerOut, StationLanes, run_batch};
+use crate::physics::lanes::{
+    BATCH, EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, run_batch, run_batch_tilted,
+};
 use crate::physics::uncertainty::{ReadingImages, euler_covariance};
 use crate::physics::{
     CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3, reading_residual_rms_local,
 };
+
+/// One sample in one lane of the form `F`.
+#[inline(always)]
+fn lane_of<F: Frame<1>>(pose: &Pose, readings: &Readings) -> StationLanes<1, F> {
+    let mut st = StationLanes::<1, F>::default();
+    st.set(0, pose, readings);
+    st
+}
 
 /// A validated per-sample set-up: what a stream's first message fixes.
 #[derive(Debug, Clone)]
@@ -83,7 +93,7 @@ impl Setup {
         })?;
         let sigma = sigma_nt.map(|s| s * NT);
         let lanes = EulerLanes::new(&gradiometer, &correction, &background);
-        let images = sigma.map(|_| ReadingImages::new(&correction));
+        let images = sigma.map(|_| ReadingImages::new(&correction, gradiometer.response()));
         Ok(Self {
             lanes: match (sigma, &images) {
                 (Some(s), Some(images)) => lanes.with_noise(images, s),
@@ -104,7 +114,7 @@ impl Setup {
     /// what a batch of the columns path gives the sample), or, when it finds the sample
     /// unfit, the checked path, which says why.
     fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
-        let out = self.one_lane(pose, pose.sin_cos(), readings);
+        let out = self.one_lane(pose, readings);
         if out.ok[0] {
             Ok(EulerRow::lane(&out, 0))
         } else {
@@ -112,18 +122,22 @@ impl Setup {
         }
     }
 
-    /// The lanes on one sample, with (sin θ, cos θ) of its heading.
+    /// The lanes on one sample, in the level form when it is level.
     #[inline]
-    fn one_lane(&self, pose: &Pose, sin_cos: (f64, f64), readings: &Readings) -> EulerOut<1> {
-        let mut st = StationLanes::<1>::default();
-        st.set(0, &pose.centre, sin_cos, readings);
-        self.lanes.run(&st)
+    fn one_lane(&self, pose: &Pose, readings: &Readings) -> EulerOut<1> {
+        if pose.is_level() {
+            self.lanes.run(&lane_of::<Level<1>>(pose, readings))
+        } else {
+            self.lanes.run(&lane_of::<Tilted<1>>(pose, readings))
+        }
     }
 
     /// [`Setup::euler_row`] by `euler_at`, every check in its place: a sample the lanes found
     /// unfit (not finite, singular) gets its error, or its row when it is fit after all.
     fn euler_row_checked(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
         let rot = pose.rotation();
+        // What the sensors saw: the covariance and residual are taken of it.
+        let seen = self.gradiometer.undo_response(readings);
         let (sol, bg) = euler_at(
             &self.gradiometer,
             pose,
@@ -138,13 +152,13 @@ impl Setup {
             .sigma
             .zip(self.images.as_ref())
             .and_then(|(sigma, images)| {
-                let (t, b) = self.correction.apply(readings);
+                let (t, b) = self.correction.apply(&seen);
                 euler_covariance(images, &t, &(b - bg), &sol, &rot, sigma)
                     .map(|c| (c.position, c.moment.diagonal()))
             });
         Ok(EulerRow {
             euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
-            residual_nt: reading_residual_rms_local(&self.gradiometer, readings, &local, &bg)
+            residual_nt: reading_residual_rms_local(&self.gradiometer, &seen, &local, &bg)
                 * (1.0 / NT),
             covariance,
         })
@@ -192,7 +206,9 @@ impl Setup {
     /// The outcomes of samples `from..to`, in order, each given to `visit(i, outcome)`. Euler
     /// runs [`BATCH`] samples at a time in vector lanes (the rest one lane each), a sample the
     /// lanes find unfit by the checked path; the nonlinear method sample by sample
-    /// ([`Setup::estimate`]).
+    /// ([`Setup::estimate`]). A batch runs in the level form when all its samples are level,
+    /// in the tilted form when none is, and otherwise one lane each in its own form, so that
+    /// a sample's answer never depends on its neighbours.
     pub(crate) fn outcomes(
         &self,
         from: usize,
@@ -210,14 +226,32 @@ impl Setup {
         let whole = from + (to - from) / BATCH * BATCH;
         if whole > from {
             // Made only for a batch: a kilobyte to set up is much of a one-sample job.
-            let mut st = StationLanes::<BATCH>::default();
+            let mut st = StationLanes::<BATCH, Level<BATCH>>::default();
+            let mut tilted = StationLanes::<BATCH, Tilted<BATCH>>::default();
             let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
             for first in (from..whole).step_by(BATCH) {
                 for (l, k) in kept.iter_mut().enumerate() {
                     *k = sample(first + l);
-                    st.set(l, &k.0.centre, k.0.sin_cos(), &k.1);
                 }
-                let out = run_batch(&self.lanes, &st);
+                let level = kept.iter().filter(|k| k.0.is_level()).count();
+                let out = if level == BATCH {
+                    for (l, k) in kept.iter().enumerate() {
+                        st.set(l, &k.0, &k.1);
+                    }
+                    run_batch(&self.lanes, &st)
+                } else if level == 0 {
+                    for (l, k) in kept.iter().enumerate() {
+                        tilted.set(l, &k.0, &k.1);
+                    }
+                    run_batch_tilted(&self.lanes, &tilted)
+                } else {
+                    for (l, (p, r)) in kept.iter().enumerate() {
+                        let out = self.one_lane(p, r);
+                        let (e, non_finite) = self.lane_outcome(&out, 0, p, r);
+                        visit(first + l, &e, non_finite);
+                    }
+                    continue;
+                };
                 for (l, (p, r)) in kept.iter().enumerate() {
                     let (e, non_finite) = self.lane_outcome(&out, l, p, r);
                     visit(first + l, &e, non_finite);
@@ -227,7 +261,7 @@ impl Setup {
         // The rest one lane each (a small job is one sample: no padding to a batch).
         for i in whole..to {
             let (p, r) = sample(i);
-            let out = self.one_lane(&p, p.sin_cos(), &r);
+            let out = self.one_lane(&p, &r);
             let (e, non_finite) = self.lane_outcome(&out, 0, &p, &r);
             visit(i, &e, non_finite);
         }
@@ -384,7 +418,8 @@ mod tests {
         for i in 0..50 {
             let spec = SampleSpec {
                 position_m: [i as f64 - 25.0, 20.0, 100.0],
-                heading_deg: 37.0 * i as f64,
+                heading_deg: Some(37.0 * i as f64),
+                attitude_deg: None,
                 readings_nt: r0
                     .readings_nt
                     .map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
