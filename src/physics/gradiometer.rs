@@ -440,6 +440,103 @@ mod tests {
         assert!((r[0] - Vec3::new(b.y, -b.x, b.z)).norm() < 1e-20);
     }
 
+    /// Rz(ψ)·Ry(θ)·Rx(φ) built another way: the product of three unit quaternions about the
+    /// world z, then y, then x axes (intrinsic z–y′–x″); readings of a tilted gradiometer by
+    /// that route, to 1e-12 relative.
+    #[test]
+    fn tilted_readings_match_a_quaternion_rotation() {
+        use nalgebra::{UnitQuaternion, Vector3};
+        let g = CrossGradiometer::new(
+            0.5,
+            [
+                Vec3::new(0.004, -0.002, 0.001),
+                Vec3::new(0.0, 0.003, -0.002),
+                Vec3::zeros(),
+                Vec3::new(-0.001, 0.0, 0.002),
+            ],
+        )
+        .unwrap();
+        let scene = paper();
+        for (k, att) in [
+            [10.0, 0.0, 0.0],
+            [0.0, -25.0, 0.0],
+            [33.0, -47.0, 128.0],
+            [-170.0, 80.0, -60.0],
+            [5.0, 5.0, 359.0],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let pose = Pose::with_attitude(Vec3::new(20.0 + k as f64, 20.0, 100.0), att);
+            let [roll, pitch, heading] = att.map(f64::to_radians);
+            let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading)
+                * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll);
+            let r = pose.rotation();
+            assert!((r - q.to_rotation_matrix().into_inner()).norm() < 1e-15);
+            let got = g.readings(&scene, &pose).unwrap();
+            for (j, reading) in got.iter().enumerate() {
+                let p = pose.centre + q * g.sensor_position(j);
+                let want = q.inverse() * scene.field(&p);
+                assert!(
+                    (reading - want).norm() <= 1e-12 * want.norm(),
+                    "{att:?} s{}: {reading} vs {want}",
+                    j + 1
+                );
+            }
+        }
+        // Level: the heading's own matrix, exactly.
+        let p = Pose::with_attitude(Vec3::zeros(), [0.0, 0.0, 37.0]);
+        assert_eq!(p.rotation(), Pose::new(Vec3::zeros(), 37.0).rotation());
+        assert!(p.is_level());
+    }
+
+    /// Sensor k reports C_k B + b_k of the field B the ideal sensor reads; undoing it gives B
+    /// back (round trip); gains that cannot be inverted are refused by name.
+    #[test]
+    fn the_sensor_response_applies_and_undoes() {
+        let gains: [Mat3; 4] = std::array::from_fn(|k| {
+            Mat3::identity() + Mat3::from_fn(|i, j| 1e-3 * ((i + 2 * j + k) as f64).cos())
+        });
+        let biases: [Vec3; 4] =
+            std::array::from_fn(|k| Vec3::new(10.0, -20.0, 5.0 * k as f64) * 1e-9);
+        let resp = SensorResponse::new(gains, biases).unwrap();
+        let ideal = CrossGradiometer::nominal(0.5).unwrap();
+        let real = ideal.with_response(Some(resp));
+        let pose = Pose::with_attitude(Vec3::new(20.0, 20.0, 100.0), [4.0, -3.0, 30.0]);
+        let b = ideal.readings(&paper(), &pose).unwrap();
+        let r = real.readings(&paper(), &pose).unwrap();
+        for k in 0..4 {
+            // By hand: the matrix-vector product row by row, plus the bias.
+            let want = Vec3::from_fn(|i, _| {
+                (0..3).map(|j| gains[k][(i, j)] * b[k][j]).sum::<f64>() + biases[k][i]
+            });
+            assert!((r[k] - want).norm() <= 1e-15 * want.norm());
+        }
+        let back = real.undo_response(&r);
+        for k in 0..4 {
+            assert!((back[k] - b[k]).norm() <= 1e-14 * b[k].norm());
+        }
+        let mut singular = gains;
+        singular[2] = Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0);
+        assert!(matches!(
+            SensorResponse::new(singular, biases),
+            Err(ResponseError::IllConditioned { sensor: 3, .. })
+        ));
+        let mut stretched = gains;
+        stretched[0] = Mat3::from_diagonal(&Vec3::new(1.0, 1.0, 2e-4));
+        assert!(matches!(
+            SensorResponse::new(stretched, biases),
+            Err(ResponseError::IllConditioned { sensor: 1, condition }) if (condition - 5e3).abs() < 1e-6
+        ));
+        let mut nan = gains;
+        nan[3][(1, 2)] = f64::NAN;
+        assert_eq!(
+            SensorResponse::new(nan, biases),
+            Err(ResponseError::GainNotFinite { sensor: 4 })
+        );
+    }
+
     #[test]
     fn delta_h_moves_sensor_one_outwards() {
         let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();

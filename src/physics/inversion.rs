@@ -520,6 +520,68 @@ mod tests {
         assert!(m < 1e-6, "max error {m}");
     }
 
+    /// Sensors 1 % off in gain (scale, skew, misalignment), biased by up to 100 nT.
+    fn real_response() -> crate::physics::gradiometer::SensorResponse {
+        crate::physics::gradiometer::SensorResponse::new(
+            std::array::from_fn(|k| {
+                Mat3::identity() + Mat3::from_fn(|i, j| 0.01 * ((3 * i + j + 5 * k) as f64).sin())
+            }),
+            std::array::from_fn(|k| Vec3::new(80.0, -60.0, 100.0 - 40.0 * k as f64) * 1e-9),
+        )
+        .unwrap()
+    }
+
+    /// Offsets on all four sensors, gains, biases, a background and a tilt that changes
+    /// along the line, noise-free: the fit inside the full forward model is exact.
+    #[test]
+    fn nonlinear_fit_with_offsets_gains_biases_and_tilt() {
+        let g = CrossGradiometer::new(
+            0.5,
+            [
+                Vec3::new(0.005, 0.001, -0.002),
+                Vec3::new(-0.001, 0.003, 0.0),
+                Vec3::new(0.002, 0.0, 0.001),
+                Vec3::new(0.0, -0.004, 0.002),
+            ],
+        )
+        .unwrap()
+        .with_response(Some(real_response()));
+        let model = FieldModel {
+            dipoles: vec![source()],
+            background: Vec3::new(2e-5, -3e-6, 4.5e-5),
+        };
+        let st: Vec<Pose> = line()
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let t = i as f64 * 0.1;
+                Pose::with_attitude(p.centre, [20.0 * t.sin(), -15.0 * t.cos(), 10.0 * t])
+            })
+            .collect();
+        let r = simulate(&g, &model, &st, None).unwrap();
+        let corr = FirstOrderCorrection::new(&g).unwrap();
+        let mut worst: f64 = 0.0;
+        for (p, rd) in st.iter().zip(&r) {
+            let (_, fit) = localize_nonlinear(&g, &corr, p, rd, &model.background, None).unwrap();
+            assert!(fit.converged);
+            worst = worst.max((fit.source.position - source().position).norm());
+        }
+        assert!(worst < 1e-5, "max error {worst} m");
+        // The same readings with the response ignored: far off at some stations.
+        let ideal = g.with_response(None);
+        let corr = FirstOrderCorrection::new(&ideal).unwrap();
+        let ignored = st
+            .iter()
+            .zip(&r)
+            .filter_map(|(p, rd)| {
+                localize_nonlinear(&ideal, &corr, p, rd, &model.background, None)
+                    .ok()
+                    .map(|(_, f)| (f.source.position - source().position).norm())
+            })
+            .fold(0.0, f64::max);
+        assert!(ignored > 1.0, "ignoring the response costs only {ignored} m");
+    }
+
     #[test]
     fn nonlinear_fit_with_background_known() {
         let g = CrossGradiometer::nominal(0.5).unwrap();
@@ -667,10 +729,12 @@ mod tests {
 
     #[test]
     fn jacobian_matches_finite_differences_with_background_and_delta_h() {
-        let g = CrossGradiometer::with_delta_h(0.5, 0.002).unwrap();
+        let g = CrossGradiometer::with_delta_h(0.5, 0.002)
+            .unwrap()
+            .with_response(Some(real_response()));
         let poses = [
             Pose::new(Vec3::new(20.0, 20.0, 100.0), 30.0),
-            Pose::new(Vec3::new(-50.0, 20.0, 100.0), 0.0),
+            Pose::with_attitude(Vec3::new(-50.0, 20.0, 100.0), [12.0, -7.0, 0.0]),
         ];
         let r = [[Vec3::zeros(); 4]; 2];
         let p = SourceProblem::new(&g, &poses, &r, Vec3::new(1e-5, 0.0, 4e-5), true, true);

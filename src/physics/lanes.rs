@@ -478,8 +478,8 @@ pub struct EulerLanes {
     mean_offset: Option<[f64; 3]>,
     /// s_k + δ_k, m, gradiometer frame.
     sensors: [[f64; 3]; 4],
-    /// Per sensor C_k⁻¹ by rows (9) and C_k⁻¹ b_k (3, T): the response undone first;
-    /// `None` for ideal sensors.
+    /// Per sensor C_k⁻¹ by rows (9) and b_k (3, T): the response undone first,
+    /// C_k⁻¹ (reading − b_k); `None` for ideal sensors.
     response: Option<[[f64; 12]; 4]>,
     /// T, world.
     background: [f64; 3],
@@ -507,9 +507,8 @@ impl EulerLanes {
             }),
             response: gradiometer.response().map(|resp| {
                 std::array::from_fn(|k| {
-                    let inv = resp.inverse_gain(k);
-                    let ib = inv * resp.bias(k);
-                    std::array::from_fn(|n| if n < 9 { inv[(n / 3, n % 3)] } else { ib[n - 9] })
+                    let (inv, b) = (resp.inverse_gain(k), resp.bias(k));
+                    std::array::from_fn(|n| if n < 9 { inv[(n / 3, n % 3)] } else { b[n - 9] })
                 })
             }),
             background: [background.x, background.y, background.z],
@@ -537,14 +536,14 @@ impl EulerLanes {
         }
         // Rᵀ·background, gradiometer frame.
         let bg = frame.to_sensor(&self.background);
-        // The field the sensors saw: C_k⁻¹ reading_k − C_k⁻¹ b_k.
+        // The field the sensors saw: C_k⁻¹ (reading_k − b_k).
         let mut seen = st.readings;
         if let Some(resp) = &self.response {
             for (k, (out, a)) in seen.iter_mut().zip(resp).enumerate() {
                 let raw = &st.readings[k];
+                let d = [raw[0] - a[9], raw[1] - a[10], raw[2] - a[11]];
                 for (i, o) in out.iter_mut().enumerate() {
-                    *o = raw[0] * a[3 * i] + raw[1] * a[3 * i + 1] + raw[2] * a[3 * i + 2]
-                        - a[9 + i];
+                    *o = d[0] * a[3 * i] + d[1] * a[3 * i + 1] + d[2] * a[3 * i + 2];
                 }
             }
         }
