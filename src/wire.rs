@@ -181,7 +181,10 @@ impl Shape {
 /// twice, which validation refuses).
 fn angles(heading_deg: f64, attitude: &Option<pb::Vec3>) -> (Option<f64>, Option<V3>) {
     match attitude {
-        Some(a) => ((heading_deg != 0.0).then_some(heading_deg), Some([a.x, a.y, a.z])),
+        Some(a) => (
+            (heading_deg != 0.0).then_some(heading_deg),
+            Some([a.x, a.y, a.z]),
+        ),
         None => (Some(heading_deg), None),
     }
 }

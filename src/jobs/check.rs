@@ -95,7 +95,11 @@ impl Check {
         if !self.ok() {
             return None;
         }
-        Some(CrossGradiometer::new(h, offsets).ok()?.with_response(response))
+        Some(
+            CrossGradiometer::new(h, offsets)
+                .ok()?
+                .with_response(response),
+        )
     }
 
     /// The sensors' response of `g` (`None` when both gains and biases are absent): every
@@ -124,7 +128,7 @@ impl Check {
             }
             let c = Mat3::from_fn(|i, j| m[i][j]);
             let condition = gain_condition(&c);
-            if !(condition <= MAX_GAIN_CONDITION) {
+            if condition > MAX_GAIN_CONDITION {
                 let why = if condition.is_finite() {
                     format!(
                         "the gain's condition number σ_max/σ_min is {condition:.4e}, more than \
@@ -250,12 +254,17 @@ pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) ->
     (pose, readings)
 }
 
-/// A sample whose numbers are finite and whose angles are not given twice, in SI: centre m
-/// and attitude, world; readings T.
+/// A sample in SI, its numbers unchecked: centre m and attitude, world; readings T. Angles
+/// given twice make the heading NaN, so that the path that finds non-finite numbers (Euler's
+/// lanes) sends the batch to [`sample`]'s check, which names both fields.
 pub(crate) fn sample_si(s: &SampleSpec) -> (Pose, Readings) {
     let readings = s.readings_nt.map(|r| v3(&r) * NT);
-    let angles = Angles::of(s.heading_deg, s.attitude_deg).unwrap_or(Angles::Heading(0.0));
-    (angles.pose(v3(&s.position_m)), readings)
+    let centre = v3(&s.position_m);
+    let pose = match Angles::of(s.heading_deg, s.attitude_deg) {
+        Some(angles) => angles.pose(centre),
+        None => Pose::new(centre, f64::NAN),
+    };
+    (pose, readings)
 }
 
 /// The sample's numbers are all finite and its angles given at most once: what

@@ -8,12 +8,12 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::localize::DEFAULT_MAX_RELATIVE_ERROR;
+use super::spec::Angles;
 use super::spec::{arr, finite, rows};
 use super::{
     Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
     V3, schema,
 };
-use super::spec::Angles;
 use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::sensitivity::instrument_location_error;
@@ -208,7 +208,14 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     let sources = match (&req.source, &req.sources) {
         (Some(s), None) => vec![c.dipole("/source", s)],
         (None, Some(list)) => {
-            c.count("/sources", list.len(), 1, MAX_SOURCES, "sources", "of the service");
+            c.count(
+                "/sources",
+                list.len(),
+                1,
+                MAX_SOURCES,
+                "sources",
+                "of the service",
+            );
             list.iter()
                 .enumerate()
                 .map(|(i, s)| c.dipole(&format!("/sources/{i}"), s))

@@ -311,10 +311,7 @@ pub fn calibrate_blind(
             "Euler fails on every heading (singular tensor)",
         ))?;
     let nominal = CrossGradiometer::nominal(h)?;
-    let poses: Vec<Pose> = rotations
-        .iter()
-        .map(|r| r.pose(*centre))
-        .collect();
+    let poses: Vec<Pose> = rotations.iter().map(|r| r.pose(*centre)).collect();
     let readings: Vec<Readings> = rotations.iter().map(|r| r.readings).collect();
     let problem = SourceProblem::new(&nominal, &poses, &readings, *background, true, false);
     let start = Dipole::new(start.position, start.moment);

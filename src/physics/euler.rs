@@ -297,9 +297,7 @@ pub fn euler_at(
     background: &Vec3,
     offsets: OffsetHandling<'_>,
 ) -> Result<(EulerSolution, Vec3), EulerError> {
-    if !readings.iter().all(|b| b.iter().all(|x| x.is_finite()))
-        || pose.check().is_err()
-    {
+    if !readings.iter().all(|b| b.iter().all(|x| x.is_finite())) || pose.check().is_err() {
         return Err(EulerError::NonFinite);
     }
     let bg = rot.transpose() * background;

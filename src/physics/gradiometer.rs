@@ -85,8 +85,7 @@ impl Pose {
 
     pub(crate) fn check(&self) -> Result<(), PhysicsError> {
         check_finite(&self.centre, "station position")?;
-        if self.heading_deg.is_finite() && self.roll_deg.is_finite() && self.pitch_deg.is_finite()
-        {
+        if self.heading_deg.is_finite() && self.roll_deg.is_finite() && self.pitch_deg.is_finite() {
             Ok(())
         } else {
             Err(PhysicsError::NonFinite { what: "attitude" })
@@ -136,7 +135,9 @@ impl SensorResponse {
             let condition = gain_condition(&gains[k]);
             let inverse = gains[k].try_inverse();
             match inverse {
-                Some(inv) if condition <= MAX_GAIN_CONDITION && inv.iter().all(|x| x.is_finite()) => {
+                Some(inv)
+                    if condition <= MAX_GAIN_CONDITION && inv.iter().all(|x| x.is_finite()) =>
+                {
                     inverse_gains[k] = inv
                 }
                 _ => {

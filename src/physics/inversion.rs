@@ -192,8 +192,7 @@ impl Residuals for SourceProblem<'_> {
                         .copy_from(&(rtg * st.arm1 * -NT));
                 }
                 if self.fit_background {
-                    jac.fixed_view_mut::<3, 3>(row, bi)
-                        .copy_from(&(rt * -NT));
+                    jac.fixed_view_mut::<3, 3>(row, bi).copy_from(&(rt * -NT));
                 }
             }
         }
@@ -579,7 +578,10 @@ mod tests {
                     .map(|(_, f)| (f.source.position - source().position).norm())
             })
             .fold(0.0, f64::max);
-        assert!(ignored > 1.0, "ignoring the response costs only {ignored} m");
+        assert!(
+            ignored > 1.0,
+            "ignoring the response costs only {ignored} m"
+        );
     }
 
     #[test]

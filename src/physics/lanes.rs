@@ -193,7 +193,11 @@ impl<const L: usize> Frame<L> for Level<L> {
         let (c, s) = (self.cos, self.sin);
         let (xx, xy, yy, zz) = (entry(0, 0), entry(0, 1), entry(1, 1), entry(2, 2));
         let (cc, ss, cs2) = (c * c, s * s, c * s * 2.0);
-        [cc * xx - cs2 * xy + ss * yy, ss * xx + cs2 * xy + cc * yy, zz]
+        [
+            cc * xx - cs2 * xy + ss * yy,
+            ss * xx + cs2 * xy + cc * yy,
+            zz,
+        ]
     }
 }
 
@@ -814,9 +818,8 @@ mod tests {
         let gains = std::array::from_fn(|_| {
             Mat3::identity() + Mat3::from_fn(|_, _| rng.random_range(-0.01..0.01))
         });
-        let biases = std::array::from_fn(|_| {
-            Vec3::from_fn(|_, _| rng.random_range(-100.0..100.0)) * 1e-9
-        });
+        let biases =
+            std::array::from_fn(|_| Vec3::from_fn(|_, _| rng.random_range(-100.0..100.0)) * 1e-9);
         SensorResponse::new(gains, biases).unwrap()
     }
 

@@ -4,6 +4,7 @@ mod errors;
 mod fuzz;
 mod grpc;
 mod helpers;
+mod instrument;
 mod ops;
 mod properties;
 mod rest;
