@@ -22,6 +22,7 @@
 //! - [`inversion`]: nonlinear per-sample and joint localisation with standard errors.
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
 
+pub mod array;
 pub mod calibration;
 pub mod dipole;
 pub mod euler;
