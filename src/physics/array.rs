@@ -349,7 +349,11 @@ fn kabsch(a: &[Vec3], b: &[Vec3]) -> Mat3 {
 /// A rotation taking x̂ to the direction of `v`.
 fn frame_of(v: &Vec3) -> Mat3 {
     let x = v.normalize();
-    let helper = if x.z.abs() < 0.9 { Vec3::z() } else { Vec3::x() };
+    let helper = if x.z.abs() < 0.9 {
+        Vec3::z()
+    } else {
+        Vec3::x()
+    };
     let y = helper.cross(&x).normalize();
     let z = x.cross(&y);
     Mat3::from_columns(&[x, y, z])
@@ -370,7 +374,11 @@ pub fn calibrate_array_magnitude(
     if n < 12 {
         return Err(ArrayError::TooFew { got: n, need: 12 });
     }
-    if !readings.iter().flatten().all(|v| v.iter().all(|x| x.is_finite())) {
+    if !readings
+        .iter()
+        .flatten()
+        .all(|v| v.iter().all(|x| x.is_finite()))
+    {
         return Err(ArrayError::NonFinite);
     }
     let m = magnitude * NT;
@@ -494,7 +502,11 @@ mod tests {
                 std::array::from_fn(|k| {
                     resp.apply(k, v)
                         + Vec3::from_fn(|_, _| {
-                            sigma * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)
+                            sigma
+                                * <StandardNormal as Distribution<f64>>::sample(
+                                    &StandardNormal,
+                                    rng,
+                                )
                         })
                 })
             })
@@ -612,9 +624,17 @@ mod tests {
             let t1_inv = resp.gain(0).try_inverse().unwrap();
             for k in 0..4 {
                 let cct = g[k] * g[k].transpose() - resp.gain(k) * resp.gain(k).transpose();
-                assert!(cct.abs().max() < 2e-4, "C{k}C{k}ᵀ off by {}", cct.abs().max());
+                assert!(
+                    cct.abs().max() < 2e-4,
+                    "C{k}C{k}ᵀ off by {}",
+                    cct.abs().max()
+                );
                 let rel = g[k] * c1_inv - resp.gain(k) * t1_inv;
-                assert!(rel.abs().max() < 2e-4, "C{k}C1⁻¹ off by {}", rel.abs().max());
+                assert!(
+                    rel.abs().max() < 2e-4,
+                    "C{k}C1⁻¹ off by {}",
+                    rel.abs().max()
+                );
                 let db = (fit.biases[k] - resp.bias(k)).abs().max();
                 assert!(db < 2e-9, "bias {k} off by {db}");
                 // The standard errors are of the size the errors are.

@@ -30,6 +30,7 @@ mod fit;
 pub mod gradiometer;
 pub mod inversion;
 pub mod lanes;
+pub mod offsets;
 pub mod residual;
 pub mod sensitivity;
 pub mod survey;
