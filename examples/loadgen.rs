@@ -113,7 +113,7 @@ fn calibrate_req() -> CalibrateRequest {
             sensor_gains: None,
             sensor_biases_nt: None,
         },
-        position_m: s.position_m,
+        position_m: Some(s.position_m),
         rotations,
         source: Some(DipoleSpec {
             position_m: [0.0; 3],
@@ -121,6 +121,8 @@ fn calibrate_req() -> CalibrateRequest {
         }),
         model: Model::Exact,
         background_nt: None,
+        field_nt: None,
+        field_magnitude_nt: None,
     }
 }
 

@@ -51,6 +51,8 @@ impl From<Model> for CalibrationModel {
         match m {
             Model::Exact => CalibrationModel::Exact,
             Model::Linearized => CalibrationModel::Linearized,
+            Model::Array => CalibrationModel::Array,
+            Model::Offsets => CalibrationModel::Offsets,
         }
     }
 }

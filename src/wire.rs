@@ -11,6 +11,7 @@ use crate::jobs::localize::{JointFit, LocalizeRequest, LocalizeResponse, Method}
 use crate::jobs::simulate::{
     LineSpec, NoiseSpec, SimulateRequest, SimulateResponse, SimulatedSample, StationSpec, Summary,
 };
+use crate::jobs::spec::M3;
 use crate::jobs::{
     Diagnostics, DipoleSpec, Estimate, FieldError, GradiometerSpec, JobError, SampleSpec, V3,
 };
@@ -308,7 +309,7 @@ impl FromProto for CalibrateRequest {
     fn from_proto(p: pb::CalibrateRequest) -> Result<Self, JobError> {
         let mut s = Shape::default();
         let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
-        let position_m = s.vec(&p.position_m, || "/position_m".into());
+        let position_m = p.position_m.map(|v| [v.x, v.y, v.z]);
         let rotations = p
             .rotations
             .iter()
@@ -326,10 +327,12 @@ impl FromProto for CalibrateRequest {
         let model = match pb::CalibrationModel::try_from(p.model) {
             Ok(pb::CalibrationModel::Unspecified | pb::CalibrationModel::Exact) => Model::Exact,
             Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+            Ok(pb::CalibrationModel::Array) => Model::Array,
+            Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
             Err(_) => {
                 s.fail(
                     "/model".into(),
-                    "must be CALIBRATION_MODEL_EXACT or CALIBRATION_MODEL_LINEARIZED (or unset)",
+                    "must be CALIBRATION_MODEL_EXACT, _LINEARIZED, _ARRAY or _OFFSETS (or unset)",
                 );
                 Model::Exact
             }
@@ -341,6 +344,8 @@ impl FromProto for CalibrateRequest {
             source,
             model,
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            field_nt: p.field_nt.map(|b| [b.x, b.y, b.z]),
+            field_magnitude_nt: p.field_magnitude_nt,
         };
         s.finish("invalid calibrate request", req)
     }
@@ -501,29 +506,54 @@ impl ToProto for LocalizeResponse {
     }
 }
 
+fn matrices(m: &Option<Box<[M3; 4]>>) -> Vec<pb::Matrix3> {
+    m.iter()
+        .flat_map(|m| m.iter())
+        .map(|c| pb::Matrix3 {
+            rows: c.iter().map(pv).collect(),
+        })
+        .collect()
+}
+
+fn vectors(v: &Option<[V3; 4]>) -> Vec<pb::Vec3> {
+    v.iter().flatten().map(pv).collect()
+}
+
 impl ToProto for CalibrateResponse {
     type Proto = pb::CalibrateResponse;
     fn to_proto(&self) -> pb::CalibrateResponse {
         pb::CalibrateResponse {
-            delta_h_m: self.delta_h_m,
+            delta_h_m: self.delta_h_m.unwrap_or(0.0),
             delta_h_std_m: self.delta_h_std_m,
-            residual_rms_nt_per_m: self.residual_rms_nt_per_m,
+            residual_rms_nt_per_m: self.residual_rms_nt_per_m.unwrap_or(0.0),
             iterations: self.iterations,
             converged: self.converged,
             model: pb::CalibrationModel::from(self.model) as i32,
-            source: Some(pb::CalibratedSource {
-                position_m: Some(pv(&self.source.position_m)),
-                moment_am2: Some(pv(&self.source.moment_am2)),
-                position_std_m: pvo(&self.source.position_std_m),
-                moment_std_am2: pvo(&self.source.moment_std_am2),
-                position_covariance_m2: self
-                    .source
-                    .position_covariance_m2
-                    .iter()
-                    .flatten()
-                    .map(pv)
-                    .collect(),
+            source: self.source.as_ref().map(|s| pb::CalibratedSource {
+                position_m: Some(pv(&s.position_m)),
+                moment_am2: Some(pv(&s.moment_am2)),
+                position_std_m: pvo(&s.position_std_m),
+                moment_std_am2: pvo(&s.moment_std_am2),
+                position_covariance_m2: s.position_covariance_m2.iter().flatten().map(pv).collect(),
             }),
+            sensor_gains: matrices(&self.sensor_gains),
+            sensor_gains_std: matrices(&self.sensor_gains_std),
+            sensor_biases_nt: vectors(&self.sensor_biases_nt),
+            sensor_biases_std_nt: vectors(&self.sensor_biases_std_nt),
+            sensor_offsets_m: vectors(&self.sensor_offsets_m),
+            sensor_offsets_std_m: vectors(&self.sensor_offsets_std_m),
+            rank: self.rank,
+            undetermined_directions: self
+                .undetermined_directions
+                .iter()
+                .flatten()
+                .map(|d| pb::OffsetDirection {
+                    components: d.to_vec(),
+                })
+                .collect(),
+            residual_rms_nt: self.residual_rms_nt,
+            gradiometer: self.gradiometer.as_ref().map(request::gradiometer),
+            convention: self.convention.clone(),
         }
     }
 }
@@ -631,28 +661,67 @@ fn rows_from_proto(r: &[pb::Vec3]) -> Option<crate::jobs::spec::M3> {
     (r.len() == 3).then(|| std::array::from_fn(|i| [r[i].x, r[i].y, r[i].z]))
 }
 
+fn matrices_from_proto(m: &[pb::Matrix3]) -> Option<Box<[M3; 4]>> {
+    (m.len() == 4).then(|| {
+        Box::new(std::array::from_fn(|k| {
+            rows_from_proto(&m[k].rows).unwrap_or([[f64::NAN; 3]; 3])
+        }))
+    })
+}
+
+fn four_from_proto(v: &[pb::Vec3]) -> Option<[V3; 4]> {
+    (v.len() == 4).then(|| four(v))
+}
+
 impl From<pb::CalibrateResponse> for CalibrateResponse {
     fn from(p: pb::CalibrateResponse) -> Self {
-        let s = p.source.unwrap_or_default();
+        let model = match pb::CalibrationModel::try_from(p.model) {
+            Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+            Ok(pb::CalibrationModel::Array) => Model::Array,
+            Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
+            _ => Model::Exact,
+        };
+        let delta_h = matches!(model, Model::Exact | Model::Linearized);
         CalibrateResponse {
-            delta_h_m: p.delta_h_m,
+            delta_h_m: delta_h.then_some(p.delta_h_m),
             delta_h_std_m: p.delta_h_std_m,
-            residual_rms_nt_per_m: p.residual_rms_nt_per_m,
+            residual_rms_nt_per_m: delta_h.then_some(p.residual_rms_nt_per_m),
             iterations: p.iterations,
             converged: p.converged,
-            model: match pb::CalibrationModel::try_from(p.model) {
-                Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
-                _ => Model::Exact,
-            },
-            source: CalibratedSource {
+            model,
+            source: p.source.map(|s| CalibratedSource {
                 position_m: v0(&s.position_m),
                 moment_am2: v0(&s.moment_am2),
                 position_std_m: v(&s.position_std_m),
                 moment_std_am2: v(&s.moment_std_am2),
                 position_covariance_m2: rows_from_proto(&s.position_covariance_m2),
-            },
+            }),
+            sensor_gains: matrices_from_proto(&p.sensor_gains),
+            sensor_gains_std: matrices_from_proto(&p.sensor_gains_std),
+            sensor_biases_nt: four_from_proto(&p.sensor_biases_nt),
+            sensor_biases_std_nt: four_from_proto(&p.sensor_biases_std_nt),
+            sensor_offsets_m: four_from_proto(&p.sensor_offsets_m),
+            sensor_offsets_std_m: four_from_proto(&p.sensor_offsets_std_m),
+            rank: p.rank,
+            undetermined_directions: (!p.undetermined_directions.is_empty()).then(|| {
+                p.undetermined_directions
+                    .iter()
+                    .map(|d| {
+                        std::array::from_fn(|j| d.components.get(j).copied().unwrap_or(f64::NAN))
+                    })
+                    .collect()
+            }),
+            residual_rms_nt: p.residual_rms_nt,
+            gradiometer: p.gradiometer.as_ref().map(gradiometer_from_proto),
+            convention: p.convention,
         }
     }
+}
+
+/// A protobuf gradiometer as the JSON type, shapes as they are (a client's view of an answer).
+fn gradiometer_from_proto(g: &pb::Gradiometer) -> GradiometerSpec {
+    let mut s = Shape::default();
+    s.gradiometer(&Some(g.clone()), "/gradiometer")
 }
 
 /// Job requests as protobuf, for clients of the service (tests, load generators, examples).
@@ -808,7 +877,7 @@ pub mod request {
     pub fn calibrate(r: &CalibrateRequest) -> pb::CalibrateRequest {
         pb::CalibrateRequest {
             gradiometer: Some(gradiometer(&r.gradiometer)),
-            position_m: Some(pv(&r.position_m)),
+            position_m: pvo(&r.position_m),
             rotations: r
                 .rotations
                 .iter()
@@ -821,6 +890,8 @@ pub mod request {
             source: r.source.as_ref().map(dipole),
             model: pb::CalibrationModel::from(r.model) as i32,
             background_nt: pvo(&r.background_nt),
+            field_nt: pvo(&r.field_nt),
+            field_magnitude_nt: r.field_magnitude_nt,
         }
     }
 }

@@ -5,28 +5,37 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::spec::{arr, finite, std3};
+use super::spec::{M3, arr, finite, rows, std3};
 use super::{Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, V3, schema};
+use crate::physics::array::{ArrayError, calibrate_array_known_field, calibrate_array_magnitude};
+use crate::physics::offsets::calibrate_offsets;
 use crate::physics::{
-    CalibrationModel, PhysicsError, Rotation, Vec3, calibrate_blind, calibrate_known_source,
+    CalibrationModel, Dipole, PhysicsError, Rotation, Vec3, calibrate_blind, calibrate_known_source,
 };
 
-/// Model of the measured row 1.
+/// What a calibration fits.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Model {
-    /// The dipole field at the displaced sensor's real position: unbiased.
+    /// Δh with the dipole field at the displaced sensor's real position: unbiased.
     #[default]
     Exact,
-    /// The paper's Eq 7: first order in h/|r|, biased.
+    /// Δh with the paper's Eq 7: first order in h/|r|, biased.
     Linearized,
+    /// Every sensor's gain and bias from attitudes in a uniform field (`field_nt` or
+    /// `field_magnitude_nt`), far from any source.
+    Array,
+    /// The offsets of all four sensors from attitudes near a source, the gradiometer's gains
+    /// and biases applied.
+    Offsets,
 }
 
 /// One attitude of the rotation dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RotationSpec {
-    /// Degrees about world Z, the gradiometer level. Default 0. Not with `attitude_deg`.
+    /// Degrees about world Z, the gradiometer level. Default 0 (for `array` with `field_nt`
+    /// one of `heading_deg` and `attitude_deg` is required). Not with `attitude_deg`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub heading_deg: Option<f64>,
     /// `[roll, pitch, heading]`, degrees, as a sample's. Not with `heading_deg`.
@@ -38,28 +47,47 @@ pub struct RotationSpec {
     pub readings_nt: [V3; 4],
 }
 
-/// Fit Δh from a rotation dataset.
+/// Calibrate the gradiometer from a rotation dataset: readings of all four sensors at several
+/// attitudes. What is fitted depends on `model`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrateRequest {
-    /// Only `half_baseline_m` is used: the offsets are what is being calibrated.
+    /// `exact` and `linearized`: only `half_baseline_m` is used (Δh is what is fitted).
+    /// `offsets`: the half-baseline and the sensors' gains and biases are applied, the offsets
+    /// must be absent. `array`: the half-baseline is kept; any gains and biases are replaced by
+    /// the fitted ones in the answer's `gradiometer`.
     pub gradiometer: GradiometerSpec,
-    /// The station (centre of the gradiometer), m, world.
-    #[schema(value_type = schema::Vec3)]
-    pub position_m: V3,
-    /// At least two headings, not all equal.
+    /// The station (centre of the gradiometer), m, world. Required except for `array`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub position_m: Option<V3>,
+    /// At least two attitudes, not all equal (`array`: at least 5 with `field_nt`, 12 with
+    /// `field_magnitude_nt`).
     #[schema(min_items = 2)]
     pub rotations: Vec<RotationSpec>,
-    /// The known source; absent means blind calibration.
+    /// The known source (not for `array`); absent with `exact` or `offsets` means blind: the
+    /// source is fitted too.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<DipoleSpec>,
-    /// Model of row 1: `exact` (default, unbiased) or `linearized` (the paper's Eq 7; needs `source`).
+    /// `exact` (default), `linearized` (the paper's Eq 7; needs `source`), `array` or
+    /// `offsets`.
     #[serde(default)]
     pub model: Model,
-    /// Known uniform background, nT, world (it cancels in row 1; the blind fit uses it).
+    /// Known uniform background, nT, world (Δh: it cancels in row 1, the blind fit uses it;
+    /// `offsets`: subtracted). Not for `array`, whose field is `field_nt`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
+    /// `array`: the uniform field, nT, world; every rotation then needs its attitude (a
+    /// heading alone counts as level). Not with `field_magnitude_nt`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub field_nt: Option<V3>,
+    /// `array`: only the magnitude |F| of the uniform field, nT; the attitudes are then not
+    /// needed. Not with `field_nt`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub field_magnitude_nt: Option<f64>,
 }
 
 /// The source the calibration used (given) or found (blind, with standard errors).
@@ -85,24 +113,77 @@ pub struct CalibratedSource {
     pub position_covariance_m2: Option<super::spec::M3>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+/// The calibration: Δh (`exact`, `linearized`), the sensors' response (`array`) or their
+/// offsets (`offsets`), with the fit's diagnostics.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct CalibrateResponse {
-    /// Δh, m: s1 pushed outwards along its arm.
-    pub delta_h_m: f64,
+    /// Δh, m: s1 pushed outwards along its arm (`exact`, `linearized`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_h_m: Option<f64>,
     /// Standard error of Δh, m (σ from the residuals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delta_h_std_m: Option<f64>,
-    /// RMS of measured minus modelled row 1, nT/m.
-    pub residual_rms_nt_per_m: f64,
+    /// RMS of measured minus modelled row 1, nT/m (`exact`, `linearized`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual_rms_nt_per_m: Option<f64>,
     /// Iterations of the fit.
     pub iterations: u32,
     /// Whether the fit converged.
     pub converged: bool,
     /// The model used.
     pub model: Model,
-    /// The source used (given) or found (blind).
-    pub source: CalibratedSource,
+    /// The source used (given) or found (blind); absent for `array`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<CalibratedSource>,
+    /// C_k, s1..s4, 3 × 3 by rows (`array`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3x4>)]
+    pub sensor_gains: Option<Box<[M3; 4]>>,
+    /// Standard errors of the entries of C_k (0 where the convention fixes an entry).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3x4>)]
+    pub sensor_gains_std: Option<Box<[M3; 4]>>,
+    /// b_k, nT, s1..s4 (`array`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_biases_nt: Option<[V3; 4]>,
+    /// Standard errors of b_k, nT.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_biases_std_nt: Option<[V3; 4]>,
+    /// δ_k, m, gradiometer frame, s1..s4 (`offsets`, when the data determine all twelve).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_offsets_m: Option<[V3; 4]>,
+    /// Standard errors of δ_k, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3x4>)]
+    pub sensor_offsets_std_m: Option<[V3; 4]>,
+    /// `offsets`: how many independent combinations of the twelve offset numbers the data
+    /// determine (12: all of them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rank: Option<u32>,
+    /// `offsets`, rank < 12: unit vectors (δ_1x, δ_1y, δ_1z, δ_2x, …, δ_4z) along which the
+    /// data cannot tell the offsets apart; the offsets are then not given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub undetermined_directions: Option<Vec<[f64; 12]>>,
+    /// RMS of the readings minus the fitted model, nT (`array`, `offsets`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual_rms_nt: Option<f64>,
+    /// The request's gradiometer with the fit filled in (`array`: the gains and biases;
+    /// `offsets`: the offsets, when determined), ready for `localize`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gradiometer: Option<GradiometerSpec>,
+    /// How a rotation the data cannot see was fixed (`array` with `field_magnitude_nt`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convention: Option<String>,
 }
+
+/// The convention of a magnitude-only array calibration, as the answer says it.
+pub const MAGNITUDE_CONVENTION: &str = "the field's direction is not known, so the four gains \
+    are determined up to one common rotation; it is fixed so that sensor 1's gain is upper \
+    triangular with a positive diagonal (the gradiometer frame is sensor 1's x axis, then its \
+    x–y plane)";
 
 const TITLE: &str = "invalid calibrate request";
 
@@ -128,17 +209,47 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
             req.gradiometer.half_baseline_m,
         )
         .unwrap_or(1.0);
-    if req
+    let array = req.model == Model::Array;
+    let delta_h = matches!(req.model, Model::Exact | Model::Linearized);
+    let has_offsets = req
         .gradiometer
         .sensor_offsets_m
-        .is_some_and(|o| o.iter().flatten().any(|x| *x != 0.0))
+        .is_some_and(|o| o.iter().flatten().any(|x| *x != 0.0));
+    if has_offsets && !array {
+        let why = if delta_h {
+            "calibrate estimates Δh of a nominal gradiometer: leave the offsets out"
+        } else {
+            "the offsets are what model offsets fits: leave them out"
+        };
+        c.fail("/gradiometer/sensor_offsets_m", why);
+    }
+    // The response the offsets fit applies (checked for every model: a bad one is named).
+    let gradiometer = if req.model == Model::Offsets {
+        let g = GradiometerSpec {
+            sensor_offsets_m: None,
+            ..req.gradiometer.clone()
+        };
+        c.gradiometer(|| "/gradiometer".into(), &g)
+    } else {
+        None
+    };
+    if delta_h
+        && (req.gradiometer.sensor_gains.is_some() || req.gradiometer.sensor_biases_nt.is_some())
     {
         c.fail(
-            "/gradiometer/sensor_offsets_m",
-            "calibrate estimates Δh of a nominal gradiometer: leave the offsets out",
+            "/gradiometer",
+            "Δh is calibrated for ideal sensors: leave sensor_gains and sensor_biases_nt out \
+             (model offsets applies them)",
         );
     }
-    let centre = c.finite3(|| "/position_m".into(), &req.position_m);
+    let centre = match (&req.position_m, array) {
+        (Some(p), _) => c.finite3(|| "/position_m".into(), p),
+        (None, true) => Vec3::zeros(),
+        (None, false) => {
+            c.fail("/position_m", "is required (the station of the rotations)");
+            Vec3::zeros()
+        }
+    };
     c.count(
         "/rotations",
         req.rotations.len(),
@@ -153,6 +264,17 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         .enumerate()
         .map(|(i, r)| {
             let base = || format!("/rotations/{i}");
+            if array
+                && req.field_nt.is_some()
+                && r.heading_deg.is_none()
+                && r.attitude_deg.is_none()
+            {
+                c.fail(
+                    format!("/rotations/{i}"),
+                    "with field_nt every rotation needs its attitude: heading_deg (level) or \
+                     attitude_deg",
+                );
+            }
             let pose = c.angles(&base, r.heading_deg, r.attitude_deg).pose(centre);
             Rotation {
                 heading_deg: pose.heading_deg,
@@ -173,9 +295,67 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
             "blind calibration (no source) uses the exact model; give a source to use linearized",
         );
     }
+    if array {
+        if req.source.is_some() {
+            c.fail(
+                "/source",
+                "array calibration needs a uniform field, far from any source: leave it out",
+            );
+        }
+        if req.background_nt.is_some() {
+            c.fail(
+                "/background_nt",
+                "array calibration takes its uniform field in field_nt or field_magnitude_nt",
+            );
+        }
+        match (&req.field_nt, req.field_magnitude_nt) {
+            (Some(f), None) => {
+                c.finite3(|| "/field_nt".into(), f);
+            }
+            (None, Some(m)) => {
+                if !(m.is_finite() && m > 0.0) {
+                    c.fail("/field_magnitude_nt", "must be a finite number > 0 (nT)");
+                }
+            }
+            _ => {
+                c.fail(
+                    "/field_nt",
+                    "give exactly one of field_nt and field_magnitude_nt",
+                );
+                c.fail(
+                    "/field_magnitude_nt",
+                    "give exactly one of field_magnitude_nt and field_nt",
+                );
+            }
+        }
+    } else {
+        for (field, given) in [
+            ("/field_nt", req.field_nt.is_some()),
+            ("/field_magnitude_nt", req.field_magnitude_nt.is_some()),
+        ] {
+            if given {
+                c.fail(field, "only model array takes a uniform field");
+            }
+        }
+    }
     c.finish(TITLE)?;
     ctx.check_deadline()?;
-    let map = |e: PhysicsError| match e {
+    match req.model {
+        Model::Exact | Model::Linearized => {
+            calibrate_delta_h(req, h, &centre, &rotations, source, &background)
+        }
+        Model::Array => calibrate_array(req, &rotations),
+        Model::Offsets => {
+            let g = gradiometer
+                .ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
+            calibrate_offsets_job(req, &g, &centre, &rotations, source, &background)
+        }
+    }
+}
+
+/// A core error as the request's field it is about.
+fn map_error(e: PhysicsError) -> JobError {
+    match e {
         PhysicsError::TooFewHeadings { .. }
         | PhysicsError::HeadingsNotDistinct
         | PhysicsError::BadStart(_) => JobError::field(TITLE, "/rotations", e.to_string()),
@@ -183,25 +363,38 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
             JobError::field(TITLE, "/source/position_m", e.to_string())
         }
         other => JobError::field(TITLE, "", other.to_string()),
-    };
+    }
+}
+
+fn given_source(s: &Dipole) -> CalibratedSource {
+    CalibratedSource {
+        position_m: arr(&s.position),
+        moment_am2: arr(&s.moment),
+        position_std_m: None,
+        moment_std_am2: None,
+        position_covariance_m2: None,
+    }
+}
+
+fn calibrate_delta_h(
+    req: &CalibrateRequest,
+    h: f64,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    source: Option<Dipole>,
+    background: &Vec3,
+) -> Result<CalibrateResponse, JobError> {
     let (fit, calibrated) = match source {
         Some(s) => {
             let model = match req.model {
-                Model::Exact => CalibrationModel::Exact,
                 Model::Linearized => CalibrationModel::Linearized,
+                _ => CalibrationModel::Exact,
             };
-            let fit = calibrate_known_source(h, &centre, &rotations, &s, model).map_err(map)?;
-            let given = CalibratedSource {
-                position_m: arr(&s.position),
-                moment_am2: arr(&s.moment),
-                position_std_m: None,
-                moment_std_am2: None,
-                position_covariance_m2: None,
-            };
-            (fit, given)
+            let fit = calibrate_known_source(h, centre, rotations, &s, model).map_err(map_error)?;
+            (fit, given_source(&s))
         }
         None => {
-            let b = calibrate_blind(h, &centre, &rotations, &background).map_err(map)?;
+            let b = calibrate_blind(h, centre, rotations, background).map_err(map_error)?;
             let found = CalibratedSource {
                 position_m: arr(&b.source.position),
                 moment_am2: arr(&b.source.moment),
@@ -230,12 +423,132 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         ));
     }
     Ok(CalibrateResponse {
-        delta_h_m: fit.delta_h,
+        delta_h_m: Some(fit.delta_h),
         delta_h_std_m: fit.delta_h_std.and_then(finite),
-        residual_rms_nt_per_m: finite(fit.residual_rms / NT).unwrap_or(f64::MAX),
+        residual_rms_nt_per_m: Some(finite(fit.residual_rms / NT).unwrap_or(f64::MAX)),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: req.model,
-        source: calibrated,
+        source: Some(calibrated),
+        ..CalibrateResponse::default()
+    })
+}
+
+fn nt4(v: &[Vec3; 4]) -> [V3; 4] {
+    std::array::from_fn(|k| arr(&(v[k] / NT)))
+}
+
+fn all_finite4(v: &[V3; 4]) -> bool {
+    v.iter().flatten().all(|x| x.is_finite())
+}
+
+fn calibrate_array(
+    req: &CalibrateRequest,
+    rotations: &[Rotation],
+) -> Result<CalibrateResponse, JobError> {
+    let readings: Vec<[Vec3; 4]> = rotations.iter().map(|r| r.readings).collect();
+    let (fit, convention) = match (&req.field_nt, req.field_magnitude_nt) {
+        (Some(f), _) => {
+            let f = super::spec::v3(f) * NT;
+            let fields: Vec<Vec3> = rotations
+                .iter()
+                .map(|r| r.pose(Vec3::zeros()).rotation().transpose() * f)
+                .collect();
+            (calibrate_array_known_field(&fields, &readings), None)
+        }
+        (None, Some(m)) => (
+            calibrate_array_magnitude(&readings, m * NT),
+            Some(MAGNITUDE_CONVENTION.to_string()),
+        ),
+        (None, None) => {
+            return Err(JobError::field(TITLE, "/field_nt", "is required"));
+        }
+    };
+    let fit = fit.map_err(|e| {
+        let at = match e {
+            ArrayError::BadMagnitude => "/field_magnitude_nt",
+            _ => "/rotations",
+        };
+        JobError::field(TITLE, at, e.to_string())
+    })?;
+    let gains: [M3; 4] = std::array::from_fn(|k| rows(&fit.gains[k]));
+    let gains_std: [M3; 4] = std::array::from_fn(|k| rows(&fit.gains_std[k]));
+    let biases = nt4(&fit.biases);
+    let biases_std = nt4(&fit.biases_std);
+    let finite_gains = gains
+        .iter()
+        .chain(&gains_std)
+        .flatten()
+        .flatten()
+        .all(|x| x.is_finite());
+    if !(finite_gains && all_finite4(&biases) && all_finite4(&biases_std)) {
+        return Err(JobError::field(
+            TITLE,
+            "/rotations",
+            "the fit diverged: the dataset does not determine the sensors' response",
+        ));
+    }
+    let gradiometer = GradiometerSpec {
+        sensor_gains: Some(Box::new(gains)),
+        sensor_biases_nt: Some(Box::new(biases)),
+        ..req.gradiometer.clone()
+    };
+    Ok(CalibrateResponse {
+        iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
+        converged: fit.converged,
+        model: Model::Array,
+        sensor_gains: Some(Box::new(gains)),
+        sensor_gains_std: Some(Box::new(gains_std)),
+        sensor_biases_nt: Some(biases),
+        sensor_biases_std_nt: Some(biases_std),
+        residual_rms_nt: finite(fit.residual_rms / NT),
+        gradiometer: Some(gradiometer),
+        convention,
+        ..CalibrateResponse::default()
+    })
+}
+
+fn calibrate_offsets_job(
+    req: &CalibrateRequest,
+    g: &crate::physics::CrossGradiometer,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    source: Option<Dipole>,
+    background: &Vec3,
+) -> Result<CalibrateResponse, JobError> {
+    let fit =
+        calibrate_offsets(g, centre, rotations, source.as_ref(), background).map_err(map_error)?;
+    let offsets = fit.offsets.map(|d| std::array::from_fn(|k| arr(&d[k])));
+    let offsets_std = fit.offsets_std.map(|d| std::array::from_fn(|k| arr(&d[k])));
+    let source_out = given_source(&fit.source);
+    let finite_all = offsets.as_ref().is_none_or(all_finite4)
+        && offsets_std.as_ref().is_none_or(all_finite4)
+        && source_out
+            .position_m
+            .iter()
+            .chain(&source_out.moment_am2)
+            .all(|x| x.is_finite());
+    if !finite_all {
+        return Err(JobError::field(
+            TITLE,
+            "/rotations",
+            "the fit diverged: the dataset does not determine the offsets",
+        ));
+    }
+    Ok(CalibrateResponse {
+        iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
+        converged: fit.converged,
+        model: Model::Offsets,
+        source: Some(source_out),
+        sensor_offsets_m: offsets,
+        sensor_offsets_std_m: offsets_std,
+        rank: Some(u32::try_from(fit.rank).unwrap_or(u32::MAX)),
+        undetermined_directions: (!fit.undetermined.is_empty()).then_some(fit.undetermined),
+        residual_rms_nt: finite(fit.residual_rms / NT),
+        gradiometer: offsets.map(|o| GradiometerSpec {
+            sensor_offsets_m: Some(o),
+            ..req.gradiometer.clone()
+        }),
+        ..CalibrateResponse::default()
     })
 }

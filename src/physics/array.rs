@@ -93,7 +93,7 @@ pub fn calibrate_array_known_field(
     // The design A = [v_iᵀ 1], column-scaled; its SVD serves all twelve fits.
     let a = DMatrix::from_fn(n, 4, |i, j| if j < 3 { fields[i][j] } else { 1.0 });
     let scale: Vec<f64> = (0..4).map(|j| a.column(j).norm()).collect();
-    if scale.iter().any(|s| *s == 0.0) {
+    if scale.contains(&0.0) {
         return Err(ArrayError::Unvaried([0.0, 0.0, 1.0]));
     }
     let mut scaled = a.clone();
@@ -317,7 +317,8 @@ fn ellipsoid(points: &[Vec3], m: f64) -> Option<(Mat3, Vec3)> {
         .sum::<Mat3>()
         / n;
     let eig = cov.symmetric_eigenvalues();
-    if !(eig.min() > 1e-6 * eig.max()) {
+    // (The points are finite: the eigenvalues are.)
+    if eig.min() <= 1e-6 * eig.max() {
         return None;
     }
     let svd = d.svd(false, true);
@@ -461,6 +462,7 @@ pub fn calibrate_array_magnitude(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use crate::physics::Pose;

@@ -217,7 +217,7 @@ pub fn calibrate_offsets(
     let mut undetermined = Vec::new();
     if let Some(v_t) = &svd.v_t {
         for (k, sv) in svd.singular_values.iter().enumerate() {
-            if !(*sv > RANK_TOLERANCE * smax) {
+            if *sv <= RANK_TOLERANCE * smax {
                 // The null direction in the parameters' own units, its offsets part.
                 let mut v = SMatrix::<f64, 12, 1>::from_fn(|j, _| {
                     if scale[j] > 0.0 {
@@ -253,6 +253,7 @@ pub fn calibrate_offsets(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use crate::physics::gradiometer::SensorResponse;

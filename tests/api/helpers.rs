@@ -223,7 +223,7 @@ pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> Ca
     .unwrap();
     CalibrateRequest {
         gradiometer: nominal_gradiometer(),
-        position_m: [20.0, 20.0, 100.0],
+        position_m: Some([20.0, 20.0, 100.0]),
         rotations: data
             .iter()
             .map(|r| RotationSpec {
@@ -241,6 +241,8 @@ pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> Ca
         source,
         model,
         background_nt: None,
+        field_nt: None,
+        field_magnitude_nt: None,
     }
 }
 

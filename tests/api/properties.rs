@@ -107,14 +107,16 @@ proptest! {
         let rotations = sim.samples.iter().map(|x| RotationSpec { heading_deg: x.heading_deg, attitude_deg: x.attitude_deg, readings_nt: x.readings_nt }).collect();
         let req = CalibrateRequest {
             gradiometer: GradiometerSpec::nominal(s.h),
-            position_m: s.station,
+            position_m: Some(s.station),
             rotations,
             source: Some(s.source),
             model: Model::Exact,
             background_nt: None,
+            field_nt: None,
+            field_magnitude_nt: None,
         };
         let out = calibrate(req, &ctx()).unwrap();
-        prop_assert!((out.delta_h_m - dh * s.h).abs() < 1e-9, "Δh {} vs {}", out.delta_h_m, dh * s.h);
+        prop_assert!((out.delta_h_m.unwrap() - dh * s.h).abs() < 1e-9, "Δh {:?} vs {}", out.delta_h_m, dh * s.h);
         prop_assert!(out.converged);
     }
 }

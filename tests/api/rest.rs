@@ -195,9 +195,9 @@ async fn calibrate_recovers_delta_h_exact_linearized_and_blind() {
         .await
         .unwrap();
     assert!(
-        (exact.delta_h_m - 0.005).abs() < 1e-9,
+        (exact.delta_h_m.unwrap() - 0.005).abs() < 1e-9,
         "{}",
-        exact.delta_h_m
+        exact.delta_h_m.unwrap()
     );
     assert!(exact.converged);
     let lin: CalibrateResponse = app
@@ -210,9 +210,9 @@ async fn calibrate_recovers_delta_h_exact_linearized_and_blind() {
         .await
         .unwrap();
     assert!(
-        (4e-5..6e-5).contains(&(0.005 - lin.delta_h_m)),
+        (4e-5..6e-5).contains(&(0.005 - lin.delta_h_m.unwrap())),
         "{}",
-        lin.delta_h_m
+        lin.delta_h_m.unwrap()
     );
     assert_eq!(lin.model, Model::Linearized);
     let blind: CalibrateResponse = app
@@ -224,9 +224,9 @@ async fn calibrate_recovers_delta_h_exact_linearized_and_blind() {
         .json()
         .await
         .unwrap();
-    assert!((blind.delta_h_m - 0.005).abs() < 1e-9);
-    assert!(norm(&blind.source.position_m, &[0.0; 3]) < 1e-6);
-    assert!(blind.source.position_std_m.is_some());
+    assert!((blind.delta_h_m.unwrap() - 0.005).abs() < 1e-9);
+    assert!(norm(&blind.source.as_ref().unwrap().position_m, &[0.0; 3]) < 1e-6);
+    assert!(blind.source.unwrap().position_std_m.is_some());
 }
 
 #[tokio::test]
@@ -302,7 +302,7 @@ async fn the_three_transports_give_identical_numbers() {
         .into();
     assert_eq!(cal_json, cal_pb);
     assert_eq!(cal_json, cal_grpc);
-    assert!((cal_json.delta_h_m - 0.004).abs() < 1e-9);
+    assert!((cal_json.delta_h_m.unwrap() - 0.004).abs() < 1e-9);
 }
 
 #[tokio::test]
@@ -412,7 +412,7 @@ async fn protobuf_in_json_out_works_too() {
         .await;
     assert_eq!(resp.status(), 200);
     let out: CalibrateResponse = resp.json().await.unwrap();
-    assert!((out.delta_h_m - 0.002).abs() < 1e-9);
+    assert!((out.delta_h_m.unwrap() - 0.002).abs() < 1e-9);
 }
 
 #[tokio::test]
@@ -437,5 +437,9 @@ async fn the_readme_examples_work() {
         .post_raw("/v1/calibrate", "application/json", read("calibrate.json"))
         .await;
     let cal: CalibrateResponse = r.json().await.unwrap();
-    assert!((cal.delta_h_m - 0.005).abs() < 1e-8, "{}", cal.delta_h_m);
+    assert!(
+        (cal.delta_h_m.unwrap() - 0.005).abs() < 1e-8,
+        "{}",
+        cal.delta_h_m.unwrap()
+    );
 }
