@@ -86,7 +86,124 @@ pub struct Report {
     pub figures: Vec<FigureSummary>,
     /// Δh estimated at (20, 20, 100) m with σ = 1 pT, by each model: what Fig 6 corrects with.
     pub fig6_delta_h_m: Fig6DeltaH,
+    /// Beyond the paper: a misaligned sensor, and the calibrations that see it.
+    pub instrument: Instrument,
     pub notes: Vec<String>,
+}
+
+/// Beyond the paper: sensor 1 misaligned by [`MISALIGNMENT_DEG`] about its z axis, in the
+/// Earth's field [`EARTH_FIELD_NT`], at the paper's near station with Δh = 0.005 m and
+/// σ = 1 pT. The paper's Δh-only fit (both row-1 models) folds the misalignment into Δh; the
+/// array calibration (24 attitudes within ±60° of tilt in the same uniform field, far from the
+/// source) followed by the offsets fit (the paper's 12 headings at the station, the fitted
+/// response applied) recovers Δh.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Instrument {
+    pub misalignment_deg: f64,
+    pub true_delta_h_m: f64,
+    /// The paper's fit on the misaligned instrument's readings.
+    pub delta_h_linearized_m: f64,
+    pub delta_h_exact_m: f64,
+    /// Array calibration: the largest error of a gain entry, and of a bias (nT).
+    pub array_gain_error: f64,
+    pub array_bias_error_nt: f64,
+    /// Offsets fit after it: δ_1x, its standard error, and the largest error of any of the
+    /// twelve offset numbers (m).
+    pub offsets_delta_h_m: f64,
+    pub offsets_delta_h_std_m: f64,
+    pub offsets_max_error_m: f64,
+}
+
+/// The misalignment of sensor 1, degrees about its z axis.
+pub const MISALIGNMENT_DEG: f64 = 0.05;
+/// The uniform (Earth's) field of the beyond-the-paper section, nT, world.
+pub const EARTH_FIELD_NT: [f64; 3] = [2.0e4, -3.0e3, 4.5e4];
+
+fn instrument() -> Result<Instrument, PhysicsError> {
+    use crate::physics::array::calibrate_array_known_field;
+    use crate::physics::calibration::Rotation;
+    use crate::physics::gradiometer::SensorResponse;
+    use crate::physics::offsets::calibrate_offsets;
+    let dh = 0.005;
+    let a = MISALIGNMENT_DEG.to_radians();
+    let mut gains = [crate::physics::Mat3::identity(); 4];
+    gains[0] = *nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), a).matrix();
+    let response = SensorResponse::new(gains, [Vec3::zeros(); 4])
+        .map_err(|_| PhysicsError::BadStart("the misaligned response"))?;
+    let real = CrossGradiometer::with_delta_h(HALF_BASELINE, dh)?.with_response(Some(response));
+    let earth = Vec3::from(EARTH_FIELD_NT) * 1e-9;
+    let centre = Vec3::new(20.0, 20.0, 100.0);
+    let scene = FieldModel {
+        dipoles: vec![paper_source()],
+        background: earth,
+    };
+    let noise = |seed| Some(Noise { sigma: SIGMA, seed });
+    let data = rotation_dataset(&real, &scene, &centre, &paper_headings(), noise(SEED))?;
+    let fit = |m| calibrate_known_source(HALF_BASELINE, &centre, &data, &paper_source(), m);
+    let delta_h_linearized_m = fit(CalibrationModel::Linearized)?.delta_h;
+    let delta_h_exact_m = fit(CalibrationModel::Exact)?.delta_h;
+    // The array calibration: the uniform field alone, 24 tilted attitudes.
+    let uniform = FieldModel {
+        dipoles: vec![],
+        background: earth,
+    };
+    let poses: Vec<Pose> = (0..24)
+        .map(|i| {
+            let t = i as f64;
+            Pose::with_attitude(
+                Vec3::zeros(),
+                [60.0 * (0.77 * t).sin(), 60.0 * (1.31 * t).cos(), 15.0 * t],
+            )
+        })
+        .collect();
+    let readings = simulate(&real, &uniform, &poses, noise(SEED + 1))?;
+    let fields: Vec<Vec3> = poses
+        .iter()
+        .map(|p| p.rotation().transpose() * earth)
+        .collect();
+    let array = calibrate_array_known_field(&fields, &readings)
+        .map_err(|_| PhysicsError::BadStart("the array calibration failed"))?;
+    let array_gain_error = (0..4)
+        .map(|k| (array.gains[k] - gains[k]).abs().max())
+        .fold(0.0, f64::max);
+    let array_bias_error_nt = array
+        .biases
+        .iter()
+        .map(|b| b.abs().max())
+        .fold(0.0, f64::max)
+        * 1e9;
+    let fitted = SensorResponse::new(array.gains, array.biases)
+        .map_err(|_| PhysicsError::BadStart("the fitted response"))?;
+    let calibrated = CrossGradiometer::nominal(HALF_BASELINE)?.with_response(Some(fitted));
+    let rotations: Vec<Rotation> = data.to_vec();
+    let off = calibrate_offsets(
+        &calibrated,
+        &centre,
+        &rotations,
+        Some(&paper_source()),
+        &earth,
+    )?;
+    let d = off
+        .offsets
+        .ok_or(PhysicsError::BadStart("the offsets are undetermined"))?;
+    let std = off
+        .offsets_std
+        .ok_or(PhysicsError::BadStart("the offsets are undetermined"))?;
+    let truth = real.offsets();
+    let offsets_max_error_m = (0..4)
+        .map(|k| (d[k] - truth[k]).abs().max())
+        .fold(0.0, f64::max);
+    Ok(Instrument {
+        misalignment_deg: MISALIGNMENT_DEG,
+        true_delta_h_m: dh,
+        delta_h_linearized_m,
+        delta_h_exact_m,
+        array_gain_error,
+        array_bias_error_nt,
+        offsets_delta_h_m: d[0].x,
+        offsets_delta_h_std_m: std[0].x,
+        offsets_max_error_m,
+    })
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -326,6 +443,7 @@ pub fn run() -> Result<Report, PhysicsError> {
             Method::Joint,
         )?,
     ];
+    let instrument = instrument()?;
     let notes = notes(&table1, &figures);
     Ok(Report {
         sigma_t: SIGMA,
@@ -333,6 +451,7 @@ pub fn run() -> Result<Report, PhysicsError> {
         table1,
         figures,
         fig6_delta_h_m: fig6,
+        instrument,
         notes,
     })
 }
@@ -409,6 +528,25 @@ fn notes(table1: &[Table1Station], figures: &[FigureSummary]) -> Vec<String> {
         fig("joint").sigma_1pt.max_location_error_m
     ));
     n
+}
+
+/// The beyond-the-paper section in a sentence, numbers from the report.
+pub fn instrument_text(i: &Instrument) -> String {
+    let earth = Vec3::from(EARTH_FIELD_NT).norm();
+    format!(
+        "Sensor 1 misaligned by {}° about its z axis, in the Earth's field ({:.0} nT), reads up to {:.0} nT wrong; at (20, 20, 100) m with Δh = {} m and σ = 1 pT the paper's Δh-only fit takes that for an offset: Δh = {:.5} m (Eq 7) or {:.5} m (exact model). The array calibration (24 attitudes within ±60° of tilt in the same field, no source, σ = 1 pT) finds every gain entry to {:.1e} and every bias to {:.1e} nT; the offsets fit after it (the paper's 12 headings, the fitted response applied) gives Δh = {:.6} ± {:.1e} m, and every one of the twelve offset numbers within {:.1e} m.",
+        i.misalignment_deg,
+        earth,
+        i.misalignment_deg.to_radians() * earth,
+        i.true_delta_h_m,
+        i.delta_h_linearized_m,
+        i.delta_h_exact_m,
+        i.array_gain_error,
+        i.array_bias_error_nt,
+        i.offsets_delta_h_m,
+        i.offsets_delta_h_std_m,
+        i.offsets_max_error_m,
+    )
 }
 
 /// The report as aligned text.
@@ -504,6 +642,8 @@ pub fn render_text(r: &Report) -> String {
             let _ = writeln!(s, "{:<4}   paper: {}", "", f.paper);
         }
     }
+    let _ = writeln!(s, "\nBeyond the paper, the instrument as it is:");
+    let _ = writeln!(s, "- {}", instrument_text(&r.instrument));
     let _ = writeln!(s, "\nWhere we differ from the paper, and why:");
     for note in &r.notes {
         let _ = writeln!(s, "- {note}");
@@ -534,5 +674,15 @@ mod tests {
         let text = render_text(&r);
         assert!(text.contains("Table 1 at (20, 20, 100) m, noise-free"));
         assert_eq!(r.notes.len(), 6);
+        assert!(text.contains("Beyond the paper"));
+        // A 0.05° misalignment moves the Δh-only fit by far more than its noise; the array
+        // calibration and the offsets fit bring Δh back to micrometres.
+        let i = &r.instrument;
+        assert!((i.delta_h_exact_m - 0.005).abs() > 1e-4, "{i:?}");
+        assert!((i.offsets_delta_h_m - 0.005).abs() < 1e-5, "{i:?}");
+        assert!(
+            i.offsets_max_error_m < 5e-5 && i.array_gain_error < 1e-6,
+            "{i:?}"
+        );
     }
 }
