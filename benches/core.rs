@@ -155,8 +155,9 @@ fn euler(c: &mut Criterion) {
     ] {
         bench_lanes::<Level<BATCH>>(&mut grp, name, &lanes, &st, &readings, run_batch);
     }
-    // The real instrument: every station tilted (roll 8°, pitch −5°), every sensor with a
-    // full response (gains 1 % off the identity, biases 50 nT) undone in the lanes.
+    // The real instrument: every sensor with a full response (gains 1 % off the identity,
+    // biases 50 nT) undone in the lanes, level; and the same with every station tilted
+    // (roll 8°, pitch −5°).
     let tilted: Vec<_> = st
         .iter()
         .map(|p| magtensor::physics::Pose::with_attitude(p.centre, [8.0, -5.0, p.heading_deg]))
@@ -173,6 +174,15 @@ fn euler(c: &mut Criterion) {
     let real = g5.with_response(Some(response));
     let real_readings = simulate(&real, &FieldModel::single(source()), &tilted, None).unwrap();
     let real_lanes = magtensor::physics::lanes::EulerLanes::new(&real, &corr, &Vec3::zeros());
+    let level_readings = simulate(&real, &FieldModel::single(source()), &st, None).unwrap();
+    bench_lanes::<Level<BATCH>>(
+        &mut grp,
+        "lanes_response",
+        &real_lanes,
+        &st,
+        &level_readings,
+        run_batch,
+    );
     bench_lanes::<Tilted<BATCH>>(
         &mut grp,
         "lanes_tilted_response",
@@ -258,6 +268,121 @@ fn calibration(c: &mut Criterion) {
     });
     grp.bench_function("blind", |b| {
         b.iter(|| calibrate_blind(0.5, &centre, black_box(&data), &Vec3::zeros()))
+    });
+    grp.finish();
+    instrument_calibration(c);
+}
+
+/// The array calibration (24 attitudes within ±60° of tilt, the field known; 60 attitudes,
+/// the magnitude only) and the offsets fit (12 tilted attitudes at (20, 20, 100) m), σ = 0.1 nT
+/// and 1 pT, on a gradiometer whose sensors are 0.5 % off.
+fn instrument_calibration(c: &mut Criterion) {
+    use magtensor::physics::Pose;
+    use magtensor::physics::array::{calibrate_array_known_field, calibrate_array_magnitude};
+    use magtensor::physics::calibration::Rotation;
+    use magtensor::physics::gradiometer::SensorResponse;
+    use magtensor::physics::offsets::calibrate_offsets;
+    let response = SensorResponse::new(
+        std::array::from_fn(|k| {
+            nalgebra::Matrix3::from_fn(|i, j| {
+                f64::from(u8::from(i == j)) + 0.005 * ((3 * i + j + 4 * k) as f64).sin()
+            })
+        }),
+        [Vec3::new(40e-9, -60e-9, 15e-9); 4],
+    )
+    .unwrap();
+    let earth = Vec3::new(2e-5, -3e-6, 4.5e-5);
+    let attitudes = |n: usize| -> Vec<Pose> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64;
+                Pose::with_attitude(
+                    Vec3::zeros(),
+                    [60.0 * (0.77 * t).sin(), 60.0 * (1.31 * t).cos(), 15.0 * t],
+                )
+            })
+            .collect()
+    };
+    let ideal = CrossGradiometer::nominal(0.5).unwrap();
+    let real = ideal.with_response(Some(response));
+    let uniform = FieldModel {
+        dipoles: vec![],
+        background: earth,
+    };
+    let noise = Some(Noise {
+        sigma: 1e-10,
+        seed: 4,
+    });
+    let mut grp = c.benchmark_group("instrument_calibration");
+    let poses = attitudes(24);
+    let readings = simulate(&real, &uniform, &poses, noise).unwrap();
+    let fields: Vec<Vec3> = poses
+        .iter()
+        .map(|p| p.rotation().transpose() * earth)
+        .collect();
+    grp.bench_function("array_known_field_24", |b| {
+        b.iter(|| calibrate_array_known_field(black_box(&fields), black_box(&readings)))
+    });
+    let poses = attitudes(60);
+    let readings = simulate(&real, &uniform, &poses, noise).unwrap();
+    grp.bench_function("array_magnitude_60", |b| {
+        b.iter(|| calibrate_array_magnitude(black_box(&readings), earth.norm()))
+    });
+    let centre = Vec3::new(20.0, 20.0, 100.0);
+    let with_offsets = CrossGradiometer::new(
+        0.5,
+        [
+            Vec3::new(0.005, 0.001, -0.002),
+            Vec3::new(-0.001, 0.003, 0.0005),
+            Vec3::new(0.002, -0.0015, 0.001),
+            Vec3::new(0.0, -0.004, 0.002),
+        ],
+    )
+    .unwrap()
+    .with_response(Some(response));
+    let scene = FieldModel {
+        dipoles: vec![source()],
+        background: earth,
+    };
+    let tilted: Vec<Pose> = attitudes(12)
+        .iter()
+        .map(|p| Pose {
+            centre,
+            roll_deg: p.roll_deg / 2.0,
+            pitch_deg: p.pitch_deg / 2.0,
+            ..*p
+        })
+        .collect();
+    let readings = simulate(
+        &with_offsets,
+        &scene,
+        &tilted,
+        Some(Noise {
+            sigma: 1e-12,
+            seed: 5,
+        }),
+    )
+    .unwrap();
+    let rotations: Vec<Rotation> = tilted
+        .iter()
+        .zip(&readings)
+        .map(|(p, r)| Rotation {
+            heading_deg: p.heading_deg,
+            roll_deg: p.roll_deg,
+            pitch_deg: p.pitch_deg,
+            readings: *r,
+        })
+        .collect();
+    grp.bench_function("offsets_12", |b| {
+        b.iter(|| {
+            calibrate_offsets(
+                &real,
+                &centre,
+                black_box(&rotations),
+                Some(&source()),
+                &earth,
+            )
+        })
     });
     grp.finish();
 }

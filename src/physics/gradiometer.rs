@@ -66,15 +66,24 @@ impl Pose {
     /// is Rz(ψ) = [[c, −s, 0], [s, c, 0], [0, 0, 1]] exactly.
     pub fn rotation(&self) -> Mat3 {
         let (s, c) = self.sin_cos();
-        let rz = Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
         if self.is_level() {
-            return rz;
+            return Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
         }
+        // Rz(ψ)·Ry(θ)·Rx(φ) multiplied out (a test checks it against quaternions).
         let (sp, cp) = self.pitch_deg.to_radians().sin_cos();
         let (sr, cr) = self.roll_deg.to_radians().sin_cos();
-        let ry = Mat3::new(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp);
-        let rx = Mat3::new(1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr);
-        rz * ry * rx
+        let (sp_sr, sp_cr) = (sp * sr, sp * cr);
+        Mat3::new(
+            c * cp,
+            c * sp_sr - s * cr,
+            c * sp_cr + s * sr,
+            s * cp,
+            s * sp_sr + c * cr,
+            s * sp_cr - c * sr,
+            -sp,
+            cp * sr,
+            cp * cr,
+        )
     }
 
     /// (sin ψ, cos ψ) of the heading: Rz = [[c, −s, 0], [s, c, 0], [0, 0, 1]].

@@ -540,19 +540,24 @@ impl EulerLanes {
         }
         // Rᵀ·background, gradiometer frame.
         let bg = frame.to_sensor(&self.background);
-        // The field the sensors saw: C_k⁻¹ (reading_k − b_k).
-        let mut seen = st.readings;
-        if let Some(resp) = &self.response {
-            for (k, (out, a)) in seen.iter_mut().zip(resp).enumerate() {
-                let raw = &st.readings[k];
-                let d = [raw[0] - a[9], raw[1] - a[10], raw[2] - a[11]];
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = d[0] * a[3 * i] + d[1] * a[3 * i + 1] + d[2] * a[3 * i + 2];
+        // The field the sensors saw: C_k⁻¹ (reading_k − b_k) (no copy for ideal sensors).
+        let undone;
+        let r = match &self.response {
+            None => &st.readings,
+            Some(resp) => {
+                let mut seen = st.readings;
+                for (k, (out, a)) in seen.iter_mut().zip(resp).enumerate() {
+                    let raw = &st.readings[k];
+                    let d = [raw[0] - a[9], raw[1] - a[10], raw[2] - a[11]];
+                    for (i, o) in out.iter_mut().enumerate() {
+                        *o = d[0] * a[3 * i] + d[1] * a[3 * i + 1] + d[2] * a[3 * i + 2];
+                    }
                 }
+                undone = seen;
+                &undone
             }
-        }
+        };
         // The measured rows (Eq 4) and the nominal rows the correction gives back.
-        let r = &seen;
         let k = self.inv_baseline;
         let m = [
             (r[0][0] - r[2][0]) * k,

@@ -442,4 +442,26 @@ async fn the_readme_examples_work() {
         "{}",
         cal.delta_h_m.unwrap()
     );
+    // The array example: readings rounded to 1 pT of gains 0.005·sin(3i + j + 4k) off the
+    // identity and biases (40, −60, 15k) nT.
+    let r = app
+        .post_raw(
+            "/v1/calibrate",
+            "application/json",
+            read("calibrate-array.json"),
+        )
+        .await;
+    assert_eq!(r.status(), 200);
+    let cal: CalibrateResponse = r.json().await.unwrap();
+    let gains = cal.sensor_gains.unwrap();
+    for k in 0..4 {
+        for i in 0..3 {
+            for j in 0..3 {
+                let want = f64::from(u8::from(i == j)) + 0.005 * ((3 * i + j + 4 * k) as f64).sin();
+                assert!((gains[k][i][j] - want).abs() < 1e-6);
+            }
+            let b = cal.sensor_biases_nt.unwrap()[k][i];
+            assert!((b - [40.0, -60.0, 15.0 * k as f64][i]).abs() < 0.01, "{b}");
+        }
+    }
 }
