@@ -1,6 +1,8 @@
-//! `calibrate`: Δh (s1's outward installation error) from a rotation dataset — the readings at
-//! one station at two or more headings — with a known source (model `exact` or the paper's
-//! `linearized`) or, when no source is given, blind: the source is fitted with Δh.
+//! `calibrate`: the instrument from a rotation dataset — the four sensors' readings at two or
+//! more attitudes. Models `exact` and `linearized` (the paper's): Δh, s1's outward installation
+//! error, at one station with a known source, or blind (no source: it is fitted with Δh).
+//! Model `array`: every sensor's gain and bias in a uniform field. Model `offsets`: all four
+//! sensors' offsets near a source. Each answer carries the gradiometer with the fit filled in.
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;

@@ -4,12 +4,14 @@
 //!
 //! Conventions are those of `PHYSICS.md` (shared with the project): the world frame is
 //! right-handed; the gradiometer frame has its origin at the centre of the cross, with sensors
-//! s1 at (+h, 0, 0), s2 at (0, +h, 0), s3 at (−h, 0, 0), s4 at (0, −h, 0); a heading θ turns the
-//! gradiometer about world Z, counter-clockwise seen from +Z. Equation numbers refer to
-//! Yan, Ma & Liu, *Sensors* 2020, 20, 1290.
+//! s1 at (+h, 0, 0), s2 at (0, +h, 0), s3 at (−h, 0, 0), s4 at (0, −h, 0); an attitude
+//! R = Rz(heading)·Ry(pitch)·Rx(roll) takes the gradiometer frame to the world (a heading alone
+//! turns it about world Z, counter-clockwise seen from +Z); sensor k reports C_k·b + b_k of the
+//! field b it sees. Equation numbers refer to Yan, Ma & Liu, *Sensors* 2020, 20, 1290.
 //!
 //! - [`dipole`]: the forward model (Eq 1, Eq 3), several dipoles plus a uniform background.
-//! - [`gradiometer`]: the cross instrument, its sensor offsets, readings, the Eq 4 tensor.
+//! - [`gradiometer`]: the cross instrument, its sensor offsets and response, poses, readings,
+//!   the Eq 4 tensor.
 //! - [`survey`]: station lists and seeded noisy simulation.
 //! - [`euler`]: Euler deconvolution (Eq 5), the moment (Eq 6), errors (Eq 15–16), and the
 //!   first-order offset correction (Eq 17, sign fixed).
@@ -19,6 +21,8 @@
 //! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10) and the tensor-error ratio.
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
+//! - [`array`]: every sensor's gain and bias from attitudes in a uniform field.
+//! - [`offsets`]: the offsets of all four sensors from attitudes near a source.
 //! - [`inversion`]: nonlinear per-sample and joint localisation with standard errors.
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
 
