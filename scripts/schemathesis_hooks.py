@@ -19,9 +19,28 @@ CROSS_FIELD_RULES = (
     "is at a source",
     # The background is a parameter of the joint fit.
     "needs joint = true",
-    # Calibration: the headings must differ; blind calibration is exact only.
-    "the headings must not all be equal",
+    # Calibration: the attitudes must differ; blind calibration is exact only.
+    "the rotations must not all have the same attitude",
     "blind calibration (no source) uses the exact model",
+    # Fields that exclude each other, or need each other, by model.
+    "not both",
+    "give exactly one of",
+    "with field_nt every rotation needs its attitude",
+    "array calibration needs a uniform field",
+    "array calibration takes its uniform field",
+    "only model array takes a uniform field",
+    "Δh is calibrated for ideal sensors",
+    "is required (the station of the rotations)",
+    "the offsets are what model offsets fits",
+    # A sensor gain must be invertible, well enough (a property of the matrix).
+    "the gain is singular",
+    "condition number σ_max/σ_min",
+    # Array and offsets calibrations that the attitudes do not determine.
+    "attitudes are needed",
+    "tilt the gradiometer",
+    "do not span three dimensions",
+    "the fit does not determine",
+    "the fit diverged",
     # Fits that the data do not determine.
     "the joint fit cannot start",
     "the joint fit diverged",

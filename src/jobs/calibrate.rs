@@ -85,12 +85,15 @@ pub struct CalibrateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub field_nt: Option<V3>,
-    /// `array`: only the magnitude |F| of the uniform field, nT; the attitudes are then not
-    /// needed. Not with `field_nt`.
+    /// `array`: only the magnitude |F| of the uniform field, nT, at least 10⁻⁶; the attitudes
+    /// are then not needed. Not with `field_nt`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(exclusive_minimum = 0.0)]
+    #[schema(minimum = 1e-6)]
     pub field_magnitude_nt: Option<f64>,
 }
+
+/// The smallest `field_magnitude_nt`, nT.
+pub const MIN_FIELD_MAGNITUDE_NT: f64 = 1e-6;
 
 /// The source the calibration used (given) or found (blind, with standard errors).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -315,8 +318,11 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
                 c.finite3(|| "/field_nt".into(), f);
             }
             (None, Some(m)) => {
-                if !(m.is_finite() && m > 0.0) {
-                    c.fail("/field_magnitude_nt", "must be a finite number > 0 (nT)");
+                if !(m.is_finite() && m >= MIN_FIELD_MAGNITUDE_NT) {
+                    c.fail(
+                        "/field_magnitude_nt",
+                        format!("must be a finite number >= {MIN_FIELD_MAGNITUDE_NT} (nT)"),
+                    );
                 }
             }
             _ => {

@@ -338,15 +338,6 @@ async fn the_offsets_of_every_sensor_come_back_and_feed_localize() {
     assert!((s * dirs[0][0] - 0.5).abs() < 0.01 && (s * dirs[0][10] + 0.5).abs() < 0.01);
 }
 
-fn pointers(body: &serde_json::Value) -> Vec<String> {
-    body["errors"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["pointer"].as_str().unwrap().to_string())
-        .collect()
-}
-
 /// Too level, too few, a source where none may be, both fields, a rotation without its
 /// attitude: 422s that say what is missing.
 #[tokio::test]
@@ -358,7 +349,7 @@ async fn calibrations_the_data_cannot_support_are_refused() {
             let resp = app.post_json("/v1/calibrate", &body).await;
             assert_eq!(resp.status(), 422);
             let body: serde_json::Value = resp.json().await.unwrap();
-            (pointers(&body), body.to_string())
+            (problem_pointers(&body), body.to_string())
         }
     };
     // Level turns: the vertical gain cannot be told from the vertical bias.

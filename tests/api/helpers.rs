@@ -296,3 +296,30 @@ pub fn assert_columns_match_rows(cols: &EstimateColumns, rows: &[Estimate]) {
         assert_eq!(message, e.diagnostics.message, "message of {k}");
     }
 }
+
+/// A simulate job over JSON that must succeed.
+pub async fn simulate(app: &TestApp, req: &SimulateRequest) -> SimulateResponse {
+    let resp = app.post_json("/v1/simulate", req).await;
+    assert_eq!(resp.status(), 200);
+    resp.json().await.unwrap()
+}
+
+/// A localize job over JSON that must succeed.
+pub async fn localize(
+    app: &TestApp,
+    req: &magtensor::jobs::localize::LocalizeRequest,
+) -> magtensor::jobs::localize::LocalizeResponse {
+    let resp = app.post_json("/v1/localize", req).await;
+    assert_eq!(resp.status(), 200);
+    resp.json().await.unwrap()
+}
+
+/// The pointers of a JSON problem's field errors, in order.
+pub fn problem_pointers(body: &serde_json::Value) -> Vec<String> {
+    body["errors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["pointer"].as_str().unwrap().to_string())
+        .collect()
+}

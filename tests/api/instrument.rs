@@ -3,7 +3,7 @@
 //! answer, a sum of single-source fields, the request's own heading.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeRequest, LocalizeResponse, Method};
+use magtensor::jobs::localize::{LocalizeRequest, Method};
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, Status};
 use magtensor::proto as pb;
@@ -53,18 +53,6 @@ fn simulate_request(g: GradiometerSpec, stations: Vec<StationSpec>) -> SimulateR
         background_nt: Some([2e4, -3e3, 4.5e4]),
         skip_estimates: false,
     }
-}
-
-async fn simulate(app: &TestApp, req: &SimulateRequest) -> SimulateResponse {
-    let resp = app.post_json("/v1/simulate", req).await;
-    assert_eq!(resp.status(), 200);
-    resp.json().await.unwrap()
-}
-
-async fn localize(app: &TestApp, req: &LocalizeRequest) -> LocalizeResponse {
-    let resp = app.post_json("/v1/localize", req).await;
-    assert_eq!(resp.status(), 200);
-    resp.json().await.unwrap()
 }
 
 fn with_background(mut req: LocalizeRequest) -> LocalizeRequest {
@@ -332,15 +320,6 @@ async fn several_sources_add_and_estimates_are_judged_against_the_nearest() {
     );
 }
 
-fn pointers(body: &serde_json::Value) -> Vec<String> {
-    body["errors"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["pointer"].as_str().unwrap().to_string())
-        .collect()
-}
-
 /// Heading and attitude both given, attitudes of the wrong shape, singular or ill-conditioned
 /// gains, NaN in a gain or an attitude: a 4xx (or INVALID_ARGUMENT) that names the field.
 #[tokio::test]
@@ -359,7 +338,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     assert_eq!(resp.status(), 422);
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(
-        pointers(&body),
+        problem_pointers(&body),
         ["/samples/1/heading_deg", "/samples/1/attitude_deg"],
         "{body}"
     );
@@ -388,7 +367,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     assert_eq!(resp.status(), 422);
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(
-        pointers(&body),
+        problem_pointers(&body),
         ["/gradiometer/sensor_gains/0", "/gradiometer/sensor_gains/2"],
         "{body}"
     );
@@ -400,7 +379,11 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     let resp = app.post_json("/v1/simulate", &sim).await;
     assert_eq!(resp.status(), 422);
     let body: serde_json::Value = resp.json().await.unwrap();
-    assert_eq!(pointers(&body), ["/gradiometer/sensor_gains/1"], "{body}");
+    assert_eq!(
+        problem_pointers(&body),
+        ["/gradiometer/sensor_gains/1"],
+        "{body}"
+    );
     // Protobuf can carry NaN: named to the element.
     let mut req = localize_request(
         vec![SampleSpec {
@@ -421,7 +404,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
                 .post_raw("/v1/localize", "application/x-protobuf", body)
                 .await;
             assert_eq!(resp.status(), 422);
-            pointers(&resp.json().await.unwrap())
+            problem_pointers(&resp.json().await.unwrap())
         }
     };
     assert_eq!(refused(&req).await, ["/samples/0/attitude_deg/1"]);
@@ -463,7 +446,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     assert_eq!(resp.status(), 422);
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(
-        pointers(&body),
+        problem_pointers(&body),
         [
             "/sample_columns/heading_deg",
             "/sample_columns/attitude_deg"

@@ -3,8 +3,8 @@
 //! and the predicted error of an offset that Euler ignores.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeRequest, LocalizeResponse, Method};
-use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, SimulateResponse, StationSpec};
+use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
 use magtensor::proto as pb;
 use magtensor::wire::request;
@@ -34,18 +34,6 @@ fn repeated_station(
         background_nt: None,
         skip_estimates: false,
     }
-}
-
-async fn localize(app: &TestApp, req: &LocalizeRequest) -> LocalizeResponse {
-    let resp = app.post_json("/v1/localize", req).await;
-    assert_eq!(resp.status(), 200);
-    resp.json().await.unwrap()
-}
-
-async fn simulate(app: &TestApp, req: &SimulateRequest) -> SimulateResponse {
-    let resp = app.post_json("/v1/simulate", req).await;
-    assert_eq!(resp.status(), 200);
-    resp.json().await.unwrap()
 }
 
 /// Per axis, the RMS of (estimate − reference)/std over the estimates, and the empirical
