@@ -495,10 +495,23 @@ impl ToProto for LocalizeResponse {
     }
 
     /// Fields 1 and 2 encoded, then the columns (field 3) as they are: prost's field order,
-    /// so the bytes are `encode_to_vec`'s (test in tests/api).
+    /// so the bytes are `encode_to_vec`'s (tests in `http::body`). Estimates sent as messages
+    /// are encoded one by one as they are made, never collected into a second Vec.
     fn proto_chunks(mut self) -> Vec<bytes::Bytes> {
         let Some(columns) = self.estimate_columns.take() else {
-            return vec![bytes::Bytes::from(self.into_proto().encode_to_vec())];
+            let mut buf = Vec::with_capacity(self.estimates.len() * 160 + 256);
+            for e in &self.estimates {
+                prost::encoding::message::encode(1, &e.to_proto(), &mut buf);
+            }
+            let joint = LocalizeResponse {
+                estimates: Vec::new(),
+                estimate_columns: None,
+                joint: self.joint.take(),
+            };
+            if let Some(j) = joint.to_proto().joint {
+                prost::encoding::message::encode(2, &j, &mut buf);
+            }
+            return vec![bytes::Bytes::from(buf)];
         };
         let mut out = vec![bytes::Bytes::from(self.to_proto().encode_to_vec())];
         columns.into_field_chunks(3, &mut out);

@@ -613,6 +613,17 @@ mod tests {
     }
 
     #[test]
+    fn a_rows_answer_in_chunks_is_its_protobuf_encoding() {
+        let ctx = JobContext::new(Limits::default());
+        for (n, joint) in [(1, false), (300, false), (40, true)] {
+            let out = localize(request(n, joint), &ctx).unwrap();
+            assert_eq!(out.estimates.len(), n);
+            let whole = out.clone().into_proto().encode_to_vec();
+            assert_eq!(out.proto_chunks().concat(), whole, "{n} {joint}");
+        }
+    }
+
+    #[test]
     fn a_columns_answer_in_chunks_is_its_protobuf_encoding() {
         let ctx = JobContext::new(Limits::default());
         for joint in [false, true] {
