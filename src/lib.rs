@@ -14,6 +14,7 @@
 pub mod config;
 pub mod doubles;
 pub mod grpc;
+pub mod health;
 pub mod http;
 pub mod jobs;
 pub mod physics;

@@ -22,6 +22,15 @@ enum Command {
     },
     /// Print the OpenAPI document (what openapi/openapi.json holds).
     Openapi,
+    /// Exit 0 when a running server's /healthz answers 200 (for a container HEALTHCHECK).
+    Health {
+        /// The server's address, host:port.
+        #[arg(long, env = "MAGTENSOR_LISTEN", default_value = "127.0.0.1:8080")]
+        addr: String,
+        /// Seconds to wait for the connection and for the answer.
+        #[arg(long, default_value_t = 2.0)]
+        timeout: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -32,6 +41,7 @@ fn main() -> ExitCode {
             println!("{}", magtensor::http::openapi_json());
             ExitCode::SUCCESS
         }
+        Command::Health { addr, timeout } => health(&addr, timeout),
     }
 }
 
@@ -74,6 +84,22 @@ fn release_free_memory() {
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn release_free_memory() {}
+
+fn health(addr: &str, timeout: f64) -> ExitCode {
+    let timeout = if timeout.is_finite() && timeout > 0.0 {
+        std::time::Duration::from_secs_f64(timeout.min(3600.0))
+    } else {
+        eprintln!("--timeout must be a number of seconds > 0");
+        return ExitCode::from(2);
+    };
+    match magtensor::health::check(addr, timeout) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("unhealthy: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
 
 fn serve(config: ServeConfig) -> ExitCode {
     magtensor::telemetry::init_logs(config.log_format, &config.log);

@@ -358,3 +358,46 @@ async fn metrics_text(app: &TestApp) -> String {
         .await
         .unwrap()
 }
+
+/// `magtensor health` exits 0 against a live server, 1 against a closed port and against a
+/// server whose /healthz is not 200 (a stand-in that answers 503), naming why.
+#[tokio::test]
+async fn the_health_command_exits_by_the_healthz_answer() {
+    use std::io::{Read, Write};
+    let app = spawn_app().await;
+    let bin = env!("CARGO_BIN_EXE_magtensor");
+    let run = |addr: String| {
+        tokio::task::spawn_blocking(move || {
+            std::process::Command::new(bin)
+                .args(["health", "--addr", &addr, "--timeout", "2"])
+                .output()
+                .unwrap()
+        })
+    };
+    let ok = run(app.addr.to_string()).await.unwrap();
+    assert!(ok.status.success(), "{ok:?}");
+    // A closed port.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = closed.local_addr().unwrap().to_string();
+    drop(closed);
+    let out = run(addr).await.unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unhealthy"));
+    // A server that is up but not healthy.
+    let sick = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = sick.local_addr().unwrap().to_string();
+    let stand_in = std::thread::spawn(move || {
+        let (mut s, _) = sick.accept().unwrap();
+        let mut buf = [0u8; 512];
+        let _ = s.read(&mut buf).unwrap();
+        s.write_all(b"HTTP/1.1 503 Service Unavailable\r\ncontent-length: 0\r\n\r\n")
+            .unwrap();
+    });
+    let out = run(addr).await.unwrap();
+    stand_in.join().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("503"),
+        "{out:?}"
+    );
+}
