@@ -228,7 +228,7 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         };
         c.fail("/gradiometer/sensor_offsets_m", why);
     }
-    // The response the offsets fit applies (checked for every model: a bad one is named).
+    // The gradiometer whose response the offsets fit applies (its offsets are what is fitted).
     let gradiometer = if req.model == Model::Offsets {
         let g = GradiometerSpec {
             sensor_offsets_m: None,

@@ -101,9 +101,10 @@ pub struct Estimate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_location_error_m: Option<f64>,
     /// The location error (truth − estimate, m, world) that the gradiometer's sensor offsets
-    /// cause when Euler uses the nominal geometry: each sensor's reading moved by its first-order
-    /// change G(p_k)·δ_k (the source's gradient at the sensor), then Euler run exactly
-    /// (simulate only, when the gradiometer has offsets).
+    /// and sensor response cause when Euler assumes the nominal instrument: each sensor's
+    /// reading moved by its first-order change G(p_k)·δ_k (the source's gradient at the sensor)
+    /// and passed through its gain and bias, then Euler run exactly (simulate only, when the
+    /// gradiometer has offsets or a response).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub predicted_location_error_vector_m: Option<V3>,
