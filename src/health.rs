@@ -62,3 +62,87 @@ pub fn check(addr: &str, timeout: Duration) -> Result<(), HealthError> {
         }),
     }
 }
+
+/// Why the gRPC health service did not say SERVING.
+#[derive(Debug, thiserror::Error)]
+pub enum GrpcHealthError {
+    #[error("{addr}: not a host:port ({source})")]
+    Address {
+        addr: String,
+        source: tonic::transport::Error,
+    },
+    #[error("{addr}: cannot start the client runtime: {source}")]
+    Runtime {
+        addr: String,
+        source: std::io::Error,
+    },
+    #[error("{addr}: cannot connect: {source}")]
+    Connect {
+        addr: String,
+        source: tonic::transport::Error,
+    },
+    #[error("{addr}: grpc.health.v1.Health/Check({service:?}) failed: {code:?}: {message}")]
+    Call {
+        addr: String,
+        service: String,
+        code: tonic::Code,
+        message: String,
+    },
+    #[error("{addr}: grpc.health.v1.Health/Check({service:?}) answered {answer}")]
+    NotServing {
+        addr: String,
+        service: String,
+        answer: String,
+    },
+}
+
+/// Call `grpc.health.v1.Health/Check` for `service` ("" is the server as a whole) on `addr`
+/// (host:port, plaintext HTTP/2), within `timeout`: Ok when the answer is SERVING.
+pub fn check_grpc(addr: &str, service: &str, timeout: Duration) -> Result<(), GrpcHealthError> {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
+    let endpoint = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .map_err(|source| GrpcHealthError::Address {
+            addr: addr.to_string(),
+            source,
+        })?
+        .connect_timeout(timeout)
+        .timeout(timeout);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|source| GrpcHealthError::Runtime {
+            addr: addr.to_string(),
+            source,
+        })?;
+    runtime.block_on(async {
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|source| GrpcHealthError::Connect {
+                addr: addr.to_string(),
+                source,
+            })?;
+        let answer = HealthClient::new(channel)
+            .check(HealthCheckRequest {
+                service: service.to_string(),
+            })
+            .await
+            .map_err(|status| GrpcHealthError::Call {
+                addr: addr.to_string(),
+                service: service.to_string(),
+                code: status.code(),
+                message: status.message().to_string(),
+            })?
+            .into_inner();
+        match ServingStatus::try_from(answer.status) {
+            Ok(ServingStatus::Serving) => Ok(()),
+            other => Err(GrpcHealthError::NotServing {
+                addr: addr.to_string(),
+                service: service.to_string(),
+                answer: other
+                    .map_or_else(|_| answer.status.to_string(), |s| s.as_str_name().into()),
+            }),
+        }
+    })
+}

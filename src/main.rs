@@ -22,7 +22,8 @@ enum Command {
     },
     /// Print the OpenAPI document (what openapi/openapi.json holds).
     Openapi,
-    /// Exit 0 when a running server's /healthz answers 200 (for a container HEALTHCHECK).
+    /// Exit 0 when a running server's /healthz answers 200 (for a container HEALTHCHECK), or
+    /// with --grpc when its gRPC health service answers SERVING.
     Health {
         /// The server's address, host:port.
         #[arg(long, env = "MAGTENSOR_LISTEN", default_value = "127.0.0.1:8080")]
@@ -30,6 +31,12 @@ enum Command {
         /// Seconds to wait for the connection and for the answer.
         #[arg(long, default_value_t = 2.0)]
         timeout: f64,
+        /// Ask grpc.health.v1.Health/Check instead of /healthz.
+        #[arg(long)]
+        grpc: bool,
+        /// With --grpc: the service to ask about ("" is the whole server).
+        #[arg(long, default_value = "", requires = "grpc")]
+        service: String,
     },
 }
 
@@ -41,7 +48,12 @@ fn main() -> ExitCode {
             println!("{}", magtensor::http::openapi_json());
             ExitCode::SUCCESS
         }
-        Command::Health { addr, timeout } => health(&addr, timeout),
+        Command::Health {
+            addr,
+            timeout,
+            grpc,
+            service,
+        } => health(&addr, timeout, grpc.then_some(service.as_str())),
     }
 }
 
@@ -85,14 +97,21 @@ fn release_free_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn release_free_memory() {}
 
-fn health(addr: &str, timeout: f64) -> ExitCode {
+/// `grpc_service`: None asks /healthz, Some(name) the gRPC health service about `name`.
+fn health(addr: &str, timeout: f64, grpc_service: Option<&str>) -> ExitCode {
     let timeout = if timeout.is_finite() && timeout > 0.0 {
         std::time::Duration::from_secs_f64(timeout.min(3600.0))
     } else {
         eprintln!("--timeout must be a number of seconds > 0");
         return ExitCode::from(2);
     };
-    match magtensor::health::check(addr, timeout) {
+    let result = match grpc_service {
+        None => magtensor::health::check(addr, timeout).map_err(|e| e.to_string()),
+        Some(service) => {
+            magtensor::health::check_grpc(addr, service, timeout).map_err(|e| e.to_string())
+        }
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("unhealthy: {e}");

@@ -376,6 +376,26 @@ async fn the_health_command_exits_by_the_healthz_answer() {
     };
     let ok = run(app.addr.to_string()).await.unwrap();
     assert!(ok.status.success(), "{ok:?}");
+    // --grpc asks grpc.health.v1: the server, our service, and a service it does not have.
+    let grpc = |addr: String, service: &'static str| {
+        tokio::task::spawn_blocking(move || {
+            std::process::Command::new(bin)
+                .args(["health", "--grpc", "--addr", &addr, "--timeout", "2"])
+                .args(["--service", service])
+                .output()
+                .unwrap()
+        })
+    };
+    for service in ["", "magtensor.v1.MagtensorService"] {
+        let out = grpc(app.addr.to_string(), service).await.unwrap();
+        assert!(out.status.success(), "{service:?}: {out:?}");
+    }
+    let out = grpc(app.addr.to_string(), "no.such.Service").await.unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("NotFound"),
+        "{out:?}"
+    );
     // A closed port.
     let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = closed.local_addr().unwrap().to_string();
