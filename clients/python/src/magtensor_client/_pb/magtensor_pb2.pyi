@@ -1,0 +1,505 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class EstimateStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    ESTIMATE_STATUS_UNSPECIFIED: _ClassVar[EstimateStatus]
+    ESTIMATE_STATUS_OK: _ClassVar[EstimateStatus]
+    ESTIMATE_STATUS_SINGULAR: _ClassVar[EstimateStatus]
+    ESTIMATE_STATUS_FAILED: _ClassVar[EstimateStatus]
+    ESTIMATE_STATUS_UNCERTAIN: _ClassVar[EstimateStatus]
+
+class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    METHOD_UNSPECIFIED: _ClassVar[Method]
+    METHOD_EULER: _ClassVar[Method]
+    METHOD_NONLINEAR: _ClassVar[Method]
+
+class CalibrationModel(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    CALIBRATION_MODEL_UNSPECIFIED: _ClassVar[CalibrationModel]
+    CALIBRATION_MODEL_EXACT: _ClassVar[CalibrationModel]
+    CALIBRATION_MODEL_LINEARIZED: _ClassVar[CalibrationModel]
+    CALIBRATION_MODEL_ARRAY: _ClassVar[CalibrationModel]
+    CALIBRATION_MODEL_OFFSETS: _ClassVar[CalibrationModel]
+ESTIMATE_STATUS_UNSPECIFIED: EstimateStatus
+ESTIMATE_STATUS_OK: EstimateStatus
+ESTIMATE_STATUS_SINGULAR: EstimateStatus
+ESTIMATE_STATUS_FAILED: EstimateStatus
+ESTIMATE_STATUS_UNCERTAIN: EstimateStatus
+METHOD_UNSPECIFIED: Method
+METHOD_EULER: Method
+METHOD_NONLINEAR: Method
+CALIBRATION_MODEL_UNSPECIFIED: CalibrationModel
+CALIBRATION_MODEL_EXACT: CalibrationModel
+CALIBRATION_MODEL_LINEARIZED: CalibrationModel
+CALIBRATION_MODEL_ARRAY: CalibrationModel
+CALIBRATION_MODEL_OFFSETS: CalibrationModel
+
+class Vec3(_message.Message):
+    __slots__ = ("x", "y", "z")
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    Z_FIELD_NUMBER: _ClassVar[int]
+    x: float
+    y: float
+    z: float
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., z: _Optional[float] = ...) -> None: ...
+
+class Matrix3(_message.Message):
+    __slots__ = ("rows",)
+    ROWS_FIELD_NUMBER: _ClassVar[int]
+    rows: _containers.RepeatedCompositeFieldContainer[Vec3]
+    def __init__(self, rows: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
+
+class Gradiometer(_message.Message):
+    __slots__ = ("half_baseline_m", "sensor_offsets_m", "sensor_gains", "sensor_biases_nt")
+    HALF_BASELINE_M_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_OFFSETS_M_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_GAINS_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_BIASES_NT_FIELD_NUMBER: _ClassVar[int]
+    half_baseline_m: float
+    sensor_offsets_m: _containers.RepeatedCompositeFieldContainer[Vec3]
+    sensor_gains: _containers.RepeatedCompositeFieldContainer[Matrix3]
+    sensor_biases_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    def __init__(self, half_baseline_m: _Optional[float] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
+
+class Dipole(_message.Message):
+    __slots__ = ("position_m", "moment_am2")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    position_m: Vec3
+    moment_am2: Vec3
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class Sample(_message.Message):
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    READINGS_NT_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    position_m: Vec3
+    heading_deg: float
+    readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    attitude_deg: Vec3
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class SampleList(_message.Message):
+    __slots__ = ("samples",)
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    samples: _containers.RepeatedCompositeFieldContainer[Sample]
+    def __init__(self, samples: _Optional[_Iterable[_Union[Sample, _Mapping]]] = ...) -> None: ...
+
+class SampleColumns(_message.Message):
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    READINGS_NT_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    position_m: _containers.RepeatedScalarFieldContainer[float]
+    heading_deg: _containers.RepeatedScalarFieldContainer[float]
+    readings_nt: _containers.RepeatedScalarFieldContainer[float]
+    attitude_deg: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, position_m: _Optional[_Iterable[float]] = ..., heading_deg: _Optional[_Iterable[float]] = ..., readings_nt: _Optional[_Iterable[float]] = ..., attitude_deg: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class Line(_message.Message):
+    __slots__ = ("start_m", "end_m", "points", "heading_deg", "attitude_deg")
+    START_M_FIELD_NUMBER: _ClassVar[int]
+    END_M_FIELD_NUMBER: _ClassVar[int]
+    POINTS_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    start_m: Vec3
+    end_m: Vec3
+    points: int
+    heading_deg: float
+    attitude_deg: Vec3
+    def __init__(self, start_m: _Optional[_Union[Vec3, _Mapping]] = ..., end_m: _Optional[_Union[Vec3, _Mapping]] = ..., points: _Optional[int] = ..., heading_deg: _Optional[float] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class Station(_message.Message):
+    __slots__ = ("position_m", "heading_deg", "attitude_deg")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    position_m: Vec3
+    heading_deg: float
+    attitude_deg: Vec3
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class StationList(_message.Message):
+    __slots__ = ("stations",)
+    STATIONS_FIELD_NUMBER: _ClassVar[int]
+    stations: _containers.RepeatedCompositeFieldContainer[Station]
+    def __init__(self, stations: _Optional[_Iterable[_Union[Station, _Mapping]]] = ...) -> None: ...
+
+class Noise(_message.Message):
+    __slots__ = ("sigma_nt", "seed")
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    sigma_nt: float
+    seed: int
+    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ...) -> None: ...
+
+class SimulateRequest(_message.Message):
+    __slots__ = ("gradiometer", "source", "line", "stations", "noise", "background_nt", "skip_estimates", "sources")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    LINE_FIELD_NUMBER: _ClassVar[int]
+    STATIONS_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    SKIP_ESTIMATES_FIELD_NUMBER: _ClassVar[int]
+    SOURCES_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    source: Dipole
+    line: Line
+    stations: StationList
+    noise: Noise
+    background_nt: Vec3
+    skip_estimates: bool
+    sources: _containers.RepeatedCompositeFieldContainer[Dipole]
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., line: _Optional[_Union[Line, _Mapping]] = ..., stations: _Optional[_Union[StationList, _Mapping]] = ..., noise: _Optional[_Union[Noise, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., skip_estimates: _Optional[bool] = ..., sources: _Optional[_Iterable[_Union[Dipole, _Mapping]]] = ...) -> None: ...
+
+class Diagnostics(_message.Message):
+    __slots__ = ("tensor_condition_number", "residual_rms_nt", "iterations", "converged", "message", "sigma_nt", "sigma_dof")
+    TENSOR_CONDITION_NUMBER_FIELD_NUMBER: _ClassVar[int]
+    RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    tensor_condition_number: float
+    residual_rms_nt: float
+    iterations: int
+    converged: bool
+    message: str
+    sigma_nt: float
+    sigma_dof: int
+    def __init__(self, tensor_condition_number: _Optional[float] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., message: _Optional[str] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ...) -> None: ...
+
+class Estimate(_message.Message):
+    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "position_std_m", "moment_std_am2", "diagnostics", "location_error_m", "moment_error_am2", "location_error_vector_m", "moment_error_vector_am2", "position_covariance_m2", "predicted_location_error_m", "predicted_location_error_vector_m")
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    RANGE_M_FIELD_NUMBER: _ClassVar[int]
+    POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    DIAGNOSTICS_FIELD_NUMBER: _ClassVar[int]
+    LOCATION_ERROR_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_ERROR_AM2_FIELD_NUMBER: _ClassVar[int]
+    LOCATION_ERROR_VECTOR_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_ERROR_VECTOR_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
+    PREDICTED_LOCATION_ERROR_M_FIELD_NUMBER: _ClassVar[int]
+    PREDICTED_LOCATION_ERROR_VECTOR_M_FIELD_NUMBER: _ClassVar[int]
+    status: EstimateStatus
+    source_position_m: Vec3
+    moment_am2: Vec3
+    range_m: float
+    position_std_m: Vec3
+    moment_std_am2: Vec3
+    diagnostics: Diagnostics
+    location_error_m: float
+    moment_error_am2: float
+    location_error_vector_m: Vec3
+    moment_error_vector_am2: Vec3
+    position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
+    predicted_location_error_m: float
+    predicted_location_error_vector_m: Vec3
+    def __init__(self, status: _Optional[_Union[EstimateStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., range_m: _Optional[float] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., diagnostics: _Optional[_Union[Diagnostics, _Mapping]] = ..., location_error_m: _Optional[float] = ..., moment_error_am2: _Optional[float] = ..., location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_error_vector_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., predicted_location_error_m: _Optional[float] = ..., predicted_location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class SimulatedSample(_message.Message):
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    READINGS_NT_FIELD_NUMBER: _ClassVar[int]
+    TENSOR_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
+    FIELD_NT_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATE_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    position_m: Vec3
+    heading_deg: float
+    readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    tensor_nt_per_m: _containers.RepeatedCompositeFieldContainer[Vec3]
+    field_nt: Vec3
+    estimate: Estimate
+    attitude_deg: Vec3
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., tensor_nt_per_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate: _Optional[_Union[Estimate, _Mapping]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class Summary(_message.Message):
+    __slots__ = ("max_location_error_m", "median_location_error_m", "max_moment_error_am2", "median_moment_error_am2")
+    MAX_LOCATION_ERROR_M_FIELD_NUMBER: _ClassVar[int]
+    MEDIAN_LOCATION_ERROR_M_FIELD_NUMBER: _ClassVar[int]
+    MAX_MOMENT_ERROR_AM2_FIELD_NUMBER: _ClassVar[int]
+    MEDIAN_MOMENT_ERROR_AM2_FIELD_NUMBER: _ClassVar[int]
+    max_location_error_m: float
+    median_location_error_m: float
+    max_moment_error_am2: float
+    median_moment_error_am2: float
+    def __init__(self, max_location_error_m: _Optional[float] = ..., median_location_error_m: _Optional[float] = ..., max_moment_error_am2: _Optional[float] = ..., median_moment_error_am2: _Optional[float] = ...) -> None: ...
+
+class SimulateResponse(_message.Message):
+    __slots__ = ("samples", "summary")
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SUMMARY_FIELD_NUMBER: _ClassVar[int]
+    samples: _containers.RepeatedCompositeFieldContainer[SimulatedSample]
+    summary: Summary
+    def __init__(self, samples: _Optional[_Iterable[_Union[SimulatedSample, _Mapping]]] = ..., summary: _Optional[_Union[Summary, _Mapping]] = ...) -> None: ...
+
+class IndexedMessage(_message.Message):
+    __slots__ = ("index", "message")
+    INDEX_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    index: int
+    message: str
+    def __init__(self, index: _Optional[int] = ..., message: _Optional[str] = ...) -> None: ...
+
+class EstimateColumns(_message.Message):
+    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "tensor_condition_number", "residual_rms_nt", "position_std_m", "moment_std_am2", "iterations", "converged", "messages", "position_covariance_m2", "sigma_nt", "sigma_dof")
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    RANGE_M_FIELD_NUMBER: _ClassVar[int]
+    TENSOR_CONDITION_NUMBER_FIELD_NUMBER: _ClassVar[int]
+    RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
+    POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
+    MESSAGES_FIELD_NUMBER: _ClassVar[int]
+    POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    status: _containers.RepeatedScalarFieldContainer[EstimateStatus]
+    source_position_m: _containers.RepeatedScalarFieldContainer[float]
+    moment_am2: _containers.RepeatedScalarFieldContainer[float]
+    range_m: _containers.RepeatedScalarFieldContainer[float]
+    tensor_condition_number: _containers.RepeatedScalarFieldContainer[float]
+    residual_rms_nt: _containers.RepeatedScalarFieldContainer[float]
+    position_std_m: _containers.RepeatedScalarFieldContainer[float]
+    moment_std_am2: _containers.RepeatedScalarFieldContainer[float]
+    iterations: _containers.RepeatedScalarFieldContainer[int]
+    converged: _containers.RepeatedScalarFieldContainer[bool]
+    messages: _containers.RepeatedCompositeFieldContainer[IndexedMessage]
+    position_covariance_m2: _containers.RepeatedScalarFieldContainer[float]
+    sigma_nt: _containers.RepeatedScalarFieldContainer[float]
+    sigma_dof: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ...) -> None: ...
+
+class LocalizeRequest(_message.Message):
+    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    JOINT_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATE_BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    samples: SampleList
+    sample_columns: SampleColumns
+    method: Method
+    joint: bool
+    background_nt: Vec3
+    estimate_background: bool
+    sigma_nt: float
+    max_relative_error: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ...) -> None: ...
+
+class JointFit(_message.Message):
+    __slots__ = ("source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "background_nt", "background_std_nt", "residual_rms_nt", "iterations", "converged", "position_covariance_m2", "sigma_nt", "sigma_dof")
+    SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_STD_NT_FIELD_NUMBER: _ClassVar[int]
+    RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
+    POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    source_position_m: Vec3
+    moment_am2: Vec3
+    position_std_m: Vec3
+    moment_std_am2: Vec3
+    background_nt: Vec3
+    background_std_nt: Vec3
+    residual_rms_nt: float
+    iterations: int
+    converged: bool
+    position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
+    sigma_nt: float
+    sigma_dof: int
+    def __init__(self, source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ...) -> None: ...
+
+class LocalizeResponse(_message.Message):
+    __slots__ = ("estimates", "joint", "estimate_columns")
+    ESTIMATES_FIELD_NUMBER: _ClassVar[int]
+    JOINT_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
+    joint: JointFit
+    estimate_columns: EstimateColumns
+    def __init__(self, estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., joint: _Optional[_Union[JointFit, _Mapping]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ...) -> None: ...
+
+class Rotation(_message.Message):
+    __slots__ = ("heading_deg", "readings_nt", "attitude_deg")
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    READINGS_NT_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    heading_deg: float
+    readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    attitude_deg: Vec3
+    def __init__(self, heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
+class CalibrateRequest(_message.Message):
+    __slots__ = ("gradiometer", "position_m", "rotations", "source", "model", "background_nt", "field_nt", "field_magnitude_nt")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    ROTATIONS_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    MODEL_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    FIELD_NT_FIELD_NUMBER: _ClassVar[int]
+    FIELD_MAGNITUDE_NT_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    position_m: Vec3
+    rotations: _containers.RepeatedCompositeFieldContainer[Rotation]
+    source: Dipole
+    model: CalibrationModel
+    background_nt: Vec3
+    field_nt: Vec3
+    field_magnitude_nt: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., rotations: _Optional[_Iterable[_Union[Rotation, _Mapping]]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_magnitude_nt: _Optional[float] = ...) -> None: ...
+
+class CalibratedSource(_message.Message):
+    __slots__ = ("position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2")
+    POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
+    position_m: Vec3
+    moment_am2: Vec3
+    position_std_m: Vec3
+    moment_std_am2: Vec3
+    position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
+
+class OffsetDirection(_message.Message):
+    __slots__ = ("components",)
+    COMPONENTS_FIELD_NUMBER: _ClassVar[int]
+    components: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, components: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class CalibrateResponse(_message.Message):
+    __slots__ = ("delta_h_m", "delta_h_std_m", "residual_rms_nt_per_m", "iterations", "converged", "model", "source", "sensor_gains", "sensor_gains_std", "sensor_biases_nt", "sensor_biases_std_nt", "sensor_offsets_m", "sensor_offsets_std_m", "rank", "undetermined_directions", "residual_rms_nt", "gradiometer", "convention")
+    DELTA_H_M_FIELD_NUMBER: _ClassVar[int]
+    DELTA_H_STD_M_FIELD_NUMBER: _ClassVar[int]
+    RESIDUAL_RMS_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
+    MODEL_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_GAINS_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_GAINS_STD_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_BIASES_NT_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_BIASES_STD_NT_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_OFFSETS_M_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_OFFSETS_STD_M_FIELD_NUMBER: _ClassVar[int]
+    RANK_FIELD_NUMBER: _ClassVar[int]
+    UNDETERMINED_DIRECTIONS_FIELD_NUMBER: _ClassVar[int]
+    RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    CONVENTION_FIELD_NUMBER: _ClassVar[int]
+    delta_h_m: float
+    delta_h_std_m: float
+    residual_rms_nt_per_m: float
+    iterations: int
+    converged: bool
+    model: CalibrationModel
+    source: CalibratedSource
+    sensor_gains: _containers.RepeatedCompositeFieldContainer[Matrix3]
+    sensor_gains_std: _containers.RepeatedCompositeFieldContainer[Matrix3]
+    sensor_biases_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    sensor_biases_std_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
+    sensor_offsets_m: _containers.RepeatedCompositeFieldContainer[Vec3]
+    sensor_offsets_std_m: _containers.RepeatedCompositeFieldContainer[Vec3]
+    rank: int
+    undetermined_directions: _containers.RepeatedCompositeFieldContainer[OffsetDirection]
+    residual_rms_nt: float
+    gradiometer: Gradiometer
+    convention: str
+    def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ...) -> None: ...
+
+class StreamConfig(_message.Message):
+    __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    method: Method
+    background_nt: Vec3
+    sigma_nt: float
+    max_relative_error: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ...) -> None: ...
+
+class SampleBatch(_message.Message):
+    __slots__ = ("samples", "columns")
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    samples: SampleList
+    columns: SampleColumns
+    def __init__(self, samples: _Optional[_Union[SampleList, _Mapping]] = ..., columns: _Optional[_Union[SampleColumns, _Mapping]] = ...) -> None: ...
+
+class LocalizeStreamRequest(_message.Message):
+    __slots__ = ("config", "batch")
+    CONFIG_FIELD_NUMBER: _ClassVar[int]
+    BATCH_FIELD_NUMBER: _ClassVar[int]
+    config: StreamConfig
+    batch: SampleBatch
+    def __init__(self, config: _Optional[_Union[StreamConfig, _Mapping]] = ..., batch: _Optional[_Union[SampleBatch, _Mapping]] = ...) -> None: ...
+
+class FieldViolation(_message.Message):
+    __slots__ = ("pointer", "detail")
+    POINTER_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    pointer: str
+    detail: str
+    def __init__(self, pointer: _Optional[str] = ..., detail: _Optional[str] = ...) -> None: ...
+
+class Problem(_message.Message):
+    __slots__ = ("title", "detail", "field_violations")
+    TITLE_FIELD_NUMBER: _ClassVar[int]
+    DETAIL_FIELD_NUMBER: _ClassVar[int]
+    FIELD_VIOLATIONS_FIELD_NUMBER: _ClassVar[int]
+    title: str
+    detail: str
+    field_violations: _containers.RepeatedCompositeFieldContainer[FieldViolation]
+    def __init__(self, title: _Optional[str] = ..., detail: _Optional[str] = ..., field_violations: _Optional[_Iterable[_Union[FieldViolation, _Mapping]]] = ...) -> None: ...
+
+class LocalizeStreamResponse(_message.Message):
+    __slots__ = ("first_index", "estimates", "estimate_columns", "error")
+    FIRST_INDEX_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATES_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    ERROR_FIELD_NUMBER: _ClassVar[int]
+    first_index: int
+    estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
+    estimate_columns: EstimateColumns
+    error: Problem
+    def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ...) -> None: ...

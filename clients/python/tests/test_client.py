@@ -1,0 +1,175 @@
+"""magtensor_client against a running server. Each reference is independent of the code under
+test: the truth given to simulate, another wire carrying the same request, many noise draws."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from magtensor_client import Client, MagtensorError, StreamBatchError
+
+HERE = pathlib.Path(__file__).resolve().parent
+SOURCE = {"position_m": [0.0, 0.0, 0.0], "moment_am2": [4.5e7, 1e5, 1e6]}
+NOMINAL = {"half_baseline_m": 0.5}
+LINE = {"start_m": [-300, 20, 100], "end_m": [300, 20, 100], "points": 61}
+
+
+def test_simulate_then_nonlinear_localize_finds_the_source(client):
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE)
+    assert sim.readings_nt.shape == (61, 4, 3)
+    assert sim.position_m.shape == (61, 3)
+    np.testing.assert_allclose(sim.position_m[:, 0], np.linspace(-300, 300, 61), atol=1e-9)
+    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, method="nonlinear")
+    assert len(est) == 61 and np.all(est.status == "ok")
+    # The exact forward model inverted: the source to within a micrometre, the moment to 1e-6.
+    assert np.max(np.abs(est.source_position_m - SOURCE["position_m"])) < 1e-6
+    np.testing.assert_allclose(est.moment_am2, np.tile(SOURCE["moment_am2"], (61, 1)), rtol=1e-6)
+    assert est.iterations is not None and np.all(est.iterations >= 1)
+    assert est.converged is not None and np.all(est.converged)
+
+
+def test_the_wires_give_the_same_numbers_as_simulate_s_own_euler(client):
+    g = {"half_baseline_m": 0.5, "sensor_offsets_m": [[0.005, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]}
+    sim = client.simulate(gradiometer=g, source=SOURCE, line=LINE, noise={"sigma_nt": 0.001, "seed": 3})
+    # simulate localises with the nominal instrument: the same request to localize, two wires.
+    kw = dict(heading_deg=sim.heading_deg, gradiometer=NOMINAL, sigma_nt=0.001)
+    pb = client.localize(sim.position_m, sim.readings_nt, **kw)
+    js = client.localize(sim.position_m, sim.readings_nt, wire="json", **kw)
+    stream = list(client.localize_stream([(sim.position_m[:30], sim.readings_nt[:30], sim.heading_deg[:30]),
+                                          (sim.position_m[30:], sim.readings_nt[30:], sim.heading_deg[30:])],
+                                         gradiometer=NOMINAL, sigma_nt=0.001))
+    assert [len(s) for s in stream] == [30, 31]
+    ref = sim.estimates
+    assert ref is not None
+    for name in ("source_position_m", "moment_am2", "range_m", "position_std_m", "position_covariance_m2"):
+        got = getattr(pb, name)
+        # The three wires carry one job: bit for bit.
+        np.testing.assert_array_equal(getattr(js, name), got, err_msg=name)
+        np.testing.assert_array_equal(np.concatenate([getattr(s, name) for s in stream]), got, err_msg=name)
+        # simulate's Euler runs sample by sample, localize's in lanes: equal to rounding.
+        want = getattr(ref, name)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max(), err_msg=name)
+    assert list(pb.status) == list(ref.status) == list(js.status)
+    # Without noise, the ignored 5 mm offset costs metres at the line's ends, as predicted.
+    clean = client.simulate(gradiometer=g, source=SOURCE, line=LINE)
+    assert clean.location_error_m is not None and clean.location_error_m.max() > 1.0
+    assert clean.predicted_location_error_m is not None
+    np.testing.assert_allclose(clean.predicted_location_error_m, clean.location_error_m, rtol=0.1, atol=0.05)
+
+
+def test_euler_standard_errors_are_honest_over_many_draws(client):
+    # 400 stations at one place: 400 independent noise draws of the same sample.
+    station = {"position_m": [60.0, 20.0, 100.0], "heading_deg": 30.0}
+    sigma = 0.01
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, stations=[station] * 400,
+                          noise={"sigma_nt": sigma, "seed": 11}, skip_estimates=True)
+    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, sigma_nt=sigma)
+    assert est.position_std_m is not None
+    # The error's scatter about its mean (Euler has a bias from the finite baseline) against
+    # the reported standard error.
+    err = est.source_position_m - est.source_position_m.mean(axis=0)
+    z = err / est.position_std_m
+    rms = np.sqrt(np.mean(z**2, axis=0))
+    assert np.all((rms > 0.85) & (rms < 1.15)), rms
+
+
+def test_calibrate_recovers_delta_h(client):
+    true = {"half_baseline_m": 0.5, "sensor_offsets_m": [[0.005, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]}
+    headings = np.arange(12) * 30.0
+    stations = [{"position_m": [20.0, 20.0, 100.0], "heading_deg": float(h)} for h in headings]
+    sim = client.simulate(gradiometer=true, source=SOURCE, stations=stations, skip_estimates=True)
+    cal = client.calibrate(sim.readings_nt, heading_deg=headings, gradiometer=NOMINAL, position_m=[20, 20, 100], source=SOURCE)
+    assert cal["model"] == "exact" and cal["converged"]
+    assert abs(cal["delta_h_m"] - 0.005) < 1e-8
+    # The fitted Δh, put into the gradiometer, makes the nonlinear fit exact again.
+    fitted = {"half_baseline_m": 0.5, "sensor_offsets_m": [[cal["delta_h_m"], 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]}
+    sim_line = client.simulate(gradiometer=true, source=SOURCE, line=LINE)
+    fixed = client.localize(sim_line.position_m, sim_line.readings_nt, heading_deg=sim_line.heading_deg,
+                            gradiometer=fitted, method="nonlinear")
+    assert np.max(np.abs(fixed.source_position_m)) < 1e-4
+
+
+def test_a_refused_request_raises_with_the_problem_s_pointers(client):
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
+    with pytest.raises(MagtensorError) as e:
+        client.localize(sim.position_m, sim.readings_nt, gradiometer={"half_baseline_m": -1.0})
+    assert e.value.status == 422
+    assert e.value.title == "invalid localize request"
+    assert e.value.pointers == ["/gradiometer/half_baseline_m"]
+    bad = sim.readings_nt.copy()
+    bad[17, 1, 2] = np.nan
+    # Sample 17, sensor 2, z: 17 × 12 + 1 × 3 + 2.
+    with pytest.raises(MagtensorError) as e:
+        client.localize(sim.position_m, bad, gradiometer=NOMINAL)
+    assert e.value.status == 422
+    assert e.value.pointers == ["/sample_columns/readings_nt/209"], e.value.errors
+    # JSON has no NaN: the client says so instead of sending what the service cannot parse.
+    with pytest.raises(ValueError, match="NaN"):
+        client.localize(sim.position_m, bad, gradiometer=NOMINAL, wire="json")
+
+
+def test_the_stream_raises_for_a_bad_batch_and_for_a_bad_config(client):
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
+    bad = sim.readings_nt[:10].copy()
+    bad[3, 0, 0] = np.inf
+    batches = [(sim.position_m[:20], sim.readings_nt[:20]), (sim.position_m[:10], bad)]
+    answers = client.localize_stream(batches, gradiometer=NOMINAL)
+    first = next(answers)
+    assert len(first) == 20
+    with pytest.raises(StreamBatchError) as e:
+        next(answers)
+    assert e.value.first_index == 20
+    # Sample 3 of the batch, sensor 1, x: 3 × 12.
+    assert e.value.pointers == ["/samples/columns/readings_nt/36"], e.value.errors
+    with pytest.raises(MagtensorError) as e:
+        list(client.localize_stream(batches[:1], gradiometer={"half_baseline_m": 1e9}))
+    assert e.value.status == "INVALID_ARGUMENT"
+    assert "/config/gradiometer/half_baseline_m" in e.value.pointers, e.value.errors
+
+
+def test_shapes_are_checked_before_sending(client):
+    with pytest.raises(ValueError, match="readings_nt"):
+        client.localize(np.zeros((5, 3)), np.zeros((5, 4, 2)), gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="not both"):
+        client.localize(np.zeros((1, 3)), np.zeros((1, 4, 3)), heading_deg=0.0, attitude_deg=[[0, 0, 0]], gradiometer=NOMINAL)
+
+
+def test_a_large_job_goes_as_columns(client):
+    n = 100_000
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line={**LINE, "points": 1000}, skip_estimates=True)
+    reps = n // len(sim)
+    pos = np.tile(sim.position_m, (reps, 1))
+    readings = np.tile(sim.readings_nt, (reps, 1, 1))
+    est = client.localize(pos, readings, gradiometer=NOMINAL)
+    assert len(est) == n and np.all(est.status == "ok")
+    # Every copy of a sample gets the same estimate (a sample's bits never depend on its batch).
+    np.testing.assert_array_equal(est.source_position_m[:1000], est.source_position_m[-1000:])
+    assert np.max(np.linalg.norm(est.source_position_m, axis=1)) < 2.0
+
+
+def test_the_generated_modules_match_the_proto():
+    out = subprocess.run([sys.executable, str(HERE.parent / "generate_stubs.py"), "--check"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+def test_the_readme_example_runs(server_url, tmp_path):
+    text = (HERE.parent / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert blocks, "no python block in README.md"
+    env = {**os.environ, "MAGTENSOR_URL": server_url, "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, "-c", blocks[0]], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    png = tmp_path / "survey.png"
+    assert png.exists() and png.stat().st_size > 10_000
+    # Not blank: the picture has many colours.
+    import matplotlib.image
+
+    pixels = matplotlib.image.imread(png)
+    assert len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 50
+    assert "max location error" in out.stdout
