@@ -14,6 +14,13 @@ struct Cli {
 enum Command {
     /// Serve REST (JSON and protobuf) and gRPC on one port.
     Serve(ServeConfig),
+    /// Simulate a survey: the REST request body in (--input), the REST answer out (--output).
+    Simulate(magtensor::cli::IoArgs),
+    /// Localise samples: a REST request body (JSON) or one sample a row (CSV) in, the answer
+    /// (JSON, or one estimate a row) out.
+    Localize(magtensor::cli::LocalizeArgs),
+    /// Calibrate the gradiometer: the REST request body in, the REST answer out.
+    Calibrate(magtensor::cli::IoArgs),
     /// Print the paper's Table 1 and Fig 4a/4b/6 summaries side by side with ours.
     Reproduce {
         /// Print the report as JSON instead of text.
@@ -43,6 +50,15 @@ enum Command {
 fn main() -> ExitCode {
     match Cli::parse().command {
         Command::Serve(config) => serve(config),
+        Command::Simulate(io) => batch(magtensor::cli::run_json(
+            &io,
+            magtensor::jobs::simulate::simulate,
+        )),
+        Command::Localize(args) => batch(magtensor::cli::run_localize(&args)),
+        Command::Calibrate(io) => batch(magtensor::cli::run_json(
+            &io,
+            magtensor::jobs::calibrate::calibrate,
+        )),
         Command::Reproduce { json } => reproduce(json),
         Command::Openapi => {
             println!("{}", magtensor::http::openapi_json());
@@ -96,6 +112,17 @@ fn release_free_memory() {
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn release_free_memory() {}
+
+/// A batch job's outcome as the exit status: the reason on stderr.
+fn batch(result: Result<(), magtensor::cli::Failure>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("{}", f.message);
+            ExitCode::from(f.code)
+        }
+    }
+}
 
 /// `grpc_service`: None asks /healthz, Some(name) the gRPC health service about `name`.
 fn health(addr: &str, timeout: f64, grpc_service: Option<&str>) -> ExitCode {

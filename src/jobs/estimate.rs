@@ -22,6 +22,18 @@ pub enum Status {
     Failed,
 }
 
+impl Status {
+    /// The name JSON gives it: "ok", "uncertain", "singular" or "failed".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Uncertain => "uncertain",
+            Status::Singular => "singular",
+            Status::Failed => "failed",
+        }
+    }
+}
+
 /// How a sample's estimate came about.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Diagnostics {

@@ -1,6 +1,7 @@
 //! Integration tests: the real server on port 0, driven over HTTP (reqwest) and gRPC (tonic),
 //! as a client would.
 mod calibration;
+mod cli;
 mod errors;
 mod fuzz;
 mod grpc;

@@ -1,0 +1,684 @@
+//! The batch command line: `magtensor simulate|localize|calibrate --input PATH|- --output PATH|-`.
+//!
+//! JSON in is the REST request body and JSON out the REST answer, byte for byte: the body goes
+//! through the same decoder, job and encoder as `POST /v1/{job}`, with the same limits. A
+//! refused request prints the REST problem (RFC 9457 JSON) on stderr and exits 1.
+//!
+//! `localize` also reads CSV, one sample a row, and writes CSV, one estimate a row. The file
+//! streams through in chunks of `--chunk-rows` rows, each chunk one localize job over columns,
+//! so a file larger than memory is fine; a bad row stops the run with its line and column.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter, IsTerminal, Read, Write};
+use std::path::PathBuf;
+
+use bytes::Bytes;
+use clap::{Args, ValueEnum};
+use serde::de::DeserializeOwned;
+
+use crate::http::body::{self, Format, JsonChunks};
+use crate::http::problem::{Problem, status_of};
+use crate::jobs::columns::{EstimateColumns, SampleColumns};
+use crate::jobs::localize::{LocalizeRequest, localize};
+use crate::jobs::{JobContext, JobError, JobErrorKind, JobRequest, Limits};
+use crate::wire::{FromProto, ToProto};
+
+/// Exit status of a run that stopped on its input (a refused request, a bad row).
+pub const EXIT_REFUSED: u8 = 1;
+/// Exit status of a run that could not read or write its files, or was misused.
+pub const EXIT_IO: u8 = 2;
+
+/// Where a batch job reads and writes, and the service's limits.
+#[derive(Debug, Clone, Args)]
+pub struct IoArgs {
+    /// The request: a file, or - for stdin. JSON is the REST request body.
+    #[arg(long, default_value = "-")]
+    pub input: String,
+    /// The answer: a file, or - for stdout. JSON is the REST answer.
+    #[arg(long, default_value = "-")]
+    pub output: String,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+}
+
+/// The service's limits (the same flags, variables and defaults as `magtensor serve`).
+#[derive(Debug, Clone, Args)]
+pub struct LimitArgs {
+    /// Largest JSON request, bytes.
+    #[arg(long, env = "MAGTENSOR_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
+    pub max_body_bytes: usize,
+    /// Most samples of a localize job (a CSV chunk), or stations/points of a simulate job.
+    #[arg(long, env = "MAGTENSOR_MAX_SAMPLES", default_value_t = 1_000_000)]
+    pub max_samples: usize,
+    /// Most rotations of a calibrate job.
+    #[arg(long, env = "MAGTENSOR_MAX_ROTATIONS", default_value_t = 10_000)]
+    pub max_rotations: usize,
+    /// Most samples of a joint fit.
+    #[arg(long, env = "MAGTENSOR_MAX_JOINT_SAMPLES", default_value_t = 200_000)]
+    pub max_joint_samples: usize,
+}
+
+impl LimitArgs {
+    fn limits(&self) -> Limits {
+        Limits {
+            max_samples: self.max_samples,
+            max_rotations: self.max_rotations,
+            max_joint_samples: self.max_joint_samples,
+        }
+    }
+}
+
+/// What `--input` holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InputFormat {
+    /// The REST request body.
+    Json,
+    /// One sample a row, with a header (localize only).
+    Csv,
+}
+
+/// The per-sample method, for `--method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CliMethod {
+    Euler,
+    Nonlinear,
+}
+
+/// `magtensor localize` options.
+#[derive(Debug, Clone, Args)]
+pub struct LocalizeArgs {
+    #[command(flatten)]
+    pub io: IoArgs,
+    /// json or csv; by default csv when --input ends in .csv, json otherwise. The answer has
+    /// the input's format.
+    #[arg(long, value_enum)]
+    pub format: Option<InputFormat>,
+    /// CSV: the rest of the request, a localize body without samples (gradiometer, method,
+    /// sigma_nt, background_nt, max_relative_error), JSON. The flags below override it.
+    #[arg(long)]
+    pub request: Option<PathBuf>,
+    /// CSV: the gradiometer's half baseline h, m (needed without --request).
+    #[arg(long)]
+    pub half_baseline_m: Option<f64>,
+    /// CSV: the per-sample method.
+    #[arg(long, value_enum)]
+    pub method: Option<CliMethod>,
+    /// CSV: reading noise σ, nT (standard errors for every estimate).
+    #[arg(long)]
+    pub sigma_nt: Option<f64>,
+    /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
+    #[arg(long)]
+    pub max_relative_error: Option<f64>,
+    /// CSV: rows read, localised and written at a time.
+    #[arg(long, default_value_t = 65_536, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub chunk_rows: u64,
+}
+
+/// Why a run stopped, and with what exit status.
+#[derive(Debug)]
+pub struct Failure {
+    pub code: u8,
+    pub message: String,
+}
+
+impl Failure {
+    fn io(what: &str, e: impl std::fmt::Display) -> Self {
+        Self {
+            code: EXIT_IO,
+            message: format!("{what}: {e}"),
+        }
+    }
+
+    fn refused(message: impl Into<String>) -> Self {
+        Self {
+            code: EXIT_REFUSED,
+            message: message.into(),
+        }
+    }
+
+    /// A refused request as the REST problem's JSON.
+    fn problem(e: JobError) -> Self {
+        let status = status_of(e.kind).as_u16();
+        let p = Problem {
+            kind: "about:blank".into(),
+            title: e.title,
+            status,
+            detail: e.detail,
+            errors: e.errors,
+        };
+        Self::refused(serde_json::to_string(&p).unwrap_or_else(|_| p.detail.clone()))
+    }
+}
+
+/// The job a JSON run does.
+type JobFn<Req, Resp> = fn(Req, &JobContext) -> Result<Resp, JobError>;
+
+/// One JSON request from `io.input` through `job`, its answer to `io.output`.
+pub fn run_json<Req, Resp>(io: &IoArgs, job: JobFn<Req, Resp>) -> Result<(), Failure>
+where
+    Req: DeserializeOwned + FromProto + body::ParallelJson + body::FusedJson + JobRequest,
+    Resp: JsonChunks + ToProto,
+{
+    let bytes = read_limited(&io.input, io.limits.max_body_bytes)?;
+    let ctx = JobContext::new(io.limits.limits());
+    let req: Req = body::decode(bytes, Format::Json).map_err(Failure::problem)?;
+    let chunks = body::run(req, job, Format::Json, &ctx).map_err(Failure::problem)?;
+    let mut out = open_output(&io.output)?;
+    for c in chunks {
+        out.write_all(&c).map_err(|e| Failure::io(&io.output, e))?;
+    }
+    out.flush().map_err(|e| Failure::io(&io.output, e))
+}
+
+/// `magtensor localize`: JSON as the REST body, or CSV in chunks.
+pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
+    let format = args.format.unwrap_or_else(|| {
+        if args.io.input.to_ascii_lowercase().ends_with(".csv") {
+            InputFormat::Csv
+        } else {
+            InputFormat::Json
+        }
+    });
+    match format {
+        InputFormat::Json => {
+            let csv_only = args.request.is_some()
+                || args.half_baseline_m.is_some()
+                || args.method.is_some()
+                || args.sigma_nt.is_some()
+                || args.max_relative_error.is_some();
+            if csv_only {
+                return Err(Failure::io(
+                    "localize",
+                    "--request, --half-baseline-m, --method, --sigma-nt and --max-relative-error \
+                     are for CSV input; a JSON body holds them itself",
+                ));
+            }
+            run_json(&args.io, localize)
+        }
+        InputFormat::Csv => run_csv(args),
+    }
+}
+
+/// Read a whole input (a file or stdin), refusing more than `limit` bytes as the service does.
+fn read_limited(input: &str, limit: usize) -> Result<Bytes, Failure> {
+    let reader: Box<dyn Read> = if input == "-" {
+        Box::new(std::io::stdin().lock())
+    } else {
+        Box::new(File::open(input).map_err(|e| Failure::io(input, e))?)
+    };
+    let mut buf = Vec::new();
+    let n = reader
+        .take(limit as u64 + 1)
+        .read_to_end(&mut buf)
+        .map_err(|e| Failure::io(input, e))?;
+    if n > limit {
+        return Err(Failure::problem(JobError::new(
+            JobErrorKind::TooLarge,
+            "request body too large",
+            "the body is larger than the limit --max-body-bytes",
+        )));
+    }
+    Ok(Bytes::from(buf))
+}
+
+fn open_output(output: &str) -> Result<Box<dyn Write>, Failure> {
+    Ok(if output == "-" {
+        Box::new(BufWriter::with_capacity(1 << 16, std::io::stdout().lock()))
+    } else {
+        Box::new(BufWriter::with_capacity(
+            1 << 16,
+            File::create(output).map_err(|e| Failure::io(output, e))?,
+        ))
+    })
+}
+
+/// The columns of a CSV sample row after the position: a heading, or an attitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Orientation {
+    Heading,
+    Attitude,
+}
+
+const POSITION_COLUMNS: [&str; 3] = ["x_m", "y_m", "z_m"];
+const ATTITUDE_COLUMNS: [&str; 3] = ["roll_deg", "pitch_deg", "heading_deg"];
+
+/// `s1_x_nt, s1_y_nt, s1_z_nt, …, s4_z_nt`.
+fn reading_columns() -> Vec<String> {
+    (1..=4)
+        .flat_map(|k| ["x", "y", "z"].map(move |a| format!("s{k}_{a}_nt")))
+        .collect()
+}
+
+/// The header a CSV of samples must have, for an orientation.
+fn expected_header(o: Orientation) -> Vec<String> {
+    let mut h: Vec<String> = POSITION_COLUMNS.iter().map(|s| s.to_string()).collect();
+    match o {
+        Orientation::Heading => h.push("heading_deg".into()),
+        Orientation::Attitude => h.extend(ATTITUDE_COLUMNS.iter().map(|s| s.to_string())),
+    }
+    h.extend(reading_columns());
+    h
+}
+
+/// The rest of a CSV run's request, from `--request` and the flags; no samples.
+fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failure> {
+    let mut body = match &args.request {
+        Some(path) => {
+            let text =
+                std::fs::read(path).map_err(|e| Failure::io(&path.display().to_string(), e))?;
+            match serde_json::from_slice::<serde_json::Value>(&text) {
+                Ok(serde_json::Value::Object(m)) => m,
+                Ok(_) => {
+                    return Err(Failure::refused(format!(
+                        "--request {}: must be a JSON object",
+                        path.display()
+                    )));
+                }
+                Err(e) => {
+                    return Err(Failure::refused(format!(
+                        "--request {}: not valid JSON: {e}",
+                        path.display()
+                    )));
+                }
+            }
+        }
+        None => serde_json::Map::new(),
+    };
+    let from = |what: &str| match &args.request {
+        Some(p) => format!("--request {}: {what}", p.display()),
+        None => what.to_string(),
+    };
+    for key in ["samples", "sample_columns"] {
+        if body.contains_key(key) {
+            return Err(Failure::refused(from(&format!(
+                "/{key}: the samples come from the CSV; give a body without them"
+            ))));
+        }
+    }
+    if body.get("joint").and_then(|v| v.as_bool()) == Some(true) {
+        return Err(Failure::refused(from(
+            "/joint: the joint fit needs the whole survey in one job; send it as JSON",
+        )));
+    }
+    if let Some(h) = args.half_baseline_m {
+        let g = body
+            .entry("gradiometer")
+            .or_insert_with(|| serde_json::json!({}));
+        match g.as_object_mut() {
+            Some(g) => {
+                g.insert("half_baseline_m".into(), serde_json::json!(h));
+            }
+            None => return Err(Failure::refused(from("/gradiometer: must be an object"))),
+        }
+    }
+    if !body.contains_key("gradiometer") {
+        return Err(Failure::refused(
+            "the gradiometer is needed: --half-baseline-m, or --request with a gradiometer",
+        ));
+    }
+    if let Some(m) = args.method {
+        let name = match m {
+            CliMethod::Euler => "euler",
+            CliMethod::Nonlinear => "nonlinear",
+        };
+        body.insert("method".into(), serde_json::json!(name));
+    }
+    if let Some(s) = args.sigma_nt {
+        body.insert("sigma_nt".into(), serde_json::json!(s));
+    }
+    if let Some(r) = args.max_relative_error {
+        body.insert("max_relative_error".into(), serde_json::json!(r));
+    }
+    let value = serde_json::Value::Object(body);
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let pointer = if path == "." {
+            String::new()
+        } else {
+            format!("/{}", path.replace('.', "/"))
+        };
+        Failure::refused(from(&format!("{pointer}: {}", e.into_inner())))
+    })
+}
+
+/// One chunk of CSV samples, and the line each row came from.
+#[derive(Default)]
+struct Chunk {
+    position_m: Vec<f64>,
+    orientation: Vec<f64>,
+    readings_nt: Vec<f64>,
+    lines: Vec<u64>,
+}
+
+impl Chunk {
+    fn len(&self) -> usize {
+        self.lines.len()
+    }
+}
+
+/// `magtensor localize` on CSV: read a chunk, localise it as columns, write its rows, repeat.
+fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
+    let template = csv_template(args)?;
+    let ctx = JobContext::new(args.io.limits.limits());
+    let input = &args.io.input;
+    let (reader, total): (Box<dyn Read>, Option<u64>) = if input == "-" {
+        (Box::new(std::io::stdin().lock()), None)
+    } else {
+        let f = File::open(input).map_err(|e| Failure::io(input, e))?;
+        let len = f.metadata().ok().map(|m| m.len());
+        (Box::new(BufReader::with_capacity(1 << 16, f)), len)
+    };
+    let mut csv_in = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .has_headers(true)
+        // Rows of the wrong length are reported below, with the header's length.
+        .flexible(true)
+        .from_reader(reader);
+    let header: Vec<String> = csv_in
+        .headers()
+        .map_err(|e| Failure::refused(format!("{input}: line 1: {e}")))?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let orientation = [Orientation::Heading, Orientation::Attitude]
+        .into_iter()
+        .find(|o| expected_header(*o) == header)
+        .ok_or_else(|| {
+            Failure::refused(format!(
+                "{input}: line 1: the header must be `{}` or `{}`; it is `{}`",
+                expected_header(Orientation::Heading).join(","),
+                expected_header(Orientation::Attitude).join(","),
+                header.join(",")
+            ))
+        })?;
+    let width = header.len();
+    let per_orientation = match orientation {
+        Orientation::Heading => 1,
+        Orientation::Attitude => 3,
+    };
+
+    let progress = if std::io::stderr().is_terminal() {
+        match total {
+            Some(n) => indicatif::ProgressBar::new(n).with_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {bytes}/{total_bytes} {msg} ({eta} left)",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            ),
+            None => indicatif::ProgressBar::new_spinner(),
+        }
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+
+    let mut out = csv::WriterBuilder::new().from_writer(open_output(&args.io.output)?);
+    let mut header_written = false;
+    let mut record = csv::StringRecord::new();
+    let mut first_index: u64 = 0;
+    let chunk_rows = args.chunk_rows as usize;
+    loop {
+        let mut chunk = Chunk::default();
+        while chunk.len() < chunk_rows {
+            let more = csv_in.read_record(&mut record).map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line());
+                Failure::refused(format!("{input}: line {line}: {e}"))
+            })?;
+            if !more {
+                break;
+            }
+            let line = record.position().map_or(0, |p| p.line());
+            if record.len() != width {
+                return Err(Failure::refused(format!(
+                    "{input}: line {line}: {} fields, the header has {width}",
+                    record.len()
+                )));
+            }
+            for (c, field) in record.iter().enumerate() {
+                let v: f64 = field.parse().map_err(|_| {
+                    Failure::refused(format!(
+                        "{input}: line {line}, column {} ({}): not a number: {field:?}",
+                        c + 1,
+                        header[c]
+                    ))
+                })?;
+                if c < 3 {
+                    chunk.position_m.push(v);
+                } else if c < 3 + per_orientation {
+                    chunk.orientation.push(v);
+                } else {
+                    chunk.readings_nt.push(v);
+                }
+            }
+            chunk.lines.push(line);
+        }
+        if chunk.len() == 0 {
+            break;
+        }
+        let n = chunk.len();
+        let mut req = template.clone();
+        let (heading_deg, attitude_deg) = match orientation {
+            Orientation::Heading => (std::mem::take(&mut chunk.orientation), Vec::new()),
+            Orientation::Attitude => (Vec::new(), std::mem::take(&mut chunk.orientation)),
+        };
+        req.sample_columns = Some(SampleColumns {
+            position_m: std::mem::take(&mut chunk.position_m).into(),
+            heading_deg: heading_deg.into(),
+            attitude_deg: attitude_deg.into(),
+            readings_nt: std::mem::take(&mut chunk.readings_nt).into(),
+        });
+        let answer = localize(req, &ctx)
+            .map_err(|e| row_failure(input, &header, orientation, &chunk.lines, e))?;
+        let cols = answer.estimate_columns.ok_or_else(|| {
+            Failure::refused("the localize job answered without estimate columns")
+        })?;
+        let layout = OutputLayout::of(&cols);
+        if !header_written {
+            out.write_record(layout.header())
+                .map_err(|e| Failure::io(&args.io.output, e))?;
+            header_written = true;
+        }
+        write_rows(&mut out, &layout, &cols, first_index)
+            .map_err(|e| Failure::io(&args.io.output, e))?;
+        first_index += n as u64;
+        progress.set_position(csv_in.position().byte());
+        progress.set_message(format!("{first_index} samples"));
+    }
+    if !header_written {
+        // No samples: the header alone, so that the output is still a CSV of estimates.
+        let layout = OutputLayout::of(&EstimateColumns::default());
+        out.write_record(layout.header())
+            .map_err(|e| Failure::io(&args.io.output, e))?;
+    }
+    out.flush().map_err(|e| Failure::io(&args.io.output, e))?;
+    progress.finish_and_clear();
+    Ok(())
+}
+
+/// A refused chunk: each pointer into the columns becomes the row's line and column.
+fn row_failure(
+    input: &str,
+    header: &[String],
+    orientation: Orientation,
+    lines: &[u64],
+    e: JobError,
+) -> Failure {
+    if e.kind != JobErrorKind::Invalid || e.errors.is_empty() {
+        return Failure::problem(e);
+    }
+    let per = match orientation {
+        Orientation::Heading => 1,
+        Orientation::Attitude => 3,
+    };
+    let located: Vec<String> = e
+        .errors
+        .iter()
+        .map(|f| {
+            let cell = f
+                .pointer
+                .strip_prefix("/sample_columns/")
+                .and_then(|rest| rest.split_once('/'))
+                .and_then(|(column, i)| Some((column, i.parse::<usize>().ok()?)))
+                .and_then(|(column, i)| {
+                    let (row, c) = match column {
+                        "position_m" => (i / 3, i % 3),
+                        "heading_deg" | "attitude_deg" => (i / per, 3 + i % per),
+                        "readings_nt" => (i / 12, 3 + per + i % 12),
+                        _ => return None,
+                    };
+                    Some((*lines.get(row)?, c))
+                });
+            match cell {
+                Some((line, c)) => format!(
+                    "{input}: line {line}, column {} ({}): {}",
+                    c + 1,
+                    header[c],
+                    f.detail
+                ),
+                None => format!("{}: {}", f.pointer, f.detail),
+            }
+        })
+        .collect();
+    Failure::refused(format!("{}: {}", e.title, located.join("; ")))
+}
+
+/// Which optional columns the estimates have (the same for every chunk of a run).
+struct OutputLayout {
+    uncertainty: bool,
+    sigma_dof: bool,
+    fit: bool,
+}
+
+impl OutputLayout {
+    fn of(c: &EstimateColumns) -> Self {
+        Self {
+            uncertainty: !c.position_std_m.is_empty(),
+            sigma_dof: !c.sigma_dof.is_empty(),
+            fit: !c.iterations.is_empty(),
+        }
+    }
+
+    fn header(&self) -> Vec<&'static str> {
+        let mut h = vec![
+            "index",
+            "status",
+            "source_x_m",
+            "source_y_m",
+            "source_z_m",
+            "moment_x_am2",
+            "moment_y_am2",
+            "moment_z_am2",
+            "range_m",
+            "tensor_condition_number",
+            "residual_rms_nt",
+        ];
+        if self.uncertainty {
+            h.extend([
+                "position_std_x_m",
+                "position_std_y_m",
+                "position_std_z_m",
+                "moment_std_x_am2",
+                "moment_std_y_am2",
+                "moment_std_z_am2",
+                "position_cov_xx_m2",
+                "position_cov_xy_m2",
+                "position_cov_xz_m2",
+                "position_cov_yy_m2",
+                "position_cov_yz_m2",
+                "position_cov_zz_m2",
+                "sigma_nt",
+            ]);
+        }
+        if self.sigma_dof {
+            h.push("sigma_dof");
+        }
+        if self.fit {
+            h.extend(["iterations", "converged"]);
+        }
+        h.push("message");
+        h
+    }
+}
+
+/// A number for the CSV: the shortest text that reads back to the same f64; NaN is empty.
+fn number(buf: &mut String, v: f64) -> &str {
+    use std::fmt::Write as _;
+    buf.clear();
+    if !v.is_nan() {
+        let _ = write!(buf, "{v}");
+    }
+    buf.as_str()
+}
+
+/// Entry `i` of an optional column; NaN where it has none.
+fn at(v: &[f64], i: usize) -> f64 {
+    v.get(i).copied().unwrap_or(f64::NAN)
+}
+
+/// One CSV row per estimate of a chunk whose first sample is `first_index` in the file.
+fn write_rows<W: Write>(
+    out: &mut csv::Writer<W>,
+    layout: &OutputLayout,
+    c: &EstimateColumns,
+    first_index: u64,
+) -> csv::Result<()> {
+    let mut messages = c.messages.iter().peekable();
+    let mut buf = String::new();
+    for i in 0..c.status.len() {
+        let index = first_index + i as u64;
+        out.write_field(index.to_string())?;
+        out.write_field(c.status[i].as_str())?;
+        for v in [
+            at(&c.source_position_m, 3 * i),
+            at(&c.source_position_m, 3 * i + 1),
+            at(&c.source_position_m, 3 * i + 2),
+            at(&c.moment_am2, 3 * i),
+            at(&c.moment_am2, 3 * i + 1),
+            at(&c.moment_am2, 3 * i + 2),
+            at(&c.range_m, i),
+            at(&c.tensor_condition_number, i),
+            at(&c.residual_rms_nt, i),
+        ] {
+            out.write_field(number(&mut buf, v))?;
+        }
+        if layout.uncertainty {
+            let std = |v: &[f64], k: usize| at(v, 3 * i + k);
+            let cov = |k: usize| at(&c.position_covariance_m2, 9 * i + k);
+            for v in [
+                std(&c.position_std_m, 0),
+                std(&c.position_std_m, 1),
+                std(&c.position_std_m, 2),
+                std(&c.moment_std_am2, 0),
+                std(&c.moment_std_am2, 1),
+                std(&c.moment_std_am2, 2),
+                cov(0),
+                cov(1),
+                cov(2),
+                cov(4),
+                cov(5),
+                cov(8),
+                at(&c.sigma_nt, i),
+            ] {
+                out.write_field(number(&mut buf, v))?;
+            }
+        }
+        if layout.sigma_dof {
+            out.write_field(c.sigma_dof.get(i).map_or(String::new(), u32::to_string))?;
+        }
+        if layout.fit {
+            out.write_field(c.iterations.get(i).map_or(String::new(), u32::to_string))?;
+            out.write_field(match c.converged.get(i) {
+                Some(true) => "true",
+                Some(false) => "false",
+                None => "",
+            })?;
+        }
+        // Messages count from the chunk's first sample, in order.
+        let message = match messages.peek() {
+            Some(m) if m.index == i as u64 => messages.next().map(|m| m.message.as_str()),
+            _ => None,
+        };
+        out.write_field(message.unwrap_or(""))?;
+        out.write_record(None::<&[u8]>)?;
+    }
+    Ok(())
+}

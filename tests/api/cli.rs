@@ -1,0 +1,417 @@
+//! The batch command line (`magtensor simulate|localize|calibrate`): its JSON is the REST API's
+//! byte for byte, its CSV carries the same numbers as the REST answer, and a bad row names its
+//! line and column. The reference is always the running server.
+
+use crate::helpers::*;
+use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::{Estimate, SampleSpec};
+use std::io::Write;
+use std::process::{Command, Output, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_magtensor"))
+}
+
+/// Run the binary with `args`, `stdin` on its standard input.
+async fn run(args: Vec<String>, stdin: Vec<u8>) -> Output {
+    tokio::task::spawn_blocking(move || {
+        let mut child = bin()
+            .args(&args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut input = child.stdin.take().unwrap();
+        // Written from its own thread: the child may answer before it has read everything.
+        let writer = std::thread::spawn(move || {
+            let _ = input.write_all(&stdin);
+        });
+        let out = child.wait_with_output().unwrap();
+        writer.join().unwrap();
+        out
+    })
+    .await
+    .unwrap()
+}
+
+fn args(a: &[&str]) -> Vec<String> {
+    a.iter().map(|s| s.to_string()).collect()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[tokio::test]
+async fn the_json_commands_answer_what_rest_answers_byte_for_byte() {
+    let app = spawn_app().await;
+    let dir = std::env::temp_dir().join(format!("magtensor-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (job, example) in [
+        ("simulate", "simulate.json"),
+        ("localize", "localize.json"),
+        ("calibrate", "calibrate.json"),
+        ("calibrate", "calibrate-array.json"),
+    ] {
+        let body = std::fs::read(format!("examples/{example}")).unwrap();
+        let rest = app
+            .post_raw(&format!("/v1/{job}"), "application/json", body.clone())
+            .await;
+        assert_eq!(rest.status(), 200, "{example}");
+        let rest = rest.bytes().await.unwrap();
+        // Through stdin and stdout.
+        let out = run(args(&[job]), body).await;
+        assert!(out.status.success(), "{example}: {}", stderr(&out));
+        assert_eq!(out.stdout, rest.as_ref(), "{example} through stdout");
+        // Through files.
+        let output = dir.join(format!("{example}.out"));
+        let out = run(
+            args(&[
+                job,
+                "--input",
+                &format!("examples/{example}"),
+                "--output",
+                output.to_str().unwrap(),
+            ]),
+            vec![],
+        )
+        .await;
+        assert!(out.status.success(), "{example}: {}", stderr(&out));
+        assert_eq!(
+            std::fs::read(&output).unwrap(),
+            rest.as_ref(),
+            "{example} file"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test]
+async fn a_refused_json_request_prints_the_rest_problem_and_exits_1() {
+    let app = spawn_app().await;
+    let mut req = paper_line(0.0, 10);
+    req.gradiometer.half_baseline_m = 1e9;
+    let body = serde_json::to_vec(&req).unwrap();
+    let rest = app
+        .post_raw("/v1/simulate", "application/json", body.clone())
+        .await;
+    assert_eq!(rest.status(), 422);
+    let problem: serde_json::Value = rest.json().await.unwrap();
+    let out = run(args(&["simulate"]), body.clone()).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(out.stdout.is_empty());
+    let printed: serde_json::Value = serde_json::from_slice(&out.stderr).unwrap();
+    assert_eq!(printed, problem);
+    assert_eq!(problem_pointers(&printed), ["/gradiometer/half_baseline_m"]);
+    // The service's body limit, the same flag.
+    let out = run(args(&["simulate", "--max-body-bytes", "1024"]), {
+        let mut big = body;
+        big.resize(4096, b' ');
+        big
+    })
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    let printed: serde_json::Value = serde_json::from_slice(&out.stderr).unwrap();
+    assert_eq!(printed["status"], 413, "{printed}");
+    // Not JSON at all: 400, as the service says.
+    let out = run(args(&["calibrate"]), b"{\"rotations\": [".to_vec()).await;
+    assert_eq!(out.status.code(), Some(1));
+    let printed: serde_json::Value = serde_json::from_slice(&out.stderr).unwrap();
+    assert_eq!(printed["status"], 400, "{printed}");
+}
+
+/// Samples as the CSV the command reads: heading or attitude columns, numbers as Rust prints
+/// them (the shortest text that reads back to the same f64).
+fn csv_of(samples: &[SampleSpec], attitude: bool) -> String {
+    let mut s = String::from("x_m,y_m,z_m,");
+    s += if attitude {
+        "roll_deg,pitch_deg,heading_deg"
+    } else {
+        "heading_deg"
+    };
+    for k in 1..=4 {
+        for a in ["x", "y", "z"] {
+            s += &format!(",s{k}_{a}_nt");
+        }
+    }
+    s.push('\n');
+    for p in samples {
+        let mut row: Vec<f64> = p.position_m.to_vec();
+        if attitude {
+            row.extend(p.attitude_deg.unwrap());
+        } else {
+            row.push(p.heading_deg.unwrap_or(0.0));
+        }
+        row.extend(p.readings_nt.iter().flatten());
+        let text: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+        s += &text.join(",");
+        s.push('\n');
+    }
+    s
+}
+
+/// The CSV answer's rows as maps from column to text.
+fn rows(csv_text: &[u8]) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = String::from_utf8(csv_text.to_vec()).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let body = lines
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+        .collect();
+    (header, body)
+}
+
+/// The CSV row `row` says what the REST estimate `e` says, to the bit.
+fn assert_row_is(header: &[String], row: &[String], index: usize, e: &Estimate) {
+    let col = |name: &str| {
+        let i = header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no {name}"));
+        row[i].clone()
+    };
+    let num = |name: &str| col(name).parse::<f64>().unwrap();
+    assert_eq!(col("index"), index.to_string());
+    assert_eq!(
+        col("status"),
+        serde_json::to_value(e.status).unwrap().as_str().unwrap()
+    );
+    let p = e.source_position_m.unwrap();
+    let m = e.moment_am2.unwrap();
+    for (a, k) in ["x", "y", "z"].iter().zip(0..3) {
+        assert_eq!(
+            num(&format!("source_{a}_m")),
+            p[k],
+            "row {index} source {a}"
+        );
+        assert_eq!(
+            num(&format!("moment_{a}_am2")),
+            m[k],
+            "row {index} moment {a}"
+        );
+        if let Some(s) = e.position_std_m {
+            assert_eq!(
+                num(&format!("position_std_{a}_m")),
+                s[k],
+                "row {index} std {a}"
+            );
+        }
+    }
+    assert_eq!(num("range_m"), e.range_m.unwrap());
+    assert_eq!(
+        Some(num("tensor_condition_number")),
+        e.diagnostics.tensor_condition_number
+    );
+    if let Some(c) = e.position_covariance_m2 {
+        assert_eq!(num("position_cov_xy_m2"), c[0][1]);
+        assert_eq!(num("position_cov_zz_m2"), c[2][2]);
+    }
+    if let Some(it) = e.diagnostics.iterations {
+        assert_eq!(col("iterations"), it.to_string());
+        assert_eq!(
+            col("converged"),
+            e.diagnostics.converged.unwrap().to_string()
+        );
+    }
+}
+
+#[tokio::test]
+async fn a_csv_survey_is_localised_in_chunks_with_the_service_s_numbers() {
+    let app = spawn_app().await;
+    let samples = app.line_samples(0.005, 40).await;
+    // Euler with σ, in chunks of 7 rows (40 = 5 × 7 + 5), against one REST job of objects.
+    let mut req = localize_request(samples.clone(), nominal_gradiometer(), Method::Euler, false);
+    req.sigma_nt = Some(0.001);
+    let rest: LocalizeResponse = localize(&app, &req).await;
+    let out = run(
+        args(&[
+            "localize",
+            "--format",
+            "csv",
+            "--half-baseline-m",
+            "0.5",
+            "--sigma-nt",
+            "0.001",
+            "--chunk-rows",
+            "7",
+        ]),
+        csv_of(&samples, false).into_bytes(),
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, body) = rows(&out.stdout);
+    assert_eq!(body.len(), 40);
+    assert!(
+        header.contains(&"position_cov_yz_m2".to_string()),
+        "{header:?}"
+    );
+    for (i, (row, e)) in body.iter().zip(&rest.estimates).enumerate() {
+        assert_row_is(&header, row, i, e);
+    }
+
+    // Tilted, with offsets in the instrument, the nonlinear fit, the rest of the request from
+    // --request, from a file.
+    let mut sim_req = paper_line(0.005, 12);
+    sim_req.line.as_mut().unwrap().attitude_deg = Some([2.0, -3.0, 30.0]);
+    let sim = simulate(&app, &sim_req).await;
+    let tilted = samples_of(&sim);
+    let req = localize_request(
+        tilted.clone(),
+        delta_h_gradiometer(0.005),
+        Method::Nonlinear,
+        false,
+    );
+    let rest: LocalizeResponse = localize(&app, &req).await;
+    let dir = std::env::temp_dir().join(format!("magtensor-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (input, output, request) = (
+        dir.join("tilted.csv"),
+        dir.join("estimates.csv"),
+        dir.join("request.json"),
+    );
+    std::fs::write(&input, csv_of(&tilted, true)).unwrap();
+    std::fs::write(
+        &request,
+        serde_json::to_vec(&serde_json::json!({
+            "gradiometer": delta_h_gradiometer(0.005), "method": "nonlinear"
+        }))
+        .unwrap(),
+    )
+    .unwrap();
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            input.to_str().unwrap(),
+            "--output",
+            output.to_str().unwrap(),
+            "--request",
+            request.to_str().unwrap(),
+            "--chunk-rows",
+            "5",
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, body) = rows(&std::fs::read(&output).unwrap());
+    assert_eq!(body.len(), 12);
+    for (i, (row, e)) in body.iter().zip(&rest.estimates).enumerate() {
+        assert_row_is(&header, row, i, e);
+        // The fit with the offset known finds the source.
+        let p = e.source_position_m.unwrap();
+        assert!(norm(&p, &[0.0; 3]) < 1e-5, "row {i}: {p:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test]
+async fn a_bad_csv_stops_with_its_line_and_column() {
+    let app = spawn_app().await;
+    let samples = app.line_samples(0.0, 10).await;
+    let good = csv_of(&samples, false);
+    let edit = |line: usize, field: usize, text: &str| -> Vec<u8> {
+        let mut lines: Vec<String> = good.lines().map(str::to_string).collect();
+        let mut fields: Vec<String> = lines[line - 1].split(',').map(str::to_string).collect();
+        fields[field - 1] = text.to_string();
+        lines[line - 1] = fields.join(",");
+        (lines.join("\n") + "\n").into_bytes()
+    };
+    let localize_csv = |body: Vec<u8>| {
+        run(
+            args(&[
+                "localize",
+                "--format",
+                "csv",
+                "--half-baseline-m",
+                "0.5",
+                "--chunk-rows",
+                "4",
+            ]),
+            body,
+        )
+    };
+    // Not a number: line 6 (the 5th sample), column 10 (s2_z_nt).
+    let out = localize_csv(edit(6, 10, "abc")).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("line 6, column 10 (s2_z_nt): not a number: \"abc\""),
+        "{}",
+        stderr(&out)
+    );
+    // A number the service refuses, in the third chunk: line 10, column 11 (s3_x_nt).
+    let out = localize_csv(edit(10, 11, "inf")).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("line 10, column 11 (s3_x_nt): must be a finite number"),
+        "{}",
+        stderr(&out)
+    );
+    // A position: line 3, column 2 (y_m).
+    let out = localize_csv(edit(3, 2, "NaN")).await;
+    assert!(
+        stderr(&out).contains("line 3, column 2 (y_m): must be a finite number"),
+        "{}",
+        stderr(&out)
+    );
+    // A row one field short, and a header that is not ours.
+    let mut short: Vec<String> = good.lines().map(str::to_string).collect();
+    short[4] = short[4].rsplit_once(',').unwrap().0.to_string();
+    let out = localize_csv((short.join("\n") + "\n").into_bytes()).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("line 5: 15 fields, the header has 16"),
+        "{}",
+        stderr(&out)
+    );
+    let out = localize_csv(good.replacen("heading_deg", "yaw_deg", 1).into_bytes()).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("line 1: the header must be"),
+        "{}",
+        stderr(&out)
+    );
+    // The service's limit applies to each chunk, and names its flag.
+    let out = run(
+        args(&[
+            "localize",
+            "--format",
+            "csv",
+            "--half-baseline-m",
+            "0.5",
+            "--max-samples",
+            "3",
+            "--chunk-rows",
+            "4",
+        ]),
+        good.clone().into_bytes(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--max-samples"), "{}", stderr(&out));
+    // A gradiometer the service refuses; and no gradiometer at all.
+    let out = run(
+        args(&["localize", "--format", "csv", "--half-baseline-m=-1"]),
+        good.clone().into_bytes(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("/gradiometer/half_baseline_m"),
+        "{}",
+        stderr(&out)
+    );
+    let out = run(args(&["localize", "--format", "csv"]), good.into_bytes()).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("--half-baseline-m"),
+        "{}",
+        stderr(&out)
+    );
+}
