@@ -33,9 +33,10 @@ use tonic_types::{ErrorDetails, FieldViolation, StatusExt};
 /// offending fields as `google.rpc.BadRequest` field violations (`field` is the JSON pointer).
 pub fn status(e: &JobError) -> Status {
     let code = match e.kind {
-        JobErrorKind::Malformed | JobErrorKind::Invalid | JobErrorKind::UnsupportedMediaType => {
-            Code::InvalidArgument
-        }
+        JobErrorKind::Malformed
+        | JobErrorKind::Invalid
+        | JobErrorKind::UnsupportedMediaType
+        | JobErrorKind::NotAcceptable => Code::InvalidArgument,
         JobErrorKind::TooLarge | JobErrorKind::Overloaded => Code::ResourceExhausted,
         JobErrorKind::Timeout => Code::DeadlineExceeded,
         JobErrorKind::Internal => Code::Internal,

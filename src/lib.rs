@@ -19,6 +19,7 @@ pub mod health;
 pub mod http;
 pub mod jobs;
 pub mod physics;
+pub mod plots;
 pub mod pool;
 pub mod proto;
 pub mod reproduce;

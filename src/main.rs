@@ -26,6 +26,9 @@ enum Command {
         /// Print the report as JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Also write the paper's Fig 4a, 4b, 5 and 6 beside ours as SVG files into DIR.
+        #[arg(long, value_name = "DIR")]
+        plots: Option<std::path::PathBuf>,
     },
     /// Print the OpenAPI document (what openapi/openapi.json holds).
     Openapi,
@@ -59,7 +62,7 @@ fn main() -> ExitCode {
             &io,
             magtensor::jobs::calibrate::calibrate,
         )),
-        Command::Reproduce { json } => reproduce(json),
+        Command::Reproduce { json, plots } => reproduce(json, plots.as_deref()),
         Command::Openapi => {
             println!("{}", magtensor::http::openapi_json());
             ExitCode::SUCCESS
@@ -181,7 +184,7 @@ fn serve(config: ServeConfig) -> ExitCode {
     })
 }
 
-fn reproduce(json: bool) -> ExitCode {
+fn reproduce(json: bool, plots: Option<&std::path::Path>) -> ExitCode {
     let report = match magtensor::reproduce::run() {
         Ok(r) => r,
         Err(e) => {
@@ -189,6 +192,27 @@ fn reproduce(json: bool) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    if let Some(dir) = plots {
+        let figures = match magtensor::reproduce::plots(&report) {
+            Ok(f) => f,
+            Err(e) => {
+                eprintln!("magtensor: the figures: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            eprintln!("magtensor: {}: {e}", dir.display());
+            return ExitCode::from(2);
+        }
+        for (name, svg) in figures {
+            let path = dir.join(name);
+            if let Err(e) = std::fs::write(&path, svg) {
+                eprintln!("magtensor: {}: {e}", path.display());
+                return ExitCode::from(2);
+            }
+            eprintln!("wrote {}", path.display());
+        }
+    }
     if json {
         match serde_json::to_string_pretty(&report) {
             Ok(s) => println!("{s}"),

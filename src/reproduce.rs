@@ -264,18 +264,20 @@ enum Method {
     Joint,
 }
 
-fn line_errors(
+/// Location and moment errors (m, A·m²) at each station of the paper's line, in order; None
+/// where the method gives no estimate. The joint fit gives one pair for the whole line.
+fn line_error_series(
     true_dh: f64,
     method: Method,
     noise: Option<Noise>,
-) -> Result<ErrorSummary, PhysicsError> {
+) -> Result<Vec<Option<(f64, f64)>>, PhysicsError> {
     let src = paper_source();
     let model = FieldModel::single(src);
     let real = CrossGradiometer::with_delta_h(HALF_BASELINE, true_dh)?;
     let stations = paper_line();
     let readings = simulate(&real, &model, &stations, noise)?;
     let zero = Vec3::zeros();
-    let errs: Vec<(f64, f64)> = match method {
+    Ok(match method {
         Method::Joint => {
             let fit = fit_joint(
                 &real,
@@ -285,22 +287,24 @@ fn line_errors(
                 None,
                 None,
             )?;
-            vec![(
+            vec![Some((
                 (fit.source.position - src.position).norm(),
                 (fit.source.moment - src.moment).norm(),
-            )]
+            ))]
         }
         Method::Nonlinear => {
             let corr = FirstOrderCorrection::new(&real)?;
             stations
                 .iter()
                 .zip(&readings)
-                .filter_map(|(p, r)| localize_nonlinear(&real, &corr, p, r, &zero, None).ok())
-                .map(|(_, f)| {
-                    (
-                        (f.source.position - src.position).norm(),
-                        (f.source.moment - src.moment).norm(),
-                    )
+                .map(|(p, r)| localize_nonlinear(&real, &corr, p, r, &zero, None).ok())
+                .map(|fit| {
+                    fit.map(|(_, f)| {
+                        (
+                            (f.source.position - src.position).norm(),
+                            (f.source.moment - src.moment).norm(),
+                        )
+                    })
                 })
                 .collect()
         }
@@ -320,14 +324,27 @@ fn line_errors(
             stations
                 .iter()
                 .zip(&readings)
-                .filter_map(|(p, r)| localize_euler(&used, p, r, &zero, handling).ok())
+                .map(|(p, r)| localize_euler(&used, p, r, &zero, handling).ok())
                 .map(|e| {
-                    let err = e.error_against(&src);
-                    (err.location_norm(), err.moment_norm())
+                    e.map(|e| {
+                        let err = e.error_against(&src);
+                        (err.location_norm(), err.moment_norm())
+                    })
                 })
                 .collect()
         }
-    };
+    })
+}
+
+fn line_errors(
+    true_dh: f64,
+    method: Method,
+    noise: Option<Noise>,
+) -> Result<ErrorSummary, PhysicsError> {
+    let errs: Vec<(f64, f64)> = line_error_series(true_dh, method, noise)?
+        .into_iter()
+        .flatten()
+        .collect();
     Summary::from_errors(&errs).ok_or(PhysicsError::NoSamples)
 }
 
@@ -651,8 +668,301 @@ pub fn render_text(r: &Report) -> String {
     s
 }
 
+/// The paper's figures beside ours, as SVG documents named `fig4a.svg`, `fig4b.svg`,
+/// `fig5.svg` and `fig6.svg`: our curves along the §4.1 line (x of the station, m), with the
+/// bounds the paper's text states drawn as dashed levels (the paper publishes no data).
+///
+/// - Fig 4a / 4b: Euler's location error (m) and moment error (A·m²), noise-free and with
+///   σ = 1 pT, Δh = 0 / 0.005 m, the nominal geometry.
+/// - Fig 5: (a) the location error of Δh = 0.005 m, Euler noise-free against its first-order
+///   prediction (Eq 8–10); (b) the tensor error ‖ΔG‖ (Frobenius, nT/m) the offset makes,
+///   beside ‖G‖ Δh/2h (Eq 12) and ‖G‖; (c) their ratio ‖ΔG‖/‖G‖ against Δh/2h = 0.5 %.
+/// - Fig 6: the line corrected with Eq 17 — as printed (the paper's sign) and with the sign
+///   fixed, with our exact Δh — and our nonlinear fit with the offset, against the uncorrected
+///   Fig 4b; noise-free.
+pub fn plots(report: &Report) -> Result<Vec<(&'static str, String)>, String> {
+    use crate::plots::{Panel, Series, Style, figure};
+    let e = |e: PhysicsError| e.to_string();
+    let xs: Vec<f64> = paper_line().iter().map(|p| p.centre.x).collect();
+    let (x0, x1) = (xs[0], xs[xs.len() - 1]);
+    let pick = |v: &[Option<(f64, f64)>], moment: bool| -> Vec<(f64, f64)> {
+        xs.iter()
+            .zip(v)
+            .filter_map(|(&x, e)| e.map(|(l, m)| (x, if moment { m } else { l })))
+            .collect()
+    };
+    let noisy = Some(Noise {
+        sigma: SIGMA,
+        seed: SEED,
+    });
+    let x_label = "station x along the line (m)";
+
+    let errors_figure = |title: &str, dh: f64, paper_loc: (f64, &str), paper_mom: (f64, &str)| {
+        let clean = line_error_series(dh, Method::Nominal, None).map_err(e)?;
+        let noise = line_error_series(dh, Method::Nominal, noisy).map_err(e)?;
+        let loc = Panel::new("Location error", x_label, "location error (m)")
+            .log()
+            .with(Series::new(
+                "ours, noise-free",
+                pick(&clean, false),
+                Style::Line,
+                0,
+            ))
+            .with(Series::new(
+                "ours, σ = 1 pT",
+                pick(&noise, false),
+                Style::Line,
+                1,
+            ))
+            .with(Series::level(paper_loc.1, paper_loc.0, x0, x1, 6));
+        let mom = Panel::new("Moment error", x_label, "moment error (A·m²)")
+            .log()
+            .with(Series::new(
+                "ours, noise-free",
+                pick(&clean, true),
+                Style::Line,
+                0,
+            ))
+            .with(Series::new(
+                "ours, σ = 1 pT",
+                pick(&noise, true),
+                Style::Line,
+                1,
+            ))
+            .with(Series::level(paper_mom.1, paper_mom.0, x0, x1, 6));
+        figure(title, &[loc, mom], 2).map_err(|e| e.to_string())
+    };
+    let fig4a = errors_figure(
+        "Fig 4a: Euler along the line, no position error (Δh = 0)",
+        0.0,
+        (0.2, "paper: location < 0.2 m"),
+        (5e4, "paper: moment < 5e4 A·m²"),
+    )?;
+    let fig4b = errors_figure(
+        "Fig 4b: Euler along the line, Δh = 0.005 m, nominal geometry",
+        0.005,
+        (2.0, "paper: location up to 2 m"),
+        (6e5, "paper: moment up to 6e5 A·m²"),
+    )?;
+
+    // Fig 5: the first-order analysis of Δh = 0.005 m.
+    let dh = FIG5_DELTA_H;
+    let clean = line_error_series(dh, Method::Nominal, None).map_err(e)?;
+    let Fig5 {
+        predicted,
+        delta_g,
+        simplified,
+        g_norm,
+        ratio_percent: ratio,
+    } = fig5().map_err(e)?;
+    let a = Panel::new(
+        "(a) location error of the offset",
+        x_label,
+        "location error (m)",
+    )
+    .log()
+    .with(Series::new(
+        "Euler, noise-free",
+        pick(&clean, false),
+        Style::Line,
+        0,
+    ))
+    .with(Series::new(
+        "first-order prediction (Eq 8–10)",
+        predicted,
+        Style::Dashed,
+        1,
+    ))
+    .with(Series::level(
+        "paper Fig 5a: as Fig 4b, up to 2 m",
+        2.0,
+        x0,
+        x1,
+        6,
+    ));
+    let b = Panel::new(
+        "(b, c) tensor error and tensor",
+        x_label,
+        "Frobenius norm (nT/m)",
+    )
+    .log()
+    .with(Series::new("‖G‖", g_norm, Style::Line, 7))
+    .with(Series::new("‖ΔG‖ of Δh = 5 mm", delta_g, Style::Line, 0))
+    .with(Series::new(
+        "‖G‖ Δh/2h (Eq 12)",
+        simplified,
+        Style::Dashed,
+        1,
+    ));
+    let c = Panel::new(
+        "(d) ratio of tensor error to tensor",
+        x_label,
+        "‖ΔG‖ / ‖G‖ (%)",
+    )
+    .with(Series::new("ours", ratio, Style::Line, 0))
+    .with(Series::level(
+        "paper: almost Δh/2h = 0.5 %",
+        100.0 * dh / (2.0 * HALF_BASELINE),
+        x0,
+        x1,
+        6,
+    ));
+    let fig5 = figure(
+        "Fig 5: influence of the position error Δh = 0.005 m along the line",
+        &[a, b, c],
+        3,
+    )
+    .map_err(|e| e.to_string())?;
+
+    // Fig 6: the line after calibration, noise-free.
+    let d6 = report.fig6_delta_h_m;
+    let runs = [
+        ("uncorrected (Fig 4b)", Method::Nominal, Style::Dotted, 7),
+        (
+            "Eq 17 as printed, the paper's Δh",
+            Method::Corrected(-d6.paper),
+            Style::Line,
+            3,
+        ),
+        (
+            "Eq 17 with the sign fixed, our exact Δh",
+            Method::Corrected(d6.exact),
+            Style::Line,
+            0,
+        ),
+        (
+            "ours: nonlinear fit with the offset",
+            Method::Nonlinear,
+            Style::Line,
+            2,
+        ),
+    ];
+    let mut loc = Panel::new(
+        "Location error after calibration",
+        x_label,
+        "location error (m)",
+    )
+    .log();
+    let mut mom = Panel::new(
+        "Moment error after calibration",
+        x_label,
+        "moment error (A·m²)",
+    )
+    .log();
+    for (label, method, style, color) in runs {
+        let v = line_error_series(dh, method, None).map_err(e)?;
+        loc = loc.with(Series::new(label, pick(&v, false), style, color));
+        mom = mom.with(Series::new(label, pick(&v, true), style, color));
+    }
+    loc = loc.with(Series::level(
+        "paper: about Fig 4a's < 0.2 m",
+        0.2,
+        x0,
+        x1,
+        6,
+    ));
+    mom = mom.with(Series::level(
+        "paper: about Fig 4a's < 5e4 A·m²",
+        5e4,
+        x0,
+        x1,
+        6,
+    ));
+    let fig6 = figure(
+        "Fig 6: the noise-free line corrected with the Δh fitted at (20, 20, 100) m with σ = 1 pT",
+        &[loc, mom],
+        2,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(vec![
+        ("fig4a.svg", fig4a),
+        ("fig4b.svg", fig4b),
+        ("fig5.svg", fig5),
+        ("fig6.svg", fig6),
+    ])
+}
+
+/// Δh of Fig 5, m.
+pub const FIG5_DELTA_H: f64 = 0.005;
+
+/// Fig 5's curves along the §4.1 line, each (station x m, value): the first-order location
+/// error of Δh = [`FIG5_DELTA_H`] (m, Eq 8–10 through [`instrument_location_error`]), the
+/// tensor error it makes ‖ΔG‖ = ‖G(readings with Δh) − G(readings without)‖ (Frobenius of
+/// the measured tensors, nT/m, Eq 4), the paper's simplification ‖G‖ Δh/2h (Eq 12), the
+/// true ‖G‖ at the centre (nT/m), and ‖ΔG‖/‖G‖ in percent.
+///
+/// [`instrument_location_error`]: crate::physics::sensitivity::instrument_location_error
+pub struct Fig5 {
+    pub predicted: Vec<(f64, f64)>,
+    pub delta_g: Vec<(f64, f64)>,
+    pub simplified: Vec<(f64, f64)>,
+    pub g_norm: Vec<(f64, f64)>,
+    pub ratio_percent: Vec<(f64, f64)>,
+}
+
+pub fn fig5() -> Result<Fig5, PhysicsError> {
+    let dh = FIG5_DELTA_H;
+    let real = CrossGradiometer::with_delta_h(HALF_BASELINE, dh)?;
+    let nominal = CrossGradiometer::nominal(HALF_BASELINE)?;
+    let model = FieldModel::single(paper_source());
+    let stations = paper_line();
+    let with = simulate(&real, &model, &stations, None)?;
+    let without = simulate(&nominal, &model, &stations, None)?;
+    let n = stations.len();
+    let mut f = Fig5 {
+        predicted: Vec::with_capacity(n),
+        delta_g: Vec::with_capacity(n),
+        simplified: Vec::with_capacity(n),
+        g_norm: Vec::with_capacity(n),
+        ratio_percent: Vec::with_capacity(n),
+    };
+    let t = |r: &crate::physics::Readings| {
+        crate::physics::gradiometer::tensor_from_readings(r, HALF_BASELINE)
+    };
+    for ((pose, a), b) in stations.iter().zip(&with).zip(&without) {
+        let x = pose.centre.x;
+        if let Ok(v) = crate::physics::sensitivity::instrument_location_error(&real, &model, pose) {
+            f.predicted.push((x, v.norm()));
+        }
+        let d = (t(a) - t(b)).norm() / NT_PER_M;
+        let g = model.gradient(&pose.centre).norm() / NT_PER_M;
+        f.delta_g.push((x, d));
+        f.simplified.push((x, g * dh / (2.0 * HALF_BASELINE)));
+        f.g_norm.push((x, g));
+        f.ratio_percent.push((x, 100.0 * d / g));
+    }
+    Ok(f)
+}
+
+/// nT/m in T/m.
+const NT_PER_M: f64 = 1e-9;
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn fig5_the_offset_s_tensor_error_and_its_first_order_location_error() {
+        let f = fig5().unwrap();
+        assert_eq!(f.ratio_percent.len(), 100);
+        // The ratio is not "almost Δh/2h = 0.5 %" everywhere: it spans 0.36–0.54 %.
+        let (lo, hi) = f
+            .ratio_percent
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), p| {
+                (lo.min(p.1), hi.max(p.1))
+            });
+        assert!(
+            (0.35..0.38).contains(&lo) && (0.52..0.55).contains(&hi),
+            "{lo}..{hi}"
+        );
+        // Eq 8–10's first-order error against the error Euler makes (Fig 4b, noise-free).
+        let actual = line_error_series(FIG5_DELTA_H, Method::Nominal, None).unwrap();
+        assert_eq!(f.predicted.len(), 100);
+        for ((x, p), a) in f.predicted.iter().zip(&actual) {
+            let (a, _) = a.unwrap();
+            assert!((p - a).abs() < 0.03 * a + 0.02, "x = {x}: {p} against {a}");
+        }
+    }
     use super::*;
 
     #[test]

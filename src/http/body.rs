@@ -37,6 +37,8 @@ pub struct Negotiated {
     pub bytes: Bytes,
     pub input: Format,
     pub output: Format,
+    /// `Accept` asks for a picture (image/svg+xml) instead of the answer's data.
+    pub picture: bool,
 }
 
 fn header_str(h: &HeaderMap, name: header::HeaderName) -> Option<&str> {
@@ -62,6 +64,8 @@ impl FromRequest<super::AppState> for Negotiated {
         state: &super::AppState,
     ) -> impl Future<Output = Result<Self, Self::Rejection>> + Send {
         let formats = formats(req.headers());
+        let picture = header_str(req.headers(), header::ACCEPT)
+            .is_some_and(|a| contains_ignore_case(a, crate::jobs::pictures::SVG));
         let declared = req
             .headers()
             .get(header::CONTENT_LENGTH)
@@ -82,6 +86,7 @@ impl FromRequest<super::AppState> for Negotiated {
                 bytes,
                 input,
                 output,
+                picture,
             })
         }
     }

@@ -78,14 +78,19 @@ pub fn openapi_json() -> String {
     ApiDoc::openapi().to_pretty_json().unwrap_or_default()
 }
 
+/// What a job's answer looks like as a picture (SVG), from its request and its answer.
+type Picture<Req, Resp> = fn(&Req, &Resp) -> Result<String, JobError>;
+
 async fn run_job<Req, Resp>(
     state: &AppState,
     name: &'static str,
     body: Negotiated,
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
+    picture: Option<Picture<Req, Resp>>,
 ) -> Response
 where
-    Req: DeserializeOwned
+    Req: Clone
+        + DeserializeOwned
         + FromProto
         + body::ParallelJson
         + body::FusedJson
@@ -98,7 +103,11 @@ where
         bytes,
         input,
         output,
+        picture: wants_picture,
     } = body;
+    if wants_picture {
+        return run_picture(state, name, bytes, input, job, picture).await;
+    }
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
         // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
@@ -135,6 +144,52 @@ where
     }
 }
 
+/// A job answered as a picture: decoded, run and drawn on the pool (drawing is not cheap).
+async fn run_picture<Req, Resp>(
+    state: &AppState,
+    name: &'static str,
+    bytes: bytes::Bytes,
+    input: body::Format,
+    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
+    picture: Option<Picture<Req, Resp>>,
+) -> Response
+where
+    Req: Clone + DeserializeOwned + FromProto + body::ParallelJson + Send + 'static,
+    Resp: Send + 'static,
+{
+    let Some(picture) = picture else {
+        return ApiError(JobError::new(
+            crate::jobs::JobErrorKind::NotAcceptable,
+            "not acceptable",
+            format!(
+                "{name} answers application/json or application/x-protobuf; \
+                 image/svg+xml is for simulate and calibrate"
+            ),
+        ))
+        .into_response();
+    };
+    let result = state
+        .pool
+        .run(name, move |ctx| {
+            let req: Req = body::decode(bytes, input)?;
+            let kept = req.clone();
+            let answer = job(req, ctx)?;
+            picture(&kept, &answer)
+        })
+        .await;
+    match result {
+        Ok(svg) => {
+            let mut r = (StatusCode::OK, svg).into_response();
+            r.headers_mut().insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static(crate::jobs::pictures::SVG),
+            );
+            r
+        }
+        Err(e) => ApiError(e).into_response(),
+    }
+}
+
 /// Simulate survey readings (offsets, noise, background) and Euler's estimates from them.
 #[utoipa::path(
     post,
@@ -146,9 +201,10 @@ where
         )
     ),
     responses(
-        (status = 200, description = "Simulated samples and their estimates", content(
+        (status = 200, description = "Simulated samples and their estimates; with Accept: image/svg+xml, their picture", content(
             (SimulateResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf"),
+            (openapi::Svg = "image/svg+xml")
         )),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
@@ -159,7 +215,14 @@ where
     tag = "jobs"
 )]
 async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(&state, "simulate", body, crate::jobs::simulate::simulate).await
+    run_job(
+        &state,
+        "simulate",
+        body,
+        crate::jobs::simulate::simulate,
+        Some(crate::jobs::pictures::survey),
+    )
+    .await
 }
 
 /// Locate the source from raw four-sensor readings, per sample and optionally jointly.
@@ -177,6 +240,7 @@ async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
             (LocalizeResponse = "application/json"),
             (openapi::Protobuf = "application/x-protobuf")
         )),
+        (status = 406, description = "Accept asks for image/svg+xml, which localize does not draw", body = Problem, content_type = "application/problem+json"),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
@@ -186,7 +250,14 @@ async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
     tag = "jobs"
 )]
 async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(&state, "localize", body, crate::jobs::localize::localize).await
+    run_job(
+        &state,
+        "localize",
+        body,
+        crate::jobs::localize::localize,
+        None,
+    )
+    .await
 }
 
 /// Fit Δh from a rotation dataset, with a known source or blind.
@@ -200,9 +271,10 @@ async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
         )
     ),
     responses(
-        (status = 200, description = "The fitted Δh", content(
+        (status = 200, description = "The fitted parameters; with Accept: image/svg+xml, the residual before and after the fit", content(
             (CalibrateResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
+            (openapi::Protobuf = "application/x-protobuf"),
+            (openapi::Svg = "image/svg+xml")
         )),
         (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
@@ -213,7 +285,14 @@ async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
     tag = "jobs"
 )]
 async fn calibrate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(&state, "calibrate", body, crate::jobs::calibrate::calibrate).await
+    run_job(
+        &state,
+        "calibrate",
+        body,
+        crate::jobs::calibrate::calibrate,
+        Some(crate::jobs::pictures::calibration),
+    )
+    .await
 }
 
 /// Health and readiness answers.

@@ -25,6 +25,24 @@ impl utoipa::PartialSchema for Protobuf {
 
 impl utoipa::ToSchema for Protobuf {}
 
+/// A picture of the answer (`Accept: image/svg+xml`): an SVG document.
+pub struct Svg;
+
+impl utoipa::PartialSchema for Svg {
+    fn schema() -> RefOr<Schema> {
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .description(Some(
+                "An SVG document picturing the answer: for simulate, the errors along the \
+                 survey with their predictions and the estimates in plan view; for calibrate, \
+                 each rotation's residual against its heading before and after the fit.",
+            ))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for Svg {}
+
 /// The request examples: the bodies in `examples/`, which a test runs.
 const EXAMPLES: [(&str, &str, &str); 3] = [
     (

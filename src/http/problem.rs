@@ -33,6 +33,7 @@ pub fn status_of(kind: JobErrorKind) -> StatusCode {
         JobErrorKind::Invalid => StatusCode::UNPROCESSABLE_ENTITY,
         JobErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
         JobErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        JobErrorKind::NotAcceptable => StatusCode::NOT_ACCEPTABLE,
         JobErrorKind::Overloaded | JobErrorKind::Timeout => StatusCode::SERVICE_UNAVAILABLE,
         JobErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
     }

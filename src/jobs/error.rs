@@ -24,6 +24,8 @@ pub enum JobErrorKind {
     TooLarge,
     /// Content-Type not JSON or protobuf (415 / INVALID_ARGUMENT).
     UnsupportedMediaType,
+    /// Accept asks for a form the route cannot give, e.g. a picture of a localize job (406).
+    NotAcceptable,
     /// The server is at capacity (503 + Retry-After / RESOURCE_EXHAUSTED).
     Overloaded,
     /// The job ran past its time limit (503 / DEADLINE_EXCEEDED).

@@ -19,6 +19,7 @@ pub mod context;
 pub mod error;
 pub mod estimate;
 pub mod localize;
+pub mod pictures;
 pub mod schema;
 pub mod simulate;
 pub mod spec;

@@ -8,6 +8,7 @@ mod grpc;
 mod helpers;
 mod instrument;
 mod ops;
+mod pictures;
 mod properties;
 mod rest;
 mod uncertainty;

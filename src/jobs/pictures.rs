@@ -1,0 +1,380 @@
+//! What the pictures of a job show (`Accept: image/svg+xml` on simulate and calibrate): drawn
+//! with [`crate::plots`] from the request and the job's answer.
+//!
+//! - A survey: the location error along the survey beside its predictions (the first-order
+//!   error of the offsets and response the estimates ignored, and the 1-σ error the reading
+//!   noise gives), the moment error likewise, and the estimates against the true sources in
+//!   plan view.
+//! - A calibration: for each rotation, the RMS over the twelve readings of measured minus
+//!   modelled (nT), against the rotation's heading, before the fit (the request's instrument)
+//!   and after it (the fitted one); for the magnitude-only array calibration, the RMS over the
+//!   sensors of |C_k⁻¹(reading − b_k)| − |F| instead.
+
+use super::calibrate::{CalibrateRequest, CalibrateResponse, Model};
+use super::check::Check;
+use super::simulate::{SimulateRequest, SimulateResponse};
+use super::spec::{GradiometerSpec, NT};
+use super::{JobError, JobErrorKind};
+use crate::physics::{CrossGradiometer, Dipole, FieldModel, Readings, Vec3};
+use crate::plots::{Panel, Series, Style, figure};
+
+/// The SVG media type.
+pub const SVG: &str = "image/svg+xml";
+
+fn drawing_failed(e: crate::plots::PlotError) -> JobError {
+    JobError::new(
+        JobErrorKind::Internal,
+        "the picture could not be drawn",
+        e.to_string(),
+    )
+}
+
+/// Distance along the survey from its first station, m: the path through the stations.
+fn along(positions: &[[f64; 3]]) -> Vec<f64> {
+    let mut d = 0.0;
+    let mut out = Vec::with_capacity(positions.len());
+    for (i, p) in positions.iter().enumerate() {
+        if i > 0 {
+            let q = positions[i - 1];
+            d += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        }
+        out.push(d);
+    }
+    out
+}
+
+/// A simulate answer as a picture: errors along the survey with their predictions, and the
+/// estimates in plan view (world x east, y north, m).
+pub fn survey(req: &SimulateRequest, resp: &SimulateResponse) -> Result<String, JobError> {
+    if req.skip_estimates || resp.samples.iter().all(|s| s.estimate.is_none()) {
+        return Err(JobError::field(
+            "invalid simulate request",
+            "/skip_estimates",
+            "a picture of a survey shows its estimates: leave skip_estimates false",
+        ));
+    }
+    let positions: Vec<[f64; 3]> = resp.samples.iter().map(|s| s.position_m).collect();
+    let x = along(&positions);
+    let series = |f: &dyn Fn(&super::Estimate) -> Option<f64>| -> Vec<(f64, f64)> {
+        resp.samples
+            .iter()
+            .zip(&x)
+            .filter_map(|(s, &x)| Some((x, f(s.estimate.as_ref()?)?)))
+            .collect()
+    };
+    let x_label = "distance along the survey (m)";
+    let loc = series(&|e| e.location_error_m);
+    let predicted = series(&|e| e.predicted_location_error_m);
+    let noise_sigma = series(&|e| {
+        let c = e.position_covariance_m2?;
+        Some((c[0][0] + c[1][1] + c[2][2]).sqrt())
+    });
+    let mut a = Panel::new(
+        "Location error along the survey",
+        x_label,
+        "location error (m)",
+    )
+    .log()
+    .with(Series::new(
+        "error against the true source",
+        loc,
+        Style::Line,
+        0,
+    ));
+    if predicted.iter().any(|p| p.1 > 0.0) {
+        a = a.with(Series::new(
+            "predicted: offsets and response ignored",
+            predicted,
+            Style::Dashed,
+            1,
+        ));
+    }
+    if !noise_sigma.is_empty() {
+        a = a.with(Series::new(
+            "predicted 1σ of the reading noise",
+            noise_sigma,
+            Style::Dotted,
+            2,
+        ));
+    }
+    let moment = series(&|e| e.moment_error_am2);
+    let moment_sigma = series(&|e| {
+        let s = e.moment_std_am2?;
+        Some((s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt())
+    });
+    let mut b = Panel::new(
+        "Moment error along the survey",
+        x_label,
+        "moment error (A·m²)",
+    )
+    .log()
+    .with(Series::new(
+        "error against the true source",
+        moment,
+        Style::Line,
+        0,
+    ));
+    if !moment_sigma.is_empty() {
+        b = b.with(Series::new(
+            "predicted 1σ of the reading noise",
+            moment_sigma,
+            Style::Dotted,
+            2,
+        ));
+    }
+    let estimates: Vec<(f64, f64)> = resp
+        .samples
+        .iter()
+        .filter_map(|s| s.estimate.as_ref()?.source_position_m)
+        .map(|p| (p[0], p[1]))
+        .collect();
+    let sources: Vec<(f64, f64)> = req
+        .source
+        .iter()
+        .chain(req.sources.iter().flatten())
+        .map(|d| (d.position_m[0], d.position_m[1]))
+        .collect();
+    let c = Panel::new("Estimates in plan view", "east, x (m)", "north, y (m)")
+        .plan()
+        .with(Series::new("estimated source", estimates, Style::Points, 0))
+        .with(Series::new("true source", sources, Style::Cross, 3));
+    let title = match &resp.summary {
+        Some(s) => format!(
+            "Survey of {} stations: Euler with the nominal instrument — location error max {:.3} m, median {:.3} m",
+            resp.samples.len(),
+            s.max_location_error_m,
+            s.median_location_error_m
+        ),
+        None => format!("Survey of {} stations", resp.samples.len()),
+    };
+    figure(&title, &[a, b, c], 3).map_err(drawing_failed)
+}
+
+/// RMS of the twelve components of `a − b`, nT (both in T).
+fn rms_nt(a: &Readings, b: &Readings) -> f64 {
+    let s: f64 = a.iter().zip(b).map(|(x, y)| (x - y).norm_squared()).sum();
+    (s / 12.0).sqrt() / NT
+}
+
+/// The instrument a gradiometer spec describes (the job has checked it).
+fn instrument(spec: &GradiometerSpec) -> Result<CrossGradiometer, JobError> {
+    let mut c = Check::default();
+    let g = c.gradiometer(|| "/gradiometer".into(), spec);
+    c.finish("invalid calibrate request")?;
+    g.ok_or_else(|| JobError::field("invalid calibrate request", "/gradiometer", "no instrument"))
+}
+
+/// A calibrate answer as a picture: each rotation's residual against its heading, before the
+/// fit and after it.
+pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<String, JobError> {
+    let mut c = Check::default();
+    let centre = req.position_m.unwrap_or([0.0; 3]);
+    let mut poses = Vec::with_capacity(req.rotations.len());
+    let mut readings = Vec::with_capacity(req.rotations.len());
+    for (i, r) in req.rotations.iter().enumerate() {
+        let (pose, _) = c.pose(
+            &|| format!("/rotations/{i}"),
+            &centre,
+            r.heading_deg,
+            r.attitude_deg,
+        );
+        poses.push(pose);
+        readings.push(r.readings_nt.map(|v| Vec3::from(v) * NT));
+    }
+    c.finish("invalid calibrate request")?;
+    let headings: Vec<f64> = poses.iter().map(|p| p.attitude_deg()[2]).collect();
+    let background = Vec3::from(req.background_nt.unwrap_or([0.0; 3])) * NT;
+    let h = req.gradiometer.half_baseline_m;
+
+    // Before and after: the instruments, and the field model they are compared in.
+    let (before, after, model, what): (
+        CrossGradiometer,
+        Option<CrossGradiometer>,
+        FieldModel,
+        String,
+    ) = match req.model {
+        Model::Exact | Model::Linearized => {
+            let source = req
+                .source
+                .map(|d| (d.position_m, d.moment_am2))
+                .or(resp.source.as_ref().map(|s| (s.position_m, s.moment_am2)));
+            let Some((p, m)) = source else {
+                return Err(JobError::field(
+                    "invalid calibrate request",
+                    "/source",
+                    "no source to compare with",
+                ));
+            };
+            let dh = resp.delta_h_m.unwrap_or(0.0);
+            let fitted = CrossGradiometer::with_delta_h(h, dh).map_err(|e| {
+                JobError::new(
+                    JobErrorKind::Internal,
+                    "the picture could not be drawn",
+                    e.to_string(),
+                )
+            })?;
+            let model = FieldModel {
+                dipoles: vec![Dipole::new(Vec3::from(p), Vec3::from(m))],
+                background,
+            };
+            (
+                instrument(&req.gradiometer)?,
+                Some(fitted),
+                model,
+                format!("Δh = {dh:.7} m"),
+            )
+        }
+        Model::Offsets => {
+            let Some(d) = req.source else {
+                return Err(JobError::field(
+                    "invalid calibrate request",
+                    "/source",
+                    "no source to compare with",
+                ));
+            };
+            let model = FieldModel {
+                dipoles: vec![Dipole::new(
+                    Vec3::from(d.position_m),
+                    Vec3::from(d.moment_am2),
+                )],
+                background,
+            };
+            let after = match &resp.gradiometer {
+                Some(g) if resp.sensor_offsets_m.is_some() => Some(instrument(g)?),
+                _ => None,
+            };
+            let what = match resp.sensor_offsets_m {
+                Some(o) => format!("δ₁ = ({:.6}, {:.6}, {:.6}) m", o[0][0], o[0][1], o[0][2]),
+                None => format!(
+                    "rank {} of 12: offsets undetermined",
+                    resp.rank.unwrap_or(0)
+                ),
+            };
+            (instrument(&req.gradiometer)?, after, model, what)
+        }
+        Model::Array => {
+            let after = match &resp.gradiometer {
+                Some(g) => Some(instrument(g)?),
+                None => None,
+            };
+            let before = instrument(&req.gradiometer)?;
+            if let (None, Some(f)) = (req.field_nt, req.field_magnitude_nt) {
+                return array_magnitude(&before, after.as_ref(), &readings, &headings, f * NT);
+            }
+            let field = Vec3::from(req.field_nt.unwrap_or([0.0; 3])) * NT;
+            let model = FieldModel {
+                dipoles: vec![],
+                background: field,
+            };
+            (
+                before,
+                after,
+                model,
+                "gains and biases in a uniform field".into(),
+            )
+        }
+    };
+    let residuals = |g: &CrossGradiometer| -> Result<Vec<(f64, f64)>, JobError> {
+        poses
+            .iter()
+            .zip(&readings)
+            .zip(&headings)
+            .map(|((pose, r), &hd)| {
+                let modelled = g.readings(&model, pose).map_err(|e| {
+                    JobError::new(
+                        JobErrorKind::Internal,
+                        "the picture could not be drawn",
+                        e.to_string(),
+                    )
+                })?;
+                Ok((hd, rms_nt(r, &modelled)))
+            })
+            .collect()
+    };
+    let before_pts = residuals(&before)?;
+    let mut panel = Panel::new(
+        "Residual of each rotation: measured − modelled readings",
+        "heading (deg)",
+        "RMS residual of the 12 readings (nT)",
+    )
+    .log()
+    .with(Series::new(
+        "before the fit (the request's instrument)",
+        before_pts.clone(),
+        Style::Points,
+        3,
+    ));
+    let mut title = format!("Calibration, model {}: {what}", model_name(req.model));
+    if let Some(g) = &after {
+        let after_pts = residuals(g)?;
+        title += &format!(
+            " — RMS residual {:.3e} nT before, {:.3e} nT after",
+            overall(&before_pts),
+            overall(&after_pts)
+        );
+        panel = panel.with(Series::new("after the fit", after_pts, Style::Points, 2));
+    }
+    figure(&title, &[panel], 1).map_err(drawing_failed)
+}
+
+/// The RMS of per-rotation RMS values.
+fn overall(points: &[(f64, f64)]) -> f64 {
+    (points.iter().map(|p| p.1 * p.1).sum::<f64>() / points.len().max(1) as f64).sqrt()
+}
+
+fn model_name(m: Model) -> &'static str {
+    match m {
+        Model::Exact => "exact",
+        Model::Linearized => "linearized",
+        Model::Array => "array",
+        Model::Offsets => "offsets",
+    }
+}
+
+/// The magnitude-only array calibration: RMS over the sensors of |C_k⁻¹(r_k − b_k)| − |F|, nT.
+fn array_magnitude(
+    before: &CrossGradiometer,
+    after: Option<&CrossGradiometer>,
+    readings: &[Readings],
+    headings: &[f64],
+    magnitude_t: f64,
+) -> Result<String, JobError> {
+    let residuals = |g: &CrossGradiometer| -> Vec<(f64, f64)> {
+        readings
+            .iter()
+            .zip(headings)
+            .map(|(r, &hd)| {
+                let undone = g.undo_response(r);
+                let s: f64 = undone
+                    .iter()
+                    .map(|v| (v.norm() - magnitude_t).powi(2))
+                    .sum();
+                (hd, (s / 4.0).sqrt() / NT)
+            })
+            .collect()
+    };
+    let before_pts = residuals(before);
+    let mut panel = Panel::new(
+        "Residual of each rotation: corrected field magnitude − |F|",
+        "heading (deg)",
+        "RMS over the sensors of |C⁻¹(r − b)| − |F| (nT)",
+    )
+    .log()
+    .with(Series::new(
+        "before the fit (the request's instrument)",
+        before_pts.clone(),
+        Style::Points,
+        3,
+    ));
+    let mut title = "Calibration, model array (field magnitude only)".to_string();
+    if let Some(g) = after {
+        let after_pts = residuals(g);
+        title += &format!(
+            " — RMS residual {:.3e} nT before, {:.3e} nT after",
+            overall(&before_pts),
+            overall(&after_pts)
+        );
+        panel = panel.with(Series::new("after the fit", after_pts, Style::Points, 2));
+    }
+    figure(&title, &[panel], 1).map_err(drawing_failed)
+}

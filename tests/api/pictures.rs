@@ -1,0 +1,217 @@
+//! Pictures: `Accept: image/svg+xml` on simulate and calibrate, and `reproduce`'s figures.
+//! Each SVG is rendered to pixels (resvg, no fonts: the shapes only) and must not be blank;
+//! its numbers are checked against the JSON answer of the same request.
+
+use crate::helpers::*;
+
+/// Fraction of the rendered picture's pixels that are not white.
+fn ink(svg: &str) -> f64 {
+    let tree = resvg::usvg::Tree::from_str(svg, &resvg::usvg::Options::default())
+        .unwrap_or_else(|e| panic!("not an SVG document: {e}"));
+    let size = tree.size().to_int_size();
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).unwrap();
+    resvg::render(
+        &tree,
+        resvg::tiny_skia::Transform::default(),
+        &mut pixmap.as_mut(),
+    );
+    let inked = pixmap
+        .pixels()
+        .iter()
+        .filter(|p| p.alpha() > 0 && (p.red() < 240 || p.green() < 240 || p.blue() < 240))
+        .count();
+    inked as f64 / (size.width() * size.height()) as f64
+}
+
+async fn post_svg(app: &TestApp, path: &str, body: Vec<u8>) -> reqwest::Response {
+    app.http
+        .post(app.url(path))
+        .header("content-type", "application/json")
+        .header("accept", "image/svg+xml")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+}
+
+/// The number after `label` in `text` (e.g. the "1.234e-5" of "after 1.234e-5 nT").
+fn number_after(text: &str, label: &str) -> f64 {
+    let at = text.find(label).unwrap_or_else(|| panic!("no {label:?}")) + label.len();
+    let tail: String = text[at..]
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | '-' | '+'))
+        .collect();
+    tail.parse()
+        .unwrap_or_else(|_| panic!("no number after {label:?}: {tail:?}"))
+}
+
+#[tokio::test]
+async fn a_survey_s_picture_shows_its_errors_and_estimates() {
+    let app = spawn_app().await;
+    let body = std::fs::read("examples/simulate.json").unwrap();
+    let json: serde_json::Value = app
+        .post_raw("/v1/simulate", "application/json", body.clone())
+        .await
+        .json()
+        .await
+        .unwrap();
+    let resp = post_svg(&app, "/v1/simulate", body).await;
+    assert_eq!(resp.status(), 200);
+    assert_eq!(resp.headers()["content-type"], "image/svg+xml");
+    let svg = resp.text().await.unwrap();
+    let ink = ink(&svg);
+    assert!(ink > 0.02, "the picture is blank: {ink}");
+    for label in [
+        "location error (m)",
+        "moment error (A·m²)",
+        "distance along the survey (m)",
+        "east, x (m)",
+        "north, y (m)",
+        "error against the true source",
+        "predicted: offsets and response ignored",
+        "true source",
+    ] {
+        assert!(svg.contains(label), "no {label:?} in the picture");
+    }
+    // The title's numbers are the JSON answer's.
+    let max = json["summary"]["max_location_error_m"].as_f64().unwrap();
+    let shown = number_after(&svg, "location error max");
+    assert!((shown - max).abs() < 6e-4, "{shown} against {max}");
+}
+
+#[tokio::test]
+async fn a_calibration_s_picture_shows_the_residual_fall() {
+    let app = spawn_app().await;
+    // Δh (exact model): the nominal instrument leaves ~0.1 nT, the fitted one ~1e-6 nT.
+    let svg = post_svg(
+        &app,
+        "/v1/calibrate",
+        std::fs::read("examples/calibrate.json").unwrap(),
+    )
+    .await
+    .text()
+    .await
+    .unwrap();
+    assert!(ink(&svg) > 0.01, "blank");
+    assert!(
+        svg.contains("heading (deg)") && svg.contains("after the fit"),
+        "labels"
+    );
+    let (before, after) = (
+        number_after(&svg, "RMS residual"),
+        number_after(&svg, "nT before,"),
+    );
+    assert!(before > 1e-2 && after < 1e-4, "{before} → {after}");
+    // Array, known field: hundreds of nT of gain and bias error before, noise after.
+    let svg = post_svg(
+        &app,
+        "/v1/calibrate",
+        std::fs::read("examples/calibrate-array.json").unwrap(),
+    )
+    .await
+    .text()
+    .await
+    .unwrap();
+    assert!(ink(&svg) > 0.01, "blank");
+    let (before, after) = (
+        number_after(&svg, "RMS residual"),
+        number_after(&svg, "nT before,"),
+    );
+    assert!(before > 10.0 && after < 1e-2, "{before} → {after}");
+    // Array, field magnitude only: the magnitude residual, before and after.
+    let mut req: serde_json::Value =
+        serde_json::from_slice(&std::fs::read("examples/calibrate-array.json").unwrap()).unwrap();
+    let f = req.as_object_mut().unwrap().remove("field_nt").unwrap();
+    let f: Vec<f64> = serde_json::from_value(f).unwrap();
+    req["field_magnitude_nt"] = serde_json::json!(f.iter().map(|x| x * x).sum::<f64>().sqrt());
+    let resp = post_svg(&app, "/v1/calibrate", serde_json::to_vec(&req).unwrap()).await;
+    assert_eq!(resp.status(), 200);
+    let svg = resp.text().await.unwrap();
+    assert!(
+        svg.contains("field magnitude only"),
+        "the magnitude residual"
+    );
+    let (before, after) = (
+        number_after(&svg, "RMS residual"),
+        number_after(&svg, "nT before,"),
+    );
+    assert!(before > 10.0 && after < 0.1, "{before} → {after}");
+}
+
+#[tokio::test]
+async fn pictures_only_where_they_mean_something() {
+    let app = spawn_app().await;
+    let mut req = paper_line(0.0, 10);
+    req.skip_estimates = true;
+    let resp = post_svg(&app, "/v1/simulate", serde_json::to_vec(&req).unwrap()).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/skip_estimates"]);
+    let resp = post_svg(
+        &app,
+        "/v1/localize",
+        std::fs::read("examples/localize.json").unwrap(),
+    )
+    .await;
+    assert_eq!(resp.status(), 406);
+    // A bad request is refused as it is without the picture.
+    let mut req = paper_line(0.0, 10);
+    req.gradiometer.half_baseline_m = -1.0;
+    let resp = post_svg(&app, "/v1/simulate", serde_json::to_vec(&req).unwrap()).await;
+    assert_eq!(resp.status(), 422);
+}
+
+#[test]
+fn reproduce_draws_the_paper_s_figures_beside_ours() {
+    let report = magtensor::reproduce::run().unwrap();
+    let figures = magtensor::reproduce::plots(&report).unwrap();
+    let names: Vec<&str> = figures.iter().map(|f| f.0).collect();
+    assert_eq!(names, ["fig4a.svg", "fig4b.svg", "fig5.svg", "fig6.svg"]);
+    for (name, svg) in &figures {
+        let ink = ink(svg);
+        assert!(ink > 0.02, "{name} is blank: {ink}");
+        assert!(
+            svg.contains("station x along the line (m)"),
+            "{name}: x label"
+        );
+        assert!(
+            svg.contains("paper"),
+            "{name}: the paper's statement beside ours"
+        );
+    }
+    // Fig 4b's axis covers the 2 m the paper states and the 1.5 m we find.
+    assert!(figures[1].1.contains("paper: location up to 2 m"));
+}
+
+#[tokio::test]
+async fn the_figures_in_docs_are_what_the_code_draws() {
+    let report = magtensor::reproduce::run().unwrap();
+    let mut figures: Vec<(String, String)> = magtensor::reproduce::plots(&report)
+        .unwrap()
+        .into_iter()
+        .map(|(n, s)| (n.to_string(), s))
+        .collect();
+    let app = spawn_app().await;
+    for (name, path, example) in [
+        ("survey.svg", "/v1/simulate", "simulate.json"),
+        ("calibrate-array.svg", "/v1/calibrate", "calibrate-array.json"),
+    ] {
+        let body = std::fs::read(format!("examples/{example}")).unwrap();
+        let svg = post_svg(&app, path, body).await.text().await.unwrap();
+        figures.push((name.to_string(), svg));
+    }
+    let bless = std::env::var_os("MAGTENSOR_BLESS").is_some();
+    for (name, svg) in figures {
+        let file = format!("docs/figures/{name}");
+        if bless {
+            std::fs::write(&file, &svg).unwrap();
+        } else {
+            let committed = std::fs::read_to_string(&file).unwrap_or_default();
+            assert!(
+                committed == svg,
+                "{file} is not what the code draws: MAGTENSOR_BLESS=1 cargo test --release --test api pictures"
+            );
+        }
+    }
+}
