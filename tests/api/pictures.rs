@@ -195,7 +195,11 @@ async fn the_figures_in_docs_are_what_the_code_draws() {
     let app = spawn_app().await;
     for (name, path, example) in [
         ("survey.svg", "/v1/simulate", "simulate.json"),
-        ("calibrate-array.svg", "/v1/calibrate", "calibrate-array.json"),
+        (
+            "calibrate-array.svg",
+            "/v1/calibrate",
+            "calibrate-array.json",
+        ),
     ] {
         let body = std::fs::read(format!("examples/{example}")).unwrap();
         let svg = post_svg(&app, path, body).await.text().await.unwrap();
