@@ -16,11 +16,12 @@ use bytes::Bytes;
 use clap::{Args, ValueEnum};
 use serde::de::DeserializeOwned;
 
+use crate::config::LimitConfig;
 use crate::http::body::{self, Format, JsonChunks};
 use crate::http::problem::{Problem, status_of};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
 use crate::jobs::localize::{LocalizeRequest, localize};
-use crate::jobs::{JobContext, JobError, JobErrorKind, JobRequest, Limits};
+use crate::jobs::{JobContext, JobError, JobErrorKind, JobRequest};
 use crate::wire::{FromProto, ToProto};
 
 /// Exit status of a run that stopped on its input (a refused request, a bad row).
@@ -38,34 +39,7 @@ pub struct IoArgs {
     #[arg(long, default_value = "-")]
     pub output: String,
     #[command(flatten)]
-    pub limits: LimitArgs,
-}
-
-/// The service's limits (the same flags, variables and defaults as `magtensor serve`).
-#[derive(Debug, Clone, Args)]
-pub struct LimitArgs {
-    /// Largest JSON request, bytes.
-    #[arg(long, env = "MAGTENSOR_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
-    pub max_body_bytes: usize,
-    /// Most samples of a localize job (a CSV chunk), or stations/points of a simulate job.
-    #[arg(long, env = "MAGTENSOR_MAX_SAMPLES", default_value_t = 1_000_000)]
-    pub max_samples: usize,
-    /// Most rotations of a calibrate job.
-    #[arg(long, env = "MAGTENSOR_MAX_ROTATIONS", default_value_t = 10_000)]
-    pub max_rotations: usize,
-    /// Most samples of a joint fit.
-    #[arg(long, env = "MAGTENSOR_MAX_JOINT_SAMPLES", default_value_t = 200_000)]
-    pub max_joint_samples: usize,
-}
-
-impl LimitArgs {
-    fn limits(&self) -> Limits {
-        Limits {
-            max_samples: self.max_samples,
-            max_rotations: self.max_rotations,
-            max_joint_samples: self.max_joint_samples,
-        }
-    }
+    pub limits: LimitConfig,
 }
 
 /// What `--input` holds.
@@ -159,6 +133,7 @@ where
     Req: DeserializeOwned + FromProto + body::ParallelJson + body::FusedJson + JobRequest,
     Resp: JsonChunks + ToProto,
 {
+    io.limits.validate().map_err(|e| Failure::io("limits", e))?;
     let bytes = read_limited(&io.input, io.limits.max_body_bytes)?;
     let ctx = JobContext::new(io.limits.limits());
     let req: Req = body::decode(bytes, Format::Json).map_err(Failure::problem)?;
@@ -358,6 +333,10 @@ impl Chunk {
 
 /// `magtensor localize` on CSV: read a chunk, localise it as columns, write its rows, repeat.
 fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
+    args.io
+        .limits
+        .validate()
+        .map_err(|e| Failure::io("limits", e))?;
     let template = csv_template(args)?;
     let ctx = JobContext::new(args.io.limits.limits());
     let input = &args.io.input;

@@ -20,18 +20,8 @@ pub struct ServeConfig {
     /// Jobs running or waiting at once; more are refused with 503 / RESOURCE_EXHAUSTED.
     #[arg(long, env = "MAGTENSOR_MAX_JOBS", default_value_t = 64)]
     pub max_jobs: usize,
-    /// Largest request body (REST) or message (gRPC), bytes.
-    #[arg(long, env = "MAGTENSOR_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
-    pub max_body_bytes: usize,
-    /// Most samples of a localize job, or stations/points of a simulate job.
-    #[arg(long, env = "MAGTENSOR_MAX_SAMPLES", default_value_t = 1_000_000)]
-    pub max_samples: usize,
-    /// Most rotations of a calibrate job.
-    #[arg(long, env = "MAGTENSOR_MAX_ROTATIONS", default_value_t = 10_000)]
-    pub max_rotations: usize,
-    /// Most samples of a joint fit.
-    #[arg(long, env = "MAGTENSOR_MAX_JOINT_SAMPLES", default_value_t = 200_000)]
-    pub max_joint_samples: usize,
+    #[command(flatten)]
+    pub limits: LimitConfig,
     /// Time limit of one request, seconds.
     #[arg(long, env = "MAGTENSOR_REQUEST_TIMEOUT", default_value_t = 30.0)]
     pub request_timeout: f64,
@@ -55,10 +45,7 @@ impl ServeConfig {
             listen,
             workers: 0,
             max_jobs: 64,
-            max_body_bytes: 64 * 1024 * 1024,
-            max_samples: 1_000_000,
-            max_rotations: 10_000,
-            max_joint_samples: 200_000,
+            limits: LimitConfig::default(),
             request_timeout: 30.0,
             shutdown_delay: 0.0,
             log_format: LogFormat::Text,
@@ -71,14 +58,7 @@ impl ServeConfig {
         if self.max_jobs == 0 {
             return Err("--max-jobs must be at least 1".into());
         }
-        if self.max_body_bytes < 1024 {
-            return Err("--max-body-bytes must be at least 1024".into());
-        }
-        if self.max_samples == 0 || self.max_rotations < 2 || self.max_joint_samples == 0 {
-            return Err(
-                "--max-samples and --max-joint-samples must be >= 1, --max-rotations >= 2".into(),
-            );
-        }
+        self.limits.validate()?;
         if !(self.request_timeout.is_finite()
             && self.request_timeout > 0.0
             && self.request_timeout <= 86_400.0)
@@ -92,14 +72,64 @@ impl ServeConfig {
     }
 
     pub fn limits(&self) -> Limits {
+        self.limits.limits()
+    }
+
+    pub fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.request_timeout)
+    }
+}
+
+/// What one request may ask for: the same flags, variables and defaults for `magtensor serve`
+/// and for the batch commands on files.
+#[derive(Debug, Clone, Args)]
+pub struct LimitConfig {
+    /// Largest request body (REST), message (gRPC) or JSON input file, bytes.
+    #[arg(long, env = "MAGTENSOR_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
+    pub max_body_bytes: usize,
+    /// Most samples of a localize job (a CSV chunk), or stations/points of a simulate job.
+    #[arg(long, env = "MAGTENSOR_MAX_SAMPLES", default_value_t = 1_000_000)]
+    pub max_samples: usize,
+    /// Most rotations of a calibrate job.
+    #[arg(long, env = "MAGTENSOR_MAX_ROTATIONS", default_value_t = 10_000)]
+    pub max_rotations: usize,
+    /// Most samples of a joint fit.
+    #[arg(long, env = "MAGTENSOR_MAX_JOINT_SAMPLES", default_value_t = 200_000)]
+    pub max_joint_samples: usize,
+}
+
+impl Default for LimitConfig {
+    fn default() -> Self {
+        let l = Limits::default();
+        Self {
+            max_body_bytes: 64 * 1024 * 1024,
+            max_samples: l.max_samples,
+            max_rotations: l.max_rotations,
+            max_joint_samples: l.max_joint_samples,
+        }
+    }
+}
+
+impl LimitConfig {
+    /// Check every limit; a bad one is refused with a message naming its flag.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.max_body_bytes < 1024 {
+            return Err("--max-body-bytes must be at least 1024".into());
+        }
+        if self.max_samples == 0 || self.max_rotations < 2 || self.max_joint_samples == 0 {
+            return Err(
+                "--max-samples and --max-joint-samples must be >= 1, --max-rotations >= 2".into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// The job limits (the body limit is the transport's).
+    pub fn limits(&self) -> Limits {
         Limits {
             max_samples: self.max_samples,
             max_rotations: self.max_rotations,
             max_joint_samples: self.max_joint_samples,
         }
-    }
-
-    pub fn timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.request_timeout)
     }
 }

@@ -81,7 +81,7 @@ impl Application {
             pool: pool.clone(),
             metrics: crate::telemetry::metrics(),
             ready: Arc::new(AtomicBool::new(true)),
-            max_body_bytes: config.max_body_bytes,
+            max_body_bytes: config.limits.max_body_bytes,
         });
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -100,7 +100,7 @@ impl Application {
             .map_err(|e| format!("reflection: {e}"))?;
         let grpc =
             proto::magtensor_service_server::MagtensorServiceServer::new(GrpcService::new(pool))
-                .max_decoding_message_size(config.max_body_bytes)
+                .max_decoding_message_size(config.limits.max_body_bytes)
                 .max_encoding_message_size(usize::MAX);
         let grpc_router = tonic::service::Routes::new(grpc)
             .add_service(health)

@@ -340,9 +340,9 @@ async fn malformed_bodies_are_400_and_wrong_types_415() {
 #[tokio::test]
 async fn limits_are_named() {
     let app = spawn_with(|c| {
-        c.max_body_bytes = 4096;
-        c.max_samples = 5;
-        c.max_rotations = 3;
+        c.limits.max_body_bytes = 4096;
+        c.limits.max_samples = 5;
+        c.limits.max_rotations = 3;
     })
     .await;
     let big = vec![b' '; 10_000];
@@ -435,7 +435,7 @@ async fn chunked_post(app: &TestApp, path: &str, body: &[u8], chunk: usize) -> (
 
 #[tokio::test]
 async fn a_body_in_many_chunks_is_read_whole_and_held_to_the_limit() {
-    let app = spawn_with(|c| c.max_body_bytes = 64 * 1024).await;
+    let app = spawn_with(|c| c.limits.max_body_bytes = 64 * 1024).await;
     let req = localize_request(
         samples_of(
             &app.post_json("/v1/simulate", &paper_line(0.0, 30))
@@ -508,7 +508,7 @@ async fn a_valid_body_with_anything_after_it_is_malformed() {
 /// before answering, whether the body declares its length or comes in chunks.
 #[tokio::test]
 async fn a_client_that_writes_its_whole_body_first_reads_the_413() {
-    let app = spawn_with(|c| c.max_body_bytes = 1 << 20).await;
+    let app = spawn_with(|c| c.limits.max_body_bytes = 1 << 20).await;
     let addr = app.addr;
     for chunked in [false, true] {
         let (wrote, status, text) = tokio::task::spawn_blocking(move || {

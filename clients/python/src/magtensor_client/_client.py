@@ -175,6 +175,16 @@ def _vec3(v: Any) -> pb.Vec3:
     return pb.Vec3(x=x, y=y, z=z)
 
 
+def _set_options(msg: Any, background_nt: Any, sigma_nt: float | None, max_relative_error: float | None) -> None:
+    """The options a LocalizeRequest and a StreamConfig share, set where given."""
+    if background_nt is not None:
+        msg.background_nt.CopyFrom(_vec3(background_nt))
+    if sigma_nt is not None:
+        msg.sigma_nt = float(sigma_nt)
+    if max_relative_error is not None:
+        msg.max_relative_error = float(max_relative_error)
+
+
 def gradiometer_pb(g: Mapping[str, Any]) -> pb.Gradiometer:
     """The JSON gradiometer object (`half_baseline_m`, optional `sensor_offsets_m` 4×3,
     `sensor_gains` 4×3×3, `sensor_biases_nt` 4×3) as its protobuf message."""
@@ -426,12 +436,7 @@ class Client:
             joint=joint,
             estimate_background=estimate_background,
         )
-        if background_nt is not None:
-            msg.background_nt.CopyFrom(_vec3(background_nt))
-        if sigma_nt is not None:
-            msg.sigma_nt = float(sigma_nt)
-        if max_relative_error is not None:
-            msg.max_relative_error = float(max_relative_error)
+        _set_options(msg, background_nt, sigma_nt, max_relative_error)
         r = self._post("/v1/localize", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         answer = pb.LocalizeResponse.FromString(r.content)
         est = _estimates_from_pb(answer.estimate_columns)
@@ -530,12 +535,7 @@ class Client:
         if method not in _METHOD:
             raise ValueError(f"method must be euler or nonlinear, got {method!r}")
         config = pb.StreamConfig(gradiometer=gradiometer_pb(gradiometer), method=_METHOD[method])
-        if background_nt is not None:
-            config.background_nt.CopyFrom(_vec3(background_nt))
-        if sigma_nt is not None:
-            config.sigma_nt = float(sigma_nt)
-        if max_relative_error is not None:
-            config.max_relative_error = float(max_relative_error)
+        _set_options(config, background_nt, sigma_nt, max_relative_error)
 
         def requests_() -> Iterator[pb.LocalizeStreamRequest]:
             yield pb.LocalizeStreamRequest(config=config)
