@@ -1,10 +1,11 @@
 //! Pictures: `Accept: image/svg+xml` on simulate and calibrate, and `reproduce`'s figures.
-//! Each SVG is rendered to pixels (resvg, no fonts: the shapes only) and must not be blank;
+//! Each SVG is rendered to a PNG (resvg, no fonts: the shapes only) and must not be blank;
 //! its numbers are checked against the JSON answer of the same request.
 
 use crate::helpers::*;
 
-/// Fraction of the rendered picture's pixels that are not white.
+/// Fraction of the rendered picture's pixels that are not white; the picture is rendered to a
+/// PNG on the way.
 fn ink(svg: &str) -> f64 {
     let tree = resvg::usvg::Tree::from_str(svg, &resvg::usvg::Options::default())
         .unwrap_or_else(|e| panic!("not an SVG document: {e}"));
@@ -15,6 +16,12 @@ fn ink(svg: &str) -> f64 {
         resvg::tiny_skia::Transform::default(),
         &mut pixmap.as_mut(),
     );
+    let png = pixmap.encode_png().unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000,
+        "not a PNG"
+    );
+    let pixmap = resvg::tiny_skia::Pixmap::decode_png(&png).unwrap();
     let inked = pixmap
         .pixels()
         .iter()
