@@ -112,14 +112,8 @@ impl Failure {
 
     /// A refused request as the REST problem's JSON.
     fn problem(e: JobError) -> Self {
-        let status = status_of(e.kind).as_u16();
-        let p = Problem {
-            kind: "about:blank".into(),
-            title: e.title,
-            status,
-            detail: e.detail,
-            errors: e.errors,
-        };
+        let status = status_of(e.kind);
+        let p = Problem::new(e, status);
         Self::refused(serde_json::to_string(&p).unwrap_or_else(|_| p.detail.clone()))
     }
 }
@@ -187,11 +181,7 @@ fn read_limited(input: &str, limit: usize) -> Result<Bytes, Failure> {
         .read_to_end(&mut buf)
         .map_err(|e| Failure::io(input, e))?;
     if n > limit {
-        return Err(Failure::problem(JobError::new(
-            JobErrorKind::TooLarge,
-            "request body too large",
-            "the body is larger than the limit --max-body-bytes",
-        )));
+        return Err(Failure::problem(JobError::too_large()));
     }
     Ok(Bytes::from(buf))
 }

@@ -165,13 +165,7 @@ async fn read_body(
     drain: bool,
 ) -> Result<Bytes, ApiError> {
     use http_body_util::BodyExt;
-    let too_large = || {
-        ApiError(JobError::new(
-            JobErrorKind::TooLarge,
-            "request body too large",
-            "the body is larger than the limit --max-body-bytes",
-        ))
-    };
+    let too_large = || ApiError(JobError::too_large());
     // A body of up to the limit and DISCARD_BYTES more is read to its end before the refusal.
     let budget = limit as u64 + DISCARD_BYTES;
     if let Some(n) = declared.filter(|n| *n > limit as u64) {

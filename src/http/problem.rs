@@ -25,6 +25,19 @@ pub struct Problem {
     pub errors: Vec<FieldError>,
 }
 
+impl Problem {
+    /// A job error as the problem answered with `status`.
+    pub fn new(e: JobError, status: StatusCode) -> Self {
+        Self {
+            kind: "about:blank".into(),
+            title: e.title,
+            status: status.as_u16(),
+            detail: e.detail,
+            errors: e.errors,
+        }
+    }
+}
+
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
 pub fn status_of(kind: JobErrorKind) -> StatusCode {
@@ -54,14 +67,7 @@ pub fn problem(status: StatusCode, title: &str, detail: impl Into<String>) -> Re
 
 impl ApiError {
     fn with_status(self, status: StatusCode) -> Response {
-        let e = self.0;
-        let body = Problem {
-            kind: "about:blank".into(),
-            title: e.title,
-            status: status.as_u16(),
-            detail: e.detail,
-            errors: e.errors,
-        };
+        let body = Problem::new(self.0, status);
         let bytes = serde_json::to_vec(&body).unwrap_or_else(|_| b"{}".to_vec());
         let mut resp = (status, bytes).into_response();
         resp.headers_mut()

@@ -84,6 +84,15 @@ impl JobError {
         Self::new(JobErrorKind::Malformed, "malformed request body", detail)
     }
 
+    /// A body (or input file) over `--max-body-bytes`.
+    pub fn too_large() -> Self {
+        Self::new(
+            JobErrorKind::TooLarge,
+            "request body too large",
+            "the body is larger than the limit --max-body-bytes",
+        )
+    }
+
     pub fn timeout() -> Self {
         Self::new(
             JobErrorKind::Timeout,

@@ -21,7 +21,7 @@ use crate::plots::{Panel, Series, Style, figure};
 /// The SVG media type.
 pub const SVG: &str = "image/svg+xml";
 
-fn drawing_failed(e: crate::plots::PlotError) -> JobError {
+fn drawing_failed(e: impl std::fmt::Display) -> JobError {
     JobError::new(
         JobErrorKind::Internal,
         "the picture could not be drawn",
@@ -89,20 +89,19 @@ pub fn survey(req: &SimulateRequest, resp: &SimulateResponse) -> Result<String, 
             1,
         ));
     }
-    if !noise_sigma.is_empty() {
-        a = a.with(Series::new(
-            "predicted 1σ of the reading noise",
-            noise_sigma,
-            Style::Dotted,
-            2,
-        ));
-    }
+    // A series with no points (no σ in the request) is left out of the panel and its legend.
+    a = a.with(Series::new(
+        "predicted 1σ of the reading noise",
+        noise_sigma,
+        Style::Dotted,
+        2,
+    ));
     let moment = series(&|e| e.moment_error_am2);
     let moment_sigma = series(&|e| {
         let s = e.moment_std_am2?;
         Some((s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt())
     });
-    let mut b = Panel::new(
+    let b = Panel::new(
         "Moment error along the survey",
         x_label,
         "moment error (A·m²)",
@@ -113,15 +112,13 @@ pub fn survey(req: &SimulateRequest, resp: &SimulateResponse) -> Result<String, 
         moment,
         Style::Line,
         0,
+    ))
+    .with(Series::new(
+        "predicted 1σ of the reading noise",
+        moment_sigma,
+        Style::Dotted,
+        2,
     ));
-    if !moment_sigma.is_empty() {
-        b = b.with(Series::new(
-            "predicted 1σ of the reading noise",
-            moment_sigma,
-            Style::Dotted,
-            2,
-        ));
-    }
     let estimates: Vec<(f64, f64)> = resp
         .samples
         .iter()
@@ -206,13 +203,7 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
                 ));
             };
             let dh = resp.delta_h_m.unwrap_or(0.0);
-            let fitted = CrossGradiometer::with_delta_h(h, dh).map_err(|e| {
-                JobError::new(
-                    JobErrorKind::Internal,
-                    "the picture could not be drawn",
-                    e.to_string(),
-                )
-            })?;
+            let fitted = CrossGradiometer::with_delta_h(h, dh).map_err(drawing_failed)?;
             let model = FieldModel {
                 dipoles: vec![Dipole::new(Vec3::from(p), Vec3::from(m))],
                 background,
@@ -280,13 +271,7 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
             .zip(&readings)
             .zip(&headings)
             .map(|((pose, r), &hd)| {
-                let modelled = g.readings(&model, pose).map_err(|e| {
-                    JobError::new(
-                        JobErrorKind::Internal,
-                        "the picture could not be drawn",
-                        e.to_string(),
-                    )
-                })?;
+                let modelled = g.readings(&model, pose).map_err(drawing_failed)?;
                 Ok((hd, rms_nt(r, &modelled)))
             })
             .collect()
