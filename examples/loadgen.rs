@@ -5,7 +5,7 @@
 //! ```sh
 //! cargo run --release --example loadgen -- bulk   --addr 127.0.0.1:8080 --samples 100000 --reps 5
 //! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000 [--columns]
-//! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8
+//! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8 [--client-retries 1]
 //! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
 //! cargo run --release --example loadgen -- stages --samples 100000        # in process, no HTTP
 //! cargo run --release --example loadgen -- columns-job --samples 100000 --reps 20   # one thread
@@ -15,6 +15,9 @@
 //! the answer as it arrives without decoding it (gRPC: a framed message over tonic's channel,
 //! the answer's frames counted and its `grpc-status` checked), so that the forms compare the
 //! server and not the client's decoding on the cores they share.
+//! `mixed --client-retries N` sends a job again, up to N times, when its connection broke before
+//! the whole answer came (a transport error, not an HTTP status or a gRPC status the server
+//! chose), as a client of a stateless service does; the answer counts the retries apart.
 //! Each prints one JSON object with its figures.
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
@@ -433,11 +436,15 @@ struct Tally {
     ok_latency: Vec<f64>,
     shed_latency: Vec<f64>,
     errors: u64,
+    /// Transport errors that were followed by a retry, by message.
+    retried: std::collections::BTreeMap<String, u64>,
 }
 
 /// Mixed traffic over every endpoint, REST (JSON and protobuf) and gRPC, from `concurrency`
 /// workers for `seconds`. Counts outcomes; 503 / RESOURCE_EXHAUSTED are deliberate shedding.
-async fn mixed(addr: &str, seconds: f64, concurrency: usize) {
+/// A job whose connection broke (an `Err`) is sent again up to `client_retries` times; the
+/// outcomes count each job once, by its last attempt.
+async fn mixed(addr: &str, seconds: f64, concurrency: usize, client_retries: usize) {
     let http = reqwest::Client::new();
     let small = localize_req(samples(1), Method::Euler);
     let medium = localize_req(samples(200), Method::Nonlinear);
@@ -466,49 +473,59 @@ async fn mixed(addr: &str, seconds: f64, concurrency: usize) {
             let mut i = w;
             while Instant::now() < stop {
                 let t = Instant::now();
-                let outcome: Result<String, String> = match i % 6 {
-                    0 => {
-                        rest(
-                            &http,
-                            &addr,
-                            "/v1/localize",
-                            "application/json",
-                            bodies.0.clone(),
-                        )
-                        .await
+                let mut attempt = 0;
+                let outcome = loop {
+                    let outcome: Result<String, String> = match i % 6 {
+                        0 => {
+                            rest(
+                                &http,
+                                &addr,
+                                "/v1/localize",
+                                "application/json",
+                                bodies.0.clone(),
+                            )
+                            .await
+                        }
+                        1 => {
+                            rest(
+                                &http,
+                                &addr,
+                                "/v1/localize",
+                                "application/x-protobuf",
+                                bodies.1.clone(),
+                            )
+                            .await
+                        }
+                        2 => {
+                            rest(
+                                &http,
+                                &addr,
+                                "/v1/simulate",
+                                "application/json",
+                                bodies.2.clone(),
+                            )
+                            .await
+                        }
+                        3 => {
+                            rest(
+                                &http,
+                                &addr,
+                                "/v1/calibrate",
+                                "application/json",
+                                bodies.3.clone(),
+                            )
+                            .await
+                        }
+                        4 => code(client.localize(bodies.4.clone()).await.map(|_| ())),
+                        _ => code(client.calibrate(bodies.5.clone()).await.map(|_| ())),
+                    };
+                    match outcome {
+                        Err(e) if attempt < client_retries => {
+                            attempt += 1;
+                            *tally.lock().await.retried.entry(e).or_default() += 1;
+                        }
+                        done => break done,
                     }
-                    1 => {
-                        rest(
-                            &http,
-                            &addr,
-                            "/v1/localize",
-                            "application/x-protobuf",
-                            bodies.1.clone(),
-                        )
-                        .await
-                    }
-                    2 => {
-                        rest(
-                            &http,
-                            &addr,
-                            "/v1/simulate",
-                            "application/json",
-                            bodies.2.clone(),
-                        )
-                        .await
-                    }
-                    3 => {
-                        rest(
-                            &http,
-                            &addr,
-                            "/v1/calibrate",
-                            "application/json",
-                            bodies.3.clone(),
-                        )
-                        .await
-                    }
-                    4 => code(client.localize(bodies.4.clone()).await.map(|_| ())),
-                    _ => code(client.calibrate(bodies.5.clone()).await.map(|_| ())),
                 };
                 let ms = t.elapsed().as_secs_f64() * 1e3;
                 let mut tl = tally.lock().await;
@@ -548,6 +565,7 @@ async fn mixed(addr: &str, seconds: f64, concurrency: usize) {
             "mode": "mixed", "seconds": seconds, "concurrency": concurrency, "requests": total,
             "requests_per_s": total as f64 / seconds, "ok": ok, "shed": shed, "errors": t.errors,
             "outcomes": t.by_outcome, "ok_p50_ms": p50, "ok_p99_ms": p99, "shed_p99_ms": shed_p99,
+            "client_retries": t.retried.values().sum::<u64>(), "retried_errors": t.retried,
         })
     );
 }
@@ -654,6 +672,7 @@ async fn main() {
                 &addr,
                 arg(&args, "--seconds", "10").parse().unwrap_or(10.0),
                 arg(&args, "--concurrency", "8").parse().unwrap_or(8),
+                arg(&args, "--client-retries", "0").parse().unwrap_or(0),
             )
             .await
         }

@@ -7,15 +7,22 @@
 # what the restarted replica answered after it came back. Exits non-zero when a request was
 # lost or a replica answered none (the restarted one: none after it came back).
 #
+# Two kinds of retry keep every job: HAProxy's (a connection refused or closed before any answer,
+# a 503) and the client's. A SIGKILL can cut an answer that HAProxy has begun to forward; no
+# balancer can send half an answer again, so the load generator, like any client of a stateless
+# service, sends such a job once more (--client-retries) and the summary counts those apart.
+#
 # Environment: SCALE_SECONDS (default 30), CONCURRENCY (loadgen clients, default 6), WORKERS
 # (job threads a replica, default 1: three replicas share two cores), RETRY_ON (HAProxy's
-# retry-on list; "none" turns retries off, to see what they save). Installs haproxy with apt
+# retry-on list; "none" turns retries off, to see what they save), CLIENT_RETRIES (default 1;
+# 0 shows the answers a kill cuts). Installs haproxy with apt
 # when it is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUN_SECONDS="${SCALE_SECONDS:-30}"
 CONCURRENCY="${CONCURRENCY:-6}"
 WORKERS="${WORKERS:-1}"
+CLIENT_RETRIES="${CLIENT_RETRIES:-1}"
 RETRY_ON="${RETRY_ON:-conn-failure empty-response junk-response response-timeout 503}"
 if [ "$RETRY_ON" = none ]; then
   retry_config="retries 0"
@@ -122,7 +129,7 @@ stats() { curl -fsS "http://127.0.0.1:$STATS/stats;csv"; }
 
 echo "== $RUN_SECONDS s of mixed traffic, $CONCURRENCY clients, through HAProxy 127.0.0.1:$FRONT to 3 replicas" >&2
 "$LOADGEN" mixed --addr "127.0.0.1:$FRONT" --seconds "$RUN_SECONDS" --concurrency "$CONCURRENCY" \
-  >"$work/loadgen.json" &
+  --client-retries "$CLIENT_RETRIES" >"$work/loadgen.json" &
 load=$!
 third=$(python3 -c "print($RUN_SECONDS / 3)")
 sleep "$third"
@@ -166,6 +173,7 @@ summary = {
     "mode": "scale-out", "seconds": load["seconds"], "concurrency": load["concurrency"],
     "replicas": 3, "retry_on": os.environ.get("RETRY_ON_SHOWN", ""), "requests": load["requests"], "requests_per_s": round(load["requests_per_s"], 1),
     "ok": load["ok"], "failed": failed, "outcomes": load["outcomes"],
+    "client_retries": load["client_retries"], "retried_errors": load["retried_errors"],
     "ok_p50_ms": load["ok_p50_ms"], "ok_p99_ms": load["ok_p99_ms"], "per_replica": per,
 }
 print(json.dumps(summary))
