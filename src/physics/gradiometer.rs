@@ -11,7 +11,9 @@
 //! (scale, non-orthogonality and misalignment) and b_k its bias; ideal sensors (C_k = I,
 //! b_k = 0) report `Rᵀ B`. All lengths in m, fields in T, angles in degrees.
 
+use super::degrees::{AttitudeTrig, sin_cos_deg};
 use super::dipole::FieldModel;
+use super::lanes::Lane;
 use super::{Mat3, PhysicsError, Vec3, check_finite};
 
 /// The four readings of one station, in the sensor (= gradiometer) frame, in T, ordered
@@ -63,33 +65,22 @@ impl Pose {
     }
 
     /// R = Rz(ψ)·Ry(θ)·Rx(φ): takes gradiometer-frame vectors to world-frame vectors. Level, it
-    /// is Rz(ψ) = [[c, −s, 0], [s, c, 0], [0, 0, 1]] exactly.
+    /// is Rz(ψ) = [[c, −s, 0], [s, c, 0], [0, 0, 1]] exactly. The sines and cosines are those of
+    /// [`degrees`](super::degrees), the same bits as the localize job's vector lanes.
     pub fn rotation(&self) -> Mat3 {
-        let (s, c) = self.sin_cos();
         if self.is_level() {
+            let (s, c) = self.sin_cos();
             return Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
         }
-        // Rz(ψ)·Ry(θ)·Rx(φ) multiplied out (a test checks it against quaternions).
-        let (sp, cp) = self.pitch_deg.to_radians().sin_cos();
-        let (sr, cr) = self.roll_deg.to_radians().sin_cos();
-        let (sp_sr, sp_cr) = (sp * sr, sp * cr);
-        Mat3::new(
-            c * cp,
-            c * sp_sr - s * cr,
-            c * sp_cr + s * sr,
-            s * cp,
-            s * sp_sr + c * cr,
-            s * sp_cr - c * sr,
-            -sp,
-            cp * sr,
-            cp * cr,
-        )
+        let r = AttitudeTrig::new(self.attitude_deg().map(|a| Lane([a]))).rotation([false]);
+        Mat3::from_fn(|i, j| r[i][j].0[0])
     }
 
     /// (sin ψ, cos ψ) of the heading: Rz = [[c, −s, 0], [s, c, 0], [0, 0, 1]].
     #[inline]
     pub fn sin_cos(&self) -> (f64, f64) {
-        self.heading_deg.to_radians().sin_cos()
+        let (s, c) = sin_cos_deg(Lane([self.heading_deg]));
+        (s.0[0], c.0[0])
     }
 
     pub(crate) fn check(&self) -> Result<(), PhysicsError> {

@@ -8,7 +8,8 @@
 //! came in.
 //!
 //! Units and frames: readings T, sensor (= gradiometer) frame, s1..s4; centre m, world; the
-//! heading as sin θ and cos θ of R = Rz(θ); the background T, world. Out: the source position
+//! heading ψ (level, R = Rz(ψ)) or the attitude `[roll, pitch, heading]`, degrees, turned into
+//! R inside the lanes ([`degrees`](super::degrees)); the background T, world. Out: the source position
 //! m, world; its moment A·m², world; the range |r| m; the 1-norm condition number of the
 //! corrected tensor; the RMS over the twelve readings of Bₖ − B_dipole(sₖ + δₖ) − Rᵀ·background,
 //! T. A lane is `ok` only when every check of [`euler`](super::euler::euler) passes and the
@@ -19,6 +20,7 @@
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
+use super::degrees::{AttitudeTrig, sin_cos_deg};
 use super::euler::{FirstOrderCorrection, MAX_CONDITION_NUMBER, TWO_PI_OVER_MU0};
 use super::uncertainty::ReadingImages;
 use super::{CrossGradiometer, MU0_OVER_4PI, Mat3, Pose, Vec3};
@@ -36,7 +38,7 @@ impl<const L: usize> Lane<L> {
     // Plain loops, not `std::array::from_fn`: everything here must inline into the caller
     // compiled for the vector unit (a function left out of line is compiled without it).
     #[inline(always)]
-    fn zip(mut self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+    pub(super) fn zip(mut self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
         for l in 0..L {
             self.0[l] = f(self.0[l], o.0[l]);
         }
@@ -44,7 +46,7 @@ impl<const L: usize> Lane<L> {
     }
 
     #[inline(always)]
-    fn map(mut self, f: impl Fn(f64) -> f64) -> Self {
+    pub(super) fn map(mut self, f: impl Fn(f64) -> f64) -> Self {
         for l in 0..L {
             self.0[l] = f(self.0[l]);
         }
@@ -121,16 +123,26 @@ fn one_norm<const L: usize>(m: &[V3<L>; 3]) -> Lane<L> {
     Lane::splat(0.0).max(col(0)).max(col(1)).max(col(2))
 }
 
-/// How `L` stations' gradiometer frames turn into the world: [`Level`] (R = Rz(ψ), by sin ψ
-/// and cos ψ) or [`Tilted`] (any R, by its nine entries). The level form is the common case
-/// and costs less; a station is run in the form its pose needs.
+/// How `L` stations' gradiometer frames turn into the world, as the stations give it: [`Level`]
+/// (a heading, R = Rz(ψ)) or [`Tilted`] (roll, pitch and heading, any R). The level form is the
+/// common case and costs less; a station is run in the form its pose needs. The frame keeps the
+/// angles; [`Frame::turn`] makes their sines and cosines inside the vectorised code, four
+/// stations at once ([`degrees`](super::degrees)).
 pub trait Frame<const L: usize>: Copy {
+    /// The rotations the angles give.
+    type Turn: Turn<L>;
     /// Every lane R = I.
     fn identity() -> Self;
     /// Lane `l` from `pose` (the level form reads only the heading).
     fn set(&mut self, l: usize, pose: &Pose);
-    /// Adds x·0 of every number of the frame to `acc` ([`add_finite_probe`]).
+    /// Adds x·0 of every angle to `acc` ([`add_finite_probe`]): NaN when one is not finite.
     fn probe(&self, acc: &mut Lane<L>);
+    /// The lanes' rotations.
+    fn turn(&self) -> Self::Turn;
+}
+
+/// `L` rotations R, gradiometer frame to world.
+pub trait Turn<const L: usize>: Copy {
     /// R v: gradiometer frame to world.
     fn to_world(&self, v: &V3<L>) -> V3<L>;
     /// Rᵀ w of a world vector `w` the same for every lane.
@@ -142,34 +154,47 @@ pub trait Frame<const L: usize>: Copy {
     fn variances_to_world(&self, entry: impl Fn(usize, usize) -> Lane<L>) -> V3<L>;
 }
 
-/// R = Rz(ψ) of level stations, by sin ψ and cos ψ.
+/// Level stations: the heading ψ, degrees.
 #[derive(Debug, Clone, Copy)]
 pub struct Level<const L: usize> {
-    pub sin: Lane<L>,
-    pub cos: Lane<L>,
+    pub heading_deg: Lane<L>,
 }
 
 impl<const L: usize> Frame<L> for Level<L> {
+    type Turn = LevelTurn<L>;
+
     #[inline(always)]
     fn identity() -> Self {
         Self {
-            sin: Lane::splat(0.0),
-            cos: Lane::splat(1.0),
+            heading_deg: Lane::splat(0.0),
         }
     }
 
     #[inline(always)]
     fn set(&mut self, l: usize, pose: &Pose) {
-        let (s, c) = pose.sin_cos();
-        self.sin.0[l] = s;
-        self.cos.0[l] = c;
+        self.heading_deg.0[l] = pose.heading_deg;
     }
 
     #[inline(always)]
     fn probe(&self, acc: &mut Lane<L>) {
-        add_finite_probe(acc, &[self.cos, self.sin]);
+        add_finite_probe(acc, &[self.heading_deg]);
     }
 
+    #[inline(always)]
+    fn turn(&self) -> LevelTurn<L> {
+        let (sin, cos) = sin_cos_deg(self.heading_deg);
+        LevelTurn { sin, cos }
+    }
+}
+
+/// R = Rz(ψ) of level stations, by sin ψ and cos ψ.
+#[derive(Debug, Clone, Copy)]
+pub struct LevelTurn<const L: usize> {
+    pub sin: Lane<L>,
+    pub cos: Lane<L>,
+}
+
+impl<const L: usize> Turn<L> for LevelTurn<L> {
     #[inline(always)]
     fn to_world(&self, v: &V3<L>) -> V3<L> {
         let (c, s) = (self.cos, self.sin);
@@ -201,38 +226,55 @@ impl<const L: usize> Frame<L> for Level<L> {
     }
 }
 
-/// Any R (a tilted gradiometer), by rows.
+/// Stations at any attitude: `[roll, pitch, heading]`, degrees.
 #[derive(Debug, Clone, Copy)]
 pub struct Tilted<const L: usize> {
-    pub r: M3<L>,
+    pub attitude_deg: [Lane<L>; 3],
 }
 
 impl<const L: usize> Frame<L> for Tilted<L> {
+    type Turn = TiltedTurn<L>;
+
     #[inline(always)]
     fn identity() -> Self {
-        let (z, o) = (Lane::splat(0.0), Lane::splat(1.0));
         Self {
-            r: [[o, z, z], [z, o, z], [z, z, o]],
+            attitude_deg: [Lane::splat(0.0); 3],
         }
     }
 
     #[inline(always)]
     fn set(&mut self, l: usize, pose: &Pose) {
-        let m = pose.rotation();
-        for i in 0..3 {
-            for j in 0..3 {
-                self.r[i][j].0[l] = m[(i, j)];
-            }
+        for (a, v) in self.attitude_deg.iter_mut().zip(pose.attitude_deg()) {
+            a.0[l] = v;
         }
     }
 
     #[inline(always)]
     fn probe(&self, acc: &mut Lane<L>) {
-        for row in &self.r {
-            add_finite_probe(acc, row);
-        }
+        add_finite_probe(acc, &self.attitude_deg);
     }
 
+    /// R of each lane, the bits of [`Pose::rotation`] (a level lane gets Rz(ψ) exactly).
+    #[inline(always)]
+    fn turn(&self) -> TiltedTurn<L> {
+        let [roll, pitch, _] = self.attitude_deg;
+        let mut level = [false; L];
+        for (l, flat) in level.iter_mut().enumerate() {
+            *flat = roll.0[l] == 0.0 && pitch.0[l] == 0.0;
+        }
+        TiltedTurn {
+            r: AttitudeTrig::new(self.attitude_deg).rotation(level),
+        }
+    }
+}
+
+/// Any R (a tilted gradiometer), by rows.
+#[derive(Debug, Clone, Copy)]
+pub struct TiltedTurn<const L: usize> {
+    pub r: M3<L>,
+}
+
+impl<const L: usize> Turn<L> for TiltedTurn<L> {
     #[inline(always)]
     fn to_world(&self, v: &V3<L>) -> V3<L> {
         [dot(&self.r[0], v), dot(&self.r[1], v), dot(&self.r[2], v)]
@@ -485,8 +527,8 @@ pub struct EulerLanes {
     /// Per sensor C_k⁻¹ by rows (9) and b_k (3, T): the response undone first,
     /// C_k⁻¹ (reading − b_k); `None` for ideal sensors.
     response: Option<[[f64; 12]; 4]>,
-    /// T, world.
-    background: [f64; 3],
+    /// T, world; `None` when zero (the rotation is then needed only for the answer, late).
+    background: Option<[f64; 3]>,
     /// The reading noise, when the covariances are wanted.
     noise: Option<NoiseLanes>,
 }
@@ -515,7 +557,8 @@ impl EulerLanes {
                     std::array::from_fn(|n| if n < 9 { inv[(n / 3, n % 3)] } else { b[n - 9] })
                 })
             }),
-            background: [background.x, background.y, background.z],
+            background: (*background != Vec3::zeros())
+                .then(|| [background.x, background.y, background.z]),
             noise: None,
         }
     }
@@ -531,15 +574,16 @@ impl EulerLanes {
     /// The stations' answers (module docs).
     #[inline(always)]
     pub fn run<const L: usize, F: Frame<L>>(&self, st: &StationLanes<L, F>) -> EulerOut<L> {
-        let frame = &st.frame;
+        let frame = &st.frame.turn();
         let mut probe = Lane::splat(0.0);
         add_finite_probe(&mut probe, &st.centre);
-        frame.probe(&mut probe);
+        st.frame.probe(&mut probe);
         for r in &st.readings {
             add_finite_probe(&mut probe, r);
         }
-        // Rᵀ·background, gradiometer frame.
-        let bg = frame.to_sensor(&self.background);
+        // Rᵀ·background, gradiometer frame (x − 0 is x: leaving out a zero background changes
+        // no bit).
+        let bg = self.background.map(|w| frame.to_sensor(&w));
         // The field the sensors saw: C_k⁻¹ (reading_k − b_k) (no copy for ideal sensors).
         let undone;
         let r = match &self.response {
@@ -587,14 +631,17 @@ impl EulerLanes {
             [u[2], u[5], -u[0] - u[4]],
         ];
         // Centre field, less Tᵀ·δ̄ and the background.
-        let mut b = bg;
+        let mut b = [Lane::splat(0.0); 3];
         for (i, bi) in b.iter_mut().enumerate() {
             let centre = (r[0][i] + r[1][i] + r[2][i] + r[3][i]) * 0.25;
             let corrected = match &self.mean_offset {
                 None => centre,
                 Some(d) => centre - (t[0][i] * d[0] + t[1][i] * d[1] + t[2][i] * d[2]),
             };
-            *bi = corrected - bg[i];
+            *bi = match &bg {
+                None => corrected,
+                Some(bg) => corrected - bg[i],
+            };
         }
         for row in &t {
             add_finite_probe(&mut probe, row);
@@ -669,7 +716,11 @@ impl EulerLanes {
             let scale = inv_r3 * MU0_OVER_4PI;
             let mut d = p;
             for (i, di) in d.iter_mut().enumerate() {
-                *di = r[k][i] - (p[i] * mr3 - moment[i]) * scale - bg[i];
+                let d = r[k][i] - (p[i] * mr3 - moment[i]) * scale;
+                *di = match &bg {
+                    None => d,
+                    Some(bg) => d - bg[i],
+                };
             }
             sum = sum + dot(&d, &d);
         }
@@ -706,7 +757,7 @@ impl EulerLanes {
 /// `rb3` = 3 r·b.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn covariance_lanes<const L: usize, F: Frame<L>>(
+fn covariance_lanes<const L: usize, T: Turn<L>>(
     n: &NoiseLanes,
     inv: &M3<L>,
     r: &V3<L>,
@@ -715,7 +766,7 @@ fn covariance_lanes<const L: usize, F: Frame<L>>(
     r2: Lane<L>,
     kr: Lane<L>,
     rb3: Lane<L>,
-    frame: &F,
+    frame: &T,
 ) -> CovarianceLanes<L> {
     let z = Lane::splat(0.0);
     let mut rr = [z; 6];

@@ -15,6 +15,8 @@
 //! - [`survey`]: station lists and seeded noisy simulation.
 //! - [`euler`]: Euler deconvolution (Eq 5), the moment (Eq 6), errors (Eq 15–16), and the
 //!   first-order offset correction (Eq 17, sign fixed).
+//! - [`degrees`]: sin and cos of angles in degrees and the attitude's rotation, exactly
+//!   reduced, lane by lane (one implementation for a single pose and the vector lanes).
 //! - [`lanes`]: Euler with the offset correction and its residual on several stations at
 //!   once (plain arrays, one station per vector lane): the localize job's fast path.
 //! - [`residual`]: how well a dipole explains a sample's readings (the misfit diagnostic).
@@ -28,6 +30,7 @@
 
 pub mod array;
 pub mod calibration;
+pub mod degrees;
 pub mod dipole;
 pub mod euler;
 mod fit;
