@@ -15,8 +15,8 @@
 //! (sin 90° = 1, cos 90° = 0, sin 180° = 0, ...). libm's `x.to_radians().sin_cos()` rounds
 //! x·π/180 first: cos 90° comes out 6·10⁻¹⁷, and near a zero of sin or cos within ±720° the
 //! same script finds it 3·10⁵ units off; at x = 10⁶° the rounding alone is 3.6·10⁻¹² of
-//! absolute error. Angles of 2⁴⁰° or more are first
-//! reduced modulo 360° (exact: `%` on floats is). NaN and ±∞ give NaN.
+//! absolute error. Angles of 2⁴⁰° or more are first reduced modulo 360° (exact: `%` on floats
+//! is), out of line. NaN and ±∞ give NaN.
 
 use super::lanes::Lane;
 
