@@ -9,8 +9,8 @@
 //!
 //! Units and frames: readings T, sensor (= gradiometer) frame, s1..s4; centre m, world; the
 //! heading ψ (level, R = Rz(ψ)) or the attitude `[roll, pitch, heading]`, degrees, turned into
-//! R inside the lanes ([`degrees`](super::degrees)); the background T, world. Out: the source position
-//! m, world; its moment A·m², world; the range |r| m; the 1-norm condition number of the
+//! R inside the lanes ([`degrees`](super::degrees)); the background T, world. Out: the source
+//! position m, world; its moment A·m², world; the range |r| m; the 1-norm condition number of the
 //! corrected tensor; the RMS over the twelve readings of Bₖ − B_dipole(sₖ + δₖ) − Rᵀ·background,
 //! T. A lane is `ok` only when every check of [`euler`](super::euler::euler) passes and the
 //! answer is finite; the others are for the caller to redo with the checked path, which says
@@ -38,7 +38,7 @@ impl<const L: usize> Lane<L> {
     // Plain loops, not `std::array::from_fn`: everything here must inline into the caller
     // compiled for the vector unit (a function left out of line is compiled without it).
     #[inline(always)]
-    pub(super) fn zip(mut self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+    fn zip(mut self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
         for l in 0..L {
             self.0[l] = f(self.0[l], o.0[l]);
         }
@@ -46,7 +46,7 @@ impl<const L: usize> Lane<L> {
     }
 
     #[inline(always)]
-    pub(super) fn map(mut self, f: impl Fn(f64) -> f64) -> Self {
+    fn map(mut self, f: impl Fn(f64) -> f64) -> Self {
         for l in 0..L {
             self.0[l] = f(self.0[l]);
         }
