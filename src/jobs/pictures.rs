@@ -277,27 +277,40 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
             .collect()
     };
     let before_pts = residuals(&before)?;
-    let mut panel = Panel::new(
+    let panel = Panel::new(
         "Residual of each rotation: measured − modelled readings",
         "heading (deg)",
         "RMS residual of the 12 readings (nT)",
     )
-    .log()
-    .with(Series::new(
+    .log();
+    let after_pts = after.as_ref().map(residuals).transpose()?;
+    let title = format!("Calibration, model {}: {what}", model_name(req.model));
+    before_after(panel, title, before_pts, after_pts)
+}
+
+/// The calibration picture: one panel of the per-rotation residuals before the fit and, when
+/// there is a fit, after it, their overall RMS in the title.
+fn before_after(
+    panel: Panel,
+    mut title: String,
+    before: Vec<(f64, f64)>,
+    after: Option<Vec<(f64, f64)>>,
+) -> Result<String, JobError> {
+    if let Some(after) = &after {
+        title += &format!(
+            " — RMS residual {:.3e} nT before, {:.3e} nT after",
+            overall(&before),
+            overall(after)
+        );
+    }
+    let mut panel = panel.with(Series::new(
         "before the fit (the request's instrument)",
-        before_pts.clone(),
+        before,
         Style::Points,
         3,
     ));
-    let mut title = format!("Calibration, model {}: {what}", model_name(req.model));
-    if let Some(g) = &after {
-        let after_pts = residuals(g)?;
-        title += &format!(
-            " — RMS residual {:.3e} nT before, {:.3e} nT after",
-            overall(&before_pts),
-            overall(&after_pts)
-        );
-        panel = panel.with(Series::new("after the fit", after_pts, Style::Points, 2));
+    if let Some(after) = after {
+        panel = panel.with(Series::new("after the fit", after, Style::Points, 2));
     }
     figure(&title, &[panel], 1).map_err(drawing_failed)
 }
@@ -339,27 +352,12 @@ fn array_magnitude(
             .collect()
     };
     let before_pts = residuals(before);
-    let mut panel = Panel::new(
+    let panel = Panel::new(
         "Residual of each rotation: corrected field magnitude − |F|",
         "heading (deg)",
         "RMS over the sensors of |C⁻¹(r − b)| − |F| (nT)",
     )
-    .log()
-    .with(Series::new(
-        "before the fit (the request's instrument)",
-        before_pts.clone(),
-        Style::Points,
-        3,
-    ));
-    let mut title = "Calibration, model array (field magnitude only)".to_string();
-    if let Some(g) = after {
-        let after_pts = residuals(g);
-        title += &format!(
-            " — RMS residual {:.3e} nT before, {:.3e} nT after",
-            overall(&before_pts),
-            overall(&after_pts)
-        );
-        panel = panel.with(Series::new("after the fit", after_pts, Style::Points, 2));
-    }
-    figure(&title, &[panel], 1).map_err(drawing_failed)
+    .log();
+    let title = "Calibration, model array (field magnitude only)".to_string();
+    before_after(panel, title, before_pts, after.map(residuals))
 }
