@@ -1,15 +1,20 @@
 #!/usr/bin/env bash
 # Load and faults, loopback only, bounded in time: a soak of mixed traffic (every endpoint, REST
 # and gRPC) at capacity with RSS sampled every 5 s; an overload at 4x that concurrency with the
-# rejection p99 and a normal request right after; SIGTERM with requests in flight. JSON lines.
+# rejection p99 and a normal request right after; SIGTERM with requests in flight; slow clients
+# (2,000 half-sent heads and 20 trickled bodies, each opened again when cut) while normal
+# traffic runs, with its p99 beside a run without them. JSON lines.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SOAK_SECONDS="${SOAK_SECONDS:-60}"
 OVERLOAD_SECONDS="${OVERLOAD_SECONDS:-30}"
 CAPACITY="${CAPACITY:-4}"      # concurrent clients that keep both cores busy
 MAX_JOBS="${MAX_JOBS:-8}"      # job slots: past them the server sheds
-cargo build --release --quiet --bin magtensor --example loadgen
+SLOW_SECONDS="${SLOW_SECONDS:-45}"   # the slow clients' run: past the 30 s body timeout
+NORMAL_SECONDS="${NORMAL_SECONDS:-15}"
+cargo build --release --quiet --bin magtensor --example loadgen --example slowclients
 LOADGEN=./target/release/examples/loadgen
+SLOW=./target/release/examples/slowclients
 
 source scripts/lib.sh
 trap 'kill $server 2>/dev/null || true' EXIT
@@ -63,3 +68,32 @@ s = json.load(open("/tmp/magtensor-inflight.json"))
 s["mode"] = "shutdown"; s["server_exit_code"] = int(sys.argv[1])
 print(json.dumps(s))
 PY
+
+# Slow clients: the normal traffic's p99 alone, then with 2,000 half-sent heads and 20 trickled
+# bodies holding connections (each opened again when the server cuts it), on the defaults
+# (--header-timeout 10, --body-timeout 30).
+start --max-jobs "$MAX_JOBS"
+"$LOADGEN" mixed --addr "$addr" --seconds "$NORMAL_SECONDS" --concurrency "$CAPACITY" >/tmp/magtensor-normal.json
+"$SLOW" --addr "$addr" --half 2000 --trickle 20 --seconds "$SLOW_SECONDS" >/tmp/magtensor-slow.json 2>/tmp/magtensor-slow.err &
+slow=$!
+for _ in $(seq 1 200); do grep -q slow-clients-open /tmp/magtensor-slow.err && break; sleep 0.05; done
+open_fds=$(ls /proc/$server/fd | wc -l)
+"$LOADGEN" mixed --addr "$addr" --seconds "$NORMAL_SECONDS" --concurrency "$CAPACITY" >/tmp/magtensor-under-slow.json
+wait $slow
+alive=$(kill -0 $server 2>/dev/null && echo true || echo false)
+python3 - "$open_fds" "$alive" <<'PY'
+import json, sys
+alone = json.load(open("/tmp/magtensor-normal.json"))
+under = json.load(open("/tmp/magtensor-under-slow.json"))
+slow = json.load(open("/tmp/magtensor-slow.json"))
+keep = ("requests", "requests_per_s", "ok", "shed", "errors", "ok_p50_ms", "ok_p99_ms")
+print(json.dumps({
+    "mode": "slow-clients",
+    "normal_alone": {k: alone.get(k) for k in keep},
+    "normal_with_slow_clients": {k: under.get(k) for k in keep},
+    "server_fds_while_slow_clients_open": int(sys.argv[1]),
+    "server_alive": sys.argv[2] == "true",
+    "slow_clients": slow,
+}))
+PY
+kill $server; wait $server 2>/dev/null || true

@@ -30,6 +30,8 @@ pub struct ServeConfig {
     /// before the port closes. Then in-flight requests finish.
     #[arg(long, env = "MAGTENSOR_SHUTDOWN_DELAY", default_value_t = 0.0)]
     pub shutdown_delay: f64,
+    #[command(flatten)]
+    pub connections: ConnectionConfig,
     /// Log format.
     #[arg(long, env = "MAGTENSOR_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -48,6 +50,7 @@ impl ServeConfig {
             limits: LimitConfig::default(),
             request_timeout: 30.0,
             shutdown_delay: 0.0,
+            connections: ConnectionConfig::default(),
             log_format: LogFormat::Text,
             log: "info".into(),
         }
@@ -68,7 +71,7 @@ impl ServeConfig {
         if !(self.shutdown_delay.is_finite() && (0.0..=3600.0).contains(&self.shutdown_delay)) {
             return Err("--shutdown-delay must be a number of seconds in [0, 3600]".into());
         }
-        Ok(())
+        self.connections.validate()
     }
 
     pub fn limits(&self) -> Limits {
@@ -77,6 +80,99 @@ impl ServeConfig {
 
     pub fn timeout(&self) -> Duration {
         Duration::from_secs_f64(self.request_timeout)
+    }
+}
+
+/// What one connection may hold, and how many may be open: the defences against clients that
+/// hold a replica's sockets without sending requests (`crate::connection`).
+#[derive(Debug, Clone, Args)]
+pub struct ConnectionConfig {
+    /// Seconds a client has to send a request's head (request line and headers), from its
+    /// first byte, or from the connection's opening for its first request; past it the
+    /// connection is closed.
+    #[arg(long, env = "MAGTENSOR_HEADER_TIMEOUT", default_value_t = 10.0)]
+    pub header_timeout: f64,
+    /// Seconds a client has to send a REST request's whole body once its head is in; past it
+    /// the answer is 408 and the connection is closed.
+    #[arg(long, env = "MAGTENSOR_BODY_TIMEOUT", default_value_t = 30.0)]
+    pub body_timeout: f64,
+    /// Seconds a keep-alive connection may stay open with no request in flight; then it is
+    /// closed gracefully (HTTP/2: GOAWAY).
+    #[arg(long, env = "MAGTENSOR_IDLE_TIMEOUT", default_value_t = 60.0)]
+    pub idle_timeout: f64,
+    /// Most connections open at once; past it a new connection is closed at once while the
+    /// open ones are served. Default: the open-file limit (raised to its hard limit at start)
+    /// less 64 descriptors kept for the server itself.
+    #[arg(long, env = "MAGTENSOR_MAX_CONNECTIONS")]
+    pub max_connections: Option<usize>,
+    /// Most HTTP/2 streams (gRPC calls, REST requests) open at once on one connection.
+    #[arg(long, env = "MAGTENSOR_H2_MAX_STREAMS", default_value_t = 256)]
+    pub h2_max_streams: u32,
+    /// Seconds between HTTP/2 keep-alive PINGs to a quiet connection; a peer that does not
+    /// answer one within as long again is disconnected. 0 turns the pings off.
+    #[arg(long, env = "MAGTENSOR_H2_KEEPALIVE", default_value_t = 30.0)]
+    pub h2_keepalive: f64,
+}
+
+impl Default for ConnectionConfig {
+    fn default() -> Self {
+        Self {
+            header_timeout: 10.0,
+            body_timeout: 30.0,
+            idle_timeout: 60.0,
+            max_connections: None,
+            h2_max_streams: 256,
+            h2_keepalive: 30.0,
+        }
+    }
+}
+
+/// `x` is a number of seconds in (0, 86400].
+fn positive_seconds(x: f64) -> bool {
+    x.is_finite() && x > 0.0 && x <= 86_400.0
+}
+
+impl ConnectionConfig {
+    /// Check every value; a bad one is refused with a message naming its flag.
+    pub fn validate(&self) -> Result<(), String> {
+        for (flag, x) in [
+            ("--header-timeout", self.header_timeout),
+            ("--body-timeout", self.body_timeout),
+            ("--idle-timeout", self.idle_timeout),
+        ] {
+            if !positive_seconds(x) {
+                return Err(format!("{flag} must be a number of seconds in (0, 86400]"));
+            }
+        }
+        if !(self.h2_keepalive == 0.0 || positive_seconds(self.h2_keepalive)) {
+            return Err(
+                "--h2-keepalive must be 0 (off) or a number of seconds in (0, 86400]".into(),
+            );
+        }
+        if self.max_connections == Some(0) {
+            return Err("--max-connections must be at least 1".into());
+        }
+        if self.h2_max_streams == 0 {
+            return Err("--h2-max-streams must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    pub fn header_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.header_timeout)
+    }
+
+    pub fn body_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.body_timeout)
+    }
+
+    pub fn idle_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.idle_timeout)
+    }
+
+    /// The keep-alive PING interval, `None` when off.
+    pub fn h2_keepalive(&self) -> Option<Duration> {
+        (self.h2_keepalive > 0.0).then(|| Duration::from_secs_f64(self.h2_keepalive))
     }
 }
 

@@ -38,7 +38,7 @@ pub fn status(e: &JobError) -> Status {
         | JobErrorKind::UnsupportedMediaType
         | JobErrorKind::NotAcceptable => Code::InvalidArgument,
         JobErrorKind::TooLarge | JobErrorKind::Overloaded => Code::ResourceExhausted,
-        JobErrorKind::Timeout => Code::DeadlineExceeded,
+        JobErrorKind::Timeout | JobErrorKind::BodyTimeout => Code::DeadlineExceeded,
         JobErrorKind::Internal => Code::Internal,
     };
     let message = format!("{}: {}", e.title, e.detail);

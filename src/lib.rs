@@ -5,7 +5,8 @@
 //! - [`jobs`]: the three jobs — request and response types, validation, units — that every
 //!   transport calls; [`pool`] runs them; [`doubles`] holds a column of numbers as it came.
 //! - [`wire`], [`proto`]: protobuf types and their conversion to the job types.
-//! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port.
+//! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port;
+//!   [`connection`] bounds what one connection may hold.
 //! - [`config`], [`telemetry`]: options, logs, metrics.
 //! - [`reproduce`]: the paper's simulations side by side with ours.
 #![forbid(unsafe_code)]
@@ -13,6 +14,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod connection;
 pub mod doubles;
 pub mod grpc;
 pub mod health;

@@ -30,6 +30,7 @@ pub struct Application {
     on_idle: IdleHook,
     /// How long the server keeps serving, not ready, between the signal and closing.
     shutdown_delay: Duration,
+    rules: ConnectionRules,
 }
 
 /// What to run once the pool has gone idle after work (see `Application::on_idle`).
@@ -82,6 +83,7 @@ impl Application {
             metrics: crate::telemetry::metrics(),
             ready: Arc::new(AtomicBool::new(true)),
             max_body_bytes: config.limits.max_body_bytes,
+            body_timeout: config.connections.body_timeout(),
         });
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
@@ -169,6 +171,7 @@ impl Application {
             state,
             on_idle,
             shutdown_delay: Duration::from_secs_f64(config.shutdown_delay),
+            rules: ConnectionRules::new(&config.connections),
         })
     }
 
@@ -208,7 +211,7 @@ impl Application {
             }
             tracing::info!("shutting down: finishing in-flight requests");
         };
-        serve(self.listener, self.router, signal).await;
+        serve(self.listener, self.router, self.rules, signal).await;
         Ok(())
     }
 }
@@ -222,24 +225,72 @@ const H2_MAX_FRAME: u32 = 1 << 20;
 /// What a connection buffers of an answer before the socket takes it.
 const H2_SEND_BUFFER: usize = 4 << 20;
 
+/// How each connection is served: its clocks, the HTTP/2 limits, and the cap on how many are
+/// open ([`crate::config::ConnectionConfig`]).
+struct ConnectionRules {
+    header_timeout: Duration,
+    idle_timeout: Duration,
+    h2_max_streams: u32,
+    h2_keepalive: Option<Duration>,
+    limit: crate::connection::ConnectionLimit,
+}
+
+impl ConnectionRules {
+    fn new(config: &crate::config::ConnectionConfig) -> Self {
+        let files = crate::connection::raise_open_file_limit();
+        let default = crate::connection::default_max_connections(files);
+        let max = config.max_connections.unwrap_or(default);
+        if let Some(files) = files
+            && max as u64 > files.saturating_sub(crate::connection::RESERVED_FILES)
+        {
+            tracing::warn!(
+                max_connections = max,
+                open_file_limit = files,
+                "--max-connections is above what the open-file limit leaves for connections"
+            );
+        }
+        Self {
+            header_timeout: config.header_timeout(),
+            idle_timeout: config.idle_timeout(),
+            h2_max_streams: config.h2_max_streams,
+            h2_keepalive: config.h2_keepalive(),
+            limit: crate::connection::ConnectionLimit::new(max),
+        }
+    }
+}
+
 /// axum's `serve` with graceful shutdown, plus what it does not set: TCP_NODELAY (an answer's
 /// last segment and HTTP/2's small frames go out at once instead of waiting for the peer's
-/// delayed ACK) and HTTP/2 windows and frames sized for bulk messages. On `signal`: stop
-/// accepting, let every connection finish its in-flight requests, then return.
-async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output = ()>) {
-    use hyper_util::rt::{TokioExecutor, TokioIo};
+/// delayed ACK), HTTP/2 windows and frames sized for bulk messages, and the connection rules
+/// (header and idle timeouts, a cap on open connections, HTTP/2 streams and keep-alive pings).
+/// On `signal`: stop accepting, let every connection finish its in-flight requests, then
+/// return.
+async fn serve(
+    listener: TcpListener,
+    router: Router,
+    rules: ConnectionRules,
+    signal: impl Future<Output = ()>,
+) {
+    use crate::connection::{ConnectionState, Verdict, Watched, track_request};
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
     use hyper_util::server::conn::auto::Builder;
     use hyper_util::service::TowerToHyperService;
-    use tower::ServiceExt;
 
     let mut builder = Builder::new(TokioExecutor::new());
+    // hyper's HTTP/1 header timeout would also run between keep-alive requests: the
+    // connection's own watchdog times heads instead.
+    builder.http1().header_read_timeout(None);
     builder
         .http2()
+        .timer(TokioTimer::new())
         .enable_connect_protocol()
         .initial_stream_window_size(H2_STREAM_WINDOW)
         .initial_connection_window_size(H2_CONNECTION_WINDOW)
         .max_frame_size(H2_MAX_FRAME)
-        .max_send_buf_size(H2_SEND_BUFFER);
+        .max_send_buf_size(H2_SEND_BUFFER)
+        .max_concurrent_streams(rules.h2_max_streams)
+        .keep_alive_interval(rules.h2_keepalive)
+        .keep_alive_timeout(rules.h2_keepalive.unwrap_or(Duration::from_secs(20)));
     let builder = Arc::new(builder);
     // Connections hold a receiver; dropping the sender tells them to shut down gracefully.
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(());
@@ -259,16 +310,35 @@ async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output
             },
             _ = &mut signal => break,
         };
+        let Some(slot) = rules.limit.try_open() else {
+            // Every slot is taken: this one is closed at once, the open ones go on.
+            metrics::counter!("magtensor_connections_refused_total").increment(1);
+            drop(tcp);
+            continue;
+        };
         if let Err(e) = tcp.set_nodelay(true) {
             tracing::debug!(error = %e, "cannot set TCP_NODELAY");
         }
-        let service = TowerToHyperService::new(router.clone().map_request(
-            |req: axum::http::Request<hyper::body::Incoming>| req.map(axum::body::Body::new),
-        ));
+        let state = ConnectionState::new(rules.header_timeout, rules.idle_timeout);
+        let service = {
+            let (router, state) = (router.clone(), state.clone());
+            TowerToHyperService::new(tower::service_fn(
+                move |req: axum::http::Request<hyper::body::Incoming>| {
+                    track_request(
+                        state.clone(),
+                        router.clone(),
+                        req.map(axum::body::Body::new),
+                    )
+                },
+            ))
+        };
         let (builder, mut stop_rx, done_rx) = (builder.clone(), stop_rx.clone(), done_rx.clone());
         tokio::spawn(async move {
-            let conn = builder.serve_connection_with_upgrades(TokioIo::new(tcp), service);
+            let io = TokioIo::new(Watched::new(tcp, state.clone()));
+            let conn = builder.serve_connection_with_upgrades(io, service);
             let mut conn = std::pin::pin!(conn);
+            let watchdog = state.watch();
+            let mut watchdog = std::pin::pin!(watchdog);
             let mut stopping = false;
             loop {
                 tokio::select! {
@@ -282,8 +352,21 @@ async fn serve(listener: TcpListener, router: Router, signal: impl Future<Output
                         stopping = true;
                         conn.as_mut().graceful_shutdown();
                     }
+                    verdict = watchdog.as_mut(), if !stopping => match verdict {
+                        Verdict::Cut => {
+                            metrics::counter!("magtensor_connections_cut_total", "reason" => "header_timeout").increment(1);
+                            tracing::debug!(?peer, "closing a connection: no request head within --header-timeout");
+                            break;
+                        }
+                        Verdict::Idle => {
+                            metrics::counter!("magtensor_connections_cut_total", "reason" => "idle_timeout").increment(1);
+                            stopping = true;
+                            conn.as_mut().graceful_shutdown();
+                        }
+                    },
                 }
             }
+            drop(slot);
             drop(done_rx);
         });
     }

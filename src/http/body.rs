@@ -71,7 +71,7 @@ impl FromRequest<super::AppState> for Negotiated {
             .get(header::CONTENT_LENGTH)
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.parse::<u64>().ok());
-        let limit = state.max_body_bytes;
+        let (limit, deadline) = (state.max_body_bytes, state.body_timeout);
         // A client that waits for `100 Continue` has not sent the body: it reads a refusal at
         // once, and nothing need be discarded.
         let drain = !req
@@ -81,7 +81,16 @@ impl FromRequest<super::AppState> for Negotiated {
         let body = req.into_body();
         async move {
             let (input, output) = formats?;
-            let bytes = read_body(body, declared, limit, drain).await?;
+            // Boxed: the timer would double the size of this future, which is copied on its
+            // way into the router's boxes (`http::tests`).
+            let read = Box::pin(tokio::time::timeout(
+                deadline,
+                read_body(body, declared, limit, drain),
+            ));
+            let bytes = match read.await {
+                Ok(read) => read?,
+                Err(_) => return Err(ApiError(JobError::body_timeout(deadline.as_secs_f64()))),
+            };
             Ok(Self {
                 bytes,
                 input,

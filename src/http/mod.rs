@@ -59,6 +59,8 @@ pub struct Shared {
     pub ready: Arc<AtomicBool>,
     /// Largest REST job body, bytes (`--max-body-bytes`).
     pub max_body_bytes: usize,
+    /// How long a REST job body may take to arrive once its head is in (`--body-timeout`).
+    pub body_timeout: std::time::Duration,
 }
 
 #[derive(OpenApi)]

@@ -48,6 +48,7 @@ pub fn status_of(kind: JobErrorKind) -> StatusCode {
         JobErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         JobErrorKind::NotAcceptable => StatusCode::NOT_ACCEPTABLE,
         JobErrorKind::Overloaded | JobErrorKind::Timeout => StatusCode::SERVICE_UNAVAILABLE,
+        JobErrorKind::BodyTimeout => StatusCode::REQUEST_TIMEOUT,
         JobErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
@@ -72,6 +73,11 @@ impl ApiError {
         let mut resp = (status, bytes).into_response();
         resp.headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        if status == StatusCode::REQUEST_TIMEOUT {
+            // The rest of the body is still on its way: the connection cannot be reused.
+            resp.headers_mut()
+                .insert(header::CONNECTION, HeaderValue::from_static("close"));
+        }
         if status == StatusCode::SERVICE_UNAVAILABLE {
             resp.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));

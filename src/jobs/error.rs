@@ -30,6 +30,8 @@ pub enum JobErrorKind {
     Overloaded,
     /// The job ran past its time limit (503 / DEADLINE_EXCEEDED).
     Timeout,
+    /// The request's body did not arrive within its deadline (408 / DEADLINE_EXCEEDED).
+    BodyTimeout,
     /// A bug: should never be seen (500 / INTERNAL).
     Internal,
 }
@@ -98,6 +100,17 @@ impl JobError {
             JobErrorKind::Timeout,
             "request timed out",
             "the job ran past the per-request time limit (--request-timeout)",
+        )
+    }
+
+    /// A REST body still arriving when `--body-timeout` passed.
+    pub fn body_timeout(seconds: f64) -> Self {
+        Self::new(
+            JobErrorKind::BodyTimeout,
+            "request body timed out",
+            format!(
+                "the body did not arrive within {seconds} s of the request's head (--body-timeout)"
+            ),
         )
     }
 

@@ -2,6 +2,7 @@
 //! as a client would.
 mod calibration;
 mod cli;
+mod connections;
 mod errors;
 mod fuzz;
 mod grpc;
