@@ -6,7 +6,7 @@
 # Both base images are build arguments, pinned to the official images by default. Where no
 # registry answers, scripts/container.sh makes equivalent images locally (debootstrap for
 # Debian, the host's Rust toolchain for the build stage) and passes them here.
-ARG BUILD_IMAGE=docker.io/library/rust:1.88-slim-bookworm
+ARG BUILD_IMAGE=docker.io/library/rust:1.95-slim-bookworm
 ARG RUNTIME_IMAGE=docker.io/library/debian:bookworm-slim
 
 FROM ${BUILD_IMAGE} AS build

@@ -72,7 +72,7 @@ runtime_image() {
 }
 
 build_image() {
-  local official=docker.io/library/rust:1.88-slim-bookworm
+  local official=docker.io/library/rust:1.95-slim-bookworm
   if podman pull -q "$official" >/dev/null 2>&1; then echo "$official"; return; fi
   local sysroot rust_version local
   sysroot=$(rustc --print sysroot)

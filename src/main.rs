@@ -53,10 +53,7 @@ enum Command {
 fn main() -> ExitCode {
     match Cli::parse().command {
         Command::Serve(config) => serve(config),
-        Command::Simulate(io) => batch(magtensor::cli::run_json(
-            &io,
-            magtensor::jobs::simulate::simulate,
-        )),
+        Command::Simulate(io) => batch(magtensor::cli::run_simulate(&io)),
         Command::Localize(args) => batch(magtensor::cli::run_localize(&args)),
         Command::Calibrate(io) => batch(magtensor::cli::run_json(
             &io,

@@ -63,7 +63,10 @@ async fn the_json_commands_answer_what_rest_answers_byte_for_byte() {
         // Through stdin and stdout.
         let out = run(args(&[job]), body).await;
         assert!(out.status.success(), "{example}: {}", stderr(&out));
-        assert_eq!(out.stdout, rest.as_ref(), "{example} through stdout");
+        // On stdout a newline ends the answer, for a terminal's prompt.
+        let mut line = rest.to_vec();
+        line.push(b'\n');
+        assert_eq!(out.stdout, line, "{example} through stdout");
         // Through files.
         let output = dir.join(format!("{example}.out"));
         let out = run(
@@ -414,4 +417,278 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
         "{}",
         stderr(&out)
     );
+}
+
+/// A scratch directory of this test's own.
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("magtensor-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `--output`'s extension picks the answer's format: a JSON body's estimates as CSV rows, a
+/// CSV survey's as the JSON columns answer; both carry what the server answers.
+#[tokio::test]
+async fn the_answer_s_format_follows_the_output_s_extension() {
+    let app = spawn_app().await;
+    let dir = scratch("format");
+    let samples = app.line_samples(0.005, 12).await;
+    let mut req = localize_request(
+        samples.clone(),
+        nominal_gradiometer(),
+        Method::Nonlinear,
+        false,
+    );
+    req.sigma_nt = Some(0.001);
+    let rest: LocalizeResponse = localize(&app, &req).await;
+    // JSON in, CSV out.
+    let body = dir.join("survey.json");
+    std::fs::write(&body, serde_json::to_vec(&req).unwrap()).unwrap();
+    let est = dir.join("est.csv");
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            body.to_str().unwrap(),
+            "--output",
+            est.to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, body_rows) = rows(&std::fs::read(&est).unwrap());
+    assert_eq!(body_rows.len(), rest.estimates.len());
+    for (i, (row, e)) in body_rows.iter().zip(&rest.estimates).enumerate() {
+        assert_row_is(&header, row, i, e);
+    }
+    // CSV in, JSON out: the columns the server answers to the same samples as columns.
+    let survey = dir.join("survey.csv");
+    std::fs::write(&survey, csv_of(&samples, false)).unwrap();
+    let est_json = dir.join("est.json");
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            survey.to_str().unwrap(),
+            "--output",
+            est_json.to_str().unwrap(),
+            "--half-baseline-m",
+            "0.5",
+            "--method",
+            "nonlinear",
+            "--sigma-nt",
+            "0.001",
+            "--chunk-rows",
+            "5",
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let ours: LocalizeResponse = serde_json::from_slice(&std::fs::read(&est_json).unwrap())
+        .expect("the .json output is a localize answer");
+    let mut as_columns = req.clone();
+    as_columns.sample_columns = Some(magtensor::jobs::columns::SampleColumns::from_samples(
+        &req.samples,
+    ));
+    as_columns.samples = vec![];
+    let rest_columns: LocalizeResponse = localize(&app, &as_columns).await;
+    let (a, b) = (
+        ours.estimate_columns.expect("columns"),
+        rest_columns.estimate_columns.expect("columns"),
+    );
+    assert_eq!(a.status, b.status);
+    assert_eq!(a.source_position_m.to_vec(), b.source_position_m.to_vec());
+    assert_eq!(a.position_std_m.to_vec(), b.position_std_m.to_vec());
+    assert_eq!(a.iterations, b.iterations);
+    // --output-format overrides the extension.
+    let odd = dir.join("est.txt");
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            body.to_str().unwrap(),
+            "--output",
+            odd.to_str().unwrap(),
+            "--output-format",
+            "csv",
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        std::fs::read_to_string(&odd)
+            .unwrap()
+            .starts_with("index,status,")
+    );
+    // A joint fit is one source, not rows.
+    let mut joint = req.clone();
+    joint.joint = true;
+    std::fs::write(&body, serde_json::to_vec(&joint).unwrap()).unwrap();
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            body.to_str().unwrap(),
+            "--output",
+            est.to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("/joint"), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A run that fails leaves the output file as it was, and no temporary file beside it; exit 2
+/// is for files alone.
+#[tokio::test]
+async fn a_failed_run_leaves_the_output_as_it_was() {
+    let dir = scratch("atomic");
+    let dest = dir.join("est.csv");
+    std::fs::write(&dest, "what was there\n").unwrap();
+    // Row 3 is not a number: the first chunk (2 rows) has been written before it is read.
+    let bad = "x_m,y_m,z_m,heading_deg,s1_x_nt,s1_y_nt,s1_z_nt,s2_x_nt,s2_y_nt,s2_z_nt,s3_x_nt,s3_y_nt,s3_z_nt,s4_x_nt,s4_y_nt,s4_z_nt\n\
+        -300,20,100,0,237,-25,-129,235,-26,-128,235,-25,-128,236,-24,-129\n\
+        -290,20,100,0,237,-25,-129,235,-26,-128,235,-25,-128,236,-24,-129\n\
+        -280,20,100,0,abc,-25,-129,235,-26,-128,235,-25,-128,236,-24,-129\n";
+    let out = run(
+        args(&[
+            "localize",
+            "--format",
+            "csv",
+            "--half-baseline-m",
+            "0.5",
+            "--chunk-rows",
+            "2",
+            "--output",
+            dest.to_str().unwrap(),
+        ]),
+        bad.as_bytes().to_vec(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains("line 4"), "{}", stderr(&out));
+    assert_eq!(std::fs::read_to_string(&dest).unwrap(), "what was there\n");
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, [std::ffi::OsString::from("est.csv")], "{left:?}");
+    // A file that cannot be read: 2. Flags that do not go together: 1.
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            dir.join("absent.json").to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            "examples/localize.json",
+            "--half-baseline-m",
+            "0.5",
+        ]),
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `simulate --output survey.csv` writes the samples as `localize` reads them: localising that
+/// file gives what the server gives for the simulated samples; `examples/survey.csv` is that
+/// file for `examples/simulate.json`.
+#[tokio::test]
+async fn simulate_writes_the_csv_that_localize_reads() {
+    let app = spawn_app().await;
+    let dir = scratch("survey");
+    let survey = dir.join("survey.csv");
+    let out = run(
+        args(&[
+            "simulate",
+            "--input",
+            "examples/simulate.json",
+            "--output",
+            survey.to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let written = std::fs::read_to_string(&survey).unwrap();
+    assert_eq!(
+        written,
+        std::fs::read_to_string("examples/survey.csv").unwrap(),
+        "examples/survey.csv is not what simulate writes for examples/simulate.json"
+    );
+    // The server's simulate answer, localised by the server as objects.
+    let body = std::fs::read("examples/simulate.json").unwrap();
+    let sim: magtensor::jobs::simulate::SimulateResponse = app
+        .post_raw("/v1/simulate", "application/json", body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let samples: Vec<SampleSpec> = sim
+        .samples
+        .iter()
+        .map(|s| SampleSpec {
+            position_m: s.position_m,
+            heading_deg: s.heading_deg,
+            attitude_deg: None,
+            readings_nt: s.readings_nt,
+        })
+        .collect();
+    let req = localize_request(samples, nominal_gradiometer(), Method::Euler, false);
+    let rest: LocalizeResponse = localize(&app, &req).await;
+    let est = dir.join("est.csv");
+    let out = run(
+        args(&[
+            "localize",
+            "--input",
+            survey.to_str().unwrap(),
+            "--half-baseline-m",
+            "0.5",
+            "--output",
+            est.to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, body_rows) = rows(&std::fs::read(&est).unwrap());
+    assert_eq!(body_rows.len(), 100);
+    for (i, (row, e)) in body_rows.iter().zip(&rest.estimates).enumerate() {
+        assert_row_is(&header, row, i, e);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Logs written to a pipe (a file, a collector) carry no ANSI colour codes.
+#[test]
+fn logs_to_a_pipe_have_no_colour_codes() {
+    use std::io::BufRead;
+    let mut child = bin()
+        .args(["serve", "--listen", "127.0.0.1:0", "--log-format", "text"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    let read = std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line);
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(read.unwrap() > 0, "the server logged nothing");
+    assert!(line.contains("listening"), "{line}");
+    assert!(!line.contains('\u{1b}'), "{line:?}");
 }

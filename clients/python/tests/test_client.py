@@ -138,6 +138,24 @@ def test_shapes_are_checked_before_sending(client):
         client.localize(np.zeros((5, 3)), np.zeros((5, 4, 2)), gradiometer=NOMINAL)
     with pytest.raises(ValueError, match="not both"):
         client.localize(np.zeros((1, 3)), np.zeros((1, 4, 3)), heading_deg=0.0, attitude_deg=[[0, 0, 0]], gradiometer=NOMINAL)
+    # Readings (n, 4, 3) transposed to (n, 3, 4) hold as many numbers, and are refused by name.
+    readings = np.arange(5 * 12, dtype=float).reshape(5, 4, 3)
+    with pytest.raises(ValueError, match=r"readings_nt: shape \(5, 3, 4\)"):
+        client.localize(np.zeros((5, 3)), readings.transpose(0, 2, 1), gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="position_m"):
+        client.localize(np.zeros((5, 2)), readings, gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="readings_nt: 4 samples, position_m has 5"):
+        client.localize(np.zeros((5, 3)), readings[:4], gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="heading_deg: 3 headings for 5 samples"):
+        client.localize(np.zeros((5, 3)), readings, heading_deg=np.zeros(3), gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="attitude_deg"):
+        client.localize(np.zeros((5, 3)), readings, attitude_deg=np.zeros((5, 2)), gradiometer=NOMINAL)
+    with pytest.raises(ValueError, match="readings_nt"):
+        client.calibrate(readings.transpose(0, 2, 1), gradiometer=NOMINAL, heading_deg=np.zeros(5))
+    # (n, 12) rows are the (n, 4, 3) readings flattened: both are taken.
+    flat = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings.reshape(5, 12), gradiometer=NOMINAL)
+    full = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings, gradiometer=NOMINAL)
+    np.testing.assert_array_equal(flat.source_position_m, full.source_position_m)
 
 
 def test_a_large_job_goes_as_columns(client):

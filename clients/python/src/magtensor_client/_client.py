@@ -135,18 +135,43 @@ def _float(values: Iterable[Any]) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
+def _array(name: str, value: Any, shapes: Sequence[tuple[int, ...]]) -> np.ndarray:
+    """`value` as a float64 array of one of `shapes` (-1: any length, the same for every
+    argument of a call is checked by the caller); a ValueError names the argument otherwise."""
+    a = np.asarray(value, dtype=float)
+    for shape in shapes:
+        if a.ndim == len(shape) and all(want in (-1, got) for want, got in zip(shape, a.shape)):
+            return np.ascontiguousarray(a)
+    want = " or ".join("(" + ", ".join("n" if d == -1 else str(d) for d in s) + ("," if len(s) == 1 else "") + ")" for s in shapes)
+    raise ValueError(f"{name}: shape {a.shape}, expected {want}")
+
+
 def _samples(position_m: Any, readings_nt: Any, heading_deg: Any, attitude_deg: Any) -> tuple:
-    """Check and shape the sample arrays: (n,3), (n,4,3), (n,) or None, (n,3) or None."""
-    pos = np.ascontiguousarray(position_m, dtype=float).reshape(-1, 3)
+    """Check and shape the sample arrays: positions (n, 3), readings (n, 4, 3) or (n, 12),
+    heading (n,) or a scalar, or attitude (n, 3). A ValueError names the argument whose shape
+    is wrong; nothing is transposed or guessed."""
+    pos = _array("position_m", position_m, [(-1, 3)])
     n = len(pos)
-    readings = np.ascontiguousarray(readings_nt, dtype=float)
-    if readings.size != 12 * n:
-        raise ValueError(f"readings_nt: {readings.shape} does not hold 4 × 3 readings for each of {n} positions")
+    readings = _array("readings_nt", readings_nt, [(-1, 4, 3), (-1, 12)])
+    if len(readings) != n:
+        raise ValueError(f"readings_nt: {len(readings)} samples, position_m has {n}")
     readings = readings.reshape(n, 4, 3)
     if heading_deg is not None and attitude_deg is not None:
         raise ValueError("give heading_deg or attitude_deg, not both")
-    heading = None if heading_deg is None else np.broadcast_to(np.asarray(heading_deg, dtype=float), (n,))
-    attitude = None if attitude_deg is None else np.ascontiguousarray(attitude_deg, dtype=float).reshape(n, 3)
+    heading = None
+    if heading_deg is not None:
+        h = np.asarray(heading_deg, dtype=float)
+        if h.ndim == 0:
+            heading = np.full(n, float(h))
+        else:
+            heading = _array("heading_deg", h, [(-1,)])
+            if len(heading) != n:
+                raise ValueError(f"heading_deg: {len(heading)} headings for {n} samples")
+    attitude = None
+    if attitude_deg is not None:
+        attitude = _array("attitude_deg", attitude_deg, [(-1, 3)])
+        if len(attitude) != n:
+            raise ValueError(f"attitude_deg: {len(attitude)} attitudes for {n} samples")
     return pos, readings, heading, attitude
 
 
@@ -418,7 +443,7 @@ class Client:
             if estimate_background:
                 body["estimate_background"] = True
             if background_nt is not None:
-                body["background_nt"] = np.asarray(background_nt, dtype=float).reshape(3).tolist()
+                body["background_nt"] = _array("background_nt", background_nt, [(3,)]).tolist()
             if sigma_nt is not None:
                 body["sigma_nt"] = float(sigma_nt)
             if max_relative_error is not None:
@@ -463,25 +488,26 @@ class Client:
         and biases in a uniform field: `field_nt` or `field_magnitude_nt`), "offsets" (all
         twelve offsets near a known `source`). The answer is the service's, arrays as numpy;
         its "gradiometer" (a dict) goes straight into localize."""
-        readings = np.asarray(readings_nt, dtype=float)
-        if readings.size % 12 or readings.size == 0:
-            raise ValueError(f"readings_nt: {readings.shape} is not r × 4 × 3")
-        readings = readings.reshape(-1, 4, 3)
+        readings = _array("readings_nt", readings_nt, [(-1, 4, 3), (-1, 12)]).reshape(-1, 4, 3)
         r = len(readings)
+        if r == 0:
+            raise ValueError("readings_nt: no rotations")
         if heading_deg is not None and attitude_deg is not None:
             raise ValueError("give heading_deg or attitude_deg, not both")
+        # The rotations' angles, checked as a localize job's samples are (r positions of 0).
+        _, _, headings, attitudes = _samples(np.zeros((r, 3)), readings, heading_deg, attitude_deg)
         rotations = []
         for i in range(r):
             rot: dict[str, Any] = {"readings_nt": readings[i].tolist()}
-            if attitude_deg is not None:
-                rot["attitude_deg"] = np.asarray(attitude_deg, dtype=float).reshape(r, 3)[i].tolist()
-            elif heading_deg is not None:
-                rot["heading_deg"] = float(np.broadcast_to(np.asarray(heading_deg, dtype=float), (r,))[i])
+            if attitudes is not None:
+                rot["attitude_deg"] = attitudes[i].tolist()
+            elif headings is not None:
+                rot["heading_deg"] = float(headings[i])
             rotations.append(rot)
         body: dict[str, Any] = {"gradiometer": _jsonable(gradiometer), "rotations": rotations, "model": model}
         for name, value in (("position_m", position_m), ("field_nt", field_nt), ("background_nt", background_nt)):
             if value is not None:
-                body[name] = np.asarray(value, dtype=float).reshape(3).tolist()
+                body[name] = _array(name, value, [(3,)]).tolist()
         if source is not None:
             body["source"] = _jsonable(source)
         if field_magnitude_nt is not None:

@@ -1,207 +1,32 @@
-//! The batch command line: `magtensor simulate|localize|calibrate --input PATH|- --output PATH|-`.
-//!
-//! JSON in is the REST request body and JSON out the REST answer, byte for byte: the body goes
-//! through the same decoder, job and encoder as `POST /v1/{job}`, with the same limits. A
-//! refused request prints the REST problem (RFC 9457 JSON) on stderr and exits 1.
-//!
-//! `localize` also reads CSV, one sample a row, and writes CSV, one estimate a row. The file
-//! streams through in chunks of `--chunk-rows` rows, each chunk one localize job over columns,
-//! so a file larger than memory is fine; a bad row stops the run with its line and column.
+//! CSV for the batch commands: samples in (one a row, streamed in chunks, each chunk one
+//! localize job over columns), estimates out (one a row), and simulated samples out in the form
+//! `localize` reads, so that a simulate answer can be localised from a file.
 
 use std::fs::File;
-use std::io::{BufReader, BufWriter, IsTerminal, Read, Write};
-use std::path::PathBuf;
+use std::io::{BufReader, IsTerminal, Read, Write};
 
-use bytes::Bytes;
-use clap::{Args, ValueEnum};
-use serde::de::DeserializeOwned;
-
-use crate::config::LimitConfig;
-use crate::http::body::{self, Format, JsonChunks};
-use crate::http::problem::{Problem, status_of};
+use super::output::Output;
+use super::{CliMethod, Failure, FileFormat, LocalizeArgs};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::localize::{LocalizeRequest, localize};
-use crate::jobs::{JobContext, JobError, JobErrorKind, JobRequest};
-use crate::wire::{FromProto, ToProto};
-
-/// Exit status of a run that stopped on its input (a refused request, a bad row).
-pub const EXIT_REFUSED: u8 = 1;
-/// Exit status of a run that could not read or write its files, or was misused.
-pub const EXIT_IO: u8 = 2;
-
-/// Where a batch job reads and writes, and the service's limits.
-#[derive(Debug, Clone, Args)]
-pub struct IoArgs {
-    /// The request: a file, or - for stdin. JSON is the REST request body.
-    #[arg(long, default_value = "-")]
-    pub input: String,
-    /// The answer: a file, or - for stdout. JSON is the REST answer.
-    #[arg(long, default_value = "-")]
-    pub output: String,
-    #[command(flatten)]
-    pub limits: LimitConfig,
-}
-
-/// What `--input` holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum InputFormat {
-    /// The REST request body.
-    Json,
-    /// One sample a row, with a header (localize only).
-    Csv,
-}
-
-/// The per-sample method, for `--method`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum CliMethod {
-    Euler,
-    Nonlinear,
-}
-
-/// `magtensor localize` options.
-#[derive(Debug, Clone, Args)]
-pub struct LocalizeArgs {
-    #[command(flatten)]
-    pub io: IoArgs,
-    /// json or csv; by default csv when --input ends in .csv, json otherwise. The answer has
-    /// the input's format.
-    #[arg(long, value_enum)]
-    pub format: Option<InputFormat>,
-    /// CSV: the rest of the request, a localize body without samples (gradiometer, method,
-    /// sigma_nt, background_nt, max_relative_error), JSON. The flags below override it.
-    #[arg(long)]
-    pub request: Option<PathBuf>,
-    /// CSV: the gradiometer's half baseline h, m (needed without --request).
-    #[arg(long)]
-    pub half_baseline_m: Option<f64>,
-    /// CSV: the per-sample method.
-    #[arg(long, value_enum)]
-    pub method: Option<CliMethod>,
-    /// CSV: reading noise σ, nT (standard errors for every estimate).
-    #[arg(long)]
-    pub sigma_nt: Option<f64>,
-    /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
-    #[arg(long)]
-    pub max_relative_error: Option<f64>,
-    /// CSV: rows read, localised and written at a time.
-    #[arg(long, default_value_t = 65_536, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
-    pub chunk_rows: u64,
-}
-
-/// Why a run stopped, and with what exit status.
-#[derive(Debug)]
-pub struct Failure {
-    pub code: u8,
-    pub message: String,
-}
-
-impl Failure {
-    fn io(what: &str, e: impl std::fmt::Display) -> Self {
-        Self {
-            code: EXIT_IO,
-            message: format!("{what}: {e}"),
-        }
-    }
-
-    fn refused(message: impl Into<String>) -> Self {
-        Self {
-            code: EXIT_REFUSED,
-            message: message.into(),
-        }
-    }
-
-    /// A refused request as the REST problem's JSON.
-    fn problem(e: JobError) -> Self {
-        let status = status_of(e.kind);
-        let p = Problem::new(e, status);
-        Self::refused(serde_json::to_string(&p).unwrap_or_else(|_| p.detail.clone()))
-    }
-}
-
-/// The job a JSON run does.
-type JobFn<Req, Resp> = fn(Req, &JobContext) -> Result<Resp, JobError>;
-
-/// One JSON request from `io.input` through `job`, its answer to `io.output`.
-pub fn run_json<Req, Resp>(io: &IoArgs, job: JobFn<Req, Resp>) -> Result<(), Failure>
-where
-    Req: DeserializeOwned + FromProto + body::ParallelJson + body::FusedJson + JobRequest,
-    Resp: JsonChunks + ToProto,
-{
-    io.limits.validate().map_err(|e| Failure::io("limits", e))?;
-    let bytes = read_limited(&io.input, io.limits.max_body_bytes)?;
-    let ctx = JobContext::new(io.limits.limits());
-    let req: Req = body::decode(bytes, Format::Json).map_err(Failure::problem)?;
-    let chunks = body::run(req, job, Format::Json, &ctx).map_err(Failure::problem)?;
-    let mut out = open_output(&io.output)?;
-    for c in chunks {
-        out.write_all(&c).map_err(|e| Failure::io(&io.output, e))?;
-    }
-    out.flush().map_err(|e| Failure::io(&io.output, e))
-}
-
-/// `magtensor localize`: JSON as the REST body, or CSV in chunks.
-pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
-    let format = args.format.unwrap_or_else(|| {
-        if args.io.input.to_ascii_lowercase().ends_with(".csv") {
-            InputFormat::Csv
-        } else {
-            InputFormat::Json
-        }
-    });
-    match format {
-        InputFormat::Json => {
-            let csv_only = args.request.is_some()
-                || args.half_baseline_m.is_some()
-                || args.method.is_some()
-                || args.sigma_nt.is_some()
-                || args.max_relative_error.is_some();
-            if csv_only {
-                return Err(Failure::io(
-                    "localize",
-                    "--request, --half-baseline-m, --method, --sigma-nt and --max-relative-error \
-                     are for CSV input; a JSON body holds them itself",
-                ));
-            }
-            run_json(&args.io, localize)
-        }
-        InputFormat::Csv => run_csv(args),
-    }
-}
-
-/// Read a whole input (a file or stdin), refusing more than `limit` bytes as the service does.
-fn read_limited(input: &str, limit: usize) -> Result<Bytes, Failure> {
-    let reader: Box<dyn Read> = if input == "-" {
-        Box::new(std::io::stdin().lock())
-    } else {
-        Box::new(File::open(input).map_err(|e| Failure::io(input, e))?)
-    };
-    let mut buf = Vec::new();
-    let n = reader
-        .take(limit as u64 + 1)
-        .read_to_end(&mut buf)
-        .map_err(|e| Failure::io(input, e))?;
-    if n > limit {
-        return Err(Failure::problem(JobError::too_large()));
-    }
-    Ok(Bytes::from(buf))
-}
-
-fn open_output(output: &str) -> Result<Box<dyn Write>, Failure> {
-    Ok(if output == "-" {
-        Box::new(BufWriter::with_capacity(1 << 16, std::io::stdout().lock()))
-    } else {
-        Box::new(BufWriter::with_capacity(
-            1 << 16,
-            File::create(output).map_err(|e| Failure::io(output, e))?,
-        ))
-    })
-}
+use crate::jobs::localize::{LocalizeRequest, LocalizeResponse, localize};
+use crate::jobs::simulate::SimulateResponse;
+use crate::jobs::{JobContext, JobError, JobErrorKind};
 
 /// The columns of a CSV sample row after the position: a heading, or an attitude.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Orientation {
     Heading,
     Attitude,
+}
+
+impl Orientation {
+    /// How many columns the orientation takes.
+    fn columns(self) -> usize {
+        match self {
+            Orientation::Heading => 1,
+            Orientation::Attitude => 3,
+        }
+    }
 }
 
 const POSITION_COLUMNS: [&str; 3] = ["x_m", "y_m", "z_m"];
@@ -226,7 +51,7 @@ fn expected_header(o: Orientation) -> Vec<String> {
 }
 
 /// The rest of a CSV run's request, from `--request` and the flags; no samples.
-fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failure> {
+pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failure> {
     let mut body = match &args.request {
         Some(path) => {
             let text =
@@ -321,12 +146,13 @@ impl Chunk {
     }
 }
 
-/// `magtensor localize` on CSV: read a chunk, localise it as columns, write its rows, repeat.
-fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
+/// `magtensor localize` on CSV: read a chunk, localise it as columns, hand its estimates to
+/// `out` (CSV rows at once, or JSON at the end), repeat.
+pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Failure> {
     args.io
         .limits
         .validate()
-        .map_err(|e| Failure::io("limits", e))?;
+        .map_err(|e| Failure::refused(format!("limits: {e}")))?;
     let template = csv_template(args)?;
     let ctx = JobContext::new(args.io.limits.limits());
     let input = &args.io.input;
@@ -361,10 +187,7 @@ fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
             ))
         })?;
     let width = header.len();
-    let per_orientation = match orientation {
-        Orientation::Heading => 1,
-        Orientation::Attitude => 3,
-    };
+    let per_orientation = orientation.columns();
 
     let progress = if std::io::stderr().is_terminal() {
         match total {
@@ -380,8 +203,6 @@ fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
         indicatif::ProgressBar::hidden()
     };
 
-    let mut out = csv::WriterBuilder::new().from_writer(open_output(&args.io.output)?);
-    let mut header_written = false;
     let mut record = csv::StringRecord::new();
     let mut first_index: u64 = 0;
     let chunk_rows = args.chunk_rows as usize;
@@ -440,27 +261,91 @@ fn run_csv(args: &LocalizeArgs) -> Result<(), Failure> {
         let cols = answer.estimate_columns.ok_or_else(|| {
             Failure::refused("the localize job answered without estimate columns")
         })?;
-        let layout = OutputLayout::of(&cols);
-        if !header_written {
-            out.write_record(layout.header())
-                .map_err(|e| Failure::io(&args.io.output, e))?;
-            header_written = true;
-        }
-        write_rows(&mut out, &layout, &cols, first_index)
-            .map_err(|e| Failure::io(&args.io.output, e))?;
+        out.push(cols, first_index)?;
         first_index += n as u64;
         progress.set_position(csv_in.position().byte());
         progress.set_message(format!("{first_index} samples"));
     }
-    if !header_written {
-        // No samples: the header alone, so that the output is still a CSV of estimates.
-        let layout = OutputLayout::of(&EstimateColumns::default());
-        out.write_record(layout.header())
-            .map_err(|e| Failure::io(&args.io.output, e))?;
-    }
-    out.flush().map_err(|e| Failure::io(&args.io.output, e))?;
     progress.finish_and_clear();
     Ok(())
+}
+
+/// Where the estimates of a run go: CSV rows as each chunk is done, or one JSON answer (the
+/// REST answer to the samples as columns) once all are.
+pub(super) enum Estimates {
+    Csv {
+        out: csv::Writer<Output>,
+        layout: Option<OutputLayout>,
+    },
+    Json {
+        out: Output,
+        all: EstimateColumns,
+    },
+}
+
+impl Estimates {
+    pub(super) fn new(format: FileFormat, out: Output) -> Self {
+        match format {
+            FileFormat::Csv => Self::Csv {
+                out: csv::WriterBuilder::new().from_writer(out),
+                layout: None,
+            },
+            FileFormat::Json => Self::Json {
+                out,
+                all: EstimateColumns::default(),
+            },
+        }
+    }
+
+    /// The estimates of samples `first_index..`.
+    pub(super) fn push(&mut self, cols: EstimateColumns, first_index: u64) -> Result<(), Failure> {
+        match self {
+            Self::Csv { out, layout } => {
+                let layout = layout.get_or_insert_with(|| OutputLayout::of(&cols));
+                if first_index == 0 {
+                    out.write_record(layout.header())
+                        .map_err(|e| out.get_ref().error(e))?;
+                }
+                write_rows(out, layout, &cols, first_index).map_err(|e| out.get_ref().error(e))
+            }
+            Self::Json { all, .. } => {
+                all.append(cols);
+                Ok(())
+            }
+        }
+    }
+
+    /// Every estimate is in: write what is left and move the file into place.
+    pub(super) fn finish(self) -> Result<(), Failure> {
+        match self {
+            Self::Csv { mut out, layout } => {
+                if layout.is_none() {
+                    // No samples: the header alone, so that the output is still a CSV of
+                    // estimates.
+                    let layout = OutputLayout::of(&EstimateColumns::default());
+                    out.write_record(layout.header())
+                        .map_err(|e| out.get_ref().error(e))?;
+                }
+                out.flush().map_err(|e| out.get_ref().error(e))?;
+                let out = out
+                    .into_inner()
+                    .map_err(|e| Failure::io("output", e.error()))?;
+                out.finish()
+            }
+            Self::Json { mut out, all } => {
+                let answer = LocalizeResponse {
+                    estimates: vec![],
+                    estimate_columns: Some(all),
+                    joint: None,
+                };
+                serde_json::to_writer(&mut out, &answer).map_err(|e| out.error(e))?;
+                if out.is_stdout() {
+                    out.write_all(b"\n").map_err(|e| out.error(e))?;
+                }
+                out.finish()
+            }
+        }
+    }
 }
 
 /// A refused chunk: each pointer into the columns becomes the row's line and column.
@@ -474,10 +359,7 @@ fn row_failure(
     if e.kind != JobErrorKind::Invalid || e.errors.is_empty() {
         return Failure::problem(e);
     }
-    let per = match orientation {
-        Orientation::Heading => 1,
-        Orientation::Attitude => 3,
-    };
+    let per = orientation.columns();
     let located: Vec<String> = e
         .errors
         .iter()
@@ -511,7 +393,7 @@ fn row_failure(
 }
 
 /// Which optional columns the estimates have (the same for every chunk of a run).
-struct OutputLayout {
+pub(super) struct OutputLayout {
     uncertainty: bool,
     sigma_dof: bool,
     fit: bool,
@@ -631,7 +513,9 @@ fn write_rows<W: Write>(
             }
         }
         if layout.sigma_dof {
-            out.write_field(c.sigma_dof.get(i).map_or(String::new(), u32::to_string))?;
+            // 0 in the columns means σ was given: the JSON objects have no sigma_dof then.
+            let dof = c.sigma_dof.get(i).filter(|d| **d > 0);
+            out.write_field(dof.map_or(String::new(), u32::to_string))?;
         }
         if layout.fit {
             out.write_field(c.iterations.get(i).map_or(String::new(), u32::to_string))?;
@@ -650,4 +534,43 @@ fn write_rows<W: Write>(
         out.write_record(None::<&[u8]>)?;
     }
     Ok(())
+}
+
+/// A simulate answer's samples as the CSV `magtensor localize` reads: the heading columns when
+/// every sample has a heading, the attitude columns otherwise.
+pub(super) fn write_samples(answer: &SimulateResponse, out: Output) -> Result<(), Failure> {
+    let attitude = answer.samples.iter().any(|s| s.heading_deg.is_none());
+    let orientation = if attitude {
+        Orientation::Attitude
+    } else {
+        Orientation::Heading
+    };
+    let mut w = csv::WriterBuilder::new().from_writer(out);
+    w.write_record(expected_header(orientation))
+        .map_err(|e| w.get_ref().error(e))?;
+    let mut buf = String::new();
+    for s in &answer.samples {
+        let angles: Vec<f64> = match (orientation, s.heading_deg, s.attitude_deg) {
+            (Orientation::Heading, Some(h), _) => vec![h],
+            (Orientation::Attitude, _, Some(a)) => a.to_vec(),
+            (Orientation::Attitude, Some(h), None) => vec![0.0, 0.0, h],
+            _ => vec![f64::NAN; orientation.columns()],
+        };
+        let values = s
+            .position_m
+            .iter()
+            .copied()
+            .chain(angles)
+            .chain(s.readings_nt.iter().flatten().copied());
+        for v in values {
+            w.write_field(number(&mut buf, v))
+                .map_err(|e| w.get_ref().error(e))?;
+        }
+        w.write_record(None::<&[u8]>)
+            .map_err(|e| w.get_ref().error(e))?;
+    }
+    w.flush().map_err(|e| w.get_ref().error(e))?;
+    w.into_inner()
+        .map_err(|e| Failure::io("output", e.error()))?
+        .finish()
 }

@@ -1,0 +1,284 @@
+//! The batch command line: `magtensor simulate|localize|calibrate --input PATH|- --output PATH|-`.
+//!
+//! JSON in is the REST request body and JSON out the REST answer, byte for byte: the body goes
+//! through the same decoder, job and encoder as `POST /v1/{job}`, with the same limits (on
+//! stdout a newline follows it). A refused request prints the REST problem (RFC 9457 JSON) on
+//! stderr and exits 1; a file that cannot be read or written exits 2.
+//!
+//! The answer's format is `--output-format`, or `--output`'s extension (`.csv`, `.json`), or
+//! the input's. `localize` also reads CSV, one sample a row ([`csv`]), and writes CSV, one
+//! estimate a row; `simulate` writes its samples as that CSV. An output file appears only when
+//! the run has succeeded ([`output`]).
+
+mod csv;
+mod output;
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::PathBuf;
+
+use bytes::Bytes;
+use clap::{Args, ValueEnum};
+use serde::de::DeserializeOwned;
+
+use crate::config::LimitConfig;
+use crate::http::body::{self, Format, JsonChunks};
+use crate::http::problem::{Problem, status_of};
+use crate::jobs::columns::SampleColumns;
+use crate::jobs::localize::{LocalizeRequest, localize};
+use crate::jobs::{JobContext, JobError, JobRequest};
+use crate::wire::{FromProto, ToProto};
+use output::Output;
+
+/// Exit status of a run that stopped on its input or its options (a refused request, a bad
+/// row, flags that do not go together).
+pub const EXIT_REFUSED: u8 = 1;
+/// Exit status of a run that could not read or write its files.
+pub const EXIT_IO: u8 = 2;
+
+/// Where a batch job reads and writes, and the service's limits.
+#[derive(Debug, Clone, Args)]
+pub struct IoArgs {
+    /// The request: a file, or - for stdin. JSON is the REST request body.
+    #[arg(long, default_value = "-")]
+    pub input: String,
+    /// The answer: a file, or - for stdout. JSON is the REST answer. Written to a temporary
+    /// file beside it and renamed onto it when the run succeeds.
+    #[arg(long, default_value = "-")]
+    pub output: String,
+    /// json or csv; by default from --output's extension (.csv, .json), else the input's
+    /// format. CSV is for localize (one estimate a row) and simulate (its samples, as
+    /// localize reads them).
+    #[arg(long, value_enum)]
+    pub output_format: Option<FileFormat>,
+    #[command(flatten)]
+    pub limits: LimitConfig,
+}
+
+/// What `--input` holds or `--output` gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FileFormat {
+    /// The REST request body or answer.
+    Json,
+    /// One sample (in) or estimate (out) a row, with a header.
+    Csv,
+}
+
+impl FileFormat {
+    /// The format a path's extension names, if any.
+    fn of_path(path: &str) -> Option<Self> {
+        let ext = std::path::Path::new(path).extension()?.to_str()?;
+        if ext.eq_ignore_ascii_case("csv") {
+            Some(Self::Csv)
+        } else if ext.eq_ignore_ascii_case("json") {
+            Some(Self::Json)
+        } else {
+            None
+        }
+    }
+}
+
+impl IoArgs {
+    /// `--output-format`, else `--output`'s extension, else `input`.
+    fn output_format(&self, input: FileFormat) -> FileFormat {
+        self.output_format
+            .or_else(|| FileFormat::of_path(&self.output))
+            .unwrap_or(input)
+    }
+}
+
+/// The per-sample method, for `--method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CliMethod {
+    Euler,
+    Nonlinear,
+}
+
+/// `magtensor localize` options.
+#[derive(Debug, Clone, Args)]
+pub struct LocalizeArgs {
+    #[command(flatten)]
+    pub io: IoArgs,
+    /// The input's format, json or csv; by default from --input's extension, json otherwise.
+    #[arg(long, value_enum)]
+    pub format: Option<FileFormat>,
+    /// CSV: the rest of the request, a localize body without samples (gradiometer, method,
+    /// sigma_nt, background_nt, max_relative_error), JSON. The flags below override it.
+    #[arg(long)]
+    pub request: Option<PathBuf>,
+    /// CSV: the gradiometer's half baseline h, m (needed without --request).
+    #[arg(long)]
+    pub half_baseline_m: Option<f64>,
+    /// CSV: the per-sample method.
+    #[arg(long, value_enum)]
+    pub method: Option<CliMethod>,
+    /// CSV: reading noise σ, nT (standard errors for every estimate).
+    #[arg(long)]
+    pub sigma_nt: Option<f64>,
+    /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
+    #[arg(long)]
+    pub max_relative_error: Option<f64>,
+    /// CSV: rows read, localised and written at a time.
+    #[arg(long, default_value_t = 65_536, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub chunk_rows: u64,
+}
+
+/// Why a run stopped, and with what exit status.
+#[derive(Debug)]
+pub struct Failure {
+    pub code: u8,
+    pub message: String,
+}
+
+impl Failure {
+    fn io(what: &str, e: impl std::fmt::Display) -> Self {
+        Self {
+            code: EXIT_IO,
+            message: format!("{what}: {e}"),
+        }
+    }
+
+    pub(crate) fn refused(message: impl Into<String>) -> Self {
+        Self {
+            code: EXIT_REFUSED,
+            message: message.into(),
+        }
+    }
+
+    /// A refused request as the REST problem's JSON.
+    fn problem(e: JobError) -> Self {
+        let status = status_of(e.kind);
+        let p = Problem::new(e, status);
+        Self::refused(serde_json::to_string(&p).unwrap_or_else(|_| p.detail.clone()))
+    }
+}
+
+/// The job a JSON run does.
+type JobFn<Req, Resp> = fn(Req, &JobContext) -> Result<Resp, JobError>;
+
+/// One JSON request from `io.input` through `job`, its REST answer to `io.output`.
+pub fn run_json<Req, Resp>(io: &IoArgs, job: JobFn<Req, Resp>) -> Result<(), Failure>
+where
+    Req: DeserializeOwned + FromProto + body::ParallelJson + body::FusedJson + JobRequest,
+    Resp: JsonChunks + ToProto,
+{
+    if io.output_format(FileFormat::Json) == FileFormat::Csv {
+        return Err(Failure::refused(format!(
+            "--output {}: this command writes JSON (CSV is for localize and simulate); \
+             name a .json file or give --output-format json",
+            io.output
+        )));
+    }
+    let req: Req = decode_json(io)?;
+    let ctx = JobContext::new(io.limits.limits());
+    let chunks = body::run(req, job, Format::Json, &ctx).map_err(Failure::problem)?;
+    let mut out = Output::open(&io.output)?;
+    for c in chunks {
+        out.write_all(&c).map_err(|e| out.error(e))?;
+    }
+    if out.is_stdout() {
+        out.write_all(b"\n").map_err(|e| out.error(e))?;
+    }
+    out.finish()
+}
+
+/// The JSON request of `io.input`, decoded as the service decodes a body.
+fn decode_json<Req: DeserializeOwned + FromProto + body::ParallelJson>(
+    io: &IoArgs,
+) -> Result<Req, Failure> {
+    io.limits
+        .validate()
+        .map_err(|e| Failure::refused(format!("limits: {e}")))?;
+    let bytes = read_limited(&io.input, io.limits.max_body_bytes)?;
+    body::decode(bytes, Format::Json).map_err(Failure::problem)
+}
+
+/// `magtensor simulate`: the REST answer as JSON, or its samples as the CSV `localize` reads.
+pub fn run_simulate(io: &IoArgs) -> Result<(), Failure> {
+    use crate::jobs::simulate::simulate;
+    match io.output_format(FileFormat::Json) {
+        FileFormat::Json => run_json(io, simulate),
+        FileFormat::Csv => {
+            let req = decode_json(io)?;
+            let ctx = JobContext::new(io.limits.limits());
+            let answer = simulate(req, &ctx).map_err(Failure::problem)?;
+            csv::write_samples(&answer, Output::open(&io.output)?)
+        }
+    }
+}
+
+/// `magtensor localize`: JSON as the REST body, or CSV in chunks; the estimates as JSON or CSV.
+pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
+    let input = args
+        .format
+        .or_else(|| FileFormat::of_path(&args.io.input))
+        .unwrap_or(FileFormat::Json);
+    let output = args.io.output_format(input);
+    match (input, output) {
+        (FileFormat::Json, _) => {
+            let csv_only = args.request.is_some()
+                || args.half_baseline_m.is_some()
+                || args.method.is_some()
+                || args.sigma_nt.is_some()
+                || args.max_relative_error.is_some();
+            if csv_only {
+                return Err(Failure::refused(
+                    "--request, --half-baseline-m, --method, --sigma-nt and --max-relative-error \
+                     are for CSV input; a JSON body holds them itself",
+                ));
+            }
+            if output == FileFormat::Json {
+                return run_json(&args.io, localize);
+            }
+            json_to_csv(args)
+        }
+        (FileFormat::Csv, _) => {
+            let mut out = csv::Estimates::new(output, Output::open(&args.io.output)?);
+            csv::run_csv(args, &mut out)?;
+            out.finish()
+        }
+    }
+}
+
+/// A JSON localize body whose estimates are written as CSV rows: its samples are localised as
+/// columns (the same numbers, bit for bit), and the joint fit, one source for the whole
+/// survey, is not a row.
+fn json_to_csv(args: &LocalizeArgs) -> Result<(), Failure> {
+    let mut req: LocalizeRequest = decode_json(&args.io)?;
+    if req.joint {
+        return Err(Failure::refused(
+            "/joint: the joint fit's answer is one source, not one row a sample; write it as \
+             JSON (--output-format json)",
+        ));
+    }
+    if req.sample_columns.is_none() {
+        req.sample_columns = Some(SampleColumns::from_samples(&req.samples));
+        req.samples = Vec::new();
+    }
+    let ctx = JobContext::new(args.io.limits.limits());
+    let answer = localize(req, &ctx).map_err(Failure::problem)?;
+    let cols = answer
+        .estimate_columns
+        .ok_or_else(|| Failure::refused("the localize job answered without estimate columns"))?;
+    let mut out = csv::Estimates::new(FileFormat::Csv, Output::open(&args.io.output)?);
+    out.push(cols, 0)?;
+    out.finish()
+}
+
+/// Read a whole input (a file or stdin), refusing more than `limit` bytes as the service does.
+fn read_limited(input: &str, limit: usize) -> Result<Bytes, Failure> {
+    let reader: Box<dyn Read> = if input == "-" {
+        Box::new(std::io::stdin().lock())
+    } else {
+        Box::new(File::open(input).map_err(|e| Failure::io(input, e))?)
+    };
+    let mut buf = Vec::new();
+    let n = reader
+        .take(limit as u64 + 1)
+        .read_to_end(&mut buf)
+        .map_err(|e| Failure::io(input, e))?;
+    if n > limit {
+        return Err(Failure::problem(JobError::too_large()));
+    }
+    Ok(Bytes::from(buf))
+}
