@@ -120,7 +120,7 @@ impl Doubles {
         }
     }
 
-    /// Every value finite, a block at a time (see [`all_finite_f64`]).
+    /// Every value finite, a block at a time (see `all_finite_f64`).
     pub fn all_finite(&self) -> bool {
         match self {
             Doubles::Owned(v) => all_finite_f64(v),

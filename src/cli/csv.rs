@@ -378,12 +378,14 @@ fn row_failure(
                     };
                     Some((*lines.get(row)?, c))
                 });
+            // The detail's "(sample i, …)" counts from the chunk's first row; the line and
+            // column say it better.
+            let detail = f.detail.split(" (sample ").next().unwrap_or(&f.detail);
             match cell {
                 Some((line, c)) => format!(
-                    "{input}: line {line}, column {} ({}): {}",
+                    "{input}: line {line}, column {} ({}): {detail}",
                     c + 1,
                     header[c],
-                    f.detail
                 ),
                 None => format!("{}: {}", f.pointer, f.detail),
             }

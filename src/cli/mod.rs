@@ -6,9 +6,9 @@
 //! stderr and exits 1; a file that cannot be read or written exits 2.
 //!
 //! The answer's format is `--output-format`, or `--output`'s extension (`.csv`, `.json`), or
-//! the input's. `localize` also reads CSV, one sample a row ([`csv`]), and writes CSV, one
+//! the input's. `localize` also reads CSV, one sample a row (`cli::csv`), and writes CSV, one
 //! estimate a row; `simulate` writes its samples as that CSV. An output file appears only when
-//! the run has succeeded ([`output`]).
+//! the run has succeeded (`cli::output`).
 
 mod csv;
 mod output;
@@ -183,7 +183,7 @@ where
 }
 
 /// The JSON request of `io.input`, decoded as the service decodes a body.
-fn decode_json<Req: DeserializeOwned + FromProto + body::ParallelJson>(
+fn decode_json<Req: DeserializeOwned + FromProto + body::ParallelJson + JobRequest>(
     io: &IoArgs,
 ) -> Result<Req, Failure> {
     io.limits

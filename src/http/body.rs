@@ -250,22 +250,80 @@ fn pointer(path: &serde_path_to_error::Path, message: &str) -> String {
     p
 }
 
-fn json_error(e: serde_path_to_error::Error<serde_json::Error>) -> JobError {
+/// A body that serde could not read as `T`: an invalid field (422, with its pointer and the
+/// job's title), or not JSON at all (400). A NaN or an Infinity, which JSON does not have, is
+/// named as such, with where it stands.
+fn json_error(
+    e: serde_path_to_error::Error<serde_json::Error>,
+    bytes: &[u8],
+    title: &str,
+) -> JobError {
     let inner = e.inner();
     match inner.classify() {
         serde_json::error::Category::Data => {
             let msg = inner.to_string();
             let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
             JobError::invalid(
-                "invalid request",
+                title,
                 vec![FieldError {
                     pointer: pointer(e.path(), &msg),
                     detail: msg,
                 }],
             )
         }
-        _ => JobError::malformed(format!("not valid JSON: {inner}")),
+        _ => {
+            let at = pointer(e.path(), "");
+            let field = if at.is_empty() {
+                String::new()
+            } else {
+                format!(", in {at}")
+            };
+            match non_finite_at(bytes, inner.line(), inner.column()) {
+                Some(word) => JobError::malformed(format!(
+                    "not valid JSON: {word} at line {} column {}{field}: JSON has no NaN or \
+                     Infinity; send a finite number, or null where a value may be absent",
+                    inner.line(),
+                    inner.column()
+                )),
+                None => JobError::malformed(format!("not valid JSON: {inner}")),
+            }
+        }
     }
+}
+
+/// The NaN or Infinity (as Python's json, JavaScript and numpy write them) at or just before
+/// `line`:`column` (1-based, as serde_json counts) of `bytes`, if one stands there.
+fn non_finite_at(bytes: &[u8], line: usize, column: usize) -> Option<&'static str> {
+    let start = if line <= 1 {
+        0
+    } else {
+        memchr::memchr_iter(b'\n', bytes).nth(line - 2)? + 1
+    };
+    let at = start + column.checked_sub(1)?;
+    // serde_json stops on the first byte it cannot take: the word's first letter, or the
+    // letter after a sign.
+    for from in [at, at.saturating_sub(1), at.saturating_sub(2)] {
+        let rest = bytes.get(from..)?;
+        for word in [
+            "-Infinity",
+            "+Infinity",
+            "Infinity",
+            "-inf",
+            "inf",
+            "NaN",
+            "nan",
+        ] {
+            if rest.len() >= word.len() && rest[..word.len()].eq_ignore_ascii_case(word.as_bytes())
+            {
+                return Some(if word.contains("nan") || word == "NaN" {
+                    "NaN"
+                } else {
+                    "Infinity"
+                });
+            }
+        }
+    }
+    None
 }
 
 /// A job request whose large JSON bodies may be parsed on every core (`super::json`).
@@ -299,7 +357,7 @@ const PARALLEL_JSON_BYTES: usize = 1 << 20;
 /// Decode a body into a job request; the bytes are dropped as soon as they are read. JSON is
 /// parsed the fast way (a large body on every core), and again serially with path tracking
 /// only when that fails, for the pointer.
-pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
+pub fn decode<T: DeserializeOwned + FromProto + ParallelJson + JobRequest>(
     bytes: Bytes,
     input: Format,
 ) -> Result<T, JobError> {
@@ -319,7 +377,7 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson>(
                     // Again with the path tracked, for the pointer of a data error.
                     let de = &mut serde_json::Deserializer::from_slice(&bytes);
                     match serde_path_to_error::deserialize::<_, T>(de) {
-                        Err(e) => Err(json_error(e)),
+                        Err(e) => Err(json_error(e, &bytes, T::INVALID)),
                         // Only trailing characters fail the first parse and not this one.
                         Ok(_) => Err(JobError::malformed(format!("not valid JSON: {first}"))),
                     }

@@ -156,7 +156,7 @@ async fn run_picture<Req, Resp>(
     picture: Option<Picture<Req, Resp>>,
 ) -> Response
 where
-    Req: Clone + DeserializeOwned + FromProto + body::ParallelJson + Send + 'static,
+    Req: Clone + DeserializeOwned + FromProto + body::ParallelJson + JobRequest + Send + 'static,
     Resp: Send + 'static,
 {
     let Some(picture) = picture else {

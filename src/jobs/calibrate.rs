@@ -128,7 +128,8 @@ pub struct CalibrateResponse {
     /// Standard error of Δh, m (σ from the residuals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delta_h_std_m: Option<f64>,
-    /// RMS of measured minus modelled row 1, nT/m (`exact`, `linearized`).
+    /// RMS of measured minus modelled row 1, nT/m (`exact`, `linearized`); null (NaN in
+    /// protobuf) when it is not finite.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub residual_rms_nt_per_m: Option<f64>,
     /// Iterations of the fit.
@@ -194,6 +195,7 @@ const TITLE: &str = "invalid calibrate request";
 
 impl super::JobRequest for CalibrateRequest {
     const NAME: &'static str = "calibrate";
+    const INVALID: &'static str = TITLE;
 
     fn is_cheap(&self) -> bool {
         self.source.is_some() && self.rotations.len() <= 64
@@ -433,7 +435,8 @@ fn calibrate_delta_h(
     Ok(CalibrateResponse {
         delta_h_m: Some(fit.delta_h),
         delta_h_std_m: fit.delta_h_std.and_then(finite),
-        residual_rms_nt_per_m: Some(finite(fit.residual_rms / NT).unwrap_or(f64::MAX)),
+        // A fit that diverged has no residual: NaN here, null in JSON, NaN in protobuf.
+        residual_rms_nt_per_m: Some(finite(fit.residual_rms / NT).unwrap_or(f64::NAN)),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: req.model,

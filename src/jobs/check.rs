@@ -49,6 +49,20 @@ impl Check {
         x
     }
 
+    /// [`Check::finite`] for an entry of a flat column, whose pointer is only an index: the
+    /// detail says what the entry is, e.g. `(sample 3, sensor s2, axis y)`.
+    pub(crate) fn finite_entry(
+        &mut self,
+        pointer: impl Fn() -> String,
+        what: impl Fn() -> String,
+        x: f64,
+    ) -> f64 {
+        if !x.is_finite() {
+            self.fail(pointer(), format!("must be a finite number ({})", what()));
+        }
+        x
+    }
+
     /// Four readings (nT) into T.
     pub(crate) fn readings(&mut self, pointer: impl Fn() -> String, r: &[V3; 4]) -> Readings {
         std::array::from_fn(|k| self.finite3(|| format!("{}/{k}", pointer()), &r[k]) * NT)

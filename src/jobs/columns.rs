@@ -192,17 +192,32 @@ impl SampleColumns {
     /// Sample `i` as pose and readings in SI; every number must be finite (the pointer names
     /// the index in its column). Call after `check_shape` passed.
     pub(crate) fn sample(&self, c: &mut Check, base: &str, i: usize) -> (Pose, Readings) {
+        const AXES: [&str; 3] = ["x", "y", "z"];
+        const ANGLES: [&str; 3] = ["roll", "pitch", "heading"];
         let p: [f64; 3] = self.position_m.read(3 * i);
-        let centre =
-            Vec3::from_fn(|j, _| c.finite(|| format!("{base}/position_m/{}", 3 * i + j), p[j]));
+        let centre = Vec3::from_fn(|j, _| {
+            c.finite_entry(
+                || format!("{base}/position_m/{}", 3 * i + j),
+                || format!("sample {i}, {}", AXES[j]),
+                p[j],
+            )
+        });
         let heading = match self.heading_deg.get(i) {
-            Some(h) => c.finite(|| format!("{base}/heading_deg/{i}"), h),
+            Some(h) => c.finite_entry(
+                || format!("{base}/heading_deg/{i}"),
+                || format!("sample {i}"),
+                h,
+            ),
             None => 0.0,
         };
         let attitude = (!self.attitude_deg.is_empty()).then(|| {
             let a: [f64; 3] = self.attitude_deg.read(3 * i);
             for (j, x) in a.iter().enumerate() {
-                c.finite(|| format!("{base}/attitude_deg/{}", 3 * i + j), *x);
+                c.finite_entry(
+                    || format!("{base}/attitude_deg/{}", 3 * i + j),
+                    || format!("sample {i}, {}", ANGLES[j]),
+                    *x,
+                );
             }
             a
         });
@@ -210,7 +225,8 @@ impl SampleColumns {
         let readings = std::array::from_fn(|k| {
             Vec3::from_fn(|j, _| {
                 let at = 12 * i + 3 * k + j;
-                c.finite(|| format!("{base}/readings_nt/{at}"), r[3 * k + j]) * NT
+                let what = || format!("sample {i}, sensor s{}, axis {}", k + 1, AXES[j]);
+                c.finite_entry(|| format!("{base}/readings_nt/{at}"), what, r[3 * k + j]) * NT
             })
         });
         let pose = match attitude {
@@ -330,7 +346,7 @@ impl EstimateColumns {
         self.status.is_empty()
     }
 
-    /// `n` estimates to be written through [`EstimateColumns::view_mut`] (every entry is
+    /// `n` estimates to be written through `EstimateColumns::view_mut` (every entry is
     /// overwritten there; the zeros are only a start).
     pub fn filled(n: usize, shape: Shape) -> Self {
         let per = |k: usize| if shape.nonlinear { k * n } else { 0 };
@@ -546,6 +562,11 @@ mod tests {
         cols.sample(&mut c, "/c", 1);
         let e = c.finish("t").unwrap_err();
         assert_eq!(e.errors[0].pointer, "/c/readings_nt/19");
+        // Entry 19 = 12·1 + 3·2 + 1: sample 1, the third sensor, its y axis.
+        assert_eq!(
+            e.errors[0].detail,
+            "must be a finite number (sample 1, sensor s3, axis y)"
+        );
 
         cols.position_m.make_mut().pop();
         cols.heading_deg.make_mut().push(0.0);

@@ -10,6 +10,10 @@ pub trait JobRequest {
     /// The job's name: "simulate", "localize" or "calibrate" (in metrics and logs).
     const NAME: &'static str;
 
+    /// The title of every problem with an invalid field of this job's requests, whether the
+    /// decoder or the job's own checks found it: "invalid localize request".
+    const INVALID: &'static str;
+
     /// True when the job takes a few microseconds (a handful of samples by Euler, a known-source
     /// calibration): it is then run where the request was decoded instead of on the pool.
     fn is_cheap(&self) -> bool;

@@ -385,6 +385,7 @@ fn nt3(v: &Vec3) -> V3 {
 
 impl super::JobRequest for SimulateRequest {
     const NAME: &'static str = "simulate";
+    const INVALID: &'static str = TITLE;
 
     fn is_cheap(&self) -> bool {
         self.size() <= 16

@@ -7,7 +7,7 @@
 //! frame.
 //!
 //! - **Field known** ([`calibrate_array_known_field`]): v_i is known, and each row a of C_k with
-//!   b_k[a] is an ordinary linear least-squares fit of y_{k,i}[a] on (v_i, 1): twelve fits of
+//!   b_k\[a\] is an ordinary linear least-squares fit of y_{k,i}\[a\] on (v_i, 1): twelve fits of
 //!   four unknowns sharing one design matrix. The v_i must span three dimensions affinely
 //!   (turns about one axis alone leave the component of v along it constant, and that axis's
 //!   gain cannot be told from its bias).

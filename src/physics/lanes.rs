@@ -135,7 +135,7 @@ pub trait Frame<const L: usize>: Copy {
     fn identity() -> Self;
     /// Lane `l` from `pose` (the level form reads only the heading).
     fn set(&mut self, l: usize, pose: &Pose);
-    /// Adds x·0 of every angle to `acc` ([`add_finite_probe`]): NaN when one is not finite.
+    /// Adds x·0 of every angle to `acc` (`add_finite_probe`): NaN when one is not finite.
     fn probe(&self, acc: &mut Lane<L>);
     /// The lanes' rotations.
     fn turn(&self) -> Self::Turn;
@@ -147,7 +147,7 @@ pub trait Turn<const L: usize>: Copy {
     fn to_world(&self, v: &V3<L>) -> V3<L>;
     /// Rᵀ w of a world vector `w` the same for every lane.
     fn to_sensor(&self, w: &[f64; 3]) -> V3<L>;
-    /// R S Rᵀ of a symmetric S given as [`PAIRS`].
+    /// R S Rᵀ of a symmetric S given as `PAIRS`.
     fn symmetric_to_world(&self, s: &[Lane<L>; 6]) -> [Lane<L>; 6];
     /// The diagonal of R S Rᵀ, S symmetric with entries `entry(i, j)` (i ≤ j); the level form
     /// asks only for xx, xy, yy and zz.

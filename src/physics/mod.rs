@@ -23,7 +23,7 @@
 //! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10) and the tensor-error ratio.
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
-//! - [`array`]: every sensor's gain and bias from attitudes in a uniform field.
+//! - [`array`](mod@array): every sensor's gain and bias from attitudes in a uniform field.
 //! - [`offsets`]: the offsets of all four sensors from attitudes near a source.
 //! - [`inversion`]: nonlinear per-sample and joint localisation with standard errors.
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).

@@ -588,3 +588,100 @@ async fn numbers_that_overflow_are_named_and_whole_floats_are_counts() {
     .await;
     assert_eq!(pointers(&p), vec!["/line/points"]);
 }
+
+/// Every invalid field of a job's request has the job's title, whether the decoder (an unknown
+/// field, a wrong type) or the job's checks (a range) found it.
+#[tokio::test]
+async fn one_title_per_job_for_every_invalid_field() {
+    let app = spawn_app().await;
+    for (job, unknown, range) in [
+        (
+            "localize",
+            {
+                let mut b = twenty_samples();
+                b["colour"] = json!("red");
+                b
+            },
+            {
+                let mut b = twenty_samples();
+                b["gradiometer"]["half_baseline_m"] = json!(-1.0);
+                b
+            },
+        ),
+        (
+            "simulate",
+            json!({"gradiometer": {"half_baseline_m": 0.5}, "source": {"position_m": [0, 0, 0], "moment_am2": [1, 0, 0]}, "stations": [], "colour": 1}),
+            json!({"gradiometer": {"half_baseline_m": -0.5}, "source": {"position_m": [0, 0, 0], "moment_am2": [1, 0, 0]}, "line": {"start_m": [-1, 0, 1], "end_m": [1, 0, 1], "points": 3}}),
+        ),
+        (
+            "calibrate",
+            json!({"gradiometer": {"half_baseline_m": 0.5}, "rotations": "many"}),
+            json!({"gradiometer": {"half_baseline_m": -0.5}, "rotations": []}),
+        ),
+    ] {
+        let want = format!("invalid {job} request");
+        for body in [unknown, range] {
+            let p = problem(app.post_json(&format!("/v1/{job}"), &body).await, 422).await;
+            assert_eq!(p.title, want, "{body}: {}", p.detail);
+        }
+    }
+}
+
+/// A NaN or an Infinity in a JSON body (Python's json and numpy write them) is named as such,
+/// with its line, column and field.
+#[tokio::test]
+async fn a_nan_in_a_json_body_is_named_with_where_it_stands() {
+    let app = spawn_app().await;
+    for (word, said) in [
+        ("NaN", "NaN"),
+        ("Infinity", "Infinity"),
+        ("-Infinity", "Infinity"),
+    ] {
+        let mut body = twenty_samples();
+        body["samples"][3]["readings_nt"][1][2] = json!(123456.5);
+        let text = body.to_string().replace("123456.5", word);
+        let column = text.find(word).unwrap() + 1;
+        let p = problem(
+            app.post_raw("/v1/localize", "application/json", text.into_bytes())
+                .await,
+            400,
+        )
+        .await;
+        assert!(
+            p.detail.contains(&format!("{said} at line 1 column")),
+            "{word}: {}",
+            p.detail
+        );
+        assert!(
+            p.detail.contains("JSON has no NaN or Infinity"),
+            "{}",
+            p.detail
+        );
+        assert!(
+            p.detail.contains("/samples/3/readings_nt/1/2"),
+            "{word}: {}",
+            p.detail
+        );
+        // The column is the word's (or the letter after its sign).
+        let at = p
+            .detail
+            .split("column ")
+            .nth(1)
+            .and_then(|r| r.split(',').next())
+            .and_then(|c| c.trim_end_matches(':').parse::<usize>().ok())
+            .unwrap();
+        assert!(at == column || at == column + 1, "{word}: {at} vs {column}");
+    }
+    // Not every syntax error is a NaN.
+    let p = problem(
+        app.post_raw(
+            "/v1/localize",
+            "application/json",
+            b"{\"samples\": [}".to_vec(),
+        )
+        .await,
+        400,
+    )
+    .await;
+    assert!(!p.detail.contains("NaN"), "{}", p.detail);
+}

@@ -60,7 +60,8 @@ pub(super) fn joint_fit(
             .as_ref()
             .and_then(std3)
             .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT]),
-        residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::MAX),
+        // A fit that diverged has no residual: NaN here, null in JSON.
+        residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::NAN),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         position_covariance_m2: fit

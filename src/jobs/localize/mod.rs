@@ -25,7 +25,7 @@ pub use sinks::{Columns, Rows};
 use crate::jobs::{JobContext, JobError};
 
 /// The title of a localize request's problems.
-const TITLE: &str = "invalid localize request";
+const TITLE: &str = <LocalizeRequest as crate::jobs::JobRequest>::INVALID;
 
 /// Run a localize job: the estimates as rows or as columns, as the samples came.
 pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {

@@ -88,7 +88,10 @@ pub struct JointFit {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_std_nt: Option<V3>,
-    /// RMS of the readings minus the fitted model, nT.
+    /// RMS of the readings minus the fitted model, nT; null (NaN in protobuf) when it is not
+    /// finite.
+    #[serde(deserialize_with = "crate::jobs::spec::nan_for_null")]
+    #[schema(value_type = Option<f64>)]
     pub residual_rms_nt: f64,
     /// Levenberg–Marquardt iterations.
     pub iterations: u32,
@@ -141,6 +144,7 @@ impl LocalizeRequest {
 
 impl JobRequest for LocalizeRequest {
     const NAME: &'static str = "localize";
+    const INVALID: &'static str = "invalid localize request";
 
     fn is_cheap(&self) -> bool {
         self.method == Method::Euler && !self.joint && self.len() <= 16
@@ -148,5 +152,30 @@ impl JobRequest for LocalizeRequest {
 
     fn size(&self) -> usize {
         self.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::ToProto;
+
+    /// A joint fit's residual that is not finite is null in JSON, read back as NaN, and NaN in
+    /// protobuf: never a large finite number that looks like a fit.
+    #[test]
+    fn a_residual_that_is_not_finite_is_null_in_json_and_nan_in_protobuf() {
+        let text = r#"{"source_position_m":[1,2,3],"moment_am2":[4,5,6],"background_nt":[0,0,0],
+            "residual_rms_nt":null,"iterations":7,"converged":false}"#;
+        let fit: JointFit = serde_json::from_str(text).unwrap();
+        assert!(fit.residual_rms_nt.is_nan());
+        let json = serde_json::to_value(&fit).unwrap();
+        assert_eq!(json["residual_rms_nt"], serde_json::Value::Null);
+        let answer = LocalizeResponse {
+            estimates: vec![],
+            estimate_columns: None,
+            joint: Some(fit),
+        };
+        let pb = answer.to_proto();
+        assert!(pb.joint.expect("joint").residual_rms_nt.is_nan());
     }
 }
