@@ -181,6 +181,13 @@ pub(crate) fn whole_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64
     d.deserialize_any(Whole)
 }
 
+/// A number that JSON writes as null when it is not finite (serde_json's way with NaN), read
+/// back as NaN.
+pub(crate) fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
+    Ok(v.unwrap_or(f64::NAN))
+}
+
 #[cfg(test)]
 mod tests {
     #[derive(serde::Deserialize, Debug)]
@@ -217,11 +224,4 @@ mod tests {
             );
         }
     }
-}
-
-/// A number that JSON writes as null when it is not finite (serde_json's way with NaN), read
-/// back as NaN.
-pub(crate) fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
-    Ok(v.unwrap_or(f64::NAN))
 }
