@@ -14,7 +14,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .build_client(true)
         // prost's codec with decode errors as INVALID_ARGUMENT and answers encoded into a
         // buffer of their full length (src/grpc/codec.rs).
-        .codec_path("crate::grpc::codec::ProtoCodec")
+        .codec_path("crate::wire::codec::ProtoCodec")
         // The job's own column types, with hand-written Messages for a fast packed-double
         // decode and encode (src/proto/packed.rs).
         .extern_path(

@@ -28,9 +28,9 @@ use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
 use magtensor::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, Vec3, line_stations, simulate,
 };
-use magtensor::proto as pb;
-use magtensor::proto::magtensor_service_client::MagtensorServiceClient;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
+use magtensor::wire::pb::magtensor_service_client::MagtensorServiceClient;
 use prost::Message;
 use serde_json::json;
 use std::sync::Arc;

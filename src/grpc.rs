@@ -3,8 +3,6 @@
 //! validates its first message once and answers each later message, in order, with its
 //! estimates or, when the batch is invalid, with the problem (the stream goes on).
 
-pub mod codec;
-
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;
@@ -15,43 +13,19 @@ use futures_util::{Future, Stream};
 use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Code, Request, Response, Status, Streaming};
+use tonic::{Request, Response, Status, Streaming};
 
 use crate::jobs::calibrate::{CalibrateRequest, calibrate};
 use crate::jobs::localize::{self, Batch, Columns, LocalizeRequest, Rows, Setup};
 use crate::jobs::simulate::{SimulateRequest, simulate};
 use crate::jobs::{JobError, JobErrorKind};
 use crate::pool::JobPool;
-use crate::proto as pb;
-use crate::proto::localize_stream_request::Kind;
-use crate::proto::sample_batch::Input;
 use crate::telemetry::sized;
+use crate::wire::codec::status;
+use crate::wire::pb;
+use crate::wire::pb::localize_stream_request::Kind;
+use crate::wire::pb::sample_batch::Input;
 use crate::wire::{FromProto, StreamConfigSpec, ToProto, problem, stream_samples};
-use tonic_types::{ErrorDetails, FieldViolation, StatusExt};
-
-/// A job error as a gRPC status: the same title and detail as the REST problem, and its
-/// offending fields as `google.rpc.BadRequest` field violations (`field` is the JSON pointer).
-pub fn status(e: &JobError) -> Status {
-    let code = match e.kind {
-        JobErrorKind::Malformed
-        | JobErrorKind::Invalid
-        | JobErrorKind::UnsupportedMediaType
-        | JobErrorKind::NotAcceptable => Code::InvalidArgument,
-        JobErrorKind::TooLarge | JobErrorKind::Overloaded => Code::ResourceExhausted,
-        JobErrorKind::Timeout | JobErrorKind::BodyTimeout => Code::DeadlineExceeded,
-        JobErrorKind::Internal => Code::Internal,
-    };
-    let message = format!("{}: {}", e.title, e.detail);
-    if e.errors.is_empty() {
-        return Status::new(code, message);
-    }
-    let violations: Vec<FieldViolation> = e
-        .errors
-        .iter()
-        .map(|f| FieldViolation::new(f.pointer.clone(), f.detail.clone()))
-        .collect();
-    Status::with_error_details(code, message, ErrorDetails::with_bad_request(violations))
-}
 
 /// `magtensor.v1.MagtensorService` over the job pool.
 pub struct Service {

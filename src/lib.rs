@@ -4,7 +4,8 @@
 //! - [`physics`]: the numerical core (SI, nalgebra, no I/O).
 //! - [`jobs`]: the three jobs — request and response types, validation, units — that every
 //!   transport calls; [`pool`] runs them; [`doubles`] holds a column of numbers as it came.
-//! - [`wire`], [`proto`]: protobuf types and their conversion to the job types.
+//! - [`wire`]: protobuf — the generated types, their conversion to and from the job types, the
+//!   packed columns and the gRPC codec.
 //! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port;
 //!   [`connection`] bounds what one connection may hold.
 //! - [`config`], [`telemetry`]: options, logs, metrics.
@@ -23,7 +24,6 @@ pub mod jobs;
 pub mod physics;
 pub mod plots;
 pub mod pool;
-pub mod proto;
 pub mod reproduce;
 pub mod startup;
 pub mod telemetry;

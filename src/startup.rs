@@ -21,7 +21,7 @@ use crate::config::ServeConfig;
 use crate::grpc::Service as GrpcService;
 use crate::http::{self, AppState};
 use crate::pool::JobPool;
-use crate::proto;
+use crate::wire::pb as proto;
 
 pub struct Application {
     listener: TcpListener,

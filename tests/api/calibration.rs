@@ -8,8 +8,8 @@ use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model, Rot
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
 use magtensor::jobs::{GradiometerSpec, Status};
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -2,8 +2,8 @@
 use crate::helpers::*;
 use magtensor::http::problem::Problem;
 use magtensor::jobs::localize::Method;
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 use prost::Message;
 use serde_json::{Value, json};
 

@@ -5,7 +5,7 @@
 use crate::helpers::*;
 use magtensor::jobs::calibrate::Model;
 use magtensor::jobs::localize::Method;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
 use prost::Message;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -2,8 +2,8 @@
 use crate::helpers::*;
 use magtensor::jobs::columns::{EstimateColumns, SampleColumns};
 use magtensor::jobs::localize::{LocalizeResponse, Method};
-use magtensor::proto as pb;
-use magtensor::wire::{estimate_from_proto, request};
+use magtensor::wire::client::{estimate_from_proto, request};
+use magtensor::wire::pb;
 use tokio_stream::StreamExt;
 
 #[tokio::test]
@@ -207,8 +207,8 @@ async fn an_invalid_batch_gets_its_problem_and_the_stream_goes_on() {
     let mut bad_columns = SampleColumns::from_samples(&samples[7..9]);
     bad_columns.position_m.make_mut().pop();
     let mut short = request::batch(&samples[9..10]);
-    if let Some(magtensor::proto::localize_stream_request::Kind::Batch(b)) = short.kind.as_mut()
-        && let Some(magtensor::proto::sample_batch::Input::Samples(list)) = b.input.as_mut()
+    if let Some(magtensor::wire::pb::localize_stream_request::Kind::Batch(b)) = short.kind.as_mut()
+        && let Some(magtensor::wire::pb::sample_batch::Input::Samples(list)) = b.input.as_mut()
     {
         list.samples[0].readings_nt.pop();
     }

@@ -6,8 +6,8 @@ use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeRequest, Method};
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, Status};
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 use serde_json::json;
 
 /// Gains 0.5 % off the identity (scale, skew, misalignment), biases up to 80 nT.
@@ -233,7 +233,7 @@ async fn tilted_columns_and_streams_give_the_rows_numbers() {
     let streamed: Vec<_> = first
         .estimates
         .iter()
-        .map(magtensor::wire::estimate_from_proto)
+        .map(magtensor::wire::client::estimate_from_proto)
         .collect();
     assert_eq!(streamed, rows.estimates);
     let second = stream.message().await.unwrap().unwrap();

@@ -126,11 +126,9 @@ async fn a_full_pool_sheds_at_once_with_retry_after() {
     let grpc = app
         .grpc()
         .await
-        .calibrate(magtensor::wire::request::calibrate(&rotation_request(
-            0.005,
-            None,
-            magtensor::jobs::calibrate::Model::Exact,
-        )))
+        .calibrate(magtensor::wire::client::request::calibrate(
+            &rotation_request(0.005, None, magtensor::jobs::calibrate::Model::Exact),
+        ))
         .await;
     assert_eq!(grpc.unwrap_err().code(), tonic::Code::ResourceExhausted);
     assert_eq!(busy.await.unwrap(), 200);
@@ -269,7 +267,7 @@ async fn the_shutdown_delay_serves_while_not_ready_then_closes() {
 #[tokio::test]
 async fn grpc_calls_are_counted_once_with_their_status() {
     let app = spawn_app().await;
-    let mut bad = magtensor::wire::request::localize(&localize_request(
+    let mut bad = magtensor::wire::client::request::localize(&localize_request(
         vec![],
         nominal_gradiometer(),
         Method::Euler,

@@ -7,8 +7,8 @@ use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec, calibrat
 use magtensor::jobs::localize::{LocalizeResponse, Method, localize};
 use magtensor::jobs::simulate::{SimulateRequest, StationSpec, simulate};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, JobContext, Limits, Status};
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 use proptest::prelude::*;
 
 #[derive(Debug, Clone)]

@@ -5,8 +5,8 @@ use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::SimulateResponse;
 use magtensor::jobs::{SampleSpec, Status};
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 use prost::Message;
 
 #[tokio::test]

@@ -6,8 +6,8 @@ use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
-use magtensor::proto as pb;
-use magtensor::wire::request;
+use magtensor::wire::client::request;
+use magtensor::wire::pb;
 
 /// `n` copies of one station, with seeded noise σ (nT) or none.
 fn repeated_station(

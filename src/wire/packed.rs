@@ -121,7 +121,7 @@ fn put_doubles(tag: u32, values: &[f64], buf: &mut impl BufMut) {
 
 /// The wire number of a status (`enum EstimateStatus`; each fits one varint byte).
 fn status_number(s: Status) -> u8 {
-    super::EstimateStatus::from(s) as u8
+    crate::wire::pb::EstimateStatus::from(s) as u8
 }
 
 /// An `IndexedMessage`'s fields: index (uint64, 1) and message (string, 2), proto3 defaults
@@ -198,8 +198,11 @@ impl Message for EstimateColumns {
                 let mut numbers = vec![];
                 int32::merge_repeated(wire_type, &mut numbers, buf, ctx)
                     .map_err(named("status"))?;
-                self.status
-                    .extend(numbers.into_iter().map(super::EstimateStatus::status_of));
+                self.status.extend(
+                    numbers
+                        .into_iter()
+                        .map(crate::wire::pb::EstimateStatus::status_of),
+                );
                 return Ok(());
             }
             2 => (&mut self.source_position_m, "source_position_m"),
@@ -218,7 +221,7 @@ impl Message for EstimateColumns {
                     .map_err(named("converged"));
             }
             11 => {
-                let mut m = super::IndexedMessage::default();
+                let mut m = crate::wire::pb::IndexedMessage::default();
                 message::merge(wire_type, &mut m, buf, ctx).map_err(named("messages"))?;
                 self.messages.push(IndexedMessage {
                     index: m.index,
@@ -572,7 +575,7 @@ mod tests {
         uint32::encode_packed(9, &c.iterations, &mut v);
         pbool::encode_packed(10, &c.converged, &mut v);
         for m in &c.messages {
-            let pm = crate::proto::IndexedMessage {
+            let pm = crate::wire::pb::IndexedMessage {
                 index: m.index,
                 message: m.message.clone(),
             };

@@ -2,12 +2,16 @@
 //! A message that does not decode is the client's mistake, INVALID_ARGUMENT naming what is
 //! wrong (tonic-prost's codec answers INTERNAL, a server error). And an answer is encoded into
 //! a buffer reserved at its full length first: tonic's starts at 8 KiB and a 7 MB answer was
-//! copied a dozen times as the buffer doubled.
+//! copied a dozen times as the buffer doubled. [`status`] is how every gRPC answer says a job
+//! error, this codec's included.
 
 use std::marker::PhantomData;
 
 use prost::Message;
-use tonic::Status;
+use tonic::{Code, Status};
+use tonic_types::{ErrorDetails, FieldViolation, StatusExt};
+
+use crate::jobs::{JobError, JobErrorKind};
 use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
 
 /// Encodes `T`, decodes `U`.
@@ -63,9 +67,33 @@ impl<U: Message + Default> Decoder for ProtoDecoder<U> {
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
         // As REST says it (`http::body::decode`).
         U::decode(buf).map(Some).map_err(|e| {
-            super::status(&crate::jobs::JobError::malformed(format!(
+            status(&crate::jobs::JobError::malformed(format!(
                 "not a valid protobuf message: {e}"
             )))
         })
     }
+}
+
+/// A job error as a gRPC status: the same title and detail as the REST problem, and its
+/// offending fields as `google.rpc.BadRequest` field violations (`field` is the JSON pointer).
+pub fn status(e: &JobError) -> Status {
+    let code = match e.kind {
+        JobErrorKind::Malformed
+        | JobErrorKind::Invalid
+        | JobErrorKind::UnsupportedMediaType
+        | JobErrorKind::NotAcceptable => Code::InvalidArgument,
+        JobErrorKind::TooLarge | JobErrorKind::Overloaded => Code::ResourceExhausted,
+        JobErrorKind::Timeout | JobErrorKind::BodyTimeout => Code::DeadlineExceeded,
+        JobErrorKind::Internal => Code::Internal,
+    };
+    let message = format!("{}: {}", e.title, e.detail);
+    if e.errors.is_empty() {
+        return Status::new(code, message);
+    }
+    let violations: Vec<FieldViolation> = e
+        .errors
+        .iter()
+        .map(|f| FieldViolation::new(f.pointer.clone(), f.detail.clone()))
+        .collect();
+    Status::with_error_details(code, message, ErrorDetails::with_bad_request(violations))
 }

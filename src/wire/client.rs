@@ -1,0 +1,333 @@
+//! What a client of the service needs and the server does not (behind the `client` feature,
+//! which the tests, benchmarks and examples turn on): protobuf answers as the job answer types,
+//! so that a client compares the transports' numbers in one type, and job requests as protobuf
+//! ([`request`]).
+
+use super::decode::Reader;
+use super::{pv, pvo};
+use crate::jobs::calibrate::{CalibrateResponse, CalibratedSource, Model};
+use crate::jobs::localize::{JointFit, LocalizeResponse};
+use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
+use crate::jobs::spec::M3;
+use crate::jobs::{Diagnostics, Estimate, GradiometerSpec, V3};
+use crate::wire::pb;
+
+fn v(p: &Option<pb::Vec3>) -> Option<V3> {
+    p.as_ref().map(|p| [p.x, p.y, p.z])
+}
+
+fn v0(p: &Option<pb::Vec3>) -> V3 {
+    v(p).unwrap_or([0.0; 3])
+}
+
+/// A protobuf estimate as the JSON type.
+pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
+    let d = e.diagnostics.clone().unwrap_or_default();
+    Estimate {
+        status: pb::EstimateStatus::status_of(e.status),
+        source_position_m: v(&e.source_position_m),
+        moment_am2: v(&e.moment_am2),
+        range_m: e.range_m,
+        position_std_m: v(&e.position_std_m),
+        moment_std_am2: v(&e.moment_std_am2),
+        diagnostics: Diagnostics {
+            tensor_condition_number: d.tensor_condition_number,
+            residual_rms_nt: d.residual_rms_nt,
+            iterations: d.iterations,
+            converged: d.converged,
+            message: d.message,
+            sigma_nt: d.sigma_nt,
+            sigma_dof: d.sigma_dof,
+        },
+        location_error_m: e.location_error_m,
+        moment_error_am2: e.moment_error_am2,
+        location_error_vector_m: v(&e.location_error_vector_m),
+        moment_error_vector_am2: v(&e.moment_error_vector_am2),
+        position_covariance_m2: rows_from_proto(&e.position_covariance_m2),
+        predicted_location_error_m: e.predicted_location_error_m,
+        predicted_location_error_vector_m: v(&e.predicted_location_error_vector_m),
+    }
+}
+
+fn four(v: &[pb::Vec3]) -> [V3; 4] {
+    std::array::from_fn(|k| v.get(k).map(|p| [p.x, p.y, p.z]).unwrap_or([0.0; 3]))
+}
+
+impl From<pb::SimulateResponse> for SimulateResponse {
+    fn from(p: pb::SimulateResponse) -> Self {
+        SimulateResponse {
+            samples: p
+                .samples
+                .iter()
+                .map(|s| SimulatedSample {
+                    position_m: v0(&s.position_m),
+                    heading_deg: s.attitude_deg.is_none().then_some(s.heading_deg),
+                    attitude_deg: v(&s.attitude_deg),
+                    readings_nt: four(&s.readings_nt),
+                    tensor_nt_per_m: std::array::from_fn(|i| {
+                        s.tensor_nt_per_m
+                            .get(i)
+                            .map(|p| [p.x, p.y, p.z])
+                            .unwrap_or([0.0; 3])
+                    }),
+                    field_nt: v0(&s.field_nt),
+                    estimate: s.estimate.as_ref().map(estimate_from_proto),
+                })
+                .collect(),
+            summary: p.summary.map(|s| Summary {
+                max_location_error_m: s.max_location_error_m,
+                median_location_error_m: s.median_location_error_m,
+                max_moment_error_am2: s.max_moment_error_am2,
+                median_moment_error_am2: s.median_moment_error_am2,
+            }),
+        }
+    }
+}
+
+impl From<pb::LocalizeResponse> for LocalizeResponse {
+    fn from(p: pb::LocalizeResponse) -> Self {
+        LocalizeResponse {
+            estimates: p.estimates.iter().map(estimate_from_proto).collect(),
+            estimate_columns: p.estimate_columns,
+            joint: p.joint.map(|j| JointFit {
+                source_position_m: v0(&j.source_position_m),
+                moment_am2: v0(&j.moment_am2),
+                position_std_m: v(&j.position_std_m),
+                moment_std_am2: v(&j.moment_std_am2),
+                background_nt: v0(&j.background_nt),
+                background_std_nt: v(&j.background_std_nt),
+                residual_rms_nt: j.residual_rms_nt,
+                iterations: j.iterations,
+                converged: j.converged,
+                position_covariance_m2: rows_from_proto(&j.position_covariance_m2),
+                sigma_nt: j.sigma_nt,
+                sigma_dof: j.sigma_dof,
+            }),
+        }
+    }
+}
+
+/// Three rows as a matrix (absent unless there are exactly three).
+fn rows_from_proto(r: &[pb::Vec3]) -> Option<crate::jobs::spec::M3> {
+    (r.len() == 3).then(|| std::array::from_fn(|i| [r[i].x, r[i].y, r[i].z]))
+}
+
+fn matrices_from_proto(m: &[pb::Matrix3]) -> Option<Box<[M3; 4]>> {
+    (m.len() == 4).then(|| {
+        Box::new(std::array::from_fn(|k| {
+            rows_from_proto(&m[k].rows).unwrap_or([[f64::NAN; 3]; 3])
+        }))
+    })
+}
+
+fn four_from_proto(v: &[pb::Vec3]) -> Option<[V3; 4]> {
+    (v.len() == 4).then(|| four(v))
+}
+
+impl From<pb::CalibrateResponse> for CalibrateResponse {
+    fn from(p: pb::CalibrateResponse) -> Self {
+        let model = match pb::CalibrationModel::try_from(p.model) {
+            Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+            Ok(pb::CalibrationModel::Array) => Model::Array,
+            Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
+            _ => Model::Exact,
+        };
+        let delta_h = matches!(model, Model::Exact | Model::Linearized);
+        CalibrateResponse {
+            delta_h_m: delta_h.then_some(p.delta_h_m),
+            delta_h_std_m: p.delta_h_std_m,
+            residual_rms_nt_per_m: delta_h.then_some(p.residual_rms_nt_per_m),
+            iterations: p.iterations,
+            converged: p.converged,
+            model,
+            source: p.source.map(|s| CalibratedSource {
+                position_m: v0(&s.position_m),
+                moment_am2: v0(&s.moment_am2),
+                position_std_m: v(&s.position_std_m),
+                moment_std_am2: v(&s.moment_std_am2),
+                position_covariance_m2: rows_from_proto(&s.position_covariance_m2),
+            }),
+            sensor_gains: matrices_from_proto(&p.sensor_gains),
+            sensor_gains_std: matrices_from_proto(&p.sensor_gains_std),
+            sensor_biases_nt: four_from_proto(&p.sensor_biases_nt),
+            sensor_biases_std_nt: four_from_proto(&p.sensor_biases_std_nt),
+            sensor_offsets_m: four_from_proto(&p.sensor_offsets_m),
+            sensor_offsets_std_m: four_from_proto(&p.sensor_offsets_std_m),
+            rank: p.rank,
+            undetermined_directions: (!p.undetermined_directions.is_empty()).then(|| {
+                p.undetermined_directions
+                    .iter()
+                    .map(|d| {
+                        std::array::from_fn(|j| d.components.get(j).copied().unwrap_or(f64::NAN))
+                    })
+                    .collect()
+            }),
+            residual_rms_nt: p.residual_rms_nt,
+            gradiometer: p.gradiometer.as_ref().map(gradiometer_from_proto),
+            convention: p.convention,
+        }
+    }
+}
+
+/// A protobuf gradiometer as the JSON type, shapes as they are (a client's view of an answer).
+fn gradiometer_from_proto(g: &pb::Gradiometer) -> GradiometerSpec {
+    let mut s = Reader::default();
+    s.gradiometer(&Some(g.clone()), "/gradiometer")
+}
+
+/// Job requests as protobuf, for clients of the service (tests, load generators, examples).
+pub mod request {
+    use super::{pv, pvo};
+    use crate::jobs::calibrate::CalibrateRequest;
+    use crate::jobs::columns::SampleColumns;
+    use crate::jobs::localize::{LocalizeRequest, Method};
+    use crate::jobs::simulate::SimulateRequest;
+    use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, V3};
+    use crate::wire::pb;
+    use crate::wire::pb::localize_request::Input;
+    use crate::wire::pb::localize_stream_request::Kind;
+    use crate::wire::pb::sample_batch::Input as BatchInput;
+    use crate::wire::pb::simulate_request::Survey;
+
+    pub fn gradiometer(g: &GradiometerSpec) -> pb::Gradiometer {
+        super::super::encode::gradiometer(g)
+    }
+
+    pub fn sample(s: &SampleSpec) -> pb::Sample {
+        pb::Sample {
+            position_m: Some(pv(&s.position_m)),
+            heading_deg: s.heading_deg.unwrap_or(0.0),
+            readings_nt: s.readings_nt.iter().map(pv).collect(),
+            attitude_deg: pvo(&s.attitude_deg),
+        }
+    }
+
+    fn dipole(d: &DipoleSpec) -> pb::Dipole {
+        pb::Dipole {
+            position_m: Some(pv(&d.position_m)),
+            moment_am2: Some(pv(&d.moment_am2)),
+        }
+    }
+
+    pub fn simulate(r: &SimulateRequest) -> pb::SimulateRequest {
+        pb::SimulateRequest {
+            gradiometer: Some(gradiometer(&r.gradiometer)),
+            source: r.source.as_ref().map(dipole),
+            sources: r.sources.iter().flatten().map(dipole).collect(),
+            survey: match (&r.line, &r.stations) {
+                (Some(l), _) => Some(Survey::Line(pb::Line {
+                    start_m: Some(pv(&l.start_m)),
+                    end_m: Some(pv(&l.end_m)),
+                    points: l.points,
+                    heading_deg: l.heading_deg.unwrap_or(0.0),
+                    attitude_deg: pvo(&l.attitude_deg),
+                })),
+                (None, Some(st)) => Some(Survey::Stations(pb::StationList {
+                    stations: st
+                        .iter()
+                        .map(|s| pb::Station {
+                            position_m: Some(pv(&s.position_m)),
+                            heading_deg: s.heading_deg.unwrap_or(0.0),
+                            attitude_deg: pvo(&s.attitude_deg),
+                        })
+                        .collect(),
+                })),
+                (None, None) => None,
+            },
+            noise: r.noise.map(|n| pb::Noise {
+                sigma_nt: n.sigma_nt,
+                seed: n.seed,
+            }),
+            background_nt: pvo(&r.background_nt),
+            skip_estimates: r.skip_estimates,
+        }
+    }
+
+    pub fn localize(r: &LocalizeRequest) -> pb::LocalizeRequest {
+        pb::LocalizeRequest {
+            gradiometer: Some(gradiometer(&r.gradiometer)),
+            input: match &r.sample_columns {
+                Some(c) => Some(Input::SampleColumns(c.clone())),
+                None => Some(Input::Samples(pb::SampleList {
+                    samples: r.samples.iter().map(sample).collect(),
+                })),
+            },
+            method: pb::Method::from(r.method) as i32,
+            joint: r.joint,
+            background_nt: pvo(&r.background_nt),
+            estimate_background: r.estimate_background,
+            sigma_nt: r.sigma_nt,
+            max_relative_error: r.max_relative_error,
+        }
+    }
+
+    /// A stream's batch of samples as messages.
+    pub fn batch(samples: &[SampleSpec]) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Batch(pb::SampleBatch {
+                input: Some(BatchInput::Samples(pb::SampleList {
+                    samples: samples.iter().map(sample).collect(),
+                })),
+            })),
+        }
+    }
+
+    /// A stream's batch of samples as columns.
+    pub fn column_batch(columns: SampleColumns) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Batch(pb::SampleBatch {
+                input: Some(BatchInput::Columns(columns)),
+            })),
+        }
+    }
+
+    /// A stream's first message (the default `max_relative_error`).
+    pub fn stream_config(
+        g: &GradiometerSpec,
+        method: Method,
+        background_nt: Option<V3>,
+        sigma_nt: Option<f64>,
+    ) -> pb::LocalizeStreamRequest {
+        pb::LocalizeStreamRequest {
+            kind: Some(Kind::Config(pb::StreamConfig {
+                gradiometer: Some(gradiometer(g)),
+                method: pb::Method::from(method) as i32,
+                background_nt: pvo(&background_nt),
+                sigma_nt,
+                max_relative_error: None,
+            })),
+        }
+    }
+
+    /// The samples of a localize request sent as messages (empty for columns).
+    pub fn samples_mut(r: &mut pb::LocalizeRequest) -> &mut Vec<pb::Sample> {
+        if !matches!(r.input, Some(Input::Samples(_))) {
+            r.input = Some(Input::Samples(pb::SampleList::default()));
+        }
+        match &mut r.input {
+            Some(Input::Samples(list)) => &mut list.samples,
+            _ => unreachable!("set just above"),
+        }
+    }
+
+    pub fn calibrate(r: &CalibrateRequest) -> pb::CalibrateRequest {
+        pb::CalibrateRequest {
+            gradiometer: Some(gradiometer(&r.gradiometer)),
+            position_m: pvo(&r.position_m),
+            rotations: r
+                .rotations
+                .iter()
+                .map(|x| pb::Rotation {
+                    heading_deg: x.heading_deg.unwrap_or(0.0),
+                    readings_nt: x.readings_nt.iter().map(pv).collect(),
+                    attitude_deg: pvo(&x.attitude_deg),
+                })
+                .collect(),
+            source: r.source.as_ref().map(dipole),
+            model: pb::CalibrationModel::from(r.model) as i32,
+            background_nt: pvo(&r.background_nt),
+            field_nt: pvo(&r.field_nt),
+            field_magnitude_nt: r.field_magnitude_nt,
+        }
+    }
+}

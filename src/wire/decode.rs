@@ -1,0 +1,320 @@
+//! Protobuf requests into job requests. A message's shape errors, which JSON cannot have (a
+//! missing vector, three readings for four, an unknown enum number), are refused with the JSON
+//! pointer of the field, as JSON's would be.
+
+use super::{FromProto, angles};
+use crate::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
+use crate::jobs::check::Check;
+use crate::jobs::localize::{LocalizeRequest, Method};
+use crate::jobs::simulate::{LineSpec, NoiseSpec, SimulateRequest, StationSpec};
+use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
+use crate::wire::pb;
+use crate::wire::pb::localize_request::Input;
+use crate::wire::pb::simulate_request::Survey;
+
+/// Reads a protobuf message into a job request, collecting what JSON could not have got wrong
+/// (a missing vector, three readings for four, an unknown enum number) in the jobs' [`Check`],
+/// with the JSON pointer of each field.
+#[derive(Default)]
+pub(crate) struct Reader {
+    check: Check,
+}
+
+impl Reader {
+    fn fail(&mut self, pointer: String, detail: &str) {
+        self.check.fail(pointer, detail);
+    }
+
+    fn vec(&mut self, v: &Option<pb::Vec3>, pointer: impl FnOnce() -> String) -> V3 {
+        match v {
+            Some(v) => [v.x, v.y, v.z],
+            None => {
+                self.fail(pointer(), "is required");
+                [0.0; 3]
+            }
+        }
+    }
+
+    fn four(&mut self, v: &[pb::Vec3], pointer: impl FnOnce() -> String) -> [V3; 4] {
+        if v.len() != 4 {
+            self.fail(pointer(), "must hold exactly four vectors, s1..s4");
+            return [[0.0; 3]; 4];
+        }
+        std::array::from_fn(|k| [v[k].x, v[k].y, v[k].z])
+    }
+
+    pub(crate) fn gradiometer(
+        &mut self,
+        g: &Option<pb::Gradiometer>,
+        pointer: &str,
+    ) -> GradiometerSpec {
+        let Some(g) = g else {
+            self.fail(pointer.to_string(), "is required");
+            return GradiometerSpec::nominal(0.0);
+        };
+        let sensor_offsets_m = if g.sensor_offsets_m.is_empty() {
+            None
+        } else {
+            Some(self.four(&g.sensor_offsets_m, || {
+                format!("{pointer}/sensor_offsets_m")
+            }))
+        };
+        let sensor_gains = if g.sensor_gains.is_empty() {
+            None
+        } else if g.sensor_gains.len() != 4 {
+            self.fail(
+                format!("{pointer}/sensor_gains"),
+                "must hold exactly four matrices, s1..s4",
+            );
+            None
+        } else {
+            Some(std::array::from_fn(|k| {
+                let rows = &g.sensor_gains[k].rows;
+                if rows.len() != 3 {
+                    self.fail(
+                        format!("{pointer}/sensor_gains/{k}"),
+                        "must hold exactly three rows",
+                    );
+                    return [[0.0; 3]; 3];
+                }
+                std::array::from_fn(|i| [rows[i].x, rows[i].y, rows[i].z])
+            }))
+        };
+        let sensor_biases_nt = if g.sensor_biases_nt.is_empty() {
+            None
+        } else {
+            Some(self.four(&g.sensor_biases_nt, || {
+                format!("{pointer}/sensor_biases_nt")
+            }))
+        };
+        GradiometerSpec {
+            half_baseline_m: g.half_baseline_m,
+            sensor_offsets_m,
+            sensor_gains: sensor_gains.map(Box::new),
+            sensor_biases_nt: sensor_biases_nt.map(Box::new),
+        }
+    }
+
+    fn dipole(&mut self, d: &Option<pb::Dipole>, pointer: &str) -> Option<DipoleSpec> {
+        d.as_ref().map(|d| DipoleSpec {
+            position_m: self.vec(&d.position_m, || format!("{pointer}/position_m")),
+            moment_am2: self.vec(&d.moment_am2, || format!("{pointer}/moment_am2")),
+        })
+    }
+
+    fn samples(&mut self, s: &[pb::Sample], base: &str) -> Vec<SampleSpec> {
+        s.iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let (heading_deg, attitude_deg) = angles(s.heading_deg, &s.attitude_deg);
+                SampleSpec {
+                    position_m: self.vec(&s.position_m, || format!("{base}/{i}/position_m")),
+                    heading_deg,
+                    attitude_deg,
+                    readings_nt: self.four(&s.readings_nt, || format!("{base}/{i}/readings_nt")),
+                }
+            })
+            .collect()
+    }
+
+    /// The method's wire number; unspecified is Euler, the default.
+    fn method(&mut self, number: i32, pointer: &str) -> Method {
+        match pb::Method::try_from(number) {
+            Ok(pb::Method::Unspecified | pb::Method::Euler) => Method::Euler,
+            Ok(pb::Method::Nonlinear) => Method::Nonlinear,
+            Err(_) => {
+                self.fail(
+                    pointer.to_string(),
+                    "must be METHOD_EULER or METHOD_NONLINEAR (or unset)",
+                );
+                Method::Euler
+            }
+        }
+    }
+
+    fn finish<T>(self, title: &str, value: T) -> Result<T, JobError> {
+        self.check.finish(title).map(|()| value)
+    }
+}
+
+impl FromProto for SimulateRequest {
+    type Proto = pb::SimulateRequest;
+    fn from_proto(p: pb::SimulateRequest) -> Result<Self, JobError> {
+        let mut s = Reader::default();
+        let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
+        let source = s.dipole(&p.source, "/source");
+        let sources: Vec<DipoleSpec> = p
+            .sources
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| s.dipole(&Some(*d), &format!("/sources/{i}")))
+            .collect();
+        let (line, stations) = match &p.survey {
+            Some(Survey::Line(l)) => {
+                let (heading_deg, attitude_deg) = angles(l.heading_deg, &l.attitude_deg);
+                let line = LineSpec {
+                    start_m: s.vec(&l.start_m, || "/line/start_m".into()),
+                    end_m: s.vec(&l.end_m, || "/line/end_m".into()),
+                    points: l.points,
+                    heading_deg,
+                    attitude_deg,
+                };
+                (Some(line), None)
+            }
+            Some(Survey::Stations(list)) => {
+                let stations = list
+                    .stations
+                    .iter()
+                    .enumerate()
+                    .map(|(i, st)| {
+                        let (heading_deg, attitude_deg) = angles(st.heading_deg, &st.attitude_deg);
+                        StationSpec {
+                            position_m: s
+                                .vec(&st.position_m, || format!("/stations/{i}/position_m")),
+                            heading_deg,
+                            attitude_deg,
+                        }
+                    })
+                    .collect();
+                (None, Some(stations))
+            }
+            None => (None, None),
+        };
+        let req = SimulateRequest {
+            gradiometer,
+            source,
+            sources: (!sources.is_empty()).then_some(sources),
+            line,
+            stations,
+            noise: p.noise.map(|n| NoiseSpec {
+                sigma_nt: n.sigma_nt,
+                seed: n.seed,
+            }),
+            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            skip_estimates: p.skip_estimates,
+        };
+        s.finish("invalid simulate request", req)
+    }
+}
+
+impl FromProto for LocalizeRequest {
+    type Proto = pb::LocalizeRequest;
+    fn from_proto(p: pb::LocalizeRequest) -> Result<Self, JobError> {
+        let mut s = Reader::default();
+        let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
+        let method = s.method(p.method, "/method");
+        let (samples, sample_columns) = match p.input {
+            Some(Input::Samples(list)) => (s.samples(&list.samples, "/samples"), None),
+            Some(Input::SampleColumns(cols)) => (Vec::new(), Some(cols)),
+            None => (Vec::new(), None),
+        };
+        let req = LocalizeRequest {
+            gradiometer,
+            samples,
+            sample_columns,
+            method,
+            joint: p.joint,
+            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            estimate_background: p.estimate_background,
+            sigma_nt: p.sigma_nt,
+            max_relative_error: p.max_relative_error,
+        };
+        s.finish("invalid localize request", req)
+    }
+}
+
+impl FromProto for CalibrateRequest {
+    type Proto = pb::CalibrateRequest;
+    fn from_proto(p: pb::CalibrateRequest) -> Result<Self, JobError> {
+        let mut s = Reader::default();
+        let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
+        let position_m = p.position_m.map(|v| [v.x, v.y, v.z]);
+        let rotations = p
+            .rotations
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let (heading_deg, attitude_deg) = angles(r.heading_deg, &r.attitude_deg);
+                RotationSpec {
+                    heading_deg,
+                    attitude_deg,
+                    readings_nt: s.four(&r.readings_nt, || format!("/rotations/{i}/readings_nt")),
+                }
+            })
+            .collect();
+        let source = s.dipole(&p.source, "/source");
+        let model = match pb::CalibrationModel::try_from(p.model) {
+            Ok(pb::CalibrationModel::Unspecified | pb::CalibrationModel::Exact) => Model::Exact,
+            Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
+            Ok(pb::CalibrationModel::Array) => Model::Array,
+            Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
+            Err(_) => {
+                s.fail(
+                    "/model".into(),
+                    "must be CALIBRATION_MODEL_EXACT, _LINEARIZED, _ARRAY or _OFFSETS (or unset)",
+                );
+                Model::Exact
+            }
+        };
+        let req = CalibrateRequest {
+            gradiometer,
+            position_m,
+            rotations,
+            source,
+            model,
+            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            field_nt: p.field_nt.map(|b| [b.x, b.y, b.z]),
+            field_magnitude_nt: p.field_magnitude_nt,
+        };
+        s.finish("invalid calibrate request", req)
+    }
+}
+
+/// The first message of a stream: gradiometer, method, background, σ.
+pub struct StreamConfigSpec {
+    pub gradiometer: GradiometerSpec,
+    pub method: Method,
+    pub background_nt: Option<V3>,
+    pub sigma_nt: Option<f64>,
+    pub max_relative_error: Option<f64>,
+}
+
+impl FromProto for StreamConfigSpec {
+    type Proto = pb::StreamConfig;
+    fn from_proto(p: pb::StreamConfig) -> Result<Self, JobError> {
+        let mut s = Reader::default();
+        let gradiometer = s.gradiometer(&p.gradiometer, "/config/gradiometer");
+        let method = s.method(p.method, "/config/method");
+        let cfg = StreamConfigSpec {
+            gradiometer,
+            method,
+            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            sigma_nt: p.sigma_nt,
+            max_relative_error: p.max_relative_error,
+        };
+        s.finish("invalid stream config", cfg)
+    }
+}
+
+/// A stream's batch of samples as messages; pointers are `/samples/{index in the stream}/…`.
+pub fn stream_samples(
+    samples: &[pb::Sample],
+    first_index: usize,
+) -> Result<Vec<SampleSpec>, JobError> {
+    let mut s = Reader::default();
+    let out = samples
+        .iter()
+        .enumerate()
+        .map(|(i, smp)| {
+            let i = first_index + i;
+            let (heading_deg, attitude_deg) = angles(smp.heading_deg, &smp.attitude_deg);
+            SampleSpec {
+                position_m: s.vec(&smp.position_m, || format!("/samples/{i}/position_m")),
+                heading_deg,
+                attitude_deg,
+                readings_nt: s.four(&smp.readings_nt, || format!("/samples/{i}/readings_nt")),
+            }
+        })
+        .collect();
+    s.finish("invalid stream samples", out)
+}

@@ -1,0 +1,209 @@
+//! Job answers into protobuf answers. A value a JSON answer leaves out is the proto3 default
+//! (0, empty) unless the field is `optional`; a number that is not finite is NaN.
+
+use super::{ToProto, pv, pvo};
+use crate::jobs::calibrate::CalibrateResponse;
+use crate::jobs::localize::LocalizeResponse;
+use crate::jobs::simulate::SimulateResponse;
+use crate::jobs::spec::M3;
+use crate::jobs::{Estimate, GradiometerSpec, V3};
+use crate::wire::pb;
+use prost::Message;
+
+/// A gradiometer as its message (a calibrate answer's fitted instrument).
+pub(crate) fn gradiometer(g: &GradiometerSpec) -> pb::Gradiometer {
+    pb::Gradiometer {
+        half_baseline_m: g.half_baseline_m,
+        sensor_offsets_m: g
+            .sensor_offsets_m
+            .map(|o| o.iter().map(pv).collect())
+            .unwrap_or_default(),
+        sensor_gains: g
+            .sensor_gains
+            .as_deref()
+            .map(|c| {
+                c.iter()
+                    .map(|m| pb::Matrix3 {
+                        rows: m.iter().map(pv).collect(),
+                    })
+                    .collect()
+            })
+            .unwrap_or_default(),
+        sensor_biases_nt: g
+            .sensor_biases_nt
+            .as_deref()
+            .map(|b| b.iter().map(pv).collect())
+            .unwrap_or_default(),
+    }
+}
+
+impl ToProto for Estimate {
+    type Proto = pb::Estimate;
+    fn to_proto(&self) -> pb::Estimate {
+        let d = &self.diagnostics;
+        pb::Estimate {
+            status: pb::EstimateStatus::from(self.status) as i32,
+            source_position_m: pvo(&self.source_position_m),
+            moment_am2: pvo(&self.moment_am2),
+            range_m: self.range_m,
+            position_std_m: pvo(&self.position_std_m),
+            moment_std_am2: pvo(&self.moment_std_am2),
+            diagnostics: Some(pb::Diagnostics {
+                tensor_condition_number: d.tensor_condition_number,
+                residual_rms_nt: d.residual_rms_nt,
+                iterations: d.iterations,
+                converged: d.converged,
+                message: d.message.clone(),
+                sigma_nt: d.sigma_nt,
+                sigma_dof: d.sigma_dof,
+            }),
+            location_error_m: self.location_error_m,
+            moment_error_am2: self.moment_error_am2,
+            location_error_vector_m: pvo(&self.location_error_vector_m),
+            moment_error_vector_am2: pvo(&self.moment_error_vector_am2),
+            position_covariance_m2: self
+                .position_covariance_m2
+                .iter()
+                .flatten()
+                .map(pv)
+                .collect(),
+            predicted_location_error_m: self.predicted_location_error_m,
+            predicted_location_error_vector_m: pvo(&self.predicted_location_error_vector_m),
+        }
+    }
+}
+
+impl ToProto for SimulateResponse {
+    type Proto = pb::SimulateResponse;
+    fn to_proto(&self) -> pb::SimulateResponse {
+        pb::SimulateResponse {
+            samples: self
+                .samples
+                .iter()
+                .map(|s| pb::SimulatedSample {
+                    position_m: Some(pv(&s.position_m)),
+                    heading_deg: s.heading_deg.unwrap_or(0.0),
+                    attitude_deg: pvo(&s.attitude_deg),
+                    readings_nt: s.readings_nt.iter().map(pv).collect(),
+                    tensor_nt_per_m: s.tensor_nt_per_m.iter().map(pv).collect(),
+                    field_nt: Some(pv(&s.field_nt)),
+                    estimate: s.estimate.as_ref().map(ToProto::to_proto),
+                })
+                .collect(),
+            summary: self.summary.map(|s| pb::Summary {
+                max_location_error_m: s.max_location_error_m,
+                median_location_error_m: s.median_location_error_m,
+                max_moment_error_am2: s.max_moment_error_am2,
+                median_moment_error_am2: s.median_moment_error_am2,
+            }),
+        }
+    }
+}
+
+impl ToProto for LocalizeResponse {
+    type Proto = pb::LocalizeResponse;
+    fn to_proto(&self) -> pb::LocalizeResponse {
+        pb::LocalizeResponse {
+            estimates: self.estimates.iter().map(ToProto::to_proto).collect(),
+            estimate_columns: self.estimate_columns.clone(),
+            joint: self.joint.as_ref().map(|j| pb::JointFit {
+                source_position_m: Some(pv(&j.source_position_m)),
+                moment_am2: Some(pv(&j.moment_am2)),
+                position_std_m: pvo(&j.position_std_m),
+                moment_std_am2: pvo(&j.moment_std_am2),
+                background_nt: Some(pv(&j.background_nt)),
+                background_std_nt: pvo(&j.background_std_nt),
+                residual_rms_nt: j.residual_rms_nt,
+                iterations: j.iterations,
+                converged: j.converged,
+                position_covariance_m2: j.position_covariance_m2.iter().flatten().map(pv).collect(),
+                sigma_nt: j.sigma_nt,
+                sigma_dof: j.sigma_dof,
+            }),
+        }
+    }
+
+    fn into_proto(mut self) -> pb::LocalizeResponse {
+        let columns = self.estimate_columns.take();
+        pb::LocalizeResponse {
+            estimate_columns: columns,
+            ..self.to_proto()
+        }
+    }
+
+    /// Fields 1 and 2 encoded, then the columns (field 3) as they are: prost's field order,
+    /// so the bytes are `encode_to_vec`'s (tests in `http::body`). Estimates sent as messages
+    /// are encoded one by one as they are made, never collected into a second Vec.
+    fn proto_chunks(mut self) -> Vec<bytes::Bytes> {
+        let Some(columns) = self.estimate_columns.take() else {
+            let mut buf = Vec::with_capacity(self.estimates.len() * 160 + 256);
+            for e in &self.estimates {
+                prost::encoding::message::encode(1, &e.to_proto(), &mut buf);
+            }
+            let joint = LocalizeResponse {
+                estimates: Vec::new(),
+                estimate_columns: None,
+                joint: self.joint.take(),
+            };
+            if let Some(j) = joint.to_proto().joint {
+                prost::encoding::message::encode(2, &j, &mut buf);
+            }
+            return vec![bytes::Bytes::from(buf)];
+        };
+        let mut out = vec![bytes::Bytes::from(self.to_proto().encode_to_vec())];
+        columns.into_field_chunks(3, &mut out);
+        out
+    }
+}
+
+fn matrices(m: &Option<Box<[M3; 4]>>) -> Vec<pb::Matrix3> {
+    m.iter()
+        .flat_map(|m| m.iter())
+        .map(|c| pb::Matrix3 {
+            rows: c.iter().map(pv).collect(),
+        })
+        .collect()
+}
+
+fn vectors(v: &Option<[V3; 4]>) -> Vec<pb::Vec3> {
+    v.iter().flatten().map(pv).collect()
+}
+
+impl ToProto for CalibrateResponse {
+    type Proto = pb::CalibrateResponse;
+    fn to_proto(&self) -> pb::CalibrateResponse {
+        pb::CalibrateResponse {
+            delta_h_m: self.delta_h_m.unwrap_or(0.0),
+            delta_h_std_m: self.delta_h_std_m,
+            residual_rms_nt_per_m: self.residual_rms_nt_per_m.unwrap_or(0.0),
+            iterations: self.iterations,
+            converged: self.converged,
+            model: pb::CalibrationModel::from(self.model) as i32,
+            source: self.source.as_ref().map(|s| pb::CalibratedSource {
+                position_m: Some(pv(&s.position_m)),
+                moment_am2: Some(pv(&s.moment_am2)),
+                position_std_m: pvo(&s.position_std_m),
+                moment_std_am2: pvo(&s.moment_std_am2),
+                position_covariance_m2: s.position_covariance_m2.iter().flatten().map(pv).collect(),
+            }),
+            sensor_gains: matrices(&self.sensor_gains),
+            sensor_gains_std: matrices(&self.sensor_gains_std),
+            sensor_biases_nt: vectors(&self.sensor_biases_nt),
+            sensor_biases_std_nt: vectors(&self.sensor_biases_std_nt),
+            sensor_offsets_m: vectors(&self.sensor_offsets_m),
+            sensor_offsets_std_m: vectors(&self.sensor_offsets_std_m),
+            rank: self.rank,
+            undetermined_directions: self
+                .undetermined_directions
+                .iter()
+                .flatten()
+                .map(|d| pb::OffsetDirection {
+                    components: d.to_vec(),
+                })
+                .collect(),
+            residual_rms_nt: self.residual_rms_nt,
+            gradiometer: self.gradiometer.as_ref().map(gradiometer),
+            convention: self.convention.clone(),
+        }
+    }
+}
