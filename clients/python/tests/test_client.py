@@ -191,3 +191,24 @@ def test_the_readme_example_runs(server_url, tmp_path):
     pixels = matplotlib.image.imread(png)
     assert len(np.unique(pixels.reshape(-1, pixels.shape[-1]), axis=0)) > 50
     assert "max location error" in out.stdout
+
+
+def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
+    """Every Python block of the project's README (the client, and gRPC with grpcio) runs
+    against the server and prints what it promises."""
+    text = (HERE.parents[2] / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 2, "the README has a client and a grpcio example"
+    host = server_url.split("://", 1)[1]
+    outputs = []
+    for block in blocks:
+        code = block.replace("http://localhost:8080", server_url).replace('"localhost:8080"', repr(host))
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        outputs.append(out.stdout)
+    assert "ok" in outputs[0]
+    # The grpcio example: the one sample's estimate, ok, within a millimetre of the origin.
+    status, _, rest = outputs[1].partition(" ")
+    assert status == "ESTIMATE_STATUS_OK", outputs[1]
+    coords = [float(x) for x in re.findall(r"[xyz]: (-?[0-9.e-]+)", rest)]
+    assert len(coords) == 3 and max(abs(c) for c in coords) < 1e-3, rest
