@@ -103,7 +103,7 @@ impl http_body::Body for Late {
 /// request, and the job run with its JSON answer written (what the service adds to a request
 /// besides HTTP).
 fn handler_parts(c: &mut Criterion) {
-    use magtensor::http::body::{Format, decode, run};
+    use magtensor::codec::{Format, decode, run};
     use magtensor::jobs::localize::{LocalizeRequest, localize};
     let body = axum::body::Bytes::from(small_body());
     let ctx = magtensor::jobs::JobContext::new(Default::default());

@@ -757,11 +757,12 @@ pub fn stages(n: usize) {
     let parsed: LocalizeRequest = serde_json::from_slice(&body).expect("parse");
     let parse = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let split: LocalizeRequest =
-        magtensor::http::json::parse_split(&body, "samples", |r: &mut LocalizeRequest, v| {
-            r.samples = v
-        })
-        .expect("parallel parse");
+    // The server's own decoder: a body of 1 MiB or more parsed on every core.
+    let split: LocalizeRequest = magtensor::codec::decode(
+        bytes::Bytes::from(body.clone()),
+        magtensor::codec::Format::Json,
+    )
+    .expect("parallel parse");
     let parse_parallel = t.elapsed().as_secs_f64();
     assert_eq!(split, parsed);
     let t = Instant::now();

@@ -6,6 +6,8 @@
 //!   transport calls; [`pool`] runs them; [`doubles`] holds a column of numbers as it came.
 //! - [`wire`]: protobuf — the generated types, their conversion to and from the job types, the
 //!   packed columns and the gRPC codec.
+//! - [`codec`]: a job's request and answer as bytes (JSON or protobuf), for REST and the batch
+//!   command line ([`cli`]).
 //! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port;
 //!   [`connection`] bounds what one connection may hold.
 //! - [`config`], [`telemetry`]: options, logs, metrics.
@@ -14,6 +16,7 @@
 #![deny(rust_2018_idioms)]
 
 pub mod cli;
+pub mod codec;
 pub mod config;
 pub mod connection;
 pub mod doubles;

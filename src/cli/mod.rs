@@ -21,9 +21,9 @@ use bytes::Bytes;
 use clap::{Args, ValueEnum};
 use serde::de::DeserializeOwned;
 
+use crate::codec::problem::{Problem, status_of};
+use crate::codec::{self as body, Format, JsonChunks};
 use crate::config::LimitConfig;
-use crate::http::body::{self, Format, JsonChunks};
-use crate::http::problem::{Problem, status_of};
 use crate::jobs::columns::SampleColumns;
 use crate::jobs::localize::{LocalizeRequest, localize};
 use crate::jobs::{JobContext, JobError, JobRequest};

@@ -2,10 +2,8 @@
 //! readiness, Prometheus metrics, the OpenAPI document and Swagger UI.
 
 pub mod body;
-pub mod json;
 pub mod openapi;
 pub mod problem;
-pub mod write;
 
 use axum::Router;
 use axum::extract::State;
@@ -30,8 +28,9 @@ use crate::pool::JobPool;
 
 /// Bodies up to this size are decoded on the I/O thread (a few microseconds).
 const INLINE_BODY_BYTES: usize = 8 * 1024;
+use crate::codec::{self, JsonChunks};
 use crate::wire::{FromProto, ToProto};
-use body::{JsonChunks, Negotiated};
+use body::Negotiated;
 use problem::{ApiError, Problem, problem};
 
 /// What every handler shares, behind one reference count: a handler's copy of the state is one
@@ -94,8 +93,8 @@ where
     Req: Clone
         + DeserializeOwned
         + FromProto
-        + body::ParallelJson
-        + body::FusedJson
+        + codec::ParallelJson
+        + codec::FusedJson
         + JobRequest
         + Send
         + 'static,
@@ -113,15 +112,15 @@ where
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
         // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
-        match body::decode::<Req>(bytes, input) {
+        match codec::decode::<Req>(bytes, input) {
             Err(e) => Err(e),
             Ok(req) if req.is_cheap() => state
                 .pool
-                .run_inline(name, |ctx| body::run(req, job, output, ctx)),
+                .run_inline(name, |ctx| codec::run(req, job, output, ctx)),
             Ok(req) => {
                 state
                     .pool
-                    .run(name, move |ctx| body::run(req, job, output, ctx))
+                    .run(name, move |ctx| codec::run(req, job, output, ctx))
                     .await
             }
         }
@@ -129,8 +128,8 @@ where
         state
             .pool
             .run(name, move |ctx| {
-                let req: Req = body::decode(bytes, input)?;
-                body::run(req, job, output, ctx)
+                let req: Req = codec::decode(bytes, input)?;
+                codec::run(req, job, output, ctx)
             })
             .await
     };
@@ -151,12 +150,12 @@ async fn run_picture<Req, Resp>(
     state: &AppState,
     name: &'static str,
     bytes: bytes::Bytes,
-    input: body::Format,
+    input: codec::Format,
     job: fn(Req, &JobContext) -> Result<Resp, JobError>,
     picture: Option<Picture<Req, Resp>>,
 ) -> Response
 where
-    Req: Clone + DeserializeOwned + FromProto + body::ParallelJson + JobRequest + Send + 'static,
+    Req: Clone + DeserializeOwned + FromProto + codec::ParallelJson + JobRequest + Send + 'static,
     Resp: Send + 'static,
 {
     let Some(picture) = picture else {
@@ -173,7 +172,7 @@ where
     let result = state
         .pool
         .run(name, move |ctx| {
-            let req: Req = body::decode(bytes, input)?;
+            let req: Req = codec::decode(bytes, input)?;
             let kept = req.clone();
             let answer = job(req, ctx)?;
             picture(&kept, &answer)

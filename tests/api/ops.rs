@@ -1,7 +1,7 @@
 //! Operations: health, readiness, metrics, docs, request ids, the OpenAPI file, load shedding,
 //! time limits and graceful shutdown.
 use crate::helpers::*;
-use magtensor::http::problem::Problem;
+use magtensor::codec::problem::Problem;
 use magtensor::jobs::localize::Method;
 use std::time::Duration;
 

@@ -6,10 +6,12 @@
 //! - [`request`]: the contract (request, answer, joint fit).
 //! - [`setup`]: the validated set-up and what it makes of one sample.
 //! - [`pipeline`]: the one way a job runs — validated samples through the set-up into a sink.
-//! - [`sinks`]: the estimates as rows and as columns.
+//! - [`sinks`]: the estimates as rows and as columns; [`json`]: as the JSON answer, written
+//!   while the job runs.
 //! - `joint`: the joint fit.
 
 mod joint;
+pub mod json;
 pub mod pipeline;
 pub mod request;
 pub mod setup;

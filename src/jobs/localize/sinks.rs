@@ -1,5 +1,6 @@
 //! The two sinks of the job types: the estimates as objects ([`Rows`]) and as columns
-//! ([`Columns`]). The JSON writer, the third, is the REST adapter's (`http::body`).
+//! ([`Columns`]). The third, the JSON answer written while the job runs, is in
+//! [`super::json`].
 
 use super::pipeline::{RunSink, Sink};
 use super::request::{JointFit, LocalizeResponse};

@@ -1,3 +1,6 @@
+//! The JSON answer of a localize job of sample objects, written while the job runs: a localize
+//! [`Sink`](super::Sink) beside the rows and columns sinks, a buffer a run of samples.
+//!
 //! JSON of the per-sample estimate written by hand, byte for byte what serde_json writes for
 //! it (test below): keys as literals instead of escaped one character at a time, numbers by
 //! serde_json's own formatter. It is the answer of every sample of a JSON `localize`, so its
@@ -5,7 +8,9 @@
 
 use serde_json::ser::{CompactFormatter, Formatter};
 
-use crate::jobs::{Diagnostics, Estimate, Status, V3};
+use bytes::Bytes;
+
+use crate::jobs::{Diagnostics, Estimate, JobContext, JobError, JobErrorKind, Status, V3};
 
 /// `e` as serde_json writes it (`serde_json::to_writer(out, e)`), appended to `out`.
 pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
@@ -138,6 +143,89 @@ fn number(out: &mut Vec<u8>, x: f64) {
 /// A JSON string, escaped as serde_json escapes it (by serde_json: messages are rare).
 fn string(out: &mut Vec<u8>, s: &str) {
     let _ = serde_json::to_writer(out, s);
+}
+
+/// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
+/// `localize(req)`'s response (the objects form; test below).
+pub fn answer(
+    req: crate::jobs::localize::LocalizeRequest,
+    ctx: &JobContext,
+    run: usize,
+) -> Result<Vec<Bytes>, JobError> {
+    super::prepare(req, ctx)?.run(JsonWriter { run }, ctx)
+}
+
+/// The localize sink that writes the JSON answer as the estimates are made, a buffer a run of
+/// `run` samples. The object's head goes at the start of the first run's buffer and its tail at
+/// the end of the last: a small answer is one buffer, one frame of the body.
+struct JsonWriter {
+    run: usize,
+}
+
+const LOCALIZE_HEAD: &[u8] = b"{\"estimates\":[";
+
+/// One run's JSON: its estimates, each after a comma but the job's first.
+struct JsonRun(Vec<u8>);
+
+impl crate::jobs::localize::RunSink for JsonRun {
+    type Done = Vec<u8>;
+
+    fn put(&mut self, i: usize, e: &crate::jobs::Estimate) {
+        if i > 0 {
+            self.0.push(b',');
+        }
+        estimate(&mut self.0, e);
+    }
+
+    fn done(self) -> Vec<u8> {
+        self.0
+    }
+}
+
+impl crate::jobs::localize::Sink for JsonWriter {
+    type Done = Vec<u8>;
+    type Run<'a> = JsonRun;
+    type Output = Vec<Bytes>;
+
+    fn run_len(&self) -> usize {
+        self.run
+    }
+
+    fn runs(&mut self, n: usize, _: crate::jobs::columns::Shape) -> Vec<JsonRun> {
+        let run = self.run.max(1);
+        (0..n.div_ceil(run))
+            .map(|k| {
+                let mut buf =
+                    Vec::with_capacity(run.min(n - k * run) * 384 + LOCALIZE_HEAD.len() + 2);
+                if k == 0 {
+                    buf.extend_from_slice(LOCALIZE_HEAD);
+                }
+                JsonRun(buf)
+            })
+            .collect()
+    }
+
+    fn finish(
+        self,
+        mut runs: Vec<Vec<u8>>,
+        joint: Option<crate::jobs::localize::JointFit>,
+    ) -> Result<Vec<Bytes>, JobError> {
+        let mut tail = runs.pop().unwrap_or_else(|| LOCALIZE_HEAD.to_vec());
+        tail.push(b']');
+        if let Some(j) = joint {
+            tail.extend_from_slice(b",\"joint\":");
+            serde_json::to_writer(&mut tail, &j).map_err(|e| {
+                JobError::new(
+                    JobErrorKind::Internal,
+                    "cannot encode the response",
+                    e.to_string(),
+                )
+            })?;
+        }
+        tail.push(b'}');
+        runs.push(tail);
+        Ok(runs.into_iter().map(Bytes::from).collect())
+    }
 }
 
 #[cfg(test)]
@@ -277,5 +365,57 @@ mod tests {
         let mut got = Vec::new();
         estimate(&mut got, &none);
         assert_eq!(got, br#"{"status":"singular","diagnostics":{}}"#);
+    }
+}
+
+#[cfg(test)]
+mod answer_tests {
+    use super::*;
+    use crate::jobs::localize::{LocalizeRequest, localize};
+    use crate::jobs::{Limits, SampleSpec};
+
+    fn request(n: usize, joint: bool) -> LocalizeRequest {
+        let mut req: LocalizeRequest =
+            serde_json::from_str(include_str!("../../../examples/localize.json")).unwrap();
+        let base = req.samples[0];
+        req.samples = (0..n)
+            .map(|i| {
+                let f = 1.0 + 0.01 * i as f64;
+                SampleSpec {
+                    position_m: [20.0 + i as f64, 20.0, 100.0],
+                    heading_deg: Some(7.0 * i as f64),
+                    attitude_deg: None,
+                    // Every fifth sample reads nothing: singular, with a message.
+                    readings_nt: base
+                        .readings_nt
+                        .map(|r| r.map(|x| if i % 5 == 3 { 0.0 } else { x * f })),
+                }
+            })
+            .collect();
+        req.method = crate::jobs::localize::Method::Euler;
+        req.joint = joint;
+        req
+    }
+
+    #[test]
+    fn the_fused_localize_json_is_serde_jsons_encoding_of_the_response() {
+        let ctx = JobContext::new(Limits::default());
+        for (n, run, joint) in [
+            (1, 4096, false),
+            (10, 3, true),
+            (10, 10, false),
+            (9, 4, false),
+        ] {
+            let req = request(n, joint);
+            let expect = serde_json::to_vec(&localize(req.clone(), &ctx).unwrap()).unwrap();
+            let chunks = answer(req, &ctx, run).unwrap();
+            // One buffer per run, the object's head and tail in the first and last.
+            assert_eq!(chunks.len(), n.div_ceil(run));
+            let got: Vec<u8> = chunks.concat();
+            assert_eq!(
+                String::from_utf8(got).unwrap(),
+                String::from_utf8(expect).unwrap()
+            );
+        }
     }
 }

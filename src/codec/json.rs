@@ -302,17 +302,6 @@ pub fn concat<E>(parts: Vec<Vec<E>>) -> Vec<E> {
     all
 }
 
-/// [`parse_runs`], the elements set into the value by `put`.
-pub fn parse_split<T, E>(b: &[u8], key: &str, put: impl FnOnce(&mut T, Vec<E>)) -> Option<T>
-where
-    T: DeserializeOwned,
-    E: DeserializeOwned + Send,
-{
-    let (mut value, parts) = parse_runs(b, key)?;
-    put(&mut value, concat(parts));
-    Some(value)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -363,10 +352,11 @@ mod tests {
                 .cuts
                 .is_empty()
         );
-        assert_eq!(
-            parse_split(body.as_bytes(), "items", |d: &mut Doc, v| d.items = v),
-            serial(&body)
-        );
+        let whole = parse_runs(body.as_bytes(), "items").map(|(mut d, runs): (Doc, _)| {
+            d.items = concat(runs);
+            d
+        });
+        assert_eq!(whole, serial(&body));
     }
 
     /// Strings that hold `},{` put cuts in the wrong places: the answer is then the serial

@@ -1,0 +1,376 @@
+//! The bytes of a job: a request body decoded into the job's request (JSON, a large body parsed
+//! on every core; or protobuf), and its answer encoded as chunks of a body (JSON, the big
+//! arrays in parallel and the localize objects written while the job runs; or protobuf). The
+//! REST adapter and the batch command line both use it; neither knows the other.
+
+pub mod json;
+pub mod problem;
+
+use bytes::Bytes;
+use prost::Message;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::jobs::{FieldError, JobContext, JobError, JobErrorKind, JobRequest};
+use crate::wire::{FromProto, ToProto};
+
+pub const PROTOBUF: &str = "application/x-protobuf";
+pub const JSON: &str = "application/json";
+
+/// How a body is encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Protobuf,
+}
+
+impl Format {
+    pub fn content_type(&self) -> &'static str {
+        match self {
+            Format::Json => JSON,
+            Format::Protobuf => PROTOBUF,
+        }
+    }
+}
+
+/// RFC 6901 pointer from serde_path_to_error's path; for a missing field, the field itself.
+fn pointer(path: &serde_path_to_error::Path, message: &str) -> String {
+    use serde_path_to_error::Segment;
+    let mut p = String::new();
+    for seg in path.iter() {
+        match seg {
+            Segment::Seq { index } => p.push_str(&format!("/{index}")),
+            Segment::Map { key } => {
+                p.push_str(&format!("/{}", key.replace('~', "~0").replace('/', "~1")))
+            }
+            Segment::Enum { variant } => p.push_str(&format!("/{variant}")),
+            Segment::Unknown => {}
+        }
+    }
+    if let Some(rest) = message.strip_prefix("missing field `")
+        && let Some(field) = rest.split('`').next()
+    {
+        p.push('/');
+        p.push_str(field);
+    }
+    p
+}
+
+/// A body that serde could not read as `T`: an invalid field (422, with its pointer and the
+/// job's title), or not JSON at all (400). A NaN or an Infinity, which JSON does not have, is
+/// named as such, with where it stands.
+fn json_error(
+    e: serde_path_to_error::Error<serde_json::Error>,
+    bytes: &[u8],
+    title: &str,
+) -> JobError {
+    let inner = e.inner();
+    match inner.classify() {
+        serde_json::error::Category::Data => {
+            let msg = inner.to_string();
+            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
+            JobError::invalid(
+                title,
+                vec![FieldError {
+                    pointer: pointer(e.path(), &msg),
+                    detail: msg,
+                }],
+            )
+        }
+        _ => {
+            let at = pointer(e.path(), "");
+            let field = if at.is_empty() {
+                String::new()
+            } else {
+                format!(", in {at}")
+            };
+            match non_finite_at(bytes, inner.line(), inner.column()) {
+                Some(word) => JobError::malformed(format!(
+                    "not valid JSON: {word} at line {} column {}{field}: JSON has no NaN or \
+                     Infinity; send a finite number, or null where a value may be absent",
+                    inner.line(),
+                    inner.column()
+                )),
+                None => JobError::malformed(format!("not valid JSON: {inner}")),
+            }
+        }
+    }
+}
+
+/// The NaN or Infinity (as Python's json, JavaScript and numpy write them) at or just before
+/// `line`:`column` (1-based, as serde_json counts) of `bytes`, if one stands there.
+fn non_finite_at(bytes: &[u8], line: usize, column: usize) -> Option<&'static str> {
+    let start = if line <= 1 {
+        0
+    } else {
+        memchr::memchr_iter(b'\n', bytes).nth(line - 2)? + 1
+    };
+    let at = start + column.checked_sub(1)?;
+    // serde_json stops on the first byte it cannot take: the word's first letter, or the
+    // letter after a sign.
+    for from in [at, at.saturating_sub(1), at.saturating_sub(2)] {
+        let rest = bytes.get(from..)?;
+        for word in [
+            "-Infinity",
+            "+Infinity",
+            "Infinity",
+            "-inf",
+            "inf",
+            "NaN",
+            "nan",
+        ] {
+            if rest.len() >= word.len() && rest[..word.len()].eq_ignore_ascii_case(word.as_bytes())
+            {
+                return Some(if word.contains("nan") || word == "NaN" {
+                    "NaN"
+                } else {
+                    "Infinity"
+                });
+            }
+        }
+    }
+    None
+}
+
+/// A job request whose large JSON bodies may be parsed on every core (`super::json`).
+pub trait ParallelJson: Sized {
+    /// The request, or the body back to be parsed serially.
+    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
+        Err(body)
+    }
+}
+
+impl ParallelJson for crate::jobs::simulate::SimulateRequest {}
+impl ParallelJson for crate::jobs::calibrate::CalibrateRequest {}
+
+impl ParallelJson for crate::jobs::localize::LocalizeRequest {
+    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
+        match json::parse_runs::<Self, crate::jobs::SampleSpec>(&body, "samples") {
+            Some((mut req, runs)) => {
+                // The body goes before the runs are joined: the peak is one copy of the samples less.
+                drop(body);
+                req.samples = json::concat(runs);
+                Ok(req)
+            }
+            None => Err(body),
+        }
+    }
+}
+
+/// JSON bodies from this size are tried in parallel first.
+const PARALLEL_JSON_BYTES: usize = 1 << 20;
+
+/// Decode a body into a job request; the bytes are dropped as soon as they are read. JSON is
+/// parsed the fast way (a large body on every core), and again serially with path tracking
+/// only when that fails, for the pointer.
+pub fn decode<T: DeserializeOwned + FromProto + ParallelJson + JobRequest>(
+    bytes: Bytes,
+    input: Format,
+) -> Result<T, JobError> {
+    match input {
+        Format::Json => {
+            let bytes = if bytes.len() >= PARALLEL_JSON_BYTES {
+                match T::parse_parallel(bytes) {
+                    Ok(v) => return Ok(v),
+                    Err(bytes) => bytes,
+                }
+            } else {
+                bytes
+            };
+            match serde_json::from_slice(&bytes) {
+                Ok(v) => Ok(v),
+                Err(first) => {
+                    // Again with the path tracked, for the pointer of a data error.
+                    let de = &mut serde_json::Deserializer::from_slice(&bytes);
+                    match serde_path_to_error::deserialize::<_, T>(de) {
+                        Err(e) => Err(json_error(e, &bytes, T::INVALID)),
+                        // Only trailing characters fail the first parse and not this one.
+                        Ok(_) => Err(JobError::malformed(format!("not valid JSON: {first}"))),
+                    }
+                }
+            }
+        }
+        Format::Protobuf => {
+            // Decoded from the `Bytes` themselves: a packed column keeps its bytes in the body
+            // instead of being copied out (proto::packed).
+            let p = T::Proto::decode(bytes)
+                .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;
+            T::from_proto(p)
+        }
+    }
+}
+
+fn internal(e: serde_json::Error) -> JobError {
+    JobError::new(
+        JobErrorKind::Internal,
+        "cannot encode the response",
+        e.to_string(),
+    )
+}
+
+/// Items per chunk of a parallel JSON encoding.
+const JSON_CHUNK: usize = 4096;
+
+/// `items` as the inside of a JSON array, encoded in parallel chunks (rayon: the caller is on
+/// the job pool). Joined in order, the chunks are exactly serde_json's encoding of the items.
+/// One chunk is encoded where the caller is: a hop to the pool costs more than a few items.
+fn json_array<T: Serialize + Sync>(items: &[T]) -> Result<Vec<Bytes>, JobError> {
+    use rayon::prelude::*;
+    let chunk = |i: usize, chunk: &[T]| {
+        let mut out = Vec::with_capacity(chunk.len() * 384);
+        for (j, item) in chunk.iter().enumerate() {
+            if i > 0 || j > 0 {
+                out.push(b',');
+            }
+            serde_json::to_writer(&mut out, item).map_err(internal)?;
+        }
+        Ok(Bytes::from(out))
+    };
+    if items.len() <= JSON_CHUNK {
+        return Ok(vec![chunk(0, items)?]);
+    }
+    items
+        .par_chunks(JSON_CHUNK)
+        .enumerate()
+        .map(|(i, c)| chunk(i, c))
+        .collect()
+}
+
+/// A response's JSON as chunks: the big arrays are encoded in parallel, and the answer is sent
+/// chunk by chunk without being copied into one buffer.
+pub trait JsonChunks: Serialize {
+    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        serde_json::to_vec(self)
+            .map(|v| vec![Bytes::from(v)])
+            .map_err(internal)
+    }
+}
+
+impl JsonChunks for crate::jobs::calibrate::CalibrateResponse {}
+
+// Its objects form is written by `FusedJson`; what is left (columns) is a few flat arrays.
+impl JsonChunks for crate::jobs::localize::LocalizeResponse {}
+
+impl JsonChunks for crate::jobs::simulate::SimulateResponse {
+    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
+        let mut out = vec![Bytes::from_static(b"{\"samples\":[")];
+        out.extend(json_array(&self.samples)?);
+        let mut tail = b"]".to_vec();
+        if let Some(s) = &self.summary {
+            tail.extend_from_slice(b",\"summary\":");
+            serde_json::to_writer(&mut tail, s).map_err(internal)?;
+        }
+        tail.push(b'}');
+        out.push(Bytes::from(tail));
+        Ok(out)
+    }
+}
+
+/// A job request whose JSON answer can be written while the job runs, run by run of samples,
+/// instead of being built whole and encoded after (less memory, one pass over the estimates).
+pub trait FusedJson: Sized {
+    /// The JSON answer, or the request back when this one is built and encoded the usual way.
+    #[allow(clippy::result_large_err)]
+    fn fused_json(self, _ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
+        Err(self)
+    }
+}
+
+impl FusedJson for crate::jobs::simulate::SimulateRequest {}
+impl FusedJson for crate::jobs::calibrate::CalibrateRequest {}
+
+impl FusedJson for crate::jobs::localize::LocalizeRequest {
+    fn fused_json(self, ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
+        if self.sample_columns.is_some() {
+            return Err(self);
+        }
+        Ok(crate::jobs::localize::json::answer(self, ctx, JSON_CHUNK))
+    }
+}
+
+/// Run `job` on `req` and encode its answer in `output`'s format, as chunks of the body.
+pub fn run<Req: FusedJson + JobRequest, Resp: JsonChunks + ToProto>(
+    req: Req,
+    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
+    output: Format,
+    ctx: &JobContext,
+) -> Result<Vec<Bytes>, JobError> {
+    crate::telemetry::sized(req, |req| {
+        let req = match output {
+            Format::Json => match req.fused_json(ctx) {
+                Ok(answer) => return answer,
+                Err(req) => req,
+            },
+            Format::Protobuf => req,
+        };
+        encode(job(req, ctx)?, output)
+    })
+}
+
+/// Encode a job response in `output`'s format, as chunks of the body.
+pub fn encode<T: JsonChunks + ToProto>(value: T, output: Format) -> Result<Vec<Bytes>, JobError> {
+    match output {
+        Format::Json => value.json_chunks(),
+        Format::Protobuf => Ok(value.proto_chunks()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::localize::{LocalizeRequest, localize};
+    use crate::jobs::{Limits, SampleSpec};
+    use prost::Message;
+
+    fn request(n: usize, joint: bool) -> LocalizeRequest {
+        let mut req: LocalizeRequest =
+            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+        let base = req.samples[0];
+        req.samples = (0..n)
+            .map(|i| {
+                let f = 1.0 + 0.01 * i as f64;
+                SampleSpec {
+                    position_m: [20.0 + i as f64, 20.0, 100.0],
+                    heading_deg: Some(7.0 * i as f64),
+                    attitude_deg: None,
+                    // Every fifth sample reads nothing: singular, with a message.
+                    readings_nt: base
+                        .readings_nt
+                        .map(|r| r.map(|x| if i % 5 == 3 { 0.0 } else { x * f })),
+                }
+            })
+            .collect();
+        req.method = crate::jobs::localize::Method::Euler;
+        req.joint = joint;
+        req
+    }
+
+    #[test]
+    fn a_rows_answer_in_chunks_is_its_protobuf_encoding() {
+        let ctx = JobContext::new(Limits::default());
+        for (n, joint) in [(1, false), (300, false), (40, true)] {
+            let out = localize(request(n, joint), &ctx).unwrap();
+            assert_eq!(out.estimates.len(), n);
+            let whole = out.clone().into_proto().encode_to_vec();
+            assert_eq!(out.proto_chunks().concat(), whole, "{n} {joint}");
+        }
+    }
+
+    #[test]
+    fn a_columns_answer_in_chunks_is_its_protobuf_encoding() {
+        let ctx = JobContext::new(Limits::default());
+        for joint in [false, true] {
+            let mut req = request(300, joint);
+            req.sample_columns = Some(crate::jobs::columns::SampleColumns::from_samples(
+                &req.samples,
+            ));
+            req.samples = vec![];
+            let out = localize(req, &ctx).unwrap();
+            assert!(out.estimate_columns.is_some());
+            let whole = out.clone().into_proto().encode_to_vec();
+            let chunks = out.proto_chunks();
+            assert!(chunks.len() > 5);
+            assert_eq!(chunks.concat(), whole);
+        }
+    }
+}
