@@ -183,13 +183,21 @@ pub struct CalibrateResponse {
     /// How a rotation the data cannot see was fixed (`array` with `field_magnitude_nt`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub convention: Option<String>,
+    /// The uniform background the fit held fixed, nT, world: the request's `background_nt`,
+    /// or 0 without one. Present for the fits that model the raw readings (blind `exact`,
+    /// `offsets`), which do not estimate a background: one they were not told of is taken for
+    /// part of the source or the offsets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub background_held_nt: Option<V3>,
 }
 
 /// The convention of a magnitude-only array calibration, as the answer says it.
 pub const MAGNITUDE_CONVENTION: &str = "the field's direction is not known, so the four gains \
     are determined up to one common rotation; it is fixed so that sensor 1's gain is upper \
-    triangular with a positive diagonal (the gradiometer frame is sensor 1's x axis, then its \
-    x–y plane)";
+    triangular with a positive diagonal. The rows of a gain are the directions its sensor's \
+    axes sense, so the gradiometer's z axis is sensor 1's z axis, and its y–z plane holds \
+    sensor 1's y axis";
 
 const TITLE: &str = "invalid calibrate request";
 
@@ -394,6 +402,7 @@ fn calibrate_delta_h(
     source: Option<Dipole>,
     background: &Vec3,
 ) -> Result<CalibrateResponse, JobError> {
+    let blind = source.is_none();
     let (fit, calibrated) = match source {
         Some(s) => {
             let model = match req.model {
@@ -440,6 +449,9 @@ fn calibrate_delta_h(
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: req.model,
+        // Row 1 of Eq 4 is a difference, in which a uniform background cancels; the blind fit
+        // models the raw readings, with the background held.
+        background_held_nt: blind.then(|| arr(&(background / NT))),
         source: Some(calibrated),
         ..CalibrateResponse::default()
     })
@@ -550,6 +562,7 @@ fn calibrate_offsets_job(
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Offsets,
+        background_held_nt: Some(arr(&(background / NT))),
         source: Some(source_out),
         sensor_offsets_m: offsets,
         sensor_offsets_std_m: offsets_std,

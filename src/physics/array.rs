@@ -15,7 +15,9 @@
 //!   Each sensor alone determines C_k up to a rotation (the ellipsoid |C_k⁻¹(y − b_k)| = |F|);
 //!   requiring the four sensors to see the same v_i fixes their relative rotations, leaving one
 //!   common rotation Q (C_k → C_k Q, v_i → Qᵀ v_i), fixed here by convention: sensor 1's gain
-//!   is upper triangular with a positive diagonal. Start: an algebraic ellipsoid fit per
+//!   is upper triangular with a positive diagonal. The rows of C_k are the directions sensor
+//!   k's axes sense, so this makes sensor 1's z axis the gradiometer's z axis and puts its y
+//!   axis in the gradiometer's y–z plane. Start: an algebraic ellipsoid fit per
 //!   sensor, its upper-triangular factor, the rotations between sensors by Kabsch's method;
 //!   then Levenberg–Marquardt on every reading at once (C_1's six entries, the other three
 //!   gains, the biases, and two angles per attitude for v_i).

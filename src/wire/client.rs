@@ -165,6 +165,7 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             residual_rms_nt: p.residual_rms_nt,
             gradiometer: p.gradiometer.as_ref().map(gradiometer_from_proto),
             convention: p.convention,
+            background_held_nt: v(&p.background_held_nt),
         }
     }
 }

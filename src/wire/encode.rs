@@ -204,6 +204,7 @@ impl ToProto for CalibrateResponse {
             residual_rms_nt: self.residual_rms_nt,
             gradiometer: self.gradiometer.as_ref().map(gradiometer),
             convention: self.convention.clone(),
+            background_held_nt: pvo(&self.background_held_nt),
         }
     }
 }

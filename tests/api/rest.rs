@@ -1,6 +1,6 @@
 //! Happy paths over REST, JSON and protobuf, with the numbers checked.
 use crate::helpers::*;
-use magtensor::jobs::calibrate::{CalibrateResponse, Model};
+use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model};
 use magtensor::jobs::columns::SampleColumns;
 use magtensor::jobs::localize::{LocalizeResponse, Method};
 use magtensor::jobs::simulate::SimulateResponse;
@@ -464,4 +464,63 @@ async fn the_readme_examples_work() {
             assert!((b - [40.0, -60.0, 15.0 * k as f64][i]).abs() < 0.01, "{b}");
         }
     }
+}
+
+/// The blind fit models the raw readings with the background held, not fitted: the answer says
+/// at what value. Held at the true background, Δh and the source come back; held at 0 while
+/// the readings carry one, the source does not. A known-source fit (row 1, a difference) has no
+/// background to hold.
+#[tokio::test]
+async fn a_blind_calibration_says_the_background_it_held() {
+    let app = spawn_app().await;
+    let b0 = [20_000.0, 1_500.0, -44_000.0];
+    let mut req = rotation_request(0.005, None, Model::Exact);
+    for r in &mut req.rotations {
+        // A level heading θ: the sensors read Rz(θ)ᵀ B0.
+        let (s, c) = r.heading_deg.unwrap().to_radians().sin_cos();
+        let local = [c * b0[0] + s * b0[1], -s * b0[0] + c * b0[1], b0[2]];
+        for reading in &mut r.readings_nt {
+            for (x, b) in reading.iter_mut().zip(local) {
+                *x += b;
+            }
+        }
+    }
+    let told = CalibrateRequest {
+        background_nt: Some(b0),
+        ..req.clone()
+    };
+    let out: CalibrateResponse = app
+        .post_json("/v1/calibrate", &told)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(out.background_held_nt, Some(b0));
+    assert!((out.delta_h_m.unwrap() - 0.005).abs() < 1e-8, "{out:?}");
+    let untold: CalibrateResponse = app
+        .post_json("/v1/calibrate", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert!(norm(&out.source.as_ref().unwrap().position_m, &[0.0; 3]) < 1e-6);
+    assert_eq!(untold.background_held_nt, Some([0.0; 3]));
+    // Held at 0, the background is taken for part of the source: it lands far from the truth,
+    // and the fit does not explain the readings.
+    let off = norm(&untold.source.as_ref().unwrap().position_m, &[0.0; 3]);
+    assert!(
+        off > 10.0,
+        "a background held at 0 left the source in place: {untold:?}"
+    );
+    assert!(untold.residual_rms_nt_per_m.unwrap() > 1e3 * out.residual_rms_nt_per_m.unwrap());
+    let known: CalibrateResponse = app
+        .post_json(
+            "/v1/calibrate",
+            &rotation_request(0.005, Some(paper_source()), Model::Exact),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(known.background_held_nt, None);
 }

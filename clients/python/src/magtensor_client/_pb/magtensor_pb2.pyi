@@ -405,7 +405,7 @@ class OffsetDirection(_message.Message):
     def __init__(self, components: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class CalibrateResponse(_message.Message):
-    __slots__ = ("delta_h_m", "delta_h_std_m", "residual_rms_nt_per_m", "iterations", "converged", "model", "source", "sensor_gains", "sensor_gains_std", "sensor_biases_nt", "sensor_biases_std_nt", "sensor_offsets_m", "sensor_offsets_std_m", "rank", "undetermined_directions", "residual_rms_nt", "gradiometer", "convention")
+    __slots__ = ("delta_h_m", "delta_h_std_m", "residual_rms_nt_per_m", "iterations", "converged", "model", "source", "sensor_gains", "sensor_gains_std", "sensor_biases_nt", "sensor_biases_std_nt", "sensor_offsets_m", "sensor_offsets_std_m", "rank", "undetermined_directions", "residual_rms_nt", "gradiometer", "convention", "background_held_nt")
     DELTA_H_M_FIELD_NUMBER: _ClassVar[int]
     DELTA_H_STD_M_FIELD_NUMBER: _ClassVar[int]
     RESIDUAL_RMS_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
@@ -424,6 +424,7 @@ class CalibrateResponse(_message.Message):
     RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     CONVENTION_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_HELD_NT_FIELD_NUMBER: _ClassVar[int]
     delta_h_m: float
     delta_h_std_m: float
     residual_rms_nt_per_m: float
@@ -442,7 +443,8 @@ class CalibrateResponse(_message.Message):
     residual_rms_nt: float
     gradiometer: Gradiometer
     convention: str
-    def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ...) -> None: ...
+    background_held_nt: Vec3
+    def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ..., background_held_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class StreamConfig(_message.Message):
     __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error")

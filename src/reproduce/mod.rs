@@ -3,6 +3,9 @@
 //! the summaries of Fig 4a, Fig 4b and Fig 6 — each noise-free and with σ = 1 pT at a fixed
 //! seed. Where our numbers differ from the paper's, the report says so and why.
 
+mod notes;
+pub use notes::notes;
+
 use serde::Serialize;
 
 use crate::jobs::simulate::Summary;
@@ -471,80 +474,6 @@ pub fn run() -> Result<Report, PhysicsError> {
         instrument,
         notes,
     })
-}
-
-/// Plain statements of where our numbers and the paper's differ, computed from the report.
-fn notes(table1: &[Table1Station], figures: &[FigureSummary]) -> Vec<String> {
-    let fig = |key: &str| figures.iter().find(|f| f.key == key).unwrap_or(&figures[0]);
-    let mut n = vec![];
-    let near = &table1[0];
-    let bias: Vec<f64> = near
-        .noise_free
-        .iter()
-        .map(|r| r.preset_m - r.linearized_m)
-        .collect();
-    let exact_err = near
-        .noise_free
-        .iter()
-        .map(|r| (r.exact_m - r.preset_m).abs())
-        .fold(0.0, f64::max);
-    n.push(format!(
-        "Table 1, (20, 20, 100) m: noise-free, the paper's own model (Eq 7) is biased low by {:.1e} to {:.1e} m for every Δh — Eq 7 is first order in h/|r|. The paper's estimates are {:.0e} to {:.0e} m low, several times more: the rest of its error is not the model's bias (its noise draw or its solver). The exact model recovers every Δh to {:.0e} m.",
-        bias.iter().cloned().fold(f64::INFINITY, f64::min),
-        bias.iter().cloned().fold(0.0, f64::max),
-        near.noise_free.iter().map(|r| r.preset_m - r.paper_m).fold(f64::INFINITY, f64::min),
-        near.noise_free.iter().map(|r| r.preset_m - r.paper_m).fold(0.0, f64::max),
-        exact_err.max(1e-15),
-    ));
-    let noisy_exact = near
-        .sigma_1pt
-        .iter()
-        .map(|r| (r.exact_m - r.preset_m).abs())
-        .fold(0.0, f64::max);
-    let noisy_blind = near
-        .sigma_1pt
-        .iter()
-        .map(|r| (r.blind_m - r.preset_m).abs())
-        .fold(0.0, f64::max);
-    n.push(format!(
-        "Table 1 with σ = 1 pT: exact errors ≤ {noisy_exact:.1e} m, blind (source unknown) ≤ {noisy_blind:.1e} m, against the paper's 3e-4 to 1.1e-3 m at the near station."
-    ));
-    let far = &table1[1];
-    let far_bias = far
-        .noise_free
-        .iter()
-        .map(|r| (r.preset_m - r.linearized_m).abs())
-        .fold(0.0, f64::max);
-    let far_blind = far
-        .sigma_1pt
-        .iter()
-        .map(|r| (r.blind_m - r.preset_m).abs())
-        .fold(0.0, f64::max);
-    let src = paper_source();
-    let ratio = src.gradient(&Vec3::from(near.station_m)).norm()
-        / src.gradient(&Vec3::from(far.station_m)).norm();
-    n.push(format!(
-        "Table 1, (−300, 20, 100) m: the linearised bias shrinks to {far_bias:.1e} m far from the target, as the paper says; but the gradient there is {ratio:.0}× weaker, so with σ = 1 pT every model's error grows (blind up to {far_blind:.1e} m): the far station is the worse place to calibrate, not the better."
-    ));
-    let f4a = fig("fig4a");
-    n.push(format!(
-        "Fig 4a: noise-free Euler errs by at most {:.3} m (finite differences); with σ = 1 pT the far ends reach {:.2} m, so the paper's \"< 0.2 m\" holds only for weaker noise than σ = 1 pT.",
-        f4a.noise_free.max_location_error_m, f4a.sigma_1pt.max_location_error_m
-    ));
-    let f4b = fig("fig4b");
-    n.push(format!(
-        "Fig 4b: Δh = 0.005 m costs {:.2} m at the line's ends noise-free ({:.2} m with noise), the paper's \"up to 2 m\".",
-        f4b.noise_free.max_location_error_m, f4b.sigma_1pt.max_location_error_m
-    ));
-    n.push(format!(
-        "Fig 6: Eq 17's sign is wrong in the paper (G − G′ ≈ −G Δh/2h): applied as printed it doubles the error ({:.2} m noise-free). With the sign fixed, correcting with our exact Δh brings the maximum to {:.3} m (median {:.1e} m) noise-free; the nonlinear fit with the offsets reaches {:.1e} m, and the joint fit {:.1e} m with σ = 1 pT.",
-        fig("fig6_paper_sign").noise_free.max_location_error_m,
-        fig("fig6_exact").noise_free.max_location_error_m,
-        fig("fig6_exact").noise_free.median_location_error_m,
-        fig("nonlinear").noise_free.max_location_error_m,
-        fig("joint").sigma_1pt.max_location_error_m
-    ));
-    n
 }
 
 /// The beyond-the-paper section in a sentence, numbers from the report.
