@@ -4,28 +4,26 @@
 //! estimates or, when the batch is invalid, with the problem (the stream goes on).
 
 use std::pin::Pin;
-use std::sync::Arc;
 use std::time::Instant;
 
+use futures_util::Future;
 use futures_util::future::Either;
 use futures_util::stream::FuturesOrdered;
-use futures_util::{Future, Stream};
 use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::jobs::calibrate::{CalibrateRequest, calibrate};
-use crate::jobs::localize::{self, Batch, Columns, LocalizeRequest, Rows, Setup};
+use crate::jobs::localize::stream::{Step, Stream};
+use crate::jobs::localize::{self, LocalizeRequest};
 use crate::jobs::simulate::{SimulateRequest, simulate};
 use crate::jobs::{JobError, JobErrorKind};
 use crate::pool::JobPool;
 use crate::telemetry::sized;
 use crate::wire::codec::status;
 use crate::wire::pb;
-use crate::wire::pb::localize_stream_request::Kind;
-use crate::wire::pb::sample_batch::Input;
-use crate::wire::{FromProto, StreamConfigSpec, ToProto, problem, stream_samples};
+use crate::wire::{FromProto, ToProto, problem, stream_message};
 
 /// `magtensor.v1.MagtensorService` over the job pool.
 pub struct Service {
@@ -51,10 +49,13 @@ fn record(method: &'static str, start: Instant, result: &Result<impl Sized, Stat
         .record(start.elapsed().as_secs_f64());
 }
 
-type EstimateStream =
-    Pin<Box<dyn Stream<Item = Result<pb::LocalizeStreamResponse, Status>> + Send + 'static>>;
-
-const STREAM_TITLE: &str = "invalid stream samples";
+type EstimateStream = Pin<
+    Box<
+        dyn futures_util::Stream<Item = Result<pb::LocalizeStreamResponse, Status>>
+            + Send
+            + 'static,
+    >,
+>;
 
 #[tonic::async_trait]
 impl pb::magtensor_service_server::MagtensorService for Service {
@@ -128,8 +129,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
         tokio::spawn(async move {
             // Up to PIPELINE batches are worked on at once (decoding the next while the last is
             // computed and sent); FuturesOrdered keeps the answers in order.
-            let mut setup: Option<Arc<Setup>> = None;
-            let mut index = 0usize;
+            let mut stream = Stream::new();
             let mut pending = FuturesOrdered::new();
             let mut reading = true;
             // How the call ends: OK, or the status that ended it.
@@ -157,7 +157,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
                                 reading = false;
                                 pending.push_back(Either::Left(std::future::ready(Err(s))));
                             }
-                            Some(Ok(m)) => match step(&pool, &mut setup, &mut index, m) {
+                            Some(Ok(m)) => match step(&pool, &mut stream, m) {
                                 Ok(None) => {}
                                 Ok(Some(work)) => pending.push_back(Either::Right(work)),
                                 Err(s) => {
@@ -203,90 +203,26 @@ fn refuse_now(first: usize, e: &JobError) -> BatchReply {
     Box::pin(std::future::ready(Ok(refused(first, e))))
 }
 
-/// One message of a stream: a config (no reply) or a batch of samples (the work that will
-/// produce its reply). Before a valid config every error ends the stream; after it, a message
-/// that is not a valid batch gets a reply holding its problem, and the stream goes on. Every
-/// batch's samples count in the stream's indices, refused or not.
+/// One message of a stream through the localize job's stream state: nothing (the config), a
+/// reply at once (a refused batch), or the work whose reply will follow. `Err` ends the stream.
 fn step(
     pool: &JobPool,
-    setup: &mut Option<Arc<Setup>>,
-    index: &mut usize,
+    stream: &mut Stream,
     message: pb::LocalizeStreamRequest,
 ) -> Result<Option<BatchReply>, Status> {
-    let Some(s) = setup.clone() else {
-        let Some(Kind::Config(c)) = message.kind else {
-            return Err(status(&JobError::field(
-                "invalid stream",
-                "/config",
-                "the first message must be a config",
-            )));
-        };
-        let spec = StreamConfigSpec::from_proto(c).map_err(|e| status(&e))?;
-        let s = Setup::new(
-            &spec.gradiometer,
-            spec.method,
-            spec.background_nt,
-            spec.sigma_nt,
-            spec.max_relative_error,
-            "/config",
-            "invalid stream config",
-        )
-        .map_err(|e| status(&e))?;
-        *setup = Some(Arc::new(s));
-        return Ok(None);
+    let message = stream_message(message, stream.index());
+    let work = match stream.step(message).map_err(|e| status(&e))? {
+        Step::Configured => return Ok(None),
+        Step::Refused { first, error } => return Ok(Some(refuse_now(first, &error))),
+        Step::Work(work) => work,
     };
-    let first = *index;
-    let batch = match message.kind {
-        Some(Kind::Batch(b)) => b,
-        Some(Kind::Config(_)) => {
-            let e = JobError::field(
-                "invalid stream",
-                "/config",
-                "the config may be sent only once, first",
-            );
-            return Ok(Some(refuse_now(first, &e)));
-        }
-        None => {
-            let e = JobError::field(
-                "invalid stream",
-                "/batch",
-                "a message must hold a config or a batch",
-            );
-            return Ok(Some(refuse_now(first, &e)));
-        }
-    };
-    let batch = match batch.input {
-        Some(Input::Columns(cols)) => {
-            *index += cols.len();
-            match Batch::columns(cols, "/samples/columns", first, STREAM_TITLE) {
-                Ok(batch) => batch,
-                Err(e) => return Ok(Some(refuse_now(first, &e))),
-            }
-        }
-        Some(Input::Samples(list)) => {
-            *index += list.samples.len();
-            match stream_samples(&list.samples, first) {
-                Ok(specs) => Batch::rows(specs, "/samples", first, STREAM_TITLE),
-                Err(e) => return Ok(Some(refuse_now(first, &e))),
-            }
-        }
-        None => {
-            let e = JobError::field(STREAM_TITLE, "/samples", "a batch needs samples or columns");
-            return Ok(Some(refuse_now(first, &e)));
-        }
-    };
-    let pool = pool.clone();
+    let (pool, first) = (pool.clone(), work.first());
     Ok(Some(Box::pin(async move {
         let reply = pool
             .run_waiting("localize_stream", move |ctx| {
-                let none = || Ok(None);
-                let answer = if batch.is_columnar() {
-                    localize::run(&s, &batch, Columns::new(first), ctx, none)?
-                } else {
-                    localize::run(&s, &batch, Rows, ctx, none)?
-                };
+                let answer = work.run(ctx)?;
                 Ok(pb::LocalizeStreamResponse {
-                    first_index: first as u64,
+                    first_index: answer.first as u64,
                     estimates: answer.estimates.iter().map(|e| e.to_proto()).collect(),
                     estimate_columns: answer.estimate_columns,
                     error: None,

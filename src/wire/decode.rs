@@ -5,11 +5,13 @@
 use super::{FromProto, angles};
 use crate::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use crate::jobs::check::Check;
-use crate::jobs::localize::{LocalizeRequest, Method};
+use crate::jobs::localize::{LocalizeRequest, Method, stream};
 use crate::jobs::simulate::{LineSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
 use crate::wire::pb::localize_request::Input;
+use crate::wire::pb::localize_stream_request::Kind;
+use crate::wire::pb::sample_batch::Input as BatchInput;
 use crate::wire::pb::simulate_request::Survey;
 
 /// Reads a protobuf message into a job request, collecting what JSON could not have got wrong
@@ -270,37 +272,50 @@ impl FromProto for CalibrateRequest {
     }
 }
 
-/// The first message of a stream: gradiometer, method, background, σ.
-pub struct StreamConfigSpec {
-    pub gradiometer: GradiometerSpec,
-    pub method: Method,
-    pub background_nt: Option<V3>,
-    pub sigma_nt: Option<f64>,
-    pub max_relative_error: Option<f64>,
-}
-
-impl FromProto for StreamConfigSpec {
-    type Proto = pb::StreamConfig;
-    fn from_proto(p: pb::StreamConfig) -> Result<Self, JobError> {
-        let mut s = Reader::default();
-        let gradiometer = s.gradiometer(&p.gradiometer, "/config/gradiometer");
-        let method = s.method(p.method, "/config/method");
-        let cfg = StreamConfigSpec {
-            gradiometer,
-            method,
-            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
-            sigma_nt: p.sigma_nt,
-            max_relative_error: p.max_relative_error,
-        };
-        s.finish("invalid stream config", cfg)
+/// A stream's message as the localize stream takes it. `first` is the stream's index of the
+/// message's first sample, which its pointers count from (`/samples/{index in the stream}/…`).
+pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> stream::Message {
+    match m.kind {
+        Some(Kind::Config(c)) => stream::Message::Config(stream_config(c)),
+        Some(Kind::Batch(b)) => match b.input {
+            Some(BatchInput::Columns(cols)) => stream::Message::Batch {
+                len: cols.len(),
+                samples: Ok(stream::Samples::Columns(cols)),
+            },
+            Some(BatchInput::Samples(list)) => stream::Message::Batch {
+                len: list.samples.len(),
+                samples: stream_samples(&list.samples, first).map(stream::Samples::Rows),
+            },
+            None => stream::Message::Batch {
+                len: 0,
+                samples: Err(JobError::field(
+                    stream::BATCH_TITLE,
+                    "/samples",
+                    "a batch needs samples or columns",
+                )),
+            },
+        },
+        None => stream::Message::Empty,
     }
 }
 
+/// The first message of a stream: gradiometer, method, background, σ.
+fn stream_config(p: pb::StreamConfig) -> Result<stream::StreamConfig, JobError> {
+    let mut s = Reader::default();
+    let gradiometer = s.gradiometer(&p.gradiometer, "/config/gradiometer");
+    let method = s.method(p.method, "/config/method");
+    let cfg = stream::StreamConfig {
+        gradiometer,
+        method,
+        background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+        sigma_nt: p.sigma_nt,
+        max_relative_error: p.max_relative_error,
+    };
+    s.finish(stream::CONFIG_TITLE, cfg)
+}
+
 /// A stream's batch of samples as messages; pointers are `/samples/{index in the stream}/…`.
-pub fn stream_samples(
-    samples: &[pb::Sample],
-    first_index: usize,
-) -> Result<Vec<SampleSpec>, JobError> {
+fn stream_samples(samples: &[pb::Sample], first_index: usize) -> Result<Vec<SampleSpec>, JobError> {
     let mut s = Reader::default();
     let out = samples
         .iter()
@@ -316,5 +331,5 @@ pub fn stream_samples(
             }
         })
         .collect();
-    s.finish("invalid stream samples", out)
+    s.finish(stream::BATCH_TITLE, out)
 }

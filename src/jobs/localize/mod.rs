@@ -8,6 +8,7 @@
 //! - [`pipeline`]: the one way a job runs — validated samples through the set-up into a sink.
 //! - [`sinks`]: the estimates as rows and as columns; [`json`]: as the JSON answer, written
 //!   while the job runs.
+//! - [`stream`]: a stream of batches (a config, then samples as they are recorded).
 //! - `joint`: the joint fit.
 
 mod joint;
@@ -16,6 +17,7 @@ pub mod pipeline;
 pub mod request;
 pub mod setup;
 pub mod sinks;
+pub mod stream;
 
 pub use pipeline::{Batch, Prepared, RunSink, Sink, prepare, run};
 pub use request::{

@@ -61,6 +61,7 @@ pub trait RunSink: Send {
 }
 
 /// The samples as they came.
+#[derive(Debug)]
 enum Input {
     Rows(Vec<SampleSpec>),
     Columns(SampleColumns),
@@ -68,6 +69,7 @@ enum Input {
 
 /// A batch of samples whose shape is valid (their numbers are checked as they are read), with
 /// what its errors are named by.
+#[derive(Debug)]
 pub struct Batch {
     input: Input,
     /// The JSON pointer of the samples: `/samples`, `/sample_columns`, `/samples/columns`.
