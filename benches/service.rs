@@ -104,17 +104,17 @@ impl http_body::Body for Late {
 /// besides HTTP).
 fn handler_parts(c: &mut Criterion) {
     use magtensor::codec::{Format, decode, run};
-    use magtensor::jobs::localize::{LocalizeRequest, localize};
+    use magtensor::jobs::localize::Localize;
     let body = axum::body::Bytes::from(small_body());
     let ctx = magtensor::jobs::JobContext::new(Default::default());
     let mut g = c.benchmark_group("localize_one_sample_parts");
     g.bench_function("decode_json", |b| {
-        b.iter(|| decode::<LocalizeRequest>(body.clone(), Format::Json).expect("decodes"))
+        b.iter(|| decode::<Localize>(body.clone(), Format::Json).expect("decodes"))
     });
-    let req = decode::<LocalizeRequest>(body.clone(), Format::Json).expect("decodes");
+    let req = decode::<Localize>(body.clone(), Format::Json).expect("decodes");
     // Includes a clone of the request (tens of ns), the job takes it by value.
     g.bench_function("run_json_answer", |b| {
-        b.iter(|| run(req.clone(), localize, Format::Json, &ctx).expect("runs"))
+        b.iter(|| run::<Localize>(req.clone(), Format::Json, &ctx).expect("runs"))
     });
     g.finish();
 }

@@ -758,7 +758,7 @@ pub fn stages(n: usize) {
     let parse = t.elapsed().as_secs_f64();
     let t = Instant::now();
     // The server's own decoder: a body of 1 MiB or more parsed on every core.
-    let split: LocalizeRequest = magtensor::codec::decode(
+    let split: LocalizeRequest = magtensor::codec::decode::<magtensor::jobs::localize::Localize>(
         bytes::Bytes::from(body.clone()),
         magtensor::codec::Format::Json,
     )

@@ -14,11 +14,11 @@ use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
-use crate::jobs::calibrate::{CalibrateRequest, calibrate};
+use crate::jobs::calibrate::{Calibrate, CalibrateRequest};
 use crate::jobs::localize::stream::{Step, Stream};
-use crate::jobs::localize::{self, LocalizeRequest};
-use crate::jobs::simulate::{SimulateRequest, simulate};
-use crate::jobs::{JobError, JobErrorKind};
+use crate::jobs::localize::{Localize, LocalizeRequest};
+use crate::jobs::simulate::{Simulate, SimulateRequest};
+use crate::jobs::{Job, JobError, JobErrorKind};
 use crate::pool::JobPool;
 use crate::telemetry::sized;
 use crate::wire::codec::status;
@@ -69,7 +69,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("simulate", move |ctx| {
                 let req = SimulateRequest::from_proto(p)?;
-                Ok(sized(req, |r| simulate(r, ctx))?.to_proto())
+                Ok(sized::<Simulate, _>(req, |r| Simulate::run(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)
@@ -88,7 +88,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("localize", move |ctx| {
                 let req = LocalizeRequest::from_proto(p)?;
-                Ok(sized(req, |r| localize::localize(r, ctx))?.into_proto())
+                Ok(sized::<Localize, _>(req, |r| Localize::run(r, ctx))?.into_proto())
             })
             .await
             .map(Response::new)
@@ -107,7 +107,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("calibrate", move |ctx| {
                 let req = CalibrateRequest::from_proto(p)?;
-                Ok(sized(req, |r| calibrate(r, ctx))?.to_proto())
+                Ok(sized::<Calibrate, _>(req, |r| Calibrate::run(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)

@@ -24,6 +24,7 @@ pub mod grpc;
 pub mod health;
 pub mod http;
 pub mod jobs;
+pub mod json;
 pub mod physics;
 pub mod plots;
 pub mod pool;

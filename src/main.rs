@@ -55,10 +55,9 @@ fn main() -> ExitCode {
         Command::Serve(config) => serve(config),
         Command::Simulate(io) => batch(magtensor::cli::run_simulate(&io)),
         Command::Localize(args) => batch(magtensor::cli::run_localize(&args)),
-        Command::Calibrate(io) => batch(magtensor::cli::run_json(
-            &io,
-            magtensor::jobs::calibrate::calibrate,
-        )),
+        Command::Calibrate(io) => batch(magtensor::cli::run_json::<
+            magtensor::jobs::calibrate::Calibrate,
+        >(&io)),
         Command::Reproduce { json, plots } => reproduce(json, plots.as_deref()),
         Command::Openapi => {
             println!("{}", magtensor::http::openapi_json());

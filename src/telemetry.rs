@@ -6,7 +6,7 @@ use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 use std::sync::OnceLock;
 use tracing_subscriber::EnvFilter;
 
-use crate::jobs::{JobError, JobRequest};
+use crate::jobs::{Job, JobError};
 
 /// How log lines are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -67,13 +67,13 @@ pub fn metrics() -> PrometheusHandle {
 
 /// Run `job` on `req`; when it succeeds, record the request's size (samples, stations or
 /// rotations) in `magtensor_job_samples{job}`.
-pub fn sized<Req: JobRequest, T>(
-    req: Req,
-    job: impl FnOnce(Req) -> Result<T, JobError>,
+pub fn sized<J: Job, T>(
+    req: J::Request,
+    job: impl FnOnce(J::Request) -> Result<T, JobError>,
 ) -> Result<T, JobError> {
-    let n = req.size();
+    let n = J::size(&req);
     let out = job(req)?;
-    record_job_samples(Req::NAME, n);
+    record_job_samples(J::NAME, n);
     Ok(out)
 }
 

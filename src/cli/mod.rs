@@ -19,14 +19,13 @@ use std::path::PathBuf;
 
 use bytes::Bytes;
 use clap::{Args, ValueEnum};
-use serde::de::DeserializeOwned;
 
 use crate::codec::problem::{Problem, status_of};
-use crate::codec::{self as body, Format, JsonChunks};
+use crate::codec::{self, Format};
 use crate::config::LimitConfig;
 use crate::jobs::columns::SampleColumns;
-use crate::jobs::localize::{LocalizeRequest, localize};
-use crate::jobs::{JobContext, JobError, JobRequest};
+use crate::jobs::localize::{Localize, localize};
+use crate::jobs::{Job, JobContext, JobError};
 use crate::wire::{FromProto, ToProto};
 use output::Output;
 
@@ -153,14 +152,11 @@ impl Failure {
     }
 }
 
-/// The job a JSON run does.
-type JobFn<Req, Resp> = fn(Req, &JobContext) -> Result<Resp, JobError>;
-
-/// One JSON request from `io.input` through `job`, its REST answer to `io.output`.
-pub fn run_json<Req, Resp>(io: &IoArgs, job: JobFn<Req, Resp>) -> Result<(), Failure>
+/// One JSON request from `io.input` through job `J`, its REST answer to `io.output`.
+pub fn run_json<J: Job>(io: &IoArgs) -> Result<(), Failure>
 where
-    Req: DeserializeOwned + FromProto + body::ParallelJson + body::FusedJson + JobRequest,
-    Resp: JsonChunks + ToProto,
+    J::Request: FromProto,
+    J::Answer: ToProto,
 {
     if io.output_format(FileFormat::Json) == FileFormat::Csv {
         return Err(Failure::refused(format!(
@@ -169,9 +165,9 @@ where
             io.output
         )));
     }
-    let req: Req = decode_json(io)?;
+    let req = decode_json::<J>(io)?;
     let ctx = JobContext::new(io.limits.limits());
-    let chunks = body::run(req, job, Format::Json, &ctx).map_err(Failure::problem)?;
+    let chunks = codec::run::<J>(req, Format::Json, &ctx).map_err(Failure::problem)?;
     let mut out = Output::open(&io.output)?;
     for c in chunks {
         out.write_all(&c).map_err(|e| out.error(e))?;
@@ -183,25 +179,26 @@ where
 }
 
 /// The JSON request of `io.input`, decoded as the service decodes a body.
-fn decode_json<Req: DeserializeOwned + FromProto + body::ParallelJson + JobRequest>(
-    io: &IoArgs,
-) -> Result<Req, Failure> {
+fn decode_json<J: Job>(io: &IoArgs) -> Result<J::Request, Failure>
+where
+    J::Request: FromProto,
+{
     io.limits
         .validate()
         .map_err(|e| Failure::refused(format!("limits: {e}")))?;
     let bytes = read_limited(&io.input, io.limits.max_body_bytes)?;
-    body::decode(bytes, Format::Json).map_err(Failure::problem)
+    codec::decode::<J>(bytes, Format::Json).map_err(Failure::problem)
 }
 
 /// `magtensor simulate`: the REST answer as JSON, or its samples as the CSV `localize` reads.
 pub fn run_simulate(io: &IoArgs) -> Result<(), Failure> {
-    use crate::jobs::simulate::simulate;
+    use crate::jobs::simulate::Simulate;
     match io.output_format(FileFormat::Json) {
-        FileFormat::Json => run_json(io, simulate),
+        FileFormat::Json => run_json::<Simulate>(io),
         FileFormat::Csv => {
-            let req = decode_json(io)?;
+            let req = decode_json::<Simulate>(io)?;
             let ctx = JobContext::new(io.limits.limits());
-            let answer = simulate(req, &ctx).map_err(Failure::problem)?;
+            let answer = Simulate::run(req, &ctx).map_err(Failure::problem)?;
             csv::write_samples(&answer, Output::open(&io.output)?)
         }
     }
@@ -228,7 +225,7 @@ pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
                 ));
             }
             if output == FileFormat::Json {
-                return run_json(&args.io, localize);
+                return run_json::<Localize>(&args.io);
             }
             json_to_csv(args)
         }
@@ -244,7 +241,7 @@ pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
 /// columns (the same numbers, bit for bit), and the joint fit, one source for the whole
 /// survey, is not a row.
 fn json_to_csv(args: &LocalizeArgs) -> Result<(), Failure> {
-    let mut req: LocalizeRequest = decode_json(&args.io)?;
+    let mut req = decode_json::<Localize>(&args.io)?;
     if req.joint {
         return Err(Failure::refused(
             "/joint: the joint fit's answer is one source, not one row a sample; write it as \

@@ -3,15 +3,12 @@
 //! arrays in parallel and the localize objects written while the job runs; or protobuf). The
 //! REST adapter and the batch command line both use it; neither knows the other.
 
-pub mod json;
 pub mod problem;
 
 use bytes::Bytes;
 use prost::Message;
-use serde::Serialize;
-use serde::de::DeserializeOwned;
 
-use crate::jobs::{FieldError, JobContext, JobError, JobErrorKind, JobRequest};
+use crate::jobs::{FieldError, Job, JobContext, JobError};
 use crate::wire::{FromProto, ToProto};
 
 pub const PROTOBUF: &str = "application/x-protobuf";
@@ -132,45 +129,20 @@ fn non_finite_at(bytes: &[u8], line: usize, column: usize) -> Option<&'static st
     None
 }
 
-/// A job request whose large JSON bodies may be parsed on every core (`super::json`).
-pub trait ParallelJson: Sized {
-    /// The request, or the body back to be parsed serially.
-    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
-        Err(body)
-    }
-}
-
-impl ParallelJson for crate::jobs::simulate::SimulateRequest {}
-impl ParallelJson for crate::jobs::calibrate::CalibrateRequest {}
-
-impl ParallelJson for crate::jobs::localize::LocalizeRequest {
-    fn parse_parallel(body: Bytes) -> Result<Self, Bytes> {
-        match json::parse_runs::<Self, crate::jobs::SampleSpec>(&body, "samples") {
-            Some((mut req, runs)) => {
-                // The body goes before the runs are joined: the peak is one copy of the samples less.
-                drop(body);
-                req.samples = json::concat(runs);
-                Ok(req)
-            }
-            None => Err(body),
-        }
-    }
-}
-
 /// JSON bodies from this size are tried in parallel first.
 const PARALLEL_JSON_BYTES: usize = 1 << 20;
 
 /// Decode a body into a job request; the bytes are dropped as soon as they are read. JSON is
 /// parsed the fast way (a large body on every core), and again serially with path tracking
 /// only when that fails, for the pointer.
-pub fn decode<T: DeserializeOwned + FromProto + ParallelJson + JobRequest>(
-    bytes: Bytes,
-    input: Format,
-) -> Result<T, JobError> {
+pub fn decode<J: Job>(bytes: Bytes, input: Format) -> Result<J::Request, JobError>
+where
+    J::Request: FromProto,
+{
     match input {
         Format::Json => {
             let bytes = if bytes.len() >= PARALLEL_JSON_BYTES {
-                match T::parse_parallel(bytes) {
+                match J::parse_json_parallel(bytes) {
                     Ok(v) => return Ok(v),
                     Err(bytes) => bytes,
                 }
@@ -182,8 +154,8 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson + JobRequest>(
                 Err(first) => {
                     // Again with the path tracked, for the pointer of a data error.
                     let de = &mut serde_json::Deserializer::from_slice(&bytes);
-                    match serde_path_to_error::deserialize::<_, T>(de) {
-                        Err(e) => Err(json_error(e, &bytes, T::INVALID)),
+                    match serde_path_to_error::deserialize::<_, J::Request>(de) {
+                        Err(e) => Err(json_error(e, &bytes, J::INVALID)),
                         // Only trailing characters fail the first parse and not this one.
                         Ok(_) => Err(JobError::malformed(format!("not valid JSON: {first}"))),
                     }
@@ -193,125 +165,42 @@ pub fn decode<T: DeserializeOwned + FromProto + ParallelJson + JobRequest>(
         Format::Protobuf => {
             // Decoded from the `Bytes` themselves: a packed column keeps its bytes in the body
             // instead of being copied out (proto::packed).
-            let p = T::Proto::decode(bytes)
+            let p = <J::Request as FromProto>::Proto::decode(bytes)
                 .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;
-            T::from_proto(p)
+            J::Request::from_proto(p)
         }
     }
 }
 
-fn internal(e: serde_json::Error) -> JobError {
-    JobError::new(
-        JobErrorKind::Internal,
-        "cannot encode the response",
-        e.to_string(),
-    )
-}
-
-/// Items per chunk of a parallel JSON encoding.
-const JSON_CHUNK: usize = 4096;
-
-/// `items` as the inside of a JSON array, encoded in parallel chunks (rayon: the caller is on
-/// the job pool). Joined in order, the chunks are exactly serde_json's encoding of the items.
-/// One chunk is encoded where the caller is: a hop to the pool costs more than a few items.
-fn json_array<T: Serialize + Sync>(items: &[T]) -> Result<Vec<Bytes>, JobError> {
-    use rayon::prelude::*;
-    let chunk = |i: usize, chunk: &[T]| {
-        let mut out = Vec::with_capacity(chunk.len() * 384);
-        for (j, item) in chunk.iter().enumerate() {
-            if i > 0 || j > 0 {
-                out.push(b',');
-            }
-            serde_json::to_writer(&mut out, item).map_err(internal)?;
-        }
-        Ok(Bytes::from(out))
-    };
-    if items.len() <= JSON_CHUNK {
-        return Ok(vec![chunk(0, items)?]);
-    }
-    items
-        .par_chunks(JSON_CHUNK)
-        .enumerate()
-        .map(|(i, c)| chunk(i, c))
-        .collect()
-}
-
-/// A response's JSON as chunks: the big arrays are encoded in parallel, and the answer is sent
-/// chunk by chunk without being copied into one buffer.
-pub trait JsonChunks: Serialize {
-    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
-        serde_json::to_vec(self)
-            .map(|v| vec![Bytes::from(v)])
-            .map_err(internal)
-    }
-}
-
-impl JsonChunks for crate::jobs::calibrate::CalibrateResponse {}
-
-// Its objects form is written by `FusedJson`; what is left (columns) is a few flat arrays.
-impl JsonChunks for crate::jobs::localize::LocalizeResponse {}
-
-impl JsonChunks for crate::jobs::simulate::SimulateResponse {
-    fn json_chunks(&self) -> Result<Vec<Bytes>, JobError> {
-        let mut out = vec![Bytes::from_static(b"{\"samples\":[")];
-        out.extend(json_array(&self.samples)?);
-        let mut tail = b"]".to_vec();
-        if let Some(s) = &self.summary {
-            tail.extend_from_slice(b",\"summary\":");
-            serde_json::to_writer(&mut tail, s).map_err(internal)?;
-        }
-        tail.push(b'}');
-        out.push(Bytes::from(tail));
-        Ok(out)
-    }
-}
-
-/// A job request whose JSON answer can be written while the job runs, run by run of samples,
-/// instead of being built whole and encoded after (less memory, one pass over the estimates).
-pub trait FusedJson: Sized {
-    /// The JSON answer, or the request back when this one is built and encoded the usual way.
-    #[allow(clippy::result_large_err)]
-    fn fused_json(self, _ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
-        Err(self)
-    }
-}
-
-impl FusedJson for crate::jobs::simulate::SimulateRequest {}
-impl FusedJson for crate::jobs::calibrate::CalibrateRequest {}
-
-impl FusedJson for crate::jobs::localize::LocalizeRequest {
-    fn fused_json(self, ctx: &JobContext) -> Result<Result<Vec<Bytes>, JobError>, Self> {
-        if self.sample_columns.is_some() {
-            return Err(self);
-        }
-        Ok(crate::jobs::localize::json::answer(self, ctx, JSON_CHUNK))
-    }
-}
-
-/// Run `job` on `req` and encode its answer in `output`'s format, as chunks of the body.
-pub fn run<Req: FusedJson + JobRequest, Resp: JsonChunks + ToProto>(
-    req: Req,
-    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
+/// Run job `J` on `req` and encode its answer in `output`'s format, as chunks of the body.
+pub fn run<J: Job>(
+    req: J::Request,
     output: Format,
     ctx: &JobContext,
-) -> Result<Vec<Bytes>, JobError> {
-    crate::telemetry::sized(req, |req| {
+) -> Result<Vec<Bytes>, JobError>
+where
+    J::Answer: ToProto,
+{
+    crate::telemetry::sized::<J, _>(req, |req| {
         let req = match output {
-            Format::Json => match req.fused_json(ctx) {
+            Format::Json => match J::run_json(req, ctx) {
                 Ok(answer) => return answer,
                 Err(req) => req,
             },
             Format::Protobuf => req,
         };
-        encode(job(req, ctx)?, output)
+        encode::<J>(J::run(req, ctx)?, output)
     })
 }
 
-/// Encode a job response in `output`'s format, as chunks of the body.
-pub fn encode<T: JsonChunks + ToProto>(value: T, output: Format) -> Result<Vec<Bytes>, JobError> {
+/// Encode job `J`'s answer in `output`'s format, as chunks of the body.
+pub fn encode<J: Job>(answer: J::Answer, output: Format) -> Result<Vec<Bytes>, JobError>
+where
+    J::Answer: ToProto,
+{
     match output {
-        Format::Json => value.json_chunks(),
-        Format::Protobuf => Ok(value.proto_chunks()),
+        Format::Json => J::answer_json(&answer),
+        Format::Protobuf => Ok(answer.proto_chunks()),
     }
 }
 

@@ -11,7 +11,6 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use metrics_exporter_prometheus::PrometheusHandle;
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,12 +22,12 @@ use openapi::Refine;
 use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
 use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
-use crate::jobs::{JobContext, JobError, JobRequest};
+use crate::jobs::{Job, JobError};
 use crate::pool::JobPool;
 
 /// Bodies up to this size are decoded on the I/O thread (a few microseconds).
 const INLINE_BODY_BYTES: usize = 8 * 1024;
-use crate::codec::{self, JsonChunks};
+use crate::codec;
 use crate::wire::{FromProto, ToProto};
 use body::Negotiated;
 use problem::{ApiError, Problem, problem};
@@ -79,57 +78,43 @@ pub fn openapi_json() -> String {
     ApiDoc::openapi().to_pretty_json().unwrap_or_default()
 }
 
-/// What a job's answer looks like as a picture (SVG), from its request and its answer.
-type Picture<Req, Resp> = fn(&Req, &Resp) -> Result<String, JobError>;
-
-async fn run_job<Req, Resp>(
-    state: &AppState,
-    name: &'static str,
-    body: Negotiated,
-    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
-    picture: Option<Picture<Req, Resp>>,
-) -> Response
+/// Job `J` on a negotiated body: decoded, run and encoded in the format asked for (on the pool
+/// unless it is small and cheap), or drawn when `Accept` asks for a picture.
+async fn run_job<J: Job>(state: &AppState, body: Negotiated) -> Response
 where
-    Req: Clone
-        + DeserializeOwned
-        + FromProto
-        + codec::ParallelJson
-        + codec::FusedJson
-        + JobRequest
-        + Send
-        + 'static,
-    Resp: JsonChunks + ToProto + Send + 'static,
+    J::Request: FromProto,
+    J::Answer: ToProto,
 {
     let Negotiated {
         bytes,
         input,
         output,
-        picture: wants_picture,
+        picture,
     } = body;
-    if wants_picture {
-        return run_picture(state, name, bytes, input, job, picture).await;
+    if picture {
+        return run_picture::<J>(state, bytes, input).await;
     }
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
         // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
-        match codec::decode::<Req>(bytes, input) {
+        match codec::decode::<J>(bytes, input) {
             Err(e) => Err(e),
-            Ok(req) if req.is_cheap() => state
+            Ok(req) if J::is_cheap(&req) => state
                 .pool
-                .run_inline(name, |ctx| codec::run(req, job, output, ctx)),
+                .run_inline(J::NAME, |ctx| codec::run::<J>(req, output, ctx)),
             Ok(req) => {
                 state
                     .pool
-                    .run(name, move |ctx| codec::run(req, job, output, ctx))
+                    .run(J::NAME, move |ctx| codec::run::<J>(req, output, ctx))
                     .await
             }
         }
     } else {
         state
             .pool
-            .run(name, move |ctx| {
-                let req: Req = codec::decode(bytes, input)?;
-                codec::run(req, job, output, ctx)
+            .run(J::NAME, move |ctx| {
+                let req = codec::decode::<J>(bytes, input)?;
+                codec::run::<J>(req, output, ctx)
             })
             .await
     };
@@ -145,37 +130,34 @@ where
     }
 }
 
-/// A job answered as a picture: decoded, run and drawn on the pool (drawing is not cheap).
-async fn run_picture<Req, Resp>(
+/// A job answered as a picture: decoded, run and drawn on the pool (drawing is not cheap); a
+/// job that draws none is 406.
+async fn run_picture<J: Job>(
     state: &AppState,
-    name: &'static str,
     bytes: bytes::Bytes,
     input: codec::Format,
-    job: fn(Req, &JobContext) -> Result<Resp, JobError>,
-    picture: Option<Picture<Req, Resp>>,
 ) -> Response
 where
-    Req: Clone + DeserializeOwned + FromProto + codec::ParallelJson + JobRequest + Send + 'static,
-    Resp: Send + 'static,
+    J::Request: FromProto,
 {
-    let Some(picture) = picture else {
-        return ApiError(JobError::new(
+    let not_acceptable = || {
+        JobError::new(
             crate::jobs::JobErrorKind::NotAcceptable,
             "not acceptable",
             format!(
-                "{name} answers application/json or application/x-protobuf; \
-                 image/svg+xml is for simulate and calibrate"
+                "{} answers application/json or application/x-protobuf; \
+                 image/svg+xml is for simulate and calibrate",
+                J::NAME
             ),
-        ))
-        .into_response();
+        )
     };
     let result = state
         .pool
-        .run(name, move |ctx| {
-            let req: Req = codec::decode(bytes, input)?;
+        .run(J::NAME, move |ctx| {
+            let req = codec::decode::<J>(bytes, input)?;
             let kept = req.clone();
-            let answer = job(req, ctx)?;
-            picture(&kept, &answer)
+            let answer = J::run(req, ctx)?;
+            J::picture(&kept, &answer).unwrap_or_else(|| Err(not_acceptable()))
         })
         .await;
     match result {
@@ -216,14 +198,7 @@ where
     tag = "jobs"
 )]
 async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(
-        &state,
-        "simulate",
-        body,
-        crate::jobs::simulate::simulate,
-        Some(crate::jobs::pictures::survey),
-    )
-    .await
+    run_job::<crate::jobs::simulate::Simulate>(&state, body).await
 }
 
 /// Locate the source from raw four-sensor readings, per sample and optionally jointly.
@@ -251,14 +226,7 @@ async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
     tag = "jobs"
 )]
 async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(
-        &state,
-        "localize",
-        body,
-        crate::jobs::localize::localize,
-        None,
-    )
-    .await
+    run_job::<crate::jobs::localize::Localize>(&state, body).await
 }
 
 /// Fit Δh from a rotation dataset, with a known source or blind.
@@ -286,14 +254,7 @@ async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
     tag = "jobs"
 )]
 async fn calibrate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job(
-        &state,
-        "calibrate",
-        body,
-        crate::jobs::calibrate::calibrate,
-        Some(crate::jobs::pictures::calibration),
-    )
-    .await
+    run_job::<crate::jobs::calibrate::Calibrate>(&state, body).await
 }
 
 /// Health and readiness answers.

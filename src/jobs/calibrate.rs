@@ -201,16 +201,32 @@ pub const MAGNITUDE_CONVENTION: &str = "the field's direction is not known, so t
 
 const TITLE: &str = "invalid calibrate request";
 
-impl super::JobRequest for CalibrateRequest {
+/// The calibrate job.
+pub struct Calibrate;
+
+impl super::Job for Calibrate {
+    type Request = CalibrateRequest;
+    type Answer = CalibrateResponse;
     const NAME: &'static str = "calibrate";
     const INVALID: &'static str = TITLE;
 
-    fn is_cheap(&self) -> bool {
-        self.source.is_some() && self.rotations.len() <= 64
+    fn run(req: CalibrateRequest, ctx: &super::JobContext) -> Result<CalibrateResponse, JobError> {
+        calibrate(req, ctx)
     }
 
-    fn size(&self) -> usize {
-        self.rotations.len()
+    fn is_cheap(req: &CalibrateRequest) -> bool {
+        req.source.is_some() && req.rotations.len() <= 64
+    }
+
+    fn size(req: &CalibrateRequest) -> usize {
+        req.rotations.len()
+    }
+
+    fn picture(
+        req: &CalibrateRequest,
+        answer: &CalibrateResponse,
+    ) -> Option<Result<String, JobError>> {
+        Some(super::pictures::calibration(req, answer))
     }
 }
 

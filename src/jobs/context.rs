@@ -1,27 +1,8 @@
-//! What every job is run with: the limits on its size, its deadline, and what a transport
-//! asks of a request before running it.
+//! What every job is run with: the limits on its size and its deadline.
 
 use std::time::Instant;
 
 use super::JobError;
-
-/// What a transport needs to know of a job request before running it.
-pub trait JobRequest {
-    /// The job's name: "simulate", "localize" or "calibrate" (in metrics and logs).
-    const NAME: &'static str;
-
-    /// The title of every problem with an invalid field of this job's requests, whether the
-    /// decoder or the job's own checks found it: "invalid localize request".
-    const INVALID: &'static str;
-
-    /// True when the job takes a few microseconds (a handful of samples by Euler, a known-source
-    /// calibration): it is then run where the request was decoded instead of on the pool.
-    fn is_cheap(&self) -> bool;
-
-    /// The job's size as the request states it: samples, stations (or line points) or
-    /// rotations.
-    fn size(&self) -> usize;
-}
 
 /// Limits on the size of one job, configurable at start-up.
 #[derive(Debug, Clone, Copy, PartialEq)]

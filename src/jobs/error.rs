@@ -95,6 +95,15 @@ impl JobError {
         )
     }
 
+    /// An answer serde_json could not encode (a bug).
+    pub fn encoding(e: serde_json::Error) -> Self {
+        Self::new(
+            JobErrorKind::Internal,
+            "cannot encode the response",
+            e.to_string(),
+        )
+    }
+
     pub fn timeout() -> Self {
         Self::new(
             JobErrorKind::Timeout,

@@ -8,7 +8,8 @@
 //! - [`spec`]: the pieces of a request (gradiometer, dipole, sample) and the units at the edge.
 //! - [`estimate`]: one sample's estimate and its status.
 //! - [`check`]: validation, each failure with its JSON pointer.
-//! - [`context`]: limits, deadline, what a transport asks of a request.
+//! - [`job`]: the one trait every job implements and every transport runs.
+//! - [`context`]: limits and deadline.
 //! - [`columns`]: samples and estimates as flat arrays (the bulk form).
 //! - [`simulate`], [`localize`], [`calibrate`]: the jobs.
 
@@ -18,6 +19,7 @@ pub mod columns;
 pub mod context;
 pub mod error;
 pub mod estimate;
+pub mod job;
 pub mod localize;
 pub mod pictures;
 pub mod schema;
@@ -25,9 +27,10 @@ pub mod simulate;
 pub mod spec;
 
 pub(crate) use check::Check;
-pub use context::{JobContext, JobRequest, Limits};
+pub use context::{JobContext, Limits};
 pub use error::{FieldError, JobError, JobErrorKind};
 pub use estimate::{Diagnostics, Estimate, Status};
+pub use job::Job;
 pub use spec::{
     DipoleSpec, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT, SampleSpec, V3,
 };

@@ -383,21 +383,51 @@ fn nt3(v: &Vec3) -> V3 {
     [v.x / NT, v.y / NT, v.z / NT]
 }
 
-impl super::JobRequest for SimulateRequest {
+/// The simulate job.
+pub struct Simulate;
+
+impl super::Job for Simulate {
+    type Request = SimulateRequest;
+    type Answer = SimulateResponse;
     const NAME: &'static str = "simulate";
     const INVALID: &'static str = TITLE;
 
-    fn is_cheap(&self) -> bool {
-        self.size() <= 16
+    fn run(req: SimulateRequest, ctx: &super::JobContext) -> Result<SimulateResponse, JobError> {
+        simulate(req, ctx)
+    }
+
+    fn is_cheap(req: &SimulateRequest) -> bool {
+        Self::size(req) <= 16
     }
 
     /// Line points and stations (the request is not validated yet: saturating).
-    fn size(&self) -> usize {
-        let points = self.line.map_or(0, |l| l.points);
-        let stations = self.stations.as_ref().map_or(0, Vec::len);
+    fn size(req: &SimulateRequest) -> usize {
+        let points = req.line.map_or(0, |l| l.points);
+        let stations = req.stations.as_ref().map_or(0, Vec::len);
         usize::try_from(points)
             .unwrap_or(usize::MAX)
             .saturating_add(stations)
+    }
+
+    fn picture(
+        req: &SimulateRequest,
+        answer: &SimulateResponse,
+    ) -> Option<Result<String, JobError>> {
+        Some(super::pictures::survey(req, answer))
+    }
+
+    /// The samples, the bulk of the answer, encoded in parallel.
+    fn answer_json(answer: &SimulateResponse) -> Result<Vec<bytes::Bytes>, JobError> {
+        let mut out = vec![bytes::Bytes::from_static(b"{\"samples\":[")];
+        out.extend(crate::json::array_chunks(&answer.samples).map_err(JobError::encoding)?);
+        let mut tail = b"]".to_vec();
+        if let Some(s) = &answer.summary {
+            tail.extend_from_slice(b",\"summary\":");
+            serde_json::to_writer(&mut tail, s).map_err(JobError::encoding)?;
+        }
+        tail.push(b'}');
+        out.push(bytes::Bytes::from(tail));
+        Ok(out)
     }
 }
 

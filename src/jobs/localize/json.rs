@@ -145,6 +145,9 @@ fn string(out: &mut Vec<u8>, s: &str) {
     let _ = serde_json::to_writer(out, s);
 }
 
+/// Samples a run of the JSON answer.
+pub const RUN: usize = 4096;
+
 /// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
 /// `localize(req)`'s response (the objects form; test below).
 pub fn answer(

@@ -29,7 +29,55 @@ pub use sinks::{Columns, Rows};
 use crate::jobs::{JobContext, JobError};
 
 /// The title of a localize request's problems.
-const TITLE: &str = <LocalizeRequest as crate::jobs::JobRequest>::INVALID;
+const TITLE: &str = "invalid localize request";
+
+/// The localize job.
+pub struct Localize;
+
+impl crate::jobs::Job for Localize {
+    type Request = LocalizeRequest;
+    type Answer = LocalizeResponse;
+    const NAME: &'static str = "localize";
+    const INVALID: &'static str = TITLE;
+
+    fn run(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
+        localize(req, ctx)
+    }
+
+    fn is_cheap(req: &LocalizeRequest) -> bool {
+        req.method == Method::Euler && !req.joint && req.len() <= 16
+    }
+
+    fn size(req: &LocalizeRequest) -> usize {
+        req.len()
+    }
+
+    /// The samples, the bulk of a large body, parsed on every core.
+    fn parse_json_parallel(body: bytes::Bytes) -> Result<LocalizeRequest, bytes::Bytes> {
+        match crate::json::parse_runs::<LocalizeRequest, crate::jobs::SampleSpec>(&body, "samples")
+        {
+            Some((mut req, runs)) => {
+                // The body goes before the runs are joined: the peak is one copy of the
+                // samples less.
+                drop(body);
+                req.samples = crate::json::concat(runs);
+                Ok(req)
+            }
+            None => Err(body),
+        }
+    }
+
+    /// Samples as objects: the answer written run by run as the estimates are made.
+    fn run_json(
+        req: LocalizeRequest,
+        ctx: &JobContext,
+    ) -> Result<Result<Vec<bytes::Bytes>, JobError>, LocalizeRequest> {
+        if req.sample_columns.is_some() {
+            return Err(req);
+        }
+        Ok(json::answer(req, ctx, json::RUN))
+    }
+}
 
 /// Run a localize job: the estimates as rows or as columns, as the samples came.
 pub fn localize(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::{Estimate, GradiometerSpec, JobRequest, SampleSpec, V3, schema};
+use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, V3, schema};
 
 /// Per-sample method.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -139,19 +139,6 @@ impl LocalizeRequest {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
-    }
-}
-
-impl JobRequest for LocalizeRequest {
-    const NAME: &'static str = "localize";
-    const INVALID: &'static str = "invalid localize request";
-
-    fn is_cheap(&self) -> bool {
-        self.method == Method::Euler && !self.joint && self.len() <= 16
-    }
-
-    fn size(&self) -> usize {
-        self.len()
     }
 }
 

@@ -1,3 +1,6 @@
+//! JSON of large arrays on every core: a body's array parsed in parallel runs
+//! ([`parse_runs`]), an answer's array encoded in parallel chunks ([`array_chunks`]).
+//!
 //! A large JSON body whose bulk is one array (a localize job's `samples`) is parsed on every
 //! core: the array is cut into runs of whole elements, serde_json parses each run on its own,
 //! and the rest of the object is parsed with an empty array in the array's place.
@@ -300,6 +303,35 @@ pub fn concat<E>(parts: Vec<Vec<E>>) -> Vec<E> {
         all.extend(p);
     }
     all
+}
+
+/// Items per chunk of a parallel JSON encoding.
+pub const ARRAY_CHUNK: usize = 4096;
+
+/// `items` as the inside of a JSON array, encoded in parallel chunks (rayon: the caller is on
+/// the job pool). Joined in order, the chunks are exactly serde_json's encoding of the items.
+/// One chunk is encoded where the caller is: a hop to the pool costs more than a few items.
+pub fn array_chunks<T: serde::Serialize + Sync>(
+    items: &[T],
+) -> Result<Vec<bytes::Bytes>, serde_json::Error> {
+    let chunk = |i: usize, chunk: &[T]| {
+        let mut out = Vec::with_capacity(chunk.len() * 384);
+        for (j, item) in chunk.iter().enumerate() {
+            if i > 0 || j > 0 {
+                out.push(b',');
+            }
+            serde_json::to_writer(&mut out, item)?;
+        }
+        Ok(bytes::Bytes::from(out))
+    };
+    if items.len() <= ARRAY_CHUNK {
+        return Ok(vec![chunk(0, items)?]);
+    }
+    items
+        .par_chunks(ARRAY_CHUNK)
+        .enumerate()
+        .map(|(i, c)| chunk(i, c))
+        .collect()
 }
 
 #[cfg(test)]
