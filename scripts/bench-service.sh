@@ -6,8 +6,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_PER_RUN="${BENCH_SECONDS:-10}"
 CONCURRENCY="${BENCH_CONCURRENCY:-16}"
-command -v oha >/dev/null 2>&1 || [ -x "$HOME/.cargo/bin/oha" ] || cargo install oha --locked
-OHA=$(command -v oha || echo "$HOME/.cargo/bin/oha")
+# oha, for the small-request part only. `cargo install oha --locked` needs every pin of oha's
+# lockfile still on crates.io (oha 1.17's actix-web 4.19.0 was yanked), and without --locked its
+# newest dependencies may need a newer rustc than this machine's: OHA_VERSION picks another.
+need_oha() {
+  command -v oha >/dev/null 2>&1 || [ -x "$HOME/.cargo/bin/oha" ] ||
+    cargo install oha --locked ${OHA_VERSION:+--version "$OHA_VERSION"}
+  OHA=$(command -v oha || echo "$HOME/.cargo/bin/oha")
+}
 cargo build --release --quiet --bin magtensor --example loadgen
 LOADGEN=./target/release/examples/loadgen
 
@@ -28,6 +34,7 @@ else
   start
 fi
 if part small; then
+need_oha
 body=$(mktemp)
 python3 - "$body" <<'PY'
 import json, sys

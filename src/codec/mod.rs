@@ -207,32 +207,10 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::jobs::localize::{LocalizeRequest, localize};
-    use crate::jobs::{Limits, SampleSpec};
+    use crate::jobs::Limits;
+    use crate::jobs::localize::json::answer_tests::request;
+    use crate::jobs::localize::localize;
     use prost::Message;
-
-    fn request(n: usize, joint: bool) -> LocalizeRequest {
-        let mut req: LocalizeRequest =
-            serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
-        let base = req.samples[0];
-        req.samples = (0..n)
-            .map(|i| {
-                let f = 1.0 + 0.01 * i as f64;
-                SampleSpec {
-                    position_m: [20.0 + i as f64, 20.0, 100.0],
-                    heading_deg: Some(7.0 * i as f64),
-                    attitude_deg: None,
-                    // Every fifth sample reads nothing: singular, with a message.
-                    readings_nt: base
-                        .readings_nt
-                        .map(|r| r.map(|x| if i % 5 == 3 { 0.0 } else { x * f })),
-                }
-            })
-            .collect();
-        req.method = crate::jobs::localize::Method::Euler;
-        req.joint = joint;
-        req
-    }
 
     #[test]
     fn a_rows_answer_in_chunks_is_its_protobuf_encoding() {

@@ -98,14 +98,6 @@ fn array_request(rotations: Vec<RotationSpec>) -> CalibrateRequest {
     }
 }
 
-async fn calibrate(app: &TestApp, req: &CalibrateRequest) -> CalibrateResponse {
-    let resp = app.post_json("/v1/calibrate", req).await;
-    let status = resp.status();
-    let body = resp.text().await.unwrap();
-    assert_eq!(status, 200, "{body}");
-    serde_json::from_str(&body).unwrap()
-}
-
 /// Known field, 24 attitudes within ±60° of tilt, σ = 0.1 nT: gains within 5×10⁻⁵, biases
 /// within 0.5 nT, the same answer over protobuf and gRPC; the answer's gradiometer carries
 /// them.

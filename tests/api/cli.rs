@@ -224,6 +224,20 @@ fn assert_row_is(header: &[String], row: &[String], index: usize, e: &Estimate) 
     }
 }
 
+/// Run the binary with `a` and `--output output`; it succeeds, and the CSV it writes has one
+/// row per estimate of `rest`, each saying what the REST estimate says.
+async fn csv_run_answers(a: &[&str], output: &std::path::Path, rest: &[Estimate]) {
+    let mut a = args(a);
+    a.extend(["--output".to_string(), output.to_str().unwrap().to_string()]);
+    let out = run(a, vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, body) = rows(&std::fs::read(output).unwrap());
+    assert_eq!(body.len(), rest.len());
+    for (i, (row, e)) in body.iter().zip(rest).enumerate() {
+        assert_row_is(&header, row, i, e);
+    }
+}
+
 #[tokio::test]
 async fn a_csv_survey_is_localised_in_chunks_with_the_service_s_numbers() {
     let app = spawn_app().await;
@@ -446,23 +460,12 @@ async fn the_answer_s_format_follows_the_output_s_extension() {
     let body = dir.join("survey.json");
     std::fs::write(&body, serde_json::to_vec(&req).unwrap()).unwrap();
     let est = dir.join("est.csv");
-    let out = run(
-        args(&[
-            "localize",
-            "--input",
-            body.to_str().unwrap(),
-            "--output",
-            est.to_str().unwrap(),
-        ]),
-        vec![],
+    csv_run_answers(
+        &["localize", "--input", body.to_str().unwrap()],
+        &est,
+        &rest.estimates,
     )
     .await;
-    assert!(out.status.success(), "{}", stderr(&out));
-    let (header, body_rows) = rows(&std::fs::read(&est).unwrap());
-    assert_eq!(body_rows.len(), rest.estimates.len());
-    for (i, (row, e)) in body_rows.iter().zip(&rest.estimates).enumerate() {
-        assert_row_is(&header, row, i, e);
-    }
     // CSV in, JSON out: the columns the server answers to the same samples as columns.
     let survey = dir.join("survey.csv");
     std::fs::write(&survey, csv_of(&samples, false)).unwrap();
@@ -651,26 +654,20 @@ async fn simulate_writes_the_csv_that_localize_reads() {
         .collect();
     let req = localize_request(samples, nominal_gradiometer(), Method::Euler, false);
     let rest: LocalizeResponse = localize(&app, &req).await;
+    assert_eq!(rest.estimates.len(), 100);
     let est = dir.join("est.csv");
-    let out = run(
-        args(&[
+    csv_run_answers(
+        &[
             "localize",
             "--input",
             survey.to_str().unwrap(),
             "--half-baseline-m",
             "0.5",
-            "--output",
-            est.to_str().unwrap(),
-        ]),
-        vec![],
+        ],
+        &est,
+        &rest.estimates,
     )
     .await;
-    assert!(out.status.success(), "{}", stderr(&out));
-    let (header, body_rows) = rows(&std::fs::read(&est).unwrap());
-    assert_eq!(body_rows.len(), 100);
-    for (i, (row, e)) in body_rows.iter().zip(&rest.estimates).enumerate() {
-        assert_row_is(&header, row, i, e);
-    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

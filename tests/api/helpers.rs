@@ -323,3 +323,15 @@ pub fn problem_pointers(body: &serde_json::Value) -> Vec<String> {
         .map(|e| e["pointer"].as_str().unwrap().to_string())
         .collect()
 }
+
+/// A calibrate job over REST JSON that must succeed: its answer.
+pub async fn calibrate(
+    app: &TestApp,
+    req: &CalibrateRequest,
+) -> magtensor::jobs::calibrate::CalibrateResponse {
+    let resp = app.post_json("/v1/calibrate", req).await;
+    let status = resp.status();
+    let body = resp.text().await.unwrap();
+    assert_eq!(status, 200, "{body}");
+    serde_json::from_str(&body).unwrap()
+}

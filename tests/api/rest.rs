@@ -489,20 +489,10 @@ async fn a_blind_calibration_says_the_background_it_held() {
         background_nt: Some(b0),
         ..req.clone()
     };
-    let out: CalibrateResponse = app
-        .post_json("/v1/calibrate", &told)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let out = calibrate(&app, &told).await;
     assert_eq!(out.background_held_nt, Some(b0));
     assert!((out.delta_h_m.unwrap() - 0.005).abs() < 1e-8, "{out:?}");
-    let untold: CalibrateResponse = app
-        .post_json("/v1/calibrate", &req)
-        .await
-        .json()
-        .await
-        .unwrap();
+    let untold = calibrate(&app, &req).await;
     assert!(norm(&out.source.as_ref().unwrap().position_m, &[0.0; 3]) < 1e-6);
     assert_eq!(untold.background_held_nt, Some([0.0; 3]));
     // Held at 0, the background is taken for part of the source: it lands far from the truth,
@@ -513,14 +503,10 @@ async fn a_blind_calibration_says_the_background_it_held() {
         "a background held at 0 left the source in place: {untold:?}"
     );
     assert!(untold.residual_rms_nt_per_m.unwrap() > 1e3 * out.residual_rms_nt_per_m.unwrap());
-    let known: CalibrateResponse = app
-        .post_json(
-            "/v1/calibrate",
-            &rotation_request(0.005, Some(paper_source()), Model::Exact),
-        )
-        .await
-        .json()
-        .await
-        .unwrap();
+    let known = calibrate(
+        &app,
+        &rotation_request(0.005, Some(paper_source()), Model::Exact),
+    )
+    .await;
     assert_eq!(known.background_held_nt, None);
 }

@@ -372,12 +372,14 @@ mod tests {
 }
 
 #[cfg(test)]
-mod answer_tests {
+pub(crate) mod answer_tests {
     use super::*;
     use crate::jobs::localize::{LocalizeRequest, localize};
     use crate::jobs::{Limits, SampleSpec};
 
-    fn request(n: usize, joint: bool) -> LocalizeRequest {
+    /// `n` samples of the example's reading scaled a little more each, headings turning, and
+    /// every fifth reading nothing (singular, with a message); Euler; `joint` as asked.
+    pub(crate) fn request(n: usize, joint: bool) -> LocalizeRequest {
         let mut req: LocalizeRequest =
             serde_json::from_str(include_str!("../../../examples/localize.json")).unwrap();
         let base = req.samples[0];
