@@ -20,7 +20,7 @@
 //! - [`lanes`]: Euler with the offset correction and its residual on several stations at
 //!   once (plain arrays, one station per vector lane): the localize job's fast path.
 //! - [`residual`]: how well a dipole explains a sample's readings (the misfit diagnostic).
-//! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10) and the tensor-error ratio.
+//! - [`sensitivity`]: the error a sensor offset predicts (Eq 8–10).
 //! - [`calibration`]: Δh from a rotation dataset (Eq 12–14), linearised (Eq 7) or exact, and
 //!   blind (source unknown).
 //! - [`array`](mod@array): every sensor's gain and bias from attitudes in a uniform field.

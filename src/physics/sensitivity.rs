@@ -1,5 +1,5 @@
-//! Sensitivity of Euler to sensor offsets (the paper's Eq 8–10, Fig 5a) and the tensor-error
-//! ratio (Fig 5d).
+//! Sensitivity of Euler to sensor offsets (the paper's Eq 8–10, Fig 5a). The tensor-error
+//! ratio of Fig 5d is `reproduce`'s, from the tensors themselves.
 //!
 //! From G r = −3 B̄, a perturbation (dG, dB̄) moves Euler's r by dr = −G⁻¹ (dG r + 3 dB̄). To first
 //! order an offset δ_k changes sensor k's reading by Tᵀ δ_k (T the Eq 4 tensor, row i ≈ ∂B/∂x_i),
@@ -13,7 +13,7 @@ use super::dipole::FieldModel;
 use super::euler::EulerError;
 use super::euler::euler;
 use super::gradiometer::{
-    CrossGradiometer, Pose, centre_field, measured_rows, tensor_from_readings, tensor_from_rows,
+    CrossGradiometer, Pose, centre_field, tensor_from_readings, tensor_from_rows,
 };
 use super::{Mat3, PhysicsError, Vec3};
 
@@ -94,31 +94,6 @@ pub fn instrument_location_error(
     let solve = |r: &[Vec3; 4]| euler(&tensor_from_readings(r, h), &(centre_field(r) - bg));
     let dr = solve(&moved)?.offset - solve(&readings)?.offset;
     Ok(rot * dr)
-}
-
-/// The tensor-error ratio of Fig 5d at one station: for row 1 (the row s1 corrupts),
-/// (G′_xi − G_xi)/G_xi per component i = x, y, z (≈ Δh/2h for the paper's offset), and the
-/// ratio of norms ‖G′_x − G_x‖/‖G_x‖, where G′ comes from the real instrument's readings and
-/// G from the nominal one's, both by Eq 4 from the exact field.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TensorErrorRatio {
-    pub components: Vec3,
-    pub norm: f64,
-}
-
-pub fn tensor_error_ratio(
-    gradiometer: &CrossGradiometer,
-    model: &FieldModel,
-    pose: &Pose,
-) -> Result<TensorErrorRatio, PhysicsError> {
-    let h = gradiometer.half_baseline();
-    let real = measured_rows(&gradiometer.readings(model, pose)?, h).0;
-    let nominal = measured_rows(&gradiometer.without_offsets().readings(model, pose)?, h).0;
-    let d = real - nominal;
-    Ok(TensorErrorRatio {
-        components: d.component_div(&nominal),
-        norm: d.norm() / nominal.norm(),
-    })
 }
 
 /// Why a sensitivity could not be computed.
@@ -236,20 +211,5 @@ mod tests {
             predicted_location_error(&g, &scene(), &end).unwrap(),
         );
         assert!((p - l).norm() < 0.05 * l.norm(), "{p:?} vs {l:?}");
-    }
-
-    #[test]
-    fn tensor_error_ratio_is_delta_h_over_2h() {
-        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
-        for x in [-300.0, -100.0, 20.0, 250.0] {
-            let pose = Pose::new(Vec3::new(x, 20.0, 100.0), 0.0);
-            let t = tensor_error_ratio(&g, &scene(), &pose).unwrap();
-            assert!((t.norm / 0.005 - 1.0).abs() < 0.05, "x {x}: {}", t.norm);
-            assert!(
-                (t.components.x / 0.005 - 1.0).abs() < 0.05,
-                "x {x}: {:?}",
-                t.components
-            );
-        }
     }
 }
