@@ -148,12 +148,12 @@ fn euler(c: &mut Criterion) {
         &magtensor::physics::uncertainty::ReadingImages::new(&corr, None),
         1e-12,
     );
-    use magtensor::physics::lanes::{Level, Tilted, run_batch, run_batch_tilted};
+    use magtensor::physics::lanes::{Level, Tilted, run_wide, run_wide_tilted};
     for (name, lanes) in [
         ("lanes_corrected_world_residual", plain),
         ("lanes_corrected_world_residual_covariance", noisy),
     ] {
-        bench_lanes::<Level<BATCH>>(&mut grp, name, &lanes, &st, &readings, run_batch);
+        bench_lanes::<Level<WIDTH>>(&mut grp, name, &lanes, &st, &readings, run_wide);
     }
     // The real instrument: every sensor with a full response (gains 1 % off the identity,
     // biases 50 nT) undone in the lanes, level; and the same with every station tilted
@@ -175,47 +175,47 @@ fn euler(c: &mut Criterion) {
     let real_readings = simulate(&real, &FieldModel::single(source()), &tilted, None).unwrap();
     let real_lanes = magtensor::physics::lanes::EulerLanes::new(&real, &corr, &Vec3::zeros());
     let level_readings = simulate(&real, &FieldModel::single(source()), &st, None).unwrap();
-    bench_lanes::<Level<BATCH>>(
+    bench_lanes::<Level<WIDTH>>(
         &mut grp,
         "lanes_response",
         &real_lanes,
         &st,
         &level_readings,
-        run_batch,
+        run_wide,
     );
-    bench_lanes::<Tilted<BATCH>>(
+    bench_lanes::<Tilted<WIDTH>>(
         &mut grp,
         "lanes_tilted_response",
         &real_lanes,
         &tilted,
         &real_readings,
-        run_batch_tilted,
+        run_wide_tilted,
     );
     grp.finish();
 }
 
-use magtensor::physics::lanes::{BATCH, EulerLanes, EulerOut, Frame, StationLanes};
+use magtensor::physics::lanes::{EulerLanes, EulerOut, Frame, StationLanes, WIDTH};
 
-/// The lanes on every station, packed as the localize job packs them, `BATCH` per call.
-fn bench_lanes<F: Frame<BATCH>>(
+/// The lanes on every station, packed as the localize job packs them, `WIDTH` per call.
+fn bench_lanes<F: Frame<WIDTH>>(
     grp: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     name: &str,
     lanes: &EulerLanes,
     st: &[magtensor::physics::Pose],
     readings: &[magtensor::physics::Readings],
-    run: fn(&EulerLanes, &StationLanes<BATCH, F>) -> EulerOut<BATCH>,
+    run: fn(&EulerLanes, &StationLanes<WIDTH, F>) -> EulerOut<WIDTH>,
 ) {
     grp.bench_function(name, |b| {
         b.iter(|| {
             let mut acc = 0.0;
-            let mut lane = StationLanes::<BATCH, F>::default();
+            let mut lane = StationLanes::<WIDTH, F>::default();
             let (st, readings) = (black_box(st), black_box(readings));
-            for (ps, rs) in st.chunks_exact(BATCH).zip(readings.chunks_exact(BATCH)) {
+            for (ps, rs) in st.chunks_exact(WIDTH).zip(readings.chunks_exact(WIDTH)) {
                 for (l, (p, r)) in ps.iter().zip(rs).enumerate() {
                     lane.set(l, p, r);
                 }
                 let out = run(lanes, &lane);
-                for l in 0..BATCH {
+                for l in 0..WIDTH {
                     if out.ok[l] {
                         acc += out.position[0].0[l] + out.moment[0].0[l];
                         if let Some(c) = &out.covariance {

@@ -8,7 +8,7 @@
 //! One line an angle: x (degrees), our sin, our cos, libm's sin, libm's cos. 200,000 angles from
 //! a fixed xorshift sequence, a third each uniform in ±90°, ±720° and ±10⁷°.
 use magtensor::physics::degrees::sin_cos_deg;
-use magtensor::physics::lanes::Lane;
+use magtensor::physics::lane::Lane;
 
 fn main() {
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;

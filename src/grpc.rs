@@ -20,7 +20,7 @@ use crate::jobs::localize::{Localize, LocalizeRequest};
 use crate::jobs::simulate::{Simulate, SimulateRequest};
 use crate::jobs::{Job, JobError, JobErrorKind};
 use crate::pool::JobPool;
-use crate::telemetry::sized;
+use crate::telemetry::run_counted;
 use crate::wire::codec::status;
 use crate::wire::pb;
 use crate::wire::{FromProto, ToProto, problem, stream_message};
@@ -69,7 +69,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("simulate", move |ctx| {
                 let req = SimulateRequest::from_proto(p)?;
-                Ok(sized::<Simulate, _>(req, |r| Simulate::run(r, ctx))?.to_proto())
+                Ok(run_counted::<Simulate, _>(req, |r| Simulate::run(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)
@@ -88,7 +88,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("localize", move |ctx| {
                 let req = LocalizeRequest::from_proto(p)?;
-                Ok(sized::<Localize, _>(req, |r| Localize::run(r, ctx))?.into_proto())
+                Ok(run_counted::<Localize, _>(req, |r| Localize::run(r, ctx))?.into_proto())
             })
             .await
             .map(Response::new)
@@ -107,7 +107,7 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             .pool
             .run("calibrate", move |ctx| {
                 let req = CalibrateRequest::from_proto(p)?;
-                Ok(sized::<Calibrate, _>(req, |r| Calibrate::run(r, ctx))?.to_proto())
+                Ok(run_counted::<Calibrate, _>(req, |r| Calibrate::run(r, ctx))?.to_proto())
             })
             .await
             .map(Response::new)

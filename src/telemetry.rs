@@ -67,7 +67,7 @@ pub fn metrics() -> PrometheusHandle {
 
 /// Run `job` on `req`; when it succeeds, record the request's size (samples, stations or
 /// rotations) in `magtensor_job_samples{job}`.
-pub fn sized<J: Job, T>(
+pub fn run_counted<J: Job, T>(
     req: J::Request,
     job: impl FnOnce(J::Request) -> Result<T, JobError>,
 ) -> Result<T, JobError> {

@@ -181,7 +181,7 @@ pub fn run<J: Job>(
 where
     J::Answer: ToProto,
 {
-    crate::telemetry::sized::<J, _>(req, |req| {
+    crate::telemetry::run_counted::<J, _>(req, |req| {
         let req = match output {
             Format::Json => match J::run_json(req, ctx) {
                 Ok(answer) => return answer,

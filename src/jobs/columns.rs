@@ -324,7 +324,7 @@ pub struct EstimateColumns {
 
 /// Which of the optional columns an answer has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shape {
+pub struct OptionalColumns {
     /// Iterations and convergence: the nonlinear method.
     pub nonlinear: bool,
     /// Standard errors, covariance and σ: the nonlinear method, or σ given.
@@ -348,7 +348,7 @@ impl EstimateColumns {
 
     /// `n` estimates to be written through `EstimateColumns::view_mut` (every entry is
     /// overwritten there; the zeros are only a start).
-    pub fn filled(n: usize, shape: Shape) -> Self {
+    pub fn filled(n: usize, shape: OptionalColumns) -> Self {
         let per = |k: usize| if shape.nonlinear { k * n } else { 0 };
         let unc = |k: usize| if shape.uncertainty { k * n } else { 0 };
         Self {
@@ -410,7 +410,7 @@ impl EstimateColumns {
 }
 
 /// Estimates `0..len()` of some columns, mutably (the optional columns empty where the answer
-/// has none: [`Shape`]).
+/// has none: [`OptionalColumns`]).
 pub(crate) struct ColumnsMut<'a> {
     status: &'a mut [Status],
     source_position_m: &'a mut [f64],
@@ -581,7 +581,7 @@ mod tests {
     fn absent_values_are_nan_here_and_null_in_json() {
         let mut cols = EstimateColumns::filled(
             2,
-            Shape {
+            OptionalColumns {
                 nonlinear: false,
                 uncertainty: false,
             },

@@ -18,7 +18,7 @@
 //! absolute error. Angles of 2⁴⁰° or more are first reduced modulo 360° (exact: `%` on floats
 //! is), out of line. NaN and ±∞ give NaN.
 
-use super::lanes::Lane;
+use super::lane::Lane;
 
 /// fdlibm `__kernel_sin`: sin x ≈ x + x³(S1 + x²(S2 + … + x²S6)) on |x| ≤ π/4 (fdlibm's
 /// decimals as published, which name the doubles exactly).

@@ -13,7 +13,7 @@
 
 use super::degrees::{AttitudeTrig, sin_cos_deg};
 use super::dipole::FieldModel;
-use super::lanes::Lane;
+use super::lane::Lane;
 use super::{Mat3, PhysicsError, Vec3, check_finite};
 
 /// The four readings of one station, in the sensor (= gradiometer) frame, in T, ordered

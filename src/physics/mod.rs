@@ -36,6 +36,7 @@ pub mod euler;
 mod fit;
 pub mod gradiometer;
 pub mod inversion;
+pub mod lane;
 pub mod lanes;
 pub mod offsets;
 pub mod residual;

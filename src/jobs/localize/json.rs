@@ -194,7 +194,7 @@ impl crate::jobs::localize::Sink for JsonWriter {
         self.run
     }
 
-    fn runs(&mut self, n: usize, _: crate::jobs::columns::Shape) -> Vec<JsonRun> {
+    fn runs(&mut self, n: usize, _: crate::jobs::columns::OptionalColumns) -> Vec<JsonRun> {
         let run = self.run.max(1);
         (0..n.div_ceil(run))
             .map(|k| {

@@ -17,7 +17,7 @@ use super::joint::joint_fit;
 use super::request::{JointFit, LocalizeRequest, Method};
 use super::setup::Setup;
 use crate::jobs::check::{sample, sample_is_fit, sample_si};
-use crate::jobs::columns::{SampleColumns, Shape};
+use crate::jobs::columns::{OptionalColumns, SampleColumns};
 use crate::jobs::{Check, Estimate, JobContext, JobError, SampleSpec};
 use crate::physics::{Pose, Readings};
 
@@ -39,7 +39,7 @@ pub trait Sink {
 
     /// The writers of the runs of samples `0..n`: `n.div_ceil(run_len())` of them, run `k`
     /// for samples `k·run_len()..` up to `n`; `method` is the job's.
-    fn runs(&mut self, n: usize, shape: Shape) -> Vec<Self::Run<'_>>;
+    fn runs(&mut self, n: usize, shape: OptionalColumns) -> Vec<Self::Run<'_>>;
 
     /// The answer, from what the runs left (in order) and the joint fit when it was asked for.
     fn finish(

@@ -12,7 +12,7 @@ use crate::physics::euler::{
 };
 use crate::physics::inversion::fit_sample;
 use crate::physics::lanes::{
-    BATCH, EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, run_batch, run_batch_tilted,
+    EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, WIDTH, run_wide, run_wide_tilted,
 };
 use crate::physics::uncertainty::{ReadingImages, euler_covariance};
 use crate::physics::{
@@ -179,9 +179,9 @@ impl Setup {
     }
 
     /// The optional columns of this set-up's answers.
-    pub fn shape(&self) -> crate::jobs::columns::Shape {
+    pub fn shape(&self) -> crate::jobs::columns::OptionalColumns {
         let nonlinear = self.method == Method::Nonlinear;
-        crate::jobs::columns::Shape {
+        crate::jobs::columns::OptionalColumns {
             nonlinear,
             uncertainty: nonlinear || self.sigma.is_some(),
         }
@@ -204,7 +204,7 @@ impl Setup {
     }
 
     /// The outcomes of samples `from..to`, in order, each given to `visit(i, outcome)`. Euler
-    /// runs [`BATCH`] samples at a time in vector lanes (the rest one lane each), a sample the
+    /// runs [`WIDTH`] samples at a time in vector lanes (the rest one lane each), a sample the
     /// lanes find unfit by the checked path; the nonlinear method sample by sample
     /// ([`Setup::estimate`]). A batch runs in the level form when all its samples are level,
     /// in the tilted form when none is, and otherwise one lane each in its own form, so that
@@ -223,27 +223,27 @@ impl Setup {
             }
             return;
         }
-        let whole = from + (to - from) / BATCH * BATCH;
+        let whole = from + (to - from) / WIDTH * WIDTH;
         if whole > from {
             // Made only for a batch: a kilobyte to set up is much of a one-sample job.
-            let mut st = StationLanes::<BATCH, Level<BATCH>>::default();
-            let mut tilted = StationLanes::<BATCH, Tilted<BATCH>>::default();
-            let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); BATCH];
-            for first in (from..whole).step_by(BATCH) {
+            let mut st = StationLanes::<WIDTH, Level<WIDTH>>::default();
+            let mut tilted = StationLanes::<WIDTH, Tilted<WIDTH>>::default();
+            let mut kept = [(Pose::new(Vec3::zeros(), 0.0), [Vec3::zeros(); 4]); WIDTH];
+            for first in (from..whole).step_by(WIDTH) {
                 for (l, k) in kept.iter_mut().enumerate() {
                     *k = sample(first + l);
                 }
                 let level = kept.iter().filter(|k| k.0.is_level()).count();
-                let out = if level == BATCH {
+                let out = if level == WIDTH {
                     for (l, k) in kept.iter().enumerate() {
                         st.set(l, &k.0, &k.1);
                     }
-                    run_batch(&self.lanes, &st)
+                    run_wide(&self.lanes, &st)
                 } else if level == 0 {
                     for (l, k) in kept.iter().enumerate() {
                         tilted.set(l, &k.0, &k.1);
                     }
-                    run_batch_tilted(&self.lanes, &tilted)
+                    run_wide_tilted(&self.lanes, &tilted)
                 } else {
                     for (l, (p, r)) in kept.iter().enumerate() {
                         let out = self.one_lane(p, r);

@@ -4,7 +4,7 @@
 
 use super::pipeline::{RunSink, Sink};
 use super::request::{JointFit, LocalizeResponse};
-use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage, Shape};
+use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage, OptionalColumns};
 use crate::jobs::{Estimate, JobError};
 
 /// Samples a run of the rows and the columns: fewer are worked on in one thread.
@@ -38,7 +38,7 @@ impl Sink for Rows {
         RUN
     }
 
-    fn runs(&mut self, n: usize, _: Shape) -> Vec<RowsRun> {
+    fn runs(&mut self, n: usize, _: OptionalColumns) -> Vec<RowsRun> {
         (0..n.div_ceil(RUN))
             .map(|k| RowsRun(Vec::with_capacity(RUN.min(n - k * RUN))))
             .collect()
@@ -111,7 +111,7 @@ impl Sink for Columns {
         RUN
     }
 
-    fn runs(&mut self, n: usize, shape: Shape) -> Vec<ColumnsRun<'_>> {
+    fn runs(&mut self, n: usize, shape: OptionalColumns) -> Vec<ColumnsRun<'_>> {
         self.out = EstimateColumns::filled(n, shape);
         let mut rest = self.out.view_mut();
         let mut runs = Vec::with_capacity(n.div_ceil(RUN));
