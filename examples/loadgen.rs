@@ -6,6 +6,7 @@
 //! cargo run --release --example loadgen -- bulk   --addr 127.0.0.1:8080 --samples 100000 --reps 5
 //! cargo run --release --example loadgen -- stream --addr 127.0.0.1:8080 --samples 2000000 --batch 1000 [--columns]
 //! cargo run --release --example loadgen -- mixed  --addr 127.0.0.1:8080 --seconds 60 --concurrency 8 [--client-retries 1]
+//! cargo run --release --example loadgen -- small  --addr 127.0.0.1:8080 --seconds 4 --concurrency 16 --rounds 6
 //! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
 //! cargo run --release --example loadgen -- stages --samples 100000        # in process, no HTTP
 //! cargo run --release --example loadgen -- columns-job --samples 100000 --reps 20   # one thread
@@ -639,6 +640,85 @@ async fn inflight(addr: &str, requests: usize) {
     );
 }
 
+/// Small requests: `concurrency` keep-alive HTTP/1.1 connections posting a one-sample Euler
+/// localize, and the same connections on `GET /healthz`, `seconds` each, in `rounds` rounds
+/// whose order alternates (the machine's speed drifts). The ratio localize / healthz of each
+/// round and their median: what a request's job costs over the HTTP it rides on. A load
+/// generator for machines without oha; its own CPU is part of what both sides measure.
+async fn small(addr: &str, seconds: f64, concurrency: usize, rounds: usize) {
+    let body = axum::body::Bytes::from(
+        serde_json::to_vec(&localize_req(samples(1), Method::Euler)).expect("json"),
+    );
+    let run = |localize: bool| {
+        let body = body.clone();
+        async move {
+            let stop = Instant::now() + Duration::from_secs_f64(seconds);
+            let mut workers = vec![];
+            for _ in 0..concurrency {
+                let body = body.clone();
+                let url = if localize {
+                    format!("http://{addr}/v1/localize")
+                } else {
+                    format!("http://{addr}/healthz")
+                };
+                workers.push(tokio::spawn(async move {
+                    let http = reqwest::Client::builder()
+                        .pool_max_idle_per_host(1)
+                        .build()
+                        .expect("client");
+                    let mut n = 0u64;
+                    while Instant::now() < stop {
+                        let r = if localize {
+                            http.post(&url)
+                                .header("content-type", "application/json")
+                                .body(body.clone())
+                                .send()
+                                .await
+                        } else {
+                            http.get(&url).send().await
+                        };
+                        match r {
+                            Ok(r) if r.status() == 200 => {
+                                drain(r).await;
+                                n += 1;
+                            }
+                            Ok(r) => panic!("status {}", r.status()),
+                            Err(e) => panic!("{e}"),
+                        }
+                    }
+                    n
+                }));
+            }
+            let mut total = 0;
+            for w in workers {
+                total += w.await.expect("worker");
+            }
+            total as f64 / seconds
+        }
+    };
+    let mut ratios = vec![];
+    let mut rates = vec![];
+    for round in 0..rounds {
+        let (localize, healthz) = if round % 2 == 0 {
+            let l = run(true).await;
+            (l, run(false).await)
+        } else {
+            let h = run(false).await;
+            (run(true).await, h)
+        };
+        ratios.push(localize / healthz);
+        rates.push((localize, healthz));
+    }
+    let mut sorted = ratios.clone();
+    let median = percentile(&mut sorted, 50.0);
+    println!(
+        "{}",
+        json!({"mode": "small", "concurrency": concurrency, "seconds": seconds,
+               "localize_over_healthz": median, "rounds": ratios,
+               "rates_rps": rates.iter().map(|(l, h)| json!({"localize": l, "healthz": h})).collect::<Vec<_>>()})
+    );
+}
+
 #[tokio::main]
 async fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -676,6 +756,15 @@ async fn main() {
             )
             .await
         }
+        "small" => {
+            small(
+                &addr,
+                arg(&args, "--seconds", "4").parse().unwrap_or(4.0),
+                arg(&args, "--concurrency", "16").parse().unwrap_or(16),
+                arg(&args, "--rounds", "6").parse().unwrap_or(6),
+            )
+            .await
+        }
         "stages" => stages(arg(&args, "--samples", "100000").parse().unwrap_or(100_000)),
         "columns-job" => columns_job(
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
@@ -689,7 +778,7 @@ async fn main() {
         ),
         _ => {
             eprintln!(
-                "usage: loadgen bulk|stream|mixed|inflight|stages|columns-job|body --addr HOST:PORT [options]"
+                "usage: loadgen bulk|stream|small|mixed|inflight|stages|columns-job|body --addr HOST:PORT [options]"
             );
             std::process::exit(2);
         }

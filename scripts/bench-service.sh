@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Service benchmarks (loopback only, bounded): small-request ratio with oha, bulk 100,000-sample
 # jobs as JSON / protobuf over REST / gRPC against serde_json's parse-only rate, the stream, and
-# peak RSS while serving the JSON job. Installs oha from crates.io if missing. Prints JSON lines.
+# peak RSS while serving the JSON job. Installs oha from crates.io if missing (small requests go
+# through `loadgen small` when it cannot be). Prints JSON lines.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_PER_RUN="${BENCH_SECONDS:-10}"
@@ -33,8 +34,13 @@ if part small && [ -n "${BENCH_PIN:-}" ]; then
 else
   start
 fi
-if part small; then
-need_oha
+if part small && ! need_oha; then
+  # No oha here: the project's own client (reqwest, keep-alive), the same connections, rounds
+  # alternating localize and /healthz. Its ratio is its own (a heavier client than oha).
+  echo "bench-service: oha is not installed and cannot be: small requests by loadgen small" >&2
+  "$LOADGEN" small --addr "$addr" --seconds "$SECONDS_PER_RUN" --concurrency "$CONCURRENCY" \
+    --rounds "${BENCH_REPEATS:-6}"
+elif part small; then
 body=$(mktemp)
 python3 - "$body" <<'PY'
 import json, sys

@@ -96,6 +96,69 @@ impl Panel {
     }
 }
 
+/// Superscript digits of an exponent: 5 → "⁵", −1 → "⁻¹".
+fn superscript(e: i32) -> String {
+    const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    let mut out = String::new();
+    if e < 0 {
+        out.push('⁻');
+    }
+    for d in e.unsigned_abs().to_string().bytes() {
+        out.push(DIGITS[usize::from(d - b'0')]);
+    }
+    out
+}
+
+/// `x` with at most `decimals` decimals, trailing zeros (and a trailing point) dropped.
+fn trimmed(x: f64, decimals: usize) -> String {
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// `v` as m×10ⁿ with a mantissa of up to four significant figures ("8.5×10⁵"), or 10ⁿ when
+/// the mantissa is 1.
+fn scientific(v: f64) -> String {
+    let mut e = v.abs().log10().floor() as i32;
+    let mut m = v / 10f64.powi(e);
+    // 9.9996 rounds to 10: one decade up.
+    if trimmed(m.abs(), 3) == "10" {
+        e += 1;
+        m /= 10.0;
+    }
+    match trimmed(m, 3).as_str() {
+        "1" => format!("10{}", superscript(e)),
+        "-1" => format!("-10{}", superscript(e)),
+        m => format!("{m}×10{}", superscript(e)),
+    }
+}
+
+/// A tick label of a linear axis: plain from 0.001 to 9999 (four significant figures, no
+/// trailing zeros: "0.25", "1200"), otherwise m×10ⁿ ("8.5×10⁵").
+pub fn tick_label(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return if v == 0.0 { "0".into() } else { v.to_string() };
+    }
+    let e = v.abs().log10().floor() as i32;
+    if (-3..4).contains(&e) {
+        trimmed(v, usize::try_from(3 - e).unwrap_or(0))
+    } else {
+        scientific(v)
+    }
+}
+
+/// A tick label of a logarithmic axis: powers of ten ("10⁻¹", "2×10⁻²").
+pub fn log_tick_label(v: f64) -> String {
+    if v > 0.0 && v.is_finite() {
+        scientific(v)
+    } else {
+        v.to_string()
+    }
+}
+
 /// Why a picture could not be drawn.
 #[derive(Debug, thiserror::Error)]
 #[error("drawing the picture failed: {0}")]
@@ -183,13 +246,17 @@ fn ranges(panel: &Panel) -> Option<((f64, f64), (f64, f64))> {
         (a - d, b + d)
     };
     let (x0, x1) = pad(x0, x1);
-    // Headroom above the data for the legend: a third of the height.
+    // Headroom above the data for the legend: its rows (about 17 px each, and a margin) of the
+    // plotting area's height, at least a third of it, so that no label covers a curve.
+    let legend = (17.0 * panel.series.len() as f64 + 16.0) / f64::from(PANEL_H - 110);
+    let headroom = legend.clamp(1.0 / 3.0, 0.75);
+    let grow = headroom / (1.0 - headroom);
     let (y0, y1) = if panel.log_y {
         let (lo, hi) = (y0 / 2.0, y1 * 2.0);
-        (lo, hi * (hi / lo).powf(0.4).min(1e3))
+        (lo, hi * (hi / lo).powf(grow))
     } else {
         let (lo, hi) = pad(y0, y1);
-        (lo, hi + (hi - lo) * 0.5)
+        (lo, hi + (hi - lo) * grow)
     };
     if panel.equal_aspect {
         // Widen the shorter extent so that a metre is as long on both axes.
@@ -249,7 +316,8 @@ fn draw_panel(panel: &Panel, area: &DrawingArea<SVGBackend<'_>, Shift>) -> Resul
             .configure_mesh()
             .x_desc(&panel.x_label)
             .y_desc(&panel.y_label)
-            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .x_label_formatter(&|v| tick_label(*v))
+            .y_label_formatter(&|v| log_tick_label(*v))
             .draw()
             .map_err(err)?;
         draw_series(&mut chart, panel)?;
@@ -260,6 +328,8 @@ fn draw_panel(panel: &Panel, area: &DrawingArea<SVGBackend<'_>, Shift>) -> Resul
             .configure_mesh()
             .x_desc(&panel.x_label)
             .y_desc(&panel.y_label)
+            .x_label_formatter(&|v| tick_label(*v))
+            .y_label_formatter(&|v| tick_label(*v))
             .draw()
             .map_err(err)?;
         draw_series(&mut chart, panel)?;
@@ -331,4 +401,55 @@ where
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_read_as_numbers_are_written() {
+        for (v, want) in [
+            (0.0, "0"),
+            (850000.0, "8.5×10⁵"),
+            (1e6, "10⁶"),
+            (-2.5e-5, "-2.5×10⁻⁵"),
+            (0.25, "0.25"),
+            (1200.0, "1200"),
+            (0.30000000000000004, "0.3"),
+            (-40.0, "-40"),
+            (9.99996e5, "10⁶"),
+        ] {
+            assert_eq!(tick_label(v), want, "{v}");
+        }
+        for (v, want) in [
+            (0.1, "10⁻¹"),
+            (0.02, "2×10⁻²"),
+            (1.0, "10⁰"),
+            (3e4, "3×10⁴"),
+        ] {
+            assert_eq!(log_tick_label(v), want, "{v}");
+        }
+    }
+
+    /// A panel's legend sits in headroom above its data: the top of the axis leaves at least the
+    /// legend's share of the height free, on a linear and on a log axis.
+    #[test]
+    fn the_legend_has_room_above_the_data() {
+        let mut panel = Panel::new("t", "x", "y");
+        for i in 0..6 {
+            panel = panel.with(Series::new(
+                format!("s{i}"),
+                vec![(0.0, 1.0), (1.0, 2.0)],
+                Style::Line,
+                i,
+            ));
+        }
+        let share = (17.0 * 6.0 + 16.0) / f64::from(PANEL_H - 110);
+        let ((_, _), (y0, y1)) = ranges(&panel).unwrap();
+        assert!((y1 - 2.0) / (y1 - y0) >= share - 1e-9, "{y0}..{y1}");
+        let ((_, _), (l0, l1)) = ranges(&panel.clone().log()).unwrap();
+        let free = (l1.log10() - 2f64.log10()) / (l1.log10() - l0.log10());
+        assert!(free >= share - 1e-9, "{l0}..{l1}");
+    }
 }

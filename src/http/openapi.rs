@@ -207,10 +207,23 @@ fn lift_descriptions(doc: &mut OpenApi) {
     let Some(components) = doc.components.as_mut() else {
         return;
     };
-    for schema in components.schemas.values_mut() {
-        let RefOr::T(Schema::Object(object)) = schema else {
-            continue;
-        };
+    // A schema with a flattened part (`allOf`) has its own properties in its object items.
+    let objects = components
+        .schemas
+        .values_mut()
+        .flat_map(|schema| match schema {
+            RefOr::T(Schema::Object(object)) => vec![object],
+            RefOr::T(Schema::AllOf(all_of)) => all_of
+                .items
+                .iter_mut()
+                .filter_map(|item| match item {
+                    RefOr::T(Schema::Object(object)) => Some(object),
+                    _ => None,
+                })
+                .collect(),
+            _ => vec![],
+        });
+    for object in objects {
         for property in object.properties.values_mut() {
             let RefOr::T(Schema::OneOf(one_of)) = property else {
                 continue;

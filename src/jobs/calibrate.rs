@@ -7,8 +7,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::spec::{M3, arr, finite, rows, std3};
-use super::{Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, V3, schema};
+use super::spec::{M3, arr, finite, rows};
+use super::{Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, SourceFit, V3, schema};
 use crate::physics::array::{ArrayError, calibrate_array_known_field, calibrate_array_magnitude};
 use crate::physics::offsets::calibrate_offsets;
 use crate::physics::{
@@ -95,29 +95,6 @@ pub struct CalibrateRequest {
 /// The smallest `field_magnitude_nt`, nT.
 pub const MIN_FIELD_MAGNITUDE_NT: f64 = 1e-6;
 
-/// The source the calibration used (given) or found (blind, with standard errors).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct CalibratedSource {
-    /// Position, m, world.
-    #[schema(value_type = schema::Vec3)]
-    pub position_m: V3,
-    /// Moment, A·m², world.
-    #[schema(value_type = schema::Vec3)]
-    pub moment_am2: V3,
-    /// Standard errors of the position, m, world axes (blind only).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Vec3>)]
-    pub position_std_m: Option<V3>,
-    /// Standard errors of the moment, A·m², world axes (blind only).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Vec3>)]
-    pub moment_std_am2: Option<V3>,
-    /// Covariance of the position, m², world, 3 × 3 by rows (blind only).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Mat3>)]
-    pub position_covariance_m2: Option<super::spec::M3>,
-}
-
 /// The calibration: Δh (`exact`, `linearized`), the sensors' response (`array`) or their
 /// offsets (`offsets`), with the fit's diagnostics.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -140,7 +117,7 @@ pub struct CalibrateResponse {
     pub model: Model,
     /// The source used (given) or found (blind); absent for `array`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source: Option<CalibratedSource>,
+    pub source: Option<SourceFit>,
     /// C_k, s1..s4, 3 × 3 by rows (`array`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Mat3x4>)]
@@ -230,50 +207,38 @@ impl super::Job for Calibrate {
     }
 }
 
-/// Run a calibrate job.
+/// Run the calibration `req` asks for: each model checks what it reads, then fits.
 pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
-    let req = &req;
-    let mut c = Check::default();
+    match req.model {
+        Model::Exact | Model::Linearized => delta_h_model(&req, ctx),
+        Model::Array => array_model(&req, ctx),
+        Model::Offsets => offsets_model(&req, ctx),
+    }
+}
+
+/// What every model reads of a request: the half baseline h (m), the station's centre (m,
+/// world) and the rotations (attitudes, readings T).
+struct Dataset {
+    h: f64,
+    centre: Vec3,
+    rotations: Vec<Rotation>,
+}
+
+/// The dataset of `req` checked into `c`; `position_m` is required unless `centre_optional`
+/// (the array model, in a uniform field, has no station).
+fn dataset(
+    req: &CalibrateRequest,
+    ctx: &JobContext,
+    c: &mut Check,
+    centre_optional: bool,
+) -> Dataset {
     let h = c
         .half_baseline(
             || "/gradiometer/half_baseline_m".into(),
             req.gradiometer.half_baseline_m,
         )
         .unwrap_or(1.0);
-    let array = req.model == Model::Array;
-    let delta_h = matches!(req.model, Model::Exact | Model::Linearized);
-    let has_offsets = req
-        .gradiometer
-        .sensor_offsets_m
-        .is_some_and(|o| o.iter().flatten().any(|x| *x != 0.0));
-    if has_offsets && !array {
-        let why = if delta_h {
-            "calibrate estimates Δh of a nominal gradiometer: leave the offsets out"
-        } else {
-            "the offsets are what model offsets fits: leave them out"
-        };
-        c.fail("/gradiometer/sensor_offsets_m", why);
-    }
-    // The gradiometer whose response the offsets fit applies (its offsets are what is fitted).
-    let gradiometer = if req.model == Model::Offsets {
-        let g = GradiometerSpec {
-            sensor_offsets_m: None,
-            ..req.gradiometer.clone()
-        };
-        c.gradiometer(|| "/gradiometer".into(), &g)
-    } else {
-        None
-    };
-    if delta_h
-        && (req.gradiometer.sensor_gains.is_some() || req.gradiometer.sensor_biases_nt.is_some())
-    {
-        c.fail(
-            "/gradiometer",
-            "Δh is calibrated for ideal sensors: leave sensor_gains and sensor_biases_nt out \
-             (model offsets applies them)",
-        );
-    }
-    let centre = match (&req.position_m, array) {
+    let centre = match (&req.position_m, centre_optional) {
         (Some(p), _) => c.finite3(|| "/position_m".into(), p),
         (None, true) => Vec3::zeros(),
         (None, false) => {
@@ -289,23 +254,12 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         "rotations",
         "--max-rotations",
     );
-    let rotations: Vec<Rotation> = req
+    let rotations = req
         .rotations
         .iter()
         .enumerate()
         .map(|(i, r)| {
             let base = || format!("/rotations/{i}");
-            if array
-                && req.field_nt.is_some()
-                && r.heading_deg.is_none()
-                && r.attitude_deg.is_none()
-            {
-                c.fail(
-                    format!("/rotations/{i}"),
-                    "with field_nt every rotation needs its attitude: heading_deg (level) or \
-                     attitude_deg",
-                );
-            }
             let pose = c.angles(&base, r.heading_deg, r.attitude_deg).pose(centre);
             Rotation {
                 heading_deg: pose.heading_deg,
@@ -315,76 +269,152 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
             }
         })
         .collect();
+    Dataset {
+        h,
+        centre,
+        rotations,
+    }
+}
+
+/// Whether the request's gradiometer has a sensor offset that is not zero.
+fn has_offsets(req: &CalibrateRequest) -> bool {
+    req.gradiometer
+        .sensor_offsets_m
+        .is_some_and(|o| o.iter().flatten().any(|x| *x != 0.0))
+}
+
+/// The request's source (m, A·m², world) and background (T, world; 0 when not given).
+fn source_and_background(req: &CalibrateRequest, c: &mut Check) -> (Option<Dipole>, Vec3) {
     let source = req.source.as_ref().map(|s| c.dipole("/source", s));
     let background = req
         .background_nt
         .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
         .unwrap_or_else(Vec3::zeros);
+    (source, background)
+}
+
+/// Only model array takes a uniform field.
+fn no_uniform_field(req: &CalibrateRequest, c: &mut Check) {
+    for (field, given) in [
+        ("/field_nt", req.field_nt.is_some()),
+        ("/field_magnitude_nt", req.field_magnitude_nt.is_some()),
+    ] {
+        if given {
+            c.fail(field, "only model array takes a uniform field");
+        }
+    }
+}
+
+/// Models `exact` and `linearized`: Δh of a nominal gradiometer with ideal sensors, with the
+/// given source or blind.
+fn delta_h_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+    let mut c = Check::default();
+    if has_offsets(req) {
+        c.fail(
+            "/gradiometer/sensor_offsets_m",
+            "calibrate estimates Δh of a nominal gradiometer: leave the offsets out",
+        );
+    }
+    if req.gradiometer.sensor_gains.is_some() || req.gradiometer.sensor_biases_nt.is_some() {
+        c.fail(
+            "/gradiometer",
+            "Δh is calibrated for ideal sensors: leave sensor_gains and sensor_biases_nt out \
+             (model offsets applies them)",
+        );
+    }
+    let data = dataset(req, ctx, &mut c, false);
+    let (source, background) = source_and_background(req, &mut c);
     if source.is_none() && req.model == Model::Linearized {
         c.fail(
             "/model",
             "blind calibration (no source) uses the exact model; give a source to use linearized",
         );
     }
-    if array {
-        if req.source.is_some() {
-            c.fail(
-                "/source",
-                "array calibration needs a uniform field, far from any source: leave it out",
-            );
-        }
-        if req.background_nt.is_some() {
-            c.fail(
-                "/background_nt",
-                "array calibration takes its uniform field in field_nt or field_magnitude_nt",
-            );
-        }
-        match (&req.field_nt, req.field_magnitude_nt) {
-            (Some(f), None) => {
-                c.finite3(|| "/field_nt".into(), f);
-            }
-            (None, Some(m)) => {
-                if !(m.is_finite() && m >= MIN_FIELD_MAGNITUDE_NT) {
-                    c.fail(
-                        "/field_magnitude_nt",
-                        format!("must be a finite number >= {MIN_FIELD_MAGNITUDE_NT} (nT)"),
-                    );
-                }
-            }
-            _ => {
+    no_uniform_field(req, &mut c);
+    c.finish(TITLE)?;
+    ctx.check_deadline()?;
+    calibrate_delta_h(req, &data, source, &background)
+}
+
+/// Model `array`: every sensor's gain and bias in a uniform field, far from any source.
+fn array_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+    let mut c = Check::default();
+    let data = dataset(req, ctx, &mut c, true);
+    if req.field_nt.is_some() {
+        for (i, r) in req.rotations.iter().enumerate() {
+            if r.heading_deg.is_none() && r.attitude_deg.is_none() {
                 c.fail(
-                    "/field_nt",
-                    "give exactly one of field_nt and field_magnitude_nt",
+                    format!("/rotations/{i}"),
+                    "with field_nt every rotation needs its attitude: heading_deg (level) or \
+                     attitude_deg",
                 );
+            }
+        }
+    }
+    if req.source.is_some() {
+        c.fail(
+            "/source",
+            "array calibration needs a uniform field, far from any source: leave it out",
+        );
+    }
+    if req.background_nt.is_some() {
+        c.fail(
+            "/background_nt",
+            "array calibration takes its uniform field in field_nt or field_magnitude_nt",
+        );
+    }
+    match (&req.field_nt, req.field_magnitude_nt) {
+        (Some(f), None) => {
+            c.finite3(|| "/field_nt".into(), f);
+        }
+        (None, Some(m)) => {
+            if !(m.is_finite() && m >= MIN_FIELD_MAGNITUDE_NT) {
                 c.fail(
                     "/field_magnitude_nt",
-                    "give exactly one of field_magnitude_nt and field_nt",
+                    format!("must be a finite number >= {MIN_FIELD_MAGNITUDE_NT} (nT)"),
                 );
             }
         }
-    } else {
-        for (field, given) in [
-            ("/field_nt", req.field_nt.is_some()),
-            ("/field_magnitude_nt", req.field_magnitude_nt.is_some()),
-        ] {
-            if given {
-                c.fail(field, "only model array takes a uniform field");
-            }
+        _ => {
+            c.fail(
+                "/field_nt",
+                "give exactly one of field_nt and field_magnitude_nt",
+            );
+            c.fail(
+                "/field_magnitude_nt",
+                "give exactly one of field_magnitude_nt and field_nt",
+            );
         }
     }
     c.finish(TITLE)?;
     ctx.check_deadline()?;
-    match req.model {
-        Model::Exact | Model::Linearized => {
-            calibrate_delta_h(req, h, &centre, &rotations, source, &background)
-        }
-        Model::Array => calibrate_array(req, &rotations),
-        Model::Offsets => {
-            let g = gradiometer
-                .ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
-            calibrate_offsets_job(req, &g, &centre, &rotations, source, &background)
-        }
+    calibrate_array(req, &data.rotations)
+}
+
+/// Model `offsets`: all four sensors' offsets near a source, the gradiometer's response
+/// applied.
+fn offsets_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+    let mut c = Check::default();
+    if has_offsets(req) {
+        c.fail(
+            "/gradiometer/sensor_offsets_m",
+            "the offsets are what model offsets fits: leave them out",
+        );
     }
+    let data = dataset(req, ctx, &mut c, false);
+    // The gradiometer whose response the fit applies (its offsets are what is fitted).
+    let g = GradiometerSpec {
+        sensor_offsets_m: None,
+        ..req.gradiometer.clone()
+    };
+    let gradiometer = c.gradiometer(|| "/gradiometer".into(), &g);
+    let (source, background) = source_and_background(req, &mut c);
+    no_uniform_field(req, &mut c);
+    c.finish(TITLE)?;
+    ctx.check_deadline()?;
+    let g =
+        gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
+    calibrate_offsets_job(req, &g, &data, source, &background)
 }
 
 /// A core error as the request's field it is about.
@@ -400,21 +430,9 @@ fn map_error(e: PhysicsError) -> JobError {
     }
 }
 
-fn given_source(s: &Dipole) -> CalibratedSource {
-    CalibratedSource {
-        position_m: arr(&s.position),
-        moment_am2: arr(&s.moment),
-        position_std_m: None,
-        moment_std_am2: None,
-        position_covariance_m2: None,
-    }
-}
-
 fn calibrate_delta_h(
     req: &CalibrateRequest,
-    h: f64,
-    centre: &Vec3,
-    rotations: &[Rotation],
+    data: &Dataset,
     source: Option<Dipole>,
     background: &Vec3,
 ) -> Result<CalibrateResponse, JobError> {
@@ -425,31 +443,24 @@ fn calibrate_delta_h(
                 Model::Linearized => CalibrationModel::Linearized,
                 _ => CalibrationModel::Exact,
             };
-            let fit = calibrate_known_source(h, centre, rotations, &s, model).map_err(map_error)?;
-            (fit, given_source(&s))
+            let fit = calibrate_known_source(data.h, &data.centre, &data.rotations, &s, model)
+                .map_err(map_error)?;
+            (fit, SourceFit::given(&s))
         }
         None => {
-            let b = calibrate_blind(h, centre, rotations, background).map_err(map_error)?;
-            let found = CalibratedSource {
-                position_m: arr(&b.source.position),
-                moment_am2: arr(&b.source.moment),
-                position_std_m: std3(&b.position_std),
-                moment_std_am2: std3(&b.moment_std),
-                position_covariance_m2: b
-                    .position_covariance
-                    .as_ref()
-                    .map(super::spec::rows)
-                    .filter(|m| m.iter().flatten().all(|x| x.is_finite())),
-            };
+            let b = calibrate_blind(data.h, &data.centre, &data.rotations, background)
+                .map_err(map_error)?;
+            let found = SourceFit::fitted(
+                &b.source,
+                &b.position_std,
+                &b.moment_std,
+                b.position_covariance.as_ref(),
+            )
+            .finite_covariance();
             (b.calibration, found)
         }
     };
-    let all_finite = fit.delta_h.is_finite()
-        && calibrated
-            .position_m
-            .iter()
-            .chain(calibrated.moment_am2.iter())
-            .all(|x| x.is_finite());
+    let all_finite = fit.delta_h.is_finite() && calibrated.is_finite();
     if !all_finite {
         return Err(JobError::field(
             TITLE,
@@ -550,23 +561,24 @@ fn calibrate_array(
 fn calibrate_offsets_job(
     req: &CalibrateRequest,
     g: &crate::physics::CrossGradiometer,
-    centre: &Vec3,
-    rotations: &[Rotation],
+    data: &Dataset,
     source: Option<Dipole>,
     background: &Vec3,
 ) -> Result<CalibrateResponse, JobError> {
-    let fit =
-        calibrate_offsets(g, centre, rotations, source.as_ref(), background).map_err(map_error)?;
+    let fit = calibrate_offsets(
+        g,
+        &data.centre,
+        &data.rotations,
+        source.as_ref(),
+        background,
+    )
+    .map_err(map_error)?;
     let offsets = fit.offsets.map(|d| std::array::from_fn(|k| arr(&d[k])));
     let offsets_std = fit.offsets_std.map(|d| std::array::from_fn(|k| arr(&d[k])));
-    let source_out = given_source(&fit.source);
+    let source_out = SourceFit::given(&fit.source);
     let finite_all = offsets.as_ref().is_none_or(all_finite4)
         && offsets_std.as_ref().is_none_or(all_finite4)
-        && source_out
-            .position_m
-            .iter()
-            .chain(&source_out.moment_am2)
-            .all(|x| x.is_finite());
+        && source_out.is_finite();
     if !finite_all {
         return Err(JobError::field(
             TITLE,

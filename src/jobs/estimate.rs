@@ -4,7 +4,8 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::schema;
-use super::spec::{M3, V3, arr, finite};
+use super::spec::{M3, V3, arr, finite, rows, std3, v3};
+use crate::physics::{Dipole, Mat3, Vec3};
 
 /// Status of one sample's estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -61,6 +62,72 @@ pub struct Diagnostics {
     /// Why the status is not "ok".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
+}
+
+/// A source and how well it is known, world frame: the joint fit's source and a calibration's
+/// (a sample's [`Estimate`] carries the same fields under the same names, each absent when it
+/// has no source: [`Estimate::source`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SourceFit {
+    /// Source position, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub source_position_m: V3,
+    /// Moment, A·m², world.
+    #[schema(value_type = schema::Vec3)]
+    pub moment_am2: V3,
+    /// Standard errors of the position, m, world axes (absent for a source that was given, or
+    /// when the fit does not determine all three).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub position_std_m: Option<V3>,
+    /// Standard errors of the moment, A·m², world axes (as `position_std_m`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub moment_std_am2: Option<V3>,
+    /// Covariance of the position, m², world, 3 × 3 by rows (as `position_std_m`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Mat3>)]
+    pub position_covariance_m2: Option<M3>,
+}
+
+impl SourceFit {
+    /// A fitted `source` (m, A·m², world) with its standard errors (m; A·m²; a vector only when
+    /// all three are determined) and its position covariance (m², world).
+    pub(crate) fn fitted(
+        source: &Dipole,
+        position_std: &[Option<f64>; 3],
+        moment_std: &[Option<f64>; 3],
+        position_covariance: Option<&Mat3>,
+    ) -> Self {
+        Self {
+            source_position_m: arr(&source.position),
+            moment_am2: arr(&source.moment),
+            position_std_m: std3(position_std),
+            moment_std_am2: std3(moment_std),
+            position_covariance_m2: position_covariance.map(rows),
+        }
+    }
+
+    /// A source that was given: no uncertainty.
+    pub(crate) fn given(source: &Dipole) -> Self {
+        Self::fitted(source, &[None; 3], &[None; 3], None)
+    }
+
+    /// Whether the position and the moment are finite (a fit that diverged is not).
+    pub fn is_finite(&self) -> bool {
+        self.source_position_m
+            .iter()
+            .chain(&self.moment_am2)
+            .all(|x| x.is_finite())
+    }
+
+    /// The covariance kept only when every entry is finite.
+    pub(crate) fn finite_covariance(mut self) -> Self {
+        self.position_covariance_m2 = self
+            .position_covariance_m2
+            .filter(|m| m.iter().flatten().all(|x| x.is_finite()));
+        self
+    }
 }
 
 /// One sample's estimate of the source. In `simulate`, also its error against the truth.
@@ -159,6 +226,27 @@ impl Estimate {
                 },
             )
         }
+    }
+
+    /// The estimate's source with its uncertainty, when it located one.
+    pub fn source(&self) -> Option<SourceFit> {
+        Some(SourceFit {
+            source_position_m: self.source_position_m?,
+            moment_am2: self.moment_am2?,
+            position_std_m: self.position_std_m,
+            moment_std_am2: self.moment_std_am2,
+            position_covariance_m2: self.position_covariance_m2,
+        })
+    }
+
+    /// `fit` as the estimate's source, its range from the gradiometer's `centre` (m, world).
+    pub(crate) fn set_source(&mut self, fit: SourceFit, centre: &Vec3) {
+        self.range_m = Some((centre - v3(&fit.source_position_m)).norm());
+        self.source_position_m = Some(fit.source_position_m);
+        self.moment_am2 = Some(fit.moment_am2);
+        self.position_std_m = fit.position_std_m;
+        self.moment_std_am2 = fit.moment_std_am2;
+        self.position_covariance_m2 = fit.position_covariance_m2;
     }
 
     /// Euler's located source (world frame) with its readings' residual (nT), status ok.

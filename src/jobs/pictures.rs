@@ -6,9 +6,11 @@
 //!   noise gives), the moment error likewise, and the estimates against the true sources in
 //!   plan view.
 //! - A calibration: for each rotation, the RMS over the twelve readings of measured minus
-//!   modelled (nT), against the rotation's heading, before the fit (the request's instrument)
-//!   and after it (the fitted one); for the magnitude-only array calibration, the RMS over the
-//!   sensors of |C_k⁻¹(reading − b_k)| − |F| instead.
+//!   modelled (nT), against the rotation's heading (level rotations) or its place in the
+//!   request (tilted ones), before the fit (the request's instrument) and after it (the fitted
+//!   one), each series' overall RMS in its legend; for the magnitude-only array calibration, the
+//!   RMS over the sensors of |C_k⁻¹(reading − b_k)| − |F| instead. The panel's caption states
+//!   the answer's own residual, which is another quantity for Δh (row 1 of the tensor, nT/m).
 
 use super::calibrate::{CalibrateRequest, CalibrateResponse, Model};
 use super::check::Check;
@@ -16,7 +18,7 @@ use super::simulate::{SimulateRequest, SimulateResponse};
 use super::spec::{GradiometerSpec, NT};
 use super::{JobError, JobErrorKind};
 use crate::physics::{CrossGradiometer, Dipole, FieldModel, Readings, Vec3};
-use crate::plots::{Panel, Series, Style, figure};
+use crate::plots::{Panel, Series, Style, figure, log_tick_label};
 
 /// The SVG media type.
 pub const SVG: &str = "image/svg+xml";
@@ -161,8 +163,8 @@ fn instrument(spec: &GradiometerSpec) -> Result<CrossGradiometer, JobError> {
     g.ok_or_else(|| JobError::field("invalid calibrate request", "/gradiometer", "no instrument"))
 }
 
-/// A calibrate answer as a picture: each rotation's residual against its heading, before the
-/// fit and after it.
+/// A calibrate answer as a picture: each rotation's residual against its heading (or, when a
+/// rotation is tilted, its place in the request), before the fit and after it.
 pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<String, JobError> {
     let mut c = Check::default();
     let centre = req.position_m.unwrap_or([0.0; 3]);
@@ -179,7 +181,19 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
         readings.push(r.readings_nt.map(|v| Vec3::from(v) * NT));
     }
     c.finish("invalid calibrate request")?;
-    let headings: Vec<f64> = poses.iter().map(|p| p.attitude_deg()[2]).collect();
+    // A heading says where a level rotation is; a tilted one is named by its place.
+    let level = poses.iter().all(|p| p.is_level());
+    let (x_label, headings): (&str, Vec<f64>) = if level {
+        (
+            "heading (deg)",
+            poses.iter().map(|p| p.heading_deg).collect(),
+        )
+    } else {
+        (
+            "rotation (its place in the request; the rotations are tilted)",
+            (0..poses.len()).map(|i| i as f64).collect(),
+        )
+    };
     let background = Vec3::from(req.background_nt.unwrap_or([0.0; 3])) * NT;
     let h = req.gradiometer.half_baseline_m;
 
@@ -191,10 +205,10 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
         String,
     ) = match req.model {
         Model::Exact | Model::Linearized => {
-            let source = req
+            let source = req.source.map(|d| (d.position_m, d.moment_am2)).or(resp
                 .source
-                .map(|d| (d.position_m, d.moment_am2))
-                .or(resp.source.as_ref().map(|s| (s.position_m, s.moment_am2)));
+                .as_ref()
+                .map(|s| (s.source_position_m, s.moment_am2)));
             let Some((p, m)) = source else {
                 return Err(JobError::field(
                     "invalid calibrate request",
@@ -250,7 +264,14 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
             };
             let before = instrument(&req.gradiometer)?;
             if let (None, Some(f)) = (req.field_nt, req.field_magnitude_nt) {
-                return array_magnitude(&before, after.as_ref(), &readings, &headings, f * NT);
+                return array_magnitude(
+                    &before,
+                    after.as_ref(),
+                    &readings,
+                    (x_label, &headings),
+                    f * NT,
+                    answer_residual(resp),
+                );
             }
             let field = Vec3::from(req.field_nt.unwrap_or([0.0; 3])) * NT;
             let model = FieldModel {
@@ -278,8 +299,11 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
     };
     let before_pts = residuals(&before)?;
     let panel = Panel::new(
-        "Residual of each rotation: measured − modelled readings",
-        "heading (deg)",
+        format!(
+            "Each rotation's RMS of measured − modelled readings; {}",
+            answer_residual(resp)
+        ),
+        x_label,
         "RMS residual of the 12 readings (nT)",
     )
     .log();
@@ -288,29 +312,46 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
     before_after(panel, title, before_pts, after_pts)
 }
 
+/// The answer's own residual, named as the answer names it.
+fn answer_residual(resp: &CalibrateResponse) -> String {
+    match (resp.residual_rms_nt_per_m, resp.residual_rms_nt) {
+        (Some(r), _) if r.is_finite() => {
+            format!(
+                "the answer's residual_rms_nt_per_m (row 1 of the tensor): {} nT/m",
+                log_tick_label(r)
+            )
+        }
+        (_, Some(r)) if r.is_finite() => {
+            format!("the answer's residual_rms_nt: {} nT", log_tick_label(r))
+        }
+        _ => "the answer has no finite residual".into(),
+    }
+}
+
 /// The calibration picture: one panel of the per-rotation residuals before the fit and, when
-/// there is a fit, after it, their overall RMS in the title.
+/// there is a fit, after it, each series' overall RMS in its legend.
 fn before_after(
     panel: Panel,
-    mut title: String,
+    title: String,
     before: Vec<(f64, f64)>,
     after: Option<Vec<(f64, f64)>>,
 ) -> Result<String, JobError> {
-    if let Some(after) = &after {
-        title += &format!(
-            " — RMS residual {:.3e} nT before, {:.3e} nT after",
-            overall(&before),
-            overall(after)
-        );
-    }
+    let label = |what: &str, points: &[(f64, f64)]| {
+        format!("{what}: RMS {} nT", log_tick_label(overall(points)))
+    };
     let mut panel = panel.with(Series::new(
-        "before the fit (the request's instrument)",
+        label("before the fit (the request's instrument)", &before),
         before,
         Style::Points,
         3,
     ));
     if let Some(after) = after {
-        panel = panel.with(Series::new("after the fit", after, Style::Points, 2));
+        panel = panel.with(Series::new(
+            label("after the fit", &after),
+            after,
+            Style::Points,
+            2,
+        ));
     }
     figure(&title, &[panel], 1).map_err(drawing_failed)
 }
@@ -334,8 +375,9 @@ fn array_magnitude(
     before: &CrossGradiometer,
     after: Option<&CrossGradiometer>,
     readings: &[Readings],
-    headings: &[f64],
+    (x_label, headings): (&str, &[f64]),
     magnitude_t: f64,
+    answer_residual: String,
 ) -> Result<String, JobError> {
     let residuals = |g: &CrossGradiometer| -> Vec<(f64, f64)> {
         readings
@@ -353,8 +395,8 @@ fn array_magnitude(
     };
     let before_pts = residuals(before);
     let panel = Panel::new(
-        "Residual of each rotation: corrected field magnitude − |F|",
-        "heading (deg)",
+        format!("Each rotation's corrected field magnitude − |F|; {answer_residual}"),
+        x_label,
         "RMS over the sensors of |C⁻¹(r − b)| − |F| (nT)",
     )
     .log();

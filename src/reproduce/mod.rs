@@ -665,7 +665,7 @@ pub fn plots(report: &Report) -> Result<Vec<(&'static str, String)>, String> {
         "Fig 4a: Euler along the line, no position error (Δh = 0)",
         0.0,
         (0.2, "paper: location < 0.2 m"),
-        (5e4, "paper: moment < 5e4 A·m²"),
+        (5e4, "paper: moment < 5×10⁴ A·m²"),
     )?;
     let fig4b = errors_figure(
         "Fig 4b: Euler along the line, Δh = 0.005 m, nominal geometry",
@@ -791,7 +791,7 @@ pub fn plots(report: &Report) -> Result<Vec<(&'static str, String)>, String> {
         6,
     ));
     mom = mom.with(Series::level(
-        "paper: about Fig 4a's < 5e4 A·m²",
+        "paper: about Fig 4a's < 5×10⁴ A·m²",
         5e4,
         x0,
         x1,

@@ -5,7 +5,8 @@
 
 use super::decode::Reader;
 use super::{pv, pvo};
-use crate::jobs::calibrate::{CalibrateResponse, CalibratedSource, Model};
+use crate::jobs::SourceFit;
+use crate::jobs::calibrate::{CalibrateResponse, Model};
 use crate::jobs::localize::{JointFit, LocalizeResponse};
 use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
@@ -90,16 +91,18 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
             estimates: p.estimates.iter().map(estimate_from_proto).collect(),
             estimate_columns: p.estimate_columns,
             joint: p.joint.map(|j| JointFit {
-                source_position_m: v0(&j.source_position_m),
-                moment_am2: v0(&j.moment_am2),
-                position_std_m: v(&j.position_std_m),
-                moment_std_am2: v(&j.moment_std_am2),
+                source: SourceFit {
+                    source_position_m: v0(&j.source_position_m),
+                    moment_am2: v0(&j.moment_am2),
+                    position_std_m: v(&j.position_std_m),
+                    moment_std_am2: v(&j.moment_std_am2),
+                    position_covariance_m2: rows_from_proto(&j.position_covariance_m2),
+                },
                 background_nt: v0(&j.background_nt),
                 background_std_nt: v(&j.background_std_nt),
                 residual_rms_nt: j.residual_rms_nt,
                 iterations: j.iterations,
                 converged: j.converged,
-                position_covariance_m2: rows_from_proto(&j.position_covariance_m2),
                 sigma_nt: j.sigma_nt,
                 sigma_dof: j.sigma_dof,
             }),
@@ -140,8 +143,8 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             iterations: p.iterations,
             converged: p.converged,
             model,
-            source: p.source.map(|s| CalibratedSource {
-                position_m: v0(&s.position_m),
+            source: p.source.map(|s| SourceFit {
+                source_position_m: v0(&s.position_m),
                 moment_am2: v0(&s.moment_am2),
                 position_std_m: v(&s.position_std_m),
                 moment_std_am2: v(&s.moment_std_am2),

@@ -107,16 +107,18 @@ impl ToProto for LocalizeResponse {
             estimates: self.estimates.iter().map(ToProto::to_proto).collect(),
             estimate_columns: self.estimate_columns.clone(),
             joint: self.joint.as_ref().map(|j| pb::JointFit {
-                source_position_m: Some(pv(&j.source_position_m)),
-                moment_am2: Some(pv(&j.moment_am2)),
-                position_std_m: pvo(&j.position_std_m),
-                moment_std_am2: pvo(&j.moment_std_am2),
+                source_position_m: Some(pv(&j.source.source_position_m)),
+                moment_am2: Some(pv(&j.source.moment_am2)),
+                position_std_m: pvo(&j.source.position_std_m),
+                moment_std_am2: pvo(&j.source.moment_std_am2),
                 background_nt: Some(pv(&j.background_nt)),
                 background_std_nt: pvo(&j.background_std_nt),
                 residual_rms_nt: j.residual_rms_nt,
                 iterations: j.iterations,
                 converged: j.converged,
-                position_covariance_m2: j.position_covariance_m2.iter().flatten().map(pv).collect(),
+                position_covariance_m2: (j.source.position_covariance_m2.iter().flatten())
+                    .map(pv)
+                    .collect(),
                 sigma_nt: j.sigma_nt,
                 sigma_dof: j.sigma_dof,
             }),
@@ -180,7 +182,7 @@ impl ToProto for CalibrateResponse {
             converged: self.converged,
             model: pb::CalibrationModel::from(self.model) as i32,
             source: self.source.as_ref().map(|s| pb::CalibratedSource {
-                position_m: Some(pv(&s.position_m)),
+                position_m: Some(pv(&s.source_position_m)),
                 moment_am2: Some(pv(&s.moment_am2)),
                 position_std_m: pvo(&s.position_std_m),
                 moment_std_am2: pvo(&s.moment_std_am2),

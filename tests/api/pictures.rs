@@ -53,6 +53,56 @@ fn number_after(text: &str, label: &str) -> f64 {
         .unwrap_or_else(|_| panic!("no number after {label:?}: {tail:?}"))
 }
 
+/// The number a picture writes after `label`: m×10ⁿ, 10ⁿ or plain (plots::tick_label).
+fn pretty_number_after(text: &str, label: &str) -> f64 {
+    let at = text.find(label).unwrap_or_else(|| panic!("no {label:?}")) + label.len();
+    let tail: String = text[at..]
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || ".-×⁰¹²³⁴⁵⁶⁷⁸⁹⁻".contains(*c))
+        .collect();
+    let (mantissa, power) = match tail.split_once("10") {
+        Some((m, p)) if !p.is_empty() && p.chars().all(|c| "⁰¹²³⁴⁵⁶⁷⁸⁹⁻".contains(c)) =>
+        {
+            let m = m.trim_end_matches('×');
+            let m: f64 = match m {
+                "" => 1.0,
+                "-" => -1.0,
+                m => m
+                    .parse()
+                    .unwrap_or_else(|_| panic!("mantissa {m:?} in {tail:?}")),
+            };
+            let digits: String = p
+                .chars()
+                .map(|c| match c {
+                    '⁻' => '-',
+                    c => char::from_digit(
+                        "⁰¹²³⁴⁵⁶⁷⁸⁹".chars().position(|d| d == c).unwrap() as u32,
+                        10,
+                    )
+                    .unwrap(),
+                })
+                .collect();
+            (m, digits.parse::<i32>().unwrap())
+        }
+        _ => (
+            tail.parse()
+                .unwrap_or_else(|_| panic!("no number after {label:?}: {tail:?}")),
+            0,
+        ),
+    };
+    mantissa * 10f64.powi(power)
+}
+
+#[test]
+fn the_picture_number_reader_reads_what_plots_writes() {
+    for v in [8.5e5, 1e-7, 0.25, 1234.0, 3.21e-12, -2.5e-5] {
+        let text = format!("x: {}", magtensor::plots::tick_label(v));
+        let back = pretty_number_after(&text, "x:");
+        assert!((back - v).abs() <= 1e-3 * v.abs(), "{v} → {text} → {back}");
+    }
+}
+
 #[tokio::test]
 async fn a_survey_s_picture_shows_its_errors_and_estimates() {
     let app = spawn_app().await;
@@ -91,25 +141,35 @@ async fn a_survey_s_picture_shows_its_errors_and_estimates() {
 async fn a_calibration_s_picture_shows_the_residual_fall() {
     let app = spawn_app().await;
     // Δh (exact model): the nominal instrument leaves ~0.1 nT, the fitted one ~1e-6 nT.
-    let svg = post_svg(
-        &app,
-        "/v1/calibrate",
-        std::fs::read("examples/calibrate.json").unwrap(),
-    )
-    .await
-    .text()
-    .await
-    .unwrap();
+    let body = std::fs::read("examples/calibrate.json").unwrap();
+    let json: serde_json::Value = app
+        .post_raw("/v1/calibrate", "application/json", body.clone())
+        .await
+        .json()
+        .await
+        .unwrap();
+    let svg = post_svg(&app, "/v1/calibrate", body)
+        .await
+        .text()
+        .await
+        .unwrap();
     assert!(ink(&svg) > 0.01, "blank");
     assert!(
-        svg.contains("heading (deg)") && svg.contains("after the fit"),
-        "labels"
+        svg.contains("heading (deg)"),
+        "level rotations: the heading"
     );
     let (before, after) = (
-        number_after(&svg, "RMS residual"),
-        number_after(&svg, "nT before,"),
+        pretty_number_after(&svg, "instrument): RMS"),
+        pretty_number_after(&svg, "after the fit: RMS"),
     );
     assert!(before > 1e-2 && after < 1e-4, "{before} → {after}");
+    // The caption states the answer's residual, in the answer's quantity.
+    let stated = pretty_number_after(&svg, "residual_rms_nt_per_m (row 1 of the tensor):");
+    let answered = json["residual_rms_nt_per_m"].as_f64().unwrap();
+    assert!(
+        (stated - answered).abs() <= 1e-3 * answered,
+        "{stated} vs {answered}"
+    );
     // Array, known field: hundreds of nT of gain and bias error before, noise after.
     let svg = post_svg(
         &app,
@@ -121,9 +181,14 @@ async fn a_calibration_s_picture_shows_the_residual_fall() {
     .await
     .unwrap();
     assert!(ink(&svg) > 0.01, "blank");
+    // Tilted attitudes: named by their place, not by a heading that does not say where they are.
+    assert!(
+        svg.contains("rotation (its place in the request") && !svg.contains("heading (deg)"),
+        "tilted rotations on the x axis"
+    );
     let (before, after) = (
-        number_after(&svg, "RMS residual"),
-        number_after(&svg, "nT before,"),
+        pretty_number_after(&svg, "instrument): RMS"),
+        pretty_number_after(&svg, "after the fit: RMS"),
     );
     assert!(before > 10.0 && after < 1e-2, "{before} → {after}");
     // Array, field magnitude only: the magnitude residual, before and after.
@@ -140,8 +205,8 @@ async fn a_calibration_s_picture_shows_the_residual_fall() {
         "the magnitude residual"
     );
     let (before, after) = (
-        number_after(&svg, "RMS residual"),
-        number_after(&svg, "nT before,"),
+        pretty_number_after(&svg, "instrument): RMS"),
+        pretty_number_after(&svg, "after the fit: RMS"),
     );
     assert!(before > 10.0 && after < 0.1, "{before} → {after}");
 }

@@ -109,8 +109,8 @@ async fn localize_corrects_offsets_first_order_and_exactly() {
     }
     let joint = nonlinear.joint.unwrap();
     assert!(joint.converged);
-    assert!(norm(&joint.source_position_m, &[0.0; 3]) < 1e-6);
-    assert!(norm(&joint.moment_am2, &[4.5e7, 1e5, 1e6]) < 1.0);
+    assert!(norm(&joint.source.source_position_m, &[0.0; 3]) < 1e-6);
+    assert!(norm(&joint.source.moment_am2, &[4.5e7, 1e5, 1e6]) < 1.0);
 }
 
 #[tokio::test]
@@ -142,7 +142,7 @@ async fn localize_estimates_the_background_in_the_joint_fit() {
         "{:?}",
         j.background_nt
     );
-    assert!(norm(&j.source_position_m, &[0.0; 3]) < 0.01);
+    assert!(norm(&j.source.source_position_m, &[0.0; 3]) < 0.01);
     assert!(j.background_std_nt.is_some());
 }
 
@@ -225,7 +225,7 @@ async fn calibrate_recovers_delta_h_exact_linearized_and_blind() {
         .await
         .unwrap();
     assert!((blind.delta_h_m.unwrap() - 0.005).abs() < 1e-9);
-    assert!(norm(&blind.source.as_ref().unwrap().position_m, &[0.0; 3]) < 1e-6);
+    assert!(norm(&blind.source.as_ref().unwrap().source_position_m, &[0.0; 3]) < 1e-6);
     assert!(blind.source.unwrap().position_std_m.is_some());
 }
 
@@ -493,11 +493,14 @@ async fn a_blind_calibration_says_the_background_it_held() {
     assert_eq!(out.background_held_nt, Some(b0));
     assert!((out.delta_h_m.unwrap() - 0.005).abs() < 1e-8, "{out:?}");
     let untold = calibrate(&app, &req).await;
-    assert!(norm(&out.source.as_ref().unwrap().position_m, &[0.0; 3]) < 1e-6);
+    assert!(norm(&out.source.as_ref().unwrap().source_position_m, &[0.0; 3]) < 1e-6);
     assert_eq!(untold.background_held_nt, Some([0.0; 3]));
     // Held at 0, the background is taken for part of the source: it lands far from the truth,
     // and the fit does not explain the readings.
-    let off = norm(&untold.source.as_ref().unwrap().position_m, &[0.0; 3]);
+    let off = norm(
+        &untold.source.as_ref().unwrap().source_position_m,
+        &[0.0; 3],
+    );
     assert!(
         off > 10.0,
         "a background held at 0 left the source in place: {untold:?}"

@@ -4,8 +4,8 @@
 use super::TITLE;
 use super::request::JointFit;
 use super::setup::Setup;
-use crate::jobs::spec::{arr, finite, std3};
-use crate::jobs::{JobError, NT};
+use crate::jobs::spec::{finite, std3};
+use crate::jobs::{JobError, NT, SourceFit};
 use crate::physics::{BackgroundMode, PhysicsError, Pose, Readings, Vec3, fit_joint};
 
 /// Fit one dipole to `samples` (centre m and heading, world; readings T), with `setup`'s
@@ -40,8 +40,14 @@ pub(super) fn joint_fit(
         ),
         other => JobError::field(TITLE, "/samples", other.to_string()),
     })?;
-    let finite3 = |v: &Vec3| v.iter().all(|x| x.is_finite());
-    if !finite3(&fit.source.position) || !finite3(&fit.source.moment) || !finite3(&fit.background) {
+    let source = SourceFit::fitted(
+        &fit.source,
+        &fit.position_std,
+        &fit.moment_std,
+        fit.position_covariance.as_ref(),
+    )
+    .finite_covariance();
+    if !source.is_finite() || !fit.background.iter().all(|x| x.is_finite()) {
         return Err(JobError::field(
             TITLE,
             "/samples",
@@ -50,10 +56,7 @@ pub(super) fn joint_fit(
     }
     let nt = |v: &Vec3| [v.x / NT, v.y / NT, v.z / NT];
     Ok(JointFit {
-        source_position_m: arr(&fit.source.position),
-        moment_am2: arr(&fit.source.moment),
-        position_std_m: std3(&fit.position_std),
-        moment_std_am2: std3(&fit.moment_std),
+        source,
         background_nt: nt(&fit.background),
         background_std_nt: fit
             .background_std
@@ -64,11 +67,6 @@ pub(super) fn joint_fit(
         residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::NAN),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
-        position_covariance_m2: fit
-            .position_covariance
-            .as_ref()
-            .map(crate::jobs::spec::rows)
-            .filter(|m| m.iter().flatten().all(|x| x.is_finite())),
         sigma_nt: fit.sigma.and_then(|s| finite(s / NT)),
         sigma_dof: fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX)),
     })

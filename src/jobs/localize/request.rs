@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, V3, schema};
+use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, SourceFit, V3, schema};
 
 /// Per-sample method.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -67,20 +67,9 @@ pub const DEFAULT_MAX_RELATIVE_ERROR: f64 = 0.1;
 /// One source fitted to every sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JointFit {
-    /// Source position, m, world.
-    #[schema(value_type = schema::Vec3)]
-    pub source_position_m: V3,
-    /// Moment, A·m², world.
-    #[schema(value_type = schema::Vec3)]
-    pub moment_am2: V3,
-    /// Standard errors of the position, m, world axes.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Vec3>)]
-    pub position_std_m: Option<V3>,
-    /// Standard errors of the moment, A·m², world axes.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Vec3>)]
-    pub moment_std_am2: Option<V3>,
+    /// The source with its standard errors and position covariance.
+    #[serde(flatten)]
+    pub source: SourceFit,
     /// The background used (given) or fitted, nT, world.
     #[schema(value_type = schema::Vec3)]
     pub background_nt: V3,
@@ -97,10 +86,6 @@ pub struct JointFit {
     pub iterations: u32,
     /// Whether the fit converged.
     pub converged: bool,
-    /// Covariance of the position, m², world, 3 × 3 by rows.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Mat3>)]
-    pub position_covariance_m2: Option<crate::jobs::spec::M3>,
     /// The reading σ behind the standard errors, nT: `sigma_nt`, or the residuals' own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_nt: Option<f64>,

@@ -5,8 +5,10 @@
 //! Levenberg–Marquardt fit started from Euler's answer.
 
 use super::request::{DEFAULT_MAX_RELATIVE_ERROR, MIN_SIGMA_NT, Method};
-use crate::jobs::spec::{arr, finite, rows, std3};
-use crate::jobs::{Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, Status, V3};
+use crate::jobs::spec::{arr, finite, rows, v3};
+use crate::jobs::{
+    Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, SourceFit, Status, V3,
+};
 use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
@@ -113,12 +115,12 @@ impl Setup {
     /// heading, world; readings T, sensor frame. The lanes' arithmetic on one lane (bit for bit
     /// what a batch of the columns path gives the sample), or, when it finds the sample
     /// unfit, the checked path, which says why.
-    fn euler_row(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+    fn euler(&self, pose: &Pose, readings: &Readings) -> Result<Estimate, EulerError> {
         let out = self.one_lane(pose, readings);
         if out.ok[0] {
-            Ok(EulerRow::lane(&out, 0))
+            Ok(self.lane_estimate(&out, 0))
         } else {
-            self.euler_row_checked(pose, readings)
+            self.euler_checked(pose, readings)
         }
     }
 
@@ -132,9 +134,9 @@ impl Setup {
         }
     }
 
-    /// [`Setup::euler_row`] by `euler_at`, every check in its place: a sample the lanes found
-    /// unfit (not finite, singular) gets its error, or its row when it is fit after all.
-    fn euler_row_checked(&self, pose: &Pose, readings: &Readings) -> Result<EulerRow, EulerError> {
+    /// [`Setup::euler`] by `euler_at`, every check in its place: a sample the lanes found
+    /// unfit (not finite, singular) gets its error, or its estimate when it is fit after all.
+    fn euler_checked(&self, pose: &Pose, readings: &Readings) -> Result<Estimate, EulerError> {
         let rot = pose.rotation();
         // What the sensors saw: the covariance and residual are taken of it.
         let seen = self.gradiometer.undo_response(readings);
@@ -156,23 +158,59 @@ impl Setup {
                 euler_covariance(images, &t, &(b - bg), &sol, &rot, sigma)
                     .map(|c| (c.position, c.moment.diagonal()))
             });
-        Ok(EulerRow {
-            euler: SourceEstimate::from_euler_rotated(&sol, pose, &rot),
-            residual_nt: reading_residual_rms_local(&self.gradiometer, &seen, &local, &bg)
-                * (1.0 / NT),
+        Ok(self.located(
+            &SourceEstimate::from_euler_rotated(&sol, pose, &rot),
+            reading_residual_rms_local(&self.gradiometer, &seen, &local, &bg) * (1.0 / NT),
             covariance,
-        })
+        ))
+    }
+
+    /// Euler's answer for one sample as its estimate: the source (world frame), the RMS of its
+    /// readings' residual `residual_nt`, nT (not finite when the numbers overflow: left out),
+    /// and, when σ is known, the `covariance` of its position (m², world) and the variances of
+    /// its moment ((A·m²)², world axes), judged against `max_relative_error`.
+    #[inline]
+    fn located(
+        &self,
+        euler: &SourceEstimate,
+        residual_nt: f64,
+        covariance: Option<(Mat3, Vec3)>,
+    ) -> Estimate {
+        let mut e = Estimate::located(euler, finite(residual_nt));
+        if let Some((position, moment)) = &covariance {
+            e.position_std_m = Some(arr(&position.diagonal().map(f64::sqrt)));
+            e.moment_std_am2 = Some(arr(&moment.map(f64::sqrt)));
+            e.position_covariance_m2 = Some(rows(position));
+            e.diagnostics.sigma_nt = self.sigma.map(|s| s / NT);
+            self.judge(&mut e);
+        }
+        e
+    }
+
+    /// Lane `l` of the lanes' answer as its estimate.
+    #[inline]
+    fn lane_estimate<const L: usize>(&self, out: &EulerOut<L>, l: usize) -> Estimate {
+        let (position, moment) = out.source(l);
+        self.located(
+            &SourceEstimate {
+                position: position.into(),
+                moment: moment.into(),
+                range: out.range.0[l],
+                condition_number: out.condition_number.0[l],
+            },
+            out.residual_rms.0[l] * (1.0 / NT),
+            out.covariance.as_ref().map(|c| c.lane(l)),
+        )
     }
 
     /// One sample's estimate.
     pub fn estimate(&self, pose: &Pose, readings: &Readings) -> Estimate {
-        let row = match self.euler_row(pose, readings) {
-            Ok(row) => row,
+        let mut est = match self.euler(pose, readings) {
+            Ok(est) => est,
             Err(e) => return euler_failure(e),
         };
-        let mut est = row.estimate(self);
         if self.method == Method::Nonlinear {
-            self.refine(&mut est, &row, pose, readings);
+            self.refine(&mut est, pose, readings);
             self.judge(&mut est);
         }
         est.sanitized()
@@ -197,8 +235,8 @@ impl Setup {
     /// The estimate of Euler's checked path for one sample, and whether Euler found one of its
     /// numbers not finite.
     fn checked_outcome(&self, pose: &Pose, readings: &Readings) -> (Estimate, bool) {
-        match self.euler_row_checked(pose, readings) {
-            Ok(row) => (row.estimate(self).sanitized(), false),
+        match self.euler_checked(pose, readings) {
+            Ok(est) => (est.sanitized(), false),
             Err(e) => (euler_failure(e), e == EulerError::NonFinite),
         }
     }
@@ -277,15 +315,18 @@ impl Setup {
         readings: &Readings,
     ) -> (Estimate, bool) {
         if out.ok[l] {
-            (EulerRow::lane(out, l).estimate(self), false)
+            (self.lane_estimate(out, l), false)
         } else {
             self.checked_outcome(pose, readings)
         }
     }
 
-    /// The nonlinear fit started from Euler's answer, in place of it in `est`.
-    fn refine(&self, est: &mut Estimate, row: &EulerRow, pose: &Pose, readings: &Readings) {
-        let start = Dipole::new(row.euler.position, row.euler.moment);
+    /// The nonlinear fit started from Euler's answer `est`, in place of it.
+    fn refine(&self, est: &mut Estimate, pose: &Pose, readings: &Readings) {
+        let (Some(position), Some(moment)) = (est.source_position_m, est.moment_am2) else {
+            return;
+        };
+        let start = Dipole::new(v3(&position), v3(&moment));
         match fit_sample(
             &self.gradiometer,
             pose,
@@ -302,12 +343,13 @@ impl Setup {
                     .chain(fit.source.moment.iter())
                     .all(|v| v.is_finite()) =>
             {
-                est.source_position_m = Some(arr(&fit.source.position));
-                est.moment_am2 = Some(arr(&fit.source.moment));
-                est.range_m = Some((pose.centre - fit.source.position).norm());
-                est.position_std_m = std3(&fit.position_std);
-                est.moment_std_am2 = std3(&fit.moment_std);
-                est.position_covariance_m2 = fit.position_covariance.as_ref().map(rows);
+                let source = SourceFit::fitted(
+                    &fit.source,
+                    &fit.position_std,
+                    &fit.moment_std,
+                    fit.position_covariance.as_ref(),
+                );
+                est.set_source(source, &pose.centre);
                 est.diagnostics.sigma_nt = fit.sigma.and_then(|s| finite(s / NT));
                 est.diagnostics.sigma_dof =
                     fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX));
@@ -330,46 +372,6 @@ impl Setup {
                 est.status = Status::Failed;
                 est.diagnostics.message = Some(e.to_string());
             }
-        }
-    }
-}
-
-/// Euler's answer for one sample (world frame), the RMS of its readings' residual, nT (not
-/// finite when the numbers overflow), and, when σ is known, the covariance of its position
-/// (m², world) and the variances of its moment ((A·m²)², world axes).
-struct EulerRow {
-    euler: SourceEstimate,
-    residual_nt: f64,
-    covariance: Option<(Mat3, Vec3)>,
-}
-
-impl EulerRow {
-    #[inline]
-    fn estimate(&self, setup: &Setup) -> Estimate {
-        let mut e = Estimate::located(&self.euler, finite(self.residual_nt));
-        if let Some((position, moment)) = &self.covariance {
-            e.position_std_m = Some(arr(&position.diagonal().map(f64::sqrt)));
-            e.moment_std_am2 = Some(arr(&moment.map(f64::sqrt)));
-            e.position_covariance_m2 = Some(rows(position));
-            e.diagnostics.sigma_nt = setup.sigma.map(|s| s / NT);
-            setup.judge(&mut e);
-        }
-        e
-    }
-
-    /// Lane `l` of the lanes' answer.
-    #[inline]
-    fn lane<const L: usize>(out: &EulerOut<L>, l: usize) -> Self {
-        let (position, moment) = out.source(l);
-        Self {
-            euler: SourceEstimate {
-                position: position.into(),
-                moment: moment.into(),
-                range: out.range.0[l],
-                condition_number: out.condition_number.0[l],
-            },
-            residual_nt: out.residual_rms.0[l] * (1.0 / NT),
-            covariance: out.covariance.as_ref().map(|c| c.lane(l)),
         }
     }
 }
@@ -425,21 +427,21 @@ mod tests {
                     .map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
             };
             let (p, r) = sample_si(&spec);
-            let row = setup.euler_row(&p, &r).unwrap();
-            let e = &row.euler;
+            let est = setup.euler(&p, &r).unwrap();
+            let source = est.source().expect("located");
             let world = reading_residual_rms(
                 &setup.gradiometer,
                 &p,
                 &p.rotation(),
                 &r,
-                &Dipole::new(e.position, e.moment),
+                &Dipole::new(v3(&source.source_position_m), v3(&source.moment_am2)),
                 &setup.background,
             ) / NT;
-            assert!(row.residual_nt > 0.0);
+            let residual = est.diagnostics.residual_rms_nt.expect("finite");
+            assert!(residual > 0.0);
             assert!(
-                (row.residual_nt - world).abs() <= 1e-9 * world.max(1e-3),
-                "{i}: {} vs {world}",
-                row.residual_nt
+                (residual - world).abs() <= 1e-9 * world.max(1e-3),
+                "{i}: {residual} vs {world}"
             );
         }
     }
