@@ -710,7 +710,7 @@ async fn small(addr: &str, seconds: f64, concurrency: usize, rounds: usize) {
         rates.push((localize, healthz));
     }
     let mut sorted = ratios.clone();
-    let median = percentile(&mut sorted, 50.0);
+    let median = percentile(&mut sorted, 0.5);
     println!(
         "{}",
         json!({"mode": "small", "concurrency": concurrency, "seconds": seconds,

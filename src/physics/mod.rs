@@ -27,6 +27,8 @@
 //! - [`offsets`]: the offsets of all four sensors from attitudes near a source.
 //! - [`inversion`]: nonlinear per-sample and joint localisation with standard errors.
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
+//! - [`noise`]: a real survey's reading noise (white, common-mode, the INS attitude error and its
+//!   lever arm) as a 12 × 12 covariance, its Woodbury inverse, and the χ² p-value of a fit.
 
 pub mod array;
 pub mod calibration;
@@ -38,6 +40,7 @@ pub mod gradiometer;
 pub mod inversion;
 pub mod lane;
 pub mod lanes;
+pub mod noise;
 pub mod offsets;
 pub mod residual;
 pub mod sensitivity;
