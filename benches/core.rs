@@ -454,5 +454,46 @@ fn inversion(c: &mut Criterion) {
     grp.finish();
 }
 
-criterion_group!(benches, field, euler, calibration, inversion);
+/// Tensor Euler with a base level and a linear drift over a sliding window, the Earth's field in
+/// the readings: 4096 samples of the §4.1 line, windows of 10, 30 and 100 samples (the cost a
+/// sample should not depend on the window's length).
+fn window(c: &mut Criterion) {
+    use magtensor::physics::window::{Drift, euler_window};
+    const N: usize = 4096;
+    let g = CrossGradiometer::nominal(0.5).unwrap();
+    let model = FieldModel {
+        dipoles: vec![source()],
+        background: Vec3::new(2.1e-5, 1.5e-6, -4.4e-5),
+    };
+    let st = line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        N,
+        0.0,
+    )
+    .unwrap();
+    let readings = simulate(
+        &g,
+        &model,
+        &st,
+        Some(Noise {
+            sigma: 1e-11,
+            seed: 3,
+        }),
+    )
+    .unwrap();
+    let samples: Vec<_> = st.iter().copied().zip(readings).collect();
+    let times: Vec<f64> = (0..N).map(|i| i as f64 * 0.1).collect();
+    let corr = FirstOrderCorrection::new(&g).unwrap();
+    let mut grp = c.benchmark_group("window");
+    grp.throughput(Throughput::Elements(N as u64));
+    for len in [10, 30, 100] {
+        grp.bench_function(format!("euler_window_linear_{len}"), |b| {
+            b.iter(|| euler_window(&g, &corr, black_box(&samples), &times, len, Drift::Linear))
+        });
+    }
+    grp.finish();
+}
+
+criterion_group!(benches, field, euler, calibration, inversion, window);
 criterion_main!(benches);

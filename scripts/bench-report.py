@@ -12,6 +12,7 @@ and the toolchain it was measured with, and the command. Areas:
 
 Usage: bench-report.py --areas core,router,service,cli [--service FILE] [--cli FILE]
        [--criterion DIR] [--file BENCHMARKS.md]
+       bench-report.py --stamp AREA   (at the start of AREA's run: what it runs on)
 An area whose input is missing is left as it is.
 """
 
@@ -51,20 +52,34 @@ def sh(*cmd):
         return "unknown"
 
 
-def provenance(command):
+# What is measured: a change outside these paths does not change a figure.
+CODE = ["src", "benches", "examples", "proto", "build.rs", "Cargo.toml", "Cargo.lock"]
+
+
+def stamp():
+    """The commit, date, CPU and toolchain now: taken when an area is measured."""
     commit = sh("git", "rev-parse", "--short", "HEAD")
-    dirty = sh("git", "status", "--porcelain", "--untracked-files=no")
+    dirty = sh("git", "status", "--porcelain", "--", *CODE)
     if dirty and dirty != "unknown":
-        commit += " with uncommitted changes"
+        commit += " with uncommitted changes to the code"
     cpu = "unknown"
     for line in sh("lscpu").splitlines():
         if line.startswith("Model name:"):
             cpu = line.split(":", 1)[1].strip()
-    cpus = os.cpu_count()
-    rustc = sh("rustc", "--version").split(" (")[0]
-    date = datetime.date.today().isoformat()
-    return (f"Measured {date} on commit `{commit}`; CPU: {cpu}, {cpus} vCPUs; {rustc}. "
-            f"Command: `{command}`.")
+    return {"commit": commit, "date": datetime.date.today().isoformat(), "cpu": cpu,
+            "cpus": os.cpu_count(), "rustc": sh("rustc", "--version").split(" (")[0]}
+
+
+STAMPS = "target/bench-report"
+
+
+def provenance(area, command):
+    try:
+        s = json.load(open(os.path.join(STAMPS, f"{area}.stamp.json")))
+    except OSError:
+        s = stamp()
+    return (f"Measured {s['date']} on commit `{s['commit']}`; CPU: {s['cpu']}, {s['cpus']} vCPUs; "
+            f"{s['rustc']}. Command: `{command}`.")
 
 
 def criterion_median(root, bench_id):
@@ -105,6 +120,9 @@ CORE = [
     ("inversion/nonlinear_per_sample", "nonlinear per-sample fit (Euler start + LM, 6 parameters)", "—"),
     ("inversion/joint_100_stations", "joint fit, 100-station line, 6 parameters", "—"),
     ("inversion/joint_100_stations_with_background", "joint fit with the background (9 parameters)", "—"),
+    ("window/euler_window_linear_10", "tensor Euler with base level and drift, windows of 10 samples", "≥ 5×10⁶ /s"),
+    ("window/euler_window_linear_30", "the same, windows of 30 samples", "≥ 5×10⁶ /s"),
+    ("window/euler_window_linear_100", "the same, windows of 100 samples", "≥ 5×10⁶ /s"),
 ]
 
 ROUTER = [
@@ -128,7 +146,7 @@ def core_table(root, command):
         ns, elements = m
         rate = f"{sci(elements / ns * 1e9)} /s" if elements else "—"
         rows.append(f"| {what} (`{bench_id}`) | {duration(ns)} | {rate} | {target} |")
-    return found and "\n".join([provenance(command), ""] + rows)
+    return found and "\n".join([provenance("core", command), ""] + rows)
 
 
 def router_table(root, command):
@@ -140,7 +158,7 @@ def router_table(root, command):
             continue
         found += 1
         rows.append(f"| {what} (`{bench_id}`) | {duration(m[0])} |")
-    return found and "\n".join([provenance(command), ""] + rows)
+    return found and "\n".join([provenance("router", command), ""] + rows)
 
 
 def service_table(lines, command):
@@ -194,14 +212,14 @@ def service_table(lines, command):
                         f"(`loadgen small`) | {med('localize'):,.0f} / {med('healthz'):,.0f} rps: "
                         f"**{s['localize_over_healthz']:.3f}** (rounds {min(s['rounds']):.3f}–"
                         f"{max(s['rounds']):.3f}) | ≥ 0.8 |")
-    return "\n".join([provenance(command), ""] + rows)
+    return "\n".join([provenance("service", command), ""] + rows)
 
 
 def cli_table(lines, command):
     for line in lines:
         o = json.loads(line)
         if o.get("mode") == "cli":
-            return "\n".join([provenance(command), "",
+            return "\n".join([provenance("cli", command), "",
                               "| run | time | peak RSS |", "|---|---|---|",
                               f"| `magtensor localize` on {o['rows']:,} CSV rows ({o['bytes'] / 1e6:.0f} MB), Euler, "
                               f"CSV out | **{o['seconds']:.2f} s** ({o['rows'] / o['seconds'] / 1e6:.2f}×10⁶ rows/s) | "
@@ -210,10 +228,10 @@ def cli_table(lines, command):
 
 
 def replace(text, area, table):
-    pattern = re.compile(rf"(<!-- table:{area} -->\n).*?(\n<!-- /table:{area} -->)", re.S)
+    pattern = re.compile(rf"(<!-- table:{area} -->\n)(?:.*?\n)?(<!-- /table:{area} -->)", re.S)
     if not pattern.search(text):
         sys.exit(f"BENCHMARKS.md has no <!-- table:{area} --> … <!-- /table:{area} --> section")
-    return pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+    return pattern.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text)
 
 
 def main():
@@ -223,7 +241,12 @@ def main():
     p.add_argument("--service")
     p.add_argument("--cli")
     p.add_argument("--file", default="BENCHMARKS.md")
+    p.add_argument("--stamp", metavar="AREA", help="record the commit, date and CPU of AREA's run")
     a = p.parse_args()
+    if a.stamp:
+        os.makedirs(STAMPS, exist_ok=True)
+        json.dump(stamp(), open(os.path.join(STAMPS, f"{a.stamp}.stamp.json"), "w"))
+        return
     text = open(a.file).read()
     commands = {
         "core": "bash scripts/bench-report.sh core",

@@ -13,6 +13,7 @@ out=target/bench-report
 mkdir -p "$out"
 written=()
 for area in "${areas[@]}"; do
+  python3 scripts/bench-report.py --stamp "$area"
   case "$area" in
     core)
       cargo bench --bench core -- --warm-up-time 1 --measurement-time 3 >"$out/core.txt"

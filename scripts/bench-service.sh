@@ -11,8 +11,9 @@ CONCURRENCY="${BENCH_CONCURRENCY:-16}"
 # lockfile still on crates.io (oha 1.17's actix-web 4.19.0 was yanked), and without --locked its
 # newest dependencies may need a newer rustc than this machine's: OHA_VERSION picks another.
 need_oha() {
-  command -v oha >/dev/null 2>&1 || [ -x "$HOME/.cargo/bin/oha" ] ||
-    cargo install oha --locked ${OHA_VERSION:+--version "$OHA_VERSION"}
+  if ! command -v oha >/dev/null 2>&1 && ! [ -x "$HOME/.cargo/bin/oha" ]; then
+    cargo install oha --locked ${OHA_VERSION:+--version "$OHA_VERSION"} || return 1
+  fi
   OHA=$(command -v oha || echo "$HOME/.cargo/bin/oha")
 }
 cargo build --release --quiet --bin magtensor --example loadgen

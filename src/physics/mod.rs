@@ -29,6 +29,8 @@
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
 //! - [`noise`]: a real survey's reading noise (white, common-mode, the INS attitude error and its
 //!   lever arm) as a 12 × 12 covariance, its Woodbury inverse, and the χ² p-value of a fit.
+//! - [`window`]: tensor Euler with a base level (and drift) over a sliding window of samples,
+//!   in O(1) a sample.
 
 pub mod array;
 pub mod calibration;
@@ -46,6 +48,7 @@ pub mod residual;
 pub mod sensitivity;
 pub mod survey;
 pub mod uncertainty;
+pub mod window;
 
 pub use calibration::{
     BlindCalibration, CalibrationModel, CalibrationResult, Rotation, calibrate_blind,

@@ -142,6 +142,12 @@ impl SampleCovariance {
         Mat12::identity() * self.sigma2 + self.u * self.u.transpose()
     }
 
+    /// σ² (T²) and U (12 × 6, T) of Σ = σ² I + U Uᵀ: a covariance propagated through a linear
+    /// map J is σ² J Jᵀ + (J U)(J U)ᵀ.
+    pub fn low_rank(&self) -> (f64, &SMatrix<f64, 12, 6>) {
+        (self.sigma2, &self.u)
+    }
+
     /// Σ⁻¹ v (v in T; the answer in T⁻¹), by Woodbury.
     pub fn solve(&self, v: &Vec12) -> Vec12 {
         let w = self.inner.solve(&(self.u.transpose() * v));

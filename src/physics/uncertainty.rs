@@ -21,6 +21,7 @@
 
 use super::euler::{EulerSolution, FirstOrderCorrection, TWO_PI_OVER_MU0};
 use super::gradiometer::SensorResponse;
+use super::noise::SampleCovariance;
 use super::{Mat3, Vec3};
 
 /// The images (T_j, β_j) of the twelve unit readings, j = 3k + a (sensor k, axis a), through
@@ -122,6 +123,28 @@ pub fn euler_covariance(
 ) -> Option<EulerCovariance> {
     let j = euler_jacobian(images, t, b, sol)?;
     let c = j * j.transpose() * (sigma * sigma);
+    let world = |m: Mat3| rot * m * rot.transpose();
+    Some(EulerCovariance {
+        position: world(c.fixed_view::<3, 3>(0, 0).into()),
+        moment: world(c.fixed_view::<3, 3>(3, 3).into()),
+    })
+}
+
+/// The world-frame covariances of an Euler estimate (as [`euler_covariance`]) when the readings'
+/// noise is a sample's whole noise model `noise` (T², [`SampleCovariance`]: white, common-mode
+/// and the attitude error with its lever arm): J Σ Jᵀ = σ² J Jᵀ + (J U)(J U)ᵀ.
+pub fn euler_covariance_under(
+    images: &ReadingImages,
+    t: &Mat3,
+    b: &Vec3,
+    sol: &EulerSolution,
+    rot: &Mat3,
+    noise: &SampleCovariance,
+) -> Option<EulerCovariance> {
+    let j = euler_jacobian(images, t, b, sol)?;
+    let (sigma2, u) = noise.low_rank();
+    let ju = j * u;
+    let c = j * j.transpose() * sigma2 + ju * ju.transpose();
     let world = |m: Mat3| rot * m * rot.transpose();
     Some(EulerCovariance {
         position: world(c.fixed_view::<3, 3>(0, 0).into()),
@@ -255,5 +278,83 @@ mod tests {
         );
         // Not a trivial spread: the position moves by metres at 50 pT this far out.
         assert!(cov.position_error() > 0.05, "{}", cov.position_error());
+    }
+
+    /// With the Earth's field and an INS attitude error, Euler's spread over draws (the
+    /// gradiometer really turned by δ ~ N(0, σ_att²) per axis, white noise on top; the known
+    /// background taken out with the reported attitude) is the one the full noise model
+    /// predicts, and several times the one white noise alone would.
+    #[test]
+    fn the_attitude_error_s_spread_is_the_noise_model_s() {
+        use crate::physics::noise::{NoiseModel, SampleCovariance, attitude_jacobian_at};
+        use nalgebra::Rotation3;
+        let g = offsets();
+        let corr = FirstOrderCorrection::new(&g).unwrap();
+        let images = ReadingImages::new(&corr, None);
+        let earth = Vec3::new(2.1e-5, 1.5e-6, -4.4e-5);
+        let model = FieldModel {
+            background: earth,
+            ..scene()
+        };
+        let pose = Pose::with_attitude(Vec3::new(-40.0, 20.0, 60.0), [3.0, -4.0, 35.0]);
+        let rot = pose.rotation();
+        let noise = NoiseModel {
+            sigma: 0.02e-9,
+            sigma_common: 0.0,
+            attitude_sigma: 0.01_f64.to_radians(),
+        };
+        let cov_noise =
+            SampleCovariance::new(&noise, &attitude_jacobian_at(&g, &model, &pose).unwrap())
+                .unwrap();
+        let clean = g.readings(&model, &pose).unwrap();
+        let locate = |x: &[Vec3; 4]| {
+            let (sol, _) = euler_at(
+                &g,
+                &pose,
+                &rot,
+                x,
+                &earth,
+                OffsetHandling::FirstOrder(&corr),
+            )
+            .unwrap();
+            SourceEstimate::from_euler_rotated(&sol, &pose, &rot)
+        };
+        let truth = locate(&clean);
+        let (t, b) = corr.apply(&clean);
+        let sol = euler(&t, &(b - rot.transpose() * earth)).unwrap();
+        let b_anomaly = b - rot.transpose() * earth;
+        let full = euler_covariance_under(&images, &t, &b_anomaly, &sol, &rot, &cov_noise).unwrap();
+        let white = euler_covariance(&images, &t, &b_anomaly, &sol, &rot, noise.sigma).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(26);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let n = 2000;
+        let mut sum = Vec3::zeros();
+        for _ in 0..n {
+            let d = Vec3::from_fn(|_, _| unit.sample(&mut rng) * noise.attitude_sigma);
+            let turned = rot * Rotation3::new(d).matrix();
+            let mut x: [Vec3; 4] = std::array::from_fn(|k| {
+                turned.transpose() * model.field(&(pose.centre + turned * g.sensor_position(k)))
+            });
+            for v in &mut x {
+                for c in v.iter_mut() {
+                    *c += unit.sample(&mut rng) * noise.sigma;
+                }
+            }
+            let e = locate(&x).position - truth.position;
+            sum += e.component_mul(&e);
+        }
+        let (std_full, std_white) = (full.position_std(), white.position_std());
+        for i in 0..3 {
+            let rms = (sum[i] / n as f64).sqrt();
+            let ratio = rms / std_full[i];
+            assert!(
+                (0.9..1.1).contains(&ratio),
+                "axis {i}: RMS error/std {ratio}"
+            );
+            assert!(
+                rms / std_white[i] > 3.0,
+                "axis {i}: white noise alone explains it"
+            );
+        }
     }
 }
