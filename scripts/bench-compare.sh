@@ -24,21 +24,11 @@ cargo build --release --quiet --bin magtensor --example loadgen
 cp target/release/magtensor "$out/magtensor-head"
 LOADGEN=./target/release/examples/loadgen
 
-serve() { # serve BINARY LOG: sets $pid and $where
-  "$1" serve --listen 127.0.0.1:0 --log-format json --log warn,magtensor=info >"$2" 2>&1 &
-  pid=$!
-  for _ in $(seq 1 100); do
-    where=$(grep -o '"addr":"[0-9.:]*"' "$2" | head -n1 | cut -d'"' -f4 || true)
-    [ -n "$where" ] && return 0
-    sleep 0.1
-  done
-  echo "server $1 did not start" >&2
-  exit 1
-}
-serve "$out/magtensor-base" "$out/base.log"
-base_pid=$pid base_addr=$where
-serve "$out/magtensor-head" "$out/head.log"
-head_pid=$pid head_addr=$where
+source scripts/lib.sh
+MAGTENSOR_BIN="$out/magtensor-base" start
+base_pid=$server base_addr=$addr
+MAGTENSOR_BIN="$out/magtensor-head" start
+head_pid=$server head_addr=$addr
 trap 'kill $base_pid $head_pid 2>/dev/null || true' EXIT
 
 results="$out/results.jsonl"
