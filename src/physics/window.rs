@@ -22,8 +22,9 @@
 //! the transposes).
 //!
 //! Every term is a sum over the window's samples, so a sliding window updates its sums in O(1)
-//! a sample whatever its length; the sums are made afresh every [`REFRESH`] steps (and about a
-//! reference sample, which the base level absorbs) so that rounding does not build up. The
+//! a sample whatever its length; the sums are made afresh every [`REFRESH`] steps or four window
+//! lengths, whichever is more (remaking them then costs at most a quarter of a sample's update),
+//! about a reference sample (which the base level absorbs), so that rounding does not build up. The
 //! moment of each sample then follows from its own centre field less the base level at its
 //! time (Eq 6).
 
@@ -39,7 +40,8 @@ pub enum Drift {
     Linear,
 }
 
-/// Sliding steps between two fresh computations of a window's sums.
+/// The fewest sliding steps between two fresh computations of a window's sums (a window of
+/// `len` samples waits 4 `len` steps when that is more).
 pub const REFRESH: usize = 256;
 
 /// The largest condition number (1-norm) of S the solution is given for.
@@ -240,6 +242,7 @@ pub fn euler_window(
         .collect();
     let n = samples.len();
     let len = len.max(1);
+    let refresh = REFRESH.max(4 * len);
     let mut out = Vec::with_capacity(n);
     let mut window: Option<(usize, Sums, usize)> = None; // (first, sums, steps since fresh)
     for i in 0..n {
@@ -252,7 +255,7 @@ pub fn euler_window(
             continue;
         }
         let sums = match window.take() {
-            Some((prev, mut sums, steps)) if prev + 1 == first && steps < REFRESH => {
+            Some((prev, mut sums, steps)) if prev + 1 == first && steps < refresh => {
                 // Slide by one: the sample that left, the one that came.
                 if let (Some(gone), Some(new)) = (&terms[prev], &terms[end - 1]) {
                     sums.add(gone, -1.0);
@@ -481,21 +484,28 @@ mod tests {
     fn sliding_sums_are_the_window_solved_afresh() {
         let (g, samples, times, _) = line(0.5, 1200, 1e-9, 0.05e-9);
         let c = FirstOrderCorrection::new(&g).unwrap();
-        let len = 31;
-        let slid = euler_window(&g, &c, &samples, &times, len, Drift::Linear).unwrap();
-        for (i, a) in slid.iter().enumerate() {
-            let first = window_start(i, samples.len(), len);
-            let w = first..first + len;
-            let alone =
-                euler_window(&g, &c, &samples[w.clone()], &times[w], len, Drift::Linear).unwrap();
-            let b = alone[i - first].as_ref().unwrap();
-            let a = a.as_ref().unwrap();
-            assert_eq!((a.first, a.len), (first, len));
-            let range = (samples[first].0.centre - b.position).norm();
-            let dp = (a.position - b.position).norm();
-            assert!(dp <= 1e-6 * range, "{i}: {} vs {}", a.position, b.position);
-            let db = (a.background - b.background).norm();
-            assert!(db <= 1e-9 * b.background.norm(), "{i}");
+        for len in [31, 100] {
+            let slid = euler_window(&g, &c, &samples, &times, len, Drift::Linear).unwrap();
+            for (i, a) in slid.iter().enumerate() {
+                let first = window_start(i, samples.len(), len);
+                let w = first..first + len;
+                let alone =
+                    euler_window(&g, &c, &samples[w.clone()], &times[w], len, Drift::Linear)
+                        .unwrap();
+                let b = alone[i - first].as_ref().unwrap();
+                let a = a.as_ref().unwrap();
+                assert_eq!((a.first, a.len), (first, len));
+                let range = (samples[first].0.centre - b.position).norm();
+                let dp = (a.position - b.position).norm();
+                assert!(
+                    dp <= 1e-6 * range,
+                    "{len} {i}: {} vs {}",
+                    a.position,
+                    b.position
+                );
+                let db = (a.background - b.background).norm();
+                assert!(db <= 1e-9 * b.background.norm(), "{len} {i}");
+            }
         }
     }
 
