@@ -4,10 +4,10 @@
 //! moves every reading at once and, through the lever arm, each sensor differently.
 //!
 //! Units and frames: readings T, sensor frame (s1..s4, x y z each: index 3k + i); the attitude
-//! error δ rad, gradiometer frame, R_true = R̂·exp([δ]×) with R̂ the reported attitude. To first
+//! error δ rad, gradiometer frame, R_true = R̂·exp(\[δ\]×) with R̂ the reported attitude. To first
 //! order sensor k's reading moves by J_k δ,
 //!
-//!   J_k = C_k ( [v_k]× − R̂ᵀ G(p_k) R̂ [s_k]× ),   v_k = R̂ᵀ B(p_k),
+//!   J_k = C_k ( \[v_k\]× − R̂ᵀ G(p_k) R̂ \[s_k\]× ),   v_k = R̂ᵀ B(p_k),
 //!
 //! B the whole field (the Earth's included) and G its gradient at the sensor p_k, s_k the
 //! sensor's place in the gradiometer frame (offsets included), C_k its gain. The first term is
@@ -55,7 +55,7 @@ impl NoiseModel {
     }
 }
 
-/// [a]×, the cross-product matrix: [a]× b = a × b.
+/// \[a\]×, the cross-product matrix: \[a\]× b = a × b.
 fn cross(a: &Vec3) -> Mat3 {
     Mat3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
 }

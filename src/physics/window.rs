@@ -16,7 +16,7 @@
 //! the 3 × 3 system
 //!
 //!   S r0 = q,   S = Σ G_iᵀG_i − Aᵀ M⁻¹ A,   q = Σ G_iᵀ y_i − Aᵀ M⁻¹ (Σ y_i; Σ τ_i y_i),
-//!   A = (Σ G_i; Σ τ_i G_i),   M = [[K, Σ τ_i], [Σ τ_i, Σ τ_i²]]   (constant: M = [K], A = Σ G_i)
+//!   A = (Σ G_i; Σ τ_i G_i),   M = \[\[K, Σ τ_i\], \[Σ τ_i, Σ τ_i²\]\]   (constant: M = \[K\], A = Σ G_i)
 //!
 //! (M⁻¹ acting on each axis; G_i is the measured tensor, symmetric only to its noise, hence
 //! the transposes).

@@ -8,7 +8,7 @@ use crate::physics::lane::{
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::{Mat3, Vec3};
 
-/// The covariances of [`uncertainty`](super::uncertainty), world frame, `L` stations.
+/// The covariances of [`uncertainty`](crate::physics::uncertainty), world frame, `L` stations.
 #[derive(Debug, Clone, Copy)]
 pub struct CovarianceLanes<const L: usize> {
     /// Of the source position, m²: xx, xy, xz, yy, yz, zz.

@@ -12,7 +12,7 @@ use crate::physics::lane::{
 /// (a heading, R = Rz(ψ)) or [`Tilted`] (roll, pitch and heading, any R). The level form is the
 /// common case and costs less; a station is run in the form its pose needs. The frame keeps the
 /// angles; [`Frame::turn`] makes their sines and cosines inside the vectorised code, four
-/// stations at once ([`degrees`](super::degrees)).
+/// stations at once ([`degrees`](crate::physics::degrees)).
 pub trait Frame<const L: usize>: Copy {
     /// The rotations the angles give.
     type Turn: Turn<L>;
@@ -191,7 +191,7 @@ impl<const L: usize> Turn<L> for TiltedTurn<L> {
     }
 }
 
-/// `L` stations: what [`EulerLanes::run`] reads.
+/// `L` stations: what [`EulerLanes::run`](super::EulerLanes::run) reads.
 #[derive(Debug, Clone, Copy)]
 pub struct StationLanes<const L: usize, F> {
     /// Centre of the gradiometer, m, world.
