@@ -19,6 +19,17 @@ fn source() -> Dipole {
     Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6))
 }
 
+/// `n` level stations of the paper's §4.1 line: (−300, 20, 100) to (300, 20, 100) m, heading 0.
+fn paper_line(n: usize) -> Vec<magtensor::physics::Pose> {
+    line_stations(
+        Vec3::new(-300.0, 20.0, 100.0),
+        Vec3::new(300.0, 20.0, 100.0),
+        n,
+        0.0,
+    )
+    .unwrap()
+}
+
 fn points(n: usize) -> Vec<Vec3> {
     (0..n)
         .map(|i| {
@@ -61,13 +72,7 @@ fn field(c: &mut Criterion) {
 fn euler(c: &mut Criterion) {
     const N: usize = 4096;
     let g = CrossGradiometer::nominal(0.5).unwrap();
-    let st = line_stations(
-        Vec3::new(-300.0, 20.0, 100.0),
-        Vec3::new(300.0, 20.0, 100.0),
-        N,
-        0.0,
-    )
-    .unwrap();
+    let st = paper_line(N);
     let readings = simulate(&g, &FieldModel::single(source()), &st, None).unwrap();
     let mut grp = c.benchmark_group("euler");
     grp.throughput(Throughput::Elements(N as u64));
@@ -390,13 +395,7 @@ fn instrument_calibration(c: &mut Criterion) {
 fn inversion(c: &mut Criterion) {
     let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
     let model = FieldModel::single(source());
-    let st = line_stations(
-        Vec3::new(-300.0, 20.0, 100.0),
-        Vec3::new(300.0, 20.0, 100.0),
-        100,
-        0.0,
-    )
-    .unwrap();
+    let st = paper_line(100);
     let readings = simulate(
         &g,
         &model,
@@ -465,13 +464,7 @@ fn window(c: &mut Criterion) {
         dipoles: vec![source()],
         background: Vec3::new(2.1e-5, 1.5e-6, -4.4e-5),
     };
-    let st = line_stations(
-        Vec3::new(-300.0, 20.0, 100.0),
-        Vec3::new(300.0, 20.0, 100.0),
-        N,
-        0.0,
-    )
-    .unwrap();
+    let st = paper_line(N);
     let readings = simulate(
         &g,
         &model,
