@@ -323,52 +323,52 @@ fn term(
         .then_some(term)
 }
 
-/// The window solution of samples `first..first + len` solved afresh by a plain least squares
-/// of the stacked equations (SVD of the 3K × 6 or 3K × 9 system in scaled units): the reference
-/// the sums are tested against, and a check for callers that want one window alone.
-pub fn window_least_squares(
-    gradiometer: &CrossGradiometer,
-    correction: &FirstOrderCorrection,
-    samples: &[(Pose, Readings)],
-    times: &[f64],
-    drift: Drift,
-) -> Option<(Vec3, Vec3, Option<Vec3>)> {
-    use nalgebra::DMatrix;
-    let terms: Vec<Term> = samples
-        .iter()
-        .zip(times)
-        .map(|((p, r), &t)| term(gradiometer, correction, p, r, t))
-        .collect::<Option<_>>()?;
-    let k = terms.len();
-    let cols = if drift == Drift::Linear { 9 } else { 6 };
-    let t_ref = terms.first()?.time;
-    // Unknowns in nT and m, residuals in nT: G r0 + 3 B0 + 3 τ Ḃ0 = y.
-    let mut a = DMatrix::zeros(3 * k, cols);
-    let mut y = DMatrix::zeros(3 * k, 1);
-    for (i, t) in terms.iter().enumerate() {
-        let yi = (t.tensor * t.centre + t.field3) * 1e9;
-        for row in 0..3 {
-            for col in 0..3 {
-                a[(3 * i + row, col)] = t.tensor[(row, col)] * 1e9;
-            }
-            a[(3 * i + row, 3 + row)] = 3.0;
-            if drift == Drift::Linear {
-                a[(3 * i + row, 6 + row)] = 3.0 * (t.time - t_ref);
-            }
-            y[(3 * i + row, 0)] = yi[row];
-        }
-    }
-    let x = a.svd(true, true).solve(&y, 1e-15).ok()?;
-    let position = Vec3::new(x[0], x[1], x[2]);
-    let b0 = Vec3::new(x[3], x[4], x[5]) * 1e-9;
-    let d = (drift == Drift::Linear).then(|| Vec3::new(x[6], x[7], x[8]) * 1e-9);
-    Some((position, b0, d))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::physics::{Dipole, FieldModel, Noise, simulate};
+
+    /// The window of `samples` solved afresh by a plain least squares of the stacked equations
+    /// (SVD of the 3K × 6 or 3K × 9 system in scaled units): the independent route the sums are
+    /// tested against. Position m, B0 at the first sample's time T, Ḃ0 T/s.
+    fn window_least_squares(
+        gradiometer: &CrossGradiometer,
+        correction: &FirstOrderCorrection,
+        samples: &[(Pose, Readings)],
+        times: &[f64],
+        drift: Drift,
+    ) -> Option<(Vec3, Vec3, Option<Vec3>)> {
+        use nalgebra::DMatrix;
+        let terms: Vec<Term> = samples
+            .iter()
+            .zip(times)
+            .map(|((p, r), &t)| term(gradiometer, correction, p, r, t))
+            .collect::<Option<_>>()?;
+        let k = terms.len();
+        let cols = if drift == Drift::Linear { 9 } else { 6 };
+        let t_ref = terms.first()?.time;
+        // Unknowns in nT and m, residuals in nT: G r0 + 3 B0 + 3 τ Ḃ0 = y.
+        let mut a = DMatrix::zeros(3 * k, cols);
+        let mut y = DMatrix::zeros(3 * k, 1);
+        for (i, t) in terms.iter().enumerate() {
+            let yi = (t.tensor * t.centre + t.field3) * 1e9;
+            for row in 0..3 {
+                for col in 0..3 {
+                    a[(3 * i + row, col)] = t.tensor[(row, col)] * 1e9;
+                }
+                a[(3 * i + row, 3 + row)] = 3.0;
+                if drift == Drift::Linear {
+                    a[(3 * i + row, 6 + row)] = 3.0 * (t.time - t_ref);
+                }
+                y[(3 * i + row, 0)] = yi[row];
+            }
+        }
+        let x = a.svd(true, true).solve(&y, 1e-15).ok()?;
+        let position = Vec3::new(x[0], x[1], x[2]);
+        let b0 = Vec3::new(x[3], x[4], x[5]) * 1e-9;
+        let d = (drift == Drift::Linear).then(|| Vec3::new(x[6], x[7], x[8]) * 1e-9);
+        Some((position, b0, d))
+    }
 
     const EARTH: [f64; 3] = [2.1e-5, 1.5e-6, -4.4e-5];
     const DRIFT_DIRECTION: [f64; 3] = [1.0, -0.5, 0.3];
