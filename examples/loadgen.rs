@@ -23,7 +23,7 @@
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeRequest, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
 use magtensor::physics::{
@@ -94,8 +94,10 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
         sample_columns: None,
         method,
         joint: false,
+        background: Some(BackgroundSpec::None),
         background_nt: None,
         estimate_background: false,
+        noise: None,
         sigma_nt: None,
         max_relative_error: None,
     }
@@ -396,7 +398,7 @@ async fn stream(addr: &str, n: usize, batch: usize, columns: bool) {
             }
         })
         .collect();
-    let config = request::stream_config(&gradiometer(), Method::Euler, None, None);
+    let config = request::stream_config(&gradiometer(), Method::Euler, &BackgroundSpec::None, None);
     let mut client = grpc(addr).await;
     let t = Instant::now();
     let outbound = tokio_stream::iter(std::iter::once(config).chain(msgs));
@@ -866,9 +868,7 @@ pub fn stages(n: usize) {
     let setup = magtensor::jobs::localize::Setup::new(
         &parsed.gradiometer,
         parsed.method,
-        None,
-        None,
-        None,
+        &parsed.terms(),
         "",
         "x",
     )

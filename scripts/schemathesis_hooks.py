@@ -17,8 +17,12 @@ CROSS_FIELD_RULES = (
     "|offset| must be smaller than half_baseline_m",
     # A sensor on the source: the dipole field is singular there (source vs. stations).
     "is at a source",
-    # The background is a parameter of the joint fit.
-    "needs joint = true",
+    # The background: a per-sample method must be told it; only the joint fit estimates it
+    # (a constant one); a known field and an estimated one exclude each other.
+    "say what the readings carry besides the anomaly",
+    "the background is estimated by the joint fit",
+    "the joint fit fits a constant background",
+    "background_nt says the background is known",
     # Calibration: the attitudes must differ; blind calibration is exact only.
     "the rotations must not all have the same attitude",
     "blind calibration (no source) uses the exact model",

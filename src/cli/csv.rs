@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{BufReader, IsTerminal, Read, Write};
 
 use super::output::Output;
-use super::{CliMethod, Failure, FileFormat, LocalizeArgs};
+use super::{CliBackground, CliMethod, Failure, FileFormat, LocalizeArgs};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse, localize};
 use crate::jobs::simulate::SimulateResponse;
@@ -113,8 +113,58 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         };
         body.insert("method".into(), serde_json::json!(name));
     }
-    if let Some(s) = args.sigma_nt {
-        body.insert("sigma_nt".into(), serde_json::json!(s));
+    match (args.sigma_nt, args.sigma_common_nt, args.attitude_sigma_deg) {
+        (Some(s), None, None) => {
+            body.insert("sigma_nt".into(), serde_json::json!(s));
+        }
+        (Some(s), common, attitude) => {
+            body.remove("sigma_nt");
+            let mut noise = serde_json::json!({ "sigma_nt": s });
+            if let Some(c) = common {
+                noise["sigma_common_nt"] = serde_json::json!(c);
+            }
+            if let Some(a) = attitude {
+                noise["attitude_sigma_deg"] = serde_json::json!(a);
+            }
+            body.insert("noise".into(), noise);
+        }
+        (None, None, None) => {}
+        (None, _, _) => {
+            return Err(Failure::refused(
+                "--sigma-common-nt and --attitude-sigma-deg are terms of a noise model: give \
+                 --sigma-nt too",
+            ));
+        }
+    }
+    let background = match (args.background, &args.background_nt) {
+        (Some(CliBackground::None), Some(_)) => {
+            return Err(Failure::refused(
+                "--background none and --background-nt disagree: give one",
+            ));
+        }
+        (Some(CliBackground::None), None) => Some(serde_json::json!({ "mode": "none" })),
+        (Some(CliBackground::Known), None) => {
+            return Err(Failure::refused(
+                "--background known needs --background-nt x,y,z",
+            ));
+        }
+        (_, Some(field)) => {
+            let mut known = serde_json::json!({ "mode": "known", "field_nt": field });
+            if let Some(s) = args.background_sigma_nt {
+                known["sigma_nt"] = serde_json::json!(s);
+            }
+            Some(known)
+        }
+        (None, None) => None,
+    };
+    if args.background_sigma_nt.is_some() && args.background_nt.is_none() {
+        return Err(Failure::refused(
+            "--background-sigma-nt is the σ of a known background: give --background-nt too",
+        ));
+    }
+    if let Some(b) = background {
+        body.remove("background_nt");
+        body.insert("background".into(), b);
     }
     if let Some(r) = args.max_relative_error {
         body.insert("max_relative_error".into(), serde_json::json!(r));

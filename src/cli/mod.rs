@@ -93,6 +93,13 @@ pub enum CliMethod {
     Nonlinear,
 }
 
+/// The background mode, for `--background`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CliBackground {
+    None,
+    Known,
+}
+
 /// `magtensor localize` options.
 #[derive(Debug, Clone, Args)]
 pub struct LocalizeArgs {
@@ -114,6 +121,27 @@ pub struct LocalizeArgs {
     /// CSV: reading noise σ, nT (standard errors for every estimate).
     #[arg(long)]
     pub sigma_nt: Option<f64>,
+    /// CSV: the noise model's common-mode σ_c, nT per axis (with --sigma-nt).
+    #[arg(long)]
+    pub sigma_common_nt: Option<f64>,
+    /// CSV: the noise model's attitude error σ_att, degrees per axis (with --sigma-nt).
+    #[arg(long)]
+    pub attitude_sigma_deg: Option<f64>,
+    /// CSV: what the readings carry besides the anomaly: `none` (the background was removed)
+    /// or `known` (with --background-nt). A per-sample method needs one, here or in --request.
+    #[arg(long, value_enum)]
+    pub background: Option<CliBackground>,
+    /// CSV: the known background, nT, world: three numbers `x,y,z` (implies --background known).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 3,
+        allow_negative_numbers = true
+    )]
+    pub background_nt: Option<Vec<f64>>,
+    /// CSV: the known background's σ, nT per axis.
+    #[arg(long)]
+    pub background_sigma_nt: Option<f64>,
     /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
     #[arg(long)]
     pub max_relative_error: Option<f64>,
@@ -217,11 +245,17 @@ pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
                 || args.half_baseline_m.is_some()
                 || args.method.is_some()
                 || args.sigma_nt.is_some()
+                || args.sigma_common_nt.is_some()
+                || args.attitude_sigma_deg.is_some()
+                || args.background.is_some()
+                || args.background_nt.is_some()
+                || args.background_sigma_nt.is_some()
                 || args.max_relative_error.is_some();
             if csv_only {
                 return Err(Failure::refused(
-                    "--request, --half-baseline-m, --method, --sigma-nt and --max-relative-error \
-                     are for CSV input; a JSON body holds them itself",
+                    "--request, --half-baseline-m, --method, --sigma-nt, --sigma-common-nt, \
+                     --attitude-sigma-deg, --background, --background-nt, --background-sigma-nt \
+                     and --max-relative-error are for CSV input; a JSON body holds them itself",
                 ));
             }
             if output == FileFormat::Json {

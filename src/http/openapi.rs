@@ -69,6 +69,7 @@ impl utoipa::Modify for Refine {
     fn modify(&self, doc: &mut OpenApi) {
         lift_descriptions(doc);
         exclusive_fields(doc);
+        closed_variants(doc, "BackgroundSpec");
         for (path, name, body) in EXAMPLES {
             let Ok(value) = serde_json::from_str::<serde_json::Value>(body) else {
                 continue;
@@ -197,6 +198,23 @@ fn exclusive_fields(doc: &mut OpenApi) {
                 .extensions
                 .get_or_insert_with(Default::default)
                 .insert("oneOf".into(), one_of);
+        }
+    }
+}
+
+/// utoipa leaves the variants of a tagged enum open; the job refuses a field of another mode
+/// (`{"mode": "none", "field_nt": …}`), so each variant says it takes only its own fields.
+fn closed_variants(doc: &mut OpenApi, name: &str) {
+    use utoipa::openapi::schema::AdditionalProperties;
+    let Some(components) = doc.components.as_mut() else {
+        return;
+    };
+    if let Some(RefOr::T(Schema::OneOf(one_of))) = components.schemas.get_mut(name) {
+        for item in &mut one_of.items {
+            if let RefOr::T(Schema::Object(object)) = item {
+                object.additional_properties =
+                    Some(Box::new(AdditionalProperties::FreeForm(false)));
+            }
         }
     }
 }

@@ -17,6 +17,7 @@ use super::euler::{
 };
 use super::fit::{FitOutcome, Residuals, least_squares};
 use super::gradiometer::{CrossGradiometer, Pose, Readings};
+use super::noise::{Mat12, SampleCovariance};
 use super::{Mat3, PhysicsError, Vec3, check_finite};
 
 /// How the joint fit treats the uniform background field (T, world).
@@ -50,6 +51,39 @@ pub struct NonlinearFit {
     pub residual_rms: f64,
     pub iterations: usize,
     pub converged: bool,
+    /// χ² of the residuals under the known noise (Σ rᵀΣ⁻¹r, or RSS/σ² for white noise of a
+    /// given σ); `None` when σ was estimated from the residuals.
+    pub chi2: Option<f64>,
+    /// Degrees of freedom of χ²: readings less parameters.
+    pub dof: usize,
+}
+
+/// How the readings of a fit are weighted.
+#[derive(Debug, Clone, Copy)]
+pub enum Weights<'a> {
+    /// Independent noise σ (T) on every reading, or (`None`) σ estimated from the residuals.
+    Sigma(Option<f64>),
+    /// Each sample's whole noise model Σ (one for every sample, or one for all): generalised
+    /// least squares, r → L⁻¹ r with Σ = L Lᵀ.
+    Noise(&'a [SampleCovariance]),
+}
+
+impl From<Option<f64>> for Weights<'_> {
+    fn from(sigma: Option<f64>) -> Self {
+        Weights::Sigma(sigma)
+    }
+}
+
+/// L⁻¹ (1/nT) of each sample's Σ = L Lᵀ (nT²): what whitens its twelve residuals (nT).
+fn whitening(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
+    noise
+        .iter()
+        .map(|n| {
+            let dense = n.dense() * (NT * NT);
+            let l = nalgebra::Cholesky::new(dense)?.l();
+            l.try_inverse()
+        })
+        .collect()
 }
 
 const NT: f64 = 1e9;
@@ -73,6 +107,8 @@ pub(crate) struct SourceProblem<'a> {
     background: Vec3,
     fit_delta_h: bool,
     fit_background: bool,
+    /// L⁻¹ of each station's Σ (1/nT), or of one Σ for all: the residuals are whitened.
+    whiten: Option<Vec<Mat12>>,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -106,6 +142,27 @@ impl<'a> SourceProblem<'a> {
             background,
             fit_delta_h,
             fit_background,
+            whiten: None,
+        }
+    }
+
+    /// The whitening of station `i`'s twelve rows, if any.
+    fn whitener(&self, i: usize) -> Option<&Mat12> {
+        self.whiten.as_ref().map(|w| &w[i.min(w.len() - 1)])
+    }
+
+    /// The residuals at `x`, nT, before any whitening.
+    fn raw_residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        let (d, dh, bg) = self.unpack(x);
+        for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
+            for (k, reading) in r.iter().enumerate() {
+                let mut b = st.rt[k] * (d.field(&Self::sensor(st, k, dh)) + bg);
+                if let Some(biases) = &self.biases {
+                    b += biases[k];
+                }
+                out.fixed_rows_mut::<3>(12 * i + 3 * k)
+                    .copy_from(&((reading - b) * NT));
+            }
         }
     }
 
@@ -160,15 +217,13 @@ impl Residuals for SourceProblem<'_> {
         12 * self.stations.len()
     }
     fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
-        let (d, dh, bg) = self.unpack(x);
-        for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
-            for (k, reading) in r.iter().enumerate() {
-                let mut b = st.rt[k] * (d.field(&Self::sensor(st, k, dh)) + bg);
-                if let Some(biases) = &self.biases {
-                    b += biases[k];
+        self.raw_residuals(x, out);
+        if self.whiten.is_some() {
+            for i in 0..self.stations.len() {
+                if let Some(w) = self.whitener(i) {
+                    let white = w * out.fixed_rows::<12>(12 * i);
+                    out.fixed_rows_mut::<12>(12 * i).copy_from(&white);
                 }
-                out.fixed_rows_mut::<3>(12 * i + 3 * k)
-                    .copy_from(&((reading - b) * NT));
             }
         }
     }
@@ -195,6 +250,11 @@ impl Residuals for SourceProblem<'_> {
                     jac.fixed_view_mut::<3, 3>(row, bi).copy_from(&(rt * -NT));
                 }
             }
+            if let Some(w) = self.whitener(i) {
+                let n = jac.ncols();
+                let white = w * jac.view((12 * i, 0), (12, n));
+                jac.view_mut((12 * i, 0), (12, n)).copy_from(&white);
+            }
         }
     }
 }
@@ -208,6 +268,51 @@ pub(crate) fn solve(
     let out = least_squares(problem, x0, sigma.map(|s| s * NT));
     let (d, dh, bg) = problem.unpack(&out.x);
     (out, d, dh, bg)
+}
+
+/// Solve `problem` from `x0` weighted by `weights`, into the fit's answer.
+fn solve_weighted(
+    mut problem: SourceProblem<'_>,
+    x0: DVector<f64>,
+    weights: Weights<'_>,
+) -> Result<NonlinearFit, PhysicsError> {
+    let m = problem.n_residuals();
+    let dof = m.saturating_sub(problem.n_params());
+    match weights {
+        Weights::Sigma(sigma) => {
+            check_sigma(sigma)?;
+            let (out, d, _, bg) = solve(&problem, x0, sigma);
+            let mut fit = to_fit(&problem, &out, d, bg);
+            fit.chi2 = sigma.map(|s| {
+                let z = out.residual_rms / (s * NT);
+                z * z * m as f64
+            });
+            fit.dof = dof;
+            Ok(fit)
+        }
+        Weights::Noise(noise) => {
+            if noise.is_empty() || (noise.len() != 1 && noise.len() != problem.stations.len()) {
+                return Err(PhysicsError::NoSamples);
+            }
+            problem.whiten = Some(whitening(noise).ok_or(PhysicsError::InvalidSigma(f64::NAN))?);
+            // Whitened residuals have unit variance: σ = 1 in them.
+            let out = least_squares(&problem, x0, Some(1.0));
+            let (d, _, bg) = problem.unpack(&out.x);
+            let mut fit = to_fit(&problem, &out, d, bg);
+            let mut raw = DVector::zeros(m);
+            problem.raw_residuals(&out.x, &mut raw);
+            let rss = raw.norm_squared();
+            fit.residual_rms = if rss.is_finite() {
+                (rss / m as f64).sqrt() / NT
+            } else {
+                f64::INFINITY
+            };
+            fit.sigma = Some(noise[0].sigma());
+            fit.chi2 = Some(out.residual_rms * out.residual_rms * m as f64);
+            fit.dof = dof;
+            Ok(fit)
+        }
+    }
 }
 
 fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) -> NonlinearFit {
@@ -230,6 +335,8 @@ fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) ->
         residual_rms: out.residual_rms / NT,
         iterations: out.iterations,
         converged: out.converged,
+        chi2: None,
+        dof: 0,
     }
 }
 
@@ -259,21 +366,21 @@ fn check_sigma(sigma: Option<f64>) -> Result<(), PhysicsError> {
 }
 
 /// Fit one sample's twelve readings (T, sensor frame) at `pose` from `start`, with a known
-/// uniform `background` (T, world) and optional reading σ (T).
-pub fn fit_sample(
+/// uniform `background` (T, world), weighted by `weights` (a reading σ, T, or the sample's
+/// noise model).
+pub fn fit_sample<'w>(
     gradiometer: &CrossGradiometer,
     pose: &Pose,
     readings: &Readings,
     background: &Vec3,
     start: &Dipole,
-    sigma: Option<f64>,
+    weights: impl Into<Weights<'w>>,
 ) -> Result<NonlinearFit, PhysicsError> {
     check_inputs(
         std::slice::from_ref(pose),
         std::slice::from_ref(readings),
         background,
     )?;
-    check_sigma(sigma)?;
     check_finite(&start.position, "start position")?;
     check_finite(&start.moment, "start moment")?;
     let samples = std::slice::from_ref(readings);
@@ -285,8 +392,8 @@ pub fn fit_sample(
         false,
         false,
     );
-    let (out, d, _, bg) = solve(&problem, problem.start_vector(start, 0.0), sigma);
-    Ok(to_fit(&problem, &out, d, bg))
+    let x0 = problem.start_vector(start, 0.0);
+    solve_weighted(problem, x0, weights.into())
 }
 
 /// Nonlinear localisation of one sample started from Euler with the first-order offset
@@ -430,20 +537,23 @@ pub fn euler_background_start(
 
 /// Joint fit of one source to every sample of a survey (readings T, sensor frame, at `poses`),
 /// with the background known or fitted. Starts from `start`, or from the median Euler estimate.
-pub fn fit_joint(
+pub fn fit_joint<'w>(
     gradiometer: &CrossGradiometer,
     poses: &[Pose],
     readings: &[Readings],
     background: BackgroundMode,
     start: Option<Dipole>,
-    sigma: Option<f64>,
+    weights: impl Into<Weights<'w>>,
 ) -> Result<NonlinearFit, PhysicsError> {
+    let weights = weights.into();
     let (bg0, fit_bg) = match background {
         BackgroundMode::Known(b) => (b, false),
         BackgroundMode::Estimate { initial } => (initial, true),
     };
     check_inputs(poses, readings, &bg0)?;
-    check_sigma(sigma)?;
+    if let Weights::Sigma(sigma) = weights {
+        check_sigma(sigma)?;
+    }
     let start = match (start, fit_bg) {
         (Some(s), _) => s,
         (None, false) => median_euler_start(gradiometer, poses, readings, &bg0)?.ok_or(
@@ -459,15 +569,15 @@ pub fn fit_joint(
                 readings,
                 BackgroundMode::Estimate { initial: b },
                 Some(s),
-                sigma,
+                weights,
             );
         }
     };
     check_finite(&start.position, "start position")?;
     check_finite(&start.moment, "start moment")?;
     let problem = SourceProblem::new(gradiometer, poses, readings, bg0, false, fit_bg);
-    let (out, d, _, bg) = solve(&problem, problem.start_vector(&start, 0.0), sigma);
-    Ok(to_fit(&problem, &out, d, bg))
+    let x0 = problem.start_vector(&start, 0.0);
+    solve_weighted(problem, x0, weights)
 }
 
 #[cfg(test)]

@@ -137,6 +137,11 @@ impl SampleCovariance {
         Some(Self { sigma2, u, inner })
     }
 
+    /// σ, T: the white term.
+    pub fn sigma(&self) -> f64 {
+        self.sigma2.sqrt()
+    }
+
     /// Σ as a matrix, T².
     pub fn dense(&self) -> Mat12 {
         Mat12::identity() * self.sigma2 + self.u * self.u.transpose()

@@ -184,9 +184,11 @@ pub mod request {
     use super::{pv, pvo};
     use crate::jobs::calibrate::CalibrateRequest;
     use crate::jobs::columns::SampleColumns;
-    use crate::jobs::localize::{LocalizeRequest, Method};
+    use crate::jobs::localize::{
+        BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec,
+    };
     use crate::jobs::simulate::SimulateRequest;
-    use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, V3};
+    use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;
     use crate::wire::pb::localize_request::Input;
     use crate::wire::pb::localize_stream_request::Kind;
@@ -262,6 +264,8 @@ pub mod request {
             estimate_background: r.estimate_background,
             sigma_nt: r.sigma_nt,
             max_relative_error: r.max_relative_error,
+            background: r.background.as_ref().map(background),
+            noise: r.noise.as_ref().map(noise),
         }
     }
 
@@ -289,17 +293,54 @@ pub mod request {
     pub fn stream_config(
         g: &GradiometerSpec,
         method: Method,
-        background_nt: Option<V3>,
+        background: &BackgroundSpec,
         sigma_nt: Option<f64>,
     ) -> pb::LocalizeStreamRequest {
         pb::LocalizeStreamRequest {
             kind: Some(Kind::Config(pb::StreamConfig {
                 gradiometer: Some(gradiometer(g)),
                 method: pb::Method::from(method) as i32,
-                background_nt: pvo(&background_nt),
+                background_nt: None,
                 sigma_nt,
                 max_relative_error: None,
+                background: Some(self::background(background)),
+                noise: None,
             })),
+        }
+    }
+
+    /// The contract's background as its message.
+    pub fn background(b: &BackgroundSpec) -> pb::Background {
+        let drift = |d: &Option<DriftSpec>| match d {
+            None => pb::Drift::Unspecified,
+            Some(DriftSpec::Constant) => pb::Drift::Constant,
+            Some(DriftSpec::Linear) => pb::Drift::Linear,
+        } as i32;
+        match b {
+            BackgroundSpec::None => pb::Background {
+                mode: pb::BackgroundMode::None as i32,
+                ..Default::default()
+            },
+            BackgroundSpec::Known { field_nt, sigma_nt } => pb::Background {
+                mode: pb::BackgroundMode::Known as i32,
+                field_nt: Some(pv(field_nt)),
+                sigma_nt: *sigma_nt,
+                drift: 0,
+            },
+            BackgroundSpec::Estimate { drift: d } => pb::Background {
+                mode: pb::BackgroundMode::Estimate as i32,
+                drift: drift(d),
+                ..Default::default()
+            },
+        }
+    }
+
+    /// The contract's noise model as its message.
+    pub fn noise(n: &NoiseModelSpec) -> pb::NoiseModel {
+        pb::NoiseModel {
+            sigma_nt: n.sigma_nt,
+            sigma_common_nt: n.sigma_common_nt,
+            attitude_sigma_deg: n.attitude_sigma_deg,
         }
     }
 

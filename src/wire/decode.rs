@@ -5,7 +5,9 @@
 use super::{FromProto, angles};
 use crate::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use crate::jobs::check::Check;
-use crate::jobs::localize::{LocalizeRequest, Method, stream};
+use crate::jobs::localize::{
+    BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, Terms, stream,
+};
 use crate::jobs::simulate::{LineSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
@@ -134,6 +136,63 @@ impl Reader {
         }
     }
 
+    /// A `Background` message as the contract's, pointers under `pointer`.
+    fn background(&mut self, b: &Option<pb::Background>, pointer: &str) -> Option<BackgroundSpec> {
+        let b = b.as_ref()?;
+        let field = b.field_nt.as_ref().map(|v| [v.x, v.y, v.z]);
+        let drift = match pb::Drift::try_from(b.drift) {
+            Ok(pb::Drift::Unspecified) => None,
+            Ok(pb::Drift::Constant) => Some(DriftSpec::Constant),
+            Ok(pb::Drift::Linear) => Some(DriftSpec::Linear),
+            Err(_) => {
+                self.fail(
+                    format!("{pointer}/drift"),
+                    "must be DRIFT_CONSTANT or DRIFT_LINEAR (or unset)",
+                );
+                None
+            }
+        };
+        let stray = |s: &mut Self, name: &str, set: bool, mode: &str| {
+            if set {
+                s.fail(
+                    format!("{pointer}/{name}"),
+                    &format!("is not a field of mode {mode}"),
+                );
+            }
+        };
+        match pb::BackgroundMode::try_from(b.mode) {
+            Ok(pb::BackgroundMode::None) => {
+                stray(self, "field_nt", field.is_some(), "none");
+                stray(self, "sigma_nt", b.sigma_nt.is_some(), "none");
+                stray(self, "drift", drift.is_some(), "none");
+                Some(BackgroundSpec::None)
+            }
+            Ok(pb::BackgroundMode::Known) => {
+                stray(self, "drift", drift.is_some(), "known");
+                let Some(field_nt) = field else {
+                    self.fail(format!("{pointer}/field_nt"), "is required with mode known");
+                    return None;
+                };
+                Some(BackgroundSpec::Known {
+                    field_nt,
+                    sigma_nt: b.sigma_nt,
+                })
+            }
+            Ok(pb::BackgroundMode::Estimate) => {
+                stray(self, "field_nt", field.is_some(), "estimate");
+                stray(self, "sigma_nt", b.sigma_nt.is_some(), "estimate");
+                Some(BackgroundSpec::Estimate { drift })
+            }
+            Ok(pb::BackgroundMode::Unspecified) | Err(_) => {
+                self.fail(
+                    format!("{pointer}/mode"),
+                    "must be BACKGROUND_MODE_NONE, _KNOWN or _ESTIMATE",
+                );
+                None
+            }
+        }
+    }
+
     fn finish<T>(self, title: &str, value: T) -> Result<T, JobError> {
         self.check.finish(title).map(|()| value)
     }
@@ -216,8 +275,10 @@ impl FromProto for LocalizeRequest {
             sample_columns,
             method,
             joint: p.joint,
+            background: s.background(&p.background, "/background"),
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
             estimate_background: p.estimate_background,
+            noise: p.noise.as_ref().map(noise_model),
             sigma_nt: p.sigma_nt,
             max_relative_error: p.max_relative_error,
         };
@@ -299,6 +360,15 @@ pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> stream::Mes
     }
 }
 
+/// A `NoiseModel` message as the contract's.
+fn noise_model(n: &pb::NoiseModel) -> NoiseModelSpec {
+    NoiseModelSpec {
+        sigma_nt: n.sigma_nt,
+        sigma_common_nt: n.sigma_common_nt,
+        attitude_sigma_deg: n.attitude_sigma_deg,
+    }
+}
+
 /// The first message of a stream: gradiometer, method, background, σ.
 fn stream_config(p: pb::StreamConfig) -> Result<stream::StreamConfig, JobError> {
     let mut s = Reader::default();
@@ -307,9 +377,14 @@ fn stream_config(p: pb::StreamConfig) -> Result<stream::StreamConfig, JobError> 
     let cfg = stream::StreamConfig {
         gradiometer,
         method,
-        background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
-        sigma_nt: p.sigma_nt,
-        max_relative_error: p.max_relative_error,
+        terms: Terms {
+            background: s.background(&p.background, "/config/background"),
+            background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            noise: p.noise.as_ref().map(noise_model),
+            sigma_nt: p.sigma_nt,
+            max_relative_error: p.max_relative_error,
+            ..Terms::default()
+        },
     };
     s.finish(stream::CONFIG_TITLE, cfg)
 }

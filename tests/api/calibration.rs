@@ -304,6 +304,7 @@ async fn the_offsets_of_every_sensor_come_back_and_feed_localize() {
         Method::Nonlinear,
         false,
     );
+    loc.background = None;
     loc.background_nt = Some(field_nt());
     let est: LocalizeResponse = app
         .post_json("/v1/localize", &loc)

@@ -253,6 +253,8 @@ async fn a_csv_survey_is_localised_in_chunks_with_the_service_s_numbers() {
             "csv",
             "--half-baseline-m",
             "0.5",
+            "--background",
+            "none",
             "--sigma-nt",
             "0.001",
             "--chunk-rows",
@@ -296,7 +298,8 @@ async fn a_csv_survey_is_localised_in_chunks_with_the_service_s_numbers() {
     std::fs::write(
         &request,
         serde_json::to_vec(&serde_json::json!({
-            "gradiometer": delta_h_gradiometer(0.005), "method": "nonlinear"
+            "gradiometer": delta_h_gradiometer(0.005), "method": "nonlinear",
+            "background": {"mode": "none"}
         }))
         .unwrap(),
     )
@@ -348,6 +351,8 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
                 "csv",
                 "--half-baseline-m",
                 "0.5",
+                "--background",
+                "none",
                 "--chunk-rows",
                 "4",
             ]),
@@ -402,6 +407,8 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
             "csv",
             "--half-baseline-m",
             "0.5",
+            "--background",
+            "none",
             "--max-samples",
             "3",
             "--chunk-rows",
@@ -412,6 +419,30 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
     .await;
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("--max-samples"), "{}", stderr(&out));
+    // Without a background the readings' Earth's field would be taken for a source: refused,
+    // naming the field; a known field needs its value.
+    let out = run(
+        args(&["localize", "--format", "csv", "--half-baseline-m", "0.5"]),
+        good.clone().into_bytes(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("/background"), "{}", stderr(&out));
+    let out = run(
+        args(&[
+            "localize",
+            "--format",
+            "csv",
+            "--half-baseline-m",
+            "0.5",
+            "--background",
+            "known",
+        ]),
+        good.clone().into_bytes(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("--background-nt"), "{}", stderr(&out));
     // A gradiometer the service refuses; and no gradiometer at all.
     let out = run(
         args(&["localize", "--format", "csv", "--half-baseline-m=-1"]),
@@ -479,6 +510,8 @@ async fn the_answer_s_format_follows_the_output_s_extension() {
             est_json.to_str().unwrap(),
             "--half-baseline-m",
             "0.5",
+            "--background",
+            "none",
             "--method",
             "nonlinear",
             "--sigma-nt",
@@ -566,6 +599,8 @@ async fn a_failed_run_leaves_the_output_as_it_was() {
             "csv",
             "--half-baseline-m",
             "0.5",
+            "--background",
+            "none",
             "--chunk-rows",
             "2",
             "--output",
@@ -663,6 +698,8 @@ async fn simulate_writes_the_csv_that_localize_reads() {
             survey.to_str().unwrap(),
             "--half-baseline-m",
             "0.5",
+            "--background",
+            "none",
         ],
         &est,
         &rest.estimates,

@@ -23,7 +23,7 @@ fn twenty_samples() -> Value {
     let s: Vec<Value> = (0..20)
         .map(|i| json!({"position_m": [i as f64, 20.0, 100.0], "heading_deg": 0, "readings_nt": [[1, 2, 3], [1, 2, 3], [1, 2, 3], [1, 2, 3]]}))
         .collect();
-    json!({"gradiometer": {"half_baseline_m": 0.5}, "samples": s})
+    json!({"gradiometer": {"half_baseline_m": 0.5}, "background": {"mode": "none"}, "samples": s})
 }
 
 #[tokio::test]
@@ -79,7 +79,7 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
     let p = problem(
         app.post_json(
             "/v1/localize",
-            &json!({"gradiometer": g, "sample_columns": c}),
+            &json!({"gradiometer": g, "background": {"mode": "none"}, "sample_columns": c}),
         )
         .await,
         422,
@@ -97,7 +97,7 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
     let p = problem(
         app.post_json(
             "/v1/localize",
-            &json!({"gradiometer": g, "sample_columns": cols(0)}),
+            &json!({"gradiometer": g, "background": {"mode": "none"}, "sample_columns": cols(0)}),
         )
         .await,
         422,
@@ -385,6 +385,8 @@ async fn grpc_stream_errors_are_invalid_argument() {
         background_nt: None,
         sigma_nt: None,
         max_relative_error: Some(-1.0),
+        background: None,
+        noise: None,
     };
     let msgs = vec![pb::LocalizeStreamRequest {
         kind: Some(pb::localize_stream_request::Kind::Config(cfg)),

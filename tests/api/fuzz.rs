@@ -47,6 +47,10 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
         Method::Nonlinear,
         true,
     );
+    let loc = magtensor::jobs::localize::LocalizeRequest {
+        background: Some(magtensor::jobs::localize::BackgroundSpec::None),
+        ..loc
+    };
     // The columns form too: its packed doubles have a hand-written decoder.
     let mut cols = loc.clone();
     let three = [cols.samples[0]; 3];

@@ -1,7 +1,7 @@
 //! gRPC: health, reflection (v1 and v1alpha), and the stream.
 use crate::helpers::*;
 use magtensor::jobs::columns::{EstimateColumns, SampleColumns};
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeResponse, Method};
 use magtensor::wire::client::{estimate_from_proto, request};
 use magtensor::wire::pb;
 use tokio_stream::StreamExt;
@@ -125,7 +125,7 @@ async fn the_stream_answers_each_batch_in_order_with_the_unary_numbers() {
     let mut msgs = vec![request::stream_config(
         &delta_h_gradiometer(0.005),
         Method::Nonlinear,
-        None,
+        &BackgroundSpec::None,
         None,
     )];
     // Batches of 1, 4, 10 and 15 samples.
@@ -164,7 +164,12 @@ async fn a_stream_of_column_batches_gives_the_row_numbers() {
         .json()
         .await
         .unwrap();
-    let mut msgs = vec![request::stream_config(&g, Method::Euler, None, None)];
+    let mut msgs = vec![request::stream_config(
+        &g,
+        Method::Euler,
+        &BackgroundSpec::None,
+        None,
+    )];
     for part in samples.chunks(7) {
         msgs.push(request::column_batch(SampleColumns::from_samples(part)));
     }
@@ -213,12 +218,12 @@ async fn an_invalid_batch_gets_its_problem_and_the_stream_goes_on() {
         list.samples[0].readings_nt.pop();
     }
     let msgs = vec![
-        request::stream_config(&g, Method::Euler, None, None),
+        request::stream_config(&g, Method::Euler, &BackgroundSpec::None, None),
         request::batch(&samples[0..4]),
         request::batch(&bad_rows),
         request::column_batch(bad_columns),
         short,
-        request::stream_config(&g, Method::Euler, None, None),
+        request::stream_config(&g, Method::Euler, &BackgroundSpec::None, None),
         request::batch(&samples[10..12]),
     ];
     let mut stream = app

@@ -2,7 +2,7 @@
 use magtensor::config::ServeConfig;
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use magtensor::jobs::columns::EstimateColumns;
-use magtensor::jobs::localize::{LocalizeRequest, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest, SimulateResponse};
 use magtensor::jobs::{DipoleSpec, Estimate, GradiometerSpec, SampleSpec};
 use magtensor::startup::Application;
@@ -199,8 +199,12 @@ pub fn localize_request(
         sample_columns: None,
         method,
         joint,
+        // A joint fit estimates the background by default; the per-sample methods are told
+        // the readings hold the anomaly alone.
+        background: (!joint).then_some(BackgroundSpec::None),
         background_nt: None,
         estimate_background: false,
+        noise: None,
         sigma_nt: None,
         max_relative_error: None,
     }

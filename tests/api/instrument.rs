@@ -3,7 +3,7 @@
 //! answer, a sum of single-source fields, the request's own heading.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeRequest, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, Status};
 use magtensor::wire::client::request;
@@ -56,6 +56,7 @@ fn simulate_request(g: GradiometerSpec, stations: Vec<StationSpec>) -> SimulateR
 }
 
 fn with_background(mut req: LocalizeRequest) -> LocalizeRequest {
+    req.background = None;
     req.background_nt = Some([2e4, -3e3, 4.5e4]);
     req
 }
@@ -213,7 +214,10 @@ async fn tilted_columns_and_streams_give_the_rows_numbers() {
     let mut cfg = request::stream_config(
         &req.gradiometer,
         Method::Euler,
-        req.background_nt,
+        &req.background.unwrap_or(BackgroundSpec::Known {
+            field_nt: req.background_nt.unwrap_or_default(),
+            sigma_nt: None,
+        }),
         req.sigma_nt,
     );
     if let Some(pb::localize_stream_request::Kind::Config(c)) = cfg.kind.as_mut() {
@@ -332,7 +336,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     let resp = app
         .post_json(
             "/v1/localize",
-            &json!({"gradiometer": {"half_baseline_m": 0.5}, "samples": [sample, both]}),
+            &json!({"gradiometer": {"half_baseline_m": 0.5}, "background": {"mode": "none"}, "samples": [sample, both]}),
         )
         .await;
     assert_eq!(resp.status(), 422);
@@ -361,7 +365,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     let resp = app
         .post_json(
             "/v1/localize",
-            &json!({"gradiometer": g, "samples": [sample]}),
+            &json!({"gradiometer": g, "background": {"mode": "none"}, "samples": [sample]}),
         )
         .await;
     assert_eq!(resp.status(), 422);
@@ -440,7 +444,7 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
     let resp = app
         .post_json(
             "/v1/localize",
-            &json!({"gradiometer": {"half_baseline_m": 0.5}, "sample_columns": cols}),
+            &json!({"gradiometer": {"half_baseline_m": 0.5}, "background": {"mode": "none"}, "sample_columns": cols}),
         )
         .await;
     assert_eq!(resp.status(), 422);

@@ -1,5 +1,6 @@
 //! Integration tests: the real server on port 0, driven over HTTP (reqwest) and gRPC (tonic),
 //! as a client would.
+mod background;
 mod calibration;
 mod cli;
 mod connections;

@@ -3,7 +3,7 @@
 //! and the predicted error of an offset that Euler ignores.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeResponse, Method};
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
 use magtensor::wire::client::request;
@@ -235,7 +235,7 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     assert_eq!(pb_out.estimate_columns.unwrap().status, expect);
     let mut client = app.grpc().await;
     let msgs = vec![
-        request::stream_config(&g, Method::Euler, None, Some(0.05)),
+        request::stream_config(&g, Method::Euler, &BackgroundSpec::None, Some(0.05)),
         request::column_batch(cols_req.sample_columns.clone().unwrap()),
     ];
     let mut stream = client

@@ -25,7 +25,7 @@ def test_simulate_then_nonlinear_localize_finds_the_source(client):
     assert sim.readings_nt.shape == (61, 4, 3)
     assert sim.position_m.shape == (61, 3)
     np.testing.assert_allclose(sim.position_m[:, 0], np.linspace(-300, 300, 61), atol=1e-9)
-    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, method="nonlinear")
+    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, background="none", method="nonlinear")
     assert len(est) == 61 and np.all(est.status == "ok")
     # The exact forward model inverted: the source to within a micrometre, the moment to 1e-6.
     assert np.max(np.abs(est.source_position_m - SOURCE["position_m"])) < 1e-6
@@ -38,12 +38,12 @@ def test_the_wires_give_the_same_numbers_as_simulate_s_own_euler(client):
     g = {"half_baseline_m": 0.5, "sensor_offsets_m": [[0.005, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]}
     sim = client.simulate(gradiometer=g, source=SOURCE, line=LINE, noise={"sigma_nt": 0.001, "seed": 3})
     # simulate localises with the nominal instrument: the same request to localize, two wires.
-    kw = dict(heading_deg=sim.heading_deg, gradiometer=NOMINAL, sigma_nt=0.001)
+    kw = dict(heading_deg=sim.heading_deg, gradiometer=NOMINAL, background="none", sigma_nt=0.001)
     pb = client.localize(sim.position_m, sim.readings_nt, **kw)
     js = client.localize(sim.position_m, sim.readings_nt, wire="json", **kw)
     stream = list(client.localize_stream([(sim.position_m[:30], sim.readings_nt[:30], sim.heading_deg[:30]),
                                           (sim.position_m[30:], sim.readings_nt[30:], sim.heading_deg[30:])],
-                                         gradiometer=NOMINAL, sigma_nt=0.001))
+                                         gradiometer=NOMINAL, background="none", sigma_nt=0.001))
     assert [len(s) for s in stream] == [30, 31]
     ref = sim.estimates
     assert ref is not None
@@ -69,7 +69,7 @@ def test_euler_standard_errors_are_honest_over_many_draws(client):
     sigma = 0.01
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, stations=[station] * 400,
                           noise={"sigma_nt": sigma, "seed": 11}, skip_estimates=True)
-    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, sigma_nt=sigma)
+    est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, background="none", sigma_nt=sigma)
     assert est.position_std_m is not None
     # The error's scatter about its mean (Euler has a bias from the finite baseline) against
     # the reported standard error.
@@ -91,14 +91,35 @@ def test_calibrate_recovers_delta_h(client):
     fitted = {"half_baseline_m": 0.5, "sensor_offsets_m": [[cal["delta_h_m"], 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]}
     sim_line = client.simulate(gradiometer=true, source=SOURCE, line=LINE)
     fixed = client.localize(sim_line.position_m, sim_line.readings_nt, heading_deg=sim_line.heading_deg,
-                            gradiometer=fitted, method="nonlinear")
+                            gradiometer=fitted, method="nonlinear", background="none")
     assert np.max(np.abs(fixed.source_position_m)) < 1e-4
+
+
+def test_a_background_must_be_named_and_a_known_one_is_subtracted(client):
+    earth = [21000.0, 1500.0, -44000.0]
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, background_nt=earth, skip_estimates=True)
+    anomaly = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
+    for wire in ("protobuf", "json"):
+        # Silence is refused, naming the field; said, the field is subtracted and Euler is exact.
+        with pytest.raises(MagtensorError) as e:
+            client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL, wire=wire)
+        assert e.value.status == 422 and e.value.pointers == ["/background"]
+        est = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL,
+                              background={"mode": "known", "field_nt": earth}, wire=wire)
+        # The field subtracted, the estimates are those of the anomaly alone.
+        plain = client.localize(anomaly.position_m, anomaly.readings_nt, heading_deg=anomaly.heading_deg,
+                                gradiometer=NOMINAL, background="none", wire=wire)
+        np.testing.assert_allclose(est.source_position_m, plain.source_position_m, atol=1e-6)
+        # Taken for anomaly only, the Earth's field throws Euler kilometres off.
+        off = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL,
+                              background="none", wire=wire)
+        assert np.median(np.linalg.norm(off.source_position_m, axis=1)) > 100.0
 
 
 def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
     with pytest.raises(MagtensorError) as e:
-        client.localize(sim.position_m, sim.readings_nt, gradiometer={"half_baseline_m": -1.0})
+        client.localize(sim.position_m, sim.readings_nt, gradiometer={"half_baseline_m": -1.0}, background="none")
     assert e.value.status == 422
     assert e.value.title == "invalid localize request"
     assert e.value.pointers == ["/gradiometer/half_baseline_m"]
@@ -106,12 +127,12 @@ def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     bad[17, 1, 2] = np.nan
     # Sample 17, sensor 2, z: 17 × 12 + 1 × 3 + 2.
     with pytest.raises(MagtensorError) as e:
-        client.localize(sim.position_m, bad, gradiometer=NOMINAL)
+        client.localize(sim.position_m, bad, gradiometer=NOMINAL, background="none")
     assert e.value.status == 422
     assert e.value.pointers == ["/sample_columns/readings_nt/209"], e.value.errors
     # JSON has no NaN: the client says so instead of sending what the service cannot parse.
     with pytest.raises(ValueError, match="NaN"):
-        client.localize(sim.position_m, bad, gradiometer=NOMINAL, wire="json")
+        client.localize(sim.position_m, bad, gradiometer=NOMINAL, background="none", wire="json")
 
 
 def test_the_stream_raises_for_a_bad_batch_and_for_a_bad_config(client):
@@ -119,7 +140,7 @@ def test_the_stream_raises_for_a_bad_batch_and_for_a_bad_config(client):
     bad = sim.readings_nt[:10].copy()
     bad[3, 0, 0] = np.inf
     batches = [(sim.position_m[:20], sim.readings_nt[:20]), (sim.position_m[:10], bad)]
-    answers = client.localize_stream(batches, gradiometer=NOMINAL)
+    answers = client.localize_stream(batches, gradiometer=NOMINAL, background="none")
     first = next(answers)
     assert len(first) == 20
     with pytest.raises(StreamBatchError) as e:
@@ -128,33 +149,33 @@ def test_the_stream_raises_for_a_bad_batch_and_for_a_bad_config(client):
     # Sample 3 of the batch, sensor 1, x: 3 × 12.
     assert e.value.pointers == ["/samples/columns/readings_nt/36"], e.value.errors
     with pytest.raises(MagtensorError) as e:
-        list(client.localize_stream(batches[:1], gradiometer={"half_baseline_m": 1e9}))
+        list(client.localize_stream(batches[:1], gradiometer={"half_baseline_m": 1e9}, background="none"))
     assert e.value.status == "INVALID_ARGUMENT"
     assert "/config/gradiometer/half_baseline_m" in e.value.pointers, e.value.errors
 
 
 def test_shapes_are_checked_before_sending(client):
     with pytest.raises(ValueError, match="readings_nt"):
-        client.localize(np.zeros((5, 3)), np.zeros((5, 4, 2)), gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 3)), np.zeros((5, 4, 2)), gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="not both"):
-        client.localize(np.zeros((1, 3)), np.zeros((1, 4, 3)), heading_deg=0.0, attitude_deg=[[0, 0, 0]], gradiometer=NOMINAL)
+        client.localize(np.zeros((1, 3)), np.zeros((1, 4, 3)), heading_deg=0.0, attitude_deg=[[0, 0, 0]], gradiometer=NOMINAL, background="none")
     # Readings (n, 4, 3) transposed to (n, 3, 4) hold as many numbers, and are refused by name.
     readings = np.arange(5 * 12, dtype=float).reshape(5, 4, 3)
     with pytest.raises(ValueError, match=r"readings_nt: shape \(5, 3, 4\)"):
-        client.localize(np.zeros((5, 3)), readings.transpose(0, 2, 1), gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 3)), readings.transpose(0, 2, 1), gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="position_m"):
-        client.localize(np.zeros((5, 2)), readings, gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 2)), readings, gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="readings_nt: 4 samples, position_m has 5"):
-        client.localize(np.zeros((5, 3)), readings[:4], gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 3)), readings[:4], gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="heading_deg: 3 headings for 5 samples"):
-        client.localize(np.zeros((5, 3)), readings, heading_deg=np.zeros(3), gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 3)), readings, heading_deg=np.zeros(3), gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="attitude_deg"):
-        client.localize(np.zeros((5, 3)), readings, attitude_deg=np.zeros((5, 2)), gradiometer=NOMINAL)
+        client.localize(np.zeros((5, 3)), readings, attitude_deg=np.zeros((5, 2)), gradiometer=NOMINAL, background="none")
     with pytest.raises(ValueError, match="readings_nt"):
         client.calibrate(readings.transpose(0, 2, 1), gradiometer=NOMINAL, heading_deg=np.zeros(5))
     # (n, 12) rows are the (n, 4, 3) readings flattened: both are taken.
-    flat = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings.reshape(5, 12), gradiometer=NOMINAL)
-    full = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings, gradiometer=NOMINAL)
+    flat = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings.reshape(5, 12), gradiometer=NOMINAL, background="none")
+    full = client.localize(np.zeros((5, 3)) + [0, 0, 100], readings, gradiometer=NOMINAL, background="none")
     np.testing.assert_array_equal(flat.source_position_m, full.source_position_m)
 
 
@@ -164,7 +185,7 @@ def test_a_large_job_goes_as_columns(client):
     reps = n // len(sim)
     pos = np.tile(sim.position_m, (reps, 1))
     readings = np.tile(sim.readings_nt, (reps, 1, 1))
-    est = client.localize(pos, readings, gradiometer=NOMINAL)
+    est = client.localize(pos, readings, gradiometer=NOMINAL, background="none")
     assert len(est) == n and np.all(est.status == "ok")
     # Every copy of a sample gets the same estimate (a sample's bits never depend on its batch).
     np.testing.assert_array_equal(est.source_position_m[:1000], est.source_position_m[-1000:])

@@ -3,43 +3,39 @@
 
 use super::TITLE;
 use super::request::JointFit;
-use super::setup::Setup;
+use super::setup::{Background, Setup};
 use crate::jobs::spec::{finite, std3};
 use crate::jobs::{JobError, NT, SourceFit};
+use crate::physics::inversion::Weights;
 use crate::physics::{BackgroundMode, PhysicsError, Pose, Readings, Vec3, fit_joint};
 
 /// Fit one dipole to `samples` (centre m and heading, world; readings T), with `setup`'s
-/// gradiometer, background (T, world; fitted too with `estimate_background`) and σ; the answer
-/// in the contract's units (m, A·m², nT, world).
-pub(super) fn joint_fit(
-    setup: &Setup,
-    samples: &[(Pose, Readings)],
-    estimate_background: bool,
-) -> Result<JointFit, JobError> {
+/// gradiometer, background (T, world; fitted too when its mode is `estimate`) and noise
+/// model; the answer in the contract's units (m, A·m², nT, world).
+pub(super) fn joint_fit(setup: &Setup, samples: &[(Pose, Readings)]) -> Result<JointFit, JobError> {
     let (poses, readings): (Vec<Pose>, Vec<Readings>) = samples.iter().copied().unzip();
-    let mode = if estimate_background {
+    let mode = if setup.mode == Background::Estimate {
         BackgroundMode::Estimate {
             initial: setup.background,
         }
     } else {
         BackgroundMode::Known(setup.background)
     };
-    let fit = fit_joint(
-        &setup.gradiometer,
-        &poses,
-        &readings,
-        mode,
-        None,
-        setup.sigma,
-    )
-    .map_err(|e| match e {
-        PhysicsError::BadStart(why) => JobError::field(
-            TITLE,
-            "/samples",
-            format!("the joint fit cannot start: {why}"),
-        ),
-        other => JobError::field(TITLE, "/samples", other.to_string()),
-    })?;
+    let noise = setup.covariances(samples);
+    let weights = match &noise {
+        Some(n) => Weights::Noise(n),
+        None => Weights::Sigma(setup.sigma),
+    };
+    let fit = fit_joint(&setup.gradiometer, &poses, &readings, mode, None, weights).map_err(
+        |e| match e {
+            PhysicsError::BadStart(why) => JobError::field(
+                TITLE,
+                "/samples",
+                format!("the joint fit cannot start: {why}"),
+            ),
+            other => JobError::field(TITLE, "/samples", other.to_string()),
+        },
+    )?;
     let source = SourceFit::fitted(
         &fit.source,
         &fit.position_std,

@@ -21,9 +21,10 @@ pub mod stream;
 
 pub use pipeline::{Batch, Prepared, RunSink, Sink, prepare, run};
 pub use request::{
-    DEFAULT_MAX_RELATIVE_ERROR, JointFit, LocalizeRequest, LocalizeResponse, MIN_SIGMA_NT, Method,
+    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, JointFit, LocalizeRequest,
+    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseModelSpec,
 };
-pub use setup::Setup;
+pub use setup::{Background, Setup, Terms};
 pub use sinks::{Columns, Rows};
 
 use crate::jobs::{JobContext, JobError};
@@ -126,7 +127,12 @@ mod tests {
             (Method::Euler, Some(0.01)),
             (Method::Nonlinear, None),
         ] {
-            let setup = Setup::new(&base.gradiometer, method, None, sigma, None, "", "t").unwrap();
+            let terms = Terms {
+                background: Some(BackgroundSpec::None),
+                sigma_nt: sigma,
+                ..Terms::default()
+            };
+            let setup = Setup::new(&base.gradiometer, method, &terms, "", "t").unwrap();
             let batch = Batch::rows(specs.clone(), "/samples", 10, "t");
             let fast = run(&setup, &batch, Columns::new(10), &ctx, || Ok(None))
                 .unwrap()

@@ -15,11 +15,11 @@ use rayon::prelude::*;
 use super::TITLE;
 use super::joint::joint_fit;
 use super::request::{JointFit, LocalizeRequest, Method};
-use super::setup::Setup;
+use super::setup::{Background, Setup};
 use crate::jobs::check::{sample, sample_is_fit, sample_si};
 use crate::jobs::columns::{OptionalColumns, SampleColumns};
-use crate::jobs::{Check, Estimate, JobContext, JobError, SampleSpec};
-use crate::physics::{Pose, Readings};
+use crate::jobs::{Check, Estimate, JobContext, JobError, NT, SampleSpec};
+use crate::physics::{Pose, Readings, Vec3};
 
 /// Where the outcomes of a job's samples go. [`run`] asks for one writer a run of
 /// [`Sink::run_len`] samples ([`Sink::runs`]), fills the writers in parallel, each with its
@@ -212,12 +212,23 @@ pub struct Prepared {
     pub setup: Setup,
     pub batch: Batch,
     joint: bool,
-    estimate_background: bool,
 }
 
 impl Prepared {
-    /// Run the job into `sink` ([`run`]), with the joint fit when it was asked for.
+    /// Run the job into `sink` ([`run`]), with the joint fit when it was asked for. When the
+    /// joint fit estimates the background it runs first, and the per-sample estimates use the
+    /// background it found.
     pub fn run<S: Sink>(&self, sink: S, ctx: &JobContext) -> Result<S::Output, JobError> {
+        if self.joint && self.setup.mode == Background::Estimate {
+            self.batch.check(0, self.batch.len())?;
+            let joint = self.joint(ctx)?;
+            let field = joint
+                .as_ref()
+                .map(|j| Vec3::from(j.background_nt) * NT)
+                .unwrap_or_else(Vec3::zeros);
+            let setup = self.setup.with_background(field);
+            return run(&setup, &self.batch, sink, ctx, move || Ok(joint));
+        }
         run(&self.setup, &self.batch, sink, ctx, || self.joint(ctx))
     }
 
@@ -230,21 +241,14 @@ impl Prepared {
         let samples: Vec<(Pose, Readings)> = (0..self.batch.len())
             .map(|i| self.batch.sample(i))
             .collect();
-        joint_fit(&self.setup, &samples, self.estimate_background).map(Some)
+        joint_fit(&self.setup, &samples).map(Some)
     }
 }
 
 /// Validate a localize request (taken by value: its samples move into the job).
 pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
-    let setup = Setup::new(
-        &req.gradiometer,
-        req.method,
-        req.background_nt,
-        req.sigma_nt,
-        req.max_relative_error,
-        "",
-        TITLE,
-    )?;
+    // Every problem of the request at once: the set-up's and the samples'.
+    let setup = Setup::new(&req.gradiometer, req.method, &req.terms(), "", TITLE);
     let mut c = Check::default();
     let (n, pointer) = match &req.sample_columns {
         Some(cols) => {
@@ -267,12 +271,6 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         "samples",
         "--max-samples",
     );
-    if req.estimate_background && !req.joint {
-        c.fail(
-            "/estimate_background",
-            "needs joint = true: the background is a parameter of the joint fit",
-        );
-    }
     if req.joint && n > ctx.limits.max_joint_samples {
         c.fail(
             pointer,
@@ -282,7 +280,14 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
             ),
         );
     }
-    c.finish(TITLE)?;
+    let setup = match (setup, c.finish(TITLE)) {
+        (Ok(setup), Ok(())) => setup,
+        (Err(mut e), Err(more)) => {
+            e.errors.extend(more.errors);
+            return Err(e);
+        }
+        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
+    };
     let batch = match req.sample_columns {
         Some(cols) => Batch::columns(cols, "/sample_columns", 0, TITLE)?,
         None => Batch::rows(req.samples, "/samples", 0, TITLE),
@@ -291,6 +296,5 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         setup,
         batch,
         joint: req.joint,
-        estimate_background: req.estimate_background,
     })
 }

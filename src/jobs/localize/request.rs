@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::setup::Terms;
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
 use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, SourceFit, V3, schema};
 
@@ -17,6 +18,127 @@ pub enum Method {
     /// Levenberg–Marquardt fit of position and moment to the twelve readings at the sensors'
     /// real positions, started from Euler; with standard errors.
     Nonlinear,
+}
+
+/// What the readings carry besides the sources' anomaly: a uniform field (the Earth's, about
+/// 49,000 nT) that one sample cannot tell from a distant source. Every per-sample method needs
+/// to be told; the joint fit defaults to `estimate`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(
+    tag = "mode",
+    rename_all = "lowercase",
+    deny_unknown_fields,
+    try_from = "BackgroundObject"
+)]
+pub enum BackgroundSpec {
+    /// The readings hold the anomaly only: the caller removed the background.
+    None,
+    /// A known uniform field, subtracted from every reading.
+    Known {
+        /// The field, nT, world.
+        #[schema(value_type = schema::Vec3)]
+        field_nt: V3,
+        /// Its uncertainty, nT, per axis (≥ 0): the same error on every sensor, so it joins
+        /// the common-mode term of the noise model. Absent: exact.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[schema(minimum = 0.0)]
+        sigma_nt: Option<f64>,
+    },
+    /// Fitted with the source: by the joint fit (a constant field); the per-sample estimates
+    /// then use the field the joint fit found.
+    Estimate {
+        /// How the field moves over the fit: `constant` (the default; the only one the joint
+        /// fit takes) or `linear` in time.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        drift: Option<DriftSpec>,
+    },
+}
+
+/// A `background` object as JSON writes it: every mode's fields, each checked against its
+/// mode (serde's tagged enums let a field of another mode through on `none`).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BackgroundObject {
+    mode: BackgroundModeName,
+    #[serde(default)]
+    field_nt: Option<V3>,
+    #[serde(default)]
+    sigma_nt: Option<f64>,
+    #[serde(default)]
+    drift: Option<DriftSpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum BackgroundModeName {
+    None,
+    Known,
+    Estimate,
+}
+
+impl TryFrom<BackgroundObject> for BackgroundSpec {
+    type Error = String;
+    fn try_from(b: BackgroundObject) -> Result<Self, String> {
+        let stray = |name: &str, set: bool, mode: &str| {
+            if set {
+                Err(format!("{name} is not a field of mode {mode}"))
+            } else {
+                Ok(())
+            }
+        };
+        match b.mode {
+            BackgroundModeName::None => {
+                stray("field_nt", b.field_nt.is_some(), "none")?;
+                stray("sigma_nt", b.sigma_nt.is_some(), "none")?;
+                stray("drift", b.drift.is_some(), "none")?;
+                Ok(Self::None)
+            }
+            BackgroundModeName::Known => {
+                stray("drift", b.drift.is_some(), "known")?;
+                let field_nt = b.field_nt.ok_or("mode known needs field_nt")?;
+                Ok(Self::Known {
+                    field_nt,
+                    sigma_nt: b.sigma_nt,
+                })
+            }
+            BackgroundModeName::Estimate => {
+                stray("field_nt", b.field_nt.is_some(), "estimate")?;
+                stray("sigma_nt", b.sigma_nt.is_some(), "estimate")?;
+                Ok(Self::Estimate { drift: b.drift })
+            }
+        }
+    }
+}
+
+/// How an estimated background moves over a fit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum DriftSpec {
+    /// One field for the whole fit.
+    #[default]
+    Constant,
+    /// A field and its rate of change in time.
+    Linear,
+}
+
+/// What a sample's readings' noise is made of (PHYSICS.md, "A real survey").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseModelSpec {
+    /// σ, nT: independent on each axis of each sensor. At least 1e-9.
+    #[schema(minimum = 1e-9)]
+    pub sigma_nt: f64,
+    /// σ_c, nT, per axis: an error shared by the four sensors (a field the instrument moves
+    /// through, a background known to σ). ≥ 0, default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0)]
+    pub sigma_common_nt: Option<f64>,
+    /// σ_att, degrees, per axis of the gradiometer frame: the reported attitude's error (an
+    /// INS's is a few hundredths of a degree), which moves every sensor's reading through the
+    /// field and, by its lever arm, through the gradient. ≥ 0, default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0)]
+    pub attitude_sigma_deg: Option<f64>,
 }
 
 /// Locate the source from raw readings.
@@ -39,18 +161,28 @@ pub struct LocalizeRequest {
     /// Also fit one source to every sample together.
     #[serde(default)]
     pub joint: bool,
-    /// Known uniform background, nT, world: subtracted.
+    /// What the readings carry besides the anomaly: `none`, `known` or `estimate`. Required
+    /// for `euler` and `nonlinear` (one sample cannot tell a uniform background from a distant
+    /// source: a background left in the readings moves the answer kilometres); the joint fit
+    /// defaults to `estimate`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background: Option<BackgroundSpec>,
+    /// Shorthand for `background: {"mode": "known", "field_nt": …}` (not with `background`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
-    /// Fit the background as three more parameters of the joint fit (needs `joint`).
-    #[serde(default)]
+    /// Shorthand for `background: {"mode": "estimate"}` (not with `background` or
+    /// `background_nt`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub estimate_background: bool,
-    /// Reading noise σ, nT, independent on each axis of each sensor. With it every estimate
-    /// carries standard errors and a position covariance (Euler's by first-order propagation
-    /// through Eq 4–6). Without it Euler reports none, and the nonlinear and joint fits
+    /// The readings' noise model. With it every estimate carries standard errors and a
+    /// position covariance (Euler's by first-order propagation through Eq 4–6), and every fit
+    /// is weighted by it. Without it Euler reports none, and the nonlinear and joint fits
     /// estimate σ from their residuals (`diagnostics.sigma_dof` says from how many degrees of
     /// freedom).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseModelSpec>,
+    /// Shorthand for `noise: {"sigma_nt": σ}` (not with `noise`), nT.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1e-9)]
     pub sigma_nt: Option<f64>,
@@ -124,6 +256,19 @@ impl LocalizeRequest {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// What the request says of its readings.
+    pub fn terms(&self) -> Terms {
+        Terms {
+            background: self.background,
+            background_nt: self.background_nt,
+            estimate_background: self.estimate_background,
+            noise: self.noise,
+            sigma_nt: self.sigma_nt,
+            max_relative_error: self.max_relative_error,
+            joint: self.joint,
+        }
     }
 }
 

@@ -4,7 +4,9 @@
 //! the checked path for a sample the lanes find unfit), then, for the nonlinear method, the
 //! Levenberg–Marquardt fit started from Euler's answer.
 
-use super::request::{DEFAULT_MAX_RELATIVE_ERROR, MIN_SIGMA_NT, Method};
+use super::request::{
+    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, MIN_SIGMA_NT, Method, NoiseModelSpec,
+};
 use crate::jobs::spec::{arr, finite, rows, v3};
 use crate::jobs::{
     Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, SourceFit, Status, V3,
@@ -12,11 +14,12 @@ use crate::jobs::{
 use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
-use crate::physics::inversion::fit_sample;
+use crate::physics::inversion::{Weights, fit_sample};
 use crate::physics::lanes::{
     EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, WIDTH, run_wide, run_wide_tilted,
 };
-use crate::physics::uncertainty::{ReadingImages, euler_covariance};
+use crate::physics::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
+use crate::physics::uncertainty::{ReadingImages, euler_covariance, euler_covariance_under};
 use crate::physics::{
     CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3, reading_residual_rms_local,
 };
@@ -29,15 +32,45 @@ fn lane_of<F: Frame<1>>(pose: &Pose, readings: &Readings) -> StationLanes<1, F> 
     st
 }
 
+/// What a job says of its readings, as the request gives it (shorthands and all): the
+/// background, the noise model, the threshold of `uncertain`, and whether the job has a joint
+/// fit (which may estimate the background).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Terms {
+    pub background: Option<BackgroundSpec>,
+    pub background_nt: Option<V3>,
+    pub estimate_background: bool,
+    pub noise: Option<NoiseModelSpec>,
+    pub sigma_nt: Option<f64>,
+    pub max_relative_error: Option<f64>,
+    pub joint: bool,
+}
+
+/// The background a set-up works with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Background {
+    /// The readings hold the anomaly only.
+    None,
+    /// Known, T, world: subtracted.
+    Known(Vec3),
+    /// Fitted by the joint fit (a constant field); the per-sample estimates wait for it.
+    Estimate,
+}
+
 /// A validated per-sample set-up: what a stream's first message fixes.
 #[derive(Debug, Clone)]
 pub struct Setup {
     pub gradiometer: CrossGradiometer,
     pub correction: FirstOrderCorrection,
     pub method: Method,
-    /// T, world.
+    /// What the background is taken to be.
+    pub mode: Background,
+    /// T, world: the known field, or (until the joint fit has found it) zero.
     pub background: Vec3,
-    /// T.
+    /// The readings' noise (a known background's σ joined to its common-mode term), when
+    /// known.
+    pub noise: Option<NoiseModel>,
+    /// T: the noise model's σ.
     pub sigma: Option<f64>,
     /// An estimate whose predicted 1-σ position error exceeds this fraction of its range is
     /// `uncertain`.
@@ -49,32 +82,164 @@ pub struct Setup {
     lanes: EulerLanes,
 }
 
+/// The request's background, its shorthands merged: the spec and the pointer its errors
+/// name.
+fn merged_background(c: &mut Check, t: &Terms, base: &str) -> Option<(BackgroundSpec, String)> {
+    match (t.background, t.background_nt, t.estimate_background) {
+        (Some(b), known, estimate) => {
+            if known.is_some() {
+                c.fail(
+                    format!("{base}/background_nt"),
+                    "give background or its shorthand background_nt, not both",
+                );
+            }
+            if estimate {
+                c.fail(
+                    format!("{base}/estimate_background"),
+                    "give background or its shorthand estimate_background, not both",
+                );
+            }
+            Some((b, format!("{base}/background")))
+        }
+        (None, Some(_), true) => {
+            c.fail(
+                format!("{base}/estimate_background"),
+                "background_nt says the background is known, estimate_background that it is \
+                 fitted: give one (or background: {\"mode\": \"estimate\"})",
+            );
+            None
+        }
+        (None, Some(field_nt), false) => Some((
+            BackgroundSpec::Known {
+                field_nt,
+                sigma_nt: None,
+            },
+            format!("{base}/background_nt"),
+        )),
+        (None, None, true) => Some((
+            BackgroundSpec::Estimate { drift: None },
+            format!("{base}/estimate_background"),
+        )),
+        (None, None, false) => None,
+    }
+}
+
+/// The request's noise model, its shorthand merged, in SI (T, rad), without a background's σ.
+fn merged_noise(c: &mut Check, t: &Terms, base: &str) -> Option<NoiseModel> {
+    let (spec, at) = match (t.noise, t.sigma_nt) {
+        (Some(n), s) => {
+            if s.is_some() {
+                c.fail(
+                    format!("{base}/sigma_nt"),
+                    "give noise or its shorthand sigma_nt, not both",
+                );
+            }
+            (n, format!("{base}/noise/sigma_nt"))
+        }
+        (None, Some(s)) => (
+            NoiseModelSpec {
+                sigma_nt: s,
+                sigma_common_nt: None,
+                attitude_sigma_deg: None,
+            },
+            format!("{base}/sigma_nt"),
+        ),
+        (None, None) => return None,
+    };
+    let mut ok = true;
+    if !(spec.sigma_nt.is_finite() && spec.sigma_nt >= MIN_SIGMA_NT) {
+        c.fail(
+            at,
+            format!("must be a finite number >= {MIN_SIGMA_NT} (nT)"),
+        );
+        ok = false;
+    }
+    let mut at_least_zero = |name: &str, x: Option<f64>| {
+        let x = x.unwrap_or(0.0);
+        if !(x.is_finite() && x >= 0.0) {
+            c.fail(
+                format!("{base}/noise/{name}"),
+                "must be a finite number >= 0",
+            );
+            ok = false;
+        }
+        x
+    };
+    let common = at_least_zero("sigma_common_nt", spec.sigma_common_nt);
+    let attitude = at_least_zero("attitude_sigma_deg", spec.attitude_sigma_deg);
+    ok.then(|| NoiseModel {
+        sigma: spec.sigma_nt * NT,
+        sigma_common: common * NT,
+        attitude_sigma: attitude.to_radians(),
+    })
+}
+
 impl Setup {
-    /// Validate the gradiometer, background, σ and the uncertain-status threshold; pointers
-    /// are under `base`.
+    /// Validate the gradiometer, the background, the noise and the uncertain-status threshold;
+    /// pointers are under `base`.
     pub fn new(
         gradiometer: &GradiometerSpec,
         method: Method,
-        background_nt: Option<V3>,
-        sigma_nt: Option<f64>,
-        max_relative_error: Option<f64>,
+        terms: &Terms,
         base: &str,
         title: &str,
     ) -> Result<Self, JobError> {
         let mut c = Check::default();
         let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
-        let background = background_nt
-            .map(|b| c.finite3(|| format!("{base}/background_nt"), &b) * NT)
-            .unwrap_or_else(Vec3::zeros);
-        if let Some(s) = sigma_nt
-            && (!s.is_finite() || s < MIN_SIGMA_NT)
-        {
-            c.fail(
-                format!("{base}/sigma_nt"),
-                format!("must be a finite number >= {MIN_SIGMA_NT} (nT)"),
-            );
-        }
-        if let Some(x) = max_relative_error
+        let mut noise = merged_noise(&mut c, terms, base);
+        let (mode, background) = match merged_background(&mut c, terms, base) {
+            None if terms.joint => (Background::Estimate, Vec3::zeros()),
+            None => {
+                c.fail(
+                    format!("{base}/background"),
+                    "say what the readings carry besides the anomaly: {\"mode\": \"none\"} \
+                     when the background was removed, {\"mode\": \"known\", \"field_nt\": \
+                     [x, y, z]} or, with joint, {\"mode\": \"estimate\"}; one sample cannot \
+                     tell a uniform background (the Earth's field) from a distant source",
+                );
+                (Background::None, Vec3::zeros())
+            }
+            Some((BackgroundSpec::None, _)) => (Background::None, Vec3::zeros()),
+            Some((BackgroundSpec::Known { field_nt, sigma_nt }, at)) => {
+                let known_at = if at.ends_with("/background") {
+                    format!("{at}/field_nt")
+                } else {
+                    at.clone()
+                };
+                let field = c.finite3(|| known_at.clone(), &field_nt) * NT;
+                if let Some(s) = sigma_nt {
+                    if s.is_finite() && s >= 0.0 {
+                        if let Some(n) = noise.as_mut() {
+                            n.sigma_common = n.sigma_common.hypot(s * NT);
+                        }
+                    } else {
+                        c.fail(
+                            format!("{at}/sigma_nt"),
+                            "must be a finite number >= 0 (nT)",
+                        );
+                    }
+                }
+                (Background::Known(field), field)
+            }
+            Some((BackgroundSpec::Estimate { drift }, at)) => {
+                if !terms.joint {
+                    c.fail(
+                        at.clone(),
+                        "the background is estimated by the joint fit (joint = true); euler and \
+                         nonlinear take one sample at a time, which cannot tell it from a \
+                         distant source",
+                    );
+                }
+                if drift == Some(DriftSpec::Linear) && terms.joint {
+                    c.fail(
+                        format!("{at}/drift"),
+                        "the joint fit fits a constant background: drift must be constant",
+                    );
+                }
+                (Background::Estimate, Vec3::zeros())
+            }
+        };
+        if let Some(x) = terms.max_relative_error
             && !(x.is_finite() && x > 0.0)
         {
             c.fail(
@@ -93,22 +258,75 @@ impl Setup {
                 e.to_string(),
             )
         })?;
-        let sigma = sigma_nt.map(|s| s * NT);
-        let lanes = EulerLanes::new(&gradiometer, &correction, &background);
-        let images = sigma.map(|_| ReadingImages::new(&correction, gradiometer.response()));
-        Ok(Self {
-            lanes: match (sigma, &images) {
-                (Some(s), Some(images)) => lanes.with_noise(images, s),
-                _ => lanes,
-            },
+        let images = noise.map(|_| ReadingImages::new(&correction, gradiometer.response()));
+        let mut setup = Self {
+            lanes: EulerLanes::new(&gradiometer, &correction, &background),
             images,
             gradiometer,
             correction,
             method,
+            mode,
             background,
-            sigma,
-            max_relative_error: max_relative_error.unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
-        })
+            sigma: noise.map(|n| n.sigma),
+            noise,
+            max_relative_error: terms
+                .max_relative_error
+                .unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
+        };
+        setup.lanes = setup.make_lanes();
+        Ok(setup)
+    }
+
+    /// Euler's lanes for this set-up: the background, and σ when the noise is white alone (a
+    /// common-mode or attitude term takes the checked path, which propagates the whole model).
+    fn make_lanes(&self) -> EulerLanes {
+        let lanes = EulerLanes::new(&self.gradiometer, &self.correction, &self.background);
+        match (self.noise, &self.images) {
+            (Some(n), Some(images)) if !self.full_noise() => lanes.with_noise(images, n.sigma),
+            _ => lanes,
+        }
+    }
+
+    /// The noise has a term beyond white: Euler's covariance is taken sample by sample.
+    fn full_noise(&self) -> bool {
+        self.noise
+            .is_some_and(|n| n.sigma_common > 0.0 || n.attitude_sigma > 0.0)
+    }
+
+    /// The same set-up with the background found by the joint fit, `field` (T, world).
+    pub fn with_background(&self, field: Vec3) -> Self {
+        let mut s = self.clone();
+        s.mode = Background::Known(field);
+        s.background = field;
+        s.lanes = s.make_lanes();
+        s
+    }
+
+    /// Each sample's Σ when the noise has a term beyond white (the fits then weight by it);
+    /// `None` for white noise, or when a sample's Σ cannot be formed.
+    pub fn covariances(&self, samples: &[(Pose, Readings)]) -> Option<Vec<SampleCovariance>> {
+        if !self.full_noise() {
+            return None;
+        }
+        samples.iter().map(|(_, r)| self.covariance_of(r)).collect()
+    }
+
+    /// One sample's Σ from its readings (T, sensor frame).
+    fn covariance_of(&self, readings: &Readings) -> Option<SampleCovariance> {
+        let seen = self.gradiometer.undo_response(readings);
+        let (t, _) = self.correction.apply(&seen);
+        self.sample_covariance(&seen, &t)
+    }
+
+    /// The sample's Σ (T², over the twelve readings) under the noise model: the attitude term
+    /// from what the sensors saw (`seen`, the response undone, gradiometer frame) and the
+    /// measured tensor `t` (T/m, gradiometer frame).
+    fn sample_covariance(&self, seen: &Readings, t: &Mat3) -> Option<SampleCovariance> {
+        let noise = self.noise?;
+        let sensors: [Vec3; 4] = std::array::from_fn(|k| self.gradiometer.sensor_position(k));
+        let gains = self.gradiometer.response().map(|r| r.gains());
+        let jacobian = attitude_jacobian(seen, &[*t; 4], &sensors, gains);
+        SampleCovariance::new(&noise, &jacobian)
     }
 
     /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and
@@ -116,6 +334,9 @@ impl Setup {
     /// what a batch of the columns path gives the sample), or, when it finds the sample
     /// unfit, the checked path, which says why.
     fn euler(&self, pose: &Pose, readings: &Readings) -> Result<Estimate, EulerError> {
+        if self.full_noise() {
+            return self.euler_checked(pose, readings);
+        }
         let out = self.one_lane(pose, readings);
         if out.ok[0] {
             Ok(self.lane_estimate(&out, 0))
@@ -155,8 +376,14 @@ impl Setup {
             .zip(self.images.as_ref())
             .and_then(|(sigma, images)| {
                 let (t, b) = self.correction.apply(&seen);
-                euler_covariance(images, &t, &(b - bg), &sol, &rot, sigma)
-                    .map(|c| (c.position, c.moment.diagonal()))
+                let b = b - bg;
+                if self.full_noise() {
+                    let noise = self.sample_covariance(&seen, &t)?;
+                    euler_covariance_under(images, &t, &b, &sol, &rot, &noise)
+                } else {
+                    euler_covariance(images, &t, &b, &sol, &rot, sigma)
+                }
+                .map(|c| (c.position, c.moment.diagonal()))
             });
         Ok(self.located(
             &SourceEstimate::from_euler_rotated(&sol, pose, &rot),
@@ -261,6 +488,15 @@ impl Setup {
             }
             return;
         }
+        if self.full_noise() {
+            // The covariance under the whole noise model is taken sample by sample.
+            for i in from..to {
+                let (p, r) = sample(i);
+                let (e, non_finite) = self.checked_outcome(&p, &r);
+                visit(i, &e, non_finite);
+            }
+            return;
+        }
         let whole = from + (to - from) / WIDTH * WIDTH;
         if whole > from {
             // Made only for a batch: a kilobyte to set up is much of a one-sample job.
@@ -327,13 +563,22 @@ impl Setup {
             return;
         };
         let start = Dipole::new(v3(&position), v3(&moment));
+        let noise = if self.full_noise() {
+            self.covariance_of(readings)
+        } else {
+            None
+        };
+        let weights = match &noise {
+            Some(n) => Weights::Noise(std::slice::from_ref(n)),
+            None => Weights::Sigma(self.sigma),
+        };
         match fit_sample(
             &self.gradiometer,
             pose,
             readings,
             &self.background,
             &start,
-            self.sigma,
+            weights,
         ) {
             Ok(fit)
                 if fit
@@ -407,16 +652,11 @@ mod tests {
         let base: LocalizeRequest =
             serde_json::from_str(include_str!("../../../examples/localize.json")).unwrap();
         let r0 = base.samples[0];
-        let setup = Setup::new(
-            &base.gradiometer,
-            Method::Euler,
-            Some([30.0, -20.0, 45.0]),
-            None,
-            None,
-            "",
-            "t",
-        )
-        .unwrap();
+        let terms = Terms {
+            background_nt: Some([30.0, -20.0, 45.0]),
+            ..Terms::default()
+        };
+        let setup = Setup::new(&base.gradiometer, Method::Euler, &terms, "", "t").unwrap();
         for i in 0..50 {
             let spec = SampleSpec {
                 position_m: [i as f64 - 25.0, 20.0, 100.0],

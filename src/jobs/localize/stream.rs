@@ -11,9 +11,10 @@
 
 use std::sync::Arc;
 
+use super::setup::Terms;
 use super::{Batch, Columns, Method, Rows, Setup};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::{Estimate, GradiometerSpec, JobContext, JobError, SampleSpec, V3};
+use crate::jobs::{Estimate, GradiometerSpec, JobContext, JobError, SampleSpec};
 
 /// The title of a refused batch's problems.
 pub const BATCH_TITLE: &str = "invalid stream samples";
@@ -27,9 +28,9 @@ const STREAM_TITLE: &str = "invalid stream";
 pub struct StreamConfig {
     pub gradiometer: GradiometerSpec,
     pub method: Method,
-    pub background_nt: Option<V3>,
-    pub sigma_nt: Option<f64>,
-    pub max_relative_error: Option<f64>,
+    /// The background, the noise and the threshold of `uncertain` (a stream has no joint
+    /// fit).
+    pub terms: Terms,
 }
 
 /// A batch's samples as the transport read them.
@@ -144,12 +145,14 @@ impl Stream {
                     ));
                 }
             };
+            let terms = Terms {
+                joint: false,
+                ..config.terms
+            };
             let s = Setup::new(
                 &config.gradiometer,
                 config.method,
-                config.background_nt,
-                config.sigma_nt,
-                config.max_relative_error,
+                &terms,
                 "/config",
                 CONFIG_TITLE,
             )?;
@@ -203,9 +206,10 @@ mod tests {
         StreamConfig {
             gradiometer: GradiometerSpec::nominal(0.5),
             method: Method::Euler,
-            background_nt: None,
-            sigma_nt: None,
-            max_relative_error: None,
+            terms: Terms {
+                background: Some(super::super::BackgroundSpec::None),
+                ..Terms::default()
+            },
         }
     }
 

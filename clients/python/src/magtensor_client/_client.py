@@ -200,10 +200,62 @@ def _vec3(v: Any) -> pb.Vec3:
     return pb.Vec3(x=x, y=y, z=z)
 
 
-def _set_options(msg: Any, background_nt: Any, sigma_nt: float | None, max_relative_error: float | None) -> None:
+_BACKGROUND_MODE = {"none": 1, "known": 2, "estimate": 3}
+_DRIFT = {"constant": 1, "linear": 2}
+
+
+def _background_json(background: str | Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """`background` as its JSON object: "none", "estimate", or a mapping with `mode` (and
+    `field_nt`, `sigma_nt`, `drift`) as the service takes it."""
+    if background is None:
+        return None
+    if isinstance(background, str):
+        if background not in ("none", "estimate"):
+            raise ValueError(f"background must be 'none', 'estimate' or a mapping, got {background!r}")
+        return {"mode": background}
+    out = dict(background)
+    if "field_nt" in out:
+        out["field_nt"] = _array("background.field_nt", out["field_nt"], [(3,)]).tolist()
+    return out
+
+
+def _background_pb(background: dict[str, Any]) -> pb.Background:
+    mode = background.get("mode")
+    if mode not in _BACKGROUND_MODE:
+        raise ValueError(f"background mode must be none, known or estimate, got {mode!r}")
+    msg = pb.Background(mode=_BACKGROUND_MODE[mode])
+    if "field_nt" in background:
+        msg.field_nt.CopyFrom(_vec3(background["field_nt"]))
+    if background.get("sigma_nt") is not None:
+        msg.sigma_nt = float(background["sigma_nt"])
+    if background.get("drift") is not None:
+        msg.drift = _DRIFT[background["drift"]]
+    return msg
+
+
+def _noise_pb(noise: Mapping[str, Any]) -> pb.NoiseModel:
+    msg = pb.NoiseModel(sigma_nt=float(noise["sigma_nt"]))
+    for name in ("sigma_common_nt", "attitude_sigma_deg"):
+        if noise.get(name) is not None:
+            setattr(msg, name, float(noise[name]))
+    return msg
+
+
+def _set_options(
+    msg: Any,
+    background: dict[str, Any] | None,
+    background_nt: Any,
+    noise: Mapping[str, Any] | None,
+    sigma_nt: float | None,
+    max_relative_error: float | None,
+) -> None:
     """The options a LocalizeRequest and a StreamConfig share, set where given."""
+    if background is not None:
+        msg.background.CopyFrom(_background_pb(background))
     if background_nt is not None:
         msg.background_nt.CopyFrom(_vec3(background_nt))
+    if noise is not None:
+        msg.noise.CopyFrom(_noise_pb(noise))
     if sigma_nt is not None:
         msg.sigma_nt = float(sigma_nt)
     if max_relative_error is not None:
@@ -421,14 +473,22 @@ class Client:
         sigma_nt: float | None = None,
         max_relative_error: float | None = None,
         joint: bool = False,
+        background: str | Mapping[str, Any] | None = None,
         background_nt: Any = None,
         estimate_background: bool = False,
+        noise: Mapping[str, Any] | None = None,
         wire: str = "protobuf",
     ) -> Estimates:
         """Localise n samples: position_m (n, 3) gradiometer centres, readings_nt (n, 4, 3) raw
         readings, heading_deg (n,) or a scalar, or attitude_deg (n, 3) [roll, pitch, heading];
         neither means level, heading 0. The samples go as columns: `wire="protobuf"` (packed
-        doubles, the fast form) or `"json"`; both give the same numbers."""
+        doubles, the fast form) or `"json"`; both give the same numbers.
+
+        `background` says what the readings carry besides the anomaly — "none" (removed),
+        "estimate" (with `joint`), or {"mode": "known", "field_nt": [x, y, z], "sigma_nt": s};
+        `background_nt` and `estimate_background` are its shorthands. The per-sample methods
+        need one of them. `noise` is the noise model {"sigma_nt", "sigma_common_nt",
+        "attitude_sigma_deg"}; `sigma_nt` its shorthand."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         if method not in _METHOD:
             raise ValueError(f"method must be euler or nonlinear, got {method!r}")
@@ -438,6 +498,11 @@ class Client:
                 "sample_columns": _columns_json(pos, readings, heading, attitude),
                 "method": method,
             }
+            bg = _background_json(background)
+            if bg is not None:
+                body["background"] = bg
+            if noise is not None:
+                body["noise"] = dict(noise)
             if joint:
                 body["joint"] = True
             if estimate_background:
@@ -461,7 +526,7 @@ class Client:
             joint=joint,
             estimate_background=estimate_background,
         )
-        _set_options(msg, background_nt, sigma_nt, max_relative_error)
+        _set_options(msg, _background_json(background), background_nt, noise, sigma_nt, max_relative_error)
         r = self._post("/v1/localize", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         answer = pb.LocalizeResponse.FromString(r.content)
         est = _estimates_from_pb(answer.estimate_columns)
@@ -547,11 +612,15 @@ class Client:
         method: str = "euler",
         sigma_nt: float | None = None,
         max_relative_error: float | None = None,
+        background: str | Mapping[str, Any] | None = None,
         background_nt: Any = None,
+        noise: Mapping[str, Any] | None = None,
     ) -> Iterator[Estimates]:
         """Localise batches as they come, over gRPC's LocalizeStream: a generator of one
         Estimates per batch, in order. Each batch is (position_m, readings_nt),
         (position_m, readings_nt, heading_deg) or a dict with those keys (or attitude_deg).
+        `background` ("none" or a known field, as in `localize`; a stream has no joint fit),
+        `background_nt`, `noise` and `sigma_nt` are as in `localize`.
         A refused batch raises StreamBatchError (with its first_index); a refused stream
         (bad config, the server at capacity) raises MagtensorError."""
         import grpc
@@ -561,7 +630,7 @@ class Client:
         if method not in _METHOD:
             raise ValueError(f"method must be euler or nonlinear, got {method!r}")
         config = pb.StreamConfig(gradiometer=gradiometer_pb(gradiometer), method=_METHOD[method])
-        _set_options(config, background_nt, sigma_nt, max_relative_error)
+        _set_options(config, _background_json(background), background_nt, noise, sigma_nt, max_relative_error)
 
         def requests_() -> Iterator[pb.LocalizeStreamRequest]:
             yield pb.LocalizeStreamRequest(config=config)

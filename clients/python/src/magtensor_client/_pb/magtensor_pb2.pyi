@@ -21,6 +21,19 @@ class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     METHOD_EULER: _ClassVar[Method]
     METHOD_NONLINEAR: _ClassVar[Method]
 
+class BackgroundMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    BACKGROUND_MODE_UNSPECIFIED: _ClassVar[BackgroundMode]
+    BACKGROUND_MODE_NONE: _ClassVar[BackgroundMode]
+    BACKGROUND_MODE_KNOWN: _ClassVar[BackgroundMode]
+    BACKGROUND_MODE_ESTIMATE: _ClassVar[BackgroundMode]
+
+class Drift(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    DRIFT_UNSPECIFIED: _ClassVar[Drift]
+    DRIFT_CONSTANT: _ClassVar[Drift]
+    DRIFT_LINEAR: _ClassVar[Drift]
+
 class CalibrationModel(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     CALIBRATION_MODEL_UNSPECIFIED: _ClassVar[CalibrationModel]
@@ -36,6 +49,13 @@ ESTIMATE_STATUS_UNCERTAIN: EstimateStatus
 METHOD_UNSPECIFIED: Method
 METHOD_EULER: Method
 METHOD_NONLINEAR: Method
+BACKGROUND_MODE_UNSPECIFIED: BackgroundMode
+BACKGROUND_MODE_NONE: BackgroundMode
+BACKGROUND_MODE_KNOWN: BackgroundMode
+BACKGROUND_MODE_ESTIMATE: BackgroundMode
+DRIFT_UNSPECIFIED: Drift
+DRIFT_CONSTANT: Drift
+DRIFT_LINEAR: Drift
 CALIBRATION_MODEL_UNSPECIFIED: CalibrationModel
 CALIBRATION_MODEL_EXACT: CalibrationModel
 CALIBRATION_MODEL_LINEARIZED: CalibrationModel
@@ -295,7 +315,7 @@ class EstimateColumns(_message.Message):
     def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class LocalizeRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -305,6 +325,8 @@ class LocalizeRequest(_message.Message):
     ESTIMATE_BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -314,7 +336,31 @@ class LocalizeRequest(_message.Message):
     estimate_background: bool
     sigma_nt: float
     max_relative_error: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ...) -> None: ...
+    background: Background
+    noise: NoiseModel
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ...) -> None: ...
+
+class Background(_message.Message):
+    __slots__ = ("mode", "field_nt", "sigma_nt", "drift")
+    MODE_FIELD_NUMBER: _ClassVar[int]
+    FIELD_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    DRIFT_FIELD_NUMBER: _ClassVar[int]
+    mode: BackgroundMode
+    field_nt: Vec3
+    sigma_nt: float
+    drift: Drift
+    def __init__(self, mode: _Optional[_Union[BackgroundMode, str]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., drift: _Optional[_Union[Drift, str]] = ...) -> None: ...
+
+class NoiseModel(_message.Message):
+    __slots__ = ("sigma_nt", "sigma_common_nt", "attitude_sigma_deg")
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_COMMON_NT_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_SIGMA_DEG_FIELD_NUMBER: _ClassVar[int]
+    sigma_nt: float
+    sigma_common_nt: float
+    attitude_sigma_deg: float
+    def __init__(self, sigma_nt: _Optional[float] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ...) -> None: ...
 
 class JointFit(_message.Message):
     __slots__ = ("source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "background_nt", "background_std_nt", "residual_rms_nt", "iterations", "converged", "position_covariance_m2", "sigma_nt", "sigma_dof")
@@ -447,18 +493,22 @@ class CalibrateResponse(_message.Message):
     def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ..., background_held_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class StreamConfig(_message.Message):
-    __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error")
+    __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error", "background", "noise")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     method: Method
     background_nt: Vec3
     sigma_nt: float
     max_relative_error: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ...) -> None: ...
+    background: Background
+    noise: NoiseModel
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ...) -> None: ...
 
 class SampleBatch(_message.Message):
     __slots__ = ("samples", "columns")
