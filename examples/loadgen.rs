@@ -74,6 +74,8 @@ fn samples(n: usize) -> Vec<SampleSpec> {
             heading_deg: Some(p.heading_deg),
             attitude_deg: None,
             readings_nt: std::array::from_fn(|k| [r[k].x * 1e9, r[k].y * 1e9, r[k].z * 1e9]),
+            line: None,
+            time_s: None,
         })
         .collect()
 }
@@ -93,6 +95,7 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
         samples: s,
         sample_columns: None,
         method,
+        window: None,
         joint: false,
         background: Some(BackgroundSpec::None),
         background_nt: None,

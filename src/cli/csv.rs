@@ -110,6 +110,13 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         let name = match m {
             CliMethod::Euler => "euler",
             CliMethod::Nonlinear => "nonlinear",
+            CliMethod::EulerWindow => {
+                return Err(Failure::refused(
+                    "--method euler-window: a window method needs each sample's neighbours, and \
+                     CSV input is localised in chunks; send the survey as JSON \
+                     (magtensor localize --input survey.json)",
+                ));
+            }
         };
         body.insert("method".into(), serde_json::json!(name));
     }
@@ -170,7 +177,7 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         body.insert("max_relative_error".into(), serde_json::json!(r));
     }
     let value = serde_json::Value::Object(body);
-    serde_path_to_error::deserialize(value).map_err(|e| {
+    let req: LocalizeRequest = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let pointer = if path == "." {
             String::new()
@@ -178,7 +185,15 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
             format!("/{}", path.replace('.', "/"))
         };
         Failure::refused(from(&format!("{pointer}: {}", e.into_inner())))
-    })
+    })?;
+    if req.method.is_window() {
+        return Err(Failure::refused(from(
+            "/method: a window method needs each sample's neighbours, and CSV input is \
+             localised in chunks; send the survey as JSON (magtensor localize --input \
+             survey.json)",
+        )));
+    }
+    Ok(req)
 }
 
 /// One chunk of CSV samples, and the line each row came from.
@@ -305,6 +320,8 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
             heading_deg: heading_deg.into(),
             attitude_deg: attitude_deg.into(),
             readings_nt: std::mem::take(&mut chunk.readings_nt).into(),
+            line: Default::default(),
+            time_s: Default::default(),
         });
         let answer = localize(req, &ctx)
             .map_err(|e| row_failure(input, &header, orientation, &chunk.lines, e))?;
@@ -449,6 +466,10 @@ pub(super) struct OutputLayout {
     uncertainty: bool,
     sigma_dof: bool,
     fit: bool,
+    window: bool,
+    background_std: bool,
+    drift: bool,
+    drift_std: bool,
 }
 
 impl OutputLayout {
@@ -457,6 +478,10 @@ impl OutputLayout {
             uncertainty: !c.position_std_m.is_empty(),
             sigma_dof: !c.sigma_dof.is_empty(),
             fit: !c.iterations.is_empty(),
+            window: !c.window_samples.is_empty(),
+            background_std: !c.background_std_nt.is_empty(),
+            drift: !c.drift_nt_per_s.is_empty(),
+            drift_std: !c.drift_std_nt_per_s.is_empty(),
         }
     }
 
@@ -496,6 +521,32 @@ impl OutputLayout {
         }
         if self.fit {
             h.extend(["iterations", "converged"]);
+        }
+        if self.window {
+            h.extend([
+                "window_samples",
+                "window_first",
+                "background_x_nt",
+                "background_y_nt",
+                "background_z_nt",
+            ]);
+        }
+        if self.background_std {
+            h.extend([
+                "background_std_x_nt",
+                "background_std_y_nt",
+                "background_std_z_nt",
+            ]);
+        }
+        if self.drift {
+            h.extend(["drift_x_nt_per_s", "drift_y_nt_per_s", "drift_z_nt_per_s"]);
+        }
+        if self.drift_std {
+            h.extend([
+                "drift_std_x_nt_per_s",
+                "drift_std_y_nt_per_s",
+                "drift_std_z_nt_per_s",
+            ]);
         }
         h.push("message");
         h
@@ -576,6 +627,26 @@ fn write_rows<W: Write>(
                 Some(false) => "false",
                 None => "",
             })?;
+        }
+        if layout.window {
+            out.write_field(
+                c.window_samples
+                    .get(i)
+                    .map_or(String::new(), u32::to_string),
+            )?;
+            out.write_field(c.window_first.get(i).map_or(String::new(), u64::to_string))?;
+        }
+        for (on, col) in [
+            (layout.window, &c.background_nt),
+            (layout.background_std, &c.background_std_nt),
+            (layout.drift, &c.drift_nt_per_s),
+            (layout.drift_std, &c.drift_std_nt_per_s),
+        ] {
+            if on {
+                for k in 0..3 {
+                    out.write_field(number(&mut buf, at(col, 3 * i + k)))?;
+                }
+            }
         }
         // Messages count from the chunk's first sample, in order.
         let message = match messages.peek() {

@@ -91,6 +91,8 @@ impl IoArgs {
 pub enum CliMethod {
     Euler,
     Nonlinear,
+    /// Refused for CSV input (read in chunks): a window needs each sample's neighbours.
+    EulerWindow,
 }
 
 /// The background mode, for `--background`.

@@ -308,6 +308,8 @@ mod tests {
                 heading_deg: Some(13.0 * i as f64),
                 attitude_deg: None,
                 readings_nt: std::array::from_fn(|k| [k as f64, i as f64 * 0.5, -3.0]),
+                line: None,
+                time_s: None,
             };
             let (pose, readings) = sample_si(&s);
             assert_eq!((pose, readings), sample(&mut c, i, &s, "/s"));
@@ -324,6 +326,8 @@ mod tests {
             heading_deg: Some(f64::INFINITY),
             attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
+            line: None,
+            time_s: None,
         };
         sample(&mut c, 7, &bad, "/s");
         // An attitude: the pose's own angles, and the sample is fit.

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::spec::{LineId, V3};
 use super::{Check, Estimate, NT, SampleSpec, Status};
 use crate::doubles::Doubles;
 use crate::physics::{Pose, Readings, Vec3};
@@ -33,6 +34,15 @@ pub struct SampleColumns {
     /// 12 per sample: s1..s4, x, y, z each, nT, sensor frame.
     #[schema(value_type = Vec<f64>, min_items = 12)]
     pub readings_nt: Doubles,
+    /// 1 per sample, or empty: each sample's line, a whole number (as a sample's `line`; the
+    /// columns carry integer ids).
+    #[serde(default, skip_serializing_if = "Doubles::is_empty")]
+    #[schema(value_type = Vec<f64>)]
+    pub line: Doubles,
+    /// 1 per sample, or empty: each sample's time, s (as a sample's `time_s`).
+    #[serde(default, skip_serializing_if = "Doubles::is_empty")]
+    #[schema(value_type = Vec<f64>)]
+    pub time_s: Doubles,
 }
 
 impl SampleColumns {
@@ -44,6 +54,43 @@ impl SampleColumns {
         let mut heading_deg = Vec::with_capacity(samples.len());
         let mut attitude_deg = Vec::new();
         let mut readings_nt = Vec::with_capacity(12 * samples.len());
+        // Columns carry integer line ids: names are numbered after the largest number, in
+        // order of first appearance, so that the lines stay apart.
+        let mut names: Vec<LineId> = Vec::new();
+        let past = samples
+            .iter()
+            .filter_map(|s| match s.line {
+                Some(LineId::Number(n)) => Some(n),
+                _ => None,
+            })
+            .max()
+            .map_or(0, |n| n.saturating_add(1));
+        let line: Vec<f64> = if samples.iter().any(|s| s.line.is_some()) {
+            samples
+                .iter()
+                .map(|s| match s.line {
+                    Some(LineId::Number(n)) => n as f64,
+                    Some(name) => {
+                        let k = names.iter().position(|n| *n == name).unwrap_or_else(|| {
+                            names.push(name);
+                            names.len() - 1
+                        });
+                        past.saturating_add(k as i64) as f64
+                    }
+                    None => 0.0,
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let time_s: Vec<f64> = if samples.iter().any(|s| s.time_s.is_some()) {
+            samples
+                .iter()
+                .map(|s| s.time_s.unwrap_or(f64::NAN))
+                .collect()
+        } else {
+            Vec::new()
+        };
         for s in samples {
             position_m.extend(s.position_m);
             let h = s.heading_deg.unwrap_or(0.0);
@@ -59,7 +106,18 @@ impl SampleColumns {
             heading_deg: heading_deg.into(),
             attitude_deg: attitude_deg.into(),
             readings_nt: readings_nt.into(),
+            line: line.into(),
+            time_s: time_s.into(),
         }
+    }
+
+    /// Sample `i`'s line and time, as a sample's (`None` where the column is empty).
+    #[inline]
+    pub(crate) fn line_and_time(&self, i: usize) -> (Option<LineId>, Option<f64>) {
+        (
+            self.line.get(i).and_then(LineId::from_f64),
+            self.time_s.get(i),
+        )
     }
 
     /// The number of samples the readings hold.
@@ -112,6 +170,17 @@ impl SampleColumns {
                 ),
             );
         }
+        for (name, column) in [("line", &self.line), ("time_s", &self.time_s)] {
+            if !column.is_empty() && column.len() != n {
+                c.fail(
+                    format!("{base}/{name}"),
+                    format!(
+                        "must be empty or hold 1 number per sample ({n}), got {}",
+                        column.len()
+                    ),
+                );
+            }
+        }
         if !self.heading_deg.is_empty() && !self.attitude_deg.is_empty() {
             c.fail(
                 format!("{base}/heading_deg"),
@@ -132,6 +201,8 @@ impl SampleColumns {
             &self.heading_deg,
             &self.attitude_deg,
             &self.readings_nt,
+            &self.line,
+            &self.time_s,
         ]
         .iter()
         .all(|c| c.all_finite())
@@ -163,7 +234,9 @@ impl SampleColumns {
         base: &str,
         title: &str,
     ) -> Result<(), super::JobError> {
-        let heading_ok = self.heading_deg.is_empty() || self.heading_deg.range_finite(from, to);
+        let heading_ok = (self.heading_deg.is_empty() || self.heading_deg.range_finite(from, to))
+            && (self.line.is_empty() || self.line.range_finite(from, to))
+            && (self.time_s.is_empty() || self.time_s.range_finite(from, to));
         let attitude_ok =
             self.attitude_deg.is_empty() || self.attitude_deg.range_finite(3 * from, 3 * to);
         if self.position_m.range_finite(3 * from, 3 * to)
@@ -229,6 +302,17 @@ impl SampleColumns {
                 c.finite_entry(|| format!("{base}/readings_nt/{at}"), what, r[3 * k + j]) * NT
             })
         });
+        if let Some(l) = self.line.get(i)
+            && LineId::from_f64(l).is_none()
+        {
+            c.fail(
+                format!("{base}/line/{i}"),
+                "must be a whole number (a line id) of magnitude below 2^53",
+            );
+        }
+        if let Some(t) = self.time_s.get(i) {
+            c.finite_entry(|| format!("{base}/time_s/{i}"), || format!("sample {i}"), t);
+        }
         let pose = match attitude {
             Some(a) => Pose::with_attitude(centre, a),
             None => Pose::new(centre, heading),
@@ -320,6 +404,45 @@ pub struct EstimateColumns {
     /// `position_std_m`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sigma_dof: Vec<u32>,
+    /// 1 per sample: the samples of its window, 0 for none (window methods).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub window_samples: Vec<u32>,
+    /// 1 per sample: the index in the job of its window's first sample (window methods).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub window_first: Vec<u64>,
+    /// 3 per sample, nT, world: the window's uniform background at the sample's time
+    /// (window methods).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub background_nt: Vec<f64>,
+    /// 3 per sample, nT: its standard errors (window methods with a noise model).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub background_std_nt: Vec<f64>,
+    /// 3 per sample, nT/s, world: the background's drift (window methods, linear drift).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub drift_nt_per_s: Vec<f64>,
+    /// 3 per sample, nT/s: its standard errors (as `drift_nt_per_s`, with a noise model).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub drift_std_nt_per_s: Vec<f64>,
 }
 
 /// Which of the optional columns an answer has.
@@ -329,6 +452,10 @@ pub struct OptionalColumns {
     pub nonlinear: bool,
     /// Standard errors, covariance and σ: the nonlinear method, or σ given.
     pub uncertainty: bool,
+    /// The window and its background: a window method.
+    pub window: bool,
+    /// The background's drift: a window method with a linear drift.
+    pub drift: bool,
 }
 
 /// JSON's `null` back into NaN (serde_json writes NaN as `null`).
@@ -351,6 +478,7 @@ impl EstimateColumns {
     pub fn filled(n: usize, shape: OptionalColumns) -> Self {
         let per = |k: usize| if shape.nonlinear { k * n } else { 0 };
         let unc = |k: usize| if shape.uncertainty { k * n } else { 0 };
+        let win = |k: usize, also: bool| if shape.window && also { k * n } else { 0 };
         Self {
             status: vec![Status::Ok; n],
             source_position_m: vec![0.0; 3 * n],
@@ -366,6 +494,12 @@ impl EstimateColumns {
             position_covariance_m2: vec![0.0; unc(9)],
             sigma_nt: vec![0.0; unc(1)],
             sigma_dof: vec![0; unc(1)],
+            window_samples: vec![0; win(1, true)],
+            window_first: vec![0; win(1, true)],
+            background_nt: vec![0.0; win(3, true)],
+            background_std_nt: vec![0.0; win(3, shape.uncertainty)],
+            drift_nt_per_s: vec![0.0; win(3, shape.drift)],
+            drift_std_nt_per_s: vec![0.0; win(3, shape.drift && shape.uncertainty)],
         }
     }
 
@@ -385,6 +519,12 @@ impl EstimateColumns {
             position_covariance_m2: &mut self.position_covariance_m2,
             sigma_nt: &mut self.sigma_nt,
             sigma_dof: &mut self.sigma_dof,
+            window_samples: &mut self.window_samples,
+            window_first: &mut self.window_first,
+            background_nt: &mut self.background_nt,
+            background_std_nt: &mut self.background_std_nt,
+            drift_nt_per_s: &mut self.drift_nt_per_s,
+            drift_std_nt_per_s: &mut self.drift_std_nt_per_s,
         }
     }
 
@@ -406,6 +546,13 @@ impl EstimateColumns {
             .append(&mut other.position_covariance_m2);
         self.sigma_nt.append(&mut other.sigma_nt);
         self.sigma_dof.append(&mut other.sigma_dof);
+        self.window_samples.append(&mut other.window_samples);
+        self.window_first.append(&mut other.window_first);
+        self.background_nt.append(&mut other.background_nt);
+        self.background_std_nt.append(&mut other.background_std_nt);
+        self.drift_nt_per_s.append(&mut other.drift_nt_per_s);
+        self.drift_std_nt_per_s
+            .append(&mut other.drift_std_nt_per_s);
     }
 }
 
@@ -425,6 +572,12 @@ pub(crate) struct ColumnsMut<'a> {
     position_covariance_m2: &'a mut [f64],
     sigma_nt: &'a mut [f64],
     sigma_dof: &'a mut [u32],
+    window_samples: &'a mut [u32],
+    window_first: &'a mut [u64],
+    background_nt: &'a mut [f64],
+    background_std_nt: &'a mut [f64],
+    drift_nt_per_s: &'a mut [f64],
+    drift_std_nt_per_s: &'a mut [f64],
 }
 
 /// The first `k` entries of `*v` (`per` values each), leaving the rest in `*v`; an empty
@@ -459,6 +612,12 @@ impl<'a> ColumnsMut<'a> {
             position_covariance_m2: front(&mut self.position_covariance_m2, k, 9),
             sigma_nt: front(&mut self.sigma_nt, k, 1),
             sigma_dof: front(&mut self.sigma_dof, k, 1),
+            window_samples: front(&mut self.window_samples, k, 1),
+            window_first: front(&mut self.window_first, k, 1),
+            background_nt: front(&mut self.background_nt, k, 3),
+            background_std_nt: front(&mut self.background_std_nt, k, 3),
+            drift_nt_per_s: front(&mut self.drift_nt_per_s, k, 3),
+            drift_std_nt_per_s: front(&mut self.drift_std_nt_per_s, k, 3),
         }
     }
 
@@ -491,6 +650,23 @@ impl<'a> ColumnsMut<'a> {
             self.iterations[j] = d.iterations.unwrap_or(0);
             self.converged[j] = d.converged.unwrap_or(false);
         }
+        if !self.window_samples.is_empty() {
+            let w = e.window.as_deref();
+            self.window_samples[j] = w.map_or(0, |w| w.samples);
+            self.window_first[j] = w.map_or(0, |w| w.first);
+            let put = |col: &mut [f64], v: Option<V3>| {
+                if !col.is_empty() {
+                    col[3 * j..3 * j + 3].copy_from_slice(&v.unwrap_or(nan3));
+                }
+            };
+            put(self.background_nt, w.map(|w| w.background_nt));
+            put(self.background_std_nt, w.and_then(|w| w.background_std_nt));
+            put(self.drift_nt_per_s, w.and_then(|w| w.drift_nt_per_s));
+            put(
+                self.drift_std_nt_per_s,
+                w.and_then(|w| w.drift_std_nt_per_s),
+            );
+        }
         d.message.clone()
     }
 }
@@ -507,6 +683,8 @@ mod tests {
             heading_deg: Some(10.0 * x),
             attitude_deg: None,
             readings_nt: std::array::from_fn(|k| [x + k as f64, -(k as f64), 2.0 * x]),
+            line: None,
+            time_s: None,
         }
     }
 
@@ -584,6 +762,8 @@ mod tests {
             OptionalColumns {
                 nonlinear: false,
                 uncertainty: false,
+                window: false,
+                drift: false,
             },
         );
         let ok = Estimate {

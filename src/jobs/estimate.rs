@@ -187,6 +187,35 @@ pub struct Estimate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub predicted_location_error_vector_m: Option<V3>,
+    /// The window the estimate was fitted over, with its background (window methods only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<Box<WindowFit>>,
+}
+
+/// What a window method fitted besides the source: the samples it used and the background.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct WindowFit {
+    /// The samples of the window, along the sample's line.
+    pub samples: u32,
+    /// The window's first sample: its index in the job.
+    pub first: u64,
+    /// The uniform background at the sample's time, nT, world: the Earth's field and whatever
+    /// else is uniform over the window.
+    #[schema(value_type = schema::Vec3)]
+    pub background_nt: V3,
+    /// Its standard errors, nT, world axes (with a noise model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub background_std_nt: Option<V3>,
+    /// Its rate of change (a linear drift), nT/s, world (per sample when the samples have no
+    /// `time_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub drift_nt_per_s: Option<V3>,
+    /// Standard errors of the rate, nT/s, world axes (with a noise model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub drift_std_nt_per_s: Option<V3>,
 }
 
 impl Estimate {
@@ -305,6 +334,7 @@ impl Estimate {
             moment_error_vector_am2: None,
             predicted_location_error_m: None,
             predicted_location_error_vector_m: None,
+            window: None,
         }
     }
 }

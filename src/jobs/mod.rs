@@ -29,7 +29,7 @@ pub mod spec;
 pub(crate) use check::Check;
 pub use context::{JobContext, Limits};
 pub use error::{FieldError, JobError, JobErrorKind};
-pub use estimate::{Diagnostics, Estimate, SourceFit, Status};
+pub use estimate::{Diagnostics, Estimate, SourceFit, Status, WindowFit};
 pub use job::Job;
 pub use spec::{
     DipoleSpec, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT, SampleSpec, V3,

@@ -81,6 +81,28 @@ pub fn mat3x4() -> Schema {
     array_of(mat3(), 4)
 }
 
+/// A survey line's id: an integer, or a string of at most 31 bytes.
+pub struct LineIdSchema;
+
+impl utoipa::PartialSchema for LineIdSchema {
+    fn schema() -> RefOr<Schema> {
+        use utoipa::openapi::schema::OneOfBuilder;
+        OneOfBuilder::new()
+            .item(ObjectBuilder::new().schema_type(Type::Integer))
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .max_length(Some(31)),
+            )
+            .description(Some(
+                "A survey line's id: an integer, or a string of at most 31 bytes.",
+            ))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for LineIdSchema {}
+
 /// The noise seed: an unsigned 64-bit integer, 0 to 2⁶⁴ − 1.
 pub fn seed() -> Schema {
     ObjectBuilder::new()

@@ -89,6 +89,107 @@ pub struct SampleSpec {
     /// Four readings, nT, sensor frame, s1..s4.
     #[schema(value_type = schema::Vec3x4)]
     pub readings_nt: [V3; 4],
+    /// The survey line the sample belongs to: an integer, or a string of at most 31 bytes.
+    /// The window methods fit each sample with its neighbours along its line, in the order
+    /// the line's samples come; without it a job is one line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::LineIdSchema>)]
+    pub line: Option<LineId>,
+    /// The time of the sample, s (any origin; increasing along a line): what a linear drift
+    /// of the background is a rate in. Without it the window methods count samples.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_s: Option<f64>,
+}
+
+/// A survey line's id: an integer, or a short name (at most 31 bytes of UTF-8), held inline so
+/// that a sample stays a plain value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LineId {
+    Number(i64),
+    Name(LineName),
+}
+
+/// A line's name, inline.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LineName {
+    len: u8,
+    bytes: [u8; LineName::MAX],
+}
+
+impl LineName {
+    /// The longest name, bytes.
+    pub const MAX: usize = 31;
+
+    /// The name, when it is at most [`LineName::MAX`] bytes.
+    pub fn new(name: &str) -> Option<Self> {
+        let b = name.as_bytes();
+        (b.len() <= Self::MAX).then(|| {
+            let mut bytes = [0; Self::MAX];
+            bytes[..b.len()].copy_from_slice(b);
+            Self {
+                len: b.len() as u8,
+                bytes,
+            }
+        })
+    }
+
+    pub fn as_str(&self) -> &str {
+        // Made from a &str, cut at its end: valid UTF-8.
+        std::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or_default()
+    }
+}
+
+impl std::fmt::Debug for LineName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+impl LineId {
+    /// A line id from a number that must be a whole number of magnitude below 2⁵³ (a column
+    /// of doubles).
+    pub fn from_f64(x: f64) -> Option<Self> {
+        (x.fract() == 0.0 && x.abs() < 9_007_199_254_740_992.0).then_some(Self::Number(x as i64))
+    }
+}
+
+impl Serialize for LineId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Number(n) => s.serialize_i64(*n),
+            Self::Name(name) => s.serialize_str(name.as_str()),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for LineId {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Id;
+        impl serde::de::Visitor<'_> for Id {
+            type Value = LineId;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a line id: an integer, or a string of at most 31 bytes")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<LineId, E> {
+                Ok(LineId::Number(v))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<LineId, E> {
+                i64::try_from(v)
+                    .map(LineId::Number)
+                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Unsigned(v), &self))
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<LineId, E> {
+                LineId::from_f64(v)
+                    .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Float(v), &self))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<LineId, E> {
+                LineName::new(v)
+                    .map(LineId::Name)
+                    .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Str(v), &self))
+            }
+        }
+        d.deserialize_any(Id)
+    }
 }
 
 /// A pose's angles at the API edge: a heading (level), or a full attitude.

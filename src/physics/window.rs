@@ -289,6 +289,174 @@ pub fn euler_window(
     Ok(out)
 }
 
+/// The covariances of one sample's window solution, world frame: first-order propagation of
+/// each window sample's reading noise (PHYSICS.md, "A real survey").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowCovariance {
+    /// Source position, m².
+    pub position: Mat3,
+    /// The base level at the sample's time, T².
+    pub background: Mat3,
+    /// Its rate (a linear drift), (T/s)².
+    pub drift: Option<Mat3>,
+    /// The sample's moment, (A·m²)².
+    pub moment: Mat3,
+}
+
+/// ∂M/∂r and ∂M/∂b of Eq 6, M = κ|r| (3 r (r·b) − 2|r|² b) (`moment_from_field`; r m, b T):
+/// κ f rᵀ/|r| + κ|r| (3(r·b) I + 3 r bᵀ − 4 b rᵀ), and κ|r| (3 r rᵀ − 2|r|² I).
+pub fn moment_jacobian(r: &Vec3, b: &Vec3) -> (Mat3, Mat3) {
+    use super::euler::TWO_PI_OVER_MU0 as KAPPA;
+    let r2 = r.norm_squared();
+    let len = r2.sqrt();
+    let f = r * (3.0 * r.dot(b)) - b * (2.0 * r2);
+    let dr = f * r.transpose() * (KAPPA / len)
+        + (Mat3::identity() * (3.0 * r.dot(b)) + r * b.transpose() * 3.0 - b * r.transpose() * 4.0)
+            * (KAPPA * len);
+    let db = (r * r.transpose() * 3.0 - Mat3::identity() * (2.0 * r2)) * (KAPPA * len);
+    (dr, db)
+}
+
+/// What the readings went through: the gradiometer (its response), the first-order offset
+/// correction, and the unit readings' images through both
+/// ([`crate::physics::uncertainty::ReadingImages`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Instrument<'a> {
+    pub gradiometer: &'a CrossGradiometer,
+    pub correction: &'a FirstOrderCorrection,
+    pub images: &'a super::uncertainty::ReadingImages,
+}
+
+/// The covariances of sample `i`'s window solution `sol` (from [`euler_window`] over the same
+/// `samples` and `times`), each sample's readings carrying the noise `noise[k]` (T², over its
+/// twelve raw readings; one for all when `noise` has one entry), through `instrument`.
+///
+/// With θ = (r0, B0 at t_i, Ḃ0) and, for window sample k, A_k = \[G_k, 3I, 3(t_k − t_i) I\]
+/// and the residual e_k = G_k (r0 − c_k) + 3(B0 + (t_k − t_i) Ḃ0 − B̄_k), a change δx_k of its
+/// readings moves e_k by D_k δx_k, column j of D_k = R_k (T_j u_k − 3 β_j), u_k = R_kᵀ(r0 − c_k)
+/// (T_j, β_j the images of reading j, gradiometer frame), and the least squares by
+/// δθ = −N⁻¹ Σ_k A_kᵀ D_k δx_k (N = Σ A_kᵀ A_k). The moment M(c_i − r0, B̄_i − B0) moves by
+/// its Jacobian through δr0, δB0 and sample i's own δB̄_i. Every sum is over the window: O(K).
+pub fn window_covariance(
+    instrument: &Instrument<'_>,
+    samples: &[(Pose, Readings)],
+    times: &[f64],
+    i: usize,
+    sol: &WindowSolution,
+    noise: &[super::noise::SampleCovariance],
+) -> Option<WindowCovariance> {
+    use nalgebra::{DMatrix, SMatrix};
+    let Instrument {
+        gradiometer,
+        correction,
+        images,
+    } = *instrument;
+    let p = if sol.drift.is_some() { 9 } else { 6 };
+    let range = sol.first..sol.first + sol.len;
+    if samples.len() != times.len() || range.end > samples.len() || i >= samples.len() {
+        return None;
+    }
+    let noise_of = |k: usize| {
+        noise
+            .get(k)
+            .or_else(|| noise.first().filter(|_| noise.len() == 1))
+    };
+    let ti = times[i];
+    // Column scales: m for r0 by the tensor's size, T for B0, T/s for Ḃ0, so that N is
+    // well conditioned.
+    let mut gscale = 0.0f64;
+    let mut tscale = 0.0f64;
+    let mut rows: Vec<(DMatrix<f64>, SMatrix<f64, 3, 12>, usize)> = Vec::with_capacity(sol.len);
+    for k in range.clone() {
+        let (pose, readings) = &samples[k];
+        let rot = pose.rotation();
+        let seen = gradiometer.undo_response(readings);
+        let (t, _) = correction.apply(&seen);
+        let g = rot * t * rot.transpose();
+        let tau = times[k] - ti;
+        gscale = gscale.max(g.norm());
+        tscale = tscale.max(tau.abs());
+        let mut a = DMatrix::zeros(3, p);
+        a.view_mut((0, 0), (3, 3)).copy_from(&g);
+        a.view_mut((0, 3), (3, 3))
+            .copy_from(&(Mat3::identity() * 3.0));
+        if p == 9 {
+            a.view_mut((0, 6), (3, 3))
+                .copy_from(&(Mat3::identity() * (3.0 * tau)));
+        }
+        let u = rot.transpose() * (sol.position - pose.centre);
+        let mut d = SMatrix::<f64, 3, 12>::zeros();
+        for j in 0..12 {
+            let col = rot * (images.tensor[j] * u - images.field[j] * 3.0);
+            d.set_column(j, &col);
+        }
+        rows.push((a, d, k));
+    }
+    if gscale.is_nan() || gscale <= 0.0 {
+        return None;
+    }
+    let mut scale = vec![1.0 / gscale; 3];
+    scale.extend([1.0; 3]);
+    if p == 9 {
+        scale.extend([1.0 / tscale.max(f64::MIN_POSITIVE); 3]);
+    }
+    let sc = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(scale));
+    let mut n = DMatrix::zeros(p, p);
+    for (a, _, _) in &rows {
+        let a = a * &sc;
+        n += a.transpose() * &a;
+    }
+    let n_inv = n.try_inverse()?;
+    // δθ = L_k δx_k, L_k = −S N⁻¹ S Aᵀ_k D_k (S the column scales).
+    let mut cov = DMatrix::<f64>::zeros(p, p);
+    let mut ls = Vec::with_capacity(rows.len());
+    for (a, d, k) in &rows {
+        let dk = DMatrix::from_fn(3, 12, |r, c| d[(r, c)]);
+        let l = -(&sc * &n_inv * &sc * a.transpose() * dk);
+        let sk = noise_of(*k)?;
+        let (sigma2, u) = sk.low_rank();
+        let u = DMatrix::from_fn(12, 6, |r, c| u[(r, c)]);
+        let lu = &l * u;
+        cov += &l * l.transpose() * sigma2 + &lu * lu.transpose();
+        ls.push((l, *k));
+    }
+    let block =
+        |m: &DMatrix<f64>, r: usize, c: usize| -> Mat3 { Mat3::from_fn(|a, b| m[(r + a, c + b)]) };
+    // The moment: M(r, b), r = c_i − r0, b = B̄_i − B0; δM = −J_r δr0 + J_b (δB̄_i − δB0).
+    let (pose_i, readings_i) = &samples[i];
+    let rot_i = pose_i.rotation();
+    let seen = gradiometer.undo_response(readings_i);
+    let (_, b_i) = correction.apply(&seen);
+    let r = pose_i.centre - sol.position;
+    let b = rot_i * b_i - sol.background;
+    let (jr, jb) = moment_jacobian(&r, &b);
+    let mut beta = SMatrix::<f64, 3, 12>::zeros();
+    for j in 0..12 {
+        beta.set_column(j, &(rot_i * images.field[j]));
+    }
+    let mut moment = Mat3::zeros();
+    for (l, k) in &ls {
+        let lr = SMatrix::<f64, 3, 12>::from_fn(|a, c| l[(a, c)]);
+        let lb = SMatrix::<f64, 3, 12>::from_fn(|a, c| l[(3 + a, c)]);
+        let mut w = -(jr * lr) - jb * lb;
+        if *k == i {
+            w += jb * beta;
+        }
+        let sk = noise_of(*k)?;
+        let (sigma2, u) = sk.low_rank();
+        let wu = w * u;
+        moment += w * w.transpose() * sigma2 + wu * wu.transpose();
+    }
+    let out = WindowCovariance {
+        position: block(&cov, 0, 0),
+        background: block(&cov, 3, 3),
+        drift: (p == 9).then(|| block(&cov, 6, 6)),
+        moment,
+    };
+    let finite = |m: &Mat3| m.iter().all(|x| x.is_finite());
+    (finite(&out.position) && finite(&out.background) && finite(&out.moment)).then_some(out)
+}
+
 /// The sums of `span` made afresh about its first sample.
 fn fresh(span: &[Option<Term>]) -> Sums {
     let reference = span[0].expect("checked");
@@ -527,5 +695,32 @@ mod tests {
         let still = vec![0.0; 10];
         let no_time = euler_window(&g, &c, &samples[..10], &still, 10, Drift::Linear).unwrap();
         assert_eq!(no_time[0], Err(WindowError::TooFew));
+    }
+
+    /// Eq 6's Jacobian against central differences of `moment_from_field` itself.
+    #[test]
+    fn the_moment_jacobian_is_eq_6_differentiated() {
+        let r = Vec3::new(-20.0, -20.0, 100.0);
+        let b = Vec3::new(3.0e-6, -4.0e-7, 2.5e-6);
+        let (dr, db) = moment_jacobian(&r, &b);
+        for k in 0..3 {
+            let hr = 1e-4;
+            let e = Vec3::ith(k, 1.0);
+            let fd = (moment_from_field(&(r + e * hr), &b) - moment_from_field(&(r - e * hr), &b))
+                / (2.0 * hr);
+            let col: Vec3 = dr.column(k).into();
+            assert!(
+                (fd - col).norm() <= 1e-7 * col.norm(),
+                "r {k}: {fd} vs {col}"
+            );
+            let hb = 1e-12;
+            let fd = (moment_from_field(&r, &(b + e * hb)) - moment_from_field(&r, &(b - e * hb)))
+                / (2.0 * hb);
+            let col: Vec3 = db.column(k).into();
+            assert!(
+                (fd - col).norm() <= 1e-7 * col.norm(),
+                "b {k}: {fd} vs {col}"
+            );
+        }
     }
 }

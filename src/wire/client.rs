@@ -47,6 +47,16 @@ pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
         position_covariance_m2: rows_from_proto(&e.position_covariance_m2),
         predicted_location_error_m: e.predicted_location_error_m,
         predicted_location_error_vector_m: v(&e.predicted_location_error_vector_m),
+        window: e.window.as_ref().map(|w| {
+            Box::new(crate::jobs::WindowFit {
+                samples: w.samples,
+                first: w.first,
+                background_nt: v0(&w.background_nt),
+                background_std_nt: v(&w.background_std_nt),
+                drift_nt_per_s: v(&w.drift_nt_per_s),
+                drift_std_nt_per_s: v(&w.drift_std_nt_per_s),
+            })
+        }),
     }
 }
 
@@ -188,6 +198,7 @@ pub mod request {
         BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec,
     };
     use crate::jobs::simulate::SimulateRequest;
+    use crate::jobs::spec::LineId;
     use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;
     use crate::wire::pb::localize_request::Input;
@@ -205,6 +216,12 @@ pub mod request {
             heading_deg: s.heading_deg.unwrap_or(0.0),
             readings_nt: s.readings_nt.iter().map(pv).collect(),
             attitude_deg: pvo(&s.attitude_deg),
+            line: match s.line {
+                None => String::new(),
+                Some(LineId::Number(n)) => n.to_string(),
+                Some(LineId::Name(name)) => name.as_str().to_string(),
+            },
+            time_s: s.time_s,
         }
     }
 
@@ -266,6 +283,10 @@ pub mod request {
             max_relative_error: r.max_relative_error,
             background: r.background.as_ref().map(background),
             noise: r.noise.as_ref().map(noise),
+            window: r.window.map(|w| pb::Window {
+                samples: w.samples,
+                length_m: w.length_m,
+            }),
         }
     }
 

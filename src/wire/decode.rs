@@ -6,9 +6,10 @@ use super::{FromProto, angles};
 use crate::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use crate::jobs::check::Check;
 use crate::jobs::localize::{
-    BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, Terms, stream,
+    BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, Terms, WindowSpec, stream,
 };
 use crate::jobs::simulate::{LineSpec, NoiseSpec, SimulateRequest, StationSpec};
+use crate::jobs::spec::{LineId, LineName};
 use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
 use crate::wire::pb::localize_request::Input;
@@ -116,9 +117,26 @@ impl Reader {
                     heading_deg,
                     attitude_deg,
                     readings_nt: self.four(&s.readings_nt, || format!("{base}/{i}/readings_nt")),
+                    line: self.line(&s.line, || format!("{base}/{i}/line")),
+                    time_s: s.time_s,
                 }
             })
             .collect()
+    }
+
+    /// A sample's line: empty for none, an integer's decimal for that number, else a name.
+    fn line(&mut self, text: &str, pointer: impl FnOnce() -> String) -> Option<LineId> {
+        if text.is_empty() {
+            return None;
+        }
+        if let Ok(n) = text.parse::<i64>() {
+            return Some(LineId::Number(n));
+        }
+        let name = LineName::new(text).map(LineId::Name);
+        if name.is_none() {
+            self.fail(pointer(), "a line's name has at most 31 bytes");
+        }
+        name
     }
 
     /// The method's wire number; unspecified is Euler, the default.
@@ -126,10 +144,11 @@ impl Reader {
         match pb::Method::try_from(number) {
             Ok(pb::Method::Unspecified | pb::Method::Euler) => Method::Euler,
             Ok(pb::Method::Nonlinear) => Method::Nonlinear,
+            Ok(pb::Method::EulerWindow) => Method::EulerWindow,
             Err(_) => {
                 self.fail(
                     pointer.to_string(),
-                    "must be METHOD_EULER or METHOD_NONLINEAR (or unset)",
+                    "must be METHOD_EULER, METHOD_NONLINEAR or METHOD_EULER_WINDOW (or unset)",
                 );
                 Method::Euler
             }
@@ -274,6 +293,10 @@ impl FromProto for LocalizeRequest {
             samples,
             sample_columns,
             method,
+            window: p.window.map(|w| WindowSpec {
+                samples: w.samples,
+                length_m: w.length_m,
+            }),
             joint: p.joint,
             background: s.background(&p.background, "/background"),
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
@@ -403,6 +426,8 @@ fn stream_samples(samples: &[pb::Sample], first_index: usize) -> Result<Vec<Samp
                 heading_deg,
                 attitude_deg,
                 readings_nt: s.four(&smp.readings_nt, || format!("/samples/{i}/readings_nt")),
+                line: s.line(&smp.line, || format!("/samples/{i}/line")),
+                time_s: smp.time_s,
             }
         })
         .collect();

@@ -69,6 +69,14 @@ impl ToProto for Estimate {
                 .collect(),
             predicted_location_error_m: self.predicted_location_error_m,
             predicted_location_error_vector_m: pvo(&self.predicted_location_error_vector_m),
+            window: self.window.as_ref().map(|w| pb::WindowFit {
+                samples: w.samples,
+                first: w.first,
+                background_nt: Some(pv(&w.background_nt)),
+                background_std_nt: pvo(&w.background_std_nt),
+                drift_nt_per_s: pvo(&w.drift_nt_per_s),
+                drift_std_nt_per_s: pvo(&w.drift_std_nt_per_s),
+            }),
         }
     }
 }

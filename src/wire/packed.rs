@@ -11,7 +11,7 @@
 use prost::bytes::{Buf, BufMut, Bytes};
 use prost::encoding::{
     DecodeContext, WireType, bool as pbool, decode_varint, double, encode_key, encode_varint,
-    encoded_len_varint, int32, key_len, message, skip_field, uint32,
+    encoded_len_varint, int32, key_len, message, skip_field, uint32, uint64,
 };
 use prost::{DecodeError, Message};
 
@@ -27,6 +27,8 @@ impl Message for SampleColumns {
         put_column(2, &self.heading_deg, buf);
         put_column(3, &self.readings_nt, buf);
         put_column(4, &self.attitude_deg, buf);
+        put_column(5, &self.line, buf);
+        put_column(6, &self.time_s, buf);
     }
 
     fn merge_field(
@@ -41,6 +43,8 @@ impl Message for SampleColumns {
             2 => (&mut self.heading_deg, "heading_deg"),
             3 => (&mut self.readings_nt, "readings_nt"),
             4 => (&mut self.attitude_deg, "attitude_deg"),
+            5 => (&mut self.line, "line"),
+            6 => (&mut self.time_s, "time_s"),
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
         merge_column(field, wire_type, buf, ctx).map_err(|mut e| {
@@ -54,6 +58,8 @@ impl Message for SampleColumns {
             + column_len(2, &self.heading_deg)
             + column_len(3, &self.readings_nt)
             + column_len(4, &self.attitude_deg)
+            + column_len(5, &self.line)
+            + column_len(6, &self.time_s)
     }
 
     fn clear(&mut self) {
@@ -178,6 +184,12 @@ impl Message for EstimateColumns {
         put_doubles(12, &self.position_covariance_m2, buf);
         put_doubles(13, &self.sigma_nt, buf);
         uint32::encode_packed(14, &self.sigma_dof, buf);
+        uint32::encode_packed(15, &self.window_samples, buf);
+        uint64::encode_packed(16, &self.window_first, buf);
+        put_doubles(17, &self.background_nt, buf);
+        put_doubles(18, &self.background_std_nt, buf);
+        put_doubles(19, &self.drift_nt_per_s, buf);
+        put_doubles(20, &self.drift_std_nt_per_s, buf);
     }
 
     fn merge_field(
@@ -235,6 +247,18 @@ impl Message for EstimateColumns {
                 return uint32::merge_repeated(wire_type, &mut self.sigma_dof, buf, ctx)
                     .map_err(named("sigma_dof"));
             }
+            15 => {
+                return uint32::merge_repeated(wire_type, &mut self.window_samples, buf, ctx)
+                    .map_err(named("window_samples"));
+            }
+            16 => {
+                return uint64::merge_repeated(wire_type, &mut self.window_first, buf, ctx)
+                    .map_err(named("window_first"));
+            }
+            17 => (&mut self.background_nt, "background_nt"),
+            18 => (&mut self.background_std_nt, "background_std_nt"),
+            19 => (&mut self.drift_nt_per_s, "drift_nt_per_s"),
+            20 => (&mut self.drift_std_nt_per_s, "drift_std_nt_per_s"),
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
         merge_doubles(doubles.0, wire_type, buf, ctx).map_err(named(doubles.1))
@@ -267,6 +291,12 @@ impl Message for EstimateColumns {
             + double::encoded_len_packed(12, &self.position_covariance_m2)
             + double::encoded_len_packed(13, &self.sigma_nt)
             + uint32::encoded_len_packed(14, &self.sigma_dof)
+            + uint32::encoded_len_packed(15, &self.window_samples)
+            + uint64::encoded_len_packed(16, &self.window_first)
+            + double::encoded_len_packed(17, &self.background_nt)
+            + double::encoded_len_packed(18, &self.background_std_nt)
+            + double::encoded_len_packed(19, &self.drift_nt_per_s)
+            + double::encoded_len_packed(20, &self.drift_std_nt_per_s)
     }
 
     fn clear(&mut self) {
@@ -337,9 +367,15 @@ impl EstimateColumns {
         doubles_chunks(13, self.sigma_nt, out);
         let tail = EstimateColumns {
             sigma_dof: self.sigma_dof,
+            window_samples: self.window_samples,
+            window_first: self.window_first,
             ..EstimateColumns::default()
         };
         out.push(Bytes::from(tail.encode_to_vec()));
+        doubles_chunks(17, self.background_nt, out);
+        doubles_chunks(18, self.background_std_nt, out);
+        doubles_chunks(19, self.drift_nt_per_s, out);
+        doubles_chunks(20, self.drift_std_nt_per_s, out);
     }
 }
 
@@ -412,6 +448,8 @@ mod tests {
         double::encode_packed(2, &c.heading_deg.to_vec(), &mut v);
         double::encode_packed(3, &c.readings_nt.to_vec(), &mut v);
         double::encode_packed(4, &c.attitude_deg.to_vec(), &mut v);
+        double::encode_packed(5, &c.line.to_vec(), &mut v);
+        double::encode_packed(6, &c.time_s.to_vec(), &mut v);
         v
     }
 
@@ -423,6 +461,8 @@ mod tests {
             readings_nt: (0..12 * n).map(|i| x(i + 11)).collect(),
             // Not a valid request (both angle columns), but every field of the codec.
             attitude_deg: (0..3 * n).map(|i| x(i + 5)).collect(),
+            line: (0..n).map(|i| (i / 3) as f64).collect(),
+            time_s: (0..n).map(|i| x(i + 3)).collect(),
         }
     }
 
@@ -487,16 +527,22 @@ mod tests {
         let c = columns(3);
         let bytes = reference(&c);
         // Field boundaries: a cut there is a shorter valid message, anywhere else an error.
-        let first = column_len(1, &c.position_m);
-        let second = first + column_len(2, &c.heading_deg);
-        let third = second + column_len(3, &c.readings_nt);
+        let ends: Vec<usize> = [
+            column_len(1, &c.position_m),
+            column_len(2, &c.heading_deg),
+            column_len(3, &c.readings_nt),
+            column_len(4, &c.attitude_deg),
+            column_len(5, &c.line),
+        ]
+        .iter()
+        .scan(0, |end, len| {
+            *end += len;
+            Some(*end)
+        })
+        .collect();
         for cut in 1..bytes.len() {
             let r = SampleColumns::decode(&bytes[..cut]);
-            assert_eq!(
-                r.is_ok(),
-                cut == first || cut == second || cut == third,
-                "cut at {cut}"
-            );
+            assert_eq!(r.is_ok(), ends.contains(&cut), "cut at {cut}");
         }
         // A packed length that is not a multiple of 8.
         let bad = [0x0a, 0x03, 1, 2, 3];
@@ -505,7 +551,7 @@ mod tests {
         let past = [0x0a, 0x10, 0, 0, 0, 0, 0, 0, 0, 0];
         assert!(SampleColumns::decode(past.as_slice()).is_err());
         // An unknown field is skipped.
-        let mut v = vec![0x28, 0x05];
+        let mut v = vec![0x38, 0x05];
         v.extend(reference(&columns(2)));
         assert_eq!(SampleColumns::decode(v.as_slice()).unwrap(), columns(2));
     }
@@ -549,6 +595,13 @@ mod tests {
             position_covariance_m2: (0..3 * per(3)).map(|i| x(i + 8)).collect(),
             sigma_nt: (0..per(1)).map(|i| x(i + 9)).collect(),
             sigma_dof: (0..per(1)).map(|i| (i % 3) as u32 * 6).collect(),
+            // The window columns ride with the nonlinear ones here: every field of the codec.
+            window_samples: (0..per(1)).map(|i| (i % 50) as u32).collect(),
+            window_first: (0..per(1)).map(|i| (i as u64) << 33).collect(),
+            background_nt: (0..per(3)).map(|i| x(i + 10)).collect(),
+            background_std_nt: (0..per(3)).map(|i| x(i + 11)).collect(),
+            drift_nt_per_s: (0..per(3)).map(|i| x(i + 12)).collect(),
+            drift_std_nt_per_s: (0..per(3)).map(|i| x(i + 13)).collect(),
         }
     }
 
@@ -584,6 +637,12 @@ mod tests {
         double::encode_packed(12, &c.position_covariance_m2, &mut v);
         double::encode_packed(13, &c.sigma_nt, &mut v);
         uint32::encode_packed(14, &c.sigma_dof, &mut v);
+        uint32::encode_packed(15, &c.window_samples, &mut v);
+        uint64::encode_packed(16, &c.window_first, &mut v);
+        double::encode_packed(17, &c.background_nt, &mut v);
+        double::encode_packed(18, &c.background_std_nt, &mut v);
+        double::encode_packed(19, &c.drift_nt_per_s, &mut v);
+        double::encode_packed(20, &c.drift_std_nt_per_s, &mut v);
         v
     }
 
@@ -601,6 +660,10 @@ mod tests {
                 bits(&c.moment_std_am2),
                 bits(&c.position_covariance_m2),
                 bits(&c.sigma_nt),
+                bits(&c.background_nt),
+                bits(&c.background_std_nt),
+                bits(&c.drift_nt_per_s),
+                bits(&c.drift_std_nt_per_s),
             ]
         };
         a.status == b.status
@@ -609,6 +672,8 @@ mod tests {
             && a.converged == b.converged
             && a.messages == b.messages
             && a.sigma_dof == b.sigma_dof
+            && a.window_samples == b.window_samples
+            && a.window_first == b.window_first
     }
 
     #[test]
@@ -642,8 +707,9 @@ mod tests {
         let errors = (1..bytes.len())
             .filter(|cut| EstimateColumns::decode(&bytes[..*cut]).is_err())
             .count();
-        // Only a cut at a field's end is a (shorter) valid message: 13 columns and 2 messages.
-        assert_eq!(errors, bytes.len() - 1 - 14);
+        // Only a cut at a field's end is a (shorter) valid message: 13 columns and 2 messages,
+        // then the 6 window columns.
+        assert_eq!(errors, bytes.len() - 1 - 20);
         let e = EstimateColumns::decode([0x12, 0x03, 1, 2, 3].as_slice()).unwrap_err();
         assert!(e.to_string().contains("source_position_m"), "{e}");
     }
@@ -682,9 +748,29 @@ mod tests {
                 column(40),
                 prop::collection::vec(any::<u32>(), 0..40),
             ),
+            (
+                prop::collection::vec(any::<u32>(), 0..40),
+                prop::collection::vec(any::<u64>(), 0..40),
+                [column(120), column(120), column(120), column(120)],
+            ),
         )
             .prop_map(
-                |(status, a, b, iterations, converged, messages, (cov, sigma, dof))| {
+                |(
+                    status,
+                    a,
+                    b,
+                    iterations,
+                    converged,
+                    messages,
+                    (cov, sigma, dof),
+                    (ws, wf, w),
+                )| {
+                    let [
+                        background_nt,
+                        background_std_nt,
+                        drift_nt_per_s,
+                        drift_std_nt_per_s,
+                    ] = w;
                     let [
                         source_position_m,
                         moment_am2,
@@ -710,6 +796,12 @@ mod tests {
                         position_covariance_m2: cov,
                         sigma_nt: sigma,
                         sigma_dof: dof,
+                        window_samples: ws,
+                        window_first: wf,
+                        background_nt,
+                        background_std_nt,
+                        drift_nt_per_s,
+                        drift_std_nt_per_s,
                     }
                 },
             )
@@ -723,13 +815,15 @@ mod tests {
         #[test]
         fn sample_columns_are_prosts_encoding_whatever_the_values(
             p in column(300), h in column(100), r in column(1200), att in column(300),
-            at in any::<prop::sample::Index>()
+            line in column(100), t in column(100), at in any::<prop::sample::Index>()
         ) {
             let c = SampleColumns {
                 position_m: p.clone().into(),
                 heading_deg: h.clone().into(),
                 readings_nt: r.clone().into(),
                 attitude_deg: att.clone().into(),
+                line: line.clone().into(),
+                time_s: t.clone().into(),
             };
             let bytes = reference(&c);
             prop_assert_eq!(c.encode_to_vec(), bytes.clone());
@@ -743,6 +837,8 @@ mod tests {
                 prop_assert_eq!(bits(&d.heading_deg.to_vec()), bits(&h));
                 prop_assert_eq!(bits(&d.readings_nt.to_vec()), bits(&r));
                 prop_assert_eq!(bits(&d.attitude_deg.to_vec()), bits(&att));
+                prop_assert_eq!(bits(&d.line.to_vec()), bits(&line));
+                prop_assert_eq!(bits(&d.time_s.to_vec()), bits(&t));
             }
         }
 

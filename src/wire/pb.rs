@@ -40,6 +40,7 @@ impl From<JobMethod> for Method {
         match m {
             JobMethod::Euler => Method::Euler,
             JobMethod::Nonlinear => Method::Nonlinear,
+            JobMethod::EulerWindow => Method::EulerWindow,
         }
     }
 }

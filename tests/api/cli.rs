@@ -685,6 +685,8 @@ async fn simulate_writes_the_csv_that_localize_reads() {
             heading_deg: s.heading_deg,
             attitude_deg: None,
             readings_nt: s.readings_nt,
+            line: None,
+            time_s: None,
         })
         .collect();
     let req = localize_request(samples, nominal_gradiometer(), Method::Euler, false);

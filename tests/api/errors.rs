@@ -111,6 +111,8 @@ async fn bad_sample_columns_are_named_by_column_and_index() {
         heading_deg: Default::default(),
         readings_nt: vec![2.0; 36].into(),
         attitude_deg: Default::default(),
+        line: Default::default(),
+        time_s: Default::default(),
     });
     let mut msg = request::localize(&req);
     if let Some(pb::localize_request::Input::SampleColumns(c)) = msg.input.as_mut() {
@@ -146,6 +148,8 @@ async fn non_finite_protobuf_values_are_named() {
             heading_deg: Some(0.0),
             attitude_deg: None,
             readings_nt: [[1.0, 2.0, 3.0]; 4],
+            line: None,
+            time_s: None,
         });
     }
     let mut msg = request::localize(&req);

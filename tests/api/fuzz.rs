@@ -42,6 +42,8 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
                 [-3545.0, 478.0, 2345.0],
                 [-3522.0, 476.0, 2401.0],
             ],
+            line: None,
+            time_s: None,
         }],
         delta_h_gradiometer(0.002),
         Method::Nonlinear,

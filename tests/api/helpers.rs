@@ -183,6 +183,8 @@ pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
             heading_deg: s.heading_deg,
             attitude_deg: s.attitude_deg,
             readings_nt: s.readings_nt,
+            line: None,
+            time_s: None,
         })
         .collect()
 }
@@ -198,6 +200,7 @@ pub fn localize_request(
         samples,
         sample_columns: None,
         method,
+        window: None,
         joint,
         // A joint fit estimates the background by default; the per-sample methods are told
         // the readings hold the anomaly alone.

@@ -395,6 +395,8 @@ async fn bad_attitudes_and_responses_are_refused_by_name() {
             heading_deg: None,
             attitude_deg: Some([0.0, f64::NAN, 0.0]),
             readings_nt: [[1.0, 2.0, 3.0]; 4],
+            line: None,
+            time_s: None,
         }],
         real_gradiometer(),
         Method::Euler,

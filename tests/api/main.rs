@@ -14,3 +14,4 @@ mod pictures;
 mod properties;
 mod rest;
 mod uncertainty;
+mod window;

@@ -163,6 +163,8 @@ async fn a_singular_sample_gets_its_own_status() {
             heading_deg: Some(0.0),
             attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
+            line: None,
+            time_s: None,
         },
     );
     let out: LocalizeResponse = app
@@ -323,6 +325,8 @@ async fn sample_columns_give_the_row_numbers_over_every_transport() {
             heading_deg: Some(0.0),
             attitude_deg: None,
             readings_nt: [[0.0; 3]; 4],
+            line: None,
+            time_s: None,
         },
     );
     for method in [Method::Euler, Method::Nonlinear] {

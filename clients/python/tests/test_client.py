@@ -116,6 +116,25 @@ def test_a_background_must_be_named_and_a_known_one_is_subtracted(client):
         assert np.median(np.linalg.norm(off.source_position_m, axis=1)) > 100.0
 
 
+def test_euler_window_finds_the_source_and_the_earth_s_field_on_both_wires(client):
+    earth = [21000.0, 1500.0, -44000.0]
+    line = {"start_m": [-300, 20, 100], "end_m": [300, 20, 100], "points": 61}
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=line, background_nt=earth, skip_estimates=True)
+    answers = [
+        client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL,
+                        method="euler_window", line=np.zeros(61), time_s=np.arange(61.0), wire=wire)
+        for wire in ("protobuf", "json")
+    ]
+    for est in answers:
+        middle = slice(10, 51)
+        assert np.all(est.status[middle] == "ok")
+        assert np.max(np.linalg.norm(est.source_position_m[middle], axis=1)) < 0.05
+        assert np.max(np.abs(est.background_nt[middle] - earth)) < 0.05
+        assert est.drift_nt_per_s is not None and np.max(np.abs(est.drift_nt_per_s[middle])) < 1e-3
+        assert np.all(est.window_samples > 0)
+    np.testing.assert_array_equal(answers[0].source_position_m, answers[1].source_position_m)
+
+
 def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
     with pytest.raises(MagtensorError) as e:

@@ -58,6 +58,11 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
         b",\"predicted_location_error_vector_m\":",
         &e.predicted_location_error_vector_m,
     );
+    if let Some(w) = &e.window {
+        // A window method's: one sub-object a sample, its cost beside the window's fit.
+        out.extend_from_slice(b",\"window\":");
+        let _ = serde_json::to_writer(&mut *out, w);
+    }
     out.push(b'}');
 }
 
@@ -312,9 +317,36 @@ mod tests {
                 proptest::option::of(number()),
                 v3(),
             ),
+            proptest::option::of(
+                (
+                    any::<u32>(),
+                    any::<u64>(),
+                    [number(), number(), number()],
+                    v3(),
+                    v3(),
+                    v3(),
+                )
+                    .prop_map(|(samples, first, b, bs, d, ds)| {
+                        Box::new(crate::jobs::WindowFit {
+                            samples,
+                            first,
+                            background_nt: b,
+                            background_std_nt: bs,
+                            drift_nt_per_s: d,
+                            drift_std_nt_per_s: ds,
+                        })
+                    }),
+            ),
         )
             .prop_map(
-                |(status, (p, m, r, ps, ms), diagnostics, (le, me, lv, mv), (cov, pe, pv))| {
+                |(
+                    status,
+                    (p, m, r, ps, ms),
+                    diagnostics,
+                    (le, me, lv, mv),
+                    (cov, pe, pv),
+                    window,
+                )| {
                     Estimate {
                         status,
                         source_position_m: p,
@@ -330,6 +362,7 @@ mod tests {
                         position_covariance_m2: cov,
                         predicted_location_error_m: pe,
                         predicted_location_error_vector_m: pv,
+                        window,
                     }
                 },
             )
@@ -364,6 +397,7 @@ mod tests {
             position_covariance_m2: None,
             predicted_location_error_m: None,
             predicted_location_error_vector_m: None,
+            window: None,
         };
         let mut got = Vec::new();
         estimate(&mut got, &none);
@@ -394,6 +428,8 @@ pub(crate) mod answer_tests {
                     readings_nt: base
                         .readings_nt
                         .map(|r| r.map(|x| if i % 5 == 3 { 0.0 } else { x * f })),
+                    line: None,
+                    time_s: None,
                 }
             })
             .collect();

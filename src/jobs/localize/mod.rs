@@ -18,11 +18,12 @@ pub mod request;
 pub mod setup;
 pub mod sinks;
 pub mod stream;
+pub mod window;
 
 pub use pipeline::{Batch, Prepared, RunSink, Sink, prepare, run};
 pub use request::{
     BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, JointFit, LocalizeRequest,
-    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseModelSpec,
+    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseModelSpec, WindowSpec,
 };
 pub use setup::{Background, Setup, Terms};
 pub use sinks::{Columns, Rows};
@@ -118,6 +119,8 @@ mod tests {
                     heading_deg: Some(11.0 * (i / 3) as f64),
                     attitude_deg: None,
                     readings_nt: r0.readings_nt.map(|r| r.map(|x| x * f)),
+                    line: None,
+                    time_s: None,
                 }
             })
             .collect();

@@ -145,6 +145,23 @@ impl Batch {
         }
     }
 
+    /// Sample `i`'s line and time, as given (unchecked).
+    #[inline]
+    pub fn line_and_time(&self, i: usize) -> (Option<crate::jobs::spec::LineId>, Option<f64>) {
+        match &self.input {
+            Input::Rows(r) => (r[i].line, r[i].time_s),
+            Input::Columns(c) => c.line_and_time(i),
+        }
+    }
+
+    /// The pointer of sample `i`'s `field`: `/samples/{i}/field`, or the column's entry.
+    pub fn pointer(&self, i: usize, field: &str) -> String {
+        match &self.input {
+            Input::Rows(_) => format!("{}/{}/{field}", self.base, self.first + i),
+            Input::Columns(_) => format!("{}/{field}", self.base),
+        }
+    }
+
     /// Every number of samples `from..to` finite (and no angle given twice), or the error naming
     /// every field of the batch that is not.
     pub fn check(&self, from: usize, to: usize) -> Result<(), JobError> {
@@ -169,9 +186,22 @@ impl Batch {
 pub fn run<S: Sink>(
     setup: &Setup,
     batch: &Batch,
+    sink: S,
+    ctx: &JobContext,
+    joint: impl FnOnce() -> Result<Option<JointFit>, JobError>,
+) -> Result<S::Output, JobError> {
+    run_given(setup, batch, sink, ctx, joint, None)
+}
+
+/// [`run`], with the estimates made beforehand when `given` (a window method's, which need
+/// every sample's neighbours): they go into the sink as the per-sample ones do.
+fn run_given<S: Sink>(
+    setup: &Setup,
+    batch: &Batch,
     mut sink: S,
     ctx: &JobContext,
     joint: impl FnOnce() -> Result<Option<JointFit>, JobError>,
+    given: Option<&[Estimate]>,
 ) -> Result<S::Output, JobError> {
     let n = batch.len();
     let len = sink.run_len().max(1);
@@ -179,6 +209,12 @@ pub fn run<S: Sink>(
     let work = |(k, mut writer): (usize, S::Run<'_>)| {
         ctx.check_deadline()?;
         let (from, to) = (k * len, ((k + 1) * len).min(n));
+        if let Some(given) = given {
+            for (i, e) in given.iter().enumerate().take(to).skip(from) {
+                writer.put(i, e);
+            }
+            return Ok::<_, JobError>(writer.done());
+        }
         if setup.method == Method::Nonlinear {
             batch.check(from, to)?;
         }
@@ -212,6 +248,7 @@ pub struct Prepared {
     pub setup: Setup,
     pub batch: Batch,
     joint: bool,
+    window: Option<super::request::WindowSpec>,
 }
 
 impl Prepared {
@@ -219,6 +256,17 @@ impl Prepared {
     /// joint fit estimates the background it runs first, and the per-sample estimates use the
     /// background it found.
     pub fn run<S: Sink>(&self, sink: S, ctx: &JobContext) -> Result<S::Output, JobError> {
+        if self.setup.method.is_window() {
+            let given = super::window::estimates(&self.setup, &self.batch, &self.window, ctx)?;
+            return run_given(
+                &self.setup,
+                &self.batch,
+                sink,
+                ctx,
+                || self.joint(ctx),
+                Some(&given),
+            );
+        }
         if self.joint && self.setup.mode == Background::Estimate {
             self.batch.check(0, self.batch.len())?;
             let joint = self.joint(ctx)?;
@@ -280,6 +328,12 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
             ),
         );
     }
+    if let Ok(s) = &setup {
+        super::window::check_spec(&mut c, &req.window, s.drift);
+    }
+    if req.window.is_some() && !req.method.is_window() {
+        c.fail("/window", "is the window of a window method (euler_window)");
+    }
     let setup = match (setup, c.finish(TITLE)) {
         (Ok(setup), Ok(())) => setup,
         (Err(mut e), Err(more)) => {
@@ -296,5 +350,6 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         setup,
         batch,
         joint: req.joint,
+        window: req.window,
     })
 }

@@ -18,6 +18,35 @@ pub enum Method {
     /// Levenberg–Marquardt fit of position and moment to the twelve readings at the sensors'
     /// real positions, started from Euler; with standard errors.
     Nonlinear,
+    /// Tensor Euler with a base level over a window of neighbours along the sample's line:
+    /// the source position and the uniform background (with a linear drift, its rate) fitted
+    /// together, then the sample's moment.
+    #[serde(rename = "euler_window")]
+    EulerWindow,
+}
+
+impl Method {
+    /// A window method: each sample fitted with its neighbours.
+    pub fn is_window(self) -> bool {
+        matches!(self, Method::EulerWindow)
+    }
+}
+
+/// The window of a window method: `samples` (K, the window's length in samples, at least 5)
+/// or `length_m` (its length along the line, m), not both. Without it each line's window is
+/// three times the median range of a first pass with 41 samples (clamped to the line).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WindowSpec {
+    /// K samples, at least 5 (9 with a linear drift).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 5)]
+    pub samples: Option<u32>,
+    /// The window's length along the line, m (> 0): K follows from the line's median
+    /// spacing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub length_m: Option<f64>,
 }
 
 /// What the readings carry besides the sources' anomaly: a uniform field (the Earth's, about
@@ -155,9 +184,12 @@ pub struct LocalizeRequest {
     /// `estimate_columns`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_columns: Option<SampleColumns>,
-    /// Per-sample method: `euler` (default) or `nonlinear`.
+    /// Per-sample method: `euler` (default), `nonlinear` or `euler_window`.
     #[serde(default)]
     pub method: Method,
+    /// The window of `euler_window`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<WindowSpec>,
     /// Also fit one source to every sample together.
     #[serde(default)]
     pub joint: bool,

@@ -20,6 +20,7 @@ use crate::physics::lanes::{
 };
 use crate::physics::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
 use crate::physics::uncertainty::{ReadingImages, euler_covariance, euler_covariance_under};
+use crate::physics::window::Drift;
 use crate::physics::{
     CrossGradiometer, Dipole, Mat3, Pose, Readings, Vec3, reading_residual_rms_local,
 };
@@ -65,6 +66,8 @@ pub struct Setup {
     pub method: Method,
     /// What the background is taken to be.
     pub mode: Background,
+    /// How a window method's base level moves over its window.
+    pub drift: Drift,
     /// T, world: the known field, or (until the joint fit has found it) zero.
     pub background: Vec3,
     /// The readings' noise (a known background's σ joined to its common-mode term), when
@@ -187,8 +190,26 @@ impl Setup {
         let mut c = Check::default();
         let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
         let mut noise = merged_noise(&mut c, terms, base);
-        let (mode, background) = match merged_background(&mut c, terms, base) {
-            None if terms.joint => (Background::Estimate, Vec3::zeros()),
+        let merged = merged_background(&mut c, terms, base);
+        let mut drift = Drift::Constant;
+        if method.is_window() {
+            match &merged {
+                None => drift = Drift::Linear,
+                Some((BackgroundSpec::Estimate { drift: d }, _)) => {
+                    drift = match d {
+                        Some(DriftSpec::Constant) => Drift::Constant,
+                        _ => Drift::Linear,
+                    }
+                }
+                Some((_, at)) => c.fail(
+                    at.clone(),
+                    "the window methods fit the uniform background themselves: give \
+                     {\"mode\": \"estimate\"} (the default) or leave background out",
+                ),
+            }
+        }
+        let (mode, background) = match merged {
+            None if terms.joint || method.is_window() => (Background::Estimate, Vec3::zeros()),
             None => {
                 c.fail(
                     format!("{base}/background"),
@@ -221,13 +242,16 @@ impl Setup {
                 }
                 (Background::Known(field), field)
             }
+            Some((BackgroundSpec::Estimate { .. }, _)) if method.is_window() => {
+                (Background::Estimate, Vec3::zeros())
+            }
             Some((BackgroundSpec::Estimate { drift }, at)) => {
                 if !terms.joint {
                     c.fail(
                         at.clone(),
-                        "the background is estimated by the joint fit (joint = true); euler and \
-                         nonlinear take one sample at a time, which cannot tell it from a \
-                         distant source",
+                        "the background is estimated by the joint fit (joint = true) or a \
+                         window method (euler_window); euler and nonlinear take one sample at \
+                         a time, which cannot tell it from a distant source",
                     );
                 }
                 if drift == Some(DriftSpec::Linear) && terms.joint {
@@ -266,6 +290,7 @@ impl Setup {
             correction,
             method,
             mode,
+            drift,
             background,
             sigma: noise.map(|n| n.sigma),
             noise,
@@ -312,7 +337,7 @@ impl Setup {
     }
 
     /// One sample's Σ from its readings (T, sensor frame).
-    fn covariance_of(&self, readings: &Readings) -> Option<SampleCovariance> {
+    pub(super) fn covariance_of(&self, readings: &Readings) -> Option<SampleCovariance> {
         let seen = self.gradiometer.undo_response(readings);
         let (t, _) = self.correction.apply(&seen);
         self.sample_covariance(&seen, &t)
@@ -446,9 +471,12 @@ impl Setup {
     /// The optional columns of this set-up's answers.
     pub fn shape(&self) -> crate::jobs::columns::OptionalColumns {
         let nonlinear = self.method == Method::Nonlinear;
+        let window = self.method.is_window();
         crate::jobs::columns::OptionalColumns {
             nonlinear,
             uncertainty: nonlinear || self.sigma.is_some(),
+            window,
+            drift: window && self.drift == Drift::Linear,
         }
     }
 
@@ -665,6 +693,8 @@ mod tests {
                 readings_nt: r0
                     .readings_nt
                     .map(|r| r.map(|x| x * (1.0 + 0.02 * i as f64))),
+                line: None,
+                time_s: None,
             };
             let (p, r) = sample_si(&spec);
             let est = setup.euler(&p, &r).unwrap();

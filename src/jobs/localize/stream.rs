@@ -145,6 +145,14 @@ impl Stream {
                     ));
                 }
             };
+            if config.method.is_window() {
+                return Err(JobError::field(
+                    CONFIG_TITLE,
+                    "/config/method",
+                    "a stream localises each batch as it comes, and a window method needs each \
+                     sample's neighbours on both sides: send the survey as one localize job",
+                ));
+            }
             let terms = Terms {
                 joint: false,
                 ..config.terms

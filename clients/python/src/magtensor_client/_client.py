@@ -28,7 +28,7 @@ _STATUS = {
     pb.ESTIMATE_STATUS_FAILED: "failed",
     pb.ESTIMATE_STATUS_UNCERTAIN: "uncertain",
 }
-_METHOD = {"euler": pb.METHOD_EULER, "nonlinear": pb.METHOD_NONLINEAR}
+_METHOD = {"euler": pb.METHOD_EULER, "nonlinear": pb.METHOD_NONLINEAR, "euler_window": pb.METHOD_EULER_WINDOW}
 
 
 class MagtensorError(Exception):
@@ -71,6 +71,8 @@ class Estimates:
     range_m, tensor_condition_number, residual_rms_nt, sigma_nt: (n,)
     position_std_m, moment_std_am2: (n, 3); position_covariance_m2: (n, 3, 3)
     iterations, sigma_dof: (n,) int; converged: (n,) bool (nonlinear only)
+    window_samples, window_first: (n,) int; background_nt, background_std_nt, drift_nt_per_s,
+    drift_std_nt_per_s: (n, 3) (window methods)
     messages: sample index → diagnostic message
     joint: the joint fit's answer (a dict of arrays) when the request asked for one
     """
@@ -88,6 +90,12 @@ class Estimates:
     sigma_dof: np.ndarray | None = None
     iterations: np.ndarray | None = None
     converged: np.ndarray | None = None
+    window_samples: np.ndarray | None = None
+    window_first: np.ndarray | None = None
+    background_nt: np.ndarray | None = None
+    background_std_nt: np.ndarray | None = None
+    drift_nt_per_s: np.ndarray | None = None
+    drift_std_nt_per_s: np.ndarray | None = None
     messages: dict[int, str] = field(default_factory=dict)
     joint: dict[str, Any] | None = None
 
@@ -307,6 +315,12 @@ def _estimates_from_json(cols: Mapping[str, Any]) -> Estimates:
         sigma_dof=opt_int("sigma_dof"),
         iterations=opt_int("iterations"),
         converged=None if cols.get("converged") is None else np.array([bool(v) for v in cols["converged"]]),
+        window_samples=opt_int("window_samples"),
+        window_first=opt_int("window_first"),
+        background_nt=opt("background_nt", (3,)),
+        background_std_nt=opt("background_std_nt", (3,)),
+        drift_nt_per_s=opt("drift_nt_per_s", (3,)),
+        drift_std_nt_per_s=opt("drift_std_nt_per_s", (3,)),
         messages={int(m["index"]): m["message"] for m in cols.get("messages") or []},
     )
 
@@ -337,6 +351,12 @@ def _estimates_from_pb(cols: pb.EstimateColumns, index_base: int = 0) -> Estimat
         sigma_dof=ints(cols.sigma_dof),
         iterations=ints(cols.iterations),
         converged=None if len(cols.converged) == 0 and n > 0 else np.array(cols.converged, dtype=bool),
+        window_samples=ints(cols.window_samples),
+        window_first=ints(cols.window_first),
+        background_nt=arr(cols.background_nt, (3,)),
+        background_std_nt=arr(cols.background_std_nt, (3,)),
+        drift_nt_per_s=arr(cols.drift_nt_per_s, (3,)),
+        drift_std_nt_per_s=arr(cols.drift_std_nt_per_s, (3,)),
         messages={int(m.index) - index_base: m.message for m in cols.messages},
     )
 
@@ -477,6 +497,9 @@ class Client:
         background_nt: Any = None,
         estimate_background: bool = False,
         noise: Mapping[str, Any] | None = None,
+        line: Any = None,
+        time_s: Any = None,
+        window: Mapping[str, Any] | None = None,
         wire: str = "protobuf",
     ) -> Estimates:
         """Localise n samples: position_m (n, 3) gradiometer centres, readings_nt (n, 4, 3) raw
@@ -488,16 +511,29 @@ class Client:
         "estimate" (with `joint`), or {"mode": "known", "field_nt": [x, y, z], "sigma_nt": s};
         `background_nt` and `estimate_background` are its shorthands. The per-sample methods
         need one of them. `noise` is the noise model {"sigma_nt", "sigma_common_nt",
-        "attitude_sigma_deg"}; `sigma_nt` its shorthand."""
+        "attitude_sigma_deg"}; `sigma_nt` its shorthand.
+
+        `method="euler_window"` fits each sample with its neighbours along its line: `line`
+        (n,) integer line ids (default: one line), `time_s` (n,) times (default: sample
+        counts) and `window` {"samples": K} or {"length_m": L} (default: chosen per line)."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         if method not in _METHOD:
-            raise ValueError(f"method must be euler or nonlinear, got {method!r}")
+            raise ValueError(f"method must be euler, nonlinear or euler_window, got {method!r}")
+        n = len(pos)
+        lines = None if line is None else _array("line", line, [(n,)]).astype(float)
+        times = None if time_s is None else _array("time_s", time_s, [(n,)])
         if wire == "json":
             body: dict[str, Any] = {
                 "gradiometer": _jsonable(gradiometer),
                 "sample_columns": _columns_json(pos, readings, heading, attitude),
                 "method": method,
             }
+            if lines is not None:
+                body["sample_columns"]["line"] = lines.tolist()
+            if times is not None:
+                body["sample_columns"]["time_s"] = times.tolist()
+            if window is not None:
+                body["window"] = dict(window)
             bg = _background_json(background)
             if bg is not None:
                 body["background"] = bg
@@ -526,6 +562,15 @@ class Client:
             joint=joint,
             estimate_background=estimate_background,
         )
+        if lines is not None:
+            msg.sample_columns.line.extend(lines.tolist())
+        if times is not None:
+            msg.sample_columns.time_s.extend(times.tolist())
+        if window is not None:
+            if window.get("samples") is not None:
+                msg.window.samples = int(window["samples"])
+            if window.get("length_m") is not None:
+                msg.window.length_m = float(window["length_m"])
         _set_options(msg, _background_json(background), background_nt, noise, sigma_nt, max_relative_error)
         r = self._post("/v1/localize", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         answer = pb.LocalizeResponse.FromString(r.content)

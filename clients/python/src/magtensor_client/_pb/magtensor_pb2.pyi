@@ -20,6 +20,7 @@ class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     METHOD_UNSPECIFIED: _ClassVar[Method]
     METHOD_EULER: _ClassVar[Method]
     METHOD_NONLINEAR: _ClassVar[Method]
+    METHOD_EULER_WINDOW: _ClassVar[Method]
 
 class BackgroundMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -49,6 +50,7 @@ ESTIMATE_STATUS_UNCERTAIN: EstimateStatus
 METHOD_UNSPECIFIED: Method
 METHOD_EULER: Method
 METHOD_NONLINEAR: Method
+METHOD_EULER_WINDOW: Method
 BACKGROUND_MODE_UNSPECIFIED: BackgroundMode
 BACKGROUND_MODE_NONE: BackgroundMode
 BACKGROUND_MODE_KNOWN: BackgroundMode
@@ -99,16 +101,20 @@ class Dipole(_message.Message):
     def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class Sample(_message.Message):
-    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg")
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg", "line", "time_s")
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
     HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
     READINGS_NT_FIELD_NUMBER: _ClassVar[int]
     ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    LINE_FIELD_NUMBER: _ClassVar[int]
+    TIME_S_FIELD_NUMBER: _ClassVar[int]
     position_m: Vec3
     heading_deg: float
     readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
     attitude_deg: Vec3
-    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    line: str
+    time_s: float
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., line: _Optional[str] = ..., time_s: _Optional[float] = ...) -> None: ...
 
 class SampleList(_message.Message):
     __slots__ = ("samples",)
@@ -117,16 +123,20 @@ class SampleList(_message.Message):
     def __init__(self, samples: _Optional[_Iterable[_Union[Sample, _Mapping]]] = ...) -> None: ...
 
 class SampleColumns(_message.Message):
-    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg")
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "attitude_deg", "line", "time_s")
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
     HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
     READINGS_NT_FIELD_NUMBER: _ClassVar[int]
     ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    LINE_FIELD_NUMBER: _ClassVar[int]
+    TIME_S_FIELD_NUMBER: _ClassVar[int]
     position_m: _containers.RepeatedScalarFieldContainer[float]
     heading_deg: _containers.RepeatedScalarFieldContainer[float]
     readings_nt: _containers.RepeatedScalarFieldContainer[float]
     attitude_deg: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, position_m: _Optional[_Iterable[float]] = ..., heading_deg: _Optional[_Iterable[float]] = ..., readings_nt: _Optional[_Iterable[float]] = ..., attitude_deg: _Optional[_Iterable[float]] = ...) -> None: ...
+    line: _containers.RepeatedScalarFieldContainer[float]
+    time_s: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, position_m: _Optional[_Iterable[float]] = ..., heading_deg: _Optional[_Iterable[float]] = ..., readings_nt: _Optional[_Iterable[float]] = ..., attitude_deg: _Optional[_Iterable[float]] = ..., line: _Optional[_Iterable[float]] = ..., time_s: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Line(_message.Message):
     __slots__ = ("start_m", "end_m", "points", "heading_deg", "attitude_deg")
@@ -205,7 +215,7 @@ class Diagnostics(_message.Message):
     def __init__(self, tensor_condition_number: _Optional[float] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., message: _Optional[str] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ...) -> None: ...
 
 class Estimate(_message.Message):
-    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "position_std_m", "moment_std_am2", "diagnostics", "location_error_m", "moment_error_am2", "location_error_vector_m", "moment_error_vector_am2", "position_covariance_m2", "predicted_location_error_m", "predicted_location_error_vector_m")
+    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "position_std_m", "moment_std_am2", "diagnostics", "location_error_m", "moment_error_am2", "location_error_vector_m", "moment_error_vector_am2", "position_covariance_m2", "predicted_location_error_m", "predicted_location_error_vector_m", "window")
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
     MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
@@ -220,6 +230,7 @@ class Estimate(_message.Message):
     POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
     PREDICTED_LOCATION_ERROR_M_FIELD_NUMBER: _ClassVar[int]
     PREDICTED_LOCATION_ERROR_VECTOR_M_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
     status: EstimateStatus
     source_position_m: Vec3
     moment_am2: Vec3
@@ -234,7 +245,24 @@ class Estimate(_message.Message):
     position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
     predicted_location_error_m: float
     predicted_location_error_vector_m: Vec3
-    def __init__(self, status: _Optional[_Union[EstimateStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., range_m: _Optional[float] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., diagnostics: _Optional[_Union[Diagnostics, _Mapping]] = ..., location_error_m: _Optional[float] = ..., moment_error_am2: _Optional[float] = ..., location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_error_vector_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., predicted_location_error_m: _Optional[float] = ..., predicted_location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    window: WindowFit
+    def __init__(self, status: _Optional[_Union[EstimateStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., range_m: _Optional[float] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., diagnostics: _Optional[_Union[Diagnostics, _Mapping]] = ..., location_error_m: _Optional[float] = ..., moment_error_am2: _Optional[float] = ..., location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_error_vector_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., predicted_location_error_m: _Optional[float] = ..., predicted_location_error_vector_m: _Optional[_Union[Vec3, _Mapping]] = ..., window: _Optional[_Union[WindowFit, _Mapping]] = ...) -> None: ...
+
+class WindowFit(_message.Message):
+    __slots__ = ("samples", "first", "background_nt", "background_std_nt", "drift_nt_per_s", "drift_std_nt_per_s")
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    FIRST_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_STD_NT_FIELD_NUMBER: _ClassVar[int]
+    DRIFT_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
+    DRIFT_STD_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
+    samples: int
+    first: int
+    background_nt: Vec3
+    background_std_nt: Vec3
+    drift_nt_per_s: Vec3
+    drift_std_nt_per_s: Vec3
+    def __init__(self, samples: _Optional[int] = ..., first: _Optional[int] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., drift_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ..., drift_std_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class SimulatedSample(_message.Message):
     __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg")
@@ -283,7 +311,7 @@ class IndexedMessage(_message.Message):
     def __init__(self, index: _Optional[int] = ..., message: _Optional[str] = ...) -> None: ...
 
 class EstimateColumns(_message.Message):
-    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "tensor_condition_number", "residual_rms_nt", "position_std_m", "moment_std_am2", "iterations", "converged", "messages", "position_covariance_m2", "sigma_nt", "sigma_dof")
+    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "tensor_condition_number", "residual_rms_nt", "position_std_m", "moment_std_am2", "iterations", "converged", "messages", "position_covariance_m2", "sigma_nt", "sigma_dof", "window_samples", "window_first", "background_nt", "background_std_nt", "drift_nt_per_s", "drift_std_nt_per_s")
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
     MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
@@ -298,6 +326,12 @@ class EstimateColumns(_message.Message):
     POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIRST_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_STD_NT_FIELD_NUMBER: _ClassVar[int]
+    DRIFT_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
+    DRIFT_STD_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
     status: _containers.RepeatedScalarFieldContainer[EstimateStatus]
     source_position_m: _containers.RepeatedScalarFieldContainer[float]
     moment_am2: _containers.RepeatedScalarFieldContainer[float]
@@ -312,10 +346,24 @@ class EstimateColumns(_message.Message):
     position_covariance_m2: _containers.RepeatedScalarFieldContainer[float]
     sigma_nt: _containers.RepeatedScalarFieldContainer[float]
     sigma_dof: _containers.RepeatedScalarFieldContainer[int]
-    def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ...) -> None: ...
+    window_samples: _containers.RepeatedScalarFieldContainer[int]
+    window_first: _containers.RepeatedScalarFieldContainer[int]
+    background_nt: _containers.RepeatedScalarFieldContainer[float]
+    background_std_nt: _containers.RepeatedScalarFieldContainer[float]
+    drift_nt_per_s: _containers.RepeatedScalarFieldContainer[float]
+    drift_std_nt_per_s: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ..., window_samples: _Optional[_Iterable[int]] = ..., window_first: _Optional[_Iterable[int]] = ..., background_nt: _Optional[_Iterable[float]] = ..., background_std_nt: _Optional[_Iterable[float]] = ..., drift_nt_per_s: _Optional[_Iterable[float]] = ..., drift_std_nt_per_s: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class Window(_message.Message):
+    __slots__ = ("samples", "length_m")
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    LENGTH_M_FIELD_NUMBER: _ClassVar[int]
+    samples: int
+    length_m: float
+    def __init__(self, samples: _Optional[int] = ..., length_m: _Optional[float] = ...) -> None: ...
 
 class LocalizeRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise", "window")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -327,6 +375,7 @@ class LocalizeRequest(_message.Message):
     MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -338,7 +387,8 @@ class LocalizeRequest(_message.Message):
     max_relative_error: float
     background: Background
     noise: NoiseModel
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ...) -> None: ...
+    window: Window
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ...) -> None: ...
 
 class Background(_message.Message):
     __slots__ = ("mode", "field_nt", "sigma_nt", "drift")

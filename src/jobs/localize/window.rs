@@ -1,0 +1,307 @@
+//! The window methods' estimates: each sample fitted with its neighbours along its line
+//! (`physics::window`), the samples grouped by their `line` (in the order they came), the
+//! window's length chosen per line, and each estimate's covariance propagated from the noise
+//! model.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use super::TITLE;
+use super::pipeline::Batch;
+use super::request::WindowSpec;
+use super::setup::Setup;
+use crate::jobs::spec::{LineId, arr, finite, rows};
+use crate::jobs::{Check, Diagnostics, Estimate, JobContext, JobError, NT, Status, WindowFit};
+use crate::physics::noise::{NoiseModel, SampleCovariance};
+use crate::physics::uncertainty::ReadingImages;
+use crate::physics::window::{
+    Drift, Instrument, WindowError, WindowSolution, euler_window, window_covariance,
+};
+use crate::physics::{Pose, Readings, Vec3};
+
+/// The window of the first pass of the default choice, samples.
+pub const FIRST_PASS: usize = 41;
+/// The default window spans this many times the median range of the first pass.
+pub const RANGES: f64 = 3.0;
+
+/// The fewest samples of a window: the unknowns (6, or 9 with a drift) over three equations a
+/// sample, with room for the noise to average.
+pub fn min_samples(drift: Drift) -> usize {
+    match drift {
+        Drift::Constant => 5,
+        Drift::Linear => 9,
+    }
+}
+
+/// Validate a window spec (pointers under `/window`).
+pub(super) fn check_spec(c: &mut Check, w: &Option<WindowSpec>, drift: Drift) {
+    let Some(w) = w else { return };
+    match (w.samples, w.length_m) {
+        (Some(_), Some(_)) => c.fail("/window", "give samples or length_m, not both"),
+        (Some(k), None) if (k as usize) < min_samples(drift) => c.fail(
+            "/window/samples",
+            format!(
+                "must be at least {} with a {} background",
+                min_samples(drift),
+                if drift == Drift::Linear {
+                    "drifting"
+                } else {
+                    "constant"
+                }
+            ),
+        ),
+        (None, Some(l)) if !(l.is_finite() && l > 0.0) => {
+            c.fail("/window/length_m", "must be a finite number > 0 (m)")
+        }
+        (None, None) => c.fail("/window", "give samples or length_m"),
+        _ => {}
+    }
+}
+
+/// The estimates of every sample of `batch` by `setup`'s window method, in the batch's order.
+/// Every number is checked first; a job whose samples give `time_s` to some and not others is
+/// refused.
+pub(super) fn estimates(
+    setup: &Setup,
+    batch: &Batch,
+    window: &Option<WindowSpec>,
+    ctx: &JobContext,
+) -> Result<Vec<Estimate>, JobError> {
+    let n = batch.len();
+    batch.check(0, n)?;
+    // The lines, each its samples' indices in the order they came.
+    let mut index: HashMap<Option<LineId>, usize> = HashMap::new();
+    let mut lines: Vec<Vec<usize>> = Vec::new();
+    let mut timed = 0usize;
+    for i in 0..n {
+        let (line, time) = batch.line_and_time(i);
+        timed += usize::from(time.is_some());
+        let k = *index.entry(line).or_insert_with(|| {
+            lines.push(Vec::new());
+            lines.len() - 1
+        });
+        lines[k].push(i);
+    }
+    if timed != 0 && timed != n {
+        let missing = (0..n)
+            .find(|&i| batch.line_and_time(i).1.is_none())
+            .unwrap_or(0);
+        return Err(JobError::field(
+            TITLE,
+            batch.pointer(missing, "time_s"),
+            "give time_s for every sample or for none",
+        ));
+    }
+    let images = ReadingImages::new(&setup.correction, setup.gradiometer.response());
+    let per_line: Vec<Vec<(usize, Estimate)>> = lines
+        .par_iter()
+        .map(|line| {
+            ctx.check_deadline()?;
+            Ok(line_estimates(setup, batch, line, window, &images))
+        })
+        .collect::<Result<_, JobError>>()?;
+    let mut out = vec![None; n];
+    for (i, e) in per_line.into_iter().flatten() {
+        out[i] = Some(e);
+    }
+    Ok(out
+        .into_iter()
+        .map(|e| e.unwrap_or_else(|| no_window("the sample has no window")))
+        .collect())
+}
+
+/// The estimates of one line's samples (indices `line` of the batch).
+fn line_estimates(
+    setup: &Setup,
+    batch: &Batch,
+    line: &[usize],
+    window: &Option<WindowSpec>,
+    images: &ReadingImages,
+) -> Vec<(usize, Estimate)> {
+    let samples: Vec<(Pose, Readings)> = line.iter().map(|&i| batch.sample(i)).collect();
+    let times: Vec<f64> = line
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| batch.line_and_time(i).1.unwrap_or(k as f64))
+        .collect();
+    let drift = setup.drift;
+    let len = window_len(setup, &samples, &times, window);
+    let solved = euler_window(
+        &setup.gradiometer,
+        &setup.correction,
+        &samples,
+        &times,
+        len,
+        drift,
+    );
+    let solved = match solved {
+        Ok(s) => s,
+        Err(e) => {
+            let message = e.to_string();
+            return line.iter().map(|&i| (i, no_window(&message))).collect();
+        }
+    };
+    let noise: Option<Vec<SampleCovariance>> = setup.noise.and_then(|model| {
+        if setup_has_full_noise(&model) {
+            samples
+                .iter()
+                .map(|(_, r)| setup.covariance_of(r))
+                .collect()
+        } else {
+            let zero = crate::physics::noise::AttitudeJacobian::zeros();
+            SampleCovariance::new(&model, &zero).map(|s| vec![s])
+        }
+    });
+    line.iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            let e = match &solved[k] {
+                Ok(sol) => {
+                    let cov = noise.as_ref().and_then(|noise| {
+                        window_covariance(
+                            &Instrument {
+                                gradiometer: &setup.gradiometer,
+                                correction: &setup.correction,
+                                images,
+                            },
+                            &samples,
+                            &times,
+                            k,
+                            sol,
+                            noise,
+                        )
+                    });
+                    located(setup, &samples[k].0, sol, line[sol.first], cov.as_ref())
+                }
+                Err(e) => window_failure(e),
+            };
+            (i, e.sanitized())
+        })
+        .collect()
+}
+
+fn setup_has_full_noise(n: &NoiseModel) -> bool {
+    n.sigma_common > 0.0 || n.attitude_sigma > 0.0
+}
+
+/// The window length of one line, samples: the request's, or three times the median range
+/// of a first pass of [`FIRST_PASS`] samples (clamped to the line, and to at least
+/// [`min_samples`]).
+fn window_len(
+    setup: &Setup,
+    samples: &[(Pose, Readings)],
+    times: &[f64],
+    window: &Option<WindowSpec>,
+) -> usize {
+    let n = samples.len();
+    let least = min_samples(setup.drift);
+    let spacing = || {
+        let mut d: Vec<f64> = samples
+            .windows(2)
+            .map(|w| (w[1].0.centre - w[0].0.centre).norm())
+            .filter(|d| *d > 0.0)
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d.get(d.len() / 2).copied()
+    };
+    let from_length = |l: f64| match spacing() {
+        Some(s) => (l / s).round() as usize + 1,
+        None => n,
+    };
+    let k = match window {
+        Some(WindowSpec {
+            samples: Some(k), ..
+        }) => *k as usize,
+        Some(WindowSpec {
+            length_m: Some(l), ..
+        }) => from_length(*l),
+        _ => {
+            let first = euler_window(
+                &setup.gradiometer,
+                &setup.correction,
+                samples,
+                times,
+                FIRST_PASS.min(n),
+                setup.drift,
+            );
+            let mut ranges: Vec<f64> = first
+                .iter()
+                .flatten()
+                .zip(samples)
+                .filter_map(|(s, (p, _))| s.as_ref().ok().map(|s| (p.centre - s.position).norm()))
+                .filter(|r| r.is_finite())
+                .collect();
+            ranges.sort_by(f64::total_cmp);
+            match ranges.get(ranges.len() / 2) {
+                Some(r) => from_length(RANGES * r),
+                None => FIRST_PASS,
+            }
+        }
+    };
+    k.clamp(least.min(n), n.max(1))
+}
+
+/// The estimate of a sample's window solution `sol` at `pose` (its window's first sample is
+/// `first` in the job), with the covariance `cov` when the noise is known.
+fn located(
+    setup: &Setup,
+    pose: &Pose,
+    sol: &WindowSolution,
+    first: usize,
+    cov: Option<&crate::physics::window::WindowCovariance>,
+) -> Estimate {
+    let euler = crate::physics::SourceEstimate {
+        position: sol.position,
+        moment: sol.moment,
+        range: (pose.centre - sol.position).norm(),
+        condition_number: sol.condition_number,
+    };
+    let mut e = Estimate::located(&euler, None);
+    let std = |m: &crate::physics::Mat3| arr(&m.diagonal().map(f64::sqrt));
+    let nt = |v: &Vec3| arr(&(v / NT));
+    e.window = Some(Box::new(WindowFit {
+        samples: u32::try_from(sol.len).unwrap_or(u32::MAX),
+        first: first as u64,
+        background_nt: nt(&sol.background),
+        background_std_nt: cov.map(|c| std(&c.background)).map(|s| s.map(|x| x / NT)),
+        drift_nt_per_s: sol.drift.as_ref().map(nt),
+        drift_std_nt_per_s: cov
+            .and_then(|c| c.drift.as_ref().map(std))
+            .map(|s| s.map(|x| x / NT)),
+    }));
+    if let Some(c) = cov {
+        e.position_std_m = Some(std(&c.position));
+        e.moment_std_am2 = Some(std(&c.moment));
+        e.position_covariance_m2 = Some(rows(&c.position));
+        e.diagnostics.sigma_nt = setup.sigma.and_then(|s| finite(s / NT));
+        e.judge(setup.max_relative_error);
+    }
+    e
+}
+
+/// The estimate of a sample whose window has no solution.
+fn window_failure(e: &WindowError) -> Estimate {
+    let (status, condition) = match e {
+        WindowError::Singular { condition_number } => (Status::Singular, finite(*condition_number)),
+        WindowError::TooFew | WindowError::NonFinite => (Status::Failed, None),
+    };
+    Estimate::without_source(
+        status,
+        Diagnostics {
+            tensor_condition_number: condition,
+            message: Some(e.to_string()),
+            ..Diagnostics::default()
+        },
+    )
+}
+
+fn no_window(message: &str) -> Estimate {
+    Estimate::without_source(
+        Status::Failed,
+        Diagnostics {
+            message: Some(message.to_string()),
+            ..Diagnostics::default()
+        },
+    )
+}
