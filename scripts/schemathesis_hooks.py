@@ -23,6 +23,15 @@ CROSS_FIELD_RULES = (
     "the background is estimated by the joint fit",
     "the joint fit fits a constant background",
     "background_nt says the background is known",
+    # The window methods: a window belongs to one; they fit the background themselves; a
+    # drifting background needs more samples; times for every sample or none.
+    "is the window of a window method",
+    "the window methods fit the uniform background themselves",
+    "give samples or length_m",
+    "with a drifting background",
+    "give time_s for every sample or for none",
+    # A line's name is at most 31 bytes of UTF-8 (the schema's maxLength counts characters).
+    "a string of at most 31 bytes",
     # Calibration: the attitudes must differ; blind calibration is exact only.
     "the rotations must not all have the same attitude",
     "blind calibration (no source) uses the exact model",

@@ -88,14 +88,20 @@ impl utoipa::PartialSchema for LineIdSchema {
     fn schema() -> RefOr<Schema> {
         use utoipa::openapi::schema::OneOfBuilder;
         OneOfBuilder::new()
-            .item(ObjectBuilder::new().schema_type(Type::Integer))
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::Integer)
+                    .minimum(Some(-9_007_199_254_740_991i64))
+                    .maximum(Some(9_007_199_254_740_991i64)),
+            )
             .item(
                 ObjectBuilder::new()
                     .schema_type(Type::String)
                     .max_length(Some(31)),
             )
             .description(Some(
-                "A survey line's id: an integer, or a string of at most 31 bytes.",
+                "A survey line's id: an integer (|n| < 2^53, as a column of doubles holds it), or a \
+                 string of at most 31 bytes of UTF-8.",
             ))
             .into()
     }

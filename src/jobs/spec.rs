@@ -168,15 +168,19 @@ impl<'de> Deserialize<'de> for LineId {
         impl serde::de::Visitor<'_> for Id {
             type Value = LineId;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("a line id: an integer, or a string of at most 31 bytes")
+                f.write_str(
+                    "a line id: an integer of magnitude below 2^53, or a string of at most 31 bytes",
+                )
             }
             fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<LineId, E> {
-                Ok(LineId::Number(v))
+                LineId::from_f64(v as f64)
+                    .filter(|_| v.unsigned_abs() < 1 << 53)
+                    .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Signed(v), &self))
             }
             fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<LineId, E> {
-                i64::try_from(v)
-                    .map(LineId::Number)
-                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Unsigned(v), &self))
+                (v < 1 << 53)
+                    .then_some(LineId::Number(v as i64))
+                    .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Unsigned(v), &self))
             }
             fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<LineId, E> {
                 LineId::from_f64(v)
@@ -280,6 +284,25 @@ pub(crate) fn whole_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64
         }
     }
     d.deserialize_any(Whole)
+}
+
+/// An optional count, u32, written as an integer or as a whole number with a fractional
+/// part of zero (`5.0`), as [`whole_number`] takes a u64.
+pub(crate) fn optional_whole_u32<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<u32>, D::Error> {
+    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
+    v.map(|x| {
+        if x.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&x) {
+            Ok(x as u32)
+        } else {
+            Err(serde::de::Error::invalid_value(
+                serde::de::Unexpected::Float(x),
+                &"a whole number from 0 to 4294967295",
+            ))
+        }
+    })
+    .transpose()
 }
 
 /// A number that JSON writes as null when it is not finite (serde_json's way with NaN), read

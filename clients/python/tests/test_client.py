@@ -238,7 +238,7 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
     against the server and prints what it promises."""
     text = (HERE.parents[2] / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) >= 2, "the README has a client and a grpcio example"
+    assert len(blocks) >= 3, "the README has a client, a real survey and a grpcio example"
     host = server_url.split("://", 1)[1]
     outputs = []
     for block in blocks:
@@ -247,8 +247,16 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
         assert out.returncode == 0, out.stderr
         outputs.append(out.stdout)
     assert "ok" in outputs[0]
+    # A real survey: euler_window over the source, ok, within its σ of the origin (a few
+    # metres at most), with the Earth's field as its background.
+    status, rest = outputs[1].split(" ", 1)
+    assert status == "ok", outputs[1]
+    numbers = [float(x) for x in re.findall(r"-?[0-9.]+(?:e[-+]?[0-9]+)?", rest)]
+    position, std, background = numbers[0:3], numbers[3:6], numbers[6:9]
+    assert all(abs(p) < 4 * s for p, s in zip(position, std)), outputs[1]
+    assert max(abs(b - e) for b, e in zip(background, [21000.0, 1500.0, -44000.0])) < 1.0, outputs[1]
     # The grpcio example: the one sample's estimate, ok, within a millimetre of the origin.
-    status, _, rest = outputs[1].partition(" ")
-    assert status == "ESTIMATE_STATUS_OK", outputs[1]
+    status, _, rest = outputs[2].partition(" ")
+    assert status == "ESTIMATE_STATUS_OK", outputs[2]
     coords = [float(x) for x in re.findall(r"[xyz]: (-?[0-9.e-]+)", rest)]
     assert len(coords) == 3 and max(abs(c) for c in coords) < 1e-3, rest

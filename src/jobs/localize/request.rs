@@ -39,8 +39,12 @@ impl Method {
 #[serde(deny_unknown_fields)]
 pub struct WindowSpec {
     /// K samples, at least 5 (9 with a linear drift).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(minimum = 5)]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::jobs::spec::optional_whole_u32"
+    )]
+    #[schema(minimum = 5, maximum = 4294967295_u64)]
     pub samples: Option<u32>,
     /// The window's length along the line, m (> 0): K follows from the line's median
     /// spacing.
