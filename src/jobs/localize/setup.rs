@@ -651,15 +651,26 @@ impl Setup {
 
 /// The estimate of a sample Euler could not invert.
 fn euler_failure(e: EulerError) -> Estimate {
-    let (status, condition) = match e {
-        EulerError::Singular { condition_number } => (Status::Singular, finite(condition_number)),
-        EulerError::NonFinite => (Status::Failed, None),
+    let condition = match e {
+        EulerError::Singular { condition_number } => Some(condition_number),
+        EulerError::NonFinite => None,
+    };
+    unlocated(condition, e.to_string())
+}
+
+/// A sample with no source: `singular` with the tensor's (or the window's) condition number
+/// when there is one, `failed` otherwise, and why.
+pub(super) fn unlocated(condition_number: Option<f64>, message: String) -> Estimate {
+    let status = if condition_number.is_some() {
+        Status::Singular
+    } else {
+        Status::Failed
     };
     Estimate::without_source(
         status,
         Diagnostics {
-            tensor_condition_number: condition,
-            message: Some(e.to_string()),
+            tensor_condition_number: condition_number.and_then(finite),
+            message: Some(message),
             ..Diagnostics::default()
         },
     )

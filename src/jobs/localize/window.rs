@@ -10,9 +10,9 @@ use rayon::prelude::*;
 use super::TITLE;
 use super::pipeline::Batch;
 use super::request::WindowSpec;
-use super::setup::Setup;
+use super::setup::{Setup, unlocated};
 use crate::jobs::spec::{LineId, arr, finite, rows};
-use crate::jobs::{Check, Diagnostics, Estimate, JobContext, JobError, NT, Status, WindowFit};
+use crate::jobs::{Check, Estimate, JobContext, JobError, NT, WindowFit};
 use crate::physics::noise::{NoiseModel, SampleCovariance};
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::window::{
@@ -282,26 +282,14 @@ fn located(
 
 /// The estimate of a sample whose window has no solution.
 fn window_failure(e: &WindowError) -> Estimate {
-    let (status, condition) = match e {
-        WindowError::Singular { condition_number } => (Status::Singular, finite(*condition_number)),
-        WindowError::TooFew | WindowError::NonFinite => (Status::Failed, None),
+    let condition = match e {
+        WindowError::Singular { condition_number } => Some(*condition_number),
+        WindowError::TooFew | WindowError::NonFinite => None,
     };
-    Estimate::without_source(
-        status,
-        Diagnostics {
-            tensor_condition_number: condition,
-            message: Some(e.to_string()),
-            ..Diagnostics::default()
-        },
-    )
+    unlocated(condition, e.to_string())
 }
 
+/// The estimate of a sample that has no window, and why.
 fn no_window(message: &str) -> Estimate {
-    Estimate::without_source(
-        Status::Failed,
-        Diagnostics {
-            message: Some(message.to_string()),
-            ..Diagnostics::default()
-        },
-    )
+    unlocated(None, message.to_string())
 }
