@@ -313,7 +313,7 @@ impl Setup {
     }
 
     /// The noise has a term beyond white: Euler's covariance is taken sample by sample.
-    fn full_noise(&self) -> bool {
+    pub(super) fn full_noise(&self) -> bool {
         self.noise
             .is_some_and(|n| n.sigma_common > 0.0 || n.attitude_sigma > 0.0)
     }

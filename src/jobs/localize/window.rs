@@ -13,7 +13,7 @@ use super::request::WindowSpec;
 use super::setup::{Setup, unlocated};
 use crate::jobs::spec::{LineId, arr, finite, rows};
 use crate::jobs::{Check, Estimate, JobContext, JobError, NT, WindowFit};
-use crate::physics::noise::{NoiseModel, SampleCovariance};
+use crate::physics::noise::SampleCovariance;
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::window::{
     Drift, Instrument, WindowError, WindowSolution, euler_window, window_covariance,
@@ -143,7 +143,7 @@ fn line_estimates(
         }
     };
     let noise: Option<Vec<SampleCovariance>> = setup.noise.and_then(|model| {
-        if setup_has_full_noise(&model) {
+        if setup.full_noise() {
             samples
                 .iter()
                 .map(|(_, r)| setup.covariance_of(r))
@@ -179,10 +179,6 @@ fn line_estimates(
             (i, e.sanitized())
         })
         .collect()
-}
-
-fn setup_has_full_noise(n: &NoiseModel) -> bool {
-    n.sigma_common > 0.0 || n.attitude_sigma > 0.0
 }
 
 /// The window length of one line, samples: the request's, or three times the median range
