@@ -54,8 +54,8 @@ pub struct WindowSpec {
 }
 
 /// What the readings carry besides the sources' anomaly: a uniform field (the Earth's, about
-/// 49,000 nT) that one sample cannot tell from a distant source. Every per-sample method needs
-/// to be told; the joint fit defaults to `estimate`.
+/// 49,000 nT) that one sample cannot tell from a distant source. `euler` and `nonlinear` need
+/// to be told; the joint fit and the window methods default to `estimate`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(
     tag = "mode",
@@ -77,11 +77,11 @@ pub enum BackgroundSpec {
         #[schema(minimum = 0.0)]
         sigma_nt: Option<f64>,
     },
-    /// Fitted with the source: by the joint fit (a constant field); the per-sample estimates
-    /// then use the field the joint fit found.
+    /// Fitted with the source: by a window method over each sample's window, or by the joint
+    /// fit (a constant field), whose field the per-sample estimates then use.
     Estimate {
-        /// How the field moves over the fit: `constant` (the default; the only one the joint
-        /// fit takes) or `linear` in time.
+        /// How the field moves over the fit: `constant` or `linear` in time. Default: `linear`
+        /// for the window methods, `constant` for the joint fit (the only one it takes).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         drift: Option<DriftSpec>,
     },
@@ -200,7 +200,7 @@ pub struct LocalizeRequest {
     /// What the readings carry besides the anomaly: `none`, `known` or `estimate`. Required
     /// for `euler` and `nonlinear` (one sample cannot tell a uniform background from a distant
     /// source: a background left in the readings moves the answer kilometres); the joint fit
-    /// defaults to `estimate`.
+    /// and the window methods default to `estimate`, and the window methods take only it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub background: Option<BackgroundSpec>,
     /// Shorthand for `background: {"mode": "known", "field_nt": …}` (not with `background`).
