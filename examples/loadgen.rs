@@ -103,6 +103,7 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
         noise: None,
         sigma_nt: None,
         max_relative_error: None,
+        min_p_value: None,
     }
 }
 

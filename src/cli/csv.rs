@@ -110,9 +110,9 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         let name = match m {
             CliMethod::Euler => "euler",
             CliMethod::Nonlinear => "nonlinear",
-            CliMethod::EulerWindow => {
+            CliMethod::EulerWindow | CliMethod::Window => {
                 return Err(Failure::refused(
-                    "--method euler-window: a window method needs each sample's neighbours, and \
+                    "--method euler-window, window: a window method needs each sample's neighbours, and \
                      CSV input is localised in chunks; send the survey as JSON \
                      (magtensor localize --input survey.json)",
                 ));
@@ -470,6 +470,7 @@ pub(super) struct OutputLayout {
     background_std: bool,
     drift: bool,
     drift_std: bool,
+    chi2: bool,
 }
 
 impl OutputLayout {
@@ -482,6 +483,7 @@ impl OutputLayout {
             background_std: !c.background_std_nt.is_empty(),
             drift: !c.drift_nt_per_s.is_empty(),
             drift_std: !c.drift_std_nt_per_s.is_empty(),
+            chi2: !c.chi2.is_empty(),
         }
     }
 
@@ -547,6 +549,9 @@ impl OutputLayout {
                 "drift_std_y_nt_per_s",
                 "drift_std_z_nt_per_s",
             ]);
+        }
+        if self.chi2 {
+            h.extend(["chi2", "dof", "p_value"]);
         }
         h.push("message");
         h
@@ -647,6 +652,13 @@ fn write_rows<W: Write>(
                     out.write_field(number(&mut buf, at(col, 3 * i + k)))?;
                 }
             }
+        }
+        if layout.chi2 {
+            out.write_field(number(&mut buf, at(&c.chi2, i)))?;
+            // 0 in the columns means there is no χ².
+            let dof = c.dof.get(i).filter(|d| **d > 0);
+            out.write_field(dof.map_or(String::new(), u32::to_string))?;
+            out.write_field(number(&mut buf, at(&c.p_value, i)))?;
         }
         // Messages count from the chunk's first sample, in order.
         let message = match messages.peek() {

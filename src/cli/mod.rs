@@ -93,6 +93,8 @@ pub enum CliMethod {
     Nonlinear,
     /// Refused for CSV input (read in chunks): a window needs each sample's neighbours.
     EulerWindow,
+    /// Refused for CSV input, as euler-window.
+    Window,
 }
 
 /// The background mode, for `--background`.

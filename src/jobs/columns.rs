@@ -337,7 +337,7 @@ pub struct IndexedMessage {
 /// for the nonlinear method only (empty otherwise).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct EstimateColumns {
-    /// 1 per sample: `ok`, `uncertain`, `singular` or `failed`.
+    /// 1 per sample: `ok`, `uncertain`, `inconsistent`, `singular` or `failed`.
     pub status: Vec<Status>,
     /// 3 per sample, m, world.
     #[serde(deserialize_with = "nan_for_null")]
@@ -443,6 +443,26 @@ pub struct EstimateColumns {
     )]
     #[schema(value_type = Vec<Option<f64>>)]
     pub drift_std_nt_per_s: Vec<f64>,
+    /// 1 per sample: χ² of the fit under the noise model, NaN (null) where there is none
+    /// (`nonlinear` and `window` with a noise model).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub chi2: Vec<f64>,
+    /// 1 per sample: its degrees of freedom, 0 where there is none (as `chi2`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dof: Vec<u32>,
+    /// 1 per sample: its p-value, NaN (null) where there is none (as `chi2`).
+    #[serde(
+        default,
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "nan_for_null"
+    )]
+    #[schema(value_type = Vec<Option<f64>>)]
+    pub p_value: Vec<f64>,
 }
 
 /// Which of the optional columns an answer has.
@@ -456,6 +476,8 @@ pub struct OptionalColumns {
     pub window: bool,
     /// The background's drift: a window method with a linear drift.
     pub drift: bool,
+    /// χ², its degrees of freedom and p-value: a fit of the readings with a noise model.
+    pub consistency: bool,
 }
 
 /// JSON's `null` back into NaN (serde_json writes NaN as `null`).
@@ -479,6 +501,7 @@ impl EstimateColumns {
         let per = |k: usize| if shape.nonlinear { k * n } else { 0 };
         let unc = |k: usize| if shape.uncertainty { k * n } else { 0 };
         let win = |k: usize, also: bool| if shape.window && also { k * n } else { 0 };
+        let chi = |k: usize| if shape.consistency { k * n } else { 0 };
         Self {
             status: vec![Status::Ok; n],
             source_position_m: vec![0.0; 3 * n],
@@ -500,6 +523,9 @@ impl EstimateColumns {
             background_std_nt: vec![0.0; win(3, shape.uncertainty)],
             drift_nt_per_s: vec![0.0; win(3, shape.drift)],
             drift_std_nt_per_s: vec![0.0; win(3, shape.drift && shape.uncertainty)],
+            chi2: vec![0.0; chi(1)],
+            dof: vec![0; chi(1)],
+            p_value: vec![0.0; chi(1)],
         }
     }
 
@@ -525,6 +551,9 @@ impl EstimateColumns {
             background_std_nt: &mut self.background_std_nt,
             drift_nt_per_s: &mut self.drift_nt_per_s,
             drift_std_nt_per_s: &mut self.drift_std_nt_per_s,
+            chi2: &mut self.chi2,
+            dof: &mut self.dof,
+            p_value: &mut self.p_value,
         }
     }
 
@@ -553,6 +582,9 @@ impl EstimateColumns {
         self.drift_nt_per_s.append(&mut other.drift_nt_per_s);
         self.drift_std_nt_per_s
             .append(&mut other.drift_std_nt_per_s);
+        self.chi2.append(&mut other.chi2);
+        self.dof.append(&mut other.dof);
+        self.p_value.append(&mut other.p_value);
     }
 }
 
@@ -578,6 +610,9 @@ pub(crate) struct ColumnsMut<'a> {
     background_std_nt: &'a mut [f64],
     drift_nt_per_s: &'a mut [f64],
     drift_std_nt_per_s: &'a mut [f64],
+    chi2: &'a mut [f64],
+    dof: &'a mut [u32],
+    p_value: &'a mut [f64],
 }
 
 /// The first `k` entries of `*v` (`per` values each), leaving the rest in `*v`; an empty
@@ -618,6 +653,9 @@ impl<'a> ColumnsMut<'a> {
             background_std_nt: front(&mut self.background_std_nt, k, 3),
             drift_nt_per_s: front(&mut self.drift_nt_per_s, k, 3),
             drift_std_nt_per_s: front(&mut self.drift_std_nt_per_s, k, 3),
+            chi2: front(&mut self.chi2, k, 1),
+            dof: front(&mut self.dof, k, 1),
+            p_value: front(&mut self.p_value, k, 1),
         }
     }
 
@@ -666,6 +704,11 @@ impl<'a> ColumnsMut<'a> {
                 self.drift_std_nt_per_s,
                 w.and_then(|w| w.drift_std_nt_per_s),
             );
+        }
+        if !self.chi2.is_empty() {
+            self.chi2[j] = d.chi2.unwrap_or(f64::NAN);
+            self.dof[j] = d.dof.unwrap_or(0);
+            self.p_value[j] = d.p_value.unwrap_or(f64::NAN);
         }
         d.message.clone()
     }
@@ -764,6 +807,7 @@ mod tests {
                 uncertainty: false,
                 window: false,
                 drift: false,
+                consistency: false,
             },
         );
         let ok = Estimate {

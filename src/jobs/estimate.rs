@@ -21,16 +21,21 @@ pub enum Status {
     Singular,
     /// The nonlinear fit did not converge.
     Failed,
+    /// Located, but the fit's χ² under the noise model has a p-value below `min_p_value`: one
+    /// dipole and a uniform background do not explain the readings (a second source, a wrong
+    /// background, a non-dipolar target, or noise larger than the model says).
+    Inconsistent,
 }
 
 impl Status {
-    /// The name JSON gives it: "ok", "uncertain", "singular" or "failed".
+    /// The name JSON gives it: "ok", "uncertain", "singular", "failed" or "inconsistent".
     pub fn as_str(self) -> &'static str {
         match self {
             Status::Ok => "ok",
             Status::Uncertain => "uncertain",
             Status::Singular => "singular",
             Status::Failed => "failed",
+            Status::Inconsistent => "inconsistent",
         }
     }
 }
@@ -59,9 +64,33 @@ pub struct Diagnostics {
     /// given). The standard errors then include Student's factor √(ν/(ν − 2)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_dof: Option<u32>,
+    /// χ² = rᵀΣ⁻¹r of the fit's residuals r under the noise model (fits of the readings —
+    /// `nonlinear`, `window` — when σ is given; absent when σ was estimated from the
+    /// residuals).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2: Option<f64>,
+    /// ν = readings − fitted parameters, the degrees of freedom of `chi2`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dof: Option<u32>,
+    /// 1 − F(χ²; ν), the chance of a χ² at least this large when the model is right; below
+    /// `min_p_value` the estimate is `inconsistent`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
     /// Why the status is not "ok".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
+}
+
+impl Diagnostics {
+    /// A fit's χ² with ν degrees of freedom and its p-value, when χ² is known (and finite).
+    pub(crate) fn set_chi2(&mut self, chi2: Option<f64>, dof: usize) {
+        let Some(chi2) = chi2.and_then(finite) else {
+            return;
+        };
+        self.chi2 = Some(chi2);
+        self.dof = Some(u32::try_from(dof).unwrap_or(u32::MAX));
+        self.p_value = crate::physics::noise::chi2_p_value(chi2, dof).and_then(finite);
+    }
 }
 
 /// A source and how well it is known, world frame: the joint fit's source and a calibration's
@@ -133,7 +162,7 @@ impl SourceFit {
 /// One sample's estimate of the source. In `simulate`, also its error against the truth.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Estimate {
-    /// `ok`; `uncertain` (located, but the predicted 1-σ position error exceeds `max_relative_error` × `range_m`); `singular` (Euler cannot invert the tensor); or `failed` (the nonlinear fit did not converge, or the numbers overflow).
+    /// `ok`; `uncertain` (located, but the predicted 1-σ position error exceeds `max_relative_error` × `range_m`); `inconsistent` (located, but the fit's χ² has a p-value below `min_p_value`: the model does not explain the readings); `singular` (Euler cannot invert the tensor); or `failed` (the nonlinear fit did not converge, or the numbers overflow).
     pub status: Status,
     /// Source position, m, world.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -238,6 +267,8 @@ impl Estimate {
             && f(&self.predicted_location_error_m)
             && v(&self.predicted_location_error_vector_m)
             && f(&d.residual_rms_nt)
+            && f(&d.chi2)
+            && f(&d.p_value)
             && f(&self.location_error_m)
             && f(&self.moment_error_am2)
             && v(&self.location_error_vector_m)
@@ -312,6 +343,25 @@ impl Estimate {
             self.diagnostics.message = Some(format!(
                 "the predicted 1-sigma position error {error:.3e} m exceeds \
                  max_relative_error x range_m = {limit:.3e} m"
+            ));
+        }
+    }
+
+    /// `inconsistent` for a located estimate (`ok` or `uncertain`) whose fit's p-value is below
+    /// `min_p_value`: the model does not explain the readings, whatever its uncertainty says.
+    pub fn test_consistency(&mut self, min_p_value: f64) {
+        let (Status::Ok | Status::Uncertain, Some(p)) = (self.status, self.diagnostics.p_value)
+        else {
+            return;
+        };
+        if p < min_p_value {
+            self.status = Status::Inconsistent;
+            self.diagnostics.message = Some(format!(
+                "chi2 = {:.4e} with {} degrees of freedom (p = {p:.3e} < min_p_value = \
+                 {min_p_value:.1e}): one dipole and a uniform background do not explain the \
+                 readings under the noise model",
+                self.diagnostics.chi2.unwrap_or(f64::NAN),
+                self.diagnostics.dof.unwrap_or(0),
             ));
         }
     }

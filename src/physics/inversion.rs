@@ -47,6 +47,11 @@ pub struct NonlinearFit {
     pub background: Vec3,
     /// Standard errors of the fitted background (T); `None` when it was known.
     pub background_std: Option<[Option<f64>; 3]>,
+    /// The fitted drift of the background, T per unit of time, world (a window fit with a
+    /// linear drift).
+    pub drift: Option<Vec3>,
+    /// Its standard errors.
+    pub drift_std: Option<[Option<f64>; 3]>,
     /// RMS of the reading residuals, T.
     pub residual_rms: f64,
     pub iterations: usize,
@@ -66,6 +71,9 @@ pub enum Weights<'a> {
     /// Each sample's whole noise model Σ (one for every sample, or one for all): generalised
     /// least squares, r → L⁻¹ r with Σ = L Lᵀ.
     Noise(&'a [SampleCovariance]),
+    /// The same, with each Σ's L⁻¹ (1/nT) already made by [`inverse_factors`] (a window fit
+    /// shares its samples' with its neighbours'); `sigma` (T) is the model's white σ.
+    Whitened { factors: &'a [Mat12], sigma: f64 },
 }
 
 impl From<Option<f64>> for Weights<'_> {
@@ -75,7 +83,8 @@ impl From<Option<f64>> for Weights<'_> {
 }
 
 /// L⁻¹ (1/nT) of each sample's Σ = L Lᵀ (nT²): what whitens its twelve residuals (nT).
-fn whitening(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
+/// `None` when a Σ is not positive definite.
+pub fn inverse_factors(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
     noise
         .iter()
         .map(|n| {
@@ -107,8 +116,13 @@ pub(crate) struct SourceProblem<'a> {
     background: Vec3,
     fit_delta_h: bool,
     fit_background: bool,
+    /// Each station's time less the reference time (the background B0 is the one at the
+    /// reference time), when the background drifts linearly: B0 + t_i Ḃ0.
+    times: Option<&'a [f64]>,
+    /// Ḃ0 (T per unit of time), its starting value when it is fitted (`times` given).
+    drift: Vec3,
     /// L⁻¹ of each station's Σ (1/nT), or of one Σ for all: the residuals are whitened.
-    whiten: Option<Vec<Mat12>>,
+    whiten: Option<std::borrow::Cow<'a, [Mat12]>>,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -142,7 +156,30 @@ impl<'a> SourceProblem<'a> {
             background,
             fit_delta_h,
             fit_background,
+            times: None,
+            drift: Vec3::zeros(),
             whiten: None,
+        }
+    }
+
+    /// The same problem with a linearly drifting background fitted too: station `i` at time
+    /// `times[i]` (relative to the time of the fitted B0) sees B0 + `times[i]` Ḃ0, Ḃ0 started
+    /// from `initial`. Three more parameters, after B0.
+    pub(crate) fn with_drift(mut self, times: &'a [f64], initial: Vec3) -> Self {
+        self.times = Some(times);
+        self.drift = initial;
+        self
+    }
+
+    fn fit_drift(&self) -> bool {
+        self.fit_background && self.times.is_some()
+    }
+
+    /// The background at station `i`, T, world.
+    fn background_at(&self, i: usize, bg: &Vec3, drift: &Vec3) -> Vec3 {
+        match self.times {
+            Some(t) => bg + drift * t[i],
+            None => *bg,
         }
     }
 
@@ -154,7 +191,9 @@ impl<'a> SourceProblem<'a> {
     /// The residuals at `x`, nT, before any whitening.
     fn raw_residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         let (d, dh, bg) = self.unpack(x);
+        let drift = self.unpack_drift(x);
         for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
+            let bg = self.background_at(i, &bg, &drift);
             for (k, reading) in r.iter().enumerate() {
                 let mut b = st.rt[k] * (d.field(&Self::sensor(st, k, dh)) + bg);
                 if let Some(biases) = &self.biases {
@@ -182,6 +221,16 @@ impl<'a> SourceProblem<'a> {
         (d, dh, bg)
     }
 
+    /// Ḃ0 at `x` (the starting value when it is not fitted).
+    fn unpack_drift(&self, x: &DVector<f64>) -> Vec3 {
+        if self.fit_drift() {
+            let i = self.bg_index() + 3;
+            Vec3::new(x[i], x[i + 1], x[i + 2])
+        } else {
+            self.drift
+        }
+    }
+
     fn sensor(st: &Station, k: usize, dh: f64) -> Vec3 {
         if k == 0 {
             st.sensors[0] + st.arm1 * dh
@@ -205,13 +254,18 @@ impl<'a> SourceProblem<'a> {
         if self.fit_background {
             x.extend(self.background.iter());
         }
+        if self.fit_drift() {
+            x.extend(self.drift.iter());
+        }
         DVector::from_vec(x)
     }
 }
 
 impl Residuals for SourceProblem<'_> {
     fn n_params(&self) -> usize {
-        6 + usize::from(self.fit_delta_h) + 3 * usize::from(self.fit_background)
+        6 + usize::from(self.fit_delta_h)
+            + 3 * usize::from(self.fit_background)
+            + 3 * usize::from(self.fit_drift())
     }
     fn n_residuals(&self) -> usize {
         12 * self.stations.len()
@@ -238,7 +292,8 @@ impl Residuals for SourceProblem<'_> {
                 let rt = &st.rt[k];
                 let rtg = rt * g;
                 // residual = reading − C Rᵀ(B(p − s) + B0) − b: ∂/∂s = +C Rᵀ G,
-                // ∂/∂M = −C Rᵀ K, ∂/∂Δh = −C Rᵀ G R x̂ (s1 only), ∂/∂B0 = −C Rᵀ.
+                // ∂/∂M = −C Rᵀ K, ∂/∂Δh = −C Rᵀ G R x̂ (s1 only), ∂/∂B0 = −C Rᵀ,
+                // ∂/∂Ḃ0 = −C Rᵀ t_i.
                 jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rtg * NT));
                 jac.fixed_view_mut::<3, 3>(row, 3)
                     .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
@@ -248,6 +303,10 @@ impl Residuals for SourceProblem<'_> {
                 }
                 if self.fit_background {
                     jac.fixed_view_mut::<3, 3>(row, bi).copy_from(&(rt * -NT));
+                }
+                if let (true, Some(t)) = (self.fit_drift(), self.times) {
+                    jac.fixed_view_mut::<3, 3>(row, bi + 3)
+                        .copy_from(&(rt * (-NT * t[i])));
                 }
             }
             if let Some(w) = self.whitener(i) {
@@ -272,7 +331,7 @@ pub(crate) fn solve(
 
 /// Solve `problem` from `x0` weighted by `weights`, into the fit's answer.
 fn solve_weighted(
-    mut problem: SourceProblem<'_>,
+    problem: SourceProblem<'_>,
     x0: DVector<f64>,
     weights: Weights<'_>,
 ) -> Result<NonlinearFit, PhysicsError> {
@@ -294,30 +353,61 @@ fn solve_weighted(
             if noise.is_empty() || (noise.len() != 1 && noise.len() != problem.stations.len()) {
                 return Err(PhysicsError::NoSamples);
             }
-            problem.whiten = Some(whitening(noise).ok_or(PhysicsError::InvalidSigma(f64::NAN))?);
-            // Whitened residuals have unit variance: σ = 1 in them.
-            let out = least_squares(&problem, x0, Some(1.0));
-            let (d, _, bg) = problem.unpack(&out.x);
-            let mut fit = to_fit(&problem, &out, d, bg);
-            let mut raw = DVector::zeros(m);
-            problem.raw_residuals(&out.x, &mut raw);
-            let rss = raw.norm_squared();
-            fit.residual_rms = if rss.is_finite() {
-                (rss / m as f64).sqrt() / NT
-            } else {
-                f64::INFINITY
-            };
-            fit.sigma = Some(noise[0].sigma());
-            fit.chi2 = Some(out.residual_rms * out.residual_rms * m as f64);
-            fit.dof = dof;
-            Ok(fit)
+            let factors = inverse_factors(noise).ok_or(PhysicsError::InvalidSigma(f64::NAN))?;
+            solve_whitened(
+                problem,
+                x0,
+                std::borrow::Cow::Owned(factors),
+                noise[0].sigma(),
+            )
+        }
+        Weights::Whitened { factors, sigma } => {
+            if factors.is_empty() || (factors.len() != 1 && factors.len() != problem.stations.len())
+            {
+                return Err(PhysicsError::NoSamples);
+            }
+            solve_whitened(problem, x0, std::borrow::Cow::Borrowed(factors), sigma)
         }
     }
+}
+
+/// Solve `problem` from `x0` with its residuals whitened by `factors` (L⁻¹ of each station's
+/// Σ, 1/nT); `sigma` (T) is the noise model's white σ, reported.
+fn solve_whitened<'a>(
+    mut problem: SourceProblem<'a>,
+    x0: DVector<f64>,
+    factors: std::borrow::Cow<'a, [Mat12]>,
+    sigma: f64,
+) -> Result<NonlinearFit, PhysicsError> {
+    let m = problem.n_residuals();
+    let dof = m.saturating_sub(problem.n_params());
+    problem.whiten = Some(factors);
+    // Whitened residuals have unit variance: σ = 1 in them.
+    let out = least_squares(&problem, x0, Some(1.0));
+    let (d, _, bg) = problem.unpack(&out.x);
+    let mut fit = to_fit(&problem, &out, d, bg);
+    let mut raw = DVector::zeros(m);
+    problem.raw_residuals(&out.x, &mut raw);
+    let rss = raw.norm_squared();
+    fit.residual_rms = if rss.is_finite() {
+        (rss / m as f64).sqrt() / NT
+    } else {
+        f64::INFINITY
+    };
+    fit.sigma = Some(sigma);
+    fit.chi2 = Some(out.residual_rms * out.residual_rms * m as f64);
+    fit.dof = dof;
+    Ok(fit)
 }
 
 fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) -> NonlinearFit {
     let background_std = problem.fit_background.then(|| {
         let i = problem.bg_index();
+        [out.std[i], out.std[i + 1], out.std[i + 2]]
+    });
+    let fit_drift = problem.fit_drift();
+    let drift_std = fit_drift.then(|| {
+        let i = problem.bg_index() + 3;
         [out.std[i], out.std[i + 1], out.std[i + 2]]
     });
     NonlinearFit {
@@ -332,6 +422,8 @@ fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) ->
         sigma_dof: out.sigma_dof,
         background: bg,
         background_std,
+        drift: fit_drift.then(|| problem.unpack_drift(&out.x)),
+        drift_std,
         residual_rms: out.residual_rms / NT,
         iterations: out.iterations,
         converged: out.converged,
@@ -577,6 +669,41 @@ pub fn fit_joint<'w>(
     check_finite(&start.moment, "start moment")?;
     let problem = SourceProblem::new(gradiometer, poses, readings, bg0, false, fit_bg);
     let x0 = problem.start_vector(&start, 0.0);
+    solve_weighted(problem, x0, weights)
+}
+
+/// The fit of one source and the uniform background to a window of samples (readings T,
+/// sensor frame, at `poses`): position (m), moment (A·m²) and B0 (T, world) at the reference
+/// time and, with `drift` (its start, T per unit of time), Ḃ0, the station at `times[i]`
+/// (relative to the reference time, the same unit) seeing B0 + `times[i]` Ḃ0. Started from
+/// `start` and `background`; weighted by `weights`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_window<'w>(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    times: &[f64],
+    start: &Dipole,
+    background: Vec3,
+    drift: Option<Vec3>,
+    weights: impl Into<Weights<'w>>,
+) -> Result<NonlinearFit, PhysicsError> {
+    let weights = weights.into();
+    check_inputs(poses, readings, &background)?;
+    if times.len() != poses.len() || !times.iter().all(|t| t.is_finite()) {
+        return Err(PhysicsError::NoSamples);
+    }
+    if let Weights::Sigma(sigma) = weights {
+        check_sigma(sigma)?;
+    }
+    check_finite(&start.position, "start position")?;
+    check_finite(&start.moment, "start moment")?;
+    let mut problem = SourceProblem::new(gradiometer, poses, readings, background, false, true);
+    if let Some(rate) = drift {
+        check_finite(&rate, "start drift")?;
+        problem = problem.with_drift(times, rate);
+    }
+    let x0 = problem.start_vector(start, 0.0);
     solve_weighted(problem, x0, weights)
 }
 
@@ -872,6 +999,127 @@ mod tests {
                 (fd - jac.column(j)).norm() <= 1e-6 * jac.column(j).norm(),
                 "column {j}"
             );
+        }
+    }
+
+    /// A window of 30 tilted samples with the Earth's field drifting, a real response and a
+    /// known offset, under the full noise model (white, common-mode, attitude): the fit from a
+    /// start metres off finds the source, B0 and Ḃ0 exactly on noise-free readings, and its
+    /// reported covariance is the Cramér–Rao bound F⁻¹, F = Σ JᵢᵀΣᵢ⁻¹Jᵢ with Jᵢ the central
+    /// differences of the simulated readings in the twelve parameters.
+    #[test]
+    fn window_fit_is_exact_noise_free_and_reports_the_cramer_rao_bound() {
+        use crate::physics::noise::{NoiseModel, attitude_jacobian_at};
+        let g = CrossGradiometer::with_delta_h(0.5, 0.002)
+            .unwrap()
+            .with_response(Some(real_response()));
+        let poses: Vec<Pose> = (0..30)
+            .map(|i| {
+                let x = -150.0 + 10.0 * i as f64;
+                let a = i as f64;
+                Pose::with_attitude(
+                    Vec3::new(x, 20.0 + 0.1 * a, 100.0),
+                    [2.0 * (0.3 * a).sin(), -1.5 * (0.2 * a).cos(), 5.0 + 0.5 * a],
+                )
+            })
+            .collect();
+        let times: Vec<f64> = (0..30).map(|i| 2.0 * i as f64).collect();
+        let reference = times[10];
+        let dt: Vec<f64> = times.iter().map(|t| t - reference).collect();
+        // θ = position m, moment A·m², B0 T, Ḃ0 T/s.
+        let truth = [
+            3.0, -4.0, 1.0, 4.5e7, 1e5, 1e6, 21e-6, 1.5e-6, -44e-6, 0.5e-9, -0.2e-9, 0.3e-9,
+        ];
+        let readings_at = |th: &[f64; 12], i: usize| {
+            let v = |k: usize| Vec3::new(th[k], th[k + 1], th[k + 2]);
+            let model = FieldModel {
+                dipoles: vec![Dipole::new(v(0), v(3))],
+                background: v(6) + v(9) * dt[i],
+            };
+            (g.readings(&model, &poses[i]).unwrap(), model)
+        };
+        let readings: Vec<Readings> = (0..30).map(|i| readings_at(&truth, i).0).collect();
+        let noise = NoiseModel {
+            sigma: 0.02e-9,
+            sigma_common: 0.05e-9,
+            attitude_sigma: 0.005f64.to_radians(),
+        };
+        let cov: Vec<SampleCovariance> = (0..30)
+            .map(|i| {
+                let (_, model) = readings_at(&truth, i);
+                let j = attitude_jacobian_at(&g, &model, &poses[i]).unwrap();
+                SampleCovariance::new(&noise, &j).unwrap()
+            })
+            .collect();
+        let start = Dipole::new(Vec3::new(6.0, -6.0, 5.0), Vec3::new(5e7, 0.0, 0.0));
+        let fit = fit_window(
+            &g,
+            &poses,
+            &readings,
+            &dt,
+            &start,
+            Vec3::new(21.005e-6, 1.5e-6, -44e-6),
+            Some(Vec3::zeros()),
+            Weights::Noise(&cov),
+        )
+        .unwrap();
+        assert!(fit.converged);
+        let want = |k: usize| Vec3::new(truth[k], truth[k + 1], truth[k + 2]);
+        assert!((fit.source.position - want(0)).norm() < 1e-6);
+        assert!((fit.source.moment - want(3)).norm() < 1e-2);
+        assert!((fit.background - want(6)).norm() < 1e-15);
+        assert!((fit.drift.unwrap() - want(9)).norm() < 1e-17);
+        assert!(fit.chi2.unwrap() < 1e-6);
+        assert_eq!(fit.dof, 12 * 30 - 12);
+        // The bound, from central differences of the simulator.
+        let steps = [
+            1e-3, 1e-3, 1e-3, 1e2, 1e2, 1e2, 1e-10, 1e-10, 1e-10, 1e-12, 1e-12, 1e-12,
+        ];
+        let mut fisher = nalgebra::SMatrix::<f64, 12, 12>::zeros();
+        for (i, sample_cov) in cov.iter().enumerate() {
+            let mut jac = nalgebra::SMatrix::<f64, 12, 12>::zeros();
+            for (p, step) in steps.iter().enumerate() {
+                let (mut up, mut down) = (truth, truth);
+                up[p] += step;
+                down[p] -= step;
+                let (ru, rd) = (readings_at(&up, i).0, readings_at(&down, i).0);
+                for k in 0..4 {
+                    for a in 0..3 {
+                        jac[(3 * k + a, p)] = (ru[k][a] - rd[k][a]) / (2.0 * step);
+                    }
+                }
+            }
+            let sigma_inv = sample_cov.dense().try_inverse().unwrap();
+            fisher += jac.transpose() * sigma_inv * jac;
+        }
+        // Inverted in scaled units (the parameters span 16 decades).
+        let d = nalgebra::SVector::<f64, 12>::from_fn(|i, _| fisher[(i, i)].sqrt());
+        let scaled = fisher.component_div(&(d * d.transpose()));
+        let crb = scaled
+            .try_inverse()
+            .unwrap()
+            .component_div(&(d * d.transpose()));
+        let reported = fit.position_covariance.unwrap();
+        let bound = crb.fixed_view::<3, 3>(0, 0).into_owned();
+        assert!(
+            (reported - bound).norm() <= 0.01 * bound.norm(),
+            "{reported} vs {bound}"
+        );
+        let stds = [
+            fit.moment_std,
+            fit.background_std.unwrap(),
+            fit.drift_std.unwrap(),
+        ];
+        for (b, block) in stds.iter().enumerate() {
+            for (a, s) in block.iter().enumerate() {
+                let i = 3 * (b + 1) + a;
+                let s = s.unwrap();
+                let want = crb[(i, i)].sqrt();
+                assert!(
+                    (s / want - 1.0).abs() < 0.01,
+                    "parameter {i}: {s} vs {want}"
+                );
+            }
         }
     }
 

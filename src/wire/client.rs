@@ -39,6 +39,9 @@ pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
             message: d.message,
             sigma_nt: d.sigma_nt,
             sigma_dof: d.sigma_dof,
+            chi2: d.chi2,
+            dof: d.dof,
+            p_value: d.p_value,
         },
         location_error_m: e.location_error_m,
         moment_error_am2: e.moment_error_am2,
@@ -115,6 +118,11 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
                 converged: j.converged,
                 sigma_nt: j.sigma_nt,
                 sigma_dof: j.sigma_dof,
+                status: pb::EstimateStatus::status_of(j.status),
+                chi2: j.chi2,
+                dof: j.dof,
+                p_value: j.p_value,
+                message: j.message,
             }),
         }
     }
@@ -281,6 +289,7 @@ pub mod request {
             estimate_background: r.estimate_background,
             sigma_nt: r.sigma_nt,
             max_relative_error: r.max_relative_error,
+            min_p_value: r.min_p_value,
             background: r.background.as_ref().map(background),
             noise: r.noise.as_ref().map(noise),
             window: r.window.map(|w| pb::Window {
@@ -326,6 +335,7 @@ pub mod request {
                 max_relative_error: None,
                 background: Some(self::background(background)),
                 noise: None,
+                min_p_value: None,
             })),
         }
     }

@@ -145,10 +145,11 @@ impl Reader {
             Ok(pb::Method::Unspecified | pb::Method::Euler) => Method::Euler,
             Ok(pb::Method::Nonlinear) => Method::Nonlinear,
             Ok(pb::Method::EulerWindow) => Method::EulerWindow,
+            Ok(pb::Method::Window) => Method::Window,
             Err(_) => {
                 self.fail(
                     pointer.to_string(),
-                    "must be METHOD_EULER, METHOD_NONLINEAR or METHOD_EULER_WINDOW (or unset)",
+                    "must be METHOD_EULER, METHOD_NONLINEAR, METHOD_EULER_WINDOW or METHOD_WINDOW (or unset)",
                 );
                 Method::Euler
             }
@@ -304,6 +305,7 @@ impl FromProto for LocalizeRequest {
             noise: p.noise.as_ref().map(noise_model),
             sigma_nt: p.sigma_nt,
             max_relative_error: p.max_relative_error,
+            min_p_value: p.min_p_value,
         };
         s.finish("invalid localize request", req)
     }
@@ -406,6 +408,7 @@ fn stream_config(p: pb::StreamConfig) -> Result<stream::StreamConfig, JobError> 
             noise: p.noise.as_ref().map(noise_model),
             sigma_nt: p.sigma_nt,
             max_relative_error: p.max_relative_error,
+            min_p_value: p.min_p_value,
             ..Terms::default()
         },
     };

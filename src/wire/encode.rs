@@ -56,6 +56,9 @@ impl ToProto for Estimate {
                 message: d.message.clone(),
                 sigma_nt: d.sigma_nt,
                 sigma_dof: d.sigma_dof,
+                chi2: d.chi2,
+                dof: d.dof,
+                p_value: d.p_value,
             }),
             location_error_m: self.location_error_m,
             moment_error_am2: self.moment_error_am2,
@@ -129,6 +132,11 @@ impl ToProto for LocalizeResponse {
                     .collect(),
                 sigma_nt: j.sigma_nt,
                 sigma_dof: j.sigma_dof,
+                status: pb::EstimateStatus::from(j.status) as i32,
+                chi2: j.chi2,
+                dof: j.dof,
+                p_value: j.p_value,
+                message: j.message.clone(),
             }),
         }
     }

@@ -190,6 +190,9 @@ impl Message for EstimateColumns {
         put_doubles(18, &self.background_std_nt, buf);
         put_doubles(19, &self.drift_nt_per_s, buf);
         put_doubles(20, &self.drift_std_nt_per_s, buf);
+        put_doubles(21, &self.chi2, buf);
+        uint32::encode_packed(22, &self.dof, buf);
+        put_doubles(23, &self.p_value, buf);
     }
 
     fn merge_field(
@@ -259,6 +262,12 @@ impl Message for EstimateColumns {
             18 => (&mut self.background_std_nt, "background_std_nt"),
             19 => (&mut self.drift_nt_per_s, "drift_nt_per_s"),
             20 => (&mut self.drift_std_nt_per_s, "drift_std_nt_per_s"),
+            21 => (&mut self.chi2, "chi2"),
+            22 => {
+                return uint32::merge_repeated(wire_type, &mut self.dof, buf, ctx)
+                    .map_err(named("dof"));
+            }
+            23 => (&mut self.p_value, "p_value"),
             _ => return skip_field(wire_type, tag, buf, ctx),
         };
         merge_doubles(doubles.0, wire_type, buf, ctx).map_err(named(doubles.1))
@@ -297,6 +306,9 @@ impl Message for EstimateColumns {
             + double::encoded_len_packed(18, &self.background_std_nt)
             + double::encoded_len_packed(19, &self.drift_nt_per_s)
             + double::encoded_len_packed(20, &self.drift_std_nt_per_s)
+            + double::encoded_len_packed(21, &self.chi2)
+            + uint32::encoded_len_packed(22, &self.dof)
+            + double::encoded_len_packed(23, &self.p_value)
     }
 
     fn clear(&mut self) {
@@ -376,6 +388,13 @@ impl EstimateColumns {
         doubles_chunks(18, self.background_std_nt, out);
         doubles_chunks(19, self.drift_nt_per_s, out);
         doubles_chunks(20, self.drift_std_nt_per_s, out);
+        doubles_chunks(21, self.chi2, out);
+        let tail = EstimateColumns {
+            dof: self.dof,
+            ..EstimateColumns::default()
+        };
+        out.push(Bytes::from(tail.encode_to_vec()));
+        doubles_chunks(23, self.p_value, out);
     }
 }
 
@@ -567,7 +586,8 @@ mod tests {
                         Status::Singular,
                         Status::Failed,
                         Status::Uncertain,
-                    ][i % 4]
+                        Status::Inconsistent,
+                    ][i % 5]
                 })
                 .collect(),
             source_position_m: (0..3 * n).map(x).collect(),
@@ -602,6 +622,9 @@ mod tests {
             background_std_nt: (0..per(3)).map(|i| x(i + 11)).collect(),
             drift_nt_per_s: (0..per(3)).map(|i| x(i + 12)).collect(),
             drift_std_nt_per_s: (0..per(3)).map(|i| x(i + 13)).collect(),
+            chi2: (0..per(1)).map(|i| x(i + 14)).collect(),
+            dof: (0..per(1)).map(|i| (i % 9) as u32 * 12).collect(),
+            p_value: (0..per(1)).map(|i| x(i + 15)).collect(),
         }
     }
 
@@ -615,6 +638,7 @@ mod tests {
             Status::Singular => 2,
             Status::Failed => 3,
             Status::Uncertain => 4,
+            Status::Inconsistent => 5,
         };
         let numbers: Vec<i32> = c.status.iter().map(number).collect();
         int32::encode_packed(1, &numbers, &mut v);
@@ -643,6 +667,9 @@ mod tests {
         double::encode_packed(18, &c.background_std_nt, &mut v);
         double::encode_packed(19, &c.drift_nt_per_s, &mut v);
         double::encode_packed(20, &c.drift_std_nt_per_s, &mut v);
+        double::encode_packed(21, &c.chi2, &mut v);
+        uint32::encode_packed(22, &c.dof, &mut v);
+        double::encode_packed(23, &c.p_value, &mut v);
         v
     }
 
@@ -664,6 +691,8 @@ mod tests {
                 bits(&c.background_std_nt),
                 bits(&c.drift_nt_per_s),
                 bits(&c.drift_std_nt_per_s),
+                bits(&c.chi2),
+                bits(&c.p_value),
             ]
         };
         a.status == b.status
@@ -674,6 +703,7 @@ mod tests {
             && a.sigma_dof == b.sigma_dof
             && a.window_samples == b.window_samples
             && a.window_first == b.window_first
+            && a.dof == b.dof
     }
 
     #[test]
@@ -699,17 +729,28 @@ mod tests {
     #[test]
     fn unknown_statuses_are_failed_and_bad_estimate_columns_are_errors() {
         let mut v = vec![];
-        int32::encode_packed(1, &[0, 1, 2, 3, 4, 9], &mut v);
+        int32::encode_packed(1, &[0, 1, 2, 3, 4, 5, 9], &mut v);
         let c = EstimateColumns::decode(v.as_slice()).unwrap();
         use Status::*;
-        assert_eq!(c.status, [Failed, Ok, Singular, Failed, Uncertain, Failed]);
+        assert_eq!(
+            c.status,
+            [
+                Failed,
+                Ok,
+                Singular,
+                Failed,
+                Uncertain,
+                Inconsistent,
+                Failed
+            ]
+        );
         let bytes = estimates_reference(&estimates(4, true));
         let errors = (1..bytes.len())
             .filter(|cut| EstimateColumns::decode(&bytes[..*cut]).is_err())
             .count();
         // Only a cut at a field's end is a (shorter) valid message: 13 columns and 2 messages,
-        // then the 6 window columns.
-        assert_eq!(errors, bytes.len() - 1 - 20);
+        // then the 6 window columns and the 3 of χ².
+        assert_eq!(errors, bytes.len() - 1 - 23);
         let e = EstimateColumns::decode([0x12, 0x03, 1, 2, 3].as_slice()).unwrap_err();
         assert!(e.to_string().contains("source_position_m"), "{e}");
     }
@@ -735,6 +776,7 @@ mod tests {
             Status::Uncertain,
             Status::Singular,
             Status::Failed,
+            Status::Inconsistent,
         ]);
         (
             prop::collection::vec(status, 0..40),
@@ -753,6 +795,11 @@ mod tests {
                 prop::collection::vec(any::<u64>(), 0..40),
                 [column(120), column(120), column(120), column(120)],
             ),
+            (
+                column(40),
+                prop::collection::vec(any::<u32>(), 0..40),
+                column(40),
+            ),
         )
             .prop_map(
                 |(
@@ -764,6 +811,7 @@ mod tests {
                     messages,
                     (cov, sigma, dof),
                     (ws, wf, w),
+                    (chi2, chi_dof, p_value),
                 )| {
                     let [
                         background_nt,
@@ -802,6 +850,9 @@ mod tests {
                         background_std_nt,
                         drift_nt_per_s,
                         drift_std_nt_per_s,
+                        chi2,
+                        dof: chi_dof,
+                        p_value,
                     }
                 },
             )

@@ -18,6 +18,7 @@ impl From<Status> for EstimateStatus {
             Status::Uncertain => EstimateStatus::Uncertain,
             Status::Singular => EstimateStatus::Singular,
             Status::Failed => EstimateStatus::Failed,
+            Status::Inconsistent => EstimateStatus::Inconsistent,
         }
     }
 }
@@ -30,6 +31,7 @@ impl EstimateStatus {
             Ok(EstimateStatus::Ok) => Status::Ok,
             Ok(EstimateStatus::Uncertain) => Status::Uncertain,
             Ok(EstimateStatus::Singular) => Status::Singular,
+            Ok(EstimateStatus::Inconsistent) => Status::Inconsistent,
             _ => Status::Failed,
         }
     }
@@ -41,6 +43,7 @@ impl From<JobMethod> for Method {
             JobMethod::Euler => Method::Euler,
             JobMethod::Nonlinear => Method::Nonlinear,
             JobMethod::EulerWindow => Method::EulerWindow,
+            JobMethod::Window => Method::Window,
         }
     }
 }

@@ -391,6 +391,7 @@ async fn grpc_stream_errors_are_invalid_argument() {
         max_relative_error: Some(-1.0),
         background: None,
         noise: None,
+        min_p_value: Some(2.0),
     };
     let msgs = vec![pb::LocalizeStreamRequest {
         kind: Some(pb::localize_stream_request::Kind::Config(cfg)),
@@ -410,6 +411,11 @@ async fn grpc_stream_errors_are_invalid_argument() {
     );
     assert!(
         err.message().contains("/config/max_relative_error"),
+        "{}",
+        err.message()
+    );
+    assert!(
+        err.message().contains("/config/min_p_value"),
         "{}",
         err.message()
     );

@@ -210,6 +210,7 @@ pub fn localize_request(
         noise: None,
         sigma_nt: None,
         max_relative_error: None,
+        min_p_value: None,
     }
 }
 

@@ -408,6 +408,22 @@ async fn window_requests_that_cannot_work_are_refused_naming_the_field() {
             },
             "/window",
         ),
+        (
+            LocalizeRequest {
+                method: Method::Window,
+                min_p_value: Some(0.0),
+                ..window_request(samples.clone())
+            },
+            "/min_p_value",
+        ),
+        (
+            LocalizeRequest {
+                method: Method::Window,
+                min_p_value: Some(1.0),
+                ..window_request(samples.clone())
+            },
+            "/min_p_value",
+        ),
     ];
     for (req, at) in cases {
         let resp = app.post_json("/v1/localize", &req).await;
@@ -446,4 +462,194 @@ async fn window_requests_that_cannot_work_are_refused_naming_the_field() {
         "{}",
         err.message()
     );
+}
+
+/// `noisy_lines` with the Earth's field drifting by `DRIFT`, one second a sample along each
+/// line (the truth is level at heading 0: sensor axes are world axes).
+async fn noisy_drifting_lines(
+    app: &TestApp,
+    draws: usize,
+    sigma: f64,
+    att_deg: f64,
+) -> Vec<SampleSpec> {
+    noisy_lines(app, draws, sigma, att_deg)
+        .await
+        .into_iter()
+        .enumerate()
+        .map(|(i, mut s)| {
+            let t = (i % 31) as f64;
+            for r in &mut s.readings_nt {
+                for k in 0..3 {
+                    r[k] += DRIFT[k] * t;
+                }
+            }
+            s.time_s = Some(t);
+            s
+        })
+        .collect()
+}
+
+/// The Kolmogorov–Smirnov distance of `p` from the uniform distribution on [0, 1].
+fn ks_uniform(mut p: Vec<f64>) -> f64 {
+    p.sort_by(f64::total_cmp);
+    let n = p.len() as f64;
+    p.iter()
+        .enumerate()
+        .map(|(i, x)| (x - i as f64 / n).abs().max(((i + 1) as f64 / n - x).abs()))
+        .fold(0.0, f64::max)
+}
+
+/// `window` over raw readings with the Earth's field, its drift, white noise and an attitude
+/// error: over 300 draws the error over the reported σ has an RMS near 1 for the position and
+/// the background, and the χ² of the right model is uniform in p (Kolmogorov–Smirnov at 1 %).
+#[tokio::test]
+async fn window_uncertainties_are_honest_and_its_chi2_uniform_in_p() {
+    let app = spawn_app().await;
+    let (sigma, att) = (0.02, 0.005);
+    let draws = 300;
+    let samples = noisy_drifting_lines(&app, draws, sigma, att).await;
+    let req = LocalizeRequest {
+        method: Method::Window,
+        window: Some(WindowSpec {
+            samples: Some(31),
+            length_m: None,
+        }),
+        noise: Some(NoiseModelSpec {
+            sigma_nt: sigma,
+            sigma_common_nt: None,
+            attitude_sigma_deg: Some(att),
+        }),
+        ..window_request(samples)
+    };
+    let est = localize(&app, &req).await.estimates;
+    let at = 15;
+    let (mut z_pos, mut z_bg, mut z_drift) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+    let mut p_values = Vec::new();
+    let mut inconsistent = 0;
+    for d in 0..draws {
+        let e = &est[d * 31 + at];
+        assert!(
+            matches!(e.status, Status::Ok | Status::Inconsistent),
+            "{d}: {e:?}"
+        );
+        inconsistent += usize::from(e.status == Status::Inconsistent);
+        let p = e.source_position_m.expect("located");
+        let s = e.position_std_m.expect("std");
+        let w = e.window.as_ref().expect("window");
+        let bs = w.background_std_nt.expect("background std");
+        let dr = w.drift_nt_per_s.expect("drift");
+        let ds = w.drift_std_nt_per_s.expect("drift std");
+        for a in 0..3 {
+            z_pos[a] += (p[a] / s[a]).powi(2);
+            z_bg[a] += ((w.background_nt[a] - EARTH[a] - DRIFT[a] * at as f64) / bs[a]).powi(2);
+            z_drift[a] += ((dr[a] - DRIFT[a]) / ds[a]).powi(2);
+        }
+        let diag = &e.diagnostics;
+        assert_eq!(diag.dof, Some(12 * 31 - 12));
+        assert!(diag.chi2.expect("chi2") > 0.0);
+        p_values.push(diag.p_value.expect("p"));
+    }
+    for a in 0..3 {
+        for (name, z) in [
+            ("position", z_pos),
+            ("background", z_bg),
+            ("drift", z_drift),
+        ] {
+            let z = (z[a] / draws as f64).sqrt();
+            assert!((0.85..=1.2).contains(&z), "{name} axis {a}: {z:.3}");
+        }
+    }
+    let d = ks_uniform(p_values);
+    assert!(d < 1.63 / (draws as f64).sqrt(), "KS distance {d:.3}");
+    // p < 0.001 by chance: at most a few of 300.
+    assert!(inconsistent <= 3, "{inconsistent} inconsistent");
+}
+
+/// Two sources closer than their range seen as one: the one-dipole window fit's χ² is far
+/// beyond its degrees of freedom, and every sample near them is `inconsistent` with a message
+/// — on JSON objects, columns and protobuf. The same line over one of them is not.
+#[tokio::test]
+async fn two_overlapping_sources_are_inconsistent_one_is_not() {
+    let app = spawn_app().await;
+    let line = |sources: Vec<magtensor::jobs::DipoleSpec>| {
+        let mut req = paper_line(0.0, 61);
+        req.gradiometer = nominal_gradiometer();
+        req.source = None;
+        req.sources = Some(sources);
+        req.noise = Some(NoiseSpec {
+            sigma_nt: 0.01,
+            seed: 5,
+        });
+        req.background_nt = Some(EARTH);
+        req.skip_estimates = true;
+        req
+    };
+    let second = magtensor::jobs::DipoleSpec {
+        position_m: [40.0, -10.0, -20.0],
+        moment_am2: [-2e7, 3e7, 1e7],
+    };
+    let window_of = |samples: Vec<SampleSpec>| LocalizeRequest {
+        method: Method::Window,
+        window: Some(WindowSpec {
+            samples: Some(21),
+            length_m: None,
+        }),
+        background: Some(BackgroundSpec::Estimate {
+            drift: Some(DriftSpec::Constant),
+        }),
+        sigma_nt: Some(0.01),
+        ..window_request(samples)
+    };
+    let one = samples_of(&simulate(&app, &line(vec![paper_source()])).await);
+    let two = samples_of(&simulate(&app, &line(vec![paper_source(), second])).await);
+    let single = localize(&app, &window_of(one)).await.estimates;
+    let double = localize(&app, &window_of(two.clone())).await.estimates;
+    let middle = 20..41;
+    let ok = single[middle.clone()]
+        .iter()
+        .filter(|e| e.status == Status::Ok)
+        .count();
+    assert!(ok >= middle.len() - 1, "{ok} of {} ok", middle.len());
+    for (k, e) in double
+        .iter()
+        .enumerate()
+        .take(middle.end)
+        .skip(middle.start)
+    {
+        assert_eq!(e.status, Status::Inconsistent, "{k}: {e:?}");
+        let d = &e.diagnostics;
+        assert!(d.chi2.unwrap() > 10.0 * d.dof.unwrap() as f64, "{k}");
+        assert!(d.p_value.unwrap() < 1e-3);
+        assert!(
+            d.message.as_deref().unwrap().contains("do not explain"),
+            "{k}"
+        );
+    }
+    // The same numbers as columns and over protobuf.
+    let cols = LocalizeRequest {
+        sample_columns: Some(magtensor::jobs::columns::SampleColumns::from_samples(&two)),
+        samples: vec![],
+        ..window_of(vec![])
+    };
+    let c = localize(&app, &cols)
+        .await
+        .estimate_columns
+        .expect("columns");
+    let pb: pb::LocalizeResponse = app
+        .post_protobuf("/v1/localize", &request::localize(&window_of(two)))
+        .await;
+    for (k, e) in double.iter().enumerate() {
+        assert_eq!(c.status[k], e.status, "{k}");
+        let d = &e.diagnostics;
+        assert_eq!(c.chi2[k].to_bits(), d.chi2.unwrap().to_bits(), "{k}");
+        assert_eq!(c.dof[k], d.dof.unwrap());
+        assert_eq!(c.p_value[k].to_bits(), d.p_value.unwrap().to_bits());
+        let pd = pb.estimates[k].diagnostics.as_ref().unwrap();
+        assert_eq!(
+            pb::EstimateStatus::status_of(pb.estimates[k].status),
+            e.status
+        );
+        assert_eq!(pd.chi2, d.chi2);
+        assert_eq!(pd.p_value, d.p_value);
+    }
 }

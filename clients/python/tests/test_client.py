@@ -135,6 +135,31 @@ def test_euler_window_finds_the_source_and_the_earth_s_field_on_both_wires(clien
     np.testing.assert_array_equal(answers[0].source_position_m, answers[1].source_position_m)
 
 
+def test_window_gives_chi2_and_calls_two_sources_inconsistent_on_both_wires(client):
+    earth = [21000.0, 1500.0, -44000.0]
+    line = {"start_m": [-300, 20, 100], "end_m": [300, 20, 100], "points": 61}
+    second = {"position_m": [40, -10, -20], "moment_am2": [-2e7, 3e7, 1e7]}
+    noise = {"sigma_nt": 0.01, "seed": 3}
+    for sources, want in (([SOURCE], "ok"), ([SOURCE, second], "inconsistent")):
+        sim = client.simulate(gradiometer=NOMINAL, sources=sources, line=line, background_nt=earth,
+                              noise=noise, skip_estimates=True)
+        answers = [
+            client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL,
+                            method="window", window={"samples": 21},
+                            background={"mode": "estimate", "drift": "constant"}, sigma_nt=0.01, wire=wire)
+            for wire in ("protobuf", "json")
+        ]
+        for est in answers:
+            middle = slice(25, 36)
+            assert np.all(est.status[middle] == want), est.status[middle]
+            assert np.all(est.dof[middle] == 12 * 21 - 9)
+            if want == "ok":
+                assert np.all(est.p_value[middle] > 1e-3)
+            else:
+                assert np.all(est.chi2[middle] > 10 * est.dof[middle])
+        np.testing.assert_array_equal(answers[0].chi2, answers[1].chi2)
+
+
 def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
     with pytest.raises(MagtensorError) as e:

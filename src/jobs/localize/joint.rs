@@ -5,7 +5,7 @@ use super::TITLE;
 use super::request::JointFit;
 use super::setup::{Background, Setup};
 use crate::jobs::spec::{finite, std3};
-use crate::jobs::{JobError, NT, SourceFit};
+use crate::jobs::{Diagnostics, Estimate, JobError, NT, SourceFit, Status};
 use crate::physics::inversion::Weights;
 use crate::physics::{BackgroundMode, PhysicsError, Pose, Readings, Vec3, fit_joint};
 
@@ -51,7 +51,27 @@ pub(super) fn joint_fit(setup: &Setup, samples: &[(Pose, Readings)]) -> Result<J
         ));
     }
     let nt = |v: &Vec3| [v.x / NT, v.y / NT, v.z / NT];
+    // The status as an estimate's: failed when not converged, inconsistent when χ² says so.
+    let mut judged = Estimate::without_source(
+        if fit.converged {
+            Status::Ok
+        } else {
+            Status::Failed
+        },
+        Diagnostics::default(),
+    );
+    judged.diagnostics.set_chi2(fit.chi2, fit.dof);
+    if !fit.converged {
+        judged.diagnostics.message = Some("the joint fit did not converge".into());
+    }
+    judged.test_consistency(setup.min_p_value);
+    let d = judged.diagnostics;
     Ok(JointFit {
+        status: judged.status,
+        chi2: d.chi2,
+        dof: d.dof,
+        p_value: d.p_value,
+        message: d.message,
         source,
         background_nt: nt(&fit.background),
         background_std_nt: fit

@@ -17,6 +17,7 @@ pub fn estimate(out: &mut Vec<u8>, e: &Estimate) {
     out.extend_from_slice(match e.status {
         Status::Ok => b"{\"status\":\"ok\"",
         Status::Uncertain => b"{\"status\":\"uncertain\"",
+        Status::Inconsistent => b"{\"status\":\"inconsistent\"",
         Status::Singular => b"{\"status\":\"singular\"",
         Status::Failed => b"{\"status\":\"failed\"",
     });
@@ -110,6 +111,18 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
     if let Some(n) = d.sigma_dof {
         key(out, b"\"sigma_dof\":");
         let _ = CompactFormatter.write_u32(out, n);
+    }
+    if let Some(x) = d.chi2 {
+        key(out, b"\"chi2\":");
+        number(out, x);
+    }
+    if let Some(n) = d.dof {
+        key(out, b"\"dof\":");
+        let _ = CompactFormatter.write_u32(out, n);
+    }
+    if let Some(x) = d.p_value {
+        key(out, b"\"p_value\":");
+        number(out, x);
     }
     if let Some(m) = &d.message {
         key(out, b"\"message\":");
@@ -263,7 +276,8 @@ mod tests {
             Just(Status::Ok),
             Just(Status::Uncertain),
             Just(Status::Singular),
-            Just(Status::Failed)
+            Just(Status::Failed),
+            Just(Status::Inconsistent)
         ];
         let diagnostics = (
             proptest::option::of(number()),
@@ -276,6 +290,11 @@ mod tests {
                 Just("a \"quoted\" \\ message\n\t\u{1}\u{7f}é✓".to_string()),
                 any::<String>()
             ]),
+            (
+                proptest::option::of(number()),
+                proptest::option::of(any::<u32>()),
+                proptest::option::of(number()),
+            ),
         )
             .prop_map(
                 |(
@@ -286,6 +305,7 @@ mod tests {
                     sigma_nt,
                     sigma_dof,
                     message,
+                    (chi2, dof, p_value),
                 )| {
                     Diagnostics {
                         tensor_condition_number,
@@ -294,6 +314,9 @@ mod tests {
                         converged,
                         sigma_nt,
                         sigma_dof,
+                        chi2,
+                        dof,
+                        p_value,
                         message,
                     }
                 },

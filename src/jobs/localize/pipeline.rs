@@ -332,7 +332,10 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         super::window::check_spec(&mut c, &req.window, s.drift);
     }
     if req.window.is_some() && !req.method.is_window() {
-        c.fail("/window", "is the window of a window method (euler_window)");
+        c.fail(
+            "/window",
+            "is the window of a window method (euler_window, window)",
+        );
     }
     let setup = match (setup, c.finish(TITLE)) {
         (Ok(setup), Ok(())) => setup,

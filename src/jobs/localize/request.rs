@@ -6,7 +6,7 @@ use utoipa::ToSchema;
 
 use super::setup::Terms;
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, SourceFit, V3, schema};
+use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, SourceFit, Status, V3, schema};
 
 /// Per-sample method.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -23,12 +23,22 @@ pub enum Method {
     /// together, then the sample's moment.
     #[serde(rename = "euler_window")]
     EulerWindow,
+    /// The nonlinear fit of the source's position and moment and the uniform background (with
+    /// a linear drift, its rate) to the readings of the window's samples at the sensors' real
+    /// positions, started from `euler_window`, weighted by the noise model; with standard
+    /// errors and, when the noise is known, χ² and its p-value.
+    Window,
 }
 
 impl Method {
     /// A window method: each sample fitted with its neighbours.
     pub fn is_window(self) -> bool {
-        matches!(self, Method::EulerWindow)
+        matches!(self, Method::EulerWindow | Method::Window)
+    }
+
+    /// A fit of the readings (residuals, iterations, χ²): `nonlinear` and `window`.
+    pub fn fits_readings(self) -> bool {
+        matches!(self, Method::Nonlinear | Method::Window)
     }
 }
 
@@ -188,10 +198,10 @@ pub struct LocalizeRequest {
     /// `estimate_columns`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_columns: Option<SampleColumns>,
-    /// Per-sample method: `euler` (default), `nonlinear` or `euler_window`.
+    /// Per-sample method: `euler` (default), `nonlinear`, `euler_window` or `window`.
     #[serde(default)]
     pub method: Method,
-    /// The window of `euler_window`.
+    /// The window of `euler_window` and `window`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub window: Option<WindowSpec>,
     /// Also fit one source to every sample together.
@@ -227,14 +237,24 @@ pub struct LocalizeRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0)]
     pub max_relative_error: Option<f64>,
+    /// A fit whose χ² under the noise model has a p-value below this is `inconsistent` (the
+    /// model does not explain the readings). In (0, 1); default 0.001.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
+    pub min_p_value: Option<f64>,
 }
 
 /// The default of `max_relative_error`.
 pub const DEFAULT_MAX_RELATIVE_ERROR: f64 = 0.1;
+/// The default of `min_p_value`.
+pub const DEFAULT_MIN_P_VALUE: f64 = 1e-3;
 
 /// One source fitted to every sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JointFit {
+    /// `ok`, `inconsistent` (χ²'s p-value below `min_p_value`: one dipole and the background
+    /// do not explain the samples) or `failed` (the fit did not converge).
+    pub status: Status,
     /// The source with its standard errors and position covariance.
     #[serde(flatten)]
     pub source: SourceFit,
@@ -261,6 +281,18 @@ pub struct JointFit {
     /// then include Student's factor √(ν/(ν − 2)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_dof: Option<u32>,
+    /// χ² of the fit under the noise model (when it is known).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2: Option<f64>,
+    /// Its degrees of freedom: readings less parameters.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dof: Option<u32>,
+    /// Its p-value, 1 − F(χ²; ν).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
+    /// Why the status is not `ok`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
 }
 
 /// The answer of a localize job: the estimates in the form the samples came in, and the joint
@@ -303,6 +335,7 @@ impl LocalizeRequest {
             noise: self.noise,
             sigma_nt: self.sigma_nt,
             max_relative_error: self.max_relative_error,
+            min_p_value: self.min_p_value,
             joint: self.joint,
         }
     }
@@ -317,7 +350,7 @@ mod tests {
     /// protobuf: never a large finite number that looks like a fit.
     #[test]
     fn a_residual_that_is_not_finite_is_null_in_json_and_nan_in_protobuf() {
-        let text = r#"{"source_position_m":[1,2,3],"moment_am2":[4,5,6],"background_nt":[0,0,0],
+        let text = r#"{"status":"failed","source_position_m":[1,2,3],"moment_am2":[4,5,6],"background_nt":[0,0,0],
             "residual_rms_nt":null,"iterations":7,"converged":false}"#;
         let fit: JointFit = serde_json::from_str(text).unwrap();
         assert!(fit.residual_rms_nt.is_nan());

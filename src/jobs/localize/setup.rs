@@ -5,7 +5,8 @@
 //! Levenberg–Marquardt fit started from Euler's answer.
 
 use super::request::{
-    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, MIN_SIGMA_NT, Method, NoiseModelSpec,
+    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, MIN_SIGMA_NT,
+    Method, NoiseModelSpec,
 };
 use crate::jobs::spec::{arr, finite, rows, v3};
 use crate::jobs::{
@@ -44,6 +45,7 @@ pub struct Terms {
     pub noise: Option<NoiseModelSpec>,
     pub sigma_nt: Option<f64>,
     pub max_relative_error: Option<f64>,
+    pub min_p_value: Option<f64>,
     pub joint: bool,
 }
 
@@ -78,6 +80,8 @@ pub struct Setup {
     /// An estimate whose predicted 1-σ position error exceeds this fraction of its range is
     /// `uncertain`.
     pub max_relative_error: f64,
+    /// A fit whose χ² has a p-value below this is `inconsistent`.
+    pub min_p_value: f64,
     /// The unit readings' images through the correction, when σ is known (Euler's
     /// covariance).
     images: Option<ReadingImages>,
@@ -250,7 +254,7 @@ impl Setup {
                     c.fail(
                         at.clone(),
                         "the background is estimated by the joint fit (joint = true) or a \
-                         window method (euler_window); euler and nonlinear take one sample at \
+                         window method (euler_window, window); euler and nonlinear take one sample at \
                          a time, which cannot tell it from a distant source",
                     );
                 }
@@ -269,6 +273,14 @@ impl Setup {
             c.fail(
                 format!("{base}/max_relative_error"),
                 "must be a finite number > 0 (a fraction of the range)",
+            );
+        }
+        if let Some(p) = terms.min_p_value
+            && !(p > 0.0 && p < 1.0)
+        {
+            c.fail(
+                format!("{base}/min_p_value"),
+                "must be a number in (0, 1) (a p-value)",
             );
         }
         c.finish(title)?;
@@ -297,6 +309,7 @@ impl Setup {
             max_relative_error: terms
                 .max_relative_error
                 .unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
+            min_p_value: terms.min_p_value.unwrap_or(DEFAULT_MIN_P_VALUE),
         };
         setup.lanes = setup.make_lanes();
         Ok(setup)
@@ -470,21 +483,23 @@ impl Setup {
 
     /// The optional columns of this set-up's answers.
     pub fn shape(&self) -> crate::jobs::columns::OptionalColumns {
-        let nonlinear = self.method == Method::Nonlinear;
+        let nonlinear = self.method.fits_readings();
         let window = self.method.is_window();
         crate::jobs::columns::OptionalColumns {
             nonlinear,
             uncertainty: nonlinear || self.sigma.is_some(),
             window,
             drift: window && self.drift == Drift::Linear,
+            consistency: nonlinear && self.sigma.is_some(),
         }
     }
 
     /// `uncertain` for a located estimate whose predicted error is too large
     /// ([`Estimate::judge`]).
     #[inline]
-    fn judge(&self, est: &mut Estimate) {
+    pub(super) fn judge(&self, est: &mut Estimate) {
         est.judge(self.max_relative_error);
+        est.test_consistency(self.min_p_value);
     }
 
     /// The estimate of Euler's checked path for one sample, and whether Euler found one of its
@@ -630,6 +645,7 @@ impl Setup {
                 est.diagnostics.iterations =
                     Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
                 est.diagnostics.converged = Some(fit.converged);
+                est.diagnostics.set_chi2(fit.chi2, fit.dof);
                 if !fit.converged {
                     est.status = Status::Failed;
                     est.diagnostics.message = Some("the nonlinear fit did not converge".into());

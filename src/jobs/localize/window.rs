@@ -9,16 +9,18 @@ use rayon::prelude::*;
 
 use super::TITLE;
 use super::pipeline::Batch;
+use super::request::Method;
 use super::request::WindowSpec;
 use super::setup::{Setup, unlocated};
-use crate::jobs::spec::{LineId, arr, finite, rows};
-use crate::jobs::{Check, Estimate, JobContext, JobError, NT, WindowFit};
-use crate::physics::noise::SampleCovariance;
+use crate::jobs::spec::{LineId, arr, finite, rows, std3};
+use crate::jobs::{Check, Estimate, JobContext, JobError, NT, SourceFit, Status, WindowFit};
+use crate::physics::inversion::{Weights, fit_window, inverse_factors};
+use crate::physics::noise::{Mat12, SampleCovariance};
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::window::{
     Drift, Instrument, WindowError, WindowSolution, euler_window, window_covariance,
 };
-use crate::physics::{Pose, Readings, Vec3};
+use crate::physics::{Dipole, Pose, Readings, SourceEstimate, Vec3};
 
 /// The window of the first pass of the default choice, samples.
 pub const FIRST_PASS: usize = 41;
@@ -153,6 +155,20 @@ fn line_estimates(
             SampleCovariance::new(&model, &zero).map(|s| vec![s])
         }
     });
+    if setup.method == Method::Window {
+        let fit = WindowFitter::new(setup, &samples, &times, noise.as_deref());
+        return line
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let e = match &solved[k] {
+                    Ok(sol) => fit.estimate(k, sol, line[sol.first]),
+                    Err(e) => window_failure(e),
+                };
+                (i, e.sanitized())
+            })
+            .collect();
+    }
     line.iter()
         .enumerate()
         .map(|(k, &i)| {
@@ -274,6 +290,123 @@ fn located(
         e.judge(setup.max_relative_error);
     }
     e
+}
+
+/// The `window` method's fit of one line's windows: the line's samples split into poses and
+/// readings, with each sample's L⁻¹ (Σ = LLᵀ) made once for every window it is in.
+struct WindowFitter<'a> {
+    setup: &'a Setup,
+    poses: Vec<Pose>,
+    readings: Vec<Readings>,
+    times: &'a [f64],
+    weights: Result<Option<Vec<Mat12>>, String>,
+}
+
+impl<'a> WindowFitter<'a> {
+    fn new(
+        setup: &'a Setup,
+        samples: &[(Pose, Readings)],
+        times: &'a [f64],
+        noise: Option<&[SampleCovariance]>,
+    ) -> Self {
+        let weights = match noise {
+            Some(n) if setup.full_noise() => inverse_factors(n)
+                .map(Some)
+                .ok_or_else(|| "a sample's noise covariance is not positive definite".to_string()),
+            _ => Ok(None),
+        };
+        Self {
+            setup,
+            poses: samples.iter().map(|s| s.0).collect(),
+            readings: samples.iter().map(|s| s.1).collect(),
+            times,
+            weights,
+        }
+    }
+
+    /// The estimate of the line's sample `k` from its window's linear solution `sol` (whose
+    /// first sample is `first` in the job): the fit of its window's readings started there.
+    fn estimate(&self, k: usize, sol: &WindowSolution, first: usize) -> Estimate {
+        let setup = self.setup;
+        let span = sol.first..sol.first + sol.len;
+        let factors = match &self.weights {
+            Ok(f) => f.as_ref().map(|f| &f[span.clone()]),
+            Err(why) => return no_window(why),
+        };
+        let weights = match (factors, setup.noise) {
+            (Some(factors), Some(n)) => Weights::Whitened {
+                factors,
+                sigma: n.sigma,
+            },
+            _ => Weights::Sigma(setup.sigma),
+        };
+        let dt: Vec<f64> = self.times[span.clone()]
+            .iter()
+            .map(|t| t - self.times[k])
+            .collect();
+        let pose = &self.poses[k];
+        let fit = fit_window(
+            &setup.gradiometer,
+            &self.poses[span.clone()],
+            &self.readings[span],
+            &dt,
+            &Dipole::new(sol.position, sol.moment),
+            sol.background,
+            sol.drift,
+            weights,
+        );
+        let fit = match fit {
+            Ok(f) if f.source.position.iter().all(|x| x.is_finite()) => f,
+            Ok(_) => return no_window("the window fit diverged"),
+            Err(e) => return no_window(&e.to_string()),
+        };
+        let mut e = Estimate::located(
+            &SourceEstimate {
+                position: fit.source.position,
+                moment: fit.source.moment,
+                range: (pose.centre - fit.source.position).norm(),
+                condition_number: sol.condition_number,
+            },
+            finite(fit.residual_rms / NT),
+        );
+        e.set_source(
+            SourceFit::fitted(
+                &fit.source,
+                &fit.position_std,
+                &fit.moment_std,
+                fit.position_covariance.as_ref(),
+            )
+            .finite_covariance(),
+            &pose.centre,
+        );
+        let d = &mut e.diagnostics;
+        d.sigma_nt = fit.sigma.and_then(|s| finite(s / NT));
+        d.sigma_dof = fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX));
+        d.iterations = Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
+        d.converged = Some(fit.converged);
+        d.set_chi2(fit.chi2, fit.dof);
+        let nt = |v: &Vec3| arr(&(v / NT));
+        let std_nt = |s: &Option<[Option<f64>; 3]>| {
+            s.as_ref()
+                .and_then(std3)
+                .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT])
+        };
+        e.window = Some(Box::new(WindowFit {
+            samples: u32::try_from(sol.len).unwrap_or(u32::MAX),
+            first: first as u64,
+            background_nt: nt(&fit.background),
+            background_std_nt: std_nt(&fit.background_std),
+            drift_nt_per_s: fit.drift.as_ref().map(nt),
+            drift_std_nt_per_s: std_nt(&fit.drift_std),
+        }));
+        if fit.converged {
+            setup.judge(&mut e);
+        } else {
+            e.status = Status::Failed;
+            e.diagnostics.message = Some("the window fit did not converge".into());
+        }
+        e
+    }
 }
 
 /// The estimate of a sample whose window has no solution.

@@ -27,8 +27,14 @@ _STATUS = {
     pb.ESTIMATE_STATUS_SINGULAR: "singular",
     pb.ESTIMATE_STATUS_FAILED: "failed",
     pb.ESTIMATE_STATUS_UNCERTAIN: "uncertain",
+    pb.ESTIMATE_STATUS_INCONSISTENT: "inconsistent",
 }
-_METHOD = {"euler": pb.METHOD_EULER, "nonlinear": pb.METHOD_NONLINEAR, "euler_window": pb.METHOD_EULER_WINDOW}
+_METHOD = {
+    "euler": pb.METHOD_EULER,
+    "nonlinear": pb.METHOD_NONLINEAR,
+    "euler_window": pb.METHOD_EULER_WINDOW,
+    "window": pb.METHOD_WINDOW,
+}
 
 
 class MagtensorError(Exception):
@@ -66,13 +72,15 @@ class Estimates:
     for a singular sample) is NaN; the optional columns are None when the answer has none (the
     uncertainties without `sigma_nt` for Euler, `iterations` and `converged` but for nonlinear).
 
-    status: "ok" | "uncertain" | "singular" | "failed", shape (n,)
+    status: "ok" | "uncertain" | "inconsistent" | "singular" | "failed", shape (n,)
     source_position_m, moment_am2: (n, 3), world frame
     range_m, tensor_condition_number, residual_rms_nt, sigma_nt: (n,)
     position_std_m, moment_std_am2: (n, 3); position_covariance_m2: (n, 3, 3)
     iterations, sigma_dof: (n,) int; converged: (n,) bool (nonlinear only)
     window_samples, window_first: (n,) int; background_nt, background_std_nt, drift_nt_per_s,
     drift_std_nt_per_s: (n, 3) (window methods)
+    chi2, p_value: (n,), NaN where there is none; dof: (n,) int, 0 where there is none (the
+    fits, nonlinear and window, with a noise model)
     messages: sample index → diagnostic message
     joint: the joint fit's answer (a dict of arrays) when the request asked for one
     """
@@ -96,6 +104,9 @@ class Estimates:
     background_std_nt: np.ndarray | None = None
     drift_nt_per_s: np.ndarray | None = None
     drift_std_nt_per_s: np.ndarray | None = None
+    chi2: np.ndarray | None = None
+    dof: np.ndarray | None = None
+    p_value: np.ndarray | None = None
     messages: dict[int, str] = field(default_factory=dict)
     joint: dict[str, Any] | None = None
 
@@ -256,6 +267,7 @@ def _set_options(
     noise: Mapping[str, Any] | None,
     sigma_nt: float | None,
     max_relative_error: float | None,
+    min_p_value: float | None = None,
 ) -> None:
     """The options a LocalizeRequest and a StreamConfig share, set where given."""
     if background is not None:
@@ -268,6 +280,8 @@ def _set_options(
         msg.sigma_nt = float(sigma_nt)
     if max_relative_error is not None:
         msg.max_relative_error = float(max_relative_error)
+    if min_p_value is not None:
+        msg.min_p_value = float(min_p_value)
 
 
 def gradiometer_pb(g: Mapping[str, Any]) -> pb.Gradiometer:
@@ -321,6 +335,9 @@ def _estimates_from_json(cols: Mapping[str, Any]) -> Estimates:
         background_std_nt=opt("background_std_nt", (3,)),
         drift_nt_per_s=opt("drift_nt_per_s", (3,)),
         drift_std_nt_per_s=opt("drift_std_nt_per_s", (3,)),
+        chi2=opt("chi2", ()),
+        dof=opt_int("dof"),
+        p_value=opt("p_value", ()),
         messages={int(m["index"]): m["message"] for m in cols.get("messages") or []},
     )
 
@@ -357,6 +374,9 @@ def _estimates_from_pb(cols: pb.EstimateColumns, index_base: int = 0) -> Estimat
         background_std_nt=arr(cols.background_std_nt, (3,)),
         drift_nt_per_s=arr(cols.drift_nt_per_s, (3,)),
         drift_std_nt_per_s=arr(cols.drift_std_nt_per_s, (3,)),
+        chi2=arr(cols.chi2),
+        dof=ints(cols.dof),
+        p_value=arr(cols.p_value),
         messages={int(m.index) - index_base: m.message for m in cols.messages},
     )
 
@@ -500,6 +520,7 @@ class Client:
         line: Any = None,
         time_s: Any = None,
         window: Mapping[str, Any] | None = None,
+        min_p_value: float | None = None,
         wire: str = "protobuf",
     ) -> Estimates:
         """Localise n samples: position_m (n, 3) gradiometer centres, readings_nt (n, 4, 3) raw
@@ -513,12 +534,14 @@ class Client:
         need one of them. `noise` is the noise model {"sigma_nt", "sigma_common_nt",
         "attitude_sigma_deg"}; `sigma_nt` its shorthand.
 
-        `method="euler_window"` fits each sample with its neighbours along its line: `line`
-        (n,) integer line ids (default: one line), `time_s` (n,) times (default: sample
-        counts) and `window` {"samples": K} or {"length_m": L} (default: chosen per line)."""
+        `method="euler_window"` (linear) and `"window"` (the nonlinear fit of the window's
+        readings, with χ²) fit each sample with its neighbours along its line: `line` (n,)
+        integer line ids (default: one line), `time_s` (n,) times (default: sample counts) and
+        `window` {"samples": K} or {"length_m": L} (default: chosen per line). A fit whose χ²
+        has a p-value below `min_p_value` (default 0.001) is "inconsistent"."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         if method not in _METHOD:
-            raise ValueError(f"method must be euler, nonlinear or euler_window, got {method!r}")
+            raise ValueError(f"method must be one of {sorted(_METHOD)}, got {method!r}")
         n = len(pos)
         lines = None if line is None else _array("line", line, [(n,)]).astype(float)
         times = None if time_s is None else _array("time_s", time_s, [(n,)])
@@ -549,6 +572,8 @@ class Client:
                 body["sigma_nt"] = float(sigma_nt)
             if max_relative_error is not None:
                 body["max_relative_error"] = float(max_relative_error)
+            if min_p_value is not None:
+                body["min_p_value"] = float(min_p_value)
             answer = self.request("localize", body)
             est = _estimates_from_json(answer["estimate_columns"])
             est.joint = _joint_from_json(answer.get("joint"))
@@ -571,7 +596,7 @@ class Client:
                 msg.window.samples = int(window["samples"])
             if window.get("length_m") is not None:
                 msg.window.length_m = float(window["length_m"])
-        _set_options(msg, _background_json(background), background_nt, noise, sigma_nt, max_relative_error)
+        _set_options(msg, _background_json(background), background_nt, noise, sigma_nt, max_relative_error, min_p_value)
         r = self._post("/v1/localize", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         answer = pb.LocalizeResponse.FromString(r.content)
         est = _estimates_from_pb(answer.estimate_columns)
@@ -660,6 +685,7 @@ class Client:
         background: str | Mapping[str, Any] | None = None,
         background_nt: Any = None,
         noise: Mapping[str, Any] | None = None,
+        min_p_value: float | None = None,
     ) -> Iterator[Estimates]:
         """Localise batches as they come, over gRPC's LocalizeStream: a generator of one
         Estimates per batch, in order. Each batch is (position_m, readings_nt),
@@ -675,7 +701,7 @@ class Client:
         if method not in _METHOD:
             raise ValueError(f"method must be euler or nonlinear, got {method!r}")
         config = pb.StreamConfig(gradiometer=gradiometer_pb(gradiometer), method=_METHOD[method])
-        _set_options(config, _background_json(background), background_nt, noise, sigma_nt, max_relative_error)
+        _set_options(config, _background_json(background), background_nt, noise, sigma_nt, max_relative_error, min_p_value)
 
         def requests_() -> Iterator[pb.LocalizeStreamRequest]:
             yield pb.LocalizeStreamRequest(config=config)
@@ -715,6 +741,7 @@ class Client:
 def _joint_from_pb(j: pb.JointFit) -> dict[str, Any]:
     v = lambda m: np.array([m.x, m.y, m.z])  # noqa: E731
     out: dict[str, Any] = {
+        "status": _STATUS.get(j.status, "failed"),
         "source_position_m": v(j.source_position_m),
         "moment_am2": v(j.moment_am2),
         "position_std_m": v(j.position_std_m),
@@ -731,6 +758,9 @@ def _joint_from_pb(j: pb.JointFit) -> dict[str, Any]:
         out["sigma_nt"] = j.sigma_nt
     if j.HasField("sigma_dof"):
         out["sigma_dof"] = j.sigma_dof
+    for name in ("chi2", "dof", "p_value", "message"):
+        if j.HasField(name):
+            out[name] = getattr(j, name)
     return out
 
 
@@ -772,6 +802,9 @@ def _rows_to_columns(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "sigma_dof": scalar(diag, "sigma_dof"),
         "iterations": scalar(diag, "iterations"),
         "converged": scalar(diag, "converged"),
+        "chi2": scalar(diag, "chi2"),
+        "dof": scalar(diag, "dof"),
+        "p_value": scalar(diag, "p_value"),
         "messages": [{"index": i, "message": d["message"]} for i, d in enumerate(diag) if d.get("message")],
     }
 

@@ -14,6 +14,7 @@ class EstimateStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     ESTIMATE_STATUS_SINGULAR: _ClassVar[EstimateStatus]
     ESTIMATE_STATUS_FAILED: _ClassVar[EstimateStatus]
     ESTIMATE_STATUS_UNCERTAIN: _ClassVar[EstimateStatus]
+    ESTIMATE_STATUS_INCONSISTENT: _ClassVar[EstimateStatus]
 
 class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -21,6 +22,7 @@ class Method(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     METHOD_EULER: _ClassVar[Method]
     METHOD_NONLINEAR: _ClassVar[Method]
     METHOD_EULER_WINDOW: _ClassVar[Method]
+    METHOD_WINDOW: _ClassVar[Method]
 
 class BackgroundMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -47,10 +49,12 @@ ESTIMATE_STATUS_OK: EstimateStatus
 ESTIMATE_STATUS_SINGULAR: EstimateStatus
 ESTIMATE_STATUS_FAILED: EstimateStatus
 ESTIMATE_STATUS_UNCERTAIN: EstimateStatus
+ESTIMATE_STATUS_INCONSISTENT: EstimateStatus
 METHOD_UNSPECIFIED: Method
 METHOD_EULER: Method
 METHOD_NONLINEAR: Method
 METHOD_EULER_WINDOW: Method
+METHOD_WINDOW: Method
 BACKGROUND_MODE_UNSPECIFIED: BackgroundMode
 BACKGROUND_MODE_NONE: BackgroundMode
 BACKGROUND_MODE_KNOWN: BackgroundMode
@@ -197,7 +201,7 @@ class SimulateRequest(_message.Message):
     def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., line: _Optional[_Union[Line, _Mapping]] = ..., stations: _Optional[_Union[StationList, _Mapping]] = ..., noise: _Optional[_Union[Noise, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., skip_estimates: _Optional[bool] = ..., sources: _Optional[_Iterable[_Union[Dipole, _Mapping]]] = ...) -> None: ...
 
 class Diagnostics(_message.Message):
-    __slots__ = ("tensor_condition_number", "residual_rms_nt", "iterations", "converged", "message", "sigma_nt", "sigma_dof")
+    __slots__ = ("tensor_condition_number", "residual_rms_nt", "iterations", "converged", "message", "sigma_nt", "sigma_dof", "chi2", "dof", "p_value")
     TENSOR_CONDITION_NUMBER_FIELD_NUMBER: _ClassVar[int]
     RESIDUAL_RMS_NT_FIELD_NUMBER: _ClassVar[int]
     ITERATIONS_FIELD_NUMBER: _ClassVar[int]
@@ -205,6 +209,9 @@ class Diagnostics(_message.Message):
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
     tensor_condition_number: float
     residual_rms_nt: float
     iterations: int
@@ -212,7 +219,10 @@ class Diagnostics(_message.Message):
     message: str
     sigma_nt: float
     sigma_dof: int
-    def __init__(self, tensor_condition_number: _Optional[float] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., message: _Optional[str] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ...) -> None: ...
+    chi2: float
+    dof: int
+    p_value: float
+    def __init__(self, tensor_condition_number: _Optional[float] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., message: _Optional[str] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ..., chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ...) -> None: ...
 
 class Estimate(_message.Message):
     __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "position_std_m", "moment_std_am2", "diagnostics", "location_error_m", "moment_error_am2", "location_error_vector_m", "moment_error_vector_am2", "position_covariance_m2", "predicted_location_error_m", "predicted_location_error_vector_m", "window")
@@ -311,7 +321,7 @@ class IndexedMessage(_message.Message):
     def __init__(self, index: _Optional[int] = ..., message: _Optional[str] = ...) -> None: ...
 
 class EstimateColumns(_message.Message):
-    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "tensor_condition_number", "residual_rms_nt", "position_std_m", "moment_std_am2", "iterations", "converged", "messages", "position_covariance_m2", "sigma_nt", "sigma_dof", "window_samples", "window_first", "background_nt", "background_std_nt", "drift_nt_per_s", "drift_std_nt_per_s")
+    __slots__ = ("status", "source_position_m", "moment_am2", "range_m", "tensor_condition_number", "residual_rms_nt", "position_std_m", "moment_std_am2", "iterations", "converged", "messages", "position_covariance_m2", "sigma_nt", "sigma_dof", "window_samples", "window_first", "background_nt", "background_std_nt", "drift_nt_per_s", "drift_std_nt_per_s", "chi2", "dof", "p_value")
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
     MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
@@ -332,6 +342,9 @@ class EstimateColumns(_message.Message):
     BACKGROUND_STD_NT_FIELD_NUMBER: _ClassVar[int]
     DRIFT_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
     DRIFT_STD_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
     status: _containers.RepeatedScalarFieldContainer[EstimateStatus]
     source_position_m: _containers.RepeatedScalarFieldContainer[float]
     moment_am2: _containers.RepeatedScalarFieldContainer[float]
@@ -352,7 +365,10 @@ class EstimateColumns(_message.Message):
     background_std_nt: _containers.RepeatedScalarFieldContainer[float]
     drift_nt_per_s: _containers.RepeatedScalarFieldContainer[float]
     drift_std_nt_per_s: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ..., window_samples: _Optional[_Iterable[int]] = ..., window_first: _Optional[_Iterable[int]] = ..., background_nt: _Optional[_Iterable[float]] = ..., background_std_nt: _Optional[_Iterable[float]] = ..., drift_nt_per_s: _Optional[_Iterable[float]] = ..., drift_std_nt_per_s: _Optional[_Iterable[float]] = ...) -> None: ...
+    chi2: _containers.RepeatedScalarFieldContainer[float]
+    dof: _containers.RepeatedScalarFieldContainer[int]
+    p_value: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, status: _Optional[_Iterable[_Union[EstimateStatus, str]]] = ..., source_position_m: _Optional[_Iterable[float]] = ..., moment_am2: _Optional[_Iterable[float]] = ..., range_m: _Optional[_Iterable[float]] = ..., tensor_condition_number: _Optional[_Iterable[float]] = ..., residual_rms_nt: _Optional[_Iterable[float]] = ..., position_std_m: _Optional[_Iterable[float]] = ..., moment_std_am2: _Optional[_Iterable[float]] = ..., iterations: _Optional[_Iterable[int]] = ..., converged: _Optional[_Iterable[bool]] = ..., messages: _Optional[_Iterable[_Union[IndexedMessage, _Mapping]]] = ..., position_covariance_m2: _Optional[_Iterable[float]] = ..., sigma_nt: _Optional[_Iterable[float]] = ..., sigma_dof: _Optional[_Iterable[int]] = ..., window_samples: _Optional[_Iterable[int]] = ..., window_first: _Optional[_Iterable[int]] = ..., background_nt: _Optional[_Iterable[float]] = ..., background_std_nt: _Optional[_Iterable[float]] = ..., drift_nt_per_s: _Optional[_Iterable[float]] = ..., drift_std_nt_per_s: _Optional[_Iterable[float]] = ..., chi2: _Optional[_Iterable[float]] = ..., dof: _Optional[_Iterable[int]] = ..., p_value: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Window(_message.Message):
     __slots__ = ("samples", "length_m")
@@ -363,7 +379,7 @@ class Window(_message.Message):
     def __init__(self, samples: _Optional[int] = ..., length_m: _Optional[float] = ...) -> None: ...
 
 class LocalizeRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise", "window")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise", "window", "min_p_value")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -376,6 +392,7 @@ class LocalizeRequest(_message.Message):
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
     WINDOW_FIELD_NUMBER: _ClassVar[int]
+    MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -388,7 +405,8 @@ class LocalizeRequest(_message.Message):
     background: Background
     noise: NoiseModel
     window: Window
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ...) -> None: ...
+    min_p_value: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ..., min_p_value: _Optional[float] = ...) -> None: ...
 
 class Background(_message.Message):
     __slots__ = ("mode", "field_nt", "sigma_nt", "drift")
@@ -413,7 +431,7 @@ class NoiseModel(_message.Message):
     def __init__(self, sigma_nt: _Optional[float] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ...) -> None: ...
 
 class JointFit(_message.Message):
-    __slots__ = ("source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "background_nt", "background_std_nt", "residual_rms_nt", "iterations", "converged", "position_covariance_m2", "sigma_nt", "sigma_dof")
+    __slots__ = ("source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "background_nt", "background_std_nt", "residual_rms_nt", "iterations", "converged", "position_covariance_m2", "sigma_nt", "sigma_dof", "status", "chi2", "dof", "p_value", "message")
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
     MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
     POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
@@ -426,6 +444,11 @@ class JointFit(_message.Message):
     POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SIGMA_DOF_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
     source_position_m: Vec3
     moment_am2: Vec3
     position_std_m: Vec3
@@ -438,7 +461,12 @@ class JointFit(_message.Message):
     position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
     sigma_nt: float
     sigma_dof: int
-    def __init__(self, source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ...) -> None: ...
+    status: EstimateStatus
+    chi2: float
+    dof: int
+    p_value: float
+    message: str
+    def __init__(self, source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ..., status: _Optional[_Union[EstimateStatus, str]] = ..., chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., message: _Optional[str] = ...) -> None: ...
 
 class LocalizeResponse(_message.Message):
     __slots__ = ("estimates", "joint", "estimate_columns")
@@ -543,7 +571,7 @@ class CalibrateResponse(_message.Message):
     def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ..., background_held_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class StreamConfig(_message.Message):
-    __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error", "background", "noise")
+    __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error", "background", "noise", "min_p_value")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
@@ -551,6 +579,7 @@ class StreamConfig(_message.Message):
     MAX_RELATIVE_ERROR_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
+    MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     method: Method
     background_nt: Vec3
@@ -558,7 +587,8 @@ class StreamConfig(_message.Message):
     max_relative_error: float
     background: Background
     noise: NoiseModel
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ...) -> None: ...
+    min_p_value: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., min_p_value: _Optional[float] = ...) -> None: ...
 
 class SampleBatch(_message.Message):
     __slots__ = ("samples", "columns")
