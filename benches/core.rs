@@ -486,6 +486,71 @@ fn window(c: &mut Criterion) {
         });
     }
     grp.finish();
+    // The `window` method's fit: one window of 30 samples of the line near the source,
+    // position, moment, B0 and Ḃ0 (12 parameters) from euler_window's answer, by σ alone and
+    // by the full noise model (each sample's Σ whitened once, as the job does).
+    use magtensor::physics::inversion::{Weights, fit_window, inverse_factors};
+    use magtensor::physics::noise::{NoiseModel, SampleCovariance, attitude_jacobian_at};
+    // The §4.1 line in 30 samples (20 m apart): one window is the whole anomaly.
+    let poses = paper_line(30);
+    let reads = simulate(
+        &g,
+        &model,
+        &poses,
+        Some(Noise {
+            sigma: 1e-11,
+            seed: 4,
+        }),
+    )
+    .unwrap();
+    let line: Vec<_> = poses.iter().copied().zip(reads.iter().copied()).collect();
+    let t30: Vec<f64> = (0..30).map(|i| i as f64).collect();
+    let k = 15;
+    let solved = euler_window(&g, &corr, &line, &t30, 30, Drift::Linear).unwrap();
+    let sol = solved[k].as_ref().unwrap();
+    let dt: Vec<f64> = t30.iter().map(|t| t - t30[k]).collect();
+    let noise = NoiseModel {
+        sigma: 1e-11,
+        sigma_common: 0.0,
+        attitude_sigma: 0.005f64.to_radians(),
+    };
+    let cov: Vec<SampleCovariance> = poses
+        .iter()
+        .map(|p| {
+            let j = attitude_jacobian_at(&g, &model, p).unwrap();
+            SampleCovariance::new(&noise, &j).unwrap()
+        })
+        .collect();
+    let factors = inverse_factors(&cov).unwrap();
+    let start = Dipole::new(sol.position, sol.moment);
+    let mut grp = c.benchmark_group("window");
+    grp.throughput(Throughput::Elements(1));
+    for (name, weights) in [
+        ("window_fit_30_linear", Weights::Sigma(Some(1e-11))),
+        (
+            "window_fit_30_linear_full_noise",
+            Weights::Whitened {
+                factors: &factors,
+                sigma: 1e-11,
+            },
+        ),
+    ] {
+        grp.bench_function(name, |b| {
+            b.iter(|| {
+                fit_window(
+                    &g,
+                    &poses,
+                    black_box(&reads),
+                    &dt,
+                    &start,
+                    sol.background,
+                    sol.drift,
+                    weights,
+                )
+            })
+        });
+    }
+    grp.finish();
 }
 
 criterion_group!(benches, field, euler, calibration, inversion, window);

@@ -151,9 +151,15 @@ fn simulate_req() -> SimulateRequest {
             heading_deg: None,
             attitude_deg: None,
         }),
+        lines: None,
         stations: None,
         noise: None,
         background_nt: None,
+        background_drift_nt_per_s: None,
+        speed_m_s: None,
+        method: Default::default(),
+        background: None,
+        window: None,
         skip_estimates: false,
     }
 }

@@ -97,15 +97,17 @@ where
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
         // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
-        match codec::decode::<J>(bytes, input) {
+        // Boxed: the request is held across the await, and the future is copied on its way
+        // into the router (`job_handler_futures_stay_small`).
+        match codec::decode::<J>(bytes, input).map(Box::new) {
             Err(e) => Err(e),
             Ok(req) if J::is_cheap(&req) => state
                 .pool
-                .run_inline(J::NAME, |ctx| codec::run::<J>(req, output, ctx)),
+                .run_inline(J::NAME, |ctx| codec::run::<J>(*req, output, ctx)),
             Ok(req) => {
                 state
                     .pool
-                    .run(J::NAME, move |ctx| codec::run::<J>(req, output, ctx))
+                    .run(J::NAME, move |ctx| codec::run::<J>(*req, output, ctx))
                     .await
             }
         }

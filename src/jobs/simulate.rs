@@ -7,21 +7,19 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::localize::DEFAULT_MAX_RELATIVE_ERROR;
-use super::spec::Angles;
-use super::spec::{arr, finite, rows};
-use super::{
-    Check, Diagnostics, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, Status,
-    V3, schema,
+use super::localize::{
+    self, BackgroundSpec, LocalizeRequest, MIN_SIGMA_NT, Method, NoiseModelSpec, WindowSpec,
 };
-use crate::physics::euler::{FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at};
+use super::spec::{Angles, LineId, arr, v3};
+use super::{
+    Check, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status, V3,
+    schema,
+};
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::sensitivity::instrument_location_error;
-use crate::physics::survey::add_noise;
-use crate::physics::uncertainty::{ReadingImages, euler_covariance};
+use crate::physics::survey::{PlatformNoise, add_noise, platform_draws};
 use crate::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Readings, Vec3, line_stations,
-    reading_residual_rms,
 };
 
 /// A straight survey line: `points` stations evenly spaced from `start_m` to `end_m` inclusive.
@@ -49,6 +47,39 @@ pub struct LineSpec {
     pub attitude_deg: Option<V3>,
 }
 
+/// Several parallel straight lines, flown one after another from `start_m` to `end_m`: line j
+/// (0 ≤ j < `count`) is the first moved `j × spacing_m` across the line, horizontally, to its
+/// left (ẑ × the line's direction), with `points` stations each.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LinesSpec {
+    /// First station of line 0, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub start_m: V3,
+    /// Last station of line 0, m, world.
+    #[schema(value_type = schema::Vec3)]
+    pub end_m: V3,
+    /// Number of lines, ≥ 1.
+    #[serde(deserialize_with = "super::spec::whole_number")]
+    #[schema(minimum = 1)]
+    pub count: u64,
+    /// Distance between neighbouring lines, m, > 0.
+    #[schema(exclusive_minimum = 0.0)]
+    pub spacing_m: f64,
+    /// Stations a line, ≥ 1.
+    #[serde(deserialize_with = "super::spec::whole_number")]
+    #[schema(minimum = 1)]
+    pub points: u64,
+    /// Heading of every station, degrees, the gradiometer level. Default 0. Not with
+    /// `attitude_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_deg: Option<f64>,
+    /// `[roll, pitch, heading]` of every station, degrees. Not with `heading_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub attitude_deg: Option<V3>,
+}
+
 /// One station: centre (m, world) and heading or attitude (degrees).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -66,13 +97,25 @@ pub struct StationSpec {
     pub attitude_deg: Option<V3>,
 }
 
-/// Seeded Gaussian noise, σ per axis per sensor.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+/// Seeded Gaussian noise: σ per axis per sensor, and a real platform's common-mode error and
+/// attitude error.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseSpec {
     /// σ, nT, ≥ 0.
     #[schema(minimum = 0.0, example = 0.001)]
     pub sigma_nt: f64,
+    /// σ_c, nT, ≥ 0: one error vector per sample, N(0, σ_c²) per axis, added to all four
+    /// sensors' readings. Default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0)]
+    pub sigma_common_nt: Option<f64>,
+    /// σ_att, degrees, ≥ 0: each sample's reported attitude is the true one turned by δ,
+    /// N(0, σ_att²) per axis of the gradiometer frame (R̂ = R·exp([δ]×)); the sample gives the
+    /// reported attitude in `attitude_deg` and the truth in `true_attitude_deg`. Default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0)]
+    pub attitude_sigma_deg: Option<f64>,
     /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
     #[serde(default, deserialize_with = "super::spec::whole_number")]
     #[schema(schema_with = schema::seed)]
@@ -94,22 +137,48 @@ pub struct SimulateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(min_items = 1)]
     pub sources: Option<Vec<DipoleSpec>>,
-    /// A straight line; give exactly one of `line` and `stations`.
+    /// A straight line; give exactly one of `line`, `lines` and `stations`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line: Option<LineSpec>,
-    /// A list of stations; give exactly one of `line` and `stations`.
+    /// Several parallel lines (a survey); each sample then has its `line`, 0, 1, …
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lines: Option<LinesSpec>,
+    /// A list of stations; give exactly one of `line`, `lines` and `stations`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(min_items = 1)]
     pub stations: Option<Vec<StationSpec>>,
     /// Seeded Gaussian reading noise; absent means none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseSpec>,
-    /// Uniform background field added to every reading, nT, world.
+    /// Uniform background field added to every reading, nT, world (at time 0, with a drift).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
-    /// Readings only: leave out the per-sample estimates (Euler with the nominal geometry)
-    /// and the summary. Default false.
+    /// The background's rate of change, nT/s, world: the field at a sample is
+    /// `background_nt` + `time_s` × this. Needs `speed_m_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub background_drift_nt_per_s: Option<V3>,
+    /// The platform's speed, m/s (> 0): each sample gets `time_s`, the distance travelled
+    /// from the first station over the speed (between lines, the straight way from one line's
+    /// end to the next one's start).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub speed_m_s: Option<f64>,
+    /// The estimates' method, as localize's (default `euler`), on the samples as answered
+    /// (reported attitudes, times, lines) with the nominal instrument and the noise model of
+    /// `noise`.
+    #[serde(default)]
+    pub method: Method,
+    /// What the estimates take the background to be, as localize's. Default: the window
+    /// methods estimate it; the per-sample methods are given `background_nt` as known (a
+    /// drifting background is then refused: it is not one known field).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background: Option<BackgroundSpec>,
+    /// The window of a window method, as localize's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<WindowSpec>,
+    /// Readings only: leave out the per-sample estimates and the summary. Default false.
     #[serde(default)]
     pub skip_estimates: bool,
 }
@@ -124,10 +193,22 @@ pub struct SimulatedSample {
     /// attitude).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub heading_deg: Option<f64>,
-    /// `[roll, pitch, heading]`, degrees, when the request gave an attitude.
+    /// `[roll, pitch, heading]`, degrees, when the request gave an attitude — or, with an
+    /// attitude error (`noise.attitude_sigma_deg`), the reported attitude: the true one turned.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub attitude_deg: Option<V3>,
+    /// The true `[roll, pitch, heading]`, degrees, when the reported one has an error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub true_attitude_deg: Option<V3>,
+    /// The sample's line (`lines`: 0, 1, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::LineIdSchema>)]
+    pub line: Option<LineId>,
+    /// The sample's time, s, from the first station (with `speed_m_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_s: Option<f64>,
     /// Readings, nT, sensor frame, s1..s4 (offsets, sensor response, noise and background
     /// included).
     #[schema(value_type = schema::Vec3x4)]
@@ -138,8 +219,8 @@ pub struct SimulatedSample {
     /// Centre field B̄ = mean of the four readings, nT, gradiometer frame.
     #[schema(value_type = schema::Vec3)]
     pub field_nt: V3,
-    /// Euler with the nominal instrument (offsets and response unknown to the user),
-    /// background subtracted.
+    /// The request's method with the nominal instrument (offsets and response unknown to the
+    /// user), with its error against the (nearest) true source.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimate: Option<Estimate>,
 }
@@ -194,12 +275,68 @@ const CHUNK: usize = 8192;
 struct Plan {
     gradiometer: CrossGradiometer,
     model: FieldModel,
+    /// The true poses.
     stations: Vec<Pose>,
     /// Per station, whether the request gave an attitude (the answer echoes it as given).
     attitude_given: Vec<bool>,
+    /// Per station, its line (`lines`).
+    lines: Vec<Option<LineId>>,
+    /// Per station, its time, s (with `speed_m_s`).
+    times: Option<Vec<f64>>,
+    /// Ḃ0, T/s, world.
+    drift: Vec3,
     noise: Option<Noise>,
-    /// The unit readings' images through the nominal Eq 4 map (Euler's covariance).
-    images: ReadingImages,
+    platform: Option<PlatformNoise>,
+}
+
+/// The stations of `lines`, line by line, with each one's line id; pointers under `/lines`.
+fn survey_lines(
+    c: &mut Check,
+    l: &LinesSpec,
+    max: usize,
+) -> (Vec<Pose>, Vec<Option<LineId>>, bool) {
+    let start = c.finite3(|| "/lines/start_m".into(), &l.start_m);
+    let end = c.finite3(|| "/lines/end_m".into(), &l.end_m);
+    let angles = c.angles(&|| "/lines".into(), l.heading_deg, l.attitude_deg);
+    let count = usize::try_from(l.count).unwrap_or(usize::MAX);
+    let points = usize::try_from(l.points).unwrap_or(usize::MAX);
+    c.count("/lines/count", count, 1, max, "lines", "--max-samples");
+    c.count("/lines/points", points, 1, max, "points", "--max-samples");
+    if !(l.spacing_m.is_finite() && l.spacing_m > 0.0) {
+        c.fail("/lines/spacing_m", "must be a finite number > 0 (m)");
+    }
+    if count.saturating_mul(points) > max {
+        c.fail(
+            "/lines",
+            format!("count x points must be at most {max} stations (--max-samples)"),
+        );
+    }
+    let along = end - start;
+    let across = Vec3::new(-along.y, along.x, 0.0);
+    if count > 1 && across.norm() == 0.0 {
+        c.fail(
+            "/lines",
+            "start_m and end_m must differ horizontally: the lines are spaced across it",
+        );
+    }
+    if !c.ok() {
+        return (vec![], vec![], false);
+    }
+    let step = if count > 1 {
+        across.normalize() * l.spacing_m
+    } else {
+        Vec3::zeros()
+    };
+    let mut poses = Vec::with_capacity(count * points);
+    let mut ids = Vec::with_capacity(count * points);
+    for j in 0..count {
+        let shift = step * j as f64;
+        let line = line_stations(start + shift, end + shift, points, 0.0).unwrap_or_default();
+        let id = i64::try_from(j).ok().map(LineId::Number);
+        ids.extend(std::iter::repeat_n(id, line.len()));
+        poses.extend(line.into_iter().map(|p| angles.pose(p.centre)));
+    }
+    (poses, ids, matches!(angles, Angles::Attitude(_)))
 }
 
 fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
@@ -232,55 +369,112 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
         .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
         .unwrap_or_else(Vec3::zeros);
     let max = ctx.limits.max_samples;
-    let (stations, attitude_given): (Vec<Pose>, Vec<bool>) = match (&req.line, &req.stations) {
-        (Some(_), Some(_)) | (None, None) => {
-            c.fail("/line", "give exactly one of line and stations");
-            (vec![], vec![])
+    let mut lines = Vec::new();
+    let (stations, attitude_given): (Vec<Pose>, Vec<bool>) =
+        match (&req.line, &req.lines, &req.stations) {
+            (Some(l), None, None) => {
+                let start = c.finite3(|| "/line/start_m".into(), &l.start_m);
+                let end = c.finite3(|| "/line/end_m".into(), &l.end_m);
+                let angles = c.angles(&|| "/line".into(), l.heading_deg, l.attitude_deg);
+                let n = usize::try_from(l.points).unwrap_or(usize::MAX);
+                c.count("/line/points", n, 1, max, "points", "--max-samples");
+                let poses: Vec<Pose> = if c.ok() {
+                    line_stations(start, end, n, 0.0)
+                        .unwrap_or_default()
+                        .into_iter()
+                        .map(|p| angles.pose(p.centre))
+                        .collect()
+                } else {
+                    vec![]
+                };
+                let given = matches!(angles, Angles::Attitude(_));
+                let flags = vec![given; poses.len()];
+                (poses, flags)
+            }
+            (None, Some(l), None) => {
+                let (poses, ids, given) = survey_lines(&mut c, l, max);
+                lines = ids;
+                let flags = vec![given; poses.len()];
+                (poses, flags)
+            }
+            (None, None, Some(s)) => {
+                c.count("/stations", s.len(), 1, max, "stations", "--max-samples");
+                s.iter()
+                    .enumerate()
+                    .map(|(i, st)| {
+                        let (pose, angles) = c.pose(
+                            &|| format!("/stations/{i}"),
+                            &st.position_m,
+                            st.heading_deg,
+                            st.attitude_deg,
+                        );
+                        (pose, matches!(angles, Angles::Attitude(_)))
+                    })
+                    .unzip()
+            }
+            _ => {
+                c.fail("/line", "give exactly one of line, lines and stations");
+                (vec![], vec![])
+            }
+        };
+    lines.resize(stations.len(), None);
+    let at_least_zero = |c: &mut Check, name: &str, x: Option<f64>| {
+        let x = x.unwrap_or(0.0);
+        if !(x.is_finite() && x >= 0.0) {
+            c.fail(format!("/noise/{name}"), "must be a finite number >= 0");
         }
-        (Some(l), None) => {
-            let start = c.finite3(|| "/line/start_m".into(), &l.start_m);
-            let end = c.finite3(|| "/line/end_m".into(), &l.end_m);
-            let angles = c.angles(&|| "/line".into(), l.heading_deg, l.attitude_deg);
-            let n = usize::try_from(l.points).unwrap_or(usize::MAX);
-            c.count("/line/points", n, 1, max, "points", "--max-samples");
-            let poses = if c.ok() {
-                line_stations(start, end, n, 0.0)
-                    .unwrap_or_default()
-                    .into_iter()
-                    .map(|p| angles.pose(p.centre))
-                    .collect()
-            } else {
-                vec![]
-            };
-            let given = matches!(angles, Angles::Attitude(_));
-            let flags = vec![given; poses.len()];
-            (poses, flags)
-        }
-        (None, Some(s)) => {
-            c.count("/stations", s.len(), 1, max, "stations", "--max-samples");
-            s.iter()
-                .enumerate()
-                .map(|(i, st)| {
-                    let (pose, angles) = c.pose(
-                        &|| format!("/stations/{i}"),
-                        &st.position_m,
-                        st.heading_deg,
-                        st.attitude_deg,
-                    );
-                    (pose, matches!(angles, Angles::Attitude(_)))
-                })
-                .unzip()
-        }
+        x
     };
-    let noise = req.noise.map(|n| {
-        if !n.sigma_nt.is_finite() || n.sigma_nt < 0.0 {
-            c.fail("/noise/sigma_nt", "must be a finite number >= 0 (nT)");
+    let (noise, platform) = match req.noise {
+        Some(n) => {
+            if !n.sigma_nt.is_finite() || n.sigma_nt < 0.0 {
+                c.fail("/noise/sigma_nt", "must be a finite number >= 0 (nT)");
+            }
+            let common = at_least_zero(&mut c, "sigma_common_nt", n.sigma_common_nt);
+            let attitude = at_least_zero(&mut c, "attitude_sigma_deg", n.attitude_sigma_deg);
+            let platform = (common > 0.0 || attitude > 0.0).then_some(PlatformNoise {
+                sigma_common: common * NT,
+                attitude_sigma: attitude.to_radians(),
+                seed: n.seed,
+            });
+            (
+                Some(Noise {
+                    sigma: n.sigma_nt * NT,
+                    seed: n.seed,
+                }),
+                platform,
+            )
         }
-        Noise {
-            sigma: n.sigma_nt * NT,
-            seed: n.seed,
+        None => (None, None),
+    };
+    let times = req.speed_m_s.and_then(|v| {
+        if !(v.is_finite() && v > 0.0) {
+            c.fail("/speed_m_s", "must be a finite number > 0 (m/s)");
+            return None;
         }
+        let mut t = 0.0;
+        let mut out = Vec::with_capacity(stations.len());
+        for (i, p) in stations.iter().enumerate() {
+            if i > 0 {
+                t += (p.centre - stations[i - 1].centre).norm() / v;
+            }
+            out.push(t);
+        }
+        Some(out)
     });
+    let drift = match req.background_drift_nt_per_s {
+        Some(d) => {
+            let d = c.finite3(|| "/background_drift_nt_per_s".into(), &d) * NT;
+            if req.speed_m_s.is_none() {
+                c.fail(
+                    "/background_drift_nt_per_s",
+                    "a drift needs the samples' times: give speed_m_s",
+                );
+            }
+            d
+        }
+        None => Vec3::zeros(),
+    };
     c.finish(TITLE)?;
     let gradiometer =
         gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
@@ -292,12 +486,11 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
         },
         stations,
         attitude_given,
+        lines,
+        times,
+        drift,
         noise,
-        images: ReadingImages::new(
-            &FirstOrderCorrection::new(&gradiometer.nominal_instrument())
-                .map_err(|e| JobError::field(TITLE, "/gradiometer", e.to_string()))?,
-            None,
-        ),
+        platform,
     })
 }
 
@@ -313,74 +506,100 @@ fn nearest<'a>(sources: &'a [Dipole], centre: &Vec3) -> &'a Dipole {
         .unwrap_or(&sources[0])
 }
 
-fn estimate(plan: &Plan, pose: &Pose, readings: &Readings) -> Estimate {
-    let nominal = plan.gradiometer.nominal_instrument();
-    let truth = nearest(&plan.model.dipoles, &pose.centre);
-    let rot = pose.rotation();
-    match euler_at(
-        &nominal,
-        pose,
-        &rot,
-        readings,
-        &plan.model.background,
-        OffsetHandling::Ignore,
-    ) {
-        Ok((sol, bg)) => {
-            let e = SourceEstimate::from_euler_rotated(&sol, pose, &rot);
-            let residual = reading_residual_rms(
-                &nominal,
-                pose,
-                &rot,
-                readings,
-                &Dipole::new(e.position, e.moment),
-                &plan.model.background,
-            ) * (1.0 / NT);
-            let mut est = with_error(e, truth, finite(residual));
-            // The noise's σ is known here: Euler's uncertainty under it.
-            if let Some(noise) = plan.noise.filter(|n| n.sigma > 0.0) {
-                let t = tensor_from_readings(readings, nominal.half_baseline());
-                let b = centre_field(readings) - bg;
-                if let Some(c) = euler_covariance(&plan.images, &t, &b, &sol, &rot, noise.sigma) {
-                    est.position_std_m = Some(arr(&c.position_std()));
-                    est.moment_std_am2 = Some(arr(&c.moment_std()));
-                    est.position_covariance_m2 = Some(rows(&c.position));
-                    est.diagnostics.sigma_nt = Some(noise.sigma / NT);
-                    est.judge(DEFAULT_MAX_RELATIVE_ERROR);
-                }
-            }
-            // What the offsets (to first order) and the response do to Euler on the nominal
-            // instrument.
-            if (plan.gradiometer.has_offsets() || plan.gradiometer.response().is_some())
-                && let Ok(p) = instrument_location_error(&plan.gradiometer, &plan.model, pose)
-            {
-                est.predicted_location_error_m = Some(p.norm());
-                est.predicted_location_error_vector_m = Some(arr(&p));
-            }
-            est
-        }
-        Err(err) => Estimate::without_source(
-            Status::Singular,
-            Diagnostics {
-                message: Some(err.to_string()),
-                ..Diagnostics::default()
-            },
-        ),
+/// The localize job the estimates are: the samples as answered, the nominal instrument, the
+/// request's method, background and window, and the noise model of its noise.
+fn estimate_request(req: &SimulateRequest, samples: &[SimulatedSample]) -> LocalizeRequest {
+    let noise = req
+        .noise
+        .filter(|n| n.sigma_nt >= MIN_SIGMA_NT)
+        .map(|n| NoiseModelSpec {
+            sigma_nt: n.sigma_nt,
+            sigma_common_nt: n.sigma_common_nt,
+            attitude_sigma_deg: n.attitude_sigma_deg,
+        });
+    let background = req.background.or_else(|| {
+        (!req.method.is_window()).then(|| BackgroundSpec::Known {
+            field_nt: req.background_nt.unwrap_or([0.0; 3]),
+            sigma_nt: None,
+        })
+    });
+    LocalizeRequest {
+        gradiometer: GradiometerSpec::nominal(req.gradiometer.half_baseline_m),
+        samples: samples
+            .iter()
+            .map(|s| SampleSpec {
+                position_m: s.position_m,
+                heading_deg: s.heading_deg,
+                attitude_deg: s.attitude_deg,
+                readings_nt: s.readings_nt,
+                line: s.line,
+                time_s: s.time_s,
+            })
+            .collect(),
+        sample_columns: None,
+        method: req.method,
+        window: req.window,
+        joint: false,
+        background,
+        background_nt: None,
+        estimate_background: false,
+        noise,
+        sigma_nt: None,
+        max_relative_error: None,
+        min_p_value: None,
     }
 }
 
-fn with_error(e: SourceEstimate, truth: &Dipole, residual: Option<f64>) -> Estimate {
-    let err = e.error_against(truth);
-    Estimate {
-        location_error_m: Some(err.location_norm()),
-        moment_error_am2: Some(err.moment_norm()),
-        location_error_vector_m: Some(arr(&err.location)),
-        moment_error_vector_am2: Some(arr(&err.moment)),
-        ..Estimate::located(&e, residual)
+/// Estimate `e` with its error against the source nearest the true pose, and what the
+/// instrument's offsets and response predict of Euler's error there.
+fn judged(plan: &Plan, pose: &Pose, mut e: Estimate) -> Estimate {
+    let truth = nearest(&plan.model.dipoles, &pose.centre);
+    if let (Some(p), Some(m)) = (e.source_position_m, e.moment_am2) {
+        let dp = truth.position - v3(&p);
+        let dm = truth.moment - v3(&m);
+        e.location_error_m = Some(dp.norm());
+        e.moment_error_am2 = Some(dm.norm());
+        e.location_error_vector_m = Some(arr(&dp));
+        e.moment_error_vector_am2 = Some(arr(&dm));
     }
+    if e.source_position_m.is_some()
+        && (plan.gradiometer.has_offsets() || plan.gradiometer.response().is_some())
+        && let Ok(p) = instrument_location_error(&plan.gradiometer, &plan.model, pose)
+    {
+        e.predicted_location_error_m = Some(p.norm());
+        e.predicted_location_error_vector_m = Some(arr(&p));
+    }
+    e.sanitized()
 }
 
 fn nt3(v: &Vec3) -> V3 {
     [v.x / NT, v.y / NT, v.z / NT]
+}
+
+/// The readings of station `i` beyond the model's: the background's drift at its time (in
+/// each sensor's frame, through its gain) and the platform's common-mode draw.
+fn add_drift_and_common(
+    plan: &Plan,
+    i: usize,
+    pose: &Pose,
+    common: Option<&Vec3>,
+    r: &mut Readings,
+) {
+    let drift = plan
+        .times
+        .as_ref()
+        .map(|t| pose.rotation().transpose() * (plan.drift * t[i]));
+    for (k, reading) in r.iter_mut().enumerate() {
+        if let Some(d) = drift {
+            *reading += match plan.gradiometer.response() {
+                Some(resp) => resp.gain(k) * d,
+                None => d,
+            };
+        }
+        if let Some(c) = common {
+            *reading += c;
+        }
+    }
 }
 
 /// The simulate job.
@@ -451,10 +670,12 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
             Ok(r) => readings.extend(r),
             Err((i, e)) => {
                 let index = readings.len() + i;
-                let pointer = if req.line.is_some() {
-                    "/line".to_string()
-                } else {
+                let pointer = if req.stations.is_some() {
                     format!("/stations/{index}/position_m")
+                } else if req.lines.is_some() {
+                    "/lines".to_string()
+                } else {
+                    "/line".to_string()
                 };
                 // Finite inputs whose stations or fields are not: they overflow f64.
                 let why = match e {
@@ -471,30 +692,41 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
         add_noise(&mut readings, noise)
             .map_err(|e| JobError::field(TITLE, "/noise/sigma_nt", e.to_string()))?;
     }
+    let draws = plan
+        .platform
+        .map(|p| platform_draws(plan.stations.len(), p));
     let h = plan.gradiometer.half_baseline();
     let mut samples = Vec::with_capacity(readings.len());
-    let chunks = plan.stations.chunks(CHUNK).zip(readings.chunks(CHUNK));
-    for ((poses, rs), given) in chunks.zip(plan.attitude_given.chunks(CHUNK)) {
+    for (first, poses) in (0..).step_by(CHUNK).zip(plan.stations.chunks(CHUNK)) {
         ctx.check_deadline()?;
         let part: Vec<SimulatedSample> = poses
             .par_iter()
-            .zip(rs)
-            .zip(given)
-            .map(|((p, r), given)| {
-                let t = tensor_from_readings(r, h);
-                let (heading_deg, attitude_deg) = if *given {
-                    (None, Some(p.attitude_deg()))
-                } else {
-                    (Some(p.heading_deg), None)
+            .enumerate()
+            .map(|(j, p)| {
+                let i = first + j;
+                let draw = draws.as_ref().map(|d| d[i]);
+                let mut r = readings[i];
+                add_drift_and_common(&plan, i, p, draw.as_ref().map(|d| &d.0), &mut r);
+                let t = tensor_from_readings(&r, h);
+                let turned = draw
+                    .filter(|d| d.1 != Vec3::zeros())
+                    .map(|d| p.turned(&d.1));
+                let (heading_deg, attitude_deg, true_attitude_deg) = match turned {
+                    Some(reported) => (None, Some(reported.attitude_deg()), Some(p.attitude_deg())),
+                    None if plan.attitude_given[i] => (None, Some(p.attitude_deg()), None),
+                    None => (Some(p.heading_deg), None, None),
                 };
                 SimulatedSample {
                     position_m: arr(&p.centre),
                     heading_deg,
                     attitude_deg,
+                    true_attitude_deg,
+                    line: plan.lines[i],
+                    time_s: plan.times.as_ref().map(|t| t[i]),
                     readings_nt: std::array::from_fn(|k| nt3(&r[k])),
                     tensor_nt_per_m: std::array::from_fn(|i| nt3(&t.row(i).transpose())),
-                    field_nt: nt3(&centre_field(r)),
-                    estimate: (!req.skip_estimates).then(|| estimate(&plan, p, r).sanitized()),
+                    field_nt: nt3(&centre_field(&r)),
+                    estimate: None,
                 }
             })
             .collect();
@@ -519,9 +751,32 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
         }
         samples.extend(part);
     }
+    if req.skip_estimates {
+        return Ok(SimulateResponse {
+            samples,
+            summary: None,
+        });
+    }
+    if plan.drift != Vec3::zeros() && req.background.is_none() && !req.method.is_window() {
+        return Err(JobError::field(
+            TITLE,
+            "/background_drift_nt_per_s",
+            "a drifting background is not one known field: give a window method \
+             (euler_window, window), which estimates it, or skip_estimates",
+        ));
+    }
+    let job = localize::prepare(estimate_request(req, &samples), ctx).map_err(|mut e| {
+        e.title = TITLE.to_string();
+        e
+    })?;
+    let estimates = job.run(localize::Rows, ctx)?.estimates;
+    for ((s, e), p) in samples.iter_mut().zip(estimates).zip(&plan.stations) {
+        s.estimate = Some(judged(&plan, p, e));
+    }
     let errors: Vec<(f64, f64)> = samples
         .iter()
         .filter_map(|s| s.estimate.as_ref())
+        .filter(|e| matches!(e.status, Status::Ok | Status::Uncertain))
         .filter_map(|e| Some((e.location_error_m?, e.moment_error_am2?)))
         .collect();
     Ok(SimulateResponse {

@@ -58,6 +58,21 @@ impl Pose {
         [self.roll_deg, self.pitch_deg, self.heading_deg]
     }
 
+    /// The pose turned by δ (rad, gradiometer frame): R' = R·exp([δ]×), its angles read back
+    /// from R' (ZYX: pitch = −asin R'₂₀, roll = atan2(R'₂₁, R'₂₂), heading = atan2(R'₁₀,
+    /// R'₀₀)). What an INS with an attitude error δ reports for a true pose R.
+    pub fn turned(&self, delta: &Vec3) -> Pose {
+        let turn = nalgebra::Rotation3::new(*delta).into_inner();
+        let r = self.rotation() * turn;
+        let pitch = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
+        let roll = r[(2, 1)].atan2(r[(2, 2)]);
+        let heading = r[(1, 0)].atan2(r[(0, 0)]);
+        Pose::with_attitude(
+            self.centre,
+            [roll.to_degrees(), pitch.to_degrees(), heading.to_degrees()],
+        )
+    }
+
     /// Roll and pitch both zero: R = Rz(ψ), and the level arithmetic applies.
     #[inline]
     pub fn is_level(&self) -> bool {
@@ -407,6 +422,24 @@ mod tests {
 
     fn paper() -> FieldModel {
         FieldModel::single(Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6)))
+    }
+
+    /// A turned pose's angles, made back into a rotation by `rotation` (the angle arithmetic
+    /// of the lanes), are R·exp([δ]×) built by nalgebra from its axis-angle, for level and
+    /// tilted poses and turns from 10⁻⁶ rad to 0.3 rad.
+    #[test]
+    fn a_turned_pose_is_the_rotation_times_the_turn() {
+        for (angles, delta) in [
+            ([0.0, 0.0, 30.0], Vec3::new(1e-6, -2e-6, 3e-6)),
+            ([5.0, -8.0, 170.0], Vec3::new(0.1, 0.2, -0.3)),
+            ([-20.0, 15.0, -95.0], Vec3::new(0.0, 0.0, 0.01)),
+        ] {
+            let pose = Pose::with_attitude(Vec3::new(1.0, 2.0, 3.0), angles);
+            let turned = pose.turned(&delta);
+            let want = pose.rotation() * nalgebra::Rotation3::from_scaled_axis(delta).into_inner();
+            assert!((turned.rotation() - want).norm() < 1e-12, "{angles:?}");
+            assert_eq!(turned.centre, pose.centre);
+        }
     }
 
     #[test]

@@ -82,6 +82,37 @@ pub fn add_noise(readings: &mut [Readings], noise: Noise) -> Result<(), PhysicsE
     Ok(())
 }
 
+/// The noise of a real platform beyond white noise: an error shared by the four sensors
+/// (σ_c per axis, T, the same vector added to every sensor's reading) and the reported
+/// attitude's error (σ_att per axis of the gradiometer frame, rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlatformNoise {
+    pub sigma_common: f64,
+    pub attitude_sigma: f64,
+    pub seed: u64,
+}
+
+/// Each station's draws of `noise`, in order: the common error added to all four readings
+/// (T, sensor frame) and the attitude error δ (rad), the reported pose being the true one
+/// turned by δ ([`Pose::turned`]). Seeded by `noise.seed`, a stream apart from
+/// [`add_noise`]'s.
+pub fn platform_draws(stations: usize, noise: PlatformNoise) -> Vec<(Vec3, Vec3)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(noise.seed);
+    rng.set_stream(1);
+    let unit = rand_distr::StandardNormal;
+    let mut draw = |s: f64| {
+        let v: [f64; 3] = std::array::from_fn(|_| unit.sample(&mut rng));
+        Vec3::from(v) * s
+    };
+    (0..stations)
+        .map(|_| {
+            let common = draw(noise.sigma_common);
+            let turn = draw(noise.attitude_sigma);
+            (common, turn)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -77,6 +77,9 @@ impl From<pb::SimulateResponse> for SimulateResponse {
                     position_m: v0(&s.position_m),
                     heading_deg: s.attitude_deg.is_none().then_some(s.heading_deg),
                     attitude_deg: v(&s.attitude_deg),
+                    true_attitude_deg: v(&s.true_attitude_deg),
+                    line: crate::wire::line_of_text(&s.line),
+                    time_s: s.time_s,
                     readings_nt: four(&s.readings_nt),
                     tensor_nt_per_m: std::array::from_fn(|i| {
                         s.tensor_nt_per_m
@@ -206,7 +209,6 @@ pub mod request {
         BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec,
     };
     use crate::jobs::simulate::SimulateRequest;
-    use crate::jobs::spec::LineId;
     use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;
     use crate::wire::pb::localize_request::Input;
@@ -224,11 +226,7 @@ pub mod request {
             heading_deg: s.heading_deg.unwrap_or(0.0),
             readings_nt: s.readings_nt.iter().map(pv).collect(),
             attitude_deg: pvo(&s.attitude_deg),
-            line: match s.line {
-                None => String::new(),
-                Some(LineId::Number(n)) => n.to_string(),
-                Some(LineId::Name(name)) => name.as_str().to_string(),
-            },
+            line: crate::wire::line_text(&s.line),
             time_s: s.time_s,
         }
     }
@@ -263,14 +261,34 @@ pub mod request {
                         })
                         .collect(),
                 })),
-                (None, None) => None,
+                (None, None) => r.lines.map(|l| {
+                    Survey::Lines(pb::Lines {
+                        start_m: Some(pv(&l.start_m)),
+                        end_m: Some(pv(&l.end_m)),
+                        count: l.count,
+                        spacing_m: l.spacing_m,
+                        points: l.points,
+                        heading_deg: l.heading_deg.unwrap_or(0.0),
+                        attitude_deg: pvo(&l.attitude_deg),
+                    })
+                }),
             },
             noise: r.noise.map(|n| pb::Noise {
                 sigma_nt: n.sigma_nt,
                 seed: n.seed,
+                sigma_common_nt: n.sigma_common_nt,
+                attitude_sigma_deg: n.attitude_sigma_deg,
             }),
             background_nt: pvo(&r.background_nt),
             skip_estimates: r.skip_estimates,
+            background_drift_nt_per_s: pvo(&r.background_drift_nt_per_s),
+            speed_m_s: r.speed_m_s,
+            method: pb::Method::from(r.method) as i32,
+            background: r.background.as_ref().map(background),
+            window: r.window.map(|w| pb::Window {
+                samples: w.samples,
+                length_m: w.length_m,
+            }),
         }
     }
 

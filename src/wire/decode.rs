@@ -8,8 +8,8 @@ use crate::jobs::check::Check;
 use crate::jobs::localize::{
     BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, Terms, WindowSpec, stream,
 };
-use crate::jobs::simulate::{LineSpec, NoiseSpec, SimulateRequest, StationSpec};
-use crate::jobs::spec::{LineId, LineName};
+use crate::jobs::simulate::{LineSpec, LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
+use crate::jobs::spec::LineId;
 use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
 use crate::wire::pb::localize_request::Input;
@@ -126,17 +126,11 @@ impl Reader {
 
     /// A sample's line: empty for none, an integer's decimal for that number, else a name.
     fn line(&mut self, text: &str, pointer: impl FnOnce() -> String) -> Option<LineId> {
-        if text.is_empty() {
-            return None;
-        }
-        if let Ok(n) = text.parse::<i64>() {
-            return Some(LineId::Number(n));
-        }
-        let name = LineName::new(text).map(LineId::Name);
-        if name.is_none() {
+        let line = super::line_of_text(text);
+        if line.is_none() && !text.is_empty() {
             self.fail(pointer(), "a line's name has at most 31 bytes");
         }
-        name
+        line
     }
 
     /// The method's wire number; unspecified is Euler, the default.
@@ -259,19 +253,46 @@ impl FromProto for SimulateRequest {
                     .collect();
                 (None, Some(stations))
             }
-            None => (None, None),
+            Some(Survey::Lines(_)) | None => (None, None),
         };
+        let lines = match &p.survey {
+            Some(Survey::Lines(l)) => {
+                let (heading_deg, attitude_deg) = angles(l.heading_deg, &l.attitude_deg);
+                Some(LinesSpec {
+                    start_m: s.vec(&l.start_m, || "/lines/start_m".into()),
+                    end_m: s.vec(&l.end_m, || "/lines/end_m".into()),
+                    count: l.count,
+                    spacing_m: l.spacing_m,
+                    points: l.points,
+                    heading_deg,
+                    attitude_deg,
+                })
+            }
+            _ => None,
+        };
+        let method = s.method(p.method, "/method");
         let req = SimulateRequest {
             gradiometer,
             source,
             sources: (!sources.is_empty()).then_some(sources),
             line,
+            lines,
             stations,
             noise: p.noise.map(|n| NoiseSpec {
                 sigma_nt: n.sigma_nt,
                 seed: n.seed,
+                sigma_common_nt: n.sigma_common_nt,
+                attitude_sigma_deg: n.attitude_sigma_deg,
             }),
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
+            background_drift_nt_per_s: p.background_drift_nt_per_s.map(|b| [b.x, b.y, b.z]),
+            speed_m_s: p.speed_m_s,
+            method,
+            background: s.background(&p.background, "/background"),
+            window: p.window.map(|w| WindowSpec {
+                samples: w.samples,
+                length_m: w.length_m,
+            }),
             skip_estimates: p.skip_estimates,
         };
         s.finish("invalid simulate request", req)

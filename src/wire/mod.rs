@@ -60,6 +60,28 @@ pub(crate) fn angles(heading_deg: f64, attitude: &Option<pb::Vec3>) -> (Option<f
     }
 }
 
+/// A line id as protobuf writes it: empty for none, an integer as its decimal, a name as it is.
+pub(crate) fn line_text(line: &Option<crate::jobs::spec::LineId>) -> String {
+    use crate::jobs::spec::LineId;
+    match line {
+        None => String::new(),
+        Some(LineId::Number(n)) => n.to_string(),
+        Some(LineId::Name(name)) => name.as_str().to_string(),
+    }
+}
+
+/// [`line_text`] read back (a name too long for an id is none).
+pub(crate) fn line_of_text(text: &str) -> Option<crate::jobs::spec::LineId> {
+    use crate::jobs::spec::{LineId, LineName};
+    if text.is_empty() {
+        return None;
+    }
+    match text.parse::<i64>() {
+        Ok(n) => Some(LineId::Number(n)),
+        Err(_) => LineName::new(text).map(LineId::Name),
+    }
+}
+
 pub(crate) fn pv(v: &V3) -> pb::Vec3 {
     pb::Vec3 {
         x: v[0],

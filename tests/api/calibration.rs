@@ -216,6 +216,7 @@ fn offsets_dataset(stations: Vec<StationSpec>) -> SimulateRequest {
     req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
         sigma_nt: 0.001,
         seed: 3,
+        ..Default::default()
     });
     req.background_nt = Some(field_nt());
     req.skip_estimates = true;

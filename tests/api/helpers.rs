@@ -154,6 +154,12 @@ pub fn paper_line(dh: f64, points: u64) -> SimulateRequest {
             heading_deg: None,
             attitude_deg: None,
         }),
+        lines: None,
+        background_drift_nt_per_s: None,
+        speed_m_s: None,
+        method: Default::default(),
+        background: None,
+        window: None,
         stations: None,
         noise: None,
         background_nt: None,
@@ -183,8 +189,8 @@ pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
             heading_deg: s.heading_deg,
             attitude_deg: s.attitude_deg,
             readings_nt: s.readings_nt,
-            line: None,
-            time_s: None,
+            line: s.line,
+            time_s: s.time_s,
         })
         .collect()
 }

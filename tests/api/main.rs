@@ -13,5 +13,6 @@ mod ops;
 mod pictures;
 mod properties;
 mod rest;
+mod survey;
 mod uncertainty;
 mod window;

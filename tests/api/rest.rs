@@ -38,6 +38,7 @@ async fn simulate_noise_is_seeded_and_background_is_added() {
     req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
         sigma_nt: 0.0001,
         seed: 9,
+        ..Default::default()
     });
     req.background_nt = Some([20000.0, 0.0, 45000.0]);
     let a: SimulateResponse = app
@@ -121,6 +122,7 @@ async fn localize_estimates_the_background_in_the_joint_fit() {
     sim_req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
         sigma_nt: 0.001,
         seed: 4,
+        ..Default::default()
     });
     let sim: SimulateResponse = app
         .post_json("/v1/simulate", &sim_req)
@@ -238,6 +240,7 @@ async fn the_three_transports_give_identical_numbers() {
     sim_req.noise = Some(magtensor::jobs::simulate::NoiseSpec {
         sigma_nt: 0.001,
         seed: 1,
+        ..Default::default()
     });
     let sim_json: SimulateResponse = app
         .post_json("/v1/simulate", &sim_req)

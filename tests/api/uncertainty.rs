@@ -22,6 +22,12 @@ fn repeated_station(
         source: Some(paper_source()),
         sources: None,
         line: None,
+        lines: None,
+        background_drift_nt_per_s: None,
+        speed_m_s: None,
+        method: Default::default(),
+        background: None,
+        window: None,
         stations: Some(vec![
             StationSpec {
                 position_m: at,
@@ -30,7 +36,11 @@ fn repeated_station(
             };
             n
         ]),
-        noise: sigma_nt.map(|sigma_nt| NoiseSpec { sigma_nt, seed: 7 }),
+        noise: sigma_nt.map(|sigma_nt| NoiseSpec {
+            sigma_nt,
+            seed: 7,
+            ..Default::default()
+        }),
         background_nt: None,
         skip_estimates: false,
     }
@@ -202,6 +212,12 @@ async fn far_samples_are_uncertain_and_near_ones_ok() {
     let sim = simulate(
         &app,
         &SimulateRequest {
+            lines: None,
+            background_drift_nt_per_s: None,
+            speed_m_s: None,
+            method: Default::default(),
+            background: None,
+            window: None,
             stations: Some(stations),
             ..repeated_station(g.clone(), [0.0; 3], 0.0, 1, Some(0.05))
         },

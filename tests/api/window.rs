@@ -266,6 +266,7 @@ async fn noisy_lines(app: &TestApp, draws: usize, sigma: f64, att_deg: f64) -> V
         noise: Some(NoiseSpec {
             sigma_nt: sigma,
             seed: 26,
+            ..Default::default()
         }),
         background_nt: Some(EARTH),
         skip_estimates: true,
@@ -579,6 +580,7 @@ async fn two_overlapping_sources_are_inconsistent_one_is_not() {
         req.noise = Some(NoiseSpec {
             sigma_nt: 0.01,
             seed: 5,
+            ..Default::default()
         });
         req.background_nt = Some(EARTH);
         req.skip_estimates = true;

@@ -160,6 +160,32 @@ def test_window_gives_chi2_and_calls_two_sources_inconsistent_on_both_wires(clie
         np.testing.assert_array_equal(answers[0].chi2, answers[1].chi2)
 
 
+def test_simulate_gives_a_survey_s_lines_times_and_reported_attitudes(client):
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE,
+                          lines={"start_m": [-300, 20, 100], "end_m": [300, 20, 100], "count": 2,
+                                 "spacing_m": 40, "points": 31},
+                          speed_m_s=5.0, background_nt=[21000, 1500, -44000],
+                          background_drift_nt_per_s=[0.2, 0, -0.1],
+                          noise={"sigma_nt": 0.01, "attitude_sigma_deg": 0.005, "seed": 4},
+                          method="window")
+    assert list(sim.line) == [0] * 31 + [1] * 31
+    np.testing.assert_allclose(sim.time_s[:31], np.arange(31) * 4.0)
+    np.testing.assert_allclose(sim.position_m[31:, 1], 60.0)
+    assert sim.true_attitude_deg is not None
+    turn = sim.attitude_deg - sim.true_attitude_deg
+    assert 0.002 < np.sqrt(np.mean(turn ** 2)) < 0.01
+    est = sim.estimates
+    assert est.background_nt is not None and est.drift_nt_per_s is not None
+    middle = slice(10, 21)
+    assert np.all(est.status[middle] == "ok")
+    assert np.all(sim.location_error_m[middle] < 0.1)
+    # The same samples, sent to localize as a pipeline would, give the same estimates.
+    again = client.localize(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, gradiometer=NOMINAL,
+                            method="window", line=sim.line.astype(float), time_s=sim.time_s,
+                            noise={"sigma_nt": 0.01, "attitude_sigma_deg": 0.005})
+    np.testing.assert_allclose(again.source_position_m, est.source_position_m, rtol=0, atol=1e-9)
+
+
 def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
     with pytest.raises(MagtensorError) as e:
@@ -272,14 +298,21 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
         assert out.returncode == 0, out.stderr
         outputs.append(out.stdout)
     assert "ok" in outputs[0]
-    # A real survey: euler_window over the source, ok, within its σ of the origin (a few
-    # metres at most), with the Earth's field as its background.
-    status, rest = outputs[1].split(" ", 1)
+    # A real survey: window over the source, ok, within 4 of its σ of the origin, with the
+    # drifting Earth's field at the sample's time (30 s) and its drift, and a p-value.
+    first, second = outputs[1].strip().split("\n")
+    status, rest = first.split(" ", 1)
     assert status == "ok", outputs[1]
-    numbers = [float(x) for x in re.findall(r"-?[0-9.]+(?:e[-+]?[0-9]+)?", rest)]
-    position, std, background = numbers[0:3], numbers[3:6], numbers[6:9]
-    assert all(abs(p) < 4 * s for p, s in zip(position, std)), outputs[1]
-    assert max(abs(b - e) for b, e in zip(background, [21000.0, 1500.0, -44000.0])) < 1.0, outputs[1]
+    number = r"-?[0-9.]+(?:e[-+]?[0-9]+)?"
+    numbers = [float(x) for x in re.findall(number, rest)]
+    position, std = numbers[0:3], numbers[3:6]
+    assert all(abs(p) < 4 * s and s < 0.1 for p, s in zip(position, std)), outputs[1]
+    numbers = [float(x) for x in re.findall(number, second)]
+    background, drift, p_value = numbers[0:3], numbers[3:6], numbers[6]
+    field = [21000.0 + 0.5 * 30, 1500.0 - 0.2 * 30, -44000.0 + 0.3 * 30]
+    assert max(abs(b - e) for b, e in zip(background, field)) < 1.0, outputs[1]
+    assert max(abs(d - e) for d, e in zip(drift, [0.5, -0.2, 0.3])) < 0.1, outputs[1]
+    assert 1e-3 <= p_value <= 1.0, outputs[1]
     # The grpcio example: the one sample's estimate, ok, within a millimetre of the origin.
     status, _, rest = outputs[2].partition(" ")
     assert status == "ESTIMATE_STATUS_OK", outputs[2]

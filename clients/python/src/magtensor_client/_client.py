@@ -124,9 +124,12 @@ class Simulation:
     """A simulated survey as arrays (n stations), and the service's JSON answer in `raw`.
 
     position_m: (n, 3) gradiometer centres; heading_deg: (n,); attitude_deg: (n, 3) or None
+    (with an attitude error: the reported attitude; true_attitude_deg (n, 3) the truth)
+    line: (n,) int line ids (`lines`) or None; time_s: (n,) (`speed_m_s`) or None
     readings_nt: (n, 4, 3) raw readings, sensor k's in its own frame
-    tensor_nt_per_m: (n, 3, 3) true gradient tensor at the centre; field_nt: (n, 3) true field
-    estimates: Euler on the readings with the nominal instrument (None with skip_estimates)
+    tensor_nt_per_m: (n, 3, 3) Eq 4's tensor from the readings; field_nt: (n, 3) their mean
+    estimates: the request's method (default Euler) on the readings with the nominal instrument
+    (None with skip_estimates)
     location_error_m, moment_error_am2: (n,) against the (nearest) true source
     predicted_location_error_m: (n,) what the instrument's offsets and response predict
     summary: the service's summary (dict) or None
@@ -144,6 +147,9 @@ class Simulation:
     predicted_location_error_m: np.ndarray | None
     summary: dict[str, Any] | None
     raw: dict[str, Any]
+    true_attitude_deg: np.ndarray | None = None
+    line: np.ndarray | None = None
+    time_s: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.position_m)
@@ -471,12 +477,21 @@ class Client:
 
     def simulate(self, **request: Any) -> Simulation:
         """Simulate a survey: the keyword arguments are the JSON request's fields
-        (`gradiometer`, `source` or `sources`, `line` or `stations`, `noise`, `background_nt`,
-        `skip_estimates`); numpy arrays are accepted wherever the JSON takes numbers."""
+        (`gradiometer`, `source` or `sources`, `line`, `lines` or `stations`, `noise`,
+        `background_nt`, `background_drift_nt_per_s`, `speed_m_s`, `method`, `background`,
+        `window`, `skip_estimates`); numpy arrays are accepted wherever the JSON takes numbers."""
         answer = self.request("simulate", _jsonable(request))
         samples = answer["samples"]
         n = len(samples)
         att = [s.get("attitude_deg") for s in samples]
+        true_att = [s.get("true_attitude_deg") for s in samples]
+
+        def optional(name: str, dtype: Any) -> np.ndarray | None:
+            values = [s.get(name) for s in samples]
+            if all(v is None for v in values):
+                return None
+            return np.array(values, dtype=dtype)
+
         estimates = None
         if n and samples[0].get("estimate") is not None:
             estimates = _estimates_from_json(_rows_to_columns([s["estimate"] for s in samples]))
@@ -499,6 +514,9 @@ class Client:
             predicted_location_error_m=per("predicted_location_error_m"),
             summary=answer.get("summary"),
             raw=answer,
+            true_attitude_deg=None if all(a is None for a in true_att) else _float(v for a in true_att for v in (a or [np.nan] * 3)).reshape(n, 3),
+            line=optional("line", object),
+            time_s=optional("time_s", float),
         )
 
     def localize(
@@ -767,7 +785,13 @@ def _joint_from_pb(j: pb.JointFit) -> dict[str, Any]:
 def _rows_to_columns(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """simulate's per-sample estimate objects as the columns that localize answers."""
     diag = [r.get("diagnostics") or {} for r in rows]
+    windows = [r.get("window") or {} for r in rows]
     nan3 = [None] * 3
+
+    def window_flat(name: str) -> list | None:
+        if all(w.get(name) is None for w in windows):
+            return None
+        return [v for w in windows for v in (w.get(name) or nan3)]
 
     def flat(name: str) -> list | None:
         if all(r.get(name) is None for r in rows):
@@ -805,6 +829,12 @@ def _rows_to_columns(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "chi2": scalar(diag, "chi2"),
         "dof": scalar(diag, "dof"),
         "p_value": scalar(diag, "p_value"),
+        "window_samples": scalar(windows, "samples"),
+        "window_first": scalar(windows, "first"),
+        "background_nt": window_flat("background_nt"),
+        "background_std_nt": window_flat("background_std_nt"),
+        "drift_nt_per_s": window_flat("drift_nt_per_s"),
+        "drift_std_nt_per_s": window_flat("drift_std_nt_per_s"),
         "messages": [{"index": i, "message": d["message"]} for i, d in enumerate(diag) if d.get("message")],
     }
 

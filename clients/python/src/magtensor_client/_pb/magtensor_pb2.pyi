@@ -156,6 +156,24 @@ class Line(_message.Message):
     attitude_deg: Vec3
     def __init__(self, start_m: _Optional[_Union[Vec3, _Mapping]] = ..., end_m: _Optional[_Union[Vec3, _Mapping]] = ..., points: _Optional[int] = ..., heading_deg: _Optional[float] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
+class Lines(_message.Message):
+    __slots__ = ("start_m", "end_m", "count", "spacing_m", "points", "heading_deg", "attitude_deg")
+    START_M_FIELD_NUMBER: _ClassVar[int]
+    END_M_FIELD_NUMBER: _ClassVar[int]
+    COUNT_FIELD_NUMBER: _ClassVar[int]
+    SPACING_M_FIELD_NUMBER: _ClassVar[int]
+    POINTS_FIELD_NUMBER: _ClassVar[int]
+    HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    start_m: Vec3
+    end_m: Vec3
+    count: int
+    spacing_m: float
+    points: int
+    heading_deg: float
+    attitude_deg: Vec3
+    def __init__(self, start_m: _Optional[_Union[Vec3, _Mapping]] = ..., end_m: _Optional[_Union[Vec3, _Mapping]] = ..., count: _Optional[int] = ..., spacing_m: _Optional[float] = ..., points: _Optional[int] = ..., heading_deg: _Optional[float] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+
 class Station(_message.Message):
     __slots__ = ("position_m", "heading_deg", "attitude_deg")
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
@@ -173,32 +191,48 @@ class StationList(_message.Message):
     def __init__(self, stations: _Optional[_Iterable[_Union[Station, _Mapping]]] = ...) -> None: ...
 
 class Noise(_message.Message):
-    __slots__ = ("sigma_nt", "seed")
+    __slots__ = ("sigma_nt", "seed", "sigma_common_nt", "attitude_sigma_deg")
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_COMMON_NT_FIELD_NUMBER: _ClassVar[int]
+    ATTITUDE_SIGMA_DEG_FIELD_NUMBER: _ClassVar[int]
     sigma_nt: float
     seed: int
-    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ...) -> None: ...
+    sigma_common_nt: float
+    attitude_sigma_deg: float
+    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ...) -> None: ...
 
 class SimulateRequest(_message.Message):
-    __slots__ = ("gradiometer", "source", "line", "stations", "noise", "background_nt", "skip_estimates", "sources")
+    __slots__ = ("gradiometer", "source", "line", "stations", "lines", "noise", "background_nt", "skip_estimates", "sources", "background_drift_nt_per_s", "speed_m_s", "method", "background", "window")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SOURCE_FIELD_NUMBER: _ClassVar[int]
     LINE_FIELD_NUMBER: _ClassVar[int]
     STATIONS_FIELD_NUMBER: _ClassVar[int]
+    LINES_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
     SKIP_ESTIMATES_FIELD_NUMBER: _ClassVar[int]
     SOURCES_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_DRIFT_NT_PER_S_FIELD_NUMBER: _ClassVar[int]
+    SPEED_M_S_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    WINDOW_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     source: Dipole
     line: Line
     stations: StationList
+    lines: Lines
     noise: Noise
     background_nt: Vec3
     skip_estimates: bool
     sources: _containers.RepeatedCompositeFieldContainer[Dipole]
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., line: _Optional[_Union[Line, _Mapping]] = ..., stations: _Optional[_Union[StationList, _Mapping]] = ..., noise: _Optional[_Union[Noise, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., skip_estimates: _Optional[bool] = ..., sources: _Optional[_Iterable[_Union[Dipole, _Mapping]]] = ...) -> None: ...
+    background_drift_nt_per_s: Vec3
+    speed_m_s: float
+    method: Method
+    background: Background
+    window: Window
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., line: _Optional[_Union[Line, _Mapping]] = ..., stations: _Optional[_Union[StationList, _Mapping]] = ..., lines: _Optional[_Union[Lines, _Mapping]] = ..., noise: _Optional[_Union[Noise, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., skip_estimates: _Optional[bool] = ..., sources: _Optional[_Iterable[_Union[Dipole, _Mapping]]] = ..., background_drift_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ..., speed_m_s: _Optional[float] = ..., method: _Optional[_Union[Method, str]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ...) -> None: ...
 
 class Diagnostics(_message.Message):
     __slots__ = ("tensor_condition_number", "residual_rms_nt", "iterations", "converged", "message", "sigma_nt", "sigma_dof", "chi2", "dof", "p_value")
@@ -275,7 +309,7 @@ class WindowFit(_message.Message):
     def __init__(self, samples: _Optional[int] = ..., first: _Optional[int] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., drift_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ..., drift_std_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class SimulatedSample(_message.Message):
-    __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg")
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg", "true_attitude_deg", "line", "time_s")
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
     HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
     READINGS_NT_FIELD_NUMBER: _ClassVar[int]
@@ -283,6 +317,9 @@ class SimulatedSample(_message.Message):
     FIELD_NT_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_FIELD_NUMBER: _ClassVar[int]
     ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    TRUE_ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
+    LINE_FIELD_NUMBER: _ClassVar[int]
+    TIME_S_FIELD_NUMBER: _ClassVar[int]
     position_m: Vec3
     heading_deg: float
     readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
@@ -290,7 +327,10 @@ class SimulatedSample(_message.Message):
     field_nt: Vec3
     estimate: Estimate
     attitude_deg: Vec3
-    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., tensor_nt_per_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate: _Optional[_Union[Estimate, _Mapping]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    true_attitude_deg: Vec3
+    line: str
+    time_s: float
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., tensor_nt_per_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate: _Optional[_Union[Estimate, _Mapping]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., true_attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., line: _Optional[str] = ..., time_s: _Optional[float] = ...) -> None: ...
 
 class Summary(_message.Message):
     __slots__ = ("max_location_error_m", "median_location_error_m", "max_moment_error_am2", "median_moment_error_am2")
