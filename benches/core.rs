@@ -553,5 +553,78 @@ fn window(c: &mut Criterion) {
     grp.finish();
 }
 
-criterion_group!(benches, field, euler, calibration, inversion, window);
+/// The localize job's Euler on 4096 samples of the §4.1 line with the Earth's field known: the
+/// covariance under white noise σ alone (the lanes) and under the whole noise model (σ, a
+/// common-mode term and the attitude error: Σ = σ²I + UUᵀ propagated sample by sample).
+fn euler_noise(c: &mut Criterion) {
+    use magtensor::jobs::localize::{
+        BackgroundSpec, Batch, Method, NoiseModelSpec, Rows, Setup, Terms, run,
+    };
+    use magtensor::jobs::{GradiometerSpec, JobContext, Limits, SampleSpec};
+    const N: usize = 4096;
+    let g = CrossGradiometer::nominal(0.5).unwrap();
+    let earth = [21000.0, 1500.0, -44000.0];
+    let model = FieldModel {
+        dipoles: vec![source()],
+        background: Vec3::from(earth) * 1e-9,
+    };
+    let st = paper_line(N);
+    let readings = simulate(&g, &model, &st, None).unwrap();
+    let specs: Vec<SampleSpec> = st
+        .iter()
+        .zip(&readings)
+        .map(|(p, r)| SampleSpec {
+            position_m: p.centre.into(),
+            heading_deg: Some(p.heading_deg),
+            attitude_deg: None,
+            readings_nt: r.map(|v| (v * 1e9).into()),
+            line: None,
+            time_s: None,
+        })
+        .collect();
+    let ctx = JobContext::new(Limits::default());
+    let background = Some(BackgroundSpec::Known {
+        field_nt: earth,
+        sigma_nt: None,
+    });
+    let mut grp = c.benchmark_group("euler_noise");
+    grp.throughput(Throughput::Elements(N as u64));
+    for (name, noise) in [
+        ("job_sigma", None),
+        ("job_full_noise_model", Some((0.01, 0.005))),
+    ] {
+        let terms = Terms {
+            background,
+            noise: Some(NoiseModelSpec {
+                sigma_nt: 0.01,
+                sigma_common_nt: noise.map(|n| n.0),
+                attitude_sigma_deg: noise.map(|n| n.1),
+            }),
+            ..Terms::default()
+        };
+        let setup = Setup::new(
+            &GradiometerSpec::nominal(0.5),
+            Method::Euler,
+            &terms,
+            "",
+            "b",
+        )
+        .unwrap();
+        let batch = Batch::rows(specs.clone(), "/samples", 0, "b");
+        grp.bench_function(name, |b| {
+            b.iter(|| run(&setup, black_box(&batch), Rows, &ctx, || Ok(None)).unwrap())
+        });
+    }
+    grp.finish();
+}
+
+criterion_group!(
+    benches,
+    field,
+    euler,
+    euler_noise,
+    calibration,
+    inversion,
+    window
+);
 criterion_main!(benches);

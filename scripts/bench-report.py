@@ -123,6 +123,13 @@ CORE = [
     ("window/euler_window_linear_10", "tensor Euler with base level and drift, windows of 10 samples", "≥ 5×10⁶ /s"),
     ("window/euler_window_linear_30", "the same, windows of 30 samples", "≥ 5×10⁶ /s"),
     ("window/euler_window_linear_100", "the same, windows of 100 samples", "≥ 5×10⁶ /s"),
+    ("window/window_fit_30_linear",
+     "`window`'s fit of one 30-sample window with drift (12 parameters), σ alone", "≥ 10⁴ /s"),
+    ("window/window_fit_30_linear_full_noise",
+     "the same under the whole noise model (each sample's Σ whitened)", "≥ 10⁴ /s"),
+    ("euler_noise/job_sigma", "the localize job's Euler, 4096 samples, Earth's field known, σ alone", "—"),
+    ("euler_noise/job_full_noise_model",
+     "the same under the whole noise model (common-mode and attitude terms)", "≤ 2× σ alone"),
 ]
 
 ROUTER = [

@@ -99,14 +99,146 @@ pub(crate) fn least_squares<R: Residuals>(
     let (problem, report) = LevenbergMarquardt::new()
         .with_patience(200)
         .minimize(problem);
-    let x = problem.x;
+    let converged = report.termination.was_successful();
+    let iterations = problem.jacobians.get();
+    outcome(model, problem.x, iterations, converged, sigma, Errors::Svd)
+}
+
+/// [`least_squares`] for a problem of many more residuals than parameters (a window of
+/// samples, 12·K readings for 9–12 parameters): Levenberg–Marquardt on the normal equations,
+/// (JᵀJ + λ D) δ = −Jᵀr with D = diag(JᵀJ) (Marquardt's scaling), solved by Cholesky in n × n,
+/// λ updated by the gain ratio (Nielsen's rule), stopped when a step moves the residuals by
+/// less than 10⁻⁶ of their norm, or x or the cost by less than 10⁻¹⁰ relative. The MINPACK path's pivoted QR of the m × n Jacobian is most of a
+/// window fit's time; this one forms JᵀJ instead. Where it cannot go on (a singular JᵀJ, or
+/// numbers that are not finite) the MINPACK path takes over from x0. The outcome (σ, standard
+/// errors, covariance) is made as [`least_squares`] makes it, and the two agree
+/// (`the_normal_equations_find_the_minpack_minimum`).
+pub(crate) fn least_squares_normal<R: Residuals>(
+    model: &R,
+    x0: DVector<f64>,
+    sigma: Option<f64>,
+) -> FitOutcome {
+    const TOL: f64 = 1e-10;
+    const STEP: f64 = 1e-6;
+    const MAX_ITERATIONS: usize = 200;
+    let m = model.n_residuals();
+    let n = model.n_params();
+    let mut x = x0.clone();
+    let mut r = DVector::zeros(m);
+    let mut jac = DMatrix::zeros(m, n);
+    model.residuals(&x, &mut r);
+    let mut cost = 0.5 * r.norm_squared();
+    if !cost.is_finite() {
+        return least_squares(model, x0, sigma);
+    }
+    let mut lambda: Option<f64> = None;
+    let mut nu = 2.0;
+    let mut jacobians = 0;
+    let mut converged = false;
+    let mut r_new = DVector::zeros(m);
+    'outer: while jacobians < MAX_ITERATIONS {
+        jac.fill(0.0);
+        model.jacobian(&x, &mut jac);
+        jacobians += 1;
+        if !all_finite(jac.iter()) {
+            return least_squares(model, x0, sigma);
+        }
+        // Jᵀ made once, so that both products go through the matrix-multiply kernel.
+        let jt = jac.transpose();
+        let a = &jt * &jac;
+        let g = &jt * &r;
+        let d = a.diagonal().map(|v| v.max(f64::MIN_POSITIVE));
+        let lam = *lambda.get_or_insert(1e-6);
+        if g.iter()
+            .zip(d.iter())
+            .all(|(g, d)| g.abs() <= TOL * d.sqrt() * (2.0 * cost).sqrt())
+        {
+            converged = true;
+            break;
+        }
+        let mut lam = lam;
+        loop {
+            let mut damped = a.clone();
+            for i in 0..n {
+                damped[(i, i)] += lam * d[i];
+            }
+            let Some(chol) = damped.cholesky() else {
+                lam *= nu;
+                nu *= 2.0;
+                if lam > 1e16 {
+                    return least_squares(model, x0, sigma);
+                }
+                continue;
+            };
+            let step = -chol.solve(&g);
+            let x_new = &x + &step;
+            model.residuals(&x_new, &mut r_new);
+            let cost_new = 0.5 * r_new.norm_squared();
+            // Predicted reduction of the cost by the damped Gauss–Newton model.
+            let scaled: DVector<f64> = step.component_mul(&d) * lam;
+            let predicted = 0.5 * step.dot(&(scaled - &g));
+            // The step moves the model's residuals by ‖Jδ‖ = √(δᵀAδ): below 10⁻⁶ of the
+            // residual's norm, it is noise in the last digits the standard errors care for.
+            let moved = step.dot(&(&a * &step));
+            let small_step =
+                step.norm() <= TOL * (x.norm() + TOL) || moved <= STEP * STEP * 2.0 * cost;
+            if cost_new.is_finite() && cost_new <= cost && predicted > 0.0 {
+                let rho = (cost - cost_new) / predicted;
+                let small_cost = cost - cost_new <= TOL * cost;
+                x = x_new;
+                std::mem::swap(&mut r, &mut r_new);
+                cost = cost_new;
+                lam *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                lambda = Some(lam);
+                if small_step || small_cost {
+                    converged = true;
+                    break 'outer;
+                }
+                break;
+            }
+            if small_step {
+                converged = true;
+                break 'outer;
+            }
+            lam *= nu;
+            nu *= 2.0;
+            if lam > 1e16 {
+                // No step lowers the cost: x is the minimum to the precision of the numbers.
+                converged = true;
+                break 'outer;
+            }
+        }
+    }
+    outcome(model, x, jacobians, converged, sigma, Errors::Normal)
+}
+
+/// How [`outcome`] makes the standard errors: from the SVD of the m × n Jacobian, or from the
+/// eigenvalues of the n × n JᵀJ (the normal equations' path: the same numbers while the
+/// scaled columns' condition number is below 10⁷, an n × n problem instead of an m × n one).
+#[derive(Clone, Copy)]
+enum Errors {
+    Svd,
+    Normal,
+}
+
+/// The outcome of a fit that ended at `x` after `iterations` Jacobians: its residual, σ (given,
+/// or from the residuals with the t factor) and the standard errors and covariance.
+fn outcome<R: Residuals>(
+    model: &R,
+    x: DVector<f64>,
+    iterations: usize,
+    converged: bool,
+    sigma: Option<f64>,
+    errors: Errors,
+) -> FitOutcome {
     let m = model.n_residuals();
     let n = model.n_params();
     let mut r = DVector::zeros(m);
     model.residuals(&x, &mut r);
     let rss = r.norm_squared();
     let finite = all_finite(x.iter()) && rss.is_finite();
-    let converged = report.termination.was_successful() && finite;
+    let converged = converged && finite;
     let residual_rms = if finite {
         (rss / m as f64).sqrt()
     } else {
@@ -126,20 +258,86 @@ pub(crate) fn least_squares<R: Residuals>(
         Some(s) if finite && s.is_finite() => {
             let mut jac = DMatrix::zeros(m, n);
             model.jacobian(&x, &mut jac);
-            standard_errors(&jac, s)
+            match errors {
+                Errors::Svd => standard_errors(&jac, s),
+                Errors::Normal => standard_errors_normal(&jac, s),
+            }
         }
         _ => (vec![None; n], None),
     };
     FitOutcome {
         x,
         residual_rms,
-        iterations: problem.jacobians.get(),
+        iterations,
         converged,
         std,
         covariance,
         sigma,
         sigma_dof,
     }
+}
+
+/// [`standard_errors`] from the symmetric eigendecomposition of the column-scaled JᵀJ
+/// (Jsᵀ Js = V diag(s²) Vᵀ, the SVD's V and squared singular values), a direction kept while
+/// s² > 10⁻¹⁴ s²_max (s > 10⁻⁷ s_max: past that, squaring has spent the digits).
+fn standard_errors_normal(
+    jac: &DMatrix<f64>,
+    sigma: f64,
+) -> (Vec<Option<f64>>, Option<DMatrix<f64>>) {
+    let n = jac.ncols();
+    if !all_finite(jac.iter()) {
+        return (vec![None; n], None);
+    }
+    let scale: Vec<f64> = (0..n).map(|j| jac.column(j).norm()).collect();
+    let mut js = jac.clone();
+    for (j, s) in scale.iter().enumerate() {
+        if *s > 0.0 {
+            js.column_mut(j).unscale_mut(*s);
+        }
+    }
+    let jst = js.transpose();
+    let eigen = (&jst * &js).symmetric_eigen();
+    let top = eigen.eigenvalues.max();
+    let kept: Vec<bool> = eigen.eigenvalues.iter().map(|e| *e > 1e-14 * top).collect();
+    let v = &eigen.eigenvectors;
+    let std: Vec<Option<f64>> = (0..n)
+        .map(|j| {
+            if scale[j] == 0.0 {
+                return None;
+            }
+            let mut var = 0.0;
+            for (k, e) in eigen.eigenvalues.iter().enumerate() {
+                let c = v[(j, k)];
+                if !kept[k] {
+                    if c.abs() > 1e-9 {
+                        return None;
+                    }
+                    continue;
+                }
+                var += c * c / e;
+            }
+            let std = sigma * var.sqrt() / scale[j];
+            std.is_finite().then_some(std)
+        })
+        .collect();
+    let covariance = (std.iter().all(Option::is_some) && kept.iter().all(|k| *k)).then(|| {
+        let mut c = DMatrix::zeros(n, n);
+        for (k, e) in eigen.eigenvalues.iter().enumerate() {
+            let w = sigma * sigma / e;
+            for i in 0..n {
+                for j in 0..n {
+                    c[(i, j)] += w * v[(i, k)] * v[(j, k)];
+                }
+            }
+        }
+        for i in 0..n {
+            for j in 0..n {
+                c[(i, j)] /= scale[i] * scale[j];
+            }
+        }
+        c
+    });
+    (std, covariance.filter(|c| all_finite(c.iter())))
 }
 
 /// sqrt(diag(σ² (JᵀJ)⁻¹)) and, when every parameter is determined, σ² (JᵀJ)⁻¹ itself,

@@ -15,7 +15,7 @@ use super::dipole::Dipole;
 use super::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler,
 };
-use super::fit::{FitOutcome, Residuals, least_squares};
+use super::fit::{FitOutcome, Residuals, least_squares, least_squares_normal};
 use super::gradiometer::{CrossGradiometer, Pose, Readings};
 use super::noise::{Mat12, SampleCovariance};
 use super::{Mat3, PhysicsError, Vec3, check_finite};
@@ -123,6 +123,9 @@ pub(crate) struct SourceProblem<'a> {
     drift: Vec3,
     /// L⁻¹ of each station's Σ (1/nT), or of one Σ for all: the residuals are whitened.
     whiten: Option<std::borrow::Cow<'a, [Mat12]>>,
+    /// Solved on the normal equations ([`least_squares_normal`]): many stations, few
+    /// parameters.
+    normal_equations: bool,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -159,6 +162,17 @@ impl<'a> SourceProblem<'a> {
             times: None,
             drift: Vec3::zeros(),
             whiten: None,
+            normal_equations: false,
+        }
+    }
+
+    /// Minimise from `x0`, σ in the residuals' units if known, on the path the problem is set
+    /// to.
+    fn minimize(&self, x0: DVector<f64>, sigma: Option<f64>) -> FitOutcome {
+        if self.normal_equations {
+            least_squares_normal(self, x0, sigma)
+        } else {
+            least_squares(self, x0, sigma)
         }
     }
 
@@ -340,7 +354,8 @@ fn solve_weighted(
     match weights {
         Weights::Sigma(sigma) => {
             check_sigma(sigma)?;
-            let (out, d, _, bg) = solve(&problem, x0, sigma);
+            let out = problem.minimize(x0, sigma.map(|s| s * NT));
+            let (d, _, bg) = problem.unpack(&out.x);
             let mut fit = to_fit(&problem, &out, d, bg);
             fit.chi2 = sigma.map(|s| {
                 let z = out.residual_rms / (s * NT);
@@ -383,7 +398,7 @@ fn solve_whitened<'a>(
     let dof = m.saturating_sub(problem.n_params());
     problem.whiten = Some(factors);
     // Whitened residuals have unit variance: σ = 1 in them.
-    let out = least_squares(&problem, x0, Some(1.0));
+    let out = problem.minimize(x0, Some(1.0));
     let (d, _, bg) = problem.unpack(&out.x);
     let mut fit = to_fit(&problem, &out, d, bg);
     let mut raw = DVector::zeros(m);
@@ -699,6 +714,7 @@ pub fn fit_window<'w>(
     check_finite(&start.position, "start position")?;
     check_finite(&start.moment, "start moment")?;
     let mut problem = SourceProblem::new(gradiometer, poses, readings, background, false, true);
+    problem.normal_equations = true;
     if let Some(rate) = drift {
         check_finite(&rate, "start drift")?;
         problem = problem.with_drift(times, rate);
@@ -1119,6 +1135,84 @@ mod tests {
                     (s / want - 1.0).abs() < 0.01,
                     "parameter {i}: {s} vs {want}"
                 );
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        /// The window fit on the normal equations ends where the MINPACK path ends: random
+        /// sources, backgrounds, drifts and noise over a 30-sample window, white or with the
+        /// attitude term; the same minimum (χ² to 10⁻⁹ relative), the position within 10⁻³ of
+        /// its standard error, the standard errors to 10⁻⁶.
+        #[test]
+        fn the_normal_equations_find_the_minpack_minimum(
+            x in -40.0..40.0f64, y in -20.0..20.0f64, depth in 40.0..120.0f64,
+            mx in -5e7..5e7f64, my in -5e7..5e7f64, mz in 1e6..5e7f64,
+            bx in -3e4..3e4f64, drift in -1.0..1.0f64, seed in 0u64..1000, attitude in proptest::bool::ANY,
+        ) {
+            use crate::physics::noise::{NoiseModel, attitude_jacobian_at};
+            let g = CrossGradiometer::nominal(0.5).unwrap();
+            let poses = line_stations(
+                Vec3::new(-150.0, 20.0, 0.0),
+                Vec3::new(150.0, 20.0, 0.0),
+                30,
+                0.0,
+            )
+            .unwrap();
+            let source = Dipole::new(Vec3::new(x, y, -depth), Vec3::new(mx, my, mz));
+            let b0 = Vec3::new(bx, 1.5e3, -4.4e4) * 1e-9;
+            let rate = Vec3::new(drift, -drift, 0.5 * drift) * 1e-9;
+            let dt: Vec<f64> = (0..30).map(|i| i as f64 - 15.0).collect();
+            let mut readings = simulate(
+                &g,
+                &FieldModel { dipoles: vec![source], background: b0 },
+                &poses,
+                Some(Noise { sigma: 2e-11, seed }),
+            )
+            .unwrap();
+            for (r, t) in readings.iter_mut().zip(&dt) {
+                for v in r.iter_mut() {
+                    *v += rate * *t;
+                }
+            }
+            let noise = NoiseModel {
+                sigma: 2e-11,
+                sigma_common: 0.0,
+                attitude_sigma: if attitude { 0.005f64.to_radians() } else { 0.0 },
+            };
+            let cov: Vec<SampleCovariance> = poses
+                .iter()
+                .map(|p| {
+                    let model = FieldModel { dipoles: vec![source], background: b0 };
+                    let j = attitude_jacobian_at(&g, &model, p).unwrap();
+                    SampleCovariance::new(&noise, &j).unwrap()
+                })
+                .collect();
+            let factors = inverse_factors(&cov).unwrap();
+            // A start a few metres and per cent off, as euler_window's would be.
+            let start = Dipole::new(
+                source.position + Vec3::new(2.0, -1.0, 3.0),
+                source.moment * 1.05,
+            );
+            let fit = |normal: bool| {
+                let mut p = SourceProblem::new(&g, &poses, &readings, b0, false, true)
+                    .with_drift(&dt, Vec3::zeros());
+                p.normal_equations = normal;
+                let x0 = p.start_vector(&start, 0.0);
+                solve_weighted(p, x0, Weights::Whitened { factors: &factors, sigma: 2e-11 })
+                    .unwrap()
+            };
+            let (fast, plain) = (fit(true), fit(false));
+            proptest::prop_assert!(fast.converged && plain.converged);
+            let (cf, cp) = (fast.chi2.unwrap(), plain.chi2.unwrap());
+            proptest::prop_assert!((cf - cp).abs() <= 1e-9 * cp, "chi2 {} vs {}", cf, cp);
+            for a in 0..3 {
+                let s = plain.position_std[a].unwrap();
+                let d = (fast.source.position[a] - plain.source.position[a]).abs();
+                proptest::prop_assert!(d <= 1e-3 * s, "axis {}: {} m apart, std {}", a, d, s);
+                let sf = fast.position_std[a].unwrap();
+                proptest::prop_assert!((sf / s - 1.0).abs() < 1e-6, "std {} vs {}", sf, s);
             }
         }
     }
