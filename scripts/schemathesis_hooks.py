@@ -30,6 +30,11 @@ CROSS_FIELD_RULES = (
     "give samples or length_m",
     "with a drifting background",
     "give time_s for every sample or for none",
+    # A simulated survey: a drift needs times, and is not one known field for a per-sample
+    # method; lines are spaced across a horizontal direction.
+    "a drift needs the samples' times",
+    "a drifting background is not one known field",
+    "must differ horizontally",
     # A line's name is at most 31 bytes of UTF-8 (the schema's maxLength counts characters).
     "a string of at most 31 bytes",
     # Calibration: the attitudes must differ; blind calibration is exact only.

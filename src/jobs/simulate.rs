@@ -111,8 +111,9 @@ pub struct NoiseSpec {
     #[schema(minimum = 0.0)]
     pub sigma_common_nt: Option<f64>,
     /// σ_att, degrees, ≥ 0: each sample's reported attitude is the true one turned by δ,
-    /// N(0, σ_att²) per axis of the gradiometer frame (R̂ = R·exp([δ]×)); the sample gives the
-    /// reported attitude in `attitude_deg` and the truth in `true_attitude_deg`. Default 0.
+    /// N(0, σ_att²) per axis of the gradiometer frame (R̂ = R·exp(δ×), δ× the cross-product
+    /// matrix); the sample gives the reported attitude in `attitude_deg` and the truth in
+    /// `true_attitude_deg`. Default 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 0.0)]
     pub attitude_sigma_deg: Option<f64>,
@@ -225,6 +226,21 @@ pub struct SimulatedSample {
     pub estimate: Option<Estimate>,
 }
 
+impl SimulatedSample {
+    /// The sample as a localize job takes it: centre, the reported heading or attitude,
+    /// readings, line and time.
+    pub fn sample(&self) -> SampleSpec {
+        SampleSpec {
+            position_m: self.position_m,
+            heading_deg: self.heading_deg,
+            attitude_deg: self.attitude_deg,
+            readings_nt: self.readings_nt,
+            line: self.line,
+            time_s: self.time_s,
+        }
+    }
+}
+
 /// Max and median of the errors over the located samples (status ok or uncertain).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Summary {
@@ -308,7 +324,11 @@ fn survey_lines(
     if count.saturating_mul(points) > max {
         c.fail(
             "/lines",
-            format!("count x points must be at most {max} stations (--max-samples)"),
+            format!(
+                "count x points: at most {max} stations per request (limit --max-samples), \
+                 got {}",
+                count.saturating_mul(points)
+            ),
         );
     }
     let along = end - start;
@@ -525,17 +545,7 @@ fn estimate_request(req: &SimulateRequest, samples: &[SimulatedSample]) -> Local
     });
     LocalizeRequest {
         gradiometer: GradiometerSpec::nominal(req.gradiometer.half_baseline_m),
-        samples: samples
-            .iter()
-            .map(|s| SampleSpec {
-                position_m: s.position_m,
-                heading_deg: s.heading_deg,
-                attitude_deg: s.attitude_deg,
-                readings_nt: s.readings_nt,
-                line: s.line,
-                time_s: s.time_s,
-            })
-            .collect(),
+        samples: samples.iter().map(SimulatedSample::sample).collect(),
         sample_columns: None,
         method: req.method,
         window: req.window,

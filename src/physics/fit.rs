@@ -300,33 +300,50 @@ fn standard_errors_normal(
     let top = eigen.eigenvalues.max();
     let kept: Vec<bool> = eigen.eigenvalues.iter().map(|e| *e > 1e-14 * top).collect();
     let v = &eigen.eigenvectors;
+    let singular = eigen.eigenvalues.map(|e| e.max(0.0).sqrt());
+    errors_of_directions(&scale, singular.as_slice(), &kept, |j, k| v[(j, k)], sigma)
+}
+
+/// The standard errors and covariance from the directions of the column-scaled Jacobian:
+/// direction k's singular value `s[k]` (kept or not) and its component `v(j, k)` along
+/// parameter j; `scale` the columns' norms. A parameter with a component in a direction left
+/// out is undetermined; the covariance is there only when every parameter is determined.
+fn errors_of_directions(
+    scale: &[f64],
+    s: &[f64],
+    kept: &[bool],
+    v: impl Fn(usize, usize) -> f64,
+    sigma: f64,
+) -> (Vec<Option<f64>>, Option<DMatrix<f64>>) {
+    let n = scale.len();
     let std: Vec<Option<f64>> = (0..n)
         .map(|j| {
             if scale[j] == 0.0 {
                 return None;
             }
             let mut var = 0.0;
-            for (k, e) in eigen.eigenvalues.iter().enumerate() {
-                let c = v[(j, k)];
+            for (k, s) in s.iter().enumerate() {
+                let c = v(j, k);
                 if !kept[k] {
                     if c.abs() > 1e-9 {
                         return None;
                     }
                     continue;
                 }
-                var += c * c / e;
+                var += (c / s) * (c / s);
             }
             let std = sigma * var.sqrt() / scale[j];
             std.is_finite().then_some(std)
         })
         .collect();
     let covariance = (std.iter().all(Option::is_some) && kept.iter().all(|k| *k)).then(|| {
+        // V diag(σ²/s²) Vᵀ in scaled columns, then back to the parameters' units.
         let mut c = DMatrix::zeros(n, n);
-        for (k, e) in eigen.eigenvalues.iter().enumerate() {
-            let w = sigma * sigma / e;
+        for (k, s) in s.iter().enumerate() {
+            let w = (sigma / s) * (sigma / s);
             for i in 0..n {
                 for j in 0..n {
-                    c[(i, j)] += w * v[(i, k)] * v[(j, k)];
+                    c[(i, j)] += w * v(i, k) * v(j, k);
                 }
             }
         }
@@ -365,45 +382,13 @@ fn standard_errors(jac: &DMatrix<f64>, sigma: f64) -> (Vec<Option<f64>>, Option<
         .iter()
         .map(|s| *s > 1e-12 * smax)
         .collect();
-    let std: Vec<Option<f64>> = (0..n)
-        .map(|j| {
-            if scale[j] == 0.0 {
-                return None;
-            }
-            let mut var = 0.0;
-            for (k, s) in svd.singular_values.iter().enumerate() {
-                let v = v_t[(k, j)];
-                if !kept[k] {
-                    if v.abs() > 1e-9 {
-                        return None;
-                    }
-                    continue;
-                }
-                var += (v / s) * (v / s);
-            }
-            let std = sigma * var.sqrt() / scale[j];
-            std.is_finite().then_some(std)
-        })
-        .collect();
-    let covariance = (std.iter().all(Option::is_some) && kept.iter().all(|k| *k)).then(|| {
-        // V diag(σ²/s²) Vᵀ in scaled columns, then back to the parameters' units.
-        let mut c = DMatrix::zeros(n, n);
-        for (k, s) in svd.singular_values.iter().enumerate() {
-            let w = (sigma / s) * (sigma / s);
-            for i in 0..n {
-                for j in 0..n {
-                    c[(i, j)] += w * v_t[(k, i)] * v_t[(k, j)];
-                }
-            }
-        }
-        for i in 0..n {
-            for j in 0..n {
-                c[(i, j)] /= scale[i] * scale[j];
-            }
-        }
-        c
-    });
-    (std, covariance.filter(|c| all_finite(c.iter())))
+    errors_of_directions(
+        &scale,
+        svd.singular_values.as_slice(),
+        &kept,
+        |j, k| v_t[(k, j)],
+        sigma,
+    )
 }
 
 #[cfg(test)]

@@ -58,7 +58,7 @@ impl Pose {
         [self.roll_deg, self.pitch_deg, self.heading_deg]
     }
 
-    /// The pose turned by δ (rad, gradiometer frame): R' = R·exp([δ]×), its angles read back
+    /// The pose turned by δ (rad, gradiometer frame): R' = R·exp(\[δ\]×), its angles read back
     /// from R' (ZYX: pitch = −asin R'₂₀, roll = atan2(R'₂₁, R'₂₂), heading = atan2(R'₁₀,
     /// R'₀₀)). What an INS with an attitude error δ reports for a true pose R.
     pub fn turned(&self, delta: &Vec3) -> Pose {

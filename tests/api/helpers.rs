@@ -182,17 +182,7 @@ impl TestApp {
 }
 
 pub fn samples_of(sim: &SimulateResponse) -> Vec<SampleSpec> {
-    sim.samples
-        .iter()
-        .map(|s| SampleSpec {
-            position_m: s.position_m,
-            heading_deg: s.heading_deg,
-            attitude_deg: s.attitude_deg,
-            readings_nt: s.readings_nt,
-            line: s.line,
-            time_s: s.time_s,
-        })
-        .collect()
+    sim.samples.iter().map(|s| s.sample()).collect()
 }
 
 pub fn localize_request(

@@ -443,10 +443,21 @@ impl Setup {
     ) -> Estimate {
         let mut e = Estimate::located(euler, finite(residual_nt));
         if let Some((position, moment)) = &covariance {
-            e.position_std_m = Some(arr(&position.diagonal().map(f64::sqrt)));
-            e.moment_std_am2 = Some(arr(&moment.map(f64::sqrt)));
+            let position_std = position.diagonal().map(f64::sqrt);
+            let moment_std = moment.map(f64::sqrt);
+            e.position_std_m = Some(arr(&position_std));
+            e.moment_std_am2 = Some(arr(&moment_std));
             e.position_covariance_m2 = Some(rows(position));
             e.diagnostics.sigma_nt = self.sigma.map(|s| s / NT);
+            let finite = |x: &f64| x.is_finite();
+            if !(position.iter().all(finite)
+                && position_std.iter().all(finite)
+                && moment_std.iter().all(finite))
+            {
+                // A σ near f64's range overflows the covariance: `failed`, as the checked
+                // path says it.
+                return e.sanitized();
+            }
             self.judge(&mut e);
         }
         e
@@ -699,6 +710,38 @@ mod tests {
     use crate::jobs::check::sample_si;
     use crate::jobs::localize::LocalizeRequest;
     use crate::physics::reading_residual_rms;
+
+    /// A σ near f64's range overflows Euler's covariance: the estimate is `failed` with no
+    /// numbers (never a NaN standard error, which JSON would write as null), on the lanes and
+    /// on the checked path alike.
+    #[test]
+    fn a_covariance_that_overflows_fails_the_estimate() {
+        let base: LocalizeRequest =
+            serde_json::from_str(include_str!("../../../examples/localize.json")).unwrap();
+        let (p, r) = sample_si(&base.samples[0]);
+        for full in [false, true] {
+            let terms = Terms {
+                background: Some(BackgroundSpec::None),
+                noise: Some(NoiseModelSpec {
+                    sigma_nt: 7e149,
+                    sigma_common_nt: None,
+                    attitude_sigma_deg: full.then_some(0.01),
+                }),
+                ..Terms::default()
+            };
+            let setup = Setup::new(&base.gradiometer, Method::Euler, &terms, "", "t").unwrap();
+            // Through the job's pipeline: five samples, four of them in one batch of lanes.
+            let batch = super::super::Batch::rows(vec![base.samples[0]; 5], "/samples", 0, "t");
+            let ctx = crate::jobs::JobContext::new(crate::jobs::Limits::default());
+            let rows =
+                super::super::run(&setup, &batch, super::super::Rows, &ctx, || Ok(None)).unwrap();
+            let one = setup.estimate(&p, &r);
+            for e in rows.estimates.iter().chain([&one]) {
+                assert_eq!(e.status, Status::Failed, "{full}: {e:?}");
+                assert!(e.moment_std_am2.is_none() && e.position_std_m.is_none());
+            }
+        }
+    }
 
     /// The residual taken in the gradiometer frame from Euler's own answer is the one of the
     /// world-frame estimate, rotated back (`reading_residual_rms`), to rounding.
