@@ -86,6 +86,7 @@ fn gradiometer() -> GradiometerSpec {
         sensor_offsets_m: Some([[0.005, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
         sensor_gains: None,
         sensor_biases_nt: None,
+        gains_frame: None,
     }
 }
 
@@ -122,6 +123,7 @@ fn calibrate_req() -> CalibrateRequest {
             sensor_offsets_m: None,
             sensor_gains: None,
             sensor_biases_nt: None,
+            gains_frame: None,
         },
         position_m: Some(s.position_m),
         rotations,
@@ -133,6 +135,7 @@ fn calibrate_req() -> CalibrateRequest {
         background_nt: None,
         field_nt: None,
         field_magnitude_nt: None,
+        noise: None,
     }
 }
 

@@ -46,7 +46,21 @@ CROSS_FIELD_RULES = (
     "with field_nt every rotation needs its attitude",
     "array calibration needs a uniform field",
     "array calibration takes its uniform field",
-    "only model array takes a uniform field",
+    "only models array and align (field_nt) take a uniform field",
+    # Align: the field's direction, no source or background beside it, a turn it can see.
+    "align needs the field's direction",
+    "is required: the uniform field",
+    "must not be zero: align turns its direction",
+    "align needs a uniform field",
+    "align takes its uniform field in field_nt",
+    "at least 3 attitudes are needed",
+    "takes one direction at every attitude",
+    "the readings and attitudes give a field that is not finite",
+    # Gains in sensor 1's frame with a known background (a property of the gradiometer given).
+    "gains in sensor 1's frame",
+    # A noise model whose covariance overflows for the readings given.
+    "the noise model's covariance of these readings",
+    "the noise model's Σ is not positive definite",
     "Δh is calibrated for ideal sensors",
     "is required (the station of the rotations)",
     "the offsets are what model offsets fits",

@@ -226,6 +226,10 @@ fn step(
                     estimates: answer.estimates.iter().map(|e| e.to_proto()).collect(),
                     estimate_columns: answer.estimate_columns,
                     error: None,
+                    noise_estimate: answer
+                        .noise_estimate
+                        .as_ref()
+                        .map(crate::wire::encode::noise_estimate),
                 })
             })
             .await;

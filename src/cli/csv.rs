@@ -8,8 +8,11 @@ use std::io::{BufReader, IsTerminal, Read, Write};
 use super::output::Output;
 use super::{CliBackground, CliMethod, Failure, FileFormat, LocalizeArgs};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::localize::{LocalizeRequest, LocalizeResponse, localize};
+use crate::jobs::localize::{
+    LocalizeRequest, LocalizeResponse, NoiseEstimate, NoisePool, localize,
+};
 use crate::jobs::simulate::SimulateResponse;
+use crate::jobs::spec::LineId;
 use crate::jobs::{JobContext, JobError, JobErrorKind};
 
 /// The columns of a CSV sample row after the position: a heading, or an attitude.
@@ -39,7 +42,32 @@ fn reading_columns() -> Vec<String> {
         .collect()
 }
 
-/// The header a CSV of samples must have, for an orientation.
+/// The optional columns after the readings, in this order: each sample's line (a whole
+/// number) and time (s), as a sample's `line` and `time_s`.
+const EXTRA_COLUMNS: [&str; 2] = ["line", "time_s"];
+
+/// The header's orientation and which of [`EXTRA_COLUMNS`] follow the readings, when it is a
+/// header of samples.
+fn parse_header(header: &[String]) -> Option<(Orientation, [bool; 2])> {
+    [Orientation::Heading, Orientation::Attitude]
+        .into_iter()
+        .find_map(|o| {
+            let fixed = expected_header(o);
+            let rest = header.strip_prefix(fixed.as_slice())?;
+            let rest: Vec<&str> = rest.iter().map(String::as_str).collect();
+            let extras = match rest.as_slice() {
+                [] => [false, false],
+                ["line"] => [true, false],
+                ["time_s"] => [false, true],
+                ["line", "time_s"] => [true, true],
+                _ => return None,
+            };
+            Some((o, extras))
+        })
+}
+
+/// The header a CSV of samples must have, for an orientation (the optional `line` and
+/// `time_s` may follow).
 fn expected_header(o: Orientation) -> Vec<String> {
     let mut h: Vec<String> = POSITION_COLUMNS.iter().map(|s| s.to_string()).collect();
     match o {
@@ -110,13 +138,8 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         let name = match m {
             CliMethod::Euler => "euler",
             CliMethod::Nonlinear => "nonlinear",
-            CliMethod::EulerWindow | CliMethod::Window => {
-                return Err(Failure::refused(
-                    "--method euler-window, window: a window method needs each sample's neighbours, and \
-                     CSV input is localised in chunks; send the survey as JSON \
-                     (magtensor localize --input survey.json)",
-                ));
-            }
+            CliMethod::EulerWindow => "euler_window",
+            CliMethod::Window => "window",
         };
         body.insert("method".into(), serde_json::json!(name));
     }
@@ -186,13 +209,6 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         };
         Failure::refused(from(&format!("{pointer}: {}", e.into_inner())))
     })?;
-    if req.method.is_window() {
-        return Err(Failure::refused(from(
-            "/method: a window method needs each sample's neighbours, and CSV input is \
-             localised in chunks; send the survey as JSON (magtensor localize --input \
-             survey.json)",
-        )));
-    }
     Ok(req)
 }
 
@@ -202,6 +218,9 @@ struct Chunk {
     position_m: Vec<f64>,
     orientation: Vec<f64>,
     readings_nt: Vec<f64>,
+    /// The samples' `line` and `time_s`, when the header has them.
+    line: Vec<f64>,
+    time_s: Vec<f64>,
     lines: Vec<u64>,
 }
 
@@ -240,17 +259,15 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
         .iter()
         .map(str::to_string)
         .collect();
-    let orientation = [Orientation::Heading, Orientation::Attitude]
-        .into_iter()
-        .find(|o| expected_header(*o) == header)
-        .ok_or_else(|| {
-            Failure::refused(format!(
-                "{input}: line 1: the header must be `{}` or `{}`; it is `{}`",
-                expected_header(Orientation::Heading).join(","),
-                expected_header(Orientation::Attitude).join(","),
-                header.join(",")
-            ))
-        })?;
+    let (orientation, _) = parse_header(&header).ok_or_else(|| {
+        Failure::refused(format!(
+            "{input}: line 1: the header must be `{}` or `{}`, optionally followed by `line`, \
+             `time_s` or both; it is `{}`",
+            expected_header(Orientation::Heading).join(","),
+            expected_header(Orientation::Attitude).join(","),
+            header.join(",")
+        ))
+    })?;
     let width = header.len();
     let per_orientation = orientation.columns();
 
@@ -270,7 +287,13 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
 
     let mut record = csv::StringRecord::new();
     let mut first_index: u64 = 0;
-    let chunk_rows = args.chunk_rows as usize;
+    // A window method needs each sample's neighbours along its line: the whole file is one
+    // job (up to --max-samples).
+    let chunk_rows = if template.method.is_window() {
+        usize::MAX
+    } else {
+        args.chunk_rows as usize
+    };
     loop {
         let mut chunk = Chunk::default();
         while chunk.len() < chunk_rows {
@@ -300,8 +323,12 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
                     chunk.position_m.push(v);
                 } else if c < 3 + per_orientation {
                     chunk.orientation.push(v);
-                } else {
+                } else if c < 15 + per_orientation {
                     chunk.readings_nt.push(v);
+                } else if header[c] == "line" {
+                    chunk.line.push(v);
+                } else {
+                    chunk.time_s.push(v);
                 }
             }
             chunk.lines.push(line);
@@ -320,15 +347,15 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
             heading_deg: heading_deg.into(),
             attitude_deg: attitude_deg.into(),
             readings_nt: std::mem::take(&mut chunk.readings_nt).into(),
-            line: Default::default(),
-            time_s: Default::default(),
+            line: std::mem::take(&mut chunk.line).into(),
+            time_s: std::mem::take(&mut chunk.time_s).into(),
         });
         let answer = localize(req, &ctx)
             .map_err(|e| row_failure(input, &header, orientation, &chunk.lines, e))?;
         let cols = answer.estimate_columns.ok_or_else(|| {
             Failure::refused("the localize job answered without estimate columns")
         })?;
-        out.push(cols, first_index)?;
+        out.push(cols, answer.noise_estimate, first_index)?;
         first_index += n as u64;
         progress.set_position(csv_in.position().byte());
         progress.set_message(format!("{first_index} samples"));
@@ -338,7 +365,9 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
 }
 
 /// Where the estimates of a run go: CSV rows as each chunk is done, or one JSON answer (the
-/// REST answer to the samples as columns) once all are.
+/// REST answer to the samples as columns) once all are. One exists a run: the variants' sizes
+/// do not matter.
+#[allow(clippy::large_enum_variant)]
 pub(super) enum Estimates {
     Csv {
         out: csv::Writer<Output>,
@@ -347,6 +376,7 @@ pub(super) enum Estimates {
     Json {
         out: Output,
         all: EstimateColumns,
+        pool: NoisePool,
     },
 }
 
@@ -360,12 +390,18 @@ impl Estimates {
             FileFormat::Json => Self::Json {
                 out,
                 all: EstimateColumns::default(),
+                pool: NoisePool::default(),
             },
         }
     }
 
-    /// The estimates of samples `first_index..`.
-    pub(super) fn push(&mut self, cols: EstimateColumns, first_index: u64) -> Result<(), Failure> {
+    /// The estimates of samples `first_index..`, and the σ their chunk pooled.
+    pub(super) fn push(
+        &mut self,
+        cols: EstimateColumns,
+        pooled: Option<NoiseEstimate>,
+        first_index: u64,
+    ) -> Result<(), Failure> {
         match self {
             Self::Csv { out, layout } => {
                 let layout = layout.get_or_insert_with(|| OutputLayout::of(&cols));
@@ -375,8 +411,11 @@ impl Estimates {
                 }
                 write_rows(out, layout, &cols, first_index).map_err(|e| out.get_ref().error(e))
             }
-            Self::Json { all, .. } => {
+            Self::Json { all, pool, .. } => {
                 all.append(cols);
+                if let Some(p) = pooled {
+                    pool.add_pooled(&p);
+                }
                 Ok(())
             }
         }
@@ -399,11 +438,12 @@ impl Estimates {
                     .map_err(|e| Failure::io("output", e.error()))?;
                 out.finish()
             }
-            Self::Json { mut out, all } => {
+            Self::Json { mut out, all, pool } => {
                 let answer = LocalizeResponse {
                     estimates: vec![],
                     estimate_columns: Some(all),
                     joint: None,
+                    noise_estimate: pool.estimate(),
                 };
                 serde_json::to_writer(&mut out, &answer).map_err(|e| out.error(e))?;
                 if out.is_stdout() {
@@ -441,6 +481,7 @@ fn row_failure(
                         "position_m" => (i / 3, i % 3),
                         "heading_deg" | "attitude_deg" => (i / per, 3 + i % per),
                         "readings_nt" => (i / 12, 3 + per + i % 12),
+                        "line" | "time_s" => (i, header.iter().position(|h| h == column)?),
                         _ => return None,
                     };
                     Some((*lines.get(row)?, c))
@@ -680,9 +721,17 @@ pub(super) fn write_samples(answer: &SimulateResponse, out: Output) -> Result<()
     } else {
         Orientation::Heading
     };
+    // A survey's samples have their line and time: written as `line` and `time_s`.
+    let line = answer.samples.iter().any(|s| s.line.is_some());
+    let time = answer.samples.iter().any(|s| s.time_s.is_some());
+    let mut header = expected_header(orientation);
+    for (name, given) in EXTRA_COLUMNS.iter().zip([line, time]) {
+        if given {
+            header.push((*name).to_string());
+        }
+    }
     let mut w = csv::WriterBuilder::new().from_writer(out);
-    w.write_record(expected_header(orientation))
-        .map_err(|e| w.get_ref().error(e))?;
+    w.write_record(&header).map_err(|e| w.get_ref().error(e))?;
     let mut buf = String::new();
     for s in &answer.samples {
         let angles: Vec<f64> = match (orientation, s.heading_deg, s.attitude_deg) {
@@ -691,12 +740,19 @@ pub(super) fn write_samples(answer: &SimulateResponse, out: Output) -> Result<()
             (Orientation::Attitude, Some(h), None) => vec![0.0, 0.0, h],
             _ => vec![f64::NAN; orientation.columns()],
         };
+        let line_number = match s.line {
+            Some(LineId::Number(n)) => n as f64,
+            // Simulate numbers its lines; a name has no number.
+            _ => f64::NAN,
+        };
         let values = s
             .position_m
             .iter()
             .copied()
             .chain(angles)
-            .chain(s.readings_nt.iter().flatten().copied());
+            .chain(s.readings_nt.iter().flatten().copied())
+            .chain(line.then_some(line_number))
+            .chain(time.then(|| s.time_s.unwrap_or(f64::NAN)));
         for v in values {
             w.write_field(number(&mut buf, v))
                 .map_err(|e| w.get_ref().error(e))?;

@@ -91,9 +91,9 @@ impl IoArgs {
 pub enum CliMethod {
     Euler,
     Nonlinear,
-    /// Refused for CSV input (read in chunks): a window needs each sample's neighbours.
+    /// CSV input is then one job (a window needs each sample's neighbours).
     EulerWindow,
-    /// Refused for CSV input, as euler-window.
+    /// CSV input is then one job, as euler-window.
     Window,
 }
 
@@ -149,7 +149,8 @@ pub struct LocalizeArgs {
     /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
     #[arg(long)]
     pub max_relative_error: Option<f64>,
-    /// CSV: rows read, localised and written at a time.
+    /// CSV: rows read, localised and written at a time (a window method reads the whole file
+    /// as one job: a window needs its neighbours).
     #[arg(long, default_value_t = 65_536, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub chunk_rows: u64,
 }
@@ -296,7 +297,7 @@ fn json_to_csv(args: &LocalizeArgs) -> Result<(), Failure> {
         .estimate_columns
         .ok_or_else(|| Failure::refused("the localize job answered without estimate columns"))?;
     let mut out = csv::Estimates::new(FileFormat::Csv, Output::open(&args.io.output)?);
-    out.push(cols, 0)?;
+    out.push(cols, answer.noise_estimate, 0)?;
     out.finish()
 }
 

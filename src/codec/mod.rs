@@ -215,9 +215,20 @@ mod tests {
     #[test]
     fn a_rows_answer_in_chunks_is_its_protobuf_encoding() {
         let ctx = JobContext::new(Limits::default());
-        for (n, joint) in [(1, false), (300, false), (40, true)] {
-            let out = localize(request(n, joint), &ctx).unwrap();
+        for (n, joint, nonlinear) in [
+            (1, false, false),
+            (300, false, false),
+            (40, true, false),
+            (30, false, true),
+        ] {
+            let mut req = request(n, joint);
+            if nonlinear {
+                // σ from the residuals: the answer has the pooled σ, field 4, last.
+                req.method = crate::jobs::localize::Method::Nonlinear;
+            }
+            let out = localize(req, &ctx).unwrap();
             assert_eq!(out.estimates.len(), n);
+            assert_eq!(out.noise_estimate.is_some(), nonlinear);
             let whole = out.clone().into_proto().encode_to_vec();
             assert_eq!(out.proto_chunks().concat(), whole, "{n} {joint}");
         }
@@ -226,14 +237,18 @@ mod tests {
     #[test]
     fn a_columns_answer_in_chunks_is_its_protobuf_encoding() {
         let ctx = JobContext::new(Limits::default());
-        for joint in [false, true] {
+        for (joint, nonlinear) in [(false, false), (true, false), (false, true)] {
             let mut req = request(300, joint);
+            if nonlinear {
+                req.method = crate::jobs::localize::Method::Nonlinear;
+            }
             req.sample_columns = Some(crate::jobs::columns::SampleColumns::from_samples(
                 &req.samples,
             ));
             req.samples = vec![];
             let out = localize(req, &ctx).unwrap();
             assert!(out.estimate_columns.is_some());
+            assert_eq!(out.noise_estimate.is_some(), nonlinear);
             let whole = out.clone().into_proto().encode_to_vec();
             let chunks = out.proto_chunks();
             assert!(chunks.len() > 5);

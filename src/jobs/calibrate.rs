@@ -2,18 +2,27 @@
 //! more attitudes. Models `exact` and `linearized` (the paper's): Δh, s1's outward installation
 //! error, at one station with a known source, or blind (no source: it is fitted with Δh).
 //! Model `array`: every sensor's gain and bias in a uniform field. Model `offsets`: all four
-//! sensors' offsets near a source. Each answer carries the gradiometer with the fit filled in.
+//! sensors' offsets near a source. Model `align`: the common rotation of gains known up to one
+//! (a magnitude-only array calibration's, in sensor 1's frame) from attitudes in a known field.
+//! Each answer carries the gradiometer with the fit filled in.
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::localize::request::NoiseModelSpec;
+use super::localize::setup::merged_noise;
 use super::spec::{M3, arr, finite, rows};
-use super::{Check, DipoleSpec, GradiometerSpec, JobContext, JobError, NT, SourceFit, V3, schema};
-use crate::physics::array::{ArrayError, calibrate_array_known_field, calibrate_array_magnitude};
-use crate::physics::offsets::calibrate_offsets;
-use crate::physics::{
-    CalibrationModel, Dipole, PhysicsError, Rotation, Vec3, calibrate_blind, calibrate_known_source,
+use super::{
+    Check, DipoleSpec, GainsFrame, GradiometerSpec, JobContext, JobError, NT, SourceFit, V3, schema,
 };
+use crate::physics::align::{AlignError, align};
+use crate::physics::array::{
+    ArrayError, calibrate_array_known_field_under, calibrate_array_magnitude_under,
+};
+use crate::physics::calibration::{calibrate_blind_under, calibrate_known_source_under};
+use crate::physics::noise::{NoiseModel, chi2_p_value};
+use crate::physics::offsets::calibrate_offsets_under;
+use crate::physics::{CalibrationModel, Dipole, Mat3, PhysicsError, Rotation, Vec3};
 
 /// What a calibration fits.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -30,6 +39,10 @@ pub enum Model {
     /// The offsets of all four sensors from attitudes near a source, the gradiometer's gains
     /// and biases applied.
     Offsets,
+    /// The common rotation of the gains (`gains_frame` sensor_1) against the gradiometer frame
+    /// the attitudes describe, from attitudes in a known uniform field `field_nt`: Wahba's
+    /// problem, the gains turned by it in the answer.
+    Align,
 }
 
 /// One attitude of the rotation dataset.
@@ -71,8 +84,8 @@ pub struct CalibrateRequest {
     /// source is fitted too.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<DipoleSpec>,
-    /// `exact` (default), `linearized` (the paper's Eq 7; needs `source`), `array` or
-    /// `offsets`.
+    /// `exact` (default), `linearized` (the paper's Eq 7; needs `source`), `array`,
+    /// `offsets` or `align`.
     #[serde(default)]
     pub model: Model,
     /// Known uniform background, nT, world (Δh: it cancels in row 1, the blind fit uses it;
@@ -80,8 +93,8 @@ pub struct CalibrateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_nt: Option<V3>,
-    /// `array`: the uniform field, nT, world; every rotation then needs its attitude (a
-    /// heading alone counts as level). Not with `field_magnitude_nt`.
+    /// `array`, `align`: the uniform field, nT, world; every rotation then needs its attitude
+    /// (a heading alone counts as level). Not with `field_magnitude_nt`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub field_nt: Option<V3>,
@@ -90,6 +103,12 @@ pub struct CalibrateRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1e-6)]
     pub field_magnitude_nt: Option<f64>,
+    /// The readings' noise, as in `localize` (white σ, common-mode σ_c, the attitudes' error
+    /// σ_att): every model's fit is then weighted by it (generalised least squares), its
+    /// standard errors propagate it and the answer has its χ². Absent: σ is estimated from the
+    /// residuals. The magnitude-only `array` fit fits the attitudes, so σ_att has no term there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseModelSpec>,
 }
 
 /// The smallest `field_magnitude_nt`, nT.
@@ -102,7 +121,7 @@ pub struct CalibrateResponse {
     /// Δh, m: s1 pushed outwards along its arm (`exact`, `linearized`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delta_h_m: Option<f64>,
-    /// Standard error of Δh, m (σ from the residuals).
+    /// Standard error of Δh, m (from `noise` when given, else σ from the residuals).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delta_h_std_m: Option<f64>,
     /// RMS of measured minus modelled row 1, nT/m (`exact`, `linearized`); null (NaN in
@@ -167,6 +186,31 @@ pub struct CalibrateResponse {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub background_held_nt: Option<V3>,
+    /// The frame of the answer's gains (`array`, `align`): `gradiometer` (the attitudes'
+    /// frame) or `sensor_1` (magnitude only: align before a known background is used).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains_frame: Option<GainsFrame>,
+    /// `align`: the rotation Q taking gradiometer-frame coordinates to the gains' frame, as
+    /// a rotation vector (axis times angle), degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub alignment_deg: Option<V3>,
+    /// `align`: standard errors of the small turns about the gradiometer's x, y and z axes
+    /// that Q is known to, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub alignment_std_deg: Option<V3>,
+    /// With `noise`: the weighted residual χ² of the fit (its degrees of freedom in `dof`, the
+    /// probability of a larger one when the model is right in `p_value`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2: Option<f64>,
+    /// Degrees of freedom of `chi2`: the residuals less the parameters (`align`: 3 a rotation,
+    /// less 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dof: Option<u32>,
+    /// P(χ² ≥ `chi2`) under the noise model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
 }
 
 /// The convention of a magnitude-only array calibration, as the answer says it.
@@ -213,6 +257,7 @@ pub fn calibrate(req: CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRes
         Model::Exact | Model::Linearized => delta_h_model(&req, ctx),
         Model::Array => array_model(&req, ctx),
         Model::Offsets => offsets_model(&req, ctx),
+        Model::Align => align_model(&req, ctx),
     }
 }
 
@@ -293,14 +338,47 @@ fn source_and_background(req: &CalibrateRequest, c: &mut Check) -> (Option<Dipol
     (source, background)
 }
 
-/// Only model array takes a uniform field.
+/// Only models array and align take a uniform field.
 fn no_uniform_field(req: &CalibrateRequest, c: &mut Check) {
     for (field, given) in [
         ("/field_nt", req.field_nt.is_some()),
         ("/field_magnitude_nt", req.field_magnitude_nt.is_some()),
     ] {
         if given {
-            c.fail(field, "only model array takes a uniform field");
+            c.fail(
+                field,
+                "only models array and align (field_nt) take a uniform field",
+            );
+        }
+    }
+}
+
+/// The request's noise model, SI.
+fn noise_of(req: &CalibrateRequest, c: &mut Check) -> Option<NoiseModel> {
+    merged_noise(c, req.noise, None, "")
+}
+
+/// χ², its degrees of freedom and p-value as the answer gives them.
+fn consistency(chi2: Option<(f64, usize)>) -> (Option<f64>, Option<u32>, Option<f64>) {
+    match chi2 {
+        Some((chi2, dof)) => (
+            finite(chi2),
+            u32::try_from(dof).ok(),
+            chi2_p_value(chi2, dof).and_then(finite),
+        ),
+        None => (None, None, None),
+    }
+}
+
+/// Every rotation of `req` has its attitude (a heading alone counts as level).
+fn attitudes_given(req: &CalibrateRequest, c: &mut Check) {
+    for (i, r) in req.rotations.iter().enumerate() {
+        if r.heading_deg.is_none() && r.attitude_deg.is_none() {
+            c.fail(
+                format!("/rotations/{i}"),
+                "with field_nt every rotation needs its attitude: heading_deg (level) or \
+                 attitude_deg",
+            );
         }
     }
 }
@@ -331,9 +409,10 @@ fn delta_h_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRe
         );
     }
     no_uniform_field(req, &mut c);
+    let noise = noise_of(req, &mut c);
     c.finish(TITLE)?;
     ctx.check_deadline()?;
-    calibrate_delta_h(req, &data, source, &background)
+    calibrate_delta_h(req, &data, source, &background, noise.as_ref())
 }
 
 /// Model `array`: every sensor's gain and bias in a uniform field, far from any source.
@@ -341,16 +420,9 @@ fn array_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResp
     let mut c = Check::default();
     let data = dataset(req, ctx, &mut c, true);
     if req.field_nt.is_some() {
-        for (i, r) in req.rotations.iter().enumerate() {
-            if r.heading_deg.is_none() && r.attitude_deg.is_none() {
-                c.fail(
-                    format!("/rotations/{i}"),
-                    "with field_nt every rotation needs its attitude: heading_deg (level) or \
-                     attitude_deg",
-                );
-            }
-        }
+        attitudes_given(req, &mut c);
     }
+    let noise = noise_of(req, &mut c);
     if req.source.is_some() {
         c.fail(
             "/source",
@@ -388,7 +460,7 @@ fn array_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResp
     }
     c.finish(TITLE)?;
     ctx.check_deadline()?;
-    calibrate_array(req, &data.rotations)
+    calibrate_array(req, &data.rotations, noise.as_ref())
 }
 
 /// Model `offsets`: all four sensors' offsets near a source, the gradiometer's response
@@ -409,12 +481,69 @@ fn offsets_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateRe
     };
     let gradiometer = c.gradiometer(|| "/gradiometer".into(), &g);
     let (source, background) = source_and_background(req, &mut c);
+    if req.gradiometer.unaligned() && req.background_nt.is_some() {
+        c.fail(
+            "/gradiometer/gains_frame",
+            "gains in sensor 1's frame turn a known background by a rotation nobody has \
+             measured: align them first (model align)",
+        );
+    }
     no_uniform_field(req, &mut c);
+    let noise = noise_of(req, &mut c);
     c.finish(TITLE)?;
     ctx.check_deadline()?;
     let g =
         gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
-    calibrate_offsets_job(req, &g, &data, source, &background)
+    calibrate_offsets_job(req, &g, &data, source, &background, noise.as_ref())
+}
+
+/// Model `align`: the common rotation of the gains from attitudes in a known uniform field,
+/// the gradiometer's gains and biases applied.
+fn align_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResponse, JobError> {
+    let mut c = Check::default();
+    let data = dataset(req, ctx, &mut c, true);
+    let gradiometer = c.gradiometer(|| "/gradiometer".into(), &req.gradiometer);
+    attitudes_given(req, &mut c);
+    let field = match (&req.field_nt, req.field_magnitude_nt) {
+        (Some(f), None) => c.finite3(|| "/field_nt".into(), f) * NT,
+        (_, Some(_)) => {
+            c.fail(
+                "/field_magnitude_nt",
+                "align needs the field's direction: give field_nt (nT, world), not its \
+                 magnitude",
+            );
+            Vec3::zeros()
+        }
+        (None, None) => {
+            c.fail(
+                "/field_nt",
+                "is required: the uniform field, nT, world, whose direction the attitudes \
+                 turn",
+            );
+            Vec3::zeros()
+        }
+    };
+    if req.field_nt.is_some() && field.norm() == 0.0 && c.ok() {
+        c.fail("/field_nt", "must not be zero: align turns its direction");
+    }
+    if req.source.is_some() {
+        c.fail(
+            "/source",
+            "align needs a uniform field, far from any source: leave it out",
+        );
+    }
+    if req.background_nt.is_some() {
+        c.fail(
+            "/background_nt",
+            "align takes its uniform field in field_nt",
+        );
+    }
+    let noise = noise_of(req, &mut c);
+    c.finish(TITLE)?;
+    ctx.check_deadline()?;
+    let g =
+        gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
+    calibrate_align(req, &g, &data.rotations, &field, noise.as_ref())
 }
 
 /// A core error as the request's field it is about.
@@ -426,6 +555,12 @@ fn map_error(e: PhysicsError) -> JobError {
         PhysicsError::SensorAtSource { .. } => {
             JobError::field(TITLE, "/source/position_m", e.to_string())
         }
+        PhysicsError::InvalidSigma(_) => JobError::field(
+            TITLE,
+            "/noise",
+            "the noise model's covariance of these readings is not a finite positive-definite \
+             matrix (readings too large for σ)",
+        ),
         other => JobError::field(TITLE, "", other.to_string()),
     }
 }
@@ -435,6 +570,7 @@ fn calibrate_delta_h(
     data: &Dataset,
     source: Option<Dipole>,
     background: &Vec3,
+    noise: Option<&NoiseModel>,
 ) -> Result<CalibrateResponse, JobError> {
     let blind = source.is_none();
     let (fit, calibrated) = match source {
@@ -443,12 +579,19 @@ fn calibrate_delta_h(
                 Model::Linearized => CalibrationModel::Linearized,
                 _ => CalibrationModel::Exact,
             };
-            let fit = calibrate_known_source(data.h, &data.centre, &data.rotations, &s, model)
-                .map_err(map_error)?;
+            let fit = calibrate_known_source_under(
+                data.h,
+                &data.centre,
+                &data.rotations,
+                &s,
+                model,
+                noise,
+            )
+            .map_err(map_error)?;
             (fit, SourceFit::given(&s))
         }
         None => {
-            let b = calibrate_blind(data.h, &data.centre, &data.rotations, background)
+            let b = calibrate_blind_under(data.h, &data.centre, &data.rotations, background, noise)
                 .map_err(map_error)?;
             let found = SourceFit::fitted(
                 &b.source,
@@ -468,8 +611,12 @@ fn calibrate_delta_h(
             "the fit diverged: the dataset does not determine Δh",
         ));
     }
+    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
         delta_h_m: Some(fit.delta_h),
+        chi2,
+        dof,
+        p_value,
         delta_h_std_m: fit.delta_h_std.and_then(finite),
         // A fit that diverged has no residual: NaN here, null in JSON, NaN in protobuf.
         residual_rms_nt_per_m: Some(finite(fit.residual_rms / NT).unwrap_or(f64::NAN)),
@@ -495,6 +642,7 @@ fn all_finite4(v: &[V3; 4]) -> bool {
 fn calibrate_array(
     req: &CalibrateRequest,
     rotations: &[Rotation],
+    noise: Option<&NoiseModel>,
 ) -> Result<CalibrateResponse, JobError> {
     let readings: Vec<[Vec3; 4]> = rotations.iter().map(|r| r.readings).collect();
     let (fit, convention) = match (&req.field_nt, req.field_magnitude_nt) {
@@ -504,10 +652,13 @@ fn calibrate_array(
                 .iter()
                 .map(|r| r.pose(Vec3::zeros()).rotation().transpose() * f)
                 .collect();
-            (calibrate_array_known_field(&fields, &readings), None)
+            (
+                calibrate_array_known_field_under(&fields, &readings, noise),
+                None,
+            )
         }
         (None, Some(m)) => (
-            calibrate_array_magnitude(&readings, m * NT),
+            calibrate_array_magnitude_under(&readings, m * NT, noise),
             Some(MAGNITUDE_CONVENTION.to_string()),
         ),
         (None, None) => {
@@ -538,12 +689,22 @@ fn calibrate_array(
             "the fit diverged: the dataset does not determine the sensors' response",
         ));
     }
+    let frame = if convention.is_some() {
+        GainsFrame::Sensor1
+    } else {
+        GainsFrame::Gradiometer
+    };
     let gradiometer = GradiometerSpec {
         sensor_gains: Some(Box::new(gains)),
         sensor_biases_nt: Some(Box::new(biases)),
+        gains_frame: (frame == GainsFrame::Sensor1).then_some(frame),
         ..req.gradiometer.clone()
     };
+    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
+        chi2,
+        dof,
+        p_value,
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Array,
@@ -554,6 +715,7 @@ fn calibrate_array(
         residual_rms_nt: finite(fit.residual_rms / NT),
         gradiometer: Some(gradiometer),
         convention,
+        gains_frame: Some(frame),
         ..CalibrateResponse::default()
     })
 }
@@ -564,13 +726,15 @@ fn calibrate_offsets_job(
     data: &Dataset,
     source: Option<Dipole>,
     background: &Vec3,
+    noise: Option<&NoiseModel>,
 ) -> Result<CalibrateResponse, JobError> {
-    let fit = calibrate_offsets(
+    let fit = calibrate_offsets_under(
         g,
         &data.centre,
         &data.rotations,
         source.as_ref(),
         background,
+        noise,
     )
     .map_err(map_error)?;
     let offsets = fit.offsets.map(|d| std::array::from_fn(|k| arr(&d[k])));
@@ -586,7 +750,11 @@ fn calibrate_offsets_job(
             "the fit diverged: the dataset does not determine the offsets",
         ));
     }
+    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
+        chi2,
+        dof,
+        p_value,
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Offsets,
@@ -601,6 +769,53 @@ fn calibrate_offsets_job(
             sensor_offsets_m: Some(o),
             ..req.gradiometer.clone()
         }),
+        ..CalibrateResponse::default()
+    })
+}
+
+fn calibrate_align(
+    req: &CalibrateRequest,
+    g: &crate::physics::CrossGradiometer,
+    rotations: &[Rotation],
+    field: &Vec3,
+    noise: Option<&NoiseModel>,
+) -> Result<CalibrateResponse, JobError> {
+    let fields: Vec<Vec3> = rotations
+        .iter()
+        .map(|r| r.pose(Vec3::zeros()).rotation().transpose() * field)
+        .collect();
+    let readings: Vec<[Vec3; 4]> = rotations.iter().map(|r| r.readings).collect();
+    let fit = align(&fields, &readings, g.response(), noise).map_err(|e| {
+        let at = match e {
+            AlignError::NotFinite => "",
+            _ => "/rotations",
+        };
+        JobError::field(TITLE, at, e.to_string())
+    })?;
+    // Aligned, sensor k reads C_k Q v + b_k of the gradiometer frame's field v.
+    let gains: [M3; 4] = std::array::from_fn(|k| {
+        let c = g.response().map_or_else(Mat3::identity, |r| *r.gain(k));
+        rows(&(c * fit.rotation))
+    });
+    let degrees = |v: Vec3| arr(&v.map(f64::to_degrees));
+    let std = fit.covariance.diagonal().map(f64::sqrt);
+    let (chi2, dof, p_value) = consistency(fit.chi2);
+    Ok(CalibrateResponse {
+        iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
+        converged: true,
+        model: Model::Align,
+        residual_rms_nt: finite(fit.residual_rms / NT),
+        gradiometer: Some(GradiometerSpec {
+            sensor_gains: Some(Box::new(gains)),
+            gains_frame: None,
+            ..req.gradiometer.clone()
+        }),
+        gains_frame: Some(GainsFrame::Gradiometer),
+        alignment_deg: Some(degrees(fit.rotation_vector)),
+        alignment_std_deg: Some(degrees(std)),
+        chi2,
+        dof,
+        p_value,
         ..CalibrateResponse::default()
     })
 }

@@ -32,5 +32,6 @@ pub use error::{FieldError, JobError, JobErrorKind};
 pub use estimate::{Diagnostics, Estimate, SourceFit, Status, WindowFit};
 pub use job::Job;
 pub use spec::{
-    DipoleSpec, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT, SampleSpec, V3,
+    DipoleSpec, GainsFrame, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT,
+    SampleSpec, V3,
 };

@@ -257,13 +257,14 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
             };
             (instrument(&req.gradiometer)?, after, model, what)
         }
-        Model::Array => {
+        Model::Array | Model::Align => {
             let after = match &resp.gradiometer {
                 Some(g) => Some(instrument(g)?),
                 None => None,
             };
             let before = instrument(&req.gradiometer)?;
-            if let (None, Some(f)) = (req.field_nt, req.field_magnitude_nt) {
+            if let (Model::Array, None, Some(f)) = (req.model, req.field_nt, req.field_magnitude_nt)
+            {
                 return array_magnitude(
                     &before,
                     after.as_ref(),
@@ -278,12 +279,14 @@ pub fn calibration(req: &CalibrateRequest, resp: &CalibrateResponse) -> Result<S
                 dipoles: vec![],
                 background: field,
             };
-            (
-                before,
-                after,
-                model,
-                "gains and biases in a uniform field".into(),
-            )
+            let what = match resp.alignment_deg {
+                Some(a) => format!(
+                    "the gains turned by ({:.4}, {:.4}, {:.4}) deg in a uniform field",
+                    a[0], a[1], a[2]
+                ),
+                None => "gains and biases in a uniform field".into(),
+            };
+            (before, after, model, what)
         }
     };
     let residuals = |g: &CrossGradiometer| -> Result<Vec<(f64, f64)>, JobError> {
@@ -367,6 +370,7 @@ fn model_name(m: Model) -> &'static str {
         Model::Linearized => "linearized",
         Model::Array => "array",
         Model::Offsets => "offsets",
+        Model::Align => "align",
     }
 }
 

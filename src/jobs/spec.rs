@@ -43,9 +43,35 @@ pub struct GradiometerSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3x4>)]
     pub sensor_biases_nt: Option<Box<[V3; 4]>>,
+    /// The frame the gains' columns are in: `gradiometer` (the default; the frame the
+    /// attitudes describe) or `sensor_1` (a magnitude-only array calibration's, turned from it
+    /// by an unknown rotation until `calibrate` with `model: align` finds it). A known
+    /// background is not taken with `sensor_1`: the rotation would leak part of it into
+    /// every reading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains_frame: Option<GainsFrame>,
+}
+
+/// The frame of a gradiometer's gains.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum GainsFrame {
+    /// The gradiometer frame, the one the attitudes describe (field known, or aligned).
+    #[default]
+    Gradiometer,
+    /// Sensor 1's frame: its z axis is the gradiometer's z and its y axis in the y–z plane,
+    /// by the convention of the magnitude-only array calibration; turned from the gradiometer
+    /// frame by a rotation the calibration cannot see.
+    #[serde(rename = "sensor_1")]
+    Sensor1,
 }
 
 impl GradiometerSpec {
+    /// Whether the gains are in sensor 1's frame, not yet aligned to the attitudes'.
+    pub fn unaligned(&self) -> bool {
+        self.gains_frame == Some(GainsFrame::Sensor1)
+    }
+
     /// A gradiometer of half-baseline `h` with nominal sensors and no offsets.
     pub fn nominal(half_baseline_m: f64) -> Self {
         Self {
@@ -53,6 +79,7 @@ impl GradiometerSpec {
             sensor_offsets_m: None,
             sensor_gains: None,
             sensor_biases_nt: None,
+            gains_frame: None,
         }
     }
 }

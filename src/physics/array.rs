@@ -23,11 +23,17 @@
 //!   gains, the biases, and two angles per attitude for v_i).
 //!
 //! Standard errors: σ estimated from the residuals (ν = readings − unknowns), widened by
-//! Student's factor √(ν/(ν − 2)).
+//! Student's factor √(ν/(ν − 2)); or, with a noise model (the `_under` forms), generalised least
+//! squares weighted by each attitude's 12 × 12 Σ = σ² I + σ_c² (1 1ᵀ ⊗ I) + σ_att² J Jᵀ,
+//! J_k = C_k \[v_i\]× (a uniform field: no lever arm), the standard errors from it and χ². The
+//! magnitude fit has no attitudes to be wrong: its σ_att term is left out (each attitude's
+//! direction is a parameter of the fit, which takes any error of it up).
 
 use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
 
-use super::fit::{Residuals, least_squares, t_scale};
+use super::fit::{Residuals, least_squares_weighted, t_scale};
+use super::inversion::inverse_factors;
+use super::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
 use super::{Mat3, Vec3};
 
 /// A fitted response of the four sensors with standard errors.
@@ -46,6 +52,8 @@ pub struct ArrayCalibration {
     /// Levenberg–Marquardt iterations (1 for the linear fit).
     pub iterations: usize,
     pub converged: bool,
+    /// With a noise model: χ² of the fit and its degrees of freedom.
+    pub chi2: Option<(f64, usize)>,
 }
 
 /// Why the attitudes cannot give the response.
@@ -176,6 +184,128 @@ pub fn calibrate_array_known_field(
         residual_rms: (rss / (12 * n) as f64).sqrt(),
         iterations: 1,
         converged: true,
+        chi2: None,
+    })
+}
+
+/// The known-field model as least squares (nT): C_k v_i + b_k − y_{k,i} for attitude i and
+/// sensor k at rows 12i + 3k; the parameters sensor by sensor, C_k by rows (9) then b_k (3, nT).
+struct KnownField<'a> {
+    /// v_i, nT.
+    fields: Vec<Vec3>,
+    readings: &'a [[Vec3; 4]],
+}
+
+impl KnownField<'_> {
+    fn unpack(x: &DVector<f64>, k: usize) -> (Mat3, Vec3) {
+        let o = 12 * k;
+        (
+            Mat3::from_fn(|a, j| x[o + 3 * a + j]),
+            Vec3::new(x[o + 9], x[o + 10], x[o + 11]),
+        )
+    }
+}
+
+impl Residuals for KnownField<'_> {
+    fn n_params(&self) -> usize {
+        48
+    }
+    fn n_residuals(&self) -> usize {
+        12 * self.readings.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        for (i, (v, r)) in self.fields.iter().zip(self.readings).enumerate() {
+            for (k, y) in r.iter().enumerate() {
+                let (c, b) = Self::unpack(x, k);
+                out.fixed_rows_mut::<3>(12 * i + 3 * k)
+                    .copy_from(&(c * v + b - y * NT));
+            }
+        }
+    }
+    fn jacobian(&self, _: &DVector<f64>, jac: &mut DMatrix<f64>) {
+        for (i, v) in self.fields.iter().enumerate() {
+            for k in 0..4 {
+                for a in 0..3 {
+                    let row = 12 * i + 3 * k + a;
+                    for j in 0..3 {
+                        jac[(row, 12 * k + 3 * a + j)] = v[j];
+                    }
+                    jac[(row, 12 * k + 9 + a)] = 1.0;
+                }
+            }
+        }
+    }
+}
+
+/// W (1/nT) of each attitude's twelve readings in a uniform field: Σ with the tensor zero, the
+/// attitude term from `seen` (what each sensor saw, T) through `gains`.
+fn uniform_factors(
+    seen: impl Iterator<Item = [Vec3; 4]>,
+    gains: Option<&[Mat3; 4]>,
+    noise: &NoiseModel,
+) -> Option<Vec<DMatrix<f64>>> {
+    let zero = [Mat3::zeros(); 4];
+    let sensors = [Vec3::zeros(); 4];
+    let covs: Option<Vec<SampleCovariance>> = seen
+        .map(|v| SampleCovariance::new(noise, &attitude_jacobian(&v, &zero, &sensors, gains)))
+        .collect();
+    Some(
+        inverse_factors(&covs?)?
+            .iter()
+            .map(|w| DMatrix::from_column_slice(12, 12, w.as_slice()))
+            .collect(),
+    )
+}
+
+/// [`calibrate_array_known_field`] weighted by the readings' `noise` when given: generalised
+/// least squares of all 48 numbers at once from the unweighted fit (the problem is linear: one
+/// step), Σ of each attitude from that fit's gains; the standard errors from it, and χ² with
+/// 12n − 48 degrees of freedom.
+pub fn calibrate_array_known_field_under(
+    fields: &[Vec3],
+    readings: &[[Vec3; 4]],
+    noise: Option<&NoiseModel>,
+) -> Result<ArrayCalibration, ArrayError> {
+    let plain = calibrate_array_known_field(fields, readings)?;
+    let Some(noise) = noise else {
+        return Ok(plain);
+    };
+    let factors = uniform_factors(fields.iter().map(|v| [*v; 4]), Some(&plain.gains), noise)
+        .ok_or(ArrayError::Undetermined(
+            "the noise model's Σ is not positive definite",
+        ))?;
+    let problem = KnownField {
+        fields: fields.iter().map(|v| v * NT).collect(),
+        readings,
+    };
+    let mut x0 = DVector::zeros(48);
+    for k in 0..4 {
+        for a in 0..3 {
+            for j in 0..3 {
+                x0[12 * k + 3 * a + j] = plain.gains[k][(a, j)];
+            }
+            x0[12 * k + 9 + a] = plain.biases[k][a] * NT;
+        }
+    }
+    let (out, chi2) = least_squares_weighted(&problem, x0, Some(&factors));
+    if out.std.iter().any(Option::is_none) {
+        return Err(ArrayError::Undetermined(
+            "the attitudes do not turn the gradiometer through enough directions",
+        ));
+    }
+    let s = |p: usize| out.std[p].unwrap_or(f64::NAN);
+    let dof = problem.n_residuals().saturating_sub(48);
+    Ok(ArrayCalibration {
+        gains: std::array::from_fn(|k| KnownField::unpack(&out.x, k).0),
+        gains_std: std::array::from_fn(|k| Mat3::from_fn(|a, j| s(12 * k + 3 * a + j))),
+        biases: std::array::from_fn(|k| KnownField::unpack(&out.x, k).1 / NT),
+        biases_std: std::array::from_fn(|k| {
+            Vec3::new(s(12 * k + 9), s(12 * k + 10), s(12 * k + 11)) / NT
+        }),
+        residual_rms: out.residual_rms / NT,
+        iterations: out.iterations,
+        converged: out.converged,
+        chi2: chi2.map(|c| (c, dof)),
     })
 }
 
@@ -338,7 +468,7 @@ fn ellipsoid(points: &[Vec3], m: f64) -> Option<(Mat3, Vec3)> {
 }
 
 /// The rotation S minimising Σ |S a_i − b_i|² (Kabsch).
-fn kabsch(a: &[Vec3], b: &[Vec3]) -> Mat3 {
+pub(crate) fn kabsch(a: &[Vec3], b: &[Vec3]) -> Mat3 {
     let h: Mat3 = a.iter().zip(b).map(|(x, y)| x * y.transpose()).sum();
     let svd = h.svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
@@ -368,6 +498,17 @@ fn frame_of(v: &Vec3) -> Mat3 {
 pub fn calibrate_array_magnitude(
     readings: &[[Vec3; 4]],
     magnitude: f64,
+) -> Result<ArrayCalibration, ArrayError> {
+    calibrate_array_magnitude_under(readings, magnitude, None)
+}
+
+/// [`calibrate_array_magnitude`] weighted by the readings' `noise` when given (its white and
+/// common-mode terms; the attitudes are fitted, so their error has no term): generalised least
+/// squares, the standard errors from it, and χ² with 12n − 45 − 2n degrees of freedom.
+pub fn calibrate_array_magnitude_under(
+    readings: &[[Vec3; 4]],
+    magnitude: f64,
+    noise: Option<&NoiseModel>,
 ) -> Result<ArrayCalibration, ArrayError> {
     let n = readings.len();
     if !(magnitude.is_finite() && magnitude > 0.0) {
@@ -429,7 +570,20 @@ pub fn calibrate_array_magnitude(
         magnitude: m,
         frames,
     };
-    let out = least_squares(&problem, x0, None);
+    let factors = match noise {
+        Some(n) => {
+            let n = NoiseModel {
+                attitude_sigma: 0.0,
+                ..*n
+            };
+            Some(uniform_factors(readings.iter().copied(), None, &n).ok_or(
+                ArrayError::Undetermined("the noise model's Σ is not positive definite"),
+            )?)
+        }
+        None => None,
+    };
+    let (out, chi2) = least_squares_weighted(&problem, x0, factors.as_deref());
+    let dof = problem.n_residuals().saturating_sub(problem.n_params());
     let x = &out.x;
     let std = |p: usize| out.std[p];
     if (0..ANGLES).any(|p| std(p).is_none()) {
@@ -460,6 +614,7 @@ pub fn calibrate_array_magnitude(
         residual_rms: out.residual_rms / NT,
         iterations: out.iterations,
         converged: out.converged,
+        chi2: chi2.map(|c| (c, dof)),
     })
 }
 
@@ -467,8 +622,9 @@ pub fn calibrate_array_magnitude(
 #[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
-    use crate::physics::Pose;
     use crate::physics::gradiometer::SensorResponse;
+    use crate::physics::noise::draw_survey_readings;
+    use crate::physics::{CrossGradiometer, FieldModel, Pose};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
@@ -564,6 +720,121 @@ mod tests {
         }
         let rms = (sum / count as f64).sqrt();
         assert!((0.9..1.1).contains(&rms), "RMS error/std {rms}");
+    }
+
+    /// RMS of error/std over gains and over biases, pooled over sensors and entries.
+    fn z_rms(fit: &ArrayCalibration, resp: &SensorResponse) -> (f64, f64) {
+        let (mut g, mut b) = (0.0, 0.0);
+        for k in 0..4 {
+            let dg = fit.gains[k] - resp.gain(k);
+            let db = fit.biases[k] - resp.bias(k);
+            for i in 0..3 {
+                for j in 0..3 {
+                    g += (dg[(i, j)] / fit.gains_std[k][(i, j)]).powi(2);
+                }
+                b += (db[i] / fit.biases_std[k][i]).powi(2);
+            }
+        }
+        (g / 36.0, b / 12.0)
+    }
+
+    /// The instrument of `resp` in the uniform field, and a survey's noise: σ = 0.1 nT,
+    /// σ_c = 0.3 nT, σ_att = 0.01°.
+    fn survey_instrument(resp: SensorResponse) -> (CrossGradiometer, FieldModel, NoiseModel) {
+        let g = CrossGradiometer::nominal(0.5)
+            .unwrap()
+            .with_response(Some(resp));
+        let uniform = FieldModel {
+            dipoles: vec![],
+            background: field(),
+        };
+        let noise = NoiseModel {
+            sigma: 0.1e-9,
+            sigma_common: 0.3e-9,
+            attitude_sigma: 0.01f64.to_radians(),
+        };
+        (g, uniform, noise)
+    }
+
+    /// 24 attitudes within ±60° of tilt, σ = 0.1 nT, σ_c = 0.3 nT, and the reported attitudes
+    /// 0.01° off (8 nT across the field, the same on the four sensors; `Pose::turned`): with
+    /// the noise model, over 200 draws, the RMS of error/std is within 0.9–1.1 over the gains
+    /// and over the biases, and χ²/ν averages 1 within 3 %.
+    #[test]
+    fn known_field_under_the_whole_noise_model_is_honest() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let resp = response(&mut rng);
+        let (g, uniform, noise) = survey_instrument(resp);
+        let poses = attitudes(24, &mut rng);
+        let draws = 200;
+        let (mut gains, mut biases, mut chi2) = (0.0, 0.0, 0.0);
+        for _ in 0..draws {
+            let (fields, r): (Vec<Vec3>, Vec<[Vec3; 4]>) = poses
+                .iter()
+                .map(|p| {
+                    let (seen, r) = draw_survey_readings(&g, &uniform, p, &noise, &mut rng);
+                    (seen.rotation().transpose() * field(), r)
+                })
+                .unzip();
+            let fit = calibrate_array_known_field_under(&fields, &r, Some(&noise)).unwrap();
+            let (zg, zb) = z_rms(&fit, &resp);
+            gains += zg / draws as f64;
+            biases += zb / draws as f64;
+            let (c, dof) = fit.chi2.unwrap();
+            chi2 += c / dof as f64 / draws as f64;
+        }
+        let (gains, biases) = (gains.sqrt(), biases.sqrt());
+        assert!((0.9..1.1).contains(&gains), "gains: RMS error/std {gains}");
+        assert!(
+            (0.9..1.1).contains(&biases),
+            "biases: RMS error/std {biases}"
+        );
+        assert!((0.97..1.03).contains(&chi2), "χ²/ν {chi2}");
+    }
+
+    /// Magnitude only, 40 attitudes, σ = 0.1 nT and σ_c = 0.3 nT (and an attitude error,
+    /// which the fit takes up): the true C_1 upper triangular, so the convention's frame is the
+    /// truth's; over 100 draws the RMS of error/std is within 0.85–1.15 over the gains and over
+    /// the biases under the noise model, and χ²/ν averages 1 within 5 %.
+    #[test]
+    fn magnitude_only_under_a_noise_model_is_honest() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let r0 = response(&mut rng);
+        let mut gains = *r0.gains();
+        gains[0] = gains[0].upper_triangle();
+        let resp = SensorResponse::new(gains, *r0.biases()).unwrap();
+        let (g, uniform, noise) = survey_instrument(resp);
+        let poses = any_attitudes(40, &mut rng);
+        let draws = 100;
+        let (mut zg, mut zb, mut chi2) = (0.0, 0.0, 0.0);
+        for _ in 0..draws {
+            let r: Vec<[Vec3; 4]> = poses
+                .iter()
+                .map(|p| draw_survey_readings(&g, &uniform, p, &noise, &mut rng).1)
+                .collect();
+            let fit = calibrate_array_magnitude_under(&r, field().norm(), Some(&noise)).unwrap();
+            for k in 0..4 {
+                let dg = fit.gains[k] - resp.gain(k);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        if k == 0 && j < i {
+                            assert_eq!(fit.gains_std[k][(i, j)], 0.0);
+                        } else {
+                            zg += (dg[(i, j)] / fit.gains_std[k][(i, j)]).powi(2)
+                                / (33 * draws) as f64;
+                        }
+                    }
+                    let db = fit.biases[k][i] - resp.bias(k)[i];
+                    zb += (db / fit.biases_std[k][i]).powi(2) / (12 * draws) as f64;
+                }
+            }
+            let (c, dof) = fit.chi2.unwrap();
+            chi2 += c / dof as f64 / draws as f64;
+        }
+        let (zg, zb) = (zg.sqrt(), zb.sqrt());
+        assert!((0.85..1.15).contains(&zg), "gains: RMS error/std {zg}");
+        assert!((0.85..1.15).contains(&zb), "biases: RMS error/std {zb}");
+        assert!((0.95..1.05).contains(&chi2), "χ²/ν {chi2}");
     }
 
     /// Exact readings: the fit is exact; headings only (level): refused, naming the vertical;

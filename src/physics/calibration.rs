@@ -12,14 +12,15 @@
 //! Units: positions m (world), moments A·m² (world), readings T (sensor frame), row 1 in T/m
 //! (gradiometer frame). Internally residuals are scaled to nT/m and nT.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SMatrix};
 
 use super::dipole::Dipole;
 use super::dipole::FieldModel;
 use super::euler::{EulerError, SourceEstimate, euler_from_readings};
-use super::fit::{Residuals, least_squares};
+use super::fit::{Residuals, least_squares_weighted};
 use super::gradiometer::{CrossGradiometer, Pose, Readings, measured_rows};
-use super::inversion::{SourceProblem, solve};
+use super::inversion::{SourceProblem, inverse_factors};
+use super::noise::{NoiseModel, covariance_from_readings};
 use super::{MU0_OVER_4PI, Mat3, PhysicsError, Vec3, check_finite};
 
 /// Which model of the measured row 1 the fit uses.
@@ -63,7 +64,8 @@ impl Rotation {
 pub struct CalibrationResult {
     /// Δh, m.
     pub delta_h: f64,
-    /// Its standard error, m (σ from the residuals); `None` if not determined.
+    /// Its standard error, m (from the noise model when given, else σ from the residuals);
+    /// `None` if not determined.
     pub delta_h_std: Option<f64>,
     /// RMS of (measured row 1 − model row 1) at the solution, T/m.
     pub residual_rms: f64,
@@ -71,6 +73,8 @@ pub struct CalibrationResult {
     pub iterations: usize,
     pub converged: bool,
     pub model: CalibrationModel,
+    /// With a noise model: χ² of the fit and its degrees of freedom.
+    pub chi2: Option<(f64, usize)>,
 }
 
 /// Blind calibration: Δh and the source found with it.
@@ -244,6 +248,40 @@ pub fn calibrate_known_source(
     source: &Dipole,
     model: CalibrationModel,
 ) -> Result<CalibrationResult, PhysicsError> {
+    calibrate_known_source_under(h, centre, rotations, source, model, None)
+}
+
+/// W (m/nT) of each rotation's row 1 under `noise`: row 1 = D y with D = [I, 0, −I, 0]/2h of
+/// the twelve readings, so its covariance is D Σ Dᵀ (Σ of the readings, from the readings
+/// themselves), W = L⁻¹ of it in (nT/m)². `None` when a covariance is not positive definite.
+fn row1_factors(h: f64, rotations: &[Rotation], noise: &NoiseModel) -> Option<Vec<DMatrix<f64>>> {
+    let nominal = CrossGradiometer::nominal(h).ok()?;
+    rotations
+        .iter()
+        .map(|r| {
+            let sigma = covariance_from_readings(&nominal, &r.readings, noise)?.dense();
+            let d = SMatrix::<f64, 3, 12>::from_fn(|i, j| match j {
+                _ if j == i => 0.5 / h,
+                _ if j == i + 6 => -0.5 / h,
+                _ => 0.0,
+            });
+            let c = d * sigma * d.transpose() * (NT * NT);
+            let l = c.cholesky()?.l().try_inverse()?;
+            Some(DMatrix::from_column_slice(3, 3, l.as_slice()))
+        })
+        .collect()
+}
+
+/// [`calibrate_known_source`] weighted by the readings' `noise` when given (generalised least
+/// squares of row 1; Δh's standard error from it, and χ² with 3M − 1 degrees of freedom).
+pub fn calibrate_known_source_under(
+    h: f64,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    source: &Dipole,
+    model: CalibrationModel,
+    noise: Option<&NoiseModel>,
+) -> Result<CalibrationResult, PhysicsError> {
     check_dataset(h, centre, rotations)?;
     check_finite(&source.position, "source position")?;
     check_finite(&source.moment, "source moment")?;
@@ -276,7 +314,13 @@ pub fn calibrate_known_source(
         model,
         headings,
     };
-    let out = least_squares(&problem, DVector::from_element(1, 0.0), None);
+    let factors = match noise {
+        Some(n) => Some(row1_factors(h, rotations, n).ok_or(PhysicsError::InvalidSigma(n.sigma))?),
+        None => None,
+    };
+    let (out, chi2) =
+        least_squares_weighted(&problem, DVector::from_element(1, 0.0), factors.as_deref());
+    let dof = problem.n_residuals().saturating_sub(1);
     Ok(CalibrationResult {
         delta_h: out.x[0],
         delta_h_std: out.std[0],
@@ -284,7 +328,26 @@ pub fn calibrate_known_source(
         iterations: out.iterations,
         converged: out.converged,
         model,
+        chi2: chi2.map(|c| (c, dof)),
     })
+}
+
+/// W (1/nT) of each rotation's twelve readings under `noise`, Σ from the readings of
+/// `gradiometer` themselves: what whitens residuals in nT. `None` when a Σ cannot be formed.
+pub(crate) fn reading_factors(
+    gradiometer: &CrossGradiometer,
+    readings: impl Iterator<Item = Readings>,
+    noise: &NoiseModel,
+) -> Option<Vec<DMatrix<f64>>> {
+    let covs: Option<Vec<_>> = readings
+        .map(|r| covariance_from_readings(gradiometer, &r, noise))
+        .collect();
+    Some(
+        inverse_factors(&covs?)?
+            .iter()
+            .map(|w| DMatrix::from_column_slice(12, 12, w.as_slice()))
+            .collect(),
+    )
 }
 
 /// Blind calibration: fit the source (position m and moment A·m², world) and Δh (m) together
@@ -295,6 +358,18 @@ pub fn calibrate_blind(
     centre: &Vec3,
     rotations: &[Rotation],
     background: &Vec3,
+) -> Result<BlindCalibration, PhysicsError> {
+    calibrate_blind_under(h, centre, rotations, background, None)
+}
+
+/// [`calibrate_blind`] weighted by the readings' `noise` when given (generalised least squares
+/// of the raw readings; standard errors from it, χ² with 12M − 7 degrees of freedom).
+pub fn calibrate_blind_under(
+    h: f64,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    background: &Vec3,
+    noise: Option<&NoiseModel>,
 ) -> Result<BlindCalibration, PhysicsError> {
     check_dataset(h, centre, rotations)?;
     check_finite(background, "background")?;
@@ -315,7 +390,20 @@ pub fn calibrate_blind(
     let readings: Vec<Readings> = rotations.iter().map(|r| r.readings).collect();
     let problem = SourceProblem::new(&nominal, &poses, &readings, *background, true, false);
     let start = Dipole::new(start.position, start.moment);
-    let (out, source, delta_h, _) = solve(&problem, problem.start_vector(&start, 0.0), None);
+    let factors = match noise {
+        Some(n) => Some(
+            reading_factors(&nominal, readings.iter().copied(), n)
+                .ok_or(PhysicsError::InvalidSigma(n.sigma))?,
+        ),
+        None => None,
+    };
+    let (out, chi2) = least_squares_weighted(
+        &problem,
+        problem.start_vector(&start, 0.0),
+        factors.as_deref(),
+    );
+    let (source, delta_h, _) = problem.unpack(&out.x);
+    let dof = problem.n_residuals().saturating_sub(problem.n_params());
     // Row-1 residual with the fitted source, for a figure comparable with the known-source fits.
     let fitted = CrossGradiometer::with_delta_h(h, delta_h).map_err(|_| {
         PhysicsError::BadStart("blind fit diverged: |Δh| reached the half-baseline")
@@ -340,6 +428,7 @@ pub fn calibrate_blind(
             iterations: out.iterations,
             converged: out.converged,
             model: CalibrationModel::Exact,
+            chi2: chi2.map(|c| (c, dof)),
         },
         source,
         position_std: [out.std[0], out.std[1], out.std[2]],
@@ -542,6 +631,70 @@ mod tests {
         assert!((0.5..1.6).contains(&z_rms), "error/std RMS {z_rms}");
         let per_dof = chi2 / (3 * seeds) as f64;
         assert!((0.4..1.8).contains(&per_dof), "source χ²/dof {per_dof}");
+    }
+
+    /// The paper's 12 headings at (20, 20, 100) m in the Earth's field, Δh = 5 mm, σ = 1 pT,
+    /// σ_c = 10 pT and the reported attitude 0.01° off (`Pose::turned`; its lever arm and turn
+    /// of the tensor move row 1 by ~10 pT/m, ten times the white noise): over 200 draws, under
+    /// the noise model, the RMS of error/std of Δh is within 0.85–1.2 for the known-source fit
+    /// and for the blind one (its source position's too), and χ²/ν averages 1 within 10 %.
+    #[test]
+    fn delta_h_under_the_whole_noise_model_is_honest() {
+        use crate::physics::noise::{NoiseModel, draw_rotation};
+        use rand::SeedableRng;
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let earth = Vec3::new(21_000e-9, 1_500e-9, -44_000e-9);
+        let g = CrossGradiometer::with_delta_h(0.5, 0.005).unwrap();
+        let model = FieldModel {
+            dipoles: vec![source()],
+            background: earth,
+        };
+        let noise = NoiseModel {
+            sigma: 1e-12,
+            sigma_common: 10e-12,
+            attitude_sigma: 0.01f64.to_radians(),
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let draws = 200;
+        let (mut known, mut blind, mut position, mut chi2) = (0.0, 0.0, 0.0, 0.0);
+        for _ in 0..draws {
+            let data: Vec<Rotation> = paper_headings()
+                .iter()
+                .map(|&hd| draw_rotation(&g, &model, &Pose::new(centre, hd), &noise, &mut rng))
+                .collect();
+            let k = calibrate_known_source_under(
+                0.5,
+                &centre,
+                &data,
+                &source(),
+                CalibrationModel::Exact,
+                Some(&noise),
+            )
+            .unwrap();
+            known += ((k.delta_h - 0.005) / k.delta_h_std.unwrap()).powi(2) / draws as f64;
+            let (c, dof) = k.chi2.unwrap();
+            chi2 += c / dof as f64 / (2 * draws) as f64;
+            let b = calibrate_blind_under(0.5, &centre, &data, &earth, Some(&noise)).unwrap();
+            let e = b.calibration.delta_h - 0.005;
+            blind += (e / b.calibration.delta_h_std.unwrap()).powi(2) / draws as f64;
+            for i in 0..3 {
+                let d = b.source.position[i] - source().position[i];
+                position += (d / b.position_std[i].unwrap()).powi(2) / (3 * draws) as f64;
+            }
+            let (c, dof) = b.calibration.chi2.unwrap();
+            chi2 += c / dof as f64 / (2 * draws) as f64;
+        }
+        let (known, blind, position) = (known.sqrt(), blind.sqrt(), position.sqrt());
+        assert!(
+            (0.85..1.2).contains(&known),
+            "known source: RMS error/std {known}"
+        );
+        assert!((0.85..1.2).contains(&blind), "blind: RMS error/std {blind}");
+        assert!(
+            (0.85..1.2).contains(&position),
+            "blind position: {position}"
+        );
+        assert!((0.9..1.1).contains(&chi2), "χ²/ν {chi2}");
     }
 
     #[test]

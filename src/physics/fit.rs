@@ -19,6 +19,72 @@ pub(crate) trait Residuals {
     fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>);
 }
 
+/// `inner`'s residuals whitened block by block: rows b·i .. b·i + b by `factors[i]` (b × b,
+/// W_i Σ_i W_iᵀ = I for Σ_i the covariance of that block in the residuals' units). Least
+/// squares on it is generalised least squares, its residuals have unit variance (give σ = 1),
+/// and the square of their norm is χ².
+pub(crate) struct Whitened<'a, R: Residuals> {
+    pub inner: &'a R,
+    pub factors: &'a [DMatrix<f64>],
+}
+
+impl<R: Residuals> Residuals for Whitened<'_, R> {
+    fn n_params(&self) -> usize {
+        self.inner.n_params()
+    }
+    fn n_residuals(&self) -> usize {
+        self.inner.n_residuals()
+    }
+    fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
+        self.inner.residuals(x, out);
+        let mut row = 0;
+        for w in self.factors {
+            let b = w.nrows();
+            let block = w * out.rows(row, b);
+            out.rows_mut(row, b).copy_from(&block);
+            row += b;
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
+        self.inner.jacobian(x, jac);
+        let mut row = 0;
+        for w in self.factors {
+            let b = w.nrows();
+            let block = w * jac.rows(row, b);
+            jac.rows_mut(row, b).copy_from(&block);
+            row += b;
+        }
+    }
+}
+
+/// Minimise `model`'s residuals whitened by `factors` when given (generalised least squares,
+/// σ = 1 in them), as they are otherwise (σ from the residuals). The outcome's `residual_rms`
+/// is of the residuals as `model` gives them; the second value is χ² = ‖W r‖² (with
+/// `factors`).
+pub(crate) fn least_squares_weighted<R: Residuals>(
+    model: &R,
+    x0: DVector<f64>,
+    factors: Option<&[DMatrix<f64>]>,
+) -> (FitOutcome, Option<f64>) {
+    let Some(factors) = factors else {
+        return (least_squares(model, x0, None), None);
+    };
+    let mut out = least_squares(
+        &Whitened {
+            inner: model,
+            factors,
+        },
+        x0,
+        Some(1.0),
+    );
+    let m = model.n_residuals();
+    let chi2 = out.residual_rms.powi(2) * m as f64;
+    let mut r = DVector::zeros(m);
+    model.residuals(&out.x, &mut r);
+    out.residual_rms = (r.norm_squared() / m.max(1) as f64).sqrt();
+    (out, Some(chi2))
+}
+
 struct Problem<'a, R: Residuals> {
     model: &'a R,
     x: DVector<f64>,

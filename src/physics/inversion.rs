@@ -223,7 +223,7 @@ impl<'a> SourceProblem<'a> {
         6 + usize::from(self.fit_delta_h)
     }
 
-    fn unpack(&self, x: &DVector<f64>) -> (Dipole, f64, Vec3) {
+    pub(crate) fn unpack(&self, x: &DVector<f64>) -> (Dipole, f64, Vec3) {
         let d = Dipole::new(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]));
         let dh = if self.fit_delta_h { x[6] } else { 0.0 };
         let bg = if self.fit_background {
@@ -330,17 +330,6 @@ impl Residuals for SourceProblem<'_> {
             }
         }
     }
-}
-
-/// Solve a [`SourceProblem`] from `x0`; σ (T) per reading axis if known.
-pub(crate) fn solve(
-    problem: &SourceProblem<'_>,
-    x0: DVector<f64>,
-    sigma: Option<f64>,
-) -> (FitOutcome, Dipole, f64, Vec3) {
-    let out = least_squares(problem, x0, sigma.map(|s| s * NT));
-    let (d, dh, bg) = problem.unpack(&out.x);
-    (out, d, dh, bg)
 }
 
 /// Solve `problem` from `x0` weighted by `weights`, into the fit's answer.

@@ -32,6 +32,7 @@
 //! - [`window`]: tensor Euler with a base level (and drift) over a sliding window of samples,
 //!   in O(1) a sample.
 
+pub mod align;
 pub mod array;
 pub mod calibration;
 pub mod degrees;

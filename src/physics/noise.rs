@@ -24,7 +24,8 @@
 use nalgebra::{Cholesky, SMatrix, SVector, U6};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use super::{CrossGradiometer, FieldModel, Mat3, PhysicsError, Pose, Vec3};
+use super::gradiometer::tensor_from_readings;
+use super::{CrossGradiometer, FieldModel, Mat3, PhysicsError, Pose, Readings, Vec3};
 
 /// Twelve readings s1..s4 (x, y, z each), T, sensor frame.
 pub type Vec12 = SVector<f64, 12>;
@@ -97,6 +98,33 @@ pub fn attitude_jacobian_at(
     let sensors: [Vec3; 4] = std::array::from_fn(|k| gradiometer.sensor_position(k));
     let gains = gradiometer.response().map(|resp| resp.gains());
     Ok(attitude_jacobian(&fields, &gradients, &sensors, gains))
+}
+
+/// Σ of one sample's (or rotation's) twelve readings under `noise`, the attitude term from what
+/// the sensors saw (`seen`: T, the response undone, gradiometer frame) and the tensor there
+/// (`tensor`, T/m, gradiometer frame). `None` as [`SampleCovariance::new`].
+pub fn covariance_seen(
+    gradiometer: &CrossGradiometer,
+    seen: &Readings,
+    tensor: &Mat3,
+    noise: &NoiseModel,
+) -> Option<SampleCovariance> {
+    let sensors: [Vec3; 4] = std::array::from_fn(|k| gradiometer.sensor_position(k));
+    let gains = gradiometer.response().map(|r| r.gains());
+    let jacobian = attitude_jacobian(seen, &[*tensor; 4], &sensors, gains);
+    SampleCovariance::new(noise, &jacobian)
+}
+
+/// [`covariance_seen`] from the readings alone (T, sensor frame): the response undone, the
+/// tensor of their differences on the nominal cross (Eq 4).
+pub fn covariance_from_readings(
+    gradiometer: &CrossGradiometer,
+    readings: &Readings,
+    noise: &NoiseModel,
+) -> Option<SampleCovariance> {
+    let seen = gradiometer.undo_response(readings);
+    let tensor = tensor_from_readings(&seen, gradiometer.half_baseline());
+    covariance_seen(gradiometer, &seen, &tensor, noise)
 }
 
 /// One sample's Σ (T², over the twelve readings) in the form σ² I + U Uᵀ, with what Woodbury
@@ -174,6 +202,52 @@ pub fn chi2_p_value(chi2: f64, dof: usize) -> Option<f64> {
     }
     let d = ChiSquared::new(dof as f64).ok()?;
     Some(d.sf(chi2))
+}
+
+/// Readings as a real survey draws them, for tests: `gradiometer` at the true `pose` in
+/// `model`'s field with white noise σ on every axis and a common-mode draw σ_c shared by the
+/// four sensors, and the attitude reported turned by δ ~ N(0, σ_att²) per axis
+/// ([`Pose::turned`]). Returns the reported pose and the readings (T, sensor frame).
+#[cfg(test)]
+pub(crate) fn draw_survey_readings(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+    noise: &NoiseModel,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> (Pose, Readings) {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut gauss = |s: f64| {
+        Vec3::from_fn(|_, _| {
+            let z: f64 = StandardNormal.sample(rng);
+            s * z
+        })
+    };
+    let clean = gradiometer
+        .readings(model, pose)
+        .expect("a pose away from the sources");
+    let common = gauss(noise.sigma_common);
+    let readings = clean.map(|r| r + common + gauss(noise.sigma));
+    (pose.turned(&gauss(noise.attitude_sigma)), readings)
+}
+
+/// [`draw_survey_readings`] as one rotation of a calibration's dataset: the reported attitude
+/// and the readings.
+#[cfg(test)]
+pub(crate) fn draw_rotation(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+    noise: &NoiseModel,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> super::Rotation {
+    let (seen, readings) = draw_survey_readings(gradiometer, model, pose, noise, rng);
+    super::Rotation {
+        heading_deg: seen.heading_deg,
+        roll_deg: seen.roll_deg,
+        pitch_deg: seen.pitch_deg,
+        readings,
+    }
 }
 
 #[cfg(test)]

@@ -14,9 +14,11 @@
 use nalgebra::{DMatrix, DVector, SMatrix};
 
 use super::calibration::Rotation;
+use super::calibration::reading_factors;
 use super::dipole::Dipole;
 use super::euler::{OffsetHandling, localize_euler};
-use super::fit::{Residuals, least_squares};
+use super::fit::{Residuals, least_squares_weighted};
+use super::noise::NoiseModel;
 use super::{CrossGradiometer, Mat3, PhysicsError, Vec3, check_finite};
 
 /// What the offsets fit found.
@@ -25,7 +27,8 @@ pub struct OffsetsCalibration {
     /// δ_1..δ_4, m, gradiometer frame; `None` when the data leave some combination
     /// undetermined (see `undetermined`).
     pub offsets: Option<[Vec3; 4]>,
-    /// Their standard errors, m (σ from the residuals).
+    /// Their standard errors, m (from the noise model when given, else σ from the
+    /// residuals).
     pub offsets_std: Option<[Vec3; 4]>,
     /// The number of independent combinations of the twelve offsets the data determine.
     pub rank: usize,
@@ -38,6 +41,8 @@ pub struct OffsetsCalibration {
     pub residual_rms: f64,
     pub iterations: usize,
     pub converged: bool,
+    /// With a noise model: χ² of the fit and its degrees of freedom.
+    pub chi2: Option<(f64, usize)>,
 }
 
 const NT: f64 = 1e9;
@@ -120,6 +125,19 @@ pub fn calibrate_offsets(
     source: Option<&Dipole>,
     background: &Vec3,
 ) -> Result<OffsetsCalibration, PhysicsError> {
+    calibrate_offsets_under(gradiometer, centre, rotations, source, background, None)
+}
+
+/// [`calibrate_offsets`] weighted by the readings' `noise` when given (generalised least
+/// squares; the standard errors from it, and χ²).
+pub fn calibrate_offsets_under(
+    gradiometer: &CrossGradiometer,
+    centre: &Vec3,
+    rotations: &[Rotation],
+    source: Option<&Dipole>,
+    background: &Vec3,
+    noise: Option<&NoiseModel>,
+) -> Result<OffsetsCalibration, PhysicsError> {
     check_finite(centre, "station position")?;
     check_finite(background, "background")?;
     let unknowns = 12 + if source.is_some() { 0 } else { 6 };
@@ -201,7 +219,15 @@ pub fn calibrate_offsets(
             x0[15 + i] = start.moment[i];
         }
     }
-    let out = least_squares(&problem, x0, None);
+    let factors = match noise {
+        Some(n) => Some(
+            reading_factors(&nominal, rotations.iter().map(|r| r.readings), n)
+                .ok_or(PhysicsError::InvalidSigma(n.sigma))?,
+        ),
+        None => None,
+    };
+    let (out, chi2) = least_squares_weighted(&problem, x0, factors.as_deref());
+    let dof = problem.n_residuals().saturating_sub(problem.n_params());
     let (d, s) = problem.unpack(&out.x);
     // The rank and null directions of the Jacobian at the solution, columns scaled.
     let mut jac = DMatrix::zeros(problem.n_residuals(), problem.n_params());
@@ -249,6 +275,7 @@ pub fn calibrate_offsets(
         residual_rms: out.residual_rms / NT,
         iterations: out.iterations,
         converged: out.converged,
+        chi2: chi2.map(|c| (c, dof)),
     })
 }
 
@@ -321,6 +348,57 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    /// 12 tilted attitudes at (20, 20, 100) m in the Earth's field, σ = 1 pT, σ_c = 10 pT and
+    /// the reported attitudes 0.01° off (8 nT on every reading, the same on the four sensors,
+    /// and ~10 pT of lever arm): over 200 draws under the noise model the RMS of error/std
+    /// over the twelve offsets is within 0.85–1.2 and χ²/ν averages 1 within 5 %.
+    #[test]
+    fn the_offsets_under_the_whole_noise_model_are_honest() {
+        use crate::physics::noise::{NoiseModel, draw_rotation};
+        use rand::SeedableRng;
+        let bg = Vec3::new(2e-5, -3e-6, 4.5e-5);
+        let scene = FieldModel {
+            dipoles: vec![source()],
+            background: bg,
+        };
+        let centre = Vec3::new(20.0, 20.0, 100.0);
+        let noise = NoiseModel {
+            sigma: 1e-12,
+            sigma_common: 10e-12,
+            attitude_sigma: 0.01f64.to_radians(),
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+        let poses = tilted(12);
+        let draws = 200;
+        let (mut z, mut chi2) = (0.0, 0.0);
+        for _ in 0..draws {
+            let data: Vec<Rotation> = poses
+                .iter()
+                .map(|p| draw_rotation(&real(), &scene, p, &noise, &mut rng))
+                .collect();
+            let fit = calibrate_offsets_under(
+                &real(),
+                &centre,
+                &data,
+                Some(&source()),
+                &bg,
+                Some(&noise),
+            )
+            .unwrap();
+            let (d, std) = (fit.offsets.unwrap(), fit.offsets_std.unwrap());
+            for k in 0..4 {
+                for i in 0..3 {
+                    z += ((d[k][i] - offsets()[k][i]) / std[k][i]).powi(2) / (12 * draws) as f64;
+                }
+            }
+            let (c, dof) = fit.chi2.unwrap();
+            chi2 += c / dof as f64 / draws as f64;
+        }
+        let z = z.sqrt();
+        assert!((0.85..1.2).contains(&z), "RMS error/std {z}");
+        assert!((0.95..1.05).contains(&chi2), "χ²/ν {chi2}");
     }
 
     /// 12 tilted attitudes at (20, 20, 100) m, 1 pT: every δ within 5×10⁻⁵ m, and the errors

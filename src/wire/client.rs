@@ -7,10 +7,10 @@ use super::decode::Reader;
 use super::{pv, pvo};
 use crate::jobs::SourceFit;
 use crate::jobs::calibrate::{CalibrateResponse, Model};
-use crate::jobs::localize::{JointFit, LocalizeResponse};
+use crate::jobs::localize::{JointFit, LocalizeResponse, NoiseEstimate};
 use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
-use crate::jobs::{Diagnostics, Estimate, GradiometerSpec, V3};
+use crate::jobs::{Diagnostics, Estimate, GainsFrame, GradiometerSpec, V3};
 use crate::wire::pb;
 
 fn v(p: &Option<pb::Vec3>) -> Option<V3> {
@@ -106,6 +106,11 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
         LocalizeResponse {
             estimates: p.estimates.iter().map(estimate_from_proto).collect(),
             estimate_columns: p.estimate_columns,
+            noise_estimate: p.noise_estimate.map(|n| NoiseEstimate {
+                sigma_nt: n.sigma_nt,
+                dof: n.dof,
+                estimates: n.estimates,
+            }),
             joint: p.joint.map(|j| JointFit {
                 source: SourceFit {
                     source_position_m: v0(&j.source_position_m),
@@ -154,6 +159,7 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
             Ok(pb::CalibrationModel::Array) => Model::Array,
             Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
+            Ok(pb::CalibrationModel::Align) => Model::Align,
             _ => Model::Exact,
         };
         let delta_h = matches!(model, Model::Exact | Model::Linearized);
@@ -190,6 +196,16 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             gradiometer: p.gradiometer.as_ref().map(gradiometer_from_proto),
             convention: p.convention,
             background_held_nt: v(&p.background_held_nt),
+            gains_frame: match pb::GainsFrame::try_from(p.gains_frame) {
+                Ok(pb::GainsFrame::Gradiometer) => Some(GainsFrame::Gradiometer),
+                Ok(pb::GainsFrame::Sensor1) => Some(GainsFrame::Sensor1),
+                _ => None,
+            },
+            alignment_deg: v(&p.alignment_deg),
+            alignment_std_deg: v(&p.alignment_std_deg),
+            chi2: p.chi2,
+            dof: p.dof,
+            p_value: p.p_value,
         }
     }
 }
@@ -422,6 +438,7 @@ pub mod request {
             background_nt: pvo(&r.background_nt),
             field_nt: pvo(&r.field_nt),
             field_magnitude_nt: r.field_magnitude_nt,
+            noise: r.noise.as_ref().map(noise),
         }
     }
 }

@@ -10,7 +10,7 @@ use crate::jobs::localize::{
 };
 use crate::jobs::simulate::{LineSpec, LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::spec::LineId;
-use crate::jobs::{DipoleSpec, GradiometerSpec, JobError, SampleSpec, V3};
+use crate::jobs::{DipoleSpec, GainsFrame, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
 use crate::wire::pb::localize_request::Input;
 use crate::wire::pb::localize_stream_request::Kind;
@@ -97,6 +97,18 @@ impl Reader {
             sensor_offsets_m,
             sensor_gains: sensor_gains.map(Box::new),
             sensor_biases_nt: sensor_biases_nt.map(Box::new),
+            gains_frame: match pb::GainsFrame::try_from(g.gains_frame) {
+                Ok(pb::GainsFrame::Unspecified) => None,
+                Ok(pb::GainsFrame::Gradiometer) => Some(GainsFrame::Gradiometer),
+                Ok(pb::GainsFrame::Sensor1) => Some(GainsFrame::Sensor1),
+                Err(_) => {
+                    self.fail(
+                        format!("{pointer}/gains_frame"),
+                        "must be GAINS_FRAME_GRADIOMETER or GAINS_FRAME_SENSOR_1 (or unset)",
+                    );
+                    None
+                }
+            },
         }
     }
 
@@ -357,10 +369,12 @@ impl FromProto for CalibrateRequest {
             Ok(pb::CalibrationModel::Linearized) => Model::Linearized,
             Ok(pb::CalibrationModel::Array) => Model::Array,
             Ok(pb::CalibrationModel::Offsets) => Model::Offsets,
+            Ok(pb::CalibrationModel::Align) => Model::Align,
             Err(_) => {
                 s.fail(
                     "/model".into(),
-                    "must be CALIBRATION_MODEL_EXACT, _LINEARIZED, _ARRAY or _OFFSETS (or unset)",
+                    "must be CALIBRATION_MODEL_EXACT, _LINEARIZED, _ARRAY, _OFFSETS or _ALIGN \
+                     (or unset)",
                 );
                 Model::Exact
             }
@@ -374,6 +388,7 @@ impl FromProto for CalibrateRequest {
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
             field_nt: p.field_nt.map(|b| [b.x, b.y, b.z]),
             field_magnitude_nt: p.field_magnitude_nt,
+            noise: p.noise.as_ref().map(noise_model),
         };
         s.finish("invalid calibrate request", req)
     }

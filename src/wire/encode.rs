@@ -3,7 +3,7 @@
 
 use super::{ToProto, pv, pvo};
 use crate::jobs::calibrate::CalibrateResponse;
-use crate::jobs::localize::LocalizeResponse;
+use crate::jobs::localize::{LocalizeResponse, NoiseEstimate};
 use crate::jobs::simulate::SimulateResponse;
 use crate::jobs::spec::M3;
 use crate::jobs::{Estimate, GradiometerSpec, V3};
@@ -34,6 +34,7 @@ pub(crate) fn gradiometer(g: &GradiometerSpec) -> pb::Gradiometer {
             .as_deref()
             .map(|b| b.iter().map(pv).collect())
             .unwrap_or_default(),
+        gains_frame: pb::GainsFrame::from(g.gains_frame) as i32,
     }
 }
 
@@ -141,6 +142,7 @@ impl ToProto for LocalizeResponse {
                 p_value: j.p_value,
                 message: j.message.clone(),
             }),
+            noise_estimate: self.noise_estimate.as_ref().map(noise_estimate),
         }
     }
 
@@ -152,10 +154,15 @@ impl ToProto for LocalizeResponse {
         }
     }
 
-    /// Fields 1 and 2 encoded, then the columns (field 3) as they are: prost's field order,
-    /// so the bytes are `encode_to_vec`'s (tests in `http::body`). Estimates sent as messages
-    /// are encoded one by one as they are made, never collected into a second Vec.
+    /// Fields 1 and 2 encoded, then the columns (field 3) as they are, then field 4: prost's
+    /// field order, so the bytes are `encode_to_vec`'s (tests in `http::body`). Estimates sent
+    /// as messages are encoded one by one as they are made, never collected into a second Vec.
     fn proto_chunks(mut self) -> Vec<bytes::Bytes> {
+        let pooled = self.noise_estimate.take().map(|n| {
+            let mut buf = Vec::with_capacity(32);
+            prost::encoding::message::encode(4, &noise_estimate(&n), &mut buf);
+            bytes::Bytes::from(buf)
+        });
         let Some(columns) = self.estimate_columns.take() else {
             let mut buf = Vec::with_capacity(self.estimates.len() * 160 + 256);
             for e in &self.estimates {
@@ -165,15 +172,28 @@ impl ToProto for LocalizeResponse {
                 estimates: Vec::new(),
                 estimate_columns: None,
                 joint: self.joint.take(),
+                noise_estimate: None,
             };
             if let Some(j) = joint.to_proto().joint {
                 prost::encoding::message::encode(2, &j, &mut buf);
             }
-            return vec![bytes::Bytes::from(buf)];
+            return std::iter::once(bytes::Bytes::from(buf))
+                .chain(pooled)
+                .collect();
         };
         let mut out = vec![bytes::Bytes::from(self.to_proto().encode_to_vec())];
         columns.into_field_chunks(3, &mut out);
+        out.extend(pooled);
         out
+    }
+}
+
+/// A pooled σ as its message.
+pub(crate) fn noise_estimate(n: &NoiseEstimate) -> pb::NoiseEstimate {
+    pb::NoiseEstimate {
+        sigma_nt: n.sigma_nt,
+        dof: n.dof,
+        estimates: n.estimates,
     }
 }
 
@@ -226,6 +246,12 @@ impl ToProto for CalibrateResponse {
             gradiometer: self.gradiometer.as_ref().map(gradiometer),
             convention: self.convention.clone(),
             background_held_nt: pvo(&self.background_held_nt),
+            gains_frame: pb::GainsFrame::from(self.gains_frame) as i32,
+            alignment_deg: pvo(&self.alignment_deg),
+            alignment_std_deg: pvo(&self.alignment_std_deg),
+            chi2: self.chi2,
+            dof: self.dof,
+            p_value: self.p_value,
         }
     }
 }

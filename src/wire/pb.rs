@@ -7,9 +7,9 @@ tonic::include_proto!("magtensor.v1");
 /// The encoded `FileDescriptorSet` of `magtensor.v1`, for reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("magtensor_descriptor");
 
-use crate::jobs::Status;
 use crate::jobs::calibrate::Model;
 use crate::jobs::localize::Method as JobMethod;
+use crate::jobs::{GainsFrame as JobGainsFrame, Status};
 
 impl From<Status> for EstimateStatus {
     fn from(s: Status) -> Self {
@@ -37,6 +37,16 @@ impl EstimateStatus {
     }
 }
 
+impl From<Option<JobGainsFrame>> for GainsFrame {
+    fn from(f: Option<JobGainsFrame>) -> Self {
+        match f {
+            None => GainsFrame::Unspecified,
+            Some(JobGainsFrame::Gradiometer) => GainsFrame::Gradiometer,
+            Some(JobGainsFrame::Sensor1) => GainsFrame::Sensor1,
+        }
+    }
+}
+
 impl From<JobMethod> for Method {
     fn from(m: JobMethod) -> Self {
         match m {
@@ -55,6 +65,7 @@ impl From<Model> for CalibrationModel {
             Model::Linearized => CalibrationModel::Linearized,
             Model::Array => CalibrationModel::Array,
             Model::Offsets => CalibrationModel::Offsets,
+            Model::Align => CalibrationModel::Align,
         }
     }
 }

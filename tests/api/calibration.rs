@@ -5,9 +5,9 @@
 //! come from `simulate`.
 use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model, RotationSpec};
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::{LocalizeResponse, Method, NoiseModelSpec};
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
-use magtensor::jobs::{GradiometerSpec, Status};
+use magtensor::jobs::{GainsFrame, GradiometerSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -95,6 +95,7 @@ fn array_request(rotations: Vec<RotationSpec>) -> CalibrateRequest {
         background_nt: None,
         field_nt: Some(field_nt()),
         field_magnitude_nt: None,
+        noise: None,
     }
 }
 
@@ -142,6 +143,28 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
         .into_inner()
         .into();
     assert_eq!(grpc_out, out);
+    assert!(out.chi2.is_none() && out.gains_frame == Some(GainsFrame::Gradiometer));
+    // With the noise model: generalised least squares, χ² with 12·24 − 48 degrees of freedom,
+    // the same over protobuf.
+    let weighted = CalibrateRequest {
+        noise: Some(NoiseModelSpec {
+            sigma_nt: 0.1,
+            sigma_common_nt: None,
+            attitude_sigma_deg: None,
+        }),
+        ..req
+    };
+    let w = calibrate(&app, &weighted).await;
+    assert_eq!(w.dof, Some(240));
+    let p = w.p_value.unwrap();
+    assert!(p > 1e-3 && p < 1.0, "p = {p}");
+    let std = w.sensor_gains_std.as_ref().unwrap();
+    assert!(std[1][2][0] > 0.0 && std[1][2][0] < 5e-5);
+    let pb_w: CalibrateResponse = app
+        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(&weighted))
+        .await
+        .into();
+    assert_eq!(pb_w, w);
 }
 
 /// Magnitude only, 60 attitudes over every orientation, σ = 0.1 nT: C_kC_kᵀ and C_jC_1⁻¹
@@ -205,6 +228,7 @@ fn offsets_gradiometer() -> GradiometerSpec {
         ]),
         sensor_gains: Some(Box::new(true_gains())),
         sensor_biases_nt: Some(Box::new(true_biases())),
+        gains_frame: None,
     }
 }
 
@@ -266,6 +290,7 @@ async fn the_offsets_of_every_sensor_come_back_and_feed_localize() {
         background_nt: Some(field_nt()),
         field_nt: None,
         field_magnitude_nt: None,
+        noise: None,
     };
     let out = calibrate(&app, &req).await;
     assert_eq!(out.rank, Some(12));
@@ -400,4 +425,170 @@ async fn calibrations_the_data_cannot_support_are_refused() {
         json!([[0.001, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]);
     let (at, _) = refuse(off).await;
     assert_eq!(at, ["/gradiometer/sensor_offsets_m", "/position_m"]);
+}
+
+/// The magnitude-only calibration's gains are in sensor 1's frame, and the answer says so;
+/// localize refuses them with a known background (the leak would be hundreds of nT here);
+/// `align`, from 20 tilted attitudes in the known field, turns them into the gradiometer frame:
+/// the true gains within 10⁻⁵, the rotation's standard errors against its error from the
+/// truth, the same answer over protobuf and gRPC; the aligned gradiometer then localises a
+/// survey with the Earth's field in it to centimetres, where the unaligned gains, their frame
+/// left unsaid, miss by metres.
+#[tokio::test]
+async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() {
+    let app = spawn_app().await;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let attitudes: Vec<[f64; 3]> = (0..60)
+        .map(|_| {
+            [
+                rng.random_range(-180.0..180.0),
+                rng.random_range(-1.0..1.0f64).asin().to_degrees(),
+                rng.random_range(-180.0..180.0),
+            ]
+        })
+        .collect();
+    let mut req = array_request(uniform_rotations(&attitudes, 0.1, 6));
+    req.field_nt = None;
+    let f = field_nt();
+    req.field_magnitude_nt = Some((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+    let mag = calibrate(&app, &req).await;
+    assert_eq!(mag.gains_frame, Some(GainsFrame::Sensor1));
+    let unaligned = mag.gradiometer.clone().unwrap();
+    assert_eq!(unaligned.gains_frame, Some(GainsFrame::Sensor1));
+
+    // A survey of the true instrument in the Earth's field, tilted stations near the source.
+    let line: Vec<StationSpec> = (0..8)
+        .map(|i| StationSpec {
+            position_m: [-80.0 + 20.0 * i as f64, 20.0, 100.0],
+            heading_deg: None,
+            attitude_deg: Some([5.0 * i as f64, -3.0, 10.0 * i as f64]),
+        })
+        .collect();
+    let mut survey = offsets_dataset(line);
+    survey.gradiometer.sensor_offsets_m = None;
+    survey.noise = None;
+    let sim = simulate(&app, &survey).await;
+    let known = |g: GradiometerSpec| {
+        let mut loc = localize_request(samples_of(&sim), g, Method::Nonlinear, false);
+        loc.background = None;
+        loc.background_nt = Some(field_nt());
+        loc
+    };
+    let resp = app
+        .post_json("/v1/localize", &known(unaligned.clone()))
+        .await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/gradiometer/gains_frame"]);
+    assert!(body.to_string().contains("model align"), "{body}");
+
+    // Align from 20 tilted attitudes with the field known.
+    let align_req = CalibrateRequest {
+        gradiometer: unaligned.clone(),
+        model: Model::Align,
+        noise: Some(NoiseModelSpec {
+            sigma_nt: 0.1,
+            sigma_common_nt: None,
+            attitude_sigma_deg: None,
+        }),
+        ..array_request(uniform_rotations(&tilted_attitudes(20, 8), 0.1, 9))
+    };
+    let out = calibrate(&app, &align_req).await;
+    assert_eq!(out.model, Model::Align);
+    assert_eq!(out.gains_frame, Some(GainsFrame::Gradiometer));
+    assert_eq!(out.dof, Some(57));
+    let g = out.gradiometer.clone().unwrap();
+    assert_eq!(g.gains_frame, None);
+    let aligned = g.sensor_gains.as_deref().unwrap();
+    for (k, (c, t)) in aligned.iter().zip(true_gains()).enumerate() {
+        let e = (m3(c) - m3(&t)).abs().max();
+        assert!(e < 1e-5, "aligned C{k} off by {e}");
+    }
+    // The truth's rotation: Q = C_1⁻¹ C_1,true, the magnitude fit's sensor-1 gain undone.
+    let q = m3(&mag.sensor_gains.as_ref().unwrap()[0])
+        .try_inverse()
+        .unwrap()
+        * m3(&true_gains()[0]);
+    let q = nalgebra::Rotation3::from_matrix(&q);
+    let found =
+        nalgebra::Rotation3::new(Vector3::from(out.alignment_deg.unwrap()).map(f64::to_radians));
+    let std = out.alignment_std_deg.unwrap();
+    let e = (q.inverse() * found).scaled_axis().map(f64::to_degrees);
+    assert!(
+        q.angle().to_degrees() > 0.1,
+        "the convention turned by {q:?}"
+    );
+    for i in 0..3 {
+        assert!(std[i] > 0.0 && std[i] < 1e-4, "std {std:?}");
+        assert!(e[i].abs() < 5.0 * std[i] + 1e-6, "error {e:?} std {std:?}");
+    }
+    let pb_out: CalibrateResponse = app
+        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(&align_req))
+        .await
+        .into();
+    assert_eq!(pb_out, out);
+    let grpc_out: CalibrateResponse = app
+        .grpc()
+        .await
+        .calibrate(request::calibrate(&align_req))
+        .await
+        .unwrap()
+        .into_inner()
+        .into();
+    assert_eq!(grpc_out, out);
+
+    // Aligned: centimetres; the same gains with their frame left unsaid: metres.
+    let error = |est: LocalizeResponse| {
+        est.estimates
+            .iter()
+            .map(|e| norm(&e.source_position_m.unwrap(), &[0.0; 3]))
+            .fold(0.0, f64::max)
+    };
+    let est: LocalizeResponse = app
+        .post_json("/v1/localize", &known(g))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let good = error(est);
+    let mut unsaid = unaligned;
+    unsaid.gains_frame = None;
+    let est: LocalizeResponse = app
+        .post_json("/v1/localize", &known(unsaid))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let bad = error(est);
+    assert!(
+        good < 0.5 && bad > 10.0 * good,
+        "aligned {good} m, unaligned {bad} m"
+    );
+
+    // Align refuses what cannot give a rotation.
+    let refuse = |body: serde_json::Value| {
+        let app = &app;
+        async move {
+            let resp = app.post_json("/v1/calibrate", &body).await;
+            assert_eq!(resp.status(), 422);
+            let body: serde_json::Value = resp.json().await.unwrap();
+            (problem_pointers(&body), body.to_string())
+        }
+    };
+    let mut bad = serde_json::to_value(&align_req).unwrap();
+    bad.as_object_mut().unwrap().remove("field_nt");
+    bad["rotations"][2]
+        .as_object_mut()
+        .unwrap()
+        .remove("attitude_deg");
+    bad["background_nt"] = json!([0, 0, 0]);
+    let (at, _) = refuse(bad).await;
+    assert_eq!(at, ["/rotations/2", "/field_nt", "/background_nt"]);
+    let mut same = align_req.clone();
+    for r in &mut same.rotations {
+        r.attitude_deg = Some([10.0, 0.0, 0.0]);
+    }
+    let (at, text) = refuse(serde_json::to_value(&same).unwrap()).await;
+    assert_eq!(at, ["/rotations"]);
+    assert!(text.contains("not along the field"), "{text}");
 }

@@ -710,6 +710,95 @@ async fn simulate_writes_the_csv_that_localize_reads() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A survey of two lines with the Earth's field drifting: `simulate --output survey.csv` writes
+/// each sample's `line` and `time_s`, and `localize --method window` on that file (one job: a
+/// window needs its neighbours) answers what the server answers for the same samples as
+/// objects, the background of each window in its `background_*` columns.
+#[tokio::test]
+async fn a_csv_survey_with_lines_and_times_is_localised_by_window() {
+    let app = spawn_app().await;
+    let dir = scratch("window");
+    let request = dir.join("survey.json");
+    let body = serde_json::json!({
+        "gradiometer": {"half_baseline_m": 0.5},
+        "source": {"position_m": [0, 0, 0], "moment_am2": [4.5e7, 1e5, 1e6]},
+        "lines": {"start_m": [-300, -20, 100], "end_m": [300, -20, 100], "count": 2,
+                  "spacing_m": 40, "points": 31},
+        "speed_m_s": 5,
+        "background_nt": [21000, 1500, -44000],
+        "background_drift_nt_per_s": [0.01, -0.005, 0.002],
+        "noise": {"sigma_nt": 0.01, "seed": 3},
+        "skip_estimates": true
+    });
+    std::fs::write(&request, serde_json::to_vec(&body).unwrap()).unwrap();
+    let survey = dir.join("survey.csv");
+    let out = run(
+        args(&[
+            "simulate",
+            "--input",
+            request.to_str().unwrap(),
+            "--output",
+            survey.to_str().unwrap(),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (header, rows_in) = rows(&std::fs::read(&survey).unwrap());
+    assert_eq!(header[header.len() - 2..], ["line", "time_s"]);
+    assert_eq!(rows_in.len(), 62);
+    let sim: magtensor::jobs::simulate::SimulateResponse = app
+        .post_json("/v1/simulate", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(rows_in[31][header.len() - 2], "1");
+    assert_eq!(
+        rows_in[31][header.len() - 1].parse::<f64>().unwrap(),
+        sim.samples[31].time_s.unwrap()
+    );
+    let mut req = localize_request(
+        samples_of(&sim),
+        nominal_gradiometer(),
+        Method::Window,
+        false,
+    );
+    req.background = None;
+    req.sigma_nt = Some(0.01);
+    let rest: LocalizeResponse = localize(&app, &req).await;
+    assert!(rest.estimates.iter().all(|e| e.window.is_some()));
+    let est = dir.join("est.csv");
+    csv_run_answers(
+        &[
+            "localize",
+            "--input",
+            survey.to_str().unwrap(),
+            "--half-baseline-m",
+            "0.5",
+            "--method",
+            "window",
+            "--sigma-nt",
+            "0.01",
+            "--chunk-rows",
+            "10",
+        ],
+        &est,
+        &rest.estimates,
+    )
+    .await;
+    let (header, body) = rows(&std::fs::read(&est).unwrap());
+    let bx = header
+        .iter()
+        .position(|h| h == "background_x_nt")
+        .expect("window columns");
+    for (row, e) in body.iter().zip(&rest.estimates) {
+        let b = e.window.as_ref().unwrap().background_nt;
+        assert_eq!(row[bx].parse::<f64>().unwrap(), b[0]);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Logs written to a pipe (a file, a collector) carry no ANSI colour codes.
 #[test]
 fn logs_to_a_pipe_have_no_colour_codes() {

@@ -129,6 +129,7 @@ pub fn delta_h_gradiometer(dh: f64) -> GradiometerSpec {
         sensor_offsets_m: Some([[dh, 0.0, 0.0], [0.0; 3], [0.0; 3], [0.0; 3]]),
         sensor_gains: None,
         sensor_biases_nt: None,
+        gains_frame: None,
     }
 }
 
@@ -138,6 +139,7 @@ pub fn nominal_gradiometer() -> GradiometerSpec {
         sensor_offsets_m: None,
         sensor_gains: None,
         sensor_biases_nt: None,
+        gains_frame: None,
     }
 }
 
@@ -247,6 +249,7 @@ pub fn rotation_request(dh: f64, source: Option<DipoleSpec>, model: Model) -> Ca
         background_nt: None,
         field_nt: None,
         field_magnitude_nt: None,
+        noise: None,
     }
 }
 

@@ -25,6 +25,7 @@ fn real_gradiometer() -> GradiometerSpec {
         sensor_biases_nt: Some(Box::new(std::array::from_fn(|k| {
             [40.0, -80.0, 10.0 * k as f64]
         }))),
+        gains_frame: None,
     }
 }
 

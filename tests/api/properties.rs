@@ -67,6 +67,7 @@ fn simulate_at(s: &Scene, stations: Vec<StationSpec>) -> SimulateRequest {
             sensor_offsets_m: Some(s.offsets),
             sensor_gains: None,
             sensor_biases_nt: None,
+            gains_frame: None,
         },
         source: Some(s.source),
         sources: None,
@@ -120,6 +121,7 @@ proptest! {
             background_nt: None,
             field_nt: None,
             field_magnitude_nt: None,
+            noise: None,
         };
         let out = calibrate(req, &ctx()).unwrap();
         prop_assert!((out.delta_h_m.unwrap() - dh * s.h).abs() < 1e-9, "Δh {:?} vs {}", out.delta_h_m, dh * s.h);

@@ -3,7 +3,7 @@
 //! and the predicted error of an offset that Euler ignores.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeResponse, Method};
+use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, LocalizeResponse, Method};
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
 use magtensor::wire::client::request;
@@ -187,6 +187,26 @@ async fn nonlinear_standard_errors_with_sigma_from_residuals_are_honest() {
     for r in ratio {
         assert!((0.8..1.6).contains(&r), "RMS error/std per axis {ratio:?}");
     }
+    // The job pools them: 150 estimates of ν = 6, σ within 7 % (3 sampling errors of 900
+    // degrees of freedom) of the truth; the same over protobuf.
+    let pooled = out.noise_estimate.expect("σ pooled over the job");
+    assert_eq!((pooled.dof, pooled.estimates), (900, 150));
+    assert!(
+        (0.93..1.07).contains(&(pooled.sigma_nt / 0.05)),
+        "pooled σ {}",
+        pooled.sigma_nt
+    );
+    let pb_out: LocalizeResponse = app
+        .post_protobuf::<_, pb::LocalizeResponse>("/v1/localize", &request::localize(&req))
+        .await
+        .into();
+    assert_eq!(pb_out.noise_estimate, Some(pooled));
+    // Told σ, the fits have a χ² and nothing is pooled.
+    let told = LocalizeRequest {
+        sigma_nt: Some(0.05),
+        ..req
+    };
+    assert!(localize(&app, &told).await.noise_estimate.is_none());
 }
 
 /// 2 km from the source at σ = 50 pT Euler's estimate is `uncertain` (or `singular`); 100 m

@@ -32,6 +32,14 @@ def test_simulate_then_nonlinear_localize_finds_the_source(client):
     np.testing.assert_allclose(est.moment_am2, np.tile(SOURCE["moment_am2"], (61, 1)), rtol=1e-6)
     assert est.iterations is not None and np.all(est.iterations >= 1)
     assert est.converged is not None and np.all(est.converged)
+    # With σ drawn and not told, the job pools each fit's own σ (ν = 6 a sample) on both wires.
+    noisy = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, noise={"sigma_nt": 0.05, "seed": 4})
+    for wire in ("protobuf", "json"):
+        est = client.localize(noisy.position_m, noisy.readings_nt, heading_deg=noisy.heading_deg, gradiometer=NOMINAL,
+                              background="none", method="nonlinear", wire=wire)
+        pooled = est.noise_estimate
+        assert pooled["dof"] == 6 * 61 and pooled["estimates"] == 61
+        assert 0.85 < pooled["sigma_nt"] / 0.05 < 1.15, pooled
 
 
 def test_the_wires_give_the_same_numbers_as_simulate_s_own_euler(client):
@@ -93,6 +101,41 @@ def test_calibrate_recovers_delta_h(client):
     fixed = client.localize(sim_line.position_m, sim_line.readings_nt, heading_deg=sim_line.heading_deg,
                             gradiometer=fitted, method="nonlinear", background="none")
     assert np.max(np.abs(fixed.source_position_m)) < 1e-4
+
+
+def _rotation(roll, pitch, heading):
+    """R = Rz(heading)·Ry(pitch)·Rx(roll), degrees: gradiometer frame to world."""
+    r, p, h = np.radians([roll, pitch, heading])
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(h), -np.sin(h), 0], [np.sin(h), np.cos(h), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def test_a_magnitude_calibration_says_its_frame_and_is_aligned_before_a_known_background(client):
+    earth = np.array([21000.0, 1500.0, -44000.0])
+    rng = np.random.default_rng(4)
+    attitudes = np.column_stack([rng.uniform(-60, 60, 30), rng.uniform(-60, 60, 30), rng.uniform(-180, 180, 30)])
+    # Sensors whose axes are turned 0.2° about x from the gradiometer's: each reads Q·v.
+    t = np.radians(0.2)
+    q = np.array([[1, 0, 0], [0, np.cos(t), np.sin(t)], [0, -np.sin(t), np.cos(t)]])
+    readings = np.array([[q @ _rotation(*a).T @ earth] * 4 for a in attitudes])
+    readings += rng.normal(0, 0.01, readings.shape)
+    cal = client.calibrate(readings, gradiometer=NOMINAL, model="array", field_magnitude_nt=float(np.linalg.norm(earth)))
+    assert cal["gains_frame"] == "sensor_1" and cal["gradiometer"]["gains_frame"] == "sensor_1"
+    sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, background_nt=earth.tolist(), skip_estimates=True)
+    for wire in ("protobuf", "json"):
+        with pytest.raises(MagtensorError) as e:
+            client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=cal["gradiometer"],
+                            background={"mode": "known", "field_nt": earth.tolist()}, wire=wire)
+        assert e.value.status == 422 and e.value.pointers == ["/gradiometer/gains_frame"]
+    aligned = client.calibrate(readings, attitude_deg=attitudes, gradiometer=cal["gradiometer"], model="align",
+                               field_nt=earth, noise={"sigma_nt": 0.01})
+    assert aligned["gains_frame"] == "gradiometer" and aligned["dof"] == 87
+    # The magnitude fit's convention took sensor 1's axes for the gradiometer's; align finds the
+    # 0.2° it could not see.
+    assert abs(aligned["alignment_deg"][0] + 0.2) < 1e-3, aligned["alignment_deg"]
+    np.testing.assert_allclose(np.array(aligned["gradiometer"]["sensor_gains"][0]), q, atol=2e-6)
 
 
 def test_a_background_must_be_named_and_a_known_one_is_subtracted(client):

@@ -229,24 +229,32 @@ impl crate::jobs::localize::Sink for JsonWriter {
     fn finish(
         self,
         mut runs: Vec<Vec<u8>>,
-        joint: Option<crate::jobs::localize::JointFit>,
+        extras: crate::jobs::localize::pipeline::Extras,
     ) -> Result<Vec<Bytes>, JobError> {
         let mut tail = runs.pop().unwrap_or_else(|| LOCALIZE_HEAD.to_vec());
         tail.push(b']');
-        if let Some(j) = joint {
-            tail.extend_from_slice(b",\"joint\":");
-            serde_json::to_writer(&mut tail, &j).map_err(|e| {
-                JobError::new(
-                    JobErrorKind::Internal,
-                    "cannot encode the response",
-                    e.to_string(),
-                )
-            })?;
+        if let Some(j) = &extras.joint {
+            member(&mut tail, b",\"joint\":", j)?;
+        }
+        if let Some(n) = &extras.noise_estimate {
+            member(&mut tail, b",\"noise_estimate\":", n)?;
         }
         tail.push(b'}');
         runs.push(tail);
         Ok(runs.into_iter().map(Bytes::from).collect())
     }
+}
+
+/// `key` and `value` as serde_json writes it, at the end of `tail`.
+fn member<T: serde::Serialize>(tail: &mut Vec<u8>, key: &[u8], value: &T) -> Result<(), JobError> {
+    tail.extend_from_slice(key);
+    serde_json::to_writer(tail, value).map_err(|e| {
+        JobError::new(
+            JobErrorKind::Internal,
+            "cannot encode the response",
+            e.to_string(),
+        )
+    })
 }
 
 #[cfg(test)]

@@ -20,10 +20,10 @@ pub mod sinks;
 pub mod stream;
 pub mod window;
 
-pub use pipeline::{Batch, Prepared, RunSink, Sink, prepare, run};
+pub use pipeline::{Batch, Extras, Prepared, RunSink, Sink, prepare, run};
 pub use request::{
     BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, JointFit, LocalizeRequest,
-    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseModelSpec, WindowSpec,
+    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseEstimate, NoiseModelSpec, NoisePool, WindowSpec,
 };
 pub use setup::{Background, Setup, Terms};
 pub use sinks::{Columns, Rows};

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use super::TITLE;
 use super::joint::joint_fit;
-use super::request::{JointFit, LocalizeRequest, Method};
+use super::request::{JointFit, LocalizeRequest, Method, NoiseEstimate, NoisePool};
 use super::setup::{Background, Setup};
 use crate::jobs::check::{sample, sample_is_fit, sample_si};
 use crate::jobs::columns::{OptionalColumns, SampleColumns};
@@ -41,12 +41,17 @@ pub trait Sink {
     /// for samples `k·run_len()..` up to `n`; `method` is the job's.
     fn runs(&mut self, n: usize, shape: OptionalColumns) -> Vec<Self::Run<'_>>;
 
-    /// The answer, from what the runs left (in order) and the joint fit when it was asked for.
-    fn finish(
-        self,
-        runs: Vec<Self::Done>,
-        joint: Option<JointFit>,
-    ) -> Result<Self::Output, JobError>;
+    /// The answer, from what the runs left (in order) and what the job says beside its
+    /// estimates.
+    fn finish(self, runs: Vec<Self::Done>, extras: Extras) -> Result<Self::Output, JobError>;
+}
+
+/// What a job answers beside its estimates: the joint fit when it was asked for, and σ pooled
+/// over the estimates that estimated it.
+#[derive(Debug, Clone, Default)]
+pub struct Extras {
+    pub joint: Option<JointFit>,
+    pub noise_estimate: Option<NoiseEstimate>,
 }
 
 /// The writer of one run of samples.
@@ -209,11 +214,13 @@ fn run_given<S: Sink>(
     let work = |(k, mut writer): (usize, S::Run<'_>)| {
         ctx.check_deadline()?;
         let (from, to) = (k * len, ((k + 1) * len).min(n));
+        let mut pool = NoisePool::default();
         if let Some(given) = given {
             for (i, e) in given.iter().enumerate().take(to).skip(from) {
+                pool.add(e);
                 writer.put(i, e);
             }
-            return Ok::<_, JobError>(writer.done());
+            return Ok::<_, JobError>((writer.done(), pool));
         }
         if setup.method == Method::Nonlinear {
             batch.check(from, to)?;
@@ -221,14 +228,15 @@ fn run_given<S: Sink>(
         let mut non_finite = false;
         setup.outcomes(from, to, &|i| batch.sample(i), |i, estimate, nf| {
             non_finite |= nf;
+            pool.add(estimate);
             writer.put(i, estimate);
         });
         if non_finite {
             batch.check(from, to)?;
         }
-        Ok::<_, JobError>(writer.done())
+        Ok::<_, JobError>((writer.done(), pool))
     };
-    let done: Vec<S::Done> = if runs.len() > 1 {
+    let done: Vec<(S::Done, NoisePool)> = if runs.len() > 1 {
         runs.into_par_iter()
             .enumerate()
             .map(work)
@@ -239,8 +247,15 @@ fn run_given<S: Sink>(
             .map(work)
             .collect::<Result<_, _>>()?
     };
-    let joint = joint()?;
-    sink.finish(done, joint)
+    let (done, pools): (Vec<S::Done>, Vec<NoisePool>) = done.into_iter().unzip();
+    let pool = pools
+        .into_iter()
+        .fold(NoisePool::default(), NoisePool::merged);
+    let extras = Extras {
+        joint: joint()?,
+        noise_estimate: pool.estimate(),
+    };
+    sink.finish(done, extras)
 }
 
 /// A validated localize request.

@@ -308,6 +308,130 @@ pub struct LocalizeResponse {
     /// Present when `joint` was asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<JointFit>,
+    /// Without a noise model: σ pooled over the estimates whose fits estimated it from their
+    /// residuals (`nonlinear`, `window`), with its degrees of freedom. Such estimates have no
+    /// χ² and no p-value; this is what the whole job says of the noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_estimate: Option<NoiseEstimate>,
+}
+
+/// σ pooled over a job's estimates: σ² = Σ ν_i s_i² / Σ ν_i over the located estimates
+/// (status ok, uncertain or inconsistent) whose s_i (`diagnostics.sigma_nt`) has ν_i
+/// (`diagnostics.sigma_dof`) degrees of freedom.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct NoiseEstimate {
+    /// σ, nT, per axis of each sensor.
+    pub sigma_nt: f64,
+    /// Σ ν_i.
+    pub dof: u64,
+    /// How many estimates were pooled.
+    pub estimates: u64,
+}
+
+/// The sums behind a [`NoiseEstimate`]. Σ ν_i s_i² is summed exactly (Shewchuk's partials,
+/// as Python's `math.fsum`), so the pooled σ does not depend on how a job split its samples
+/// into runs: every wire answers the same bits.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NoisePool {
+    /// Non-overlapping partials whose exact sum is Σ ν_i s_i², nT².
+    partials: Vec<f64>,
+    dof: u64,
+    estimates: u64,
+}
+
+impl NoisePool {
+    /// Add `x` to the exact sum.
+    fn add_exact(&mut self, mut x: f64) {
+        let mut kept = 0;
+        for i in 0..self.partials.len() {
+            let mut y = self.partials[i];
+            if x.abs() < y.abs() {
+                std::mem::swap(&mut x, &mut y);
+            }
+            let hi = x + y;
+            let lo = y - (hi - x);
+            if lo != 0.0 {
+                self.partials[kept] = lo;
+                kept += 1;
+            }
+            x = hi;
+        }
+        self.partials.truncate(kept);
+        self.partials.push(x);
+    }
+
+    /// The exact sum, rounded once (Python's `fsum`, its half-even step included).
+    fn sum(&self) -> f64 {
+        let p = &self.partials;
+        let Some(mut n) = p.len().checked_sub(1) else {
+            return 0.0;
+        };
+        let mut hi = p[n];
+        let mut lo = 0.0;
+        while n > 0 {
+            let x = hi;
+            n -= 1;
+            let y = p[n];
+            hi = x + y;
+            lo = y - (hi - x);
+            if lo != 0.0 {
+                break;
+            }
+        }
+        if n > 0 && ((lo < 0.0 && p[n - 1] < 0.0) || (lo > 0.0 && p[n - 1] > 0.0)) {
+            let y = lo * 2.0;
+            let x = hi + y;
+            if y == x - hi {
+                hi = x;
+            }
+        }
+        hi
+    }
+
+    /// Pool `e`'s σ when it was estimated from residuals and the estimate is located.
+    pub fn add(&mut self, e: &crate::jobs::Estimate) {
+        use crate::jobs::Status;
+        let located = matches!(
+            e.status,
+            Status::Ok | Status::Uncertain | Status::Inconsistent
+        );
+        if let (true, Some(s), Some(nu)) =
+            (located, e.diagnostics.sigma_nt, e.diagnostics.sigma_dof)
+            && s.is_finite()
+            && nu > 0
+        {
+            self.add_exact(f64::from(nu) * s * s);
+            self.dof += u64::from(nu);
+            self.estimates += 1;
+        }
+    }
+
+    /// Another job's (or chunk's) pooled σ into this pool.
+    pub fn add_pooled(&mut self, n: &NoiseEstimate) {
+        self.add_exact(n.dof as f64 * n.sigma_nt * n.sigma_nt);
+        self.dof += n.dof;
+        self.estimates += n.estimates;
+    }
+
+    /// Both pools together.
+    pub fn merged(mut self, other: Self) -> Self {
+        for x in other.partials {
+            self.add_exact(x);
+        }
+        self.dof += other.dof;
+        self.estimates += other.estimates;
+        self
+    }
+
+    /// The pooled σ, when any estimate was pooled and it is finite.
+    pub fn estimate(&self) -> Option<NoiseEstimate> {
+        let sigma = (self.sum() / self.dof as f64).sqrt();
+        (self.dof > 0 && sigma.is_finite()).then_some(NoiseEstimate {
+            sigma_nt: sigma,
+            dof: self.dof,
+            estimates: self.estimates,
+        })
+    }
 }
 
 /// Smallest σ a request may give, nT (1e-18 T): below it σ² underflows in the fit.
@@ -349,6 +473,48 @@ mod tests {
     /// A joint fit's residual that is not finite is null in JSON, read back as NaN, and NaN in
     /// protobuf: never a large finite number that looks like a fit.
     #[test]
+    fn the_pooled_sum_is_exact_however_the_runs_split_it() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // Squares over twelve orders of magnitude, where a plain sum's grouping shows.
+        let xs: Vec<f64> = (0..2000)
+            .map(|_| 10f64.powf(rng.random_range(-6.0..6.0)))
+            .collect();
+        let pooled = |run: usize| {
+            xs.chunks(run)
+                .map(|c| {
+                    let mut p = NoisePool::default();
+                    for x in c {
+                        p.add_exact(*x);
+                    }
+                    p
+                })
+                .fold(NoisePool::default(), NoisePool::merged)
+                .sum()
+        };
+        let one = pooled(xs.len());
+        for run in [1, 7, 64, 333] {
+            assert_eq!(pooled(run).to_bits(), one.to_bits(), "run {run}");
+        }
+        // Against a sum in twice the precision: the values sorted, added as (hi, lo) pairs.
+        let mut sorted = xs.clone();
+        sorted.sort_by(f64::total_cmp);
+        let (mut hi, mut lo) = (0.0f64, 0.0f64);
+        for x in sorted {
+            let s = hi + x;
+            lo += (hi - s) + x;
+            hi = s;
+        }
+        assert!(
+            (one - (hi + lo)).abs() <= f64::EPSILON * one,
+            "{one} vs {}",
+            hi + lo
+        );
+        let naive: f64 = xs.iter().sum();
+        assert!((one - naive).abs() <= 1e-12 * one);
+    }
+
+    #[test]
     fn a_residual_that_is_not_finite_is_null_in_json_and_nan_in_protobuf() {
         let text = r#"{"status":"failed","source_position_m":[1,2,3],"moment_am2":[4,5,6],"background_nt":[0,0,0],
             "residual_rms_nt":null,"iterations":7,"converged":false}"#;
@@ -360,6 +526,7 @@ mod tests {
             estimates: vec![],
             estimate_columns: None,
             joint: Some(fit),
+            noise_estimate: None,
         };
         let pb = answer.to_proto();
         assert!(pb.joint.expect("joint").residual_rms_nt.is_nan());

@@ -19,7 +19,7 @@ use crate::physics::inversion::{Weights, fit_sample};
 use crate::physics::lanes::{
     EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, WIDTH, run_wide, run_wide_tilted,
 };
-use crate::physics::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
+use crate::physics::noise::{NoiseModel, SampleCovariance, covariance_seen};
 use crate::physics::uncertainty::{ReadingImages, euler_covariance, euler_covariance_under};
 use crate::physics::window::Drift;
 use crate::physics::{
@@ -131,9 +131,15 @@ fn merged_background(c: &mut Check, t: &Terms, base: &str) -> Option<(Background
     }
 }
 
-/// The request's noise model, its shorthand merged, in SI (T, rad), without a background's σ.
-fn merged_noise(c: &mut Check, t: &Terms, base: &str) -> Option<NoiseModel> {
-    let (spec, at) = match (t.noise, t.sigma_nt) {
+/// A request's noise model, its shorthand `sigma_nt` merged, in SI (T, rad), without a
+/// background's σ; pointers under `base`.
+pub(crate) fn merged_noise(
+    c: &mut Check,
+    noise: Option<NoiseModelSpec>,
+    sigma_nt: Option<f64>,
+    base: &str,
+) -> Option<NoiseModel> {
+    let (spec, at) = match (noise, sigma_nt) {
         (Some(n), s) => {
             if s.is_some() {
                 c.fail(
@@ -193,7 +199,7 @@ impl Setup {
     ) -> Result<Self, JobError> {
         let mut c = Check::default();
         let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
-        let mut noise = merged_noise(&mut c, terms, base);
+        let mut noise = merged_noise(&mut c, terms.noise, terms.sigma_nt, base);
         let merged = merged_background(&mut c, terms, base);
         let mut drift = Drift::Constant;
         if method.is_window() {
@@ -267,6 +273,15 @@ impl Setup {
                 (Background::Estimate, Vec3::zeros())
             }
         };
+        if gradiometer.unaligned() && matches!(mode, Background::Known(_)) {
+            c.fail(
+                format!("{base}/gradiometer/gains_frame"),
+                "gains in sensor 1's frame (a magnitude-only array calibration) are turned from \
+                 the attitudes' frame by a rotation nobody has measured, which leaks part of a \
+                 known background into every reading (0.1 degree of a 49,000 nT field: 86 nT); \
+                 align them first (calibrate with model align) or estimate the background",
+            );
+        }
         if let Some(x) = terms.max_relative_error
             && !(x.is_finite() && x > 0.0)
         {
@@ -360,11 +375,7 @@ impl Setup {
     /// from what the sensors saw (`seen`, the response undone, gradiometer frame) and the
     /// measured tensor `t` (T/m, gradiometer frame).
     fn sample_covariance(&self, seen: &Readings, t: &Mat3) -> Option<SampleCovariance> {
-        let noise = self.noise?;
-        let sensors: [Vec3; 4] = std::array::from_fn(|k| self.gradiometer.sensor_position(k));
-        let gains = self.gradiometer.response().map(|r| r.gains());
-        let jacobian = attitude_jacobian(seen, &[*t; 4], &sensors, gains);
-        SampleCovariance::new(&noise, &jacobian)
+        covariance_seen(&self.gradiometer, seen, t, self.noise.as_ref()?)
     }
 
     /// Euler (Eq 5–6, first-order correction) and its residual for one sample: centre m and

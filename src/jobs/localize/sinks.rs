@@ -2,8 +2,8 @@
 //! ([`Columns`]). The third, the JSON answer written while the job runs, is in
 //! [`super::json`].
 
-use super::pipeline::{RunSink, Sink};
-use super::request::{JointFit, LocalizeResponse};
+use super::pipeline::{Extras, RunSink, Sink};
+use super::request::LocalizeResponse;
 use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage, OptionalColumns};
 use crate::jobs::{Estimate, JobError};
 
@@ -47,12 +47,13 @@ impl Sink for Rows {
     fn finish(
         self,
         runs: Vec<Vec<Estimate>>,
-        joint: Option<JointFit>,
+        extras: Extras,
     ) -> Result<LocalizeResponse, JobError> {
         Ok(LocalizeResponse {
             estimates: runs.concat(),
             estimate_columns: None,
-            joint,
+            joint: extras.joint,
+            noise_estimate: extras.noise_estimate,
         })
     }
 }
@@ -130,13 +131,14 @@ impl Sink for Columns {
     fn finish(
         mut self,
         runs: Vec<Vec<IndexedMessage>>,
-        joint: Option<JointFit>,
+        extras: Extras,
     ) -> Result<LocalizeResponse, JobError> {
         self.out.messages = runs.concat();
         Ok(LocalizeResponse {
             estimates: Vec::new(),
             estimate_columns: Some(self.out),
-            joint,
+            joint: extras.joint,
+            noise_estimate: extras.noise_estimate,
         })
     }
 }

@@ -84,6 +84,8 @@ pub struct Answer {
     pub estimates: Vec<Estimate>,
     /// For samples as columns, messages indexed from `first`.
     pub estimate_columns: Option<EstimateColumns>,
+    /// σ pooled over the batch's estimates that estimated it.
+    pub noise_estimate: Option<super::NoiseEstimate>,
 }
 
 impl Work {
@@ -111,6 +113,7 @@ impl Work {
             first: self.first,
             estimates: answer.estimates,
             estimate_columns: answer.estimate_columns,
+            noise_estimate: answer.noise_estimate,
         })
     }
 }

@@ -83,6 +83,8 @@ class Estimates:
     fits, nonlinear and window, with a noise model)
     messages: sample index → diagnostic message
     joint: the joint fit's answer (a dict of arrays) when the request asked for one
+    noise_estimate: without a noise model, σ pooled over the estimates that estimated it from
+        their residuals: {"sigma_nt": float, "dof": int, "estimates": int}, else None
     """
 
     status: np.ndarray
@@ -109,6 +111,7 @@ class Estimates:
     p_value: np.ndarray | None = None
     messages: dict[int, str] = field(default_factory=dict)
     joint: dict[str, Any] | None = None
+    noise_estimate: dict[str, Any] | None = None
 
     def __len__(self) -> int:
         return len(self.status)
@@ -292,8 +295,9 @@ def _set_options(
 
 def gradiometer_pb(g: Mapping[str, Any]) -> pb.Gradiometer:
     """The JSON gradiometer object (`half_baseline_m`, optional `sensor_offsets_m` 4×3,
-    `sensor_gains` 4×3×3, `sensor_biases_nt` 4×3) as its protobuf message."""
-    unknown = set(g) - {"half_baseline_m", "sensor_offsets_m", "sensor_gains", "sensor_biases_nt"}
+    `sensor_gains` 4×3×3, `sensor_biases_nt` 4×3, `gains_frame` "gradiometer" or "sensor_1") as
+    its protobuf message."""
+    unknown = set(g) - {"half_baseline_m", "sensor_offsets_m", "sensor_gains", "sensor_biases_nt", "gains_frame"}
     if unknown:
         raise ValueError(f"gradiometer: unknown field(s) {sorted(unknown)}")
     msg = pb.Gradiometer(half_baseline_m=float(g["half_baseline_m"]))
@@ -303,6 +307,12 @@ def gradiometer_pb(g: Mapping[str, Any]) -> pb.Gradiometer:
         msg.sensor_gains.append(pb.Matrix3(rows=[_vec3(r) for r in np.asarray(m, dtype=float).reshape(3, 3)]))
     for v in g.get("sensor_biases_nt") or []:
         msg.sensor_biases_nt.append(_vec3(v))
+    frame = g.get("gains_frame")
+    if frame is not None:
+        frames = {"gradiometer": pb.GAINS_FRAME_GRADIOMETER, "sensor_1": pb.GAINS_FRAME_SENSOR_1}
+        if frame not in frames:
+            raise ValueError(f"gradiometer.gains_frame must be 'gradiometer' or 'sensor_1', got {frame!r}")
+        msg.gains_frame = frames[frame]
     return msg
 
 
@@ -595,6 +605,7 @@ class Client:
             answer = self.request("localize", body)
             est = _estimates_from_json(answer["estimate_columns"])
             est.joint = _joint_from_json(answer.get("joint"))
+            est.noise_estimate = answer.get("noise_estimate")
             return est
         if wire != "protobuf":
             raise ValueError(f"wire must be protobuf or json, got {wire!r}")
@@ -620,6 +631,9 @@ class Client:
         est = _estimates_from_pb(answer.estimate_columns)
         if answer.HasField("joint"):
             est.joint = _joint_from_pb(answer.joint)
+        if answer.HasField("noise_estimate"):
+            n = answer.noise_estimate
+            est.noise_estimate = {"sigma_nt": n.sigma_nt, "dof": int(n.dof), "estimates": int(n.estimates)}
         return est
 
     def calibrate(
@@ -635,12 +649,15 @@ class Client:
         field_nt: Any = None,
         field_magnitude_nt: float | None = None,
         background_nt: Any = None,
+        noise: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Calibrate from r rotations: readings_nt (r, 4, 3), and heading_deg (r,) or
         attitude_deg (r, 3) per rotation. `model`: "exact", "linearized" (Δh), "array" (gains
         and biases in a uniform field: `field_nt` or `field_magnitude_nt`), "offsets" (all
-        twelve offsets near a known `source`). The answer is the service's, arrays as numpy;
-        its "gradiometer" (a dict) goes straight into localize."""
+        twelve offsets near a known `source`), "align" (the common rotation of gains in
+        sensor 1's frame, from attitudes in a known `field_nt`). `noise` (as localize's) weights
+        any model's fit and gives its chi2. The answer is the service's, arrays as numpy; its
+        "gradiometer" (a dict) goes straight into localize."""
         readings = _array("readings_nt", readings_nt, [(-1, 4, 3), (-1, 12)]).reshape(-1, 4, 3)
         r = len(readings)
         if r == 0:
@@ -665,6 +682,8 @@ class Client:
             body["source"] = _jsonable(source)
         if field_magnitude_nt is not None:
             body["field_magnitude_nt"] = float(field_magnitude_nt)
+        if noise is not None:
+            body["noise"] = _jsonable(noise)
         answer = self.request("calibrate", body)
         out: dict[str, Any] = {}
         for k, v in answer.items():

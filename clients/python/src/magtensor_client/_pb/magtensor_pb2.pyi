@@ -7,6 +7,12 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
+class GainsFrame(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    GAINS_FRAME_UNSPECIFIED: _ClassVar[GainsFrame]
+    GAINS_FRAME_GRADIOMETER: _ClassVar[GainsFrame]
+    GAINS_FRAME_SENSOR_1: _ClassVar[GainsFrame]
+
 class EstimateStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     ESTIMATE_STATUS_UNSPECIFIED: _ClassVar[EstimateStatus]
@@ -44,6 +50,10 @@ class CalibrationModel(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     CALIBRATION_MODEL_LINEARIZED: _ClassVar[CalibrationModel]
     CALIBRATION_MODEL_ARRAY: _ClassVar[CalibrationModel]
     CALIBRATION_MODEL_OFFSETS: _ClassVar[CalibrationModel]
+    CALIBRATION_MODEL_ALIGN: _ClassVar[CalibrationModel]
+GAINS_FRAME_UNSPECIFIED: GainsFrame
+GAINS_FRAME_GRADIOMETER: GainsFrame
+GAINS_FRAME_SENSOR_1: GainsFrame
 ESTIMATE_STATUS_UNSPECIFIED: EstimateStatus
 ESTIMATE_STATUS_OK: EstimateStatus
 ESTIMATE_STATUS_SINGULAR: EstimateStatus
@@ -67,6 +77,7 @@ CALIBRATION_MODEL_EXACT: CalibrationModel
 CALIBRATION_MODEL_LINEARIZED: CalibrationModel
 CALIBRATION_MODEL_ARRAY: CalibrationModel
 CALIBRATION_MODEL_OFFSETS: CalibrationModel
+CALIBRATION_MODEL_ALIGN: CalibrationModel
 
 class Vec3(_message.Message):
     __slots__ = ("x", "y", "z")
@@ -85,16 +96,18 @@ class Matrix3(_message.Message):
     def __init__(self, rows: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
 
 class Gradiometer(_message.Message):
-    __slots__ = ("half_baseline_m", "sensor_offsets_m", "sensor_gains", "sensor_biases_nt")
+    __slots__ = ("half_baseline_m", "sensor_offsets_m", "sensor_gains", "sensor_biases_nt", "gains_frame")
     HALF_BASELINE_M_FIELD_NUMBER: _ClassVar[int]
     SENSOR_OFFSETS_M_FIELD_NUMBER: _ClassVar[int]
     SENSOR_GAINS_FIELD_NUMBER: _ClassVar[int]
     SENSOR_BIASES_NT_FIELD_NUMBER: _ClassVar[int]
+    GAINS_FRAME_FIELD_NUMBER: _ClassVar[int]
     half_baseline_m: float
     sensor_offsets_m: _containers.RepeatedCompositeFieldContainer[Vec3]
     sensor_gains: _containers.RepeatedCompositeFieldContainer[Matrix3]
     sensor_biases_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
-    def __init__(self, half_baseline_m: _Optional[float] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
+    gains_frame: GainsFrame
+    def __init__(self, half_baseline_m: _Optional[float] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., gains_frame: _Optional[_Union[GainsFrame, str]] = ...) -> None: ...
 
 class Dipole(_message.Message):
     __slots__ = ("position_m", "moment_am2")
@@ -509,14 +522,26 @@ class JointFit(_message.Message):
     def __init__(self, source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ..., status: _Optional[_Union[EstimateStatus, str]] = ..., chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., message: _Optional[str] = ...) -> None: ...
 
 class LocalizeResponse(_message.Message):
-    __slots__ = ("estimates", "joint", "estimate_columns")
+    __slots__ = ("estimates", "joint", "estimate_columns", "noise_estimate")
     ESTIMATES_FIELD_NUMBER: _ClassVar[int]
     JOINT_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    NOISE_ESTIMATE_FIELD_NUMBER: _ClassVar[int]
     estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
     joint: JointFit
     estimate_columns: EstimateColumns
-    def __init__(self, estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., joint: _Optional[_Union[JointFit, _Mapping]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ...) -> None: ...
+    noise_estimate: NoiseEstimate
+    def __init__(self, estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., joint: _Optional[_Union[JointFit, _Mapping]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ...) -> None: ...
+
+class NoiseEstimate(_message.Message):
+    __slots__ = ("sigma_nt", "dof", "estimates")
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATES_FIELD_NUMBER: _ClassVar[int]
+    sigma_nt: float
+    dof: int
+    estimates: int
+    def __init__(self, sigma_nt: _Optional[float] = ..., dof: _Optional[int] = ..., estimates: _Optional[int] = ...) -> None: ...
 
 class Rotation(_message.Message):
     __slots__ = ("heading_deg", "readings_nt", "attitude_deg")
@@ -529,7 +554,7 @@ class Rotation(_message.Message):
     def __init__(self, heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class CalibrateRequest(_message.Message):
-    __slots__ = ("gradiometer", "position_m", "rotations", "source", "model", "background_nt", "field_nt", "field_magnitude_nt")
+    __slots__ = ("gradiometer", "position_m", "rotations", "source", "model", "background_nt", "field_nt", "field_magnitude_nt", "noise")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
     ROTATIONS_FIELD_NUMBER: _ClassVar[int]
@@ -538,6 +563,7 @@ class CalibrateRequest(_message.Message):
     BACKGROUND_NT_FIELD_NUMBER: _ClassVar[int]
     FIELD_NT_FIELD_NUMBER: _ClassVar[int]
     FIELD_MAGNITUDE_NT_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     position_m: Vec3
     rotations: _containers.RepeatedCompositeFieldContainer[Rotation]
@@ -546,7 +572,8 @@ class CalibrateRequest(_message.Message):
     background_nt: Vec3
     field_nt: Vec3
     field_magnitude_nt: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., rotations: _Optional[_Iterable[_Union[Rotation, _Mapping]]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_magnitude_nt: _Optional[float] = ...) -> None: ...
+    noise: NoiseModel
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., position_m: _Optional[_Union[Vec3, _Mapping]] = ..., rotations: _Optional[_Iterable[_Union[Rotation, _Mapping]]] = ..., source: _Optional[_Union[Dipole, _Mapping]] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., field_magnitude_nt: _Optional[float] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ...) -> None: ...
 
 class CalibratedSource(_message.Message):
     __slots__ = ("position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2")
@@ -569,7 +596,7 @@ class OffsetDirection(_message.Message):
     def __init__(self, components: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class CalibrateResponse(_message.Message):
-    __slots__ = ("delta_h_m", "delta_h_std_m", "residual_rms_nt_per_m", "iterations", "converged", "model", "source", "sensor_gains", "sensor_gains_std", "sensor_biases_nt", "sensor_biases_std_nt", "sensor_offsets_m", "sensor_offsets_std_m", "rank", "undetermined_directions", "residual_rms_nt", "gradiometer", "convention", "background_held_nt")
+    __slots__ = ("delta_h_m", "delta_h_std_m", "residual_rms_nt_per_m", "iterations", "converged", "model", "source", "sensor_gains", "sensor_gains_std", "sensor_biases_nt", "sensor_biases_std_nt", "sensor_offsets_m", "sensor_offsets_std_m", "rank", "undetermined_directions", "residual_rms_nt", "gradiometer", "convention", "background_held_nt", "gains_frame", "alignment_deg", "alignment_std_deg", "chi2", "dof", "p_value")
     DELTA_H_M_FIELD_NUMBER: _ClassVar[int]
     DELTA_H_STD_M_FIELD_NUMBER: _ClassVar[int]
     RESIDUAL_RMS_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
@@ -589,6 +616,12 @@ class CalibrateResponse(_message.Message):
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     CONVENTION_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_HELD_NT_FIELD_NUMBER: _ClassVar[int]
+    GAINS_FRAME_FIELD_NUMBER: _ClassVar[int]
+    ALIGNMENT_DEG_FIELD_NUMBER: _ClassVar[int]
+    ALIGNMENT_STD_DEG_FIELD_NUMBER: _ClassVar[int]
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
     delta_h_m: float
     delta_h_std_m: float
     residual_rms_nt_per_m: float
@@ -608,7 +641,13 @@ class CalibrateResponse(_message.Message):
     gradiometer: Gradiometer
     convention: str
     background_held_nt: Vec3
-    def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ..., background_held_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    gains_frame: GainsFrame
+    alignment_deg: Vec3
+    alignment_std_deg: Vec3
+    chi2: float
+    dof: int
+    p_value: float
+    def __init__(self, delta_h_m: _Optional[float] = ..., delta_h_std_m: _Optional[float] = ..., residual_rms_nt_per_m: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., model: _Optional[_Union[CalibrationModel, str]] = ..., source: _Optional[_Union[CalibratedSource, _Mapping]] = ..., sensor_gains: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_gains_std: _Optional[_Iterable[_Union[Matrix3, _Mapping]]] = ..., sensor_biases_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_biases_std_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sensor_offsets_std_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., rank: _Optional[int] = ..., undetermined_directions: _Optional[_Iterable[_Union[OffsetDirection, _Mapping]]] = ..., residual_rms_nt: _Optional[float] = ..., gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., convention: _Optional[str] = ..., background_held_nt: _Optional[_Union[Vec3, _Mapping]] = ..., gains_frame: _Optional[_Union[GainsFrame, str]] = ..., alignment_deg: _Optional[_Union[Vec3, _Mapping]] = ..., alignment_std_deg: _Optional[_Union[Vec3, _Mapping]] = ..., chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ...) -> None: ...
 
 class StreamConfig(_message.Message):
     __slots__ = ("gradiometer", "method", "background_nt", "sigma_nt", "max_relative_error", "background", "noise", "min_p_value")
@@ -665,13 +704,15 @@ class Problem(_message.Message):
     def __init__(self, title: _Optional[str] = ..., detail: _Optional[str] = ..., field_violations: _Optional[_Iterable[_Union[FieldViolation, _Mapping]]] = ...) -> None: ...
 
 class LocalizeStreamResponse(_message.Message):
-    __slots__ = ("first_index", "estimates", "estimate_columns", "error")
+    __slots__ = ("first_index", "estimates", "estimate_columns", "error", "noise_estimate")
     FIRST_INDEX_FIELD_NUMBER: _ClassVar[int]
     ESTIMATES_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
     ERROR_FIELD_NUMBER: _ClassVar[int]
+    NOISE_ESTIMATE_FIELD_NUMBER: _ClassVar[int]
     first_index: int
     estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
     estimate_columns: EstimateColumns
     error: Problem
-    def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ...) -> None: ...
+    noise_estimate: NoiseEstimate
+    def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ...) -> None: ...
