@@ -72,6 +72,28 @@ fn uniform_rotations(attitudes: &[[f64; 3]], sigma_nt: f64, seed: u64) -> Vec<Ro
         .collect()
 }
 
+/// `req` answers `out` over REST protobuf and over gRPC too.
+async fn assert_the_same_over_protobuf_and_grpc(
+    app: &TestApp,
+    req: &CalibrateRequest,
+    out: &CalibrateResponse,
+) {
+    let pb_out: CalibrateResponse = app
+        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(req))
+        .await
+        .into();
+    assert_eq!(&pb_out, out);
+    let grpc_out: CalibrateResponse = app
+        .grpc()
+        .await
+        .calibrate(request::calibrate(req))
+        .await
+        .unwrap()
+        .into_inner()
+        .into();
+    assert_eq!(&grpc_out, out);
+}
+
 fn tilted_attitudes(n: usize, seed: u64) -> Vec<[f64; 3]> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
@@ -129,20 +151,7 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
     assert!((0.07..0.13).contains(&rms), "residual {rms} nT");
     let g = out.gradiometer.as_ref().unwrap();
     assert_eq!(g.sensor_gains.as_deref(), Some(gains.as_ref()));
-    let pb_out: CalibrateResponse = app
-        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(&req))
-        .await
-        .into();
-    assert_eq!(pb_out, out);
-    let grpc_out: CalibrateResponse = app
-        .grpc()
-        .await
-        .calibrate(request::calibrate(&req))
-        .await
-        .unwrap()
-        .into_inner()
-        .into();
-    assert_eq!(grpc_out, out);
+    assert_the_same_over_protobuf_and_grpc(&app, &req, &out).await;
     assert!(out.chi2.is_none() && out.gains_frame == Some(GainsFrame::Gradiometer));
     // With the noise model: generalised least squares, χ² with 12·24 − 48 degrees of freedom,
     // the same over protobuf.
@@ -522,20 +531,7 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
         assert!(std[i] > 0.0 && std[i] < 1e-4, "std {std:?}");
         assert!(e[i].abs() < 5.0 * std[i] + 1e-6, "error {e:?} std {std:?}");
     }
-    let pb_out: CalibrateResponse = app
-        .post_protobuf::<_, pb::CalibrateResponse>("/v1/calibrate", &request::calibrate(&align_req))
-        .await
-        .into();
-    assert_eq!(pb_out, out);
-    let grpc_out: CalibrateResponse = app
-        .grpc()
-        .await
-        .calibrate(request::calibrate(&align_req))
-        .await
-        .unwrap()
-        .into_inner()
-        .into();
-    assert_eq!(grpc_out, out);
+    assert_the_same_over_protobuf_and_grpc(&app, &align_req, &out).await;
 
     // Aligned: centimetres; the same gains with their frame left unsaid: metres.
     let error = |est: LocalizeResponse| {
