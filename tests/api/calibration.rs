@@ -176,11 +176,9 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
     assert_eq!(pb_w, w);
 }
 
-/// Magnitude only, 60 attitudes over every orientation, σ = 0.1 nT: C_kC_kᵀ and C_jC_1⁻¹
-/// within 2×10⁻⁴, biases within 2 nT, the convention said in the answer.
-#[tokio::test]
-async fn array_calibration_from_the_magnitude_alone_recovers_the_response() {
-    let app = spawn_app().await;
+/// The magnitude-only array calibration of 60 attitudes over every orientation, σ = 0.1 nT;
+/// the attitudes are not needed, and none are sent.
+fn magnitude_request() -> CalibrateRequest {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let attitudes: Vec<[f64; 3]> = (0..60)
         .map(|_| {
@@ -192,14 +190,23 @@ async fn array_calibration_from_the_magnitude_alone_recovers_the_response() {
         })
         .collect();
     let mut rotations = uniform_rotations(&attitudes, 0.1, 6);
-    // The attitudes are not needed: send none.
     for r in &mut rotations {
         r.attitude_deg = None;
     }
-    let mut req = array_request(rotations);
-    req.field_nt = None;
     let f = field_nt();
-    req.field_magnitude_nt = Some((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+    CalibrateRequest {
+        field_nt: None,
+        field_magnitude_nt: Some((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()),
+        ..array_request(rotations)
+    }
+}
+
+/// Magnitude only, 60 attitudes over every orientation, σ = 0.1 nT: C_kC_kᵀ and C_jC_1⁻¹
+/// within 2×10⁻⁴, biases within 2 nT, the convention said in the answer.
+#[tokio::test]
+async fn array_calibration_from_the_magnitude_alone_recovers_the_response() {
+    let app = spawn_app().await;
+    let req = magnitude_request();
     let out = calibrate(&app, &req).await;
     assert!(out.converged);
     assert!(
@@ -446,20 +453,7 @@ async fn calibrations_the_data_cannot_support_are_refused() {
 #[tokio::test]
 async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() {
     let app = spawn_app().await;
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let attitudes: Vec<[f64; 3]> = (0..60)
-        .map(|_| {
-            [
-                rng.random_range(-180.0..180.0),
-                rng.random_range(-1.0..1.0f64).asin().to_degrees(),
-                rng.random_range(-180.0..180.0),
-            ]
-        })
-        .collect();
-    let mut req = array_request(uniform_rotations(&attitudes, 0.1, 6));
-    req.field_nt = None;
-    let f = field_nt();
-    req.field_magnitude_nt = Some((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+    let req = magnitude_request();
     let mag = calibrate(&app, &req).await;
     assert_eq!(mag.gains_frame, Some(GainsFrame::Sensor1));
     let unaligned = mag.gradiometer.clone().unwrap();
