@@ -32,7 +32,7 @@
 use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
 
 use super::fit::{Residuals, least_squares_weighted, t_scale};
-use super::inversion::inverse_factors;
+use super::inversion::whitening_blocks;
 use super::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
 use super::{Mat3, Vec3};
 
@@ -249,12 +249,7 @@ fn uniform_factors(
     let covs: Option<Vec<SampleCovariance>> = seen
         .map(|v| SampleCovariance::new(noise, &attitude_jacobian(&v, &zero, &sensors, gains)))
         .collect();
-    Some(
-        inverse_factors(&covs?)?
-            .iter()
-            .map(|w| DMatrix::from_column_slice(12, 12, w.as_slice()))
-            .collect(),
-    )
+    whitening_blocks(&covs?)
 }
 
 /// [`calibrate_array_known_field`] weighted by the readings' `noise` when given: generalised

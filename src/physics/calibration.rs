@@ -19,7 +19,7 @@ use super::dipole::FieldModel;
 use super::euler::{EulerError, SourceEstimate, euler_from_readings};
 use super::fit::{Residuals, least_squares_weighted};
 use super::gradiometer::{CrossGradiometer, Pose, Readings, measured_rows};
-use super::inversion::{SourceProblem, inverse_factors};
+use super::inversion::{SourceProblem, whitening_blocks};
 use super::noise::{NoiseModel, covariance_from_readings};
 use super::{MU0_OVER_4PI, Mat3, PhysicsError, Vec3, check_finite};
 
@@ -342,12 +342,7 @@ pub(crate) fn reading_factors(
     let covs: Option<Vec<_>> = readings
         .map(|r| covariance_from_readings(gradiometer, &r, noise))
         .collect();
-    Some(
-        inverse_factors(&covs?)?
-            .iter()
-            .map(|w| DMatrix::from_column_slice(12, 12, w.as_slice()))
-            .collect(),
-    )
+    whitening_blocks(&covs?)
 }
 
 /// Blind calibration: fit the source (position m and moment A·m², world) and Δh (m) together

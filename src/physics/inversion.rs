@@ -95,6 +95,16 @@ pub fn inverse_factors(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
         .collect()
 }
 
+/// [`inverse_factors`] as the blocks of a [`Whitened`](super::fit::Whitened) problem.
+pub(crate) fn whitening_blocks(noise: &[SampleCovariance]) -> Option<Vec<DMatrix<f64>>> {
+    Some(
+        inverse_factors(noise)?
+            .iter()
+            .map(|w| DMatrix::from_column_slice(12, 12, w.as_slice()))
+            .collect(),
+    )
+}
+
 const NT: f64 = 1e9;
 
 /// One station's geometry, computed once: per sensor C_k Rᵀ (world field to reading; Rᵀ for
