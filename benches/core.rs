@@ -3,6 +3,18 @@
 //!
 //! Run: `cargo bench --bench core`; numbers are recorded in BENCHMARKS.md.
 
+/// The server's allocator and its options (src/main.rs): jemalloc, one arena, freed pages kept.
+/// Under glibc's malloc a job's megabytes of answers were mapped afresh and faulted in on every
+/// iteration of whichever job bench ran first in the process (3 ms of a 0.7 ms job).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[unsafe(export_name = "_rjem_malloc_conf")]
+#[used]
+static MALLOC_CONF: &[u8; 46] = b"narenas:1,dirty_decay_ms:-1,muzzy_decay_ms:-1\0";
+
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use magtensor::physics::calibration::{paper_headings, rotation_dataset};
 use magtensor::physics::dipole::dipole_field_batch;

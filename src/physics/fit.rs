@@ -17,6 +17,40 @@ pub(crate) trait Residuals {
     fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>);
     /// Jacobian at `x` into `jac` (m × n, zeroed by the caller).
     fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>);
+    /// The normal equations at `x`: JᵀJ (n × n) into `a` and Jᵀr (n) into `g`, `r` the
+    /// residuals at `x`; false when the Jacobian is not finite. By default from the m × n
+    /// Jacobian ([`normal_equations_from_jacobian`]); a model with structure accumulates them
+    /// block by block.
+    fn normal_equations(
+        &self,
+        x: &DVector<f64>,
+        r: &DVector<f64>,
+        a: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) -> bool {
+        normal_equations_from_jacobian(self, x, r, a, g)
+    }
+}
+
+/// JᵀJ into `a` and Jᵀr into `g` from `model`'s m × n Jacobian at `x` (`r` its residuals
+/// there); false when the Jacobian is not finite.
+pub(crate) fn normal_equations_from_jacobian<R: Residuals + ?Sized>(
+    model: &R,
+    x: &DVector<f64>,
+    r: &DVector<f64>,
+    a: &mut DMatrix<f64>,
+    g: &mut DVector<f64>,
+) -> bool {
+    let mut jac = DMatrix::zeros(model.n_residuals(), model.n_params());
+    model.jacobian(x, &mut jac);
+    if !all_finite(jac.iter()) {
+        return false;
+    }
+    // Jᵀ made once, so that both products go through the matrix-multiply kernel.
+    let jt = jac.transpose();
+    *a = &jt * &jac;
+    *g = &jt * r;
+    true
 }
 
 /// `inner`'s residuals whitened block by block: rows b·i .. b·i + b by `factors[i]` (b × b,
@@ -191,7 +225,8 @@ pub(crate) fn least_squares_normal<R: Residuals>(
     let n = model.n_params();
     let mut x = x0.clone();
     let mut r = DVector::zeros(m);
-    let mut jac = DMatrix::zeros(m, n);
+    let mut a = DMatrix::zeros(n, n);
+    let mut g = DVector::zeros(n);
     model.residuals(&x, &mut r);
     let mut cost = 0.5 * r.norm_squared();
     if !cost.is_finite() {
@@ -203,16 +238,10 @@ pub(crate) fn least_squares_normal<R: Residuals>(
     let mut converged = false;
     let mut r_new = DVector::zeros(m);
     'outer: while jacobians < MAX_ITERATIONS {
-        jac.fill(0.0);
-        model.jacobian(&x, &mut jac);
         jacobians += 1;
-        if !all_finite(jac.iter()) {
+        if !model.normal_equations(&x, &r, &mut a, &mut g) || !all_finite(a.iter()) {
             return least_squares(model, x0, sigma);
         }
-        // Jᵀ made once, so that both products go through the matrix-multiply kernel.
-        let jt = jac.transpose();
-        let a = &jt * &jac;
-        let g = &jt * &r;
         let d = a.diagonal().map(|v| v.max(f64::MIN_POSITIVE));
         let lam = *lambda.get_or_insert(1e-6);
         if g.iter()
@@ -321,14 +350,22 @@ fn outcome<R: Residuals>(
         }
     };
     let (std, covariance) = match scale {
-        Some(s) if finite && s.is_finite() => {
-            let mut jac = DMatrix::zeros(m, n);
-            model.jacobian(&x, &mut jac);
-            match errors {
-                Errors::Svd => standard_errors(&jac, s),
-                Errors::Normal => standard_errors_normal(&jac, s),
+        Some(s) if finite && s.is_finite() => match errors {
+            Errors::Svd => {
+                let mut jac = DMatrix::zeros(m, n);
+                model.jacobian(&x, &mut jac);
+                standard_errors(&jac, s)
             }
-        }
+            Errors::Normal => {
+                let mut a = DMatrix::zeros(n, n);
+                let mut g = DVector::zeros(n);
+                if model.normal_equations(&x, &r, &mut a, &mut g) {
+                    standard_errors_normal(&a, s)
+                } else {
+                    (vec![None; n], None)
+                }
+            }
+        },
         _ => (vec![None; n], None),
     };
     FitOutcome {
@@ -343,26 +380,24 @@ fn outcome<R: Residuals>(
     }
 }
 
-/// [`standard_errors`] from the symmetric eigendecomposition of the column-scaled JᵀJ
-/// (Jsᵀ Js = V diag(s²) Vᵀ, the SVD's V and squared singular values), a direction kept while
+/// [`standard_errors`] from the normal equations' `a` = JᵀJ: the symmetric
+/// eigendecomposition of the column-scaled Jsᵀ Js = D⁻¹ A D⁻¹ (D the columns' norms, √A_jj;
+/// = V diag(s²) Vᵀ, the SVD's V and squared singular values), a direction kept while
 /// s² > 10⁻¹⁴ s²_max (s > 10⁻⁷ s_max: past that, squaring has spent the digits).
 fn standard_errors_normal(
-    jac: &DMatrix<f64>,
+    a: &DMatrix<f64>,
     sigma: f64,
 ) -> (Vec<Option<f64>>, Option<DMatrix<f64>>) {
-    let n = jac.ncols();
-    if !all_finite(jac.iter()) {
+    let n = a.ncols();
+    if !all_finite(a.iter()) {
         return (vec![None; n], None);
     }
-    let scale: Vec<f64> = (0..n).map(|j| jac.column(j).norm()).collect();
-    let mut js = jac.clone();
-    for (j, s) in scale.iter().enumerate() {
-        if *s > 0.0 {
-            js.column_mut(j).unscale_mut(*s);
-        }
-    }
-    let jst = js.transpose();
-    let eigen = (&jst * &js).symmetric_eigen();
+    let scale: Vec<f64> = (0..n).map(|j| a[(j, j)].max(0.0).sqrt()).collect();
+    let unscale = |s: f64| if s > 0.0 { 1.0 / s } else { 1.0 };
+    let scaled = DMatrix::from_fn(n, n, |i, j| {
+        a[(i, j)] * unscale(scale[i]) * unscale(scale[j])
+    });
+    let eigen = scaled.symmetric_eigen();
     let top = eigen.eigenvalues.max();
     let kept: Vec<bool> = eigen.eigenvalues.iter().map(|e| *e > 1e-14 * top).collect();
     let v = &eigen.eigenvectors;

@@ -9,13 +9,15 @@
 //! world frame: position m, moment A·m², B0 T. Standard errors come from the Jacobian at the
 //! solution, σ estimated from the residuals unless given.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::dipole::Dipole;
 use super::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler,
 };
-use super::fit::{FitOutcome, Residuals, least_squares, least_squares_normal};
+use super::fit::{
+    FitOutcome, Residuals, least_squares, least_squares_normal, normal_equations_from_jacobian,
+};
 use super::gradiometer::{CrossGradiometer, Pose, Readings};
 use super::noise::{Mat12, SampleCovariance};
 use super::{Mat3, PhysicsError, Vec3, check_finite};
@@ -339,6 +341,91 @@ impl Residuals for SourceProblem<'_> {
                 jac.view_mut((12 * i, 0), (12, n)).copy_from(&white);
             }
         }
+    }
+    /// JᵀJ and Jᵀr station by station: each station's twelve rows of the position and moment
+    /// columns (and of B0's, the same C_k Rᵀ at every x) whitened by its L⁻¹ as 12 × 6 and
+    /// 12 × 3 blocks, Ḃ0's those of B0 times t_i — O(n²) a station where the m × n Jacobian
+    /// and its product cost O(m n²) over heap matrices. Δh (blind calibration) takes the
+    /// Jacobian's path.
+    fn normal_equations(
+        &self,
+        x: &DVector<f64>,
+        r: &DVector<f64>,
+        a: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) -> bool {
+        if self.fit_delta_h {
+            return normal_equations_from_jacobian(self, x, r, a, g);
+        }
+        let (d, _, _) = self.unpack(x);
+        let drift = self.fit_drift();
+        let mut a_ss = SMatrix::<f64, 6, 6>::zeros();
+        let mut a_sb = SMatrix::<f64, 6, 3>::zeros();
+        let mut a_sd = SMatrix::<f64, 6, 3>::zeros();
+        let (mut a_bb, mut a_bd, mut a_dd) = (Mat3::zeros(), Mat3::zeros(), Mat3::zeros());
+        let mut g_s = SVector::<f64, 6>::zeros();
+        let (mut g_b, mut g_d) = (Vec3::zeros(), Vec3::zeros());
+        for (i, st) in self.stations.iter().enumerate() {
+            let mut js = SMatrix::<f64, 12, 6>::zeros();
+            let mut jb = SMatrix::<f64, 12, 3>::zeros();
+            for k in 0..4 {
+                let p = st.sensors[k];
+                let (_, grad) = d.field_and_gradient(&p);
+                let rt = &st.rt[k];
+                js.fixed_view_mut::<3, 3>(3 * k, 0)
+                    .copy_from(&(rt * grad * NT));
+                js.fixed_view_mut::<3, 3>(3 * k, 3)
+                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                jb.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(rt * -NT));
+            }
+            if let Some(w) = self.whitener(i) {
+                js = w * js;
+                jb = w * jb;
+            }
+            let ri = r.fixed_rows::<12>(12 * i);
+            let jst = js.transpose();
+            a_ss += jst * js;
+            g_s += jst * ri;
+            if self.fit_background {
+                let cross = jst * jb;
+                let bb = jb.transpose() * jb;
+                let gb = jb.transpose() * ri;
+                a_sb += cross;
+                a_bb += bb;
+                g_b += gb;
+                if let (true, Some(t)) = (drift, self.times) {
+                    let t = t[i];
+                    a_sd += cross * t;
+                    a_bd += bb * t;
+                    a_dd += bb * (t * t);
+                    g_d += gb * t;
+                }
+            }
+        }
+        let n = self.n_params();
+        if a.shape() != (n, n) {
+            *a = DMatrix::zeros(n, n);
+        }
+        if g.len() != n {
+            *g = DVector::zeros(n);
+        }
+        a.fixed_view_mut::<6, 6>(0, 0).copy_from(&a_ss);
+        g.fixed_rows_mut::<6>(0).copy_from(&g_s);
+        if self.fit_background {
+            a.fixed_view_mut::<6, 3>(0, 6).copy_from(&a_sb);
+            a.fixed_view_mut::<3, 6>(6, 0).copy_from(&a_sb.transpose());
+            a.fixed_view_mut::<3, 3>(6, 6).copy_from(&a_bb);
+            g.fixed_rows_mut::<3>(6).copy_from(&g_b);
+            if drift {
+                a.fixed_view_mut::<6, 3>(0, 9).copy_from(&a_sd);
+                a.fixed_view_mut::<3, 6>(9, 0).copy_from(&a_sd.transpose());
+                a.fixed_view_mut::<3, 3>(6, 9).copy_from(&a_bd);
+                a.fixed_view_mut::<3, 3>(9, 6).copy_from(&a_bd.transpose());
+                a.fixed_view_mut::<3, 3>(9, 9).copy_from(&a_dd);
+                g.fixed_rows_mut::<3>(9).copy_from(&g_d);
+            }
+        }
+        a.iter().chain(g.iter()).all(|v| v.is_finite())
     }
 }
 
@@ -1212,6 +1299,80 @@ mod tests {
                 proptest::prop_assert!(d <= 1e-3 * s, "axis {}: {} m apart, std {}", a, d, s);
                 let sf = fast.position_std[a].unwrap();
                 proptest::prop_assert!((sf / s - 1.0).abs() < 1e-6, "std {} vs {}", sf, s);
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// The normal equations accumulated station by station equal JᵀJ and Jᵀr made from
+        /// the whole Jacobian, entry by entry (to 10⁻¹¹ of the diagonal's scale): random
+        /// sources, attitudes, sensors with gains, each sample's Σ whitened or σ alone, B0
+        /// known, fitted, or fitted with Ḃ0.
+        #[test]
+        fn structured_normal_equations_equal_the_jacobians(
+            x in -40.0..40.0f64, y in -20.0..20.0f64, depth in 20.0..120.0f64,
+            mx in -5e7..5e7f64, my in -5e7..5e7f64, mz in 1e6..5e7f64,
+            tilt in -20.0..20.0f64, whiten in proptest::bool::ANY, background in 0usize..3,
+        ) {
+            use crate::physics::noise::{NoiseModel, attitude_jacobian_at};
+            let g = CrossGradiometer::nominal(0.5).unwrap().with_response(Some(real_response()));
+            let poses: Vec<Pose> = (0..12)
+                .map(|i| {
+                    let t = i as f64;
+                    Pose::with_attitude(
+                        Vec3::new(-60.0 + 10.0 * t, 20.0, 0.0),
+                        [tilt * (0.3 * t).sin(), -0.5 * tilt, 7.0 * t],
+                    )
+                })
+                .collect();
+            let source = Dipole::new(Vec3::new(x, y, -depth), Vec3::new(mx, my, mz));
+            let b0 = Vec3::new(2.1e-5, 1.5e-6, -4.4e-5);
+            let model = FieldModel { dipoles: vec![source], background: b0 };
+            let readings = simulate(&g, &model, &poses, Some(Noise { sigma: 1e-10, seed: 7 }))
+                .unwrap();
+            let dt: Vec<f64> = (0..12).map(|i| i as f64 - 6.0).collect();
+            let noise = NoiseModel {
+                sigma: 2e-11,
+                sigma_common: 1e-10,
+                attitude_sigma: 0.01f64.to_radians(),
+            };
+            let cov: Vec<SampleCovariance> = poses
+                .iter()
+                .map(|p| {
+                    let j = attitude_jacobian_at(&g, &model, p).unwrap();
+                    SampleCovariance::new(&noise, &j).unwrap()
+                })
+                .collect();
+            let factors = inverse_factors(&cov).unwrap();
+            let mut problem =
+                SourceProblem::new(&g, &poses, &readings, b0 * 0.99, false, background > 0);
+            if background == 2 {
+                problem = problem.with_drift(&dt, Vec3::new(1e-10, -2e-10, 3e-11));
+            }
+            if whiten {
+                problem.whiten = Some(std::borrow::Cow::Borrowed(&factors));
+            }
+            let start = Dipole::new(source.position + Vec3::new(1.0, -2.0, 0.5), source.moment * 0.97);
+            let x0 = problem.start_vector(&start, 0.0);
+            let mut r = DVector::zeros(problem.n_residuals());
+            problem.residuals(&x0, &mut r);
+            let n = problem.n_params();
+            let (mut a, mut gr) = (DMatrix::zeros(n, n), DVector::zeros(n));
+            let (mut a_ref, mut g_ref) = (DMatrix::zeros(n, n), DVector::zeros(n));
+            proptest::prop_assert!(problem.normal_equations(&x0, &r, &mut a, &mut gr));
+            proptest::prop_assert!(normal_equations_from_jacobian(
+                &problem, &x0, &r, &mut a_ref, &mut g_ref
+            ));
+            for i in 0..n {
+                for j in 0..n {
+                    let scale = (a_ref[(i, i)] * a_ref[(j, j)]).sqrt();
+                    let d = (a[(i, j)] - a_ref[(i, j)]).abs();
+                    proptest::prop_assert!(d <= 1e-11 * scale, "A[{},{}]: {} vs {}", i, j, a[(i, j)], a_ref[(i, j)]);
+                }
+                let scale = (a_ref[(i, i)] * r.norm_squared()).sqrt();
+                let d = (gr[i] - g_ref[i]).abs();
+                proptest::prop_assert!(d <= 1e-11 * scale, "g[{}]: {} vs {}", i, gr[i], g_ref[i]);
             }
         }
     }

@@ -243,13 +243,20 @@ pub fn euler_window(
     let n = samples.len();
     let len = len.max(1);
     let refresh = REFRESH.max(4 * len);
+    // How many of the first i samples have no term: a window holds one when the count grows
+    // across it (O(1) a sample, whatever the window's length).
+    let mut unfit = Vec::with_capacity(n + 1);
+    unfit.push(0usize);
+    for t in &terms {
+        unfit.push(unfit[unfit.len() - 1] + usize::from(t.is_none()));
+    }
     let mut out = Vec::with_capacity(n);
     let mut window: Option<(usize, Sums, usize)> = None; // (first, sums, steps since fresh)
     for i in 0..n {
         let first = window_start(i, n, len);
         let end = (first + len).min(n);
         let span = &terms[first..end];
-        if span.iter().any(Option::is_none) {
+        if unfit[end] > unfit[first] {
             window = None;
             out.push(Err(WindowError::NonFinite));
             continue;

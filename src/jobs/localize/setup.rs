@@ -330,12 +330,13 @@ impl Setup {
         Ok(setup)
     }
 
-    /// Euler's lanes for this set-up: the background, and σ when the noise is white alone (a
-    /// common-mode or attitude term takes the checked path, which propagates the whole model).
+    /// Euler's lanes for this set-up: the background, and the noise model when there is one
+    /// (σ alone, or the whole model with its common-mode and attitude terms).
     fn make_lanes(&self) -> EulerLanes {
         let lanes = EulerLanes::new(&self.gradiometer, &self.correction, &self.background);
         match (self.noise, &self.images) {
-            (Some(n), Some(images)) if !self.full_noise() => lanes.with_noise(images, n.sigma),
+            (Some(n), Some(images)) if self.full_noise() => lanes.with_noise_model(images, &n),
+            (Some(n), Some(images)) => lanes.with_noise(images, n.sigma),
             _ => lanes,
         }
     }
@@ -383,9 +384,6 @@ impl Setup {
     /// what a batch of the columns path gives the sample), or, when it finds the sample
     /// unfit, the checked path, which says why.
     fn euler(&self, pose: &Pose, readings: &Readings) -> Result<Estimate, EulerError> {
-        if self.full_noise() {
-            return self.euler_checked(pose, readings);
-        }
         let out = self.one_lane(pose, readings);
         if out.ok[0] {
             Ok(self.lane_estimate(&out, 0))
@@ -550,15 +548,6 @@ impl Setup {
             for i in from..to {
                 let (p, r) = sample(i);
                 visit(i, &self.estimate(&p, &r), false);
-            }
-            return;
-        }
-        if self.full_noise() {
-            // The covariance under the whole noise model is taken sample by sample.
-            for i in from..to {
-                let (p, r) = sample(i);
-                let (e, non_finite) = self.checked_outcome(&p, &r);
-                visit(i, &e, non_finite);
             }
             return;
         }

@@ -46,6 +46,21 @@ pub(super) struct NoiseLanes {
     field: [[f64; 3]; 3],
     field3: [[f64; 3]; 3],
     field9: [[f64; 3]; 3],
+    /// The noise's low-rank part beyond white, when there is one.
+    pub(super) low_rank: Option<LowRank>,
+}
+
+/// One image: a tensor by rows (T/m) and a field (T).
+pub(super) type Image = ([[f64; 3]; 3], [f64; 3]);
+
+/// What the images of the low-rank part U of a sample's Σ are made of (module docs of
+/// [`noise`](crate::physics::noise)): the three common-mode columns' images, σ_c folded in
+/// (the same at every station: tensor by rows, field), and σ_att (rad) with s_k × e_i (m,
+/// gradiometer frame) for sensor k and axis i, the attitude columns' lever arms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct LowRank {
+    pub common: Option<[Image; 3]>,
+    pub attitude: Option<(f64, [[[f64; 3]; 3]; 4])>,
 }
 
 impl NoiseLanes {
@@ -82,6 +97,7 @@ impl NoiseLanes {
             field,
             field3: field.map(|r| r.map(|x| 3.0 * x)),
             field9: field.map(|r| r.map(|x| 9.0 * x)),
+            low_rank: None,
         }
     }
 }
@@ -92,11 +108,14 @@ impl NoiseLanes {
 /// dM_j = Q v_j + A β_j, Q = −P t⁻¹, P = M rᵀ/|r|² + κ|r| (3(r·b) I + 3 r bᵀ − 4 b rᵀ) and
 /// A = κ|r| (3 r rᵀ − 2|r|² I). Rotated to the world by R = Rz(θ). `inv` is t⁻¹ by rows, `r`,
 /// `b`, `m` Euler's r, B̄ and moment (gradiometer frame), `r2` = |r|², `kr` = κ|r|,
-/// `rb3` = 3 r·b.
+/// `rb3` = 3 r·b. `low_rank` holds the images (T_u, β_u) of the columns of the noise's
+/// low-rank part U, each adding v_u v_uᵀ, v_u β_uᵀ and β_u β_uᵀ (v_u = T_u r + 3β_u) to the
+/// sums: J Σ Jᵀ = σ² J Jᵀ + (J U)(J U)ᵀ.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(super) fn covariance_lanes<const L: usize, T: Turn<L>>(
     n: &NoiseLanes,
+    low_rank: &[(LaneMat<L>, LaneVec<L>)],
     inv: &LaneMat<L>,
     r: &LaneVec<L>,
     b: &LaneVec<L>,
@@ -118,7 +137,7 @@ pub(super) fn covariance_lanes<const L: usize, T: Turn<L>>(
             *xab = r[0] * lab[0] + r[1] * lab[1] + r[2] * lab[2];
         }
     }
-    let sbb = splat3::<L>(&n.field);
+    let mut sbb = splat3::<L>(&n.field);
     let mut svv = [[z; 3]; 3];
     for (k, &(i, j)) in PAIRS.iter().enumerate() {
         let q = &n.quadratic[k];
@@ -134,6 +153,19 @@ pub(super) fn covariance_lanes<const L: usize, T: Turn<L>>(
     for (row, fr) in svb.iter_mut().zip(&n.field3) {
         for (e, f) in row.iter_mut().zip(fr) {
             *e = *e + *f;
+        }
+    }
+    for (tu, bu) in low_rank {
+        let mut v = *bu;
+        for (vi, row) in v.iter_mut().zip(tu) {
+            *vi = dot(row, r) + *vi * 3.0;
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                svv[i][j] = svv[i][j] + v[i] * v[j];
+                svb[i][j] = svb[i][j] + v[i] * bu[j];
+                sbb[i][j] = sbb[i][j] + bu[i] * bu[j];
+            }
         }
     }
     let position = mat_mul_t_sym(&mat_mul(inv, &svv), inv);

@@ -26,12 +26,13 @@ mod tests;
 pub use covariance::CovarianceLanes;
 pub use frame::{Frame, Level, LevelTurn, StationLanes, Tilted, TiltedTurn, Turn};
 
-use covariance::{NoiseLanes, covariance_lanes};
+use covariance::{LowRank, NoiseLanes, covariance_lanes};
 
 use super::euler::{FirstOrderCorrection, MAX_CONDITION_NUMBER, TWO_PI_OVER_MU0};
-use super::lane::{Lane, LaneVec, add_finite_probe, dot, one_norm};
+use super::lane::{Lane, LaneMat, LaneVec, add_finite_probe, dot, one_norm, splat3};
+use super::noise::NoiseModel;
 use super::uncertainty::ReadingImages;
-use super::{CrossGradiometer, MU0_OVER_4PI, Vec3};
+use super::{CrossGradiometer, MU0_OVER_4PI, Mat3, Vec3};
 
 /// `L` answers of [`EulerLanes::run`].
 #[derive(Debug, Clone, Copy)]
@@ -118,6 +119,134 @@ impl EulerLanes {
         self
     }
 
+    /// The same under a sample's whole noise model (white, common-mode and the attitude error
+    /// with its lever arm, [`noise`](super::noise)): J Σ Jᵀ = σ² J Jᵀ + (J U)(J U)ᵀ, the
+    /// low-rank part through the images of U's six columns — what
+    /// [`euler_covariance_under`](super::uncertainty::euler_covariance_under) gives, lane by
+    /// lane.
+    pub fn with_noise_model(mut self, images: &ReadingImages, noise: &NoiseModel) -> Self {
+        let mut lanes = NoiseLanes::new(images, noise.sigma * noise.sigma);
+        let common = (noise.sigma_common > 0.0).then(|| {
+            // A unit raw reading on axis i of every sensor: the sum of the four images.
+            std::array::from_fn(|i| {
+                let (t, b) = (0..4).fold((Mat3::zeros(), Vec3::zeros()), |(t, b), k| {
+                    (t + images.tensor[3 * k + i], b + images.field[3 * k + i])
+                });
+                let (t, b) = (t * noise.sigma_common, b * noise.sigma_common);
+                (
+                    std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)])),
+                    [b.x, b.y, b.z],
+                )
+            })
+        });
+        let attitude = (noise.attitude_sigma > 0.0).then(|| {
+            // s_k × e_i, the lever arm's direction for a turn about axis i.
+            let arms = self.sensors.map(|s| {
+                let s = Vec3::from(s);
+                std::array::from_fn(|i| {
+                    let c = s.cross(&Vec3::ith(i, 1.0));
+                    [c.x, c.y, c.z]
+                })
+            });
+            (noise.attitude_sigma, arms)
+        });
+        if common.is_some() || attitude.is_some() {
+            lanes.low_rank = Some(LowRank { common, attitude });
+        }
+        self.noise = Some(lanes);
+        self
+    }
+
+    /// Eq 4 with the first-order correction on what the sensors saw, `r` (T, gradiometer
+    /// frame): the corrected tensor by rows (T/m) and the centre field less Tᵀ·δ̄ (T). Linear
+    /// in `r`: on a change of the readings it gives that change's image.
+    #[inline(always)]
+    fn tensor_and_field<const L: usize>(
+        &self,
+        r: &[LaneVec<L>; 4],
+    ) -> ([LaneVec<L>; 3], LaneVec<L>) {
+        // The measured rows (Eq 4) and the nominal rows the correction gives back.
+        let k = self.inv_baseline;
+        let m = [
+            (r[0][0] - r[2][0]) * k,
+            (r[0][1] - r[2][1]) * k,
+            (r[0][2] - r[2][2]) * k,
+            (r[1][0] - r[3][0]) * k,
+            (r[1][1] - r[3][1]) * k,
+            (r[1][2] - r[3][2]) * k,
+        ];
+        let u = match &self.inverse {
+            None => m,
+            Some(a) => {
+                let mut u = m;
+                for (ui, ai) in u.iter_mut().zip(a) {
+                    let mut acc = m[0] * ai[0];
+                    for j in 1..6 {
+                        acc = acc + m[j] * ai[j];
+                    }
+                    *ui = acc;
+                }
+                u
+            }
+        };
+        let t: [LaneVec<L>; 3] = [
+            [u[0], u[1], u[2]],
+            [u[3], u[4], u[5]],
+            [u[2], u[5], -u[0] - u[4]],
+        ];
+        let mut b = [Lane::splat(0.0); 3];
+        for (i, bi) in b.iter_mut().enumerate() {
+            let centre = (r[0][i] + r[1][i] + r[2][i] + r[3][i]) * 0.25;
+            *bi = match &self.mean_offset {
+                None => centre,
+                Some(d) => centre - (t[0][i] * d[0] + t[1][i] * d[1] + t[2][i] * d[2]),
+            };
+        }
+        (t, b)
+    }
+
+    /// The images (T_u, β_u) of the columns of the noise's low-rank part U (module docs of
+    /// [`noise`](super::noise)): the common-mode columns' (the same for every station) and
+    /// the attitude error's, σ_att C_k([v_k]× e_i − t [s_k]× e_i) on sensor k — whose image,
+    /// the response undone, is Eq 4 of σ_att(v_k × e_i − t (s_k × e_i)), v_k what sensor k
+    /// saw (`seen`) and t the corrected tensor. Into `out`; how many there are.
+    #[inline(always)]
+    fn low_rank_images<const L: usize>(
+        &self,
+        low: &LowRank,
+        seen: &[LaneVec<L>; 4],
+        t: &[LaneVec<L>; 3],
+        out: &mut [(LaneMat<L>, LaneVec<L>); 6],
+    ) -> usize {
+        let mut n = 0;
+        if let Some(common) = &low.common {
+            for (tc, bc) in common {
+                out[n] = (splat3(tc), bc.map(Lane::splat));
+                n += 1;
+            }
+        }
+        if let Some((sigma, arms)) = &low.attitude {
+            for (i, slot) in out.iter_mut().skip(n).take(3).enumerate() {
+                let mut x = *seen;
+                for ((xk, v), arm) in x.iter_mut().zip(seen).zip(arms) {
+                    let turned = match i {
+                        0 => [Lane::splat(0.0), v[2], -v[1]],
+                        1 => [-v[2], Lane::splat(0.0), v[0]],
+                        _ => [v[1], -v[0], Lane::splat(0.0)],
+                    };
+                    let c = &arm[i];
+                    for ((xa, row), turned) in xk.iter_mut().zip(t).zip(turned) {
+                        let lever = row[0] * c[0] + row[1] * c[1] + row[2] * c[2];
+                        *xa = (turned - lever) * *sigma;
+                    }
+                }
+                *slot = self.tensor_and_field(&x);
+            }
+            n += 3;
+        }
+        n
+    }
+
     /// The stations' answers (module docs).
     #[inline(always)]
     pub fn run<const L: usize, F: Frame<L>>(&self, st: &StationLanes<L, F>) -> EulerOut<L> {
@@ -148,47 +277,13 @@ impl EulerLanes {
                 &undone
             }
         };
-        // The measured rows (Eq 4) and the nominal rows the correction gives back.
-        let k = self.inv_baseline;
-        let m = [
-            (r[0][0] - r[2][0]) * k,
-            (r[0][1] - r[2][1]) * k,
-            (r[0][2] - r[2][2]) * k,
-            (r[1][0] - r[3][0]) * k,
-            (r[1][1] - r[3][1]) * k,
-            (r[1][2] - r[3][2]) * k,
-        ];
-        let u = match &self.inverse {
-            None => m,
-            Some(a) => {
-                let mut u = m;
-                for (ui, ai) in u.iter_mut().zip(a) {
-                    let mut acc = m[0] * ai[0];
-                    for j in 1..6 {
-                        acc = acc + m[j] * ai[j];
-                    }
-                    *ui = acc;
-                }
-                u
-            }
-        };
-        let t: [LaneVec<L>; 3] = [
-            [u[0], u[1], u[2]],
-            [u[3], u[4], u[5]],
-            [u[2], u[5], -u[0] - u[4]],
-        ];
+        let (t, corrected) = self.tensor_and_field(r);
         // Centre field, less Tᵀ·δ̄ and the background.
-        let mut b = [Lane::splat(0.0); 3];
-        for (i, bi) in b.iter_mut().enumerate() {
-            let centre = (r[0][i] + r[1][i] + r[2][i] + r[3][i]) * 0.25;
-            let corrected = match &self.mean_offset {
-                None => centre,
-                Some(d) => centre - (t[0][i] * d[0] + t[1][i] * d[1] + t[2][i] * d[2]),
-            };
-            *bi = match &bg {
-                None => corrected,
-                Some(bg) => corrected - bg[i],
-            };
+        let mut b = corrected;
+        if let Some(bg) = &bg {
+            for (bi, g) in b.iter_mut().zip(bg) {
+                *bi = *bi - *g;
+            }
         }
         for row in &t {
             add_finite_probe(&mut probe, row);
@@ -248,9 +343,25 @@ impl EulerLanes {
         // A plain match, not `Option::map`: nothing here may be left to a call out of line.
         #[allow(clippy::manual_map)]
         let covariance = match &self.noise {
-            Some(n) => Some(covariance_lanes(
-                n, &inv, &offset, &b, &moment, r2, kk, ob, frame,
-            )),
+            Some(n) => {
+                let mut images = [([[Lane::splat(0.0); 3]; 3], [Lane::splat(0.0); 3]); 6];
+                let count = match &n.low_rank {
+                    Some(low) => self.low_rank_images(low, r, &t, &mut images),
+                    None => 0,
+                };
+                Some(covariance_lanes(
+                    n,
+                    &images[..count],
+                    &inv,
+                    &offset,
+                    &b,
+                    &moment,
+                    r2,
+                    kk,
+                    ob,
+                    frame,
+                ))
+            }
             None => None,
         };
         // Residual: the source at −r from the centre, each sensor at s_k + δ_k (Eq 1).

@@ -292,6 +292,71 @@ fn the_lanes_give_the_checked_paths_numbers() {
     }
 }
 
+/// The lanes under the whole noise model (white, common-mode, attitude error with its lever
+/// arm; each term alone and all three) against the plain route: the sample's Σ built as
+/// `covariance_seen` builds it, its 6×12 Euler Jacobian J and J Σ Jᵀ rotated to the world
+/// (`euler_covariance_under`) — the same to rounding, with and without offsets, level or
+/// tilted, ideal sensors or not. The attitude term is large enough to dominate, so a lost
+/// or mis-signed column shows.
+#[test]
+fn the_lanes_give_the_whole_noise_models_covariance() {
+    use crate::physics::noise::covariance_seen;
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for trial in 0..800 {
+        let real = trial % 4 >= 2;
+        let (lanes, g, background, pose, readings) = station(&mut rng, trial % 2 == 1, real);
+        let correction = FirstOrderCorrection::new(&g).unwrap();
+        let images = ReadingImages::new(&correction, g.response());
+        let (common, attitude) = match (trial / 4) % 3 {
+            0 => (3e-9, 0.0),
+            1 => (0.0, 0.02f64.to_radians()),
+            _ => (2e-9, 0.01f64.to_radians()),
+        };
+        let noise = NoiseModel {
+            sigma: 1e-11,
+            sigma_common: common,
+            attitude_sigma: attitude,
+        };
+        let o = one(&lanes.with_noise_model(&images, &noise), &pose, &readings);
+        assert!(o.ok[0], "{trial}");
+        let rot = pose.rotation();
+        let (sol, _) = euler_at(
+            &g,
+            &pose,
+            &rot,
+            &readings,
+            &background,
+            OffsetHandling::FirstOrder(&correction),
+        )
+        .unwrap();
+        let seen = g.undo_response(&readings);
+        let (t, b) = correction.apply(&seen);
+        let b = b - rot.transpose() * background;
+        let sigma = covariance_seen(&g, &seen, &t, &noise).unwrap();
+        let plain = crate::physics::uncertainty::euler_covariance_under(
+            &images, &t, &b, &sol, &rot, &sigma,
+        )
+        .unwrap();
+        let white =
+            crate::physics::uncertainty::euler_covariance(&images, &t, &b, &sol, &rot, noise.sigma)
+                .unwrap();
+        // The terms beyond white matter here: the checks below could not pass on σ alone.
+        let beyond = (plain.position - white.position).norm() / plain.position.norm();
+        assert!(beyond > 1e-4, "{trial}: {beyond:e}");
+        let (pos, mom) = o.covariance.expect("asked for").lane(0);
+        assert!(
+            (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),
+            "{trial}: {pos} vs {}",
+            plain.position
+        );
+        let plain_mom = plain.moment.diagonal();
+        assert!(
+            (mom - plain_mom).norm() <= 1e-8 * plain_mom.norm(),
+            "{trial}: {mom} vs {plain_mom}"
+        );
+    }
+}
+
 /// What the checked path refuses, the lanes do not call fit: a non-finite number anywhere,
 /// no field at all, a singular tensor, a non-finite heading.
 #[test]
