@@ -138,6 +138,8 @@ pub(crate) struct SourceProblem<'a> {
     /// Solved on the normal equations ([`least_squares_normal`]): many stations, few
     /// parameters.
     normal_equations: bool,
+    /// How many dipoles: parameters 6s .. 6s + 6 are source s's position and moment.
+    sources: usize,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -175,7 +177,24 @@ impl<'a> SourceProblem<'a> {
             drift: Vec3::zeros(),
             whiten: None,
             normal_equations: false,
+            sources: 1,
         }
+    }
+
+    /// The same problem with `n` dipoles (at least one), each with its six parameters, their
+    /// fields summed.
+    pub(crate) fn with_sources(mut self, n: usize) -> Self {
+        self.sources = n.max(1);
+        self
+    }
+
+    /// Source `s` at `x`.
+    fn dipole(x: &DVector<f64>, s: usize) -> Dipole {
+        let i = 6 * s;
+        Dipole::new(
+            Vec3::new(x[i], x[i + 1], x[i + 2]),
+            Vec3::new(x[i + 3], x[i + 4], x[i + 5]),
+        )
     }
 
     /// Minimise from `x0`, σ in the residuals' units if known, on the path the problem is set
@@ -218,10 +237,16 @@ impl<'a> SourceProblem<'a> {
     fn raw_residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         let (d, dh, bg) = self.unpack(x);
         let drift = self.unpack_drift(x);
+        let others: Vec<Dipole> = (1..self.sources).map(|s| Self::dipole(x, s)).collect();
         for (i, (st, r)) in self.stations.iter().zip(self.readings).enumerate() {
             let bg = self.background_at(i, &bg, &drift);
             for (k, reading) in r.iter().enumerate() {
-                let mut b = st.rt[k] * (d.field(&Self::sensor(st, k, dh)) + bg);
+                let p = Self::sensor(st, k, dh);
+                let mut field = d.field(&p);
+                for o in &others {
+                    field += o.field(&p);
+                }
+                let mut b = st.rt[k] * (field + bg);
                 if let Some(biases) = &self.biases {
                     b += biases[k];
                 }
@@ -232,12 +257,17 @@ impl<'a> SourceProblem<'a> {
     }
 
     fn bg_index(&self) -> usize {
-        6 + usize::from(self.fit_delta_h)
+        6 * self.sources + usize::from(self.fit_delta_h)
     }
 
+    /// The first source, Δh and the background at `x`.
     pub(crate) fn unpack(&self, x: &DVector<f64>) -> (Dipole, f64, Vec3) {
-        let d = Dipole::new(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]));
-        let dh = if self.fit_delta_h { x[6] } else { 0.0 };
+        let d = Self::dipole(x, 0);
+        let dh = if self.fit_delta_h {
+            x[6 * self.sources]
+        } else {
+            0.0
+        };
         let bg = if self.fit_background {
             let i = self.bg_index();
             Vec3::new(x[i], x[i + 1], x[i + 2])
@@ -266,14 +296,16 @@ impl<'a> SourceProblem<'a> {
     }
 
     pub(crate) fn start_vector(&self, start: &Dipole, delta_h: f64) -> DVector<f64> {
-        let mut x = vec![
-            start.position.x,
-            start.position.y,
-            start.position.z,
-            start.moment.x,
-            start.moment.y,
-            start.moment.z,
-        ];
+        self.start_vector_of(std::slice::from_ref(start), delta_h)
+    }
+
+    /// The parameters started from `starts` (one per source), Δh, and the background and
+    /// drift the problem was made with.
+    pub(crate) fn start_vector_of(&self, starts: &[Dipole], delta_h: f64) -> DVector<f64> {
+        let mut x: Vec<f64> = starts
+            .iter()
+            .flat_map(|d| d.position.iter().chain(d.moment.iter()).copied())
+            .collect();
         if self.fit_delta_h {
             x.push(delta_h);
         }
@@ -289,7 +321,8 @@ impl<'a> SourceProblem<'a> {
 
 impl Residuals for SourceProblem<'_> {
     fn n_params(&self) -> usize {
-        6 + usize::from(self.fit_delta_h)
+        6 * self.sources
+            + usize::from(self.fit_delta_h)
             + 3 * usize::from(self.fit_background)
             + 3 * usize::from(self.fit_drift())
     }
@@ -308,24 +341,30 @@ impl Residuals for SourceProblem<'_> {
         }
     }
     fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
-        let (d, dh, _) = self.unpack(x);
+        let (_, dh, _) = self.unpack(x);
+        let dipoles: Vec<Dipole> = (0..self.sources).map(|s| Self::dipole(x, s)).collect();
         let bi = self.bg_index();
         for (i, st) in self.stations.iter().enumerate() {
             for k in 0..4 {
                 let p = Self::sensor(st, k, dh);
                 let row = 12 * i + 3 * k;
-                let (_, g) = d.field_and_gradient(&p);
                 let rt = &st.rt[k];
-                let rtg = rt * g;
-                // residual = reading − C Rᵀ(B(p − s) + B0) − b: ∂/∂s = +C Rᵀ G,
-                // ∂/∂M = −C Rᵀ K, ∂/∂Δh = −C Rᵀ G R x̂ (s1 only), ∂/∂B0 = −C Rᵀ,
+                // residual = reading − C Rᵀ(Σ_s B_s(p) + B0) − b: ∂/∂position_s = +C Rᵀ G_s,
+                // ∂/∂M_s = −C Rᵀ K_s, ∂/∂Δh = −C Rᵀ (Σ_s G_s) R x̂ (s1 only), ∂/∂B0 = −C Rᵀ,
                 // ∂/∂Ḃ0 = −C Rᵀ t_i.
-                jac.fixed_view_mut::<3, 3>(row, 0).copy_from(&(rtg * NT));
-                jac.fixed_view_mut::<3, 3>(row, 3)
-                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                let mut rtg_all = Mat3::zeros();
+                for (s, d) in dipoles.iter().enumerate() {
+                    let (_, g) = d.field_and_gradient(&p);
+                    let rtg = rt * g;
+                    jac.fixed_view_mut::<3, 3>(row, 6 * s)
+                        .copy_from(&(rtg * NT));
+                    jac.fixed_view_mut::<3, 3>(row, 6 * s + 3)
+                        .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+                    rtg_all += rtg;
+                }
                 if self.fit_delta_h && k == 0 {
-                    jac.fixed_view_mut::<3, 1>(row, 6)
-                        .copy_from(&(rtg * st.arm1 * -NT));
+                    jac.fixed_view_mut::<3, 1>(row, 6 * self.sources)
+                        .copy_from(&(rtg_all * st.arm1 * -NT));
                 }
                 if self.fit_background {
                     jac.fixed_view_mut::<3, 3>(row, bi).copy_from(&(rt * -NT));
@@ -345,8 +384,8 @@ impl Residuals for SourceProblem<'_> {
     /// JᵀJ and Jᵀr station by station: each station's twelve rows of the position and moment
     /// columns (and of B0's, the same C_k Rᵀ at every x) whitened by its L⁻¹ as 12 × 6 and
     /// 12 × 3 blocks, Ḃ0's those of B0 times t_i — O(n²) a station where the m × n Jacobian
-    /// and its product cost O(m n²) over heap matrices. Δh (blind calibration) takes the
-    /// Jacobian's path.
+    /// and its product cost O(m n²) over heap matrices. Δh (blind calibration) and several
+    /// sources take the Jacobian's path.
     fn normal_equations(
         &self,
         x: &DVector<f64>,
@@ -354,7 +393,7 @@ impl Residuals for SourceProblem<'_> {
         a: &mut DMatrix<f64>,
         g: &mut DVector<f64>,
     ) -> bool {
-        if self.fit_delta_h {
+        if self.fit_delta_h || self.sources > 1 {
             return normal_equations_from_jacobian(self, x, r, a, g);
         }
         let (d, _, _) = self.unpack(x);
@@ -435,6 +474,16 @@ fn solve_weighted(
     x0: DVector<f64>,
     weights: Weights<'_>,
 ) -> Result<NonlinearFit, PhysicsError> {
+    solve_weighted_outcome(problem, x0, weights).map(|(fit, _)| fit)
+}
+
+/// [`solve_weighted`], with the minimiser's outcome (every parameter, its standard error and
+/// the covariance).
+fn solve_weighted_outcome(
+    problem: SourceProblem<'_>,
+    x0: DVector<f64>,
+    weights: Weights<'_>,
+) -> Result<(NonlinearFit, FitOutcome), PhysicsError> {
     let m = problem.n_residuals();
     let dof = m.saturating_sub(problem.n_params());
     match weights {
@@ -448,7 +497,7 @@ fn solve_weighted(
                 z * z * m as f64
             });
             fit.dof = dof;
-            Ok(fit)
+            Ok((fit, out))
         }
         Weights::Noise(noise) => {
             if noise.is_empty() || (noise.len() != 1 && noise.len() != problem.stations.len()) {
@@ -479,7 +528,7 @@ fn solve_whitened<'a>(
     x0: DVector<f64>,
     factors: std::borrow::Cow<'a, [Mat12]>,
     sigma: f64,
-) -> Result<NonlinearFit, PhysicsError> {
+) -> Result<(NonlinearFit, FitOutcome), PhysicsError> {
     let m = problem.n_residuals();
     let dof = m.saturating_sub(problem.n_params());
     problem.whiten = Some(factors);
@@ -498,7 +547,7 @@ fn solve_whitened<'a>(
     fit.sigma = Some(sigma);
     fit.chi2 = Some(out.residual_rms * out.residual_rms * m as f64);
     fit.dof = dof;
-    Ok(fit)
+    Ok((fit, out))
 }
 
 fn to_fit(problem: &SourceProblem<'_>, out: &FitOutcome, d: Dipole, bg: Vec3) -> NonlinearFit {
@@ -789,24 +838,80 @@ pub fn fit_window<'w>(
     drift: Option<Vec3>,
     weights: impl Into<Weights<'w>>,
 ) -> Result<NonlinearFit, PhysicsError> {
+    fit_sources(
+        gradiometer,
+        poses,
+        readings,
+        times,
+        std::slice::from_ref(start),
+        background,
+        drift,
+        weights,
+    )
+    .map(|(fit, _)| fit)
+}
+
+/// One source of a fit of several: its position (m) and moment (A·m²), world, their standard
+/// errors and the position's covariance (m², when every parameter is determined).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceFit {
+    pub source: Dipole,
+    pub position_std: [Option<f64>; 3],
+    pub moment_std: [Option<f64>; 3],
+    pub position_covariance: Option<Mat3>,
+}
+
+/// [`fit_window`] with several sources, their fields summed: the readings of samples from any
+/// lines at `poses` (`times[i]` relative to the reference time), a dipole started from each
+/// of `starts`, the background (and its drift) shared. The fit's shared answer — background,
+/// drift, χ², iterations; its `source` is the first's — and each source's.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_sources<'w>(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    times: &[f64],
+    starts: &[Dipole],
+    background: Vec3,
+    drift: Option<Vec3>,
+    weights: impl Into<Weights<'w>>,
+) -> Result<(NonlinearFit, Vec<SourceFit>), PhysicsError> {
     let weights = weights.into();
     check_inputs(poses, readings, &background)?;
-    if times.len() != poses.len() || !times.iter().all(|t| t.is_finite()) {
+    if starts.is_empty() || times.len() != poses.len() || !times.iter().all(|t| t.is_finite()) {
         return Err(PhysicsError::NoSamples);
     }
     if let Weights::Sigma(sigma) = weights {
         check_sigma(sigma)?;
     }
-    check_finite(&start.position, "start position")?;
-    check_finite(&start.moment, "start moment")?;
-    let mut problem = SourceProblem::new(gradiometer, poses, readings, background, false, true);
+    for start in starts {
+        check_finite(&start.position, "start position")?;
+        check_finite(&start.moment, "start moment")?;
+    }
+    let mut problem = SourceProblem::new(gradiometer, poses, readings, background, false, true)
+        .with_sources(starts.len());
     problem.normal_equations = true;
     if let Some(rate) = drift {
         check_finite(&rate, "start drift")?;
         problem = problem.with_drift(times, rate);
     }
-    let x0 = problem.start_vector(start, 0.0);
-    solve_weighted(problem, x0, weights)
+    let x0 = problem.start_vector_of(starts, 0.0);
+    let (fit, out) = solve_weighted_outcome(problem, x0, weights)?;
+    let sources = (0..starts.len())
+        .map(|s| {
+            let i = 6 * s;
+            SourceFit {
+                source: SourceProblem::dipole(&out.x, s),
+                position_std: [out.std[i], out.std[i + 1], out.std[i + 2]],
+                moment_std: [out.std[i + 3], out.std[i + 4], out.std[i + 5]],
+                position_covariance: out
+                    .covariance
+                    .as_ref()
+                    .map(|c| c.fixed_view::<3, 3>(i, i).into()),
+            }
+        })
+        .collect();
+    Ok((fit, sources))
 }
 
 #[cfg(test)]
@@ -1109,6 +1214,110 @@ mod tests {
     /// start metres off finds the source, B0 and Ḃ0 exactly on noise-free readings, and its
     /// reported covariance is the Cramér–Rao bound F⁻¹, F = Σ JᵢᵀΣᵢ⁻¹Jᵢ with Jᵢ the central
     /// differences of the simulated readings in the twelve parameters.
+    /// Five lines over two sources of different depths and moments, the Earth's field
+    /// drifting in the readings: started a few metres and 10 % off, the two-source fit is
+    /// exact noise-free; with white, common-mode and attitude noise drawn (each sample's Σ
+    /// from its readings) its errors over the standard errors it reports have an RMS within
+    /// 0.8–1.25 on every axis of both sources over 200 draws, and χ²/ν averages to 1 within 5 %.
+    #[test]
+    fn two_sources_with_the_background_fitted_together_are_exact_and_honest() {
+        use crate::physics::noise::{NoiseModel, covariance_from_readings, draw_survey_readings};
+        use rand::SeedableRng;
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let truth = [
+            Dipole::new(Vec3::new(-10.0, -2.0, -8.0), Vec3::new(30.0, -20.0, 60.0)),
+            Dipole::new(Vec3::new(12.0, 3.0, -12.0), Vec3::new(-40.0, 50.0, 80.0)),
+        ];
+        let b0 = Vec3::new(2.1e-5, 1.5e-6, -4.4e-5);
+        let rate = Vec3::new(1e-11, -2e-11, 5e-12);
+        let poses: Vec<Pose> = (0..5)
+            .flat_map(|l| {
+                let y = -8.0 + 4.0 * l as f64;
+                line_stations(Vec3::new(-40.0, y, 0.0), Vec3::new(40.0, y, 0.0), 41, 0.0).unwrap()
+            })
+            .collect();
+        let times: Vec<f64> = (0..poses.len()).map(|i| i as f64 - 102.0).collect();
+        let model_at = |t: f64| FieldModel {
+            dipoles: truth.to_vec(),
+            background: b0 + rate * t,
+        };
+        let starts = [
+            Dipole::new(
+                truth[0].position + Vec3::new(1.0, -1.0, 0.5),
+                truth[0].moment * 1.1,
+            ),
+            Dipole::new(
+                truth[1].position + Vec3::new(-1.5, 0.5, -1.0),
+                truth[1].moment * 0.9,
+            ),
+        ];
+        let fit = |poses: &[Pose], readings: &[Readings], weights: Weights<'_>| {
+            fit_sources(
+                &g,
+                poses,
+                readings,
+                &times,
+                &starts,
+                b0 + Vec3::new(1e-7, -1e-7, 1e-7),
+                Some(Vec3::zeros()),
+                weights,
+            )
+            .unwrap()
+        };
+        let clean: Vec<Readings> = poses
+            .iter()
+            .zip(&times)
+            .map(|(p, t)| g.readings(&model_at(*t), p).unwrap())
+            .collect();
+        let (shared, sources) = fit(&poses, &clean, Weights::Sigma(Some(1e-11)));
+        assert!(shared.converged);
+        for (s, d) in sources.iter().zip(&truth) {
+            assert!(
+                (s.source.position - d.position).norm() < 1e-6,
+                "{:?}",
+                s.source
+            );
+            assert!((s.source.moment - d.moment).norm() < 1e-6 * d.moment.norm());
+        }
+        assert!((shared.background - b0).norm() < 1e-15);
+        let noise = NoiseModel {
+            sigma: 0.05e-9,
+            sigma_common: 0.1e-9,
+            attitude_sigma: 0.005f64.to_radians(),
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let draws = 200;
+        let mut z2 = [[0.0; 3]; 2];
+        let mut chi2_over_dof = 0.0;
+        for _ in 0..draws {
+            let (reported, readings): (Vec<Pose>, Vec<Readings>) = poses
+                .iter()
+                .zip(&times)
+                .map(|(p, t)| draw_survey_readings(&g, &model_at(*t), p, &noise, &mut rng))
+                .unzip();
+            let cov: Vec<SampleCovariance> = readings
+                .iter()
+                .map(|r| covariance_from_readings(&g, r, &noise).unwrap())
+                .collect();
+            let (shared, sources) = fit(&reported, &readings, Weights::Noise(&cov));
+            assert!(shared.converged);
+            chi2_over_dof += shared.chi2.unwrap() / shared.dof as f64 / draws as f64;
+            for ((src, d), z2) in sources.iter().zip(&truth).zip(z2.iter_mut()) {
+                for (a, z2) in z2.iter_mut().enumerate() {
+                    let z = (src.source.position[a] - d.position[a]) / src.position_std[a].unwrap();
+                    *z2 += z * z / draws as f64;
+                }
+            }
+        }
+        for (s, axes) in z2.iter().enumerate() {
+            for (a, m) in axes.iter().enumerate() {
+                let rms = m.sqrt();
+                assert!((0.8..1.25).contains(&rms), "source {s} axis {a}: RMS {rms}");
+            }
+        }
+        assert!((chi2_over_dof - 1.0).abs() < 0.05, "χ²/ν {chi2_over_dof}");
+    }
+
     #[test]
     fn window_fit_is_exact_noise_free_and_reports_the_cramer_rao_bound() {
         use crate::physics::noise::{NoiseModel, attitude_jacobian_at};

@@ -48,6 +48,7 @@ pub mod offsets;
 pub mod residual;
 pub mod sensitivity;
 pub mod survey;
+pub mod targets;
 pub mod uncertainty;
 pub mod window;
 

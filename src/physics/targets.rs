@@ -1,0 +1,968 @@
+//! Detection for a target list (PHYSICS.md, "Detecting targets"): a rotation-invariant
+//! amplitude of the tensor at every sample, its noise floor from the noise model, and the peaks
+//! of their ratio along each line.
+//!
+//! Units and frames: readings T, sensor frame; the amplitude A = ‖T‖_F, T/m, of the corrected
+//! tensor T (Eq 4 with the first-order offset correction, the response undone), which is the
+//! same in every frame: ‖R T Rᵀ‖_F = ‖T‖_F. It needs no attitude, so the INS's error does not
+//! reach it, and the Earth's field and its drift do not either (uniform fields cancel in the
+//! differences).
+//!
+//! The floor is the amplitude noise alone gives, F = √E‖δT‖²_F: a unit raw reading j reaches
+//! the tensor as its image T_j ([`ReadingImages`]), so white noise σ gives σ² Σ_j ‖T_j‖²_F, and
+//! the common-mode error σ_c per axis (the same on the four sensors) gives
+//! σ_c² Σ_i ‖Σ_k T_{3k+i}‖²_F — zero on an ideal cross, where it cancels in the differences.
+//! Away from every source, A²/F² averages to 1; the signal-to-noise ratio of a sample is A/F.
+//!
+//! [`find_targets`] makes the list: the peaks of every line; around each, tensor Euler with a
+//! base level over the peak's own anomaly ([`euler_window`], one window) for where the source
+//! is and how deep; peaks of neighbouring lines within a depth of each other gathered as one
+//! candidate; its window, the samples of every line within [`WINDOW_DEPTHS`] depths of it;
+//! candidates whose windows overlap fitted together — one dipole each, the background and its
+//! drift shared ([`fit_sources`]), weighted by the noise model — and the fitted targets taken
+//! out of the readings before the search runs again on what is left, until no peak remains.
+
+use super::dipole::Dipole;
+use super::euler::FirstOrderCorrection;
+use super::inversion::{SourceFit, Weights, fit_sources};
+use super::noise::{NoiseModel, SampleCovariance, chi2_p_value, covariance_from_readings};
+use super::uncertainty::ReadingImages;
+use super::window::{Drift, euler_window};
+use super::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
+
+/// A target's window reaches this many of its depths from it, horizontally.
+pub const WINDOW_DEPTHS: f64 = 3.0;
+
+/// A window holds at most this many samples (the nearest to its target are kept).
+pub const MAX_WINDOW_SAMPLES: usize = 4000;
+
+/// Searches after the first, on the readings with the targets found so far taken out.
+pub const MAX_ROUNDS: usize = 4;
+
+/// The most fits of one search's candidates, each from the last (the fits settle sooner).
+pub const MAX_PASSES: usize = 8;
+
+/// The floor F (T/m) of the amplitude under `noise`: √(σ² Σ_j ‖T_j‖²_F + σ_c² Σ_i ‖Σ_k
+/// T_{3k+i}‖²_F), `images` those of the raw readings through the response and correction.
+pub fn amplitude_floor(images: &ReadingImages, noise: &NoiseModel) -> f64 {
+    let white: f64 = images.tensor.iter().map(|t| t.norm_squared()).sum();
+    let common: f64 = (0..3)
+        .map(|i| {
+            (0..4)
+                .map(|k| images.tensor[3 * k + i])
+                .sum::<super::Mat3>()
+                .norm_squared()
+        })
+        .sum();
+    (noise.sigma * noise.sigma * white + noise.sigma_common * noise.sigma_common * common).sqrt()
+}
+
+/// The amplitude A = ‖T‖_F (T/m) of one sample's corrected tensor, from its raw readings (T,
+/// sensor frame); `None` when a reading is not finite.
+pub fn amplitude(
+    gradiometer: &CrossGradiometer,
+    correction: &FirstOrderCorrection,
+    readings: &Readings,
+) -> Option<f64> {
+    let seen = gradiometer.undo_response(readings);
+    let (t, _) = correction.apply(&seen);
+    let a = t.norm();
+    a.is_finite().then_some(a)
+}
+
+/// A peak of the signal-to-noise ratio along a line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// The sample's index within the line.
+    pub index: usize,
+    /// Its signal-to-noise ratio A/F.
+    pub snr: f64,
+}
+
+/// The peaks of `snr` (one line, its samples in order; NaN where a sample has none): samples
+/// at or above `threshold` that are the highest between the nearest higher samples on either
+/// side — or the line's end — by at least `prominence` (the drop to the higher of the two
+/// lowest points between them and those higher samples). A plateau's first sample stands for
+/// it. Noise on the top of one anomaly makes small bumps; the prominence keeps them from being
+/// targets of their own.
+pub fn line_peaks(snr: &[f64], threshold: f64, prominence: f64) -> Vec<Peak> {
+    let n = snr.len();
+    let value = |i: usize| {
+        if snr[i].is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            snr[i]
+        }
+    };
+    let mut peaks = Vec::new();
+    let mut i = 0;
+    while i < n {
+        let v = value(i);
+        if v < threshold {
+            i += 1;
+            continue;
+        }
+        // The plateau i..end of equal values.
+        let mut end = i + 1;
+        while end < n && value(end) == v {
+            end += 1;
+        }
+        let left_lower = i == 0 || value(i - 1) < v;
+        let right_lower = end == n || value(end) < v;
+        if left_lower && right_lower {
+            // The lowest point on each side before a higher sample (or the end).
+            let mut left_min = v;
+            let mut j = i;
+            while j > 0 && value(j - 1) <= v {
+                j -= 1;
+                left_min = left_min.min(value(j));
+            }
+            let left_higher = j > 0;
+            let mut right_min = v;
+            let mut j = end;
+            while j < n && value(j) <= v {
+                right_min = right_min.min(value(j));
+                j += 1;
+            }
+            let right_higher = j < n;
+            // Against the higher ground on each side: a side without any is no constraint.
+            let base = match (left_higher, right_higher) {
+                (true, true) => left_min.max(right_min),
+                (true, false) => left_min,
+                (false, true) => right_min,
+                (false, false) => left_min.min(right_min),
+            };
+            if v - base >= prominence || !(left_higher || right_higher) {
+                peaks.push(Peak { index: i, snr: v });
+            }
+        }
+        i = end;
+    }
+    peaks
+}
+
+/// A survey as detection takes it: each sample's pose and raw readings (T, sensor frame), its
+/// line (samples of one line in the order they were recorded) and time (s; `None`: no
+/// drift is fitted).
+#[derive(Debug, Clone, Copy)]
+pub struct Survey<'a> {
+    pub poses: &'a [Pose],
+    pub readings: &'a [Readings],
+    pub lines: &'a [usize],
+    pub times: Option<&'a [f64]>,
+}
+
+/// What detection is asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detect {
+    /// The signal-to-noise ratio A/F a peak must reach.
+    pub snr: f64,
+    /// The most targets the list holds (the strongest are kept).
+    pub max_targets: usize,
+    /// Below this χ² p-value a target is `Inconsistent`.
+    pub min_p_value: f64,
+}
+
+/// How far to trust a target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetStatus {
+    /// The fit explains its window and the moment stands out of its error.
+    Ok,
+    /// The moment is within three standard errors of zero (|m| < 3 √trace C_m), or a
+    /// position's standard error is not known.
+    Uncertain,
+    /// The fit does not explain its window's readings (p-value below `min_p_value`): another
+    /// source, or a model that is not a dipole.
+    Inconsistent,
+}
+
+/// One target of the list.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Target {
+    /// The fitted dipole (m, A·m², world) with its standard errors and position covariance.
+    pub fit: SourceFit,
+    /// Depth below the mean sensor height of its window, m.
+    pub depth_m: f64,
+    /// The highest signal-to-noise ratio of the peaks it was found from.
+    pub snr: f64,
+    /// The highest A/F its fitted dipole alone gives at a sample of its window (the analytic
+    /// gradient's norm over the floor).
+    pub model_snr: f64,
+    pub status: TargetStatus,
+    /// χ², its degrees of freedom and p-value of the fit its window was part of.
+    pub chi2: f64,
+    pub dof: usize,
+    pub p_value: Option<f64>,
+    /// Samples and lines in that fit's window.
+    pub samples: usize,
+    pub lines: usize,
+    pub iterations: usize,
+}
+
+/// The target list and what it was made from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    pub targets: Vec<Target>,
+    /// The amplitude's noise floor F, T/m.
+    pub floor: f64,
+    /// Candidates the searches found (peaks gathered across lines), over every round.
+    pub candidates: usize,
+    /// Candidates that their fits showed to be part of another target, and went into it.
+    pub merged: usize,
+}
+
+/// A candidate: where a peak's Euler puts its source, and the peak's strength.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    source: Dipole,
+    depth: f64,
+    snr: f64,
+}
+
+/// The target list of `survey` (module docs) under `noise`, through `correction` (made of
+/// `gradiometer`).
+pub fn find_targets(
+    gradiometer: &CrossGradiometer,
+    correction: &FirstOrderCorrection,
+    survey: &Survey<'_>,
+    noise: &NoiseModel,
+    detect: &Detect,
+) -> Result<Detection, PhysicsError> {
+    let n = survey.poses.len();
+    if n == 0 || survey.readings.len() != n || survey.lines.len() != n {
+        return Err(PhysicsError::NoSamples);
+    }
+    if survey.times.is_some_and(|t| t.len() != n) {
+        return Err(PhysicsError::NoSamples);
+    }
+    let images = ReadingImages::new(correction, gradiometer.response());
+    let floor = amplitude_floor(&images, noise);
+    if !(floor.is_finite() && floor > 0.0) {
+        return Err(PhysicsError::InvalidSigma(noise.sigma));
+    }
+    let lines = line_members(survey.lines);
+    // Each sample's Σ from its own readings, the whole field in them (the attitude term).
+    let full = noise.sigma_common > 0.0 || noise.attitude_sigma > 0.0;
+    let covariances: Option<Vec<SampleCovariance>> = if full {
+        survey
+            .readings
+            .iter()
+            .map(|r| covariance_from_readings(gradiometer, r, noise))
+            .collect::<Option<_>>()
+            .map(Some)
+            .ok_or(PhysicsError::InvalidSigma(noise.sigma))?
+    } else {
+        None
+    };
+    let mut residual: Vec<Readings> = survey.readings.to_vec();
+    let mut found: Vec<Candidate> = Vec::new();
+    let mut targets: Vec<Target> = Vec::new();
+    let mut candidates = 0;
+    let mut merged = 0;
+    for _ in 0..=MAX_ROUNDS {
+        let snr: Vec<f64> = residual
+            .iter()
+            .map(|r| amplitude(gradiometer, correction, r).map_or(f64::NAN, |a| a / floor))
+            .collect();
+        let fresh = line_candidates(
+            gradiometer,
+            correction,
+            survey,
+            &residual,
+            &lines,
+            &snr,
+            detect,
+        );
+        // A peak where a target already is: what is left of it, not a new one.
+        let fresh: Vec<Candidate> = fresh
+            .into_iter()
+            .filter(|c| {
+                found.iter().all(|f| {
+                    horizontal(&f.source.position, &c.source.position) > f.depth.max(c.depth)
+                })
+            })
+            .collect();
+        if fresh.is_empty() {
+            break;
+        }
+        candidates += fresh.len();
+        found.extend(fresh);
+        if found.len() > detect.max_targets {
+            found.sort_by(|a, b| b.snr.total_cmp(&a.snr));
+            found.truncate(detect.max_targets);
+        }
+        let weights = |idx: &[usize]| -> Option<Vec<SampleCovariance>> {
+            covariances
+                .as_ref()
+                .map(|c| idx.iter().map(|&i| c[i].clone()).collect())
+        };
+        // A candidate whose fit cannot be made (its start degenerate, a sensor on its
+        // source) is not a target: dropped with it.
+        // Fit, then fit again from those fits until they settle: a group's window sees the
+        // other groups' targets, taken out of its readings at their last fit. A candidate the
+        // fits show to be another's (the same source, a flank of a stronger one, or nothing
+        // detectable of its own) goes into it, and the rest are fitted again.
+        let mut passes = 0;
+        loop {
+            let before: Vec<Vec3> = found.iter().map(|c| c.source.position).collect();
+            let fitted = fit_groups(gradiometer, survey, &found, noise, floor, detect, &weights);
+            let (kept, fits): (Vec<Candidate>, Vec<Target>) = found
+                .iter()
+                .zip(fitted)
+                .filter_map(|(c, t)| t.map(|t| (*c, t)))
+                .unzip();
+            // Settled: every fit within a tenth of a standard error of where it started.
+            let settled = kept.len() == before.len()
+                && fits.iter().zip(&before).all(|(t, b)| {
+                    (0..3).all(|a| {
+                        t.fit.position_std[a]
+                            .is_some_and(|s| (t.fit.source.position[a] - b[a]).abs() <= 0.1 * s)
+                    })
+                });
+            found = kept;
+            targets = fits;
+            for (c, t) in found.iter_mut().zip(&targets) {
+                c.source = t.fit.source;
+                c.depth = t.depth_m.max(c.depth * 0.5);
+            }
+            passes += 1;
+            let absorbed = absorbed(&targets, detect.snr);
+            if !absorbed.is_empty() {
+                merged += absorbed.len();
+                let mut k = 0;
+                found.retain(|_| {
+                    k += 1;
+                    !absorbed.contains(&(k - 1))
+                });
+                continue;
+            }
+            if settled || passes >= MAX_PASSES {
+                break;
+            }
+        }
+        // Search what the fits leave.
+        let model = FieldModel {
+            dipoles: targets.iter().map(|t| t.fit.source).collect(),
+            background: Vec3::zeros(),
+        };
+        for ((r, pose), raw) in residual.iter_mut().zip(survey.poses).zip(survey.readings) {
+            *r = without(gradiometer, &model, pose, raw);
+        }
+    }
+    Ok(Detection {
+        targets,
+        floor,
+        candidates,
+        merged,
+    })
+}
+
+/// The targets (indices into `fits`) that are not targets of their own, once fitted: one
+/// whose dipole alone would not reach the detection ratio `snr` anywhere in its window (its
+/// peak was another's flank, or what an earlier round's fit left); one within half a depth of
+/// a stronger one (the same source found twice); one that is not `Ok` or sits above the
+/// sensors within the window of one that is (a flank of that one's anomaly, which its dipole
+/// already explains).
+fn absorbed(fits: &[Target], snr: f64) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..fits.len()).collect();
+    order.sort_by(|&a, &b| fits[b].snr.total_cmp(&fits[a].snr));
+    let weak = |t: &Target| t.status != TargetStatus::Ok || t.depth_m <= 0.0;
+    let mut kept: Vec<usize> = Vec::new();
+    let mut gone = Vec::new();
+    for i in order {
+        let t = &fits[i];
+        let twice = kept.iter().any(|&k| {
+            let s = &fits[k];
+            horizontal(&s.fit.source.position, &t.fit.source.position)
+                < 0.5 * s.depth_m.max(t.depth_m)
+        });
+        let flank = weak(t)
+            && fits.iter().any(|s| {
+                !weak(s)
+                    && horizontal(&s.fit.source.position, &t.fit.source.position)
+                        < WINDOW_DEPTHS * s.depth_m
+            });
+        // A NaN model ratio (a fit that overflowed) is no detection either.
+        let detectable = t.model_snr >= snr;
+        if twice || flank || !detectable {
+            gone.push(i);
+        } else {
+            kept.push(i);
+        }
+    }
+    gone
+}
+
+/// `readings` (T, sensor frame, at `pose`) less what `model`'s dipoles add to them; the
+/// readings as they are where the model cannot be evaluated (a sensor on a source).
+fn without(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+    readings: &Readings,
+) -> Readings {
+    let empty = FieldModel {
+        dipoles: Vec::new(),
+        background: Vec3::zeros(),
+    };
+    match (
+        gradiometer.readings(model, pose),
+        gradiometer.readings(&empty, pose),
+    ) {
+        (Ok(with), Ok(none)) => std::array::from_fn(|k| readings[k] - (with[k] - none[k])),
+        _ => *readings,
+    }
+}
+
+/// Each line's samples, in the order given; lines by their number.
+fn line_members(lines: &[usize]) -> Vec<Vec<usize>> {
+    let count = lines.iter().max().map_or(0, |m| m + 1);
+    let mut members = vec![Vec::new(); count];
+    for (i, &l) in lines.iter().enumerate() {
+        members[l].push(i);
+    }
+    members.retain(|m| !m.is_empty());
+    members
+}
+
+/// Horizontal distance, m.
+fn horizontal(a: &Vec3, b: &Vec3) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+/// The candidates of one search: every line's peaks, each located by Euler with a base level
+/// over its own anomaly (the samples on either side down to a tenth of its peak's ratio, at
+/// least five each way), then those of neighbouring lines within half a depth of a stronger
+/// one merged into it.
+fn line_candidates(
+    gradiometer: &CrossGradiometer,
+    correction: &FirstOrderCorrection,
+    survey: &Survey<'_>,
+    readings: &[Readings],
+    lines: &[Vec<usize>],
+    snr: &[f64],
+    detect: &Detect,
+) -> Vec<Candidate> {
+    let mut located = Vec::new();
+    for members in lines {
+        let line_snr: Vec<f64> = members.iter().map(|&i| snr[i]).collect();
+        let prominence = (0.5 * detect.snr).max(3.0);
+        for peak in line_peaks(&line_snr, detect.snr, prominence) {
+            let edge = peak.snr * 0.1;
+            let mut lo = peak.index;
+            while lo > 0 && (line_snr[lo - 1] >= edge || peak.index - lo < 5) {
+                lo -= 1;
+            }
+            let mut hi = peak.index + 1;
+            while hi < members.len() && (line_snr[hi] >= edge || hi - peak.index <= 5) {
+                hi += 1;
+            }
+            let span: Vec<(Pose, Readings)> = members[lo..hi]
+                .iter()
+                .map(|&i| (survey.poses[i], readings[i]))
+                .collect();
+            let times: Vec<f64> = (lo..hi).map(|i| i as f64).collect();
+            let Ok(solved) = euler_window(
+                gradiometer,
+                correction,
+                &span,
+                &times,
+                span.len(),
+                Drift::Constant,
+            ) else {
+                continue;
+            };
+            let Some(Ok(sol)) = solved.get(peak.index - lo) else {
+                continue;
+            };
+            let height = span.iter().map(|(p, _)| p.centre.z).sum::<f64>() / span.len() as f64;
+            let depth = height - sol.position.z;
+            if !(depth.is_finite() && depth > 0.0) {
+                continue;
+            }
+            located.push(Candidate {
+                source: Dipole::new(sol.position, sol.moment),
+                depth,
+                snr: peak.snr,
+            });
+        }
+    }
+    // The strongest first; a weaker one within a depth of a kept one is the same target
+    // (Euler from a line off to the side of a source places it to a fraction of its depth).
+    located.sort_by(|a, b| b.snr.total_cmp(&a.snr));
+    let mut kept: Vec<Candidate> = Vec::new();
+    for c in located {
+        if kept
+            .iter()
+            .all(|k| horizontal(&k.source.position, &c.source.position) > k.depth.max(c.depth))
+        {
+            kept.push(c);
+        }
+    }
+    kept
+}
+
+/// The window of a candidate: the samples within [`WINDOW_DEPTHS`] of its depths,
+/// horizontally (the nearest [`MAX_WINDOW_SAMPLES`]).
+fn window_of(survey: &Survey<'_>, c: &Candidate) -> Vec<usize> {
+    let reach = WINDOW_DEPTHS * c.depth;
+    let mut near: Vec<(f64, usize)> = survey
+        .poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (horizontal(&p.centre, &c.source.position), i))
+        .filter(|(d, _)| *d <= reach)
+        .collect();
+    if near.len() > MAX_WINDOW_SAMPLES {
+        near.select_nth_unstable_by(MAX_WINDOW_SAMPLES, |a, b| a.0.total_cmp(&b.0));
+        near.truncate(MAX_WINDOW_SAMPLES);
+    }
+    let mut idx: Vec<usize> = near.into_iter().map(|(_, i)| i).collect();
+    idx.sort_unstable();
+    idx
+}
+
+/// Fit every group of candidates whose windows overlap: one target per candidate, in the
+/// candidates' order (`None` where its group's fit could not be made); `floor` the
+/// amplitude's, T/m.
+#[allow(clippy::too_many_arguments)]
+fn fit_groups(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    found: &[Candidate],
+    noise: &NoiseModel,
+    floor: f64,
+    detect: &Detect,
+    weights: &dyn Fn(&[usize]) -> Option<Vec<SampleCovariance>>,
+) -> Vec<Option<Target>> {
+    let windows: Vec<Vec<usize>> = found.iter().map(|c| window_of(survey, c)).collect();
+    // Union–find over overlapping windows (two windows overlap when their reaches do).
+    let mut group: Vec<usize> = (0..found.len()).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for a in 0..found.len() {
+        for b in a + 1..found.len() {
+            let reach = WINDOW_DEPTHS * (found[a].depth + found[b].depth);
+            if horizontal(&found[a].source.position, &found[b].source.position) < reach {
+                let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+                group[ra] = rb;
+            }
+        }
+    }
+    let mut out: Vec<Option<Target>> = vec![None; found.len()];
+    for g in 0..found.len() {
+        let members: Vec<usize> = (0..found.len())
+            .filter(|&i| root(&mut group, i) == g)
+            .collect();
+        if members.is_empty() {
+            continue;
+        }
+        let mut idx: Vec<usize> = members
+            .iter()
+            .flat_map(|&m| windows[m].iter().copied())
+            .collect();
+        idx.sort_unstable();
+        idx.dedup();
+        let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
+        // The other groups' targets, at their last estimate, taken out.
+        let others = FieldModel {
+            dipoles: (0..found.len())
+                .filter(|i| !members.contains(i))
+                .map(|i| found[i].source)
+                .collect(),
+            background: Vec3::zeros(),
+        };
+        let readings: Vec<Readings> = idx
+            .iter()
+            .map(|&i| {
+                if others.dipoles.is_empty() {
+                    survey.readings[i]
+                } else {
+                    without(gradiometer, &others, &survey.poses[i], &survey.readings[i])
+                }
+            })
+            .collect();
+        // Times about the window's mean, so that B0 is the window's middle level.
+        let (times, drift) = match survey.times {
+            Some(t) => {
+                let mean = idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64;
+                (
+                    idx.iter().map(|&i| t[i] - mean).collect(),
+                    Some(Vec3::zeros()),
+                )
+            }
+            None => (vec![0.0; idx.len()], None),
+        };
+        let starts: Vec<Dipole> = members.iter().map(|&m| found[m].source).collect();
+        // The background's start: the window's mean centre field less the sources' there.
+        let background = start_background(gradiometer, &poses, &readings, &starts);
+        let cov = weights(&idx);
+        let w = match &cov {
+            Some(c) => Weights::Noise(c),
+            None => Weights::Sigma(Some(noise.sigma)),
+        };
+        let Ok((shared, sources)) = fit_sources(
+            gradiometer,
+            &poses,
+            &readings,
+            &times,
+            &starts,
+            background,
+            drift,
+            w,
+        ) else {
+            continue;
+        };
+        let chi2 = shared.chi2.unwrap_or(f64::NAN);
+        let p_value = chi2_p_value(chi2, shared.dof);
+        let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
+        let mut lines: Vec<usize> = idx.iter().map(|&i| survey.lines[i]).collect();
+        lines.sort_unstable();
+        lines.dedup();
+        for (&m, fit) in members.iter().zip(sources) {
+            let alone = FieldModel {
+                dipoles: vec![fit.source],
+                background: Vec3::zeros(),
+            };
+            let model_snr = poses
+                .iter()
+                .map(|p| alone.gradient(&p.centre).norm() / floor)
+                .fold(0.0, f64::max);
+            let moment_var: Option<f64> = fit.moment_std.iter().map(|s| s.map(|s| s * s)).sum();
+            let significant =
+                moment_var.is_some_and(|v| fit.source.moment.norm() >= 3.0 * v.sqrt());
+            let located = fit.position_std.iter().all(Option::is_some);
+            let status = if p_value.is_some_and(|p| p < detect.min_p_value) || !shared.converged {
+                TargetStatus::Inconsistent
+            } else if significant && located {
+                TargetStatus::Ok
+            } else {
+                TargetStatus::Uncertain
+            };
+            out[m] = Some(Target {
+                depth_m: height - fit.source.position.z,
+                fit,
+                snr: found[m].snr,
+                model_snr,
+                status,
+                chi2,
+                dof: shared.dof,
+                p_value,
+                samples: idx.len(),
+                lines: lines.len(),
+                iterations: shared.iterations,
+            });
+        }
+    }
+    out
+}
+
+/// A start for the background (T, world): the mean over `poses` of the world centre field the
+/// readings give less that of the `sources`.
+fn start_background(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    sources: &[Dipole],
+) -> Vec3 {
+    let model = FieldModel {
+        dipoles: sources.to_vec(),
+        background: Vec3::zeros(),
+    };
+    let mut sum = Vec3::zeros();
+    for (p, r) in poses.iter().zip(readings) {
+        let seen = gradiometer.undo_response(r);
+        let centre = (seen[0] + seen[1] + seen[2] + seen[3]) * 0.25;
+        sum += p.rotation() * centre - model.field(&p.centre);
+    }
+    let b = sum / poses.len() as f64;
+    if b.iter().all(|x| x.is_finite()) {
+        b
+    } else {
+        Vec3::zeros()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::noise::draw_survey_readings;
+    use crate::physics::{Dipole, FieldModel, Mat3, Pose, Vec3};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The Earth's field of PHYSICS.md's example, T, world.
+    const EARTH: [f64; 3] = [2.1e-5, 1.5e-6, -4.4e-5];
+
+    fn real_gradiometer() -> CrossGradiometer {
+        use crate::physics::gradiometer::SensorResponse;
+        let gains = std::array::from_fn(|k| {
+            Mat3::identity() + Mat3::from_fn(|i, j| 0.01 * ((3 * i + j + 5 * k) as f64).sin())
+        });
+        let biases =
+            std::array::from_fn(|k| Vec3::new(80.0, -60.0, 100.0 - 40.0 * k as f64) * 1e-9);
+        CrossGradiometer::new(
+            0.5,
+            [
+                Vec3::new(0.005, 0.001, -0.002),
+                Vec3::new(-0.001, 0.003, 0.0),
+                Vec3::new(0.002, 0.0, 0.001),
+                Vec3::new(0.0, -0.004, 0.002),
+            ],
+        )
+        .unwrap()
+        .with_response(Some(SensorResponse::new(gains, biases).unwrap()))
+    }
+
+    /// Away from every source, with the Earth's field, an attitude error and common-mode
+    /// noise in the readings, A²/F² averages to 1 over 20,000 draws (to 2 %; its sampling
+    /// error is about 0.5 %), with and without a common-mode term.
+    #[test]
+    fn the_floor_is_the_amplitude_of_noise_alone() {
+        let g = real_gradiometer();
+        let correction = FirstOrderCorrection::new(&g).unwrap();
+        let images = ReadingImages::new(&correction, g.response());
+        let model = FieldModel {
+            dipoles: vec![],
+            background: Vec3::from(EARTH),
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (sigma, common) in [(0.02e-9, 0.0), (0.02e-9, 0.5e-9)] {
+            let noise = NoiseModel {
+                sigma,
+                sigma_common: common,
+                attitude_sigma: 0.01f64.to_radians(),
+            };
+            let floor = amplitude_floor(&images, &noise);
+            if common > 0.0 {
+                // The common-mode term is a part of F² this test would miss were it left out.
+                let white = amplitude_floor(&images, &NoiseModel::white(sigma));
+                assert!((floor / white).powi(2) > 1.1, "{floor} vs {white}");
+            }
+            let draws = 20_000;
+            let mean: f64 = (0..draws)
+                .map(|i| {
+                    let pose = Pose::with_attitude(
+                        Vec3::new(i as f64, 0.0, 0.0),
+                        [3.0, -2.0, (i % 360) as f64],
+                    );
+                    let (_, r) = draw_survey_readings(&g, &model, &pose, &noise, &mut rng);
+                    let a = amplitude(&g, &correction, &r).unwrap();
+                    (a / floor).powi(2)
+                })
+                .sum::<f64>()
+                / draws as f64;
+            assert!((mean - 1.0).abs() < 0.02, "σ_c {common}: mean A²/F² {mean}");
+        }
+        // The common-mode term is there (the gains and offsets keep it from cancelling) and
+        // small beside a white term of the same σ.
+        let white = amplitude_floor(&images, &NoiseModel::white(1e-9));
+        let common = amplitude_floor(
+            &images,
+            &NoiseModel {
+                sigma: 1e-30,
+                sigma_common: 1e-9,
+                attitude_sigma: 0.0,
+            },
+        );
+        assert!(common > 0.0 && common < 0.2 * white, "{common} vs {white}");
+    }
+
+    /// A line over a dipole: its amplitude is ‖G‖ of the dipole's field (the analytic gradient,
+    /// not Eq 4's differences) to the finite baseline's error, and the one peak above the
+    /// threshold is at the sample nearest the source, whatever the noise on its top.
+    #[test]
+    fn a_dipole_makes_one_peak_above_it() {
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let correction = FirstOrderCorrection::new(&g).unwrap();
+        let images = ReadingImages::new(&correction, None);
+        let source = Dipole::new(Vec3::new(3.0, 1.0, -12.0), Vec3::new(200.0, -100.0, 400.0));
+        let model = FieldModel {
+            dipoles: vec![source],
+            background: Vec3::from(EARTH),
+        };
+        let noise = NoiseModel {
+            sigma: 0.05e-9,
+            sigma_common: 0.0,
+            attitude_sigma: 0.01f64.to_radians(),
+        };
+        let floor = amplitude_floor(&images, &noise);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..20 {
+            let snr: Vec<f64> = (0..401)
+                .map(|i| {
+                    let pose = Pose::new(Vec3::new(-100.0 + 0.5 * i as f64, 0.0, 0.0), 90.0);
+                    let (_, r) = draw_survey_readings(&g, &model, &pose, &noise, &mut rng);
+                    amplitude(&g, &correction, &r).unwrap() / floor
+                })
+                .collect();
+            let peaks = line_peaks(&snr, 6.0, 3.0);
+            assert_eq!(peaks.len(), 1, "{peaks:?}");
+            // The sample at x = 3 m is index 206; the amplitude's top is flat over a few.
+            let x = -100.0 + 0.5 * peaks[0].index as f64;
+            assert!((x - 3.0).abs() < 4.0, "peak at {x} m");
+        }
+        // Noise-free, the amplitude against the analytic gradient's norm at the centre.
+        let pose = Pose::new(Vec3::new(3.0, 0.0, 0.0), 0.0);
+        let r = g.readings(&model, &pose).unwrap();
+        let a = amplitude(&g, &correction, &r).unwrap();
+        let exact = model.gradient(&pose.centre).norm();
+        assert!((a / exact - 1.0).abs() < 0.01, "{a} vs {exact}");
+    }
+
+    /// Peaks by hand: a plateau stands once, a bump on a higher one's flank is not a peak of
+    /// its own, two tops separated by a deep valley are two, NaN breaks nothing.
+    #[test]
+    fn peaks_are_local_tops_with_their_prominence() {
+        let s = [0.0, 7.0, 7.0, 1.0, 9.0, 8.5, 8.8, 2.0, f64::NAN, 6.5, 0.0];
+        let p = line_peaks(&s, 6.0, 3.0);
+        let idx: Vec<usize> = p.iter().map(|p| p.index).collect();
+        // 1 (plateau 7, valley 1 to the higher 9: prominence 6), 4 (the highest of its
+        // side), not 6 (8.8 drops only to 8.5 before the higher 9), 9 (6.5, valleys to NaN
+        // and the end: no higher ground on its right, its left's lowest is the NaN gap).
+        assert_eq!(idx, vec![1, 4, 9]);
+        assert!(line_peaks(&s, 10.0, 3.0).is_empty());
+        assert_eq!(line_peaks(&[8.0; 5], 6.0, 3.0).len(), 1);
+    }
+
+    /// Seven lines 5 m apart, 61 samples each (2 m apart, 1 s apart, one line after the
+    /// other), over `targets`, with the Earth's field drifting, white, common-mode and
+    /// attitude noise drawn: the survey and its reported poses.
+    struct Drawn {
+        poses: Vec<Pose>,
+        readings: Vec<Readings>,
+        lines: Vec<usize>,
+        times: Vec<f64>,
+    }
+
+    fn survey_noise() -> NoiseModel {
+        NoiseModel {
+            sigma: 0.05e-9,
+            sigma_common: 0.1e-9,
+            attitude_sigma: 0.005f64.to_radians(),
+        }
+    }
+
+    fn draw_survey(g: &CrossGradiometer, targets: &[Dipole], rng: &mut ChaCha8Rng) -> Drawn {
+        let rate = Vec3::new(2e-11, -1e-11, 1e-11);
+        let mut d = Drawn {
+            poses: vec![],
+            readings: vec![],
+            lines: vec![],
+            times: vec![],
+        };
+        for l in 0..7 {
+            let y = -15.0 + 5.0 * l as f64;
+            for i in 0..61 {
+                let x = -60.0 + 2.0 * i as f64;
+                let t = d.poses.len() as f64;
+                let model = FieldModel {
+                    dipoles: targets.to_vec(),
+                    background: Vec3::from(EARTH) + rate * t,
+                };
+                let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [1.0, -2.0, 0.0]);
+                let (seen, r) = draw_survey_readings(g, &model, &pose, &survey_noise(), rng);
+                d.poses.push(seen);
+                d.readings.push(r);
+                d.lines.push(l);
+                d.times.push(t);
+            }
+        }
+        d
+    }
+
+    fn detect(g: &CrossGradiometer, d: &Drawn) -> Detection {
+        let correction = FirstOrderCorrection::new(g).unwrap();
+        let survey = Survey {
+            poses: &d.poses,
+            readings: &d.readings,
+            lines: &d.lines,
+            times: Some(&d.times),
+        };
+        let ask = Detect {
+            snr: 6.0,
+            max_targets: 1000,
+            min_p_value: 1e-3,
+        };
+        find_targets(g, &correction, &survey, &survey_noise(), &ask).unwrap()
+    }
+
+    /// Three targets of different depths and moments (peak ratios about 20 to 100): each
+    /// found once in every one of 30 draws, nothing else, and their position errors over the
+    /// standard errors reported have an RMS within 0.8–1.25 on every axis over the 90 targets.
+    #[test]
+    fn every_target_is_found_once_with_an_honest_position() {
+        let g = real_gradiometer();
+        let truth = [
+            Dipole::new(Vec3::new(-30.0, -5.0, -5.0), Vec3::new(30.0, -20.0, -40.0)),
+            Dipole::new(Vec3::new(0.0, 7.0, -8.0), Vec3::new(-20.0, 20.0, 30.0)),
+            Dipole::new(Vec3::new(35.0, 0.0, -6.0), Vec3::new(0.0, 40.0, -20.0)),
+        ];
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let mut z2 = [0.0; 3];
+        let mut count = 0;
+        for draw in 0..30 {
+            let d = draw_survey(&g, &truth, &mut rng);
+            let found = detect(&g, &d);
+            let brief: Vec<String> = found
+                .targets
+                .iter()
+                .map(|t| {
+                    format!(
+                        "{:.2?} |m| {:.2} snr {:.1} {:?} p {:.3?} χ² {:.1}/{} it {} n {}",
+                        t.fit.source.position.as_slice(),
+                        t.fit.source.moment.norm(),
+                        t.snr,
+                        t.status,
+                        t.p_value,
+                        t.chi2,
+                        t.dof,
+                        t.iterations,
+                        t.samples
+                    )
+                })
+                .collect();
+            assert_eq!(found.targets.len(), 3, "draw {draw}: {brief:#?}");
+            for t in &truth {
+                let near: Vec<&Target> = found
+                    .targets
+                    .iter()
+                    .filter(|f| (f.fit.source.position - t.position).norm() < 2.0)
+                    .collect();
+                assert_eq!(near.len(), 1, "draw {draw}: {t:?} in {:?}", found.targets);
+                let f = near[0];
+                assert_eq!(f.status, TargetStatus::Ok, "draw {draw}: {brief:#?}");
+                assert!((f.depth_m + t.position.z).abs() < 1.0);
+                for (a, z2) in z2.iter_mut().enumerate() {
+                    let z =
+                        (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
+                    *z2 += z * z;
+                }
+                count += 1;
+            }
+        }
+        for (a, s) in z2.iter().enumerate() {
+            let rms = (s / count as f64).sqrt();
+            assert!((0.8..1.25).contains(&rms), "axis {a}: RMS {rms}");
+        }
+    }
+
+    /// No target where there is none: 20 draws of the same survey over nothing but the Earth's
+    /// drifting field and the noise.
+    #[test]
+    fn an_empty_survey_has_no_targets() {
+        let g = real_gradiometer();
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        for draw in 0..20 {
+            let d = draw_survey(&g, &[], &mut rng);
+            let found = detect(&g, &d);
+            assert!(found.targets.is_empty(), "draw {draw}: {:?}", found.targets);
+            assert_eq!(found.candidates, 0);
+        }
+    }
+}
