@@ -415,6 +415,36 @@ pub fn centre_field(readings: &Readings) -> Vec3 {
     (readings[0] + readings[1] + readings[2] + readings[3]) * 0.25
 }
 
+/// Sensors 1 % off in gain (scale, skew, misalignment), biased by up to 100 nT: a real sensor
+/// response, for tests.
+#[cfg(test)]
+pub(crate) fn real_response() -> SensorResponse {
+    SensorResponse::new(
+        std::array::from_fn(|k| {
+            Mat3::identity() + Mat3::from_fn(|i, j| 0.01 * ((3 * i + j + 5 * k) as f64).sin())
+        }),
+        std::array::from_fn(|k| Vec3::new(80.0, -60.0, 100.0 - 40.0 * k as f64) * 1e-9),
+    )
+    .expect("gains near the identity")
+}
+
+/// The 0.5 m cross with offsets on all four sensors (up to 5 mm) and [`real_response`]: a
+/// real instrument, for tests.
+#[cfg(test)]
+pub(crate) fn real_instrument() -> CrossGradiometer {
+    CrossGradiometer::new(
+        0.5,
+        [
+            Vec3::new(0.005, 0.001, -0.002),
+            Vec3::new(-0.001, 0.003, 0.0),
+            Vec3::new(0.002, 0.0, 0.001),
+            Vec3::new(0.0, -0.004, 0.002),
+        ],
+    )
+    .expect("offsets within the half-baseline")
+    .with_response(Some(real_response()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

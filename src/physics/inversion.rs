@@ -918,6 +918,7 @@ pub fn fit_sources<'w>(
 mod tests {
     use super::*;
     use crate::physics::dipole::FieldModel;
+    use crate::physics::gradiometer::{real_instrument, real_response};
     use crate::physics::survey::{Noise, line_stations, simulate};
 
     fn source() -> Dipole {
@@ -963,32 +964,11 @@ mod tests {
         assert!(m < 1e-6, "max error {m}");
     }
 
-    /// Sensors 1 % off in gain (scale, skew, misalignment), biased by up to 100 nT.
-    fn real_response() -> crate::physics::gradiometer::SensorResponse {
-        crate::physics::gradiometer::SensorResponse::new(
-            std::array::from_fn(|k| {
-                Mat3::identity() + Mat3::from_fn(|i, j| 0.01 * ((3 * i + j + 5 * k) as f64).sin())
-            }),
-            std::array::from_fn(|k| Vec3::new(80.0, -60.0, 100.0 - 40.0 * k as f64) * 1e-9),
-        )
-        .unwrap()
-    }
-
     /// Offsets on all four sensors, gains, biases, a background and a tilt that changes
     /// along the line, noise-free: the fit inside the full forward model is exact.
     #[test]
     fn nonlinear_fit_with_offsets_gains_biases_and_tilt() {
-        let g = CrossGradiometer::new(
-            0.5,
-            [
-                Vec3::new(0.005, 0.001, -0.002),
-                Vec3::new(-0.001, 0.003, 0.0),
-                Vec3::new(0.002, 0.0, 0.001),
-                Vec3::new(0.0, -0.004, 0.002),
-            ],
-        )
-        .unwrap()
-        .with_response(Some(real_response()));
+        let g = real_instrument();
         let model = FieldModel {
             dipoles: vec![source()],
             background: Vec3::new(2e-5, -3e-6, 4.5e-5),

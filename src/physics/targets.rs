@@ -691,40 +691,21 @@ fn start_background(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::physics::gradiometer::real_instrument;
     use crate::physics::noise::draw_survey_readings;
-    use crate::physics::{Dipole, FieldModel, Mat3, Pose, Vec3};
+    use crate::physics::{Dipole, FieldModel, Pose, Vec3};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
     /// The Earth's field of PHYSICS.md's example, T, world.
     const EARTH: [f64; 3] = [2.1e-5, 1.5e-6, -4.4e-5];
 
-    fn real_gradiometer() -> CrossGradiometer {
-        use crate::physics::gradiometer::SensorResponse;
-        let gains = std::array::from_fn(|k| {
-            Mat3::identity() + Mat3::from_fn(|i, j| 0.01 * ((3 * i + j + 5 * k) as f64).sin())
-        });
-        let biases =
-            std::array::from_fn(|k| Vec3::new(80.0, -60.0, 100.0 - 40.0 * k as f64) * 1e-9);
-        CrossGradiometer::new(
-            0.5,
-            [
-                Vec3::new(0.005, 0.001, -0.002),
-                Vec3::new(-0.001, 0.003, 0.0),
-                Vec3::new(0.002, 0.0, 0.001),
-                Vec3::new(0.0, -0.004, 0.002),
-            ],
-        )
-        .unwrap()
-        .with_response(Some(SensorResponse::new(gains, biases).unwrap()))
-    }
-
     /// Away from every source, with the Earth's field, an attitude error and common-mode
     /// noise in the readings, A²/F² averages to 1 over 20,000 draws (to 2 %; its sampling
     /// error is about 0.5 %), with and without a common-mode term.
     #[test]
     fn the_floor_is_the_amplitude_of_noise_alone() {
-        let g = real_gradiometer();
+        let g = real_instrument();
         let correction = FirstOrderCorrection::new(&g).unwrap();
         let images = ReadingImages::new(&correction, g.response());
         let model = FieldModel {
@@ -897,7 +878,7 @@ mod tests {
     /// standard errors reported have an RMS within 0.8–1.25 on every axis over the 90 targets.
     #[test]
     fn every_target_is_found_once_with_an_honest_position() {
-        let g = real_gradiometer();
+        let g = real_instrument();
         let truth = [
             Dipole::new(Vec3::new(-30.0, -5.0, -5.0), Vec3::new(30.0, -20.0, -40.0)),
             Dipole::new(Vec3::new(0.0, 7.0, -8.0), Vec3::new(-20.0, 20.0, 30.0)),
@@ -956,7 +937,7 @@ mod tests {
     /// drifting field and the noise.
     #[test]
     fn an_empty_survey_has_no_targets() {
-        let g = real_gradiometer();
+        let g = real_instrument();
         let mut rng = ChaCha8Rng::seed_from_u64(29);
         for draw in 0..20 {
             let d = draw_survey(&g, &[], &mut rng);

@@ -217,16 +217,7 @@ fn the_lanes_give_the_checked_paths_numbers() {
         let images = ReadingImages::new(&correction, g.response());
         let o = one(&lanes.with_noise(&images, sigma), &pose, &readings);
         assert!(o.ok[0], "{trial}");
-        let rot = pose.rotation();
-        let (sol, _) = euler_at(
-            &g,
-            &pose,
-            &rot,
-            &readings,
-            &background,
-            OffsetHandling::FirstOrder(&correction),
-        )
-        .unwrap();
+        let (rot, sol, t, b) = checked(&g, &correction, &background, &pose, &readings);
         let want = SourceEstimate::from_euler_rotated(&sol, &pose, &rot);
         let (position, moment) = o.source(0);
         let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-10 * scale;
@@ -271,25 +262,55 @@ fn the_lanes_give_the_checked_paths_numbers() {
         // Euler's first-order answer is not exact: the residual is there but small.
         assert!(o.residual_rms.0[0] > 0.0 && o.residual_rms.0[0] < 0.05 * scale);
         // The covariances: the plain route (the 6×12 Jacobian, J Jᵀ σ², R·Rᵀ).
-        let (t, b) = correction.apply(&g.undo_response(&readings));
-        let b = b - rot.transpose() * background;
         let plain =
             crate::physics::uncertainty::euler_covariance(&images, &t, &b, &sol, &rot, sigma)
                 .unwrap();
-        let (pos, mom) = o.covariance.expect("asked for").lane(0);
-        assert!(
-            (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),
-            "{trial}: {pos} vs {}",
-            plain.position
-        );
-        let plain_mom = plain.moment.diagonal();
-        // The moment's variances sum terms that cancel to a part in ~10³ on some tilted
-        // stations: the two routes' rounding differs there by a part in 10⁹.
-        assert!(
-            (mom - plain_mom).norm() <= 1e-8 * plain_mom.norm(),
-            "{trial}: {mom} vs {plain_mom}"
-        );
+        assert_covariance(&o, &plain, trial);
     }
+}
+
+/// The checked path's Euler at a station (`euler_at`): the rotation, the solution, and the
+/// corrected tensor (T/m) and the anomaly's centre field (T) it solved, gradiometer frame.
+fn checked(
+    g: &CrossGradiometer,
+    correction: &FirstOrderCorrection,
+    background: &Vec3,
+    pose: &Pose,
+    readings: &Readings,
+) -> (Mat3, crate::physics::euler::EulerSolution, Mat3, Vec3) {
+    let rot = pose.rotation();
+    let (sol, _) = euler_at(
+        g,
+        pose,
+        &rot,
+        readings,
+        background,
+        OffsetHandling::FirstOrder(correction),
+    )
+    .unwrap();
+    let (t, b) = correction.apply(&g.undo_response(readings));
+    (rot, sol, t, b - rot.transpose() * background)
+}
+
+/// Lane 0's covariances against the plain route's: the position's to 10⁻⁹, the moment's
+/// variances to 10⁻⁸ (they sum terms that cancel to a part in ~10³ on some tilted stations,
+/// where the two routes' rounding differs by a part in 10⁹).
+fn assert_covariance(
+    o: &EulerOut<1>,
+    plain: &crate::physics::uncertainty::EulerCovariance,
+    trial: usize,
+) {
+    let (pos, mom) = o.covariance.expect("asked for").lane(0);
+    assert!(
+        (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),
+        "{trial}: {pos} vs {}",
+        plain.position
+    );
+    let plain_mom = plain.moment.diagonal();
+    assert!(
+        (mom - plain_mom).norm() <= 1e-8 * plain_mom.norm(),
+        "{trial}: {mom} vs {plain_mom}"
+    );
 }
 
 /// The lanes under the whole noise model (white, common-mode, attitude error with its lever
@@ -319,20 +340,8 @@ fn the_lanes_give_the_whole_noise_models_covariance() {
         };
         let o = one(&lanes.with_noise_model(&images, &noise), &pose, &readings);
         assert!(o.ok[0], "{trial}");
-        let rot = pose.rotation();
-        let (sol, _) = euler_at(
-            &g,
-            &pose,
-            &rot,
-            &readings,
-            &background,
-            OffsetHandling::FirstOrder(&correction),
-        )
-        .unwrap();
-        let seen = g.undo_response(&readings);
-        let (t, b) = correction.apply(&seen);
-        let b = b - rot.transpose() * background;
-        let sigma = covariance_seen(&g, &seen, &t, &noise).unwrap();
+        let (rot, sol, t, b) = checked(&g, &correction, &background, &pose, &readings);
+        let sigma = covariance_seen(&g, &g.undo_response(&readings), &t, &noise).unwrap();
         let plain = crate::physics::uncertainty::euler_covariance_under(
             &images, &t, &b, &sol, &rot, &sigma,
         )
@@ -343,17 +352,7 @@ fn the_lanes_give_the_whole_noise_models_covariance() {
         // The terms beyond white matter here: the checks below could not pass on σ alone.
         let beyond = (plain.position - white.position).norm() / plain.position.norm();
         assert!(beyond > 1e-4, "{trial}: {beyond:e}");
-        let (pos, mom) = o.covariance.expect("asked for").lane(0);
-        assert!(
-            (pos - plain.position).norm() <= 1e-9 * plain.position.norm(),
-            "{trial}: {pos} vs {}",
-            plain.position
-        );
-        let plain_mom = plain.moment.diagonal();
-        assert!(
-            (mom - plain_mom).norm() <= 1e-8 * plain_mom.norm(),
-            "{trial}: {mom} vs {plain_mom}"
-        );
+        assert_covariance(&o, &plain, trial);
     }
 }
 
