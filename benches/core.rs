@@ -42,6 +42,19 @@ fn paper_line(n: usize) -> Vec<magtensor::physics::Pose> {
     .unwrap()
 }
 
+/// Sensors 1 % off in gain, biased by 50 nT: a real sensor response.
+fn response() -> magtensor::physics::gradiometer::SensorResponse {
+    magtensor::physics::gradiometer::SensorResponse::new(
+        std::array::from_fn(|k| {
+            nalgebra::Matrix3::from_fn(|i, j| {
+                f64::from(u8::from(i == j)) + 0.01 * ((3 * i + j + k) as f64).sin()
+            })
+        }),
+        [Vec3::new(50e-9, -50e-9, 20e-9); 4],
+    )
+    .unwrap()
+}
+
 fn points(n: usize) -> Vec<Vec3> {
     (0..n)
         .map(|i| {
@@ -179,16 +192,7 @@ fn euler(c: &mut Criterion) {
         .iter()
         .map(|p| magtensor::physics::Pose::with_attitude(p.centre, [8.0, -5.0, p.heading_deg]))
         .collect();
-    let response = magtensor::physics::gradiometer::SensorResponse::new(
-        std::array::from_fn(|k| {
-            nalgebra::Matrix3::from_fn(|i, j| {
-                f64::from(u8::from(i == j)) + 0.01 * ((3 * i + j + k) as f64).sin()
-            })
-        }),
-        [Vec3::new(50e-9, -50e-9, 20e-9); 4],
-    )
-    .unwrap();
-    let real = g5.with_response(Some(response));
+    let real = g5.with_response(Some(response()));
     let real_readings = simulate(&real, &FieldModel::single(source()), &tilted, None).unwrap();
     let real_lanes = magtensor::physics::lanes::EulerLanes::new(&real, &corr, &Vec3::zeros());
     let level_readings = simulate(&real, &FieldModel::single(source()), &st, None).unwrap();
@@ -630,6 +634,39 @@ fn euler_noise(c: &mut Criterion) {
     grp.finish();
 }
 
+/// Detection for the target list: the tensor's amplitude over its noise floor at every sample
+/// of 65,536 (the §4.1 line's source and the Earth's field, a real sensor response), and the
+/// peaks of that ratio along the line — the part of the `targets` job that touches every sample.
+fn detection(c: &mut Criterion) {
+    use magtensor::physics::noise::NoiseModel;
+    use magtensor::physics::targets::{amplitude, amplitude_floor, line_peaks};
+    use magtensor::physics::uncertainty::ReadingImages;
+    const N: usize = 65_536;
+    let g = CrossGradiometer::nominal(0.5)
+        .unwrap()
+        .with_response(Some(response()));
+    let corr = FirstOrderCorrection::new(&g).unwrap();
+    let images = ReadingImages::new(&corr, g.response());
+    let floor = amplitude_floor(&images, &NoiseModel::white(1e-11));
+    let model = FieldModel {
+        dipoles: vec![source()],
+        background: Vec3::new(2.1e-5, 1.5e-6, -4.4e-5),
+    };
+    let readings = simulate(&g, &model, &paper_line(N), None).unwrap();
+    let mut grp = c.benchmark_group("detection");
+    grp.throughput(Throughput::Elements(N as u64));
+    grp.bench_function("amplitude_and_peaks_65536", |b| {
+        b.iter(|| {
+            let snr: Vec<f64> = black_box(&readings)
+                .iter()
+                .map(|r| amplitude(&g, &corr, r).map_or(f64::NAN, |a| a / floor))
+                .collect();
+            line_peaks(&snr, 6.0, 3.0)
+        })
+    });
+    grp.finish();
+}
+
 criterion_group!(
     benches,
     field,
@@ -637,6 +674,7 @@ criterion_group!(
     euler_noise,
     calibration,
     inversion,
-    window
+    window,
+    detection
 );
 criterion_main!(benches);

@@ -130,6 +130,9 @@ CORE = [
     ("euler_noise/job_sigma", "the localize job's Euler, 4096 samples, Earth's field known, σ alone", "—"),
     ("euler_noise/job_full_noise_model",
      "the same under the whole noise model (common-mode and attitude terms)", "≤ 2× σ alone"),
+    ("detection/amplitude_and_peaks_65536",
+     "detection for the target list: the tensor's amplitude over its floor and the peaks along a line, 65,536 samples",
+     "≥ 10⁷ /s"),
 ]
 
 ROUTER = [
