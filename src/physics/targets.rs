@@ -946,4 +946,31 @@ mod tests {
             assert_eq!(found.candidates, 0);
         }
     }
+
+    /// Two targets closer than their depth (3 m apart at 8 m, as strong as each other): in each
+    /// of 10 draws they are either resolved — two targets, each within a metre of one of them —
+    /// or reported as one target whose fit is `inconsistent`, never as one `ok` target.
+    #[test]
+    fn two_targets_closer_than_their_depth_are_resolved_or_inconsistent() {
+        let g = real_instrument();
+        let truth = [
+            Dipole::new(Vec3::new(-1.5, 0.0, -8.0), Vec3::new(40.0, -30.0, -60.0)),
+            Dipole::new(Vec3::new(1.5, 1.0, -8.0), Vec3::new(-50.0, 20.0, -50.0)),
+        ];
+        let mut rng = ChaCha8Rng::seed_from_u64(37);
+        for draw in 0..10 {
+            let d = draw_survey(&g, &truth, &mut rng);
+            let found = detect(&g, &d);
+            let resolved = found.targets.len() == 2
+                && truth.iter().all(|t| {
+                    found
+                        .targets
+                        .iter()
+                        .any(|f| (f.fit.source.position - t.position).norm() < 1.0)
+                });
+            let flagged =
+                found.targets.len() == 1 && found.targets[0].status == TargetStatus::Inconsistent;
+            assert!(resolved || flagged, "draw {draw}: {:?}", found.targets);
+        }
+    }
 }
