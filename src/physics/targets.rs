@@ -142,8 +142,9 @@ pub fn line_peaks(snr: &[f64], threshold: f64, prominence: f64) -> Vec<Peak> {
 }
 
 /// A survey as detection takes it: each sample's pose and raw readings (T, sensor frame), its
-/// line (samples of one line in the order they were recorded) and time (s; `None`: no
-/// drift is fitted).
+/// line (a number 0..L, L the count of lines: the caller numbers its line ids densely; the
+/// samples of one line in the order they were recorded) and time (s; `None`: no drift is
+/// fitted).
 #[derive(Debug, Clone, Copy)]
 pub struct Survey<'a> {
     pub poses: &'a [Pose],
