@@ -18,12 +18,14 @@ use crate::jobs::calibrate::{Calibrate, CalibrateRequest};
 use crate::jobs::localize::stream::{Step, Stream};
 use crate::jobs::localize::{Localize, LocalizeRequest};
 use crate::jobs::simulate::{Simulate, SimulateRequest};
+use crate::jobs::targets::stream as targets_stream;
+use crate::jobs::targets::{Targets, TargetsRequest};
 use crate::jobs::{Job, JobError, JobErrorKind};
 use crate::pool::JobPool;
 use crate::telemetry::run_counted;
 use crate::wire::codec::status;
 use crate::wire::pb;
-use crate::wire::{FromProto, ToProto, problem, stream_message};
+use crate::wire::{FromProto, ToProto, problem, stream_message, targets_stream_message};
 
 /// `magtensor.v1.MagtensorService` over the job pool.
 pub struct Service {
@@ -54,6 +56,12 @@ type EstimateStream = Pin<
         dyn futures_util::Stream<Item = Result<pb::LocalizeStreamResponse, Status>>
             + Send
             + 'static,
+    >,
+>;
+
+type TargetsUpdates = Pin<
+    Box<
+        dyn futures_util::Stream<Item = Result<pb::TargetsStreamResponse, Status>> + Send + 'static,
     >,
 >;
 
@@ -116,6 +124,78 @@ impl pb::magtensor_service_server::MagtensorService for Service {
         out
     }
 
+    async fn targets(
+        &self,
+        request: Request<pb::TargetsRequest>,
+    ) -> Result<Response<pb::TargetsResponse>, Status> {
+        let start = Instant::now();
+        let p = request.into_inner();
+        let out = self
+            .pool
+            .run("targets", move |ctx| {
+                let req = TargetsRequest::from_proto(p)?;
+                Ok(run_counted::<Targets, _>(req, |r| Targets::run(r, ctx))?.to_proto())
+            })
+            .await
+            .map(Response::new)
+            .map_err(|e| status(&e));
+        record("Targets", start, &out);
+        out
+    }
+
+    type TargetsStreamStream = TargetsUpdates;
+
+    async fn targets_stream(
+        &self,
+        request: Request<Streaming<pb::TargetsStreamRequest>>,
+    ) -> Result<Response<Self::TargetsStreamStream>, Status> {
+        let start = Instant::now();
+        let mut inbound = request.into_inner();
+        let (tx, rx) = mpsc::channel(8);
+        let pool = self.pool.clone();
+        tokio::spawn(async move {
+            // One message at a time: each search needs every sample before it.
+            let mut state = Some(targets_stream::TargetsStream::new());
+            let mut outcome: Result<(), Status> = Ok(());
+            loop {
+                let message = match inbound.next().await {
+                    Some(Ok(m)) => Some(m),
+                    Some(Err(s)) => {
+                        outcome = Err(s.clone());
+                        let _ = tx.send(Err(s)).await;
+                        break;
+                    }
+                    None => None,
+                };
+                let end = message.is_none();
+                let Some(s) = state.take() else { break };
+                match targets_step(&pool, s, message).await {
+                    Ok((s, reply)) => {
+                        state = Some(s);
+                        if let Some(r) = reply
+                            && tx.send(Ok(r)).await.is_err()
+                        {
+                            outcome = Err(Status::cancelled("the client went away"));
+                            break;
+                        }
+                    }
+                    Err(s) => {
+                        outcome = Err(s.clone());
+                        let _ = tx.send(Err(s)).await;
+                        break;
+                    }
+                }
+                if end {
+                    break;
+                }
+            }
+            record("TargetsStream", start, &outcome);
+        });
+        Ok(Response::new(
+            Box::pin(ReceiverStream::new(rx)) as TargetsUpdates
+        ))
+    }
+
     type LocalizeStreamStream = EstimateStream;
 
     async fn localize_stream(
@@ -176,6 +256,56 @@ impl pb::magtensor_service_server::MagtensorService for Service {
             Box::pin(ReceiverStream::new(rx)) as EstimateStream
         ))
     }
+}
+
+/// A targets stream's answer as its message.
+fn targets_reply(u: &targets_stream::Update) -> pb::TargetsStreamResponse {
+    pb::TargetsStreamResponse {
+        first_index: u.first as u64,
+        targets: u
+            .targets
+            .iter()
+            .map(|(t, revised)| crate::wire::encode::target(t, *revised))
+            .collect(),
+        withdrawn: u.withdrawn.clone(),
+        error: u.error.as_ref().map(problem),
+        summary: u.summary.as_ref().map(crate::wire::encode::targets_summary),
+    }
+}
+
+/// One step of a targets stream on the pool (waiting for a slot): the state goes to the job
+/// and comes back with its answer. `Err` ends the stream.
+async fn targets_step(
+    pool: &JobPool,
+    state: targets_stream::TargetsStream,
+    message: Option<pb::TargetsStreamRequest>,
+) -> Result<
+    (
+        targets_stream::TargetsStream,
+        Option<pb::TargetsStreamResponse>,
+    ),
+    Status,
+> {
+    let reply = pool
+        .run_waiting("targets_stream", move |ctx| {
+            let mut state = state;
+            let update = match message {
+                Some(m) => {
+                    let m = targets_stream_message(m, state.index());
+                    state.step(m, ctx)?
+                }
+                None => state.finish(ctx)?,
+            };
+            Ok((state, update.as_ref().map(targets_reply)))
+        })
+        .await;
+    let outcome = match &reply {
+        Ok((_, Some(r))) if r.error.is_some() => "refused",
+        Ok(_) => "ok",
+        Err(_) => "failed",
+    };
+    count_batch(outcome);
+    reply.map_err(|e| status(&e))
 }
 
 /// Batches of one stream worked on at once.

@@ -21,6 +21,9 @@ enum Command {
     Localize(magtensor::cli::LocalizeArgs),
     /// Calibrate the gradiometer: the REST request body in, the REST answer out.
     Calibrate(magtensor::cli::IoArgs),
+    /// Make a target list of a survey: a REST request body (JSON) or one sample a row (CSV)
+    /// in, the target list (JSON, or one target a row) out.
+    Targets(magtensor::cli::TargetsArgs),
     /// Print the paper's Table 1 and Fig 4a/4b/6 summaries side by side with ours.
     Reproduce {
         /// Print the report as JSON instead of text.
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Calibrate(io) => batch(magtensor::cli::run_json::<
             magtensor::jobs::calibrate::Calibrate,
         >(&io)),
+        Command::Targets(args) => batch(magtensor::cli::run_targets(&args)),
         Command::Reproduce { json, plots } => reproduce(json, plots.as_deref()),
         Command::Openapi => {
             println!("{}", magtensor::http::openapi_json());

@@ -80,59 +80,16 @@ fn expected_header(o: Orientation) -> Vec<String> {
 
 /// The rest of a CSV run's request, from `--request` and the flags; no samples.
 pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failure> {
-    let mut body = match &args.request {
-        Some(path) => {
-            let text =
-                std::fs::read(path).map_err(|e| Failure::io(&path.display().to_string(), e))?;
-            match serde_json::from_slice::<serde_json::Value>(&text) {
-                Ok(serde_json::Value::Object(m)) => m,
-                Ok(_) => {
-                    return Err(Failure::refused(format!(
-                        "--request {}: must be a JSON object",
-                        path.display()
-                    )));
-                }
-                Err(e) => {
-                    return Err(Failure::refused(format!(
-                        "--request {}: not valid JSON: {e}",
-                        path.display()
-                    )));
-                }
-            }
-        }
-        None => serde_json::Map::new(),
-    };
+    let mut body = request_body(&args.request)?;
     let from = |what: &str| match &args.request {
         Some(p) => format!("--request {}: {what}", p.display()),
         None => what.to_string(),
     };
-    for key in ["samples", "sample_columns"] {
-        if body.contains_key(key) {
-            return Err(Failure::refused(from(&format!(
-                "/{key}: the samples come from the CSV; give a body without them"
-            ))));
-        }
-    }
+    samples_and_gradiometer(&mut body, args.half_baseline_m, &from)?;
     if body.get("joint").and_then(|v| v.as_bool()) == Some(true) {
         return Err(Failure::refused(from(
             "/joint: the joint fit needs the whole survey in one job; send it as JSON",
         )));
-    }
-    if let Some(h) = args.half_baseline_m {
-        let g = body
-            .entry("gradiometer")
-            .or_insert_with(|| serde_json::json!({}));
-        match g.as_object_mut() {
-            Some(g) => {
-                g.insert("half_baseline_m".into(), serde_json::json!(h));
-            }
-            None => return Err(Failure::refused(from("/gradiometer: must be an object"))),
-        }
-    }
-    if !body.contains_key("gradiometer") {
-        return Err(Failure::refused(
-            "the gradiometer is needed: --half-baseline-m, or --request with a gradiometer",
-        ));
     }
     if let Some(m) = args.method {
         let name = match m {
@@ -143,29 +100,12 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
         };
         body.insert("method".into(), serde_json::json!(name));
     }
-    match (args.sigma_nt, args.sigma_common_nt, args.attitude_sigma_deg) {
-        (Some(s), None, None) => {
-            body.insert("sigma_nt".into(), serde_json::json!(s));
-        }
-        (Some(s), common, attitude) => {
-            body.remove("sigma_nt");
-            let mut noise = serde_json::json!({ "sigma_nt": s });
-            if let Some(c) = common {
-                noise["sigma_common_nt"] = serde_json::json!(c);
-            }
-            if let Some(a) = attitude {
-                noise["attitude_sigma_deg"] = serde_json::json!(a);
-            }
-            body.insert("noise".into(), noise);
-        }
-        (None, None, None) => {}
-        (None, _, _) => {
-            return Err(Failure::refused(
-                "--sigma-common-nt and --attitude-sigma-deg are terms of a noise model: give \
-                 --sigma-nt too",
-            ));
-        }
-    }
+    noise_flags(
+        &mut body,
+        args.sigma_nt,
+        args.sigma_common_nt,
+        args.attitude_sigma_deg,
+    )?;
     let background = match (args.background, &args.background_nt) {
         (Some(CliBackground::None), Some(_)) => {
             return Err(Failure::refused(
@@ -199,8 +139,104 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
     if let Some(r) = args.max_relative_error {
         body.insert("max_relative_error".into(), serde_json::json!(r));
     }
-    let value = serde_json::Value::Object(body);
-    let req: LocalizeRequest = serde_path_to_error::deserialize(value).map_err(|e| {
+    body_into(body, from)
+}
+
+/// The CSV form's common checks of a request body: no samples in it (they come from the CSV),
+/// and a gradiometer (`--half-baseline-m` sets its half baseline).
+pub(super) fn samples_and_gradiometer(
+    body: &mut serde_json::Map<String, serde_json::Value>,
+    half_baseline_m: Option<f64>,
+    from: &impl Fn(&str) -> String,
+) -> Result<(), Failure> {
+    for key in ["samples", "sample_columns"] {
+        if body.contains_key(key) {
+            return Err(Failure::refused(from(&format!(
+                "/{key}: the samples come from the CSV; give a body without them"
+            ))));
+        }
+    }
+    if let Some(h) = half_baseline_m {
+        let g = body
+            .entry("gradiometer")
+            .or_insert_with(|| serde_json::json!({}));
+        match g.as_object_mut() {
+            Some(g) => {
+                g.insert("half_baseline_m".into(), serde_json::json!(h));
+            }
+            None => return Err(Failure::refused(from("/gradiometer: must be an object"))),
+        }
+    }
+    if !body.contains_key("gradiometer") {
+        return Err(Failure::refused(
+            "the gradiometer is needed: --half-baseline-m, or --request with a gradiometer",
+        ));
+    }
+    Ok(())
+}
+
+/// The noise flags (`--sigma-nt`, `--sigma-common-nt`, `--attitude-sigma-deg`) into a request
+/// body: `sigma_nt` alone, or a `noise` model.
+pub(super) fn noise_flags(
+    body: &mut serde_json::Map<String, serde_json::Value>,
+    sigma_nt: Option<f64>,
+    sigma_common_nt: Option<f64>,
+    attitude_sigma_deg: Option<f64>,
+) -> Result<(), Failure> {
+    match (sigma_nt, sigma_common_nt, attitude_sigma_deg) {
+        (Some(s), None, None) => {
+            body.insert("sigma_nt".into(), serde_json::json!(s));
+        }
+        (Some(s), common, attitude) => {
+            body.remove("sigma_nt");
+            let mut noise = serde_json::json!({ "sigma_nt": s });
+            if let Some(c) = common {
+                noise["sigma_common_nt"] = serde_json::json!(c);
+            }
+            if let Some(a) = attitude {
+                noise["attitude_sigma_deg"] = serde_json::json!(a);
+            }
+            body.insert("noise".into(), noise);
+        }
+        (None, None, None) => {}
+        (None, _, _) => {
+            return Err(Failure::refused(
+                "--sigma-common-nt and --attitude-sigma-deg are terms of a noise model: give \
+                 --sigma-nt too",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A JSON object from `--request`'s file, or an empty one.
+pub(super) fn request_body(
+    request: &Option<std::path::PathBuf>,
+) -> Result<serde_json::Map<String, serde_json::Value>, Failure> {
+    let Some(path) = request else {
+        return Ok(serde_json::Map::new());
+    };
+    let text = std::fs::read(path).map_err(|e| Failure::io(&path.display().to_string(), e))?;
+    match serde_json::from_slice::<serde_json::Value>(&text) {
+        Ok(serde_json::Value::Object(m)) => Ok(m),
+        Ok(_) => Err(Failure::refused(format!(
+            "--request {}: must be a JSON object",
+            path.display()
+        ))),
+        Err(e) => Err(Failure::refused(format!(
+            "--request {}: not valid JSON: {e}",
+            path.display()
+        ))),
+    }
+}
+
+/// A request body made of a template and flags, as the job's request type; its errors name
+/// the field (`from` says where the body came from).
+pub(super) fn body_into<T: serde::de::DeserializeOwned>(
+    body: serde_json::Map<String, serde_json::Value>,
+    from: impl Fn(&str) -> String,
+) -> Result<T, Failure> {
+    serde_path_to_error::deserialize(serde_json::Value::Object(body)).map_err(|e| {
         let path = e.path().to_string();
         let pointer = if path == "." {
             String::new()
@@ -208,8 +244,7 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
             format!("/{}", path.replace('.', "/"))
         };
         Failure::refused(from(&format!("{pointer}: {}", e.into_inner())))
-    })?;
-    Ok(req)
+    })
 }
 
 /// One chunk of CSV samples, and the line each row came from.
@@ -230,6 +265,149 @@ impl Chunk {
     }
 }
 
+/// CSV samples read chunk by chunk, as columns, each row's line in the file kept so that a
+/// refused chunk's pointers become a line and a column.
+pub(super) struct SampleReader {
+    input: String,
+    csv_in: csv::Reader<Box<dyn Read>>,
+    header: Vec<String>,
+    orientation: Orientation,
+    record: csv::StringRecord,
+    progress: indicatif::ProgressBar,
+    read: u64,
+}
+
+impl SampleReader {
+    /// `input` (a file, or - for stdin) opened, its header read and checked.
+    pub(super) fn open(input: &str) -> Result<Self, Failure> {
+        let (reader, total): (Box<dyn Read>, Option<u64>) = if input == "-" {
+            (Box::new(std::io::stdin().lock()), None)
+        } else {
+            let f = File::open(input).map_err(|e| Failure::io(input, e))?;
+            let len = f.metadata().ok().map(|m| m.len());
+            (Box::new(BufReader::with_capacity(1 << 16, f)), len)
+        };
+        let mut csv_in = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .has_headers(true)
+            // Rows of the wrong length are reported below, with the header's length.
+            .flexible(true)
+            .from_reader(reader);
+        let header: Vec<String> = csv_in
+            .headers()
+            .map_err(|e| Failure::refused(format!("{input}: line 1: {e}")))?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        let (orientation, _) = parse_header(&header).ok_or_else(|| {
+            Failure::refused(format!(
+                "{input}: line 1: the header must be `{}` or `{}`, optionally followed by \
+                 `line`, `time_s` or both; it is `{}`",
+                expected_header(Orientation::Heading).join(","),
+                expected_header(Orientation::Attitude).join(","),
+                header.join(",")
+            ))
+        })?;
+        let progress = if std::io::stderr().is_terminal() {
+            match total {
+                Some(n) => indicatif::ProgressBar::new(n).with_style(
+                    indicatif::ProgressStyle::with_template(
+                        "{bar:40} {bytes}/{total_bytes} {msg} ({eta} left)",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                ),
+                None => indicatif::ProgressBar::new_spinner(),
+            }
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        Ok(Self {
+            input: input.to_string(),
+            csv_in,
+            header,
+            orientation,
+            record: csv::StringRecord::new(),
+            progress,
+            read: 0,
+        })
+    }
+
+    /// The next `rows` samples (fewer at the end of the file) as columns, with the file's line
+    /// of each; `None` at the end.
+    pub(super) fn next_chunk(
+        &mut self,
+        rows: usize,
+    ) -> Result<Option<(SampleColumns, Vec<u64>)>, Failure> {
+        let input = &self.input;
+        let width = self.header.len();
+        let per_orientation = self.orientation.columns();
+        let mut chunk = Chunk::default();
+        while chunk.len() < rows {
+            let more = self.csv_in.read_record(&mut self.record).map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line());
+                Failure::refused(format!("{input}: line {line}: {e}"))
+            })?;
+            if !more {
+                break;
+            }
+            let line = self.record.position().map_or(0, |p| p.line());
+            if self.record.len() != width {
+                return Err(Failure::refused(format!(
+                    "{input}: line {line}: {} fields, the header has {width}",
+                    self.record.len()
+                )));
+            }
+            for (c, field) in self.record.iter().enumerate() {
+                let v: f64 = field.parse().map_err(|_| {
+                    Failure::refused(format!(
+                        "{input}: line {line}, column {} ({}): not a number: {field:?}",
+                        c + 1,
+                        self.header[c]
+                    ))
+                })?;
+                if c < 3 {
+                    chunk.position_m.push(v);
+                } else if c < 3 + per_orientation {
+                    chunk.orientation.push(v);
+                } else if c < 15 + per_orientation {
+                    chunk.readings_nt.push(v);
+                } else if self.header[c] == "line" {
+                    chunk.line.push(v);
+                } else {
+                    chunk.time_s.push(v);
+                }
+            }
+            chunk.lines.push(line);
+        }
+        if chunk.len() == 0 {
+            self.progress.finish_and_clear();
+            return Ok(None);
+        }
+        self.read += chunk.len() as u64;
+        self.progress.set_position(self.csv_in.position().byte());
+        self.progress.set_message(format!("{} samples", self.read));
+        let (heading_deg, attitude_deg) = match self.orientation {
+            Orientation::Heading => (chunk.orientation, Vec::new()),
+            Orientation::Attitude => (Vec::new(), chunk.orientation),
+        };
+        let columns = SampleColumns {
+            position_m: chunk.position_m.into(),
+            heading_deg: heading_deg.into(),
+            attitude_deg: attitude_deg.into(),
+            readings_nt: chunk.readings_nt.into(),
+            line: chunk.line.into(),
+            time_s: chunk.time_s.into(),
+        };
+        Ok(Some((columns, chunk.lines)))
+    }
+
+    /// A job's refusal of a chunk whose rows came from `lines`: its pointers as the file's
+    /// lines and columns.
+    pub(super) fn failure(&self, lines: &[u64], e: JobError) -> Failure {
+        row_failure(&self.input, &self.header, self.orientation, lines, e)
+    }
+}
+
 /// `magtensor localize` on CSV: read a chunk, localise it as columns, hand its estimates to
 /// `out` (CSV rows at once, or JSON at the end), repeat.
 pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Failure> {
@@ -239,53 +417,7 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
         .map_err(|e| Failure::refused(format!("limits: {e}")))?;
     let template = csv_template(args)?;
     let ctx = JobContext::new(args.io.limits.limits());
-    let input = &args.io.input;
-    let (reader, total): (Box<dyn Read>, Option<u64>) = if input == "-" {
-        (Box::new(std::io::stdin().lock()), None)
-    } else {
-        let f = File::open(input).map_err(|e| Failure::io(input, e))?;
-        let len = f.metadata().ok().map(|m| m.len());
-        (Box::new(BufReader::with_capacity(1 << 16, f)), len)
-    };
-    let mut csv_in = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .has_headers(true)
-        // Rows of the wrong length are reported below, with the header's length.
-        .flexible(true)
-        .from_reader(reader);
-    let header: Vec<String> = csv_in
-        .headers()
-        .map_err(|e| Failure::refused(format!("{input}: line 1: {e}")))?
-        .iter()
-        .map(str::to_string)
-        .collect();
-    let (orientation, _) = parse_header(&header).ok_or_else(|| {
-        Failure::refused(format!(
-            "{input}: line 1: the header must be `{}` or `{}`, optionally followed by `line`, \
-             `time_s` or both; it is `{}`",
-            expected_header(Orientation::Heading).join(","),
-            expected_header(Orientation::Attitude).join(","),
-            header.join(",")
-        ))
-    })?;
-    let width = header.len();
-    let per_orientation = orientation.columns();
-
-    let progress = if std::io::stderr().is_terminal() {
-        match total {
-            Some(n) => indicatif::ProgressBar::new(n).with_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:40} {bytes}/{total_bytes} {msg} ({eta} left)",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            ),
-            None => indicatif::ProgressBar::new_spinner(),
-        }
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-
-    let mut record = csv::StringRecord::new();
+    let mut reader = SampleReader::open(&args.io.input)?;
     let mut first_index: u64 = 0;
     // A window method needs each sample's neighbours along its line: the whole file is one
     // job (up to --max-samples).
@@ -294,73 +426,17 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
     } else {
         args.chunk_rows as usize
     };
-    loop {
-        let mut chunk = Chunk::default();
-        while chunk.len() < chunk_rows {
-            let more = csv_in.read_record(&mut record).map_err(|e| {
-                let line = e.position().map_or(0, |p| p.line());
-                Failure::refused(format!("{input}: line {line}: {e}"))
-            })?;
-            if !more {
-                break;
-            }
-            let line = record.position().map_or(0, |p| p.line());
-            if record.len() != width {
-                return Err(Failure::refused(format!(
-                    "{input}: line {line}: {} fields, the header has {width}",
-                    record.len()
-                )));
-            }
-            for (c, field) in record.iter().enumerate() {
-                let v: f64 = field.parse().map_err(|_| {
-                    Failure::refused(format!(
-                        "{input}: line {line}, column {} ({}): not a number: {field:?}",
-                        c + 1,
-                        header[c]
-                    ))
-                })?;
-                if c < 3 {
-                    chunk.position_m.push(v);
-                } else if c < 3 + per_orientation {
-                    chunk.orientation.push(v);
-                } else if c < 15 + per_orientation {
-                    chunk.readings_nt.push(v);
-                } else if header[c] == "line" {
-                    chunk.line.push(v);
-                } else {
-                    chunk.time_s.push(v);
-                }
-            }
-            chunk.lines.push(line);
-        }
-        if chunk.len() == 0 {
-            break;
-        }
-        let n = chunk.len();
+    while let Some((columns, lines)) = reader.next_chunk(chunk_rows)? {
+        let n = lines.len();
         let mut req = template.clone();
-        let (heading_deg, attitude_deg) = match orientation {
-            Orientation::Heading => (std::mem::take(&mut chunk.orientation), Vec::new()),
-            Orientation::Attitude => (Vec::new(), std::mem::take(&mut chunk.orientation)),
-        };
-        req.sample_columns = Some(SampleColumns {
-            position_m: std::mem::take(&mut chunk.position_m).into(),
-            heading_deg: heading_deg.into(),
-            attitude_deg: attitude_deg.into(),
-            readings_nt: std::mem::take(&mut chunk.readings_nt).into(),
-            line: std::mem::take(&mut chunk.line).into(),
-            time_s: std::mem::take(&mut chunk.time_s).into(),
-        });
-        let answer = localize(req, &ctx)
-            .map_err(|e| row_failure(input, &header, orientation, &chunk.lines, e))?;
+        req.sample_columns = Some(columns);
+        let answer = localize(req, &ctx).map_err(|e| reader.failure(&lines, e))?;
         let cols = answer.estimate_columns.ok_or_else(|| {
             Failure::refused("the localize job answered without estimate columns")
         })?;
         out.push(cols, answer.noise_estimate, first_index)?;
         first_index += n as u64;
-        progress.set_position(csv_in.position().byte());
-        progress.set_message(format!("{first_index} samples"));
     }
-    progress.finish_and_clear();
     Ok(())
 }
 
@@ -600,7 +676,7 @@ impl OutputLayout {
 }
 
 /// A number for the CSV: the shortest text that reads back to the same f64; NaN is empty.
-fn number(buf: &mut String, v: f64) -> &str {
+pub(super) fn number(buf: &mut String, v: f64) -> &str {
     use std::fmt::Write as _;
     buf.clear();
     if !v.is_nan() {

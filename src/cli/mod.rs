@@ -1,4 +1,5 @@
-//! The batch command line: `magtensor simulate|localize|calibrate --input PATH|- --output PATH|-`.
+//! The batch command line: `magtensor simulate|localize|calibrate|targets --input PATH|- --output
+//! PATH|-`.
 //!
 //! JSON in is the REST request body and JSON out the REST answer, byte for byte: the body goes
 //! through the same decoder, job and encoder as `POST /v1/{job}`, with the same limits (on
@@ -7,11 +8,15 @@
 //!
 //! The answer's format is `--output-format`, or `--output`'s extension (`.csv`, `.json`), or
 //! the input's. `localize` also reads CSV, one sample a row (`cli::csv`), and writes CSV, one
-//! estimate a row; `simulate` writes its samples as that CSV. An output file appears only when
+//! estimate a row; `simulate` writes its samples as that CSV; `targets` reads that CSV (the whole
+//! file, one survey) and writes one target a row. An output file appears only when
 //! the run has succeeded (`cli::output`).
 
 mod csv;
 mod output;
+mod targets;
+
+pub use targets::{TargetsArgs, run_targets};
 
 use std::fs::File;
 use std::io::{Read, Write};

@@ -22,6 +22,7 @@ use openapi::Refine;
 use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
 use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
 use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
+use crate::jobs::targets::{TargetsRequest, TargetsResponse};
 use crate::jobs::{Job, JobError};
 use crate::pool::JobPool;
 
@@ -67,7 +68,7 @@ pub struct Shared {
         title = "magtensor",
         description = "Locate magnetic dipoles with a cross-shaped tensor gradiometer and calibrate its sensor positions. Positions m (world), readings nT (sensor frame, s1..s4), gradients nT/m, moments A·m², angles degrees. Every endpoint of /v1 also takes and gives protobuf (application/x-protobuf; see proto/magtensor/v1/magtensor.proto)."
     ),
-    paths(simulate, localize, calibrate, healthz, readyz, metrics_text),
+    paths(simulate, localize, calibrate, targets, healthz, readyz, metrics_text),
     components(schemas(Problem, Health)),
     modifiers(&Refine)
 )]
@@ -231,6 +232,35 @@ async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
     run_job::<crate::jobs::localize::Localize>(&state, body).await
 }
 
+/// Make a target list of a survey: every target detected, fitted with the background, with
+/// its standard errors and the χ² of its fit, strongest first.
+#[utoipa::path(
+    post,
+    path = "/v1/targets",
+    request_body(
+        content(
+            (TargetsRequest = "application/json"),
+            (openapi::Protobuf = "application/x-protobuf")
+        )
+    ),
+    responses(
+        (status = 200, description = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse", content(
+            (TargetsResponse = "application/json"),
+            (openapi::Protobuf = "application/x-protobuf"),
+            (openapi::Svg = "image/svg+xml")
+        )),
+        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
+    ),
+    tag = "jobs"
+)]
+async fn targets(State(state): State<AppState>, body: Negotiated) -> Response {
+    run_job::<crate::jobs::targets::Targets>(&state, body).await
+}
+
 /// Fit Δh from a rotation dataset, with a known source or blind.
 #[utoipa::path(
     post,
@@ -325,6 +355,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/simulate", post(simulate))
         .route("/v1/localize", post(localize))
         .route("/v1/calibrate", post(calibrate))
+        .route("/v1/targets", post(targets))
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics_text))
@@ -372,6 +403,7 @@ mod tests {
             ("localize", future_size(super::localize)),
             ("simulate", future_size(super::simulate)),
             ("calibrate", future_size(super::calibrate)),
+            ("targets", future_size(super::targets)),
         ] {
             assert!(size <= 768, "{name}'s handler future is {size} bytes");
         }

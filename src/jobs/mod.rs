@@ -25,6 +25,7 @@ pub mod pictures;
 pub mod schema;
 pub mod simulate;
 pub mod spec;
+pub mod targets;
 
 pub(crate) use check::Check;
 pub use context::{JobContext, Limits};

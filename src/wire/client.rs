@@ -10,6 +10,9 @@ use crate::jobs::calibrate::{CalibrateResponse, Model};
 use crate::jobs::localize::{JointFit, LocalizeResponse, NoiseEstimate};
 use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
+use crate::jobs::targets::{
+    Target, TargetDiagnostics, TargetStatus, TargetsResponse, TargetsSummary,
+};
 use crate::jobs::{Diagnostics, Estimate, GainsFrame, GradiometerSpec, V3};
 use crate::wire::pb;
 
@@ -136,6 +139,74 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
     }
 }
 
+/// A protobuf target as the JSON type, and whether a stream marked it revised.
+pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
+    let d = t.diagnostics.unwrap_or_default();
+    let status = match pb::TargetStatus::try_from(t.status) {
+        Ok(pb::TargetStatus::Ok) => TargetStatus::Ok,
+        Ok(pb::TargetStatus::Uncertain) => TargetStatus::Uncertain,
+        _ => TargetStatus::Inconsistent,
+    };
+    let target = Target {
+        id: t.id,
+        status,
+        source: SourceFit {
+            source_position_m: v0(&t.source_position_m),
+            moment_am2: v0(&t.moment_am2),
+            position_std_m: v(&t.position_std_m),
+            moment_std_am2: v(&t.moment_std_am2),
+            position_covariance_m2: rows_from_proto(&t.position_covariance_m2),
+        },
+        depth_m: t.depth_m,
+        snr: t.snr,
+        model_snr: t.model_snr,
+        diagnostics: TargetDiagnostics {
+            chi2: d.chi2,
+            dof: d.dof,
+            p_value: d.p_value,
+            samples: d.samples,
+            lines: d.lines,
+            iterations: d.iterations,
+        },
+        message: t.message.clone(),
+    };
+    (target, t.revised)
+}
+
+/// A protobuf summary of a target list as the JSON type.
+pub fn targets_summary_from_proto(s: &pb::TargetsSummary) -> TargetsSummary {
+    TargetsSummary {
+        samples: s.samples,
+        lines: s.lines,
+        candidates: s.candidates,
+        merged: s.merged,
+        targets: s.targets,
+        noise_floor_nt_per_m: s.noise_floor_nt_per_m,
+        detect_snr: s.detect_snr,
+    }
+}
+
+impl From<pb::TargetsResponse> for TargetsResponse {
+    fn from(p: pb::TargetsResponse) -> Self {
+        TargetsResponse {
+            targets: p.targets.iter().map(|t| target_from_proto(t).0).collect(),
+            summary: p
+                .summary
+                .as_ref()
+                .map(targets_summary_from_proto)
+                .unwrap_or(TargetsSummary {
+                    samples: 0,
+                    lines: 0,
+                    candidates: 0,
+                    merged: 0,
+                    targets: 0,
+                    noise_floor_nt_per_m: f64::NAN,
+                    detect_snr: f64::NAN,
+                }),
+        }
+    }
+}
+
 /// Three rows as a matrix (absent unless there are exactly three).
 fn rows_from_proto(r: &[pb::Vec3]) -> Option<crate::jobs::spec::M3> {
     (r.len() == 3).then(|| std::array::from_fn(|i| [r[i].x, r[i].y, r[i].z]))
@@ -225,6 +296,7 @@ pub mod request {
         BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec,
     };
     use crate::jobs::simulate::SimulateRequest;
+    use crate::jobs::targets::TargetsRequest;
     use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;
     use crate::wire::pb::localize_request::Input;
@@ -417,6 +489,53 @@ pub mod request {
         match &mut r.input {
             Some(Input::Samples(list)) => &mut list.samples,
             _ => unreachable!("set just above"),
+        }
+    }
+
+    pub fn targets(r: &TargetsRequest) -> pb::TargetsRequest {
+        use crate::wire::pb::targets_request::Input as TargetsInput;
+        pb::TargetsRequest {
+            gradiometer: Some(gradiometer(&r.gradiometer)),
+            input: match &r.sample_columns {
+                Some(c) => Some(TargetsInput::SampleColumns(c.clone())),
+                None => Some(TargetsInput::Samples(pb::SampleList {
+                    samples: r.samples.iter().map(sample).collect(),
+                })),
+            },
+            background: r.background.as_ref().map(background),
+            noise: r.noise.as_ref().map(noise),
+            sigma_nt: r.sigma_nt,
+            detect_snr: r.detect_snr,
+            max_targets: r.max_targets,
+            min_p_value: r.min_p_value,
+        }
+    }
+
+    /// A targets stream's first message: the request's terms.
+    pub fn targets_config(r: &TargetsRequest) -> pb::TargetsStreamRequest {
+        use crate::wire::pb::targets_stream_request::Kind as TargetsKind;
+        pb::TargetsStreamRequest {
+            kind: Some(TargetsKind::Config(pb::TargetsStreamConfig {
+                gradiometer: Some(gradiometer(&r.gradiometer)),
+                background: r.background.as_ref().map(background),
+                noise: r.noise.as_ref().map(noise),
+                sigma_nt: r.sigma_nt,
+                detect_snr: r.detect_snr,
+                max_targets: r.max_targets,
+                min_p_value: r.min_p_value,
+            })),
+        }
+    }
+
+    /// A targets stream's batch of samples as messages.
+    pub fn targets_batch(samples: &[SampleSpec]) -> pb::TargetsStreamRequest {
+        use crate::wire::pb::targets_stream_request::Kind as TargetsKind;
+        pb::TargetsStreamRequest {
+            kind: Some(TargetsKind::Batch(pb::SampleBatch {
+                input: Some(BatchInput::Samples(pb::SampleList {
+                    samples: samples.iter().map(sample).collect(),
+                })),
+            })),
         }
     }
 

@@ -10,12 +10,15 @@ use crate::jobs::localize::{
 };
 use crate::jobs::simulate::{LineSpec, LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::spec::LineId;
+use crate::jobs::targets::TargetsRequest;
+use crate::jobs::targets::stream as targets_stream;
 use crate::jobs::{DipoleSpec, GainsFrame, GradiometerSpec, JobError, SampleSpec, V3};
 use crate::wire::pb;
 use crate::wire::pb::localize_request::Input;
 use crate::wire::pb::localize_stream_request::Kind;
 use crate::wire::pb::sample_batch::Input as BatchInput;
 use crate::wire::pb::simulate_request::Survey;
+use crate::wire::pb::targets_request::Input as TargetsInput;
 
 /// Reads a protobuf message into a job request, collecting what JSON could not have got wrong
 /// (a missing vector, three readings for four, an unknown enum number) in the jobs' [`Check`],
@@ -344,6 +347,31 @@ impl FromProto for LocalizeRequest {
     }
 }
 
+impl FromProto for TargetsRequest {
+    type Proto = pb::TargetsRequest;
+    fn from_proto(p: pb::TargetsRequest) -> Result<Self, JobError> {
+        let mut s = Reader::default();
+        let gradiometer = s.gradiometer(&p.gradiometer, "/gradiometer");
+        let (samples, sample_columns) = match p.input {
+            Some(TargetsInput::Samples(list)) => (s.samples(&list.samples, "/samples"), None),
+            Some(TargetsInput::SampleColumns(cols)) => (Vec::new(), Some(cols)),
+            None => (Vec::new(), None),
+        };
+        let req = TargetsRequest {
+            gradiometer,
+            samples,
+            sample_columns,
+            background: s.background(&p.background, "/background"),
+            noise: p.noise.as_ref().map(noise_model),
+            sigma_nt: p.sigma_nt,
+            detect_snr: p.detect_snr,
+            max_targets: p.max_targets,
+            min_p_value: p.min_p_value,
+        };
+        s.finish("invalid targets request", req)
+    }
+}
+
 impl FromProto for CalibrateRequest {
     type Proto = pb::CalibrateRequest;
     fn from_proto(p: pb::CalibrateRequest) -> Result<Self, JobError> {
@@ -399,25 +427,60 @@ impl FromProto for CalibrateRequest {
 pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> stream::Message {
     match m.kind {
         Some(Kind::Config(c)) => stream::Message::Config(stream_config(c)),
-        Some(Kind::Batch(b)) => match b.input {
-            Some(BatchInput::Columns(cols)) => stream::Message::Batch {
-                len: cols.len(),
-                samples: Ok(stream::Samples::Columns(cols)),
-            },
-            Some(BatchInput::Samples(list)) => stream::Message::Batch {
-                len: list.samples.len(),
-                samples: stream_samples(&list.samples, first).map(stream::Samples::Rows),
-            },
-            None => stream::Message::Batch {
-                len: 0,
-                samples: Err(JobError::field(
-                    stream::BATCH_TITLE,
-                    "/samples",
-                    "a batch needs samples or columns",
-                )),
-            },
-        },
+        Some(Kind::Batch(b)) => {
+            let (len, samples) = stream_batch(b, first);
+            stream::Message::Batch { len, samples }
+        }
         None => stream::Message::Empty,
+    }
+}
+
+/// A targets stream's message as the targets stream takes it (`first` as in
+/// [`stream_message`]).
+pub fn targets_stream_message(
+    m: pb::TargetsStreamRequest,
+    first: usize,
+) -> targets_stream::Message {
+    use crate::wire::pb::targets_stream_request::Kind as TargetsKind;
+    match m.kind {
+        Some(TargetsKind::Config(p)) => {
+            let mut s = Reader::default();
+            let cfg = targets_stream::StreamConfig {
+                gradiometer: s.gradiometer(&p.gradiometer, "/config/gradiometer"),
+                background: s.background(&p.background, "/config/background"),
+                noise: p.noise.as_ref().map(noise_model),
+                sigma_nt: p.sigma_nt,
+                detect_snr: p.detect_snr,
+                max_targets: p.max_targets,
+                min_p_value: p.min_p_value,
+            };
+            targets_stream::Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
+        }
+        Some(TargetsKind::Batch(b)) => {
+            let (len, samples) = stream_batch(b, first);
+            targets_stream::Message::Batch { len, samples }
+        }
+        None => targets_stream::Message::Empty,
+    }
+}
+
+/// A stream's batch: its length (which counts in the stream's indices, readable or not) and
+/// its samples.
+fn stream_batch(b: pb::SampleBatch, first: usize) -> (usize, Result<stream::Samples, JobError>) {
+    match b.input {
+        Some(BatchInput::Columns(cols)) => (cols.len(), Ok(stream::Samples::Columns(cols))),
+        Some(BatchInput::Samples(list)) => (
+            list.samples.len(),
+            stream_samples(&list.samples, first).map(stream::Samples::Rows),
+        ),
+        None => (
+            0,
+            Err(JobError::field(
+                stream::BATCH_TITLE,
+                "/samples",
+                "a batch needs samples or columns",
+            )),
+        ),
     }
 }
 

@@ -6,6 +6,7 @@ use crate::jobs::calibrate::CalibrateResponse;
 use crate::jobs::localize::{LocalizeResponse, NoiseEstimate};
 use crate::jobs::simulate::SimulateResponse;
 use crate::jobs::spec::M3;
+use crate::jobs::targets::{Target, TargetsResponse, TargetsSummary};
 use crate::jobs::{Estimate, GradiometerSpec, V3};
 use crate::wire::pb;
 use prost::Message;
@@ -81,6 +82,62 @@ impl ToProto for Estimate {
                 drift_nt_per_s: pvo(&w.drift_nt_per_s),
                 drift_std_nt_per_s: pvo(&w.drift_std_nt_per_s),
             }),
+        }
+    }
+}
+
+/// A target as its message (`revised`: a stream sent it before).
+pub(crate) fn target(t: &Target, revised: bool) -> pb::Target {
+    let d = &t.diagnostics;
+    pb::Target {
+        id: t.id,
+        status: pb::TargetStatus::from(t.status) as i32,
+        source_position_m: Some(pv(&t.source.source_position_m)),
+        moment_am2: Some(pv(&t.source.moment_am2)),
+        position_std_m: pvo(&t.source.position_std_m),
+        moment_std_am2: pvo(&t.source.moment_std_am2),
+        position_covariance_m2: t
+            .source
+            .position_covariance_m2
+            .iter()
+            .flatten()
+            .map(pv)
+            .collect(),
+        depth_m: t.depth_m,
+        snr: t.snr,
+        model_snr: t.model_snr,
+        diagnostics: Some(pb::TargetDiagnostics {
+            chi2: d.chi2,
+            dof: d.dof,
+            p_value: d.p_value,
+            samples: d.samples,
+            lines: d.lines,
+            iterations: d.iterations,
+        }),
+        message: t.message.clone(),
+        revised,
+    }
+}
+
+/// A target list's summary as its message.
+pub(crate) fn targets_summary(s: &TargetsSummary) -> pb::TargetsSummary {
+    pb::TargetsSummary {
+        samples: s.samples,
+        lines: s.lines,
+        candidates: s.candidates,
+        merged: s.merged,
+        targets: s.targets,
+        noise_floor_nt_per_m: s.noise_floor_nt_per_m,
+        detect_snr: s.detect_snr,
+    }
+}
+
+impl ToProto for TargetsResponse {
+    type Proto = pb::TargetsResponse;
+    fn to_proto(&self) -> pb::TargetsResponse {
+        pb::TargetsResponse {
+            targets: self.targets.iter().map(|t| target(t, false)).collect(),
+            summary: Some(targets_summary(&self.summary)),
         }
     }
 }

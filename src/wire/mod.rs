@@ -13,7 +13,7 @@ pub mod pb;
 #[cfg(feature = "client")]
 pub mod client;
 
-pub use decode::stream_message;
+pub use decode::{stream_message, targets_stream_message};
 
 use crate::jobs::{JobError, V3};
 use prost::Message;

@@ -23,6 +23,17 @@ impl From<Status> for EstimateStatus {
     }
 }
 
+impl From<crate::jobs::targets::TargetStatus> for TargetStatus {
+    fn from(s: crate::jobs::targets::TargetStatus) -> Self {
+        use crate::jobs::targets::TargetStatus as S;
+        match s {
+            S::Ok => TargetStatus::Ok,
+            S::Uncertain => TargetStatus::Uncertain,
+            S::Inconsistent => TargetStatus::Inconsistent,
+        }
+    }
+}
+
 impl EstimateStatus {
     /// The status of a wire number; unspecified or unknown numbers are `failed` (a client
     /// reading an answer from a newer server takes an estimate it does not know as unusable).

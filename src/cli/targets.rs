@@ -1,0 +1,214 @@
+//! `magtensor targets`: a survey in (the REST body as JSON, or one sample a row as the CSV
+//! `localize` reads, with `line` and `time_s` columns), the target list out (the REST answer as
+//! JSON, or one target a row as CSV). A CSV survey is read whole: the search needs every line.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::csv::{
+    SampleReader, body_into, noise_flags, number, request_body, samples_and_gradiometer,
+};
+use super::output::Output;
+use super::{Failure, FileFormat, IoArgs, decode_json, run_json};
+use crate::jobs::JobContext;
+use crate::jobs::targets::{Target, Targets, TargetsRequest, TargetsResponse, targets};
+
+/// `magtensor targets` options.
+#[derive(Debug, Clone, Args)]
+pub struct TargetsArgs {
+    #[command(flatten)]
+    pub io: IoArgs,
+    /// The input's format, json or csv; by default from --input's extension, json otherwise.
+    #[arg(long, value_enum)]
+    pub format: Option<FileFormat>,
+    /// CSV: the rest of the request, a targets body without samples (gradiometer, noise,
+    /// detect_snr, max_targets, min_p_value, background), JSON. The flags below override it.
+    #[arg(long)]
+    pub request: Option<PathBuf>,
+    /// CSV: the gradiometer's half baseline h, m (needed without --request).
+    #[arg(long)]
+    pub half_baseline_m: Option<f64>,
+    /// CSV: reading noise σ, nT (needed here or in --request: it sets the detection floor).
+    #[arg(long)]
+    pub sigma_nt: Option<f64>,
+    /// CSV: the noise model's common-mode σ_c, nT per axis (with --sigma-nt).
+    #[arg(long)]
+    pub sigma_common_nt: Option<f64>,
+    /// CSV: the noise model's attitude error σ_att, degrees per axis (with --sigma-nt).
+    #[arg(long)]
+    pub attitude_sigma_deg: Option<f64>,
+    /// CSV: the detection ratio, amplitude over noise floor (default 6).
+    #[arg(long)]
+    pub detect_snr: Option<f64>,
+    /// CSV: the most targets the list holds (default 1000).
+    #[arg(long)]
+    pub max_targets: Option<u32>,
+}
+
+/// `magtensor targets`: the list as JSON (the REST answer) or CSV (one target a row).
+pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
+    let input = args
+        .format
+        .or_else(|| FileFormat::of_path(&args.io.input))
+        .unwrap_or(FileFormat::Json);
+    let output = args.io.output_format(input);
+    let ctx = JobContext::new(args.io.limits.limits());
+    let answer = match input {
+        FileFormat::Json => {
+            let flags = args.request.is_some()
+                || args.half_baseline_m.is_some()
+                || args.sigma_nt.is_some()
+                || args.sigma_common_nt.is_some()
+                || args.attitude_sigma_deg.is_some()
+                || args.detect_snr.is_some()
+                || args.max_targets.is_some();
+            if flags {
+                return Err(Failure::refused(
+                    "--request, --half-baseline-m, --sigma-nt, --sigma-common-nt, \
+                     --attitude-sigma-deg, --detect-snr and --max-targets are for CSV input; a \
+                     JSON body holds them itself",
+                ));
+            }
+            if output == FileFormat::Json {
+                return run_json::<Targets>(&args.io);
+            }
+            let req = decode_json::<Targets>(&args.io)?;
+            targets(req, &ctx).map_err(Failure::problem)?
+        }
+        FileFormat::Csv => {
+            args.io
+                .limits
+                .validate()
+                .map_err(|e| Failure::refused(format!("limits: {e}")))?;
+            let mut req = template(args)?;
+            let mut reader = SampleReader::open(&args.io.input)?;
+            let (columns, lines) = reader.next_chunk(usize::MAX)?.ok_or_else(|| {
+                Failure::refused(format!("{}: no samples after the header", args.io.input))
+            })?;
+            req.sample_columns = Some(columns);
+            targets(req, &ctx).map_err(|e| reader.failure(&lines, e))?
+        }
+    };
+    let mut out = Output::open(&args.io.output)?;
+    match output {
+        FileFormat::Json => {
+            let body = serde_json::to_vec(&answer)
+                .map_err(|e| Failure::refused(format!("encoding the answer: {e}")))?;
+            out.write_all(&body).map_err(|e| out.error(e))?;
+            if out.is_stdout() {
+                out.write_all(b"\n").map_err(|e| out.error(e))?;
+            }
+        }
+        FileFormat::Csv => write_targets(&answer, &mut out)?,
+    }
+    out.finish()
+}
+
+/// The CSV form's request: `--request`'s body and the flags.
+fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
+    let mut body = request_body(&args.request)?;
+    let from = |what: &str| match &args.request {
+        Some(p) => format!("--request {}: {what}", p.display()),
+        None => what.to_string(),
+    };
+    samples_and_gradiometer(&mut body, args.half_baseline_m, &from)?;
+    noise_flags(
+        &mut body,
+        args.sigma_nt,
+        args.sigma_common_nt,
+        args.attitude_sigma_deg,
+    )?;
+    if let Some(s) = args.detect_snr {
+        body.insert("detect_snr".into(), serde_json::json!(s));
+    }
+    if let Some(m) = args.max_targets {
+        body.insert("max_targets".into(), serde_json::json!(m));
+    }
+    body_into(body, from)
+}
+
+/// The columns of a target row.
+pub const TARGET_HEADER: [&str; 30] = [
+    "id",
+    "status",
+    "source_x_m",
+    "source_y_m",
+    "source_z_m",
+    "depth_m",
+    "moment_x_am2",
+    "moment_y_am2",
+    "moment_z_am2",
+    "position_std_x_m",
+    "position_std_y_m",
+    "position_std_z_m",
+    "moment_std_x_am2",
+    "moment_std_y_am2",
+    "moment_std_z_am2",
+    "position_cov_xx_m2",
+    "position_cov_xy_m2",
+    "position_cov_xz_m2",
+    "position_cov_yy_m2",
+    "position_cov_yz_m2",
+    "position_cov_zz_m2",
+    "snr",
+    "model_snr",
+    "chi2",
+    "dof",
+    "p_value",
+    "samples",
+    "lines",
+    "iterations",
+    "message",
+];
+
+/// One target a row, in the list's order: the JSON answer's numbers, each written so that it
+/// reads back to the same double (an absent value is an empty cell).
+fn write_targets(answer: &TargetsResponse, out: &mut Output) -> Result<(), Failure> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let fail = |e: csv::Error| Failure::refused(format!("writing CSV: {e}"));
+    w.write_record(TARGET_HEADER).map_err(fail)?;
+    let mut buf = String::new();
+    for t in &answer.targets {
+        let mut row: Vec<String> = vec![t.id.to_string(), t.status.as_str().to_string()];
+        let mut put = |v: f64| row.push(number(&mut buf, v).to_string());
+        for v in numbers(t) {
+            put(v);
+        }
+        row.push(t.message.clone().unwrap_or_default());
+        w.write_record(&row).map_err(fail)?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| Failure::refused(format!("writing CSV: {e}")))?;
+    out.write_all(&bytes).map_err(|e| out.error(e))
+}
+
+/// A target's numbers in the order of [`TARGET_HEADER`] after `status` (NaN for one absent).
+fn numbers(t: &Target) -> Vec<f64> {
+    let s = &t.source;
+    let three = |v: Option<[f64; 3]>| v.unwrap_or([f64::NAN; 3]);
+    let cov = s.position_covariance_m2.unwrap_or([[f64::NAN; 3]; 3]);
+    let d = &t.diagnostics;
+    let mut v = Vec::with_capacity(27);
+    v.extend(s.source_position_m);
+    v.push(t.depth_m);
+    v.extend(s.moment_am2);
+    v.extend(three(s.position_std_m));
+    v.extend(three(s.moment_std_am2));
+    v.extend([
+        cov[0][0], cov[0][1], cov[0][2], cov[1][1], cov[1][2], cov[2][2],
+    ]);
+    v.extend([
+        t.snr,
+        t.model_snr,
+        d.chi2,
+        d.dof as f64,
+        d.p_value.unwrap_or(f64::NAN),
+        d.samples as f64,
+        d.lines as f64,
+        d.iterations as f64,
+    ]);
+    v
+}

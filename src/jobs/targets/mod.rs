@@ -1,0 +1,382 @@
+//! `targets`: a survey to a target list. The survey comes as localize takes it (gradiometer,
+//! samples with their `line` and `time_s`, the noise model); the answer is every target
+//! detected, each with its position, depth, moment, standard errors, status and the χ² of its
+//! fit, strongest first ([`crate::physics::targets::find_targets`] does the work).
+//!
+//! - [`request`]: the contract (request, targets, summary).
+//! - [`stream`]: a survey searched as its samples are recorded (`TargetsStream`).
+
+pub mod request;
+pub mod stream;
+
+pub use request::{
+    DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, Target,
+    TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse, TargetsSummary,
+};
+
+use std::collections::HashMap;
+
+use super::localize::request::DEFAULT_MIN_P_VALUE;
+use super::localize::{BackgroundSpec, Batch, DriftSpec, Method, Setup, Terms};
+use crate::jobs::spec::LineId;
+use crate::jobs::{Check, JobContext, JobError, NT, SourceFit};
+use crate::physics::euler::FirstOrderCorrection;
+use crate::physics::noise::NoiseModel;
+use crate::physics::targets::{self as detection, Detect, Survey};
+use crate::physics::{CrossGradiometer, Pose, Readings};
+
+/// The title of a targets request's problems.
+pub const TITLE: &str = "invalid targets request";
+
+/// The targets job.
+pub struct Targets;
+
+impl crate::jobs::Job for Targets {
+    type Request = TargetsRequest;
+    type Answer = TargetsResponse;
+    const NAME: &'static str = "targets";
+    const INVALID: &'static str = TITLE;
+
+    fn run(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse, JobError> {
+        targets(req, ctx)
+    }
+
+    fn is_cheap(_req: &TargetsRequest) -> bool {
+        false
+    }
+
+    fn size(req: &TargetsRequest) -> usize {
+        req.len()
+    }
+
+    /// The samples, the bulk of a large body, parsed on every core.
+    fn parse_json_parallel(body: bytes::Bytes) -> Result<TargetsRequest, bytes::Bytes> {
+        match crate::json::parse_runs::<TargetsRequest, crate::jobs::SampleSpec>(&body, "samples") {
+            Some((mut req, runs)) => {
+                drop(body);
+                req.samples = crate::json::concat(runs);
+                Ok(req)
+            }
+            None => Err(body),
+        }
+    }
+}
+
+/// What a targets job is asked, validated: the instrument, its correction, the noise model and
+/// what to detect.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub gradiometer: CrossGradiometer,
+    pub correction: FirstOrderCorrection,
+    pub noise: NoiseModel,
+    pub detect: Detect,
+    /// A linear drift asked for explicitly (`Some(true)`), a constant one (`Some(false)`), or
+    /// the default: linear when the samples have times.
+    pub drift: Option<bool>,
+}
+
+/// The request's terms (everything but the samples) validated, under `base` (`""` for a
+/// request, `/config` for a stream's first message).
+#[allow(clippy::too_many_arguments)]
+pub fn plan(
+    gradiometer: &crate::jobs::GradiometerSpec,
+    background: Option<BackgroundSpec>,
+    noise: Option<crate::jobs::localize::NoiseModelSpec>,
+    sigma_nt: Option<f64>,
+    detect_snr: Option<f64>,
+    max_targets: Option<u32>,
+    min_p_value: Option<f64>,
+    base: &str,
+) -> Result<Plan, JobError> {
+    let mut c = Check::default();
+    let drift = match background {
+        None => None,
+        Some(BackgroundSpec::Estimate { drift }) => drift.map(|d| d == DriftSpec::Linear),
+        Some(_) => {
+            c.fail(
+                format!("{base}/background"),
+                "every target's window fits the uniform background (the Earth's field) with \
+                 the target: give {\"mode\": \"estimate\"} (the default) or leave background out",
+            );
+            None
+        }
+    };
+    let snr = detect_snr.unwrap_or(DEFAULT_DETECT_SNR);
+    if !(snr.is_finite() && snr >= MIN_DETECT_SNR) {
+        c.fail(
+            format!("{base}/detect_snr"),
+            format!(
+                "must be a finite number >= {MIN_DETECT_SNR} (a ratio of amplitude to noise \
+                 floor; below it the noise's own peaks crowd the list)"
+            ),
+        );
+    }
+    let max = max_targets.unwrap_or(DEFAULT_MAX_TARGETS);
+    if !(1..=MAX_MAX_TARGETS).contains(&max) {
+        c.fail(
+            format!("{base}/max_targets"),
+            format!("must be a whole number from 1 to {MAX_MAX_TARGETS}"),
+        );
+    }
+    if noise.is_none() && sigma_nt.is_none() {
+        c.fail(
+            format!("{base}/noise"),
+            "is required: the detection threshold is detect_snr times the noise floor the \
+             noise model gives, and every target's chi-square is taken under it; give \
+             {\"sigma_nt\": s} at least (the fluxgates' noise, nT)",
+        );
+    }
+    let terms = Terms {
+        background: Some(BackgroundSpec::Estimate { drift: None }),
+        noise,
+        sigma_nt,
+        min_p_value,
+        ..Terms::default()
+    };
+    let setup = Setup::new(gradiometer, Method::Window, &terms, base, TITLE);
+    let setup = match (setup, c.finish(TITLE)) {
+        (Ok(s), Ok(())) => s,
+        (Err(mut e), Err(more)) => {
+            e.errors.extend(more.errors);
+            return Err(e);
+        }
+        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
+    };
+    let noise = setup
+        .noise
+        .ok_or_else(|| JobError::field(TITLE, format!("{base}/noise"), "is required"))?;
+    Ok(Plan {
+        gradiometer: setup.gradiometer,
+        correction: setup.correction,
+        noise,
+        detect: Detect {
+            snr,
+            max_targets: max as usize,
+            min_p_value: min_p_value.unwrap_or(DEFAULT_MIN_P_VALUE),
+        },
+        drift,
+    })
+}
+
+/// A survey read out of a batch: poses (m, world), readings (T, sensor frame), each sample's
+/// line numbered 0, 1, … in the order the lines first appear, and the times when given.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    pub poses: Vec<Pose>,
+    pub readings: Vec<Readings>,
+    pub lines: Vec<usize>,
+    pub times: Option<Vec<f64>>,
+    /// Line ids by their number.
+    ids: HashMap<Option<LineId>, usize>,
+}
+
+impl Samples {
+    /// Lines in the survey.
+    pub fn line_count(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Add `batch`'s samples (every number checked: a number that is not finite refuses the
+    /// batch, naming it; so does a batch whose samples give `time_s` to some and not others,
+    /// or not as the samples before them did).
+    pub fn extend(&mut self, batch: &Batch) -> Result<(), JobError> {
+        let n = batch.len();
+        batch.check(0, n)?;
+        let timed = (0..n)
+            .filter(|&i| batch.line_and_time(i).1.is_some())
+            .count();
+        let want_times = if self.poses.is_empty() {
+            timed != 0
+        } else {
+            self.times.is_some()
+        };
+        if timed != if want_times { n } else { 0 } {
+            let odd = (0..n)
+                .find(|&i| batch.line_and_time(i).1.is_some() != want_times)
+                .unwrap_or(0);
+            return Err(JobError::field(
+                TITLE,
+                batch.pointer(odd, "time_s"),
+                "give time_s for every sample or for none",
+            ));
+        }
+        if want_times && self.times.is_none() {
+            self.times = Some(Vec::with_capacity(n));
+        }
+        self.poses.reserve(n);
+        self.readings.reserve(n);
+        self.lines.reserve(n);
+        for i in 0..n {
+            let (pose, readings) = batch.sample(i);
+            let (line, time) = batch.line_and_time(i);
+            let next = self.ids.len();
+            let l = *self.ids.entry(line).or_insert(next);
+            self.poses.push(pose);
+            self.readings.push(readings);
+            self.lines.push(l);
+            if let (Some(t), Some(ts)) = (time, self.times.as_mut()) {
+                ts.push(t);
+            }
+        }
+        Ok(())
+    }
+
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+}
+
+/// The target list of `samples` by `plan`.
+pub fn detect(plan: &Plan, samples: &Samples, base: &str) -> Result<TargetsResponse, JobError> {
+    let times = match plan.drift {
+        Some(true) if samples.times.is_none() => {
+            return Err(JobError::field(
+                TITLE,
+                format!("{base}/background/drift"),
+                "a linear drift is a rate in time: give every sample time_s, or drift constant",
+            ));
+        }
+        Some(false) => None,
+        _ => samples.times.as_deref(),
+    };
+    let survey = Survey {
+        poses: &samples.poses,
+        readings: &samples.readings,
+        lines: &samples.lines,
+        times,
+    };
+    let found = detection::find_targets(
+        &plan.gradiometer,
+        &plan.correction,
+        &survey,
+        &plan.noise,
+        &plan.detect,
+    )
+    .map_err(|e| JobError::field(TITLE, format!("{base}/samples"), e.to_string()))?;
+    let mut list: Vec<detection::Target> = found.targets;
+    list.sort_by(|a, b| b.snr.total_cmp(&a.snr));
+    let targets: Vec<Target> = list
+        .iter()
+        .enumerate()
+        .map(|(k, t)| target(k as u32 + 1, t, plan.detect.min_p_value))
+        .collect();
+    Ok(TargetsResponse {
+        summary: TargetsSummary {
+            samples: samples.len() as u64,
+            lines: samples.line_count() as u64,
+            candidates: found.candidates as u64,
+            merged: found.merged as u64,
+            targets: targets.len() as u64,
+            noise_floor_nt_per_m: found.floor / NT,
+            detect_snr: plan.detect.snr,
+        },
+        targets,
+    })
+}
+
+/// One target of the list as the contract gives it.
+fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
+    use detection::TargetStatus as S;
+    let status = match t.status {
+        S::Ok => TargetStatus::Ok,
+        S::Uncertain => TargetStatus::Uncertain,
+        S::Inconsistent => TargetStatus::Inconsistent,
+    };
+    let message = match t.status {
+        S::Ok => None,
+        S::Uncertain if t.fit.position_std.iter().any(Option::is_none) => Some(
+            "a standard error of the position is not determined by the window's readings"
+                .to_string(),
+        ),
+        S::Uncertain => Some("the moment is within three standard errors of zero".to_string()),
+        S::Inconsistent => Some(format!(
+            "chi-square {:.1} on {} degrees of freedom (p = {:.1e}, below min_p_value {}): \
+             one dipole each and the background do not explain the window's readings (two \
+             targets closer than their depth, a target that is not a dipole, or more noise \
+             than the model says)",
+            t.chi2,
+            t.dof,
+            t.p_value.unwrap_or(0.0),
+            min_p_value
+        )),
+    };
+    Target {
+        id,
+        status,
+        source: SourceFit::fitted(
+            &t.fit.source,
+            &t.fit.position_std,
+            &t.fit.moment_std,
+            t.fit.position_covariance.as_ref(),
+        ),
+        depth_m: t.depth_m,
+        snr: t.snr,
+        model_snr: t.model_snr,
+        diagnostics: TargetDiagnostics {
+            chi2: t.chi2,
+            dof: t.dof as u64,
+            p_value: t.p_value,
+            samples: t.samples as u64,
+            lines: t.lines as u64,
+            iterations: t.iterations as u64,
+        },
+        message,
+    }
+}
+
+/// Run a targets job.
+pub fn targets(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse, JobError> {
+    let plan = plan(
+        &req.gradiometer,
+        req.background,
+        req.noise,
+        req.sigma_nt,
+        req.detect_snr,
+        req.max_targets,
+        req.min_p_value,
+        "",
+    );
+    let mut c = Check::default();
+    let (n, pointer) = match &req.sample_columns {
+        Some(cols) => {
+            if !req.samples.is_empty() {
+                c.fail(
+                    "/sample_columns",
+                    "give samples or sample_columns, not both",
+                );
+            }
+            cols.check_shape(&mut c, "/sample_columns");
+            (cols.len(), "/sample_columns")
+        }
+        None => (req.samples.len(), "/samples"),
+    };
+    c.count(
+        pointer,
+        n,
+        1,
+        ctx.limits.max_samples,
+        "samples",
+        "--max-samples",
+    );
+    let plan = match (plan, c.finish(TITLE)) {
+        (Ok(p), Ok(())) => p,
+        (Err(mut e), Err(more)) => {
+            e.errors.extend(more.errors);
+            return Err(e);
+        }
+        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
+    };
+    let batch = match req.sample_columns {
+        Some(cols) => Batch::columns(cols, "/sample_columns", 0, TITLE)?,
+        None => Batch::rows(req.samples, "/samples", 0, TITLE),
+    };
+    let mut samples = Samples::default();
+    samples.extend(&batch)?;
+    drop(batch);
+    ctx.check_deadline()?;
+    detect(&plan, &samples, "")
+}

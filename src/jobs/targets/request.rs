@@ -1,0 +1,183 @@
+//! The targets contract: the request (a survey as localize takes it, and what to detect), the
+//! target list and its summary, with their OpenAPI schemas.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::jobs::columns::SampleColumns;
+use crate::jobs::localize::{BackgroundSpec, NoiseModelSpec};
+use crate::jobs::{GradiometerSpec, SampleSpec, SourceFit};
+
+/// The default of `detect_snr`.
+pub const DEFAULT_DETECT_SNR: f64 = 6.0;
+/// The lowest `detect_snr` a request may ask for: below it the noise's own peaks crowd the
+/// list (a survey of 10⁶ samples has about 10 above 4.5 by chance alone).
+pub const MIN_DETECT_SNR: f64 = 3.0;
+/// The default of `max_targets`.
+pub const DEFAULT_MAX_TARGETS: u32 = 1000;
+/// The most `max_targets` may be.
+pub const MAX_MAX_TARGETS: u32 = 10_000;
+
+/// Make a target list of a survey: every target's position, depth and moment, how far to
+/// trust each.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetsRequest {
+    /// The instrument; known offsets and a sensor response are corrected for.
+    pub gradiometer: GradiometerSpec,
+    /// The survey's samples as objects, each with its `line` (and `time_s` when a drift is
+    /// fitted), the samples of a line in the order they were recorded; or (not both) as
+    /// `sample_columns`. Without `line` the samples are one line.
+    #[serde(default)]
+    pub samples: Vec<SampleSpec>,
+    /// The samples as flat arrays, the compact form of a large survey.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_columns: Option<SampleColumns>,
+    /// Every target's window fits the uniform background (the Earth's field) with it: only
+    /// `{"mode": "estimate"}` is taken, and it is the default. Its `drift` is `linear` by
+    /// default when the samples have `time_s` (the field's rate fitted too), and `constant`
+    /// otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background: Option<BackgroundSpec>,
+    /// The readings' noise model. Required (here or as `sigma_nt`): the detection threshold
+    /// is `detect_snr` times the noise floor it gives, and every target's χ² is taken under
+    /// it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseModelSpec>,
+    /// Shorthand for `noise: {"sigma_nt": σ}` (not with `noise`), nT.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1e-9)]
+    pub sigma_nt: Option<f64>,
+    /// The signal-to-noise ratio (the tensor's amplitude over its noise floor) a peak must
+    /// reach to be a candidate. At least 3; default 6.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 3.0)]
+    pub detect_snr: Option<f64>,
+    /// The most targets the list holds (the strongest are kept). 1 to 10,000; default 1,000.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::jobs::spec::optional_whole_u32"
+    )]
+    #[schema(minimum = 1, maximum = 10000)]
+    pub max_targets: Option<u32>,
+    /// A target whose fit's χ² has a p-value below this is `inconsistent`. In (0, 1); default
+    /// 0.001.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
+    pub min_p_value: Option<f64>,
+}
+
+impl TargetsRequest {
+    /// The number of samples, in whichever form they came (shape unchecked).
+    pub fn len(&self) -> usize {
+        match &self.sample_columns {
+            Some(c) => c.len(),
+            None => self.samples.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// How far to trust a target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetStatus {
+    /// The fit explains its window (χ²'s p-value at least `min_p_value`) and the moment stands
+    /// out of its error.
+    Ok,
+    /// The moment is within three standard errors of zero, or a position's standard error is
+    /// not determined: a target, located loosely.
+    Uncertain,
+    /// One dipole each and the background do not explain the window's readings (χ²'s p-value
+    /// below `min_p_value`): two targets closer than their depth, a target that is not a
+    /// dipole, or noise larger than the model says.
+    Inconsistent,
+}
+
+impl TargetStatus {
+    /// The name JSON gives it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TargetStatus::Ok => "ok",
+            TargetStatus::Uncertain => "uncertain",
+            TargetStatus::Inconsistent => "inconsistent",
+        }
+    }
+}
+
+/// How a target's fit went.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TargetDiagnostics {
+    /// χ² of the fit the target was part of (its window's readings under the noise model;
+    /// targets whose windows overlap share one fit).
+    pub chi2: f64,
+    /// Its degrees of freedom: readings less parameters.
+    pub dof: u64,
+    /// P(χ² ≥ chi2) under the noise model (absent when `dof` is 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
+    /// Samples in that fit's window.
+    pub samples: u64,
+    /// Lines those samples came from.
+    pub lines: u64,
+    /// Levenberg–Marquardt iterations of the fit.
+    pub iterations: u64,
+}
+
+/// One target of the list.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Target {
+    /// 1, 2, …: the list's order, strongest first (by `snr`).
+    pub id: u32,
+    /// `ok`, `uncertain` or `inconsistent`.
+    pub status: TargetStatus,
+    /// The fitted dipole with its standard errors and position covariance (m, A·m², world).
+    #[serde(flatten)]
+    pub source: SourceFit,
+    /// Depth below the mean sensor height of its window, m (positive down).
+    pub depth_m: f64,
+    /// The highest signal-to-noise ratio (amplitude over the noise floor) of the peaks it was
+    /// found from.
+    pub snr: f64,
+    /// The highest signal-to-noise ratio its fitted dipole alone gives at a sample of its
+    /// window.
+    pub model_snr: f64,
+    /// The fit behind it.
+    pub diagnostics: TargetDiagnostics,
+    /// Why the status is not `ok`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub message: Option<String>,
+}
+
+/// What the list was made from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TargetsSummary {
+    /// Samples in the survey.
+    pub samples: u64,
+    /// Lines in the survey.
+    pub lines: u64,
+    /// Candidates the searches found (peaks gathered across lines), over every round.
+    pub candidates: u64,
+    /// Candidates that the fits showed to be part of another target (the same source found
+    /// twice, a flank of a stronger anomaly), and went into it.
+    pub merged: u64,
+    /// Targets in the list.
+    pub targets: u64,
+    /// The noise floor of the amplitude, nT/m: what noise alone gives, √E‖δT‖²_F.
+    pub noise_floor_nt_per_m: f64,
+    /// The detection ratio used (`detect_snr`).
+    pub detect_snr: f64,
+}
+
+/// The target list.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TargetsResponse {
+    /// The targets, strongest first.
+    pub targets: Vec<Target>,
+    /// What the list was made from.
+    pub summary: TargetsSummary,
+}

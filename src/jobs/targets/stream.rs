@@ -1,0 +1,291 @@
+//! A targets stream, for acquisition software: a config, then batches of samples as they are
+//! recorded. The survey so far is searched again when a line ends (a sample of a new line
+//! arrives) and whenever it has grown by a quarter (at least 256 samples) since the last
+//! search; a target is sent once the instrument has moved past its window (the newest sample is
+//! farther from it, horizontally, than the window reaches), with an id it keeps. A later search
+//! that changes a sent target's fit re-sends it (`revised`), one that no longer holds it
+//! withdraws its id. When the client ends its side, the whole survey is searched once more —
+//! the unary job's answer to it — and the last answer holds the whole list and its summary.
+//!
+//! [`TargetsStream`] is the state; the transport (gRPC's `TargetsStream`) decodes messages into
+//! [`Message`], runs [`TargetsStream::step`] and [`TargetsStream::finish`] on the pool, one at a
+//! time (each search needs every sample before it), and encodes the answers.
+
+use super::{Plan, Samples, TITLE, Target, TargetsSummary, detect, plan};
+use crate::jobs::localize::stream::Samples as BatchSamples;
+use crate::jobs::localize::{BackgroundSpec, Batch, NoiseModelSpec};
+use crate::jobs::{GradiometerSpec, JobContext, JobError};
+use crate::physics::targets::WINDOW_DEPTHS;
+
+/// The title of a refused batch's problems.
+pub const BATCH_TITLE: &str = "invalid stream samples";
+/// The title of a refused config's problems.
+pub const CONFIG_TITLE: &str = "invalid stream config";
+/// The title of a message out of place.
+const STREAM_TITLE: &str = "invalid stream";
+
+/// A search runs again once the survey has grown by this fraction since the last one…
+const REGROWTH: f64 = 0.25;
+/// …and at least this many samples.
+const MIN_REGROWTH: usize = 256;
+
+/// The first message of a targets stream: what a targets request holds but its samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamConfig {
+    pub gradiometer: GradiometerSpec,
+    pub background: Option<BackgroundSpec>,
+    pub noise: Option<NoiseModelSpec>,
+    pub sigma_nt: Option<f64>,
+    pub detect_snr: Option<f64>,
+    pub max_targets: Option<u32>,
+    pub min_p_value: Option<f64>,
+}
+
+/// One message of a targets stream, decoded by the transport (as a localize stream's).
+#[derive(Debug)]
+pub enum Message {
+    Config(Result<StreamConfig, JobError>),
+    Batch {
+        len: usize,
+        samples: Result<BatchSamples, JobError>,
+    },
+    /// Neither a config nor a batch.
+    Empty,
+}
+
+/// What the stream answers to a message.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Update {
+    /// The index in the stream of the batch's first sample (the last answer: the stream's
+    /// samples).
+    pub first: usize,
+    /// Targets new since the last answer (`false`) or revised (`true`); in the last answer the
+    /// whole list, strongest first, `true` for those sent before.
+    pub targets: Vec<(Target, bool)>,
+    /// Ids sent before that the survey no longer holds.
+    pub withdrawn: Vec<u32>,
+    /// The refused batch's problem (no targets then).
+    pub error: Option<JobError>,
+    /// The last answer's summary.
+    pub summary: Option<TargetsSummary>,
+}
+
+/// The state of one targets stream.
+#[derive(Debug, Default)]
+pub struct TargetsStream {
+    plan: Option<Plan>,
+    samples: Samples,
+    /// The index of the next batch's first sample (refused batches count).
+    index: usize,
+    /// The survey's length at the last search.
+    searched: usize,
+    /// Lines at the last search.
+    lines: usize,
+    /// The targets sent, as last sent.
+    sent: Vec<Target>,
+    next_id: u32,
+}
+
+impl TargetsStream {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The index in the stream of the next batch's first sample.
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// Take one message: `None` for the config (no answer), the answer of a batch otherwise.
+    /// `Err` ends the stream: the first message is not a valid config, or the search ran past
+    /// the time limit.
+    pub fn step(&mut self, message: Message, ctx: &JobContext) -> Result<Option<Update>, JobError> {
+        let Some(plan) = self.plan.clone() else {
+            let c = match message {
+                Message::Config(c) => c?,
+                _ => {
+                    return Err(JobError::field(
+                        STREAM_TITLE,
+                        "/config",
+                        "the first message must be a config",
+                    ));
+                }
+            };
+            let p = plan(
+                &c.gradiometer,
+                c.background,
+                c.noise,
+                c.sigma_nt,
+                c.detect_snr,
+                c.max_targets,
+                c.min_p_value,
+                "/config",
+            )
+            .map_err(|e| retitled(e, CONFIG_TITLE))?;
+            self.plan = Some(p);
+            return Ok(None);
+        };
+        let first = self.index;
+        let refused = |error| {
+            Ok(Some(Update {
+                first,
+                error: Some(error),
+                ..Update::default()
+            }))
+        };
+        let (len, samples) = match message {
+            Message::Batch { len, samples } => (len, samples),
+            Message::Config(_) => {
+                return refused(JobError::field(
+                    STREAM_TITLE,
+                    "/config",
+                    "the config may be sent only once, first",
+                ));
+            }
+            Message::Empty => {
+                return refused(JobError::field(
+                    STREAM_TITLE,
+                    "/batch",
+                    "a message must hold a config or a batch",
+                ));
+            }
+        };
+        self.index += len;
+        let batch = match samples {
+            Ok(BatchSamples::Rows(specs)) => Batch::rows(specs, "/samples", first, BATCH_TITLE),
+            Ok(BatchSamples::Columns(cols)) => {
+                match Batch::columns(cols, "/samples/columns", first, BATCH_TITLE) {
+                    Ok(b) => b,
+                    Err(e) => return refused(e),
+                }
+            }
+            Err(e) => return refused(e),
+        };
+        if plan.drift == Some(true)
+            && self.samples.is_empty()
+            && !batch.is_empty()
+            && batch.line_and_time(0).1.is_none()
+        {
+            return refused(JobError::field(
+                BATCH_TITLE,
+                batch.pointer(0, "time_s"),
+                "the config asks for a linear drift, a rate in time: give every sample time_s",
+            ));
+        }
+        if let Err(e) = self.samples.extend(&batch) {
+            return refused(retitled(e, BATCH_TITLE));
+        }
+        let n = self.samples.len();
+        let new_line = self.samples.line_count() > self.lines && self.lines > 0;
+        let grown =
+            n - self.searched >= MIN_REGROWTH.max((REGROWTH * self.searched as f64) as usize);
+        let mut update = Update {
+            first,
+            ..Update::default()
+        };
+        self.lines = self.samples.line_count();
+        if new_line || grown {
+            ctx.check_deadline()?;
+            let found = detect(&plan, &self.samples, "")?;
+            self.searched = n;
+            self.reconcile(found.targets, false, &mut update);
+        }
+        Ok(Some(update))
+    }
+
+    /// The client has ended its side: the whole survey searched (the unary job's answer),
+    /// every target in the last answer. `None` when no config came (nothing to answer).
+    pub fn finish(&mut self, ctx: &JobContext) -> Result<Option<Update>, JobError> {
+        let Some(plan) = self.plan.clone() else {
+            return Ok(None);
+        };
+        let mut update = Update {
+            first: self.index,
+            ..Update::default()
+        };
+        if self.samples.is_empty() {
+            update.withdrawn = self.sent.drain(..).map(|t| t.id).collect();
+            return Ok(Some(update));
+        }
+        ctx.check_deadline()?;
+        let found = detect(&plan, &self.samples, "")?;
+        self.reconcile(found.targets, true, &mut update);
+        let mut summary = found.summary;
+        summary.targets = update.targets.len() as u64;
+        update.summary = Some(summary);
+        Ok(Some(update))
+    }
+
+    /// A search's list against what was sent: the same target (within half a depth, the
+    /// strongest first) keeps its id and is re-sent when its fit changed; a new one is sent once
+    /// the instrument is past its window (every one, when `last`); a sent one the list no longer
+    /// holds is withdrawn.
+    fn reconcile(&mut self, list: Vec<Target>, last: bool, update: &mut Update) {
+        let here = self.samples.poses.last().map(|p| p.centre);
+        let mut matched = vec![false; self.sent.len()];
+        let mut sent = Vec::new();
+        for mut t in list {
+            let at = t.source.source_position_m;
+            let near = |s: &Target| {
+                let p = s.source_position_m_xy();
+                (p[0] - at[0]).hypot(p[1] - at[1]) < 0.5 * s.depth_m.max(t.depth_m)
+            };
+            let before = (0..self.sent.len())
+                .filter(|&k| !matched[k] && near(&self.sent[k]))
+                .min_by(|&a, &b| {
+                    let d = |k: usize| {
+                        let p = self.sent[k].source_position_m_xy();
+                        (p[0] - at[0]).hypot(p[1] - at[1])
+                    };
+                    d(a).total_cmp(&d(b))
+                });
+            match before {
+                Some(k) => {
+                    matched[k] = true;
+                    t.id = self.sent[k].id;
+                    if last || t != self.sent[k] {
+                        update.targets.push((t.clone(), true));
+                    }
+                    sent.push(t);
+                }
+                None => {
+                    let past = here.is_some_and(|c| {
+                        (c.x - at[0]).hypot(c.y - at[1]) > WINDOW_DEPTHS * t.depth_m
+                    });
+                    if last || past {
+                        self.next_id += 1;
+                        t.id = self.next_id;
+                        update.targets.push((t.clone(), false));
+                        sent.push(t);
+                    }
+                }
+            }
+        }
+        update.withdrawn = self
+            .sent
+            .iter()
+            .zip(&matched)
+            .filter(|(_, m)| !**m)
+            .map(|(t, _)| t.id)
+            .collect();
+        self.sent = sent;
+    }
+}
+
+impl Target {
+    /// The horizontal position, m, world.
+    fn source_position_m_xy(&self) -> [f64; 2] {
+        [
+            self.source.source_position_m[0],
+            self.source.source_position_m[1],
+        ]
+    }
+}
+
+/// `e` under `title` when it is a request's own problem (the stream's titles name the message).
+fn retitled(mut e: JobError, title: &str) -> JobError {
+    if e.title == TITLE {
+        e.title = title.to_string();
+    }
+    e
+}
