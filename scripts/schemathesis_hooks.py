@@ -35,6 +35,11 @@ CROSS_FIELD_RULES = (
     "a drift needs the samples' times",
     "a drifting background is not one known field",
     "must differ horizontally",
+    # Targets: detection needs a noise model (here or as sigma_nt), fits the background
+    # itself, and a linear drift needs times.
+    "is required: the detection threshold",
+    "every target's window fits the uniform background",
+    "a linear drift is a rate in time",
     # A line's name is at most 31 bytes of UTF-8 (the schema's maxLength counts characters).
     "a string of at most 31 bytes",
     # Calibration: the attitudes must differ; blind calibration is exact only.

@@ -165,8 +165,8 @@ fn problem_response(description: &str) -> utoipa::openapi::Response {
 
 /// Fields that exclude each other, as `oneOf` on their object, exactly as the jobs judge them
 /// (an absent field and `null` are the same; `samples: []` beside `sample_columns` is allowed):
-/// a simulation has `line` or `stations`; a localize job `samples` (at least one) or
-/// `sample_columns`.
+/// a simulation has `line` or `stations`; a localize or targets job `samples` (at least one)
+/// or `sample_columns`.
 fn exclusive_fields(doc: &mut OpenApi) {
     use serde_json::json;
     let rules = [
@@ -177,6 +177,15 @@ fn exclusive_fields(doc: &mut OpenApi) {
                  "properties": {"line": {"type": "object"}, "stations": {"type": "null"}}},
                 {"required": ["stations"],
                  "properties": {"stations": {"type": "array"}, "line": {"type": "null"}}}
+            ]),
+        ),
+        (
+            "TargetsRequest",
+            json!([
+                {"required": ["sample_columns"],
+                 "properties": {"sample_columns": {"type": "object"}, "samples": {"maxItems": 0}}},
+                {"required": ["samples"],
+                 "properties": {"samples": {"minItems": 1}, "sample_columns": {"type": "null"}}}
             ]),
         ),
         (

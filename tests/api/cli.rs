@@ -817,3 +817,132 @@ fn logs_to_a_pipe_have_no_colour_codes() {
     assert!(line.contains("listening"), "{line}");
     assert!(!line.contains('\u{1b}'), "{line:?}");
 }
+
+/// `magtensor targets` on a survey simulated to CSV: its CSV rows and its JSON hold the numbers
+/// of the REST answer to the same samples, each read back to the same double (an absent one an
+/// empty cell); a JSON body's answer is the REST answer byte for byte.
+#[tokio::test]
+async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
+    use magtensor::jobs::targets::{TargetsRequest, TargetsResponse};
+    let app = spawn_app().await;
+    let dir = std::env::temp_dir().join(format!("magtensor-targets-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |name: &str| dir.join(name).display().to_string();
+    let sim = run(
+        args(&[
+            "simulate",
+            "--input",
+            "examples/survey.json",
+            "--output",
+            &path("survey.csv"),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let flags = [
+        "--half-baseline-m",
+        "0.5",
+        "--sigma-nt",
+        "0.05",
+        "--sigma-common-nt",
+        "0.1",
+        "--attitude-sigma-deg",
+        "0.005",
+    ];
+    for out in ["targets.csv", "targets.json"] {
+        let mut a = args(&[
+            "targets",
+            "--input",
+            &path("survey.csv"),
+            "--output",
+            &path(out),
+        ]);
+        a.extend(args(&flags));
+        let o = run(a, vec![]).await;
+        assert!(o.status.success(), "{out}: {}", stderr(&o));
+    }
+    // The REST answer to the samples the CSV holds: the simulate answer's, as JSON.
+    let answer = simulate(
+        &app,
+        &serde_json::from_str(include_str!("../../examples/survey.json")).unwrap(),
+    )
+    .await;
+    let req: TargetsRequest = serde_json::from_value(serde_json::json!({
+        "gradiometer": {"half_baseline_m": 0.5},
+        "samples": samples_of(&answer),
+        "noise": {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005},
+    }))
+    .unwrap();
+    let rest: TargetsResponse = app
+        .post_json("/v1/targets", &req)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(rest.targets.len(), 3);
+    let json: TargetsResponse =
+        serde_json::from_slice(&std::fs::read(path("targets.json")).unwrap()).unwrap();
+    assert_eq!(json, rest);
+    let text = std::fs::read_to_string(path("targets.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 30);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), rest.targets.len());
+    let cell = |row: &[&str], name: &str| -> f64 {
+        let c = header.iter().position(|h| *h == name).unwrap();
+        if row[c].is_empty() {
+            f64::NAN
+        } else {
+            row[c].parse().unwrap()
+        }
+    };
+    for (row, t) in rows.iter().zip(&rest.targets) {
+        assert_eq!(row[0], t.id.to_string());
+        assert_eq!(row[1], t.status.as_str());
+        let s = &t.source;
+        let std = s.position_std_m.unwrap();
+        let cov = s.position_covariance_m2.unwrap();
+        let mstd = s.moment_std_am2.unwrap();
+        for (name, want) in [
+            ("source_x_m", s.source_position_m[0]),
+            ("source_y_m", s.source_position_m[1]),
+            ("source_z_m", s.source_position_m[2]),
+            ("depth_m", t.depth_m),
+            ("moment_x_am2", s.moment_am2[0]),
+            ("moment_z_am2", s.moment_am2[2]),
+            ("position_std_y_m", std[1]),
+            ("moment_std_z_am2", mstd[2]),
+            ("position_cov_xy_m2", cov[0][1]),
+            ("position_cov_zz_m2", cov[2][2]),
+            ("snr", t.snr),
+            ("model_snr", t.model_snr),
+            ("chi2", t.diagnostics.chi2),
+            ("dof", t.diagnostics.dof as f64),
+            ("p_value", t.diagnostics.p_value.unwrap()),
+            ("samples", t.diagnostics.samples as f64),
+            ("lines", t.diagnostics.lines as f64),
+            ("iterations", t.diagnostics.iterations as f64),
+        ] {
+            assert_eq!(
+                cell(row, name).to_bits(),
+                want.to_bits(),
+                "{name} of {}",
+                t.id
+            );
+        }
+    }
+    // A JSON body: the REST answer, byte for byte.
+    let body = serde_json::to_vec(&req).unwrap();
+    let rest_bytes = app
+        .post_raw("/v1/targets", "application/json", body.clone())
+        .await
+        .bytes()
+        .await
+        .unwrap();
+    let o = run(args(&["targets"]), body).await;
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(o.stdout.strip_suffix(b"\n").unwrap(), &rest_bytes[..]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -14,5 +14,6 @@ mod pictures;
 mod properties;
 mod rest;
 mod survey;
+mod targets;
 mod uncertainty;
 mod window;

@@ -256,7 +256,15 @@ pub fn detect(plan: &Plan, samples: &Samples, base: &str) -> Result<TargetsRespo
         &plan.noise,
         &plan.detect,
     )
-    .map_err(|e| JobError::field(TITLE, format!("{base}/samples"), e.to_string()))?;
+    .map_err(|e| match e {
+        crate::physics::PhysicsError::InvalidSigma(_) => JobError::field(
+            TITLE,
+            format!("{base}/noise"),
+            "the noise model's covariance of these readings (or the noise floor it gives) is \
+             not finite",
+        ),
+        e => JobError::field(TITLE, format!("{base}/samples"), e.to_string()),
+    })?;
     let mut list: Vec<detection::Target> = found.targets;
     list.sort_by(|a, b| b.snr.total_cmp(&a.snr));
     let targets: Vec<Target> = list

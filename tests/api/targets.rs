@@ -1,0 +1,267 @@
+//! `targets`: a simulated survey of seven lines over three targets (the Earth's field drifting,
+//! white, common-mode and attitude noise) through every wire. The references: the truth the
+//! survey was simulated from, the JSON answer for the other wires (protobuf over REST, gRPC,
+//! the stream once it has ended, the command line's CSV), and the rules each refusal names.
+
+use crate::helpers::*;
+use magtensor::jobs::columns::SampleColumns;
+use magtensor::jobs::localize::{BackgroundSpec, NoiseModelSpec};
+use magtensor::jobs::simulate::SimulateRequest;
+use magtensor::jobs::targets::{Target, TargetStatus, TargetsRequest, TargetsResponse};
+use magtensor::wire::client::{request, target_from_proto, targets_summary_from_proto};
+use magtensor::wire::pb;
+
+/// The README's survey: `examples/survey.json`.
+fn survey() -> SimulateRequest {
+    serde_json::from_str(include_str!("../../examples/survey.json")).unwrap()
+}
+
+fn noise() -> NoiseModelSpec {
+    NoiseModelSpec {
+        sigma_nt: 0.05,
+        sigma_common_nt: Some(0.1),
+        attitude_sigma_deg: Some(0.005),
+    }
+}
+
+async fn targets_request(app: &TestApp) -> (TargetsRequest, SimulateRequest) {
+    let sim = survey();
+    let answer = simulate(app, &sim).await;
+    let req = TargetsRequest {
+        gradiometer: sim.gradiometer.clone(),
+        samples: samples_of(&answer),
+        sample_columns: None,
+        background: None,
+        noise: Some(noise()),
+        sigma_nt: None,
+        detect_snr: None,
+        max_targets: None,
+        min_p_value: None,
+    };
+    (req, sim)
+}
+
+async fn targets_json(app: &TestApp, req: &TargetsRequest) -> TargetsResponse {
+    let resp = app.post_json("/v1/targets", req).await;
+    assert_eq!(resp.status(), 200);
+    resp.json().await.unwrap()
+}
+
+/// Every source simulated is one `ok` target within four standard errors on each axis, and
+/// nothing else is in the list; the summary counts the survey.
+#[tokio::test]
+async fn a_survey_over_three_targets_lists_each_once_within_its_errors() {
+    let app = spawn_app().await;
+    let (req, sim) = targets_request(&app).await;
+    let list = targets_json(&app, &req).await;
+    let truth = sim.sources.clone().unwrap();
+    assert_eq!(list.targets.len(), truth.len(), "{:?}", list.targets);
+    assert_eq!(list.summary.samples, 427);
+    assert_eq!(list.summary.lines, 7);
+    assert_eq!(list.summary.targets, 3);
+    assert_eq!(list.summary.detect_snr, 6.0);
+    // F² = σ² Σ_j ‖T_j‖²_F on the ideal cross (the common mode cancels, the attitude does not
+    // reach ‖T‖): by Eq 4 a unit reading of a sensor on the x arm reaches G_xx and G_zz along
+    // it, G_xy across it, and G_xz and G_zx vertically, five squares of 1/2h; twenty over the
+    // four sensors, so F = σ √20 / 2h = 0.2236 nT/m.
+    let floor = 0.05 * 20f64.sqrt() / (2.0 * 0.5);
+    assert!((list.summary.noise_floor_nt_per_m - floor).abs() < 1e-12);
+    for source in &truth {
+        let near: Vec<&Target> = list
+            .targets
+            .iter()
+            .filter(|t| norm(&t.source.source_position_m, &source.position_m) < 1.0)
+            .collect();
+        assert_eq!(near.len(), 1, "one target at {:?}", source.position_m);
+        let t = near[0];
+        assert_eq!(t.status, TargetStatus::Ok, "{t:?}");
+        let std = t.source.position_std_m.expect("standard errors");
+        for a in 0..3 {
+            let z = (t.source.source_position_m[a] - source.position_m[a]) / std[a];
+            assert!(z.abs() < 4.0, "{:?} axis {a}: {z} σ", source.position_m);
+        }
+        assert!((t.depth_m + source.position_m[2]).abs() < 4.0 * std[2]);
+        assert!(t.diagnostics.p_value.expect("p-value") > 1e-3);
+        assert!(t.diagnostics.lines >= 3 && t.diagnostics.samples > 50);
+    }
+    // Strongest first, ids in that order.
+    let ids: Vec<u32> = list.targets.iter().map(|t| t.id).collect();
+    assert_eq!(ids, [1, 2, 3]);
+    assert!(list.targets.windows(2).all(|w| w[0].snr >= w[1].snr));
+}
+
+/// Protobuf over REST, gRPC, and the samples as columns all answer the JSON list's numbers.
+#[tokio::test]
+async fn every_wire_and_form_answers_the_same_list() {
+    let app = spawn_app().await;
+    let (req, _) = targets_request(&app).await;
+    let json = targets_json(&app, &req).await;
+    let pb: pb::TargetsResponse = app
+        .post_protobuf("/v1/targets", &request::targets(&req))
+        .await;
+    assert_eq!(TargetsResponse::from(pb), json);
+    let mut client = app.grpc().await;
+    let grpc = client
+        .targets(request::targets(&req))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(TargetsResponse::from(grpc), json);
+    let columns = TargetsRequest {
+        sample_columns: Some(SampleColumns::from_samples(&req.samples)),
+        samples: vec![],
+        ..req.clone()
+    };
+    assert_eq!(targets_json(&app, &columns).await, json);
+    let pb_columns: pb::TargetsResponse = app
+        .post_protobuf("/v1/targets", &request::targets(&columns))
+        .await;
+    assert_eq!(TargetsResponse::from(pb_columns), json);
+}
+
+/// The stream, fed a line a batch: targets go out as the instrument passes them, ids kept;
+/// once the client ends its side, the last answer is the unary list (ids aside) and its
+/// summary, every id sent before is in it or withdrawn.
+#[tokio::test]
+async fn the_stream_ends_with_the_unary_list() {
+    let app = spawn_app().await;
+    let (req, _) = targets_request(&app).await;
+    let unary = targets_json(&app, &req).await;
+    let mut msgs = vec![request::targets_config(&req)];
+    for line in req.samples.chunks(61) {
+        msgs.push(request::targets_batch(line));
+    }
+    let mut client = app.grpc().await;
+    let mut stream = client
+        .targets_stream(tokio_stream::iter(msgs))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut answers = vec![];
+    while let Some(r) = stream.message().await.unwrap() {
+        answers.push(r);
+    }
+    // One answer a batch, then the last.
+    assert_eq!(answers.len(), 8);
+    let firsts: Vec<u64> = answers.iter().map(|a| a.first_index).collect();
+    assert_eq!(firsts, [0, 61, 122, 183, 244, 305, 366, 427]);
+    assert!(answers.iter().all(|a| a.error.is_none()));
+    let (last, early) = answers.split_last().unwrap();
+    assert!(early.iter().all(|a| a.summary.is_none()));
+    let mut sent = std::collections::BTreeSet::new();
+    for a in early {
+        for t in &a.targets {
+            let (_, revised) = target_from_proto(t);
+            assert_eq!(
+                revised,
+                sent.contains(&t.id),
+                "id {} revised {revised}",
+                t.id
+            );
+            sent.insert(t.id);
+        }
+        for id in &a.withdrawn {
+            assert!(sent.remove(id), "withdrawn {id} was sent");
+        }
+    }
+    assert!(
+        !sent.is_empty(),
+        "some target went out before the survey ended"
+    );
+    let summary = targets_summary_from_proto(last.summary.as_ref().expect("summary"));
+    assert_eq!(summary, unary.summary);
+    let final_list: Vec<Target> = last
+        .targets
+        .iter()
+        .map(|t| {
+            let (mut t, revised) = target_from_proto(t);
+            assert_eq!(revised, sent.contains(&t.id));
+            t.id = 0;
+            t
+        })
+        .collect();
+    let unary_list: Vec<Target> = unary
+        .targets
+        .iter()
+        .map(|t| Target { id: 0, ..t.clone() })
+        .collect();
+    assert_eq!(final_list, unary_list);
+    for id in &last.withdrawn {
+        assert!(sent.contains(id));
+    }
+}
+
+/// Refusals name the field and the rule: no noise model, a background that is not estimated,
+/// a threshold below 3, too many targets, both sample forms.
+#[tokio::test]
+async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
+    let app = spawn_app().await;
+    let (req, _) = targets_request(&app).await;
+    let cases: Vec<(TargetsRequest, &str)> = vec![
+        (
+            TargetsRequest {
+                noise: None,
+                ..req.clone()
+            },
+            "/noise",
+        ),
+        (
+            TargetsRequest {
+                background: Some(BackgroundSpec::None),
+                ..req.clone()
+            },
+            "/background",
+        ),
+        (
+            TargetsRequest {
+                detect_snr: Some(2.0),
+                ..req.clone()
+            },
+            "/detect_snr",
+        ),
+        (
+            TargetsRequest {
+                max_targets: Some(20_000),
+                ..req.clone()
+            },
+            "/max_targets",
+        ),
+        (
+            TargetsRequest {
+                sample_columns: Some(SampleColumns::from_samples(&req.samples)),
+                ..req.clone()
+            },
+            "/sample_columns",
+        ),
+        (
+            TargetsRequest {
+                background: Some(BackgroundSpec::Estimate {
+                    drift: Some(magtensor::jobs::localize::DriftSpec::Linear),
+                }),
+                samples: req
+                    .samples
+                    .iter()
+                    .map(|s| magtensor::jobs::SampleSpec { time_s: None, ..*s })
+                    .collect(),
+                ..req.clone()
+            },
+            "/background/drift",
+        ),
+    ];
+    for (bad, pointer) in cases {
+        let resp = app.post_json("/v1/targets", &bad).await;
+        assert_eq!(resp.status(), 422, "{pointer}");
+        let body: serde_json::Value = resp.json().await.unwrap();
+        assert_eq!(problem_pointers(&body), [pointer], "{body}");
+        assert_eq!(body["title"], "invalid targets request");
+    }
+    // Half the samples timed: refused at the first without a time.
+    let mut half = req.clone();
+    for s in half.samples.iter_mut().skip(200) {
+        s.time_s = None;
+    }
+    let resp = app.post_json("/v1/targets", &half).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/samples/200/time_s"]);
+}
