@@ -19,6 +19,9 @@ pub enum Style {
     Points,
     /// Large crosses: a true source.
     Cross,
+    /// Lines through the points, broken where a point is not finite: several paths (survey
+    /// lines, error ellipses) as one series.
+    Paths,
 }
 
 /// One series of a panel: a legend label, its points (x, y) and how it is drawn.
@@ -29,6 +32,8 @@ pub struct Series {
     pub style: Style,
     /// Index into the palette.
     pub color: usize,
+    /// Text beside each point (none when empty): a target's id.
+    pub labels: Vec<String>,
 }
 
 impl Series {
@@ -43,7 +48,14 @@ impl Series {
             points,
             style,
             color,
+            labels: Vec::new(),
         }
+    }
+
+    /// The same, with `labels[i]` written beside point `i`.
+    pub fn labelled(mut self, labels: Vec<String>) -> Self {
+        self.labels = labels;
+        self
     }
 
     /// A horizontal reference line at `y` across `x0..x1` (a bound a paper states).
@@ -364,6 +376,38 @@ where
 {
     for s in &panel.series {
         let c = color(s.color);
+        let shown =
+            |(x, y): &(f64, f64)| x.is_finite() && y.is_finite() && (!panel.log_y || *y > 0.0);
+        for (p, text) in s.points.iter().zip(&s.labels) {
+            if shown(p) {
+                // Beside the marker, not under it.
+                let label = EmptyElement::at(*p)
+                    + Text::new(
+                        text.clone(),
+                        (10, -16),
+                        ("sans-serif", 13).into_font().color(&c),
+                    );
+                chart.draw_series(std::iter::once(label)).map_err(err)?;
+            }
+        }
+        if s.style == Style::Paths {
+            let mut first = true;
+            for path in s.points.split(|p| !shown(p)).filter(|p| p.len() > 1) {
+                let anno = chart
+                    .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(1)))
+                    .map_err(err)?;
+                if first {
+                    anno.label(&s.label).legend(
+                        move |(x, y)| -> DynElement<'static, SVGBackend<'a>, (i32, i32)> {
+                            PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1))
+                                .into_dyn()
+                        },
+                    );
+                    first = false;
+                }
+            }
+            continue;
+        }
         let pts: Vec<(f64, f64)> = s
             .points
             .iter()
@@ -388,6 +432,7 @@ where
             Style::Cross => chart
                 .draw_series(pts.into_iter().map(|p| Cross::new(p, 9, c.stroke_width(3))))
                 .map_err(err)?,
+            Style::Paths => continue,
         };
         let style = s.style;
         anno.label(&s.label).legend(

@@ -149,7 +149,7 @@ where
             "not acceptable",
             format!(
                 "{} answers application/json or application/x-protobuf; \
-                 image/svg+xml is for simulate and calibrate",
+                 image/svg+xml is for simulate, calibrate and targets",
                 J::NAME
             ),
         )

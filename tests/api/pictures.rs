@@ -1,4 +1,4 @@
-//! Pictures: `Accept: image/svg+xml` on simulate and calibrate, and `reproduce`'s figures.
+//! Pictures: `Accept: image/svg+xml` on simulate, calibrate and targets, and `reproduce`'s figures.
 //! Each SVG is rendered to a PNG (resvg, no fonts: the shapes only) and must not be blank;
 //! its numbers are checked against the JSON answer of the same request.
 
@@ -290,4 +290,58 @@ async fn the_figures_in_docs_are_what_the_code_draws() {
             );
         }
     }
+}
+
+/// A target list's plan view: not blank, each target's id and status, the ellipses' stated
+/// enlargement (their true size, about 5 cm, would not show on 120 m of lines), and the
+/// summary's numbers in the title.
+#[tokio::test]
+async fn a_target_list_is_drawn_with_every_id_and_its_ellipse() {
+    use magtensor::jobs::targets::TargetsResponse;
+    let app = spawn_app().await;
+    let sim: magtensor::jobs::simulate::SimulateRequest =
+        serde_json::from_str(include_str!("../../examples/survey.json")).unwrap();
+    let answer = simulate(&app, &sim).await;
+    let body = serde_json::json!({
+        "gradiometer": {"half_baseline_m": 0.5},
+        "samples": samples_of(&answer),
+        "noise": {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005},
+    });
+    let list: TargetsResponse = app
+        .post_json("/v1/targets", &body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let resp = post_svg(&app, "/v1/targets", serde_json::to_vec(&body).unwrap()).await;
+    assert_eq!(resp.status(), 200);
+    assert_eq!(resp.headers()["content-type"], "image/svg+xml");
+    let svg = resp.text().await.unwrap();
+    assert!(ink(&svg) > 0.02, "blank picture");
+    for t in &list.targets {
+        assert!(
+            svg.contains(&format!("{} ({})", t.id, t.status.as_str())),
+            "id {}",
+            t.id
+        );
+    }
+    // The largest 2-σ half axis, enlarged to at least 2 % of the 120 m lines by a power of ten.
+    let largest = list
+        .targets
+        .iter()
+        .map(|t| {
+            let c = t.source.position_covariance_m2.unwrap();
+            let (a, b, d) = (c[0][0], c[0][1], c[1][1]);
+            2.0 * (0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt()).sqrt()
+        })
+        .fold(0.0, f64::max);
+    let scale = 10f64.powf((2.4 / largest).log10().ceil());
+    assert!(
+        svg.contains(&format!("2-σ error ellipse (×{})", scale as u64)),
+        "×{scale}"
+    );
+    assert!(svg.contains(&format!(
+        "3 targets in 427 samples on 7 lines (noise floor {:.3} nT/m)",
+        list.summary.noise_floor_nt_per_m
+    )));
 }

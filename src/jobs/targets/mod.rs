@@ -49,6 +49,12 @@ impl crate::jobs::Job for Targets {
         req.len()
     }
 
+    /// A plan view of the lines and the targets with their 2-σ ellipses, and the amplitude
+    /// along each line.
+    fn picture(req: &TargetsRequest, answer: &TargetsResponse) -> Option<Result<String, JobError>> {
+        Some(crate::jobs::pictures::targets(req, answer))
+    }
+
     /// The samples, the bulk of a large body, parsed on every core.
     fn parse_json_parallel(body: bytes::Bytes) -> Result<TargetsRequest, bytes::Bytes> {
         match crate::json::parse_runs::<TargetsRequest, crate::jobs::SampleSpec>(&body, "samples") {
@@ -338,6 +344,13 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
 
 /// Run a targets job.
 pub fn targets(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse, JobError> {
+    let (plan, samples) = survey(req, ctx)?;
+    ctx.check_deadline()?;
+    detect(&plan, &samples, "")
+}
+
+/// A targets request validated and its samples read.
+pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), JobError> {
     let plan = plan(
         &req.gradiometer,
         req.background,
@@ -384,7 +397,5 @@ pub fn targets(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse,
     };
     let mut samples = Samples::default();
     samples.extend(&batch)?;
-    drop(batch);
-    ctx.check_deadline()?;
-    detect(&plan, &samples, "")
+    Ok((plan, samples))
 }
