@@ -1,4 +1,4 @@
-//! What the pictures of a job show (`Accept: image/svg+xml` on simulate and calibrate): drawn
+//! What the pictures of a job show (`Accept: image/svg+xml` on simulate, calibrate and targets): drawn
 //! with [`crate::plots`] from the request and the job's answer.
 //!
 //! - A survey: the location error along the survey beside its predictions (the first-order
@@ -11,6 +11,8 @@
 //!   one), each series' overall RMS in its legend; for the magnitude-only array calibration, the
 //!   RMS over the sensors of |C_k⁻¹(reading − b_k)| − |F| instead. The panel's caption states
 //!   the answer's own residual, which is another quantity for Δh (row 1 of the tensor, nT/m).
+//! - A target list: the lines and the targets (id, status, 2-σ horizontal error ellipse) in
+//!   plan view, and each line's amplitude over the noise floor along it with the threshold.
 
 use super::calibrate::{CalibrateRequest, CalibrateResponse, Model};
 use super::check::Check;

@@ -76,8 +76,8 @@ async fn a_survey_over_three_targets_lists_each_once_within_its_errors() {
         let t = near[0];
         assert_eq!(t.status, TargetStatus::Ok, "{t:?}");
         let std = t.source.position_std_m.expect("standard errors");
-        for a in 0..3 {
-            let z = (t.source.source_position_m[a] - source.position_m[a]) / std[a];
+        for (a, s) in std.iter().enumerate() {
+            let z = (t.source.source_position_m[a] - source.position_m[a]) / s;
             assert!(z.abs() < 4.0, "{:?} axis {a}: {z} σ", source.position_m);
         }
         assert!((t.depth_m + source.position_m[2]).abs() < 4.0 * std[2]);
