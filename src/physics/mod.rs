@@ -112,6 +112,9 @@ pub enum PhysicsError {
     /// The joint fit needs at least one sample.
     #[error("a joint fit needs at least one sample")]
     NoSamples,
+    /// The caller asked a long computation to stop (its time is up).
+    #[error("stopped: out of time")]
+    Stopped,
 }
 
 /// Check that every component of `v` is finite.

@@ -221,13 +221,15 @@ struct Candidate {
 }
 
 /// The target list of `survey` (module docs) under `noise`, through `correction` (made of
-/// `gradiometer`).
+/// `gradiometer`). `go_on` is asked before each search and each pass of fits; when it says no,
+/// the work stops with [`PhysicsError::Stopped`].
 pub fn find_targets(
     gradiometer: &CrossGradiometer,
     correction: &FirstOrderCorrection,
     survey: &Survey<'_>,
     noise: &NoiseModel,
     detect: &Detect,
+    go_on: &dyn Fn() -> bool,
 ) -> Result<Detection, PhysicsError> {
     let n = survey.poses.len();
     if n == 0 || survey.readings.len() != n || survey.lines.len() != n {
@@ -261,6 +263,9 @@ pub fn find_targets(
     let mut candidates = 0;
     let mut merged = 0;
     for _ in 0..=MAX_ROUNDS {
+        if !go_on() {
+            return Err(PhysicsError::Stopped);
+        }
         let snr: Vec<f64> = residual
             .iter()
             .map(|r| amplitude(gradiometer, correction, r).map_or(f64::NAN, |a| a / floor))
@@ -305,6 +310,9 @@ pub fn find_targets(
         // detectable of its own) goes into it, and the rest are fitted again.
         let mut passes = 0;
         loop {
+            if !go_on() {
+                return Err(PhysicsError::Stopped);
+            }
             let before: Vec<Vec3> = found.iter().map(|c| c.source.position).collect();
             let fitted = fit_groups(gradiometer, survey, &found, noise, floor, detect, &weights);
             let (kept, fits): (Vec<Candidate>, Vec<Target>) = found
@@ -871,7 +879,7 @@ mod tests {
             max_targets: 1000,
             min_p_value: 1e-3,
         };
-        find_targets(g, &correction, &survey, &survey_noise(), &ask).unwrap()
+        find_targets(g, &correction, &survey, &survey_noise(), &ask, &|| true).unwrap()
     }
 
     /// Three targets of different depths and moments (peak ratios about 20 to 100): each

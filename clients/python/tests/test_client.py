@@ -229,6 +229,37 @@ def test_simulate_gives_a_survey_s_lines_times_and_reported_attitudes(client):
     np.testing.assert_allclose(again.source_position_m, est.source_position_m, rtol=0, atol=1e-9)
 
 
+def test_targets_lists_every_simulated_source_on_both_wires(client):
+    import json
+
+    survey = json.loads((HERE.parents[2] / "examples" / "survey.json").read_text())
+    sim = client.simulate(**survey)
+    noise = {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005}
+    lists = [
+        client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, line=sim.line.astype(float),
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire)
+        for wire in ("protobuf", "json")
+    ]
+    pb_list, json_list = lists
+    assert len(pb_list) == 3 and np.all(pb_list.ok)
+    assert pb_list.summary == json_list.summary
+    assert pb_list.summary["samples"] == 427 and pb_list.summary["lines"] == 7
+    for name in ("id", "source_position_m", "moment_am2", "depth_m", "position_std_m", "position_covariance_m2",
+                 "snr", "chi2", "dof", "p_value", "samples", "lines", "iterations"):
+        np.testing.assert_array_equal(getattr(pb_list, name), getattr(json_list, name), err_msg=name)
+    # Each true source is one target, within four standard errors on every axis.
+    for source in survey["sources"]:
+        d = np.linalg.norm(pb_list.source_position_m - source["position_m"], axis=1)
+        k = int(np.argmin(d))
+        assert np.sum(d < 1.0) == 1
+        z = (pb_list.source_position_m[k] - source["position_m"]) / pb_list.position_std_m[k]
+        assert np.all(np.abs(z) < 4.0), (source, z)
+    # Detection needs the noise model: refused naming it.
+    with pytest.raises(MagtensorError) as e:
+        client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, gradiometer=survey["gradiometer"])
+    assert e.value.pointers == ["/noise"]
+
+
 def test_a_refused_request_raises_with_the_problem_s_pointers(client):
     sim = client.simulate(gradiometer=NOMINAL, source=SOURCE, line=LINE, skip_estimates=True)
     with pytest.raises(MagtensorError) as e:

@@ -236,8 +236,13 @@ impl Samples {
     }
 }
 
-/// The target list of `samples` by `plan`.
-pub fn detect(plan: &Plan, samples: &Samples, base: &str) -> Result<TargetsResponse, JobError> {
+/// The target list of `samples` by `plan`, within `ctx`'s deadline.
+pub fn detect(
+    plan: &Plan,
+    samples: &Samples,
+    base: &str,
+    ctx: &JobContext,
+) -> Result<TargetsResponse, JobError> {
     let times = match plan.drift {
         Some(true) if samples.times.is_none() => {
             return Err(JobError::field(
@@ -261,8 +266,10 @@ pub fn detect(plan: &Plan, samples: &Samples, base: &str) -> Result<TargetsRespo
         &survey,
         &plan.noise,
         &plan.detect,
+        &|| ctx.check_deadline().is_ok(),
     )
     .map_err(|e| match e {
+        crate::physics::PhysicsError::Stopped => JobError::timeout(),
         crate::physics::PhysicsError::InvalidSigma(_) => JobError::field(
             TITLE,
             format!("{base}/noise"),
@@ -346,7 +353,7 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
 pub fn targets(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse, JobError> {
     let (plan, samples) = survey(req, ctx)?;
     ctx.check_deadline()?;
-    detect(&plan, &samples, "")
+    detect(&plan, &samples, "", ctx)
 }
 
 /// A targets request validated and its samples read.

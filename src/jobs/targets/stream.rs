@@ -186,7 +186,7 @@ impl TargetsStream {
         self.lines = self.samples.line_count();
         if new_line || grown {
             ctx.check_deadline()?;
-            let found = detect(&plan, &self.samples, "")?;
+            let found = detect(&plan, &self.samples, "", ctx)?;
             self.searched = n;
             self.reconcile(found.targets, false, &mut update);
         }
@@ -208,7 +208,7 @@ impl TargetsStream {
             return Ok(Some(update));
         }
         ctx.check_deadline()?;
-        let found = detect(&plan, &self.samples, "")?;
+        let found = detect(&plan, &self.samples, "", ctx)?;
         self.reconcile(found.targets, true, &mut update);
         let mut summary = found.summary;
         summary.targets = update.targets.len() as u64;

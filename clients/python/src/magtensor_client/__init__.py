@@ -1,5 +1,5 @@
 """magtensor_client: the magtensor service (magnetic tensor gradiometer: simulate, localize,
-calibrate) from Python, numpy arrays in and out.
+calibrate, targets) from Python, numpy arrays in and out.
 
     from magtensor_client import Client
     with Client("http://localhost:8080") as c:
@@ -15,6 +15,7 @@ from ._client import (
     MagtensorError,
     Simulation,
     StreamBatchError,
+    TargetList,
     gradiometer_pb,
 )
 
@@ -25,6 +26,7 @@ __all__ = [
     "MagtensorError",
     "Simulation",
     "StreamBatchError",
+    "TargetList",
     "gradiometer_pb",
 ]
 __version__ = "0.1.0"

@@ -174,6 +174,137 @@ def _array(name: str, value: Any, shapes: Sequence[tuple[int, ...]]) -> np.ndarr
     raise ValueError(f"{name}: shape {a.shape}, expected {want}")
 
 
+@dataclass
+class TargetList:
+    """A survey's target list as a table of columns (m targets, strongest first), and what it
+    was made from.
+
+    id: (m,) int; status: (m,) "ok" | "uncertain" | "inconsistent"
+    source_position_m, moment_am2: (m, 3), world frame; depth_m: (m,) below the mean sensor
+        height of the target's window (positive down)
+    position_std_m, moment_std_am2: (m, 3); position_covariance_m2: (m, 3, 3); NaN where a
+        standard error is not determined
+    snr: (m,) the peak amplitude over the noise floor; model_snr: (m,) the fitted dipole's
+    chi2, p_value: (m,) of the fit each target was part of; dof, samples, lines, iterations:
+        (m,) int
+    messages: id → why the status is not "ok"
+    summary: {"samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m",
+        "detect_snr"}
+    """
+
+    id: np.ndarray
+    status: np.ndarray
+    source_position_m: np.ndarray
+    moment_am2: np.ndarray
+    depth_m: np.ndarray
+    position_std_m: np.ndarray
+    moment_std_am2: np.ndarray
+    position_covariance_m2: np.ndarray
+    snr: np.ndarray
+    model_snr: np.ndarray
+    chi2: np.ndarray
+    dof: np.ndarray
+    p_value: np.ndarray
+    samples: np.ndarray
+    lines: np.ndarray
+    iterations: np.ndarray
+    messages: dict[int, str]
+    summary: dict[str, Any]
+
+    def __len__(self) -> int:
+        return len(self.id)
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Mask of the targets whose status is "ok"."""
+        return self.status == "ok"
+
+
+_TARGET_STATUS = {1: "ok", 2: "uncertain", 3: "inconsistent"}
+
+
+def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:
+    ts = answer["targets"]
+    m = len(ts)
+
+    def vec(name: str) -> np.ndarray:
+        return _float(v for t in ts for v in (t.get(name) or [np.nan] * 3)).reshape(m, 3)
+
+    def scalar(name: str) -> np.ndarray:
+        return _float(t.get(name) for t in ts)
+
+    def diag(name: str, dtype: Any = float) -> np.ndarray:
+        values = [t["diagnostics"].get(name) for t in ts]
+        if dtype is float:
+            return _float(values)
+        return np.array(values, dtype=dtype)
+
+    return TargetList(
+        id=np.array([t["id"] for t in ts], dtype=int),
+        status=np.array([t["status"] for t in ts], dtype=object),
+        source_position_m=vec("source_position_m"),
+        moment_am2=vec("moment_am2"),
+        depth_m=scalar("depth_m"),
+        position_std_m=vec("position_std_m"),
+        moment_std_am2=vec("moment_std_am2"),
+        position_covariance_m2=_float(
+            v for t in ts for row in (t.get("position_covariance_m2") or [[np.nan] * 3] * 3) for v in row
+        ).reshape(m, 3, 3),
+        snr=scalar("snr"),
+        model_snr=scalar("model_snr"),
+        chi2=diag("chi2"),
+        dof=diag("dof", int),
+        p_value=diag("p_value"),
+        samples=diag("samples", int),
+        lines=diag("lines", int),
+        iterations=diag("iterations", int),
+        messages={t["id"]: t["message"] for t in ts if t.get("message")},
+        summary=dict(answer["summary"]),
+    )
+
+
+def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
+    ts = answer.targets
+    m = len(ts)
+
+    def vec(t: Any, name: str) -> list[float]:
+        return [getattr(t, name).x, getattr(t, name).y, getattr(t, name).z] if t.HasField(name) else [np.nan] * 3
+
+    def cov(t: Any) -> list[float]:
+        rows = t.position_covariance_m2
+        return [v for r in rows for v in (r.x, r.y, r.z)] if len(rows) == 3 else [np.nan] * 9
+
+    s = answer.summary
+    return TargetList(
+        id=np.array([t.id for t in ts], dtype=int),
+        status=np.array([_TARGET_STATUS.get(t.status, "inconsistent") for t in ts], dtype=object),
+        source_position_m=_float(v for t in ts for v in vec(t, "source_position_m")).reshape(m, 3),
+        moment_am2=_float(v for t in ts for v in vec(t, "moment_am2")).reshape(m, 3),
+        depth_m=_float(t.depth_m for t in ts),
+        position_std_m=_float(v for t in ts for v in vec(t, "position_std_m")).reshape(m, 3),
+        moment_std_am2=_float(v for t in ts for v in vec(t, "moment_std_am2")).reshape(m, 3),
+        position_covariance_m2=_float(v for t in ts for v in cov(t)).reshape(m, 3, 3),
+        snr=_float(t.snr for t in ts),
+        model_snr=_float(t.model_snr for t in ts),
+        chi2=_float(t.diagnostics.chi2 for t in ts),
+        dof=np.array([t.diagnostics.dof for t in ts], dtype=int),
+        p_value=_float(t.diagnostics.p_value if t.diagnostics.HasField("p_value") else np.nan for t in ts),
+        samples=np.array([t.diagnostics.samples for t in ts], dtype=int),
+        lines=np.array([t.diagnostics.lines for t in ts], dtype=int),
+        iterations=np.array([t.diagnostics.iterations for t in ts], dtype=int),
+        messages={t.id: t.message for t in ts if t.HasField("message")},
+        summary={
+            "samples": int(s.samples),
+            "lines": int(s.lines),
+            "candidates": int(s.candidates),
+            "merged": int(s.merged),
+            "targets": int(s.targets),
+            "noise_floor_nt_per_m": s.noise_floor_nt_per_m,
+            "detect_snr": s.detect_snr,
+        },
+    )
+
+
 def _samples(position_m: Any, readings_nt: Any, heading_deg: Any, attitude_deg: Any) -> tuple:
     """Check and shape the sample arrays: positions (n, 3), readings (n, 4, 3) or (n, 12),
     heading (n,) or a scalar, or attitude (n, 3). A ValueError names the argument whose shape
@@ -474,8 +605,8 @@ class Client:
         """POST a JSON request body to /v1/{job} ("simulate", "localize", "calibrate") and
         return the JSON answer as a dict: the REST API as it is, for what the helpers below do
         not cover."""
-        if job not in ("simulate", "localize", "calibrate"):
-            raise ValueError(f"job must be simulate, localize or calibrate, got {job!r}")
+        if job not in ("simulate", "localize", "calibrate", "targets"):
+            raise ValueError(f"job must be simulate, localize, calibrate or targets, got {job!r}")
         try:
             text = json.dumps(body, allow_nan=False)
         except ValueError:
@@ -635,6 +766,80 @@ class Client:
             n = answer.noise_estimate
             est.noise_estimate = {"sigma_nt": n.sigma_nt, "dof": int(n.dof), "estimates": int(n.estimates)}
         return est
+
+    def targets(
+        self,
+        position_m: Any,
+        readings_nt: Any,
+        *,
+        gradiometer: Mapping[str, Any],
+        heading_deg: Any = None,
+        attitude_deg: Any = None,
+        line: Any = None,
+        time_s: Any = None,
+        noise: Mapping[str, Any] | None = None,
+        sigma_nt: float | None = None,
+        detect_snr: float | None = None,
+        max_targets: int | None = None,
+        min_p_value: float | None = None,
+        background: str | Mapping[str, Any] | None = None,
+        wire: str = "protobuf",
+    ) -> TargetList:
+        """A survey's target list: the samples as `localize` takes them — position_m (n, 3),
+        readings_nt (n, 4, 3), heading_deg or attitude_deg, `line` (n,) integer line ids (a
+        line's samples in the order recorded; default one line) and `time_s` (n,) (a drift is
+        fitted with them) — and the noise model `noise` {"sigma_nt", "sigma_common_nt",
+        "attitude_sigma_deg"} (or `sigma_nt`), which detection needs: a peak is a candidate when
+        the amplitude reaches `detect_snr` (default 6) times its noise floor. Every target's
+        window fits the background itself (`background` may only be "estimate" or
+        {"mode": "estimate", "drift": "constant" | "linear"}). Both wires give the same
+        numbers."""
+        pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
+        n = len(pos)
+        lines = None if line is None else _array("line", line, [(n,)]).astype(float)
+        times = None if time_s is None else _array("time_s", time_s, [(n,)])
+        if wire == "json":
+            body: dict[str, Any] = {
+                "gradiometer": _jsonable(gradiometer),
+                "sample_columns": _columns_json(pos, readings, heading, attitude),
+            }
+            if lines is not None:
+                body["sample_columns"]["line"] = lines.tolist()
+            if times is not None:
+                body["sample_columns"]["time_s"] = times.tolist()
+            bg = _background_json(background)
+            if bg is not None:
+                body["background"] = bg
+            if noise is not None:
+                body["noise"] = dict(noise)
+            for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value)):
+                if value is not None:
+                    body[name] = float(value)
+            if max_targets is not None:
+                body["max_targets"] = int(max_targets)
+            return _targets_from_json(self.request("targets", body))
+        if wire != "protobuf":
+            raise ValueError(f"wire must be protobuf or json, got {wire!r}")
+        msg = pb.TargetsRequest(
+            gradiometer=gradiometer_pb(gradiometer),
+            sample_columns=_columns_pb(pos, readings, heading, attitude),
+        )
+        if lines is not None:
+            msg.sample_columns.line.extend(lines.tolist())
+        if times is not None:
+            msg.sample_columns.time_s.extend(times.tolist())
+        bg = _background_json(background)
+        if bg is not None:
+            msg.background.CopyFrom(_background_pb(bg))
+        if noise is not None:
+            msg.noise.CopyFrom(_noise_pb(noise))
+        for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value)):
+            if value is not None:
+                setattr(msg, name, float(value))
+        if max_targets is not None:
+            msg.max_targets = int(max_targets)
+        r = self._post("/v1/targets", msg.SerializeToString(), PROTOBUF, PROTOBUF)
+        return _targets_from_pb(pb.TargetsResponse.FromString(r.content))
 
     def calibrate(
         self,

@@ -51,6 +51,13 @@ class CalibrationModel(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     CALIBRATION_MODEL_ARRAY: _ClassVar[CalibrationModel]
     CALIBRATION_MODEL_OFFSETS: _ClassVar[CalibrationModel]
     CALIBRATION_MODEL_ALIGN: _ClassVar[CalibrationModel]
+
+class TargetStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    TARGET_STATUS_UNSPECIFIED: _ClassVar[TargetStatus]
+    TARGET_STATUS_OK: _ClassVar[TargetStatus]
+    TARGET_STATUS_UNCERTAIN: _ClassVar[TargetStatus]
+    TARGET_STATUS_INCONSISTENT: _ClassVar[TargetStatus]
 GAINS_FRAME_UNSPECIFIED: GainsFrame
 GAINS_FRAME_GRADIOMETER: GainsFrame
 GAINS_FRAME_SENSOR_1: GainsFrame
@@ -78,6 +85,10 @@ CALIBRATION_MODEL_LINEARIZED: CalibrationModel
 CALIBRATION_MODEL_ARRAY: CalibrationModel
 CALIBRATION_MODEL_OFFSETS: CalibrationModel
 CALIBRATION_MODEL_ALIGN: CalibrationModel
+TARGET_STATUS_UNSPECIFIED: TargetStatus
+TARGET_STATUS_OK: TargetStatus
+TARGET_STATUS_UNCERTAIN: TargetStatus
+TARGET_STATUS_INCONSISTENT: TargetStatus
 
 class Vec3(_message.Message):
     __slots__ = ("x", "y", "z")
@@ -716,3 +727,137 @@ class LocalizeStreamResponse(_message.Message):
     error: Problem
     noise_estimate: NoiseEstimate
     def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ...) -> None: ...
+
+class TargetsRequest(_message.Message):
+    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
+    MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
+    MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    samples: SampleList
+    sample_columns: SampleColumns
+    background: Background
+    noise: NoiseModel
+    sigma_nt: float
+    detect_snr: float
+    max_targets: int
+    min_p_value: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ...) -> None: ...
+
+class TargetDiagnostics(_message.Message):
+    __slots__ = ("chi2", "dof", "p_value", "samples", "lines", "iterations")
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    LINES_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    chi2: float
+    dof: int
+    p_value: float
+    samples: int
+    lines: int
+    iterations: int
+    def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ..., lines: _Optional[int] = ..., iterations: _Optional[int] = ...) -> None: ...
+
+class Target(_message.Message):
+    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_m", "snr", "model_snr", "diagnostics", "message", "revised")
+    ID_FIELD_NUMBER: _ClassVar[int]
+    STATUS_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
+    DEPTH_M_FIELD_NUMBER: _ClassVar[int]
+    SNR_FIELD_NUMBER: _ClassVar[int]
+    MODEL_SNR_FIELD_NUMBER: _ClassVar[int]
+    DIAGNOSTICS_FIELD_NUMBER: _ClassVar[int]
+    MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    REVISED_FIELD_NUMBER: _ClassVar[int]
+    id: int
+    status: TargetStatus
+    source_position_m: Vec3
+    moment_am2: Vec3
+    position_std_m: Vec3
+    moment_std_am2: Vec3
+    position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
+    depth_m: float
+    snr: float
+    model_snr: float
+    diagnostics: TargetDiagnostics
+    message: str
+    revised: bool
+    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ...) -> None: ...
+
+class TargetsSummary(_message.Message):
+    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr")
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    LINES_FIELD_NUMBER: _ClassVar[int]
+    CANDIDATES_FIELD_NUMBER: _ClassVar[int]
+    MERGED_FIELD_NUMBER: _ClassVar[int]
+    TARGETS_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FLOOR_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
+    DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
+    samples: int
+    lines: int
+    candidates: int
+    merged: int
+    targets: int
+    noise_floor_nt_per_m: float
+    detect_snr: float
+    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ...) -> None: ...
+
+class TargetsResponse(_message.Message):
+    __slots__ = ("targets", "summary")
+    TARGETS_FIELD_NUMBER: _ClassVar[int]
+    SUMMARY_FIELD_NUMBER: _ClassVar[int]
+    targets: _containers.RepeatedCompositeFieldContainer[Target]
+    summary: TargetsSummary
+    def __init__(self, targets: _Optional[_Iterable[_Union[Target, _Mapping]]] = ..., summary: _Optional[_Union[TargetsSummary, _Mapping]] = ...) -> None: ...
+
+class TargetsStreamConfig(_message.Message):
+    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value")
+    GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
+    BACKGROUND_FIELD_NUMBER: _ClassVar[int]
+    NOISE_FIELD_NUMBER: _ClassVar[int]
+    SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
+    DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
+    MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
+    MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    gradiometer: Gradiometer
+    background: Background
+    noise: NoiseModel
+    sigma_nt: float
+    detect_snr: float
+    max_targets: int
+    min_p_value: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ...) -> None: ...
+
+class TargetsStreamRequest(_message.Message):
+    __slots__ = ("config", "batch")
+    CONFIG_FIELD_NUMBER: _ClassVar[int]
+    BATCH_FIELD_NUMBER: _ClassVar[int]
+    config: TargetsStreamConfig
+    batch: SampleBatch
+    def __init__(self, config: _Optional[_Union[TargetsStreamConfig, _Mapping]] = ..., batch: _Optional[_Union[SampleBatch, _Mapping]] = ...) -> None: ...
+
+class TargetsStreamResponse(_message.Message):
+    __slots__ = ("first_index", "targets", "withdrawn", "error", "summary")
+    FIRST_INDEX_FIELD_NUMBER: _ClassVar[int]
+    TARGETS_FIELD_NUMBER: _ClassVar[int]
+    WITHDRAWN_FIELD_NUMBER: _ClassVar[int]
+    ERROR_FIELD_NUMBER: _ClassVar[int]
+    SUMMARY_FIELD_NUMBER: _ClassVar[int]
+    first_index: int
+    targets: _containers.RepeatedCompositeFieldContainer[Target]
+    withdrawn: _containers.RepeatedScalarFieldContainer[int]
+    error: Problem
+    summary: TargetsSummary
+    def __init__(self, first_index: _Optional[int] = ..., targets: _Optional[_Iterable[_Union[Target, _Mapping]]] = ..., withdrawn: _Optional[_Iterable[int]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., summary: _Optional[_Union[TargetsSummary, _Mapping]] = ...) -> None: ...

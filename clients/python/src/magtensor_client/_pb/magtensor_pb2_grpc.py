@@ -58,6 +58,16 @@ class MagtensorServiceStub:
                 request_serializer=magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamRequest.SerializeToString,
                 response_deserializer=magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamResponse.FromString,
                 _registered_method=True)
+        self.Targets = channel.unary_unary(
+                '/magtensor.v1.MagtensorService/Targets',
+                request_serializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsRequest.SerializeToString,
+                response_deserializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsResponse.FromString,
+                _registered_method=True)
+        self.TargetsStream = channel.stream_stream(
+                '/magtensor.v1.MagtensorService/TargetsStream',
+                request_serializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamRequest.SerializeToString,
+                response_deserializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamResponse.FromString,
+                _registered_method=True)
 
 
 class MagtensorServiceServicer:
@@ -100,6 +110,25 @@ class MagtensorServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Targets(self, request, context):
+        """Make a target list of a survey: every target detected, fitted with the background, with
+        its standard errors and the chi-square of its fit, strongest first.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def TargetsStream(self, request_iterator, context):
+        """For acquisition software: the first message is a `config`; every later message carries a
+        batch of samples and gets exactly one response, in order: the targets found or revised
+        since the last response, or the `error` that made the batch invalid (the stream goes on).
+        When the client ends its side, one last response holds the whole list (the unary job's
+        answer to the survey) and the summary.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_MagtensorServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -122,6 +151,16 @@ def add_MagtensorServiceServicer_to_server(servicer, server):
                     servicer.LocalizeStream,
                     request_deserializer=magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamRequest.FromString,
                     response_serializer=magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamResponse.SerializeToString,
+            ),
+            'Targets': grpc.unary_unary_rpc_method_handler(
+                    servicer.Targets,
+                    request_deserializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsRequest.FromString,
+                    response_serializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsResponse.SerializeToString,
+            ),
+            'TargetsStream': grpc.stream_stream_rpc_method_handler(
+                    servicer.TargetsStream,
+                    request_deserializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamRequest.FromString,
+                    response_serializer=magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -236,6 +275,60 @@ class MagtensorService:
             '/magtensor.v1.MagtensorService/LocalizeStream',
             magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamRequest.SerializeToString,
             magtensor_dot_v1_dot_magtensor__pb2.LocalizeStreamResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Targets(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/magtensor.v1.MagtensorService/Targets',
+            magtensor_dot_v1_dot_magtensor__pb2.TargetsRequest.SerializeToString,
+            magtensor_dot_v1_dot_magtensor__pb2.TargetsResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def TargetsStream(request_iterator,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.stream_stream(
+            request_iterator,
+            target,
+            '/magtensor.v1.MagtensorService/TargetsStream',
+            magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamRequest.SerializeToString,
+            magtensor_dot_v1_dot_magtensor__pb2.TargetsStreamResponse.FromString,
             options,
             channel_credentials,
             insecure,
