@@ -363,8 +363,12 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
     against the server and prints what it promises."""
     text = (HERE.parents[2] / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) >= 3, "the README has a client, a real survey and a grpcio example"
+    assert len(blocks) >= 4, "the README has a client, a real survey, a target list and a grpcio example"
     host = server_url.split("://", 1)[1]
+    # The blocks run from the repository's root, where examples/ is.
+    (tmp_path / "examples").mkdir()
+    survey_json = (HERE.parents[2] / "examples" / "survey.json").read_text()
+    (tmp_path / "examples" / "survey.json").write_text(survey_json)
     outputs = []
     for block in blocks:
         code = block.replace("http://localhost:8080", server_url).replace('"localhost:8080"', repr(host))
@@ -387,8 +391,23 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
     assert max(abs(b - e) for b, e in zip(background, field)) < 1.0, outputs[1]
     assert max(abs(d - e) for d, e in zip(drift, [0.5, -0.2, 0.3])) < 0.1, outputs[1]
     assert 1e-3 <= p_value <= 1.0, outputs[1]
+    # A target list: three ok targets, each within four standard errors of a simulated source,
+    # and the summary of 427 samples on 7 lines.
+    import ast
+    import json
+
+    sources = [s["position_m"] for s in json.loads(survey_json)["sources"]]
+    *rows, summary = outputs[2].strip().split("\n")
+    assert len(rows) == 3, outputs[2]
+    for row in rows:
+        numbers = [float(x) for x in re.findall(number, row.split("ok", 1)[1])]
+        position, std = numbers[0:3], numbers[3:6]
+        near = [s for s in sources if all(abs(p - q) < 4 * max(e, 1e-3) for p, q, e in zip(position, s, std))]
+        assert " ok " in row and len(near) == 1, outputs[2]
+    summary = ast.literal_eval(summary)
+    assert summary["samples"] == 427 and summary["lines"] == 7 and summary["targets"] == 3, outputs[2]
     # The grpcio example: the one sample's estimate, ok, within a millimetre of the origin.
-    status, _, rest = outputs[2].partition(" ")
-    assert status == "ESTIMATE_STATUS_OK", outputs[2]
+    status, _, rest = outputs[3].partition(" ")
+    assert status == "ESTIMATE_STATUS_OK", outputs[3]
     coords = [float(x) for x in re.findall(r"[xyz]: (-?[0-9.e-]+)", rest)]
     assert len(coords) == 3 and max(abs(c) for c in coords) < 1e-3, rest
