@@ -10,7 +10,13 @@
 //! cargo run --release --example loadgen -- inflight --addr 127.0.0.1:8080 --requests 16
 //! cargo run --release --example loadgen -- stages --samples 100000        # in process, no HTTP
 //! cargo run --release --example loadgen -- columns-job --samples 100000 --reps 20   # one thread
+//! cargo run --release --example loadgen -- targets --addr 127.0.0.1:8080 --lines 100 --points 10000 --targets 50 --reps 3
+//! cargo run --release --example loadgen -- targets-job --lines 100 --points 10000 --targets 50   # in process
 //! ```
+//! `targets` times whole targets jobs over REST with protobuf columns on a survey of `--lines`
+//! lines 2 m apart, `--points` samples 0.1 m apart each, over `--targets` dipoles 2–8 m down
+//! at least 20 m apart, with the Earth's field drifting and white, common-mode and attitude
+//! noise; `targets-job` runs the same job in the process (for profiling).
 //! `bulk` takes `--only-json`, `--only-columns` (protobuf over REST) or `--only-grpc-columns` to
 //! time one form alone (for profiling it). Every bulk form sends a body encoded once and reads
 //! the answer as it arrives without decoding it (gRPC: a framed message over tonic's channel,
@@ -785,6 +791,15 @@ async fn main() {
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
             arg(&args, "--reps", "20").parse().unwrap_or(20),
         ),
+        "targets" | "targets-job" => {
+            let req = targets_survey(
+                arg(&args, "--lines", "100").parse().unwrap_or(100),
+                arg(&args, "--points", "10000").parse().unwrap_or(10_000),
+                arg(&args, "--targets", "50").parse().unwrap_or(50),
+            );
+            let reps = arg(&args, "--reps", "3").parse().unwrap_or(3);
+            targets_bench(&addr, req, reps, mode == "targets-job").await
+        }
         "inflight" => inflight(&addr, arg(&args, "--requests", "16").parse().unwrap_or(16)).await,
         "body" => body(
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
@@ -793,7 +808,7 @@ async fn main() {
         ),
         _ => {
             eprintln!(
-                "usage: loadgen bulk|stream|small|mixed|inflight|stages|columns-job|body --addr HOST:PORT [options]"
+                "usage: loadgen bulk|stream|small|mixed|inflight|stages|columns-job|targets|targets-job|body --addr HOST:PORT [options]"
             );
             std::process::exit(2);
         }
@@ -939,5 +954,164 @@ pub fn stages(n: usize) {
     println!(
         "{}",
         json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_parallel_s": parse_parallel, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len(), "protobuf_columns_decode_s": pb_decode, "protobuf_columns_job_s": pb_job, "protobuf_columns_encode_s": pb_encode})
+    );
+}
+
+/// A survey for the targets job: `lines` lines along x, 2 m apart, of `points` samples 0.1 m
+/// apart (ten samples a second at 1 m/s), over `count` dipoles 2–8 m below the sensors and
+/// at least 20 m apart, the Earth's field drifting, white (0.05 nT), common-mode (0.1 nT) and
+/// attitude (0.005°) noise; as protobuf-ready columns with each sample's line and time.
+fn targets_survey(
+    lines: usize,
+    points: usize,
+    count: usize,
+) -> magtensor::jobs::targets::TargetsRequest {
+    use magtensor::jobs::localize::NoiseModelSpec;
+    use magtensor::physics::Pose;
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let (length, width) = (0.1 * points as f64, 2.0 * lines as f64);
+    let mut dipoles: Vec<Dipole> = Vec::new();
+    while dipoles.len() < count {
+        let p = Vec3::new(
+            rng.random_range(10.0..length - 10.0),
+            rng.random_range(5.0..width - 5.0),
+            -rng.random_range(2.0..8.0),
+        );
+        if dipoles
+            .iter()
+            .all(|d| (d.position.xy() - p.xy()).norm() > 20.0)
+        {
+            let m = Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ) * rng.random_range(5.0..50.0);
+            dipoles.push(Dipole::new(p, m));
+        }
+    }
+    let g = CrossGradiometer::nominal(0.5).expect("gradiometer");
+    let earth = Vec3::new(21000e-9, 1500e-9, -44000e-9);
+    let drift = Vec3::new(0.02e-9, -0.01e-9, 0.01e-9);
+    let n = lines * points;
+    let mut cols = SampleColumns::default();
+    let (mut position, mut attitude, mut readings, mut line, mut time) = (
+        Vec::with_capacity(3 * n),
+        Vec::with_capacity(3 * n),
+        Vec::with_capacity(12 * n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
+    let normal = |rng: &mut rand_chacha::ChaCha8Rng| {
+        // Box–Muller: one standard normal draw.
+        let (u, v): (f64, f64) = (rng.random_range(1e-300..1.0), rng.random_range(0.0..1.0));
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    for l in 0..lines {
+        let y = 2.0 * l as f64;
+        // Only the dipoles that reach this line (their field within 60 m) are summed.
+        let near: Vec<Dipole> = dipoles
+            .iter()
+            .filter(|d| (d.position.y - y).abs() < 60.0)
+            .copied()
+            .collect();
+        for k in 0..points {
+            let x = 0.1 * k as f64;
+            let t = (l * points + k) as f64 * 0.1;
+            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, 0.0]);
+            let reach: Vec<Dipole> = near
+                .iter()
+                .filter(|d| (d.position.x - x).abs() < 60.0)
+                .copied()
+                .collect();
+            let model = FieldModel {
+                dipoles: reach,
+                background: earth + drift * t,
+            };
+            let r = g.readings(&model, &pose).expect("readings");
+            let common = Vec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * 0.1e-9;
+            position.extend([x, y, 0.0]);
+            // The reported attitude, 0.005° off per axis.
+            attitude.extend([
+                0.5 + 0.005 * normal(&mut rng),
+                -1.0 + 0.005 * normal(&mut rng),
+                0.005 * normal(&mut rng),
+            ]);
+            for v in &r {
+                for a in 0..3 {
+                    readings.push((v[a] + common[a] + 0.05e-9 * normal(&mut rng)) * 1e9);
+                }
+            }
+            line.push(l as f64);
+            time.push(t);
+        }
+    }
+    cols.position_m = position.into();
+    cols.attitude_deg = attitude.into();
+    cols.readings_nt = readings.into();
+    cols.line = line.into();
+    cols.time_s = time.into();
+    magtensor::jobs::targets::TargetsRequest {
+        gradiometer: GradiometerSpec::nominal(0.5),
+        samples: vec![],
+        sample_columns: Some(cols),
+        background: None,
+        noise: Some(NoiseModelSpec {
+            sigma_nt: 0.05,
+            sigma_common_nt: Some(0.1),
+            attitude_sigma_deg: Some(0.005),
+        }),
+        sigma_nt: None,
+        detect_snr: None,
+        max_targets: None,
+        min_p_value: None,
+    }
+}
+
+/// Whole targets jobs on `req`: over REST with protobuf columns (the body encoded once), or
+/// in the process.
+async fn targets_bench(
+    addr: &str,
+    req: magtensor::jobs::targets::TargetsRequest,
+    reps: usize,
+    in_process: bool,
+) {
+    use magtensor::jobs::{JobContext, Limits};
+    let n = req.len();
+    let body = request::targets(&req).encode_to_vec();
+    let client = reqwest::Client::new();
+    let mut seconds = Vec::new();
+    let mut found = 0;
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        if in_process {
+            let out =
+                magtensor::jobs::targets::targets(req.clone(), &JobContext::new(Limits::default()))
+                    .expect("targets job");
+            found = out.targets.len();
+        } else {
+            let r = client
+                .post(format!("http://{addr}/v1/targets"))
+                .header("content-type", "application/x-protobuf")
+                .header("accept", "application/x-protobuf")
+                .body(body.clone())
+                .send()
+                .await
+                .expect("send");
+            assert_eq!(r.status(), 200, "status");
+            let bytes = r.bytes().await.expect("body");
+            found = pb::TargetsResponse::decode(bytes)
+                .expect("answer")
+                .targets
+                .len();
+        }
+        seconds.push(t.elapsed().as_secs_f64());
+    }
+    seconds.sort_by(f64::total_cmp);
+    println!(
+        "{}",
+        json!({"mode": if in_process { "targets-job" } else { "targets" }, "samples": n,
+               "body_bytes": body.len(), "targets_found": found, "reps": seconds.len(),
+               "seconds_min": seconds[0], "seconds_median": seconds[seconds.len() / 2]})
     );
 }

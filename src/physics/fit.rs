@@ -30,6 +30,10 @@ pub(crate) trait Residuals {
     ) -> bool {
         normal_equations_from_jacobian(self, x, r, a, g)
     }
+    /// The most Jacobians [`least_squares_normal`] makes before it stops, not converged.
+    fn max_iterations(&self) -> usize {
+        200
+    }
 }
 
 /// JᵀJ into `a` and Jᵀr into `g` from `model`'s m × n Jacobian at `x` (`r` its residuals
@@ -220,7 +224,7 @@ pub(crate) fn least_squares_normal<R: Residuals>(
 ) -> FitOutcome {
     const TOL: f64 = 1e-10;
     const STEP: f64 = 1e-6;
-    const MAX_ITERATIONS: usize = 200;
+    let max_iterations = model.max_iterations();
     let m = model.n_residuals();
     let n = model.n_params();
     let mut x = x0.clone();
@@ -237,7 +241,7 @@ pub(crate) fn least_squares_normal<R: Residuals>(
     let mut jacobians = 0;
     let mut converged = false;
     let mut r_new = DVector::zeros(m);
-    'outer: while jacobians < MAX_ITERATIONS {
+    'outer: while jacobians < max_iterations {
         jacobians += 1;
         if !model.normal_equations(&x, &r, &mut a, &mut g) || !all_finite(a.iter()) {
             return least_squares(model, x0, sigma);

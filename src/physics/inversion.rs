@@ -11,6 +11,8 @@
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
+use rayon::prelude::*;
+
 use super::dipole::Dipole;
 use super::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, localize_euler,
@@ -140,6 +142,8 @@ pub(crate) struct SourceProblem<'a> {
     normal_equations: bool,
     /// How many dipoles: parameters 6s .. 6s + 6 are source s's position and moment.
     sources: usize,
+    /// The most Jacobians the normal equations' path makes.
+    max_iterations: usize,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -178,6 +182,7 @@ impl<'a> SourceProblem<'a> {
             whiten: None,
             normal_equations: false,
             sources: 1,
+            max_iterations: 200,
         }
     }
 
@@ -319,6 +324,129 @@ impl<'a> SourceProblem<'a> {
     }
 }
 
+/// The normal equations' sums of [`SourceProblem`] over some stations, by blocks: source s
+/// against source t (t ≥ s) at s·n + t, the sources against B0 and Ḃ0, B0 and Ḃ0 themselves,
+/// and the gradient's parts; with the station's scratch blocks.
+struct Normal {
+    a_ss: Vec<SMatrix<f64, 6, 6>>,
+    a_sb: Vec<SMatrix<f64, 6, 3>>,
+    a_sd: Vec<SMatrix<f64, 6, 3>>,
+    g_s: Vec<SVector<f64, 6>>,
+    a_bb: Mat3,
+    a_bd: Mat3,
+    a_dd: Mat3,
+    g_b: Vec3,
+    g_d: Vec3,
+    js: Vec<SMatrix<f64, 12, 6>>,
+    jst: Vec<SMatrix<f64, 6, 12>>,
+}
+
+impl Normal {
+    fn new(ns: usize) -> Self {
+        Self {
+            a_ss: vec![SMatrix::zeros(); ns * ns],
+            a_sb: vec![SMatrix::zeros(); ns],
+            a_sd: vec![SMatrix::zeros(); ns],
+            g_s: vec![SVector::zeros(); ns],
+            a_bb: Mat3::zeros(),
+            a_bd: Mat3::zeros(),
+            a_dd: Mat3::zeros(),
+            g_b: Vec3::zeros(),
+            g_d: Vec3::zeros(),
+            js: vec![SMatrix::zeros(); ns],
+            jst: vec![SMatrix::zeros(); ns],
+        }
+    }
+
+    /// `other`'s sums added to these.
+    fn merge(&mut self, other: &Normal) {
+        for (a, b) in self.a_ss.iter_mut().zip(&other.a_ss) {
+            *a += b;
+        }
+        for (a, b) in self.a_sb.iter_mut().zip(&other.a_sb) {
+            *a += b;
+        }
+        for (a, b) in self.a_sd.iter_mut().zip(&other.a_sd) {
+            *a += b;
+        }
+        for (a, b) in self.g_s.iter_mut().zip(&other.g_s) {
+            *a += b;
+        }
+        self.a_bb += other.a_bb;
+        self.a_bd += other.a_bd;
+        self.a_dd += other.a_dd;
+        self.g_b += other.g_b;
+        self.g_d += other.g_d;
+    }
+}
+
+impl SourceProblem<'_> {
+    /// Station `i`'s terms of the normal equations at the sources `dipoles`, residuals `r`.
+    fn add_station(
+        &self,
+        i: usize,
+        dipoles: &[Dipole],
+        r: &DVector<f64>,
+        drift: bool,
+        acc: &mut Normal,
+    ) {
+        let ns = dipoles.len();
+        let st = &self.stations[i];
+        let Normal { js, jst, .. } = acc;
+        let mut jb = SMatrix::<f64, 12, 3>::zeros();
+        for k in 0..4 {
+            let p = st.sensors[k];
+            let rt = &st.rt[k];
+            for (j, d) in js.iter_mut().zip(dipoles) {
+                let (_, grad) = d.field_and_gradient(&p);
+                j.fixed_view_mut::<3, 3>(3 * k, 0)
+                    .copy_from(&(rt * grad * NT));
+                j.fixed_view_mut::<3, 3>(3 * k, 3)
+                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
+            }
+            jb.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(rt * -NT));
+        }
+        if let Some(w) = self.whitener(i) {
+            for j in js.iter_mut() {
+                *j = w * *j;
+            }
+            jb = w * jb;
+        }
+        let ri = r.fixed_rows::<12>(12 * i);
+        for (t, j) in jst.iter_mut().zip(js.iter()) {
+            *t = j.transpose();
+        }
+        for s in 0..ns {
+            acc.g_s[s] += acc.jst[s] * ri;
+            for t in s..ns {
+                acc.a_ss[s * ns + t] += acc.jst[s] * acc.js[t];
+            }
+        }
+        if self.fit_background {
+            let bb = jb.transpose() * jb;
+            let gb = jb.transpose() * ri;
+            acc.a_bb += bb;
+            acc.g_b += gb;
+            let t = match (drift, self.times) {
+                (true, Some(t)) => Some(t[i]),
+                _ => None,
+            };
+            for s in 0..ns {
+                let cross = acc.jst[s] * jb;
+                acc.a_sb[s] += cross;
+                if let Some(t) = t {
+                    acc.a_sd[s] += cross * t;
+                }
+            }
+            if let Some(t) = t {
+                acc.a_bd += bb * t;
+                acc.a_dd += bb * (t * t);
+                acc.g_d += gb * t;
+            }
+        }
+    }
+}
+
 impl Residuals for SourceProblem<'_> {
     fn n_params(&self) -> usize {
         6 * self.sources
@@ -328,6 +456,9 @@ impl Residuals for SourceProblem<'_> {
     }
     fn n_residuals(&self) -> usize {
         12 * self.stations.len()
+    }
+    fn max_iterations(&self) -> usize {
+        self.max_iterations
     }
     fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         self.raw_residuals(x, out);
@@ -381,11 +512,11 @@ impl Residuals for SourceProblem<'_> {
             }
         }
     }
-    /// JᵀJ and Jᵀr station by station: each station's twelve rows of the position and moment
-    /// columns (and of B0's, the same C_k Rᵀ at every x) whitened by its L⁻¹ as 12 × 6 and
-    /// 12 × 3 blocks, Ḃ0's those of B0 times t_i — O(n²) a station where the m × n Jacobian
-    /// and its product cost O(m n²) over heap matrices. Δh (blind calibration) and several
-    /// sources take the Jacobian's path.
+    /// JᵀJ and Jᵀr station by station: each station's twelve rows of each source's position
+    /// and moment columns (and of B0's, the same C_k Rᵀ at every x) whitened by its L⁻¹ as
+    /// 12 × 6 and 12 × 3 blocks, Ḃ0's those of B0 times t_i, and the products of the blocks
+    /// of every pair of sources — O(n²) a station where the m × n Jacobian and its product cost
+    /// O(m n²) over heap matrices. Δh (blind calibration) takes the Jacobian's path.
     fn normal_equations(
         &self,
         x: &DVector<f64>,
@@ -393,54 +524,47 @@ impl Residuals for SourceProblem<'_> {
         a: &mut DMatrix<f64>,
         g: &mut DVector<f64>,
     ) -> bool {
-        if self.fit_delta_h || self.sources > 1 {
+        if self.fit_delta_h {
             return normal_equations_from_jacobian(self, x, r, a, g);
         }
-        let (d, _, _) = self.unpack(x);
+        let ns = self.sources;
+        let dipoles: Vec<Dipole> = (0..ns).map(|s| Self::dipole(x, s)).collect();
         let drift = self.fit_drift();
-        let mut a_ss = SMatrix::<f64, 6, 6>::zeros();
-        let mut a_sb = SMatrix::<f64, 6, 3>::zeros();
-        let mut a_sd = SMatrix::<f64, 6, 3>::zeros();
-        let (mut a_bb, mut a_bd, mut a_dd) = (Mat3::zeros(), Mat3::zeros(), Mat3::zeros());
-        let mut g_s = SVector::<f64, 6>::zeros();
-        let (mut g_b, mut g_d) = (Vec3::zeros(), Vec3::zeros());
-        for (i, st) in self.stations.iter().enumerate() {
-            let mut js = SMatrix::<f64, 12, 6>::zeros();
-            let mut jb = SMatrix::<f64, 12, 3>::zeros();
-            for k in 0..4 {
-                let p = st.sensors[k];
-                let (_, grad) = d.field_and_gradient(&p);
-                let rt = &st.rt[k];
-                js.fixed_view_mut::<3, 3>(3 * k, 0)
-                    .copy_from(&(rt * grad * NT));
-                js.fixed_view_mut::<3, 3>(3 * k, 3)
-                    .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
-                jb.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(rt * -NT));
+        // Runs of stations summed apart (in parallel for a large window) and then in order, so
+        // that the sums do not depend on the threads.
+        const RUN: usize = 512;
+        let stations = self.stations.len();
+        let sum = |from: usize| {
+            let mut acc = Normal::new(ns);
+            for i in from..(from + RUN).min(stations) {
+                self.add_station(i, &dipoles, r, drift, &mut acc);
             }
-            if let Some(w) = self.whitener(i) {
-                js = w * js;
-                jb = w * jb;
-            }
-            let ri = r.fixed_rows::<12>(12 * i);
-            let jst = js.transpose();
-            a_ss += jst * js;
-            g_s += jst * ri;
-            if self.fit_background {
-                let cross = jst * jb;
-                let bb = jb.transpose() * jb;
-                let gb = jb.transpose() * ri;
-                a_sb += cross;
-                a_bb += bb;
-                g_b += gb;
-                if let (true, Some(t)) = (drift, self.times) {
-                    let t = t[i];
-                    a_sd += cross * t;
-                    a_bd += bb * t;
-                    a_dd += bb * (t * t);
-                    g_d += gb * t;
-                }
-            }
+            acc
+        };
+        let runs: Vec<Normal> = if stations > 4 * RUN {
+            (0..stations.div_ceil(RUN))
+                .into_par_iter()
+                .map(|k| sum(k * RUN))
+                .collect()
+        } else {
+            (0..stations.div_ceil(RUN)).map(|k| sum(k * RUN)).collect()
+        };
+        let mut total = Normal::new(ns);
+        for run in &runs {
+            total.merge(run);
         }
+        let Normal {
+            a_ss,
+            a_sb,
+            a_sd,
+            g_s,
+            a_bb,
+            a_bd,
+            a_dd,
+            g_b,
+            g_d,
+            ..
+        } = total;
         let n = self.n_params();
         if a.shape() != (n, n) {
             *a = DMatrix::zeros(n, n);
@@ -448,20 +572,35 @@ impl Residuals for SourceProblem<'_> {
         if g.len() != n {
             *g = DVector::zeros(n);
         }
-        a.fixed_view_mut::<6, 6>(0, 0).copy_from(&a_ss);
-        g.fixed_rows_mut::<6>(0).copy_from(&g_s);
+        let bi = 6 * ns;
+        for s in 0..ns {
+            g.fixed_rows_mut::<6>(6 * s).copy_from(&g_s[s]);
+            for t in s..ns {
+                let block = &a_ss[s * ns + t];
+                a.fixed_view_mut::<6, 6>(6 * s, 6 * t).copy_from(block);
+                a.fixed_view_mut::<6, 6>(6 * t, 6 * s)
+                    .copy_from(&block.transpose());
+            }
+            if self.fit_background {
+                a.fixed_view_mut::<6, 3>(6 * s, bi).copy_from(&a_sb[s]);
+                a.fixed_view_mut::<3, 6>(bi, 6 * s)
+                    .copy_from(&a_sb[s].transpose());
+                if drift {
+                    a.fixed_view_mut::<6, 3>(6 * s, bi + 3).copy_from(&a_sd[s]);
+                    a.fixed_view_mut::<3, 6>(bi + 3, 6 * s)
+                        .copy_from(&a_sd[s].transpose());
+                }
+            }
+        }
         if self.fit_background {
-            a.fixed_view_mut::<6, 3>(0, 6).copy_from(&a_sb);
-            a.fixed_view_mut::<3, 6>(6, 0).copy_from(&a_sb.transpose());
-            a.fixed_view_mut::<3, 3>(6, 6).copy_from(&a_bb);
-            g.fixed_rows_mut::<3>(6).copy_from(&g_b);
+            a.fixed_view_mut::<3, 3>(bi, bi).copy_from(&a_bb);
+            g.fixed_rows_mut::<3>(bi).copy_from(&g_b);
             if drift {
-                a.fixed_view_mut::<6, 3>(0, 9).copy_from(&a_sd);
-                a.fixed_view_mut::<3, 6>(9, 0).copy_from(&a_sd.transpose());
-                a.fixed_view_mut::<3, 3>(6, 9).copy_from(&a_bd);
-                a.fixed_view_mut::<3, 3>(9, 6).copy_from(&a_bd.transpose());
-                a.fixed_view_mut::<3, 3>(9, 9).copy_from(&a_dd);
-                g.fixed_rows_mut::<3>(9).copy_from(&g_d);
+                a.fixed_view_mut::<3, 3>(bi, bi + 3).copy_from(&a_bd);
+                a.fixed_view_mut::<3, 3>(bi + 3, bi)
+                    .copy_from(&a_bd.transpose());
+                a.fixed_view_mut::<3, 3>(bi + 3, bi + 3).copy_from(&a_dd);
+                g.fixed_rows_mut::<3>(bi + 3).copy_from(&g_d);
             }
         }
         a.iter().chain(g.iter()).all(|v| v.is_finite())
@@ -861,6 +1000,11 @@ pub struct SourceFit {
     pub position_covariance: Option<Mat3>,
 }
 
+/// The most Jacobians of [`fit_sources`]: a fit that is still moving then (two sources
+/// trading their moments along a flat valley, one a flank of the other) stops, not converged,
+/// and its caller fits again from there or takes the weak source out.
+pub const FIT_SOURCES_ITERATIONS: usize = 12;
+
 /// [`fit_window`] with several sources, their fields summed: the readings of samples from any
 /// lines at `poses` (`times[i]` relative to the reference time), a dipole started from each
 /// of `starts`, the background (and its drift) shared. The fit's shared answer — background,
@@ -891,6 +1035,7 @@ pub fn fit_sources<'w>(
     let mut problem = SourceProblem::new(gradiometer, poses, readings, background, false, true)
         .with_sources(starts.len());
     problem.normal_equations = true;
+    problem.max_iterations = FIT_SOURCES_ITERATIONS;
     if let Some(rate) = drift {
         check_finite(&rate, "start drift")?;
         problem = problem.with_drift(times, rate);
@@ -1496,13 +1641,14 @@ mod tests {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
         /// The normal equations accumulated station by station equal JᵀJ and Jᵀr made from
         /// the whole Jacobian, entry by entry (to 10⁻¹¹ of the diagonal's scale): random
-        /// sources, attitudes, sensors with gains, each sample's Σ whitened or σ alone, B0
+        /// the whole Jacobian, entry by entry (to 10⁻¹¹ of the diagonal's scale): random
         /// known, fitted, or fitted with Ḃ0.
         #[test]
         fn structured_normal_equations_equal_the_jacobians(
             x in -40.0..40.0f64, y in -20.0..20.0f64, depth in 20.0..120.0f64,
             mx in -5e7..5e7f64, my in -5e7..5e7f64, mz in 1e6..5e7f64,
             tilt in -20.0..20.0f64, whiten in proptest::bool::ANY, background in 0usize..3,
+            sources in 1usize..4,
         ) {
             use crate::physics::noise::{NoiseModel, attitude_jacobian_at};
             let g = CrossGradiometer::nominal(0.5).unwrap().with_response(Some(real_response()));
@@ -1516,8 +1662,18 @@ mod tests {
                 })
                 .collect();
             let source = Dipole::new(Vec3::new(x, y, -depth), Vec3::new(mx, my, mz));
+            // Further sources along the line, of other moments.
+            let all: Vec<Dipole> = (0..sources)
+                .map(|s| {
+                    let f = s as f64;
+                    Dipole::new(
+                        source.position + Vec3::new(25.0 * f, -5.0 * f, 3.0 * f),
+                        source.moment * (1.0 - 0.3 * f),
+                    )
+                })
+                .collect();
             let b0 = Vec3::new(2.1e-5, 1.5e-6, -4.4e-5);
-            let model = FieldModel { dipoles: vec![source], background: b0 };
+            let model = FieldModel { dipoles: all.clone(), background: b0 };
             let readings = simulate(&g, &model, &poses, Some(Noise { sigma: 1e-10, seed: 7 }))
                 .unwrap();
             let dt: Vec<f64> = (0..12).map(|i| i as f64 - 6.0).collect();
@@ -1535,15 +1691,19 @@ mod tests {
                 .collect();
             let factors = inverse_factors(&cov).unwrap();
             let mut problem =
-                SourceProblem::new(&g, &poses, &readings, b0 * 0.99, false, background > 0);
+                SourceProblem::new(&g, &poses, &readings, b0 * 0.99, false, background > 0)
+                    .with_sources(sources);
             if background == 2 {
                 problem = problem.with_drift(&dt, Vec3::new(1e-10, -2e-10, 3e-11));
             }
             if whiten {
                 problem.whiten = Some(std::borrow::Cow::Borrowed(&factors));
             }
-            let start = Dipole::new(source.position + Vec3::new(1.0, -2.0, 0.5), source.moment * 0.97);
-            let x0 = problem.start_vector(&start, 0.0);
+            let starts: Vec<Dipole> = all
+                .iter()
+                .map(|d| Dipole::new(d.position + Vec3::new(1.0, -2.0, 0.5), d.moment * 0.97))
+                .collect();
+            let x0 = problem.start_vector_of(&starts, 0.0);
             let mut r = DVector::zeros(problem.n_residuals());
             problem.residuals(&x0, &mut r);
             let n = problem.n_params();

@@ -22,6 +22,8 @@
 //! drift shared ([`fit_sources`]), weighted by the noise model — and the fitted targets taken
 //! out of the readings before the search runs again on what is left, until no peak remains.
 
+use rayon::prelude::*;
+
 use super::dipole::Dipole;
 use super::euler::FirstOrderCorrection;
 use super::inversion::{SourceFit, Weights, fit_sources};
@@ -212,12 +214,42 @@ pub struct Detection {
     pub merged: usize,
 }
 
-/// A candidate: where a peak's Euler puts its source, and the peak's strength.
-#[derive(Debug, Clone, Copy)]
+/// A candidate: where a peak's Euler (then its last fit) puts its source, the peak's strength,
+/// its last fit, and whether its group must be fitted again (it is new, or something that
+/// reaches its window has moved).
+#[derive(Debug, Clone)]
 struct Candidate {
     source: Dipole,
     depth: f64,
     snr: f64,
+    fit: Option<Target>,
+    dirty: bool,
+    /// Its number in the search, and those of the group of its last fit.
+    id: usize,
+    group: Vec<usize>,
+}
+
+impl Candidate {
+    /// Whether a change of `other` matters to this candidate's fit: their windows overlap.
+    /// (A group takes out of its readings every target within ten depths of its window, but
+    /// one that far moving by a tenth of its standard error changes them by far less than the
+    /// noise.)
+    fn reached_by(&self, other: &Candidate) -> bool {
+        let d = horizontal(&self.source.position, &other.source.position);
+        let reach = WINDOW_DEPTHS * (self.depth + other.depth);
+        // A distance or depth that is not finite reaches everything.
+        d <= reach || d.is_nan() || reach.is_nan()
+    }
+}
+
+/// Mark dirty every candidate of `found` that one of `moved` (candidates that changed, where
+/// they are now) reaches, but itself.
+fn dirty_near(found: &mut [Candidate], moved: &[Candidate]) {
+    for c in found.iter_mut() {
+        if moved.iter().any(|m| m.id != c.id && c.reached_by(m)) {
+            c.dirty = true;
+        }
+    }
 }
 
 /// The target list of `survey` (module docs) under `noise`, through `correction` (made of
@@ -244,19 +276,10 @@ pub fn find_targets(
         return Err(PhysicsError::InvalidSigma(noise.sigma));
     }
     let lines = line_members(survey.lines);
-    // Each sample's Σ from its own readings, the whole field in them (the attitude term).
+    // Each window sample's Σ from its own readings, the whole field in them (the attitude
+    // term), made when a window needs it.
     let full = noise.sigma_common > 0.0 || noise.attitude_sigma > 0.0;
-    let covariances: Option<Vec<SampleCovariance>> = if full {
-        survey
-            .readings
-            .iter()
-            .map(|r| covariance_from_readings(gradiometer, r, noise))
-            .collect::<Option<_>>()
-            .map(Some)
-            .ok_or(PhysicsError::InvalidSigma(noise.sigma))?
-    } else {
-        None
-    };
+    let grid = Grid::new(survey.poses);
     let mut residual: Vec<Readings> = survey.readings.to_vec();
     let mut found: Vec<Candidate> = Vec::new();
     let mut targets: Vec<Target> = Vec::new();
@@ -267,7 +290,8 @@ pub fn find_targets(
             return Err(PhysicsError::Stopped);
         }
         let snr: Vec<f64> = residual
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|r| amplitude(gradiometer, correction, r).map_or(f64::NAN, |a| a / floor))
             .collect();
         let fresh = line_candidates(
@@ -291,72 +315,105 @@ pub fn find_targets(
         if fresh.is_empty() {
             break;
         }
+        let mut fresh = fresh;
+        for (k, c) in fresh.iter_mut().enumerate() {
+            c.id = candidates + k;
+        }
         candidates += fresh.len();
+        // The fresh ones change the groups and the readings around them.
+        dirty_near(&mut found, &fresh);
         found.extend(fresh);
         if found.len() > detect.max_targets {
             found.sort_by(|a, b| b.snr.total_cmp(&a.snr));
-            found.truncate(detect.max_targets);
+            let dropped: Vec<Candidate> = found.split_off(detect.max_targets);
+            dirty_near(&mut found, &dropped);
         }
-        let weights = |idx: &[usize]| -> Option<Vec<SampleCovariance>> {
-            covariances
-                .as_ref()
-                .map(|c| idx.iter().map(|&i| c[i].clone()).collect())
+        let weights = |idx: &[usize]| -> Result<Option<Vec<SampleCovariance>>, PhysicsError> {
+            if !full {
+                return Ok(None);
+            }
+            idx.iter()
+                .map(|&i| covariance_from_readings(gradiometer, &survey.readings[i], noise))
+                .collect::<Option<Vec<_>>>()
+                .map(Some)
+                .ok_or(PhysicsError::InvalidSigma(noise.sigma))
         };
-        // A candidate whose fit cannot be made (its start degenerate, a sensor on its
-        // source) is not a target: dropped with it.
-        // Fit, then fit again from those fits until they settle: a group's window sees the
-        // other groups' targets, taken out of its readings at their last fit. A candidate the
-        // fits show to be another's (the same source, a flank of a stronger one, or nothing
-        // detectable of its own) goes into it, and the rest are fitted again.
+        // Fit the groups that have a dirty member, then again from those fits until they
+        // settle: a group's window sees the other groups' targets, taken out of its readings at
+        // their last fit, so a fit that moves (by more than a tenth of a standard error) makes
+        // the groups it reaches dirty. A candidate whose fit cannot be made (its start
+        // degenerate, a sensor on its source) is not a target: dropped with it. A candidate
+        // the fits show to be another's (the same source, a flank of a stronger one, or
+        // nothing detectable of its own) goes into it, and what it reached is fitted again.
         let mut passes = 0;
         loop {
             if !go_on() {
                 return Err(PhysicsError::Stopped);
             }
-            let before: Vec<Vec3> = found.iter().map(|c| c.source.position).collect();
-            let fitted = fit_groups(gradiometer, survey, &found, noise, floor, detect, &weights);
-            let (kept, fits): (Vec<Candidate>, Vec<Target>) = found
-                .iter()
-                .zip(fitted)
-                .filter_map(|(c, t)| t.map(|t| (*c, t)))
-                .unzip();
-            // Settled: every fit within a tenth of a standard error of where it started.
-            let settled = kept.len() == before.len()
-                && fits.iter().zip(&before).all(|(t, b)| {
-                    (0..3).all(|a| {
-                        t.fit.position_std[a]
-                            .is_some_and(|s| (t.fit.source.position[a] - b[a]).abs() <= 0.1 * s)
+            let fitted = fit_groups(
+                gradiometer,
+                survey,
+                &grid,
+                &found,
+                noise,
+                floor,
+                detect,
+                &weights,
+            )?;
+            let mut changed: Vec<Candidate> = Vec::new();
+            let mut kept: Vec<Candidate> = Vec::with_capacity(found.len());
+            for (mut c, t) in found.into_iter().zip(fitted) {
+                let Some((t, ids)) = t else {
+                    changed.push(c);
+                    continue;
+                };
+                let moved = !(0..3).all(|a| {
+                    t.fit.position_std[a].is_some_and(|s| {
+                        (t.fit.source.position[a] - c.source.position[a]).abs() <= 0.1 * s
                     })
                 });
-            found = kept;
-            targets = fits;
-            for (c, t) in found.iter_mut().zip(&targets) {
+                let depth = t.depth_m.max(c.depth * 0.5);
+                // Its own window moves with it: fitted again when that changes it (by a
+                // twentieth of its reach or its depth).
+                let shift = horizontal(&t.fit.source.position, &c.source.position);
+                let window_moved = !(shift <= 0.05 * WINDOW_DEPTHS * c.depth
+                    && (depth - c.depth).abs() <= 0.05 * c.depth);
                 c.source = t.fit.source;
-                c.depth = t.depth_m.max(c.depth * 0.5);
+                c.depth = depth;
+                c.fit = Some(t);
+                c.group = ids;
+                c.dirty = window_moved;
+                if moved {
+                    changed.push(c.clone());
+                }
+                kept.push(c);
             }
+            found = kept;
             passes += 1;
-            let absorbed = absorbed(&targets, detect.snr);
+            let fits: Vec<Target> = found.iter().filter_map(|c| c.fit.clone()).collect();
+            let absorbed = absorbed(&fits, detect.snr);
             if !absorbed.is_empty() {
                 merged += absorbed.len();
                 let mut k = 0;
-                found.retain(|_| {
+                let mut gone = Vec::new();
+                found.retain(|c| {
                     k += 1;
-                    !absorbed.contains(&(k - 1))
+                    let keep = !absorbed.contains(&(k - 1));
+                    if !keep {
+                        gone.push(c.clone());
+                    }
+                    keep
                 });
-                continue;
+                changed.extend(gone);
             }
-            if settled || passes >= MAX_PASSES {
+            dirty_near(&mut found, &changed);
+            if found.iter().all(|c| !c.dirty) || passes >= MAX_PASSES {
                 break;
             }
         }
-        // Search what the fits leave.
-        let model = FieldModel {
-            dipoles: targets.iter().map(|t| t.fit.source).collect(),
-            background: Vec3::zeros(),
-        };
-        for ((r, pose), raw) in residual.iter_mut().zip(survey.poses).zip(survey.readings) {
-            *r = without(gradiometer, &model, pose, raw);
-        }
+        targets = found.iter().filter_map(|c| c.fit.clone()).collect();
+        // Search what the fits leave: each target taken out where it reaches.
+        residual_without(gradiometer, survey, &targets, floor, &mut residual);
     }
     Ok(Detection {
         targets,
@@ -493,6 +550,10 @@ fn line_candidates(
                 source: Dipole::new(sol.position, sol.moment),
                 depth,
                 snr: peak.snr,
+                fit: None,
+                dirty: true,
+                id: 0,
+                group: Vec::new(),
             });
         }
     }
@@ -513,15 +574,8 @@ fn line_candidates(
 
 /// The window of a candidate: the samples within [`WINDOW_DEPTHS`] of its depths,
 /// horizontally (the nearest [`MAX_WINDOW_SAMPLES`]).
-fn window_of(survey: &Survey<'_>, c: &Candidate) -> Vec<usize> {
-    let reach = WINDOW_DEPTHS * c.depth;
-    let mut near: Vec<(f64, usize)> = survey
-        .poses
-        .iter()
-        .enumerate()
-        .map(|(i, p)| (horizontal(&p.centre, &c.source.position), i))
-        .filter(|(d, _)| *d <= reach)
-        .collect();
+fn window_of(grid: &Grid, c: &Candidate) -> Vec<usize> {
+    let mut near = grid.near(&c.source.position, WINDOW_DEPTHS * c.depth);
     if near.len() > MAX_WINDOW_SAMPLES {
         near.select_nth_unstable_by(MAX_WINDOW_SAMPLES, |a, b| a.0.total_cmp(&b.0));
         near.truncate(MAX_WINDOW_SAMPLES);
@@ -531,20 +585,170 @@ fn window_of(survey: &Survey<'_>, c: &Candidate) -> Vec<usize> {
     idx
 }
 
-/// Fit every group of candidates whose windows overlap: one target per candidate, in the
-/// candidates' order (`None` where its group's fit could not be made); `floor` the
-/// amplitude's, T/m.
+/// How far from a target its dipole still matters to a search, m: where the gradient it can
+/// give (‖∇B‖_F ≤ 15 · 10⁻⁷ |m| / r⁴, T/m) falls to a hundredth of the floor, and at least ten
+/// of its depths.
+fn reach_of(t: &Target, floor: f64) -> f64 {
+    let m = t.fit.source.moment.norm();
+    let r = (15e-7 * m / (0.01 * floor)).powf(0.25);
+    if r.is_finite() {
+        r.max(10.0 * t.depth_m.abs())
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// `residual` made again from the survey's readings with every target's dipole taken out of
+/// the samples within its reach ([`reach_of`]), in parallel over runs of samples.
+fn residual_without(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    targets: &[Target],
+    floor: f64,
+    residual: &mut [Readings],
+) {
+    let reaches: Vec<f64> = targets.iter().map(|t| reach_of(t, floor)).collect();
+    const RUN: usize = 2048;
+    residual
+        .par_chunks_mut(RUN)
+        .enumerate()
+        .for_each(|(k, run)| {
+            let from = k * RUN;
+            let poses = &survey.poses[from..from + run.len()];
+            // The run's horizontal extent, and the targets that reach into it.
+            let (mut lo, mut hi) = (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY));
+            for p in poses {
+                lo = lo.inf(&p.centre);
+                hi = hi.sup(&p.centre);
+            }
+            let dipoles: Vec<Dipole> = targets
+                .iter()
+                .zip(&reaches)
+                .filter(|(t, r)| {
+                    let p = t.fit.source.position;
+                    let dx = (lo.x - p.x).max(p.x - hi.x).max(0.0);
+                    let dy = (lo.y - p.y).max(p.y - hi.y).max(0.0);
+                    // Not finite (a run's positions or a reach): taken out everywhere.
+                    let d = dx.hypot(dy);
+                    d <= **r || d.is_nan() || r.is_nan()
+                })
+                .map(|(t, _)| t.fit.source)
+                .collect();
+            let model = FieldModel {
+                dipoles,
+                background: Vec3::zeros(),
+            };
+            for (i, r) in run.iter_mut().enumerate() {
+                let raw = &survey.readings[from + i];
+                *r = if model.dipoles.is_empty() {
+                    *raw
+                } else {
+                    without(gradiometer, &model, &poses[i], raw)
+                };
+            }
+        });
+}
+
+/// A candidate's target and the ids of the group it was fitted in.
+type GroupFit = (Target, Vec<usize>);
+/// A group's fits: each member's index and target.
+type MemberFits = Vec<(usize, Target)>;
+
+/// A window's Σ, one per sample (none: σ alone), or why it cannot be made.
+type WindowWeights<'a> =
+    dyn Fn(&[usize]) -> Result<Option<Vec<SampleCovariance>>, PhysicsError> + Sync + 'a;
+
+/// The survey's sample centres in square cells, for the samples near a point.
+struct Grid {
+    cell: f64,
+    cells: std::collections::HashMap<(i64, i64), Vec<usize>>,
+    centres: Vec<Vec3>,
+}
+
+impl Grid {
+    /// Cells of a size that holds about 32 samples each, over the samples' horizontal extent.
+    fn new(poses: &[Pose]) -> Self {
+        let centres: Vec<Vec3> = poses.iter().map(|p| p.centre).collect();
+        let (mut lo, mut hi) = (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY));
+        for c in &centres {
+            lo = lo.inf(c);
+            hi = hi.sup(c);
+        }
+        let area = ((hi.x - lo.x).max(1.0) * (hi.y - lo.y).max(1.0)).max(1.0);
+        let cell = (32.0 * area / centres.len().max(1) as f64).sqrt();
+        let cell = if cell.is_finite() && cell > 0.0 {
+            cell
+        } else {
+            1.0
+        };
+        let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> =
+            std::collections::HashMap::new();
+        for (i, c) in centres.iter().enumerate() {
+            cells.entry(Self::key(cell, c)).or_default().push(i);
+        }
+        Self {
+            cell,
+            cells,
+            centres,
+        }
+    }
+
+    fn key(cell: f64, c: &Vec3) -> (i64, i64) {
+        ((c.x / cell).floor() as i64, (c.y / cell).floor() as i64)
+    }
+
+    /// The samples within `reach` (m) of `at` horizontally, with their distances.
+    fn near(&self, at: &Vec3, reach: f64) -> Vec<(f64, usize)> {
+        let mut out = Vec::new();
+        if !(reach.is_finite() && reach >= 0.0) {
+            return out;
+        }
+        let (x0, y0) = Self::key(self.cell, &(at - Vec3::new(reach, reach, 0.0)));
+        let (x1, y1) = Self::key(self.cell, &(at + Vec3::new(reach, reach, 0.0)));
+        // A reach of more cells than the grid holds: every cell, once.
+        let span = |a: i64, b: i64| b.saturating_sub(a).saturating_add(1);
+        if span(x0, x1).saturating_mul(span(y0, y1)) as f64 > self.cells.len() as f64 {
+            for members in self.cells.values() {
+                self.push_near(members, at, reach, &mut out);
+            }
+            return out;
+        }
+        for x in x0..=x1 {
+            for y in y0..=y1 {
+                if let Some(members) = self.cells.get(&(x, y)) {
+                    self.push_near(members, at, reach, &mut out);
+                }
+            }
+        }
+        out
+    }
+
+    fn push_near(&self, members: &[usize], at: &Vec3, reach: f64, out: &mut Vec<(f64, usize)>) {
+        for &i in members {
+            let d = horizontal(&self.centres[i], at);
+            if d <= reach {
+                out.push((d, i));
+            }
+        }
+    }
+}
+
+/// Fit every group of candidates whose windows overlap, the groups in parallel (a group whose
+/// members are clean and together as at their last fit keeps its fits): one target per
+/// candidate with its group's ids, in the candidates' order (`None` where its group's fit
+/// could not be made);
+/// `floor` the amplitude's, T/m. `weights` gives a window's Σ (none: σ alone).
 #[allow(clippy::too_many_arguments)]
 fn fit_groups(
     gradiometer: &CrossGradiometer,
     survey: &Survey<'_>,
+    grid: &Grid,
     found: &[Candidate],
     noise: &NoiseModel,
     floor: f64,
     detect: &Detect,
-    weights: &dyn Fn(&[usize]) -> Option<Vec<SampleCovariance>>,
-) -> Vec<Option<Target>> {
-    let windows: Vec<Vec<usize>> = found.iter().map(|c| window_of(survey, c)).collect();
+    weights: &WindowWeights<'_>,
+) -> Result<Vec<Option<GroupFit>>, PhysicsError> {
     // Union–find over overlapping windows (two windows overlap when their reaches do).
     let mut group: Vec<usize> = (0..found.len()).collect();
     fn root(g: &mut [usize], mut i: usize) -> usize {
@@ -563,97 +767,166 @@ fn fit_groups(
             }
         }
     }
-    let mut out: Vec<Option<Target>> = vec![None; found.len()];
-    for g in 0..found.len() {
-        let members: Vec<usize> = (0..found.len())
-            .filter(|&i| root(&mut group, i) == g)
-            .collect();
-        if members.is_empty() {
-            continue;
+    let mut groups: Vec<Vec<usize>> = vec![Vec::new(); found.len()];
+    for i in 0..found.len() {
+        let r = root(&mut group, i);
+        groups[r].push(i);
+    }
+    groups.retain(|g| !g.is_empty());
+    let fitted: Vec<(Vec<usize>, MemberFits)> = groups
+        .par_iter()
+        .map(|members| {
+            // A group with nothing new in or around it keeps its fits.
+            let mut ids: Vec<usize> = members.iter().map(|&m| found[m].id).collect();
+            ids.sort_unstable();
+            if members
+                .iter()
+                .all(|&m| !found[m].dirty && found[m].group == ids)
+                && let Some(fits) = members
+                    .iter()
+                    .map(|&m| found[m].fit.clone().map(|t| (m, t)))
+                    .collect::<Option<Vec<_>>>()
+            {
+                return Ok((ids, fits));
+            }
+            let fits = fit_group(
+                gradiometer,
+                survey,
+                grid,
+                found,
+                members,
+                noise,
+                floor,
+                detect,
+                weights,
+            )?;
+            Ok((ids, fits))
+        })
+        .collect::<Result<_, PhysicsError>>()?;
+    let mut out: Vec<Option<GroupFit>> = vec![None; found.len()];
+    for (ids, fits) in fitted {
+        for (m, t) in fits {
+            out[m] = Some((t, ids.clone()));
         }
-        let mut idx: Vec<usize> = members
-            .iter()
-            .flat_map(|&m| windows[m].iter().copied())
-            .collect();
-        idx.sort_unstable();
-        idx.dedup();
-        let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
-        // The other groups' targets, at their last estimate, taken out.
-        let others = FieldModel {
-            dipoles: (0..found.len())
-                .filter(|i| !members.contains(i))
-                .map(|i| found[i].source)
-                .collect(),
+    }
+    Ok(out)
+}
+
+/// The fit of one group of candidates (`members` of `found`) over their windows' samples,
+/// the other candidates that reach the windows taken out at their last estimate: each member's
+/// target, none when the fit could not be made (its start degenerate, a sensor on a source).
+#[allow(clippy::too_many_arguments)]
+fn fit_group(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    grid: &Grid,
+    found: &[Candidate],
+    members: &[usize],
+    noise: &NoiseModel,
+    floor: f64,
+    detect: &Detect,
+    weights: &WindowWeights<'_>,
+) -> Result<Vec<(usize, Target)>, PhysicsError> {
+    let mut idx: Vec<usize> = members
+        .iter()
+        .flat_map(|&m| window_of(grid, &found[m]))
+        .collect();
+    idx.sort_unstable();
+    idx.dedup();
+    if idx.is_empty() {
+        return Ok(Vec::new());
+    }
+    let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
+    // The other groups' targets that reach the window (ten of their depths beyond it, as
+    // far as [`reach_of`] takes a search), at their last estimate, taken out.
+    let reach = members
+        .iter()
+        .map(|&m| WINDOW_DEPTHS * found[m].depth)
+        .fold(0.0, f64::max);
+    let others = FieldModel {
+        dipoles: (0..found.len())
+            .filter(|i| !members.contains(i))
+            .filter(|&i| {
+                let near = members.iter().any(|&m| {
+                    horizontal(&found[i].source.position, &found[m].source.position)
+                        <= reach + 10.0 * found[i].depth
+                });
+                near || !found[i].depth.is_finite()
+            })
+            .map(|i| found[i].source)
+            .collect(),
+        background: Vec3::zeros(),
+    };
+    let readings: Vec<Readings> = idx
+        .iter()
+        .map(|&i| {
+            if others.dipoles.is_empty() {
+                survey.readings[i]
+            } else {
+                without(gradiometer, &others, &survey.poses[i], &survey.readings[i])
+            }
+        })
+        .collect();
+    // Times about the window's mean, so that B0 is the window's middle level.
+    let (times, drift) = match survey.times {
+        Some(t) => {
+            let mean = idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64;
+            (
+                idx.iter().map(|&i| t[i] - mean).collect(),
+                Some(Vec3::zeros()),
+            )
+        }
+        None => (vec![0.0; idx.len()], None),
+    };
+    let starts: Vec<Dipole> = members.iter().map(|&m| found[m].source).collect();
+    // The background's start: the window's mean centre field less the sources' there.
+    let background = start_background(gradiometer, &poses, &readings, &starts);
+    let cov = weights(&idx)?;
+    let w = match &cov {
+        Some(c) => Weights::Noise(c),
+        None => Weights::Sigma(Some(noise.sigma)),
+    };
+    let Ok((shared, sources)) = fit_sources(
+        gradiometer,
+        &poses,
+        &readings,
+        &times,
+        &starts,
+        background,
+        drift,
+        w,
+    ) else {
+        return Ok(Vec::new());
+    };
+    let chi2 = shared.chi2.unwrap_or(f64::NAN);
+    let p_value = chi2_p_value(chi2, shared.dof);
+    let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
+    let mut out = Vec::with_capacity(members.len());
+    let mut lines: Vec<usize> = idx.iter().map(|&i| survey.lines[i]).collect();
+    lines.sort_unstable();
+    lines.dedup();
+    for (&m, fit) in members.iter().zip(sources) {
+        let alone = FieldModel {
+            dipoles: vec![fit.source],
             background: Vec3::zeros(),
         };
-        let readings: Vec<Readings> = idx
+        let model_snr = poses
             .iter()
-            .map(|&i| {
-                if others.dipoles.is_empty() {
-                    survey.readings[i]
-                } else {
-                    without(gradiometer, &others, &survey.poses[i], &survey.readings[i])
-                }
-            })
-            .collect();
-        // Times about the window's mean, so that B0 is the window's middle level.
-        let (times, drift) = match survey.times {
-            Some(t) => {
-                let mean = idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64;
-                (
-                    idx.iter().map(|&i| t[i] - mean).collect(),
-                    Some(Vec3::zeros()),
-                )
-            }
-            None => (vec![0.0; idx.len()], None),
+            .map(|p| alone.gradient(&p.centre).norm() / floor)
+            .fold(0.0, f64::max);
+        let moment_var: Option<f64> = fit.moment_std.iter().map(|s| s.map(|s| s * s)).sum();
+        let significant = moment_var.is_some_and(|v| fit.source.moment.norm() >= 3.0 * v.sqrt());
+        let located = fit.position_std.iter().all(Option::is_some);
+        let status = if p_value.is_some_and(|p| p < detect.min_p_value) || !shared.converged {
+            TargetStatus::Inconsistent
+        } else if significant && located {
+            TargetStatus::Ok
+        } else {
+            TargetStatus::Uncertain
         };
-        let starts: Vec<Dipole> = members.iter().map(|&m| found[m].source).collect();
-        // The background's start: the window's mean centre field less the sources' there.
-        let background = start_background(gradiometer, &poses, &readings, &starts);
-        let cov = weights(&idx);
-        let w = match &cov {
-            Some(c) => Weights::Noise(c),
-            None => Weights::Sigma(Some(noise.sigma)),
-        };
-        let Ok((shared, sources)) = fit_sources(
-            gradiometer,
-            &poses,
-            &readings,
-            &times,
-            &starts,
-            background,
-            drift,
-            w,
-        ) else {
-            continue;
-        };
-        let chi2 = shared.chi2.unwrap_or(f64::NAN);
-        let p_value = chi2_p_value(chi2, shared.dof);
-        let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
-        let mut lines: Vec<usize> = idx.iter().map(|&i| survey.lines[i]).collect();
-        lines.sort_unstable();
-        lines.dedup();
-        for (&m, fit) in members.iter().zip(sources) {
-            let alone = FieldModel {
-                dipoles: vec![fit.source],
-                background: Vec3::zeros(),
-            };
-            let model_snr = poses
-                .iter()
-                .map(|p| alone.gradient(&p.centre).norm() / floor)
-                .fold(0.0, f64::max);
-            let moment_var: Option<f64> = fit.moment_std.iter().map(|s| s.map(|s| s * s)).sum();
-            let significant =
-                moment_var.is_some_and(|v| fit.source.moment.norm() >= 3.0 * v.sqrt());
-            let located = fit.position_std.iter().all(Option::is_some);
-            let status = if p_value.is_some_and(|p| p < detect.min_p_value) || !shared.converged {
-                TargetStatus::Inconsistent
-            } else if significant && located {
-                TargetStatus::Ok
-            } else {
-                TargetStatus::Uncertain
-            };
-            out[m] = Some(Target {
+        out.push((
+            m,
+            Target {
                 depth_m: height - fit.source.position.z,
                 fit,
                 snr: found[m].snr,
@@ -665,10 +938,10 @@ fn fit_groups(
                 samples: idx.len(),
                 lines: lines.len(),
                 iterations: shared.iterations,
-            });
-        }
+            },
+        ));
     }
-    out
+    Ok(out)
 }
 
 /// A start for the background (T, world): the mean over `poses` of the world centre field the
