@@ -101,6 +101,18 @@ impl Batch {
         }
     }
 
+    /// A request's samples, as columns when it sent them so (checked by [`sample_count`]).
+    pub fn of(
+        samples: Vec<SampleSpec>,
+        columns: Option<SampleColumns>,
+        title: &'static str,
+    ) -> Result<Self, JobError> {
+        match columns {
+            Some(cols) => Self::columns(cols, "/sample_columns", 0, title),
+            None => Ok(Self::rows(samples, "/samples", 0, title)),
+        }
+    }
+
     /// Samples as columns under `base` (their pointers index the columns themselves), the
     /// messages' indices from `first`; refused when the columns' lengths do not agree.
     pub fn columns(
@@ -308,23 +320,27 @@ impl Prepared {
     }
 }
 
-/// Validate a localize request (taken by value: its samples move into the job).
-pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
-    // Every problem of the request at once: the set-up's and the samples'.
-    let setup = Setup::new(&req.gradiometer, req.method, &req.terms(), "", TITLE);
-    let mut c = Check::default();
-    let (n, pointer) = match &req.sample_columns {
+/// A request's samples, as objects (`/samples`) or columns (`/sample_columns`), not both,
+/// their columns' shape and their count (1 to `--max-samples`) checked into `c`: how many, and
+/// the pointer of the form they came in.
+pub(crate) fn sample_count(
+    c: &mut Check,
+    samples: &[SampleSpec],
+    columns: Option<&SampleColumns>,
+    ctx: &JobContext,
+) -> (usize, &'static str) {
+    let (n, pointer) = match columns {
         Some(cols) => {
-            if !req.samples.is_empty() {
+            if !samples.is_empty() {
                 c.fail(
                     "/sample_columns",
                     "give samples or sample_columns, not both",
                 );
             }
-            cols.check_shape(&mut c, "/sample_columns");
+            cols.check_shape(c, "/sample_columns");
             (cols.len(), "/sample_columns")
         }
-        None => (req.samples.len(), "/samples"),
+        None => (samples.len(), "/samples"),
     };
     c.count(
         pointer,
@@ -334,6 +350,15 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         "samples",
         "--max-samples",
     );
+    (n, pointer)
+}
+
+/// Validate a localize request (taken by value: its samples move into the job).
+pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
+    // Every problem of the request at once: the set-up's and the samples'.
+    let setup = Setup::new(&req.gradiometer, req.method, &req.terms(), "", TITLE);
+    let mut c = Check::default();
+    let (n, pointer) = sample_count(&mut c, &req.samples, req.sample_columns.as_ref(), ctx);
     if req.joint && n > ctx.limits.max_joint_samples {
         c.fail(
             pointer,
@@ -360,10 +385,7 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         }
         (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
     };
-    let batch = match req.sample_columns {
-        Some(cols) => Batch::columns(cols, "/sample_columns", 0, TITLE)?,
-        None => Batch::rows(req.samples, "/samples", 0, TITLE),
-    };
+    let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
     Ok(Prepared {
         setup,
         batch,

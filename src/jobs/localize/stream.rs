@@ -42,6 +42,36 @@ pub enum Samples {
     Columns(SampleColumns),
 }
 
+impl Samples {
+    /// The batch of these samples, the first of them `first` in the stream (pointers
+    /// `/samples/{index in the stream}/…` or `/samples/columns/…`); columns whose lengths do
+    /// not agree are refused.
+    pub fn into_batch(self, first: usize) -> Result<Batch, JobError> {
+        match self {
+            Samples::Rows(specs) => Ok(Batch::rows(specs, "/samples", first, BATCH_TITLE)),
+            Samples::Columns(cols) => Batch::columns(cols, "/samples/columns", first, BATCH_TITLE),
+        }
+    }
+}
+
+/// The problem of a config sent again, after the first message.
+pub fn second_config() -> JobError {
+    JobError::field(
+        STREAM_TITLE,
+        "/config",
+        "the config may be sent only once, first",
+    )
+}
+
+/// The problem of a message with neither a config nor a batch.
+pub fn empty_message() -> JobError {
+    JobError::field(
+        STREAM_TITLE,
+        "/batch",
+        "a message must hold a config or a batch",
+    )
+}
+
 /// One message of a stream, decoded by the transport. A message whose config could not be read
 /// is `Config(Err(..))`; a batch whose samples could not be read is `Batch { samples: Err(..) }`,
 /// with its length still given, since its samples count in the stream's indices.
@@ -174,30 +204,12 @@ impl Stream {
         let refused = |error| Ok(Step::Refused { first, error });
         let (len, samples) = match message {
             Message::Batch { len, samples } => (len, samples),
-            Message::Config(_) => {
-                return refused(JobError::field(
-                    STREAM_TITLE,
-                    "/config",
-                    "the config may be sent only once, first",
-                ));
-            }
-            Message::Empty => {
-                return refused(JobError::field(
-                    STREAM_TITLE,
-                    "/batch",
-                    "a message must hold a config or a batch",
-                ));
-            }
+            Message::Config(_) => return refused(second_config()),
+            Message::Empty => return refused(empty_message()),
         };
         self.index += len;
-        let batch = match samples {
-            Ok(Samples::Rows(specs)) => Batch::rows(specs, "/samples", first, BATCH_TITLE),
-            Ok(Samples::Columns(cols)) => {
-                match Batch::columns(cols, "/samples/columns", first, BATCH_TITLE) {
-                    Ok(b) => b,
-                    Err(e) => return refused(e),
-                }
-            }
+        let batch = match samples.and_then(|s| s.into_batch(first)) {
+            Ok(b) => b,
             Err(e) => return refused(e),
         };
         Ok(Step::Work(Work {

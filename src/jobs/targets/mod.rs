@@ -16,6 +16,7 @@ pub use request::{
 
 use std::collections::HashMap;
 
+use super::localize::pipeline::sample_count;
 use super::localize::request::DEFAULT_MIN_P_VALUE;
 use super::localize::{BackgroundSpec, Batch, DriftSpec, Method, Setup, Terms};
 use crate::jobs::spec::LineId;
@@ -369,27 +370,7 @@ pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), 
         "",
     );
     let mut c = Check::default();
-    let (n, pointer) = match &req.sample_columns {
-        Some(cols) => {
-            if !req.samples.is_empty() {
-                c.fail(
-                    "/sample_columns",
-                    "give samples or sample_columns, not both",
-                );
-            }
-            cols.check_shape(&mut c, "/sample_columns");
-            (cols.len(), "/sample_columns")
-        }
-        None => (req.samples.len(), "/samples"),
-    };
-    c.count(
-        pointer,
-        n,
-        1,
-        ctx.limits.max_samples,
-        "samples",
-        "--max-samples",
-    );
+    sample_count(&mut c, &req.samples, req.sample_columns.as_ref(), ctx);
     let plan = match (plan, c.finish(TITLE)) {
         (Ok(p), Ok(())) => p,
         (Err(mut e), Err(more)) => {
@@ -398,10 +379,7 @@ pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), 
         }
         (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
     };
-    let batch = match req.sample_columns {
-        Some(cols) => Batch::columns(cols, "/sample_columns", 0, TITLE)?,
-        None => Batch::rows(req.samples, "/samples", 0, TITLE),
-    };
+    let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
     let mut samples = Samples::default();
     samples.extend(&batch)?;
     Ok((plan, samples))

@@ -12,13 +12,13 @@
 //! time (each search needs every sample before it), and encodes the answers.
 
 use super::{Plan, Samples, TITLE, Target, TargetsSummary, detect, plan};
-use crate::jobs::localize::stream::Samples as BatchSamples;
-use crate::jobs::localize::{BackgroundSpec, Batch, NoiseModelSpec};
+use crate::jobs::localize::stream::{
+    BATCH_TITLE, Samples as BatchSamples, empty_message, second_config,
+};
+use crate::jobs::localize::{BackgroundSpec, NoiseModelSpec};
 use crate::jobs::{GradiometerSpec, JobContext, JobError};
 use crate::physics::targets::WINDOW_DEPTHS;
 
-/// The title of a refused batch's problems.
-pub const BATCH_TITLE: &str = "invalid stream samples";
 /// The title of a refused config's problems.
 pub const CONFIG_TITLE: &str = "invalid stream config";
 /// The title of a message out of place.
@@ -135,30 +135,12 @@ impl TargetsStream {
         };
         let (len, samples) = match message {
             Message::Batch { len, samples } => (len, samples),
-            Message::Config(_) => {
-                return refused(JobError::field(
-                    STREAM_TITLE,
-                    "/config",
-                    "the config may be sent only once, first",
-                ));
-            }
-            Message::Empty => {
-                return refused(JobError::field(
-                    STREAM_TITLE,
-                    "/batch",
-                    "a message must hold a config or a batch",
-                ));
-            }
+            Message::Config(_) => return refused(second_config()),
+            Message::Empty => return refused(empty_message()),
         };
         self.index += len;
-        let batch = match samples {
-            Ok(BatchSamples::Rows(specs)) => Batch::rows(specs, "/samples", first, BATCH_TITLE),
-            Ok(BatchSamples::Columns(cols)) => {
-                match Batch::columns(cols, "/samples/columns", first, BATCH_TITLE) {
-                    Ok(b) => b,
-                    Err(e) => return refused(e),
-                }
-            }
+        let batch = match samples.and_then(|s| s.into_batch(first)) {
+            Ok(b) => b,
             Err(e) => return refused(e),
         };
         if plan.drift == Some(true)
