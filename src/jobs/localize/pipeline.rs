@@ -101,7 +101,7 @@ impl Batch {
         }
     }
 
-    /// A request's samples, as columns when it sent them so (checked by [`sample_count`]).
+    /// A request's samples, as columns when it sent them so (checked by `sample_count`).
     pub fn of(
         samples: Vec<SampleSpec>,
         columns: Option<SampleColumns>,
