@@ -265,3 +265,66 @@ async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(problem_pointers(&body), ["/samples/200/time_s"]);
 }
+
+/// The stream fed each line as columns, with a batch holding a reading that is not a number
+/// after the third: that batch gets its problem (its sample counted in the indices, not in the
+/// survey) and the stream goes on to the unary list of the whole survey.
+#[tokio::test]
+async fn a_stream_of_column_batches_refuses_a_bad_batch_and_goes_on() {
+    let app = spawn_app().await;
+    let (req, _) = targets_request(&app).await;
+    let unary = targets_json(&app, &req).await;
+    let columns = |samples: &[magtensor::jobs::SampleSpec]| pb::TargetsStreamRequest {
+        kind: Some(pb::targets_stream_request::Kind::Batch(pb::SampleBatch {
+            input: Some(pb::sample_batch::Input::Columns(
+                SampleColumns::from_samples(samples),
+            )),
+        })),
+    };
+    let mut bad = req.samples[200];
+    bad.readings_nt[1][2] = f64::NAN;
+    let mut msgs = vec![request::targets_config(&req)];
+    for (k, line) in req.samples.chunks(61).enumerate() {
+        msgs.push(columns(line));
+        if k == 2 {
+            msgs.push(request::targets_batch(&[bad]));
+        }
+    }
+    let mut client = app.grpc().await;
+    let mut stream = client
+        .targets_stream(tokio_stream::iter(msgs))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut answers = vec![];
+    while let Some(r) = stream.message().await.unwrap() {
+        answers.push(r);
+    }
+    let firsts: Vec<u64> = answers.iter().map(|a| a.first_index).collect();
+    assert_eq!(firsts, [0, 61, 122, 183, 184, 245, 306, 367, 428]);
+    let refused = answers[3].error.as_ref().expect("the bad batch's problem");
+    let pointers: Vec<&str> = refused
+        .field_violations
+        .iter()
+        .map(|v| v.pointer.as_str())
+        .collect();
+    assert_eq!(pointers, ["/samples/183/readings_nt/1/2"]);
+    assert!(answers[3].targets.is_empty());
+    assert!(
+        answers
+            .iter()
+            .enumerate()
+            .all(|(i, a)| i == 3 || a.error.is_none())
+    );
+    let last = answers.last().unwrap();
+    let summary = targets_summary_from_proto(last.summary.as_ref().expect("summary"));
+    assert_eq!(summary, unary.summary);
+    let strip = |t: &Target| Target { id: 0, ..t.clone() };
+    let streamed: Vec<Target> = last
+        .targets
+        .iter()
+        .map(|t| strip(&target_from_proto(t).0))
+        .collect();
+    let want: Vec<Target> = unary.targets.iter().map(strip).collect();
+    assert_eq!(streamed, want);
+}
