@@ -71,6 +71,22 @@ impl JobError {
         }
     }
 
+    /// `first`'s value when both checks passed; otherwise the error, with the field errors of
+    /// both when both failed (`first`'s title and detail): every problem of a request at once.
+    pub fn either<T>(
+        first: Result<T, JobError>,
+        more: Result<(), JobError>,
+    ) -> Result<T, JobError> {
+        match (first, more) {
+            (Ok(v), Ok(())) => Ok(v),
+            (Err(mut e), Err(more)) => {
+                e.errors.extend(more.errors);
+                Err(e)
+            }
+            (Err(e), Ok(())) | (Ok(_), Err(e)) => Err(e),
+        }
+    }
+
     /// 422 for one field.
     pub fn field(title: &str, pointer: impl Into<String>, detail: impl Into<String>) -> Self {
         Self::invalid(

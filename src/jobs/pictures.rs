@@ -450,22 +450,20 @@ pub fn targets(
             .collect();
         let x = along(&positions);
         longest = longest.max(x.last().copied().unwrap_or(0.0));
-        for run in (0..members.len()).collect::<Vec<_>>().chunks(step) {
-            let snr = |k: usize| {
-                amplitude(
-                    &plan.gradiometer,
-                    &plan.correction,
-                    &samples.readings[members[k]],
-                )
-                .map_or(f64::NAN, |a| a / floor)
-            };
-            let best = run
-                .iter()
-                .copied()
-                .max_by(|&a, &b| snr(a).total_cmp(&snr(b)))
-                .unwrap_or(run[0]);
-            paths.push((positions[run[0]][0], positions[run[0]][1]));
-            profile.push((x[best], snr(best)));
+        let snr: Vec<f64> = members
+            .iter()
+            .map(|&i| {
+                amplitude(&plan.gradiometer, &plan.correction, &samples.readings[i])
+                    .map_or(f64::NAN, |a| a / floor)
+            })
+            .collect();
+        for from in (0..members.len()).step_by(step) {
+            let to = (from + step).min(members.len());
+            let best = (from..to)
+                .max_by(|&a, &b| snr[a].total_cmp(&snr[b]))
+                .unwrap_or(from);
+            paths.push((positions[from][0], positions[from][1]));
+            profile.push((x[best], snr[best]));
         }
         if let Some(last) = positions.last() {
             paths.push((last[0], last[1]));

@@ -377,14 +377,7 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
             "is the window of a window method (euler_window, window)",
         );
     }
-    let setup = match (setup, c.finish(TITLE)) {
-        (Ok(setup), Ok(())) => setup,
-        (Err(mut e), Err(more)) => {
-            e.errors.extend(more.errors);
-            return Err(e);
-        }
-        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
-    };
+    let setup = JobError::either(setup, c.finish(TITLE))?;
     let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
     Ok(Prepared {
         setup,

@@ -141,14 +141,7 @@ pub fn plan(
         ..Terms::default()
     };
     let setup = Setup::new(gradiometer, Method::Window, &terms, base, TITLE);
-    let setup = match (setup, c.finish(TITLE)) {
-        (Ok(s), Ok(())) => s,
-        (Err(mut e), Err(more)) => {
-            e.errors.extend(more.errors);
-            return Err(e);
-        }
-        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
-    };
+    let setup = JobError::either(setup, c.finish(TITLE))?;
     let noise = setup
         .noise
         .ok_or_else(|| JobError::field(TITLE, format!("{base}/noise"), "is required"))?;
@@ -371,14 +364,7 @@ pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), 
     );
     let mut c = Check::default();
     sample_count(&mut c, &req.samples, req.sample_columns.as_ref(), ctx);
-    let plan = match (plan, c.finish(TITLE)) {
-        (Ok(p), Ok(())) => p,
-        (Err(mut e), Err(more)) => {
-            e.errors.extend(more.errors);
-            return Err(e);
-        }
-        (Err(e), Ok(())) | (Ok(_), Err(e)) => return Err(e),
-    };
+    let plan = JobError::either(plan, c.finish(TITLE))?;
     let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
     let mut samples = Samples::default();
     samples.extend(&batch)?;
