@@ -1082,6 +1082,8 @@ async fn targets_bench(
     let client = reqwest::Client::new();
     let mut seconds = Vec::new();
     let mut found = 0;
+    // Each target's position standard errors (m, x y z).
+    let mut stds: Vec<[f64; 3]> = Vec::new();
     for _ in 0..reps.max(1) {
         let t = Instant::now();
         if in_process {
@@ -1089,6 +1091,11 @@ async fn targets_bench(
                 magtensor::jobs::targets::targets(req.clone(), &JobContext::new(Limits::default()))
                     .expect("targets job");
             found = out.targets.len();
+            stds = out
+                .targets
+                .iter()
+                .filter_map(|t| t.source.position_std_m)
+                .collect();
         } else {
             let r = client
                 .post(format!("http://{addr}/v1/targets"))
@@ -1100,18 +1107,31 @@ async fn targets_bench(
                 .expect("send");
             assert_eq!(r.status(), 200, "status");
             let bytes = r.bytes().await.expect("body");
-            found = pb::TargetsResponse::decode(bytes)
-                .expect("answer")
+            let answer = pb::TargetsResponse::decode(bytes).expect("answer");
+            found = answer.targets.len();
+            stds = answer
                 .targets
-                .len();
+                .iter()
+                .filter_map(|t| t.position_std_m.as_ref())
+                .map(|v| [v.x, v.y, v.z])
+                .collect();
         }
         seconds.push(t.elapsed().as_secs_f64());
     }
     seconds.sort_by(f64::total_cmp);
+    // The median standard error of each axis over the targets found.
+    let median: Vec<f64> = (0..3)
+        .map(|a| {
+            let mut v: Vec<f64> = stds.iter().map(|s| s[a]).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        })
+        .collect();
     println!(
         "{}",
         json!({"mode": if in_process { "targets-job" } else { "targets" }, "samples": n,
-               "body_bytes": body.len(), "targets_found": found, "reps": seconds.len(),
+               "body_bytes": body.len(), "targets_found": found,
+               "position_std_median_m": median, "reps": seconds.len(),
                "seconds_min": seconds[0], "seconds_median": seconds[seconds.len() / 2]})
     );
 }

@@ -34,6 +34,14 @@ pub(crate) trait Residuals {
     fn max_iterations(&self) -> usize {
         200
     }
+    /// [`least_squares_normal`] ends, converged, where the Gauss–Newton step would move the fit
+    /// by less than this: its Newton decrement gᵀ(JᵀJ)⁻¹g/σ² with g = Jᵀr and σ the one given
+    /// (in squared standard errors of the parameters: 10⁻⁴ is a hundredth of one), which the
+    /// damping does not shrink; the normal equations there give the standard errors. None (the
+    /// default): the relative tests alone.
+    fn settle(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// JᵀJ into `a` and Jᵀr into `g` from `model`'s m × n Jacobian at `x` (`r` its residuals
@@ -241,10 +249,25 @@ pub(crate) fn least_squares_normal<R: Residuals>(
     let mut jacobians = 0;
     let mut converged = false;
     let mut r_new = DVector::zeros(m);
+    // gᵀA⁻¹g below this (the model's settle, in the residuals' units) ends the fit.
+    let settle = model.settle().zip(sigma).map(|(t, s)| t * s * s);
+    // Whether `a` is of the normal equations at x, so that the outcome's standard errors can
+    // be made of it.
+    let mut a_at_x = false;
     'outer: while jacobians < max_iterations {
         jacobians += 1;
         if !model.normal_equations(&x, &r, &mut a, &mut g) || !all_finite(a.iter()) {
             return least_squares(model, x0, sigma);
+        }
+        a_at_x = true;
+        // Settled: the Gauss–Newton step from here, δ = −A⁻¹g, would move the fit by
+        // gᵀA⁻¹g (its Newton decrement, whatever the damping) — below the model's settle.
+        if let Some(t) = settle
+            && let Some(chol) = a.clone().cholesky()
+            && g.dot(&chol.solve(&g)) <= t
+        {
+            converged = true;
+            break;
         }
         let d = a.diagonal().map(|v| v.max(f64::MIN_POSITIVE));
         let lam = *lambda.get_or_insert(1e-6);
@@ -284,6 +307,7 @@ pub(crate) fn least_squares_normal<R: Residuals>(
             if cost_new.is_finite() && cost_new <= cost && predicted > 0.0 {
                 let rho = (cost - cost_new) / predicted;
                 let small_cost = cost - cost_new <= TOL * cost;
+                a_at_x = false;
                 x = x_new;
                 std::mem::swap(&mut r, &mut r_new);
                 cost = cost_new;
@@ -309,7 +333,18 @@ pub(crate) fn least_squares_normal<R: Residuals>(
             }
         }
     }
-    outcome(model, x, jacobians, converged, sigma, Errors::Normal)
+    // The last normal equations serve the standard errors where they are of x and the model
+    // asks to settle; otherwise they are made again at x.
+    let normal = (settle.is_some() && a_at_x).then_some((&a, &r));
+    outcome_with(
+        model,
+        x,
+        jacobians,
+        converged,
+        sigma,
+        Errors::Normal,
+        normal,
+    )
 }
 
 /// How [`outcome`] makes the standard errors: from the SVD of the m × n Jacobian, or from the
@@ -331,10 +366,30 @@ fn outcome<R: Residuals>(
     sigma: Option<f64>,
     errors: Errors,
 ) -> FitOutcome {
+    outcome_with(model, x, iterations, converged, sigma, errors, None)
+}
+
+/// [`outcome`], with the normal equations `a` (JᵀJ) and the residuals `r` at x when the
+/// caller has them (the normal path's last iteration).
+fn outcome_with<R: Residuals>(
+    model: &R,
+    x: DVector<f64>,
+    iterations: usize,
+    converged: bool,
+    sigma: Option<f64>,
+    errors: Errors,
+    normal: Option<(&DMatrix<f64>, &DVector<f64>)>,
+) -> FitOutcome {
     let m = model.n_residuals();
     let n = model.n_params();
-    let mut r = DVector::zeros(m);
-    model.residuals(&x, &mut r);
+    let r = match normal {
+        Some((_, r)) => r.clone(),
+        None => {
+            let mut r = DVector::zeros(m);
+            model.residuals(&x, &mut r);
+            r
+        }
+    };
     let rss = r.norm_squared();
     let finite = all_finite(x.iter()) && rss.is_finite();
     let converged = converged && finite;
@@ -360,15 +415,18 @@ fn outcome<R: Residuals>(
                 model.jacobian(&x, &mut jac);
                 standard_errors(&jac, s)
             }
-            Errors::Normal => {
-                let mut a = DMatrix::zeros(n, n);
-                let mut g = DVector::zeros(n);
-                if model.normal_equations(&x, &r, &mut a, &mut g) {
-                    standard_errors_normal(&a, s)
-                } else {
-                    (vec![None; n], None)
+            Errors::Normal => match normal {
+                Some((a, _)) => standard_errors_normal(a, s),
+                None => {
+                    let mut a = DMatrix::zeros(n, n);
+                    let mut g = DVector::zeros(n);
+                    if model.normal_equations(&x, &r, &mut a, &mut g) {
+                        standard_errors_normal(&a, s)
+                    } else {
+                        (vec![None; n], None)
+                    }
                 }
-            }
+            },
         },
         _ => (vec![None; n], None),
     };

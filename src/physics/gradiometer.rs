@@ -338,6 +338,27 @@ impl CrossGradiometer {
     /// Noise-free readings at `pose` in the sensor frame (T): C_k Rᵀ B(c + R(s_k + δ_k)) + b_k
     /// (Rᵀ B for ideal sensors). Fails when a sensor sits on a dipole or the pose is not finite.
     pub fn readings(&self, model: &FieldModel, pose: &Pose) -> Result<Readings, PhysicsError> {
+        self.readings_of(model, pose, true)
+    }
+
+    /// What `model`'s field adds to the readings at `pose` (T, sensor frame): C_k Rᵀ B(c +
+    /// R(s_k + δ_k)), the readings less those of no field (the biases b_k, which cancel).
+    /// Fails as [`Self::readings`] does.
+    pub fn field_readings(
+        &self,
+        model: &FieldModel,
+        pose: &Pose,
+    ) -> Result<Readings, PhysicsError> {
+        self.readings_of(model, pose, false)
+    }
+
+    /// [`Self::readings`] with the biases added or not.
+    fn readings_of(
+        &self,
+        model: &FieldModel,
+        pose: &Pose,
+        biases: bool,
+    ) -> Result<Readings, PhysicsError> {
         pose.check()?;
         let rot = pose.rotation();
         let positions = self.sensor_world_positions(pose);
@@ -352,7 +373,8 @@ impl CrossGradiometer {
                 });
             }
             out[k] = match &self.response {
-                Some(resp) => resp.apply(k, &b),
+                Some(resp) if biases => resp.apply(k, &b),
+                Some(resp) => resp.gain(k) * b,
                 None => b,
             };
         }

@@ -94,7 +94,7 @@ pub fn inverse_factors(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
         .map(|n| {
             let dense = n.dense() * (NT * NT);
             let l = nalgebra::Cholesky::new(dense)?.l();
-            l.try_inverse()
+            l.solve_lower_triangular(&Mat12::identity())
         })
         .collect()
 }
@@ -137,6 +137,9 @@ pub(crate) struct SourceProblem<'a> {
     drift: Vec3,
     /// L⁻¹ of each station's Σ (1/nT), or of one Σ for all: the residuals are whitened.
     whiten: Option<std::borrow::Cow<'a, [Mat12]>>,
+    /// Each station's B0 columns, whitened, and their product ([`Self::background_block`]),
+    /// made with the whitening (none: made as the normal equations need them).
+    background_blocks: Vec<(SMatrix<f64, 12, 3>, Mat3)>,
     /// Solved on the normal equations ([`least_squares_normal`]): many stations, few
     /// parameters.
     normal_equations: bool,
@@ -144,6 +147,9 @@ pub(crate) struct SourceProblem<'a> {
     sources: usize,
     /// The most Jacobians the normal equations' path makes.
     max_iterations: usize,
+    /// A Gauss–Newton step smaller than this (squared standard errors) ends the normal
+    /// equations' path ([`Residuals::settle`]).
+    settle: Option<f64>,
 }
 
 impl<'a> SourceProblem<'a> {
@@ -180,9 +186,11 @@ impl<'a> SourceProblem<'a> {
             times: None,
             drift: Vec3::zeros(),
             whiten: None,
+            background_blocks: Vec::new(),
             normal_equations: false,
             sources: 1,
             max_iterations: 200,
+            settle: None,
         }
     }
 
@@ -380,7 +388,35 @@ impl Normal {
     }
 }
 
-impl SourceProblem<'_> {
+impl<'a> SourceProblem<'a> {
+    /// Station `i`'s columns of B0 (12 × 3: −C_k Rᵀ per sensor, nT/T), whitened, and their
+    /// product with themselves: the same at every x.
+    fn background_block(&self, i: usize) -> (SMatrix<f64, 12, 3>, Mat3) {
+        let st = &self.stations[i];
+        let mut jb = SMatrix::<f64, 12, 3>::zeros();
+        for k in 0..4 {
+            jb.fixed_view_mut::<3, 3>(3 * k, 0)
+                .copy_from(&(st.rt[k] * -NT));
+        }
+        if let Some(w) = self.whitener(i) {
+            jb = w * jb;
+        }
+        (jb, jb.transpose() * jb)
+    }
+
+    /// The residuals whitened by `factors` (L⁻¹ of each station's Σ, 1/nT, or one for all),
+    /// with B0's whitened columns made once for the normal equations.
+    fn whitened_by(&mut self, factors: std::borrow::Cow<'a, [Mat12]>) {
+        self.whiten = Some(factors);
+        self.background_blocks = if self.fit_background {
+            (0..self.stations.len())
+                .map(|i| self.background_block(i))
+                .collect()
+        } else {
+            Vec::new()
+        };
+    }
+
     /// Station `i`'s terms of the normal equations at the sources `dipoles`, residuals `r`.
     fn add_station(
         &self,
@@ -393,7 +429,6 @@ impl SourceProblem<'_> {
         let ns = dipoles.len();
         let st = &self.stations[i];
         let Normal { js, jst, .. } = acc;
-        let mut jb = SMatrix::<f64, 12, 3>::zeros();
         for k in 0..4 {
             let p = st.sensors[k];
             let rt = &st.rt[k];
@@ -404,14 +439,16 @@ impl SourceProblem<'_> {
                 j.fixed_view_mut::<3, 3>(3 * k, 3)
                     .copy_from(&(rt * Dipole::moment_kernel(&d.position, &p) * -NT));
             }
-            jb.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(rt * -NT));
         }
         if let Some(w) = self.whitener(i) {
             for j in js.iter_mut() {
                 *j = w * *j;
             }
-            jb = w * jb;
         }
+        let (jb, bb) = match self.background_blocks.get(i) {
+            Some(blocks) => *blocks,
+            None => self.background_block(i),
+        };
         let ri = r.fixed_rows::<12>(12 * i);
         for (t, j) in jst.iter_mut().zip(js.iter()) {
             *t = j.transpose();
@@ -423,7 +460,6 @@ impl SourceProblem<'_> {
             }
         }
         if self.fit_background {
-            let bb = jb.transpose() * jb;
             let gb = jb.transpose() * ri;
             acc.a_bb += bb;
             acc.g_b += gb;
@@ -459,6 +495,9 @@ impl Residuals for SourceProblem<'_> {
     }
     fn max_iterations(&self) -> usize {
         self.max_iterations
+    }
+    fn settle(&self) -> Option<f64> {
+        self.settle
     }
     fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         self.raw_residuals(x, out);
@@ -670,7 +709,7 @@ fn solve_whitened<'a>(
 ) -> Result<(NonlinearFit, FitOutcome), PhysicsError> {
     let m = problem.n_residuals();
     let dof = m.saturating_sub(problem.n_params());
-    problem.whiten = Some(factors);
+    problem.whitened_by(factors);
     // Whitened residuals have unit variance: σ = 1 in them.
     let out = problem.minimize(x0, Some(1.0));
     let (d, _, bg) = problem.unpack(&out.x);
@@ -1005,6 +1044,10 @@ pub struct SourceFit {
 /// and its caller fits again from there or takes the weak source out.
 pub const FIT_SOURCES_ITERATIONS: usize = 12;
 
+/// [`fit_sources`] ends where the Gauss–Newton step would move its parameters by less than a
+/// hundredth of their standard errors (gᵀ(JᵀΣ⁻¹J)⁻¹g ≤ 10⁻⁴, [`Residuals::settle`]).
+pub const FIT_SOURCES_SETTLE: f64 = 1e-4;
+
 /// [`fit_window`] with several sources, their fields summed: the readings of samples from any
 /// lines at `poses` (`times[i]` relative to the reference time), a dipole started from each
 /// of `starts`, the background (and its drift) shared. The fit's shared answer — background,
@@ -1036,6 +1079,7 @@ pub fn fit_sources<'w>(
         .with_sources(starts.len());
     problem.normal_equations = true;
     problem.max_iterations = FIT_SOURCES_ITERATIONS;
+    problem.settle = Some(FIT_SOURCES_SETTLE);
     if let Some(rate) = drift {
         check_finite(&rate, "start drift")?;
         problem = problem.with_drift(times, rate);
@@ -1334,11 +1378,107 @@ mod tests {
         }
     }
 
-    /// A window of 30 tilted samples with the Earth's field drifting, a real response and a
-    /// known offset, under the full noise model (white, common-mode, attitude): the fit from a
-    /// start metres off finds the source, B0 and Ḃ0 exactly on noise-free readings, and its
-    /// reported covariance is the Cramér–Rao bound F⁻¹, F = Σ JᵢᵀΣᵢ⁻¹Jᵢ with Jᵢ the central
-    /// differences of the simulated readings in the twelve parameters.
+    /// A fit that ends where it has settled ([`FIT_SOURCES_SETTLE`], its standard errors from
+    /// the normal equations there) against the same problem solved to the
+    /// relative tests alone, with its standard errors made afresh at the end: over 20 noise
+    /// draws of two sources with the Earth's field drifting and every noise, every parameter
+    /// within a hundredth of its standard error and every standard error within 0.1 %.
+    #[test]
+    fn a_settled_fit_is_the_converged_fit() {
+        use crate::physics::noise::{NoiseModel, covariance_from_readings, draw_survey_readings};
+        use rand::SeedableRng;
+        let g = CrossGradiometer::nominal(0.5).unwrap();
+        let truth = [
+            Dipole::new(Vec3::new(-6.0, -1.0, -5.0), Vec3::new(20.0, -10.0, 30.0)),
+            Dipole::new(Vec3::new(8.0, 2.0, -7.0), Vec3::new(-25.0, 30.0, 40.0)),
+        ];
+        let b0 = Vec3::new(2.1e-5, 1.5e-6, -4.4e-5);
+        let rate = Vec3::new(1e-11, -2e-11, 5e-12);
+        let poses: Vec<Pose> = (0..4)
+            .flat_map(|l| {
+                let y = -6.0 + 4.0 * l as f64;
+                line_stations(Vec3::new(-30.0, y, 0.0), Vec3::new(30.0, y, 0.0), 61, 0.0).unwrap()
+            })
+            .collect();
+        let times: Vec<f64> = (0..poses.len()).map(|i| i as f64 - 122.0).collect();
+        let noise = NoiseModel {
+            sigma: 0.05e-9,
+            sigma_common: 0.1e-9,
+            attitude_sigma: 0.005f64.to_radians(),
+        };
+        let starts: Vec<Dipole> = truth
+            .iter()
+            .map(|d| Dipole::new(d.position + Vec3::new(0.8, -0.6, 0.4), d.moment * 1.1))
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(43);
+        for draw in 0..20 {
+            let (reported, readings): (Vec<Pose>, Vec<Readings>) = poses
+                .iter()
+                .zip(&times)
+                .map(|(p, t)| {
+                    let model = FieldModel {
+                        dipoles: truth.to_vec(),
+                        background: b0 + rate * *t,
+                    };
+                    draw_survey_readings(&g, &model, p, &noise, &mut rng)
+                })
+                .unzip();
+            let cov: Vec<SampleCovariance> = readings
+                .iter()
+                .map(|r| covariance_from_readings(&g, r, &noise).unwrap())
+                .collect();
+            let (settled, sources) = fit_sources(
+                &g,
+                &reported,
+                &readings,
+                &times,
+                &starts,
+                b0,
+                Some(Vec3::zeros()),
+                Weights::Noise(&cov),
+            )
+            .unwrap();
+            assert!(settled.converged, "draw {draw}");
+            let mut problem = SourceProblem::new(&g, &reported, &readings, b0, false, true)
+                .with_sources(2)
+                .with_drift(&times, Vec3::zeros());
+            problem.normal_equations = true;
+            let x0 = problem.start_vector_of(&starts, 0.0);
+            let (full, out) = solve_weighted_outcome(problem, x0, Weights::Noise(&cov)).unwrap();
+            assert!(full.converged, "draw {draw}");
+            assert!(full.iterations >= settled.iterations);
+            for (s, src) in sources.iter().enumerate() {
+                let x: Vec<f64> = src
+                    .source
+                    .position
+                    .iter()
+                    .chain(src.source.moment.iter())
+                    .copied()
+                    .collect();
+                let std: Vec<f64> = src
+                    .position_std
+                    .iter()
+                    .chain(src.moment_std.iter())
+                    .map(|s| s.unwrap())
+                    .collect();
+                for k in 0..6 {
+                    let reference = out.x[6 * s + k];
+                    let reference_std = out.std[6 * s + k].unwrap();
+                    assert!(
+                        (x[k] - reference).abs() <= 0.01 * reference_std,
+                        "draw {draw}, source {s}, parameter {k}: {} against {reference} ± {reference_std}",
+                        x[k]
+                    );
+                    assert!(
+                        (std[k] / reference_std - 1.0).abs() <= 1e-3,
+                        "draw {draw}, source {s}, parameter {k}: σ {} against {reference_std}",
+                        std[k]
+                    );
+                }
+            }
+        }
+    }
+
     /// Five lines over two sources of different depths and moments, the Earth's field
     /// drifting in the readings: started a few metres and 10 % off, the two-source fit is
     /// exact noise-free; with white, common-mode and attitude noise drawn (each sample's Σ
@@ -1443,6 +1583,11 @@ mod tests {
         assert!((chi2_over_dof - 1.0).abs() < 0.05, "χ²/ν {chi2_over_dof}");
     }
 
+    /// A window of 30 tilted samples with the Earth's field drifting, a real response and a
+    /// known offset, under the full noise model (white, common-mode, attitude): the fit from a
+    /// start metres off finds the source, B0 and Ḃ0 exactly on noise-free readings, and its
+    /// reported covariance is the Cramér–Rao bound F⁻¹, F = Σ JᵢᵀΣᵢ⁻¹Jᵢ with Jᵢ the central
+    /// differences of the simulated readings in the twelve parameters.
     #[test]
     fn window_fit_is_exact_noise_free_and_reports_the_cramer_rao_bound() {
         use crate::physics::noise::{NoiseModel, attitude_jacobian_at};
@@ -1697,7 +1842,7 @@ mod tests {
                 problem = problem.with_drift(&dt, Vec3::new(1e-10, -2e-10, 3e-11));
             }
             if whiten {
-                problem.whiten = Some(std::borrow::Cow::Borrowed(&factors));
+                problem.whitened_by(std::borrow::Cow::Borrowed(&factors));
             }
             let starts: Vec<Dipole> = all
                 .iter()

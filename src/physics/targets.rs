@@ -36,7 +36,12 @@ use super::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
 pub const WINDOW_DEPTHS: f64 = 3.0;
 
 /// A window holds at most this many samples (the nearest to its target are kept).
-pub const MAX_WINDOW_SAMPLES: usize = 4000;
+pub const MAX_WINDOW_SAMPLES: usize = 1500;
+
+/// A fit takes out of its window's readings every other target within this many of that
+/// target's depths of the window, at its last estimate (its field there can still be above the
+/// noise summed over the window's samples).
+pub const OTHERS_DEPTHS: f64 = 10.0;
 
 /// Searches after the first, on the readings with the targets found so far taken out.
 pub const MAX_ROUNDS: usize = 4;
@@ -230,13 +235,12 @@ struct Candidate {
 }
 
 impl Candidate {
-    /// Whether a change of `other` matters to this candidate's fit: their windows overlap.
-    /// (A group takes out of its readings every target within ten depths of its window, but
-    /// one that far moving by a tenth of its standard error changes them by far less than the
-    /// noise.)
+    /// Whether a change of `other` matters to this candidate's fit: `other` is within
+    /// [`OTHERS_DEPTHS`] of its depths of this one's window, where a fit takes it out of the
+    /// readings at its last estimate.
     fn reached_by(&self, other: &Candidate) -> bool {
         let d = horizontal(&self.source.position, &other.source.position);
-        let reach = WINDOW_DEPTHS * (self.depth + other.depth);
+        let reach = WINDOW_DEPTHS * self.depth + OTHERS_DEPTHS * other.depth;
         // A distance or depth that is not finite reaches everything.
         d <= reach || d.is_nan() || reach.is_nan()
     }
@@ -285,6 +289,10 @@ pub fn find_targets(
     let mut targets: Vec<Target> = Vec::new();
     let mut candidates = 0;
     let mut merged = 0;
+    // Where every search's candidates were found, and how deep; the targets (with their
+    // candidates' ids) the last search's residual was made without.
+    let mut peaks: Vec<(Vec3, f64)> = Vec::new();
+    let mut last: Vec<(usize, Target)> = Vec::new();
     for _ in 0..=MAX_ROUNDS {
         if !go_on() {
             return Err(PhysicsError::Stopped);
@@ -303,15 +311,18 @@ pub fn find_targets(
             &snr,
             detect,
         );
-        // A peak where a target already is: what is left of it, not a new one.
+        // A peak where a target already is: what is left of it, not a new one; nor one where
+        // an earlier search's candidate was (within a depth of it), which its fits judged.
         let fresh: Vec<Candidate> = fresh
             .into_iter()
             .filter(|c| {
-                found.iter().all(|f| {
-                    horizontal(&f.source.position, &c.source.position) > f.depth.max(c.depth)
-                })
+                let apart =
+                    |at: &Vec3, depth: f64| horizontal(at, &c.source.position) > depth.max(c.depth);
+                found.iter().all(|f| apart(&f.source.position, f.depth))
+                    && peaks.iter().all(|(at, depth)| apart(at, *depth))
             })
             .collect();
+        peaks.extend(fresh.iter().map(|c| (c.source.position, c.depth)));
         if fresh.is_empty() {
             break;
         }
@@ -411,7 +422,26 @@ pub fn find_targets(
                 break;
             }
         }
-        targets = found.iter().filter_map(|c| c.fit.clone()).collect();
+        let now: Vec<(usize, Target)> = found
+            .iter()
+            .filter_map(|c| c.fit.clone().map(|t| (c.id, t)))
+            .collect();
+        // The same targets as the last search took out, none moved by a tenth of its standard
+        // error: what is left is what that search saw, and its peaks have been judged.
+        let same = now.len() == last.len()
+            && now.iter().zip(&last).all(|((a, t), (b, u))| {
+                a == b
+                    && (0..3).all(|k| {
+                        u.fit.position_std[k].is_some_and(|s| {
+                            (t.fit.source.position[k] - u.fit.source.position[k]).abs() <= 0.1 * s
+                        })
+                    })
+            });
+        targets = now.iter().map(|(_, t)| t.clone()).collect();
+        if same {
+            break;
+        }
+        last = now;
         // Search what the fits leave: each target taken out where it reaches.
         residual_without(gradiometer, survey, &targets, floor, &mut residual);
     }
@@ -459,23 +489,17 @@ fn absorbed(fits: &[Target], snr: f64) -> Vec<usize> {
     gone
 }
 
-/// `readings` (T, sensor frame, at `pose`) less what `model`'s dipoles add to them; the
-/// readings as they are where the model cannot be evaluated (a sensor on a source).
+/// `readings` (T, sensor frame, at `pose`) less what `model`'s field (its dipoles: its
+/// background is zero) adds to them; the readings as they are where the model cannot be
+/// evaluated (a sensor on a source).
 fn without(
     gradiometer: &CrossGradiometer,
     model: &FieldModel,
     pose: &Pose,
     readings: &Readings,
 ) -> Readings {
-    let empty = FieldModel {
-        dipoles: Vec::new(),
-        background: Vec3::zeros(),
-    };
-    match (
-        gradiometer.readings(model, pose),
-        gradiometer.readings(&empty, pose),
-    ) {
-        (Ok(with), Ok(none)) => std::array::from_fn(|k| readings[k] - (with[k] - none[k])),
+    match gradiometer.field_readings(model, pose) {
+        Ok(added) => std::array::from_fn(|k| readings[k] - added[k]),
         _ => *readings,
     }
 }
@@ -586,13 +610,14 @@ fn window_of(grid: &Grid, c: &Candidate) -> Vec<usize> {
 }
 
 /// How far from a target its dipole still matters to a search, m: where the gradient it can
-/// give (‖∇B‖_F ≤ 15 · 10⁻⁷ |m| / r⁴, T/m) falls to a hundredth of the floor, and at least ten
-/// of its depths.
+/// give (‖∇B‖_F ≤ 15 · 10⁻⁷ |m| / r⁴, T/m) falls to a tenth of the floor (what it leaves
+/// beyond moves a sample's ratio A/F by at most 0.1, against a threshold of 3 or more), and at
+/// least its window ([`WINDOW_DEPTHS`] of its depths).
 fn reach_of(t: &Target, floor: f64) -> f64 {
     let m = t.fit.source.moment.norm();
-    let r = (15e-7 * m / (0.01 * floor)).powf(0.25);
+    let r = (15e-7 * m / (0.1 * floor)).powf(0.25);
     if r.is_finite() {
-        r.max(10.0 * t.depth_m.abs())
+        r.max(WINDOW_DEPTHS * t.depth_m.abs())
     } else {
         f64::INFINITY
     }
@@ -608,7 +633,7 @@ fn residual_without(
     residual: &mut [Readings],
 ) {
     let reaches: Vec<f64> = targets.iter().map(|t| reach_of(t, floor)).collect();
-    const RUN: usize = 2048;
+    const RUN: usize = 512;
     residual
         .par_chunks_mut(RUN)
         .enumerate()
@@ -837,8 +862,9 @@ fn fit_group(
         return Ok(Vec::new());
     }
     let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
-    // The other groups' targets that reach the window (ten of their depths beyond it, as
-    // far as [`reach_of`] takes a search), at their last estimate, taken out.
+    // The other groups' targets that reach the window ([`OTHERS_DEPTHS`] of their depths
+    // beyond it: a fit weighs every sample, a search only its peaks), at their last estimate,
+    // taken out.
     let reach = members
         .iter()
         .map(|&m| WINDOW_DEPTHS * found[m].depth)
@@ -849,7 +875,7 @@ fn fit_group(
             .filter(|&i| {
                 let near = members.iter().any(|&m| {
                     horizontal(&found[i].source.position, &found[m].source.position)
-                        <= reach + 10.0 * found[i].depth
+                        <= reach + OTHERS_DEPTHS * found[i].depth
                 });
                 near || !found[i].depth.is_finite()
             })
@@ -1112,6 +1138,19 @@ mod tests {
     }
 
     fn draw_survey(g: &CrossGradiometer, targets: &[Dipole], rng: &mut ChaCha8Rng) -> Drawn {
+        let lines: Vec<f64> = (0..7).map(|l| -15.0 + 5.0 * l as f64).collect();
+        let xs: Vec<f64> = (0..61).map(|i| -60.0 + 2.0 * i as f64).collect();
+        draw_survey_on(g, targets, &lines, &xs, rng)
+    }
+
+    /// A survey of lines along x at `lines` (y, m), samples at `xs` on each, one a second.
+    fn draw_survey_on(
+        g: &CrossGradiometer,
+        targets: &[Dipole],
+        lines: &[f64],
+        xs: &[f64],
+        rng: &mut ChaCha8Rng,
+    ) -> Drawn {
         let rate = Vec3::new(2e-11, -1e-11, 1e-11);
         let mut d = Drawn {
             poses: vec![],
@@ -1119,10 +1158,8 @@ mod tests {
             lines: vec![],
             times: vec![],
         };
-        for l in 0..7 {
-            let y = -15.0 + 5.0 * l as f64;
-            for i in 0..61 {
-                let x = -60.0 + 2.0 * i as f64;
+        for (l, &y) in lines.iter().enumerate() {
+            for &x in xs {
                 let t = d.poses.len() as f64;
                 let model = FieldModel {
                     dipoles: targets.to_vec(),
@@ -1201,6 +1238,61 @@ mod tests {
                 let f = near[0];
                 assert_eq!(f.status, TargetStatus::Ok, "draw {draw}: {brief:#?}");
                 assert!((f.depth_m + t.position.z).abs() < 1.0);
+                for (a, z2) in z2.iter_mut().enumerate() {
+                    let z =
+                        (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
+                    *z2 += z * z;
+                }
+                count += 1;
+            }
+        }
+        for (a, s) in z2.iter().enumerate() {
+            let rms = (s / count as f64).sqrt();
+            assert!((0.8..1.25).contains(&rms), "axis {a}: RMS {rms}");
+        }
+    }
+
+    /// A survey dense enough that every window is cut to its nearest [`MAX_WINDOW_SAMPLES`]
+    /// (lines 1 m apart, a sample every 0.2 m): two targets, 4 m and 7 m down, each found in
+    /// every one of 40 draws, and their position errors over the standard errors reported have
+    /// an RMS within 0.8–1.25 on every axis over the 80 targets.
+    #[test]
+    fn a_window_cut_to_its_nearest_samples_keeps_honest_positions() {
+        let g = real_instrument();
+        let truth = [
+            Dipole::new(Vec3::new(-18.0, -3.0, -4.0), Vec3::new(6.0, -4.0, -8.0)),
+            Dipole::new(Vec3::new(18.0, 2.0, -7.0), Vec3::new(-20.0, 15.0, 25.0)),
+        ];
+        let lines: Vec<f64> = (0..31).map(|l| -15.0 + l as f64).collect();
+        let xs: Vec<f64> = (0..301).map(|i| -30.0 + 0.2 * i as f64).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let mut z2 = [0.0; 3];
+        let mut count = 0;
+        for draw in 0..40 {
+            let d = draw_survey_on(&g, &truth, &lines, &xs, &mut rng);
+            let found = detect(&g, &d);
+            for t in &truth {
+                let near: Vec<&Target> = found
+                    .targets
+                    .iter()
+                    .filter(|f| (f.fit.source.position - t.position).norm() < 1.0)
+                    .collect();
+                assert_eq!(near.len(), 1, "draw {draw}: {t:?} in {:?}", found.targets);
+                let f = near[0];
+                assert_eq!(
+                    f.status,
+                    TargetStatus::Ok,
+                    "draw {draw}: {f:?} of {} candidates, {} merged: {:?}",
+                    found.candidates,
+                    found.merged,
+                    found
+                        .targets
+                        .iter()
+                        .map(|t| (t.fit.source.position, t.status, t.samples))
+                        .collect::<Vec<_>>()
+                );
+                // Its window was cut, and fitted alone.
+                assert_eq!(f.samples, MAX_WINDOW_SAMPLES, "draw {draw}: {f:?}");
                 for (a, z2) in z2.iter_mut().enumerate() {
                     let z =
                         (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();

@@ -206,11 +206,20 @@ impl Samples {
         self.poses.reserve(n);
         self.readings.reserve(n);
         self.lines.reserve(n);
+        // The line of the sample before, for a run of samples of one line (the usual order).
+        let mut last: Option<(Option<LineId>, usize)> = None;
         for i in 0..n {
             let (pose, readings) = batch.sample(i);
             let (line, time) = batch.line_and_time(i);
-            let next = self.ids.len();
-            let l = *self.ids.entry(line).or_insert(next);
+            let l = match &last {
+                Some((id, l)) if *id == line => *l,
+                _ => {
+                    let next = self.ids.len();
+                    let l = *self.ids.entry(line).or_insert(next);
+                    last = Some((line, l));
+                    l
+                }
+            };
             self.poses.push(pose);
             self.readings.push(readings);
             self.lines.push(l);
