@@ -271,3 +271,86 @@ fn retitled(mut e: JobError, title: &str) -> JobError {
     }
     e
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::{Pose, Vec3};
+
+    /// A target `depth` m below the sensors at (x, y), of moment (0, 0, `moment`).
+    fn target(x: f64, y: f64, depth: f64, moment: f64) -> Target {
+        serde_json::from_value(serde_json::json!({
+            "id": 0, "status": "ok",
+            "source_position_m": [x, y, -depth], "moment_am2": [0.0, 0.0, moment],
+            "depth_m": depth, "snr": 50.0, "model_snr": 50.0,
+            "diagnostics": {"chi2": 100.0, "dof": 100, "p_value": 0.5, "samples": 10,
+                            "lines": 1, "iterations": 3}
+        }))
+        .unwrap()
+    }
+
+    /// The stream's state with the instrument last at (x, 0).
+    fn at(x: f64) -> TargetsStream {
+        let mut s = TargetsStream::new();
+        s.samples.poses.push(Pose::new(Vec3::new(x, 0.0, 0.0), 0.0));
+        s
+    }
+
+    /// A search's list against what was sent: a target the instrument is past is sent with a
+    /// new id, one it is not yet past is held back; the same target (within half a depth) keeps
+    /// its id and is re-sent as revised only when its fit changed; a sent target the list no
+    /// longer holds is withdrawn by its id; the last answer sends every target.
+    #[test]
+    fn a_list_is_sent_once_revised_by_id_and_what_it_no_longer_holds_is_withdrawn() {
+        let mut s = at(100.0);
+        let mut update = Update::default();
+        // The instrument at x = 100: past a window of 3 × 5 m around x = 0 and x = 50, not
+        // around x = 95.
+        s.reconcile(
+            vec![
+                target(0.0, 0.0, 5.0, 10.0),
+                target(50.0, 0.0, 5.0, 20.0),
+                target(95.0, 0.0, 5.0, 30.0),
+            ],
+            false,
+            &mut update,
+        );
+        let ids: Vec<(u32, bool)> = update.targets.iter().map(|(t, r)| (t.id, *r)).collect();
+        assert_eq!(ids, vec![(1, false), (2, false)]);
+        assert!(update.withdrawn.is_empty());
+        // The next search: the first unchanged, the second moved 1 m (within half its depth)
+        // with another moment; only the second is sent again.
+        s.samples
+            .poses
+            .push(Pose::new(Vec3::new(101.0, 0.0, 0.0), 0.0));
+        let mut update = Update::default();
+        s.reconcile(
+            vec![target(0.0, 0.0, 5.0, 10.0), target(51.0, 0.0, 5.0, 25.0)],
+            false,
+            &mut update,
+        );
+        let sent: Vec<(u32, bool, f64)> = update
+            .targets
+            .iter()
+            .map(|(t, r)| (t.id, *r, t.source.moment_am2[2]))
+            .collect();
+        assert_eq!(sent, vec![(2, true, 25.0)]);
+        assert!(update.withdrawn.is_empty());
+        // A search that no longer holds the first (taken into another, say): withdrawn.
+        let mut update = Update::default();
+        s.reconcile(vec![target(51.0, 0.0, 5.0, 25.0)], false, &mut update);
+        assert!(update.targets.is_empty());
+        assert_eq!(update.withdrawn, vec![1]);
+        // The last answer: every target, the one sent before as revised with its id, the one
+        // never sent with the next id.
+        let mut update = Update::default();
+        s.reconcile(
+            vec![target(51.0, 0.0, 5.0, 25.0), target(95.0, 0.0, 5.0, 30.0)],
+            true,
+            &mut update,
+        );
+        let ids: Vec<(u32, bool)> = update.targets.iter().map(|(t, r)| (t.id, *r)).collect();
+        assert_eq!(ids, vec![(2, true), (3, false)]);
+        assert!(update.withdrawn.is_empty());
+    }
+}
