@@ -335,25 +335,18 @@ pub(crate) fn least_squares_normal<R: Residuals>(
     }
     // The last normal equations serve the standard errors where they are of x and the model
     // asks to settle; otherwise they are made again at x.
-    let normal = (settle.is_some() && a_at_x).then_some((&a, &r));
-    outcome_with(
-        model,
-        x,
-        jacobians,
-        converged,
-        sigma,
-        Errors::Normal,
-        normal,
-    )
+    let made = (settle.is_some() && a_at_x).then_some((&a, &r));
+    outcome(model, x, jacobians, converged, sigma, Errors::Normal(made))
 }
 
 /// How [`outcome`] makes the standard errors: from the SVD of the m × n Jacobian, or from the
 /// eigenvalues of the n × n JᵀJ (the normal equations' path: the same numbers while the
-/// scaled columns' condition number is below 10⁷, an n × n problem instead of an m × n one).
+/// scaled columns' condition number is below 10⁷, an n × n problem instead of an m × n one),
+/// with JᵀJ and the residuals at x when the caller has them (made again otherwise).
 #[derive(Clone, Copy)]
-enum Errors {
+enum Errors<'a> {
     Svd,
-    Normal,
+    Normal(Option<(&'a DMatrix<f64>, &'a DVector<f64>)>),
 }
 
 /// The outcome of a fit that ended at `x` after `iterations` Jacobians: its residual, σ (given,
@@ -364,27 +357,13 @@ fn outcome<R: Residuals>(
     iterations: usize,
     converged: bool,
     sigma: Option<f64>,
-    errors: Errors,
-) -> FitOutcome {
-    outcome_with(model, x, iterations, converged, sigma, errors, None)
-}
-
-/// [`outcome`], with the normal equations `a` (JᵀJ) and the residuals `r` at x when the
-/// caller has them (the normal path's last iteration).
-fn outcome_with<R: Residuals>(
-    model: &R,
-    x: DVector<f64>,
-    iterations: usize,
-    converged: bool,
-    sigma: Option<f64>,
-    errors: Errors,
-    normal: Option<(&DMatrix<f64>, &DVector<f64>)>,
+    errors: Errors<'_>,
 ) -> FitOutcome {
     let m = model.n_residuals();
     let n = model.n_params();
-    let r = match normal {
-        Some((_, r)) => r.clone(),
-        None => {
+    let r = match errors {
+        Errors::Normal(Some((_, r))) => r.clone(),
+        _ => {
             let mut r = DVector::zeros(m);
             model.residuals(&x, &mut r);
             r
@@ -415,7 +394,7 @@ fn outcome_with<R: Residuals>(
                 model.jacobian(&x, &mut jac);
                 standard_errors(&jac, s)
             }
-            Errors::Normal => match normal {
+            Errors::Normal(made) => match made {
                 Some((a, _)) => standard_errors_normal(a, s),
                 None => {
                     let mut a = DMatrix::zeros(n, n);
