@@ -1045,7 +1045,7 @@ pub struct SourceFit {
 pub const FIT_SOURCES_ITERATIONS: usize = 12;
 
 /// [`fit_sources`] ends where the Gauss–Newton step would move its parameters by less than a
-/// hundredth of their standard errors (gᵀ(JᵀΣ⁻¹J)⁻¹g ≤ 10⁻⁴, [`Residuals::settle`]).
+/// hundredth of their standard errors (gᵀ(JᵀΣ⁻¹J)⁻¹g ≤ 10⁻⁴, the fit's Newton decrement).
 pub const FIT_SOURCES_SETTLE: f64 = 1e-4;
 
 /// [`fit_window`] with several sources, their fields summed: the readings of samples from any
