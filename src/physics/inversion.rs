@@ -445,10 +445,6 @@ impl<'a> SourceProblem<'a> {
                 *j = w * *j;
             }
         }
-        let (jb, bb) = match self.background_blocks.get(i) {
-            Some(blocks) => *blocks,
-            None => self.background_block(i),
-        };
         let ri = r.fixed_rows::<12>(12 * i);
         for (t, j) in jst.iter_mut().zip(js.iter()) {
             *t = j.transpose();
@@ -460,6 +456,10 @@ impl<'a> SourceProblem<'a> {
             }
         }
         if self.fit_background {
+            let (jb, bb) = match self.background_blocks.get(i) {
+                Some(blocks) => *blocks,
+                None => self.background_block(i),
+            };
             let gb = jb.transpose() * ri;
             acc.a_bb += bb;
             acc.g_b += gb;
