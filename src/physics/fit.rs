@@ -34,11 +34,13 @@ pub(crate) trait Residuals {
     fn max_iterations(&self) -> usize {
         200
     }
-    /// [`least_squares_normal`] ends, converged, where the Gauss–Newton step would move the fit
-    /// by less than this: its Newton decrement gᵀ(JᵀJ)⁻¹g/σ² with g = Jᵀr and σ the one given
-    /// (in squared standard errors of the parameters: 10⁻⁴ is a hundredth of one), which the
-    /// damping does not shrink; the normal equations there give the standard errors. None (the
-    /// default): the relative tests alone.
+    /// [`least_squares_normal`] ends, converged, with one undamped Gauss–Newton step where that
+    /// step would move the fit by less than this: its Newton decrement gᵀ(JᵀJ)⁻¹g/σ² with
+    /// g = Jᵀr and σ the one given (in squared standard errors of the parameters: 1 is one),
+    /// which the damping does not shrink. What the step leaves is of the second
+    /// order in it; the normal equations it was made from give the standard errors (they
+    /// change by the step over the problem's scale of curvature). None (the default): the
+    /// relative tests alone.
     fn settle(&self) -> Option<f64> {
         None
     }
@@ -261,13 +263,24 @@ pub(crate) fn least_squares_normal<R: Residuals>(
         }
         a_at_x = true;
         // Settled: the Gauss–Newton step from here, δ = −A⁻¹g, would move the fit by
-        // gᵀA⁻¹g (its Newton decrement, whatever the damping) — below the model's settle.
+        // gᵀA⁻¹g (its Newton decrement, whatever the damping) — below the model's settle. That
+        // step is taken undamped and ends the fit where it lowers the cost: what is left after
+        // it is of the second order in it.
         if let Some(t) = settle
             && let Some(chol) = a.clone().cholesky()
-            && g.dot(&chol.solve(&g)) <= t
         {
-            converged = true;
-            break;
+            let step = -chol.solve(&g);
+            if -g.dot(&step) <= t {
+                let x_new = &x + &step;
+                model.residuals(&x_new, &mut r_new);
+                let cost_new = 0.5 * r_new.norm_squared();
+                if cost_new.is_finite() && cost_new <= cost {
+                    x = x_new;
+                    std::mem::swap(&mut r, &mut r_new);
+                    converged = true;
+                    break;
+                }
+            }
         }
         let d = a.diagonal().map(|v| v.max(f64::MIN_POSITIVE));
         let lam = *lambda.get_or_insert(1e-6);
@@ -333,8 +346,9 @@ pub(crate) fn least_squares_normal<R: Residuals>(
             }
         }
     }
-    // The last normal equations serve the standard errors where they are of x and the model
-    // asks to settle; otherwise they are made again at x.
+    // The last normal equations serve the standard errors where they are of x, or of the
+    // point one settling step before it, and the model asks to settle; otherwise they are
+    // made again at x. The residuals are x's.
     let made = (settle.is_some() && a_at_x).then_some((&a, &r));
     outcome(model, x, jacobians, converged, sigma, Errors::Normal(made))
 }

@@ -89,14 +89,14 @@ impl From<Option<f64>> for Weights<'_> {
 /// L⁻¹ (1/nT) of each sample's Σ = L Lᵀ (nT²): what whitens its twelve residuals (nT).
 /// `None` when a Σ is not positive definite.
 pub fn inverse_factors(noise: &[SampleCovariance]) -> Option<Vec<Mat12>> {
-    noise
-        .iter()
-        .map(|n| {
-            let dense = n.dense() * (NT * NT);
-            let l = nalgebra::Cholesky::new(dense)?.l();
-            l.solve_lower_triangular(&Mat12::identity())
-        })
-        .collect()
+    noise.iter().map(inverse_factor).collect()
+}
+
+/// L⁻¹ (1/nT) of one sample's Σ = L Lᵀ (nT²); `None` when Σ is not positive definite.
+pub fn inverse_factor(noise: &SampleCovariance) -> Option<Mat12> {
+    let dense = noise.dense() * (NT * NT);
+    let l = nalgebra::Cholesky::new(dense)?.l();
+    l.solve_lower_triangular(&Mat12::identity())
 }
 
 /// [`inverse_factors`] as the blocks of a [`Whitened`](super::fit::Whitened) problem.
@@ -147,8 +147,8 @@ pub(crate) struct SourceProblem<'a> {
     sources: usize,
     /// The most Jacobians the normal equations' path makes.
     max_iterations: usize,
-    /// A Gauss–Newton step smaller than this (squared standard errors) ends the normal
-    /// equations' path ([`Residuals::settle`]).
+    /// A Gauss–Newton step smaller than this (squared standard errors), taken, ends the
+    /// normal equations' path ([`Residuals::settle`]).
     settle: Option<f64>,
 }
 
@@ -1044,9 +1044,11 @@ pub struct SourceFit {
 /// and its caller fits again from there or takes the weak source out.
 pub const FIT_SOURCES_ITERATIONS: usize = 12;
 
-/// [`fit_sources`] ends where the Gauss–Newton step would move its parameters by less than a
-/// hundredth of their standard errors (gᵀ(JᵀΣ⁻¹J)⁻¹g ≤ 10⁻⁴, the fit's Newton decrement).
-pub const FIT_SOURCES_SETTLE: f64 = 1e-4;
+/// [`fit_sources`] ends with one Gauss–Newton step once that step would move its parameters by
+/// less than their standard errors (gᵀ(JᵀΣ⁻¹J)⁻¹g ≤ 1, the fit's Newton decrement): what it
+/// leaves is of the second order in that step (a thousandth of a standard error in
+/// `a_settled_fit_is_the_converged_fit`).
+pub const FIT_SOURCES_SETTLE: f64 = 1.0;
 
 /// [`fit_window`] with several sources, their fields summed: the readings of samples from any
 /// lines at `poses` (`times[i]` relative to the reference time), a dipole started from each
@@ -1378,8 +1380,8 @@ mod tests {
         }
     }
 
-    /// A fit that ends where it has settled ([`FIT_SOURCES_SETTLE`], its standard errors from
-    /// the normal equations there) against the same problem solved to the
+    /// A fit that ends where it has settled ([`FIT_SOURCES_SETTLE`]: one Gauss–Newton step, its
+    /// standard errors from the normal equations the step was made from) against the same problem solved to the
     /// relative tests alone, with its standard errors made afresh at the end: over 20 noise
     /// draws of two sources with the Earth's field drifting and every noise, every parameter
     /// within a hundredth of its standard error and every standard error within 0.1 %.

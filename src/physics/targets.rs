@@ -23,11 +23,13 @@
 //! out of the readings before the search runs again on what is left, until no peak remains.
 
 use rayon::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use super::dipole::Dipole;
 use super::euler::FirstOrderCorrection;
-use super::inversion::{SourceFit, Weights, fit_sources};
-use super::noise::{NoiseModel, SampleCovariance, chi2_p_value, covariance_from_readings};
+use super::inversion::{SourceFit, Weights, fit_sources, inverse_factor};
+use super::noise::{Mat12, NoiseModel, chi2_p_value, covariance_from_readings};
 use super::uncertainty::ReadingImages;
 use super::window::{Drift, euler_window};
 use super::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
@@ -229,9 +231,61 @@ struct Candidate {
     snr: f64,
     fit: Option<Target>,
     dirty: bool,
-    /// Its number in the search, and those of the group of its last fit.
+    /// Its number in the search.
     id: usize,
-    group: Vec<usize>,
+    /// What the last fit of its group leaves to fit again from.
+    group: Option<Arc<GroupState>>,
+}
+
+/// What a group's fit leaves its members: the members' ids, the background found, and the
+/// window's samples with their whitening (L⁻¹ of each Σ, 1/nT; kept while the job's
+/// [`WHITENING_KEPT`] allows), for the group's next fit.
+#[derive(Debug)]
+struct GroupState {
+    ids: Vec<usize>,
+    level: Level,
+    window: Option<KeptWindow>,
+}
+
+/// A window's samples (sorted) and their whitening, counted in the job's `kept` samples while
+/// it lives.
+#[derive(Debug)]
+struct KeptWindow {
+    idx: Vec<usize>,
+    factors: Vec<Mat12>,
+    kept: Arc<AtomicUsize>,
+}
+
+impl KeptWindow {
+    /// The window kept, if the job's kept samples stay within [`WHITENING_KEPT`] with it.
+    fn new(idx: Vec<usize>, factors: Vec<Mat12>, kept: &Arc<AtomicUsize>) -> Option<Self> {
+        let n = idx.len();
+        let room = kept
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |k| {
+                (k + n <= WHITENING_KEPT).then_some(k + n)
+            })
+            .is_ok();
+        room.then(|| Self {
+            idx,
+            factors,
+            kept: kept.clone(),
+        })
+    }
+}
+
+impl Drop for KeptWindow {
+    fn drop(&mut self) {
+        self.kept.fetch_sub(self.idx.len(), Ordering::Relaxed);
+    }
+}
+
+/// A window's background as its fit found it: B0 (T, world) at `time` (the survey's clock,
+/// s; 0 without times) and its drift Ḃ0 (T/s; zero without times).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Level {
+    b0: Vec3,
+    drift: Vec3,
+    time: f64,
 }
 
 impl Candidate {
@@ -284,6 +338,8 @@ pub fn find_targets(
     // term), made when a window needs it.
     let full = noise.sigma_common > 0.0 || noise.attitude_sigma > 0.0;
     let grid = Grid::new(survey.poses);
+    // Window samples whose whitening the candidates' groups keep.
+    let kept = Arc::new(AtomicUsize::new(0));
     let mut residual: Vec<Readings> = survey.readings.to_vec();
     let mut found: Vec<Candidate> = Vec::new();
     let mut targets: Vec<Target> = Vec::new();
@@ -339,16 +395,13 @@ pub fn find_targets(
             let dropped: Vec<Candidate> = found.split_off(detect.max_targets);
             dirty_near(&mut found, &dropped);
         }
-        let weights = |idx: &[usize]| -> Result<Option<Vec<SampleCovariance>>, PhysicsError> {
-            if !full {
-                return Ok(None);
-            }
-            idx.iter()
-                .map(|&i| covariance_from_readings(gradiometer, &survey.readings[i], noise))
-                .collect::<Option<Vec<_>>>()
-                .map(Some)
+        let make = |i: usize| -> Result<Mat12, PhysicsError> {
+            covariance_from_readings(gradiometer, &survey.readings[i], noise)
+                .as_ref()
+                .and_then(inverse_factor)
                 .ok_or(PhysicsError::InvalidSigma(noise.sigma))
         };
+        let weights: Option<&SampleWhitening<'_>> = full.then_some(&make);
         // Fit the groups that have a dirty member, then again from those fits until they
         // settle: a group's window sees the other groups' targets, taken out of its readings at
         // their last fit, so a fit that moves (by more than a tenth of a standard error) makes
@@ -369,12 +422,13 @@ pub fn find_targets(
                 noise,
                 floor,
                 detect,
-                &weights,
+                weights,
+                &kept,
             )?;
             let mut changed: Vec<Candidate> = Vec::new();
             let mut kept: Vec<Candidate> = Vec::with_capacity(found.len());
             for (mut c, t) in found.into_iter().zip(fitted) {
-                let Some((t, ids)) = t else {
+                let Some((t, group)) = t else {
                     changed.push(c);
                     continue;
                 };
@@ -392,7 +446,7 @@ pub fn find_targets(
                 c.source = t.fit.source;
                 c.depth = depth;
                 c.fit = Some(t);
-                c.group = ids;
+                c.group = Some(group);
                 c.dirty = window_moved;
                 if moved {
                     changed.push(c.clone());
@@ -533,8 +587,8 @@ fn line_candidates(
     snr: &[f64],
     detect: &Detect,
 ) -> Vec<Candidate> {
-    let mut located = Vec::new();
-    for members in lines {
+    let line = |members: &Vec<usize>| {
+        let mut located = Vec::new();
         let line_snr: Vec<f64> = members.iter().map(|&i| snr[i]).collect();
         let prominence = (0.5 * detect.snr).max(3.0);
         for peak in line_peaks(&line_snr, detect.snr, prominence) {
@@ -577,10 +631,12 @@ fn line_candidates(
                 fit: None,
                 dirty: true,
                 id: 0,
-                group: Vec::new(),
+                group: None,
             });
         }
-    }
+        located
+    };
+    let mut located: Vec<Candidate> = lines.par_iter().flat_map_iter(line).collect();
     // The strongest first; a weaker one within a depth of a kept one is the same target
     // (Euler from a line off to the side of a source places it to a fraction of its depth).
     located.sort_by(|a, b| b.snr.total_cmp(&a.snr));
@@ -633,7 +689,8 @@ fn residual_without(
     residual: &mut [Readings],
 ) {
     let reaches: Vec<f64> = targets.iter().map(|t| reach_of(t, floor)).collect();
-    const RUN: usize = 512;
+    // Runs short enough (6.4 m at 0.1 m sampling) that few samples beyond a reach are taken.
+    const RUN: usize = 64;
     residual
         .par_chunks_mut(RUN)
         .enumerate()
@@ -674,19 +731,25 @@ fn residual_without(
         });
 }
 
-/// A candidate's target and the ids of the group it was fitted in.
-type GroupFit = (Target, Vec<usize>);
-/// A group's fits: each member's index and target.
-type MemberFits = Vec<(usize, Target)>;
+/// A candidate's target, the ids of the group it was fitted in and that group's background.
+type GroupFit = (Target, Arc<GroupState>);
+/// A group's fits: each member's index and target, and the background found.
+type MemberFits = (Vec<(usize, Target)>, Option<Arc<GroupState>>);
 
-/// A window's Σ, one per sample (none: σ alone), or why it cannot be made.
-type WindowWeights<'a> =
-    dyn Fn(&[usize]) -> Result<Option<Vec<SampleCovariance>>, PhysicsError> + Sync + 'a;
+/// A sample's whitening, L⁻¹ of its Σ (1/nT), or why it cannot be made.
+type SampleWhitening<'a> = dyn Fn(usize) -> Result<Mat12, PhysicsError> + Sync + 'a;
+
+/// The most window samples whose whitening a job keeps for its later fits (1,152 bytes
+/// each: 150 MB); past that, a window's whitening is made for each fit.
+const WHITENING_KEPT: usize = 1 << 17;
 
 /// The survey's sample centres in square cells, for the samples near a point.
 struct Grid {
     cell: f64,
-    cells: std::collections::HashMap<(i64, i64), Vec<usize>>,
+    /// Each cell's samples: a range of `order`.
+    cells: std::collections::HashMap<(i64, i64), std::ops::Range<usize>>,
+    /// The samples' indices by cell.
+    order: Vec<usize>,
     centres: Vec<Vec3>,
 }
 
@@ -706,14 +769,54 @@ impl Grid {
         } else {
             1.0
         };
-        let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> =
+        // The samples by cell (in their order within one), each cell a range of them: a
+        // counting sort, one look-up a run of samples in the same cell (a line's consecutive
+        // samples mostly are).
+        let mut id_of: std::collections::HashMap<(i64, i64), usize> =
             std::collections::HashMap::new();
-        for (i, c) in centres.iter().enumerate() {
-            cells.entry(Self::key(cell, c)).or_default().push(i);
+        let mut counts: Vec<usize> = Vec::new();
+        let mut last: Option<((i64, i64), usize)> = None;
+        let cell_of: Vec<usize> = centres
+            .iter()
+            .map(|c| {
+                let key = Self::key(cell, c);
+                let id = match last {
+                    Some((k, id)) if k == key => id,
+                    _ => {
+                        let next = counts.len();
+                        let id = *id_of.entry(key).or_insert(next);
+                        if id == next {
+                            counts.push(0);
+                        }
+                        last = Some((key, id));
+                        id
+                    }
+                };
+                counts[id] += 1;
+                id
+            })
+            .collect();
+        let mut starts = Vec::with_capacity(counts.len() + 1);
+        let mut total = 0;
+        starts.push(0);
+        for c in &counts {
+            total += c;
+            starts.push(total);
         }
+        let mut fill = starts.clone();
+        let mut order = vec![0; cell_of.len()];
+        for (i, &id) in cell_of.iter().enumerate() {
+            order[fill[id]] = i;
+            fill[id] += 1;
+        }
+        let cells = id_of
+            .into_iter()
+            .map(|(key, id)| (key, starts[id]..starts[id + 1]))
+            .collect();
         Self {
             cell,
             cells,
+            order,
             centres,
         }
     }
@@ -733,7 +836,7 @@ impl Grid {
         // A reach of more cells than the grid holds: every cell, once.
         let span = |a: i64, b: i64| b.saturating_sub(a).saturating_add(1);
         if span(x0, x1).saturating_mul(span(y0, y1)) as f64 > self.cells.len() as f64 {
-            for members in self.cells.values() {
+            for members in self.order.chunks(1 << 12) {
                 self.push_near(members, at, reach, &mut out);
             }
             return out;
@@ -741,7 +844,7 @@ impl Grid {
         for x in x0..=x1 {
             for y in y0..=y1 {
                 if let Some(members) = self.cells.get(&(x, y)) {
-                    self.push_near(members, at, reach, &mut out);
+                    self.push_near(&self.order[members.clone()], at, reach, &mut out);
                 }
             }
         }
@@ -772,7 +875,8 @@ fn fit_groups(
     noise: &NoiseModel,
     floor: f64,
     detect: &Detect,
-    weights: &WindowWeights<'_>,
+    weights: Option<&SampleWhitening<'_>>,
+    kept: &Arc<AtomicUsize>,
 ) -> Result<Vec<Option<GroupFit>>, PhysicsError> {
     // Union–find over overlapping windows (two windows overlap when their reaches do).
     let mut group: Vec<usize> = (0..found.len()).collect();
@@ -798,23 +902,30 @@ fn fit_groups(
         groups[r].push(i);
     }
     groups.retain(|g| !g.is_empty());
-    let fitted: Vec<(Vec<usize>, MemberFits)> = groups
+    // The costliest first (a fit of n sources costs about n³ of one: n windows, n² blocks),
+    // one group a task, so that no large fit is left to run alone at the end.
+    groups.sort_by_key(|g| {
+        let dirty = g.iter().any(|&m| found[m].dirty || found[m].fit.is_none());
+        std::cmp::Reverse((dirty, g.len()))
+    });
+    let fitted: Vec<MemberFits> = groups
         .par_iter()
+        .with_max_len(1)
         .map(|members| {
             // A group with nothing new in or around it keeps its fits.
             let mut ids: Vec<usize> = members.iter().map(|&m| found[m].id).collect();
             ids.sort_unstable();
             if members
                 .iter()
-                .all(|&m| !found[m].dirty && found[m].group == ids)
+                .all(|&m| !found[m].dirty && found[m].group.as_ref().is_some_and(|g| g.ids == ids))
                 && let Some(fits) = members
                     .iter()
                     .map(|&m| found[m].fit.clone().map(|t| (m, t)))
                     .collect::<Option<Vec<_>>>()
             {
-                return Ok((ids, fits));
+                return Ok((fits, found[members[0]].group.clone()));
             }
-            let fits = fit_group(
+            fit_group(
                 gradiometer,
                 survey,
                 grid,
@@ -824,22 +935,26 @@ fn fit_groups(
                 floor,
                 detect,
                 weights,
-            )?;
-            Ok((ids, fits))
+                ids,
+                kept,
+            )
         })
         .collect::<Result<_, PhysicsError>>()?;
     let mut out: Vec<Option<GroupFit>> = vec![None; found.len()];
-    for (ids, fits) in fitted {
+    for (fits, group) in fitted {
+        let Some(group) = group else { continue };
         for (m, t) in fits {
-            out[m] = Some((t, ids.clone()));
+            out[m] = Some((t, group.clone()));
         }
     }
     Ok(out)
 }
 
 /// The fit of one group of candidates (`members` of `found`) over their windows' samples,
-/// the other candidates that reach the windows taken out at their last estimate: each member's
-/// target, none when the fit could not be made (its start degenerate, a sensor on a source).
+/// the other candidates that reach the windows taken out at their last estimate, started from
+/// the members' last fits (the background from the first's that has one): each member's
+/// target and the background found, none when the fit could not be made (its start
+/// degenerate, a sensor on a source).
 #[allow(clippy::too_many_arguments)]
 fn fit_group(
     gradiometer: &CrossGradiometer,
@@ -850,8 +965,10 @@ fn fit_group(
     noise: &NoiseModel,
     floor: f64,
     detect: &Detect,
-    weights: &WindowWeights<'_>,
-) -> Result<Vec<(usize, Target)>, PhysicsError> {
+    weights: Option<&SampleWhitening<'_>>,
+    ids: Vec<usize>,
+    kept: &Arc<AtomicUsize>,
+) -> Result<MemberFits, PhysicsError> {
     let mut idx: Vec<usize> = members
         .iter()
         .flat_map(|&m| window_of(grid, &found[m]))
@@ -859,7 +976,7 @@ fn fit_group(
     idx.sort_unstable();
     idx.dedup();
     if idx.is_empty() {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     }
     let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
     // The other groups' targets that reach the window ([`OTHERS_DEPTHS`] of their depths
@@ -894,22 +1011,42 @@ fn fit_group(
         })
         .collect();
     // Times about the window's mean, so that B0 is the window's middle level.
-    let (times, drift) = match survey.times {
-        Some(t) => {
-            let mean = idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64;
-            (
-                idx.iter().map(|&i| t[i] - mean).collect(),
-                Some(Vec3::zeros()),
-            )
-        }
-        None => (vec![0.0; idx.len()], None),
+    let mean = survey.times.map_or(0.0, |t| {
+        idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64
+    });
+    let times: Vec<f64> = match survey.times {
+        Some(t) => idx.iter().map(|&i| t[i] - mean).collect(),
+        None => vec![0.0; idx.len()],
     };
     let starts: Vec<Dipole> = members.iter().map(|&m| found[m].source).collect();
-    // The background's start: the window's mean centre field less the sources' there.
-    let background = start_background(gradiometer, &poses, &readings, &starts);
-    let cov = weights(&idx)?;
-    let w = match &cov {
-        Some(c) => Weights::Noise(c),
+    // The background's start: a member's last fit's, at this window's middle time; or the
+    // window's mean centre field less the sources' there, not drifting.
+    let last = |m: &usize| found[*m].group.as_ref();
+    let (background, drift) = match members.iter().find_map(|m| last(m).map(|g| g.level)) {
+        Some(l) => (l.b0 + l.drift * (mean - l.time), l.drift),
+        None => (
+            start_background(gradiometer, &poses, &readings, &starts),
+            Vec3::zeros(),
+        ),
+    };
+    let drift = survey.times.map(|_| drift);
+    // The window's whitening: each sample's from a member's last fit whose window held it,
+    // made otherwise.
+    let white = match weights {
+        Some(make) => {
+            let before = members
+                .iter()
+                .filter_map(last)
+                .find_map(|g| g.window.as_ref());
+            Some(whitening_of(&idx, before, make)?)
+        }
+        None => None,
+    };
+    let w = match &white {
+        Some(factors) => Weights::Whitened {
+            factors,
+            sigma: noise.sigma,
+        },
         None => Weights::Sigma(Some(noise.sigma)),
     };
     let Ok((shared, sources)) = fit_sources(
@@ -922,8 +1059,15 @@ fn fit_group(
         drift,
         w,
     ) else {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     };
+    let level = Level {
+        b0: shared.background,
+        drift: shared.drift.unwrap_or_else(Vec3::zeros),
+        time: mean,
+    };
+    // Kept for the next fit while the job's budget holds it.
+    let window = white.and_then(|w| KeptWindow::new(idx.clone(), w, kept));
     let chi2 = shared.chi2.unwrap_or(f64::NAN);
     let p_value = chi2_p_value(chi2, shared.dof);
     let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
@@ -967,7 +1111,29 @@ fn fit_group(
             },
         ));
     }
-    Ok(out)
+    Ok((out, Some(Arc::new(GroupState { ids, level, window }))))
+}
+
+/// The whitening of window samples `idx` (sorted): each sample's from `before` (a window,
+/// sorted, and its whitening) where that holds it, made by `make` otherwise.
+fn whitening_of(
+    idx: &[usize],
+    before: Option<&KeptWindow>,
+    make: &SampleWhitening<'_>,
+) -> Result<Vec<Mat12>, PhysicsError> {
+    let (at, old): (&[usize], &[Mat12]) = before.map_or((&[], &[]), |k| (&k.idx, &k.factors));
+    let mut j = 0;
+    idx.iter()
+        .map(|&i| {
+            while j < at.len() && at[j] < i {
+                j += 1;
+            }
+            match at.get(j) {
+                Some(&a) if a == i => Ok(old[j]),
+                _ => make(i),
+            }
+        })
+        .collect()
 }
 
 /// A start for the background (T, world): the mean over `poses` of the world centre field the
@@ -1102,6 +1268,52 @@ mod tests {
         let a = amplitude(&g, &correction, &r).unwrap();
         let exact = model.gradient(&pose.centre).norm();
         assert!((a / exact - 1.0).abs() < 0.01, "{a} vs {exact}");
+    }
+
+    /// A window's whitening from the last one's: the samples both hold take the last one's
+    /// (marked matrices), the others are made (each the identity times its index); a window is
+    /// kept only while the job's count stays within the budget, and gives its samples back
+    /// when it goes.
+    #[test]
+    fn a_window_takes_its_whitening_from_the_last_where_that_holds_the_sample() {
+        let kept = Arc::new(AtomicUsize::new(0));
+        let marked = |i: usize| Mat12::from_element(-(i as f64));
+        let before = KeptWindow::new(
+            vec![1, 3, 5, 8],
+            vec![1, 3, 5, 8].into_iter().map(marked).collect(),
+            &kept,
+        )
+        .unwrap();
+        assert_eq!(kept.load(Ordering::Relaxed), 4);
+        let made = |i: usize| -> Result<Mat12, PhysicsError> { Ok(Mat12::identity() * i as f64) };
+        let idx = [0, 1, 2, 3, 6, 8, 9];
+        let white = whitening_of(&idx, Some(&before), &made).unwrap();
+        for (&i, w) in idx.iter().zip(&white) {
+            let expected = if [1, 3, 8].contains(&i) {
+                marked(i)
+            } else {
+                Mat12::identity() * i as f64
+            };
+            assert_eq!(*w, expected, "sample {i}");
+        }
+        let fresh = whitening_of(&idx, None, &made).unwrap();
+        assert!(
+            idx.iter()
+                .zip(&fresh)
+                .all(|(&i, w)| *w == Mat12::identity() * i as f64)
+        );
+        let failing = |_: usize| -> Result<Mat12, PhysicsError> { Err(PhysicsError::NoSamples) };
+        assert!(whitening_of(&[1, 3], Some(&before), &failing).is_ok());
+        assert!(whitening_of(&[1, 2], Some(&before), &failing).is_err());
+        let too_many = vec![0; WHITENING_KEPT - 3];
+        let refused = KeptWindow::new(too_many, Vec::new(), &kept);
+        assert!(refused.is_none());
+        assert_eq!(kept.load(Ordering::Relaxed), 4);
+        drop(before);
+        assert_eq!(kept.load(Ordering::Relaxed), 0);
+        let now = KeptWindow::new(vec![0; WHITENING_KEPT - 3], Vec::new(), &kept);
+        assert!(now.is_some());
+        assert_eq!(kept.load(Ordering::Relaxed), WHITENING_KEPT - 3);
     }
 
     /// Peaks by hand: a plateau stands once, a bump on a higher one's flank is not a peak of
