@@ -979,23 +979,13 @@ fn fit_group(
         return Ok((Vec::new(), None));
     }
     let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
-    // The other groups' targets that reach the window ([`OTHERS_DEPTHS`] of their depths
-    // beyond it: a fit weighs every sample, a search only its peaks), at their last estimate,
-    // taken out.
-    let reach = members
-        .iter()
-        .map(|&m| WINDOW_DEPTHS * found[m].depth)
-        .fold(0.0, f64::max);
+    // The other groups' targets that reach a member's window ([`OTHERS_DEPTHS`] of their
+    // depths beyond it: a fit weighs every sample, a search only its peaks), at their last
+    // estimate, taken out: those whose change makes the group dirty ([`Candidate::reached_by`]).
     let others = FieldModel {
         dipoles: (0..found.len())
             .filter(|i| !members.contains(i))
-            .filter(|&i| {
-                let near = members.iter().any(|&m| {
-                    horizontal(&found[i].source.position, &found[m].source.position)
-                        <= reach + OTHERS_DEPTHS * found[i].depth
-                });
-                near || !found[i].depth.is_finite()
-            })
+            .filter(|&i| members.iter().any(|&m| found[m].reached_by(&found[i])))
             .map(|i| found[i].source)
             .collect(),
         background: Vec3::zeros(),
