@@ -863,9 +863,10 @@ impl Grid {
 
 /// Fit every group of candidates whose windows overlap, the groups in parallel (a group whose
 /// members are clean and together as at their last fit keeps its fits): one target per
-/// candidate with its group's ids, in the candidates' order (`None` where its group's fit
-/// could not be made);
-/// `floor` the amplitude's, T/m. `weights` gives a window's Σ (none: σ alone).
+/// candidate with what its group's fit leaves (`GroupState`), in the candidates' order
+/// (`None` where its group's fit could not be made); `floor` the amplitude's, T/m. `weights`
+/// makes a sample's whitening (none: σ alone); `kept` counts the window samples whose
+/// whitening the groups keep.
 #[allow(clippy::too_many_arguments)]
 fn fit_groups(
     gradiometer: &CrossGradiometer,
