@@ -331,7 +331,11 @@ impl CrossGradiometer {
 
     /// World positions of the four sensors at `pose`: c + R(s_k + δ_k), m.
     pub fn sensor_world_positions(&self, pose: &Pose) -> [Vec3; 4] {
-        let r = pose.rotation();
+        self.sensor_positions_rotated(pose, &pose.rotation())
+    }
+
+    /// [`Self::sensor_world_positions`] with the pose's rotation R already made.
+    pub(crate) fn sensor_positions_rotated(&self, pose: &Pose, r: &Mat3) -> [Vec3; 4] {
         std::array::from_fn(|k| pose.centre + r * self.sensor_position(k))
     }
 
@@ -361,7 +365,7 @@ impl CrossGradiometer {
     ) -> Result<Readings, PhysicsError> {
         pose.check()?;
         let rot = pose.rotation();
-        let positions = self.sensor_world_positions(pose);
+        let positions = self.sensor_positions_rotated(pose, &rot);
         let mut out = [Vec3::zeros(); 4];
         for (k, p) in positions.iter().enumerate() {
             let distance = model.nearest_source_distance(p);

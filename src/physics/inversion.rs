@@ -171,7 +171,7 @@ impl<'a> SourceProblem<'a> {
                         Some(resp) => std::array::from_fn(|k| resp.gain(k) * rt),
                         None => [rt; 4],
                     },
-                    sensors: gradiometer.sensor_world_positions(p),
+                    sensors: gradiometer.sensor_positions_rotated(p, &rot),
                     arm1: rot.column(0).into(),
                 }
             })

@@ -92,7 +92,7 @@ pub fn attitude_jacobian_at(
 ) -> Result<AttitudeJacobian, PhysicsError> {
     pose.check()?;
     let r = pose.rotation();
-    let world = gradiometer.sensor_world_positions(pose);
+    let world = gradiometer.sensor_positions_rotated(pose, &r);
     let fields = world.map(|p| r.transpose() * model.field(&p));
     let gradients = world.map(|p| r.transpose() * model.gradient(&p) * r);
     let sensors: [Vec3; 4] = std::array::from_fn(|k| gradiometer.sensor_position(k));
