@@ -31,6 +31,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
 
+use super::NT_PER_T;
 use super::fit::{Residuals, least_squares_weighted, t_scale};
 use super::inversion::whitening_blocks;
 use super::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
@@ -218,7 +219,7 @@ impl Residuals for KnownField<'_> {
             for (k, y) in r.iter().enumerate() {
                 let (c, b) = Self::unpack(x, k);
                 out.fixed_rows_mut::<3>(12 * i + 3 * k)
-                    .copy_from(&(c * v + b - y * NT));
+                    .copy_from(&(c * v + b - y * NT_PER_T));
             }
         }
     }
@@ -270,7 +271,7 @@ pub fn calibrate_array_known_field_under(
             "the noise model's Σ is not positive definite",
         ))?;
     let problem = KnownField {
-        fields: fields.iter().map(|v| v * NT).collect(),
+        fields: fields.iter().map(|v| v * NT_PER_T).collect(),
         readings,
     };
     let mut x0 = DVector::zeros(48);
@@ -279,7 +280,7 @@ pub fn calibrate_array_known_field_under(
             for j in 0..3 {
                 x0[12 * k + 3 * a + j] = plain.gains[k][(a, j)];
             }
-            x0[12 * k + 9 + a] = plain.biases[k][a] * NT;
+            x0[12 * k + 9 + a] = plain.biases[k][a] * NT_PER_T;
         }
     }
     let (out, chi2) = least_squares_weighted(&problem, x0, Some(&factors));
@@ -293,19 +294,16 @@ pub fn calibrate_array_known_field_under(
     Ok(ArrayCalibration {
         gains: std::array::from_fn(|k| KnownField::unpack(&out.x, k).0),
         gains_std: std::array::from_fn(|k| Mat3::from_fn(|a, j| s(12 * k + 3 * a + j))),
-        biases: std::array::from_fn(|k| KnownField::unpack(&out.x, k).1 / NT),
+        biases: std::array::from_fn(|k| KnownField::unpack(&out.x, k).1 / NT_PER_T),
         biases_std: std::array::from_fn(|k| {
-            Vec3::new(s(12 * k + 9), s(12 * k + 10), s(12 * k + 11)) / NT
+            Vec3::new(s(12 * k + 9), s(12 * k + 10), s(12 * k + 11)) / NT_PER_T
         }),
-        residual_rms: out.residual_rms / NT,
+        residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
         chi2: chi2.map(|c| (c, dof)),
     })
 }
-
-/// T → nT: the magnitude fit's residuals and biases are in nT, of order one.
-const NT: f64 = 1e9;
 
 /// The magnitude fit's unknowns: C_1's upper triangle (6), C_2..C_4 (27), b_1..b_4 (12, nT), two
 /// angles per attitude (v_i = |F| P_i (cos α cos β, sin α cos β, sin β), P_i a rotation taking x̂
@@ -367,7 +365,7 @@ impl Residuals for Magnitude<'_> {
         for (i, r) in self.readings.iter().enumerate() {
             let (v, _, _) = self.field(x, i);
             for k in 0..4 {
-                let d = gains[k] * v + Self::bias(x, k) - r[k] * NT;
+                let d = gains[k] * v + Self::bias(x, k) - r[k] * NT_PER_T;
                 out.fixed_rows_mut::<3>(12 * i + 3 * k).copy_from(&d);
             }
         }
@@ -520,17 +518,20 @@ pub fn calibrate_array_magnitude_under(
     {
         return Err(ArrayError::NonFinite);
     }
-    let m = magnitude * NT;
+    let m = magnitude * NT_PER_T;
     let mut factors = [(Mat3::identity(), Vec3::zeros()); 4];
     for (k, f) in factors.iter_mut().enumerate() {
-        let pts: Vec<Vec3> = readings.iter().map(|r| r[k] * NT).collect();
+        let pts: Vec<Vec3> = readings.iter().map(|r| r[k] * NT_PER_T).collect();
         *f = ellipsoid(&pts, m).ok_or(ArrayError::Flat { sensor: k + 1 })?;
     }
     // What each sensor saw, up to its own rotation; turn sensors 2–4 onto sensor 1.
     let seen = |k: usize| -> Vec<Vec3> {
         let (u, b) = factors[k];
         let inv = u.try_inverse().unwrap_or_else(Mat3::identity);
-        readings.iter().map(|r| inv * (r[k] * NT - b)).collect()
+        readings
+            .iter()
+            .map(|r| inv * (r[k] * NT_PER_T - b))
+            .collect()
     };
     let w1 = seen(0);
     let mut gains = [factors[0].0; 4];
@@ -602,11 +603,11 @@ pub fn calibrate_array_magnitude_under(
     Ok(ArrayCalibration {
         gains,
         gains_std,
-        biases: std::array::from_fn(|k| Magnitude::bias(x, k) / NT),
+        biases: std::array::from_fn(|k| Magnitude::bias(x, k) / NT_PER_T),
         biases_std: std::array::from_fn(|k| {
-            Vec3::new(s(33 + 3 * k), s(34 + 3 * k), s(35 + 3 * k)) / NT
+            Vec3::new(s(33 + 3 * k), s(34 + 3 * k), s(35 + 3 * k)) / NT_PER_T
         }),
-        residual_rms: out.residual_rms / NT,
+        residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
         chi2: chi2.map(|c| (c, dof)),

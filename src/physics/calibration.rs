@@ -14,6 +14,7 @@
 
 use nalgebra::{DMatrix, DVector, SMatrix};
 
+use super::NT_PER_T;
 use super::dipole::Dipole;
 use super::dipole::FieldModel;
 use super::euler::{EulerError, SourceEstimate, euler_from_readings};
@@ -93,8 +94,6 @@ pub struct BlindCalibration {
     /// RMS of the raw-reading residuals, T.
     pub reading_residual_rms: f64,
 }
-
-const NT: f64 = 1e9;
 
 /// Eq 7: the linearised row 1 (G′_xx, G′_xy, G′_xz) in T/m, gradiometer frame, for the centre
 /// at `rel` = (x, y, z) relative to the source (m, gradiometer frame), moment `m` (A·m²,
@@ -227,13 +226,13 @@ impl Residuals for KnownSource<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         for (i, hd) in self.headings.iter().enumerate() {
-            let r = (hd.row1 - self.row1(hd, x[0])) * NT;
+            let r = (hd.row1 - self.row1(hd, x[0])) * NT_PER_T;
             out.fixed_rows_mut::<3>(3 * i).copy_from(&r);
         }
     }
     fn jacobian(&self, x: &DVector<f64>, jac: &mut DMatrix<f64>) {
         for (i, hd) in self.headings.iter().enumerate() {
-            let d = self.d_row1(hd, x[0]) * -NT;
+            let d = self.d_row1(hd, x[0]) * -NT_PER_T;
             jac.fixed_view_mut::<3, 1>(3 * i, 0).copy_from(&d);
         }
     }
@@ -265,7 +264,7 @@ fn row1_factors(h: f64, rotations: &[Rotation], noise: &NoiseModel) -> Option<Ve
                 _ if j == i + 6 => -0.5 / h,
                 _ => 0.0,
             });
-            let c = d * sigma * d.transpose() * (NT * NT);
+            let c = d * sigma * d.transpose() * (NT_PER_T * NT_PER_T);
             let l = c.cholesky()?.l().try_inverse()?;
             Some(DMatrix::from_column_slice(3, 3, l.as_slice()))
         })
@@ -324,7 +323,7 @@ pub fn calibrate_known_source_under(
     Ok(CalibrationResult {
         delta_h: out.x[0],
         delta_h_std: out.std[0],
-        residual_rms: out.residual_rms / NT,
+        residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
         model,
@@ -432,7 +431,7 @@ pub fn calibrate_blind_under(
             .covariance
             .as_ref()
             .map(|c| c.fixed_view::<3, 3>(0, 0).into()),
-        reading_residual_rms: out.residual_rms / NT,
+        reading_residual_rms: out.residual_rms / NT_PER_T,
     })
 }
 

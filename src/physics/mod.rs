@@ -69,6 +69,11 @@ pub type Vec3 = nalgebra::Vector3<f64>;
 pub type Mat3 = nalgebra::Matrix3<f64>;
 
 /// Vacuum permeability μ0 = 4π×10⁻⁷ H/m (the pre-2019 exact value the paper uses).
+/// Nanotesla in a tesla: a field in T times this is in nT.
+pub const NT_PER_T: f64 = 1e9;
+/// Tesla in a nanotesla: a field in nT times this is in T.
+pub const T_PER_NT: f64 = 1e-9;
+
 pub const MU0: f64 = 4.0e-7 * std::f64::consts::PI;
 /// μ0/4π = 10⁻⁷ H/m: the prefactor of Eq 1 and Eq 3.
 pub const MU0_OVER_4PI: f64 = 1.0e-7;

@@ -13,6 +13,7 @@
 
 use nalgebra::{DMatrix, DVector, SMatrix};
 
+use super::NT_PER_T;
 use super::calibration::Rotation;
 use super::calibration::reading_factors;
 use super::dipole::Dipole;
@@ -44,8 +45,6 @@ pub struct OffsetsCalibration {
     /// With a noise model: χ² of the fit and its degrees of freedom.
     pub chi2: Option<(f64, usize)>,
 }
-
-const NT: f64 = 1e9;
 
 /// Below this fraction of the largest singular value (columns scaled to unit norm), a
 /// direction of the Jacobian counts as undetermined.
@@ -88,7 +87,7 @@ impl Residuals for Problem<'_> {
                 let p = places[k] + rot * d[k];
                 let model = crt[k] * (s.field(&p) + self.background) + self.biases[k];
                 out.fixed_rows_mut::<3>(12 * i + 3 * k)
-                    .copy_from(&((r.readings[k] - model) * NT));
+                    .copy_from(&((r.readings[k] - model) * NT_PER_T));
             }
         }
     }
@@ -102,12 +101,12 @@ impl Residuals for Problem<'_> {
                 // residual = y − C Rᵀ (B(p − s) + B0) − b: ∂/∂δ_k = −C Rᵀ G R,
                 // ∂/∂s = +C Rᵀ G, ∂/∂M = −C Rᵀ K.
                 jac.fixed_view_mut::<3, 3>(row, 3 * k)
-                    .copy_from(&(crt[k] * g * rot * -NT));
+                    .copy_from(&(crt[k] * g * rot * -NT_PER_T));
                 if self.source.is_none() {
                     jac.fixed_view_mut::<3, 3>(row, 12)
-                        .copy_from(&(crt[k] * g * NT));
+                        .copy_from(&(crt[k] * g * NT_PER_T));
                     jac.fixed_view_mut::<3, 3>(row, 15)
-                        .copy_from(&(crt[k] * Dipole::moment_kernel(&s.position, &p) * -NT));
+                        .copy_from(&(crt[k] * Dipole::moment_kernel(&s.position, &p) * -NT_PER_T));
                 }
             }
         }
@@ -272,7 +271,7 @@ pub fn calibrate_offsets_under(
         rank,
         undetermined,
         source: s,
-        residual_rms: out.residual_rms / NT,
+        residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
         chi2: chi2.map(|c| (c, dof)),

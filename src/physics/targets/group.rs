@@ -1,0 +1,372 @@
+//! The fits of candidates whose windows overlap: one dipole each, the background and its drift
+//! shared, weighted by the noise model; what a group's fit leaves for its next.
+
+use rayon::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use crate::physics::dipole::Dipole;
+use crate::physics::inversion::{Weights, fit_sources};
+use crate::physics::noise::{Mat12, NoiseModel, chi2_p_value};
+use crate::physics::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
+
+use super::*;
+
+/// What a group's fit leaves its members: the members' ids, the background found, and the
+/// window's samples with their whitening (L⁻¹ of each Σ, 1/nT; kept while the job's
+/// [`WHITENING_KEPT`] allows), for the group's next fit.
+#[derive(Debug)]
+pub(super) struct GroupState {
+    pub(super) ids: Vec<usize>,
+    pub(super) level: FoundBackground,
+    pub(super) window: Option<KeptWindow>,
+}
+
+/// A window's samples (sorted) and their whitening, counted in the job's `kept` samples while
+/// it lives.
+#[derive(Debug)]
+pub(super) struct KeptWindow {
+    pub(super) idx: Vec<usize>,
+    pub(super) factors: Vec<Mat12>,
+    pub(super) kept: Arc<AtomicUsize>,
+}
+
+impl KeptWindow {
+    /// The window kept, if the job's kept samples stay within [`WHITENING_KEPT`] with it.
+    pub(super) fn new(
+        idx: Vec<usize>,
+        factors: Vec<Mat12>,
+        kept: &Arc<AtomicUsize>,
+    ) -> Option<Self> {
+        let n = idx.len();
+        let room = kept
+            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |k| {
+                (k + n <= WHITENING_KEPT).then_some(k + n)
+            })
+            .is_ok();
+        room.then(|| Self {
+            idx,
+            factors,
+            kept: kept.clone(),
+        })
+    }
+}
+
+impl Drop for KeptWindow {
+    fn drop(&mut self) {
+        self.kept.fetch_sub(self.idx.len(), Ordering::Relaxed);
+    }
+}
+
+/// A window's background as its fit found it: B0 (T, world) at `time` (the survey's clock,
+/// s; 0 without times) and its drift Ḃ0 (T/s; zero without times).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct FoundBackground {
+    b0: Vec3,
+    pub(super) drift: Vec3,
+    pub(super) time: f64,
+}
+
+/// A candidate's target, the ids of the group it was fitted in and that group's background.
+pub(super) type GroupFit = (Target, Arc<GroupState>);
+/// A group's fits: each member's index and target, and the background found.
+pub(super) type MemberFits = (Vec<(usize, Target)>, Option<Arc<GroupState>>);
+
+/// A sample's whitening, L⁻¹ of its Σ (1/nT), or why it cannot be made.
+pub(super) type SampleWhitening<'a> = dyn Fn(usize) -> Result<Mat12, PhysicsError> + Sync + 'a;
+
+/// The most window samples whose whitening a job keeps for its later fits (1,152 bytes
+/// each: 150 MB); past that, a window's whitening is made for each fit.
+pub(super) const WHITENING_KEPT: usize = 1 << 17;
+
+/// Fit every group of candidates whose windows overlap, the groups in parallel (a group whose
+/// members are clean and together as at their last fit keeps its fits): one target per
+/// candidate with what its group's fit leaves (`GroupState`), in the candidates' order
+/// (`None` where its group's fit could not be made); `floor` the amplitude's, T/m. `weights`
+/// makes a sample's whitening (none: σ alone); `kept` counts the window samples whose
+/// whitening the groups keep.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn fit_groups(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    grid: &Grid,
+    found: &[Candidate],
+    noise: &NoiseModel,
+    floor: f64,
+    detect: &Detect,
+    weights: Option<&SampleWhitening<'_>>,
+    kept: &Arc<AtomicUsize>,
+) -> Result<Vec<Option<GroupFit>>, PhysicsError> {
+    // Union–find over overlapping windows (two windows overlap when their reaches do).
+    let mut group: Vec<usize> = (0..found.len()).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for a in 0..found.len() {
+        for b in a + 1..found.len() {
+            let reach = WINDOW_DEPTHS * (found[a].depth + found[b].depth);
+            if horizontal(&found[a].source.position, &found[b].source.position) < reach {
+                let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+                group[ra] = rb;
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = vec![Vec::new(); found.len()];
+    for i in 0..found.len() {
+        let r = root(&mut group, i);
+        groups[r].push(i);
+    }
+    groups.retain(|g| !g.is_empty());
+    // The costliest first (a fit of n sources costs about n³ of one: n windows, n² blocks),
+    // one group a task, so that no large fit is left to run alone at the end.
+    groups.sort_by_key(|g| {
+        let dirty = g.iter().any(|&m| found[m].dirty || found[m].fit.is_none());
+        std::cmp::Reverse((dirty, g.len()))
+    });
+    let fitted: Vec<MemberFits> = groups
+        .par_iter()
+        .with_max_len(1)
+        .map(|members| {
+            // A group with nothing new in or around it keeps its fits.
+            let mut ids: Vec<usize> = members.iter().map(|&m| found[m].id).collect();
+            ids.sort_unstable();
+            if members
+                .iter()
+                .all(|&m| !found[m].dirty && found[m].group.as_ref().is_some_and(|g| g.ids == ids))
+                && let Some(fits) = members
+                    .iter()
+                    .map(|&m| found[m].fit.clone().map(|t| (m, t)))
+                    .collect::<Option<Vec<_>>>()
+            {
+                return Ok((fits, found[members[0]].group.clone()));
+            }
+            fit_group(
+                gradiometer,
+                survey,
+                grid,
+                found,
+                members,
+                noise,
+                floor,
+                detect,
+                weights,
+                ids,
+                kept,
+            )
+        })
+        .collect::<Result<_, PhysicsError>>()?;
+    let mut out: Vec<Option<GroupFit>> = vec![None; found.len()];
+    for (fits, group) in fitted {
+        let Some(group) = group else { continue };
+        for (m, t) in fits {
+            out[m] = Some((t, group.clone()));
+        }
+    }
+    Ok(out)
+}
+
+/// The fit of one group of candidates (`members` of `found`) over their windows' samples,
+/// the other candidates that reach the windows taken out at their last estimate, started from
+/// the members' last fits (the background from the first's that has one): each member's
+/// target and the background found, none when the fit could not be made (its start
+/// degenerate, a sensor on a source).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn fit_group(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    grid: &Grid,
+    found: &[Candidate],
+    members: &[usize],
+    noise: &NoiseModel,
+    floor: f64,
+    detect: &Detect,
+    weights: Option<&SampleWhitening<'_>>,
+    ids: Vec<usize>,
+    kept: &Arc<AtomicUsize>,
+) -> Result<MemberFits, PhysicsError> {
+    let mut idx: Vec<usize> = members
+        .iter()
+        .flat_map(|&m| window_of(grid, &found[m]))
+        .collect();
+    idx.sort_unstable();
+    idx.dedup();
+    if idx.is_empty() {
+        return Ok((Vec::new(), None));
+    }
+    let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
+    // The other groups' targets that reach a member's window ([`OTHERS_DEPTHS`] of their
+    // depths beyond it: a fit weighs every sample, a search only its peaks), at their last
+    // estimate, taken out: those whose change makes the group dirty ([`Candidate::reached_by`]).
+    let others = FieldModel {
+        dipoles: (0..found.len())
+            .filter(|i| !members.contains(i))
+            .filter(|&i| members.iter().any(|&m| found[m].reached_by(&found[i])))
+            .map(|i| found[i].source)
+            .collect(),
+        background: Vec3::zeros(),
+    };
+    let readings: Vec<Readings> = idx
+        .iter()
+        .map(|&i| {
+            if others.dipoles.is_empty() {
+                survey.readings[i]
+            } else {
+                without(gradiometer, &others, &survey.poses[i], &survey.readings[i])
+            }
+        })
+        .collect();
+    // Times about the window's mean, so that B0 is the window's middle level.
+    let mean = survey.times.map_or(0.0, |t| {
+        idx.iter().map(|&i| t[i]).sum::<f64>() / idx.len() as f64
+    });
+    let times: Vec<f64> = match survey.times {
+        Some(t) => idx.iter().map(|&i| t[i] - mean).collect(),
+        None => vec![0.0; idx.len()],
+    };
+    let starts: Vec<Dipole> = members.iter().map(|&m| found[m].source).collect();
+    // The background's start: a member's last fit's, at this window's middle time; or the
+    // window's mean centre field less the sources' there, not drifting.
+    let last = |m: &usize| found[*m].group.as_ref();
+    let (background, drift) = match members.iter().find_map(|m| last(m).map(|g| g.level)) {
+        Some(l) => (l.b0 + l.drift * (mean - l.time), l.drift),
+        None => (
+            start_background(gradiometer, &poses, &readings, &starts),
+            Vec3::zeros(),
+        ),
+    };
+    let drift = survey.times.map(|_| drift);
+    // The window's whitening: each sample's from a member's last fit whose window held it,
+    // made otherwise.
+    let white = match weights {
+        Some(make) => {
+            let before = members
+                .iter()
+                .filter_map(last)
+                .find_map(|g| g.window.as_ref());
+            Some(whitening_of(&idx, before, make)?)
+        }
+        None => None,
+    };
+    let w = match &white {
+        Some(factors) => Weights::Whitened {
+            factors,
+            sigma: noise.sigma,
+        },
+        None => Weights::Sigma(Some(noise.sigma)),
+    };
+    let Ok((shared, sources)) = fit_sources(
+        gradiometer,
+        &poses,
+        &readings,
+        &times,
+        &starts,
+        background,
+        drift,
+        w,
+    ) else {
+        return Ok((Vec::new(), None));
+    };
+    let level = FoundBackground {
+        b0: shared.background,
+        drift: shared.drift.unwrap_or_else(Vec3::zeros),
+        time: mean,
+    };
+    // Kept for the next fit while the job's budget holds it.
+    let window = white.and_then(|w| KeptWindow::new(idx.clone(), w, kept));
+    let chi2 = shared.chi2.unwrap_or(f64::NAN);
+    let p_value = chi2_p_value(chi2, shared.dof);
+    let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
+    let mut out = Vec::with_capacity(members.len());
+    let mut lines: Vec<usize> = idx.iter().map(|&i| survey.lines[i]).collect();
+    lines.sort_unstable();
+    lines.dedup();
+    for (&m, fit) in members.iter().zip(sources) {
+        let alone = FieldModel {
+            dipoles: vec![fit.source],
+            background: Vec3::zeros(),
+        };
+        let model_snr = poses
+            .iter()
+            .map(|p| alone.gradient(&p.centre).norm() / floor)
+            .fold(0.0, f64::max);
+        let moment_var: Option<f64> = fit.moment_std.iter().map(|s| s.map(|s| s * s)).sum();
+        let significant = moment_var.is_some_and(|v| fit.source.moment.norm() >= 3.0 * v.sqrt());
+        let located = fit.position_std.iter().all(Option::is_some);
+        let status = if p_value.is_some_and(|p| p < detect.min_p_value) || !shared.converged {
+            TargetStatus::Inconsistent
+        } else if significant && located {
+            TargetStatus::Ok
+        } else {
+            TargetStatus::Uncertain
+        };
+        out.push((
+            m,
+            Target {
+                depth_m: height - fit.source.position.z,
+                fit,
+                snr: found[m].snr,
+                model_snr,
+                status,
+                chi2,
+                dof: shared.dof,
+                p_value,
+                samples: idx.len(),
+                lines: lines.len(),
+                iterations: shared.iterations,
+            },
+        ));
+    }
+    Ok((out, Some(Arc::new(GroupState { ids, level, window }))))
+}
+
+/// The whitening of window samples `idx` (sorted): each sample's from `before` (a window,
+/// sorted, and its whitening) where that holds it, made by `make` otherwise.
+pub(super) fn whitening_of(
+    idx: &[usize],
+    before: Option<&KeptWindow>,
+    make: &SampleWhitening<'_>,
+) -> Result<Vec<Mat12>, PhysicsError> {
+    let (at, old): (&[usize], &[Mat12]) = before.map_or((&[], &[]), |k| (&k.idx, &k.factors));
+    let mut j = 0;
+    idx.iter()
+        .map(|&i| {
+            while j < at.len() && at[j] < i {
+                j += 1;
+            }
+            match at.get(j) {
+                Some(&a) if a == i => Ok(old[j]),
+                _ => make(i),
+            }
+        })
+        .collect()
+}
+
+/// A start for the background (T, world): the mean over `poses` of the world centre field the
+/// readings give less that of the `sources`.
+pub(super) fn start_background(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    sources: &[Dipole],
+) -> Vec3 {
+    let model = FieldModel {
+        dipoles: sources.to_vec(),
+        background: Vec3::zeros(),
+    };
+    let mut sum = Vec3::zeros();
+    for (p, r) in poses.iter().zip(readings) {
+        let seen = gradiometer.undo_response(r);
+        let centre = (seen[0] + seen[1] + seen[2] + seen[3]) * 0.25;
+        sum += p.rotation() * centre - model.field(&p.centre);
+    }
+    let b = sum / poses.len() as f64;
+    if b.iter().all(|x| x.is_finite()) {
+        b
+    } else {
+        Vec3::zeros()
+    }
+}

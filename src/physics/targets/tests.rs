@@ -1,0 +1,400 @@
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use super::*;
+use crate::physics::dipole::Dipole;
+use crate::physics::euler::FirstOrderCorrection;
+use crate::physics::gradiometer::real_instrument;
+use crate::physics::noise::draw_survey_readings;
+use crate::physics::noise::{Mat12, NoiseModel};
+use crate::physics::uncertainty::ReadingImages;
+use crate::physics::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The Earth's field of PHYSICS.md's example, T, world.
+const EARTH: [f64; 3] = [2.1e-5, 1.5e-6, -4.4e-5];
+
+/// Away from every source, with the Earth's field, an attitude error and common-mode
+/// noise in the readings, A²/F² averages to 1 over 20,000 draws (to 2 %; its sampling
+/// error is about 0.5 %), with and without a common-mode term.
+#[test]
+fn the_floor_is_the_amplitude_of_noise_alone() {
+    let g = real_instrument();
+    let correction = FirstOrderCorrection::new(&g).unwrap();
+    let images = ReadingImages::new(&correction, g.response());
+    let model = FieldModel {
+        dipoles: vec![],
+        background: Vec3::from(EARTH),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for (sigma, common) in [(0.02e-9, 0.0), (0.02e-9, 0.5e-9)] {
+        let noise = NoiseModel {
+            sigma,
+            sigma_common: common,
+            attitude_sigma: 0.01f64.to_radians(),
+        };
+        let floor = amplitude_floor(&images, &noise);
+        if common > 0.0 {
+            // The common-mode term is a part of F² this test would miss were it left out.
+            let white = amplitude_floor(&images, &NoiseModel::white(sigma));
+            assert!((floor / white).powi(2) > 1.1, "{floor} vs {white}");
+        }
+        let draws = 20_000;
+        let mean: f64 = (0..draws)
+            .map(|i| {
+                let pose = Pose::with_attitude(
+                    Vec3::new(i as f64, 0.0, 0.0),
+                    [3.0, -2.0, (i % 360) as f64],
+                );
+                let (_, r) = draw_survey_readings(&g, &model, &pose, &noise, &mut rng);
+                let a = amplitude(&g, &correction, &r).unwrap();
+                (a / floor).powi(2)
+            })
+            .sum::<f64>()
+            / draws as f64;
+        assert!((mean - 1.0).abs() < 0.02, "σ_c {common}: mean A²/F² {mean}");
+    }
+    // The common-mode term is there (the gains and offsets keep it from cancelling) and
+    // small beside a white term of the same σ.
+    let white = amplitude_floor(&images, &NoiseModel::white(1e-9));
+    let common = amplitude_floor(
+        &images,
+        &NoiseModel {
+            sigma: 1e-30,
+            sigma_common: 1e-9,
+            attitude_sigma: 0.0,
+        },
+    );
+    assert!(common > 0.0 && common < 0.2 * white, "{common} vs {white}");
+}
+
+/// A line over a dipole: its amplitude is ‖G‖ of the dipole's field (the analytic gradient,
+/// not Eq 4's differences) to the finite baseline's error, and the one peak above the
+/// threshold is at the sample nearest the source, whatever the noise on its top.
+#[test]
+fn a_dipole_makes_one_peak_above_it() {
+    let g = CrossGradiometer::nominal(0.5).unwrap();
+    let correction = FirstOrderCorrection::new(&g).unwrap();
+    let images = ReadingImages::new(&correction, None);
+    let source = Dipole::new(Vec3::new(3.0, 1.0, -12.0), Vec3::new(200.0, -100.0, 400.0));
+    let model = FieldModel {
+        dipoles: vec![source],
+        background: Vec3::from(EARTH),
+    };
+    let noise = NoiseModel {
+        sigma: 0.05e-9,
+        sigma_common: 0.0,
+        attitude_sigma: 0.01f64.to_radians(),
+    };
+    let floor = amplitude_floor(&images, &noise);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..20 {
+        let snr: Vec<f64> = (0..401)
+            .map(|i| {
+                let pose = Pose::new(Vec3::new(-100.0 + 0.5 * i as f64, 0.0, 0.0), 90.0);
+                let (_, r) = draw_survey_readings(&g, &model, &pose, &noise, &mut rng);
+                amplitude(&g, &correction, &r).unwrap() / floor
+            })
+            .collect();
+        let peaks = line_peaks(&snr, 6.0, 3.0);
+        assert_eq!(peaks.len(), 1, "{peaks:?}");
+        // The sample at x = 3 m is index 206; the amplitude's top is flat over a few.
+        let x = -100.0 + 0.5 * peaks[0].index as f64;
+        assert!((x - 3.0).abs() < 4.0, "peak at {x} m");
+    }
+    // Noise-free, the amplitude against the analytic gradient's norm at the centre.
+    let pose = Pose::new(Vec3::new(3.0, 0.0, 0.0), 0.0);
+    let r = g.readings(&model, &pose).unwrap();
+    let a = amplitude(&g, &correction, &r).unwrap();
+    let exact = model.gradient(&pose.centre).norm();
+    assert!((a / exact - 1.0).abs() < 0.01, "{a} vs {exact}");
+}
+
+/// A window's whitening from the last one's: the samples both hold take the last one's
+/// (marked matrices), the others are made (each the identity times its index); a window is
+/// kept only while the job's count stays within the budget, and gives its samples back
+/// when it goes.
+#[test]
+fn a_window_takes_its_whitening_from_the_last_where_that_holds_the_sample() {
+    let kept = Arc::new(AtomicUsize::new(0));
+    let marked = |i: usize| Mat12::from_element(-(i as f64));
+    let before = KeptWindow::new(
+        vec![1, 3, 5, 8],
+        vec![1, 3, 5, 8].into_iter().map(marked).collect(),
+        &kept,
+    )
+    .unwrap();
+    assert_eq!(kept.load(Ordering::Relaxed), 4);
+    let made = |i: usize| -> Result<Mat12, PhysicsError> { Ok(Mat12::identity() * i as f64) };
+    let idx = [0, 1, 2, 3, 6, 8, 9];
+    let white = whitening_of(&idx, Some(&before), &made).unwrap();
+    for (&i, w) in idx.iter().zip(&white) {
+        let expected = if [1, 3, 8].contains(&i) {
+            marked(i)
+        } else {
+            Mat12::identity() * i as f64
+        };
+        assert_eq!(*w, expected, "sample {i}");
+    }
+    let fresh = whitening_of(&idx, None, &made).unwrap();
+    assert!(
+        idx.iter()
+            .zip(&fresh)
+            .all(|(&i, w)| *w == Mat12::identity() * i as f64)
+    );
+    let failing = |_: usize| -> Result<Mat12, PhysicsError> { Err(PhysicsError::NoSamples) };
+    assert!(whitening_of(&[1, 3], Some(&before), &failing).is_ok());
+    assert!(whitening_of(&[1, 2], Some(&before), &failing).is_err());
+    let too_many = vec![0; WHITENING_KEPT - 3];
+    let refused = KeptWindow::new(too_many, Vec::new(), &kept);
+    assert!(refused.is_none());
+    assert_eq!(kept.load(Ordering::Relaxed), 4);
+    drop(before);
+    assert_eq!(kept.load(Ordering::Relaxed), 0);
+    let now = KeptWindow::new(vec![0; WHITENING_KEPT - 3], Vec::new(), &kept);
+    assert!(now.is_some());
+    assert_eq!(kept.load(Ordering::Relaxed), WHITENING_KEPT - 3);
+}
+
+/// Peaks by hand: a plateau stands once, a bump on a higher one's flank is not a peak of
+/// its own, two tops separated by a deep valley are two, NaN breaks nothing.
+#[test]
+fn peaks_are_local_tops_with_their_prominence() {
+    let s = [0.0, 7.0, 7.0, 1.0, 9.0, 8.5, 8.8, 2.0, f64::NAN, 6.5, 0.0];
+    let p = line_peaks(&s, 6.0, 3.0);
+    let idx: Vec<usize> = p.iter().map(|p| p.index).collect();
+    // 1 (plateau 7, valley 1 to the higher 9: prominence 6), 4 (the highest of its
+    // side), not 6 (8.8 drops only to 8.5 before the higher 9), 9 (6.5, valleys to NaN
+    // and the end: no higher ground on its right, its left's lowest is the NaN gap).
+    assert_eq!(idx, vec![1, 4, 9]);
+    assert!(line_peaks(&s, 10.0, 3.0).is_empty());
+    assert_eq!(line_peaks(&[8.0; 5], 6.0, 3.0).len(), 1);
+}
+
+/// Seven lines 5 m apart, 61 samples each (2 m apart, 1 s apart, one line after the
+/// other), over `targets`, with the Earth's field drifting, white, common-mode and
+/// attitude noise drawn: the survey and its reported poses.
+struct Drawn {
+    poses: Vec<Pose>,
+    readings: Vec<Readings>,
+    lines: Vec<usize>,
+    times: Vec<f64>,
+}
+
+fn survey_noise() -> NoiseModel {
+    NoiseModel {
+        sigma: 0.05e-9,
+        sigma_common: 0.1e-9,
+        attitude_sigma: 0.005f64.to_radians(),
+    }
+}
+
+fn draw_survey(g: &CrossGradiometer, targets: &[Dipole], rng: &mut ChaCha8Rng) -> Drawn {
+    let lines: Vec<f64> = (0..7).map(|l| -15.0 + 5.0 * l as f64).collect();
+    let xs: Vec<f64> = (0..61).map(|i| -60.0 + 2.0 * i as f64).collect();
+    draw_survey_on(g, targets, &lines, &xs, rng)
+}
+
+/// A survey of lines along x at `lines` (y, m), samples at `xs` on each, one a second.
+fn draw_survey_on(
+    g: &CrossGradiometer,
+    targets: &[Dipole],
+    lines: &[f64],
+    xs: &[f64],
+    rng: &mut ChaCha8Rng,
+) -> Drawn {
+    let rate = Vec3::new(2e-11, -1e-11, 1e-11);
+    let mut d = Drawn {
+        poses: vec![],
+        readings: vec![],
+        lines: vec![],
+        times: vec![],
+    };
+    for (l, &y) in lines.iter().enumerate() {
+        for &x in xs {
+            let t = d.poses.len() as f64;
+            let model = FieldModel {
+                dipoles: targets.to_vec(),
+                background: Vec3::from(EARTH) + rate * t,
+            };
+            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [1.0, -2.0, 0.0]);
+            let (seen, r) = draw_survey_readings(g, &model, &pose, &survey_noise(), rng);
+            d.poses.push(seen);
+            d.readings.push(r);
+            d.lines.push(l);
+            d.times.push(t);
+        }
+    }
+    d
+}
+
+fn detect(g: &CrossGradiometer, d: &Drawn) -> Detection {
+    let correction = FirstOrderCorrection::new(g).unwrap();
+    let survey = Survey {
+        poses: &d.poses,
+        readings: &d.readings,
+        lines: &d.lines,
+        times: Some(&d.times),
+    };
+    let ask = Detect {
+        snr: 6.0,
+        max_targets: 1000,
+        min_p_value: 1e-3,
+    };
+    find_targets(g, &correction, &survey, &survey_noise(), &ask, &|| true).unwrap()
+}
+
+/// Three targets of different depths and moments (peak ratios about 20 to 100): each
+/// found once in every one of 30 draws, nothing else, and their position errors over the
+/// standard errors reported have an RMS within 0.8–1.25 on every axis over the 90 targets.
+#[test]
+fn every_target_is_found_once_with_an_honest_position() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-30.0, -5.0, -5.0), Vec3::new(30.0, -20.0, -40.0)),
+        Dipole::new(Vec3::new(0.0, 7.0, -8.0), Vec3::new(-20.0, 20.0, 30.0)),
+        Dipole::new(Vec3::new(35.0, 0.0, -6.0), Vec3::new(0.0, 40.0, -20.0)),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut z2 = [0.0; 3];
+    let mut count = 0;
+    for draw in 0..30 {
+        let d = draw_survey(&g, &truth, &mut rng);
+        let found = detect(&g, &d);
+        let brief: Vec<String> = found
+            .targets
+            .iter()
+            .map(|t| {
+                format!(
+                    "{:.2?} |m| {:.2} snr {:.1} {:?} p {:.3?} χ² {:.1}/{} it {} n {}",
+                    t.fit.source.position.as_slice(),
+                    t.fit.source.moment.norm(),
+                    t.snr,
+                    t.status,
+                    t.p_value,
+                    t.chi2,
+                    t.dof,
+                    t.iterations,
+                    t.samples
+                )
+            })
+            .collect();
+        assert_eq!(found.targets.len(), 3, "draw {draw}: {brief:#?}");
+        for t in &truth {
+            let near: Vec<&Target> = found
+                .targets
+                .iter()
+                .filter(|f| (f.fit.source.position - t.position).norm() < 2.0)
+                .collect();
+            assert_eq!(near.len(), 1, "draw {draw}: {t:?} in {:?}", found.targets);
+            let f = near[0];
+            assert_eq!(f.status, TargetStatus::Ok, "draw {draw}: {brief:#?}");
+            assert!((f.depth_m + t.position.z).abs() < 1.0);
+            for (a, z2) in z2.iter_mut().enumerate() {
+                let z = (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
+                *z2 += z * z;
+            }
+            count += 1;
+        }
+    }
+    for (a, s) in z2.iter().enumerate() {
+        let rms = (s / count as f64).sqrt();
+        assert!((0.8..1.25).contains(&rms), "axis {a}: RMS {rms}");
+    }
+}
+
+/// A survey dense enough that every window is cut to its nearest [`MAX_WINDOW_SAMPLES`]
+/// (lines 1 m apart, a sample every 0.2 m): two targets, 4 m and 7 m down, each found in
+/// every one of 40 draws, and their position errors over the standard errors reported have
+/// an RMS within 0.8–1.25 on every axis over the 80 targets.
+#[test]
+fn a_window_cut_to_its_nearest_samples_keeps_honest_positions() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-18.0, -3.0, -4.0), Vec3::new(6.0, -4.0, -8.0)),
+        Dipole::new(Vec3::new(18.0, 2.0, -7.0), Vec3::new(-20.0, 15.0, 25.0)),
+    ];
+    let lines: Vec<f64> = (0..31).map(|l| -15.0 + l as f64).collect();
+    let xs: Vec<f64> = (0..301).map(|i| -30.0 + 0.2 * i as f64).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let mut z2 = [0.0; 3];
+    let mut count = 0;
+    for draw in 0..40 {
+        let d = draw_survey_on(&g, &truth, &lines, &xs, &mut rng);
+        let found = detect(&g, &d);
+        for t in &truth {
+            let near: Vec<&Target> = found
+                .targets
+                .iter()
+                .filter(|f| (f.fit.source.position - t.position).norm() < 1.0)
+                .collect();
+            assert_eq!(near.len(), 1, "draw {draw}: {t:?} in {:?}", found.targets);
+            let f = near[0];
+            assert_eq!(
+                f.status,
+                TargetStatus::Ok,
+                "draw {draw}: {f:?} of {} candidates, {} merged: {:?}",
+                found.candidates,
+                found.merged,
+                found
+                    .targets
+                    .iter()
+                    .map(|t| (t.fit.source.position, t.status, t.samples))
+                    .collect::<Vec<_>>()
+            );
+            // Its window was cut, and fitted alone.
+            assert_eq!(f.samples, MAX_WINDOW_SAMPLES, "draw {draw}: {f:?}");
+            for (a, z2) in z2.iter_mut().enumerate() {
+                let z = (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
+                *z2 += z * z;
+            }
+            count += 1;
+        }
+    }
+    for (a, s) in z2.iter().enumerate() {
+        let rms = (s / count as f64).sqrt();
+        assert!((0.8..1.25).contains(&rms), "axis {a}: RMS {rms}");
+    }
+}
+
+/// No target where there is none: 20 draws of the same survey over nothing but the Earth's
+/// drifting field and the noise.
+#[test]
+fn an_empty_survey_has_no_targets() {
+    let g = real_instrument();
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    for draw in 0..20 {
+        let d = draw_survey(&g, &[], &mut rng);
+        let found = detect(&g, &d);
+        assert!(found.targets.is_empty(), "draw {draw}: {:?}", found.targets);
+        assert_eq!(found.candidates, 0);
+    }
+}
+
+/// Two targets closer than their depth (3 m apart at 8 m, as strong as each other): in each
+/// of 10 draws they are either resolved — two targets, each within a metre of one of them —
+/// or reported as one target whose fit is `inconsistent`, never as one `ok` target.
+#[test]
+fn two_targets_closer_than_their_depth_are_resolved_or_inconsistent() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-1.5, 0.0, -8.0), Vec3::new(40.0, -30.0, -60.0)),
+        Dipole::new(Vec3::new(1.5, 1.0, -8.0), Vec3::new(-50.0, 20.0, -50.0)),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(37);
+    for draw in 0..10 {
+        let d = draw_survey(&g, &truth, &mut rng);
+        let found = detect(&g, &d);
+        let resolved = found.targets.len() == 2
+            && truth.iter().all(|t| {
+                found
+                    .targets
+                    .iter()
+                    .any(|f| (f.fit.source.position - t.position).norm() < 1.0)
+            });
+        let flagged =
+            found.targets.len() == 1 && found.targets[0].status == TargetStatus::Inconsistent;
+        assert!(resolved || flagged, "draw {draw}: {:?}", found.targets);
+    }
+}
