@@ -573,9 +573,8 @@ fn window(c: &mut Criterion) {
 /// covariance under white noise σ alone (the lanes) and under the whole noise model (σ, a
 /// common-mode term and the attitude error: Σ = σ²I + UUᵀ propagated sample by sample).
 fn euler_noise(c: &mut Criterion) {
-    use magtensor::jobs::localize::{
-        BackgroundSpec, Batch, Method, NoiseModelSpec, Rows, Setup, Terms, run,
-    };
+    use magtensor::jobs::localize::{Rows, run};
+    use magtensor::jobs::survey::{BackgroundSpec, Batch, Method, NoiseModelSpec, Setup, Terms};
     use magtensor::jobs::{GradiometerSpec, JobContext, Limits, SampleSpec};
     const N: usize = 4096;
     let g = CrossGradiometer::nominal(0.5).unwrap();

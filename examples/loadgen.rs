@@ -29,8 +29,9 @@
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
+use magtensor::jobs::localize::LocalizeRequest;
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest};
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
 use magtensor::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, Vec3, line_stations, simulate,
@@ -893,7 +894,7 @@ pub fn stages(n: usize) {
         magtensor::jobs::localize::localize(parsed.clone(), &JobContext::new(Limits::default()))
             .expect("job");
     let job = t.elapsed().as_secs_f64();
-    let setup = magtensor::jobs::localize::Setup::new(
+    let setup = magtensor::jobs::survey::Setup::new(
         &parsed.gradiometer,
         parsed.method,
         &parsed.terms(),
@@ -901,7 +902,7 @@ pub fn stages(n: usize) {
         "x",
     )
     .expect("setup");
-    let batch = magtensor::jobs::localize::Batch::rows(parsed.samples.clone(), "/samples", 0, "x");
+    let batch = magtensor::jobs::survey::Batch::rows(parsed.samples.clone(), "/samples", 0, "x");
     let t = Instant::now();
     batch.check(0, batch.len()).expect("samples");
     let validated: Vec<_> = (0..batch.len()).map(|i| batch.sample(i)).collect();
@@ -966,7 +967,7 @@ fn targets_survey(
     points: usize,
     count: usize,
 ) -> magtensor::jobs::targets::TargetsRequest {
-    use magtensor::jobs::localize::NoiseModelSpec;
+    use magtensor::jobs::survey::NoiseModelSpec;
     use magtensor::physics::Pose;
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);

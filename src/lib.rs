@@ -2,13 +2,16 @@
 //! gradiometer's sensor positions.
 //!
 //! - [`physics`]: the numerical core (SI, nalgebra, no I/O).
-//! - [`jobs`]: the three jobs — request and response types, validation, units — that every
-//!   transport calls; [`pool`] runs them; [`doubles`] holds a column of numbers as it came.
+//! - [`jobs`]: the jobs — simulate, localize, calibrate, targets: request and response types,
+//!   validation, units — that every transport calls, each in its folder over a shared floor;
+//!   [`registry`] lists them for the transports; [`pool`] runs them; [`doubles`] holds a column
+//!   of numbers as it came.
 //! - [`wire`]: protobuf — the generated types, their conversion to and from the job types, the
 //!   packed columns and the gRPC codec.
 //! - [`codec`]: a job's request and answer as bytes (JSON or protobuf), for REST and the batch
 //!   command line ([`cli`]).
-//! - [`http`], [`grpc`]: the REST and gRPC adapters; [`startup`] puts them on one port;
+//! - [`http`], [`grpc`]: the REST and gRPC adapters, their routes and methods made from the
+//!   registry; [`startup`] puts them on one port;
 //!   [`connection`] bounds what one connection may hold.
 //! - [`config`], [`telemetry`]: options, logs, metrics.
 //! - [`reproduce`]: the paper's simulations side by side with ours.
@@ -28,6 +31,7 @@ pub mod json;
 pub mod physics;
 pub mod plots;
 pub mod pool;
+pub mod registry;
 pub mod reproduce;
 pub mod startup;
 pub mod telemetry;

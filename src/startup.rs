@@ -87,9 +87,7 @@ impl Application {
         });
 
         let (health_reporter, health) = tonic_health::server::health_reporter();
-        health_reporter
-            .set_serving::<proto::magtensor_service_server::MagtensorServiceServer<GrpcService>>()
-            .await;
+        health_reporter.set_serving::<GrpcService>().await;
         let reflection_v1 = tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -100,10 +98,7 @@ impl Application {
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
             .build_v1alpha()
             .map_err(|e| format!("reflection: {e}"))?;
-        let grpc =
-            proto::magtensor_service_server::MagtensorServiceServer::new(GrpcService::new(pool))
-                .max_decoding_message_size(config.limits.max_body_bytes)
-                .max_encoding_message_size(usize::MAX);
+        let grpc = GrpcService::new(pool, config.limits.max_body_bytes);
         let grpc_router = tonic::service::Routes::new(grpc)
             .add_service(health)
             .add_service(reflection_v1)

@@ -77,17 +77,24 @@ pub fn run_counted<J: Job, T>(
     Ok(out)
 }
 
-/// Record the size of a job that ran in `magtensor_job_samples{job}`; `job` is "simulate",
-/// "localize" or "calibrate". The handles are registered once, after the recorder is installed,
-/// so that no request pays for the registry's lookup of its key.
+/// Record the size of a job that ran in `magtensor_job_samples{job}`; `job` is a name of the
+/// registry ([`crate::registry::names`]). The handles are registered once, after the recorder
+/// is installed, so that no request pays for the registry's lookup of its key.
 fn record_job_samples(job: &'static str, n: usize) {
-    const JOBS: [&str; 3] = ["simulate", "localize", "calibrate"];
-    static HANDLES: OnceLock<[metrics::Histogram; 3]> = OnceLock::new();
+    static HANDLES: OnceLock<Vec<(&'static str, metrics::Histogram)>> = OnceLock::new();
     let handles = HANDLES.get_or_init(|| {
         metrics();
-        JOBS.map(|job| metrics::histogram!("magtensor_job_samples", "job" => job))
+        crate::registry::names()
+            .into_iter()
+            .map(|job| {
+                (
+                    job,
+                    metrics::histogram!("magtensor_job_samples", "job" => job),
+                )
+            })
+            .collect()
     });
-    if let Some(k) = JOBS.iter().position(|j| *j == job) {
-        handles[k].record(n as f64);
+    if let Some((_, h)) = handles.iter().find(|(j, _)| *j == job) {
+        h.record(n as f64);
     }
 }

@@ -8,11 +8,10 @@ use std::io::{BufReader, IsTerminal, Read, Write};
 use super::output::Output;
 use super::{CliBackground, CliMethod, Failure, FileFormat, LocalizeArgs};
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::localize::{
-    LocalizeRequest, LocalizeResponse, NoiseEstimate, NoisePool, localize,
-};
+use crate::jobs::localize::{Localize, LocalizeRequest, LocalizeResponse};
 use crate::jobs::simulate::SimulateResponse;
 use crate::jobs::spec::LineId;
+use crate::jobs::survey::{NoiseEstimate, NoisePool};
 use crate::jobs::{JobContext, JobError, JobErrorKind};
 
 /// The columns of a CSV sample row after the position: a heading, or an attitude.
@@ -430,7 +429,8 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
         let n = lines.len();
         let mut req = template.clone();
         req.sample_columns = Some(columns);
-        let answer = localize(req, &ctx).map_err(|e| reader.failure(&lines, e))?;
+        let answer =
+            crate::codec::answer::<Localize>(req, &ctx).map_err(|e| reader.failure(&lines, e))?;
         let cols = answer.estimate_columns.ok_or_else(|| {
             Failure::refused("the localize job answered without estimate columns")
         })?;

@@ -29,7 +29,7 @@ use crate::codec::problem::{Problem, status_of};
 use crate::codec::{self, Format};
 use crate::config::LimitConfig;
 use crate::jobs::columns::SampleColumns;
-use crate::jobs::localize::{Localize, localize};
+use crate::jobs::localize::Localize;
 use crate::jobs::{Job, JobContext, JobError};
 use crate::wire::{FromProto, ToProto};
 use output::Output;
@@ -236,7 +236,7 @@ pub fn run_simulate(io: &IoArgs) -> Result<(), Failure> {
         FileFormat::Csv => {
             let req = decode_json::<Simulate>(io)?;
             let ctx = JobContext::new(io.limits.limits());
-            let answer = Simulate::run(req, &ctx).map_err(Failure::problem)?;
+            let answer = codec::answer::<Simulate>(req, &ctx).map_err(Failure::problem)?;
             csv::write_samples(&answer, Output::open(&io.output)?)
         }
     }
@@ -297,7 +297,7 @@ fn json_to_csv(args: &LocalizeArgs) -> Result<(), Failure> {
         req.samples = Vec::new();
     }
     let ctx = JobContext::new(args.io.limits.limits());
-    let answer = localize(req, &ctx).map_err(Failure::problem)?;
+    let answer = codec::answer::<Localize>(req, &ctx).map_err(Failure::problem)?;
     let cols = answer
         .estimate_columns
         .ok_or_else(|| Failure::refused("the localize job answered without estimate columns"))?;

@@ -12,8 +12,9 @@ use super::csv::{
 };
 use super::output::Output;
 use super::{Failure, FileFormat, IoArgs, decode_json, run_json};
+use crate::codec;
 use crate::jobs::JobContext;
-use crate::jobs::targets::{Target, Targets, TargetsRequest, TargetsResponse, targets};
+use crate::jobs::targets::{Target, Targets, TargetsRequest, TargetsResponse};
 
 /// `magtensor targets` options.
 #[derive(Debug, Clone, Args)]
@@ -75,7 +76,7 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 return run_json::<Targets>(&args.io);
             }
             let req = decode_json::<Targets>(&args.io)?;
-            targets(req, &ctx).map_err(Failure::problem)?
+            codec::answer::<Targets>(req, &ctx).map_err(Failure::problem)?
         }
         FileFormat::Csv => {
             args.io
@@ -88,7 +89,7 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 Failure::refused(format!("{}: no samples after the header", args.io.input))
             })?;
             req.sample_columns = Some(columns);
-            targets(req, &ctx).map_err(|e| reader.failure(&lines, e))?
+            codec::answer::<Targets>(req, &ctx).map_err(|e| reader.failure(&lines, e))?
         }
     };
     let mut out = Output::open(&args.io.output)?;

@@ -164,7 +164,7 @@ where
         }
         Format::Protobuf => {
             // Decoded from the `Bytes` themselves: a packed column keeps its bytes in the body
-            // instead of being copied out (proto::packed).
+            // instead of being copied out (`wire::packed`).
             let p = <J::Request as FromProto>::Proto::decode(bytes)
                 .map_err(|e| JobError::malformed(format!("not a valid protobuf message: {e}")))?;
             J::Request::from_proto(p)
@@ -191,6 +191,12 @@ where
         };
         encode::<J>(J::run(req, ctx)?, output)
     })
+}
+
+/// Run job `J` on `req` into its answer, its size recorded as [`run`] records it: the road
+/// of an answer that is written in another form (the command line's CSV).
+pub fn answer<J: Job>(req: J::Request, ctx: &JobContext) -> Result<J::Answer, JobError> {
+    crate::telemetry::run_counted::<J, _>(req, |req| J::run(req, ctx))
 }
 
 /// Encode job `J`'s answer in `output`'s format, as chunks of the body.
@@ -224,7 +230,7 @@ mod tests {
             let mut req = request(n, joint);
             if nonlinear {
                 // σ from the residuals: the answer has the pooled σ, field 4, last.
-                req.method = crate::jobs::localize::Method::Nonlinear;
+                req.method = crate::jobs::survey::Method::Nonlinear;
             }
             let out = localize(req, &ctx).unwrap();
             assert_eq!(out.estimates.len(), n);
@@ -240,7 +246,7 @@ mod tests {
         for (joint, nonlinear) in [(false, false), (true, false), (false, true)] {
             let mut req = request(300, joint);
             if nonlinear {
-                req.method = crate::jobs::localize::Method::Nonlinear;
+                req.method = crate::jobs::survey::Method::Nonlinear;
             }
             req.sample_columns = Some(crate::jobs::columns::SampleColumns::from_samples(
                 &req.samples,

@@ -45,7 +45,7 @@ impl FromRequest<super::AppState> for Negotiated {
     ) -> impl Future<Output = Result<Self, Self::Rejection>> + Send {
         let formats = formats(req.headers());
         let picture = header_str(req.headers(), header::ACCEPT)
-            .is_some_and(|a| contains_ignore_case(a, crate::jobs::pictures::SVG));
+            .is_some_and(|a| contains_ignore_case(a, crate::jobs::picture::SVG));
         let declared = req
             .headers()
             .get(header::CONTENT_LENGTH)

@@ -1,5 +1,7 @@
-//! The REST adapter: decode (JSON or protobuf), call a job on the pool, encode. Also health,
-//! readiness, Prometheus metrics, the OpenAPI document and Swagger UI.
+//! The REST adapter: decode (JSON or protobuf), call a job on the pool, encode — one route
+//! `POST /v1/{job}` for every job of the registry ([`crate::registry`]), its OpenAPI entry
+//! made from the job's declaration ([`openapi::Jobs`]). Also health, readiness, Prometheus
+//! metrics, the OpenAPI document and Swagger UI.
 
 pub mod body;
 pub mod openapi;
@@ -17,14 +19,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use utoipa::{OpenApi, ToSchema};
 use utoipa_swagger_ui::SwaggerUi;
 
-use openapi::Refine;
+use openapi::{Jobs, Refine};
 
-use crate::jobs::calibrate::{CalibrateRequest, CalibrateResponse};
-use crate::jobs::localize::{LocalizeRequest, LocalizeResponse};
-use crate::jobs::simulate::{SimulateRequest, SimulateResponse};
-use crate::jobs::targets::{TargetsRequest, TargetsResponse};
-use crate::jobs::{Job, JobError};
+use crate::jobs::{Job, JobError, StreamJob};
 use crate::pool::JobPool;
+use crate::registry::{self, Visit};
+use crate::wire::StreamProto;
 
 /// Bodies up to this size are decoded on the I/O thread (a few microseconds).
 const INLINE_BODY_BYTES: usize = 8 * 1024;
@@ -68,9 +68,9 @@ pub struct Shared {
         title = "magtensor",
         description = "Locate magnetic dipoles with a cross-shaped tensor gradiometer and calibrate its sensor positions. Positions m (world), readings nT (sensor frame, s1..s4), gradients nT/m, moments A·m², angles degrees. Every endpoint of /v1 also takes and gives protobuf (application/x-protobuf; see proto/magtensor/v1/magtensor.proto)."
     ),
-    paths(simulate, localize, calibrate, targets, healthz, readyz, metrics_text),
+    paths(healthz, readyz, metrics_text),
     components(schemas(Problem, Health)),
-    modifiers(&Refine)
+    modifiers(&Jobs, &Refine)
 )]
 pub struct ApiDoc;
 
@@ -134,7 +134,7 @@ where
 }
 
 /// A job answered as a picture: decoded, run and drawn on the pool (drawing is not cheap); a
-/// job that draws none is 406.
+/// job that draws none ([`Job::DRAWS`]) is 406 at once.
 async fn run_picture<J: Job>(
     state: &AppState,
     bytes: bytes::Bytes,
@@ -148,12 +148,14 @@ where
             crate::jobs::JobErrorKind::NotAcceptable,
             "not acceptable",
             format!(
-                "{} answers application/json or application/x-protobuf; \
-                 image/svg+xml is for simulate, calibrate and targets",
+                "{} answers application/json or application/x-protobuf, not image/svg+xml",
                 J::NAME
             ),
         )
     };
+    if !J::DRAWS {
+        return ApiError(not_acceptable()).into_response();
+    }
     let result = state
         .pool
         .run(J::NAME, move |ctx| {
@@ -168,7 +170,7 @@ where
             let mut r = (StatusCode::OK, svg).into_response();
             r.headers_mut().insert(
                 header::CONTENT_TYPE,
-                HeaderValue::from_static(crate::jobs::pictures::SVG),
+                HeaderValue::from_static(crate::jobs::picture::SVG),
             );
             r
         }
@@ -176,117 +178,13 @@ where
     }
 }
 
-/// Simulate survey readings (offsets, noise, background) and Euler's estimates from them.
-#[utoipa::path(
-    post,
-    path = "/v1/simulate",
-    request_body(
-        content(
-            (SimulateRequest = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
-        )
-    ),
-    responses(
-        (status = 200, description = "Simulated samples and their estimates; with Accept: image/svg+xml, their picture", content(
-            (SimulateResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf"),
-            (openapi::Svg = "image/svg+xml")
-        )),
-        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
-    ),
-    tag = "jobs"
-)]
-async fn simulate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job::<crate::jobs::simulate::Simulate>(&state, body).await
-}
-
-/// Locate the source from raw four-sensor readings, per sample and optionally jointly.
-#[utoipa::path(
-    post,
-    path = "/v1/localize",
-    request_body(
-        content(
-            (LocalizeRequest = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
-        )
-    ),
-    responses(
-        (status = 200, description = "One estimate per sample, and the joint fit if asked", content(
-            (LocalizeResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
-        )),
-        (status = 406, description = "Accept asks for image/svg+xml, which localize does not draw", body = Problem, content_type = "application/problem+json"),
-        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
-    ),
-    tag = "jobs"
-)]
-async fn localize(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job::<crate::jobs::localize::Localize>(&state, body).await
-}
-
-/// Make a target list of a survey: every target detected, fitted with the background, with
-/// its standard errors and the χ² of its fit, strongest first.
-#[utoipa::path(
-    post,
-    path = "/v1/targets",
-    request_body(
-        content(
-            (TargetsRequest = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
-        )
-    ),
-    responses(
-        (status = 200, description = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse", content(
-            (TargetsResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf"),
-            (openapi::Svg = "image/svg+xml")
-        )),
-        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
-    ),
-    tag = "jobs"
-)]
-async fn targets(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job::<crate::jobs::targets::Targets>(&state, body).await
-}
-
-/// Fit Δh from a rotation dataset, with a known source or blind.
-#[utoipa::path(
-    post,
-    path = "/v1/calibrate",
-    request_body(
-        content(
-            (CalibrateRequest = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf")
-        )
-    ),
-    responses(
-        (status = 200, description = "The fitted parameters; with Accept: image/svg+xml, the residual before and after the fit", content(
-            (CalibrateResponse = "application/json"),
-            (openapi::Protobuf = "application/x-protobuf"),
-            (openapi::Svg = "image/svg+xml")
-        )),
-        (status = 400, description = "Malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body over the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Unsupported Content-Type", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid field", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "At capacity or timed out; see Retry-After", body = Problem, content_type = "application/problem+json"),
-    ),
-    tag = "jobs"
-)]
-async fn calibrate(State(state): State<AppState>, body: Negotiated) -> Response {
-    run_job::<crate::jobs::calibrate::Calibrate>(&state, body).await
+/// Job `J`'s route: `POST /v1/{J::NAME}`.
+async fn job<J: Job>(State(state): State<AppState>, body: Negotiated) -> Response
+where
+    J::Request: FromProto,
+    J::Answer: ToProto,
+{
+    run_job::<J>(&state, body).await
 }
 
 /// Health and readiness answers.
@@ -351,11 +249,23 @@ async fn metrics_text(State(state): State<AppState>) -> Response {
 /// The REST routes. The job routes' body limit (`AppState::max_body_bytes`) is applied where
 /// the body is read (`body::Negotiated`); gRPC has its own.
 pub fn router(state: AppState) -> Router {
-    Router::new()
-        .route("/v1/simulate", post(simulate))
-        .route("/v1/localize", post(localize))
-        .route("/v1/calibrate", post(calibrate))
-        .route("/v1/targets", post(targets))
+    struct Routes(Router<AppState>);
+    impl Visit for Routes {
+        fn job<J>(&mut self)
+        where
+            J: Job,
+            J::Request: FromProto,
+            J::Answer: ToProto,
+        {
+            let r = std::mem::take(&mut self.0);
+            self.0 = r.route(&format!("/v1/{}", J::NAME), post(job::<J>));
+        }
+        fn stream<S: StreamJob + StreamProto>(&mut self) {}
+    }
+    let mut routes = Routes(Router::new());
+    registry::visit(&mut routes);
+    routes
+        .0
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics_text))
@@ -399,11 +309,14 @@ mod tests {
     /// unboxed, 496 boxed, rustc 1.95).
     #[test]
     fn job_handler_futures_stay_small() {
+        use crate::jobs::{
+            calibrate::Calibrate, localize::Localize, simulate::Simulate, targets::Targets,
+        };
         for (name, size) in [
-            ("localize", future_size(super::localize)),
-            ("simulate", future_size(super::simulate)),
-            ("calibrate", future_size(super::calibrate)),
-            ("targets", future_size(super::targets)),
+            ("localize", future_size(super::job::<Localize>)),
+            ("simulate", future_size(super::job::<Simulate>)),
+            ("calibrate", future_size(super::job::<Calibrate>)),
+            ("targets", future_size(super::job::<Targets>)),
         ] {
             assert!(size <= 768, "{name}'s handler future is {size} bytes");
         }

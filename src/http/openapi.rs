@@ -1,10 +1,22 @@
-//! What the OpenAPI document says beyond what the derives give: the protobuf body's schema, the
-//! examples in `examples/`, the headers every answer carries, 405 answers, and each property's
-//! description where utoipa puts it on the inner schema of an optional field.
+//! The OpenAPI document's jobs and what it says beyond what the derives give. [`Jobs`] writes
+//! every job of the registry from its declaration ([`Job`]): its path, its request body (JSON
+//! with its example, or protobuf), its answers (JSON, protobuf, and SVG where it draws) and the
+//! problems every job may answer, its schemas, its exclusive fields. [`Refine`] adds the
+//! headers every answer carries, 405 answers, and each property's description where utoipa
+//! puts it on the inner schema of an optional field.
 
 use utoipa::openapi::header::HeaderBuilder;
+use utoipa::openapi::path::{HttpMethod, OperationBuilder};
+use utoipa::openapi::request_body::RequestBodyBuilder;
 use utoipa::openapi::schema::{KnownFormat, ObjectBuilder, Schema, SchemaFormat, Type};
-use utoipa::openapi::{OpenApi, RefOr, ResponseBuilder};
+use utoipa::openapi::{
+    ContentBuilder, OpenApi, Ref, RefOr, Required, ResponseBuilder, ResponsesBuilder,
+};
+use utoipa::{PartialSchema, ToSchema};
+
+use crate::jobs::{Job, StreamJob};
+use crate::registry::{self, Visit};
+use crate::wire::{FromProto, StreamProto, ToProto};
 
 /// A `magtensor.v1` protobuf message (`proto/magtensor/v1/magtensor.proto`): the request type
 /// named by the path (`SimulateRequest`, `LocalizeRequest`, `CalibrateRequest`), or its answer.
@@ -43,24 +55,143 @@ impl utoipa::PartialSchema for Svg {
 
 impl utoipa::ToSchema for Svg {}
 
-/// The request examples: the bodies in `examples/`, which a test runs.
-const EXAMPLES: [(&str, &str, &str); 3] = [
-    (
-        "/v1/simulate",
-        "paper_line",
-        include_str!("../../examples/simulate.json"),
-    ),
-    (
-        "/v1/localize",
-        "one_sample_nonlinear",
-        include_str!("../../examples/localize.json"),
-    ),
-    (
-        "/v1/calibrate",
-        "twelve_headings_known_source",
-        include_str!("../../examples/calibrate.json"),
-    ),
+/// The problems every job may answer, by status.
+const PROBLEMS: [(&str, &str); 5] = [
+    ("400", "Malformed body"),
+    ("413", "Body over the limit"),
+    ("415", "Unsupported Content-Type"),
+    ("422", "Invalid field"),
+    ("503", "At capacity or timed out; see Retry-After"),
 ];
+
+/// Every job of the registry in the document (see the module's doc).
+pub struct Jobs;
+
+impl utoipa::Modify for Jobs {
+    fn modify(&self, doc: &mut OpenApi) {
+        struct Add<'a>(&'a mut OpenApi);
+        impl Visit for Add<'_> {
+            fn job<J>(&mut self)
+            where
+                J: Job,
+                J::Request: FromProto,
+                J::Answer: ToProto,
+            {
+                add_job::<J>(self.0);
+            }
+            fn stream<S: StreamJob + StreamProto>(&mut self) {}
+        }
+        registry::visit(&mut Add(doc));
+    }
+}
+
+/// A body of schema `T`: a reference to it.
+fn reference<T: ToSchema>() -> RefOr<Schema> {
+    RefOr::Ref(Ref::from_schema_name(T::name()))
+}
+
+/// Job `J`'s path and schemas.
+fn add_job<J: Job>(doc: &mut OpenApi) {
+    let mut json = ContentBuilder::new().schema(Some(reference::<J::Request>()));
+    if let Some((name, body)) = J::EXAMPLE
+        && let Ok(value) = serde_json::from_str::<serde_json::Value>(body)
+    {
+        json = json.examples_from_iter([(
+            name,
+            utoipa::openapi::example::ExampleBuilder::new()
+                .summary(format!("examples/{}", J::NAME))
+                .value(Some(value))
+                .build(),
+        )]);
+    }
+    let body = RequestBodyBuilder::new()
+        .content("application/json", json.build())
+        .content(
+            "application/x-protobuf",
+            ContentBuilder::new()
+                .schema(Some(reference::<Protobuf>()))
+                .build(),
+        )
+        .required(Some(Required::True))
+        .build();
+    let mut ok = ResponseBuilder::new()
+        .description(J::ANSWER)
+        .content(
+            "application/json",
+            ContentBuilder::new()
+                .schema(Some(reference::<J::Answer>()))
+                .build(),
+        )
+        .content(
+            "application/x-protobuf",
+            ContentBuilder::new()
+                .schema(Some(reference::<Protobuf>()))
+                .build(),
+        );
+    if J::DRAWS {
+        ok = ok.content(
+            "image/svg+xml",
+            ContentBuilder::new()
+                .schema(Some(reference::<Svg>()))
+                .build(),
+        );
+    }
+    let mut responses = ResponsesBuilder::new().response("200", ok.build());
+    let not_drawn = format!(
+        "Accept asks for image/svg+xml, which {} does not draw",
+        J::NAME
+    );
+    let drawn = (!J::DRAWS).then_some(("406", not_drawn.as_str()));
+    for (code, description) in PROBLEMS.iter().copied().chain(drawn) {
+        responses = responses.response(code, problem(description));
+    }
+    let operation = OperationBuilder::new()
+        .tag("jobs")
+        .summary(Some(J::SUMMARY))
+        .operation_id(Some(J::NAME))
+        .request_body(Some(body))
+        .responses(responses.build())
+        .build();
+    doc.paths.add_path_operation(
+        format!("/v1/{}", J::NAME),
+        vec![HttpMethod::Post],
+        operation,
+    );
+    let components = doc.components.get_or_insert_with(Default::default);
+    let mut schemas = vec![
+        (J::Request::name().into_owned(), J::Request::schema()),
+        (J::Answer::name().into_owned(), J::Answer::schema()),
+        (Protobuf::name().into_owned(), Protobuf::schema()),
+        (Svg::name().into_owned(), Svg::schema()),
+    ];
+    J::Request::schemas(&mut schemas);
+    J::Answer::schemas(&mut schemas);
+    for (name, schema) in schemas {
+        components.schemas.entry(name).or_insert(schema);
+    }
+    if let Some(one_of) = J::exclusive_fields()
+        && let Some(RefOr::T(Schema::Object(object))) =
+            components.schemas.get_mut(J::Request::name().as_ref())
+    {
+        object
+            .extensions
+            .get_or_insert_with(Default::default)
+            .insert("oneOf".into(), one_of);
+    }
+}
+
+/// A problem answer of a job (RFC 9457).
+fn problem(description: &str) -> utoipa::openapi::Response {
+    ResponseBuilder::new()
+        .description(description)
+        .content(
+            "application/problem+json",
+            ContentBuilder::new()
+                .schema(Some(RefOr::Ref(Ref::from_schema_name("Problem"))))
+                .build(),
+        )
+        .build()
+}
 
 /// The document's additions (see the module's doc).
 pub struct Refine;
@@ -68,34 +199,7 @@ pub struct Refine;
 impl utoipa::Modify for Refine {
     fn modify(&self, doc: &mut OpenApi) {
         lift_descriptions(doc);
-        exclusive_fields(doc);
         closed_variants(doc, "BackgroundSpec");
-        for (path, name, body) in EXAMPLES {
-            let Ok(value) = serde_json::from_str::<serde_json::Value>(body) else {
-                continue;
-            };
-            let content = doc
-                .paths
-                .paths
-                .get_mut(path)
-                .and_then(|item| item.post.as_mut())
-                .and_then(|op| op.request_body.as_mut())
-                .and_then(|b| match b {
-                    RefOr::T(b) => b.content.get_mut("application/json"),
-                    RefOr::Ref(_) => None,
-                });
-            if let Some(RefOr::T(content)) = content {
-                content.examples.insert(
-                    name.to_string(),
-                    RefOr::T(
-                        utoipa::openapi::example::ExampleBuilder::new()
-                            .summary(format!("examples/{}", path.trim_start_matches("/v1/")))
-                            .value(Some(value))
-                            .build(),
-                    ),
-                );
-            }
-        }
         let request_id = || {
             HeaderBuilder::new()
                 .schema(Some(ObjectBuilder::new().schema_type(Type::String)))
@@ -161,54 +265,6 @@ fn problem_response(description: &str) -> utoipa::openapi::Response {
                 .build(),
         )
         .build()
-}
-
-/// Fields that exclude each other, as `oneOf` on their object, exactly as the jobs judge them
-/// (an absent field and `null` are the same; `samples: []` beside `sample_columns` is allowed):
-/// a simulation has `line` or `stations`; a localize or targets job `samples` (at least one)
-/// or `sample_columns`.
-fn exclusive_fields(doc: &mut OpenApi) {
-    use serde_json::json;
-    let rules = [
-        (
-            "SimulateRequest",
-            json!([
-                {"required": ["line"],
-                 "properties": {"line": {"type": "object"}, "stations": {"type": "null"}}},
-                {"required": ["stations"],
-                 "properties": {"stations": {"type": "array"}, "line": {"type": "null"}}}
-            ]),
-        ),
-        (
-            "TargetsRequest",
-            json!([
-                {"required": ["sample_columns"],
-                 "properties": {"sample_columns": {"type": "object"}, "samples": {"maxItems": 0}}},
-                {"required": ["samples"],
-                 "properties": {"samples": {"minItems": 1}, "sample_columns": {"type": "null"}}}
-            ]),
-        ),
-        (
-            "LocalizeRequest",
-            json!([
-                {"required": ["sample_columns"],
-                 "properties": {"sample_columns": {"type": "object"}, "samples": {"maxItems": 0}}},
-                {"required": ["samples"],
-                 "properties": {"samples": {"minItems": 1}, "sample_columns": {"type": "null"}}}
-            ]),
-        ),
-    ];
-    let Some(components) = doc.components.as_mut() else {
-        return;
-    };
-    for (name, one_of) in rules {
-        if let Some(RefOr::T(Schema::Object(object))) = components.schemas.get_mut(name) {
-            object
-                .extensions
-                .get_or_insert_with(Default::default)
-                .insert("oneOf".into(), one_of);
-        }
-    }
 }
 
 /// utoipa leaves the variants of a tagged enum open; the job refuses a field of another mode

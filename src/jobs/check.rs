@@ -2,8 +2,8 @@
 //! with all of them.
 
 use super::spec::{
-    Angles, DipoleSpec, GradiometerSpec, M3, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, NT,
-    SampleSpec, V3, v3,
+    Angles, DipoleSpec, GradiometerSpec, M3, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, SampleSpec,
+    T_PER_NT, V3, v3,
 };
 use super::{FieldError, JobError};
 use crate::physics::gradiometer::{MAX_GAIN_CONDITION, SensorResponse, gain_condition};
@@ -65,7 +65,7 @@ impl Check {
 
     /// Four readings (nT) into T.
     pub(crate) fn readings(&mut self, pointer: impl Fn() -> String, r: &[V3; 4]) -> Readings {
-        std::array::from_fn(|k| self.finite3(|| format!("{}/{k}", pointer()), &r[k]) * NT)
+        std::array::from_fn(|k| self.finite3(|| format!("{}/{k}", pointer()), &r[k]) * T_PER_NT)
     }
 
     /// h must lie in [`MIN_HALF_BASELINE_M`, `MAX_HALF_BASELINE_M`].
@@ -159,7 +159,7 @@ impl Check {
         let biases: [Vec3; 4] = match &g.sensor_biases_nt {
             None => [Vec3::zeros(); 4],
             Some(b) => std::array::from_fn(|k| {
-                self.finite3(|| format!("{}/sensor_biases_nt/{k}", pointer()), &b[k]) * NT
+                self.finite3(|| format!("{}/sensor_biases_nt/{k}", pointer()), &b[k]) * T_PER_NT
             }),
         };
         if !ok || !self.ok() {
@@ -272,7 +272,7 @@ pub(crate) fn sample(check: &mut Check, i: usize, s: &SampleSpec, base: &str) ->
 /// given twice make the heading NaN, so that the path that finds non-finite numbers (Euler's
 /// lanes) sends the batch to [`sample`]'s check, which names both fields.
 pub(crate) fn sample_si(s: &SampleSpec) -> (Pose, Readings) {
-    let readings = s.readings_nt.map(|r| v3(&r) * NT);
+    let readings = s.readings_nt.map(|r| v3(&r) * T_PER_NT);
     let centre = v3(&s.position_m);
     let pose = match Angles::of(s.heading_deg, s.attitude_deg) {
         Some(angles) => angles.pose(centre),

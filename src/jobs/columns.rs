@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::spec::{LineId, V3};
-use super::{Check, Estimate, NT, SampleSpec, Status};
+use super::{Check, Estimate, SampleSpec, Status, T_PER_NT};
 use crate::doubles::Doubles;
 use crate::physics::{Pose, Readings, Vec3};
 
@@ -215,7 +215,7 @@ impl SampleColumns {
         let p: [f64; 3] = self.position_m.read(3 * i);
         let r: [f64; 12] = self.readings_nt.read(12 * i);
         let readings =
-            std::array::from_fn(|k| Vec3::new(r[3 * k], r[3 * k + 1], r[3 * k + 2]) * NT);
+            std::array::from_fn(|k| Vec3::new(r[3 * k], r[3 * k + 1], r[3 * k + 2]) * T_PER_NT);
         let centre = Vec3::new(p[0], p[1], p[2]);
         let pose = if self.attitude_deg.is_empty() {
             Pose::new(centre, self.heading_deg.get(i).unwrap_or(0.0))
@@ -299,7 +299,7 @@ impl SampleColumns {
             Vec3::from_fn(|j, _| {
                 let at = 12 * i + 3 * k + j;
                 let what = || format!("sample {i}, sensor s{}, axis {}", k + 1, AXES[j]);
-                c.finite_entry(|| format!("{base}/readings_nt/{at}"), what, r[3 * k + j]) * NT
+                c.finite_entry(|| format!("{base}/readings_nt/{at}"), what, r[3 * k + j]) * T_PER_NT
             })
         });
         if let Some(l) = self.line.get(i)
@@ -712,6 +712,18 @@ impl<'a> ColumnsMut<'a> {
         }
         d.message.clone()
     }
+}
+
+/// The `oneOf` of a request whose samples come as objects (`samples`, at least one) or as
+/// columns (`sample_columns`), exactly as the jobs judge them: an absent field and `null` are
+/// the same, and `samples: []` beside `sample_columns` is allowed.
+pub fn samples_or_columns() -> serde_json::Value {
+    serde_json::json!([
+        {"required": ["sample_columns"],
+         "properties": {"sample_columns": {"type": "object"}, "samples": {"maxItems": 0}}},
+        {"required": ["samples"],
+         "properties": {"samples": {"minItems": 1}, "sample_columns": {"type": "null"}}}
+    ])
 }
 
 #[cfg(test)]

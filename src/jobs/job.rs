@@ -1,8 +1,9 @@
-//! What a job is to every transport: one trait, one implementation in each job's module. A
-//! transport decodes a request, hands it to the job and encodes the answer; everything in
-//! between — validation, limits, the run into a sink, the JSON written while the job runs,
-//! the picture — is the job's. Adding a job is one module with one `impl Job` and one line
-//! per transport.
+//! What a job is to every transport: one trait, one implementation in each job's folder, and
+//! [`StreamJob`] for a job that is also answered over a stream of batches. A transport decodes a
+//! request, hands it to the job and encodes the answer; everything in between — validation,
+//! limits, the run into a sink, the JSON written while the job runs, the picture — is the job's.
+//! Each job also declares what the transports say of it (its route, its OpenAPI entry), so that
+//! they iterate over the registry ([`crate::registry`]) and hold no job of their own.
 
 use bytes::Bytes;
 use serde::Serialize;
@@ -13,11 +14,20 @@ use super::{JobContext, JobError};
 /// A job of the service.
 pub trait Job: 'static {
     /// The request, as the JSON contract defines it (protobuf decodes into it too).
-    type Request: DeserializeOwned + Clone + Send + 'static;
+    type Request: DeserializeOwned + Clone + Send + utoipa::ToSchema + 'static;
     /// The answer.
-    type Answer: Serialize + Send + 'static;
-    /// The job's name: "simulate", "localize" or "calibrate" (routes, metrics, logs).
+    type Answer: Serialize + Send + utoipa::ToSchema + 'static;
+    /// The job's name: "simulate", "localize", "calibrate", "targets" — its REST route
+    /// (`/v1/{NAME}`), its gRPC method (the name capitalised: `Simulate`), its metrics' and
+    /// logs' label.
     const NAME: &'static str;
+    /// What the job does, in one sentence: the OpenAPI operation's summary.
+    const SUMMARY: &'static str;
+    /// What a 200 answer holds: the OpenAPI response's description.
+    const ANSWER: &'static str;
+    /// The request body a user can start from (`examples/{NAME}.json`), with its name in the
+    /// OpenAPI document; `None`: no example.
+    const EXAMPLE: Option<(&'static str, &'static str)> = None;
     /// The title of every problem with an invalid field of this job's requests, whether the
     /// decoder or the job's own checks found it: "invalid localize request".
     const INVALID: &'static str;
@@ -33,6 +43,16 @@ pub trait Job: 'static {
     /// The job's size as the request states it: samples, stations (or line points) or
     /// rotations (the request is not validated yet).
     fn size(req: &Self::Request) -> usize;
+
+    /// True when the job draws its answer ([`Job::picture`]): REST then answers
+    /// `Accept: image/svg+xml`, and 406 otherwise.
+    const DRAWS: bool = false;
+
+    /// The request's fields that exclude each other, as the `oneOf` of its OpenAPI schema
+    /// (`None`: no such fields).
+    fn exclusive_fields() -> Option<serde_json::Value> {
+        None
+    }
 
     /// The answer drawn as SVG, for the jobs that draw one (`None`: this job does not).
     fn picture(_req: &Self::Request, _answer: &Self::Answer) -> Option<Result<String, JobError>> {
@@ -62,4 +82,63 @@ pub trait Job: 'static {
             .map(|v| vec![Bytes::from(v)])
             .map_err(JobError::encoding)
     }
+}
+
+/// One message of a stream as [`StreamJob::step`] takes it: what to answer at once, or the
+/// work whose answer follows.
+pub enum Step<R> {
+    /// No answer (the config was taken).
+    Nothing,
+    /// The answer now (a message refused before any work).
+    Reply(R),
+    /// Work to run on the pool; its answer, in the order of the messages.
+    Work(StreamWork<R>),
+}
+
+/// The work of one message of a stream, run on the pool: the index of its first sample and
+/// what makes its answer (`None`: nothing to answer).
+pub struct StreamWork<R> {
+    pub first: usize,
+    #[allow(clippy::type_complexity)]
+    pub run: Box<dyn FnOnce(&JobContext) -> Result<Option<R>, JobError> + Send>,
+}
+
+/// A job answered over a stream: a config, then batches of samples as they are recorded. The
+/// state lives on the transport's task; it turns each message into what to do ([`Step`]), and
+/// the transport runs the work on the pool, at most [`StreamJob::PIPELINE`] messages at once,
+/// the answers in order. `Err` from a step ends the stream; so does a work's error unless it is
+/// of kind `Invalid`, which refuses that message only ([`StreamJob::refused`]).
+pub trait StreamJob: Send + 'static {
+    /// The stream's name: "localize_stream" (metrics, logs); its gRPC method is the name in
+    /// camel case (`LocalizeStream`).
+    const NAME: &'static str;
+    /// Messages worked on at once (1: each needs every message before it).
+    const PIPELINE: usize;
+    /// The first message.
+    type Config: Send + 'static;
+    /// What the stream answers to a message.
+    type Reply: Send + 'static;
+
+    fn new() -> Self;
+
+    /// The index in the stream of the next message's first sample (what its pointers count
+    /// from).
+    fn index(&self) -> usize;
+
+    /// Take one message.
+    fn step(
+        &mut self,
+        message: super::survey::stream::Message<Self::Config>,
+    ) -> Result<Step<Self::Reply>, JobError>;
+
+    /// The client has ended its side: the last work, if any.
+    fn finish(&mut self) -> Option<StreamWork<Self::Reply>> {
+        None
+    }
+
+    /// The answer to a message that its work found invalid (the stream goes on).
+    fn refused(first: usize, error: JobError) -> Self::Reply;
+
+    /// Whether an answer refuses its message (counted apart).
+    fn is_refusal(reply: &Self::Reply) -> bool;
 }

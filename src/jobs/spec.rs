@@ -13,8 +13,7 @@ pub type V3 = [f64; 3];
 /// A 3×3 matrix by rows.
 pub type M3 = [[f64; 3]; 3];
 
-/// nT → T.
-pub const NT: f64 = 1e-9;
+pub use crate::physics::T_PER_NT;
 
 /// The half-baselines a request may give, m: a cross from 2 mm to 200 m across.
 pub const MIN_HALF_BASELINE_M: f64 = 1e-3;

@@ -7,9 +7,10 @@ use super::decode::Reader;
 use super::{pv, pvo};
 use crate::jobs::SourceFit;
 use crate::jobs::calibrate::{CalibrateResponse, Model};
-use crate::jobs::localize::{JointFit, LocalizeResponse, NoiseEstimate};
+use crate::jobs::localize::{JointFit, LocalizeResponse};
 use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
+use crate::jobs::survey::NoiseEstimate;
 use crate::jobs::targets::{
     Target, TargetDiagnostics, TargetStatus, TargetsResponse, TargetsSummary,
 };
@@ -292,10 +293,9 @@ pub mod request {
     use super::{pv, pvo};
     use crate::jobs::calibrate::CalibrateRequest;
     use crate::jobs::columns::SampleColumns;
-    use crate::jobs::localize::{
-        BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec,
-    };
+    use crate::jobs::localize::LocalizeRequest;
     use crate::jobs::simulate::SimulateRequest;
+    use crate::jobs::survey::{BackgroundSpec, DriftSpec, Method, NoiseModelSpec};
     use crate::jobs::targets::TargetsRequest;
     use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;

@@ -65,7 +65,7 @@ impl<U: Message + Default> Decoder for ProtoDecoder<U> {
     type Error = Status;
 
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
-        // As REST says it (`http::body::decode`).
+        // As REST says it (`codec::decode`).
         U::decode(buf).map(Some).map_err(|e| {
             status(&crate::jobs::JobError::malformed(format!(
                 "not a valid protobuf message: {e}"

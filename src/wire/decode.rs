@@ -5,11 +5,11 @@
 use super::{FromProto, angles};
 use crate::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use crate::jobs::check::Check;
-use crate::jobs::localize::{
-    BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, Terms, WindowSpec, stream,
-};
+use crate::jobs::localize::{LocalizeRequest, stream};
 use crate::jobs::simulate::{LineSpec, LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::spec::LineId;
+use crate::jobs::survey::stream::{BATCH_TITLE, CONFIG_TITLE, Message, SampleBatch};
+use crate::jobs::survey::{BackgroundSpec, DriftSpec, Method, NoiseModelSpec, Terms, WindowSpec};
 use crate::jobs::targets::TargetsRequest;
 use crate::jobs::targets::stream as targets_stream;
 use crate::jobs::{DipoleSpec, GainsFrame, GradiometerSpec, JobError, SampleSpec, V3};
@@ -424,14 +424,14 @@ impl FromProto for CalibrateRequest {
 
 /// A stream's message as the localize stream takes it. `first` is the stream's index of the
 /// message's first sample, which its pointers count from (`/samples/{index in the stream}/…`).
-pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> stream::Message {
+pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> Message<stream::StreamConfig> {
     match m.kind {
-        Some(Kind::Config(c)) => stream::Message::Config(stream_config(c)),
+        Some(Kind::Config(c)) => Message::Config(stream_config(c)),
         Some(Kind::Batch(b)) => {
             let (len, samples) = stream_batch(b, first);
-            stream::Message::Batch { len, samples }
+            Message::Batch { len, samples }
         }
-        None => stream::Message::Empty,
+        None => Message::Empty,
     }
 }
 
@@ -440,7 +440,7 @@ pub fn stream_message(m: pb::LocalizeStreamRequest, first: usize) -> stream::Mes
 pub fn targets_stream_message(
     m: pb::TargetsStreamRequest,
     first: usize,
-) -> targets_stream::Message {
+) -> Message<targets_stream::StreamConfig> {
     use crate::wire::pb::targets_stream_request::Kind as TargetsKind;
     match m.kind {
         Some(TargetsKind::Config(p)) => {
@@ -454,29 +454,29 @@ pub fn targets_stream_message(
                 max_targets: p.max_targets,
                 min_p_value: p.min_p_value,
             };
-            targets_stream::Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
+            Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
         }
         Some(TargetsKind::Batch(b)) => {
             let (len, samples) = stream_batch(b, first);
-            targets_stream::Message::Batch { len, samples }
+            Message::Batch { len, samples }
         }
-        None => targets_stream::Message::Empty,
+        None => Message::Empty,
     }
 }
 
 /// A stream's batch: its length (which counts in the stream's indices, readable or not) and
 /// its samples.
-fn stream_batch(b: pb::SampleBatch, first: usize) -> (usize, Result<stream::Samples, JobError>) {
+fn stream_batch(b: pb::SampleBatch, first: usize) -> (usize, Result<SampleBatch, JobError>) {
     match b.input {
-        Some(BatchInput::Columns(cols)) => (cols.len(), Ok(stream::Samples::Columns(cols))),
+        Some(BatchInput::Columns(cols)) => (cols.len(), Ok(SampleBatch::Columns(cols))),
         Some(BatchInput::Samples(list)) => (
             list.samples.len(),
-            stream_samples(&list.samples, first).map(stream::Samples::Rows),
+            stream_samples(&list.samples, first).map(SampleBatch::Rows),
         ),
         None => (
             0,
             Err(JobError::field(
-                stream::BATCH_TITLE,
+                BATCH_TITLE,
                 "/samples",
                 "a batch needs samples or columns",
             )),
@@ -511,7 +511,7 @@ fn stream_config(p: pb::StreamConfig) -> Result<stream::StreamConfig, JobError> 
             ..Terms::default()
         },
     };
-    s.finish(stream::CONFIG_TITLE, cfg)
+    s.finish(CONFIG_TITLE, cfg)
 }
 
 /// A stream's batch of samples as messages; pointers are `/samples/{index in the stream}/…`.
@@ -533,5 +533,5 @@ fn stream_samples(samples: &[pb::Sample], first_index: usize) -> Result<Vec<Samp
             }
         })
         .collect();
-    s.finish(stream::BATCH_TITLE, out)
+    s.finish(BATCH_TITLE, out)
 }

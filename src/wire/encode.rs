@@ -3,9 +3,10 @@
 
 use super::{ToProto, pv, pvo};
 use crate::jobs::calibrate::CalibrateResponse;
-use crate::jobs::localize::{LocalizeResponse, NoiseEstimate};
+use crate::jobs::localize::LocalizeResponse;
 use crate::jobs::simulate::SimulateResponse;
 use crate::jobs::spec::M3;
+use crate::jobs::survey::NoiseEstimate;
 use crate::jobs::targets::{Target, TargetsResponse, TargetsSummary};
 use crate::jobs::{Estimate, GradiometerSpec, V3};
 use crate::wire::pb;

@@ -1,6 +1,7 @@
 //! Protobuf, all of it: the types generated from `proto/magtensor/v1/magtensor.proto`
 //! ([`pb`]), requests into job requests ([`decode`]) and job answers into protobuf ([`encode`]),
-//! the columns' hand-written encoding ([`packed`]) and the gRPC codec ([`codec`]). Both
+//! the stream jobs' messages ([`streams`]), the columns' hand-written encoding ([`packed`]) and
+//! the gRPC codec ([`codec`]). Both
 //! protobuf transports (REST with `application/x-protobuf`, and gRPC) decode into the job
 //! request types the JSON API uses, so one definition of each job drives every transport.
 
@@ -9,11 +10,13 @@ pub mod decode;
 pub mod encode;
 pub mod packed;
 pub mod pb;
+pub mod streams;
 
 #[cfg(feature = "client")]
 pub mod client;
 
 pub use decode::{stream_message, targets_stream_message};
+pub use streams::StreamProto;
 
 use crate::jobs::{JobError, V3};
 use prost::Message;

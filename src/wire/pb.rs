@@ -8,7 +8,7 @@ tonic::include_proto!("magtensor.v1");
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("magtensor_descriptor");
 
 use crate::jobs::calibrate::Model;
-use crate::jobs::localize::Method as JobMethod;
+use crate::jobs::survey::Method as JobMethod;
 use crate::jobs::{GainsFrame as JobGainsFrame, Status};
 
 impl From<Status> for EstimateStatus {

@@ -3,8 +3,9 @@
 //! the joint fit's; and the noise model's common-mode and attitude terms make the reported
 //! uncertainty honest where white noise alone would not (the reference: many noise draws).
 use crate::helpers::*;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method, NoiseModelSpec};
+use magtensor::jobs::localize::LocalizeRequest;
 use magtensor::jobs::simulate::{SimulateRequest, StationSpec};
+use magtensor::jobs::survey::{BackgroundSpec, Method, NoiseModelSpec};
 use magtensor::jobs::{Estimate, SampleSpec};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;
@@ -142,7 +143,7 @@ async fn shorthands_that_contradict_the_background_are_refused_naming_the_field(
         (
             LocalizeRequest {
                 background: Some(BackgroundSpec::Estimate {
-                    drift: Some(magtensor::jobs::localize::DriftSpec::Linear),
+                    drift: Some(magtensor::jobs::survey::DriftSpec::Linear),
                 }),
                 joint: true,
                 ..request(samples.clone(), Method::Euler)

@@ -5,8 +5,9 @@
 //! come from `simulate`.
 use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model, RotationSpec};
-use magtensor::jobs::localize::{LocalizeResponse, Method, NoiseModelSpec};
+use magtensor::jobs::localize::LocalizeResponse;
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
+use magtensor::jobs::survey::{Method, NoiseModelSpec};
 use magtensor::jobs::{GainsFrame, GradiometerSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

@@ -3,7 +3,8 @@
 //! line and column. The reference is always the running server.
 
 use crate::helpers::*;
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::LocalizeResponse;
+use magtensor::jobs::survey::Method;
 use magtensor::jobs::{Estimate, SampleSpec};
 use std::io::Write;
 use std::process::{Command, Output, Stdio};

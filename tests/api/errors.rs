@@ -1,7 +1,7 @@
 //! Bad input: a 4xx problem (or INVALID_ARGUMENT) naming the field, never a 500.
 use crate::helpers::*;
 use magtensor::codec::problem::Problem;
-use magtensor::jobs::localize::Method;
+use magtensor::jobs::survey::Method;
 use magtensor::wire::client::request;
 use magtensor::wire::pb;
 use prost::Message;

@@ -4,7 +4,7 @@
 //! method: INVALID_ARGUMENT with a message, or OK.
 use crate::helpers::*;
 use magtensor::jobs::calibrate::Model;
-use magtensor::jobs::localize::Method;
+use magtensor::jobs::survey::Method;
 use magtensor::wire::client::request;
 use prost::Message;
 use rand::{RngExt, SeedableRng};
@@ -50,7 +50,7 @@ fn valid_bodies() -> Vec<(&'static str, Vec<u8>, Vec<u8>)> {
         true,
     );
     let loc = magtensor::jobs::localize::LocalizeRequest {
-        background: Some(magtensor::jobs::localize::BackgroundSpec::None),
+        background: Some(magtensor::jobs::survey::BackgroundSpec::None),
         ..loc
     };
     // The columns form too: its packed doubles have a hand-written decoder.

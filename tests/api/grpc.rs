@@ -1,7 +1,8 @@
 //! gRPC: health, reflection (v1 and v1alpha), and the stream.
 use crate::helpers::*;
 use magtensor::jobs::columns::{EstimateColumns, SampleColumns};
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeResponse, Method};
+use magtensor::jobs::localize::LocalizeResponse;
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::wire::client::{estimate_from_proto, request};
 use magtensor::wire::pb;
 use tokio_stream::StreamExt;

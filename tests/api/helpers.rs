@@ -2,8 +2,9 @@
 use magtensor::config::ServeConfig;
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use magtensor::jobs::columns::EstimateColumns;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
+use magtensor::jobs::localize::LocalizeRequest;
 use magtensor::jobs::simulate::{LineSpec, SimulateRequest, SimulateResponse};
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::jobs::{DipoleSpec, Estimate, GradiometerSpec, SampleSpec};
 use magtensor::startup::Application;
 use magtensor::wire::pb::magtensor_service_client::MagtensorServiceClient;
@@ -341,4 +342,16 @@ pub async fn calibrate(
     let body = resp.text().await.unwrap();
     assert_eq!(status, 200, "{body}");
     serde_json::from_str(&body).unwrap()
+}
+
+/// The whole `/metrics` text.
+pub async fn metrics_text(app: &TestApp) -> String {
+    app.http
+        .get(app.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
 }

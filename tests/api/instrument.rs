@@ -3,8 +3,9 @@
 //! answer, a sum of single-source fields, the request's own heading.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, Method};
+use magtensor::jobs::localize::LocalizeRequest;
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, SampleSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

@@ -2,7 +2,7 @@
 //! time limits and graceful shutdown.
 use crate::helpers::*;
 use magtensor::codec::problem::Problem;
-use magtensor::jobs::localize::Method;
+use magtensor::jobs::survey::Method;
 use std::time::Duration;
 
 #[tokio::test]
@@ -343,18 +343,6 @@ fn the_openapi_document_describes_every_property() {
             "#/components/schemas/Protobuf"
         );
     }
-}
-
-/// The whole `/metrics` text.
-async fn metrics_text(app: &TestApp) -> String {
-    app.http
-        .get(app.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap()
 }
 
 /// `magtensor health` exits 0 against a live server, 1 against a closed port and against a

@@ -4,8 +4,9 @@
 //! transports agree (through the real server).
 use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec, calibrate};
-use magtensor::jobs::localize::{LocalizeResponse, Method, localize};
+use magtensor::jobs::localize::{LocalizeResponse, localize};
 use magtensor::jobs::simulate::{SimulateRequest, StationSpec, simulate};
+use magtensor::jobs::survey::Method;
 use magtensor::jobs::{DipoleSpec, GradiometerSpec, JobContext, Limits, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

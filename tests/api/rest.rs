@@ -2,8 +2,9 @@
 use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model};
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{LocalizeResponse, Method};
+use magtensor::jobs::localize::LocalizeResponse;
 use magtensor::jobs::simulate::SimulateResponse;
+use magtensor::jobs::survey::Method;
 use magtensor::jobs::{SampleSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

@@ -5,9 +5,9 @@
 //! reported and the true attitude), and many noise draws for the honesty of the estimates.
 use crate::helpers::*;
 use magtensor::jobs::Status;
-use magtensor::jobs::localize::{BackgroundSpec, Method};
 use magtensor::jobs::simulate::{LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::spec::LineId;
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;
 

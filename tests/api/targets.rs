@@ -5,8 +5,8 @@
 
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{BackgroundSpec, NoiseModelSpec};
 use magtensor::jobs::simulate::SimulateRequest;
+use magtensor::jobs::survey::{BackgroundSpec, NoiseModelSpec};
 use magtensor::jobs::targets::{Target, TargetStatus, TargetsRequest, TargetsResponse};
 use magtensor::wire::client::{request, target_from_proto, targets_summary_from_proto};
 use magtensor::wire::pb;
@@ -88,6 +88,12 @@ async fn a_survey_over_three_targets_lists_each_once_within_its_errors() {
     let ids: Vec<u32> = list.targets.iter().map(|t| t.id).collect();
     assert_eq!(ids, [1, 2, 3]);
     assert!(list.targets.windows(2).all(|w| w[0].snr >= w[1].snr));
+    // The job's size is in the metrics, under its name: 427 samples.
+    let m = metrics_text(&app).await;
+    assert!(
+        m.contains("magtensor_job_samples_bucket{job=\"targets\",le=\"1000\"}"),
+        "{m}"
+    );
 }
 
 /// Protobuf over REST, gRPC, and the samples as columns all answer the JSON list's numbers.
@@ -236,7 +242,7 @@ async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
         (
             TargetsRequest {
                 background: Some(BackgroundSpec::Estimate {
-                    drift: Some(magtensor::jobs::localize::DriftSpec::Linear),
+                    drift: Some(magtensor::jobs::survey::DriftSpec::Linear),
                 }),
                 samples: req
                     .samples

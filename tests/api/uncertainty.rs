@@ -3,8 +3,9 @@
 //! and the predicted error of an offset that Euler ignores.
 use crate::helpers::*;
 use magtensor::jobs::columns::SampleColumns;
-use magtensor::jobs::localize::{BackgroundSpec, LocalizeRequest, LocalizeResponse, Method};
+use magtensor::jobs::localize::{LocalizeRequest, LocalizeResponse};
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
+use magtensor::jobs::survey::{BackgroundSpec, Method};
 use magtensor::jobs::{Estimate, GradiometerSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

@@ -3,11 +3,10 @@
 //! the simulation (the source, the field added, its drift), and many noise draws for the
 //! reported uncertainty.
 use crate::helpers::*;
-use magtensor::jobs::localize::{
-    BackgroundSpec, DriftSpec, LocalizeRequest, Method, NoiseModelSpec, WindowSpec,
-};
+use magtensor::jobs::localize::LocalizeRequest;
 use magtensor::jobs::simulate::{NoiseSpec, SimulateRequest, StationSpec};
 use magtensor::jobs::spec::LineId;
+use magtensor::jobs::survey::{BackgroundSpec, DriftSpec, Method, NoiseModelSpec, WindowSpec};
 use magtensor::jobs::{Estimate, SampleSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;

@@ -6,14 +6,16 @@
 //! (a magnitude-only array calibration's, in sensor 1's frame) from attitudes in a known field.
 //! Each answer carries the gradiometer with the fit filled in.
 
+pub mod picture;
+
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::localize::request::NoiseModelSpec;
-use super::localize::setup::merged_noise;
 use super::spec::{M3, arr, finite, rows};
+use super::survey::{NoiseModelSpec, merged_noise};
 use super::{
-    Check, DipoleSpec, GainsFrame, GradiometerSpec, JobContext, JobError, NT, SourceFit, V3, schema,
+    Check, DipoleSpec, GainsFrame, GradiometerSpec, JobContext, JobError, SourceFit, T_PER_NT, V3,
+    schema,
 };
 use crate::physics::align::{AlignError, align};
 use crate::physics::array::{
@@ -230,6 +232,14 @@ impl super::Job for Calibrate {
     type Answer = CalibrateResponse;
     const NAME: &'static str = "calibrate";
     const INVALID: &'static str = TITLE;
+    const SUMMARY: &'static str = "Fit Δh from a rotation dataset, with a known source or blind.";
+    const ANSWER: &'static str =
+        "The fitted parameters; with Accept: image/svg+xml, the residual before and after the fit";
+    const EXAMPLE: Option<(&'static str, &'static str)> = Some((
+        "twelve_headings_known_source",
+        include_str!("../../../examples/calibrate.json"),
+    ));
+    const DRAWS: bool = true;
 
     fn run(req: CalibrateRequest, ctx: &super::JobContext) -> Result<CalibrateResponse, JobError> {
         calibrate(req, ctx)
@@ -247,7 +257,7 @@ impl super::Job for Calibrate {
         req: &CalibrateRequest,
         answer: &CalibrateResponse,
     ) -> Option<Result<String, JobError>> {
-        Some(super::pictures::calibration(req, answer))
+        Some(picture::calibration(req, answer))
     }
 }
 
@@ -333,7 +343,7 @@ fn source_and_background(req: &CalibrateRequest, c: &mut Check) -> (Option<Dipol
     let source = req.source.as_ref().map(|s| c.dipole("/source", s));
     let background = req
         .background_nt
-        .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
+        .map(|b| c.finite3(|| "/background_nt".into(), &b) * T_PER_NT)
         .unwrap_or_else(Vec3::zeros);
     (source, background)
 }
@@ -505,7 +515,7 @@ fn align_model(req: &CalibrateRequest, ctx: &JobContext) -> Result<CalibrateResp
     let gradiometer = c.gradiometer(|| "/gradiometer".into(), &req.gradiometer);
     attitudes_given(req, &mut c);
     let field = match (&req.field_nt, req.field_magnitude_nt) {
-        (Some(f), None) => c.finite3(|| "/field_nt".into(), f) * NT,
+        (Some(f), None) => c.finite3(|| "/field_nt".into(), f) * T_PER_NT,
         (_, Some(_)) => {
             c.fail(
                 "/field_magnitude_nt",
@@ -619,20 +629,20 @@ fn calibrate_delta_h(
         p_value,
         delta_h_std_m: fit.delta_h_std.and_then(finite),
         // A fit that diverged has no residual: NaN here, null in JSON, NaN in protobuf.
-        residual_rms_nt_per_m: Some(finite(fit.residual_rms / NT).unwrap_or(f64::NAN)),
+        residual_rms_nt_per_m: Some(finite(fit.residual_rms / T_PER_NT).unwrap_or(f64::NAN)),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: req.model,
         // Row 1 of Eq 4 is a difference, in which a uniform background cancels; the blind fit
         // models the raw readings, with the background held.
-        background_held_nt: blind.then(|| arr(&(background / NT))),
+        background_held_nt: blind.then(|| arr(&(background / T_PER_NT))),
         source: Some(calibrated),
         ..CalibrateResponse::default()
     })
 }
 
 fn nt4(v: &[Vec3; 4]) -> [V3; 4] {
-    std::array::from_fn(|k| arr(&(v[k] / NT)))
+    std::array::from_fn(|k| arr(&(v[k] / T_PER_NT)))
 }
 
 fn all_finite4(v: &[V3; 4]) -> bool {
@@ -647,7 +657,7 @@ fn calibrate_array(
     let readings: Vec<[Vec3; 4]> = rotations.iter().map(|r| r.readings).collect();
     let (fit, convention) = match (&req.field_nt, req.field_magnitude_nt) {
         (Some(f), _) => {
-            let f = super::spec::v3(f) * NT;
+            let f = super::spec::v3(f) * T_PER_NT;
             let fields: Vec<Vec3> = rotations
                 .iter()
                 .map(|r| r.pose(Vec3::zeros()).rotation().transpose() * f)
@@ -658,7 +668,7 @@ fn calibrate_array(
             )
         }
         (None, Some(m)) => (
-            calibrate_array_magnitude_under(&readings, m * NT, noise),
+            calibrate_array_magnitude_under(&readings, m * T_PER_NT, noise),
             Some(MAGNITUDE_CONVENTION.to_string()),
         ),
         (None, None) => {
@@ -712,7 +722,7 @@ fn calibrate_array(
         sensor_gains_std: Some(Box::new(gains_std)),
         sensor_biases_nt: Some(biases),
         sensor_biases_std_nt: Some(biases_std),
-        residual_rms_nt: finite(fit.residual_rms / NT),
+        residual_rms_nt: finite(fit.residual_rms / T_PER_NT),
         gradiometer: Some(gradiometer),
         convention,
         gains_frame: Some(frame),
@@ -758,13 +768,13 @@ fn calibrate_offsets_job(
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Offsets,
-        background_held_nt: Some(arr(&(background / NT))),
+        background_held_nt: Some(arr(&(background / T_PER_NT))),
         source: Some(source_out),
         sensor_offsets_m: offsets,
         sensor_offsets_std_m: offsets_std,
         rank: Some(u32::try_from(fit.rank).unwrap_or(u32::MAX)),
         undetermined_directions: (!fit.undetermined.is_empty()).then_some(fit.undetermined),
-        residual_rms_nt: finite(fit.residual_rms / NT),
+        residual_rms_nt: finite(fit.residual_rms / T_PER_NT),
         gradiometer: offsets.map(|o| GradiometerSpec {
             sensor_offsets_m: Some(o),
             ..req.gradiometer.clone()
@@ -804,7 +814,7 @@ fn calibrate_align(
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: true,
         model: Model::Align,
-        residual_rms_nt: finite(fit.residual_rms / NT),
+        residual_rms_nt: finite(fit.residual_rms / T_PER_NT),
         gradiometer: Some(GradiometerSpec {
             sensor_gains: Some(Box::new(gains)),
             gains_frame: None,

@@ -3,9 +3,9 @@
 
 use super::TITLE;
 use super::request::JointFit;
-use super::setup::{Background, Setup};
 use crate::jobs::spec::{finite, std3};
-use crate::jobs::{Diagnostics, Estimate, JobError, NT, SourceFit, Status};
+use crate::jobs::survey::{Background, Setup};
+use crate::jobs::{Diagnostics, Estimate, JobError, SourceFit, Status, T_PER_NT};
 use crate::physics::inversion::Weights;
 use crate::physics::{BackgroundMode, PhysicsError, Pose, Readings, Vec3, fit_joint};
 
@@ -50,7 +50,7 @@ pub(super) fn joint_fit(setup: &Setup, samples: &[(Pose, Readings)]) -> Result<J
             "the joint fit diverged: the samples do not determine one dipole",
         ));
     }
-    let nt = |v: &Vec3| [v.x / NT, v.y / NT, v.z / NT];
+    let nt = |v: &Vec3| [v.x / T_PER_NT, v.y / T_PER_NT, v.z / T_PER_NT];
     // The status as an estimate's: failed when not converged, inconsistent when χ² says so.
     let mut judged = Estimate::without_source(
         if fit.converged {
@@ -78,12 +78,12 @@ pub(super) fn joint_fit(setup: &Setup, samples: &[(Pose, Readings)]) -> Result<J
             .background_std
             .as_ref()
             .and_then(std3)
-            .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT]),
+            .map(|s| [s[0] / T_PER_NT, s[1] / T_PER_NT, s[2] / T_PER_NT]),
         // A fit that diverged has no residual: NaN here, null in JSON.
-        residual_rms_nt: finite(fit.residual_rms / NT).unwrap_or(f64::NAN),
+        residual_rms_nt: finite(fit.residual_rms / T_PER_NT).unwrap_or(f64::NAN),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
-        sigma_nt: fit.sigma.and_then(|s| finite(s / NT)),
+        sigma_nt: fit.sigma.and_then(|s| finite(s / T_PER_NT)),
         sigma_dof: fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX)),
     })
 }

@@ -164,7 +164,7 @@ fn string(out: &mut Vec<u8>, s: &str) {
 }
 
 /// Samples a run of the JSON answer.
-pub const RUN: usize = 4096;
+pub const JSON_RUN: usize = 4096;
 
 /// `localize` answered in JSON, `run` samples at a time: exactly serde_json's encoding of
 /// `localize(req)`'s response (the objects form; test below).

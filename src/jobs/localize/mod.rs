@@ -3,8 +3,10 @@
 //! when asked, one joint fit of a single source to every sample, optionally with the
 //! background. A sample that cannot be localised gets its own status; it does not fail the job.
 //!
+//! The set-up, the batch of samples and the window fits are the survey floor's
+//! ([`crate::jobs::survey`]), which targets and simulate stand on too.
+//!
 //! - [`request`]: the contract (request, answer, joint fit).
-//! - [`setup`]: the validated set-up and what it makes of one sample.
 //! - [`pipeline`]: the one way a job runs — validated samples through the set-up into a sink.
 //! - [`sinks`]: the estimates as rows and as columns; [`json`]: as the JSON answer, written
 //!   while the job runs.
@@ -15,19 +17,14 @@ mod joint;
 pub mod json;
 pub mod pipeline;
 pub mod request;
-pub mod setup;
 pub mod sinks;
 pub mod stream;
-pub mod window;
 
-pub use pipeline::{Batch, Extras, Prepared, RunSink, Sink, prepare, run};
-pub use request::{
-    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DriftSpec, JointFit, LocalizeRequest,
-    LocalizeResponse, MIN_SIGMA_NT, Method, NoiseEstimate, NoiseModelSpec, NoisePool, WindowSpec,
-};
-pub use setup::{Background, Setup, Terms};
+pub use pipeline::{Extras, Prepared, RunSink, Sink, prepare, run};
+pub use request::{JointFit, LocalizeRequest, LocalizeResponse};
 pub use sinks::{Columns, Rows};
 
+use crate::jobs::survey::Method;
 use crate::jobs::{JobContext, JobError};
 
 /// The title of a localize request's problems.
@@ -41,6 +38,17 @@ impl crate::jobs::Job for Localize {
     type Answer = LocalizeResponse;
     const NAME: &'static str = "localize";
     const INVALID: &'static str = TITLE;
+    const SUMMARY: &'static str =
+        "Locate the source from raw four-sensor readings, per sample and optionally jointly.";
+    const ANSWER: &'static str = "One estimate per sample, and the joint fit if asked";
+    const EXAMPLE: Option<(&'static str, &'static str)> = Some((
+        "one_sample_nonlinear",
+        include_str!("../../../examples/localize.json"),
+    ));
+
+    fn exclusive_fields() -> Option<serde_json::Value> {
+        Some(crate::jobs::columns::samples_or_columns())
+    }
 
     fn run(req: LocalizeRequest, ctx: &JobContext) -> Result<LocalizeResponse, JobError> {
         localize(req, ctx)
@@ -77,7 +85,7 @@ impl crate::jobs::Job for Localize {
         if req.sample_columns.is_some() {
             return Err(req);
         }
-        Ok(json::answer(req, ctx, json::RUN))
+        Ok(json::answer(req, ctx, json::JSON_RUN))
     }
 }
 
@@ -96,6 +104,7 @@ mod tests {
     use super::*;
     use crate::jobs::check::sample_si;
     use crate::jobs::columns::{EstimateColumns, IndexedMessage, SampleColumns};
+    use crate::jobs::survey::{BackgroundSpec, Batch, Setup, Terms};
     use crate::jobs::{Limits, SampleSpec, Status};
 
     /// The pipeline's estimates — Euler in vector lanes, four samples a call, as rows and as

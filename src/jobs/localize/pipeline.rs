@@ -14,11 +14,12 @@ use rayon::prelude::*;
 
 use super::TITLE;
 use super::joint::joint_fit;
-use super::request::{JointFit, LocalizeRequest, Method, NoiseEstimate, NoisePool};
-use super::setup::{Background, Setup};
-use crate::jobs::check::{sample, sample_is_fit, sample_si};
-use crate::jobs::columns::{OptionalColumns, SampleColumns};
-use crate::jobs::{Check, Estimate, JobContext, JobError, NT, SampleSpec};
+use super::request::{JointFit, LocalizeRequest};
+use crate::jobs::columns::OptionalColumns;
+use crate::jobs::survey::{
+    Background, Batch, Method, NoiseEstimate, NoisePool, Setup, WindowSpec, sample_count, window,
+};
+use crate::jobs::{Check, Estimate, JobContext, JobError, T_PER_NT};
 use crate::physics::{Pose, Readings, Vec3};
 
 /// Where the outcomes of a job's samples go. [`run`] asks for one writer a run of
@@ -63,139 +64,6 @@ pub trait RunSink: Send {
     fn put(&mut self, i: usize, estimate: &Estimate);
     /// Done writing.
     fn done(self) -> Self::Done;
-}
-
-/// The samples as they came.
-#[derive(Debug)]
-enum Input {
-    Rows(Vec<SampleSpec>),
-    Columns(SampleColumns),
-}
-
-/// A batch of samples whose shape is valid (their numbers are checked as they are read), with
-/// what its errors are named by.
-#[derive(Debug)]
-pub struct Batch {
-    input: Input,
-    /// The JSON pointer of the samples: `/samples`, `/sample_columns`, `/samples/columns`.
-    base: &'static str,
-    /// The index of the batch's first sample: in the pointers of rows, in the columns'
-    /// messages (a stream's batches count on from each other).
-    first: usize,
-    title: &'static str,
-}
-
-impl Batch {
-    /// Samples as objects, under `base`, their indices from `first`.
-    pub fn rows(
-        samples: Vec<SampleSpec>,
-        base: &'static str,
-        first: usize,
-        title: &'static str,
-    ) -> Self {
-        Self {
-            input: Input::Rows(samples),
-            base,
-            first,
-            title,
-        }
-    }
-
-    /// A request's samples, as columns when it sent them so (checked by `sample_count`).
-    pub fn of(
-        samples: Vec<SampleSpec>,
-        columns: Option<SampleColumns>,
-        title: &'static str,
-    ) -> Result<Self, JobError> {
-        match columns {
-            Some(cols) => Self::columns(cols, "/sample_columns", 0, title),
-            None => Ok(Self::rows(samples, "/samples", 0, title)),
-        }
-    }
-
-    /// Samples as columns under `base` (their pointers index the columns themselves), the
-    /// messages' indices from `first`; refused when the columns' lengths do not agree.
-    pub fn columns(
-        columns: SampleColumns,
-        base: &'static str,
-        first: usize,
-        title: &'static str,
-    ) -> Result<Self, JobError> {
-        let mut c = Check::default();
-        columns.check_shape(&mut c, base);
-        c.finish(title)?;
-        Ok(Self {
-            input: Input::Columns(columns),
-            base,
-            first,
-            title,
-        })
-    }
-
-    pub fn len(&self) -> usize {
-        match &self.input {
-            Input::Rows(r) => r.len(),
-            Input::Columns(c) => c.len(),
-        }
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// The samples came as columns (the answer then goes as columns).
-    pub fn is_columnar(&self) -> bool {
-        matches!(self.input, Input::Columns(_))
-    }
-
-    /// The index of the batch's first sample.
-    pub fn first(&self) -> usize {
-        self.first
-    }
-
-    /// Sample `i`: centre m and attitude, world; readings T, sensor frame (numbers unchecked).
-    #[inline]
-    pub fn sample(&self, i: usize) -> (Pose, Readings) {
-        match &self.input {
-            Input::Rows(r) => sample_si(&r[i]),
-            Input::Columns(c) => c.sample_si(i),
-        }
-    }
-
-    /// Sample `i`'s line and time, as given (unchecked).
-    #[inline]
-    pub fn line_and_time(&self, i: usize) -> (Option<crate::jobs::spec::LineId>, Option<f64>) {
-        match &self.input {
-            Input::Rows(r) => (r[i].line, r[i].time_s),
-            Input::Columns(c) => c.line_and_time(i),
-        }
-    }
-
-    /// The pointer of sample `i`'s `field`: `/samples/{i}/field`, or the column's entry.
-    pub fn pointer(&self, i: usize, field: &str) -> String {
-        match &self.input {
-            Input::Rows(_) => format!("{}/{}/{field}", self.base, self.first + i),
-            Input::Columns(_) => format!("{}/{field}", self.base),
-        }
-    }
-
-    /// Every number of samples `from..to` finite (and no angle given twice), or the error naming
-    /// every field of the batch that is not.
-    pub fn check(&self, from: usize, to: usize) -> Result<(), JobError> {
-        match &self.input {
-            Input::Columns(c) => c.check_range(from, to, self.base, self.title),
-            Input::Rows(r) => {
-                if r[from..to].iter().all(sample_is_fit) {
-                    return Ok(());
-                }
-                let mut c = Check::default();
-                for (i, s) in r.iter().enumerate() {
-                    sample(&mut c, self.first + i, s, self.base);
-                }
-                c.finish(self.title)
-            }
-        }
-    }
 }
 
 /// Run the batch's samples through `setup`'s method into `sink`; `joint` (called once every
@@ -275,7 +143,7 @@ pub struct Prepared {
     pub setup: Setup,
     pub batch: Batch,
     joint: bool,
-    window: Option<super::request::WindowSpec>,
+    window: Option<WindowSpec>,
 }
 
 impl Prepared {
@@ -284,7 +152,7 @@ impl Prepared {
     /// background it found.
     pub fn run<S: Sink>(&self, sink: S, ctx: &JobContext) -> Result<S::Output, JobError> {
         if self.setup.method.is_window() {
-            let given = super::window::estimates(&self.setup, &self.batch, &self.window, ctx)?;
+            let given = window::estimates(&self.setup, &self.batch, &self.window, ctx)?;
             return run_given(
                 &self.setup,
                 &self.batch,
@@ -299,7 +167,7 @@ impl Prepared {
             let joint = self.joint(ctx)?;
             let field = joint
                 .as_ref()
-                .map(|j| Vec3::from(j.background_nt) * NT)
+                .map(|j| Vec3::from(j.background_nt) * T_PER_NT)
                 .unwrap_or_else(Vec3::zeros);
             let setup = self.setup.with_background(field);
             return run(&setup, &self.batch, sink, ctx, move || Ok(joint));
@@ -320,39 +188,6 @@ impl Prepared {
     }
 }
 
-/// A request's samples, as objects (`/samples`) or columns (`/sample_columns`), not both,
-/// their columns' shape and their count (1 to `--max-samples`) checked into `c`: how many, and
-/// the pointer of the form they came in.
-pub(crate) fn sample_count(
-    c: &mut Check,
-    samples: &[SampleSpec],
-    columns: Option<&SampleColumns>,
-    ctx: &JobContext,
-) -> (usize, &'static str) {
-    let (n, pointer) = match columns {
-        Some(cols) => {
-            if !samples.is_empty() {
-                c.fail(
-                    "/sample_columns",
-                    "give samples or sample_columns, not both",
-                );
-            }
-            cols.check_shape(c, "/sample_columns");
-            (cols.len(), "/sample_columns")
-        }
-        None => (samples.len(), "/samples"),
-    };
-    c.count(
-        pointer,
-        n,
-        1,
-        ctx.limits.max_samples,
-        "samples",
-        "--max-samples",
-    );
-    (n, pointer)
-}
-
 /// Validate a localize request (taken by value: its samples move into the job).
 pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobError> {
     // Every problem of the request at once: the set-up's and the samples'.
@@ -369,7 +204,7 @@ pub fn prepare(req: LocalizeRequest, ctx: &JobContext) -> Result<Prepared, JobEr
         );
     }
     if let Ok(s) = &setup {
-        super::window::check_spec(&mut c, &req.window, s.drift);
+        window::check_spec(&mut c, &req.window, s.drift);
     }
     if req.window.is_some() && !req.method.is_window() {
         c.fail(

@@ -8,7 +8,7 @@ use crate::jobs::columns::{ColumnsMut, EstimateColumns, IndexedMessage, Optional
 use crate::jobs::{Estimate, JobError};
 
 /// Samples a run of the rows and the columns: fewer are worked on in one thread.
-const RUN: usize = 64;
+const COLUMNS_RUN: usize = 64;
 
 /// The estimates as objects, in order: `LocalizeResponse::estimates`.
 #[derive(Debug, Default)]
@@ -35,12 +35,12 @@ impl Sink for Rows {
     type Output = LocalizeResponse;
 
     fn run_len(&self) -> usize {
-        RUN
+        COLUMNS_RUN
     }
 
     fn runs(&mut self, n: usize, _: OptionalColumns) -> Vec<RowsRun> {
-        (0..n.div_ceil(RUN))
-            .map(|k| RowsRun(Vec::with_capacity(RUN.min(n - k * RUN))))
+        (0..n.div_ceil(COLUMNS_RUN))
+            .map(|k| RowsRun(Vec::with_capacity(COLUMNS_RUN.min(n - k * COLUMNS_RUN))))
             .collect()
     }
 
@@ -109,17 +109,17 @@ impl Sink for Columns {
     type Output = LocalizeResponse;
 
     fn run_len(&self) -> usize {
-        RUN
+        COLUMNS_RUN
     }
 
     fn runs(&mut self, n: usize, shape: OptionalColumns) -> Vec<ColumnsRun<'_>> {
         self.out = EstimateColumns::filled(n, shape);
         let mut rest = self.out.view_mut();
-        let mut runs = Vec::with_capacity(n.div_ceil(RUN));
+        let mut runs = Vec::with_capacity(n.div_ceil(COLUMNS_RUN));
         while rest.len() > 0 {
             let from = n - rest.len();
             runs.push(ColumnsRun {
-                columns: rest.split_front(RUN.min(rest.len())),
+                columns: rest.split_front(COLUMNS_RUN.min(rest.len())),
                 from,
                 first: self.first,
                 messages: Vec::new(),

@@ -11,17 +11,14 @@
 
 use std::sync::Arc;
 
-use super::setup::Terms;
-use super::{Batch, Columns, Method, Rows, Setup};
-use crate::jobs::columns::{EstimateColumns, SampleColumns};
-use crate::jobs::{Estimate, GradiometerSpec, JobContext, JobError, SampleSpec};
-
-/// The title of a refused batch's problems.
-pub const BATCH_TITLE: &str = "invalid stream samples";
-/// The title of a refused config's problems.
-pub const CONFIG_TITLE: &str = "invalid stream config";
-/// The title of a message out of place.
-const STREAM_TITLE: &str = "invalid stream";
+use super::{Columns, Rows};
+use crate::jobs::columns::EstimateColumns;
+use crate::jobs::job::{Step, StreamJob, StreamWork};
+use crate::jobs::survey::stream::{
+    CONFIG_TITLE, Message, STREAM_TITLE, empty_message, second_config,
+};
+use crate::jobs::survey::{Batch, Method, Setup, Terms};
+use crate::jobs::{Estimate, GradiometerSpec, JobContext, JobError};
 
 /// The first message of a stream: gradiometer, method, background, σ.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,62 +30,9 @@ pub struct StreamConfig {
     pub terms: Terms,
 }
 
-/// A batch's samples as the transport read them.
+/// What a message asks for ([`Stream::take`]).
 #[derive(Debug)]
-pub enum Samples {
-    /// As objects (pointers `/samples/{index in the stream}/…`).
-    Rows(Vec<SampleSpec>),
-    /// As columns (pointers `/samples/columns/…`).
-    Columns(SampleColumns),
-}
-
-impl Samples {
-    /// The batch of these samples, the first of them `first` in the stream (pointers
-    /// `/samples/{index in the stream}/…` or `/samples/columns/…`); columns whose lengths do
-    /// not agree are refused.
-    pub fn into_batch(self, first: usize) -> Result<Batch, JobError> {
-        match self {
-            Samples::Rows(specs) => Ok(Batch::rows(specs, "/samples", first, BATCH_TITLE)),
-            Samples::Columns(cols) => Batch::columns(cols, "/samples/columns", first, BATCH_TITLE),
-        }
-    }
-}
-
-/// The problem of a config sent again, after the first message.
-pub fn second_config() -> JobError {
-    JobError::field(
-        STREAM_TITLE,
-        "/config",
-        "the config may be sent only once, first",
-    )
-}
-
-/// The problem of a message with neither a config nor a batch.
-pub fn empty_message() -> JobError {
-    JobError::field(
-        STREAM_TITLE,
-        "/batch",
-        "a message must hold a config or a batch",
-    )
-}
-
-/// One message of a stream, decoded by the transport. A message whose config could not be read
-/// is `Config(Err(..))`; a batch whose samples could not be read is `Batch { samples: Err(..) }`,
-/// with its length still given, since its samples count in the stream's indices.
-#[derive(Debug)]
-pub enum Message {
-    Config(Result<StreamConfig, JobError>),
-    Batch {
-        len: usize,
-        samples: Result<Samples, JobError>,
-    },
-    /// Neither a config nor a batch.
-    Empty,
-}
-
-/// What a message asks for.
-#[derive(Debug)]
-pub enum Step {
+pub enum Taken {
     /// The config was taken: no answer.
     Configured,
     /// A batch refused before any work: answer its problem, `first` its first sample's index.
@@ -105,17 +49,20 @@ pub struct Work {
     first: usize,
 }
 
-/// A batch's answer: its estimates in the form its samples came in.
-#[derive(Debug)]
+/// A batch's answer: its estimates in the form its samples came in, or the problem that
+/// refused it.
+#[derive(Debug, Default)]
 pub struct Answer {
     /// The index in the stream of the batch's first sample.
     pub first: usize,
+    /// The refused batch's problem (no estimates then).
+    pub error: Option<JobError>,
     /// For samples as objects.
     pub estimates: Vec<Estimate>,
     /// For samples as columns, messages indexed from `first`.
     pub estimate_columns: Option<EstimateColumns>,
     /// σ pooled over the batch's estimates that estimated it.
-    pub noise_estimate: Option<super::NoiseEstimate>,
+    pub noise_estimate: Option<crate::jobs::survey::NoiseEstimate>,
 }
 
 impl Work {
@@ -141,6 +88,7 @@ impl Work {
         };
         Ok(Answer {
             first: self.first,
+            error: None,
             estimates: answer.estimates,
             estimate_columns: answer.estimate_columns,
             noise_estimate: answer.noise_estimate,
@@ -156,17 +104,8 @@ pub struct Stream {
 }
 
 impl Stream {
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// The index in the stream of the next batch's first sample (what its pointers count from).
-    pub fn index(&self) -> usize {
-        self.index
-    }
-
     /// Take one message. `Err` ends the stream: the first message is not a valid config.
-    pub fn step(&mut self, message: Message) -> Result<Step, JobError> {
+    pub fn take(&mut self, message: Message<StreamConfig>) -> Result<Taken, JobError> {
         let Some(setup) = self.setup.clone() else {
             let config = match message {
                 Message::Config(c) => c?,
@@ -198,10 +137,10 @@ impl Stream {
                 CONFIG_TITLE,
             )?;
             self.setup = Some(Arc::new(s));
-            return Ok(Step::Configured);
+            return Ok(Taken::Configured);
         };
         let first = self.index;
-        let refused = |error| Ok(Step::Refused { first, error });
+        let refused = |error| Ok(Taken::Refused { first, error });
         let (len, samples) = match message {
             Message::Batch { len, samples } => (len, samples),
             Message::Config(_) => return refused(second_config()),
@@ -212,7 +151,7 @@ impl Stream {
             Ok(b) => b,
             Err(e) => return refused(e),
         };
-        Ok(Step::Work(Work {
+        Ok(Taken::Work(Work {
             setup,
             batch,
             first,
@@ -220,9 +159,50 @@ impl Stream {
     }
 }
 
+impl StreamJob for Stream {
+    const NAME: &'static str = "localize_stream";
+    /// Decoding the next batch while the last is computed and sent.
+    const PIPELINE: usize = 4;
+    type Config = StreamConfig;
+    type Reply = Answer;
+
+    fn new() -> Self {
+        Self::default()
+    }
+
+    fn index(&self) -> usize {
+        self.index
+    }
+
+    fn step(&mut self, message: Message<StreamConfig>) -> Result<Step<Answer>, JobError> {
+        Ok(match self.take(message)? {
+            Taken::Configured => Step::Nothing,
+            Taken::Refused { first, error } => Step::Reply(Self::refused(first, error)),
+            Taken::Work(work) => Step::Work(StreamWork {
+                first: work.first,
+                run: Box::new(move |ctx| work.run(ctx).map(Some)),
+            }),
+        })
+    }
+
+    fn refused(first: usize, error: JobError) -> Answer {
+        Answer {
+            first,
+            error: Some(error),
+            ..Answer::default()
+        }
+    }
+
+    fn is_refusal(reply: &Answer) -> bool {
+        reply.error.is_some()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::jobs::SampleSpec;
+    use crate::jobs::survey::stream::{BATCH_TITLE, SampleBatch};
     use crate::jobs::{JobErrorKind, Limits};
 
     fn config() -> StreamConfig {
@@ -230,7 +210,7 @@ mod tests {
             gradiometer: GradiometerSpec::nominal(0.5),
             method: Method::Euler,
             terms: Terms {
-                background: Some(super::super::BackgroundSpec::None),
+                background: Some(crate::jobs::survey::BackgroundSpec::None),
                 ..Terms::default()
             },
         }
@@ -245,22 +225,22 @@ mod tests {
         }
     }
 
-    fn batch(specs: Vec<SampleSpec>) -> Message {
+    fn batch(specs: Vec<SampleSpec>) -> Message<StreamConfig> {
         Message::Batch {
             len: specs.len(),
-            samples: Ok(Samples::Rows(specs)),
+            samples: Ok(SampleBatch::Rows(specs)),
         }
     }
 
     #[test]
     fn a_stream_without_a_config_first_ends() {
-        let e = Stream::new().step(batch(vec![sample(0.0)])).unwrap_err();
+        let e = Stream::new().take(batch(vec![sample(0.0)])).unwrap_err();
         assert_eq!(e.errors[0].pointer, "/config");
         let bad = StreamConfig {
             gradiometer: GradiometerSpec::nominal(-1.0),
             ..config()
         };
-        let e = Stream::new().step(Message::Config(Ok(bad))).unwrap_err();
+        let e = Stream::new().take(Message::Config(Ok(bad))).unwrap_err();
         assert_eq!(e.title, CONFIG_TITLE);
         assert_eq!(e.errors[0].pointer, "/config/gradiometer/half_baseline_m");
     }
@@ -272,10 +252,10 @@ mod tests {
         let ctx = JobContext::new(Limits::default());
         let mut s = Stream::new();
         assert!(matches!(
-            s.step(Message::Config(Ok(config()))),
-            Ok(Step::Configured)
+            s.take(Message::Config(Ok(config()))),
+            Ok(Taken::Configured)
         ));
-        let Ok(Step::Work(w)) = s.step(batch(vec![sample(0.0), sample(1.0)])) else {
+        let Ok(Taken::Work(w)) = s.take(batch(vec![sample(0.0), sample(1.0)])) else {
             panic!("a batch of two")
         };
         assert_eq!(w.first(), 0);
@@ -297,21 +277,21 @@ mod tests {
             )),
         };
         assert!(matches!(
-            s.step(unreadable),
-            Ok(Step::Refused { first: 2, .. })
+            s.take(unreadable),
+            Ok(Taken::Refused { first: 2, .. })
         ));
         assert!(matches!(
-            s.step(Message::Config(Ok(config()))),
-            Ok(Step::Refused { first: 5, .. })
+            s.take(Message::Config(Ok(config()))),
+            Ok(Taken::Refused { first: 5, .. })
         ));
         assert!(matches!(
-            s.step(Message::Empty),
-            Ok(Step::Refused { first: 5, .. })
+            s.take(Message::Empty),
+            Ok(Taken::Refused { first: 5, .. })
         ));
         // A number that is not finite: the work refuses it, pointing into the stream.
         let mut bad = sample(2.0);
         bad.readings_nt[1][2] = f64::NAN;
-        let Ok(Step::Work(w)) = s.step(batch(vec![sample(2.0), bad])) else {
+        let Ok(Taken::Work(w)) = s.take(batch(vec![sample(2.0), bad])) else {
             panic!("a batch")
         };
         assert_eq!(w.first(), 5);

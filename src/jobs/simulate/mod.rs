@@ -3,17 +3,20 @@
 //! nominal geometry makes of them, with its error against the truth (the paper's Fig 4b when
 //! the offsets are not zero).
 
+pub mod picture;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::localize::{
-    self, BackgroundSpec, LocalizeRequest, MIN_SIGMA_NT, Method, NoiseModelSpec, WindowSpec,
-};
 use super::spec::{Angles, LineId, arr, v3};
+use super::survey::{
+    self, BackgroundSpec, Batch, MIN_SIGMA_NT, Method, NoiseModelSpec, Setup, Terms, WindowSpec,
+    window,
+};
 use super::{
-    Check, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, NT, SampleSpec, Status, V3,
-    schema,
+    Check, DipoleSpec, Estimate, GradiometerSpec, JobContext, JobError, SampleSpec, Status,
+    T_PER_NT, V3, schema,
 };
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::sensitivity::instrument_location_error;
@@ -288,7 +291,7 @@ const TITLE: &str = "invalid simulate request";
 /// Samples per parallel chunk; the deadline is checked between chunks.
 const CHUNK: usize = 8192;
 
-struct Plan {
+struct Simulation {
     gradiometer: CrossGradiometer,
     model: FieldModel,
     /// The true poses.
@@ -359,7 +362,7 @@ fn survey_lines(
     (poses, ids, matches!(angles, Angles::Attitude(_)))
 }
 
-fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
+fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Simulation, JobError> {
     let mut c = Check::default();
     let gradiometer = c.gradiometer(|| "/gradiometer".into(), &req.gradiometer);
     let sources = match (&req.source, &req.sources) {
@@ -386,7 +389,7 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     };
     let background = req
         .background_nt
-        .map(|b| c.finite3(|| "/background_nt".into(), &b) * NT)
+        .map(|b| c.finite3(|| "/background_nt".into(), &b) * T_PER_NT)
         .unwrap_or_else(Vec3::zeros);
     let max = ctx.limits.max_samples;
     let mut lines = Vec::new();
@@ -453,13 +456,13 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
             let common = at_least_zero(&mut c, "sigma_common_nt", n.sigma_common_nt);
             let attitude = at_least_zero(&mut c, "attitude_sigma_deg", n.attitude_sigma_deg);
             let platform = (common > 0.0 || attitude > 0.0).then_some(PlatformNoise {
-                sigma_common: common * NT,
+                sigma_common: common * T_PER_NT,
                 attitude_sigma: attitude.to_radians(),
                 seed: n.seed,
             });
             (
                 Some(Noise {
-                    sigma: n.sigma_nt * NT,
+                    sigma: n.sigma_nt * T_PER_NT,
                     seed: n.seed,
                 }),
                 platform,
@@ -484,7 +487,7 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     });
     let drift = match req.background_drift_nt_per_s {
         Some(d) => {
-            let d = c.finite3(|| "/background_drift_nt_per_s".into(), &d) * NT;
+            let d = c.finite3(|| "/background_drift_nt_per_s".into(), &d) * T_PER_NT;
             if req.speed_m_s.is_none() {
                 c.fail(
                     "/background_drift_nt_per_s",
@@ -498,7 +501,7 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Plan, JobError> {
     c.finish(TITLE)?;
     let gradiometer =
         gradiometer.ok_or_else(|| JobError::field(TITLE, "/gradiometer", "invalid gradiometer"))?;
-    Ok(Plan {
+    Ok(Simulation {
         gradiometer,
         model: FieldModel {
             dipoles: sources,
@@ -526,9 +529,11 @@ fn nearest<'a>(sources: &'a [Dipole], centre: &Vec3) -> &'a Dipole {
         .unwrap_or(&sources[0])
 }
 
-/// The localize job the estimates are: the samples as answered, the nominal instrument, the
-/// request's method, background and window, and the noise model of its noise.
-fn estimate_request(req: &SimulateRequest, samples: &[SimulatedSample]) -> LocalizeRequest {
+/// What the estimates of a simulation are made with: the nominal gradiometer (Euler assumes
+/// it), the request's method and window, and its noise and background as a localize job of
+/// the same samples would take them; checked as that job checks them (pointers as the
+/// request's own).
+fn estimate_setup(req: &SimulateRequest) -> Result<Setup, JobError> {
     let noise = req
         .noise
         .filter(|n| n.sigma_nt >= MIN_SIGMA_NT)
@@ -543,26 +548,29 @@ fn estimate_request(req: &SimulateRequest, samples: &[SimulatedSample]) -> Local
             sigma_nt: None,
         })
     });
-    LocalizeRequest {
-        gradiometer: GradiometerSpec::nominal(req.gradiometer.half_baseline_m),
-        samples: samples.iter().map(SimulatedSample::sample).collect(),
-        sample_columns: None,
-        method: req.method,
-        window: req.window,
-        joint: false,
+    let terms = Terms {
         background,
-        background_nt: None,
-        estimate_background: false,
         noise,
-        sigma_nt: None,
-        max_relative_error: None,
-        min_p_value: None,
+        ..Terms::default()
+    };
+    let gradiometer = GradiometerSpec::nominal(req.gradiometer.half_baseline_m);
+    let setup = Setup::new(&gradiometer, req.method, &terms, "", TITLE);
+    let mut c = Check::default();
+    if let Ok(s) = &setup {
+        window::check_spec(&mut c, &req.window, s.drift);
     }
+    if req.window.is_some() && !req.method.is_window() {
+        c.fail(
+            "/window",
+            "is the window of a window method (euler_window, window)",
+        );
+    }
+    JobError::either(setup, c.finish(TITLE))
 }
 
 /// Estimate `e` with its error against the source nearest the true pose, and what the
 /// instrument's offsets and response predict of Euler's error there.
-fn judged(plan: &Plan, pose: &Pose, mut e: Estimate) -> Estimate {
+fn judged(plan: &Simulation, pose: &Pose, mut e: Estimate) -> Estimate {
     let truth = nearest(&plan.model.dipoles, &pose.centre);
     if let (Some(p), Some(m)) = (e.source_position_m, e.moment_am2) {
         let dp = truth.position - v3(&p);
@@ -583,13 +591,13 @@ fn judged(plan: &Plan, pose: &Pose, mut e: Estimate) -> Estimate {
 }
 
 fn nt3(v: &Vec3) -> V3 {
-    [v.x / NT, v.y / NT, v.z / NT]
+    [v.x / T_PER_NT, v.y / T_PER_NT, v.z / T_PER_NT]
 }
 
 /// The readings of station `i` beyond the model's: the background's drift at its time (in
 /// each sensor's frame, through its gain) and the platform's common-mode draw.
 fn add_drift_and_common(
-    plan: &Plan,
+    plan: &Simulation,
     i: usize,
     pose: &Pose,
     common: Option<&Vec3>,
@@ -620,6 +628,25 @@ impl super::Job for Simulate {
     type Answer = SimulateResponse;
     const NAME: &'static str = "simulate";
     const INVALID: &'static str = TITLE;
+    const SUMMARY: &'static str =
+        "Simulate survey readings (offsets, noise, background) and Euler's estimates from them.";
+    const ANSWER: &'static str =
+        "Simulated samples and their estimates; with Accept: image/svg+xml, their picture";
+    const EXAMPLE: Option<(&'static str, &'static str)> = Some((
+        "paper_line",
+        include_str!("../../../examples/simulate.json"),
+    ));
+    const DRAWS: bool = true;
+
+    /// A simulation has `line` or `stations`.
+    fn exclusive_fields() -> Option<serde_json::Value> {
+        Some(serde_json::json!([
+            {"required": ["line"],
+             "properties": {"line": {"type": "object"}, "stations": {"type": "null"}}},
+            {"required": ["stations"],
+             "properties": {"stations": {"type": "array"}, "line": {"type": "null"}}}
+        ]))
+    }
 
     fn run(req: SimulateRequest, ctx: &super::JobContext) -> Result<SimulateResponse, JobError> {
         simulate(req, ctx)
@@ -642,7 +669,7 @@ impl super::Job for Simulate {
         req: &SimulateRequest,
         answer: &SimulateResponse,
     ) -> Option<Result<String, JobError>> {
-        Some(super::pictures::survey(req, answer))
+        Some(picture::survey(req, answer))
     }
 
     /// The samples, the bulk of the answer, encoded in parallel.
@@ -775,11 +802,14 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
              (euler_window, window), which estimates it, or skip_estimates",
         ));
     }
-    let job = localize::prepare(estimate_request(req, &samples), ctx).map_err(|mut e| {
-        e.title = TITLE.to_string();
-        e
-    })?;
-    let estimates = job.run(localize::Rows, ctx)?.estimates;
+    let setup = estimate_setup(req)?;
+    let batch = Batch::rows(
+        samples.iter().map(SimulatedSample::sample).collect(),
+        "/samples",
+        0,
+        TITLE,
+    );
+    let estimates = survey::estimates(&setup, &batch, &req.window, ctx)?;
     for ((s, e), p) in samples.iter_mut().zip(estimates).zip(&plan.stations) {
         s.estimate = Some(judged(&plan, p, e));
     }

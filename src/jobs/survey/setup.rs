@@ -4,13 +4,13 @@
 //! the checked path for a sample the lanes find unfit), then, for the nonlinear method, the
 //! Levenberg–Marquardt fit started from Euler's answer.
 
-use super::request::{
+use super::terms::{
     BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, MIN_SIGMA_NT,
     Method, NoiseModelSpec,
 };
 use crate::jobs::spec::{arr, finite, rows, v3};
 use crate::jobs::{
-    Check, Diagnostics, Estimate, GradiometerSpec, JobError, NT, SourceFit, Status, V3,
+    Check, Diagnostics, Estimate, GradiometerSpec, JobError, SourceFit, Status, T_PER_NT, V3,
 };
 use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
@@ -181,8 +181,8 @@ pub(crate) fn merged_noise(
     let common = at_least_zero("sigma_common_nt", spec.sigma_common_nt);
     let attitude = at_least_zero("attitude_sigma_deg", spec.attitude_sigma_deg);
     ok.then(|| NoiseModel {
-        sigma: spec.sigma_nt * NT,
-        sigma_common: common * NT,
+        sigma: spec.sigma_nt * T_PER_NT,
+        sigma_common: common * T_PER_NT,
         attitude_sigma: attitude.to_radians(),
     })
 }
@@ -237,11 +237,11 @@ impl Setup {
                 } else {
                     at.clone()
                 };
-                let field = c.finite3(|| known_at.clone(), &field_nt) * NT;
+                let field = c.finite3(|| known_at.clone(), &field_nt) * T_PER_NT;
                 if let Some(s) = sigma_nt {
                     if s.is_finite() && s >= 0.0 {
                         if let Some(n) = noise.as_mut() {
-                            n.sigma_common = n.sigma_common.hypot(s * NT);
+                            n.sigma_common = n.sigma_common.hypot(s * T_PER_NT);
                         }
                     } else {
                         c.fail(
@@ -434,7 +434,7 @@ impl Setup {
             });
         Ok(self.located(
             &SourceEstimate::from_euler_rotated(&sol, pose, &rot),
-            reading_residual_rms_local(&self.gradiometer, &seen, &local, &bg) * (1.0 / NT),
+            reading_residual_rms_local(&self.gradiometer, &seen, &local, &bg) * (1.0 / T_PER_NT),
             covariance,
         ))
     }
@@ -457,7 +457,7 @@ impl Setup {
             e.position_std_m = Some(arr(&position_std));
             e.moment_std_am2 = Some(arr(&moment_std));
             e.position_covariance_m2 = Some(rows(position));
-            e.diagnostics.sigma_nt = self.sigma.map(|s| s / NT);
+            e.diagnostics.sigma_nt = self.sigma.map(|s| s / T_PER_NT);
             let finite = |x: &f64| x.is_finite();
             if !(position.iter().all(finite)
                 && position_std.iter().all(finite)
@@ -483,7 +483,7 @@ impl Setup {
                 range: out.range.0[l],
                 condition_number: out.condition_number.0[l],
             },
-            out.residual_rms.0[l] * (1.0 / NT),
+            out.residual_rms.0[l] * (1.0 / T_PER_NT),
             out.covariance.as_ref().map(|c| c.lane(l)),
         )
     }
@@ -649,10 +649,10 @@ impl Setup {
                     fit.position_covariance.as_ref(),
                 );
                 est.set_source(source, &pose.centre);
-                est.diagnostics.sigma_nt = fit.sigma.and_then(|s| finite(s / NT));
+                est.diagnostics.sigma_nt = fit.sigma.and_then(|s| finite(s / T_PER_NT));
                 est.diagnostics.sigma_dof =
                     fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX));
-                est.diagnostics.residual_rms_nt = finite(fit.residual_rms / NT);
+                est.diagnostics.residual_rms_nt = finite(fit.residual_rms / T_PER_NT);
                 est.diagnostics.iterations =
                     Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
                 est.diagnostics.converged = Some(fit.converged);
@@ -730,13 +730,12 @@ mod tests {
                 ..Terms::default()
             };
             let setup = Setup::new(&base.gradiometer, Method::Euler, &terms, "", "t").unwrap();
-            // Through the job's pipeline: five samples, four of them in one batch of lanes.
+            // Through the floor's estimates: five samples, four of them in one batch of lanes.
             let batch = super::super::Batch::rows(vec![base.samples[0]; 5], "/samples", 0, "t");
             let ctx = crate::jobs::JobContext::new(crate::jobs::Limits::default());
-            let rows =
-                super::super::run(&setup, &batch, super::super::Rows, &ctx, || Ok(None)).unwrap();
+            let rows = super::super::estimates(&setup, &batch, &None, &ctx).unwrap();
             let one = setup.estimate(&p, &r);
-            for e in rows.estimates.iter().chain([&one]) {
+            for e in rows.iter().chain([&one]) {
                 assert_eq!(e.status, Status::Failed, "{full}: {e:?}");
                 assert!(e.moment_std_am2.is_none() && e.position_std_m.is_none());
             }
@@ -776,7 +775,7 @@ mod tests {
                 &r,
                 &Dipole::new(v3(&source.source_position_m), v3(&source.moment_am2)),
                 &setup.background,
-            ) / NT;
+            ) / T_PER_NT;
             let residual = est.diagnostics.residual_rms_nt.expect("finite");
             assert!(residual > 0.0);
             assert!(

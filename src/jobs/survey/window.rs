@@ -7,13 +7,11 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::TITLE;
-use super::pipeline::Batch;
-use super::request::Method;
-use super::request::WindowSpec;
+use super::batch::Batch;
 use super::setup::{Setup, unlocated};
+use super::terms::{Method, WindowSpec};
 use crate::jobs::spec::{LineId, arr, finite, rows, std3};
-use crate::jobs::{Check, Estimate, JobContext, JobError, NT, SourceFit, Status, WindowFit};
+use crate::jobs::{Check, Estimate, JobContext, JobError, SourceFit, Status, T_PER_NT, WindowFit};
 use crate::physics::inversion::{Weights, fit_window, inverse_factors};
 use crate::physics::noise::{Mat12, SampleCovariance};
 use crate::physics::uncertainty::ReadingImages;
@@ -37,7 +35,7 @@ pub fn min_samples(drift: Drift) -> usize {
 }
 
 /// Validate a window spec (pointers under `/window`).
-pub(super) fn check_spec(c: &mut Check, w: &Option<WindowSpec>, drift: Drift) {
+pub(crate) fn check_spec(c: &mut Check, w: &Option<WindowSpec>, drift: Drift) {
     let Some(w) = w else { return };
     match (w.samples, w.length_m) {
         (Some(_), Some(_)) => c.fail("/window", "give samples or length_m, not both"),
@@ -64,7 +62,7 @@ pub(super) fn check_spec(c: &mut Check, w: &Option<WindowSpec>, drift: Drift) {
 /// The estimates of every sample of `batch` by `setup`'s window method, in the batch's order.
 /// Every number is checked first; a job whose samples give `time_s` to some and not others is
 /// refused.
-pub(super) fn estimates(
+pub fn estimates(
     setup: &Setup,
     batch: &Batch,
     window: &Option<WindowSpec>,
@@ -90,7 +88,7 @@ pub(super) fn estimates(
             .find(|&i| batch.line_and_time(i).1.is_none())
             .unwrap_or(0);
         return Err(JobError::field(
-            TITLE,
+            batch.title(),
             batch.pointer(missing, "time_s"),
             "give time_s for every sample or for none",
         ));
@@ -271,22 +269,24 @@ fn located(
     };
     let mut e = Estimate::located(&euler, None);
     let std = |m: &crate::physics::Mat3| arr(&m.diagonal().map(f64::sqrt));
-    let nt = |v: &Vec3| arr(&(v / NT));
+    let nt = |v: &Vec3| arr(&(v / T_PER_NT));
     e.window = Some(Box::new(WindowFit {
         samples: u32::try_from(sol.len).unwrap_or(u32::MAX),
         first: first as u64,
         background_nt: nt(&sol.background),
-        background_std_nt: cov.map(|c| std(&c.background)).map(|s| s.map(|x| x / NT)),
+        background_std_nt: cov
+            .map(|c| std(&c.background))
+            .map(|s| s.map(|x| x / T_PER_NT)),
         drift_nt_per_s: sol.drift.as_ref().map(nt),
         drift_std_nt_per_s: cov
             .and_then(|c| c.drift.as_ref().map(std))
-            .map(|s| s.map(|x| x / NT)),
+            .map(|s| s.map(|x| x / T_PER_NT)),
     }));
     if let Some(c) = cov {
         e.position_std_m = Some(std(&c.position));
         e.moment_std_am2 = Some(std(&c.moment));
         e.position_covariance_m2 = Some(rows(&c.position));
-        e.diagnostics.sigma_nt = setup.sigma.and_then(|s| finite(s / NT));
+        e.diagnostics.sigma_nt = setup.sigma.and_then(|s| finite(s / T_PER_NT));
         e.judge(setup.max_relative_error);
     }
     e
@@ -367,7 +367,7 @@ impl<'a> WindowFitter<'a> {
                 range: (pose.centre - fit.source.position).norm(),
                 condition_number: sol.condition_number,
             },
-            finite(fit.residual_rms / NT),
+            finite(fit.residual_rms / T_PER_NT),
         );
         e.set_source(
             SourceFit::fitted(
@@ -380,16 +380,16 @@ impl<'a> WindowFitter<'a> {
             &pose.centre,
         );
         let d = &mut e.diagnostics;
-        d.sigma_nt = fit.sigma.and_then(|s| finite(s / NT));
+        d.sigma_nt = fit.sigma.and_then(|s| finite(s / T_PER_NT));
         d.sigma_dof = fit.sigma_dof.map(|d| u32::try_from(d).unwrap_or(u32::MAX));
         d.iterations = Some(u32::try_from(fit.iterations).unwrap_or(u32::MAX));
         d.converged = Some(fit.converged);
         d.set_chi2(fit.chi2, fit.dof);
-        let nt = |v: &Vec3| arr(&(v / NT));
+        let nt = |v: &Vec3| arr(&(v / T_PER_NT));
         let std_nt = |s: &Option<[Option<f64>; 3]>| {
             s.as_ref()
                 .and_then(std3)
-                .map(|s| [s[0] / NT, s[1] / NT, s[2] / NT])
+                .map(|s| [s[0] / T_PER_NT, s[1] / T_PER_NT, s[2] / T_PER_NT])
         };
         e.window = Some(Box::new(WindowFit {
             samples: u32::try_from(sol.len).unwrap_or(u32::MAX),

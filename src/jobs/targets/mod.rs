@@ -6,6 +6,7 @@
 //! - [`request`]: the contract (request, targets, summary).
 //! - [`stream`]: a survey searched as its samples are recorded (`TargetsStream`).
 
+pub mod picture;
 pub mod request;
 pub mod stream;
 
@@ -16,11 +17,12 @@ pub use request::{
 
 use std::collections::HashMap;
 
-use super::localize::pipeline::sample_count;
-use super::localize::request::DEFAULT_MIN_P_VALUE;
-use super::localize::{BackgroundSpec, Batch, DriftSpec, Method, Setup, Terms};
+use super::survey::{
+    BackgroundSpec, Batch, DEFAULT_MIN_P_VALUE, DriftSpec, Method, NoiseModelSpec, Setup, Terms,
+    sample_count,
+};
 use crate::jobs::spec::LineId;
-use crate::jobs::{Check, JobContext, JobError, NT, SourceFit};
+use crate::jobs::{Check, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
 use crate::physics::noise::NoiseModel;
 use crate::physics::targets::{self as detection, Detect, Survey};
@@ -37,6 +39,13 @@ impl crate::jobs::Job for Targets {
     type Answer = TargetsResponse;
     const NAME: &'static str = "targets";
     const INVALID: &'static str = TITLE;
+    const SUMMARY: &'static str = "Make a target list of a survey: every target detected, fitted with the background, with its standard errors and the χ² of its fit, strongest first.";
+    const ANSWER: &'static str = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse";
+    const DRAWS: bool = true;
+
+    fn exclusive_fields() -> Option<serde_json::Value> {
+        Some(crate::jobs::columns::samples_or_columns())
+    }
 
     fn run(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse, JobError> {
         targets(req, ctx)
@@ -53,7 +62,7 @@ impl crate::jobs::Job for Targets {
     /// A plan view of the lines and the targets with their 2-σ ellipses, and the amplitude
     /// along each line.
     fn picture(req: &TargetsRequest, answer: &TargetsResponse) -> Option<Result<String, JobError>> {
-        Some(crate::jobs::pictures::targets(req, answer))
+        Some(picture::targets(req, answer))
     }
 
     /// The samples, the bulk of a large body, parsed on every core.
@@ -72,7 +81,7 @@ impl crate::jobs::Job for Targets {
 /// What a targets job is asked, validated: the instrument, its correction, the noise model and
 /// what to detect.
 #[derive(Debug, Clone)]
-pub struct Plan {
+pub struct TargetsPlan {
     pub gradiometer: CrossGradiometer,
     pub correction: FirstOrderCorrection,
     pub noise: NoiseModel,
@@ -88,13 +97,13 @@ pub struct Plan {
 pub fn plan(
     gradiometer: &crate::jobs::GradiometerSpec,
     background: Option<BackgroundSpec>,
-    noise: Option<crate::jobs::localize::NoiseModelSpec>,
+    noise: Option<NoiseModelSpec>,
     sigma_nt: Option<f64>,
     detect_snr: Option<f64>,
     max_targets: Option<u32>,
     min_p_value: Option<f64>,
     base: &str,
-) -> Result<Plan, JobError> {
+) -> Result<TargetsPlan, JobError> {
     let mut c = Check::default();
     let drift = match background {
         None => None,
@@ -145,7 +154,7 @@ pub fn plan(
     let noise = setup
         .noise
         .ok_or_else(|| JobError::field(TITLE, format!("{base}/noise"), "is required"))?;
-    Ok(Plan {
+    Ok(TargetsPlan {
         gradiometer: setup.gradiometer,
         correction: setup.correction,
         noise,
@@ -161,7 +170,7 @@ pub fn plan(
 /// A survey read out of a batch: poses (m, world), readings (T, sensor frame), each sample's
 /// line numbered 0, 1, … in the order the lines first appear, and the times when given.
 #[derive(Debug, Clone, Default)]
-pub struct Samples {
+pub struct SurveySamples {
     pub poses: Vec<Pose>,
     pub readings: Vec<Readings>,
     pub lines: Vec<usize>,
@@ -170,7 +179,7 @@ pub struct Samples {
     ids: HashMap<Option<LineId>, usize>,
 }
 
-impl Samples {
+impl SurveySamples {
     /// Lines in the survey.
     pub fn line_count(&self) -> usize {
         self.ids.len()
@@ -241,8 +250,8 @@ impl Samples {
 
 /// The target list of `samples` by `plan`, within `ctx`'s deadline.
 pub fn detect(
-    plan: &Plan,
-    samples: &Samples,
+    plan: &TargetsPlan,
+    samples: &SurveySamples,
     base: &str,
     ctx: &JobContext,
 ) -> Result<TargetsResponse, JobError> {
@@ -295,7 +304,7 @@ pub fn detect(
             candidates: found.candidates as u64,
             merged: found.merged as u64,
             targets: targets.len() as u64,
-            noise_floor_nt_per_m: found.floor / NT,
+            noise_floor_nt_per_m: found.floor / T_PER_NT,
             detect_snr: plan.detect.snr,
         },
         targets,
@@ -360,7 +369,10 @@ pub fn targets(req: TargetsRequest, ctx: &JobContext) -> Result<TargetsResponse,
 }
 
 /// A targets request validated and its samples read.
-pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), JobError> {
+pub fn survey(
+    req: TargetsRequest,
+    ctx: &JobContext,
+) -> Result<(TargetsPlan, SurveySamples), JobError> {
     let plan = plan(
         &req.gradiometer,
         req.background,
@@ -375,7 +387,7 @@ pub fn survey(req: TargetsRequest, ctx: &JobContext) -> Result<(Plan, Samples), 
     sample_count(&mut c, &req.samples, req.sample_columns.as_ref(), ctx);
     let plan = JobError::either(plan, c.finish(TITLE))?;
     let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
-    let mut samples = Samples::default();
+    let mut samples = SurveySamples::default();
     samples.extend(&batch)?;
     Ok((plan, samples))
 }

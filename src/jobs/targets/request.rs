@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::jobs::columns::SampleColumns;
-use crate::jobs::localize::{BackgroundSpec, NoiseModelSpec};
+use crate::jobs::survey::{BackgroundSpec, NoiseModelSpec};
 use crate::jobs::{GradiometerSpec, SampleSpec, SourceFit};
 
 /// The default of `detect_snr`.

@@ -11,12 +11,13 @@
 //! [`Message`], runs [`TargetsStream::step`] and [`TargetsStream::finish`] on the pool, one at a
 //! time (each search needs every sample before it), and encodes the answers.
 
-use super::{Plan, Samples, TITLE, Target, TargetsSummary, detect, plan};
-use crate::jobs::localize::stream::{
-    BATCH_TITLE, Samples as BatchSamples, empty_message, second_config,
-};
-use crate::jobs::localize::{BackgroundSpec, NoiseModelSpec};
-use crate::jobs::{GradiometerSpec, JobContext, JobError};
+use super::{SurveySamples, TITLE, Target, TargetsPlan, TargetsSummary, detect, plan};
+use crate::jobs::survey::stream::{BATCH_TITLE, Message, empty_message, second_config};
+use crate::jobs::survey::{BackgroundSpec, NoiseModelSpec};
+use std::sync::{Arc, Mutex};
+
+use crate::jobs::job::{Step, StreamJob, StreamWork};
+use crate::jobs::{GradiometerSpec, JobContext, JobError, JobErrorKind};
 use crate::physics::targets::WINDOW_DEPTHS;
 
 /// The title of a refused config's problems.
@@ -41,18 +42,6 @@ pub struct StreamConfig {
     pub min_p_value: Option<f64>,
 }
 
-/// One message of a targets stream, decoded by the transport (as a localize stream's).
-#[derive(Debug)]
-pub enum Message {
-    Config(Result<StreamConfig, JobError>),
-    Batch {
-        len: usize,
-        samples: Result<BatchSamples, JobError>,
-    },
-    /// Neither a config nor a batch.
-    Empty,
-}
-
 /// What the stream answers to a message.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Update {
@@ -73,8 +62,8 @@ pub struct Update {
 /// The state of one targets stream.
 #[derive(Debug, Default)]
 pub struct TargetsStream {
-    plan: Option<Plan>,
-    samples: Samples,
+    plan: Option<TargetsPlan>,
+    samples: SurveySamples,
     /// The index of the next batch's first sample (refused batches count).
     index: usize,
     /// The survey's length at the last search.
@@ -99,39 +88,65 @@ impl TargetsStream {
     /// Take one message: `None` for the config (no answer), the answer of a batch otherwise.
     /// `Err` ends the stream: the first message is not a valid config, or the search ran past
     /// the time limit.
-    pub fn step(&mut self, message: Message, ctx: &JobContext) -> Result<Option<Update>, JobError> {
+    pub fn step(
+        &mut self,
+        message: Message<StreamConfig>,
+        ctx: &JobContext,
+    ) -> Result<Option<Update>, JobError> {
+        if self.plan.is_none() {
+            return self.configure(message).map(|()| None);
+        }
+        self.take(message, ctx).map(Some)
+    }
+
+    /// The first message, which must be a valid config. `Err` ends the stream.
+    fn configure(&mut self, message: Message<StreamConfig>) -> Result<(), JobError> {
+        let c = match message {
+            Message::Config(c) => c?,
+            _ => {
+                return Err(JobError::field(
+                    STREAM_TITLE,
+                    "/config",
+                    "the first message must be a config",
+                ));
+            }
+        };
+        let p = plan(
+            &c.gradiometer,
+            c.background,
+            c.noise,
+            c.sigma_nt,
+            c.detect_snr,
+            c.max_targets,
+            c.min_p_value,
+            "/config",
+        )
+        .map_err(|e| retitled(e, CONFIG_TITLE))?;
+        self.plan = Some(p);
+        Ok(())
+    }
+
+    /// A message after the config: a batch's answer, or its problem. `Err` ends the stream
+    /// (the search ran past the time limit).
+    fn take(
+        &mut self,
+        message: Message<StreamConfig>,
+        ctx: &JobContext,
+    ) -> Result<Update, JobError> {
         let Some(plan) = self.plan.clone() else {
-            let c = match message {
-                Message::Config(c) => c?,
-                _ => {
-                    return Err(JobError::field(
-                        STREAM_TITLE,
-                        "/config",
-                        "the first message must be a config",
-                    ));
-                }
-            };
-            let p = plan(
-                &c.gradiometer,
-                c.background,
-                c.noise,
-                c.sigma_nt,
-                c.detect_snr,
-                c.max_targets,
-                c.min_p_value,
+            return Err(JobError::field(
+                STREAM_TITLE,
                 "/config",
-            )
-            .map_err(|e| retitled(e, CONFIG_TITLE))?;
-            self.plan = Some(p);
-            return Ok(None);
+                "the first message must be a config",
+            ));
         };
         let first = self.index;
         let refused = |error| {
-            Ok(Some(Update {
+            Ok(Update {
                 first,
                 error: Some(error),
                 ..Update::default()
-            }))
+            })
         };
         let (len, samples) = match message {
             Message::Batch { len, samples } => (len, samples),
@@ -172,7 +187,7 @@ impl TargetsStream {
             self.searched = n;
             self.reconcile(found.targets, false, &mut update);
         }
-        Ok(Some(update))
+        Ok(update)
     }
 
     /// The client has ended its side: the whole survey searched (the unary job's answer),
@@ -251,6 +266,90 @@ impl TargetsStream {
             .map(|(t, _)| t.id)
             .collect();
         self.sent = sent;
+    }
+}
+
+/// The targets stream as the transports run it: the state behind a lock, so that a batch's
+/// work (its samples added, the survey searched) runs on the pool while the transport's task
+/// holds the stream; one message at a time, since each search needs every sample before it.
+pub struct Feed {
+    state: Arc<Mutex<TargetsStream>>,
+    index: usize,
+    configured: bool,
+}
+
+impl Feed {
+    /// Run `f` on the state.
+    fn with<T>(
+        state: &Mutex<TargetsStream>,
+        f: impl FnOnce(&mut TargetsStream) -> Result<T, JobError>,
+    ) -> Result<T, JobError> {
+        let mut s = state.lock().map_err(|_| {
+            JobError::new(
+                JobErrorKind::Internal,
+                "internal error",
+                "an earlier message of this stream failed unexpectedly",
+            )
+        })?;
+        f(&mut s)
+    }
+}
+
+impl StreamJob for Feed {
+    const NAME: &'static str = "targets_stream";
+    const PIPELINE: usize = 1;
+    type Config = StreamConfig;
+    type Reply = Update;
+
+    fn new() -> Self {
+        Self {
+            state: Arc::new(Mutex::new(TargetsStream::new())),
+            index: 0,
+            configured: false,
+        }
+    }
+
+    fn index(&self) -> usize {
+        self.index
+    }
+
+    /// The config is checked at once (a stream that does not start with a valid one ends); a
+    /// later message is work on the pool.
+    fn step(&mut self, message: Message<StreamConfig>) -> Result<Step<Update>, JobError> {
+        if !self.configured {
+            Self::with(&self.state, |s| s.configure(message))?;
+            self.configured = true;
+            return Ok(Step::Nothing);
+        }
+        let first = self.index;
+        if let Message::Batch { len, .. } = &message {
+            self.index += len;
+        }
+        let state = self.state.clone();
+        Ok(Step::Work(StreamWork {
+            first,
+            run: Box::new(move |ctx| Self::with(&state, |s| s.take(message, ctx)).map(Some)),
+        }))
+    }
+
+    fn finish(&mut self) -> Option<StreamWork<Update>> {
+        let state = self.state.clone();
+        Some(StreamWork {
+            first: self.index,
+            run: Box::new(move |ctx| Self::with(&state, |s| s.finish(ctx))),
+        })
+    }
+
+    fn refused(first: usize, error: JobError) -> Update {
+        Update {
+            first,
+            error: Some(error),
+            ..Update::default()
+        }
+    }
+
+    fn is_refusal(reply: &Update) -> bool {
+        reply.error.is_some()
     }
 }
 
