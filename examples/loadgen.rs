@@ -802,6 +802,15 @@ async fn main() {
             targets_bench(&addr, req, reps, mode == "targets-job").await
         }
         "inflight" => inflight(&addr, arg(&args, "--requests", "16").parse().unwrap_or(16)).await,
+        "body" if arg(&args, "--job", "localize") == "targets" => targets_body(
+            targets_survey(
+                arg(&args, "--lines", "10").parse().unwrap_or(10),
+                arg(&args, "--points", "4000").parse().unwrap_or(4000),
+                arg(&args, "--targets", "5").parse().unwrap_or(5),
+            ),
+            &arg(&args, "--format", "json"),
+            &arg(&args, "--out", "body.bin"),
+        ),
         "body" => body(
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
             &arg(&args, "--format", "json"),
@@ -827,6 +836,43 @@ fn body(n: usize, format: &str, out: &str) {
         "protobuf-columns" => request::localize(&as_columns(&req)).encode_to_vec(),
         _ => {
             eprintln!("--format json|json-columns|protobuf|protobuf-columns");
+            std::process::exit(2);
+        }
+    };
+    std::fs::write(out, &bytes).expect("write the body");
+}
+
+/// Write a targets job's body to `out` (`loadgen body --job targets --lines L --points P
+/// --targets K`): `format` is json (samples as objects), json-columns or protobuf-columns.
+fn targets_body(req: magtensor::jobs::targets::TargetsRequest, format: &str, out: &str) {
+    let bytes = match format {
+        "json" => {
+            let mut rows = req.clone();
+            let cols = rows.sample_columns.take().expect("columns");
+            rows.samples = (0..cols.len())
+                .map(|i| {
+                    let r: [f64; 12] = cols.readings_nt.read(12 * i);
+                    SampleSpec {
+                        position_m: cols.position_m.read(3 * i),
+                        heading_deg: None,
+                        attitude_deg: Some(cols.attitude_deg.read(3 * i)),
+                        readings_nt: std::array::from_fn(|s| {
+                            [r[3 * s], r[3 * s + 1], r[3 * s + 2]]
+                        }),
+                        line: cols
+                            .line
+                            .get(i)
+                            .map(|l| magtensor::jobs::spec::LineId::Number(l as i64)),
+                        time_s: cols.time_s.get(i),
+                    }
+                })
+                .collect();
+            serde_json::to_vec(&rows).expect("json")
+        }
+        "json-columns" => serde_json::to_vec(&req).expect("json"),
+        "protobuf-columns" => request::targets(&req).encode_to_vec(),
+        _ => {
+            eprintln!("--format json|json-columns|protobuf-columns");
             std::process::exit(2);
         }
     };

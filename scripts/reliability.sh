@@ -3,7 +3,10 @@
 # and gRPC) at capacity with RSS sampled every 5 s; an overload at 4x that concurrency with the
 # rejection p99 and a normal request right after; SIGTERM with requests in flight; slow clients
 # (2,000 half-sent heads and 20 trickled bodies, each opened again when cut) while normal
-# traffic runs, with its p99 beside a run without them. JSON lines.
+# traffic runs, with its p99 beside a run without them; concurrent largest targets bodies to a
+# replica under the Kubernetes manifest's own limits (a memory cgroup of 512 MiB, its
+# environment), every answer 200 or 503 and no OOM. JSON lines. PHASES=soak,shutdown,slow,memory
+# (comma-separated) runs only those; all by default.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SOAK_SECONDS="${SOAK_SECONDS:-60}"
@@ -18,7 +21,9 @@ SLOW=./target/release/examples/slowclients
 
 source scripts/lib.sh
 trap 'kill $server 2>/dev/null || true' EXIT
+phase() { [[ ",${PHASES:-soak,shutdown,slow,memory}," == *",$1,"* ]]; }
 
+if phase soak; then
 # Soak.
 start --max-jobs "$MAX_JOBS"
 ( for _ in $(seq 1 $((SOAK_SECONDS / 5))); do sleep 5; grep VmRSS /proc/$server/status | awk '{print $2}'; done ) >/tmp/magtensor-rss.txt &
@@ -53,7 +58,9 @@ s["first_normal_answer_after_s"] = float(sys.argv[3]) - float(sys.argv[2]); s["f
 print(json.dumps(s))
 PY
 kill $server; wait $server 2>/dev/null || true
+fi
 
+if phase shutdown; then
 # Shutdown under load: SIGTERM while slow requests fill every job slot; none may be lost.
 start --max-jobs "$MAX_JOBS" --workers 2
 "$LOADGEN" inflight --addr "$addr" --requests "$MAX_JOBS" >/tmp/magtensor-inflight.json 2>/tmp/magtensor-inflight.err &
@@ -68,7 +75,9 @@ s = json.load(open("/tmp/magtensor-inflight.json"))
 s["mode"] = "shutdown"; s["server_exit_code"] = int(sys.argv[1])
 print(json.dumps(s))
 PY
+fi
 
+if phase slow; then
 # Slow clients: the normal traffic's p99 alone, then with 2,000 half-sent heads and 20 trickled
 # bodies holding connections (each opened again when the server cuts it), on the defaults
 # (--header-timeout 10, --body-timeout 30).
@@ -97,3 +106,62 @@ print(json.dumps({
 }))
 PY
 kill $server; wait $server 2>/dev/null || true
+fi
+
+# Memory: CONCURRENT copies of the largest targets bodies the manifest admits (16 MiB, JSON
+# samples as objects and protobuf columns) sent at once to a replica in a memory cgroup of the
+# manifest's limit (512 MiB) with its environment (8 jobs, 16 MiB bodies, 2 workers) and no
+# --max-inflight-bytes: the budget is taken from the cgroup. Every answer must be 200 or 503,
+# the server alive, the cgroup without an OOM kill.
+if phase memory; then
+  CONCURRENT="${CONCURRENT:-16}"
+  LIMIT=$((512 * 1024 * 1024))
+  cg=""
+  own=$(grep -E '^[0-9]+:([^:]*,)?memory(,[^:]*)?:' /proc/self/cgroup | cut -d: -f3 || true)
+  if [ -n "$own" ] && mkdir -p "/sys/fs/cgroup/memory$own/magtensor-rel-$$" 2>/dev/null; then
+    cg="/sys/fs/cgroup/memory$own/magtensor-rel-$$"; v=1
+    echo "$LIMIT" >"$cg/memory.limit_in_bytes"
+    [ -f "$cg/memory.memsw.limit_in_bytes" ] && echo "$LIMIT" >"$cg/memory.memsw.limit_in_bytes"
+  else
+    own2=$(grep '^0::' /proc/self/cgroup | cut -d: -f3 || true)
+    if [ -n "$own2" ] && mkdir -p "/sys/fs/cgroup$own2/magtensor-rel-$$" 2>/dev/null && [ -f "/sys/fs/cgroup$own2/magtensor-rel-$$/memory.max" ]; then
+      cg="/sys/fs/cgroup$own2/magtensor-rel-$$"; v=2
+      echo "$LIMIT" >"$cg/memory.max"
+      [ -f "$cg/memory.swap.max" ] && echo 0 >"$cg/memory.swap.max"
+    fi
+  fi
+  if [ -z "$cg" ]; then
+    echo '{"mode": "memory", "skipped": "no memory cgroup could be made here"}'
+  else
+    dir=$(mktemp -d)
+    "$LOADGEN" body --job targets --format json --lines 10 --points 4100 --targets 5 --out "$dir/json.bin"
+    "$LOADGEN" body --job targets --format protobuf-columns --lines 10 --points 10400 --targets 5 --out "$dir/pb.bin"
+    SERVER_WRAP="sh scripts/in-cgroup.sh $cg" SERVER_ENV="MAGTENSOR_MAX_JOBS=8 MAGTENSOR_MAX_BODY_BYTES=16777216" \
+      start --workers 2
+    budget=$(grep -o '"max_inflight_bytes":"[^"]*"' "$log" | head -n1 | cut -d'"' -f4)
+    codes=$( (for _ in $(seq 1 $((CONCURRENT / 2))); do
+      curl -s -o /dev/null -w '%{http_code}\n' -H 'content-type: application/json' --data-binary @"$dir/json.bin" "http://$addr/v1/targets" &
+      curl -s -o /dev/null -w '%{http_code}\n' -H 'content-type: application/x-protobuf' --data-binary @"$dir/pb.bin" "http://$addr/v1/targets" &
+    done; wait) )
+    alive=$(kill -0 $server 2>/dev/null && echo true || echo false)
+    if [ "$v" = 1 ]; then
+      peak=$(cat "$cg/memory.max_usage_in_bytes"); ooms=$(awk '/oom_kill /{print $2}' "$cg/memory.oom_control"); ooms=${ooms:-0}
+    else
+      peak=$(cat "$cg/memory.peak" 2>/dev/null || echo 0); ooms=$(awk '/oom_kill /{print $2}' "$cg/memory.events")
+    fi
+    kill $server 2>/dev/null; wait $server 2>/dev/null || true
+    rmdir "$cg" 2>/dev/null || true
+    python3 - "$codes" "$alive" "$peak" "$ooms" "$LIMIT" "$budget" "$(stat -c %s "$dir/json.bin")" "$(stat -c %s "$dir/pb.bin")" <<'PY'
+import json, sys
+codes = sys.argv[1].split()
+s = {"mode": "memory", "requests": len(codes), "statuses": {c: codes.count(c) for c in sorted(set(codes))},
+     "server_alive": sys.argv[2] == "true", "cgroup_peak_bytes": int(sys.argv[3]), "oom_kills": int(sys.argv[4]),
+     "cgroup_limit_bytes": int(sys.argv[5]), "max_inflight_bytes": sys.argv[6],
+     "json_body_bytes": int(sys.argv[7]), "protobuf_body_bytes": int(sys.argv[8])}
+print(json.dumps(s))
+lost = [c for c in codes if c not in ("200", "503")]
+sys.exit(1 if lost or not s["server_alive"] or s["oom_kills"] else 0)
+PY
+    rm -rf "$dir"
+  fi
+fi

@@ -22,6 +22,12 @@ pub struct ServeConfig {
     pub max_jobs: usize,
     #[command(flatten)]
     pub limits: LimitConfig,
+    /// Bytes the jobs admitted may hold at once (their bodies, what they make of them and
+    /// their answers, as each job's measured hold per byte says); a request past it is refused
+    /// with 503 / RESOURCE_EXHAUSTED, before its body is read where its length is known.
+    /// Default: three quarters of the cgroup's memory limit, when there is one; else none.
+    #[arg(long, env = "MAGTENSOR_MAX_INFLIGHT_BYTES")]
+    pub max_inflight_bytes: Option<usize>,
     /// Time limit of one request, seconds.
     #[arg(long, env = "MAGTENSOR_REQUEST_TIMEOUT", default_value_t = 30.0)]
     pub request_timeout: f64,
@@ -48,6 +54,7 @@ impl ServeConfig {
             workers: 0,
             max_jobs: 64,
             limits: LimitConfig::default(),
+            max_inflight_bytes: None,
             request_timeout: 30.0,
             shutdown_delay: 0.0,
             connections: ConnectionConfig::default(),
@@ -62,6 +69,9 @@ impl ServeConfig {
             return Err("--max-jobs must be at least 1".into());
         }
         self.limits.validate()?;
+        if self.max_inflight_bytes == Some(0) {
+            return Err("--max-inflight-bytes must be at least 1".into());
+        }
         if !(self.request_timeout.is_finite()
             && self.request_timeout > 0.0
             && self.request_timeout <= 86_400.0)
@@ -81,6 +91,51 @@ impl ServeConfig {
     pub fn timeout(&self) -> Duration {
         Duration::from_secs_f64(self.request_timeout)
     }
+
+    /// The bytes the jobs admitted may hold: `--max-inflight-bytes`, else three quarters of
+    /// the cgroup's memory limit ([`cgroup_memory_limit`]), else none (`usize::MAX`).
+    pub fn inflight_bytes(&self) -> usize {
+        self.max_inflight_bytes
+            .or_else(|| cgroup_memory_limit().map(|l| l / 4 * 3))
+            .unwrap_or(usize::MAX)
+    }
+}
+
+/// The memory limit of this process's cgroup, bytes: cgroup v2's `memory.max`, else v1's
+/// `memory.limit_in_bytes`, of the cgroup `/proc/self/cgroup` names (in a container, whose
+/// cgroup namespace shows it as `/`, the mount's own); `None` when there is no limit (`max`,
+/// or v1's "unlimited", a number near 2⁶³) or no cgroup file to read.
+pub fn cgroup_memory_limit() -> Option<usize> {
+    let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    let mut files = Vec::new();
+    for line in own.lines() {
+        let mut parts = line.splitn(3, ':');
+        let (_, controllers, path) = (parts.next(), parts.next(), parts.next());
+        let (Some(controllers), Some(path)) = (controllers, path) else {
+            continue;
+        };
+        if controllers.is_empty() {
+            files.push(format!("/sys/fs/cgroup{path}/memory.max"));
+            files.push(format!("/sys/fs/cgroup/unified{path}/memory.max"));
+        } else if controllers.split(',').any(|c| c == "memory") {
+            files.push(format!("/sys/fs/cgroup/memory{path}/memory.limit_in_bytes"));
+        }
+    }
+    files.push("/sys/fs/cgroup/memory.max".into());
+    files.push("/sys/fs/cgroup/memory/memory.limit_in_bytes".into());
+    files
+        .iter()
+        .filter_map(|f| std::fs::read_to_string(f).ok())
+        .find_map(|text| parse_memory_limit(&text))
+}
+
+/// A cgroup memory limit's text as bytes (`None`: `max` or no real limit).
+fn parse_memory_limit(text: &str) -> Option<usize> {
+    let n: u64 = text.trim().parse().ok()?;
+    // cgroup v1 writes "no limit" as the largest page-aligned i64.
+    (n < 1 << 60)
+        .then_some(n)
+        .and_then(|n| usize::try_from(n).ok())
 }
 
 /// What one connection may hold, and how many may be open: the defences against clients that
@@ -227,5 +282,21 @@ impl LimitConfig {
             max_rotations: self.max_rotations,
             max_joint_samples: self.max_joint_samples,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cgroup_limit_is_read_as_bytes_and_no_limit_as_none() {
+        assert_eq!(parse_memory_limit("536870912\n"), Some(512 << 20));
+        assert_eq!(parse_memory_limit("max\n"), None);
+        assert_eq!(parse_memory_limit("9223372036854771712\n"), None);
+        assert_eq!(parse_memory_limit(""), None);
+        let mut c = ServeConfig::with_listen("127.0.0.1:0".parse().unwrap());
+        c.max_inflight_bytes = Some(3 << 20);
+        assert_eq!(c.inflight_bytes(), 3 << 20);
     }
 }

@@ -171,7 +171,15 @@ fn serve(config: ServeConfig) -> ExitCode {
             }
         };
         match app.local_addr() {
-            Ok(addr) => tracing::info!(%addr, "listening (REST and gRPC)"),
+            Ok(addr) => {
+                let budget = app.budget().limit();
+                // No limit is written as none rather than 2⁶⁴ − 1.
+                let max_inflight_bytes = match budget {
+                    usize::MAX => "none".to_string(),
+                    n => n.to_string(),
+                };
+                tracing::info!(%addr, %max_inflight_bytes, "listening (REST and gRPC)")
+            }
             Err(e) => tracing::warn!("cannot read the bound address: {e}"),
         }
         match app.run_until(magtensor::startup::shutdown_signal()).await {

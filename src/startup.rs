@@ -76,6 +76,7 @@ impl Application {
             config.max_jobs,
             config.timeout(),
             config.limits(),
+            crate::pool::Budget::new(config.inflight_bytes()),
         )
         .map_err(|e| format!("cannot start the job pool: {e}"))?;
         let state = AppState::new(http::Shared {
@@ -181,6 +182,11 @@ impl Application {
     /// The whole stack (layers, REST and gRPC), to be driven in process (the service benchmark).
     pub fn router(&self) -> Router {
         self.router.clone()
+    }
+
+    /// The bytes the server's jobs may hold at once, and what they hold now.
+    pub fn budget(&self) -> crate::pool::Budget {
+        self.state.pool.budget().clone()
     }
 
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {

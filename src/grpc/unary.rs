@@ -1,5 +1,7 @@
 //! One generic unary method: the message converted into the job's request, the job run on the
-//! pool (its size recorded), the answer converted back; a job error is its gRPC status.
+//! pool (its size recorded), the answer converted back; a job error is its gRPC status. The
+//! job's hold on the memory budget is taken by the message's size once tonic has decoded it,
+//! grown to what the request asks, and given back with the answer.
 
 use std::marker::PhantomData;
 use std::time::Instant;
@@ -11,6 +13,7 @@ use tonic::{Request, Response, Status};
 
 use super::{Shared, record};
 use crate::jobs::Job;
+use crate::jobs::job::held_by_body;
 use crate::registry::rpc_name;
 use crate::telemetry::run_counted;
 use crate::wire::codec::{ProtoCodec, status};
@@ -39,14 +42,19 @@ where
         Box::pin(async move {
             let start = Instant::now();
             let p = request.into_inner();
-            let out = pool
-                .run(J::NAME, move |ctx| {
-                    let req = J::Request::from_proto(p)?;
-                    Ok(run_counted::<J, _>(req, |r| J::run(r, ctx))?.into_proto())
-                })
-                .await
-                .map(Response::new)
-                .map_err(|e| status(&e));
+            let size = prost::Message::encoded_len(&p) as u64;
+            let out = match pool.budget().hold(J::NAME, held_by_body::<J>(size, true)) {
+                Err(e) => Err(e),
+                Ok(mut held) => {
+                    pool.run(J::NAME, move |ctx| {
+                        let req = J::Request::from_proto(p)?;
+                        held.grow_to(J::held_by_request(&req))?;
+                        Ok(run_counted::<J, _>(req, |r| J::run(r, ctx))?.into_proto())
+                    })
+                    .await
+                }
+            };
+            let out = out.map(Response::new).map_err(|e| status(&e));
             record(&rpc_name(J::NAME), start, &out);
             out
         })

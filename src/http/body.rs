@@ -1,7 +1,8 @@
 //! The job endpoints' bodies over HTTP: the formats in and out from `Content-Type` and
 //! `Accept` (the request body is JSON, the default when no Content-Type is sent, or protobuf;
 //! the answer is protobuf when `Accept` asks for it, JSON otherwise), the body read within its
-//! limit and deadline, and the answer's chunks sent as they are. Decoding and encoding are
+//! limit and deadline once the job's hold on the memory budget is taken (before the body is
+//! read when its length is declared), and the answer's chunks sent as they are. Decoding and encoding are
 //! [`crate::codec`]'s, and run on the job pool with the job, not on the async runtime.
 
 use axum::body::Bytes;
@@ -10,15 +11,21 @@ use axum::http::{HeaderMap, header};
 
 use super::problem::ApiError;
 use crate::codec::{Format, JSON, PROTOBUF};
-use crate::jobs::{JobError, JobErrorKind};
+use crate::jobs::job::held_by_body;
+use crate::jobs::{Job, JobError, JobErrorKind};
+use crate::pool::Held;
 
-/// A job request body, not yet decoded, with the formats in and out.
-pub struct Negotiated {
+/// A request body of job `J`, not yet decoded, with the formats in and out and the job's hold
+/// on the server's memory budget.
+pub struct Negotiated<J> {
     pub bytes: Bytes,
     pub input: Format,
     pub output: Format,
     /// `Accept` asks for a picture (image/svg+xml) instead of the answer's data.
     pub picture: bool,
+    /// What the job holds of the budget, by its body ([`Job::HELD_PER_BODY_BYTE`]).
+    pub held: Held,
+    job: std::marker::PhantomData<fn() -> J>,
 }
 
 fn header_str(h: &HeaderMap, name: header::HeaderName) -> Option<&str> {
@@ -33,7 +40,7 @@ fn contains_ignore_case(haystack: &str, needle: &str) -> bool {
         .any(|w| w.eq_ignore_ascii_case(needle.as_bytes()))
 }
 
-impl FromRequest<super::AppState> for Negotiated {
+impl<J: Job> FromRequest<super::AppState> for Negotiated<J> {
     type Rejection = ApiError;
 
     /// The headers are read here, before the future: the future then holds only the body, not
@@ -52,6 +59,7 @@ impl FromRequest<super::AppState> for Negotiated {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.parse::<u64>().ok());
         let (limit, deadline) = (state.max_body_bytes, state.body_timeout);
+        let budget = state.pool.budget().clone();
         // A client that waits for `100 Continue` has not sent the body: it reads a refusal at
         // once, and nothing need be discarded.
         let drain = !req
@@ -61,13 +69,19 @@ impl FromRequest<super::AppState> for Negotiated {
         let body = req.into_body();
         async move {
             let (input, output) = formats?;
+            let protobuf = input == Format::Protobuf;
+            let admit = |n: u64| {
+                budget
+                    .hold(J::NAME, held_by_body::<J>(n, protobuf))
+                    .map_err(ApiError)
+            };
             // Boxed: the timer would double the size of this future, which is copied on its
             // way into the router's boxes (`http::tests`).
             let read = Box::pin(tokio::time::timeout(
                 deadline,
-                read_body(body, declared, limit, drain),
+                read_body(body, declared, limit, drain, admit),
             ));
-            let bytes = match read.await {
+            let (bytes, held) = match read.await {
                 Ok(read) => read?,
                 Err(_) => return Err(ApiError(JobError::body_timeout(deadline.as_secs_f64()))),
             };
@@ -76,6 +90,8 @@ impl FromRequest<super::AppState> for Negotiated {
                 input,
                 output,
                 picture,
+                held,
+                job: std::marker::PhantomData,
             })
         }
     }
@@ -147,12 +163,15 @@ async fn discard(mut body: axum::body::Body, budget: u64) {
 /// came; several are copied as they arrive into one buffer sized by the `Content-Length` (each
 /// frame freed once copied: a large body is held once, not once in frames and again joined).
 /// A body over the limit is refused; with `drain`, after reading the rest of it ([`discard`]).
+/// `admit` takes the job's hold for a body of so many bytes: before the body is read when its
+/// length is declared (a refusal then drains it as above), once it is read otherwise.
 async fn read_body(
     mut body: axum::body::Body,
     declared: Option<u64>,
     limit: usize,
     drain: bool,
-) -> Result<Bytes, ApiError> {
+    admit: impl Fn(u64) -> Result<Held, ApiError>,
+) -> Result<(Bytes, Held), ApiError> {
     use http_body_util::BodyExt;
     let too_large = || ApiError(JobError::too_large());
     // A body of up to the limit and DISCARD_BYTES more is read to its end before the refusal.
@@ -162,6 +181,18 @@ async fn read_body(
             Box::pin(discard(body, n)).await;
         }
         return Err(too_large());
+    }
+    let mut held = None;
+    if let Some(n) = declared {
+        match admit(n) {
+            Ok(h) => held = Some(h),
+            Err(e) => {
+                if drain {
+                    Box::pin(discard(body, n)).await;
+                }
+                return Err(e);
+            }
+        }
     }
     let mut first: Option<Bytes> = None;
     let mut joined: Option<bytes::BytesMut> = None;
@@ -201,10 +232,15 @@ async fn read_body(
             break;
         }
     }
-    Ok(match joined {
+    let bytes = match joined {
         Some(buf) => buf.freeze(),
         None => first.unwrap_or_default(),
-    })
+    };
+    let held = match held {
+        Some(h) => h,
+        None => admit(bytes.len() as u64)?,
+    };
+    Ok((bytes, held))
 }
 
 /// A response body sent chunk by chunk, without copying them into one buffer, and with its
@@ -212,15 +248,26 @@ async fn read_body(
 pub struct Chunks {
     chunks: std::collections::VecDeque<Bytes>,
     remaining: u64,
+    /// The job's hold on the memory budget, given back once the answer has been sent.
+    _held: Option<Held>,
 }
 
 impl Chunks {
     pub fn new(chunks: Vec<Bytes>) -> Self {
+        Self::held(chunks, None)
+    }
+
+    /// The answer's chunks, keeping `held` until they are sent (or the body is dropped).
+    pub fn held(chunks: Vec<Bytes>, held: Option<Held>) -> Self {
         let remaining = chunks.iter().map(|c| c.len() as u64).sum();
         // The vector's own buffer (no allocation).
         let mut chunks = std::collections::VecDeque::from(chunks);
         chunks.retain(|c| !c.is_empty());
-        Self { chunks, remaining }
+        Self {
+            chunks,
+            remaining,
+            _held: held,
+        }
     }
 }
 

@@ -80,8 +80,10 @@ pub fn openapi_json() -> String {
 }
 
 /// Job `J` on a negotiated body: decoded, run and encoded in the format asked for (on the pool
-/// unless it is small and cheap), or drawn when `Accept` asks for a picture.
-async fn run_job<J: Job>(state: &AppState, body: Negotiated) -> Response
+/// unless it is small and cheap), or drawn when `Accept` asks for a picture. The job's hold on
+/// the memory budget grows to what its request asks ([`Job::held_by_request`]) once decoded,
+/// and is given back when the answer has been sent.
+async fn run_job<J: Job>(state: &AppState, body: Negotiated<J>) -> Response
 where
     J::Request: FromProto,
     J::Answer: ToProto,
@@ -91,24 +93,32 @@ where
         input,
         output,
         picture,
+        mut held,
+        ..
     } = body;
     if picture {
-        return run_picture::<J>(state, bytes, input).await;
+        return run_picture::<J>(state, bytes, input, held).await;
     }
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
         // A small body decodes in microseconds; a cheap job then runs here, others on the pool.
         // Boxed: the request is held across the await, and the future is copied on its way
         // into the router (`job_handler_futures_stay_small`).
-        match codec::decode::<J>(bytes, input).map(Box::new) {
+        match codec::decode::<J>(bytes, input)
+            .and_then(|req| held.grow_to(J::held_by_request(&req)).map(|()| req))
+            .map(Box::new)
+        {
             Err(e) => Err(e),
             Ok(req) if J::is_cheap(&req) => state
                 .pool
-                .run_inline(J::NAME, |ctx| codec::run::<J>(*req, output, ctx)),
+                .run_inline(J::NAME, |ctx| codec::run::<J>(*req, output, ctx))
+                .map(|chunks| (chunks, held)),
             Ok(req) => {
                 state
                     .pool
-                    .run(J::NAME, move |ctx| codec::run::<J>(*req, output, ctx))
+                    .run(J::NAME, move |ctx| {
+                        codec::run::<J>(*req, output, ctx).map(|chunks| (chunks, held))
+                    })
                     .await
             }
         }
@@ -117,13 +127,14 @@ where
             .pool
             .run(J::NAME, move |ctx| {
                 let req = codec::decode::<J>(bytes, input)?;
-                codec::run::<J>(req, output, ctx)
+                held.grow_to(J::held_by_request(&req))?;
+                codec::run::<J>(req, output, ctx).map(|chunks| (chunks, held))
             })
             .await
     };
     match result {
-        Ok(chunks) => {
-            let body = axum::body::Body::new(body::Chunks::new(chunks));
+        Ok((chunks, held)) => {
+            let body = axum::body::Body::new(body::Chunks::held(chunks, Some(held)));
             let mut r = (StatusCode::OK, body).into_response();
             r.headers_mut()
                 .insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
@@ -139,6 +150,7 @@ async fn run_picture<J: Job>(
     state: &AppState,
     bytes: bytes::Bytes,
     input: codec::Format,
+    mut held: crate::pool::Held,
 ) -> Response
 where
     J::Request: FromProto,
@@ -160,6 +172,7 @@ where
         .pool
         .run(J::NAME, move |ctx| {
             let req = codec::decode::<J>(bytes, input)?;
+            held.grow_to(J::held_by_request(&req))?;
             let kept = req.clone();
             let answer = J::run(req, ctx)?;
             J::picture(&kept, &answer).unwrap_or_else(|| Err(not_acceptable()))
@@ -179,7 +192,7 @@ where
 }
 
 /// Job `J`'s route: `POST /v1/{J::NAME}`.
-async fn job<J: Job>(State(state): State<AppState>, body: Negotiated) -> Response
+async fn job<J: Job>(State(state): State<AppState>, body: Negotiated<J>) -> Response
 where
     J::Request: FromProto,
     J::Answer: ToProto,
@@ -328,7 +341,9 @@ mod tests {
     fn the_body_extractor_future_is_small() {
         use axum::extract::FromRequest;
         let size = extractor_future_size(
-            <super::body::Negotiated as FromRequest<super::AppState>>::from_request,
+            <super::body::Negotiated<crate::jobs::localize::Localize> as FromRequest<
+                super::AppState,
+            >>::from_request,
         );
         assert!(size <= 384, "the body extractor's future is {size} bytes");
     }

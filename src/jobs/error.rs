@@ -139,6 +139,30 @@ impl JobError {
         )
     }
 
+    /// A job that the jobs admitted leave no room for (`--max-inflight-bytes`): 503, retry.
+    pub fn memory_busy() -> Self {
+        Self::new(
+            JobErrorKind::Overloaded,
+            "server at capacity",
+            "the jobs running hold this server's memory budget (--max-inflight-bytes); retry \
+             shortly",
+        )
+    }
+
+    /// A job that would hold more than the whole memory budget: it can never be admitted.
+    pub fn too_large_for_memory(bytes: usize, limit: usize) -> Self {
+        Self::new(
+            JobErrorKind::TooLarge,
+            "request too large for this server",
+            format!(
+                "this request's job would hold about {} MB at once, more than this server's \
+                 memory budget (--max-inflight-bytes, {} MB): send a smaller one",
+                bytes.div_ceil(1_000_000),
+                limit / 1_000_000
+            ),
+        )
+    }
+
     pub fn overloaded() -> Self {
         Self::new(
             JobErrorKind::Overloaded,

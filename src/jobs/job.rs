@@ -44,6 +44,19 @@ pub trait Job: 'static {
     /// rotations (the request is not validated yet).
     fn size(req: &Self::Request) -> usize;
 
+    /// The bytes the job holds while it runs, for each byte of its body (its peak RSS less
+    /// the server's at rest, over the body: RELIABILITY.md, "What a replica holds"), a JSON
+    /// body and a protobuf body: what the server's memory budget reserves for it before the
+    /// body is read.
+    const HELD_PER_BODY_BYTE: [f64; 2] = [3.0, 3.0];
+
+    /// The bytes the job will hold for what its request asks, when that is more than its body
+    /// says (a simulation's answer grows with its stations, not its body); 0 otherwise. The
+    /// reservation grows to it once the request is decoded.
+    fn held_by_request(_req: &Self::Request) -> usize {
+        0
+    }
+
     /// True when the job draws its answer ([`Job::picture`]): REST then answers
     /// `Accept: image/svg+xml`, and 406 otherwise.
     const DRAWS: bool = false;
@@ -141,4 +154,11 @@ pub trait StreamJob: Send + 'static {
 
     /// Whether an answer refuses its message (counted apart).
     fn is_refusal(reply: &Self::Reply) -> bool;
+}
+
+/// The bytes job `J` holds for a body of `body_bytes` ([`Job::HELD_PER_BODY_BYTE`]).
+pub fn held_by_body<J: Job>(body_bytes: u64, protobuf: bool) -> usize {
+    let per = J::HELD_PER_BODY_BYTE[usize::from(protobuf)];
+    // A body's bytes themselves are held too, whatever the job makes of them.
+    (body_bytes as f64 * per.max(1.0)).min(usize::MAX as f64) as usize
 }

@@ -17,6 +17,8 @@ pub struct TestApp {
     pub http: reqwest::Client,
     shutdown: Option<oneshot::Sender<()>>,
     pub server: Option<tokio::task::JoinHandle<std::io::Result<()>>>,
+    /// The server's memory budget (`--max-inflight-bytes`).
+    pub budget: magtensor::pool::Budget,
 }
 
 impl TestApp {
@@ -105,6 +107,7 @@ pub async fn spawn_with(tune: impl FnOnce(&mut ServeConfig)) -> TestApp {
     tune(&mut config);
     let app = Application::build(&config).await.expect("build");
     let addr = app.local_addr().unwrap();
+    let budget = app.budget();
     let (tx, rx) = oneshot::channel();
     let server = tokio::spawn(app.run_until(async move {
         let _ = rx.await;
@@ -114,6 +117,7 @@ pub async fn spawn_with(tune: impl FnOnce(&mut ServeConfig)) -> TestApp {
         http: reqwest::Client::new(),
         shutdown: Some(tx),
         server: Some(server),
+        budget,
     }
 }
 

@@ -9,6 +9,7 @@ mod fuzz;
 mod grpc;
 mod helpers;
 mod instrument;
+mod memory;
 mod ops;
 mod pictures;
 mod properties;

@@ -38,6 +38,9 @@ impl crate::jobs::Job for Localize {
     type Answer = LocalizeResponse;
     const NAME: &'static str = "localize";
     const INVALID: &'static str = TITLE;
+    /// Measured 2.5 (a 15 MB JSON body) and 4.8 (a 15 MB protobuf columns body answered in
+    /// JSON) at rest-less peak RSS per byte (`scripts/memory.sh`).
+    const HELD_PER_BODY_BYTE: [f64; 2] = [3.0, 5.0];
     const SUMMARY: &'static str =
         "Locate the source from raw four-sensor readings, per sample and optionally jointly.";
     const ANSWER: &'static str = "One estimate per sample, and the joint fit if asked";

@@ -656,11 +656,19 @@ impl super::Job for Simulate {
         Self::size(req) <= 16
     }
 
-    /// Line points and stations (the request is not validated yet: saturating).
+    /// 4,500 bytes a station: a simulation of 200,000 stations answered in JSON (337 MB)
+    /// peaked at 3.9 kB a station over the server at rest.
+    fn held_by_request(req: &SimulateRequest) -> usize {
+        Self::size(req).saturating_mul(4_500)
+    }
+
+    /// Line points, the points of every line of `lines`, and stations (the request is not
+    /// validated yet: saturating).
     fn size(req: &SimulateRequest) -> usize {
         let points = req.line.map_or(0, |l| l.points);
+        let lines = req.lines.map_or(0, |l| l.count.saturating_mul(l.points));
         let stations = req.stations.as_ref().map_or(0, Vec::len);
-        usize::try_from(points)
+        usize::try_from(points.saturating_add(lines))
             .unwrap_or(usize::MAX)
             .saturating_add(stations)
     }

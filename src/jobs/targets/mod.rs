@@ -39,6 +39,9 @@ impl crate::jobs::Job for Targets {
     type Answer = TargetsResponse;
     const NAME: &'static str = "targets";
     const INVALID: &'static str = TITLE;
+    /// Measured 3.3 (JSON samples as objects), 5.0 (JSON columns) and 4.1 (protobuf columns)
+    /// for surveys of 15 MB (`scripts/memory.sh`).
+    const HELD_PER_BODY_BYTE: [f64; 2] = [5.0, 5.0];
     const SUMMARY: &'static str = "Make a target list of a survey: every target detected, fitted with the background, with its standard errors and the χ² of its fit, strongest first.";
     const ANSWER: &'static str = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse";
     const DRAWS: bool = true;
