@@ -832,3 +832,23 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
         summary: Summary::from_errors(&errors),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::Job;
+
+    /// A survey of lines counts every line's points: `examples/survey.json`'s seven lines of
+    /// 61 points are 427 stations (the samples its answer holds), not cheap, and held at
+    /// 4,500 bytes a station.
+    #[test]
+    fn a_survey_of_lines_counts_every_point_of_every_line() {
+        let req: SimulateRequest =
+            serde_json::from_str(include_str!("../../../examples/survey.json")).unwrap();
+        assert_eq!(Simulate::size(&req), 7 * 61);
+        assert!(!Simulate::is_cheap(&req));
+        assert_eq!(Simulate::held_by_request(&req), 427 * 4_500);
+        let answer = simulate(req, &JobContext::new(crate::jobs::Limits::default())).unwrap();
+        assert_eq!(answer.samples.len(), 427);
+    }
+}
