@@ -57,15 +57,16 @@ spec:
                 resourceFieldRef:
                   resource: limits.cpu
                   divisor: "1"
-            # Memory is bounded by what may be held at once: jobs × body × ~3 (a JSON job's
-            # peak RSS is 2.8× its body, BENCHMARKS.md). 8 × 16 MiB: see the limit below.
+            # Jobs are admitted by the bytes they will hold, within three quarters of the
+            # container's memory limit (--max-inflight-bytes, read from the cgroup):
+            # RELIABILITY.md, "What a replica holds".
             - name: MAGTENSOR_MAX_JOBS
               value: "8"
             - name: MAGTENSOR_MAX_BODY_BYTES
               value: "16777216"
-          # Sized from RELIABILITY.md ("Memory of a replica"): 11–15 MB idle and at capacity
-          # with mixed traffic; peak 236 MB with 8 concurrent 15.7 MB JSON jobs, 268 MB with 8
-          # concurrent 16 MB protobuf-columns jobs answered in JSON: the limit is 1.9× the peak.
+          # Sized from RELIABILITY.md ("What a replica holds"): 14 MB idle; 248–270 MB with 8
+          # concurrent 15 MB jobs of every kind and no budget; under this limit 16 concurrent
+          # 16 MB targets jobs peak at 149 MB (the budget refusing what would not fit).
           resources:
             requests:
               cpu: "1"
