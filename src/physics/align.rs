@@ -29,7 +29,7 @@ use nalgebra::Rotation3;
 
 use super::array::kabsch;
 use super::gradiometer::SensorResponse;
-use super::noise::NoiseModel;
+use super::noise::{Chi2, NoiseModel};
 use super::{Mat3, Readings, Vec3};
 
 /// The rotation of the gains' frame against the gradiometer frame, with its uncertainty.
@@ -44,7 +44,7 @@ pub struct Alignment {
     /// RMS over the attitudes and axes of ū_i − Q v_i, T.
     pub residual_rms: f64,
     /// χ² and its degrees of freedom, with a noise model.
-    pub chi2: Option<(f64, usize)>,
+    pub chi2: Option<Chi2>,
     /// Gauss–Newton steps taken after Kabsch's start.
     pub iterations: usize,
 }
@@ -190,7 +190,7 @@ pub fn align(
                 .zip(w)
                 .map(|(r, w)| (r.transpose() * w * r)[0])
                 .sum();
-            (inverse_normal, Some((chi2, dof)))
+            (inverse_normal, Some(Chi2 { chi2, dof }))
         }
         None => {
             // Only the residual across v_i carries θ (and the attitude's error), so the
@@ -366,8 +366,8 @@ mod tests {
                 for axis in 0..3 {
                     sum[axis] += (e[axis] / a.covariance[(axis, axis)].sqrt()).powi(2);
                 }
-                if let Some((chi2, dof)) = a.chi2 {
-                    chi2_per_dof += chi2 / dof as f64 / draws as f64;
+                if let Some(c) = a.chi2 {
+                    chi2_per_dof += c.per_dof() / draws as f64;
                 }
             }
         }

@@ -34,7 +34,7 @@ use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
 use super::NT_PER_T;
 use super::fit::{Residuals, least_squares_weighted, t_scale};
 use super::inversion::whitening_blocks;
-use super::noise::{NoiseModel, SampleCovariance, attitude_jacobian};
+use super::noise::{Chi2, NoiseModel, SampleCovariance, attitude_jacobian};
 use super::{Mat3, Vec3};
 
 /// A fitted response of the four sensors with standard errors.
@@ -54,7 +54,7 @@ pub struct ArrayCalibration {
     pub iterations: usize,
     pub converged: bool,
     /// With a noise model: χ² of the fit and its degrees of freedom.
-    pub chi2: Option<(f64, usize)>,
+    pub chi2: Option<Chi2>,
 }
 
 /// Why the attitudes cannot give the response.
@@ -301,7 +301,7 @@ pub fn calibrate_array_known_field_under(
         residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
-        chi2: chi2.map(|c| (c, dof)),
+        chi2: chi2.map(|chi2| Chi2 { chi2, dof }),
     })
 }
 
@@ -610,7 +610,7 @@ pub fn calibrate_array_magnitude_under(
         residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
-        chi2: chi2.map(|c| (c, dof)),
+        chi2: chi2.map(|chi2| Chi2 { chi2, dof }),
     })
 }
 
@@ -776,8 +776,8 @@ mod tests {
             let (zg, zb) = z_rms(&fit, &resp);
             gains += zg / draws as f64;
             biases += zb / draws as f64;
-            let (c, dof) = fit.chi2.unwrap();
-            chi2 += c / dof as f64 / draws as f64;
+            let c = fit.chi2.unwrap();
+            chi2 += c.per_dof() / draws as f64;
         }
         let (gains, biases) = (gains.sqrt(), biases.sqrt());
         assert!((0.9..1.1).contains(&gains), "gains: RMS error/std {gains}");
@@ -824,8 +824,8 @@ mod tests {
                     zb += (db / fit.biases_std[k][i]).powi(2) / (12 * draws) as f64;
                 }
             }
-            let (c, dof) = fit.chi2.unwrap();
-            chi2 += c / dof as f64 / draws as f64;
+            let c = fit.chi2.unwrap();
+            chi2 += c.per_dof() / draws as f64;
         }
         let (zg, zb) = (zg.sqrt(), zb.sqrt());
         assert!((0.85..1.15).contains(&zg), "gains: RMS error/std {zg}");

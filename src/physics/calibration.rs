@@ -21,7 +21,7 @@ use super::euler::{EulerError, SourceEstimate, euler_from_readings};
 use super::fit::{Residuals, least_squares_weighted};
 use super::gradiometer::{CrossGradiometer, Pose, Readings, measured_rows};
 use super::inversion::{SourceProblem, whitening_blocks};
-use super::noise::{NoiseModel, covariance_from_readings};
+use super::noise::{Chi2, NoiseModel, covariance_from_readings};
 use super::{MU0_OVER_4PI, Mat3, PhysicsError, Vec3, check_finite};
 
 /// Which model of the measured row 1 the fit uses.
@@ -75,7 +75,7 @@ pub struct CalibrationResult {
     pub converged: bool,
     pub model: CalibrationModel,
     /// With a noise model: χ² of the fit and its degrees of freedom.
-    pub chi2: Option<(f64, usize)>,
+    pub chi2: Option<Chi2>,
 }
 
 /// Blind calibration: Δh and the source found with it.
@@ -327,7 +327,7 @@ pub fn calibrate_known_source_under(
         iterations: out.iterations,
         converged: out.converged,
         model,
-        chi2: chi2.map(|c| (c, dof)),
+        chi2: chi2.map(|chi2| Chi2 { chi2, dof }),
     })
 }
 
@@ -422,7 +422,7 @@ pub fn calibrate_blind_under(
             iterations: out.iterations,
             converged: out.converged,
             model: CalibrationModel::Exact,
-            chi2: chi2.map(|c| (c, dof)),
+            chi2: chi2.map(|chi2| Chi2 { chi2, dof }),
         },
         source,
         position_std: [out.std[0], out.std[1], out.std[2]],
@@ -666,8 +666,7 @@ mod tests {
             )
             .unwrap();
             known += ((k.delta_h - 0.005) / k.delta_h_std.unwrap()).powi(2) / draws as f64;
-            let (c, dof) = k.chi2.unwrap();
-            chi2 += c / dof as f64 / (2 * draws) as f64;
+            chi2 += k.chi2.unwrap().per_dof() / (2 * draws) as f64;
             let b = calibrate_blind_under(0.5, &centre, &data, &earth, Some(&noise)).unwrap();
             let e = b.calibration.delta_h - 0.005;
             blind += (e / b.calibration.delta_h_std.unwrap()).powi(2) / draws as f64;
@@ -675,8 +674,7 @@ mod tests {
                 let d = b.source.position[i] - source().position[i];
                 position += (d / b.position_std[i].unwrap()).powi(2) / (3 * draws) as f64;
             }
-            let (c, dof) = b.calibration.chi2.unwrap();
-            chi2 += c / dof as f64 / (2 * draws) as f64;
+            chi2 += b.calibration.chi2.unwrap().per_dof() / (2 * draws) as f64;
         }
         let (known, blind, position) = (known.sqrt(), blind.sqrt(), position.sqrt());
         assert!(

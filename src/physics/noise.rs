@@ -193,6 +193,26 @@ impl SampleCovariance {
     }
 }
 
+/// A fit's χ² = rᵀΣ⁻¹r of its weighted residuals r and its degrees of freedom ν (residuals
+/// less fitted parameters).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chi2 {
+    pub chi2: f64,
+    pub dof: usize,
+}
+
+impl Chi2 {
+    /// 1 − F(χ²; ν) ([`chi2_p_value`]).
+    pub fn p_value(&self) -> Option<f64> {
+        chi2_p_value(self.chi2, self.dof)
+    }
+
+    /// χ²/ν (NaN without degrees of freedom).
+    pub fn per_dof(&self) -> f64 {
+        self.chi2 / self.dof as f64
+    }
+}
+
 /// The probability that χ² with `dof` degrees of freedom exceeds `chi2` (the p-value of a
 /// weighted residual `chi2` = rᵀΣ⁻¹r). `None` without degrees of freedom or for a χ² that is not
 /// a finite number ≥ 0.

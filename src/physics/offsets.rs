@@ -19,7 +19,7 @@ use super::calibration::reading_factors;
 use super::dipole::Dipole;
 use super::euler::{OffsetHandling, localize_euler};
 use super::fit::{Residuals, least_squares_weighted};
-use super::noise::NoiseModel;
+use super::noise::{Chi2, NoiseModel};
 use super::{CrossGradiometer, Mat3, PhysicsError, Vec3, check_finite};
 
 /// What the offsets fit found.
@@ -43,7 +43,7 @@ pub struct OffsetsCalibration {
     pub iterations: usize,
     pub converged: bool,
     /// With a noise model: χ² of the fit and its degrees of freedom.
-    pub chi2: Option<(f64, usize)>,
+    pub chi2: Option<Chi2>,
 }
 
 /// Below this fraction of the largest singular value (columns scaled to unit norm), a
@@ -274,7 +274,7 @@ pub fn calibrate_offsets_under(
         residual_rms: out.residual_rms / NT_PER_T,
         iterations: out.iterations,
         converged: out.converged,
-        chi2: chi2.map(|c| (c, dof)),
+        chi2: chi2.map(|chi2| Chi2 { chi2, dof }),
     })
 }
 
@@ -392,8 +392,8 @@ mod tests {
                     z += ((d[k][i] - offsets()[k][i]) / std[k][i]).powi(2) / (12 * draws) as f64;
                 }
             }
-            let (c, dof) = fit.chi2.unwrap();
-            chi2 += c / dof as f64 / draws as f64;
+            let c = fit.chi2.unwrap();
+            chi2 += c.per_dof() / draws as f64;
         }
         let z = z.sqrt();
         assert!((0.85..1.2).contains(&z), "RMS error/std {z}");

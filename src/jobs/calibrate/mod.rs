@@ -22,7 +22,7 @@ use crate::physics::array::{
     ArrayError, calibrate_array_known_field_under, calibrate_array_magnitude_under,
 };
 use crate::physics::calibration::{calibrate_blind_under, calibrate_known_source_under};
-use crate::physics::noise::{NoiseModel, chi2_p_value};
+use crate::physics::noise::{Chi2, NoiseModel};
 use crate::physics::offsets::calibrate_offsets_under;
 use crate::physics::{CalibrationModel, Dipole, Mat3, PhysicsError, Rotation, Vec3};
 
@@ -369,12 +369,12 @@ fn noise_of(req: &CalibrateRequest, c: &mut Check) -> Option<NoiseModel> {
 }
 
 /// χ², its degrees of freedom and p-value as the answer gives them.
-fn consistency(chi2: Option<(f64, usize)>) -> (Option<f64>, Option<u32>, Option<f64>) {
+fn consistency(chi2: Option<Chi2>) -> (Option<f64>, Option<u32>, Option<f64>) {
     match chi2 {
-        Some((chi2, dof)) => (
-            finite(chi2),
-            u32::try_from(dof).ok(),
-            chi2_p_value(chi2, dof).and_then(finite),
+        Some(c) => (
+            finite(c.chi2),
+            u32::try_from(c.dof).ok(),
+            c.p_value().and_then(finite),
         ),
         None => (None, None, None),
     }
