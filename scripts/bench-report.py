@@ -9,8 +9,10 @@ and the toolchain it was measured with, and the command. Areas:
   router   criterion's `cargo bench --bench service` estimates
   service  the JSON lines of scripts/bench-service.sh (bulk, stream, memory, small)
   cli      the JSON line of scripts/bench-report.sh's command-line run
+  targets  the JSON lines of `loadgen targets` and `loadgen targets-job` (bench-report.sh)
 
-Usage: bench-report.py --areas core,router,service,cli [--service FILE] [--cli FILE]
+Usage: bench-report.py --areas core,router,service,cli,targets [--service FILE] [--cli FILE]
+       [--targets FILE]
        [--criterion DIR] [--file BENCHMARKS.md]
        bench-report.py --stamp AREA   (at the start of AREA's run: what it runs on)
 An area whose input is missing is left as it is.
@@ -237,6 +239,29 @@ def cli_table(lines, command):
     return None
 
 
+def targets_table(lines, command):
+    """The whole targets job: over REST (protobuf columns) and in the process, by survey."""
+    runs = {}
+    for line in lines:
+        o = json.loads(line)
+        if o.get("mode") in ("targets", "targets-job"):
+            runs[(o["mode"], o["samples"])] = o
+    if not runs:
+        return None
+    sizes = sorted({n for _, n in runs})
+    rows = ["| survey (samples) | body | over REST, protobuf columns | in the process | targets found "
+            "| median σ of x, y, z |", "|---|---|---|---|---|---|"]
+    for n in sizes:
+        rest, job = runs.get(("targets", n)), runs.get(("targets-job", n))
+        o = rest or job
+        std = ", ".join(f"{x * 1e3:.2f}" for x in o["position_std_median_m"])
+        cell = lambda r: (f"**{r['seconds_median']:.2f} s** (min {r['seconds_min']:.2f})" if r else "—")
+        rows.append(f"| {sci(n)} | {o['body_bytes'] / 1e6:.0f} MB | {cell(rest)} | {cell(job)} | "
+                    f"{o['targets_found']} | {std} mm |")
+    reps = max(o["reps"] for o in runs.values())
+    return "\n".join([provenance("targets", command), "", f"Median (and fastest) of {reps} jobs.", ""] + rows)
+
+
 def replace(text, area, table):
     pattern = re.compile(rf"(<!-- table:{area} -->\n)(?:.*?\n)?(<!-- /table:{area} -->)", re.S)
     if not pattern.search(text):
@@ -250,6 +275,7 @@ def main():
     p.add_argument("--criterion", default="target/criterion")
     p.add_argument("--service")
     p.add_argument("--cli")
+    p.add_argument("--targets")
     p.add_argument("--file", default="BENCHMARKS.md")
     p.add_argument("--stamp", metavar="AREA", help="record the commit, date and CPU of AREA's run")
     a = p.parse_args()
@@ -263,6 +289,7 @@ def main():
         "router": "bash scripts/bench-report.sh router",
         "service": "bash scripts/bench-report.sh service",
         "cli": "bash scripts/bench-report.sh cli",
+        "targets": "bash scripts/bench-report.sh targets",
     }
     for area in a.areas.split(","):
         if area == "core":
@@ -273,8 +300,10 @@ def main():
             table = a.service and service_table(open(a.service).read().splitlines(), commands[area])
         elif area == "cli":
             table = a.cli and cli_table(open(a.cli).read().splitlines(), commands[area])
+        elif area == "targets":
+            table = a.targets and targets_table(open(a.targets).read().splitlines(), commands[area])
         else:
-            sys.exit(f"unknown area {area!r}: core, router, service, cli")
+            sys.exit(f"unknown area {area!r}: core, router, service, cli, targets")
         if table:
             text = replace(text, area, table)
             print(f"bench-report: wrote the {area} table", file=sys.stderr)
