@@ -434,7 +434,7 @@ pub(super) fn run_csv(args: &LocalizeArgs, out: &mut Estimates) -> Result<(), Fa
         let cols = answer.estimate_columns.ok_or_else(|| {
             Failure::refused("the localize job answered without estimate columns")
         })?;
-        out.push(cols, answer.noise_estimate, first_index)?;
+        out.push(cols, answer.noise_estimate, answer.warnings, first_index)?;
         first_index += n as u64;
     }
     Ok(())
@@ -453,6 +453,7 @@ pub(super) enum Estimates {
         out: Output,
         all: EstimateColumns,
         pool: NoisePool,
+        warnings: Vec<String>,
     },
 }
 
@@ -467,19 +468,28 @@ impl Estimates {
                 out,
                 all: EstimateColumns::default(),
                 pool: NoisePool::default(),
+                warnings: Vec::new(),
             },
         }
     }
 
     /// The estimates of samples `first_index..`, and the σ their chunk pooled.
+    /// A chunk's estimates, its pooled σ and its warnings (written on stderr for CSV, once
+    /// each; in the answer for JSON).
     pub(super) fn push(
         &mut self,
         cols: EstimateColumns,
         pooled: Option<NoiseEstimate>,
+        warned: Vec<String>,
         first_index: u64,
     ) -> Result<(), Failure> {
         match self {
             Self::Csv { out, layout } => {
+                if first_index == 0 {
+                    for w in &warned {
+                        eprintln!("magtensor: warning: {w}");
+                    }
+                }
                 let layout = layout.get_or_insert_with(|| OutputLayout::of(&cols));
                 if first_index == 0 {
                     out.write_record(layout.header())
@@ -487,7 +497,15 @@ impl Estimates {
                 }
                 write_rows(out, layout, &cols, first_index).map_err(|e| out.get_ref().error(e))
             }
-            Self::Json { all, pool, .. } => {
+            Self::Json {
+                all,
+                pool,
+                warnings,
+                ..
+            } => {
+                if warnings.is_empty() {
+                    *warnings = warned;
+                }
                 all.append(cols);
                 if let Some(p) = pooled {
                     pool.add_pooled(&p);
@@ -514,12 +532,18 @@ impl Estimates {
                     .map_err(|e| Failure::io("output", e.error()))?;
                 out.finish()
             }
-            Self::Json { mut out, all, pool } => {
+            Self::Json {
+                mut out,
+                all,
+                pool,
+                warnings,
+            } => {
                 let answer = LocalizeResponse {
                     estimates: vec![],
                     estimate_columns: Some(all),
                     joint: None,
                     noise_estimate: pool.estimate(),
+                    warnings,
                 };
                 serde_json::to_writer(&mut out, &answer).map_err(|e| out.error(e))?;
                 if out.is_stdout() {

@@ -302,7 +302,7 @@ fn json_to_csv(args: &LocalizeArgs) -> Result<(), Failure> {
         .estimate_columns
         .ok_or_else(|| Failure::refused("the localize job answered without estimate columns"))?;
     let mut out = csv::Estimates::new(FileFormat::Csv, Output::open(&args.io.output)?);
-    out.push(cols, answer.noise_estimate, 0)?;
+    out.push(cols, answer.noise_estimate, answer.warnings, 0)?;
     out.finish()
 }
 

@@ -110,6 +110,7 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
         LocalizeResponse {
             estimates: p.estimates.iter().map(estimate_from_proto).collect(),
             estimate_columns: p.estimate_columns,
+            warnings: p.warnings,
             noise_estimate: p.noise_estimate.map(|n| NoiseEstimate {
                 sigma_nt: n.sigma_nt,
                 dof: n.dof,

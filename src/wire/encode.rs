@@ -201,6 +201,7 @@ impl ToProto for LocalizeResponse {
                 message: j.message.clone(),
             }),
             noise_estimate: self.noise_estimate.as_ref().map(noise_estimate),
+            warnings: self.warnings.clone(),
         }
     }
 
@@ -212,13 +213,19 @@ impl ToProto for LocalizeResponse {
         }
     }
 
-    /// Fields 1 and 2 encoded, then the columns (field 3) as they are, then field 4: prost's
-    /// field order, so the bytes are `encode_to_vec`'s (tests in `http::body`). Estimates sent
-    /// as messages are encoded one by one as they are made, never collected into a second Vec.
+    /// Fields 1 and 2 encoded, then the columns (field 3) as they are, then fields 4 and 5:
+    /// prost's field order, so the bytes are `encode_to_vec`'s (tests in `http::body`).
+    /// Estimates sent as messages are encoded one by one as they are made, never collected into
+    /// a second Vec.
     fn proto_chunks(mut self) -> Vec<bytes::Bytes> {
-        let pooled = self.noise_estimate.take().map(|n| {
+        let warnings = std::mem::take(&mut self.warnings);
+        let noise = self.noise_estimate.take();
+        let pooled = (noise.is_some() || !warnings.is_empty()).then(|| {
             let mut buf = Vec::with_capacity(32);
-            prost::encoding::message::encode(4, &noise_estimate(&n), &mut buf);
+            if let Some(n) = &noise {
+                prost::encoding::message::encode(4, &noise_estimate(n), &mut buf);
+            }
+            prost::encoding::string::encode_repeated(5, &warnings, &mut buf);
             bytes::Bytes::from(buf)
         });
         let Some(columns) = self.estimate_columns.take() else {
@@ -231,6 +238,7 @@ impl ToProto for LocalizeResponse {
                 estimate_columns: None,
                 joint: self.joint.take(),
                 noise_estimate: None,
+                warnings: Vec::new(),
             };
             if let Some(j) = joint.to_proto().joint {
                 prost::encoding::message::encode(2, &j, &mut buf);

@@ -35,6 +35,7 @@ impl StreamProto for Stream {
             estimate_columns: a.estimate_columns,
             error: a.error.as_ref().map(problem),
             noise_estimate: a.noise_estimate.as_ref().map(encode::noise_estimate),
+            warnings: a.warnings,
         }
     }
 }

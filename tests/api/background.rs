@@ -436,3 +436,54 @@ async fn a_known_backgrounds_sigma_joins_the_common_mode_term() {
         "without the background's σ: {z:?}"
     );
 }
+
+/// Raw readings under `background: none` (the README's CLI flag copied onto a real survey) are
+/// answered, with a warning naming the field it found and what to send instead — over JSON
+/// rows, JSON columns, protobuf over REST and gRPC; readings of the anomaly alone get none.
+#[tokio::test]
+async fn earth_sized_readings_under_background_none_are_answered_with_a_warning() {
+    let app = spawn_app().await;
+    let raw = earth_line(&app).await;
+    let mut req = request(raw.clone(), Method::Euler);
+    req.background = Some(BackgroundSpec::None);
+    let rows = localize(&app, &req).await;
+    assert_eq!(rows.estimates.len(), 61);
+    assert_eq!(rows.warnings.len(), 1, "{:?}", rows.warnings);
+    let w = &rows.warnings[0];
+    assert!(w.contains("61 of 61") && w.contains("Earth-sized"), "{w}");
+    assert!(w.contains("window") && w.contains("known"), "{w}");
+    // |B̄| is the Earth's field plus the anomaly: the largest within the anomaly's nT of it.
+    let earth = (EARTH[0].powi(2) + EARTH[1].powi(2) + EARTH[2].powi(2)).sqrt();
+    let largest: f64 = w
+        .split("up to ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .expect("the largest field");
+    assert!((largest - earth).abs() < 5_000.0, "{largest} vs {earth}");
+    let mut cols = req.clone();
+    cols.sample_columns = Some(magtensor::jobs::columns::SampleColumns::from_samples(&raw));
+    cols.samples = vec![];
+    assert_eq!(localize(&app, &cols).await.warnings, rows.warnings);
+    let pb: pb::LocalizeResponse = app
+        .post_protobuf("/v1/localize", &request::localize(&req))
+        .await;
+    assert_eq!(pb.warnings, rows.warnings);
+    let mut client = pb::magtensor_service_client::MagtensorServiceClient::new(app.channel().await);
+    let g = client
+        .localize(request::localize(&req))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(g.warnings, rows.warnings);
+    // The anomaly alone: no warning, and none in the JSON.
+    let quiet = SimulateRequest {
+        skip_estimates: true,
+        ..paper_line(0.0, 61)
+    };
+    let mut clean = request(samples_of(&simulate(&app, &quiet).await), Method::Euler);
+    clean.background = Some(BackgroundSpec::None);
+    let resp = app.post_json("/v1/localize", &clean).await;
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert!(body.get("warnings").is_none(), "{body}");
+}

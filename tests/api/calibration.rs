@@ -7,7 +7,7 @@ use crate::helpers::*;
 use magtensor::jobs::calibrate::{CalibrateRequest, CalibrateResponse, Model, RotationSpec};
 use magtensor::jobs::localize::LocalizeResponse;
 use magtensor::jobs::simulate::{SimulateRequest, SimulateResponse, StationSpec};
-use magtensor::jobs::survey::{Method, NoiseModelSpec};
+use magtensor::jobs::survey::{BackgroundSpec, Method, NoiseModelSpec};
 use magtensor::jobs::{GainsFrame, GradiometerSpec, Status};
 use magtensor::wire::client::request;
 use magtensor::wire::pb;
@@ -485,6 +485,34 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
     let body: serde_json::Value = resp.json().await.unwrap();
     assert_eq!(problem_pointers(&body), ["/gradiometer/gains_frame"]);
     assert!(body.to_string().contains("model align"), "{body}");
+    // Estimating the background does not help: the leak turns with the heading, so a window
+    // method and a target list refuse the same gains.
+    let mut window = known(unaligned.clone());
+    window.method = Method::Window;
+    window.background_nt = None;
+    window.background = Some(BackgroundSpec::Estimate { drift: None });
+    let resp = app.post_json("/v1/localize", &window).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert!(
+        problem_pointers(&body).contains(&"/gradiometer/gains_frame".to_string()),
+        "{body}"
+    );
+    let list = magtensor::jobs::targets::TargetsRequest {
+        gradiometer: unaligned.clone(),
+        samples: samples_of(&sim),
+        sample_columns: None,
+        background: None,
+        noise: None,
+        sigma_nt: Some(0.1),
+        detect_snr: None,
+        max_targets: None,
+        min_p_value: None,
+    };
+    let resp = app.post_json("/v1/targets", &list).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/gradiometer/gains_frame"]);
 
     // Align from 20 tilted attitudes with the field known.
     let align_req = CalibrateRequest {

@@ -157,6 +157,9 @@ def test_a_background_must_be_named_and_a_known_one_is_subtracted(client):
         off = client.localize(sim.position_m, sim.readings_nt, heading_deg=sim.heading_deg, gradiometer=NOMINAL,
                               background="none", wire=wire)
         assert np.median(np.linalg.norm(off.source_position_m, axis=1)) > 100.0
+        # ... and the answer says so; the anomaly alone draws no warning.
+        assert len(off.warnings) == 1 and "Earth-sized" in off.warnings[0], off.warnings
+        assert plain.warnings == [] and est.warnings == []
 
 
 def test_euler_window_finds_the_source_and_the_earth_s_field_on_both_wires(client):

@@ -239,6 +239,9 @@ impl crate::jobs::localize::Sink for JsonWriter {
         if let Some(n) = &extras.noise_estimate {
             member(&mut tail, b",\"noise_estimate\":", n)?;
         }
+        if !extras.warnings.is_empty() {
+            member(&mut tail, b",\"warnings\":", &extras.warnings)?;
+        }
         tail.push(b'}');
         runs.push(tail);
         Ok(runs.into_iter().map(Bytes::from).collect())

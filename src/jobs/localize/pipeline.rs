@@ -53,6 +53,8 @@ pub trait Sink {
 pub struct Extras {
     pub joint: Option<JointFit>,
     pub noise_estimate: Option<NoiseEstimate>,
+    /// What the job noticed of its input ([`crate::jobs::survey::warnings`]).
+    pub warnings: Vec<String>,
 }
 
 /// The writer of one run of samples.
@@ -134,6 +136,7 @@ fn run_given<S: Sink>(
     let extras = Extras {
         joint: joint()?,
         noise_estimate: pool.estimate(),
+        warnings: crate::jobs::survey::warnings(setup, batch),
     };
     sink.finish(done, extras)
 }

@@ -134,6 +134,11 @@ pub struct LocalizeResponse {
     /// χ² and no p-value; this is what the whole job says of the noise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise_estimate: Option<NoiseEstimate>,
+    /// What the job noticed of its input that its estimates cannot say — readings that hold
+    /// an Earth-sized field under `background: {"mode": "none"}` (the estimates are then of a
+    /// source that explains the Earth's field). Absent when there is nothing to say.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl LocalizeRequest {
@@ -184,6 +189,7 @@ mod tests {
             estimate_columns: None,
             joint: Some(fit),
             noise_estimate: None,
+            warnings: Vec::new(),
         };
         let pb = answer.to_proto();
         assert!(pb.joint.expect("joint").residual_rms_nt.is_nan());

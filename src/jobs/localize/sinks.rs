@@ -54,6 +54,7 @@ impl Sink for Rows {
             estimate_columns: None,
             joint: extras.joint,
             noise_estimate: extras.noise_estimate,
+            warnings: extras.warnings,
         })
     }
 }
@@ -139,6 +140,7 @@ impl Sink for Columns {
             estimate_columns: Some(self.out),
             joint: extras.joint,
             noise_estimate: extras.noise_estimate,
+            warnings: extras.warnings,
         })
     }
 }

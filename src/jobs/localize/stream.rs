@@ -63,6 +63,8 @@ pub struct Answer {
     pub estimate_columns: Option<EstimateColumns>,
     /// σ pooled over the batch's estimates that estimated it.
     pub noise_estimate: Option<crate::jobs::survey::NoiseEstimate>,
+    /// What the batch's job noticed of its input.
+    pub warnings: Vec<String>,
 }
 
 impl Work {
@@ -92,6 +94,7 @@ impl Work {
             estimates: answer.estimates,
             estimate_columns: answer.estimate_columns,
             noise_estimate: answer.noise_estimate,
+            warnings: answer.warnings,
         })
     }
 }

@@ -27,6 +27,7 @@ pub use terms::{
 use rayon::prelude::*;
 
 use crate::jobs::{Estimate, JobContext, JobError};
+use crate::physics::Vec3;
 
 /// Every sample of `batch` estimated by `setup`'s method, in the batch's order: the window
 /// methods over each line (`window`), the others sample by sample in parallel. Every number is
@@ -55,4 +56,40 @@ pub fn estimates(
         })
         .collect::<Result<_, JobError>>()?;
     Ok(runs.into_iter().flatten().collect())
+}
+
+/// A centre field above this (nT) is Earth-sized: a target's anomaly is 10⁻¹–10⁴ nT, the
+/// Earth's field 2.5–6.5×10⁴ nT.
+pub const EARTH_SIZED_NT: f64 = 10_000.0;
+
+/// What a job over `batch` by `setup` should say of its input beside its estimates: under
+/// background none, readings whose centre field |B̄| (the mean of the four sensors' readings,
+/// nT; the same in every frame) is Earth-sized on more than half the samples hold the Earth's
+/// field, which one sample cannot tell from a distant source.
+pub fn warnings(setup: &Setup, batch: &Batch) -> Vec<String> {
+    if setup.mode != Background::None || batch.is_empty() {
+        return Vec::new();
+    }
+    let n = batch.len();
+    let mut earth = 0usize;
+    let mut largest = 0.0f64;
+    for i in 0..n {
+        let (_, r) = batch.sample(i);
+        let mean: Vec3 = r.iter().sum::<Vec3>() / 4.0;
+        let b = mean.norm() / crate::physics::T_PER_NT;
+        if b > EARTH_SIZED_NT {
+            earth += 1;
+            largest = largest.max(b);
+        }
+    }
+    if 2 * earth <= n {
+        return Vec::new();
+    }
+    vec![format!(
+        "background none, but {earth} of {n} samples hold an Earth-sized field (|B| above \
+         {EARTH_SIZED_NT:.0} nT, up to {largest:.0} nT): their estimates are of a source that \
+         explains the Earth's field, not of a target; give the background (background \
+         {{\"mode\": \"known\", \"field_nt\": [x, y, z]}}) or send the survey to a window \
+         method (euler_window, window), which estimates it"
+    )]
 }

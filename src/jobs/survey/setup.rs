@@ -273,13 +273,18 @@ impl Setup {
                 (Background::Estimate, Vec3::zeros())
             }
         };
-        if gradiometer.unaligned() && matches!(mode, Background::Known(_)) {
+        // Known or estimated, a background is turned by the gains' unmeasured rotation into
+        // every reading: a known one leaks, and an estimated one cannot absorb the leak, which
+        // turns with the heading (≈ 2|B0|θ between opposite headings).
+        if gradiometer.unaligned() && mode != Background::None {
             c.fail(
                 format!("{base}/gradiometer/gains_frame"),
                 "gains in sensor 1's frame (a magnitude-only array calibration) are turned from \
-                 the attitudes' frame by a rotation nobody has measured, which leaks part of a \
-                 known background into every reading (0.1 degree of a 49,000 nT field: 86 nT); \
-                 align them first (calibrate with model align) or estimate the background",
+                 the attitudes' frame by a rotation nobody has measured, which leaks part of the \
+                 background into every reading (0.1 degree of a 49,000 nT field: 86 nT, its sign \
+                 turning with the heading, so that no estimated background absorbs it); align \
+                 them first (calibrate with model align), or give readings with the background \
+                 removed (background none)",
             );
         }
         if let Some(x) = terms.max_relative_error

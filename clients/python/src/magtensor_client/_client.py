@@ -85,6 +85,8 @@ class Estimates:
     joint: the joint fit's answer (a dict of arrays) when the request asked for one
     noise_estimate: without a noise model, σ pooled over the estimates that estimated it from
         their residuals: {"sigma_nt": float, "dof": int, "estimates": int}, else None
+    warnings: what the job noticed of its input that its estimates cannot say (e.g. readings
+        that hold an Earth-sized field under background "none"); empty when nothing
     """
 
     status: np.ndarray
@@ -112,6 +114,7 @@ class Estimates:
     messages: dict[int, str] = field(default_factory=dict)
     joint: dict[str, Any] | None = None
     noise_estimate: dict[str, Any] | None = None
+    warnings: list[str] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.status)
@@ -737,6 +740,7 @@ class Client:
             est = _estimates_from_json(answer["estimate_columns"])
             est.joint = _joint_from_json(answer.get("joint"))
             est.noise_estimate = answer.get("noise_estimate")
+            est.warnings = list(answer.get("warnings", []))
             return est
         if wire != "protobuf":
             raise ValueError(f"wire must be protobuf or json, got {wire!r}")
@@ -765,6 +769,7 @@ class Client:
         if answer.HasField("noise_estimate"):
             n = answer.noise_estimate
             est.noise_estimate = {"sigma_nt": n.sigma_nt, "dof": int(n.dof), "estimates": int(n.estimates)}
+        est.warnings = list(answer.warnings)
         return est
 
     def targets(

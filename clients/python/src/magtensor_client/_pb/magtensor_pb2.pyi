@@ -533,16 +533,18 @@ class JointFit(_message.Message):
     def __init__(self, source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., residual_rms_nt: _Optional[float] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., sigma_nt: _Optional[float] = ..., sigma_dof: _Optional[int] = ..., status: _Optional[_Union[EstimateStatus, str]] = ..., chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., message: _Optional[str] = ...) -> None: ...
 
 class LocalizeResponse(_message.Message):
-    __slots__ = ("estimates", "joint", "estimate_columns", "noise_estimate")
+    __slots__ = ("estimates", "joint", "estimate_columns", "noise_estimate", "warnings")
     ESTIMATES_FIELD_NUMBER: _ClassVar[int]
     JOINT_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
     NOISE_ESTIMATE_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
     joint: JointFit
     estimate_columns: EstimateColumns
     noise_estimate: NoiseEstimate
-    def __init__(self, estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., joint: _Optional[_Union[JointFit, _Mapping]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ...) -> None: ...
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., joint: _Optional[_Union[JointFit, _Mapping]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class NoiseEstimate(_message.Message):
     __slots__ = ("sigma_nt", "dof", "estimates")
@@ -715,18 +717,20 @@ class Problem(_message.Message):
     def __init__(self, title: _Optional[str] = ..., detail: _Optional[str] = ..., field_violations: _Optional[_Iterable[_Union[FieldViolation, _Mapping]]] = ...) -> None: ...
 
 class LocalizeStreamResponse(_message.Message):
-    __slots__ = ("first_index", "estimates", "estimate_columns", "error", "noise_estimate")
+    __slots__ = ("first_index", "estimates", "estimate_columns", "error", "noise_estimate", "warnings")
     FIRST_INDEX_FIELD_NUMBER: _ClassVar[int]
     ESTIMATES_FIELD_NUMBER: _ClassVar[int]
     ESTIMATE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
     ERROR_FIELD_NUMBER: _ClassVar[int]
     NOISE_ESTIMATE_FIELD_NUMBER: _ClassVar[int]
+    WARNINGS_FIELD_NUMBER: _ClassVar[int]
     first_index: int
     estimates: _containers.RepeatedCompositeFieldContainer[Estimate]
     estimate_columns: EstimateColumns
     error: Problem
     noise_estimate: NoiseEstimate
-    def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ...) -> None: ...
+    warnings: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class TargetsRequest(_message.Message):
     __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value")
