@@ -147,6 +147,7 @@ pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
     let status = match pb::TargetStatus::try_from(t.status) {
         Ok(pb::TargetStatus::Ok) => TargetStatus::Ok,
         Ok(pb::TargetStatus::Uncertain) => TargetStatus::Uncertain,
+        Ok(pb::TargetStatus::Unconverged) => TargetStatus::Unconverged,
         _ => TargetStatus::Inconsistent,
     };
     let target = Target {

@@ -30,6 +30,7 @@ impl From<crate::jobs::targets::TargetStatus> for TargetStatus {
             S::Ok => TargetStatus::Ok,
             S::Uncertain => TargetStatus::Uncertain,
             S::Inconsistent => TargetStatus::Inconsistent,
+            S::Unconverged => TargetStatus::Unconverged,
         }
     }
 }

@@ -321,6 +321,7 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
         S::Ok => TargetStatus::Ok,
         S::Uncertain => TargetStatus::Uncertain,
         S::Inconsistent => TargetStatus::Inconsistent,
+        S::Unconverged => TargetStatus::Unconverged,
     };
     let message = match t.status {
         S::Ok => None,
@@ -338,6 +339,12 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
             t.dof,
             t.p_value.unwrap_or(0.0),
             min_p_value
+        )),
+        S::Unconverged => Some(format!(
+            "the fit stopped at its iteration limit ({} Jacobians) before it settled: its \
+             numbers are where it stopped and its chi-square says nothing of the model (targets \
+             trading their moments, one a flank of the other)",
+            t.iterations
         )),
     };
     Target {
@@ -393,4 +400,49 @@ pub fn survey(
     let mut samples = SurveySamples::default();
     samples.extend(&batch)?;
     Ok((plan, samples))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::inversion::SourceFit as Fitted;
+    use crate::physics::{Dipole, Vec3};
+
+    /// A fit stopped at its iteration limit is `unconverged` and says so — not `inconsistent`
+    /// with a message about a p-value it does not have — whatever its χ²; one that settled
+    /// with a small p-value is `inconsistent` naming it.
+    #[test]
+    fn a_fit_stopped_at_its_limit_says_so() {
+        let fit = Fitted {
+            source: Dipole::new(Vec3::new(1.0, 2.0, -3.0), Vec3::new(10.0, 0.0, -10.0)),
+            position_std: [Some(0.01); 3],
+            moment_std: [Some(0.1); 3],
+            position_covariance: None,
+        };
+        let found = detection::Target {
+            fit,
+            depth_m: 3.0,
+            snr: 40.0,
+            model_snr: 42.0,
+            status: detection::TargetStatus::Unconverged,
+            chi2: 1.0e9,
+            dof: 1_000,
+            p_value: Some(0.0),
+            samples: 1_012,
+            lines: 4,
+            iterations: 12,
+        };
+        let t = target(1, &found, 1e-3);
+        assert_eq!(t.status, TargetStatus::Unconverged);
+        assert_eq!(t.status.as_str(), "unconverged");
+        let m = t.message.expect("a message");
+        assert!(m.contains("iteration limit (12 Jacobians)"), "{m}");
+        assert!(!m.contains("min_p_value"), "{m}");
+        let settled = detection::Target {
+            status: detection::TargetStatus::Inconsistent,
+            ..found
+        };
+        let m = target(1, &settled, 1e-3).message.expect("a message");
+        assert!(m.contains("below min_p_value 0.001"), "{m}");
+    }
 }

@@ -96,6 +96,10 @@ pub enum TargetStatus {
     /// below `min_p_value`): two targets closer than their depth, a target that is not a
     /// dipole, or noise larger than the model says.
     Inconsistent,
+    /// The fit stopped at its iteration limit before it settled (targets trading their
+    /// moments along a flat valley of χ², one a flank of the other): its numbers are where it
+    /// stopped, and its χ² says nothing of the model.
+    Unconverged,
 }
 
 impl TargetStatus {
@@ -105,6 +109,7 @@ impl TargetStatus {
             TargetStatus::Ok => "ok",
             TargetStatus::Uncertain => "uncertain",
             TargetStatus::Inconsistent => "inconsistent",
+            TargetStatus::Unconverged => "unconverged",
         }
     }
 }

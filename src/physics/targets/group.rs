@@ -296,7 +296,9 @@ pub(super) fn fit_group(
         let moment_var: Option<f64> = fit.moment_std.iter().map(|s| s.map(|s| s * s)).sum();
         let significant = moment_var.is_some_and(|v| fit.source.moment.norm() >= 3.0 * v.sqrt());
         let located = fit.position_std.iter().all(Option::is_some);
-        let status = if p_value.is_some_and(|p| p < detect.min_p_value) || !shared.converged {
+        let status = if !shared.converged {
+            TargetStatus::Unconverged
+        } else if p_value.is_some_and(|p| p < detect.min_p_value) {
             TargetStatus::Inconsistent
         } else if significant && located {
             TargetStatus::Ok

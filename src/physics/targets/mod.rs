@@ -94,6 +94,8 @@ pub enum TargetStatus {
     /// The fit does not explain its window's readings (p-value below `min_p_value`): another
     /// source, or a model that is not a dipole.
     Inconsistent,
+    /// The fit stopped at its iteration limit before it settled.
+    Unconverged,
 }
 
 /// One target of the list.

@@ -182,7 +182,7 @@ class TargetList:
     """A survey's target list as a table of columns (m targets, strongest first), and what it
     was made from.
 
-    id: (m,) int; status: (m,) "ok" | "uncertain" | "inconsistent"
+    id: (m,) int; status: (m,) "ok" | "uncertain" | "inconsistent" | "unconverged"
     source_position_m, moment_am2: (m, 3), world frame; depth_m: (m,) below the mean sensor
         height of the target's window (positive down)
     position_std_m, moment_std_am2: (m, 3); position_covariance_m2: (m, 3, 3); NaN where a
@@ -223,7 +223,7 @@ class TargetList:
         return self.status == "ok"
 
 
-_TARGET_STATUS = {1: "ok", 2: "uncertain", 3: "inconsistent"}
+_TARGET_STATUS = {1: "ok", 2: "uncertain", 3: "inconsistent", 4: "unconverged"}
 
 
 def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:

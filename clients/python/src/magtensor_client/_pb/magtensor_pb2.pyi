@@ -58,6 +58,7 @@ class TargetStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     TARGET_STATUS_OK: _ClassVar[TargetStatus]
     TARGET_STATUS_UNCERTAIN: _ClassVar[TargetStatus]
     TARGET_STATUS_INCONSISTENT: _ClassVar[TargetStatus]
+    TARGET_STATUS_UNCONVERGED: _ClassVar[TargetStatus]
 GAINS_FRAME_UNSPECIFIED: GainsFrame
 GAINS_FRAME_GRADIOMETER: GainsFrame
 GAINS_FRAME_SENSOR_1: GainsFrame
@@ -89,6 +90,7 @@ TARGET_STATUS_UNSPECIFIED: TargetStatus
 TARGET_STATUS_OK: TargetStatus
 TARGET_STATUS_UNCERTAIN: TargetStatus
 TARGET_STATUS_INCONSISTENT: TargetStatus
+TARGET_STATUS_UNCONVERGED: TargetStatus
 
 class Vec3(_message.Message):
     __slots__ = ("x", "y", "z")
