@@ -1110,6 +1110,7 @@ fn targets_survey(
         }),
         sigma_nt: None,
         detect_snr: None,
+        false_alarms: None,
         max_targets: None,
         min_p_value: None,
     }

@@ -43,6 +43,10 @@ pub struct TargetsArgs {
     /// CSV: the detection ratio, amplitude over noise floor (default 6).
     #[arg(long)]
     pub detect_snr: Option<f64>,
+    /// CSV: the false candidates accepted over the survey; sets the detection ratio instead of
+    /// --detect-snr.
+    #[arg(long)]
+    pub false_alarms: Option<f64>,
     /// CSV: the most targets the list holds (default 1000).
     #[arg(long)]
     pub max_targets: Option<u32>,
@@ -64,12 +68,13 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 || args.sigma_common_nt.is_some()
                 || args.attitude_sigma_deg.is_some()
                 || args.detect_snr.is_some()
+                || args.false_alarms.is_some()
                 || args.max_targets.is_some();
             if flags {
                 return Err(Failure::refused(
                     "--request, --half-baseline-m, --sigma-nt, --sigma-common-nt, \
-                     --attitude-sigma-deg, --detect-snr and --max-targets are for CSV input; a \
-                     JSON body holds them itself",
+                     --attitude-sigma-deg, --detect-snr, --false-alarms and --max-targets are for \
+                     CSV input; a JSON body holds them itself",
                 ));
             }
             if output == FileFormat::Json {
@@ -123,6 +128,9 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
     )?;
     if let Some(s) = args.detect_snr {
         body.insert("detect_snr".into(), serde_json::json!(s));
+    }
+    if let Some(f) = args.false_alarms {
+        body.insert("false_alarms".into(), serde_json::json!(f));
     }
     if let Some(m) = args.max_targets {
         body.insert("max_targets".into(), serde_json::json!(m));

@@ -186,6 +186,7 @@ pub fn targets_summary_from_proto(s: &pb::TargetsSummary) -> TargetsSummary {
         targets: s.targets,
         noise_floor_nt_per_m: s.noise_floor_nt_per_m,
         detect_snr: s.detect_snr,
+        expected_false_alarms: s.expected_false_alarms,
     }
 }
 
@@ -205,6 +206,7 @@ impl From<pb::TargetsResponse> for TargetsResponse {
                     targets: 0,
                     noise_floor_nt_per_m: f64::NAN,
                     detect_snr: f64::NAN,
+                    expected_false_alarms: f64::NAN,
                 }),
         }
     }
@@ -508,6 +510,7 @@ pub mod request {
             noise: r.noise.as_ref().map(noise),
             sigma_nt: r.sigma_nt,
             detect_snr: r.detect_snr,
+            false_alarms: r.false_alarms,
             max_targets: r.max_targets,
             min_p_value: r.min_p_value,
         }

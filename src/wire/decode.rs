@@ -365,6 +365,7 @@ impl FromProto for TargetsRequest {
             noise: p.noise.as_ref().map(noise_model),
             sigma_nt: p.sigma_nt,
             detect_snr: p.detect_snr,
+            false_alarms: p.false_alarms,
             max_targets: p.max_targets,
             min_p_value: p.min_p_value,
         };

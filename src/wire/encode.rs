@@ -130,6 +130,7 @@ pub(crate) fn targets_summary(s: &TargetsSummary) -> pb::TargetsSummary {
         targets: s.targets,
         noise_floor_nt_per_m: s.noise_floor_nt_per_m,
         detect_snr: s.detect_snr,
+        expected_false_alarms: s.expected_false_alarms,
     }
 }
 

@@ -506,6 +506,7 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
         noise: None,
         sigma_nt: Some(0.1),
         detect_snr: None,
+        false_alarms: None,
         max_targets: None,
         min_p_value: None,
     };

@@ -35,6 +35,7 @@ async fn targets_request(app: &TestApp) -> (TargetsRequest, SimulateRequest) {
         noise: Some(noise()),
         sigma_nt: None,
         detect_snr: None,
+        false_alarms: None,
         max_targets: None,
         min_p_value: None,
     };
@@ -221,6 +222,7 @@ async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
         (
             TargetsRequest {
                 detect_snr: Some(2.0),
+                false_alarms: None,
                 ..req.clone()
             },
             "/detect_snr",
@@ -231,6 +233,21 @@ async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
                 ..req.clone()
             },
             "/max_targets",
+        ),
+        (
+            TargetsRequest {
+                detect_snr: Some(6.0),
+                false_alarms: Some(1.0),
+                ..req.clone()
+            },
+            "/false_alarms",
+        ),
+        (
+            TargetsRequest {
+                false_alarms: Some(0.0),
+                ..req.clone()
+            },
+            "/false_alarms",
         ),
         (
             TargetsRequest {
@@ -333,4 +350,64 @@ async fn a_stream_of_column_batches_refuses_a_bad_batch_and_goes_on() {
         .collect();
     let want: Vec<Target> = unary.targets.iter().map(strip).collect();
     assert_eq!(streamed, want);
+}
+
+/// `false_alarms` sets the threshold: the summary's `detect_snr` is the ratio noise alone
+/// passes that many times over the survey (its `expected_false_alarms` back), below the
+/// default; and on surveys of noise alone (the Earth's field drifting, every noise of the
+/// model, no target) the candidates and targets over 12 draws stay within that bound (the
+/// Poisson count's 4σ above it). At the default threshold the figure is far below one.
+#[tokio::test]
+async fn false_alarms_set_the_threshold_and_bound_the_false_candidates() {
+    let app = spawn_app().await;
+    let mut sim = survey();
+    // No target: one dipole a kilometre away, whose field at the lines is far below the noise.
+    sim.sources = None;
+    sim.source = Some(magtensor::jobs::DipoleSpec {
+        position_m: [0.0, 0.0, -1000.0],
+        moment_am2: [1.0, 0.0, 0.0],
+    });
+    let mut total_candidates = 0u64;
+    let mut total_targets = 0u64;
+    let draws = 12u64;
+    let accepted = 0.3;
+    for seed in 0..draws {
+        if let Some(n) = sim.noise.as_mut() {
+            n.seed = 100 + seed;
+        }
+        let out = simulate(&app, &sim).await;
+        let mut req = TargetsRequest {
+            gradiometer: sim.gradiometer.clone(),
+            samples: samples_of(&out),
+            sample_columns: None,
+            background: None,
+            noise: Some(noise()),
+            sigma_nt: None,
+            detect_snr: None,
+            false_alarms: Some(accepted),
+            max_targets: None,
+            min_p_value: None,
+        };
+        let list = targets_json(&app, &req).await;
+        let s = &list.summary;
+        assert!(
+            (s.expected_false_alarms / accepted - 1.0).abs() < 1e-6,
+            "{s:?}"
+        );
+        assert!(s.detect_snr < 6.0 && s.detect_snr >= 2.0, "{s:?}");
+        total_candidates += s.candidates;
+        total_targets += s.targets;
+        if seed == 0 {
+            req.false_alarms = None;
+            let default = targets_json(&app, &req).await.summary;
+            assert_eq!(default.detect_snr, 6.0);
+            assert!(default.expected_false_alarms < 1e-12, "{default:?}");
+        }
+    }
+    let bound = accepted * draws as f64;
+    assert!(
+        (total_candidates as f64) <= bound + 4.0 * bound.sqrt(),
+        "{total_candidates} candidates, at most {bound} expected"
+    );
+    assert!(total_targets <= total_candidates);
 }

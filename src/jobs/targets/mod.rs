@@ -11,8 +11,8 @@ pub mod request;
 pub mod stream;
 
 pub use request::{
-    DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, Target,
-    TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse, TargetsSummary,
+    DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, MIN_FALSE_ALARMS_SNR,
+    Target, TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse, TargetsSummary,
 };
 
 use std::collections::HashMap;
@@ -25,7 +25,9 @@ use crate::jobs::spec::LineId;
 use crate::jobs::{Check, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
 use crate::physics::noise::NoiseModel;
+use crate::physics::targets::alarms::AmplitudeNoise;
 use crate::physics::targets::{self as detection, Detect, Survey};
+use crate::physics::uncertainty::ReadingImages;
 use crate::physics::{CrossGradiometer, Pose, Readings};
 
 /// The title of a targets request's problems.
@@ -92,6 +94,9 @@ pub struct TargetsPlan {
     /// A linear drift asked for explicitly (`Some(true)`), a constant one (`Some(false)`), or
     /// the default: linear when the samples have times.
     pub drift: Option<bool>,
+    /// The false candidates a survey may have: when given, the threshold is the one noise
+    /// alone passes this many times over the survey's samples, not `detect.snr`.
+    pub false_alarms: Option<f64>,
 }
 
 /// The request's terms (everything but the samples) validated, under `base` (`""` for a
@@ -103,6 +108,7 @@ pub fn plan(
     noise: Option<NoiseModelSpec>,
     sigma_nt: Option<f64>,
     detect_snr: Option<f64>,
+    false_alarms: Option<f64>,
     max_targets: Option<u32>,
     min_p_value: Option<f64>,
     base: &str,
@@ -129,6 +135,19 @@ pub fn plan(
                  floor; below it the noise's own peaks crowd the list)"
             ),
         );
+    }
+    if let Some(f) = false_alarms {
+        if detect_snr.is_some() {
+            c.fail(
+                format!("{base}/false_alarms"),
+                "give detect_snr or false_alarms, not both: false_alarms sets the threshold",
+            );
+        } else if !(f.is_finite() && f > 0.0) {
+            c.fail(
+                format!("{base}/false_alarms"),
+                "must be a finite number > 0 (the false candidates accepted over the survey)",
+            );
+        }
     }
     let max = max_targets.unwrap_or(DEFAULT_MAX_TARGETS);
     if !(1..=MAX_MAX_TARGETS).contains(&max) {
@@ -167,6 +186,7 @@ pub fn plan(
             min_p_value: min_p_value.unwrap_or(DEFAULT_MIN_P_VALUE),
         },
         drift,
+        false_alarms,
     })
 }
 
@@ -275,12 +295,21 @@ pub fn detect(
         lines: &samples.lines,
         times,
     };
+    // The amplitude's noise alone: the threshold false_alarms asks for, and the false
+    // candidates to expect at the threshold used.
+    let images = ReadingImages::new(&plan.correction, plan.gradiometer.response());
+    let alarms = AmplitudeNoise::new(&images, &plan.noise);
+    let mut detect = plan.detect;
+    if let Some(f) = plan.false_alarms {
+        detect.snr = alarms.threshold(samples.len(), f, MIN_FALSE_ALARMS_SNR);
+    }
+    let expected_false_alarms = samples.len() as f64 * alarms.tail(detect.snr);
     let found = detection::find_targets(
         &plan.gradiometer,
         &plan.correction,
         &survey,
         &plan.noise,
-        &plan.detect,
+        &detect,
         &|| ctx.check_deadline().is_ok(),
     )
     .map_err(|e| match e {
@@ -298,7 +327,7 @@ pub fn detect(
     let targets: Vec<Target> = list
         .iter()
         .enumerate()
-        .map(|(k, t)| target(k as u32 + 1, t, plan.detect.min_p_value))
+        .map(|(k, t)| target(k as u32 + 1, t, detect.min_p_value))
         .collect();
     Ok(TargetsResponse {
         summary: TargetsSummary {
@@ -308,7 +337,8 @@ pub fn detect(
             merged: found.merged as u64,
             targets: targets.len() as u64,
             noise_floor_nt_per_m: found.floor / T_PER_NT,
-            detect_snr: plan.detect.snr,
+            detect_snr: detect.snr,
+            expected_false_alarms,
         },
         targets,
     })
@@ -389,6 +419,7 @@ pub fn survey(
         req.noise,
         req.sigma_nt,
         req.detect_snr,
+        req.false_alarms,
         req.max_targets,
         req.min_p_value,
         "",

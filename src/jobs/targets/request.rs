@@ -13,6 +13,9 @@ pub const DEFAULT_DETECT_SNR: f64 = 6.0;
 /// The lowest `detect_snr` a request may ask for: below it the noise's own peaks crowd the
 /// list (a survey of 10⁶ samples has about 10 above 4.5 by chance alone).
 pub const MIN_DETECT_SNR: f64 = 3.0;
+/// The lowest threshold `false_alarms` may set: below it every noise excursion of a line is a
+/// peak, and the peaks, not the samples, become what noise makes.
+pub const MIN_FALSE_ALARMS_SNR: f64 = 2.0;
 /// The default of `max_targets`.
 pub const DEFAULT_MAX_TARGETS: u32 = 1000;
 /// The most `max_targets` may be.
@@ -49,10 +52,20 @@ pub struct TargetsRequest {
     #[schema(minimum = 1e-9)]
     pub sigma_nt: Option<f64>,
     /// The signal-to-noise ratio (the tensor's amplitude over its noise floor) a peak must
-    /// reach to be a candidate. At least 3; default 6.
+    /// reach to be a candidate. At least 3; default 6. Noise alone passes it rarely, far more
+    /// rarely than a Gaussian z would say (the amplitude is a weighted sum of χ²(1)
+    /// variables): on the ideal cross under white noise 1.3×10⁻¹⁵ of the samples pass 4.5 and
+    /// 4×10⁻²⁷ pass 6; `summary.expected_false_alarms` gives the survey's own figure. Not with
+    /// `false_alarms`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 3.0)]
     pub detect_snr: Option<f64>,
+    /// The false candidates accepted over the survey (> 0): the threshold is then the ratio
+    /// that noise alone passes this many times over the survey's samples, at least 2 (the
+    /// summary's `detect_snr`), instead of `detect_snr`. Not with `detect_snr`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub false_alarms: Option<f64>,
     /// The most targets the list holds (the strongest are kept). 1 to 10,000; default 1,000.
     #[serde(
         default,
@@ -174,8 +187,15 @@ pub struct TargetsSummary {
     pub targets: u64,
     /// The noise floor of the amplitude, nT/m: what noise alone gives, √E‖δT‖²_F.
     pub noise_floor_nt_per_m: f64,
-    /// The detection ratio used (`detect_snr`).
+    /// The detection ratio used (`detect_snr`, or the one `false_alarms` asked for).
     pub detect_snr: f64,
+    /// The samples that noise alone is expected to take past that ratio over this survey: its
+    /// samples times the chance that one sample's noise passes it (the amplitude's
+    /// distribution under the noise model, PHYSICS.md "Detecting targets"). It bounds the
+    /// false candidates — a peak must also stand out of its line by its prominence — and the
+    /// false targets, since a candidate whose own fitted dipole does not reach the threshold
+    /// is dropped.
+    pub expected_false_alarms: f64,
 }
 
 /// The target list.

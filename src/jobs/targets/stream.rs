@@ -117,6 +117,7 @@ impl TargetsStream {
             c.noise,
             c.sigma_nt,
             c.detect_snr,
+            None,
             c.max_targets,
             c.min_p_value,
             "/config",

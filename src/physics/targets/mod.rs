@@ -23,7 +23,8 @@
 //! out of the readings before the search runs again on what is left, until no peak remains.
 
 //!
-//! - `peaks`: the amplitude, its floor and the peaks along a line.
+//! - `peaks`: the amplitude, its floor and the peaks along a line; [`alarms`]: how often noise
+//!   alone passes the threshold.
 //! - `search`: the search loop: candidates, rounds, what is taken out.
 //! - `grid`: the samples near a point.
 //! - `group`: the fits of candidates whose windows overlap.
@@ -48,6 +49,7 @@ pub const MAX_ROUNDS: usize = 4;
 /// The most fits of one search's candidates, each from the last (the fits settle sooner).
 pub const MAX_PASSES: usize = 8;
 
+pub mod alarms;
 mod grid;
 mod group;
 mod peaks;

@@ -192,7 +192,7 @@ class TargetList:
         (m,) int
     messages: id → why the status is not "ok"
     summary: {"samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m",
-        "detect_snr"}
+        "detect_snr", "expected_false_alarms"}
     """
 
     id: np.ndarray
@@ -304,6 +304,7 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
             "targets": int(s.targets),
             "noise_floor_nt_per_m": s.noise_floor_nt_per_m,
             "detect_snr": s.detect_snr,
+            "expected_false_alarms": s.expected_false_alarms,
         },
     )
 
@@ -789,13 +790,15 @@ class Client:
         min_p_value: float | None = None,
         background: str | Mapping[str, Any] | None = None,
         wire: str = "protobuf",
+        false_alarms: float | None = None,
     ) -> TargetList:
         """A survey's target list: the samples as `localize` takes them — position_m (n, 3),
         readings_nt (n, 4, 3), heading_deg or attitude_deg, `line` (n,) integer line ids (a
         line's samples in the order recorded; default one line) and `time_s` (n,) (a drift is
         fitted with them) — and the noise model `noise` {"sigma_nt", "sigma_common_nt",
         "attitude_sigma_deg"} (or `sigma_nt`), which detection needs: a peak is a candidate when
-        the amplitude reaches `detect_snr` (default 6) times its noise floor. Every target's
+        the amplitude reaches `detect_snr` (default 6) times its noise floor, or (not both) the
+        ratio that noise alone passes `false_alarms` times over the survey. Every target's
         window fits the background itself (`background` may only be "estimate" or
         {"mode": "estimate", "drift": "constant" | "linear"}). Both wires give the same
         numbers."""
@@ -817,7 +820,8 @@ class Client:
                 body["background"] = bg
             if noise is not None:
                 body["noise"] = dict(noise)
-            for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value)):
+            for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value),
+                            ("false_alarms", false_alarms)):
                 if value is not None:
                     body[name] = float(value)
             if max_targets is not None:
@@ -838,7 +842,8 @@ class Client:
             msg.background.CopyFrom(_background_pb(bg))
         if noise is not None:
             msg.noise.CopyFrom(_noise_pb(noise))
-        for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value)):
+        for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value),
+                            ("false_alarms", false_alarms)):
             if value is not None:
                 setattr(msg, name, float(value))
         if max_targets is not None:

@@ -735,7 +735,7 @@ class LocalizeStreamResponse(_message.Message):
     def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class TargetsRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -745,6 +745,7 @@ class TargetsRequest(_message.Message):
     DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
     MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -754,7 +755,8 @@ class TargetsRequest(_message.Message):
     detect_snr: float
     max_targets: int
     min_p_value: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ...) -> None: ...
+    false_alarms: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ...) -> None: ...
 
 class TargetDiagnostics(_message.Message):
     __slots__ = ("chi2", "dof", "p_value", "samples", "lines", "iterations")
@@ -803,7 +805,7 @@ class Target(_message.Message):
     def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ...) -> None: ...
 
 class TargetsSummary(_message.Message):
-    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr")
+    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms")
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     LINES_FIELD_NUMBER: _ClassVar[int]
     CANDIDATES_FIELD_NUMBER: _ClassVar[int]
@@ -811,6 +813,7 @@ class TargetsSummary(_message.Message):
     TARGETS_FIELD_NUMBER: _ClassVar[int]
     NOISE_FLOOR_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
     DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
+    EXPECTED_FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
     samples: int
     lines: int
     candidates: int
@@ -818,7 +821,8 @@ class TargetsSummary(_message.Message):
     targets: int
     noise_floor_nt_per_m: float
     detect_snr: float
-    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ...) -> None: ...
+    expected_false_alarms: float
+    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ..., expected_false_alarms: _Optional[float] = ...) -> None: ...
 
 class TargetsResponse(_message.Message):
     __slots__ = ("targets", "summary")
