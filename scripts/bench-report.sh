@@ -39,7 +39,7 @@ with open(sys.argv[1], "w") as f:
 PY
       rows=$(($(wc -l <"$big") - 1))
       /usr/bin/time -f "%e %M" -o "$out/cli.time" \
-        ./target/release/magtensor localize --input "$big" --half-baseline-m 0.5 --output "$out/big-out.csv"
+        ./target/release/magtensor localize --input "$big" --half-baseline-m 0.5 --background none --output "$out/big-out.csv"
       read -r secs kb <"$out/cli.time"
       echo "{\"mode\": \"cli\", \"rows\": $rows, \"bytes\": $(stat -c %s "$big"), \"seconds\": $secs, \"peak_rss_kb\": $kb}" |
         tee "$out/cli.jsonl"
