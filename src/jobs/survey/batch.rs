@@ -95,6 +95,18 @@ impl Batch {
         self.title
     }
 
+    /// |B̄| of sample `i`, nT: the norm of the mean of its four readings as given (sensor
+    /// frame, the response not undone; the norm is the same in every frame). Unchecked.
+    #[inline]
+    pub fn centre_field_nt(&self, i: usize) -> f64 {
+        let r: [f64; 12] = match &self.input {
+            Input::Rows(r) => std::array::from_fn(|j| r[i].readings_nt[j / 3][j % 3]),
+            Input::Columns(c) => c.readings_nt.read(12 * i),
+        };
+        let m: [f64; 3] = std::array::from_fn(|a| (r[a] + r[3 + a] + r[6 + a] + r[9 + a]) / 4.0);
+        (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt()
+    }
+
     /// The index of the batch's first sample.
     pub fn first(&self) -> usize {
         self.first

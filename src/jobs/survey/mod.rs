@@ -27,7 +27,6 @@ pub use terms::{
 use rayon::prelude::*;
 
 use crate::jobs::{Estimate, JobContext, JobError};
-use crate::physics::Vec3;
 
 /// Every sample of `batch` estimated by `setup`'s method, in the batch's order: the window
 /// methods over each line (`window`), the others sample by sample in parallel. Every number is
@@ -62,34 +61,104 @@ pub fn estimates(
 /// Earth's field 2.5–6.5×10⁴ nT.
 pub const EARTH_SIZED_NT: f64 = 10_000.0;
 
+/// The most samples [`warnings`] looks at: evenly spread over the batch, they tell a survey of
+/// raw readings from one of anomalies alone as well as every sample would, at a cost that does
+/// not grow with the job.
+pub const WARNING_SAMPLES: usize = 4096;
+
 /// What a job over `batch` by `setup` should say of its input beside its estimates: under
 /// background none, readings whose centre field |B̄| (the mean of the four sensors' readings,
-/// nT; the same in every frame) is Earth-sized on more than half the samples hold the Earth's
-/// field, which one sample cannot tell from a distant source.
+/// nT; the same in every frame) is Earth-sized on more than half the samples looked at (up to
+/// [`WARNING_SAMPLES`], evenly spread) hold the Earth's field, which one sample cannot tell from
+/// a distant source.
 pub fn warnings(setup: &Setup, batch: &Batch) -> Vec<String> {
     if setup.mode != Background::None || batch.is_empty() {
         return Vec::new();
     }
     let n = batch.len();
-    let mut earth = 0usize;
+    let step = n.div_ceil(WARNING_SAMPLES);
+    let (mut looked, mut earth) = (0usize, 0usize);
     let mut largest = 0.0f64;
-    for i in 0..n {
-        let (_, r) = batch.sample(i);
-        let mean: Vec3 = r.iter().sum::<Vec3>() / 4.0;
-        let b = mean.norm() / crate::physics::T_PER_NT;
+    for i in (0..n).step_by(step) {
+        let b = batch.centre_field_nt(i);
+        looked += 1;
         if b > EARTH_SIZED_NT {
             earth += 1;
             largest = largest.max(b);
         }
     }
-    if 2 * earth <= n {
+    if 2 * earth <= looked {
         return Vec::new();
     }
+    let of = if looked == n {
+        format!("{earth} of {n} samples")
+    } else {
+        format!("{earth} of {looked} samples looked at (one in {step})")
+    };
     vec![format!(
-        "background none, but {earth} of {n} samples hold an Earth-sized field (|B| above \
-         {EARTH_SIZED_NT:.0} nT, up to {largest:.0} nT): their estimates are of a source that \
-         explains the Earth's field, not of a target; give the background (background \
-         {{\"mode\": \"known\", \"field_nt\": [x, y, z]}}) or send the survey to a window \
-         method (euler_window, window), which estimates it"
+        "background none, but {of} hold an Earth-sized field (|B| above {EARTH_SIZED_NT:.0} \
+         nT, up to {largest:.0} nT): their estimates are of a source that explains the Earth's \
+         field, not of a target; give the background (background {{\"mode\": \"known\", \
+         \"field_nt\": [x, y, z]}}) or send the survey to a window method (euler_window, \
+         window), which estimates it"
     )]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jobs::{GradiometerSpec, SampleSpec};
+
+    /// A large batch is looked at one sample in so many: 10,000 samples, the first 3,000 of
+    /// the anomaly alone and the rest holding the Earth's field, are judged on 3,334 of them
+    /// (one in three), 2,334 Earth-sized; the anomalies alone draw no warning, nor does a
+    /// known background.
+    #[test]
+    fn a_large_batch_is_judged_on_samples_spread_over_it() {
+        let terms = |b| Terms {
+            background: Some(b),
+            ..Terms::default()
+        };
+        let none = Setup::new(
+            &GradiometerSpec::nominal(0.5),
+            Method::Euler,
+            &terms(BackgroundSpec::None),
+            "",
+            "t",
+        )
+        .unwrap();
+        let sample = |field: f64| SampleSpec {
+            position_m: [0.0, 0.0, 10.0],
+            heading_deg: Some(0.0),
+            attitude_deg: None,
+            readings_nt: [[field, 0.0, 20.0]; 4],
+            line: None,
+            time_s: None,
+        };
+        let samples: Vec<SampleSpec> = (0..10_000)
+            .map(|i| sample(if i < 3_000 { 100.0 } else { 48_000.0 }))
+            .collect();
+        let batch = Batch::rows(samples, "/samples", 0, "t");
+        let w = warnings(&none, &batch);
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("2334 of 3334 samples looked at (one in 3)"),
+            "{}",
+            w[0]
+        );
+        let quiet = Batch::rows(vec![sample(100.0); 10], "/samples", 0, "t");
+        assert!(warnings(&none, &quiet).is_empty());
+        let known = Setup::new(
+            &GradiometerSpec::nominal(0.5),
+            Method::Euler,
+            &terms(BackgroundSpec::Known {
+                field_nt: [48_000.0, 0.0, 0.0],
+                sigma_nt: None,
+            }),
+            "",
+            "t",
+        )
+        .unwrap();
+        assert!(warnings(&known, &batch).is_empty());
+    }
 }
