@@ -5,7 +5,7 @@
 //! reading noise n ~ N(0, Σ) (Σ = σ² I₁₂ + σ_c² 1₄1₄ᵀ ⊗ I₃; the attitude error only turns the
 //! tensor, and ‖T‖_F does not see a turn) A² = nᵀ Vᵀ V n with V the 9 × 12 matrix whose row ab
 //! holds (T_j)_ab. A² is then a weighted sum of χ²(1) variables, A² = Σ_i λ_i z_i², λ_i the
-//! eigenvalues of V Σ Vᵀ (9 × 9), and F² = E[A²] = Σ_i λ_i is the floor of
+//! eigenvalues of V Σ Vᵀ (9 × 9), and F² = E\[A²\] = Σ_i λ_i is the floor of
 //! [`amplitude_floor`](super::amplitude_floor). It is not Gaussian: on the ideal cross under
 //! white noise six λ are not zero, in the ratio 3 : 2 : 2 : 1 : 1 : 1, and P(A/F > 4.5) is
 //! 1.3×10⁻¹⁵ a sample where a Gaussian z says 3.4×10⁻⁶; at the default threshold 6, 4×10⁻²⁷.
