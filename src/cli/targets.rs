@@ -139,7 +139,7 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
 }
 
 /// The columns of a target row.
-pub const TARGET_HEADER: [&str; 30] = [
+pub const TARGET_HEADER: [&str; 35] = [
     "id",
     "status",
     "source_x_m",
@@ -169,6 +169,11 @@ pub const TARGET_HEADER: [&str; 30] = [
     "samples",
     "lines",
     "iterations",
+    "group",
+    "own_chi2",
+    "own_dof",
+    "own_p_value",
+    "own_samples",
     "message",
 ];
 
@@ -200,7 +205,7 @@ fn numbers(t: &Target) -> Vec<f64> {
     let three = |v: Option<[f64; 3]>| v.unwrap_or([f64::NAN; 3]);
     let cov = s.position_covariance_m2.unwrap_or([[f64::NAN; 3]; 3]);
     let d = &t.diagnostics;
-    let mut v = Vec::with_capacity(27);
+    let mut v = Vec::with_capacity(32);
     v.extend(s.source_position_m);
     v.push(t.depth_m);
     v.extend(s.moment_am2);
@@ -212,12 +217,17 @@ fn numbers(t: &Target) -> Vec<f64> {
     v.extend([
         t.snr,
         t.model_snr,
-        d.chi2,
-        d.dof as f64,
-        d.p_value.unwrap_or(f64::NAN),
+        d.fit.chi2.unwrap_or(f64::NAN),
+        d.fit.dof.map_or(f64::NAN, f64::from),
+        d.fit.p_value.unwrap_or(f64::NAN),
         d.samples as f64,
         d.lines as f64,
-        d.iterations as f64,
+        f64::from(d.iterations),
+        f64::from(t.group),
+        t.own.fit.chi2.unwrap_or(f64::NAN),
+        t.own.fit.dof.map_or(f64::NAN, f64::from),
+        t.own.fit.p_value.unwrap_or(f64::NAN),
+        t.own.samples as f64,
     ]);
     v
 }

@@ -706,9 +706,9 @@ impl<'a> ColumnsMut<'a> {
             );
         }
         if !self.chi2.is_empty() {
-            self.chi2[j] = d.chi2.unwrap_or(f64::NAN);
-            self.dof[j] = d.dof.unwrap_or(0);
-            self.p_value[j] = d.p_value.unwrap_or(f64::NAN);
+            self.chi2[j] = d.fit.chi2.unwrap_or(f64::NAN);
+            self.dof[j] = d.fit.dof.unwrap_or(0);
+            self.p_value[j] = d.fit.p_value.unwrap_or(f64::NAN);
         }
         d.message.clone()
     }

@@ -5,6 +5,7 @@ use utoipa::ToSchema;
 
 use super::schema;
 use super::spec::{M3, V3, arr, finite, rows, std3, v3};
+use crate::physics::noise::Chi2;
 use crate::physics::{Dipole, Mat3, Vec3};
 
 /// Status of one sample's estimate.
@@ -64,18 +65,11 @@ pub struct Diagnostics {
     /// given). The standard errors then include Student's factor √(ν/(ν − 2)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_dof: Option<u32>,
-    /// χ² = rᵀΣ⁻¹r of the fit's residuals r under the noise model (fits of the readings —
-    /// `nonlinear`, `window` — when σ is given; absent when σ was estimated from the
-    /// residuals).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub chi2: Option<f64>,
-    /// ν = readings − fitted parameters, the degrees of freedom of `chi2`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dof: Option<u32>,
-    /// 1 − F(χ²; ν), the chance of a χ² at least this large when the model is right; below
+    /// χ², ν and the p-value of a fit of the readings (`nonlinear`, `window`) under the noise
+    /// model, when σ is given (absent when σ was estimated from the residuals); below
     /// `min_p_value` the estimate is `inconsistent`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub p_value: Option<f64>,
+    #[serde(flatten)]
+    pub fit: FitQuality,
     /// Why the status is not "ok".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,
@@ -84,12 +78,45 @@ pub struct Diagnostics {
 impl Diagnostics {
     /// A fit's χ² with ν degrees of freedom and its p-value, when χ² is known (and finite).
     pub(crate) fn set_chi2(&mut self, chi2: Option<f64>, dof: usize) {
-        let Some(chi2) = chi2.and_then(finite) else {
-            return;
+        if let Some(chi2) = chi2 {
+            self.fit = FitQuality::of(Some(Chi2 { chi2, dof }));
+        }
+    }
+}
+
+/// How well a fit's model explains its readings, as every answer that judges a fit gives it
+/// (a sample's estimate, the joint fit, a calibration, a target): χ² = rᵀΣ⁻¹r of the weighted
+/// residuals r under the noise model Σ, its degrees of freedom ν (readings less fitted
+/// parameters) and the p-value 1 − F_χ²(χ²; ν). Each is absent when it is not known: no noise
+/// model (σ estimated from the residuals), no degrees of freedom, a χ² that is not finite.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FitQuality {
+    /// χ² = rᵀΣ⁻¹r of the fit's residuals under the noise model, dimensionless.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chi2: Option<f64>,
+    /// ν = readings − fitted parameters, the degrees of freedom of `chi2`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dof: Option<u32>,
+    /// 1 − F(χ²; ν), the chance of a χ² at least this large when the model is right.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_value: Option<f64>,
+}
+
+impl FitQuality {
+    /// The answer's form of a physics fit's χ²: nothing without one, no χ² (nor p-value) when
+    /// it is not finite, ν saturated at u32::MAX.
+    pub fn of(chi2: Option<Chi2>) -> FitQuality {
+        let Some(c) = chi2 else {
+            return FitQuality::default();
         };
-        self.chi2 = Some(chi2);
-        self.dof = Some(u32::try_from(dof).unwrap_or(u32::MAX));
-        self.p_value = crate::physics::noise::chi2_p_value(chi2, dof).and_then(finite);
+        let Some(value) = finite(c.chi2) else {
+            return FitQuality::default();
+        };
+        FitQuality {
+            chi2: Some(value),
+            dof: Some(u32::try_from(c.dof).unwrap_or(u32::MAX)),
+            p_value: c.p_value().and_then(finite),
+        }
     }
 }
 
@@ -267,8 +294,8 @@ impl Estimate {
             && f(&self.predicted_location_error_m)
             && v(&self.predicted_location_error_vector_m)
             && f(&d.residual_rms_nt)
-            && f(&d.chi2)
-            && f(&d.p_value)
+            && f(&d.fit.chi2)
+            && f(&d.fit.p_value)
             && f(&self.location_error_m)
             && f(&self.moment_error_am2)
             && v(&self.location_error_vector_m)
@@ -350,7 +377,7 @@ impl Estimate {
     /// `inconsistent` for a located estimate (`ok` or `uncertain`) whose fit's p-value is below
     /// `min_p_value`: the model does not explain the readings, whatever its uncertainty says.
     pub fn test_consistency(&mut self, min_p_value: f64) {
-        let (Status::Ok | Status::Uncertain, Some(p)) = (self.status, self.diagnostics.p_value)
+        let (Status::Ok | Status::Uncertain, Some(p)) = (self.status, self.diagnostics.fit.p_value)
         else {
             return;
         };
@@ -360,8 +387,8 @@ impl Estimate {
                 "chi2 = {:.4e} with {} degrees of freedom (p = {p:.3e} < min_p_value = \
                  {min_p_value:.1e}): one dipole and a uniform background do not explain the \
                  readings under the noise model",
-                self.diagnostics.chi2.unwrap_or(f64::NAN),
-                self.diagnostics.dof.unwrap_or(0),
+                self.diagnostics.fit.chi2.unwrap_or(f64::NAN),
+                self.diagnostics.fit.dof.unwrap_or(0),
             ));
         }
     }

@@ -38,7 +38,7 @@ pub mod targets;
 pub(crate) use check::Check;
 pub use context::{JobContext, Limits};
 pub use error::{FieldError, JobError, JobErrorKind};
-pub use estimate::{Diagnostics, Estimate, SourceFit, Status, WindowFit};
+pub use estimate::{Diagnostics, Estimate, FitQuality, SourceFit, Status, WindowFit};
 pub use job::{Job, StreamJob};
 pub use spec::{
     DipoleSpec, GainsFrame, GradiometerSpec, MAX_HALF_BASELINE_M, MIN_HALF_BASELINE_M, SampleSpec,

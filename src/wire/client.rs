@@ -12,9 +12,9 @@ use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
 use crate::jobs::survey::NoiseEstimate;
 use crate::jobs::targets::{
-    Target, TargetDiagnostics, TargetStatus, TargetsResponse, TargetsSummary,
+    OwnFit, Target, TargetDiagnostics, TargetStatus, TargetsResponse, TargetsSummary,
 };
-use crate::jobs::{Diagnostics, Estimate, GainsFrame, GradiometerSpec, V3};
+use crate::jobs::{Diagnostics, Estimate, FitQuality, GainsFrame, GradiometerSpec, V3};
 use crate::wire::pb;
 
 fn v(p: &Option<pb::Vec3>) -> Option<V3> {
@@ -43,9 +43,11 @@ pub fn estimate_from_proto(e: &pb::Estimate) -> Estimate {
             message: d.message,
             sigma_nt: d.sigma_nt,
             sigma_dof: d.sigma_dof,
-            chi2: d.chi2,
-            dof: d.dof,
-            p_value: d.p_value,
+            fit: FitQuality {
+                chi2: d.chi2,
+                dof: d.dof,
+                p_value: d.p_value,
+            },
         },
         location_error_m: e.location_error_m,
         moment_error_am2: e.moment_error_am2,
@@ -132,9 +134,11 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
                 sigma_nt: j.sigma_nt,
                 sigma_dof: j.sigma_dof,
                 status: pb::EstimateStatus::status_of(j.status),
-                chi2: j.chi2,
-                dof: j.dof,
-                p_value: j.p_value,
+                fit: FitQuality {
+                    chi2: j.chi2,
+                    dof: j.dof,
+                    p_value: j.p_value,
+                },
                 message: j.message,
             }),
         }
@@ -144,6 +148,7 @@ impl From<pb::LocalizeResponse> for LocalizeResponse {
 /// A protobuf target as the JSON type, and whether a stream marked it revised.
 pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
     let d = t.diagnostics.unwrap_or_default();
+    let own = t.own.unwrap_or_default();
     let status = match pb::TargetStatus::try_from(t.status) {
         Ok(pb::TargetStatus::Ok) => TargetStatus::Ok,
         Ok(pb::TargetStatus::Uncertain) => TargetStatus::Uncertain,
@@ -163,13 +168,25 @@ pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
         depth_m: t.depth_m,
         snr: t.snr,
         model_snr: t.model_snr,
+        group: t.group,
+        own: OwnFit {
+            fit: FitQuality {
+                chi2: own.chi2,
+                dof: own.dof,
+                p_value: own.p_value,
+            },
+            samples: own.samples,
+        },
         diagnostics: TargetDiagnostics {
-            chi2: d.chi2,
-            dof: d.dof,
-            p_value: d.p_value,
+            fit: FitQuality {
+                chi2: d.chi2.is_finite().then_some(d.chi2),
+                dof: (d.chi2.is_finite()).then(|| u32::try_from(d.dof).unwrap_or(u32::MAX)),
+                p_value: d.p_value,
+            },
             samples: d.samples,
             lines: d.lines,
-            iterations: d.iterations,
+            iterations: u32::try_from(d.iterations).unwrap_or(u32::MAX),
+            converged: d.converged,
         },
         message: t.message.clone(),
     };
@@ -279,9 +296,11 @@ impl From<pb::CalibrateResponse> for CalibrateResponse {
             },
             alignment_deg: v(&p.alignment_deg),
             alignment_std_deg: v(&p.alignment_std_deg),
-            chi2: p.chi2,
-            dof: p.dof,
-            p_value: p.p_value,
+            fit: FitQuality {
+                chi2: p.chi2,
+                dof: p.dof,
+                p_value: p.p_value,
+            },
         }
     }
 }

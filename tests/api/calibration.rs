@@ -153,7 +153,7 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
     let g = out.gradiometer.as_ref().unwrap();
     assert_eq!(g.sensor_gains.as_deref(), Some(gains.as_ref()));
     assert_the_same_over_protobuf_and_grpc(&app, &req, &out).await;
-    assert!(out.chi2.is_none() && out.gains_frame == Some(GainsFrame::Gradiometer));
+    assert!(out.fit.chi2.is_none() && out.gains_frame == Some(GainsFrame::Gradiometer));
     // With the noise model: generalised least squares, χ² with 12·24 − 48 degrees of freedom,
     // the same over protobuf.
     let weighted = CalibrateRequest {
@@ -165,8 +165,8 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
         ..req
     };
     let w = calibrate(&app, &weighted).await;
-    assert_eq!(w.dof, Some(240));
-    let p = w.p_value.unwrap();
+    assert_eq!(w.fit.dof, Some(240));
+    let p = w.fit.p_value.unwrap();
     assert!(p > 1e-3 && p < 1.0, "p = {p}");
     let std = w.sensor_gains_std.as_ref().unwrap();
     assert!(std[1][2][0] > 0.0 && std[1][2][0] < 5e-5);
@@ -529,7 +529,7 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
     let out = calibrate(&app, &align_req).await;
     assert_eq!(out.model, Model::Align);
     assert_eq!(out.gains_frame, Some(GainsFrame::Gradiometer));
-    assert_eq!(out.dof, Some(57));
+    assert_eq!(out.fit.dof, Some(57));
     let g = out.gradiometer.clone().unwrap();
     assert_eq!(g.gains_frame, None);
     let aligned = g.sensor_gains.as_deref().unwrap();

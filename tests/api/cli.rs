@@ -888,7 +888,7 @@ async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
     let text = std::fs::read_to_string(path("targets.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 30);
+    assert_eq!(header.len(), 35);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), rest.targets.len());
     let cell = |row: &[&str], name: &str| -> f64 {
@@ -919,12 +919,17 @@ async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
             ("position_cov_zz_m2", cov[2][2]),
             ("snr", t.snr),
             ("model_snr", t.model_snr),
-            ("chi2", t.diagnostics.chi2),
-            ("dof", t.diagnostics.dof as f64),
-            ("p_value", t.diagnostics.p_value.unwrap()),
+            ("chi2", t.diagnostics.fit.chi2.unwrap()),
+            ("dof", f64::from(t.diagnostics.fit.dof.unwrap())),
+            ("p_value", t.diagnostics.fit.p_value.unwrap()),
             ("samples", t.diagnostics.samples as f64),
             ("lines", t.diagnostics.lines as f64),
-            ("iterations", t.diagnostics.iterations as f64),
+            ("iterations", f64::from(t.diagnostics.iterations)),
+            ("group", f64::from(t.group)),
+            ("own_chi2", t.own.fit.chi2.unwrap()),
+            ("own_dof", f64::from(t.own.fit.dof.unwrap())),
+            ("own_p_value", t.own.fit.p_value.unwrap()),
+            ("own_samples", t.own.samples as f64),
         ] {
             assert_eq!(
                 cell(row, name).to_bits(),

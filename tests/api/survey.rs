@@ -161,7 +161,7 @@ async fn the_attitude_error_and_the_common_mode_error_are_drawn_and_the_estimate
             matches!(e.status, Status::Ok | Status::Inconsistent),
             "{e:?}"
         );
-        assert!(e.diagnostics.p_value.is_some());
+        assert!(e.diagnostics.fit.p_value.is_some());
         let err = e.location_error_vector_m.expect("error");
         let std = e.position_std_m.expect("std");
         for a in 0..3 {

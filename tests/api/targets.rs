@@ -82,7 +82,24 @@ async fn a_survey_over_three_targets_lists_each_once_within_its_errors() {
             assert!(z.abs() < 4.0, "{:?} axis {a}: {z} σ", source.position_m);
         }
         assert!((t.depth_m + source.position_m[2]).abs() < 4.0 * std[2]);
-        assert!(t.diagnostics.p_value.expect("p-value") > 1e-3);
+        assert!(t.own.fit.p_value.expect("own p-value") > 1e-3);
+        // Its group's members share the window: their own samples, χ² and degrees of freedom
+        // add up to the group's (the degrees of freedom to rounding).
+        let members: Vec<&Target> = list.targets.iter().filter(|m| m.group == t.group).collect();
+        let own = |f: fn(&Target) -> f64| members.iter().map(|m| f(m)).sum::<f64>();
+        let group = &t.diagnostics;
+        assert_eq!(own(|m| m.own.samples as f64), group.samples as f64);
+        let (chi2, all) = (own(|m| m.own.fit.chi2.unwrap()), group.fit.chi2.unwrap());
+        assert!(
+            (chi2 - all).abs() <= 1e-6 * all,
+            "own χ² {chi2} vs group {all}"
+        );
+        let dof = own(|m| f64::from(m.own.fit.dof.unwrap()));
+        let group_dof = f64::from(group.fit.dof.unwrap());
+        assert!(
+            (dof - group_dof).abs() <= members.len() as f64,
+            "{dof} vs {group_dof}"
+        );
         assert!(t.diagnostics.lines >= 3 && t.diagnostics.samples > 50);
     }
     // Strongest first, ids in that order.

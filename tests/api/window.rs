@@ -545,9 +545,9 @@ async fn window_uncertainties_are_honest_and_its_chi2_uniform_in_p() {
             z_drift[a] += ((dr[a] - DRIFT[a]) / ds[a]).powi(2);
         }
         let diag = &e.diagnostics;
-        assert_eq!(diag.dof, Some(12 * 31 - 12));
-        assert!(diag.chi2.expect("chi2") > 0.0);
-        p_values.push(diag.p_value.expect("p"));
+        assert_eq!(diag.fit.dof, Some(12 * 31 - 12));
+        assert!(diag.fit.chi2.expect("chi2") > 0.0);
+        p_values.push(diag.fit.p_value.expect("p"));
     }
     for a in 0..3 {
         for (name, z) in [
@@ -619,8 +619,11 @@ async fn two_overlapping_sources_are_inconsistent_one_is_not() {
     {
         assert_eq!(e.status, Status::Inconsistent, "{k}: {e:?}");
         let d = &e.diagnostics;
-        assert!(d.chi2.unwrap() > 10.0 * d.dof.unwrap() as f64, "{k}");
-        assert!(d.p_value.unwrap() < 1e-3);
+        assert!(
+            d.fit.chi2.unwrap() > 10.0 * d.fit.dof.unwrap() as f64,
+            "{k}"
+        );
+        assert!(d.fit.p_value.unwrap() < 1e-3);
         assert!(
             d.message.as_deref().unwrap().contains("do not explain"),
             "{k}"
@@ -642,15 +645,15 @@ async fn two_overlapping_sources_are_inconsistent_one_is_not() {
     for (k, e) in double.iter().enumerate() {
         assert_eq!(c.status[k], e.status, "{k}");
         let d = &e.diagnostics;
-        assert_eq!(c.chi2[k].to_bits(), d.chi2.unwrap().to_bits(), "{k}");
-        assert_eq!(c.dof[k], d.dof.unwrap());
-        assert_eq!(c.p_value[k].to_bits(), d.p_value.unwrap().to_bits());
+        assert_eq!(c.chi2[k].to_bits(), d.fit.chi2.unwrap().to_bits(), "{k}");
+        assert_eq!(c.dof[k], d.fit.dof.unwrap());
+        assert_eq!(c.p_value[k].to_bits(), d.fit.p_value.unwrap().to_bits());
         let pd = pb.estimates[k].diagnostics.as_ref().unwrap();
         assert_eq!(
             pb::EstimateStatus::status_of(pb.estimates[k].status),
             e.status
         );
-        assert_eq!(pd.chi2, d.chi2);
-        assert_eq!(pd.p_value, d.p_value);
+        assert_eq!(pd.chi2, d.fit.chi2);
+        assert_eq!(pd.p_value, d.fit.p_value);
     }
 }

@@ -248,7 +248,8 @@ def test_targets_lists_every_simulated_source_on_both_wires(client):
     assert pb_list.summary == json_list.summary
     assert pb_list.summary["samples"] == 427 and pb_list.summary["lines"] == 7
     for name in ("id", "source_position_m", "moment_am2", "depth_m", "position_std_m", "position_covariance_m2",
-                 "snr", "chi2", "dof", "p_value", "samples", "lines", "iterations"):
+                 "snr", "chi2", "dof", "p_value", "samples", "lines", "iterations", "group", "own_chi2",
+                 "own_dof", "own_p_value", "own_samples"):
         np.testing.assert_array_equal(getattr(pb_list, name), getattr(json_list, name), err_msg=name)
     # Each true source is one target, within four standard errors on every axis.
     for source in survey["sources"]:

@@ -14,15 +14,15 @@ use utoipa::ToSchema;
 use super::spec::{M3, arr, finite, rows};
 use super::survey::{NoiseModelSpec, merged_noise};
 use super::{
-    Check, DipoleSpec, GainsFrame, GradiometerSpec, JobContext, JobError, SourceFit, T_PER_NT, V3,
-    schema,
+    Check, DipoleSpec, FitQuality, GainsFrame, GradiometerSpec, JobContext, JobError, SourceFit,
+    T_PER_NT, V3, schema,
 };
 use crate::physics::align::{AlignError, align};
 use crate::physics::array::{
     ArrayError, calibrate_array_known_field_under, calibrate_array_magnitude_under,
 };
 use crate::physics::calibration::{calibrate_blind_under, calibrate_known_source_under};
-use crate::physics::noise::{Chi2, NoiseModel};
+use crate::physics::noise::NoiseModel;
 use crate::physics::offsets::calibrate_offsets_under;
 use crate::physics::{CalibrationModel, Dipole, Mat3, PhysicsError, Rotation, Vec3};
 
@@ -202,17 +202,10 @@ pub struct CalibrateResponse {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub alignment_std_deg: Option<V3>,
-    /// With `noise`: the weighted residual χ² of the fit (its degrees of freedom in `dof`, the
-    /// probability of a larger one when the model is right in `p_value`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub chi2: Option<f64>,
-    /// Degrees of freedom of `chi2`: the residuals less the parameters (`align`: 3 a rotation,
-    /// less 3).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dof: Option<u32>,
-    /// P(χ² ≥ `chi2`) under the noise model.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub p_value: Option<f64>,
+    /// With `noise`: χ² of the fit's weighted residuals, its degrees of freedom (the residuals
+    /// less the parameters; `align`: 3 a rotation, less 3) and p-value.
+    #[serde(flatten)]
+    pub fit: FitQuality,
 }
 
 /// The convention of a magnitude-only array calibration, as the answer says it.
@@ -366,18 +359,6 @@ fn no_uniform_field(req: &CalibrateRequest, c: &mut Check) {
 /// The request's noise model, SI.
 fn noise_of(req: &CalibrateRequest, c: &mut Check) -> Option<NoiseModel> {
     merged_noise(c, req.noise, None, "")
-}
-
-/// χ², its degrees of freedom and p-value as the answer gives them.
-fn consistency(chi2: Option<Chi2>) -> (Option<f64>, Option<u32>, Option<f64>) {
-    match chi2 {
-        Some(c) => (
-            finite(c.chi2),
-            u32::try_from(c.dof).ok(),
-            c.p_value().and_then(finite),
-        ),
-        None => (None, None, None),
-    }
 }
 
 /// Every rotation of `req` has its attitude (a heading alone counts as level).
@@ -621,12 +602,9 @@ fn calibrate_delta_h(
             "the fit diverged: the dataset does not determine Δh",
         ));
     }
-    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
         delta_h_m: Some(fit.delta_h),
-        chi2,
-        dof,
-        p_value,
+        fit: FitQuality::of(fit.chi2),
         delta_h_std_m: fit.delta_h_std.and_then(finite),
         // A fit that diverged has no residual: NaN here, null in JSON, NaN in protobuf.
         residual_rms_nt_per_m: Some(finite(fit.residual_rms / T_PER_NT).unwrap_or(f64::NAN)),
@@ -710,11 +688,8 @@ fn calibrate_array(
         gains_frame: (frame == GainsFrame::Sensor1).then_some(frame),
         ..req.gradiometer.clone()
     };
-    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
-        chi2,
-        dof,
-        p_value,
+        fit: FitQuality::of(fit.chi2),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Array,
@@ -760,11 +735,8 @@ fn calibrate_offsets_job(
             "the fit diverged: the dataset does not determine the offsets",
         ));
     }
-    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
-        chi2,
-        dof,
-        p_value,
+        fit: FitQuality::of(fit.chi2),
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: fit.converged,
         model: Model::Offsets,
@@ -809,7 +781,6 @@ fn calibrate_align(
     });
     let degrees = |v: Vec3| arr(&v.map(f64::to_degrees));
     let std = fit.covariance.diagonal().map(f64::sqrt);
-    let (chi2, dof, p_value) = consistency(fit.chi2);
     Ok(CalibrateResponse {
         iterations: u32::try_from(fit.iterations).unwrap_or(u32::MAX),
         converged: true,
@@ -823,9 +794,7 @@ fn calibrate_align(
         gains_frame: Some(GainsFrame::Gradiometer),
         alignment_deg: Some(degrees(fit.rotation_vector)),
         alignment_std_deg: Some(degrees(std)),
-        chi2,
-        dof,
-        p_value,
+        fit: FitQuality::of(fit.chi2),
         ..CalibrateResponse::default()
     })
 }

@@ -68,9 +68,7 @@ pub(super) fn joint_fit(setup: &Setup, samples: &[(Pose, Readings)]) -> Result<J
     let d = judged.diagnostics;
     Ok(JointFit {
         status: judged.status,
-        chi2: d.chi2,
-        dof: d.dof,
-        p_value: d.p_value,
+        fit: d.fit,
         message: d.message,
         source,
         background_nt: nt(&fit.background),

@@ -112,15 +112,15 @@ fn diagnostics(out: &mut Vec<u8>, d: &Diagnostics) {
         key(out, b"\"sigma_dof\":");
         let _ = CompactFormatter.write_u32(out, n);
     }
-    if let Some(x) = d.chi2 {
+    if let Some(x) = d.fit.chi2 {
         key(out, b"\"chi2\":");
         number(out, x);
     }
-    if let Some(n) = d.dof {
+    if let Some(n) = d.fit.dof {
         key(out, b"\"dof\":");
         let _ = CompactFormatter.write_u32(out, n);
     }
-    if let Some(x) = d.p_value {
+    if let Some(x) = d.fit.p_value {
         key(out, b"\"p_value\":");
         number(out, x);
     }
@@ -325,9 +325,7 @@ mod tests {
                         converged,
                         sigma_nt,
                         sigma_dof,
-                        chi2,
-                        dof,
-                        p_value,
+                        fit: crate::jobs::FitQuality { chi2, dof, p_value },
                         message,
                     }
                 },

@@ -8,7 +8,9 @@ use crate::jobs::columns::{EstimateColumns, SampleColumns};
 use crate::jobs::survey::{
     BackgroundSpec, Method, NoiseEstimate, NoiseModelSpec, Terms, WindowSpec,
 };
-use crate::jobs::{Estimate, GradiometerSpec, SampleSpec, SourceFit, Status, V3, schema};
+use crate::jobs::{
+    Estimate, FitQuality, GradiometerSpec, SampleSpec, SourceFit, Status, V3, schema,
+};
 
 /// Locate the source from raw readings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -102,15 +104,9 @@ pub struct JointFit {
     /// then include Student's factor √(ν/(ν − 2)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_dof: Option<u32>,
-    /// χ² of the fit under the noise model (when it is known).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub chi2: Option<f64>,
-    /// Its degrees of freedom: readings less parameters.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dof: Option<u32>,
-    /// Its p-value, 1 − F(χ²; ν).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub p_value: Option<f64>,
+    /// χ², ν and p-value of the fit under the noise model (when it is known).
+    #[serde(flatten)]
+    pub fit: FitQuality,
     /// Why the status is not `ok`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub message: Option<String>,

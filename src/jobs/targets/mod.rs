@@ -12,7 +12,8 @@ pub mod stream;
 
 pub use request::{
     DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, MIN_FALSE_ALARMS_SNR,
-    Target, TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse, TargetsSummary,
+    OwnFit, Target, TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse,
+    TargetsSummary,
 };
 
 use std::collections::HashMap;
@@ -22,7 +23,7 @@ use super::survey::{
     sample_count,
 };
 use crate::jobs::spec::LineId;
-use crate::jobs::{Check, JobContext, JobError, SourceFit, T_PER_NT};
+use crate::jobs::{Check, FitQuality, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
 use crate::physics::noise::NoiseModel;
 use crate::physics::targets::alarms::AmplitudeNoise;
@@ -324,10 +325,21 @@ pub fn detect(
     })?;
     let mut list: Vec<detection::Target> = found.targets;
     list.sort_by(|a, b| b.snr.total_cmp(&a.snr));
+    // Groups numbered in the order the list first meets them.
+    let mut groups: Vec<usize> = Vec::new();
     let targets: Vec<Target> = list
         .iter()
         .enumerate()
-        .map(|(k, t)| target(k as u32 + 1, t, detect.min_p_value))
+        .map(|(k, t)| {
+            let group = match groups.iter().position(|&g| g == t.group.key) {
+                Some(g) => g,
+                None => {
+                    groups.push(t.group.key);
+                    groups.len() - 1
+                }
+            };
+            target(k as u32 + 1, group as u32 + 1, t, detect.min_p_value)
+        })
         .collect();
     Ok(TargetsResponse {
         summary: TargetsSummary {
@@ -345,7 +357,7 @@ pub fn detect(
 }
 
 /// One target of the list as the contract gives it.
-fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
+fn target(id: u32, group: u32, t: &detection::Target, min_p_value: f64) -> Target {
     use detection::TargetStatus as S;
     let status = match t.status {
         S::Ok => TargetStatus::Ok,
@@ -361,20 +373,21 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
         ),
         S::Uncertain => Some("the moment is within three standard errors of zero".to_string()),
         S::Inconsistent => Some(format!(
-            "chi-square {:.1} on {} degrees of freedom (p = {:.1e}, below min_p_value {}): \
-             one dipole each and the background do not explain the window's readings (two \
-             targets closer than their depth, a target that is not a dipole, or more noise \
-             than the model says)",
-            t.chi2,
-            t.dof,
-            t.p_value.unwrap_or(0.0),
+            "chi-square {:.1} on {} degrees of freedom over the {} samples it dominates (p = \
+             {:.1e}, below min_p_value {}): its dipole and the background do not explain its \
+             readings (two targets closer than their depth, a target that is not a dipole, or \
+             more noise than the model says)",
+            t.own.map_or(f64::NAN, |c| c.chi2),
+            t.own.map_or(0, |c| c.dof),
+            t.own_samples,
+            t.own.and_then(|c| c.p_value()).unwrap_or(0.0),
             min_p_value
         )),
         S::Unconverged => Some(format!(
             "the fit stopped at its iteration limit ({} Jacobians) before it settled: its \
              numbers are where it stopped and its chi-square says nothing of the model (targets \
              trading their moments, one a flank of the other)",
-            t.iterations
+            t.group.iterations
         )),
     };
     Target {
@@ -389,13 +402,17 @@ fn target(id: u32, t: &detection::Target, min_p_value: f64) -> Target {
         depth_m: t.depth_m,
         snr: t.snr,
         model_snr: t.model_snr,
+        group,
+        own: OwnFit {
+            fit: FitQuality::of(t.own),
+            samples: t.own_samples as u64,
+        },
         diagnostics: TargetDiagnostics {
-            chi2: t.chi2,
-            dof: t.dof as u64,
-            p_value: t.p_value,
-            samples: t.samples as u64,
-            lines: t.lines as u64,
-            iterations: t.iterations as u64,
+            fit: FitQuality::of(t.group.chi2),
+            samples: t.group.samples as u64,
+            lines: t.group.lines as u64,
+            iterations: u32::try_from(t.group.iterations).unwrap_or(u32::MAX),
+            converged: t.group.converged,
         },
         message,
     }
@@ -456,14 +473,21 @@ mod tests {
             snr: 40.0,
             model_snr: 42.0,
             status: detection::TargetStatus::Unconverged,
-            chi2: 1.0e9,
-            dof: 1_000,
-            p_value: Some(0.0),
-            samples: 1_012,
-            lines: 4,
-            iterations: 12,
+            own: Some(crate::physics::noise::Chi2 {
+                chi2: 1.0e9,
+                dof: 1_000,
+            }),
+            own_samples: 100,
+            group: detection::GroupQuality {
+                key: 7,
+                chi2: None,
+                samples: 1_012,
+                lines: 4,
+                iterations: 12,
+                converged: false,
+            },
         };
-        let t = target(1, &found, 1e-3);
+        let t = target(1, 1, &found, 1e-3);
         assert_eq!(t.status, TargetStatus::Unconverged);
         assert_eq!(t.status.as_str(), "unconverged");
         let m = t.message.expect("a message");
@@ -473,7 +497,7 @@ mod tests {
             status: detection::TargetStatus::Inconsistent,
             ..found
         };
-        let m = target(1, &settled, 1e-3).message.expect("a message");
+        let m = target(1, 1, &settled, 1e-3).message.expect("a message");
         assert!(m.contains("below min_p_value 0.001"), "{m}");
     }
 }

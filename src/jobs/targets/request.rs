@@ -6,7 +6,7 @@ use utoipa::ToSchema;
 
 use crate::jobs::columns::SampleColumns;
 use crate::jobs::survey::{BackgroundSpec, NoiseModelSpec};
-use crate::jobs::{GradiometerSpec, SampleSpec, SourceFit};
+use crate::jobs::{FitQuality, GradiometerSpec, SampleSpec, SourceFit};
 
 /// The default of `detect_snr`.
 pub const DEFAULT_DETECT_SNR: f64 = 6.0;
@@ -127,23 +127,37 @@ impl TargetStatus {
     }
 }
 
-/// How a target's fit went.
+/// How the fit a target was part of went: its group's (the targets whose windows overlap,
+/// fitted together, one dipole each and the background shared), over every sample of the
+/// group's window.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TargetDiagnostics {
-    /// χ² of the fit the target was part of (its window's readings under the noise model;
-    /// targets whose windows overlap share one fit).
-    pub chi2: f64,
-    /// Its degrees of freedom: readings less parameters.
-    pub dof: u64,
-    /// P(χ² ≥ chi2) under the noise model (absent when `dof` is 0).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub p_value: Option<f64>,
-    /// Samples in that fit's window.
+    /// χ², ν (readings less parameters) and p-value of the group's fit under the noise model.
+    #[serde(flatten)]
+    pub fit: FitQuality,
+    /// Samples in the group's window.
     pub samples: u64,
     /// Lines those samples came from.
     pub lines: u64,
-    /// Levenberg–Marquardt iterations of the fit.
-    pub iterations: u64,
+    /// Jacobians the fit made.
+    pub iterations: u32,
+    /// Whether it settled before its iteration limit (`unconverged` targets: no).
+    pub converged: bool,
+}
+
+/// A target's own fit quality: over the samples of its group's window that it dominates (where
+/// its fitted dipole's gradient is the strongest of the group's), χ² of their weighted
+/// residuals and its share of the group's degrees of freedom — its readings less its six
+/// parameters less the shared background's (and drift's) in proportion to its samples. Its
+/// p-value is what `inconsistent` is judged by: a target that its own samples contradict is
+/// marked, its neighbours in the group are not.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OwnFit {
+    /// χ², ν and p-value over the samples it dominates.
+    #[serde(flatten)]
+    pub fit: FitQuality,
+    /// The samples it dominates.
+    pub samples: u64,
 }
 
 /// One target of the list.
@@ -164,7 +178,12 @@ pub struct Target {
     /// The highest signal-to-noise ratio its fitted dipole alone gives at a sample of its
     /// window.
     pub model_snr: f64,
-    /// The fit behind it.
+    /// Its group: targets fitted together (their windows overlap) share a number, 1, 2, … in
+    /// the order the list first meets them.
+    pub group: u32,
+    /// Its own fit quality, over the samples it dominates.
+    pub own: OwnFit,
+    /// Its group's fit.
     pub diagnostics: TargetDiagnostics,
     /// Why the status is not `ok`.
     #[serde(default, skip_serializing_if = "Option::is_none")]

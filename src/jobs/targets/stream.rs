@@ -382,9 +382,10 @@ mod tests {
         serde_json::from_value(serde_json::json!({
             "id": 0, "status": "ok",
             "source_position_m": [x, y, -depth], "moment_am2": [0.0, 0.0, moment],
-            "depth_m": depth, "snr": 50.0, "model_snr": 50.0,
+            "depth_m": depth, "snr": 50.0, "model_snr": 50.0, "group": 1,
+            "own": {"chi2": 100.0, "dof": 100, "p_value": 0.5, "samples": 10},
             "diagnostics": {"chi2": 100.0, "dof": 100, "p_value": 0.5, "samples": 10,
-                            "lines": 1, "iterations": 3}
+                            "lines": 1, "iterations": 3, "converged": true}
         }))
         .unwrap()
     }

@@ -5,9 +5,11 @@ use rayon::prelude::*;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+use crate::physics::NT_PER_T;
 use crate::physics::dipole::Dipole;
+use crate::physics::inversion::SourceFit;
 use crate::physics::inversion::{Weights, fit_sources};
-use crate::physics::noise::{Mat12, NoiseModel, chi2_p_value};
+use crate::physics::noise::{Chi2, Mat12, NoiseModel, Vec12};
 use crate::physics::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
 
 use super::*;
@@ -275,16 +277,38 @@ pub(super) fn fit_group(
         drift: shared.drift.unwrap_or_else(Vec3::zeros),
         time: mean,
     };
-    // Kept for the next fit while the job's budget holds it.
-    let window = white.and_then(|w| KeptWindow::new(idx.clone(), w, kept));
-    let chi2 = shared.chi2.unwrap_or(f64::NAN);
-    let p_value = chi2_p_value(chi2, shared.dof);
+    let quality = GroupQuality {
+        key: ids[0],
+        chi2: shared.chi2.filter(|c| c.is_finite()).map(|chi2| Chi2 {
+            chi2,
+            dof: shared.dof,
+        }),
+        samples: idx.len(),
+        lines: 0,
+        iterations: shared.iterations,
+        converged: shared.converged,
+    };
+    let owned = own_quality(
+        gradiometer,
+        &poses,
+        &readings,
+        &times,
+        &sources,
+        &level,
+        white.as_deref(),
+        noise.sigma,
+        shared.dof,
+    );
     let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
     let mut out = Vec::with_capacity(members.len());
     let mut lines: Vec<usize> = idx.iter().map(|&i| survey.lines[i]).collect();
     lines.sort_unstable();
     lines.dedup();
-    for (&m, fit) in members.iter().zip(sources) {
+    let quality = GroupQuality {
+        lines: lines.len(),
+        ..quality
+    };
+    for ((&m, fit), (own, own_samples)) in members.iter().zip(sources).zip(owned) {
         let alone = FieldModel {
             dipoles: vec![fit.source],
             background: Vec3::zeros(),
@@ -298,7 +322,10 @@ pub(super) fn fit_group(
         let located = fit.position_std.iter().all(Option::is_some);
         let status = if !shared.converged {
             TargetStatus::Unconverged
-        } else if p_value.is_some_and(|p| p < detect.min_p_value) {
+        } else if own
+            .and_then(|c| c.p_value())
+            .is_some_and(|p| p < detect.min_p_value)
+        {
             TargetStatus::Inconsistent
         } else if significant && located {
             TargetStatus::Ok
@@ -313,16 +340,76 @@ pub(super) fn fit_group(
                 snr: found[m].snr,
                 model_snr,
                 status,
-                chi2,
-                dof: shared.dof,
-                p_value,
-                samples: idx.len(),
-                lines: lines.len(),
-                iterations: shared.iterations,
+                own,
+                own_samples,
+                group: quality,
             },
         ));
     }
+    // Kept for the next fit while the job's budget holds it.
+    let window = white.and_then(|w| KeptWindow::new(idx.clone(), w, kept));
     Ok((out, Some(Arc::new(GroupState { ids, level, window }))))
+}
+
+/// Each member's own χ² and the samples it dominates, in the members' order: sample k of the
+/// window (pose `poses[k]`, readings `readings[k]` with the other groups' targets taken out,
+/// T, time `times[k]` s from `level`'s) belongs to the member whose fitted dipole alone has the
+/// largest gradient ‖G‖_F at its centre; its weighted residual square is
+/// ‖L⁻¹ (reading − model)‖² (`white[k]` = L⁻¹ of its Σ, 1/nT) or ‖reading − model‖²/σ² (σ in
+/// T) without a whitening, the model being the group's fitted sources and background
+/// (B0 + Ḃ0 (t − t_ref)). A member's χ² is the sum over its samples; its degrees of freedom
+/// are its readings less its own six parameters less the shared ones (background, drift: the
+/// group's parameters beyond six a member) in proportion to its samples,
+///   ν_m = 12 n_m − 6 − round(p_shared · n_m / n),  p_shared = 12 n − ν − 6 M,
+/// so that the members' ν sum to the group's (to rounding). `None` for a member with no
+/// degrees of freedom left or a χ² that is not finite.
+#[allow(clippy::too_many_arguments)]
+fn own_quality(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    times: &[f64],
+    sources: &[SourceFit],
+    level: &FoundBackground,
+    white: Option<&[Mat12]>,
+    sigma: f64,
+    group_dof: usize,
+) -> Vec<(Option<Chi2>, usize)> {
+    let members = sources.len();
+    let mut sums = vec![(0.0f64, 0usize); members];
+    let mut model = FieldModel {
+        dipoles: sources.iter().map(|f| f.source).collect(),
+        background: Vec3::zeros(),
+    };
+    for (k, pose) in poses.iter().enumerate() {
+        let owner = (0..members)
+            .map(|m| (m, sources[m].source.gradient(&pose.centre).norm()))
+            .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
+            .0;
+        model.background = level.b0 + level.drift * times[k];
+        let square = match gradiometer.readings(&model, pose) {
+            Ok(fitted) => {
+                let r = Vec12::from_fn(|i, _| readings[k][i / 3][i % 3] - fitted[i / 3][i % 3]);
+                match white {
+                    Some(w) => (w[k] * (r * NT_PER_T)).norm_squared(),
+                    None => r.norm_squared() / (sigma * sigma),
+                }
+            }
+            Err(_) => f64::NAN,
+        };
+        sums[owner].0 += square;
+        sums[owner].1 += 1;
+    }
+    let n = poses.len();
+    let shared = (12 * n).saturating_sub(group_dof + 6 * members);
+    sums.into_iter()
+        .map(|(chi2, count)| {
+            let share = (shared as f64 * count as f64 / n as f64).round() as usize;
+            let dof = (12 * count).saturating_sub(6 + share);
+            let own = (dof > 0 && chi2.is_finite()).then_some(Chi2 { chi2, dof });
+            (own, count)
+        })
+        .collect()
 }
 
 /// The whitening of window samples `idx` (sorted): each sample's from `before` (a window,

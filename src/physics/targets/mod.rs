@@ -30,6 +30,7 @@
 //! - `group`: the fits of candidates whose windows overlap.
 
 use super::inversion::SourceFit;
+use super::noise::Chi2;
 use super::{Pose, Readings};
 
 /// A target's window reaches this many of its depths from it, horizontally.
@@ -113,14 +114,31 @@ pub struct Target {
     /// gradient's norm over the floor).
     pub model_snr: f64,
     pub status: TargetStatus,
-    /// χ², its degrees of freedom and p-value of the fit its window was part of.
-    pub chi2: f64,
-    pub dof: usize,
-    pub p_value: Option<f64>,
-    /// Samples and lines in that fit's window.
+    /// χ² of the samples it dominates (those of its group's window where its fitted field is
+    /// the strongest of the group's), its share of the group's degrees of freedom
+    /// ([`own_quality`]); what its status is judged by.
+    pub own: Option<Chi2>,
+    /// The samples it dominates.
+    pub own_samples: usize,
+    /// The fit it was part of.
+    pub group: GroupQuality,
+}
+
+/// How the fit of a group (the targets whose windows overlap, fitted together) went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroupQuality {
+    /// The group's name: the smallest candidate id among its members (the same for every
+    /// member, different between groups).
+    pub key: usize,
+    /// χ² of every sample of the window under the noise model, readings less parameters;
+    /// `None` when χ² is not finite.
+    pub chi2: Option<Chi2>,
+    /// Samples and lines in the window.
     pub samples: usize,
     pub lines: usize,
+    /// Jacobians made, and whether it settled before its limit.
     pub iterations: usize,
+    pub converged: bool,
 }
 
 /// The target list and what it was made from.

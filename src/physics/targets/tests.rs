@@ -267,16 +267,14 @@ fn every_target_is_found_once_with_an_honest_position() {
             .iter()
             .map(|t| {
                 format!(
-                    "{:.2?} |m| {:.2} snr {:.1} {:?} p {:.3?} χ² {:.1}/{} it {} n {}",
+                    "{:.2?} |m| {:.2} snr {:.1} {:?} own {:?} n {} group {:?}",
                     t.fit.source.position.as_slice(),
                     t.fit.source.moment.norm(),
                     t.snr,
                     t.status,
-                    t.p_value,
-                    t.chi2,
-                    t.dof,
-                    t.iterations,
-                    t.samples
+                    t.own,
+                    t.own_samples,
+                    t.group
                 )
             })
             .collect();
@@ -340,11 +338,11 @@ fn a_window_cut_to_its_nearest_samples_keeps_honest_positions() {
                 found
                     .targets
                     .iter()
-                    .map(|t| (t.fit.source.position, t.status, t.samples))
+                    .map(|t| (t.fit.source.position, t.status, t.group.samples))
                     .collect::<Vec<_>>()
             );
             // Its window was cut, and fitted alone.
-            assert_eq!(f.samples, MAX_WINDOW_SAMPLES, "draw {draw}: {f:?}");
+            assert_eq!(f.group.samples, MAX_WINDOW_SAMPLES, "draw {draw}: {f:?}");
             for (a, z2) in z2.iter_mut().enumerate() {
                 let z = (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
                 *z2 += z * z;
@@ -397,4 +395,51 @@ fn two_targets_closer_than_their_depth_are_resolved_or_inconsistent() {
             found.targets.len() == 1 && found.targets[0].status == TargetStatus::Inconsistent;
         assert!(resolved || flagged, "draw {draw}: {:?}", found.targets);
     }
+}
+
+/// The Kolmogorov–Smirnov distance of `p` from the uniform distribution on [0, 1].
+fn ks_uniform(mut p: Vec<f64>) -> f64 {
+    p.sort_by(f64::total_cmp);
+    let n = p.len() as f64;
+    p.iter()
+        .enumerate()
+        .map(|(i, &x)| (x - i as f64 / n).max((i + 1) as f64 / n - x))
+        .fold(0.0, f64::max)
+}
+
+/// Two targets 10 m apart at 5 and 6 m, fitted together as one group: over 30 draws each
+/// target's own p-value (over the samples it dominates, on its share of the group's degrees of
+/// freedom) and the group's are uniform (Kolmogorov–Smirnov distance below the 1 % point,
+/// 1.63/√n), the members' own degrees of freedom add up to the group's (to rounding) and their
+/// samples to the window's, and both share one group.
+#[test]
+fn each_target_of_a_group_has_its_own_honest_fit_quality() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-5.0, 0.0, -5.0), Vec3::new(20.0, -10.0, -30.0)),
+        Dipole::new(Vec3::new(5.0, 2.0, -6.0), Vec3::new(-15.0, 20.0, 25.0)),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(53);
+    let (mut own, mut group) = (Vec::new(), Vec::new());
+    for draw in 0..30 {
+        let d = draw_survey(&g, &truth, &mut rng);
+        let found = detect(&g, &d);
+        assert_eq!(found.targets.len(), 2, "draw {draw}: {:?}", found.targets);
+        let (a, b) = (&found.targets[0], &found.targets[1]);
+        assert_eq!(a.group, b.group, "draw {draw}: one fit");
+        let dof = a.group.chi2.expect("group χ²").dof;
+        let (da, db) = (a.own.expect("own").dof, b.own.expect("own").dof);
+        assert!((da + db).abs_diff(dof) <= 1, "{da} + {db} vs {dof}");
+        assert_eq!(a.own_samples + b.own_samples, a.group.samples);
+        for t in [a, b] {
+            own.push(t.own.and_then(|c| c.p_value()).expect("own p"));
+        }
+        group.push(a.group.chi2.and_then(|c| c.p_value()).expect("group p"));
+    }
+    let (d_own, d_group) = (ks_uniform(own.clone()), ks_uniform(group.clone()));
+    assert!(d_own < 1.63 / 60f64.sqrt(), "own: D {d_own} of {own:?}");
+    assert!(
+        d_group < 1.63 / 30f64.sqrt(),
+        "group: D {d_group} of {group:?}"
+    );
 }

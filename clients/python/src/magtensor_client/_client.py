@@ -188,8 +188,11 @@ class TargetList:
     position_std_m, moment_std_am2: (m, 3); position_covariance_m2: (m, 3, 3); NaN where a
         standard error is not determined
     snr: (m,) the peak amplitude over the noise floor; model_snr: (m,) the fitted dipole's
-    chi2, p_value: (m,) of the fit each target was part of; dof, samples, lines, iterations:
-        (m,) int
+    chi2, p_value: (m,) of the fit each target was part of (its group's); dof, samples,
+        lines, iterations: (m,) int (dof 0 where chi2 is NaN)
+    group: (m,) int, targets fitted together share a number
+    own_chi2, own_p_value: (m,) over the samples each target dominates, what its status is
+        judged by; own_dof, own_samples: (m,) int (own_dof 0 where own_chi2 is NaN)
     messages: id → why the status is not "ok"
     summary: {"samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m",
         "detect_snr", "expected_false_alarms"}
@@ -211,6 +214,11 @@ class TargetList:
     samples: np.ndarray
     lines: np.ndarray
     iterations: np.ndarray
+    group: np.ndarray
+    own_chi2: np.ndarray
+    own_dof: np.ndarray
+    own_p_value: np.ndarray
+    own_samples: np.ndarray
     messages: dict[int, str]
     summary: dict[str, Any]
 
@@ -236,11 +244,10 @@ def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:
     def scalar(name: str) -> np.ndarray:
         return _float(t.get(name) for t in ts)
 
-    def diag(name: str, dtype: Any = float) -> np.ndarray:
-        values = [t["diagnostics"].get(name) for t in ts]
+    def diag(name: str, dtype: Any = float, part: str = "diagnostics") -> np.ndarray:
         if dtype is float:
-            return _float(values)
-        return np.array(values, dtype=dtype)
+            return _float(t[part].get(name) for t in ts)
+        return np.array([t[part].get(name, 0) for t in ts], dtype=dtype)
 
     return TargetList(
         id=np.array([t["id"] for t in ts], dtype=int),
@@ -261,6 +268,11 @@ def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:
         samples=diag("samples", int),
         lines=diag("lines", int),
         iterations=diag("iterations", int),
+        group=np.array([t["group"] for t in ts], dtype=int),
+        own_chi2=diag("chi2", part="own"),
+        own_dof=diag("dof", int, part="own"),
+        own_p_value=diag("p_value", part="own"),
+        own_samples=diag("samples", int, part="own"),
         messages={t["id"]: t["message"] for t in ts if t.get("message")},
         summary=dict(answer["summary"]),
     )
@@ -295,6 +307,11 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
         samples=np.array([t.diagnostics.samples for t in ts], dtype=int),
         lines=np.array([t.diagnostics.lines for t in ts], dtype=int),
         iterations=np.array([t.diagnostics.iterations for t in ts], dtype=int),
+        group=np.array([t.group for t in ts], dtype=int),
+        own_chi2=_float(t.own.chi2 if t.own.HasField("chi2") else np.nan for t in ts),
+        own_dof=np.array([t.own.dof for t in ts], dtype=int),
+        own_p_value=_float(t.own.p_value if t.own.HasField("p_value") else np.nan for t in ts),
+        own_samples=np.array([t.own.samples for t in ts], dtype=int),
         messages={t.id: t.message for t in ts if t.HasField("message")},
         summary={
             "samples": int(s.samples),

@@ -759,23 +759,37 @@ class TargetsRequest(_message.Message):
     def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ...) -> None: ...
 
 class TargetDiagnostics(_message.Message):
-    __slots__ = ("chi2", "dof", "p_value", "samples", "lines", "iterations")
+    __slots__ = ("chi2", "dof", "p_value", "samples", "lines", "iterations", "converged")
     CHI2_FIELD_NUMBER: _ClassVar[int]
     DOF_FIELD_NUMBER: _ClassVar[int]
     P_VALUE_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     LINES_FIELD_NUMBER: _ClassVar[int]
     ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    CONVERGED_FIELD_NUMBER: _ClassVar[int]
     chi2: float
     dof: int
     p_value: float
     samples: int
     lines: int
     iterations: int
-    def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ..., lines: _Optional[int] = ..., iterations: _Optional[int] = ...) -> None: ...
+    converged: bool
+    def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ..., lines: _Optional[int] = ..., iterations: _Optional[int] = ..., converged: _Optional[bool] = ...) -> None: ...
+
+class OwnFit(_message.Message):
+    __slots__ = ("chi2", "dof", "p_value", "samples")
+    CHI2_FIELD_NUMBER: _ClassVar[int]
+    DOF_FIELD_NUMBER: _ClassVar[int]
+    P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    chi2: float
+    dof: int
+    p_value: float
+    samples: int
+    def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ...) -> None: ...
 
 class Target(_message.Message):
-    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_m", "snr", "model_snr", "diagnostics", "message", "revised")
+    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_m", "snr", "model_snr", "diagnostics", "message", "revised", "group", "own")
     ID_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
@@ -789,6 +803,8 @@ class Target(_message.Message):
     DIAGNOSTICS_FIELD_NUMBER: _ClassVar[int]
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
     REVISED_FIELD_NUMBER: _ClassVar[int]
+    GROUP_FIELD_NUMBER: _ClassVar[int]
+    OWN_FIELD_NUMBER: _ClassVar[int]
     id: int
     status: TargetStatus
     source_position_m: Vec3
@@ -802,7 +818,9 @@ class Target(_message.Message):
     diagnostics: TargetDiagnostics
     message: str
     revised: bool
-    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ...) -> None: ...
+    group: int
+    own: OwnFit
+    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ...) -> None: ...
 
 class TargetsSummary(_message.Message):
     __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms")
