@@ -14,9 +14,7 @@ use std::sync::Arc;
 use super::{Columns, Rows};
 use crate::jobs::columns::EstimateColumns;
 use crate::jobs::job::{Step, StreamJob, StreamWork};
-use crate::jobs::survey::stream::{
-    CONFIG_TITLE, Message, STREAM_TITLE, empty_message, second_config,
-};
+use crate::jobs::survey::stream::{CONFIG_TITLE, Message, empty_message, second_config};
 use crate::jobs::survey::{Batch, Method, Setup, Terms};
 use crate::jobs::{Estimate, GradiometerSpec, JobContext, JobError};
 
@@ -110,16 +108,7 @@ impl Stream {
     /// Take one message. `Err` ends the stream: the first message is not a valid config.
     pub fn take(&mut self, message: Message<StreamConfig>) -> Result<Taken, JobError> {
         let Some(setup) = self.setup.clone() else {
-            let config = match message {
-                Message::Config(c) => c?,
-                _ => {
-                    return Err(JobError::field(
-                        STREAM_TITLE,
-                        "/config",
-                        "the first message must be a config",
-                    ));
-                }
-            };
+            let config = message.first_config()?;
             if config.method.is_window() {
                 return Err(JobError::field(
                     CONFIG_TITLE,

@@ -35,6 +35,15 @@ impl SampleBatch {
     }
 }
 
+/// The problem of a first message that is not a config.
+pub fn config_first() -> JobError {
+    JobError::field(
+        STREAM_TITLE,
+        "/config",
+        "the first message must be a config",
+    )
+}
+
 /// The problem of a config sent again, after the first message.
 pub fn second_config() -> JobError {
     JobError::field(
@@ -65,4 +74,15 @@ pub enum Message<C> {
     },
     /// Neither a config nor a batch.
     Empty,
+}
+
+impl<C> Message<C> {
+    /// The config of a stream's first message: its problem if it could not be read, and
+    /// [`config_first`] if it is not a config.
+    pub fn first_config(self) -> Result<C, JobError> {
+        match self {
+            Message::Config(c) => c,
+            _ => Err(config_first()),
+        }
+    }
 }

@@ -22,8 +22,6 @@ use crate::physics::targets::WINDOW_DEPTHS;
 
 /// The title of a refused config's problems.
 pub const CONFIG_TITLE: &str = "invalid stream config";
-/// The title of a message out of place.
-const STREAM_TITLE: &str = "invalid stream";
 
 /// A search runs again once the survey has grown by this fraction since the last one…
 const REGROWTH: f64 = 0.25;
@@ -101,16 +99,7 @@ impl TargetsStream {
 
     /// The first message, which must be a valid config. `Err` ends the stream.
     fn configure(&mut self, message: Message<StreamConfig>) -> Result<(), JobError> {
-        let c = match message {
-            Message::Config(c) => c?,
-            _ => {
-                return Err(JobError::field(
-                    STREAM_TITLE,
-                    "/config",
-                    "the first message must be a config",
-                ));
-            }
-        };
+        let c = message.first_config()?;
         let p = plan(
             &c.gradiometer,
             c.background,
@@ -135,11 +124,7 @@ impl TargetsStream {
         ctx: &JobContext,
     ) -> Result<Update, JobError> {
         let Some(plan) = self.plan.clone() else {
-            return Err(JobError::field(
-                STREAM_TITLE,
-                "/config",
-                "the first message must be a config",
-            ));
+            return Err(crate::jobs::survey::stream::config_first());
         };
         let first = self.index;
         let refused = |error| {
