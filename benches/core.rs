@@ -614,6 +614,9 @@ fn euler_noise(c: &mut Criterion) {
                 sigma_nt: 0.01,
                 sigma_common_nt: noise.map(|n| n.0),
                 attitude_sigma_deg: noise.map(|n| n.1),
+                position_sigma_m: None,
+                position_correlation_s: None,
+                heading_bias_sigma_deg: None,
             }),
             ..Terms::default()
         };

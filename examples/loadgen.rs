@@ -1104,9 +1104,9 @@ fn targets_survey(
         sample_columns: Some(cols),
         background: None,
         noise: Some(NoiseModelSpec {
-            sigma_nt: 0.05,
             sigma_common_nt: Some(0.1),
             attitude_sigma_deg: Some(0.005),
+            ..NoiseModelSpec::white(0.05)
         }),
         sigma_nt: None,
         detect_snr: None,

@@ -1,5 +1,7 @@
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use magtensor::cli::{CliJob, Failure};
 use magtensor::config::ServeConfig;
+use magtensor::wire::{FromProto, ToProto};
 use std::process::ExitCode;
 
 /// Cross-shaped magnetic tensor gradiometer: dipole localisation and sensor-position calibration.
@@ -14,16 +16,6 @@ struct Cli {
 enum Command {
     /// Serve REST (JSON and protobuf) and gRPC on one port.
     Serve(ServeConfig),
-    /// Simulate a survey: the REST request body in (--input), the REST answer out (--output).
-    Simulate(magtensor::cli::IoArgs),
-    /// Localise samples: a REST request body (JSON) or one sample a row (CSV) in, the answer
-    /// (JSON, or one estimate a row) out.
-    Localize(magtensor::cli::LocalizeArgs),
-    /// Calibrate the gradiometer: the REST request body in, the REST answer out.
-    Calibrate(magtensor::cli::IoArgs),
-    /// Make a target list of a survey: a REST request body (JSON) or one sample a row (CSV)
-    /// in, the target list (JSON, or one target a row) out.
-    Targets(magtensor::cli::TargetsArgs),
     /// Print the paper's Table 1 and Fig 4a/4b/6 summaries side by side with ours.
     Reproduce {
         /// Print the report as JSON instead of text.
@@ -54,14 +46,19 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().command {
+    // The jobs' subcommands come from the registry (`cli::CliJob`); the rest are the service's.
+    let matches = Cli::command().subcommands(subcommands()).get_matches();
+    if let Some((name, sub)) = matches.subcommand()
+        && let Some(ran) = run_subcommand(name, sub)
+    {
+        return batch(ran);
+    }
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
+    match cli.command {
         Command::Serve(config) => serve(config),
-        Command::Simulate(io) => batch(magtensor::cli::run_simulate(&io)),
-        Command::Localize(args) => batch(magtensor::cli::run_localize(&args)),
-        Command::Calibrate(io) => batch(magtensor::cli::run_json::<
-            magtensor::jobs::calibrate::Calibrate,
-        >(&io)),
-        Command::Targets(args) => batch(magtensor::cli::run_targets(&args)),
         Command::Reproduce { json, plots } => reproduce(json, plots.as_deref()),
         Command::Openapi => {
             println!("{}", magtensor::http::openapi_json());
@@ -233,4 +230,60 @@ fn reproduce(json: bool, plots: Option<&std::path::Path>) -> ExitCode {
         print!("{}", magtensor::reproduce::render_text(&report));
     }
     ExitCode::SUCCESS
+}
+
+/// Every job's subcommand, in the registry's order.
+fn subcommands() -> Vec<clap::Command> {
+    struct Commands(Vec<clap::Command>);
+    impl magtensor::registry::Visit for Commands {
+        fn job<J>(&mut self)
+        where
+            J: CliJob,
+            J::Request: FromProto,
+            J::Answer: ToProto,
+        {
+            // The flags' struct's own doc would be its about: the job's is set after them.
+            let c = <J::Args as clap::Args>::augment_args(clap::Command::new(J::NAME));
+            self.0.push(c.about(J::ABOUT));
+        }
+        fn stream<S>(&mut self) {}
+    }
+    let mut c = Commands(Vec::new());
+    magtensor::registry::visit(&mut c);
+    c.0
+}
+
+/// Run the job subcommand `name` with its `matches`; `None` when no job has that name.
+fn run_subcommand(name: &str, matches: &clap::ArgMatches) -> Option<Result<(), Failure>> {
+    struct Run<'a> {
+        name: &'a str,
+        matches: &'a clap::ArgMatches,
+        ran: Option<Result<(), Failure>>,
+    }
+    impl magtensor::registry::Visit for Run<'_> {
+        fn job<J>(&mut self)
+        where
+            J: CliJob,
+            J::Request: FromProto,
+            J::Answer: ToProto,
+        {
+            if self.ran.is_some() || J::NAME != self.name {
+                return;
+            }
+            // A flag clap cannot read is a usage error, printed and exited as clap does.
+            let args = match <J::Args as clap::FromArgMatches>::from_arg_matches(self.matches) {
+                Ok(args) => args,
+                Err(e) => e.exit(),
+            };
+            self.ran = Some(<J as CliJob>::run(&args));
+        }
+        fn stream<S>(&mut self) {}
+    }
+    let mut run = Run {
+        name,
+        matches,
+        ran: None,
+    };
+    magtensor::registry::visit(&mut run);
+    run.ran
 }

@@ -1,8 +1,9 @@
 //! The one list of the service's jobs. Every transport iterates over it — REST's routes and
-//! OpenAPI document, gRPC's methods and streams, the metrics' job labels — so that none of them
-//! names a job: a new job is a folder under `src/jobs`, its proto messages, its CLI subcommand
-//! and one line here (docs/DESIGN.md, "Adding a job").
+//! OpenAPI document, gRPC's methods and streams, the command line's job subcommands — so that
+//! none of them names a job: a new job is a folder under `src/jobs`, its proto messages, its CLI
+//! subcommand ([`CliJob`]) and one line here (docs/DESIGN.md, "Adding a job").
 
+use crate::cli::job::CliJob;
 use crate::jobs::calibrate::Calibrate;
 use crate::jobs::localize::Localize;
 use crate::jobs::localize::stream::Stream as LocalizeStream;
@@ -17,7 +18,7 @@ pub trait Visit {
     /// A job answered once per request.
     fn job<J>(&mut self)
     where
-        J: Job,
+        J: Job + CliJob,
         J::Request: FromProto,
         J::Answer: ToProto;
 

@@ -77,24 +77,26 @@ pub fn run_counted<J: Job, T>(
     Ok(out)
 }
 
-/// Record the size of a job that ran in `magtensor_job_samples{job}`; `job` is a name of the
-/// registry ([`crate::registry::names`]). The handles are registered once, after the recorder
-/// is installed, so that no request pays for the registry's lookup of its key.
+/// Record the size of a job that ran in `magtensor_job_samples{job}`, `job` its
+/// [`Job::NAME`]. Each job's handle is registered the first time it runs, after the recorder is
+/// installed, and kept, so that no later request pays for the recorder's lookup of its key.
 fn record_job_samples(job: &'static str, n: usize) {
-    static HANDLES: OnceLock<Vec<(&'static str, metrics::Histogram)>> = OnceLock::new();
+    static HANDLES: OnceLock<std::sync::Mutex<Vec<(&'static str, metrics::Histogram)>>> =
+        OnceLock::new();
     let handles = HANDLES.get_or_init(|| {
         metrics();
-        crate::registry::names()
-            .into_iter()
-            .map(|job| {
-                (
-                    job,
-                    metrics::histogram!("magtensor_job_samples", "job" => job),
-                )
-            })
-            .collect()
+        std::sync::Mutex::new(Vec::new())
     });
-    if let Some((_, h)) = handles.iter().find(|(j, _)| *j == job) {
-        h.record(n as f64);
-    }
+    let mut handles = handles.lock().unwrap_or_else(|e| e.into_inner());
+    let h = match handles.iter().position(|(j, _)| *j == job) {
+        Some(k) => &handles[k].1,
+        None => {
+            handles.push((
+                job,
+                metrics::histogram!("magtensor_job_samples", "job" => job),
+            ));
+            &handles[handles.len() - 1].1
+        }
+    };
+    h.record(n as f64);
 }

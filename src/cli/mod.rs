@@ -13,9 +13,11 @@
 //! the run has succeeded (`cli::output`).
 
 mod csv;
+pub mod job;
 mod output;
 mod targets;
 
+pub use job::CliJob;
 pub use targets::{TargetsArgs, run_targets};
 
 use std::fs::File;
@@ -187,6 +189,33 @@ impl Failure {
         let status = status_of(e.kind);
         let p = Problem::new(e, status);
         Self::refused(serde_json::to_string(&p).unwrap_or_else(|_| p.detail.clone()))
+    }
+}
+
+impl CliJob for crate::jobs::simulate::Simulate {
+    type Args = IoArgs;
+    const ABOUT: &'static str = "Simulate a survey: the REST request body in (--input), the \
+                                 REST answer out (--output)";
+    fn run(args: &IoArgs) -> Result<(), Failure> {
+        run_simulate(args)
+    }
+}
+
+impl CliJob for Localize {
+    type Args = LocalizeArgs;
+    const ABOUT: &'static str = "Localise samples: a REST request body (JSON) or one sample a \
+                                 row (CSV) in, the answer (JSON, or one estimate a row) out";
+    fn run(args: &LocalizeArgs) -> Result<(), Failure> {
+        run_localize(args)
+    }
+}
+
+impl CliJob for crate::jobs::calibrate::Calibrate {
+    type Args = IoArgs;
+    const ABOUT: &'static str = "Calibrate the gradiometer: the REST request body in, the \
+                                 REST answer out";
+    fn run(args: &IoArgs) -> Result<(), Failure> {
+        run_json::<Self>(args)
     }
 }
 

@@ -40,6 +40,16 @@ pub struct TargetsArgs {
     /// CSV: the noise model's attitude error σ_att, degrees per axis (with --sigma-nt).
     #[arg(long)]
     pub attitude_sigma_deg: Option<f64>,
+    /// CSV: the reported positions' error σ, m, as east,north,up (a GNSS's: 0.02,0.02,0.03):
+    /// marginalised in every fit.
+    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "E,N,U")]
+    pub position_sigma_m: Option<Vec<f64>>,
+    /// CSV: that error's correlation time, s (the CSV needs its time_s column).
+    #[arg(long)]
+    pub position_correlation_s: Option<f64>,
+    /// CSV: σ of a heading bias constant over the survey, degrees.
+    #[arg(long)]
+    pub heading_bias_sigma_deg: Option<f64>,
     /// CSV: the detection ratio, amplitude over noise floor (default 6).
     #[arg(long)]
     pub detect_snr: Option<f64>,
@@ -50,6 +60,16 @@ pub struct TargetsArgs {
     /// CSV: the most targets the list holds (default 1000).
     #[arg(long)]
     pub max_targets: Option<u32>,
+}
+
+impl super::CliJob for Targets {
+    type Args = TargetsArgs;
+    const ABOUT: &'static str = "Make a target list of a survey: a REST request body (JSON) or \
+                                 one sample a row (CSV) in, the target list (JSON, or one \
+                                 target a row) out";
+    fn run(args: &TargetsArgs) -> Result<(), Failure> {
+        run_targets(args)
+    }
 }
 
 /// `magtensor targets`: the list as JSON (the REST answer) or CSV (one target a row).
@@ -112,6 +132,45 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
     out.finish()
 }
 
+/// The navigation flags into the body's noise model (a `sigma_nt` shorthand made a model).
+fn navigation_flags(
+    body: &mut serde_json::Map<String, serde_json::Value>,
+    args: &TargetsArgs,
+) -> Result<(), Failure> {
+    let flags = [
+        (
+            "position_sigma_m",
+            args.position_sigma_m.as_ref().map(|v| serde_json::json!(v)),
+        ),
+        (
+            "position_correlation_s",
+            args.position_correlation_s.map(|v| serde_json::json!(v)),
+        ),
+        (
+            "heading_bias_sigma_deg",
+            args.heading_bias_sigma_deg.map(|v| serde_json::json!(v)),
+        ),
+    ];
+    if flags.iter().all(|(_, v)| v.is_none()) {
+        return Ok(());
+    }
+    if let Some(s) = body.remove("sigma_nt") {
+        body.insert("noise".into(), serde_json::json!({ "sigma_nt": s }));
+    }
+    let Some(serde_json::Value::Object(noise)) = body.get_mut("noise") else {
+        return Err(Failure::refused(
+            "--position-sigma-m, --position-correlation-s and --heading-bias-sigma-deg are terms \
+             of a noise model: give --sigma-nt too (or a noise model in --request)",
+        ));
+    };
+    for (name, value) in flags {
+        if let Some(v) = value {
+            noise.insert(name.into(), v);
+        }
+    }
+    Ok(())
+}
+
 /// The CSV form's request: `--request`'s body and the flags.
 fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
     let mut body = request_body(&args.request)?;
@@ -126,6 +185,7 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
         args.sigma_common_nt,
         args.attitude_sigma_deg,
     )?;
+    navigation_flags(&mut body, args)?;
     if let Some(s) = args.detect_snr {
         body.insert("detect_snr".into(), serde_json::json!(s));
     }

@@ -501,6 +501,9 @@ pub mod request {
             sigma_nt: n.sigma_nt,
             sigma_common_nt: n.sigma_common_nt,
             attitude_sigma_deg: n.attitude_sigma_deg,
+            position_sigma_m: pvo(&n.position_sigma_m),
+            position_correlation_s: n.position_correlation_s,
+            heading_bias_sigma_deg: n.heading_bias_sigma_deg,
         }
     }
 

@@ -491,6 +491,9 @@ fn noise_model(n: &pb::NoiseModel) -> NoiseModelSpec {
         sigma_nt: n.sigma_nt,
         sigma_common_nt: n.sigma_common_nt,
         attitude_sigma_deg: n.attitude_sigma_deg,
+        position_sigma_m: n.position_sigma_m.as_ref().map(|v| [v.x, v.y, v.z]),
+        position_correlation_s: n.position_correlation_s,
+        heading_bias_sigma_deg: n.heading_bias_sigma_deg,
     }
 }
 

@@ -127,6 +127,9 @@ async fn shorthands_that_contradict_the_background_are_refused_naming_the_field(
                     sigma_nt: 0.01,
                     sigma_common_nt: None,
                     attitude_sigma_deg: None,
+                    position_sigma_m: None,
+                    position_correlation_s: None,
+                    heading_bias_sigma_deg: None,
                 }),
                 sigma_nt: Some(0.01),
                 ..request(samples.clone(), Method::Euler)
@@ -167,6 +170,9 @@ async fn shorthands_that_contradict_the_background_are_refused_naming_the_field(
                     sigma_nt: 0.01,
                     sigma_common_nt: Some(-1.0),
                     attitude_sigma_deg: Some(0.01),
+                    position_sigma_m: None,
+                    position_correlation_s: None,
+                    heading_bias_sigma_deg: None,
                 }),
                 ..request(samples.clone(), Method::Euler)
             },
@@ -179,6 +185,9 @@ async fn shorthands_that_contradict_the_background_are_refused_naming_the_field(
                     sigma_nt: 0.0,
                     sigma_common_nt: None,
                     attitude_sigma_deg: Some(-0.01),
+                    position_sigma_m: None,
+                    position_correlation_s: None,
+                    heading_bias_sigma_deg: None,
                 }),
                 ..request(samples.clone(), Method::Euler)
             },
@@ -191,6 +200,9 @@ async fn shorthands_that_contradict_the_background_are_refused_naming_the_field(
                     sigma_nt: 0.0,
                     sigma_common_nt: None,
                     attitude_sigma_deg: None,
+                    position_sigma_m: None,
+                    position_correlation_s: None,
+                    heading_bias_sigma_deg: None,
                 }),
                 ..request(samples.clone(), Method::Euler)
             },
@@ -360,6 +372,9 @@ async fn the_attitude_term_makes_the_uncertainty_honest_where_white_noise_alone_
                 sigma_nt: sigma,
                 sigma_common_nt: None,
                 attitude_sigma_deg: Some(att),
+                position_sigma_m: None,
+                position_correlation_s: None,
+                heading_bias_sigma_deg: None,
             }),
             ..request(samples.clone(), method)
         };

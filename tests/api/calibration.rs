@@ -161,6 +161,9 @@ async fn array_calibration_with_the_field_known_recovers_every_gain_and_bias() {
             sigma_nt: 0.1,
             sigma_common_nt: None,
             attitude_sigma_deg: None,
+            position_sigma_m: None,
+            position_correlation_s: None,
+            heading_bias_sigma_deg: None,
         }),
         ..req
     };
@@ -523,6 +526,9 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
             sigma_nt: 0.1,
             sigma_common_nt: None,
             attitude_sigma_deg: None,
+            position_sigma_m: None,
+            position_correlation_s: None,
+            heading_bias_sigma_deg: None,
         }),
         ..array_request(uniform_rotations(&tilted_attitudes(20, 8), 0.1, 9))
     };

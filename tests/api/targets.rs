@@ -21,6 +21,9 @@ fn noise() -> NoiseModelSpec {
         sigma_nt: 0.05,
         sigma_common_nt: Some(0.1),
         attitude_sigma_deg: Some(0.005),
+        position_sigma_m: None,
+        position_correlation_s: None,
+        heading_bias_sigma_deg: None,
     }
 }
 
@@ -141,6 +144,58 @@ async fn every_wire_and_form_answers_the_same_list() {
         .post_protobuf("/v1/targets", &request::targets(&columns))
         .await;
     assert_eq!(TargetsResponse::from(pb_columns), json);
+}
+
+/// A noise model with the navigation's errors: JSON, protobuf and gRPC give the same list, its
+/// position standard errors at least the navigation's own (σ² ≥ σ_fit² + σ_e² for an error
+/// correlated longer than a window); localize, which does not model them, refuses them naming
+/// the field.
+#[tokio::test]
+async fn the_navigation_errors_reach_every_wire_and_widen_the_errors() {
+    let app = spawn_app().await;
+    let (req, _) = targets_request(&app).await;
+    let nav = TargetsRequest {
+        noise: Some(NoiseModelSpec {
+            position_sigma_m: Some([0.02, 0.02, 0.03]),
+            position_correlation_s: Some(200.0),
+            heading_bias_sigma_deg: Some(0.05),
+            ..noise()
+        }),
+        ..req.clone()
+    };
+    let plain = targets_json(&app, &req).await;
+    let json = targets_json(&app, &nav).await;
+    assert_eq!(json.targets.len(), plain.targets.len());
+    for t in &json.targets {
+        let std = t.source.position_std_m.expect("standard errors");
+        // With τ ten times a line's pass, most of the error is one shift of the window.
+        assert!(std[0] > 0.015 && std[1] > 0.015 && std[2] > 0.02, "{std:?}");
+        assert!(std.iter().all(|s| *s < 0.05), "{std:?}");
+    }
+    let pb: pb::TargetsResponse = app
+        .post_protobuf("/v1/targets", &request::targets(&nav))
+        .await;
+    assert_eq!(TargetsResponse::from(pb), json);
+    let mut client = app.grpc().await;
+    let grpc = client
+        .targets(request::targets(&nav))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(TargetsResponse::from(grpc), json);
+    let mut localize: serde_json::Value =
+        serde_json::from_str(include_str!("../../examples/localize.json")).unwrap();
+    localize["noise"] =
+        serde_json::json!({"sigma_nt": 0.05, "position_sigma_m": [0.02, 0.02, 0.03]});
+    localize.as_object_mut().unwrap().remove("sigma_nt");
+    let resp = app.post_json("/v1/localize", &localize).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(
+        problem_pointers(&body),
+        ["/noise/position_sigma_m"],
+        "{body}"
+    );
 }
 
 /// The stream, fed a line a batch: targets go out as the instrument passes them, ids kept;
@@ -286,6 +341,42 @@ async fn a_survey_without_what_detection_needs_is_refused_naming_the_field() {
                 ..req.clone()
             },
             "/background/drift",
+        ),
+        (
+            TargetsRequest {
+                noise: Some(NoiseModelSpec {
+                    position_sigma_m: Some([0.02, -0.01, 0.03]),
+                    ..noise()
+                }),
+                ..req.clone()
+            },
+            "/noise/position_sigma_m",
+        ),
+        (
+            TargetsRequest {
+                noise: Some(NoiseModelSpec {
+                    position_correlation_s: Some(20.0),
+                    ..noise()
+                }),
+                ..req.clone()
+            },
+            "/noise/position_correlation_s",
+        ),
+        (
+            TargetsRequest {
+                noise: Some(NoiseModelSpec {
+                    position_sigma_m: Some([0.02, 0.02, 0.03]),
+                    position_correlation_s: Some(20.0),
+                    ..noise()
+                }),
+                samples: req
+                    .samples
+                    .iter()
+                    .map(|s| magtensor::jobs::SampleSpec { time_s: None, ..*s })
+                    .collect(),
+                ..req.clone()
+            },
+            "/noise/position_correlation_s",
         ),
     ];
     for (bad, pointer) in cases {

@@ -307,6 +307,9 @@ async fn euler_window_uncertainties_are_honest_under_the_full_noise_model() {
             sigma_nt: sigma,
             sigma_common_nt: None,
             attitude_sigma_deg: Some(att),
+            position_sigma_m: None,
+            position_correlation_s: None,
+            heading_bias_sigma_deg: None,
         }),
         ..window_request(samples)
     };
@@ -518,6 +521,9 @@ async fn window_uncertainties_are_honest_and_its_chi2_uniform_in_p() {
             sigma_nt: sigma,
             sigma_common_nt: None,
             attitude_sigma_deg: Some(att),
+            position_sigma_m: None,
+            position_correlation_s: None,
+            heading_bias_sigma_deg: None,
         }),
         ..window_request(samples)
     };

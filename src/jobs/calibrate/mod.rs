@@ -358,6 +358,7 @@ fn no_uniform_field(req: &CalibrateRequest, c: &mut Check) {
 
 /// The request's noise model, SI.
 fn noise_of(req: &CalibrateRequest, c: &mut Check) -> Option<NoiseModel> {
+    crate::jobs::survey::setup::refuse_navigation(c, req.noise.as_ref(), "", "calibrations");
     merged_noise(c, req.noise, None, "")
 }
 

@@ -161,6 +161,7 @@ impl LocalizeRequest {
             max_relative_error: self.max_relative_error,
             min_p_value: self.min_p_value,
             joint: self.joint,
+            navigation: false,
         }
     }
 }

@@ -538,9 +538,9 @@ fn estimate_setup(req: &SimulateRequest) -> Result<Setup, JobError> {
         .noise
         .filter(|n| n.sigma_nt >= MIN_SIGMA_NT)
         .map(|n| NoiseModelSpec {
-            sigma_nt: n.sigma_nt,
             sigma_common_nt: n.sigma_common_nt,
             attitude_sigma_deg: n.attitude_sigma_deg,
+            ..NoiseModelSpec::white(n.sigma_nt)
         });
     let background = req.background.or_else(|| {
         (!req.method.is_window()).then(|| BackgroundSpec::Known {

@@ -15,7 +15,7 @@ use crate::jobs::{
 use crate::physics::euler::{
     EulerError, FirstOrderCorrection, OffsetHandling, SourceEstimate, euler_at,
 };
-use crate::physics::inversion::{Weights, fit_sample};
+use crate::physics::inversion::{Navigation, Weights, fit_sample};
 use crate::physics::lanes::{
     EulerLanes, EulerOut, Frame, Level, StationLanes, Tilted, WIDTH, run_wide, run_wide_tilted,
 };
@@ -47,6 +47,9 @@ pub struct Terms {
     pub max_relative_error: Option<f64>,
     pub min_p_value: Option<f64>,
     pub joint: bool,
+    /// The job marginalises the navigation errors of `noise` (targets); otherwise they are
+    /// refused.
+    pub navigation: bool,
 }
 
 /// The background a set-up works with.
@@ -133,6 +136,81 @@ fn merged_background(c: &mut Check, t: &Terms, base: &str) -> Option<(Background
 
 /// A request's noise model, its shorthand `sigma_nt` merged, in SI (T, rad), without a
 /// background's σ; pointers under `base`.
+/// A noise model's navigation errors refused by a job (`who`) that does not model them, at
+/// each field given.
+pub(crate) fn refuse_navigation(
+    c: &mut Check,
+    noise: Option<&NoiseModelSpec>,
+    base: &str,
+    who: &str,
+) {
+    let Some(n) = noise else { return };
+    for (name, given) in [
+        ("position_sigma_m", n.position_sigma_m.is_some()),
+        ("position_correlation_s", n.position_correlation_s.is_some()),
+        ("heading_bias_sigma_deg", n.heading_bias_sigma_deg.is_some()),
+    ] {
+        if given {
+            c.fail(
+                format!("{base}/noise/{name}"),
+                format!(
+                    "{who} do not model the navigation's errors: only targets marginalises them \
+                     (leave it out here)"
+                ),
+            );
+        }
+    }
+}
+
+/// The navigation errors of a noise model (`noise`, under `base`), validated: each σ finite
+/// and ≥ 0, the correlation time finite and > 0 and only with `position_sigma_m`; `None`
+/// when it names none (or all zero).
+pub(crate) fn navigation_of(
+    c: &mut Check,
+    noise: Option<&NoiseModelSpec>,
+    base: &str,
+) -> Option<Navigation> {
+    let n = noise?;
+    let mut ok = true;
+    let position = n.position_sigma_m.unwrap_or([0.0; 3]);
+    if !position.iter().all(|s| s.is_finite() && *s >= 0.0) {
+        c.fail(
+            format!("{base}/noise/position_sigma_m"),
+            "must be three finite numbers >= 0 (m: east, north, up)",
+        );
+        ok = false;
+    }
+    if let Some(tau) = n.position_correlation_s {
+        if !(tau.is_finite() && tau > 0.0) {
+            c.fail(
+                format!("{base}/noise/position_correlation_s"),
+                "must be a finite number > 0 (s)",
+            );
+            ok = false;
+        } else if n.position_sigma_m.is_none() {
+            c.fail(
+                format!("{base}/noise/position_correlation_s"),
+                "is the correlation of position_sigma_m's error: give position_sigma_m too",
+            );
+            ok = false;
+        }
+    }
+    let heading = n.heading_bias_sigma_deg.unwrap_or(0.0);
+    if !(heading.is_finite() && heading >= 0.0) {
+        c.fail(
+            format!("{base}/noise/heading_bias_sigma_deg"),
+            "must be a finite number >= 0 (degrees)",
+        );
+        ok = false;
+    }
+    let nav = Navigation {
+        position_sigma: Vec3::from(position),
+        correlation: n.position_correlation_s,
+        heading_sigma: heading.to_radians(),
+    };
+    (ok && nav.is_some()).then_some(nav)
+}
+
 pub(crate) fn merged_noise(
     c: &mut Check,
     noise: Option<NoiseModelSpec>,
@@ -149,14 +227,7 @@ pub(crate) fn merged_noise(
             }
             (n, format!("{base}/noise/sigma_nt"))
         }
-        (None, Some(s)) => (
-            NoiseModelSpec {
-                sigma_nt: s,
-                sigma_common_nt: None,
-                attitude_sigma_deg: None,
-            },
-            format!("{base}/sigma_nt"),
-        ),
+        (None, Some(s)) => (NoiseModelSpec::white(s), format!("{base}/sigma_nt")),
         (None, None) => return None,
     };
     let mut ok = true;
@@ -200,6 +271,9 @@ impl Setup {
         let mut c = Check::default();
         let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
         let mut noise = merged_noise(&mut c, terms.noise, terms.sigma_nt, base);
+        if !terms.navigation {
+            refuse_navigation(&mut c, terms.noise.as_ref(), base, "the localize methods");
+        }
         let merged = merged_background(&mut c, terms, base);
         let mut drift = Drift::Constant;
         if method.is_window() {
@@ -728,9 +802,8 @@ mod tests {
             let terms = Terms {
                 background: Some(BackgroundSpec::None),
                 noise: Some(NoiseModelSpec {
-                    sigma_nt: 7e149,
-                    sigma_common_nt: None,
                     attitude_sigma_deg: full.then_some(0.01),
+                    ..NoiseModelSpec::white(7e149)
                 }),
                 ..Terms::default()
             };

@@ -182,6 +182,42 @@ pub struct NoiseModelSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 0.0)]
     pub attitude_sigma_deg: Option<f64>,
+    /// σ of the reported positions' error, m, world [east, north, up] (a GNSS's: 0.01–0.03):
+    /// each ≥ 0. `targets` marginalises it in every fit (docs/PHYSICS.md, "Navigation");
+    /// the localize methods refuse it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<super::super::schema::Vec3>)]
+    pub position_sigma_m: Option<[f64; 3]>,
+    /// The position error's correlation time, s (a first-order Gauss–Markov process); > 0,
+    /// needs every sample's `time_s`. Absent: one offset for the whole survey.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub position_correlation_s: Option<f64>,
+    /// σ of a heading bias constant over the survey, degrees (an INS's): ≥ 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0)]
+    pub heading_bias_sigma_deg: Option<f64>,
+}
+
+impl NoiseModelSpec {
+    /// A noise model of white σ (nT) alone.
+    pub fn white(sigma_nt: f64) -> Self {
+        NoiseModelSpec {
+            sigma_nt,
+            sigma_common_nt: None,
+            attitude_sigma_deg: None,
+            position_sigma_m: None,
+            position_correlation_s: None,
+            heading_bias_sigma_deg: None,
+        }
+    }
+
+    /// Whether it names a navigation error (position, its correlation, heading bias).
+    pub fn has_navigation(&self) -> bool {
+        self.position_sigma_m.is_some()
+            || self.position_correlation_s.is_some()
+            || self.heading_bias_sigma_deg.is_some()
+    }
 }
 
 /// The default of `max_relative_error`.

@@ -23,8 +23,10 @@ use super::survey::{
     sample_count,
 };
 use crate::jobs::spec::LineId;
+use crate::jobs::survey::setup::navigation_of;
 use crate::jobs::{Check, FitQuality, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
+use crate::physics::inversion::Navigation;
 use crate::physics::noise::NoiseModel;
 use crate::physics::targets::alarms::AmplitudeNoise;
 use crate::physics::targets::{self as detection, Detect, Survey};
@@ -98,6 +100,8 @@ pub struct TargetsPlan {
     /// The false candidates a survey may have: when given, the threshold is the one noise
     /// alone passes this many times over the survey's samples, not `detect.snr`.
     pub false_alarms: Option<f64>,
+    /// The platform's navigation errors every fit marginalises.
+    pub navigation: Option<Navigation>,
 }
 
 /// The request's terms (everything but the samples) validated, under `base` (`""` for a
@@ -165,11 +169,13 @@ pub fn plan(
              {\"sigma_nt\": s} at least (the fluxgates' noise, nT)",
         );
     }
+    let navigation = navigation_of(&mut c, noise.as_ref(), base);
     let terms = Terms {
         background: Some(BackgroundSpec::Estimate { drift: None }),
         noise,
         sigma_nt,
         min_p_value,
+        navigation: true,
         ..Terms::default()
     };
     let setup = Setup::new(gradiometer, Method::Window, &terms, base, TITLE);
@@ -188,6 +194,7 @@ pub fn plan(
         },
         drift,
         false_alarms,
+        navigation,
     })
 }
 
@@ -290,11 +297,20 @@ pub fn detect(
         Some(false) => None,
         _ => samples.times.as_deref(),
     };
+    if plan.navigation.is_some_and(|n| n.correlation.is_some()) && samples.times.is_none() {
+        return Err(JobError::field(
+            TITLE,
+            format!("{base}/noise/position_correlation_s"),
+            "a correlation in time needs every sample's time_s",
+        ));
+    }
     let survey = Survey {
         poses: &samples.poses,
         readings: &samples.readings,
         lines: &samples.lines,
         times,
+        navigation: plan.navigation,
+        clock: samples.times.as_deref(),
     };
     // The amplitude's noise alone: the threshold false_alarms asks for, and the false
     // candidates to expect at the threshold used.

@@ -290,6 +290,38 @@ pub fn fit_sources<'w>(
     drift: Option<Vec3>,
     weights: impl Into<Weights<'w>>,
 ) -> Result<(NonlinearFit, Vec<SourceFit>), PhysicsError> {
+    fit_sources_navigated(
+        gradiometer,
+        poses,
+        readings,
+        times,
+        starts,
+        background,
+        drift,
+        weights,
+        None,
+    )
+    .map(|(fit, sources, _)| (fit, sources))
+}
+
+/// [`fit_sources`] with the platform's navigation errors `nav` marginalised
+/// ([`Navigation`]; its process on the survey's clock `nav.1`, s, one time a sample, needed
+/// with a correlation time): the sources, background and drift moved by the augmented
+/// problem's step, their standard errors and χ² from it; with each sample's share of χ² (its
+/// whitened residuals' square and the prior's term shared evenly). Without `nav` (or one with
+/// no error) it is [`fit_sources`], and no shares.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_sources_navigated<'w>(
+    gradiometer: &CrossGradiometer,
+    poses: &[Pose],
+    readings: &[Readings],
+    times: &[f64],
+    starts: &[Dipole],
+    background: Vec3,
+    drift: Option<Vec3>,
+    weights: impl Into<Weights<'w>>,
+    nav: Option<(&Navigation, Option<&[f64]>)>,
+) -> Result<(NonlinearFit, Vec<SourceFit>, Option<Vec<f64>>), PhysicsError> {
     let weights = weights.into();
     check_inputs(poses, readings, &background)?;
     if starts.is_empty() || times.len() != poses.len() || !times.iter().all(|t| t.is_finite()) {
@@ -312,7 +344,35 @@ pub fn fit_sources<'w>(
         problem = problem.with_drift(times, rate);
     }
     let x0 = problem.start_vector_of(starts, 0.0);
-    let (fit, out) = solve_weighted_outcome(problem, x0, weights)?;
+    let scale = match weights {
+        Weights::Sigma(Some(s)) => 1.0 / (s * NT_PER_T),
+        _ => 1.0,
+    };
+    let (mut fit, mut out, problem) = solve_weighted_problem(problem, x0, weights)?;
+    let mut squares = None;
+    if let Some((nav, clock)) = nav.filter(|(n, _)| n.is_some())
+        && fit.converged
+        && let Some(m) = navigation::marginalize(&problem, &out.x, poses, clock, nav, scale)
+    {
+        out.x += &m.dx;
+        out.std = m
+            .covariance
+            .diagonal()
+            .iter()
+            .map(|v| (v.is_finite() && *v >= 0.0).then(|| v.sqrt()))
+            .collect();
+        out.covariance = Some(m.covariance);
+        let (d, _, bg) = problem.unpack(&out.x);
+        let (chi2, dof, iterations) = (Some(m.chi2), fit.dof, fit.iterations);
+        let (sigma, residual_rms) = (fit.sigma, fit.residual_rms);
+        fit = to_fit(&problem, &out, d, bg);
+        fit.chi2 = chi2;
+        fit.dof = dof;
+        fit.iterations = iterations;
+        fit.sigma = sigma;
+        fit.residual_rms = residual_rms;
+        squares = Some(m.squares);
+    }
     let sources = (0..starts.len())
         .map(|s| {
             let i = 6 * s;
@@ -327,5 +387,5 @@ pub fn fit_sources<'w>(
             }
         })
         .collect();
-    Ok((fit, sources))
+    Ok((fit, sources, squares))
 }

@@ -12,6 +12,7 @@
 //! - `model`: the residual model and its normal equations.
 //! - `solve`: the solvers, into a [`NonlinearFit`].
 //! - `fits`: the entry points with their starting guesses.
+//! - `navigation`: the platform's position and heading errors, marginalised.
 
 use nalgebra::DMatrix;
 
@@ -21,12 +22,14 @@ use super::{Mat3, NT_PER_T, Vec3};
 
 mod fits;
 mod model;
+mod navigation;
 mod solve;
 #[cfg(test)]
 mod tests;
 
 pub use fits::*;
 pub(crate) use model::*;
+pub use navigation::{MAX_KNOTS, Navigation};
 use solve::*;
 
 /// How the joint fit treats the uniform background field (T, world).

@@ -20,13 +20,22 @@ pub(super) fn solve_weighted(
     solve_weighted_outcome(problem, x0, weights).map(|(fit, _)| fit)
 }
 
-/// [`solve_weighted`], with the minimiser's outcome (every parameter, its standard error and
-/// the covariance).
+/// [`solve_weighted_problem`] without the problem.
 pub(super) fn solve_weighted_outcome(
     problem: SourceProblem<'_>,
     x0: DVector<f64>,
     weights: Weights<'_>,
 ) -> Result<(NonlinearFit, FitOutcome), PhysicsError> {
+    solve_weighted_problem(problem, x0, weights).map(|(fit, out, _)| (fit, out))
+}
+
+/// [`solve_weighted`], with the minimiser's outcome (every parameter, its standard error and
+/// the covariance) and the problem as it was solved (whitened, when it was).
+pub(super) fn solve_weighted_problem<'a>(
+    problem: SourceProblem<'a>,
+    x0: DVector<f64>,
+    weights: Weights<'a>,
+) -> Result<(NonlinearFit, FitOutcome, SourceProblem<'a>), PhysicsError> {
     let m = problem.n_residuals();
     let dof = m.saturating_sub(problem.n_params());
     match weights {
@@ -40,7 +49,7 @@ pub(super) fn solve_weighted_outcome(
                 z * z * m as f64
             });
             fit.dof = dof;
-            Ok((fit, out))
+            Ok((fit, out, problem))
         }
         Weights::Noise(noise) => {
             if noise.is_empty() || (noise.len() != 1 && noise.len() != problem.stations.len()) {
@@ -71,7 +80,7 @@ pub(super) fn solve_whitened<'a>(
     x0: DVector<f64>,
     factors: std::borrow::Cow<'a, [Mat12]>,
     sigma: f64,
-) -> Result<(NonlinearFit, FitOutcome), PhysicsError> {
+) -> Result<(NonlinearFit, FitOutcome, SourceProblem<'a>), PhysicsError> {
     let m = problem.n_residuals();
     let dof = m.saturating_sub(problem.n_params());
     problem.whitened_by(factors);
@@ -90,7 +99,7 @@ pub(super) fn solve_whitened<'a>(
     fit.sigma = Some(sigma);
     fit.chi2 = Some(out.residual_rms * out.residual_rms * m as f64);
     fit.dof = dof;
-    Ok((fit, out))
+    Ok((fit, out, problem))
 }
 
 pub(super) fn to_fit(

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use crate::physics::NT_PER_T;
 use crate::physics::dipole::Dipole;
 use crate::physics::inversion::SourceFit;
-use crate::physics::inversion::{Weights, fit_sources};
+use crate::physics::inversion::{Weights, fit_sources_navigated};
 use crate::physics::noise::{Chi2, Mat12, NoiseModel, Vec12};
 use crate::physics::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
 
@@ -260,7 +260,9 @@ pub(super) fn fit_group(
         },
         None => Weights::Sigma(Some(noise.sigma)),
     };
-    let Ok((shared, sources)) = fit_sources(
+    let clock: Option<Vec<f64>> = survey.clock.map(|c| idx.iter().map(|&i| c[i]).collect());
+    let nav = survey.navigation.as_ref().map(|n| (n, clock.as_deref()));
+    let Ok((shared, sources, squares)) = fit_sources_navigated(
         gradiometer,
         &poses,
         &readings,
@@ -269,6 +271,7 @@ pub(super) fn fit_group(
         background,
         drift,
         w,
+        nav,
     ) else {
         return Ok((Vec::new(), None));
     };
@@ -298,6 +301,7 @@ pub(super) fn fit_group(
         white.as_deref(),
         noise.sigma,
         shared.dof,
+        squares.as_deref(),
     );
     let height = poses.iter().map(|p| p.centre.z).sum::<f64>() / poses.len() as f64;
     let mut out = Vec::with_capacity(members.len());
@@ -357,7 +361,9 @@ pub(super) fn fit_group(
 /// largest gradient ‖G‖_F at its centre; its weighted residual square is
 /// ‖L⁻¹ (reading − model)‖² (`white[k]` = L⁻¹ of its Σ, 1/nT) or ‖reading − model‖²/σ² (σ in
 /// T) without a whitening, the model being the group's fitted sources and background
-/// (B0 + Ḃ0 (t − t_ref)). A member's χ² is the sum over its samples; its degrees of freedom
+/// (B0 + Ḃ0 (t − t_ref)) — or, when the fit marginalised the navigation, its own shares
+/// `squares` (the augmented problem's residuals with the prior's term). A member's χ² is the
+/// sum over its samples; its degrees of freedom
 /// are its readings less its own six parameters less the shared ones (background, drift: the
 /// group's parameters beyond six a member) in proportion to its samples,
 ///   ν_m = 12 n_m − 6 − round(p_shared · n_m / n),  p_shared = 12 n − ν − 6 M,
@@ -374,6 +380,7 @@ fn own_quality(
     white: Option<&[Mat12]>,
     sigma: f64,
     group_dof: usize,
+    squares: Option<&[f64]>,
 ) -> Vec<(Option<Chi2>, usize)> {
     let members = sources.len();
     let mut sums = vec![(0.0f64, 0usize); members];
@@ -387,15 +394,16 @@ fn own_quality(
             .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
             .0;
         model.background = level.b0 + level.drift * times[k];
-        let square = match gradiometer.readings(&model, pose) {
-            Ok(fitted) => {
-                let r = Vec12::from_fn(|i, _| readings[k][i / 3][i % 3] - fitted[i / 3][i % 3]);
-                match white {
-                    Some(w) => (w[k] * (r * NT_PER_T)).norm_squared(),
-                    None => r.norm_squared() / (sigma * sigma),
-                }
-            }
-            Err(_) => f64::NAN,
+        let square = match squares {
+            Some(s) => s[k],
+            None => sample_square(
+                gradiometer,
+                &model,
+                pose,
+                &readings[k],
+                white.map(|w| &w[k]),
+                sigma,
+            ),
         };
         sums[owner].0 += square;
         sums[owner].1 += 1;
@@ -410,6 +418,27 @@ fn own_quality(
             (own, count)
         })
         .collect()
+}
+
+/// One sample's weighted residual square under `model`: ‖L⁻¹ (reading − model)‖² with `white`
+/// = L⁻¹ of its Σ (1/nT), or ‖reading − model‖²/σ² (σ in T) without; NaN when the model
+/// cannot be evaluated there (a sensor on a source).
+fn sample_square(
+    gradiometer: &CrossGradiometer,
+    model: &FieldModel,
+    pose: &Pose,
+    reading: &Readings,
+    white: Option<&Mat12>,
+    sigma: f64,
+) -> f64 {
+    let Ok(fitted) = gradiometer.readings(model, pose) else {
+        return f64::NAN;
+    };
+    let r = Vec12::from_fn(|i, _| reading[i / 3][i % 3] - fitted[i / 3][i % 3]);
+    match white {
+        Some(w) => (w * (r * NT_PER_T)).norm_squared(),
+        None => r.norm_squared() / (sigma * sigma),
+    }
 }
 
 /// The whitening of window samples `idx` (sorted): each sample's from `before` (a window,

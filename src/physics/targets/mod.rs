@@ -29,7 +29,7 @@
 //! - `grid`: the samples near a point.
 //! - `group`: the fits of candidates whose windows overlap.
 
-use super::inversion::SourceFit;
+use super::inversion::{Navigation, SourceFit};
 use super::noise::Chi2;
 use super::{Pose, Readings};
 
@@ -66,13 +66,17 @@ pub use search::*;
 /// A survey as detection takes it: each sample's pose and raw readings (T, sensor frame), its
 /// line (a number 0..L, L the count of lines: the caller numbers its line ids densely; the
 /// samples of one line in the order they were recorded) and time (s; `None`: no drift is
-/// fitted).
+/// fitted). `navigation` is the platform's position and heading error, marginalised by every
+/// group's fit (its process on `clock`, s, each sample's time: needed with a correlation
+/// time).
 #[derive(Debug, Clone, Copy)]
 pub struct Survey<'a> {
     pub poses: &'a [Pose],
     pub readings: &'a [Readings],
     pub lines: &'a [usize],
     pub times: Option<&'a [f64]>,
+    pub navigation: Option<Navigation>,
+    pub clock: Option<&'a [f64]>,
 }
 
 /// What detection is asked for.

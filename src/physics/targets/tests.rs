@@ -236,6 +236,8 @@ fn detect(g: &CrossGradiometer, d: &Drawn) -> Detection {
         readings: &d.readings,
         lines: &d.lines,
         times: Some(&d.times),
+        navigation: None,
+        clock: None,
     };
     let ask = Detect {
         snr: 6.0,
@@ -441,5 +443,127 @@ fn each_target_of_a_group_has_its_own_honest_fit_quality() {
     assert!(
         d_group < 1.63 / 30f64.sqrt(),
         "group: D {d_group} of {group:?}"
+    );
+}
+
+/// A survey of [`draw_survey`]'s lines whose reported positions carry a navigation error drawn
+/// here as a first-order Gauss–Markov process (e_{k+1} = ρ e_k + √(1 − ρ²) σ ξ, ρ = e^(−Δt/τ),
+/// Δt = 1 s a sample, the survey's clock running on across lines) and whose reported headings
+/// are off by one bias `heading_deg` for the whole survey.
+fn draw_navigated(
+    g: &CrossGradiometer,
+    targets: &[Dipole],
+    sigma: Vec3,
+    tau: f64,
+    heading_deg: f64,
+    rng: &mut ChaCha8Rng,
+) -> Drawn {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut d = draw_survey(g, targets, rng);
+    let rho = (-1.0 / tau).exp();
+    let mut gauss = || -> f64 { StandardNormal.sample(&mut *rng) };
+    let mut e = Vec3::from_fn(|a, _| sigma[a] * gauss());
+    for pose in &mut d.poses {
+        let [roll, pitch, heading] = pose.attitude_deg();
+        *pose = Pose::with_attitude(pose.centre + e, [roll, pitch, heading + heading_deg]);
+        let step = Vec3::from_fn(|a, _| sigma[a] * gauss());
+        e = e * rho + step * (1.0 - rho * rho).sqrt();
+    }
+    d
+}
+
+/// [`detect`] with the navigation's errors marginalised.
+fn detect_navigated(g: &CrossGradiometer, d: &Drawn, nav: Option<Navigation>) -> Detection {
+    let correction = FirstOrderCorrection::new(g).unwrap();
+    let survey = Survey {
+        poses: &d.poses,
+        readings: &d.readings,
+        lines: &d.lines,
+        times: Some(&d.times),
+        navigation: nav,
+        clock: Some(&d.times),
+    };
+    let ask = Detect {
+        snr: 6.0,
+        max_targets: 1000,
+        min_p_value: 1e-3,
+    };
+    find_targets(g, &correction, &survey, &survey_noise(), &ask, &|| true).unwrap()
+}
+
+/// GNSS-like position errors (2, 2, 3 cm, τ = 20 s) and a heading bias (σ 0.05°), drawn by the
+/// test: with the navigation marginalised, the position errors over the standard errors have an
+/// RMS within 0.8–1.25 on every axis over 300 targets (100 draws of three) and at most 10 % of
+/// them are `inconsistent`; without it (the same draws' first 20), the RMS is past 2 on the
+/// horizontal axes — the errors are centimetres and the σ millimetres.
+#[test]
+fn navigation_errors_marginalised_leave_honest_positions() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-30.0, -5.0, -5.0), Vec3::new(30.0, -20.0, -40.0)),
+        Dipole::new(Vec3::new(0.0, 7.0, -8.0), Vec3::new(-20.0, 20.0, 30.0)),
+        Dipole::new(Vec3::new(35.0, 0.0, -6.0), Vec3::new(0.0, 40.0, -20.0)),
+    ];
+    let sigma = Vec3::new(0.02, 0.02, 0.03);
+    let (tau, heading_sigma) = (20.0, 0.05f64);
+    let nav = Navigation {
+        position_sigma: sigma,
+        correlation: Some(tau),
+        heading_sigma: heading_sigma.to_radians(),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let (mut z2, mut bare) = ([0.0; 3], [0.0; 3]);
+    let (mut count, mut bare_count, mut inconsistent) = (0, 0, 0);
+    let z = |f: &Target, t: &Dipole, a: usize| {
+        (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap()
+    };
+    for draw in 0..100 {
+        let bias: f64 = {
+            use rand_distr::{Distribution, StandardNormal};
+            let x: f64 = StandardNormal.sample(&mut rng);
+            heading_sigma * x
+        };
+        let d = draw_navigated(&g, &truth, sigma, tau, bias, &mut rng);
+        let found = detect_navigated(&g, &d, Some(nav));
+        let plain = (draw < 20).then(|| detect_navigated(&g, &d, None));
+        for t in &truth {
+            let near = |list: &Detection| -> Option<Target> {
+                list.targets
+                    .iter()
+                    .find(|f| (f.fit.source.position - t.position).norm() < 2.0)
+                    .cloned()
+            };
+            let f = near(&found).unwrap_or_else(|| panic!("draw {draw}: {t:?} not found"));
+            inconsistent += usize::from(f.status == TargetStatus::Inconsistent);
+            for (a, s) in z2.iter_mut().enumerate() {
+                *s += z(&f, t, a).powi(2);
+            }
+            count += 1;
+            if let Some(f) = plain.as_ref().and_then(near) {
+                for (a, s) in bare.iter_mut().enumerate() {
+                    *s += z(&f, t, a).powi(2);
+                }
+                bare_count += 1;
+            }
+        }
+    }
+    let rms = z2.map(|s| (s / count as f64).sqrt());
+    let rms_bare = bare.map(|s| (s / bare_count as f64).sqrt());
+    eprintln!(
+        "navigation: RMS {rms:?}, without {rms_bare:?}, {inconsistent} of {count} inconsistent"
+    );
+    for (a, r) in rms.iter().enumerate() {
+        assert!(
+            (0.8..1.25).contains(r),
+            "axis {a}: RMS {r} ({rms:?}; without {rms_bare:?})"
+        );
+    }
+    assert!(
+        inconsistent * 10 <= count,
+        "{inconsistent} of {count} inconsistent"
+    );
+    assert!(
+        rms_bare[0] > 2.0 && rms_bare[1] > 2.0,
+        "without: {rms_bare:?}"
     );
 }

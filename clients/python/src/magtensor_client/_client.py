@@ -415,9 +415,12 @@ def _background_pb(background: dict[str, Any]) -> pb.Background:
 
 def _noise_pb(noise: Mapping[str, Any]) -> pb.NoiseModel:
     msg = pb.NoiseModel(sigma_nt=float(noise["sigma_nt"]))
-    for name in ("sigma_common_nt", "attitude_sigma_deg"):
+    for name in ("sigma_common_nt", "attitude_sigma_deg", "position_correlation_s", "heading_bias_sigma_deg"):
         if noise.get(name) is not None:
             setattr(msg, name, float(noise[name]))
+    if noise.get("position_sigma_m") is not None:
+        e, n, u = (float(v) for v in noise["position_sigma_m"])
+        msg.position_sigma_m.CopyFrom(pb.Vec3(x=e, y=n, z=u))
     return msg
 
 

@@ -487,14 +487,20 @@ class Background(_message.Message):
     def __init__(self, mode: _Optional[_Union[BackgroundMode, str]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., drift: _Optional[_Union[Drift, str]] = ...) -> None: ...
 
 class NoiseModel(_message.Message):
-    __slots__ = ("sigma_nt", "sigma_common_nt", "attitude_sigma_deg")
+    __slots__ = ("sigma_nt", "sigma_common_nt", "attitude_sigma_deg", "position_sigma_m", "position_correlation_s", "heading_bias_sigma_deg")
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SIGMA_COMMON_NT_FIELD_NUMBER: _ClassVar[int]
     ATTITUDE_SIGMA_DEG_FIELD_NUMBER: _ClassVar[int]
+    POSITION_SIGMA_M_FIELD_NUMBER: _ClassVar[int]
+    POSITION_CORRELATION_S_FIELD_NUMBER: _ClassVar[int]
+    HEADING_BIAS_SIGMA_DEG_FIELD_NUMBER: _ClassVar[int]
     sigma_nt: float
     sigma_common_nt: float
     attitude_sigma_deg: float
-    def __init__(self, sigma_nt: _Optional[float] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ...) -> None: ...
+    position_sigma_m: Vec3
+    position_correlation_s: float
+    heading_bias_sigma_deg: float
+    def __init__(self, sigma_nt: _Optional[float] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ..., position_sigma_m: _Optional[_Union[Vec3, _Mapping]] = ..., position_correlation_s: _Optional[float] = ..., heading_bias_sigma_deg: _Optional[float] = ...) -> None: ...
 
 class JointFit(_message.Message):
     __slots__ = ("source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "background_nt", "background_std_nt", "residual_rms_nt", "iterations", "converged", "position_covariance_m2", "sigma_nt", "sigma_dof", "status", "chi2", "dof", "p_value", "message")
