@@ -304,6 +304,10 @@ pub fn fit_sources<'w>(
     .map(|(fit, sources, _)| (fit, sources))
 }
 
+/// What [`fit_sources_navigated`] gives: the shared fit, each source's, and each sample's
+/// share of χ² when the navigation was marginalised.
+pub type NavigatedFit = (NonlinearFit, Vec<SourceFit>, Option<Vec<f64>>);
+
 /// [`fit_sources`] with the platform's navigation errors `nav` marginalised
 /// ([`Navigation`]; its process on the survey's clock `nav.1`, s, one time a sample, needed
 /// with a correlation time): the sources, background and drift moved by the augmented
@@ -321,7 +325,7 @@ pub fn fit_sources_navigated<'w>(
     drift: Option<Vec3>,
     weights: impl Into<Weights<'w>>,
     nav: Option<(&Navigation, Option<&[f64]>)>,
-) -> Result<(NonlinearFit, Vec<SourceFit>, Option<Vec<f64>>), PhysicsError> {
+) -> Result<NavigatedFit, PhysicsError> {
     let weights = weights.into();
     check_inputs(poses, readings, &background)?;
     if starts.is_empty() || times.len() != poses.len() || !times.iter().all(|t| t.is_finite()) {
