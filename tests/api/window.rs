@@ -663,3 +663,75 @@ async fn two_overlapping_sources_are_inconsistent_one_is_not() {
         assert_eq!(pd.p_value, d.fit.p_value);
     }
 }
+
+/// `window` over the same lines with GNSS-like position errors the test draws itself (a
+/// first-order Gauss–Markov process, σ = 1, 1, 1.5 cm, τ = 10 s, one a line, a sample a
+/// second): with `position_sigma_m` and `position_correlation_s` the errors over the reported
+/// σ have an RMS within 0.8–1.25 on every axis over 300 draws and at most 10 % are
+/// `inconsistent`; the same fits without them report σ far below the errors (RMS past 2
+/// horizontally).
+#[tokio::test]
+async fn window_fits_marginalise_the_navigation_errors() {
+    let app = spawn_app().await;
+    let (sigma, att) = (0.02, 0.005);
+    let draws = 300;
+    let nav = [0.01, 0.01, 0.015];
+    let tau = 10.0f64;
+    let mut samples = noisy_drifting_lines(&app, draws, sigma, att).await;
+    let mut rng = ChaCha8Rng::seed_from_u64(71);
+    let unit = Normal::new(0.0, 1.0).unwrap();
+    let rho = (-1.0 / tau).exp();
+    for line in samples.chunks_mut(31) {
+        let mut e: [f64; 3] = std::array::from_fn(|a| nav[a] * unit.sample(&mut rng));
+        for s in line {
+            for a in 0..3 {
+                s.position_m[a] += e[a];
+                e[a] = rho * e[a] + (1.0 - rho * rho).sqrt() * nav[a] * unit.sample(&mut rng);
+            }
+        }
+    }
+    let noise = |with: bool| NoiseModelSpec {
+        sigma_nt: sigma,
+        sigma_common_nt: None,
+        attitude_sigma_deg: Some(att),
+        position_sigma_m: with.then_some(nav),
+        position_correlation_s: with.then_some(tau),
+        heading_bias_sigma_deg: None,
+    };
+    let mut rms = Vec::new();
+    for with in [true, false] {
+        let req = LocalizeRequest {
+            method: Method::Window,
+            window: Some(WindowSpec {
+                samples: Some(31),
+                length_m: None,
+            }),
+            noise: Some(noise(with)),
+            ..window_request(samples.clone())
+        };
+        let est = localize(&app, &req).await.estimates;
+        let (mut z, mut inconsistent) = ([0.0; 3], 0);
+        for d in 0..draws {
+            let e = &est[d * 31 + 15];
+            inconsistent += usize::from(e.status == Status::Inconsistent);
+            let p = e.source_position_m.expect("located");
+            let s = e.position_std_m.expect("std");
+            for a in 0..3 {
+                z[a] += (p[a] / s[a]).powi(2);
+            }
+        }
+        let z = z.map(|z| (z / draws as f64).sqrt());
+        if with {
+            assert!(inconsistent * 10 <= draws, "{inconsistent} inconsistent");
+        }
+        rms.push(z);
+    }
+    eprintln!(
+        "window with the navigation: RMS {:?}; without: {:?}",
+        rms[0], rms[1]
+    );
+    for a in 0..3 {
+        assert!((0.8..1.25).contains(&rms[0][a]), "axis {a}: {rms:?}");
+    }
+    assert!(rms[1][0] > 2.0 && rms[1][1] > 2.0, "without: {:?}", rms[1]);
+}

@@ -85,6 +85,8 @@ pub struct Setup {
     pub max_relative_error: f64,
     /// A fit whose χ² has a p-value below this is `inconsistent`.
     pub min_p_value: f64,
+    /// The platform's navigation errors, which the window fits marginalise.
+    pub navigation: Option<Navigation>,
     /// The unit readings' images through the correction, when σ is known (Euler's
     /// covariance).
     images: Option<ReadingImages>,
@@ -271,9 +273,19 @@ impl Setup {
         let mut c = Check::default();
         let g = c.gradiometer(|| format!("{base}/gradiometer"), gradiometer);
         let mut noise = merged_noise(&mut c, terms.noise, terms.sigma_nt, base);
-        if !terms.navigation {
-            refuse_navigation(&mut c, terms.noise.as_ref(), base, "the localize methods");
-        }
+        // The fits of many samples marginalise the navigation: targets', and the window
+        // method's (not with the joint fit, whose one source the whole survey shares).
+        let navigation = if terms.navigation || (method == Method::Window && !terms.joint) {
+            navigation_of(&mut c, terms.noise.as_ref(), base)
+        } else {
+            refuse_navigation(
+                &mut c,
+                terms.noise.as_ref(),
+                base,
+                "euler, nonlinear, euler_window and the joint fit",
+            );
+            None
+        };
         let merged = merged_background(&mut c, terms, base);
         let mut drift = Drift::Constant;
         if method.is_window() {
@@ -404,6 +416,7 @@ impl Setup {
                 .max_relative_error
                 .unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
             min_p_value: terms.min_p_value.unwrap_or(DEFAULT_MIN_P_VALUE),
+            navigation,
         };
         setup.lanes = setup.make_lanes();
         Ok(setup)

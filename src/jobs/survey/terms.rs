@@ -183,8 +183,8 @@ pub struct NoiseModelSpec {
     #[schema(minimum = 0.0)]
     pub attitude_sigma_deg: Option<f64>,
     /// σ of the reported positions' error, m, world [east, north, up] (a GNSS's: 0.01–0.03):
-    /// each ≥ 0. `targets` marginalises it in every fit (docs/PHYSICS.md, "Navigation");
-    /// the localize methods refuse it.
+    /// each ≥ 0. `targets` and the `window` method (without `joint`) marginalise it in every
+    /// fit (docs/PHYSICS.md, "Detecting targets"); the other methods and calibrate refuse it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<super::super::schema::Vec3>)]
     pub position_sigma_m: Option<[f64; 3]>,

@@ -12,7 +12,7 @@ use super::setup::{Setup, unlocated};
 use super::terms::{Method, WindowSpec};
 use crate::jobs::spec::{LineId, arr, finite, rows, std3};
 use crate::jobs::{Check, Estimate, JobContext, JobError, SourceFit, Status, T_PER_NT, WindowFit};
-use crate::physics::inversion::{Weights, fit_window, inverse_factors};
+use crate::physics::inversion::{Weights, fit_sources_navigated, inverse_factors};
 use crate::physics::noise::{Mat12, SampleCovariance};
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::window::{
@@ -82,6 +82,18 @@ pub fn estimates(
             lines.len() - 1
         });
         lines[k].push(i);
+    }
+    if timed == 0
+        && n > 0
+        && setup
+            .navigation
+            .is_some_and(|nav| nav.correlation.is_some())
+    {
+        return Err(JobError::field(
+            batch.title(),
+            "/noise/position_correlation_s",
+            "a correlation in time needs every sample's time_s",
+        ));
     }
     if timed != 0 && timed != n {
         let missing = (0..n)
@@ -345,16 +357,19 @@ impl<'a> WindowFitter<'a> {
             .map(|t| t - self.times[k])
             .collect();
         let pose = &self.poses[k];
-        let fit = fit_window(
+        let clock = &self.times[span.clone()];
+        let fit = fit_sources_navigated(
             &setup.gradiometer,
             &self.poses[span.clone()],
             &self.readings[span],
             &dt,
-            &Dipole::new(sol.position, sol.moment),
+            &[Dipole::new(sol.position, sol.moment)],
             sol.background,
             sol.drift,
             weights,
-        );
+            setup.navigation.as_ref().map(|n| (n, Some(clock))),
+        )
+        .map(|(fit, _, _)| fit);
         let fit = match fit {
             Ok(f) if f.source.position.iter().all(|x| x.is_finite()) => f,
             Ok(_) => return no_window("the window fit diverged"),

@@ -23,7 +23,6 @@ use super::survey::{
     sample_count,
 };
 use crate::jobs::spec::LineId;
-use crate::jobs::survey::setup::navigation_of;
 use crate::jobs::{Check, FitQuality, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
 use crate::physics::inversion::Navigation;
@@ -169,7 +168,6 @@ pub fn plan(
              {\"sigma_nt\": s} at least (the fluxgates' noise, nT)",
         );
     }
-    let navigation = navigation_of(&mut c, noise.as_ref(), base);
     let terms = Terms {
         background: Some(BackgroundSpec::Estimate { drift: None }),
         noise,
@@ -194,7 +192,7 @@ pub fn plan(
         },
         drift,
         false_alarms,
-        navigation,
+        navigation: setup.navigation,
     })
 }
 

@@ -29,7 +29,7 @@ mod tests;
 
 pub use fits::*;
 pub(crate) use model::*;
-pub use navigation::{MAX_KNOTS, Navigation};
+pub use navigation::Navigation;
 use solve::*;
 
 /// How the joint fit treats the uniform background field (T, world).

@@ -1,30 +1,38 @@
 //! The platform's navigation errors as nuisance parameters of a fit of many samples
-//! (docs/PHYSICS.md, "Navigation, lag and heading"): the reported centre's error e(t), a
-//! first-order Gauss–Markov process (E[e(t) e(t')ᵀ] = diag(σ_E², σ_N², σ_U²) exp(−|t − t'|/τ),
-//! τ → ∞ one offset for the whole survey), represented at knots along the window's clock, and
-//! a heading bias β constant over the survey (the true attitude Rz(β) R̂).
+//! (docs/PHYSICS.md, "Detecting targets"): the reported centre's error e(t), a first-order
+//! Gauss–Markov process (E[e(t) e(t')ᵀ] = diag(σ_E², σ_N², σ_U²) exp(−|t − t'|/τ); without τ one
+//! offset for the whole survey), and a heading bias β constant over the survey (the true
+//! attitude Rz(β) R̂).
 //!
 //! Units and frames: e in m, world (east, north, up); β in rad about the world's vertical;
 //! times in s. To first order sensor j of sample k reads
 //!   δreading_kj = −C_j R̂_kᵀ G(p_kj) e(t_k)                      (the true sensor is at p − e)
 //!               + β C_j R̂_kᵀ (G(p_kj) [ẑ]× (p_kj − c_k) − [ẑ]× B(p_kj)),
 //! G and B the model's tensor and field (the background with them) at the sensor's reported
-//! position p_kj. With e(t_k) = Σ_m w_m(t_k) e_m (linear between knots), the readings' errors
-//! are K n, n = (the knots' e_m, β), with the prior n ~ N(0, C_n).
+//! position p_kj: the readings' errors are K n, n = (e at every sample time, β), with the
+//! prior n ~ N(0, C_n).
 //!
 //! After the fit of the other parameters θ has converged (the navigation left out), one
 //! Gauss–Newton step of the augmented problem — min ‖r + J δθ + K n‖² + nᵀ C_n⁻¹ n over the
 //! whitened residuals r — gives what generalised least squares under Σ + K C_n Kᵀ gives, to
 //! first order in the navigation error: θ moved by δθ, its covariance the θ block of the
-//! augmented normal equations' inverse (the navigation's marginal), and χ² that term's value
-//! on ν unchanged (each knot adds three parameters and three pseudo-observations).
+//! augmented normal equations' inverse (the navigation's marginal), and χ² that minimum on ν
+//! unchanged (each state brings as many parameters as pseudo-observations).
+//!
+//! The process is carried exactly, at every distinct sample time: a Gauss–Markov process is
+//! Markov, so its precision at sorted times is tridiagonal on each axis,
+//!   σ² Q = e₁² + Σ_i (e_{i+1} − ρ_i e_i)² / (1 − ρ_i²),  ρ_i = exp(−(t_{i+1} − t_i)/τ),
+//! and each sample's readings see only its own state: the states' block of the augmented
+//! normal equations is banded (half-bandwidth the axes kept), solved by a banded Cholesky in
+//! O(states), and the θ block is its Schur complement. The heading bias, and the offset of a
+//! process without τ, are few and shared by every sample: they join θ, with their prior.
 
 use nalgebra::{DMatrix, DVector};
 
 use super::model::SourceProblem;
 use crate::physics::fit::Residuals;
 use crate::physics::gradiometer::Pose;
-use crate::physics::{NT_PER_T, Vec3};
+use crate::physics::{Mat3, NT_PER_T, Vec3};
 
 /// The navigation's errors, as the noise model gives them.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,83 +52,103 @@ impl Navigation {
     }
 }
 
-/// The most knots a window's process is represented at: past it the spacing grows.
-pub const MAX_KNOTS: usize = 48;
-
-/// A knot a quarter of τ from the next (at most): between knots the process differs from the
-/// line through them by at most ≈ 12 % of its variance, at the middle.
-const KNOTS_PER_TAU: f64 = 4.0;
-
-/// Knots along a window's clock and each sample's two weights on them.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Knots {
-    /// The knots' times, s, increasing.
-    pub times: Vec<f64>,
-    /// Sample k's error is w₀ e_{i₀} + w₁ e_{i₁}.
-    pub weights: Vec<[(usize, f64); 2]>,
+/// A symmetric positive definite band matrix, n × n with half-bandwidth w, stored by rows
+/// from the diagonal: `a[i (w + 1) + d]` = M[i][i + d], d = 0..=w.
+#[derive(Debug, Clone)]
+pub(crate) struct Band {
+    n: usize,
+    w: usize,
+    a: Vec<f64>,
 }
 
-/// Knots for samples at `times` (s) of a process with correlation time `tau` (s; `None`: one
-/// knot, the offset of the whole survey). The samples are cut into runs where the clock jumps
-/// by more than a knot's spacing (the lines of a window); each run gets knots at its ends and
-/// between them at most τ/4 apart (wider when a window would need more than [`MAX_KNOTS`]).
-pub(crate) fn knots(times: &[f64], tau: Option<f64>) -> Knots {
-    let Some(tau) = tau.filter(|t| t.is_finite() && *t > 0.0) else {
-        return Knots {
-            times: vec![0.0],
-            weights: vec![[(0, 1.0), (0, 0.0)]; times.len()],
-        };
-    };
-    let mut order: Vec<usize> = (0..times.len()).collect();
-    order.sort_by(|&a, &b| times[a].total_cmp(&times[b]));
-    let mut spacing = tau / KNOTS_PER_TAU;
-    loop {
-        let (knot_times, weights) = place(times, &order, spacing);
-        if knot_times.len() <= MAX_KNOTS || spacing > 1e12 {
-            return Knots {
-                times: knot_times,
-                weights,
-            };
+impl Band {
+    pub(crate) fn zeros(n: usize, w: usize) -> Self {
+        Band {
+            n,
+            w,
+            a: vec![0.0; n * (w + 1)],
         }
-        spacing *= 1.5;
     }
-}
 
-/// [`knots`] at a given spacing (s).
-type Placed = (Vec<f64>, Vec<[(usize, f64); 2]>);
-fn place(times: &[f64], order: &[usize], spacing: f64) -> Placed {
-    let mut knot_times: Vec<f64> = Vec::new();
-    let mut weights = vec![[(0, 1.0), (0, 0.0)]; times.len()];
-    let mut start = 0;
-    while start < order.len() {
-        let mut end = start + 1;
-        while end < order.len() && times[order[end]] - times[order[end - 1]] <= spacing {
-            end += 1;
-        }
-        let (a, b) = (times[order[start]], times[order[end - 1]]);
-        let first = knot_times.len();
-        let gaps = ((b - a) / spacing).ceil().max(0.0) as usize;
-        let step = if gaps == 0 {
-            0.0
-        } else {
-            (b - a) / gaps as f64
-        };
-        for g in 0..=gaps {
-            knot_times.push(a + step * g as f64);
-        }
-        for &k in &order[start..end] {
-            if gaps == 0 {
-                weights[k] = [(first, 1.0), (first, 0.0)];
-                continue;
+    /// M[i][j] += v for j ≥ i within the band (the lower triangle is its mirror).
+    pub(crate) fn add(&mut self, i: usize, j: usize, v: f64) {
+        let (i, j) = if j >= i { (i, j) } else { (j, i) };
+        debug_assert!(j - i <= self.w);
+        self.a[i * (self.w + 1) + (j - i)] += v;
+    }
+
+    fn at(&self, i: usize, d: usize) -> f64 {
+        self.a[i * (self.w + 1) + d]
+    }
+
+    /// In place, M = Uᵀ U with U upper triangular in the same band; false when M is not
+    /// positive definite.
+    pub(crate) fn cholesky(&mut self) -> bool {
+        let w = self.w;
+        for i in 0..self.n {
+            for d in 0..=w {
+                let j = i + d;
+                if j >= self.n {
+                    break;
+                }
+                let mut s = self.at(i, d);
+                for k in j.saturating_sub(w)..i {
+                    s -= self.at(k, i - k) * self.at(k, j - k);
+                }
+                if d == 0 {
+                    if !(s > 0.0 && s.is_finite()) {
+                        return false;
+                    }
+                    self.a[i * (w + 1)] = s.sqrt();
+                } else {
+                    self.a[i * (w + 1) + d] = s / self.at(i, 0);
+                }
             }
-            let u = ((times[k] - a) / step).clamp(0.0, gaps as f64);
-            let g = (u.floor() as usize).min(gaps - 1);
-            let f = u - g as f64;
-            weights[k] = [(first + g, 1.0 - f), (first + g + 1, f)];
         }
-        start = end;
+        true
     }
-    (knot_times, weights)
+
+    /// x = M⁻¹ b in place, after [`Band::cholesky`].
+    pub(crate) fn solve(&self, b: &mut [f64]) {
+        let w = self.w;
+        for i in 0..self.n {
+            let from = i.saturating_sub(w);
+            let s = b[from..i]
+                .iter()
+                .enumerate()
+                .fold(b[i], |s, (j, x)| s - self.at(from + j, i - from - j) * x);
+            b[i] = s / self.at(i, 0);
+        }
+        for i in (0..self.n).rev() {
+            let mut s = b[i];
+            for d in 1..=w {
+                if i + d < self.n {
+                    s -= self.at(i, d) * b[i + d];
+                }
+            }
+            b[i] = s / self.at(i, 0);
+        }
+    }
+}
+
+/// The precision of a Gauss–Markov process of variance `s2` and correlation time `tau` at
+/// sorted `times` (distinct): tridiagonal, its diagonal and its first off-diagonal,
+///   σ² Q = e₁² + Σ_i (e_{i+1} − ρ_i e_i)² / (1 − ρ_i²),  ρ_i = exp(−(t_{i+1} − t_i)/τ).
+pub(crate) fn markov_precision(times: &[f64], tau: f64, s2: f64) -> (Vec<f64>, Vec<f64>) {
+    let m = times.len();
+    let mut diag = vec![0.0; m];
+    let mut off = vec![0.0; m.saturating_sub(1)];
+    if m > 0 {
+        diag[0] = 1.0 / s2;
+    }
+    for u in 0..m.saturating_sub(1) {
+        let rho = (-(times[u + 1] - times[u]) / tau).exp();
+        let q = 1.0 / (s2 * (1.0 - rho * rho));
+        diag[u] += rho * rho * q;
+        diag[u + 1] += q;
+        off[u] = -rho * q;
+    }
+    (diag, off)
 }
 
 /// What the navigation's marginal makes of a converged fit.
@@ -150,35 +178,58 @@ pub(crate) fn marginalize(
     scale: f64,
 ) -> Option<Marginal> {
     let n = poses.len();
-    let zero = vec![0.0; n];
-    let knots = knots(times.unwrap_or(&zero), times.and(nav.correlation));
     let axes: Vec<usize> = (0..3).filter(|&a| nav.position_sigma[a] > 0.0).collect();
-    let m_knots = knots.times.len();
+    let na = axes.len();
+    let tau = times.and(nav.correlation);
+    // The process's states: one per distinct sample time (sorted), or none when it is one
+    // offset (then three shared parameters).
+    let (state_of, state_times): (Vec<usize>, Vec<f64>) = match (tau, times) {
+        (Some(_), Some(t)) if na > 0 => {
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by(|&a, &b| t[a].total_cmp(&t[b]));
+            let mut state = vec![0; n];
+            let mut at: Vec<f64> = Vec::new();
+            for &k in &order {
+                if at.last() != Some(&t[k]) {
+                    at.push(t[k]);
+                }
+                state[k] = at.len() - 1;
+            }
+            (state, at)
+        }
+        _ => (Vec::new(), Vec::new()),
+    };
+    let local = !state_times.is_empty();
+    let offset = if local { 0 } else { na };
     let heading = nav.heading_sigma > 0.0;
-    let q = axes.len() * m_knots + usize::from(heading);
     let p = problem.n_params();
+    let pg = p + offset + usize::from(heading);
+    let l = state_times.len() * na;
     let rows = problem.n_residuals();
     let mut r = DVector::zeros(rows);
     problem.residuals(x, &mut r);
     r *= scale;
-    let mut j = DMatrix::zeros(rows, p);
-    problem.jacobian(x, &mut j);
-    j *= scale;
-    // K, station by station: the readings' derivative by each knot's e (world axes kept) and
-    // by β, in nT, whitened as the residuals are.
-    let mut k_mat = DMatrix::zeros(rows, q);
+    // J with the shared nuisances' columns (the offset's axes, then β) beside θ's.
+    let mut jg = DMatrix::zeros(rows, pg);
+    {
+        let mut j = DMatrix::zeros(rows, p);
+        problem.jacobian(x, &mut j);
+        jg.view_mut((0, 0), (rows, p)).copy_from(&(j * scale));
+    }
     let dipoles: Vec<_> = (0..problem.sources)
         .map(|s| SourceProblem::dipole(x, s))
         .collect();
     let (_, _, bg) = problem.unpack(x);
     let drift = problem.unpack_drift(x);
     let up = Vec3::z();
+    // Each sample's columns of its own state (12 × na), whitened as the residuals are.
+    let mut own: Vec<DMatrix<f64>> = Vec::with_capacity(if local { n } else { 0 });
     for (i, st) in problem.stations.iter().enumerate() {
         let background = problem.background_at(i, &bg, &drift);
-        let mut block = DMatrix::<f64>::zeros(12, q);
+        let mut block = DMatrix::<f64>::zeros(12, na + usize::from(heading));
         for s in 0..4 {
             let at = st.sensors[s];
-            let (mut field, mut grad) = (background, crate::physics::Mat3::zeros());
+            let (mut field, mut grad) = (background, Mat3::zeros());
             for d in &dipoles {
                 let (b, g) = d.field_and_gradient(&at);
                 field += b;
@@ -188,78 +239,147 @@ pub(crate) fn marginalize(
             // The residual (reading − model) moves as the reading does.
             let shift = rt * grad * -NT_PER_T;
             for (c, &a) in axes.iter().enumerate() {
-                for (knot, w) in knots.weights[i] {
-                    if w == 0.0 {
-                        continue;
-                    }
-                    for row in 0..3 {
-                        block[(3 * s + row, c * m_knots + knot)] += w * shift[(row, a)];
-                    }
+                for row in 0..3 {
+                    block[(3 * s + row, c)] = shift[(row, a)];
                 }
             }
             if heading {
                 let turn =
                     rt * (grad * up.cross(&(at - poses[i].centre)) - up.cross(&field)) * NT_PER_T;
                 for row in 0..3 {
-                    block[(3 * s + row, q - 1)] = turn[row];
+                    block[(3 * s + row, na)] = turn[row];
                 }
             }
         }
         let white = match problem.whitener(i) {
-            Some(w) => {
-                let w = DMatrix::from_iterator(12, 12, w.iter().copied());
-                w * block
-            }
+            Some(w) => DMatrix::from_iterator(12, 12, w.iter().copied()) * block,
             None => block,
         } * scale;
-        k_mat.view_mut((12 * i, 0), (12, q)).copy_from(&white);
+        if !local && na > 0 {
+            jg.view_mut((12 * i, p), (12, na))
+                .copy_from(&white.columns(0, na));
+        }
+        if heading {
+            jg.view_mut((12 * i, pg - 1), (12, 1))
+                .copy_from(&white.columns(na, 1));
+        }
+        if local {
+            own.push(white.columns(0, na).into_owned());
+        }
     }
-    // The prior's information: per axis, the process's correlation between knots inverted,
-    // over σ²; β's 1/σ_β².
-    let mut prior = DMatrix::zeros(q, q);
-    let corr = DMatrix::from_fn(m_knots, m_knots, |a, b| match nav.correlation {
-        Some(tau) if times.is_some() => (-(knots.times[a] - knots.times[b]).abs() / tau).exp(),
-        _ => 1.0,
-    });
-    let corr_inv = corr.cholesky()?.inverse();
-    for (c, &a) in axes.iter().enumerate() {
-        let s2 = nav.position_sigma[a] * nav.position_sigma[a];
-        prior
-            .view_mut((c * m_knots, c * m_knots), (m_knots, m_knots))
-            .copy_from(&(&corr_inv / s2));
+    // The shared block: JᵀJ with the shared nuisances' prior.
+    let jt = jg.transpose();
+    let mut a = &jt * &jg;
+    let mut g = &jt * &r;
+    for (c, &ax) in axes.iter().enumerate().take(offset) {
+        a[(p + c, p + c)] += 1.0 / nav.position_sigma[ax].powi(2);
     }
     if heading {
-        prior[(q - 1, q - 1)] = 1.0 / (nav.heading_sigma * nav.heading_sigma);
+        a[(pg - 1, pg - 1)] += 1.0 / nav.heading_sigma.powi(2);
     }
-    let jt = j.transpose();
-    let kt = k_mat.transpose();
-    let mut normal = DMatrix::zeros(p + q, p + q);
-    normal.view_mut((0, 0), (p, p)).copy_from(&(&jt * &j));
-    let cross = &jt * &k_mat;
-    normal.view_mut((0, p), (p, q)).copy_from(&cross);
-    normal
-        .view_mut((p, 0), (q, p))
-        .copy_from(&cross.transpose());
-    normal
-        .view_mut((p, p), (q, q))
-        .copy_from(&(&kt * &k_mat + &prior));
-    let mut g = DVector::zeros(p + q);
-    g.rows_mut(0, p).copy_from(&(&jt * &r));
-    g.rows_mut(p, q).copy_from(&(&kt * &r));
-    let chol = normal.cholesky()?;
-    let step = -chol.solve(&g);
-    let inverse = chol.inverse();
-    let dx = step.rows(0, p).into_owned();
-    let nuisance = step.rows(p, q).into_owned();
-    let after = &r + &j * &dx + &k_mat * &nuisance;
-    let prior_term = (nuisance.transpose() * &prior * &nuisance)[(0, 0)];
+    let step;
+    let mut states = vec![0.0; l];
+    let mut prior_term = 0.0;
+    let covariance;
+    if local {
+        // D = KᵀK + Q (banded), B = J_gᵀ K, the states' gradient Kᵀ r.
+        let mut d = Band::zeros(l, na);
+        let mut b = DMatrix::zeros(pg, l);
+        let mut gl = vec![0.0; l];
+        for (i, k) in own.iter().enumerate() {
+            let c0 = state_of[i] * na;
+            let kk = k.transpose() * k;
+            for u in 0..na {
+                for v in u..na {
+                    d.add(c0 + u, c0 + v, kk[(u, v)]);
+                }
+            }
+            let rows_i = jg.rows(12 * i, 12);
+            let cross = rows_i.transpose() * k;
+            for u in 0..na {
+                for row in 0..pg {
+                    b[(row, c0 + u)] += cross[(row, u)];
+                }
+            }
+            let kr = k.transpose() * r.rows(12 * i, 12);
+            for u in 0..na {
+                gl[c0 + u] += kr[u];
+            }
+        }
+        let tau = tau.unwrap_or(f64::INFINITY);
+        let precision: Vec<(Vec<f64>, Vec<f64>)> = axes
+            .iter()
+            .map(|&ax| markov_precision(&state_times, tau, nav.position_sigma[ax].powi(2)))
+            .collect();
+        for (c, (diag, off)) in precision.iter().enumerate() {
+            for (u, v) in diag.iter().enumerate() {
+                d.add(u * na + c, u * na + c, *v);
+            }
+            for (u, v) in off.iter().enumerate() {
+                d.add(u * na + c, (u + 1) * na + c, *v);
+            }
+        }
+        if !d.cholesky() {
+            return None;
+        }
+        // S = A − B D⁻¹ Bᵀ, h = g − B D⁻¹ gl.
+        let mut dinv_bt = DMatrix::zeros(l, pg);
+        for row in 0..pg {
+            let mut col: Vec<f64> = b.row(row).iter().copied().collect();
+            d.solve(&mut col);
+            dinv_bt.column_mut(row).copy_from_slice(&col);
+        }
+        let mut dinv_gl = gl.clone();
+        d.solve(&mut dinv_gl);
+        a -= &b * &dinv_bt;
+        g -= &b * DVector::from_vec(dinv_gl);
+        let chol = a.clone().cholesky()?;
+        step = -chol.solve(&g);
+        covariance = chol.inverse();
+        // n = −D⁻¹(gl + Bᵀ δΘ).
+        let bt_step = b.transpose() * &step;
+        for (s, (g, bs)) in states.iter_mut().zip(gl.iter().zip(bt_step.iter())) {
+            *s = -(g + bs);
+        }
+        d.solve(&mut states);
+        // The process's prior term nᵀ Q n, axis by axis along the clock.
+        for (c, (diag, off)) in precision.iter().enumerate() {
+            let e = |u: usize| states[u * na + c];
+            for (u, v) in diag.iter().enumerate() {
+                prior_term += v * e(u) * e(u);
+            }
+            for (u, v) in off.iter().enumerate() {
+                prior_term += 2.0 * v * e(u) * e(u + 1);
+            }
+        }
+    } else {
+        let chol = a.cholesky()?;
+        step = -chol.solve(&g);
+        covariance = chol.inverse();
+    }
+    for (c, &ax) in axes.iter().enumerate().take(offset) {
+        prior_term += step[p + c].powi(2) / nav.position_sigma[ax].powi(2);
+    }
+    if heading {
+        prior_term += step[pg - 1].powi(2) / nav.heading_sigma.powi(2);
+    }
+    let mut after = &r + &jg * &step;
+    if local {
+        for (i, k) in own.iter().enumerate() {
+            let c0 = state_of[i] * na;
+            let e = DVector::from_fn(na, |u, _| states[c0 + u]);
+            let moved = k * e;
+            let mut rows_i = after.rows_mut(12 * i, 12);
+            rows_i += moved;
+        }
+    }
     let squares: Vec<f64> = (0..n)
         .map(|i| after.rows(12 * i, 12).norm_squared() + prior_term / n as f64)
         .collect();
     let chi2 = after.norm_squared() + prior_term;
     chi2.is_finite().then(|| Marginal {
-        dx,
-        covariance: inverse.view((0, 0), (p, p)).into_owned(),
+        dx: step.rows(0, p).into_owned(),
+        covariance: covariance.view((0, 0), (p, p)).into_owned(),
         chi2,
         squares,
     })
@@ -268,31 +388,65 @@ pub(crate) fn marginalize(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{RngExt, SeedableRng};
 
-    /// One knot without a correlation time; with one, knots at each run's ends at most τ/4
-    /// apart, every sample's weights summing to one and reproducing its time.
+    /// A random symmetric positive definite band matrix solved by [`Band`] agrees with
+    /// nalgebra's dense Cholesky to 1e-10, at several bandwidths.
     #[test]
-    fn knots_follow_the_clock_of_each_run() {
-        let one = knots(&[0.0, 5.0, 100.0], None);
-        assert_eq!(one.times.len(), 1);
-        assert!(one.weights.iter().all(|w| w[0] == (0, 1.0)));
-        // Two runs 0–10 s and 100–104 s, τ = 8 s: knots every ≤ 2 s.
-        let times: Vec<f64> = (0..=10)
-            .map(f64::from)
-            .chain((100..=104).map(f64::from))
-            .collect();
-        let k = knots(&times, Some(8.0));
-        assert_eq!(
-            k.times,
-            [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 100.0, 102.0, 104.0]
-        );
-        for (t, w) in times.iter().zip(&k.weights) {
-            assert!((w[0].1 + w[1].1 - 1.0).abs() < 1e-12);
-            let at = w[0].1 * k.times[w[0].0] + w[1].1 * k.times[w[1].0];
-            assert!((at - t).abs() < 1e-9, "{t} from {w:?}");
+    fn a_band_solve_is_the_dense_solve() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (n, w) in [(1, 0), (7, 1), (40, 3), (90, 5)] {
+            let mut dense = DMatrix::<f64>::zeros(n, n);
+            let mut band = Band::zeros(n, w);
+            for i in 0..n {
+                for j in i..(i + w + 1).min(n) {
+                    let v: f64 = if i == j {
+                        2.0 * (w as f64 + 1.0) + rng.random::<f64>()
+                    } else {
+                        rng.random::<f64>() - 0.5
+                    };
+                    dense[(i, j)] = v;
+                    dense[(j, i)] = v;
+                    band.add(i, j, v);
+                }
+            }
+            let b: Vec<f64> = (0..n).map(|_| rng.random::<f64>() - 0.5).collect();
+            let want = dense
+                .cholesky()
+                .unwrap()
+                .solve(&DVector::from_vec(b.clone()));
+            assert!(band.cholesky());
+            let mut got = b;
+            band.solve(&mut got);
+            for (g, w) in got.iter().zip(want.iter()) {
+                assert!((g - w).abs() < 1e-10, "n {n} w {}: {g} vs {w}", band.w);
+            }
         }
-        // A long run is held to MAX_KNOTS.
-        let long: Vec<f64> = (0..10_000).map(f64::from).collect();
-        assert!(knots(&long, Some(1.0)).times.len() <= MAX_KNOTS);
+    }
+
+    /// The Gauss–Markov precision at sorted times times the process's covariance built
+    /// directly, σ² exp(−|t − t'|/τ), is the identity to 1e-9 on uneven times.
+    #[test]
+    fn the_markov_precision_inverts_the_covariance() {
+        let times = [0.0, 0.5, 1.7, 2.0, 9.0, 9.1, 30.0];
+        let (tau, s2) = (3.0, 0.25);
+        let m = times.len();
+        let cov = DMatrix::from_fn(m, m, |i, j| {
+            let dt: f64 = times[i] - times[j];
+            s2 * (-dt.abs() / tau).exp()
+        });
+        let (diag, off) = markov_precision(&times, tau, s2);
+        let q = DMatrix::from_fn(m, m, |i, j| match i.abs_diff(j) {
+            0 => diag[i],
+            1 => off[i.min(j)],
+            _ => 0.0,
+        });
+        let id = &q * &cov;
+        for i in 0..m {
+            for j in 0..m {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((id[(i, j)] - want).abs() < 1e-9, "{i},{j}: {}", id[(i, j)]);
+            }
+        }
     }
 }
