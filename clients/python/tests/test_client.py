@@ -415,3 +415,22 @@ def test_the_project_readme_s_python_examples_run(server_url, tmp_path):
     assert status == "ESTIMATE_STATUS_OK", outputs[3]
     coords = [float(x) for x in re.findall(r"[xyz]: (-?[0-9.e-]+)", rest)]
     assert len(coords) == 3 and max(abs(c) for c in coords) < 1e-3, rest
+
+
+def test_the_navigation_errors_reach_both_wires_and_widen_the_errors(client):
+    import json
+
+    survey = json.loads((HERE.parents[2] / "examples" / "survey.json").read_text())
+    sim = client.simulate(**survey)
+    noise = {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005,
+             "position_sigma_m": [0.02, 0.02, 0.03], "position_correlation_s": 200.0,
+             "heading_bias_sigma_deg": 0.05}
+    pb_list, json_list = (
+        client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, line=sim.line.astype(float),
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire)
+        for wire in ("protobuf", "json")
+    )
+    assert len(pb_list) == 3
+    np.testing.assert_array_equal(pb_list.position_std_m, json_list.position_std_m)
+    # A correlation ten times a line's pass: the error is mostly one shift of each window.
+    assert np.all(pb_list.position_std_m[:, :2] > 0.015) and np.all(pb_list.position_std_m[:, 2] > 0.02)
