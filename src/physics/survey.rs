@@ -113,10 +113,85 @@ pub fn platform_draws(stations: usize, noise: PlatformNoise) -> Vec<(Vec3, Vec3)
         .collect()
 }
 
+/// A survey's navigation errors to draw: the reported centre's error, a first-order
+/// Gauss–Markov process of σ `sigma` (m, world east, north, up) and correlation time
+/// `correlation` (s; `None`: one offset for the whole survey), on the survey's clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionNoise {
+    pub sigma: Vec3,
+    pub correlation: Option<f64>,
+    pub seed: u64,
+}
+
+/// Each station's reported-centre error (m, world) at `times` (s, in the stations' order; a
+/// station earlier in time than the one before restarts nothing: the process runs on the
+/// sorted clock), e_{k+1} = ρ e_k + √(1 − ρ²) σ ξ with ρ = exp(−Δt/τ) (ρ = 1 without τ), e₀ ~
+/// N(0, σ²). Seeded by `noise.seed`, a stream apart from [`add_noise`]'s and
+/// [`platform_draws`]'.
+pub fn position_draws(times: &[f64], noise: PositionNoise) -> Vec<Vec3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(noise.seed);
+    rng.set_stream(2);
+    let unit = rand_distr::StandardNormal;
+    let mut draw = || {
+        let v: [f64; 3] = std::array::from_fn(|_| unit.sample(&mut rng));
+        Vec3::from(v).component_mul(&noise.sigma)
+    };
+    let mut order: Vec<usize> = (0..times.len()).collect();
+    order.sort_by(|&a, &b| times[a].total_cmp(&times[b]));
+    let mut out = vec![Vec3::zeros(); times.len()];
+    let mut e = draw();
+    let mut last: Option<f64> = None;
+    for &k in &order {
+        if let (Some(t0), Some(tau)) = (last, noise.correlation) {
+            let rho = (-(times[k] - t0) / tau).exp();
+            e = e * rho + draw() * (1.0 - rho * rho).sqrt();
+        }
+        out[k] = e;
+        last = Some(times[k]);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::physics::Dipole;
+
+    /// The drawn process has the variance and the correlation it was asked for: over 200,000
+    /// steps of 1 s with τ = 5 s, each axis's variance within 3 % of σ² and its lag-one
+    /// correlation within 0.01 of e^(−1/5); without τ, one offset for every station.
+    #[test]
+    fn position_draws_are_the_gauss_markov_process() {
+        let times: Vec<f64> = (0..200_000).map(f64::from).collect();
+        let sigma = Vec3::new(0.02, 0.01, 0.03);
+        let e = position_draws(
+            &times,
+            PositionNoise {
+                sigma,
+                correlation: Some(5.0),
+                seed: 4,
+            },
+        );
+        for a in 0..3 {
+            let n = e.len() as f64;
+            let var = e.iter().map(|v| v[a] * v[a]).sum::<f64>() / n;
+            let lag = e.windows(2).map(|w| w[0][a] * w[1][a]).sum::<f64>() / (n - 1.0) / var;
+            assert!(
+                (var / (sigma[a] * sigma[a]) - 1.0).abs() < 0.03,
+                "axis {a}: {var}"
+            );
+            assert!((lag - (-0.2f64).exp()).abs() < 0.01, "axis {a}: {lag}");
+        }
+        let one = position_draws(
+            &times[..10],
+            PositionNoise {
+                sigma,
+                correlation: None,
+                seed: 4,
+            },
+        );
+        assert!(one.iter().all(|v| *v == one[0]) && one[0] != Vec3::zeros());
+    }
 
     fn scene() -> FieldModel {
         FieldModel::single(Dipole::new(Vec3::zeros(), Vec3::new(4.5e7, 1e5, 1e6)))

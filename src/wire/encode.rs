@@ -164,6 +164,7 @@ impl ToProto for SimulateResponse {
                     heading_deg: s.heading_deg.unwrap_or(0.0),
                     attitude_deg: pvo(&s.attitude_deg),
                     true_attitude_deg: pvo(&s.true_attitude_deg),
+                    true_position_m: pvo(&s.true_position_m),
                     line: super::line_text(&s.line),
                     time_s: s.time_s,
                     readings_nt: s.readings_nt.iter().map(pv).collect(),

@@ -113,6 +113,7 @@ async fn the_attitude_error_and_the_common_mode_error_are_drawn_and_the_estimate
             seed: 11,
             sigma_common_nt: Some(common),
             attitude_sigma_deg: Some(att),
+            ..NoiseSpec::default()
         }),
         background_nt: Some(EARTH),
         method: Method::Nonlinear,
@@ -267,6 +268,7 @@ async fn simulate_estimates_by_the_named_method_and_background() {
                     seed: 0,
                     sigma_common_nt: None,
                     attitude_sigma_deg: Some(-1.0),
+                    ..NoiseSpec::default()
                 }),
                 ..survey()
             },

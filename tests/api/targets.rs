@@ -519,3 +519,89 @@ async fn false_alarms_set_the_threshold_and_bound_the_false_candidates() {
     );
     assert!(total_targets <= total_candidates);
 }
+
+/// simulate draws the navigation's errors: the reported centres less the true ones have the
+/// asked σ on each axis (within 25 % over the 427 samples of a process of τ = 5 s at 2.5 s a
+/// sample) and the reported headings are the true ones plus the bias; the samples sent to
+/// targets with the same noise model give the three sources, each within four of its
+/// standard errors; a correlation without a clock is refused naming the field.
+#[tokio::test]
+async fn simulate_draws_the_navigation_errors_that_targets_marginalises() {
+    let app = spawn_app().await;
+    let mut sim: serde_json::Value =
+        serde_json::from_str(include_str!("../../examples/survey.json")).unwrap();
+    let sigma = [0.02, 0.02, 0.03];
+    sim["noise"]["position_sigma_m"] = serde_json::json!(sigma);
+    sim["noise"]["position_correlation_s"] = serde_json::json!(5.0);
+    sim["noise"]["heading_bias_deg"] = serde_json::json!(0.05);
+    let resp = app.post_json("/v1/simulate", &sim).await;
+    assert_eq!(resp.status(), 200);
+    let answer: magtensor::jobs::simulate::SimulateResponse = resp.json().await.unwrap();
+    let n = answer.samples.len() as f64;
+    for (a, sigma) in sigma.iter().enumerate() {
+        let var = answer
+            .samples
+            .iter()
+            .map(|s| (s.position_m[a] - s.true_position_m.expect("true position")[a]).powi(2))
+            .sum::<f64>()
+            / n;
+        let ratio = var.sqrt() / sigma;
+        assert!((0.75..1.25).contains(&ratio), "axis {a}: {ratio}");
+    }
+    // The attitude error (0.005° a gradiometer axis) turns each heading a little too; the
+    // bias is their mean.
+    let bias = answer
+        .samples
+        .iter()
+        .map(|s| s.attitude_deg.unwrap()[2] - s.true_attitude_deg.unwrap()[2])
+        .sum::<f64>()
+        / n;
+    assert!((bias - 0.05).abs() < 0.002, "heading bias {bias}");
+    let sources: Vec<magtensor::jobs::DipoleSpec> =
+        serde_json::from_value(sim["sources"].clone()).unwrap();
+    let req = TargetsRequest {
+        gradiometer: serde_json::from_value(sim["gradiometer"].clone()).unwrap(),
+        samples: samples_of(&answer),
+        sample_columns: None,
+        background: None,
+        noise: Some(NoiseModelSpec {
+            position_sigma_m: Some(sigma),
+            position_correlation_s: Some(5.0),
+            heading_bias_sigma_deg: Some(0.05),
+            ..noise()
+        }),
+        sigma_nt: None,
+        detect_snr: None,
+        false_alarms: None,
+        max_targets: None,
+        min_p_value: None,
+    };
+    let list = targets_json(&app, &req).await;
+    assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
+    for source in &sources {
+        let t = list
+            .targets
+            .iter()
+            .find(|t| norm(&t.source.source_position_m, &source.position_m) < 1.0)
+            .expect("found");
+        let std = t.source.position_std_m.expect("standard errors");
+        for (a, s) in std.iter().enumerate() {
+            let z = (t.source.source_position_m[a] - source.position_m[a]) / s;
+            assert!(z.abs() < 4.0, "{:?} axis {a}: {z}", source.position_m);
+        }
+    }
+    let mut untimed = sim.clone();
+    untimed.as_object_mut().unwrap().remove("speed_m_s");
+    untimed
+        .as_object_mut()
+        .unwrap()
+        .remove("background_drift_nt_per_s");
+    let resp = app.post_json("/v1/simulate", &untimed).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(
+        problem_pointers(&body),
+        ["/noise/position_correlation_s"],
+        "{body}"
+    );
+}

@@ -20,7 +20,9 @@ use super::{
 };
 use crate::physics::gradiometer::{centre_field, tensor_from_readings};
 use crate::physics::sensitivity::instrument_location_error;
-use crate::physics::survey::{PlatformNoise, add_noise, platform_draws};
+use crate::physics::survey::{
+    PlatformNoise, PositionNoise, add_noise, platform_draws, position_draws,
+};
 use crate::physics::{
     CrossGradiometer, Dipole, FieldModel, Noise, PhysicsError, Pose, Readings, Vec3, line_stations,
 };
@@ -120,6 +122,21 @@ pub struct NoiseSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 0.0)]
     pub attitude_sigma_deg: Option<f64>,
+    /// σ of the reported positions' error, m, world [east, north, up], each ≥ 0: each
+    /// sample's `position_m` is its true centre (`true_position_m`) plus a first-order
+    /// Gauss–Markov process on the survey's clock. Default none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub position_sigma_m: Option<V3>,
+    /// That process's correlation time, s (> 0; needs `speed_m_s` for the clock). Absent: one
+    /// offset for the whole survey.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub position_correlation_s: Option<f64>,
+    /// The reported heading's bias, degrees (finite): every sample's reported attitude is its
+    /// true one (`true_attitude_deg`) turned about the vertical by this. Default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_bias_deg: Option<f64>,
     /// Seed of the ChaCha8 generator; the same seed gives the same readings. Default 0.
     #[serde(default, deserialize_with = "super::spec::whole_number")]
     #[schema(schema_with = schema::seed)]
@@ -202,6 +219,11 @@ pub struct SimulatedSample {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
     pub attitude_deg: Option<V3>,
+    /// The true centre, m, world, when the reported one has an error
+    /// (`noise.position_sigma_m`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<schema::Vec3>)]
+    pub true_position_m: Option<V3>,
     /// The true `[roll, pitch, heading]`, degrees, when the reported one has an error.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<schema::Vec3>)]
@@ -306,6 +328,9 @@ struct Simulation {
     drift: Vec3,
     noise: Option<Noise>,
     platform: Option<PlatformNoise>,
+    /// The reported centres' error, and the reported headings' bias (degrees).
+    positions: Option<PositionNoise>,
+    heading_bias_deg: f64,
 }
 
 /// The stations of `lines`, line by line, with each one's line id; pointers under `/lines`.
@@ -485,6 +510,10 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Simulation, JobEr
         }
         Some(out)
     });
+    let (positions, heading_bias_deg) = match req.noise {
+        Some(n) => navigation_draws(&mut c, &n, req.speed_m_s.is_some()),
+        None => (None, 0.0),
+    };
     let drift = match req.background_drift_nt_per_s {
         Some(d) => {
             let d = c.finite3(|| "/background_drift_nt_per_s".into(), &d) * T_PER_NT;
@@ -514,7 +543,53 @@ fn validate(req: &SimulateRequest, ctx: &JobContext) -> Result<Simulation, JobEr
         drift,
         noise,
         platform,
+        positions,
+        heading_bias_deg,
     })
+}
+
+/// The navigation errors `n` asks to draw, validated: the positions' (σ each finite and ≥ 0;
+/// the correlation finite, > 0, with `position_sigma_m` and a clock) and the heading's bias
+/// (finite).
+fn navigation_draws(c: &mut Check, n: &NoiseSpec, timed: bool) -> (Option<PositionNoise>, f64) {
+    let sigma = n.position_sigma_m.unwrap_or([0.0; 3]);
+    if !sigma.iter().all(|s| s.is_finite() && *s >= 0.0) {
+        c.fail(
+            "/noise/position_sigma_m",
+            "must be three finite numbers >= 0 (m: east, north, up)",
+        );
+    }
+    if let Some(tau) = n.position_correlation_s {
+        if !(tau.is_finite() && tau > 0.0) {
+            c.fail(
+                "/noise/position_correlation_s",
+                "must be a finite number > 0 (s)",
+            );
+        } else if n.position_sigma_m.is_none() {
+            c.fail(
+                "/noise/position_correlation_s",
+                "is the correlation of position_sigma_m's error: give position_sigma_m too",
+            );
+        } else if !timed {
+            c.fail(
+                "/noise/position_correlation_s",
+                "a correlation in time needs the samples' times: give speed_m_s",
+            );
+        }
+    }
+    let bias = n.heading_bias_deg.unwrap_or(0.0);
+    if !bias.is_finite() {
+        c.fail(
+            "/noise/heading_bias_deg",
+            "must be a finite number (degrees)",
+        );
+    }
+    let positions = (sigma.iter().any(|s| *s > 0.0)).then_some(PositionNoise {
+        sigma: Vec3::from(sigma),
+        correlation: n.position_correlation_s,
+        seed: n.seed,
+    });
+    (positions, bias)
 }
 
 /// The most sources a simulate request may give.
@@ -740,6 +815,13 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
     let draws = plan
         .platform
         .map(|p| platform_draws(plan.stations.len(), p));
+    let shifts = plan.positions.map(|noise| {
+        let clock: Vec<f64> = match &plan.times {
+            Some(t) => t.clone(),
+            None => (0..plan.stations.len()).map(|i| i as f64).collect(),
+        };
+        position_draws(&clock, noise)
+    });
     let h = plan.gradiometer.half_baseline();
     let mut samples = Vec::with_capacity(readings.len());
     for (first, poses) in (0..).step_by(CHUNK).zip(plan.stations.chunks(CHUNK)) {
@@ -753,18 +835,25 @@ pub fn simulate(req: SimulateRequest, ctx: &JobContext) -> Result<SimulateRespon
                 let mut r = readings[i];
                 add_drift_and_common(&plan, i, p, draw.as_ref().map(|d| &d.0), &mut r);
                 let t = tensor_from_readings(&r, h);
-                let turned = draw
+                let mut turned = draw
                     .filter(|d| d.1 != Vec3::zeros())
                     .map(|d| p.turned(&d.1));
+                if plan.heading_bias_deg != 0.0 {
+                    let [roll, pitch, heading] = turned.unwrap_or(*p).attitude_deg();
+                    let bias = plan.heading_bias_deg;
+                    turned = Some(Pose::with_attitude(p.centre, [roll, pitch, heading + bias]));
+                }
+                let shift = shifts.as_ref().map(|s| s[i]);
                 let (heading_deg, attitude_deg, true_attitude_deg) = match turned {
                     Some(reported) => (None, Some(reported.attitude_deg()), Some(p.attitude_deg())),
                     None if plan.attitude_given[i] => (None, Some(p.attitude_deg()), None),
                     None => (Some(p.heading_deg), None, None),
                 };
                 SimulatedSample {
-                    position_m: arr(&p.centre),
+                    position_m: arr(&(p.centre + shift.unwrap_or_else(Vec3::zeros))),
                     heading_deg,
                     attitude_deg,
+                    true_position_m: shift.map(|_| arr(&p.centre)),
                     true_attitude_deg,
                     line: plan.lines[i],
                     time_s: plan.times.as_ref().map(|t| t[i]),

@@ -120,7 +120,7 @@ pub struct Target {
     pub status: TargetStatus,
     /// χ² of the samples it dominates (those of its group's window where its fitted field is
     /// the strongest of the group's), its share of the group's degrees of freedom
-    /// ([`own_quality`]); what its status is judged by.
+    /// (`group::own_quality`); what its status is judged by.
     pub own: Option<Chi2>,
     /// The samples it dominates.
     pub own_samples: usize,

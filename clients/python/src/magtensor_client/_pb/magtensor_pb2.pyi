@@ -217,16 +217,22 @@ class StationList(_message.Message):
     def __init__(self, stations: _Optional[_Iterable[_Union[Station, _Mapping]]] = ...) -> None: ...
 
 class Noise(_message.Message):
-    __slots__ = ("sigma_nt", "seed", "sigma_common_nt", "attitude_sigma_deg")
+    __slots__ = ("sigma_nt", "seed", "sigma_common_nt", "attitude_sigma_deg", "position_sigma_m", "position_correlation_s", "heading_bias_deg")
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     SIGMA_COMMON_NT_FIELD_NUMBER: _ClassVar[int]
     ATTITUDE_SIGMA_DEG_FIELD_NUMBER: _ClassVar[int]
+    POSITION_SIGMA_M_FIELD_NUMBER: _ClassVar[int]
+    POSITION_CORRELATION_S_FIELD_NUMBER: _ClassVar[int]
+    HEADING_BIAS_DEG_FIELD_NUMBER: _ClassVar[int]
     sigma_nt: float
     seed: int
     sigma_common_nt: float
     attitude_sigma_deg: float
-    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ...) -> None: ...
+    position_sigma_m: Vec3
+    position_correlation_s: float
+    heading_bias_deg: float
+    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ..., position_sigma_m: _Optional[_Union[Vec3, _Mapping]] = ..., position_correlation_s: _Optional[float] = ..., heading_bias_deg: _Optional[float] = ...) -> None: ...
 
 class SimulateRequest(_message.Message):
     __slots__ = ("gradiometer", "source", "line", "stations", "lines", "noise", "background_nt", "skip_estimates", "sources", "background_drift_nt_per_s", "speed_m_s", "method", "background", "window")
@@ -335,7 +341,7 @@ class WindowFit(_message.Message):
     def __init__(self, samples: _Optional[int] = ..., first: _Optional[int] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., background_std_nt: _Optional[_Union[Vec3, _Mapping]] = ..., drift_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ..., drift_std_nt_per_s: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class SimulatedSample(_message.Message):
-    __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg", "true_attitude_deg", "line", "time_s")
+    __slots__ = ("position_m", "heading_deg", "readings_nt", "tensor_nt_per_m", "field_nt", "estimate", "attitude_deg", "true_attitude_deg", "line", "time_s", "true_position_m")
     POSITION_M_FIELD_NUMBER: _ClassVar[int]
     HEADING_DEG_FIELD_NUMBER: _ClassVar[int]
     READINGS_NT_FIELD_NUMBER: _ClassVar[int]
@@ -346,6 +352,7 @@ class SimulatedSample(_message.Message):
     TRUE_ATTITUDE_DEG_FIELD_NUMBER: _ClassVar[int]
     LINE_FIELD_NUMBER: _ClassVar[int]
     TIME_S_FIELD_NUMBER: _ClassVar[int]
+    TRUE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
     position_m: Vec3
     heading_deg: float
     readings_nt: _containers.RepeatedCompositeFieldContainer[Vec3]
@@ -356,7 +363,8 @@ class SimulatedSample(_message.Message):
     true_attitude_deg: Vec3
     line: str
     time_s: float
-    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., tensor_nt_per_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate: _Optional[_Union[Estimate, _Mapping]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., true_attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., line: _Optional[str] = ..., time_s: _Optional[float] = ...) -> None: ...
+    true_position_m: Vec3
+    def __init__(self, position_m: _Optional[_Union[Vec3, _Mapping]] = ..., heading_deg: _Optional[float] = ..., readings_nt: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., tensor_nt_per_m: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate: _Optional[_Union[Estimate, _Mapping]] = ..., attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., true_attitude_deg: _Optional[_Union[Vec3, _Mapping]] = ..., line: _Optional[str] = ..., time_s: _Optional[float] = ..., true_position_m: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class Summary(_message.Message):
     __slots__ = ("max_location_error_m", "median_location_error_m", "max_moment_error_am2", "median_moment_error_am2")
