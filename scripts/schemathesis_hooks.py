@@ -40,6 +40,12 @@ CROSS_FIELD_RULES = (
     "is required: the detection threshold",
     "every target's window fits the uniform background",
     "a linear drift is a rate in time",
+    # The navigation's errors: only the fits that marginalise them take them (targets, the
+    # window method without joint), a correlation belongs to a position error, and a
+    # correlation in time needs the samples' times.
+    "do not model the navigation's errors",
+    "is the correlation of position_sigma_m's error",
+    "a correlation in time needs",
     # A line's name is at most 31 bytes of UTF-8 (the schema's maxLength counts characters).
     "a string of at most 31 bytes",
     # Calibration: the attitudes must differ; blind calibration is exact only.
