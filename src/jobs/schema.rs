@@ -31,6 +31,12 @@ shape!(
     "A vector [x, y, z]; its unit and frame are those of the field that holds it."
 );
 shape!(
+    Sigma3,
+    sigma3,
+    "Three standard deviations [x, y, z], each ≥ 0; their unit and frame are those of the field \
+     that holds them."
+);
+shape!(
     Vec3x4,
     vec3x4,
     "One [x, y, z] per sensor, in the order s1, s2, s3, s4."
@@ -64,6 +70,16 @@ fn array_of(items: Schema, n: usize) -> Schema {
 /// `[x, y, z]`.
 pub fn vec3() -> Schema {
     array_of(number(), 3)
+}
+
+/// `[x, y, z]`, each ≥ 0.
+pub fn sigma3() -> Schema {
+    let at_least_zero = ObjectBuilder::new()
+        .schema_type(Type::Number)
+        .format(Some(SchemaFormat::KnownFormat(KnownFormat::Double)))
+        .minimum(Some(0.0))
+        .into();
+    array_of(at_least_zero, 3)
 }
 
 /// Four `[x, y, z]`, s1..s4.

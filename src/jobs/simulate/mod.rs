@@ -126,7 +126,7 @@ pub struct NoiseSpec {
     /// sample's `position_m` is its true centre (`true_position_m`) plus a first-order
     /// Gauss–Markov process on the survey's clock. Default none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<schema::Vec3>)]
+    #[schema(value_type = Option<schema::Sigma3>)]
     pub position_sigma_m: Option<V3>,
     /// That process's correlation time, s (> 0; needs `speed_m_s` for the clock). Absent: one
     /// offset for the whole survey.

@@ -186,7 +186,7 @@ pub struct NoiseModelSpec {
     /// each ≥ 0. `targets` and the `window` method (without `joint`) marginalise it in every
     /// fit (docs/PHYSICS.md, "Detecting targets"); the other methods and calibrate refuse it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<super::super::schema::Vec3>)]
+    #[schema(value_type = Option<super::super::schema::Sigma3>)]
     pub position_sigma_m: Option<[f64; 3]>,
     /// The position error's correlation time, s (a first-order Gauss–Markov process); > 0,
     /// needs every sample's `time_s`. Absent: one offset for the whole survey.
