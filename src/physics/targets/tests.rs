@@ -230,21 +230,7 @@ fn draw_survey_on(
 }
 
 fn detect(g: &CrossGradiometer, d: &Drawn) -> Detection {
-    let correction = FirstOrderCorrection::new(g).unwrap();
-    let survey = Survey {
-        poses: &d.poses,
-        readings: &d.readings,
-        lines: &d.lines,
-        times: Some(&d.times),
-        navigation: None,
-        clock: None,
-    };
-    let ask = Detect {
-        snr: 6.0,
-        max_targets: 1000,
-        min_p_value: 1e-3,
-    };
-    find_targets(g, &correction, &survey, &survey_noise(), &ask, &|| true).unwrap()
+    detect_navigated(g, d, None)
 }
 
 /// Three targets of different depths and moments (peak ratios about 20 to 100): each
