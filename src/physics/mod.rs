@@ -13,6 +13,7 @@
 //! - [`gradiometer`]: the cross instrument, its sensor offsets and response, poses, readings,
 //!   the Eq 4 tensor.
 //! - [`survey`]: station lists and seeded noisy simulation.
+//! - [`lag`]: where a sample's readings were taken when they were stamped late.
 //! - [`euler`]: Euler deconvolution (Eq 5), the moment (Eq 6), errors (Eq 15–16), and the
 //!   first-order offset correction (Eq 17, sign fixed).
 //! - [`degrees`]: sin and cos of angles in degrees and the attitude's rotation, exactly
@@ -41,6 +42,7 @@ pub mod euler;
 mod fit;
 pub mod gradiometer;
 pub mod inversion;
+pub mod lag;
 pub mod lane;
 pub mod lanes;
 pub mod noise;

@@ -127,6 +127,71 @@ pub fn covariance_from_readings(
     covariance_seen(gradiometer, &seen, &tensor, noise)
 }
 
+/// [`covariance_from_readings`] with the lever arm's gradient at each sensor from a model of
+/// the sources near it (`sources`, world; its background, uniform, has no gradient), at the
+/// reported `pose`: in the gradiometer frame
+///
+///   G_k = R̂ᵀ G_m(p_k) R̂ + (T − T_m),
+///
+/// G_m the model's gradient at sensor k's world position p_k = c + R̂ s_k (T/m), T the tensor
+/// of the readings' differences (Eq 4, the response undone) and T_m that of the model's fields
+/// at the same four positions: the model gives how the gradient varies across the cross (at
+/// 2.3 m from a dipole, tens of percent over the arms), the readings what it leaves out. Without
+/// sources, or where the model cannot be evaluated (a sensor on a source), this is
+/// [`covariance_from_readings`]. `None` as [`SampleCovariance::new`].
+pub fn covariance_modelled(
+    gradiometer: &CrossGradiometer,
+    pose: &Pose,
+    readings: &Readings,
+    sources: &FieldModel,
+    noise: &NoiseModel,
+) -> Option<SampleCovariance> {
+    let seen = gradiometer.undo_response(readings);
+    let h = gradiometer.half_baseline();
+    let tensor = tensor_from_readings(&seen, h);
+    let r = pose.rotation();
+    let world = gradiometer.sensor_positions_rotated(pose, &r);
+    let model_fields: Readings = world.map(|p| r.transpose() * sources.field(&p));
+    let model_gradients = world.map(|p| r.transpose() * sources.gradient(&p) * r);
+    let left = tensor - tensor_from_readings(&model_fields, h);
+    let gradients: [Mat3; 4] = std::array::from_fn(|k| model_gradients[k] + left);
+    let sensors: [Vec3; 4] = std::array::from_fn(|k| gradiometer.sensor_position(k));
+    let gains = gradiometer.response().map(|resp| resp.gains());
+    if !gradients.iter().all(|g| g.iter().all(|x| x.is_finite())) {
+        return covariance_seen(gradiometer, &seen, &tensor, noise);
+    }
+    SampleCovariance::new(
+        noise,
+        &attitude_jacobian(&seen, &gradients, &sensors, gains),
+    )
+}
+
+/// Whether the gradient's variation across the cross under `sources` (world) moves the
+/// differential part of one sample's Σ by more than 1 % of σ², at the reported `pose`: with
+/// a = σ_att ρ ‖G_m(c)‖_F and b = σ_att ρ max_k ‖G_m(p_k) − G_m(c)‖_F (T; ρ the largest sensor
+/// radius, m), the lever arm's term in Σ is about a² and what one tensor misses of it about
+/// 2ab + b². Below that, [`covariance_from_readings`] is [`covariance_modelled`] to a small
+/// part of χ²'s own spread over a window. A model that cannot be evaluated there matters.
+pub fn lever_arm_matters(
+    gradiometer: &CrossGradiometer,
+    pose: &Pose,
+    sources: &FieldModel,
+    noise: &NoiseModel,
+) -> bool {
+    let radius = (0..4)
+        .map(|k| gradiometer.sensor_position(k).norm())
+        .fold(0.0, f64::max);
+    let scale = noise.attitude_sigma * radius;
+    let centre = sources.gradient(&pose.centre);
+    let spread = gradiometer
+        .sensor_world_positions(pose)
+        .iter()
+        .map(|p| (sources.gradient(p) - centre).norm())
+        .fold(0.0, f64::max);
+    let (a, b) = (scale * centre.norm(), scale * spread);
+    !(2.0 * a * b + b * b <= 0.01 * noise.sigma * noise.sigma)
+}
+
 /// One sample's Σ (T², over the twelve readings) in the form σ² I + U Uᵀ, with what Woodbury
 /// needs to apply Σ⁻¹.
 #[derive(Debug, Clone)]

@@ -8,8 +8,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use crate::physics::NT_PER_T;
 use crate::physics::dipole::Dipole;
 use crate::physics::inversion::SourceFit;
-use crate::physics::inversion::{Weights, fit_sources_navigated};
-use crate::physics::noise::{Chi2, Mat12, NoiseModel, Vec12};
+use crate::physics::inversion::{Weights, fit_sources_navigated, inverse_factor};
+use crate::physics::noise::{
+    Chi2, Mat12, NoiseModel, Vec12, covariance_modelled, lever_arm_matters,
+};
 use crate::physics::{CrossGradiometer, FieldModel, PhysicsError, Pose, Readings, Vec3};
 
 use super::*;
@@ -31,6 +33,9 @@ pub(super) struct KeptWindow {
     pub(super) idx: Vec<usize>,
     pub(super) factors: Vec<Mat12>,
     pub(super) kept: Arc<AtomicUsize>,
+    /// Whether the factors are the ones the attitude term's lever arm was modelled for, under
+    /// the group's last fit ([`covariance_modelled`]).
+    pub(super) modelled: bool,
 }
 
 impl KeptWindow {
@@ -50,6 +55,7 @@ impl KeptWindow {
             idx,
             factors,
             kept: kept.clone(),
+            modelled: false,
         })
     }
 }
@@ -202,11 +208,17 @@ pub(super) fn fit_group(
     let poses: Vec<Pose> = idx.iter().map(|&i| survey.poses[i]).collect();
     // The other groups' targets that reach a member's window ([`OTHERS_DEPTHS`] of their
     // depths beyond it: a fit weighs every sample, a search only its peaks), at their last
-    // estimate, taken out: those whose change makes the group dirty ([`Candidate::reached_by`]).
+    // estimate, taken out: those whose change makes the group dirty ([`Candidate::reached_by`]);
+    // and the strong ones felt farther than that ([`Candidate::felt_in`]), whose small changes
+    // do not.
     let others = FieldModel {
         dipoles: (0..found.len())
             .filter(|i| !members.contains(i))
-            .filter(|&i| members.iter().any(|&m| found[m].reached_by(&found[i])))
+            .filter(|&i| {
+                members.iter().any(|&m| {
+                    found[m].reached_by(&found[i]) || found[i].felt_in(&found[m], noise.sigma)
+                })
+            })
             .map(|i| found[i].source)
             .collect(),
         background: Vec3::zeros(),
@@ -243,15 +255,16 @@ pub(super) fn fit_group(
     let drift = survey.times.map(|_| drift);
     // The window's whitening: each sample's from a member's last fit whose window held it,
     // made otherwise.
-    let white = match weights {
+    let (white, modelled_before) = match weights {
         Some(make) => {
             let before = members
                 .iter()
                 .filter_map(last)
                 .find_map(|g| g.window.as_ref());
-            Some(whitening_of(&idx, before, make)?)
+            let all = before.is_some_and(|b| b.modelled && holds(&b.idx, &idx));
+            (Some(whitening_of(&idx, before, make)?), all)
         }
-        None => None,
+        None => (None, false),
     };
     let w = match &white {
         Some(factors) => Weights::Whitened {
@@ -262,18 +275,57 @@ pub(super) fn fit_group(
     };
     let clock: Option<Vec<f64>> = survey.clock.map(|c| idx.iter().map(|&i| c[i]).collect());
     let nav = survey.navigation.as_ref().map(|n| (n, clock.as_deref()));
-    let Ok((shared, sources, squares)) = fit_sources_navigated(
-        gradiometer,
-        &poses,
-        &readings,
-        &times,
-        &starts,
-        background,
-        drift,
-        w,
-        nav,
-    ) else {
+    let fit = |w: Weights<'_>, starts: &[Dipole], background: Vec3, drift: Option<Vec3>| {
+        fit_sources_navigated(
+            gradiometer,
+            &poses,
+            &readings,
+            &times,
+            starts,
+            background,
+            drift,
+            w,
+            nav,
+        )
+    };
+    let Ok(first) = fit(w, &starts, background, drift) else {
         return Ok((Vec::new(), None));
+    };
+    // The attitude term's lever arm from each sensor's own gradient under the sources just
+    // fitted (and the others taken out), then the fit again from where it ended under that
+    // whitening: at close range the readings' one tensor is tens of percent off at the arms.
+    // A fit that stopped at its limit is not a model to weigh by; a window whitened for its
+    // last fit's sources, which this fit moved by less than a hundredth of their depths, is
+    // weighed by them already.
+    let settled = modelled_before
+        && first.1.iter().zip(&starts).all(|(f, s)| {
+            let depth = f.source.position.z.abs().max(s.position.z.abs()).max(1e-3);
+            (f.source.position - s.position).norm() < 0.01 * depth
+        });
+    let mut modelled = modelled_before && settled;
+    let (white, (shared, sources, squares)) = match &white {
+        Some(_) if noise.attitude_sigma > 0.0 && first.0.converged && !settled => {
+            let mut model = others.clone();
+            model.dipoles.extend(first.1.iter().map(|f| f.source));
+            let mut again = white.clone().unwrap_or_default();
+            if modelled_whitening(gradiometer, survey, &idx, &model, noise, &mut again)? == 0 {
+                (white, first)
+            } else {
+                let w = Weights::Whitened {
+                    factors: &again,
+                    sigma: noise.sigma,
+                };
+                let starts: Vec<Dipole> = first.1.iter().map(|f| f.source).collect();
+                match fit(w, &starts, first.0.background, first.0.drift) {
+                    Ok(second) => {
+                        modelled = true;
+                        (Some(again), second)
+                    }
+                    Err(_) => (white, first),
+                }
+            }
+        }
+        _ => (white, first),
     };
     let level = FoundBackground {
         b0: shared.background,
@@ -351,7 +403,12 @@ pub(super) fn fit_group(
         ));
     }
     // Kept for the next fit while the job's budget holds it.
-    let window = white.and_then(|w| KeptWindow::new(idx.clone(), w, kept));
+    let window = white
+        .and_then(|w| KeptWindow::new(idx.clone(), w, kept))
+        .map(|mut w| {
+            w.modelled = modelled;
+            w
+        });
     Ok((out, Some(Arc::new(GroupState { ids, level, window }))))
 }
 
@@ -461,6 +518,44 @@ pub(super) fn whitening_of(
             }
         })
         .collect()
+}
+
+/// The whitening (L⁻¹ of each Σ, 1/nT) of window samples `idx` made again, in `white`, with
+/// the attitude term's gradient at each sensor from `model` (world, every source that reaches
+/// the window) and the survey's whole readings ([`covariance_modelled`]) where that matters
+/// ([`lever_arm_matters`]); how many were made again.
+fn modelled_whitening(
+    gradiometer: &CrossGradiometer,
+    survey: &Survey<'_>,
+    idx: &[usize],
+    model: &FieldModel,
+    noise: &NoiseModel,
+    white: &mut [Mat12],
+) -> Result<usize, PhysicsError> {
+    let mut made = 0;
+    for (&i, w) in idx.iter().zip(white.iter_mut()) {
+        let pose = &survey.poses[i];
+        if !lever_arm_matters(gradiometer, pose, model, noise) {
+            continue;
+        }
+        *w = covariance_modelled(gradiometer, pose, &survey.readings[i], model, noise)
+            .as_ref()
+            .and_then(inverse_factor)
+            .ok_or(PhysicsError::InvalidSigma(noise.sigma))?;
+        made += 1;
+    }
+    Ok(made)
+}
+
+/// Whether sorted `outer` holds every index of sorted `inner`.
+fn holds(outer: &[usize], inner: &[usize]) -> bool {
+    let mut j = 0;
+    inner.iter().all(|i| {
+        while j < outer.len() && outer[j] < *i {
+            j += 1;
+        }
+        outer.get(j) == Some(i)
+    })
 }
 
 /// A start for the background (T, world): the mean over `poses` of the world centre field the

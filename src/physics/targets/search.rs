@@ -43,6 +43,31 @@ impl Candidate {
     }
 }
 
+impl Candidate {
+    /// Whether this candidate's field still varies across `member`'s window by more than a
+    /// tenth of the white noise `sigma` (T): its gradient there, at most 15 · 10⁻⁷ |m| / r⁴ T/m
+    /// (r from this source to the window's nearest edge, its depth included), times the
+    /// window's radius. What a uniform background and its drift cannot absorb, left in the
+    /// window's readings, adds about 12 n (ε/σ)² to its χ²: at ε = σ/10, 1 % of ν. A strong
+    /// shallow source is felt well past [`OTHERS_DEPTHS`] of its depths. Only a candidate whose
+    /// last fit is `Ok` and below the sensors counts (another's flank, fitted, can hold any
+    /// moment).
+    pub(super) fn felt_in(&self, member: &Candidate, sigma: f64) -> bool {
+        let Some(fit) = self
+            .fit
+            .as_ref()
+            .filter(|t| t.status == TargetStatus::Ok && t.depth_m > 0.0)
+        else {
+            return false;
+        };
+        let radius = WINDOW_DEPTHS * member.depth;
+        let edge = (horizontal(&self.source.position, &member.source.position) - radius).max(0.0);
+        let r2 = edge * edge + fit.depth_m * fit.depth_m;
+        let gradient = 15e-7 * self.source.moment.norm() / (r2 * r2);
+        gradient * radius > 0.1 * sigma
+    }
+}
+
 /// Mark dirty every candidate of `found` that one of `moved` (candidates that changed, where
 /// they are now) reaches, but itself.
 pub(super) fn dirty_near(found: &mut [Candidate], moved: &[Candidate]) {

@@ -204,6 +204,18 @@ fn draw_survey_on(
     xs: &[f64],
     rng: &mut ChaCha8Rng,
 ) -> Drawn {
+    draw_survey_under(g, targets, lines, xs, &survey_noise(), rng)
+}
+
+/// [`draw_survey_on`] under the noise model `noise`.
+fn draw_survey_under(
+    g: &CrossGradiometer,
+    targets: &[Dipole],
+    lines: &[f64],
+    xs: &[f64],
+    noise: &NoiseModel,
+    rng: &mut ChaCha8Rng,
+) -> Drawn {
     let rate = Vec3::new(2e-11, -1e-11, 1e-11);
     let mut d = Drawn {
         poses: vec![],
@@ -219,7 +231,7 @@ fn draw_survey_on(
                 background: Vec3::from(EARTH) + rate * t,
             };
             let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [1.0, -2.0, 0.0]);
-            let (seen, r) = draw_survey_readings(g, &model, &pose, &survey_noise(), rng);
+            let (seen, r) = draw_survey_readings(g, &model, &pose, noise, rng);
             d.poses.push(seen);
             d.readings.push(r);
             d.lines.push(l);
@@ -231,6 +243,11 @@ fn draw_survey_on(
 
 fn detect(g: &CrossGradiometer, d: &Drawn) -> Detection {
     detect_navigated(g, d, None)
+}
+
+/// [`detect`] under the noise model `noise`.
+fn detect_under(g: &CrossGradiometer, d: &Drawn, noise: &NoiseModel) -> Detection {
+    detect_with(g, d, None, noise)
 }
 
 /// Three targets of different depths and moments (peak ratios about 20 to 100): each
@@ -460,6 +477,16 @@ fn draw_navigated(
 
 /// [`detect`] with the navigation's errors marginalised.
 fn detect_navigated(g: &CrossGradiometer, d: &Drawn, nav: Option<Navigation>) -> Detection {
+    detect_with(g, d, nav, &survey_noise())
+}
+
+/// [`detect_navigated`] under the noise model `noise`.
+fn detect_with(
+    g: &CrossGradiometer,
+    d: &Drawn,
+    nav: Option<Navigation>,
+    noise: &NoiseModel,
+) -> Detection {
     let correction = FirstOrderCorrection::new(g).unwrap();
     let survey = Survey {
         poses: &d.poses,
@@ -474,7 +501,7 @@ fn detect_navigated(g: &CrossGradiometer, d: &Drawn, nav: Option<Navigation>) ->
         max_targets: 1000,
         min_p_value: 1e-3,
     };
-    find_targets(g, &correction, &survey, &survey_noise(), &ask, &|| true).unwrap()
+    find_targets(g, &correction, &survey, noise, &ask, &|| true).unwrap()
 }
 
 /// GNSS-like position errors (2, 2, 3 cm, τ = 20 s) and a heading bias (σ 0.05°), drawn by the
@@ -519,7 +546,17 @@ fn navigation_errors_marginalised_leave_honest_positions() {
                     .find(|f| (f.fit.source.position - t.position).norm() < 2.0)
                     .cloned()
             };
-            let f = near(&found).unwrap_or_else(|| panic!("draw {draw}: {t:?} not found"));
+            let f = near(&found).unwrap_or_else(|| {
+                let list: Vec<_> = found
+                    .targets
+                    .iter()
+                    .map(|f| (f.fit.source, f.status, f.group.converged))
+                    .collect();
+                panic!(
+                    "draw {draw}: {t:?} not found in {list:?} ({} candidates, {} merged)",
+                    found.candidates, found.merged
+                )
+            });
             inconsistent += usize::from(f.status == TargetStatus::Inconsistent);
             for (a, s) in z2.iter_mut().enumerate() {
                 *s += z(&f, t, a).powi(2);
@@ -552,4 +589,61 @@ fn navigation_errors_marginalised_leave_honest_positions() {
         rms_bare[0] > 2.0 && rms_bare[1] > 2.0,
         "without: {rms_bare:?}"
     );
+}
+
+/// Strong shallow targets (80, 150 and 300 A·m², 2.3 m below the sensors, on lines 1 m apart
+/// sampled every 0.2 m) under an attitude error of 0.02° a sample: the attitude term's lever
+/// arm then sees a gradient that differs by tens of percent from sensor to sensor. Over 20
+/// draws, at most one of the 60 targets is not `ok`, their own p-values are uniform
+/// (Kolmogorov–Smirnov distance below the 1 % point, 1.63/√60) and the position errors over
+/// the standard errors have an RMS within 0.8–1.25 on every axis.
+#[test]
+fn strong_shallow_targets_are_consistent() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-20.0, 0.3, -2.3), Vec3::new(40.0, -30.0, -60.0)),
+        Dipole::new(Vec3::new(0.0, -0.4, -2.3), Vec3::new(-70.0, 60.0, 110.0)),
+        Dipole::new(Vec3::new(20.0, 0.1, -2.3), Vec3::new(120.0, 150.0, -220.0)),
+    ];
+    let noise = NoiseModel {
+        sigma: 0.05e-9,
+        sigma_common: 0.1e-9,
+        attitude_sigma: 0.02f64.to_radians(),
+    };
+    let lines: Vec<f64> = (0..13).map(|l| -6.0 + l as f64).collect();
+    let xs: Vec<f64> = (0..301).map(|i| -30.0 + 0.2 * i as f64).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(67);
+    let (mut p, mut z2, mut bad, mut brief) = (Vec::new(), [0.0; 3], 0, Vec::new());
+    for draw in 0..20 {
+        let d = draw_survey_under(&g, &truth, &lines, &xs, &noise, &mut rng);
+        let found = detect_under(&g, &d, &noise);
+        for t in &truth {
+            let f = found
+                .targets
+                .iter()
+                .find(|f| (f.fit.source.position - t.position).norm() < 0.5)
+                .unwrap_or_else(|| panic!("draw {draw}: {t:?} not in {:?}", found.targets));
+            let own = f.own.expect("own χ²");
+            brief.push(format!(
+                "{:.0} A·m²: {:?} χ²/ν {:.3}",
+                t.moment.norm(),
+                f.status,
+                own.chi2 / own.dof as f64
+            ));
+            bad += usize::from(f.status != TargetStatus::Ok);
+            p.push(own.p_value().expect("own p"));
+            for (a, s) in z2.iter_mut().enumerate() {
+                let z = (f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap();
+                *s += z * z;
+            }
+        }
+    }
+    let rms = z2.map(|s| (s / p.len() as f64).sqrt());
+    let d = ks_uniform(p.clone());
+    eprintln!("strong shallow: {bad} not ok, KS D {d:.3}, RMS {rms:.2?}; {brief:#?}");
+    assert!(bad <= 1, "{bad} not ok: {brief:#?}");
+    assert!(d < 1.63 / 60f64.sqrt(), "D {d} of {p:?}");
+    for (a, r) in rms.iter().enumerate() {
+        assert!((0.8..1.25).contains(r), "axis {a}: RMS {r} ({rms:?})");
+    }
 }
