@@ -1113,6 +1113,7 @@ fn targets_survey(
         false_alarms: None,
         max_targets: None,
         min_p_value: None,
+        lag: None,
     }
 }
 

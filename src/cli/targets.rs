@@ -60,6 +60,14 @@ pub struct TargetsArgs {
     /// CSV: the most targets the list holds (default 1000).
     #[arg(long)]
     pub max_targets: Option<u32>,
+    /// CSV: the readings were taken this many seconds before their time_s (the CSV needs its
+    /// time_s column): each sample moved back along its line by the line's speed.
+    #[arg(long, conflicts_with = "estimate_lag", allow_negative_numbers = true)]
+    pub lag_s: Option<f64>,
+    /// CSV: estimate one lag for the survey with its targets (lines flown both ways); the
+    /// summary gives it with its standard error.
+    #[arg(long)]
+    pub estimate_lag: bool,
 }
 
 impl super::CliJob for Targets {
@@ -89,12 +97,18 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 || args.attitude_sigma_deg.is_some()
                 || args.detect_snr.is_some()
                 || args.false_alarms.is_some()
-                || args.max_targets.is_some();
+                || args.max_targets.is_some()
+                || args.position_sigma_m.is_some()
+                || args.position_correlation_s.is_some()
+                || args.heading_bias_sigma_deg.is_some()
+                || args.lag_s.is_some()
+                || args.estimate_lag;
             if flags {
                 return Err(Failure::refused(
                     "--request, --half-baseline-m, --sigma-nt, --sigma-common-nt, \
-                     --attitude-sigma-deg, --detect-snr, --false-alarms and --max-targets are for \
-                     CSV input; a JSON body holds them itself",
+                     --attitude-sigma-deg, --position-sigma-m, --position-correlation-s, \
+                     --heading-bias-sigma-deg, --detect-snr, --false-alarms, --max-targets, \
+                     --lag-s and --estimate-lag are for CSV input; a JSON body holds them itself",
                 ));
             }
             if output == FileFormat::Json {
@@ -194,6 +208,15 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
     }
     if let Some(m) = args.max_targets {
         body.insert("max_targets".into(), serde_json::json!(m));
+    }
+    if let Some(lag) = args.lag_s {
+        body.insert(
+            "lag".into(),
+            serde_json::json!({"mode": "known", "lag_s": lag}),
+        );
+    }
+    if args.estimate_lag {
+        body.insert("lag".into(), serde_json::json!({"mode": "estimate"}));
     }
     body_into(body, from)
 }

@@ -23,9 +23,9 @@ pub enum LagError {
 
 /// The poses where each sample's readings were taken, `tau` s before its time: along its
 /// line's track (`lines[i]`, samples of a line in the order given, `times[i]` s strictly
-/// increasing along it) at t_i − τ, position and attitude linear between the two samples
-/// around that time (the heading by its shorter turn), or along the line's first or last step
-/// beyond its ends. A line of one sample keeps its pose (no speed to move it by).
+/// increasing along it) at t_i − τ, the centre linear between the two samples around that time,
+/// or along the line's first or last step beyond its ends; the attitude its own. A line of one
+/// sample keeps its pose (no speed to move it by).
 pub fn lagged(
     poses: &[Pose],
     times: &[f64],
@@ -46,7 +46,7 @@ pub fn lagged(
     }
     for line in members.iter().filter(|m| m.len() >= 2) {
         for w in line.windows(2) {
-            if !(times[w[1]] > times[w[0]]) {
+            if times[w[1]].partial_cmp(&times[w[0]]) != Some(std::cmp::Ordering::Greater) {
                 return Err(LagError::NotIncreasing { index: w[1] });
             }
         }
@@ -60,22 +60,20 @@ pub fn lagged(
                 .min(line.len() - 2);
             let (p, q) = (&poses[line[a]], &poses[line[a + 1]]);
             let f = (t - stamps[a]) / (stamps[a + 1] - stamps[a]);
-            out[i] = between(p, q, f);
+            out[i] = between(&poses[i], p, q, f);
         }
     }
     Ok(out)
 }
 
-/// The pose a fraction `f` of the way from `p` to `q` (beyond them for f outside 0..1): centre,
-/// roll and pitch linear, the heading along its shorter turn.
-fn between(p: &Pose, q: &Pose, f: f64) -> Pose {
-    let lerp = |a: f64, b: f64| a + f * (b - a);
-    let turn = (q.heading_deg - p.heading_deg + 180.0).rem_euclid(360.0) - 180.0;
+/// The pose of `own` with its centre a fraction `f` of the way from `p`'s to `q`'s (beyond
+/// them for f outside 0..1). The attitude stays the sample's own: within a lag of tens of
+/// milliseconds on a line it hardly turns, and one made of two samples' attitudes would mix
+/// their errors, which the noise model takes as independent.
+fn between(own: &Pose, p: &Pose, q: &Pose, f: f64) -> Pose {
     Pose {
         centre: p.centre + (q.centre - p.centre) * f,
-        heading_deg: p.heading_deg + f * turn,
-        roll_deg: lerp(p.roll_deg, q.roll_deg),
-        pitch_deg: lerp(p.pitch_deg, q.pitch_deg),
+        ..*own
     }
 }
 
@@ -86,7 +84,7 @@ mod tests {
 
     /// Two lines flown at 2 m/s, one east and one west, a sample every 0.5 s: a lag of 0.3 s
     /// moves every sample 0.6 m back along its own track (west on the first line, east on the
-    /// second), the ends included; a turn of the heading through north is taken the short way.
+    /// second), the ends included, and keeps its attitude.
     #[test]
     fn a_lag_moves_each_sample_back_along_its_track() {
         let mut poses = Vec::new();
@@ -111,10 +109,7 @@ mod tests {
                 (shift - Vec3::new(-0.6 * dir, 0.0, 0.0)).norm() < 1e-12,
                 "{i}: {shift}"
             );
-            // The heading turns 1° a step (2° a second) through 360°: 0.6° earlier.
-            let dh = (m.heading_deg - p.heading_deg + 180.0).rem_euclid(360.0) - 180.0;
-            assert!((dh + 0.6).abs() < 1e-9, "{i}: {dh}");
-            assert!((m.roll_deg - 1.0).abs() < 1e-12 && (m.pitch_deg + 2.0).abs() < 1e-12);
+            assert_eq!(m.attitude_deg(), p.attitude_deg(), "{i}");
         }
         assert_eq!(lagged(&poses, &times, &lines, 0.0).unwrap(), poses);
     }

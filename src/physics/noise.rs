@@ -189,7 +189,9 @@ pub fn lever_arm_matters(
         .map(|p| (sources.gradient(p) - centre).norm())
         .fold(0.0, f64::max);
     let (a, b) = (scale * centre.norm(), scale * spread);
-    !(2.0 * a * b + b * b <= 0.01 * noise.sigma * noise.sigma)
+    let change = 2.0 * a * b + b * b;
+    // A change that is not a number matters.
+    change > 0.01 * noise.sigma * noise.sigma || change.is_nan()
 }
 
 /// One sample's Σ (T², over the twelve readings) in the form σ² I + U Uᵀ, with what Woodbury

@@ -205,6 +205,8 @@ pub fn targets_summary_from_proto(s: &pb::TargetsSummary) -> TargetsSummary {
         noise_floor_nt_per_m: s.noise_floor_nt_per_m,
         detect_snr: s.detect_snr,
         expected_false_alarms: s.expected_false_alarms,
+        lag_s: s.lag_s,
+        lag_std_s: s.lag_std_s,
     }
 }
 
@@ -225,6 +227,8 @@ impl From<pb::TargetsResponse> for TargetsResponse {
                     noise_floor_nt_per_m: f64::NAN,
                     detect_snr: f64::NAN,
                     expected_false_alarms: f64::NAN,
+                    lag_s: None,
+                    lag_std_s: None,
                 }),
         }
     }
@@ -319,7 +323,7 @@ pub mod request {
     use crate::jobs::columns::SampleColumns;
     use crate::jobs::localize::LocalizeRequest;
     use crate::jobs::simulate::SimulateRequest;
-    use crate::jobs::survey::{BackgroundSpec, DriftSpec, Method, NoiseModelSpec};
+    use crate::jobs::survey::{BackgroundSpec, DriftSpec, LagSpec, Method, NoiseModelSpec};
     use crate::jobs::targets::TargetsRequest;
     use crate::jobs::{DipoleSpec, GradiometerSpec, SampleSpec};
     use crate::wire::pb;
@@ -393,6 +397,7 @@ pub mod request {
                 position_sigma_m: pvo(&n.position_sigma_m),
                 position_correlation_s: n.position_correlation_s,
                 heading_bias_deg: n.heading_bias_deg,
+                lag_s: n.lag_s,
             }),
             background_nt: pvo(&r.background_nt),
             skip_estimates: r.skip_estimates,
@@ -473,6 +478,24 @@ pub mod request {
         }
     }
 
+    /// The contract's lag as its message.
+    pub fn lag(l: &LagSpec) -> pb::Lag {
+        match l {
+            LagSpec::None => pb::Lag {
+                mode: pb::LagMode::None as i32,
+                lag_s: None,
+            },
+            LagSpec::Known { lag_s } => pb::Lag {
+                mode: pb::LagMode::Known as i32,
+                lag_s: Some(*lag_s),
+            },
+            LagSpec::Estimate => pb::Lag {
+                mode: pb::LagMode::Estimate as i32,
+                lag_s: None,
+            },
+        }
+    }
+
     /// The contract's background as its message.
     pub fn background(b: &BackgroundSpec) -> pb::Background {
         let drift = |d: &Option<DriftSpec>| match d {
@@ -539,6 +562,7 @@ pub mod request {
             false_alarms: r.false_alarms,
             max_targets: r.max_targets,
             min_p_value: r.min_p_value,
+            lag: r.lag.as_ref().map(lag),
         }
     }
 
@@ -554,6 +578,7 @@ pub mod request {
                 detect_snr: r.detect_snr,
                 max_targets: r.max_targets,
                 min_p_value: r.min_p_value,
+                lag: r.lag.as_ref().map(lag),
             })),
         }
     }

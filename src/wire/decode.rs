@@ -9,7 +9,9 @@ use crate::jobs::localize::{LocalizeRequest, stream};
 use crate::jobs::simulate::{LineSpec, LinesSpec, NoiseSpec, SimulateRequest, StationSpec};
 use crate::jobs::spec::LineId;
 use crate::jobs::survey::stream::{BATCH_TITLE, CONFIG_TITLE, Message, SampleBatch};
-use crate::jobs::survey::{BackgroundSpec, DriftSpec, Method, NoiseModelSpec, Terms, WindowSpec};
+use crate::jobs::survey::{
+    BackgroundSpec, DriftSpec, LagSpec, Method, NoiseModelSpec, Terms, WindowSpec,
+};
 use crate::jobs::targets::TargetsRequest;
 use crate::jobs::targets::stream as targets_stream;
 use crate::jobs::{DipoleSpec, GainsFrame, GradiometerSpec, JobError, SampleSpec, V3};
@@ -165,6 +167,38 @@ impl Reader {
         }
     }
 
+    /// A `Lag` message as the contract's, pointers under `pointer`.
+    fn lag(&mut self, l: &Option<pb::Lag>, pointer: &str) -> Option<LagSpec> {
+        let l = l.as_ref()?;
+        let mode = pb::LagMode::try_from(l.mode);
+        match (mode, l.lag_s) {
+            (Ok(pb::LagMode::None), None) => Some(LagSpec::None),
+            (Ok(pb::LagMode::Estimate), None) => Some(LagSpec::Estimate),
+            (Ok(pb::LagMode::Known), Some(lag_s)) => Some(LagSpec::Known { lag_s }),
+            (Ok(pb::LagMode::Known), None) => {
+                self.fail(
+                    format!("{pointer}/lag_s"),
+                    "is required with LAG_MODE_KNOWN",
+                );
+                None
+            }
+            (Ok(pb::LagMode::None | pb::LagMode::Estimate), Some(_)) => {
+                self.fail(
+                    format!("{pointer}/lag_s"),
+                    "is a field of LAG_MODE_KNOWN only",
+                );
+                None
+            }
+            (Ok(pb::LagMode::Unspecified) | Err(_), _) => {
+                self.fail(
+                    format!("{pointer}/mode"),
+                    "must be LAG_MODE_NONE, LAG_MODE_KNOWN or LAG_MODE_ESTIMATE",
+                );
+                None
+            }
+        }
+    }
+
     /// A `Background` message as the contract's, pointers under `pointer`.
     fn background(&mut self, b: &Option<pb::Background>, pointer: &str) -> Option<BackgroundSpec> {
         let b = b.as_ref()?;
@@ -301,6 +335,7 @@ impl FromProto for SimulateRequest {
                 position_sigma_m: n.position_sigma_m.map(|v| [v.x, v.y, v.z]),
                 position_correlation_s: n.position_correlation_s,
                 heading_bias_deg: n.heading_bias_deg,
+                lag_s: n.lag_s,
             }),
             background_nt: p.background_nt.map(|b| [b.x, b.y, b.z]),
             background_drift_nt_per_s: p.background_drift_nt_per_s.map(|b| [b.x, b.y, b.z]),
@@ -371,6 +406,7 @@ impl FromProto for TargetsRequest {
             false_alarms: p.false_alarms,
             max_targets: p.max_targets,
             min_p_value: p.min_p_value,
+            lag: s.lag(&p.lag, "/lag"),
         };
         s.finish("invalid targets request", req)
     }
@@ -457,6 +493,7 @@ pub fn targets_stream_message(
                 detect_snr: p.detect_snr,
                 max_targets: p.max_targets,
                 min_p_value: p.min_p_value,
+                lag: s.lag(&p.lag, "/config/lag"),
             };
             Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
         }

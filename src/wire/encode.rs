@@ -139,6 +139,8 @@ pub(crate) fn targets_summary(s: &TargetsSummary) -> pb::TargetsSummary {
         noise_floor_nt_per_m: s.noise_floor_nt_per_m,
         detect_snr: s.detect_snr,
         expected_false_alarms: s.expected_false_alarms,
+        lag_s: s.lag_s,
+        lag_std_s: s.lag_std_s,
     }
 }
 

@@ -41,6 +41,7 @@ async fn targets_request(app: &TestApp) -> (TargetsRequest, SimulateRequest) {
         false_alarms: None,
         max_targets: None,
         min_p_value: None,
+        lag: None,
     };
     (req, sim)
 }
@@ -495,6 +496,7 @@ async fn false_alarms_set_the_threshold_and_bound_the_false_candidates() {
             false_alarms: Some(accepted),
             max_targets: None,
             min_p_value: None,
+            lag: None,
         };
         let list = targets_json(&app, &req).await;
         let s = &list.summary;
@@ -575,6 +577,7 @@ async fn simulate_draws_the_navigation_errors_that_targets_marginalises() {
         false_alarms: None,
         max_targets: None,
         min_p_value: None,
+        lag: None,
     };
     let list = targets_json(&app, &req).await;
     assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
@@ -604,4 +607,152 @@ async fn simulate_draws_the_navigation_errors_that_targets_marginalises() {
         ["/noise/position_correlation_s"],
         "{body}"
     );
+}
+
+/// The README's sources under seven lines 5 m apart flown both ways (east, then west, 2 m/s,
+/// a station every 2 m), simulated with a lag of 0.1 s: as stations with each sample's line
+/// given after.
+async fn lagged_survey(
+    app: &TestApp,
+    lag: f64,
+) -> (
+    Vec<magtensor::jobs::SampleSpec>,
+    Vec<magtensor::jobs::DipoleSpec>,
+    serde_json::Value,
+) {
+    let base: serde_json::Value =
+        serde_json::from_str(include_str!("../../examples/survey.json")).unwrap();
+    let mut stations = Vec::new();
+    for l in 0..7 {
+        let y = -15.0 + 5.0 * l as f64;
+        for k in 0..61 {
+            let (x, heading) = if l % 2 == 0 {
+                (-60.0 + 2.0 * k as f64, 0.0)
+            } else {
+                (60.0 - 2.0 * k as f64, 180.0)
+            };
+            stations.push(serde_json::json!({"position_m": [x, y, 0.0], "attitude_deg": [1.0, -2.0, heading]}));
+        }
+    }
+    let mut sim = base.clone();
+    let o = sim.as_object_mut().unwrap();
+    o.remove("lines");
+    o.insert("stations".into(), serde_json::json!(stations));
+    sim["noise"]["lag_s"] = serde_json::json!(lag);
+    let resp = app.post_json("/v1/simulate", &sim).await;
+    assert_eq!(resp.status(), 200);
+    let answer: magtensor::jobs::simulate::SimulateResponse = resp.json().await.unwrap();
+    let mut samples = samples_of(&answer);
+    for (i, s) in samples.iter_mut().enumerate() {
+        s.line = Some(magtensor::jobs::spec::LineId::Number((i / 61) as i64));
+    }
+    // Each reading taken 0.2 m back along its own line's direction; a line's first (the
+    // stations are one track) 0.2 m back along the turn from the line before.
+    for (i, s) in answer.samples.iter().enumerate() {
+        let back = match (i / 61, i % 61) {
+            (0, _) | (_, 1..) if (i / 61) % 2 == 0 => [-0.2, 0.0],
+            (_, 1..) => [0.2, 0.0],
+            _ => [0.0, -0.2],
+        };
+        let taken = s.true_position_m.expect("where it was taken");
+        for a in 0..2 {
+            let moved = taken[a] - s.position_m[a];
+            assert!((moved - back[a]).abs() < 1e-9, "{i}: {taken:?}");
+        }
+    }
+    let sources = serde_json::from_value(base["sources"].clone()).unwrap();
+    (samples, sources, base)
+}
+
+/// A lag of 0.1 s on lines flown both ways: estimated, the summary's `lag_s` is within three
+/// of its `lag_std_s` of 0.1 and every source is a target within four standard errors; told
+/// the lag, the same; told nothing, a target is off by more than ten of its standard errors
+/// (the lag moves its anomaly 0.2 m along each line, in opposite directions). Protobuf gives
+/// the JSON's summary; a lag without time_s, one out of range and a mode known without lag_s
+/// are refused naming the field.
+#[tokio::test]
+async fn a_lag_is_estimated_or_applied_and_reaches_every_wire() {
+    let app = spawn_app().await;
+    let lag = 0.1;
+    let (samples, sources, base) = lagged_survey(&app, lag).await;
+    let req = |lag: Option<magtensor::jobs::survey::LagSpec>| TargetsRequest {
+        gradiometer: serde_json::from_value(base["gradiometer"].clone()).unwrap(),
+        samples: samples.clone(),
+        sample_columns: None,
+        background: None,
+        noise: Some(noise()),
+        sigma_nt: None,
+        detect_snr: None,
+        false_alarms: None,
+        max_targets: None,
+        min_p_value: None,
+        lag,
+    };
+    use magtensor::jobs::survey::LagSpec;
+    let worst = |list: &TargetsResponse| -> f64 {
+        assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
+        sources
+            .iter()
+            .map(|source| {
+                let t = list
+                    .targets
+                    .iter()
+                    .find(|t| norm(&t.source.source_position_m, &source.position_m) < 1.0)
+                    .expect("found");
+                let std = t.source.position_std_m.expect("standard errors");
+                (0..3)
+                    .map(|a| {
+                        ((t.source.source_position_m[a] - source.position_m[a]) / std[a]).abs()
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max)
+    };
+    let estimated = req(Some(LagSpec::Estimate));
+    let list = targets_json(&app, &estimated).await;
+    let (got, std) = (list.summary.lag_s.unwrap(), list.summary.lag_std_s.unwrap());
+    assert!(
+        std > 0.0 && (got - lag).abs() < 3.0 * std,
+        "lag {got} ± {std}"
+    );
+    assert!(worst(&list) < 4.0, "{:?}", list.targets);
+    let pb: pb::TargetsResponse = app
+        .post_protobuf("/v1/targets", &request::targets(&estimated))
+        .await;
+    let summary = targets_summary_from_proto(pb.summary.as_ref().unwrap());
+    assert_eq!(summary.lag_s.map(f64::to_bits), Some(got.to_bits()));
+    assert_eq!(summary.lag_std_s.map(f64::to_bits), Some(std.to_bits()));
+    let known = targets_json(&app, &req(Some(LagSpec::Known { lag_s: lag }))).await;
+    assert_eq!(known.summary.lag_s, Some(lag));
+    assert_eq!(known.summary.lag_std_s, None);
+    assert!(worst(&known) < 4.0, "{:?}", known.targets);
+    let plain = targets_json(&app, &req(None)).await;
+    eprintln!(
+        "lag {got:.5} ± {std:.5} s; worst |z| estimated {:.2}, known {:.2}, none {:.0}",
+        worst(&list),
+        worst(&known),
+        worst(&plain)
+    );
+    assert!(worst(&plain) > 10.0, "{:?}", plain.targets);
+    assert_eq!(plain.summary.lag_s, None);
+    // Refusals.
+    let mut untimed = req(Some(LagSpec::Known { lag_s: lag }));
+    for s in &mut untimed.samples {
+        s.time_s = None;
+    }
+    let resp = app.post_json("/v1/targets", &untimed).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/lag"], "{body}");
+    let far = req(Some(LagSpec::Known { lag_s: 11.0 }));
+    let resp = app.post_json("/v1/targets", &far).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/lag/lag_s"], "{body}");
+    let mut body = serde_json::to_value(req(None)).unwrap();
+    body["lag"] = serde_json::json!({"mode": "known"});
+    let resp = app.post_json("/v1/targets", &body).await;
+    assert!(resp.status().is_client_error());
+    let text = resp.text().await.unwrap();
+    assert!(text.contains("lag_s"), "{text}");
 }

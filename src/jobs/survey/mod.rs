@@ -20,8 +20,8 @@ pub(crate) use batch::sample_count;
 pub(crate) use setup::merged_noise;
 pub use setup::{Background, Setup, Terms};
 pub use terms::{
-    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, MIN_SIGMA_NT,
-    Method, NoiseEstimate, NoiseModelSpec, NoisePool, WindowSpec,
+    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, LagSpec, MAX_LAG_S,
+    MIN_SIGMA_NT, Method, NoiseEstimate, NoiseModelSpec, NoisePool, WindowSpec,
 };
 
 use rayon::prelude::*;

@@ -164,6 +164,78 @@ pub enum DriftSpec {
     Linear,
 }
 
+/// The largest lag a request may give, s.
+pub const MAX_LAG_S: f64 = 10.0;
+
+/// When a sample's readings were taken against its `time_s` (PHYSICS.md, "Navigation, lag and
+/// heading"): readings stamped at t taken at t − τ, at the sample's position moved back along
+/// its line's track by v τ (v from the line's positions and times; the attitude the sample's
+/// own). Every sample needs `time_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(
+    tag = "mode",
+    rename_all = "lowercase",
+    deny_unknown_fields,
+    try_from = "LagObject"
+)]
+pub enum LagSpec {
+    /// The readings were taken when they were stamped (the default).
+    None,
+    /// The readings were taken `lag_s` seconds before their stamp.
+    Known {
+        /// τ, s: from −10 to 10.
+        #[schema(minimum = -10.0, maximum = 10.0)]
+        lag_s: f64,
+    },
+    /// One lag for the whole survey, estimated with its targets (lines flown both ways make it
+    /// observable; on lines flown one way it is a shift along the track that χ² does not see,
+    /// and the request is refused). `targets` only: a window method's window is one line.
+    Estimate,
+}
+
+/// A `lag` object as JSON writes it: every mode's fields, each checked against its mode.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LagObject {
+    mode: LagModeName,
+    #[serde(default)]
+    lag_s: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum LagModeName {
+    None,
+    Known,
+    Estimate,
+}
+
+impl TryFrom<LagObject> for LagSpec {
+    type Error = String;
+    fn try_from(l: LagObject) -> Result<Self, String> {
+        match (l.mode, l.lag_s) {
+            (LagModeName::None, None) => Ok(Self::None),
+            (LagModeName::Estimate, None) => Ok(Self::Estimate),
+            (LagModeName::Known, Some(lag_s)) => Ok(Self::Known { lag_s }),
+            (LagModeName::Known, None) => Err("mode known needs lag_s".into()),
+            (_, Some(_)) => Err("lag_s is a field of mode known only".into()),
+        }
+    }
+}
+
+impl LagSpec {
+    /// The problem with this lag, if any: (the field under `lag`, the rule).
+    pub fn problem(&self) -> Option<(&'static str, String)> {
+        match self {
+            Self::Known { lag_s } if !(lag_s.is_finite() && lag_s.abs() <= MAX_LAG_S) => Some((
+                "/lag_s",
+                format!("must be a finite number of seconds from -{MAX_LAG_S} to {MAX_LAG_S}"),
+            )),
+            _ => None,
+        }
+    }
+}
+
 /// What a sample's readings' noise is made of (PHYSICS.md, "A real survey").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]

@@ -19,15 +19,17 @@ pub use request::{
 use std::collections::HashMap;
 
 use super::survey::{
-    BackgroundSpec, Batch, DEFAULT_MIN_P_VALUE, DriftSpec, Method, NoiseModelSpec, Setup, Terms,
-    sample_count,
+    BackgroundSpec, Batch, DEFAULT_MIN_P_VALUE, DriftSpec, LagSpec, Method, NoiseModelSpec, Setup,
+    Terms, sample_count,
 };
 use crate::jobs::spec::LineId;
 use crate::jobs::{Check, FitQuality, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
 use crate::physics::inversion::Navigation;
+use crate::physics::lag::LagError;
 use crate::physics::noise::NoiseModel;
 use crate::physics::targets::alarms::AmplitudeNoise;
+use crate::physics::targets::lag::{LagProblem, find_targets_lagged};
 use crate::physics::targets::{self as detection, Detect, Survey};
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::{CrossGradiometer, Pose, Readings};
@@ -101,6 +103,8 @@ pub struct TargetsPlan {
     pub false_alarms: Option<f64>,
     /// The platform's navigation errors every fit marginalises.
     pub navigation: Option<Navigation>,
+    /// When the readings were taken against their stamps.
+    pub lag: LagSpec,
 }
 
 /// The request's terms (everything but the samples) validated, under `base` (`""` for a
@@ -115,9 +119,14 @@ pub fn plan(
     false_alarms: Option<f64>,
     max_targets: Option<u32>,
     min_p_value: Option<f64>,
+    lag: Option<LagSpec>,
     base: &str,
 ) -> Result<TargetsPlan, JobError> {
     let mut c = Check::default();
+    let lag = lag.unwrap_or(LagSpec::None);
+    if let Some((field, rule)) = lag.problem() {
+        c.fail(format!("{base}/lag{field}"), rule);
+    }
     let drift = match background {
         None => None,
         Some(BackgroundSpec::Estimate { drift }) => drift.map(|d| d == DriftSpec::Linear),
@@ -193,6 +202,7 @@ pub fn plan(
         drift,
         false_alarms,
         navigation: setup.navigation,
+        lag,
     })
 }
 
@@ -302,8 +312,39 @@ pub fn detect(
             "a correlation in time needs every sample's time_s",
         ));
     }
+    let lag_clock = match (plan.lag, samples.times.as_deref()) {
+        (LagSpec::None, _) => None,
+        (_, Some(t)) => Some(t),
+        (_, None) => {
+            return Err(JobError::field(
+                TITLE,
+                format!("{base}/lag"),
+                "a lag moves each sample back along its line by the line's speed: give every \
+                 sample time_s",
+            ));
+        }
+    };
+    let lag_error = |e: LagError| match e {
+        LagError::NotIncreasing { index } => JobError::field(
+            TITLE,
+            format!("{base}/samples/{index}/time_s"),
+            "must increase along its line (a lag moves each sample by its line's speed)",
+        ),
+        LagError::NotFinite { .. } => JobError::field(
+            TITLE,
+            format!("{base}/lag/lag_s"),
+            "must be a finite number",
+        ),
+    };
+    let moved: Option<Vec<Pose>> = match (plan.lag, lag_clock) {
+        (LagSpec::Known { lag_s }, Some(clock)) => Some(
+            crate::physics::lag::lagged(&samples.poses, clock, &samples.lines, lag_s)
+                .map_err(lag_error)?,
+        ),
+        _ => None,
+    };
     let survey = Survey {
-        poses: &samples.poses,
+        poses: moved.as_deref().unwrap_or(&samples.poses),
         readings: &samples.readings,
         lines: &samples.lines,
         times,
@@ -319,15 +360,7 @@ pub fn detect(
         detect.snr = alarms.threshold(samples.len(), f, MIN_FALSE_ALARMS_SNR);
     }
     let expected_false_alarms = samples.len() as f64 * alarms.tail(detect.snr);
-    let found = detection::find_targets(
-        &plan.gradiometer,
-        &plan.correction,
-        &survey,
-        &plan.noise,
-        &detect,
-        &|| ctx.check_deadline().is_ok(),
-    )
-    .map_err(|e| match e {
+    let physics_error = |e: crate::physics::PhysicsError| match e {
         crate::physics::PhysicsError::Stopped => JobError::timeout(),
         crate::physics::PhysicsError::InvalidSigma(_) => JobError::field(
             TITLE,
@@ -336,7 +369,53 @@ pub fn detect(
              not finite",
         ),
         e => JobError::field(TITLE, format!("{base}/samples"), e.to_string()),
-    })?;
+    };
+    let go_on = || ctx.check_deadline().is_ok();
+    let (found, lag) = match plan.lag {
+        LagSpec::Estimate => {
+            let (found, lag) = find_targets_lagged(
+                &plan.gradiometer,
+                &plan.correction,
+                &survey,
+                &plan.noise,
+                &detect,
+                0.0,
+                &go_on,
+            )
+            .map_err(|e| match e {
+                LagProblem::Physics(e) => physics_error(e),
+                LagProblem::Poses(e) => lag_error(e),
+                e @ LagProblem::NotObservable { .. } => {
+                    JobError::field(TITLE, format!("{base}/lag"), e.to_string())
+                }
+            })?;
+            (found, Some((lag.lag, Some(lag.std))))
+        }
+        LagSpec::Known { lag_s } => (
+            detection::find_targets(
+                &plan.gradiometer,
+                &plan.correction,
+                &survey,
+                &plan.noise,
+                &detect,
+                &go_on,
+            )
+            .map_err(physics_error)?,
+            Some((lag_s, None)),
+        ),
+        LagSpec::None => (
+            detection::find_targets(
+                &plan.gradiometer,
+                &plan.correction,
+                &survey,
+                &plan.noise,
+                &detect,
+                &go_on,
+            )
+            .map_err(physics_error)?,
+            None,
+        ),
+    };
     let mut list: Vec<detection::Target> = found.targets;
     list.sort_by(|a, b| b.snr.total_cmp(&a.snr));
     // Groups numbered in the order the list first meets them.
@@ -365,6 +444,8 @@ pub fn detect(
             noise_floor_nt_per_m: found.floor / T_PER_NT,
             detect_snr: detect.snr,
             expected_false_alarms,
+            lag_s: lag.map(|l| l.0),
+            lag_std_s: lag.and_then(|l| l.1),
         },
         targets,
     })
@@ -453,6 +534,7 @@ pub fn survey(
         req.false_alarms,
         req.max_targets,
         req.min_p_value,
+        req.lag,
         "",
     );
     let mut c = Check::default();

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::jobs::columns::SampleColumns;
-use crate::jobs::survey::{BackgroundSpec, NoiseModelSpec};
+use crate::jobs::survey::{BackgroundSpec, LagSpec, NoiseModelSpec};
 use crate::jobs::{FitQuality, GradiometerSpec, SampleSpec, SourceFit};
 
 /// The default of `detect_snr`.
@@ -79,6 +79,12 @@ pub struct TargetsRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub min_p_value: Option<f64>,
+    /// When the readings were taken against their `time_s`: `{"mode": "none"}` (the default),
+    /// `{"mode": "known", "lag_s": τ}`, or `{"mode": "estimate"}` (one lag for the survey,
+    /// estimated with its targets: `summary.lag_s` and `lag_std_s`, and each target's position
+    /// error takes the lag's share). Needs every sample's `time_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag: Option<LagSpec>,
 }
 
 impl TargetsRequest {
@@ -215,6 +221,13 @@ pub struct TargetsSummary {
     /// false targets, since a candidate whose own fitted dipole does not reach the threshold
     /// is dropped.
     pub expected_false_alarms: f64,
+    /// The lag the positions were moved by, s (`lag` known or estimated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag_s: Option<f64>,
+    /// Its standard error, s (`lag` estimated): from the curvature of the targets' χ² in the
+    /// lag.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag_std_s: Option<f64>,
 }
 
 /// The target list.

@@ -13,7 +13,7 @@
 
 use super::{SurveySamples, TITLE, Target, TargetsPlan, TargetsSummary, detect, plan};
 use crate::jobs::survey::stream::{BATCH_TITLE, Message, empty_message, second_config};
-use crate::jobs::survey::{BackgroundSpec, NoiseModelSpec};
+use crate::jobs::survey::{BackgroundSpec, LagSpec, NoiseModelSpec};
 use std::sync::{Arc, Mutex};
 
 use crate::jobs::job::{Step, StreamJob, StreamWork};
@@ -38,6 +38,7 @@ pub struct StreamConfig {
     pub detect_snr: Option<f64>,
     pub max_targets: Option<u32>,
     pub min_p_value: Option<f64>,
+    pub lag: Option<LagSpec>,
 }
 
 /// What the stream answers to a message.
@@ -109,6 +110,7 @@ impl TargetsStream {
             None,
             c.max_targets,
             c.min_p_value,
+            c.lag,
             "/config",
         )
         .map_err(|e| retitled(e, CONFIG_TITLE))?;

@@ -28,6 +28,7 @@
 //! - `search`: the search loop: candidates, rounds, what is taken out.
 //! - `grid`: the samples near a point.
 //! - `group`: the fits of candidates whose windows overlap.
+//! - [`lag`]: the survey's lag estimated with its targets.
 
 use super::inversion::{Navigation, SourceFit};
 use super::noise::Chi2;
@@ -53,6 +54,7 @@ pub const MAX_PASSES: usize = 8;
 pub mod alarms;
 mod grid;
 mod group;
+pub mod lag;
 mod peaks;
 mod search;
 #[cfg(test)]

@@ -78,6 +78,26 @@ pub(super) fn dirty_near(found: &mut [Candidate], moved: &[Candidate]) {
     }
 }
 
+/// Whether `noise` has a term beyond white (each sample's Σ is then its own).
+pub(super) fn full_noise(noise: &NoiseModel) -> bool {
+    noise.sigma_common > 0.0 || noise.attitude_sigma > 0.0
+}
+
+/// A sample's whitening (L⁻¹ of its Σ, 1/nT) from its own readings, the whole field in them
+/// (the attitude term), made when a window needs it.
+pub(super) fn readings_whitening<'a>(
+    gradiometer: &'a CrossGradiometer,
+    survey: &'a Survey<'_>,
+    noise: &'a NoiseModel,
+) -> impl Fn(usize) -> Result<Mat12, PhysicsError> + Sync + 'a {
+    move |i| {
+        covariance_from_readings(gradiometer, &survey.readings[i], noise)
+            .as_ref()
+            .and_then(inverse_factor)
+            .ok_or(PhysicsError::InvalidSigma(noise.sigma))
+    }
+}
+
 /// The target list of `survey` (module docs) under `noise`, through `correction` (made of
 /// `gradiometer`). `go_on` is asked before each search and each pass of fits; when it says no,
 /// the work stops with [`PhysicsError::Stopped`].
@@ -104,7 +124,8 @@ pub fn find_targets(
     let lines = line_members(survey.lines);
     // Each window sample's Σ from its own readings, the whole field in them (the attitude
     // term), made when a window needs it.
-    let full = noise.sigma_common > 0.0 || noise.attitude_sigma > 0.0;
+    let full = full_noise(noise);
+    let make = readings_whitening(gradiometer, survey, noise);
     let grid = Grid::new(survey.poses);
     // Window samples whose whitening the candidates' groups keep.
     let kept = Arc::new(AtomicUsize::new(0));
@@ -163,12 +184,6 @@ pub fn find_targets(
             let dropped: Vec<Candidate> = found.split_off(detect.max_targets);
             dirty_near(&mut found, &dropped);
         }
-        let make = |i: usize| -> Result<Mat12, PhysicsError> {
-            covariance_from_readings(gradiometer, &survey.readings[i], noise)
-                .as_ref()
-                .and_then(inverse_factor)
-                .ok_or(PhysicsError::InvalidSigma(noise.sigma))
-        };
         let weights: Option<&SampleWhitening<'_>> = full.then_some(&make);
         // Fit the groups that have a dirty member, then again from those fits until they
         // settle: a group's window sees the other groups' targets, taken out of its readings at

@@ -647,3 +647,125 @@ fn strong_shallow_targets_are_consistent() {
         assert!((0.8..1.25).contains(r), "axis {a}: RMS {r} ({rms:?})");
     }
 }
+
+/// Lines along x flown both ways (11 lines 1.5 m apart, east then west, 2 m/s, a sample every
+/// 0.1 s, 5 s turns) over `targets`, the readings taken `lag` s before their stamps: drawn at
+/// c(t) − v τ (v ±2 m/s along x, the test's own track) and reported at c(t).
+fn draw_lagged(g: &CrossGradiometer, targets: &[Dipole], lag: f64, rng: &mut ChaCha8Rng) -> Drawn {
+    let rate = Vec3::new(2e-11, -1e-11, 1e-11);
+    let mut d = Drawn {
+        poses: vec![],
+        readings: vec![],
+        lines: vec![],
+        times: vec![],
+    };
+    let mut t = 0.0;
+    for l in 0..11 {
+        let y = -7.5 + 1.5 * l as f64;
+        let dir = if l % 2 == 0 { 1.0 } else { -1.0 };
+        for k in 0..301 {
+            let x = dir * (-30.0 + 0.2 * k as f64);
+            let model = FieldModel {
+                dipoles: targets.to_vec(),
+                background: Vec3::from(EARTH) + rate * t,
+            };
+            let heading = if dir > 0.0 { 0.0 } else { 180.0 };
+            let taken =
+                Pose::with_attitude(Vec3::new(x - dir * 2.0 * lag, y, 0.0), [1.0, -2.0, heading]);
+            let (seen, r) = draw_survey_readings(g, &model, &taken, &survey_noise(), rng);
+            d.poses.push(Pose {
+                centre: Vec3::new(x, y, 0.0),
+                ..seen
+            });
+            d.readings.push(r);
+            d.lines.push(l);
+            d.times.push(t);
+            t += 0.1;
+        }
+        t += 5.0;
+    }
+    d
+}
+
+/// A lag of 80 ms (16 cm along the track at 2 m/s) on lines flown both ways, estimated with
+/// three targets over 16 draws: the error of the lag over its reported σ has an RMS within
+/// 0.6–1.5, the targets' position errors over their σ (the lag's share in them) within 0.7–1.35
+/// on every axis; the same survey searched with no lag puts the targets centimetres off
+/// their σ of millimetres.
+#[test]
+fn a_lag_is_estimated_from_lines_flown_both_ways() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(-15.0, -2.0, -2.5), Vec3::new(10.0, -8.0, -15.0)),
+        Dipole::new(Vec3::new(0.0, 3.0, -3.0), Vec3::new(-12.0, 10.0, 14.0)),
+        Dipole::new(Vec3::new(16.0, -1.0, -2.2), Vec3::new(6.0, 12.0, -9.0)),
+    ];
+    let lag = 0.08;
+    let correction = FirstOrderCorrection::new(&g).unwrap();
+    let ask = Detect {
+        snr: 6.0,
+        max_targets: 1000,
+        min_p_value: 1e-3,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(73);
+    let (mut zl, mut z2, mut count, mut plain) = (0.0, [0.0; 3], 0, [0.0f64; 3]);
+    let draws = 16;
+    for draw in 0..draws {
+        let d = draw_lagged(&g, &truth, lag, &mut rng);
+        let survey = Survey {
+            poses: &d.poses,
+            readings: &d.readings,
+            lines: &d.lines,
+            times: Some(&d.times),
+            navigation: None,
+            clock: Some(&d.times),
+        };
+        let (found, est) = lag::find_targets_lagged(
+            &g,
+            &correction,
+            &survey,
+            &survey_noise(),
+            &ask,
+            0.0,
+            &|| true,
+        )
+        .unwrap();
+        zl += ((est.lag - lag) / est.std).powi(2);
+        let bare = (draw == 0)
+            .then(|| find_targets(&g, &correction, &survey, &survey_noise(), &ask, &|| true))
+            .transpose()
+            .unwrap();
+        for t in &truth {
+            let f = found
+                .targets
+                .iter()
+                .find(|f| (f.fit.source.position - t.position).norm() < 0.5)
+                .unwrap_or_else(|| panic!("draw {draw}: {t:?} not in {:?}", found.targets));
+            for (a, s) in z2.iter_mut().enumerate() {
+                *s += ((f.fit.source.position[a] - t.position[a]) / f.fit.position_std[a].unwrap())
+                    .powi(2);
+            }
+            count += 1;
+            if let Some(b) = bare.as_ref().and_then(|b| {
+                b.targets
+                    .iter()
+                    .find(|f| (f.fit.source.position - t.position).norm() < 1.0)
+            }) {
+                let e = b.fit.source.position - t.position;
+                plain[0] = plain[0].max((e.x / b.fit.position_std[0].unwrap()).abs());
+            }
+        }
+        eprintln!("draw {draw}: lag {:.6} ± {:.6} s", est.lag, est.std);
+    }
+    let rms_lag = (zl / draws as f64).sqrt();
+    let rms = z2.map(|s| (s / count as f64).sqrt());
+    eprintln!(
+        "lag: RMS {rms_lag:.2}, positions {rms:.2?}; without the lag, |z_x| up to {:.0}",
+        plain[0]
+    );
+    assert!((0.6..1.5).contains(&rms_lag), "lag RMS {rms_lag}");
+    for (a, r) in rms.iter().enumerate() {
+        assert!((0.7..1.35).contains(r), "axis {a}: RMS {r} ({rms:?})");
+    }
+    assert!(plain[0] > 5.0, "without the lag: {plain:?}");
+}
