@@ -112,6 +112,7 @@ fn localize_req(s: Vec<SampleSpec>, method: Method) -> LocalizeRequest {
         sigma_nt: None,
         max_relative_error: None,
         min_p_value: None,
+        lag: None,
     }
 }
 

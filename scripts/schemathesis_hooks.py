@@ -46,6 +46,14 @@ CROSS_FIELD_RULES = (
     "do not model the navigation's errors",
     "is the correlation of position_sigma_m's error",
     "a correlation in time needs",
+    # A lag: it needs the samples' times (and, in simulate, their speed), times that increase
+    # along a line, a window method without the joint fit, and lines flown both ways to be
+    # estimated (targets only).
+    "a lag moves each sample back along its line",
+    "must increase along its line",
+    "two stations of a line coincide",
+    "a window is one line, where a lag",
+    "does not change with the lag",
     # A line's name is at most 31 bytes of UTF-8 (the schema's maxLength counts characters).
     "a string of at most 31 bytes",
     # Calibration: the attitudes must differ; blind calibration is exact only.

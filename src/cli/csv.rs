@@ -138,6 +138,12 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
     if let Some(r) = args.max_relative_error {
         body.insert("max_relative_error".into(), serde_json::json!(r));
     }
+    if let Some(lag) = args.lag_s {
+        body.insert(
+            "lag".into(),
+            serde_json::json!({"mode": "known", "lag_s": lag}),
+        );
+    }
     body_into(body, from)
 }
 

@@ -156,6 +156,11 @@ pub struct LocalizeArgs {
     /// CSV: the fraction of the range above which a predicted error makes a sample uncertain.
     #[arg(long)]
     pub max_relative_error: Option<f64>,
+    /// CSV: the readings were taken this many seconds before their time_s (the window
+    /// methods; the CSV needs its line and time_s columns): each sample moved back along its
+    /// line by the line's speed.
+    #[arg(long, allow_negative_numbers = true)]
+    pub lag_s: Option<f64>,
     /// CSV: rows read, localised and written at a time (a window method reads the whole file
     /// as one job: a window needs its neighbours).
     #[arg(long, default_value_t = 65_536, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
@@ -289,12 +294,14 @@ pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
                 || args.background.is_some()
                 || args.background_nt.is_some()
                 || args.background_sigma_nt.is_some()
-                || args.max_relative_error.is_some();
+                || args.max_relative_error.is_some()
+                || args.lag_s.is_some();
             if csv_only {
                 return Err(Failure::refused(
                     "--request, --half-baseline-m, --method, --sigma-nt, --sigma-common-nt, \
-                     --attitude-sigma-deg, --background, --background-nt, --background-sigma-nt \
-                     and --max-relative-error are for CSV input; a JSON body holds them itself",
+                     --attitude-sigma-deg, --background, --background-nt, --background-sigma-nt, \
+                     --max-relative-error and --lag-s are for CSV input; a JSON body holds them \
+                     itself",
                 ));
             }
             if output == FileFormat::Json {

@@ -434,6 +434,7 @@ pub mod request {
                 samples: w.samples,
                 length_m: w.length_m,
             }),
+            lag: r.lag.as_ref().map(lag),
         }
     }
 

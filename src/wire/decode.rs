@@ -380,6 +380,7 @@ impl FromProto for LocalizeRequest {
             sigma_nt: p.sigma_nt,
             max_relative_error: p.max_relative_error,
             min_p_value: p.min_p_value,
+            lag: s.lag(&p.lag, "/lag"),
         };
         s.finish("invalid localize request", req)
     }

@@ -214,6 +214,7 @@ pub fn localize_request(
         sigma_nt: None,
         max_relative_error: None,
         min_p_value: None,
+        lag: None,
     }
 }
 

@@ -735,3 +735,88 @@ async fn window_fits_marginalise_the_navigation_errors() {
     }
     assert!(rms[1][0] > 2.0 && rms[1][1] > 2.0, "without: {:?}", rms[1]);
 }
+
+/// A known lag undoes what it did: the same lines with every position stamped 0.3 s late (the
+/// platform 3 m further along at 10 m/s), fitted by `window` with `lag` known 0.3 s, give the
+/// estimates of the lines as they were taken (to a micrometre); without it every estimate
+/// moves 3 m along the line. A lag estimated by a window method, one on `euler` and one
+/// without time_s are refused naming `/lag`.
+#[tokio::test]
+async fn a_known_lag_moves_the_samples_back_along_their_lines() {
+    use magtensor::jobs::survey::LagSpec;
+    let app = spawn_app().await;
+    let draws = 4;
+    let taken = noisy_drifting_lines(&app, draws, 0.05, 0.0).await;
+    let lag = 0.3;
+    let stamped: Vec<SampleSpec> = taken
+        .iter()
+        .map(|s| {
+            let mut s = *s;
+            s.position_m[0] += 10.0 * lag;
+            s
+        })
+        .collect();
+    let req = |samples: Vec<SampleSpec>, lag: Option<LagSpec>| LocalizeRequest {
+        method: Method::Window,
+        window: Some(WindowSpec {
+            samples: Some(31),
+            length_m: None,
+        }),
+        sigma_nt: Some(0.05),
+        lag,
+        ..window_request(samples)
+    };
+    let truth = localize(&app, &req(taken.clone(), None)).await.estimates;
+    let known = localize(
+        &app,
+        &req(stamped.clone(), Some(LagSpec::Known { lag_s: lag })),
+    )
+    .await;
+    let plain = localize(&app, &req(stamped.clone(), None)).await.estimates;
+    for d in 0..draws {
+        let k = d * 31 + 15;
+        let (a, b) = (
+            truth[k].source_position_m.expect("located"),
+            known.estimates[k].source_position_m.expect("located"),
+        );
+        for axis in 0..3 {
+            assert!((a[axis] - b[axis]).abs() < 1e-6, "{k}: {a:?} vs {b:?}");
+        }
+        let c = plain[k].source_position_m.expect("located");
+        assert!(
+            (c[0] - a[0] - 10.0 * lag).abs() < 0.5,
+            "{k}: {c:?} vs {a:?}"
+        );
+    }
+    let refused = |r: LocalizeRequest| {
+        let app = &app;
+        async move {
+            let resp = app.post_json("/v1/localize", &r).await;
+            assert_eq!(resp.status(), 422);
+            let body: serde_json::Value = resp.json().await.unwrap();
+            problem_pointers(&body)
+        }
+    };
+    assert_eq!(
+        refused(req(stamped.clone(), Some(LagSpec::Estimate))).await,
+        ["/lag"]
+    );
+    let euler = LocalizeRequest {
+        method: Method::Euler,
+        background: Some(BackgroundSpec::Known {
+            field_nt: EARTH,
+            sigma_nt: None,
+        }),
+        window: None,
+        ..req(stamped.clone(), Some(LagSpec::Known { lag_s: lag }))
+    };
+    assert_eq!(refused(euler).await, ["/lag"]);
+    let mut untimed = req(stamped, Some(LagSpec::Known { lag_s: lag }));
+    for s in &mut untimed.samples {
+        s.time_s = None;
+    }
+    untimed.background = Some(BackgroundSpec::Estimate {
+        drift: Some(magtensor::jobs::survey::DriftSpec::Constant),
+    });
+    assert_eq!(refused(untimed).await, ["/lag"]);
+}

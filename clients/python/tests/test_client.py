@@ -434,3 +434,32 @@ def test_the_navigation_errors_reach_both_wires_and_widen_the_errors(client):
     np.testing.assert_array_equal(pb_list.position_std_m, json_list.position_std_m)
     # A correlation ten times a line's pass: the error is mostly one shift of each window.
     assert np.all(pb_list.position_std_m[:, :2] > 0.015) and np.all(pb_list.position_std_m[:, 2] > 0.02)
+
+
+def test_a_lag_is_estimated_on_both_wires(client):
+    """Lines flown both ways with the readings taken 0.1 s before their stamps: both wires
+    estimate the same lag, within three of its standard errors of the truth."""
+    import json
+
+    survey = json.loads((HERE.parents[2] / "examples" / "survey.json").read_text())
+    stations = []
+    for l in range(7):
+        for k in range(61):
+            x, heading = (-60.0 + 2.0 * k, 0.0) if l % 2 == 0 else (60.0 - 2.0 * k, 180.0)
+            stations.append({"position_m": [x, -15.0 + 5.0 * l, 0.0], "attitude_deg": [1.0, -2.0, heading]})
+    del survey["lines"]
+    survey["stations"] = stations
+    survey["noise"]["lag_s"] = 0.1
+    sim = client.simulate(**survey)
+    line = np.repeat(np.arange(7.0), 61)
+    noise = {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005}
+    lists = [
+        client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, line=line,
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise,
+                       lag={"mode": "estimate"}, wire=wire)
+        for wire in ("protobuf", "json")
+    ]
+    assert len(lists[0]) == 3
+    assert lists[0].summary["lag_s"] == lists[1].summary["lag_s"]
+    lag, std = lists[0].summary["lag_s"], lists[0].summary["lag_std_s"]
+    assert 0 < std and abs(lag - 0.1) < 3 * std, (lag, std)

@@ -6,7 +6,7 @@ use utoipa::ToSchema;
 
 use crate::jobs::columns::{EstimateColumns, SampleColumns};
 use crate::jobs::survey::{
-    BackgroundSpec, Method, NoiseEstimate, NoiseModelSpec, Terms, WindowSpec,
+    BackgroundSpec, LagSpec, Method, NoiseEstimate, NoiseModelSpec, Terms, WindowSpec,
 };
 use crate::jobs::{
     Estimate, FitQuality, GradiometerSpec, SampleSpec, SourceFit, Status, V3, schema,
@@ -70,6 +70,13 @@ pub struct LocalizeRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0, exclusive_maximum = 1.0)]
     pub min_p_value: Option<f64>,
+    /// When the readings were taken against their `time_s` (the window methods, without the
+    /// joint fit): `{"mode": "known", "lag_s": τ}` moves each sample back along its line by
+    /// the line's speed before the fits; `{"mode": "none"}` is the default. A window is one
+    /// line, where a lag cannot be told from the target's position: `targets` estimates it
+    /// over lines flown both ways. Needs every sample's `time_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag: Option<LagSpec>,
 }
 
 /// One source fitted to every sample.
@@ -162,6 +169,7 @@ impl LocalizeRequest {
             min_p_value: self.min_p_value,
             joint: self.joint,
             navigation: false,
+            lag: self.lag,
         }
     }
 }

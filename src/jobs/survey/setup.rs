@@ -5,8 +5,8 @@
 //! Levenberg–Marquardt fit started from Euler's answer.
 
 use super::terms::{
-    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, MIN_SIGMA_NT,
-    Method, NoiseModelSpec,
+    BackgroundSpec, DEFAULT_MAX_RELATIVE_ERROR, DEFAULT_MIN_P_VALUE, DriftSpec, LagSpec,
+    MIN_SIGMA_NT, Method, NoiseModelSpec,
 };
 use crate::jobs::spec::{arr, finite, rows, v3};
 use crate::jobs::{
@@ -50,6 +50,8 @@ pub struct Terms {
     /// The job marginalises the navigation errors of `noise` (targets); otherwise they are
     /// refused.
     pub navigation: bool,
+    /// When the readings were taken against their stamps (the window methods: known only).
+    pub lag: Option<LagSpec>,
 }
 
 /// The background a set-up works with.
@@ -87,6 +89,9 @@ pub struct Setup {
     pub min_p_value: f64,
     /// The platform's navigation errors, which the window fits marginalise.
     pub navigation: Option<Navigation>,
+    /// The readings' known lag, s: each sample moved back along its line before the window
+    /// fits.
+    pub lag: Option<f64>,
     /// The unit readings' images through the correction, when σ is known (Euler's
     /// covariance).
     images: Option<ReadingImages>,
@@ -138,6 +143,37 @@ fn merged_background(c: &mut Check, t: &Terms, base: &str) -> Option<(Background
 
 /// A request's noise model, its shorthand `sigma_nt` merged, in SI (T, rad), without a
 /// background's σ; pointers under `base`.
+/// The known lag of `terms` (s), validated for `method` (pointers under `base`): only the
+/// window methods without the joint fit take one, and only as known.
+fn lag_of(c: &mut Check, terms: &Terms, method: Method, base: &str) -> Option<f64> {
+    let lag = terms.lag?;
+    if let Some((field, rule)) = lag.problem() {
+        c.fail(format!("{base}/lag{field}"), rule);
+        return None;
+    }
+    match lag {
+        LagSpec::None => None,
+        LagSpec::Estimate => {
+            c.fail(
+                format!("{base}/lag"),
+                "a window is one line, where a lag moves the source along the track and cannot \
+                 be told from its position: estimate it with targets over lines flown both ways \
+                 and give it here as {\"mode\": \"known\", \"lag_s\": τ}",
+            );
+            None
+        }
+        LagSpec::Known { .. } if !method.is_window() || terms.joint => {
+            c.fail(
+                format!("{base}/lag"),
+                "a lag moves each sample back along its line: the window methods (without the \
+                 joint fit) take it",
+            );
+            None
+        }
+        LagSpec::Known { lag_s } => Some(lag_s),
+    }
+}
+
 /// A noise model's navigation errors refused by a job (`who`) that does not model them, at
 /// each field given.
 pub(crate) fn refuse_navigation(
@@ -286,6 +322,7 @@ impl Setup {
             );
             None
         };
+        let lag = lag_of(&mut c, terms, method, base);
         let merged = merged_background(&mut c, terms, base);
         let mut drift = Drift::Constant;
         if method.is_window() {
@@ -417,6 +454,7 @@ impl Setup {
                 .unwrap_or(DEFAULT_MAX_RELATIVE_ERROR),
             min_p_value: terms.min_p_value.unwrap_or(DEFAULT_MIN_P_VALUE),
             navigation,
+            lag,
         };
         setup.lanes = setup.make_lanes();
         Ok(setup)

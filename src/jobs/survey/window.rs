@@ -13,6 +13,7 @@ use super::terms::{Method, WindowSpec};
 use crate::jobs::spec::{LineId, arr, finite, rows, std3};
 use crate::jobs::{Check, Estimate, JobContext, JobError, SourceFit, Status, T_PER_NT, WindowFit};
 use crate::physics::inversion::{Weights, fit_sources_navigated, inverse_factors};
+use crate::physics::lag::{LagError, lagged};
 use crate::physics::noise::{Mat12, SampleCovariance};
 use crate::physics::uncertainty::ReadingImages;
 use crate::physics::window::{
@@ -95,6 +96,14 @@ pub fn estimates(
             "a correlation in time needs every sample's time_s",
         ));
     }
+    if timed == 0 && n > 0 && setup.lag.is_some() {
+        return Err(JobError::field(
+            batch.title(),
+            "/lag",
+            "a lag moves each sample back along its line by the line's speed: give every \
+             sample time_s",
+        ));
+    }
     if timed != 0 && timed != n {
         let missing = (0..n)
             .find(|&i| batch.line_and_time(i).1.is_none())
@@ -110,7 +119,7 @@ pub fn estimates(
         .par_iter()
         .map(|line| {
             ctx.check_deadline()?;
-            Ok(line_estimates(setup, batch, line, window, &images))
+            line_estimates(setup, batch, line, window, &images)
         })
         .collect::<Result<_, JobError>>()?;
     let mut out = vec![None; n];
@@ -123,20 +132,38 @@ pub fn estimates(
         .collect())
 }
 
-/// The estimates of one line's samples (indices `line` of the batch).
+/// The estimates of one line's samples (indices `line` of the batch), each sample moved back
+/// along the line by the set-up's lag; refused when the line's times do not increase under a
+/// lag.
 fn line_estimates(
     setup: &Setup,
     batch: &Batch,
     line: &[usize],
     window: &Option<WindowSpec>,
     images: &ReadingImages,
-) -> Vec<(usize, Estimate)> {
-    let samples: Vec<(Pose, Readings)> = line.iter().map(|&i| batch.sample(i)).collect();
+) -> Result<Vec<(usize, Estimate)>, JobError> {
+    let mut samples: Vec<(Pose, Readings)> = line.iter().map(|&i| batch.sample(i)).collect();
     let times: Vec<f64> = line
         .iter()
         .enumerate()
         .map(|(k, &i)| batch.line_and_time(i).1.unwrap_or(k as f64))
         .collect();
+    if let Some(lag) = setup.lag {
+        let poses: Vec<Pose> = samples.iter().map(|s| s.0).collect();
+        let moved = lagged(&poses, &times, &vec![0; poses.len()], lag).map_err(|e| match e {
+            LagError::NotIncreasing { index } => JobError::field(
+                batch.title(),
+                batch.pointer(line[index], "time_s"),
+                "must increase along its line (a lag moves each sample by its line's speed)",
+            ),
+            LagError::NotFinite { .. } => {
+                JobError::field(batch.title(), "/lag/lag_s", "must be a finite number")
+            }
+        })?;
+        for (s, p) in samples.iter_mut().zip(moved) {
+            s.0 = p;
+        }
+    }
     let drift = setup.drift;
     let len = window_len(setup, &samples, &times, window);
     let solved = euler_window(
@@ -151,7 +178,7 @@ fn line_estimates(
         Ok(s) => s,
         Err(e) => {
             let message = e.to_string();
-            return line.iter().map(|&i| (i, no_window(&message))).collect();
+            return Ok(line.iter().map(|&i| (i, no_window(&message))).collect());
         }
     };
     let noise: Option<Vec<SampleCovariance>> = setup.noise.and_then(|model| {
@@ -167,7 +194,7 @@ fn line_estimates(
     });
     if setup.method == Method::Window {
         let fit = WindowFitter::new(setup, &samples, &times, noise.as_deref());
-        return line
+        return Ok(line
             .iter()
             .enumerate()
             .map(|(k, &i)| {
@@ -177,9 +204,10 @@ fn line_estimates(
                 };
                 (i, e.sanitized())
             })
-            .collect();
+            .collect());
     }
-    line.iter()
+    Ok(line
+        .iter()
         .enumerate()
         .map(|(k, &i)| {
             let e = match &solved[k] {
@@ -204,7 +232,7 @@ fn line_estimates(
             };
             (i, e.sanitized())
         })
-        .collect()
+        .collect())
 }
 
 /// The window length of one line, samples: the request's, or three times the median range

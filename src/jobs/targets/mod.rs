@@ -389,7 +389,7 @@ pub fn detect(
                     JobError::field(TITLE, format!("{base}/lag"), e.to_string())
                 }
             })?;
-            (found, Some((lag.lag, Some(lag.std))))
+            (found, lag.map(|l| (l.lag, Some(l.std))))
         }
         LagSpec::Known { lag_s } => (
             detection::find_targets(

@@ -225,7 +225,7 @@ pub struct TargetsSummary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lag_s: Option<f64>,
     /// Its standard error, s (`lag` estimated): from the curvature of the targets' χ² in the
-    /// lag.
+    /// lag. Both are absent when an estimated lag had no targets to be seen in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lag_std_s: Option<f64>,
 }

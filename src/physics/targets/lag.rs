@@ -50,8 +50,9 @@ pub enum LagProblem {
 }
 
 /// [`find_targets`] with the survey's lag estimated (module docs), its search started at
-/// `start` s. `survey.times` must hold every sample's time (the lag moves a sample by its
-/// line's speed).
+/// `start` s; no estimate when the survey has no targets (the list, searched at `start`, is
+/// empty). `survey.times` must hold every sample's time (the lag moves a sample by its line's
+/// speed).
 pub fn find_targets_lagged(
     gradiometer: &CrossGradiometer,
     correction: &FirstOrderCorrection,
@@ -60,7 +61,7 @@ pub fn find_targets_lagged(
     detect: &Detect,
     start: f64,
     go_on: &dyn Fn() -> bool,
-) -> Result<(Detection, LagEstimate), LagProblem> {
+) -> Result<(Detection, Option<LagEstimate>), LagProblem> {
     let clock = survey
         .clock
         .or(survey.times)
@@ -83,7 +84,7 @@ pub fn find_targets_lagged(
             return Err(PhysicsError::Stopped.into());
         }
         if found.targets.is_empty() {
-            break;
+            return Ok((found, None));
         }
         let chi2 = |tau: f64| -> Result<f64, LagProblem> {
             Ok(total_chi2(&refit(&at(tau)?, &found.targets)?))
@@ -135,7 +136,7 @@ pub fn find_targets_lagged(
             }
         }
     }
-    Ok((Detection { targets, ..found }, estimate))
+    Ok((Detection { targets, ..found }, Some(estimate)))
 }
 
 /// Every group's χ² once (the groups by their key), summed.

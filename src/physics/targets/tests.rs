@@ -730,6 +730,7 @@ fn a_lag_is_estimated_from_lines_flown_both_ways() {
             &|| true,
         )
         .unwrap();
+        let est = est.expect("targets, so a lag");
         zl += ((est.lag - lag) / est.std).powi(2);
         let bare = (draw == 0)
             .then(|| find_targets(&g, &correction, &survey, &survey_noise(), &ask, &|| true))

@@ -195,7 +195,8 @@ class TargetList:
         judged by; own_dof, own_samples: (m,) int (own_dof 0 where own_chi2 is NaN)
     messages: id → why the status is not "ok"
     summary: {"samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m",
-        "detect_snr", "expected_false_alarms"}
+        "detect_snr", "expected_false_alarms"} and, with a lag, "lag_s" (and "lag_std_s" when
+        it was estimated)
     """
 
     id: np.ndarray
@@ -322,6 +323,8 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
             "noise_floor_nt_per_m": s.noise_floor_nt_per_m,
             "detect_snr": s.detect_snr,
             "expected_false_alarms": s.expected_false_alarms,
+            **({"lag_s": s.lag_s} if s.HasField("lag_s") else {}),
+            **({"lag_std_s": s.lag_std_s} if s.HasField("lag_std_s") else {}),
         },
     )
 
@@ -410,6 +413,16 @@ def _background_pb(background: dict[str, Any]) -> pb.Background:
         msg.sigma_nt = float(background["sigma_nt"])
     if background.get("drift") is not None:
         msg.drift = _DRIFT[background["drift"]]
+    return msg
+
+
+def _lag_pb(lag: Mapping[str, Any]) -> pb.Lag:
+    """A `lag` dict as its message; a mode the service does not know is sent as unspecified,
+    which it refuses naming the field."""
+    modes = {"none": pb.LAG_MODE_NONE, "known": pb.LAG_MODE_KNOWN, "estimate": pb.LAG_MODE_ESTIMATE}
+    msg = pb.Lag(mode=modes.get(lag.get("mode"), pb.LAG_MODE_UNSPECIFIED))
+    if lag.get("lag_s") is not None:
+        msg.lag_s = float(lag["lag_s"])
     return msg
 
 
@@ -811,6 +824,7 @@ class Client:
         background: str | Mapping[str, Any] | None = None,
         wire: str = "protobuf",
         false_alarms: float | None = None,
+        lag: Mapping[str, Any] | None = None,
     ) -> TargetList:
         """A survey's target list: the samples as `localize` takes them — position_m (n, 3),
         readings_nt (n, 4, 3), heading_deg or attitude_deg, `line` (n,) integer line ids (a
@@ -820,8 +834,9 @@ class Client:
         the amplitude reaches `detect_snr` (default 6) times its noise floor, or (not both) the
         ratio that noise alone passes `false_alarms` times over the survey. Every target's
         window fits the background itself (`background` may only be "estimate" or
-        {"mode": "estimate", "drift": "constant" | "linear"}). Both wires give the same
-        numbers."""
+        {"mode": "estimate", "drift": "constant" | "linear"}). `lag` (needs `time_s`):
+        {"mode": "none"}, {"mode": "known", "lag_s": τ} or {"mode": "estimate"} (one lag for the
+        survey, in the summary with its standard error). Both wires give the same numbers."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         n = len(pos)
         lines = None if line is None else _array("line", line, [(n,)]).astype(float)
@@ -846,6 +861,8 @@ class Client:
                     body[name] = float(value)
             if max_targets is not None:
                 body["max_targets"] = int(max_targets)
+            if lag is not None:
+                body["lag"] = dict(lag)
             return _targets_from_json(self.request("targets", body))
         if wire != "protobuf":
             raise ValueError(f"wire must be protobuf or json, got {wire!r}")
@@ -868,6 +885,8 @@ class Client:
                 setattr(msg, name, float(value))
         if max_targets is not None:
             msg.max_targets = int(max_targets)
+        if lag is not None:
+            msg.lag.CopyFrom(_lag_pb(lag))
         r = self._post("/v1/targets", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         return _targets_from_pb(pb.TargetsResponse.FromString(r.content))
 

@@ -52,6 +52,13 @@ class CalibrationModel(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     CALIBRATION_MODEL_OFFSETS: _ClassVar[CalibrationModel]
     CALIBRATION_MODEL_ALIGN: _ClassVar[CalibrationModel]
 
+class LagMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    LAG_MODE_UNSPECIFIED: _ClassVar[LagMode]
+    LAG_MODE_NONE: _ClassVar[LagMode]
+    LAG_MODE_KNOWN: _ClassVar[LagMode]
+    LAG_MODE_ESTIMATE: _ClassVar[LagMode]
+
 class TargetStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
     TARGET_STATUS_UNSPECIFIED: _ClassVar[TargetStatus]
@@ -86,6 +93,10 @@ CALIBRATION_MODEL_LINEARIZED: CalibrationModel
 CALIBRATION_MODEL_ARRAY: CalibrationModel
 CALIBRATION_MODEL_OFFSETS: CalibrationModel
 CALIBRATION_MODEL_ALIGN: CalibrationModel
+LAG_MODE_UNSPECIFIED: LagMode
+LAG_MODE_NONE: LagMode
+LAG_MODE_KNOWN: LagMode
+LAG_MODE_ESTIMATE: LagMode
 TARGET_STATUS_UNSPECIFIED: TargetStatus
 TARGET_STATUS_OK: TargetStatus
 TARGET_STATUS_UNCERTAIN: TargetStatus
@@ -217,7 +228,7 @@ class StationList(_message.Message):
     def __init__(self, stations: _Optional[_Iterable[_Union[Station, _Mapping]]] = ...) -> None: ...
 
 class Noise(_message.Message):
-    __slots__ = ("sigma_nt", "seed", "sigma_common_nt", "attitude_sigma_deg", "position_sigma_m", "position_correlation_s", "heading_bias_deg")
+    __slots__ = ("sigma_nt", "seed", "sigma_common_nt", "attitude_sigma_deg", "position_sigma_m", "position_correlation_s", "heading_bias_deg", "lag_s")
     SIGMA_NT_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
     SIGMA_COMMON_NT_FIELD_NUMBER: _ClassVar[int]
@@ -225,6 +236,7 @@ class Noise(_message.Message):
     POSITION_SIGMA_M_FIELD_NUMBER: _ClassVar[int]
     POSITION_CORRELATION_S_FIELD_NUMBER: _ClassVar[int]
     HEADING_BIAS_DEG_FIELD_NUMBER: _ClassVar[int]
+    LAG_S_FIELD_NUMBER: _ClassVar[int]
     sigma_nt: float
     seed: int
     sigma_common_nt: float
@@ -232,7 +244,8 @@ class Noise(_message.Message):
     position_sigma_m: Vec3
     position_correlation_s: float
     heading_bias_deg: float
-    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ..., position_sigma_m: _Optional[_Union[Vec3, _Mapping]] = ..., position_correlation_s: _Optional[float] = ..., heading_bias_deg: _Optional[float] = ...) -> None: ...
+    lag_s: float
+    def __init__(self, sigma_nt: _Optional[float] = ..., seed: _Optional[int] = ..., sigma_common_nt: _Optional[float] = ..., attitude_sigma_deg: _Optional[float] = ..., position_sigma_m: _Optional[_Union[Vec3, _Mapping]] = ..., position_correlation_s: _Optional[float] = ..., heading_bias_deg: _Optional[float] = ..., lag_s: _Optional[float] = ...) -> None: ...
 
 class SimulateRequest(_message.Message):
     __slots__ = ("gradiometer", "source", "line", "stations", "lines", "noise", "background_nt", "skip_estimates", "sources", "background_drift_nt_per_s", "speed_m_s", "method", "background", "window")
@@ -453,7 +466,7 @@ class Window(_message.Message):
     def __init__(self, samples: _Optional[int] = ..., length_m: _Optional[float] = ...) -> None: ...
 
 class LocalizeRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise", "window", "min_p_value")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "method", "joint", "background_nt", "estimate_background", "sigma_nt", "max_relative_error", "background", "noise", "window", "min_p_value", "lag")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -467,6 +480,7 @@ class LocalizeRequest(_message.Message):
     NOISE_FIELD_NUMBER: _ClassVar[int]
     WINDOW_FIELD_NUMBER: _ClassVar[int]
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    LAG_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -480,7 +494,8 @@ class LocalizeRequest(_message.Message):
     noise: NoiseModel
     window: Window
     min_p_value: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ..., min_p_value: _Optional[float] = ...) -> None: ...
+    lag: Lag
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., method: _Optional[_Union[Method, str]] = ..., joint: _Optional[bool] = ..., background_nt: _Optional[_Union[Vec3, _Mapping]] = ..., estimate_background: _Optional[bool] = ..., sigma_nt: _Optional[float] = ..., max_relative_error: _Optional[float] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., window: _Optional[_Union[Window, _Mapping]] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ...) -> None: ...
 
 class Background(_message.Message):
     __slots__ = ("mode", "field_nt", "sigma_nt", "drift")
@@ -749,7 +764,7 @@ class LocalizeStreamResponse(_message.Message):
     def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class TargetsRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms", "lag")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -760,6 +775,7 @@ class TargetsRequest(_message.Message):
     MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
+    LAG_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -770,7 +786,16 @@ class TargetsRequest(_message.Message):
     max_targets: int
     min_p_value: float
     false_alarms: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ...) -> None: ...
+    lag: Lag
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ...) -> None: ...
+
+class Lag(_message.Message):
+    __slots__ = ("mode", "lag_s")
+    MODE_FIELD_NUMBER: _ClassVar[int]
+    LAG_S_FIELD_NUMBER: _ClassVar[int]
+    mode: LagMode
+    lag_s: float
+    def __init__(self, mode: _Optional[_Union[LagMode, str]] = ..., lag_s: _Optional[float] = ...) -> None: ...
 
 class TargetDiagnostics(_message.Message):
     __slots__ = ("chi2", "dof", "p_value", "samples", "lines", "iterations", "converged")
@@ -837,7 +862,7 @@ class Target(_message.Message):
     def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ...) -> None: ...
 
 class TargetsSummary(_message.Message):
-    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms")
+    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms", "lag_s", "lag_std_s")
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     LINES_FIELD_NUMBER: _ClassVar[int]
     CANDIDATES_FIELD_NUMBER: _ClassVar[int]
@@ -846,6 +871,8 @@ class TargetsSummary(_message.Message):
     NOISE_FLOOR_NT_PER_M_FIELD_NUMBER: _ClassVar[int]
     DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
     EXPECTED_FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
+    LAG_S_FIELD_NUMBER: _ClassVar[int]
+    LAG_STD_S_FIELD_NUMBER: _ClassVar[int]
     samples: int
     lines: int
     candidates: int
@@ -854,7 +881,9 @@ class TargetsSummary(_message.Message):
     noise_floor_nt_per_m: float
     detect_snr: float
     expected_false_alarms: float
-    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ..., expected_false_alarms: _Optional[float] = ...) -> None: ...
+    lag_s: float
+    lag_std_s: float
+    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ..., expected_false_alarms: _Optional[float] = ..., lag_s: _Optional[float] = ..., lag_std_s: _Optional[float] = ...) -> None: ...
 
 class TargetsResponse(_message.Message):
     __slots__ = ("targets", "summary")
@@ -865,7 +894,7 @@ class TargetsResponse(_message.Message):
     def __init__(self, targets: _Optional[_Iterable[_Union[Target, _Mapping]]] = ..., summary: _Optional[_Union[TargetsSummary, _Mapping]] = ...) -> None: ...
 
 class TargetsStreamConfig(_message.Message):
-    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value")
+    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "lag")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
@@ -873,6 +902,7 @@ class TargetsStreamConfig(_message.Message):
     DETECT_SNR_FIELD_NUMBER: _ClassVar[int]
     MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
+    LAG_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     background: Background
     noise: NoiseModel
@@ -880,7 +910,8 @@ class TargetsStreamConfig(_message.Message):
     detect_snr: float
     max_targets: int
     min_p_value: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ...) -> None: ...
+    lag: Lag
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ...) -> None: ...
 
 class TargetsStreamRequest(_message.Message):
     __slots__ = ("config", "batch")
