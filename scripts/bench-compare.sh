@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The service figures of this tree against another commit's, in the same hour: both release
-# servers run side by side on loopback and this tree's load generator (examples/loadgen.rs)
+# servers run side by side on loopback and this tree's load generator (examples/loadgen)
 # alternates between them, ROUNDS times (the machine's speed drifts between minutes).
 #   bash scripts/bench-compare.sh BASE_COMMIT [ROUNDS]
 # Builds BASE_COMMIT in a git worktree under target/ (sharing this target directory's

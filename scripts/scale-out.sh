@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Scale-out on one machine: three replicas on loopback behind HAProxy as the L7 balancer (REST
 # over HTTP/1.1 and gRPC over h2c on one front port, balanced per request), mixed traffic from
-# examples/loadgen.rs (every endpoint, REST JSON and protobuf, gRPC), one replica killed with
+# examples/loadgen (every endpoint, REST JSON and protobuf, gRPC), one replica killed with
 # SIGKILL a third of the way in and started again at two thirds. Prints one JSON line: requests
 # sent, failed (anything but 200 / OK), per replica answered, retried and redispatched, and
 # what the restarted replica answered after it came back. Exits non-zero when a request was

@@ -17,6 +17,9 @@
 //! lines 2 m apart, `--points` samples 0.1 m apart each, over `--targets` dipoles 2–8 m down
 //! at least 20 m apart, with the Earth's field drifting and white, common-mode and attitude
 //! noise; `targets-job` runs the same job in the process (for profiling).
+//! `dense-job --side-m 50 --per-ha 160 --reps 3` runs the targets job in the process on a dense
+//! UXO site (`targets::dense_survey`: lines 1 m apart flown both ways, small objects just
+//! below the ground) and says how many of its detectable objects the list found.
 //! `bulk` takes `--only-json`, `--only-columns` (protobuf over REST) or `--only-grpc-columns` to
 //! time one form alone (for profiling it). Every bulk form sends a body encoded once and reads
 //! the answer as it arrives without decoding it (gRPC: a framed message over tonic's channel,
@@ -26,6 +29,8 @@
 //! the whole answer came (a transport error, not an HTTP status or a gRPC status the server
 //! chose), as a client of a stateless service does; the answer counts the retries apart.
 //! Each prints one JSON object with its figures.
+
+mod targets;
 
 use magtensor::jobs::calibrate::{CalibrateRequest, Model, RotationSpec};
 use magtensor::jobs::columns::SampleColumns;
@@ -43,6 +48,7 @@ use prost::Message;
 use serde_json::json;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use targets::{dense_bench, targets_bench, targets_body, targets_survey};
 use tokio::sync::Mutex;
 
 fn arg(args: &[String], name: &str, default: &str) -> String {
@@ -793,6 +799,11 @@ async fn main() {
             arg(&args, "--samples", "100000").parse().unwrap_or(100_000),
             arg(&args, "--reps", "20").parse().unwrap_or(20),
         ),
+        "dense-job" => dense_bench(
+            arg(&args, "--side-m", "50").parse().unwrap_or(50.0),
+            arg(&args, "--per-ha", "160").parse().unwrap_or(160.0),
+            arg(&args, "--reps", "3").parse().unwrap_or(3),
+        ),
         "targets" | "targets-job" => {
             let req = targets_survey(
                 arg(&args, "--lines", "100").parse().unwrap_or(100),
@@ -837,43 +848,6 @@ fn body(n: usize, format: &str, out: &str) {
         "protobuf-columns" => request::localize(&as_columns(&req)).encode_to_vec(),
         _ => {
             eprintln!("--format json|json-columns|protobuf|protobuf-columns");
-            std::process::exit(2);
-        }
-    };
-    std::fs::write(out, &bytes).expect("write the body");
-}
-
-/// Write a targets job's body to `out` (`loadgen body --job targets --lines L --points P
-/// --targets K`): `format` is json (samples as objects), json-columns or protobuf-columns.
-fn targets_body(req: magtensor::jobs::targets::TargetsRequest, format: &str, out: &str) {
-    let bytes = match format {
-        "json" => {
-            let mut rows = req.clone();
-            let cols = rows.sample_columns.take().expect("columns");
-            rows.samples = (0..cols.len())
-                .map(|i| {
-                    let r: [f64; 12] = cols.readings_nt.read(12 * i);
-                    SampleSpec {
-                        position_m: cols.position_m.read(3 * i),
-                        heading_deg: None,
-                        attitude_deg: Some(cols.attitude_deg.read(3 * i)),
-                        readings_nt: std::array::from_fn(|s| {
-                            [r[3 * s], r[3 * s + 1], r[3 * s + 2]]
-                        }),
-                        line: cols
-                            .line
-                            .get(i)
-                            .map(|l| magtensor::jobs::spec::LineId::Number(l as i64)),
-                        time_s: cols.time_s.get(i),
-                    }
-                })
-                .collect();
-            serde_json::to_vec(&rows).expect("json")
-        }
-        "json-columns" => serde_json::to_vec(&req).expect("json"),
-        "protobuf-columns" => request::targets(&req).encode_to_vec(),
-        _ => {
-            eprintln!("--format json|json-columns|protobuf-columns");
             std::process::exit(2);
         }
     };
@@ -1002,186 +976,5 @@ pub fn stages(n: usize) {
     println!(
         "{}",
         json!({"mode": "stages", "samples": n, "parse_s": parse, "parse_parallel_s": parse_parallel, "parse_path_to_error_s": parse_path, "job_s": job, "encode_s": encode, "validate_s": validate, "estimate_serial_s": estimate_serial, "euler_only_s": euler_only, "checksum": acc, "response_bytes": enc.len(), "protobuf_columns_decode_s": pb_decode, "protobuf_columns_job_s": pb_job, "protobuf_columns_encode_s": pb_encode})
-    );
-}
-
-/// A survey for the targets job: `lines` lines along x, 2 m apart, of `points` samples 0.1 m
-/// apart (ten samples a second at 1 m/s), over `count` dipoles 2–8 m below the sensors and
-/// at least 20 m apart, the Earth's field drifting, white (0.05 nT), common-mode (0.1 nT) and
-/// attitude (0.005°) noise; as protobuf-ready columns with each sample's line and time.
-fn targets_survey(
-    lines: usize,
-    points: usize,
-    count: usize,
-) -> magtensor::jobs::targets::TargetsRequest {
-    use magtensor::jobs::survey::NoiseModelSpec;
-    use magtensor::physics::Pose;
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-    let (length, width) = (0.1 * points as f64, 2.0 * lines as f64);
-    let mut dipoles: Vec<Dipole> = Vec::new();
-    while dipoles.len() < count {
-        let p = Vec3::new(
-            rng.random_range(10.0..length - 10.0),
-            rng.random_range(5.0..width - 5.0),
-            -rng.random_range(2.0..8.0),
-        );
-        if dipoles
-            .iter()
-            .all(|d| (d.position.xy() - p.xy()).norm() > 20.0)
-        {
-            let m = Vec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            ) * rng.random_range(5.0..50.0);
-            dipoles.push(Dipole::new(p, m));
-        }
-    }
-    let g = CrossGradiometer::nominal(0.5).expect("gradiometer");
-    let earth = Vec3::new(21000e-9, 1500e-9, -44000e-9);
-    let drift = Vec3::new(0.02e-9, -0.01e-9, 0.01e-9);
-    let n = lines * points;
-    let mut cols = SampleColumns::default();
-    let (mut position, mut attitude, mut readings, mut line, mut time) = (
-        Vec::with_capacity(3 * n),
-        Vec::with_capacity(3 * n),
-        Vec::with_capacity(12 * n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
-    let normal = |rng: &mut rand_chacha::ChaCha8Rng| {
-        // Box–Muller: one standard normal draw.
-        let (u, v): (f64, f64) = (rng.random_range(1e-300..1.0), rng.random_range(0.0..1.0));
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    };
-    for l in 0..lines {
-        let y = 2.0 * l as f64;
-        // Only the dipoles that reach this line (their field within 60 m) are summed.
-        let near: Vec<Dipole> = dipoles
-            .iter()
-            .filter(|d| (d.position.y - y).abs() < 60.0)
-            .copied()
-            .collect();
-        for k in 0..points {
-            let x = 0.1 * k as f64;
-            let t = (l * points + k) as f64 * 0.1;
-            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, 0.0]);
-            let reach: Vec<Dipole> = near
-                .iter()
-                .filter(|d| (d.position.x - x).abs() < 60.0)
-                .copied()
-                .collect();
-            let model = FieldModel {
-                dipoles: reach,
-                background: earth + drift * t,
-            };
-            let r = g.readings(&model, &pose).expect("readings");
-            let common = Vec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * 0.1e-9;
-            position.extend([x, y, 0.0]);
-            // The reported attitude, 0.005° off per axis.
-            attitude.extend([
-                0.5 + 0.005 * normal(&mut rng),
-                -1.0 + 0.005 * normal(&mut rng),
-                0.005 * normal(&mut rng),
-            ]);
-            for v in &r {
-                for a in 0..3 {
-                    readings.push((v[a] + common[a] + 0.05e-9 * normal(&mut rng)) * 1e9);
-                }
-            }
-            line.push(l as f64);
-            time.push(t);
-        }
-    }
-    cols.position_m = position.into();
-    cols.attitude_deg = attitude.into();
-    cols.readings_nt = readings.into();
-    cols.line = line.into();
-    cols.time_s = time.into();
-    magtensor::jobs::targets::TargetsRequest {
-        gradiometer: GradiometerSpec::nominal(0.5),
-        samples: vec![],
-        sample_columns: Some(cols),
-        background: None,
-        noise: Some(NoiseModelSpec {
-            sigma_common_nt: Some(0.1),
-            attitude_sigma_deg: Some(0.005),
-            ..NoiseModelSpec::white(0.05)
-        }),
-        sigma_nt: None,
-        detect_snr: None,
-        false_alarms: None,
-        max_targets: None,
-        min_p_value: None,
-        lag: None,
-    }
-}
-
-/// Whole targets jobs on `req`: over REST with protobuf columns (the body encoded once), or
-/// in the process.
-async fn targets_bench(
-    addr: &str,
-    req: magtensor::jobs::targets::TargetsRequest,
-    reps: usize,
-    in_process: bool,
-) {
-    use magtensor::jobs::{JobContext, Limits};
-    let n = req.len();
-    let body = request::targets(&req).encode_to_vec();
-    let client = reqwest::Client::new();
-    let mut seconds = Vec::new();
-    let mut found = 0;
-    // Each target's position standard errors (m, x y z).
-    let mut stds: Vec<[f64; 3]> = Vec::new();
-    for _ in 0..reps.max(1) {
-        let t = Instant::now();
-        if in_process {
-            let out =
-                magtensor::jobs::targets::targets(req.clone(), &JobContext::new(Limits::default()))
-                    .expect("targets job");
-            found = out.targets.len();
-            stds = out
-                .targets
-                .iter()
-                .filter_map(|t| t.source.position_std_m)
-                .collect();
-        } else {
-            let r = client
-                .post(format!("http://{addr}/v1/targets"))
-                .header("content-type", "application/x-protobuf")
-                .header("accept", "application/x-protobuf")
-                .body(body.clone())
-                .send()
-                .await
-                .expect("send");
-            assert_eq!(r.status(), 200, "status");
-            let bytes = r.bytes().await.expect("body");
-            let answer = pb::TargetsResponse::decode(bytes).expect("answer");
-            found = answer.targets.len();
-            stds = answer
-                .targets
-                .iter()
-                .filter_map(|t| t.position_std_m.as_ref())
-                .map(|v| [v.x, v.y, v.z])
-                .collect();
-        }
-        seconds.push(t.elapsed().as_secs_f64());
-    }
-    seconds.sort_by(f64::total_cmp);
-    // The median standard error of each axis over the targets found.
-    let median: Vec<f64> = (0..3)
-        .map(|a| {
-            let mut v: Vec<f64> = stds.iter().map(|s| s[a]).collect();
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-        })
-        .collect();
-    println!(
-        "{}",
-        json!({"mode": if in_process { "targets-job" } else { "targets" }, "samples": n,
-               "body_bytes": body.len(), "targets_found": found,
-               "position_std_median_m": median, "reps": seconds.len(),
-               "seconds_min": seconds[0], "seconds_median": seconds[seconds.len() / 2]})
     );
 }
