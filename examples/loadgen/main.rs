@@ -16,7 +16,9 @@
 //! `targets` times whole targets jobs over REST with protobuf columns on a survey of `--lines`
 //! lines 2 m apart, `--points` samples 0.1 m apart each, over `--targets` dipoles 2–8 m down
 //! at least 20 m apart, with the Earth's field drifting and white, common-mode and attitude
-//! noise; `targets-job` runs the same job in the process (for profiling).
+//! noise; `targets-job` runs the same job in the process (for profiling). `--both-ways` flies
+//! every other line west, `--navigation` adds GNSS and heading errors to the noise model
+//! (2, 2, 3 cm, τ 20 s, 0.05°) and `--estimate-lag` asks for the lag.
 //! `dense-job --side-m 50 --per-ha 160 --reps 3` runs the targets job in the process on a dense
 //! UXO site (`targets::dense_survey`: lines 1 m apart flown both ways, small objects just
 //! below the ground) and says how many of its detectable objects the list found.
@@ -805,11 +807,23 @@ async fn main() {
             arg(&args, "--reps", "3").parse().unwrap_or(3),
         ),
         "targets" | "targets-job" => {
-            let req = targets_survey(
+            let flag = |name: &str| args.iter().any(|a| a == name);
+            let mut req = targets_survey(
                 arg(&args, "--lines", "100").parse().unwrap_or(100),
                 arg(&args, "--points", "10000").parse().unwrap_or(10_000),
                 arg(&args, "--targets", "50").parse().unwrap_or(50),
+                flag("--both-ways"),
             );
+            if flag("--navigation") {
+                if let Some(n) = req.noise.as_mut() {
+                    n.position_sigma_m = Some([0.02, 0.02, 0.03]);
+                    n.position_correlation_s = Some(20.0);
+                    n.heading_bias_sigma_deg = Some(0.05);
+                }
+            }
+            if flag("--estimate-lag") {
+                req.lag = Some(magtensor::jobs::survey::LagSpec::Estimate);
+            }
             let reps = arg(&args, "--reps", "3").parse().unwrap_or(3);
             targets_bench(&addr, req, reps, mode == "targets-job").await
         }
@@ -819,6 +833,7 @@ async fn main() {
                 arg(&args, "--lines", "10").parse().unwrap_or(10),
                 arg(&args, "--points", "4000").parse().unwrap_or(4000),
                 arg(&args, "--targets", "5").parse().unwrap_or(5),
+                false,
             ),
             &arg(&args, "--format", "json"),
             &arg(&args, "--out", "body.bin"),

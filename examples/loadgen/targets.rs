@@ -56,6 +56,7 @@ pub fn targets_survey(
     lines: usize,
     points: usize,
     count: usize,
+    both_ways: bool,
 ) -> magtensor::jobs::targets::TargetsRequest {
     use magtensor::jobs::survey::NoiseModelSpec;
     use magtensor::physics::Pose;
@@ -106,10 +107,16 @@ pub fn targets_survey(
             .filter(|d| (d.position.y - y).abs() < 60.0)
             .copied()
             .collect();
+        let west = both_ways && l % 2 == 1;
+        let heading = if west { 180.0 } else { 0.0 };
         for k in 0..points {
-            let x = 0.1 * k as f64;
+            let x = if west {
+                0.1 * (points - 1 - k) as f64
+            } else {
+                0.1 * k as f64
+            };
             let t = (l * points + k) as f64 * 0.1;
-            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, 0.0]);
+            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, heading]);
             let reach: Vec<Dipole> = near
                 .iter()
                 .filter(|d| (d.position.x - x).abs() < 60.0)
@@ -126,7 +133,7 @@ pub fn targets_survey(
             attitude.extend([
                 0.5 + 0.005 * normal(&mut rng),
                 -1.0 + 0.005 * normal(&mut rng),
-                0.005 * normal(&mut rng),
+                heading + 0.005 * normal(&mut rng),
             ]);
             for v in &r {
                 for a in 0..3 {

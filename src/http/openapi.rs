@@ -200,6 +200,7 @@ impl utoipa::Modify for Refine {
     fn modify(&self, doc: &mut OpenApi) {
         lift_descriptions(doc);
         closed_variants(doc, "BackgroundSpec");
+        closed_variants(doc, "LagSpec");
         let request_id = || {
             HeaderBuilder::new()
                 .schema(Some(ObjectBuilder::new().schema_type(Type::String)))

@@ -86,14 +86,20 @@ pub fn find_targets_lagged(
         if found.targets.is_empty() {
             return Ok((found, None));
         }
-        let chi2 = |tau: f64| -> Result<f64, LagProblem> {
-            Ok(total_chi2(&refit(&at(tau)?, &found.targets)?))
+        let chi2 = |tau: f64| -> Result<Vec<(usize, f64)>, LagProblem> {
+            Ok(group_chi2(&refit(&at(tau)?, &found.targets)?))
         };
-        let (minus, mid, plus) = (chi2(centre - step)?, chi2(centre)?, chi2(centre + step)?);
+        let [minus, mid, plus] =
+            common_sums([chi2(centre - step)?, chi2(centre)?, chi2(centre + step)?]);
         let curvature = (plus + minus - 2.0 * mid) / (2.0 * step * step);
         let slope = (plus - minus) / (2.0 * step);
-        // Δχ² = 1 over a lag of a whole second or more: nothing to estimate.
+        // Δχ² = 1 over a lag of a whole second or more: nothing to estimate. A finer profile
+        // that the fits' own settling bends (a shallow χ², the lag mostly absorbed by the
+        // navigation's error) leaves the wider one's estimate.
         if !(curvature.is_finite() && curvature > 1.0) {
+            if estimate.is_some() {
+                break;
+            }
             return Err(LagProblem::NotObservable { curvature });
         }
         let best = centre - slope / (2.0 * curvature);
@@ -139,17 +145,39 @@ pub fn find_targets_lagged(
     Ok((Detection { targets, ..found }, Some(estimate)))
 }
 
-/// Every group's χ² once (the groups by their key), summed.
-fn total_chi2(fits: &[Option<Target>]) -> f64 {
-    let mut seen: Vec<usize> = Vec::new();
-    let mut sum = 0.0;
+/// Every group's χ² once, by its key: the groups whose fit converged to a finite χ².
+fn group_chi2(fits: &[Option<Target>]) -> Vec<(usize, f64)> {
+    let mut out: Vec<(usize, f64)> = Vec::new();
     for t in fits.iter().flatten() {
-        if !seen.contains(&t.group.key) {
-            seen.push(t.group.key);
-            sum += t.group.chi2.map_or(f64::NAN, |c| c.chi2);
+        if out.iter().any(|(k, _)| *k == t.group.key) {
+            continue;
+        }
+        if let Some(c) = t
+            .group
+            .chi2
+            .filter(|c| t.group.converged && c.chi2.is_finite())
+        {
+            out.push((t.group.key, c.chi2));
         }
     }
-    sum
+    out
+}
+
+/// The three profiles' χ² summed over the groups all three have (a group whose fit failed or
+/// stopped at one lag is left out of all three, so that the sums compare the same fits).
+fn common_sums(profiles: [Vec<(usize, f64)>; 3]) -> [f64; 3] {
+    let has = |p: &[(usize, f64)], key: usize| p.iter().any(|(k, _)| *k == key);
+    let keys: Vec<usize> = profiles[0]
+        .iter()
+        .map(|(k, _)| *k)
+        .filter(|&k| has(&profiles[1], k) && has(&profiles[2], k))
+        .collect();
+    profiles.map(|p| {
+        p.iter()
+            .filter(|(k, _)| keys.contains(k))
+            .map(|(_, c)| c)
+            .sum()
+    })
 }
 
 /// The fits of `targets` (as candidates, started where they are) on `survey`, one pass, in
