@@ -814,12 +814,12 @@ async fn main() {
                 arg(&args, "--targets", "50").parse().unwrap_or(50),
                 flag("--both-ways"),
             );
-            if flag("--navigation") {
-                if let Some(n) = req.noise.as_mut() {
-                    n.position_sigma_m = Some([0.02, 0.02, 0.03]);
-                    n.position_correlation_s = Some(20.0);
-                    n.heading_bias_sigma_deg = Some(0.05);
-                }
+            if flag("--navigation")
+                && let Some(n) = req.noise.as_mut()
+            {
+                n.position_sigma_m = Some([0.02, 0.02, 0.03]);
+                n.position_correlation_s = Some(20.0);
+                n.heading_bias_sigma_deg = Some(0.05);
             }
             if flag("--estimate-lag") {
                 req.lag = Some(magtensor::jobs::survey::LagSpec::Estimate);
