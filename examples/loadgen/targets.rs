@@ -58,8 +58,6 @@ pub fn targets_survey(
     count: usize,
     both_ways: bool,
 ) -> magtensor::jobs::targets::TargetsRequest {
-    use magtensor::jobs::survey::NoiseModelSpec;
-    use magtensor::physics::Pose;
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let (length, width) = (0.1 * points as f64, 2.0 * lines as f64);
@@ -82,23 +80,7 @@ pub fn targets_survey(
             dipoles.push(Dipole::new(p, m));
         }
     }
-    let g = CrossGradiometer::nominal(0.5).expect("gradiometer");
-    let earth = Vec3::new(21000e-9, 1500e-9, -44000e-9);
-    let drift = Vec3::new(0.02e-9, -0.01e-9, 0.01e-9);
-    let n = lines * points;
-    let mut cols = SampleColumns::default();
-    let (mut position, mut attitude, mut readings, mut line, mut time) = (
-        Vec::with_capacity(3 * n),
-        Vec::with_capacity(3 * n),
-        Vec::with_capacity(12 * n),
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-    );
-    let normal = |rng: &mut rand_chacha::ChaCha8Rng| {
-        // Box–Muller: one standard normal draw.
-        let (u, v): (f64, f64) = (rng.random_range(1e-300..1.0), rng.random_range(0.0..1.0));
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    };
+    let mut survey = Recorder::new(rng, lines * points);
     for l in 0..lines {
         let y = 2.0 * l as f64;
         // Only the dipoles that reach this line (their field within 60 m) are summed.
@@ -116,56 +98,15 @@ pub fn targets_survey(
                 0.1 * k as f64
             };
             let t = (l * points + k) as f64 * 0.1;
-            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, heading]);
             let reach: Vec<Dipole> = near
                 .iter()
                 .filter(|d| (d.position.x - x).abs() < 60.0)
                 .copied()
                 .collect();
-            let model = FieldModel {
-                dipoles: reach,
-                background: earth + drift * t,
-            };
-            let r = g.readings(&model, &pose).expect("readings");
-            let common = Vec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * 0.1e-9;
-            position.extend([x, y, 0.0]);
-            // The reported attitude, 0.005° off per axis.
-            attitude.extend([
-                0.5 + 0.005 * normal(&mut rng),
-                -1.0 + 0.005 * normal(&mut rng),
-                heading + 0.005 * normal(&mut rng),
-            ]);
-            for v in &r {
-                for a in 0..3 {
-                    readings.push((v[a] + common[a] + 0.05e-9 * normal(&mut rng)) * 1e9);
-                }
-            }
-            line.push(l as f64);
-            time.push(t);
+            survey.record(&reach, [x, y], heading, l, t);
         }
     }
-    cols.position_m = position.into();
-    cols.attitude_deg = attitude.into();
-    cols.readings_nt = readings.into();
-    cols.line = line.into();
-    cols.time_s = time.into();
-    magtensor::jobs::targets::TargetsRequest {
-        gradiometer: GradiometerSpec::nominal(0.5),
-        samples: vec![],
-        sample_columns: Some(cols),
-        background: None,
-        noise: Some(NoiseModelSpec {
-            sigma_common_nt: Some(0.1),
-            attitude_sigma_deg: Some(0.005),
-            ..NoiseModelSpec::white(0.05)
-        }),
-        sigma_nt: None,
-        detect_snr: None,
-        false_alarms: None,
-        max_targets: None,
-        min_p_value: None,
-        lag: None,
-    }
+    survey.request()
 }
 
 /// Whole targets jobs on `req`: over REST with protobuf columns (the body encoded once), or
@@ -247,8 +188,6 @@ pub fn dense_survey(
     per_ha: f64,
     seed: u64,
 ) -> (magtensor::jobs::targets::TargetsRequest, Vec<Dipole>) {
-    use magtensor::jobs::survey::NoiseModelSpec;
-    use magtensor::physics::Pose;
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let count = (per_ha * side_m * side_m / 10_000.0).round() as usize;
@@ -274,18 +213,9 @@ pub fn dense_survey(
             objects.push(Dipole::new(p, dir.normalize() * size));
         }
     }
-    let g = CrossGradiometer::nominal(0.5).expect("gradiometer");
-    let earth = Vec3::new(21000e-9, 1500e-9, -44000e-9);
-    let drift = Vec3::new(0.02e-9, -0.01e-9, 0.01e-9);
-    let normal = |rng: &mut rand_chacha::ChaCha8Rng| {
-        let (u, v): (f64, f64) = (rng.random_range(1e-300..1.0), rng.random_range(0.0..1.0));
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    };
     let lines = side_m as usize + 1;
     let points = (side_m / 0.1) as usize + 1;
-    let mut cols = SampleColumns::default();
-    let (mut position, mut attitude, mut readings, mut line, mut time) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut survey = Recorder::new(rng, lines * points);
     let mut t = 0.0;
     for l in 0..lines {
         let y = l as f64;
@@ -302,57 +232,17 @@ pub fn dense_survey(
                 side_m - 0.1 * k as f64
             };
             let heading = if east { 0.0 } else { 180.0 };
-            let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, heading]);
-            let model = FieldModel {
-                dipoles: near
-                    .iter()
-                    .filter(|d| (d.position.x - x).abs() < 15.0)
-                    .copied()
-                    .collect(),
-                background: earth + drift * t,
-            };
-            let r = g.readings(&model, &pose).expect("readings");
-            let common = Vec3::new(normal(&mut rng), normal(&mut rng), normal(&mut rng)) * 0.1e-9;
-            position.extend([x, y, 0.0]);
-            attitude.extend([
-                0.5 + 0.005 * normal(&mut rng),
-                -1.0 + 0.005 * normal(&mut rng),
-                heading + 0.005 * normal(&mut rng),
-            ]);
-            for v in &r {
-                for a in 0..3 {
-                    readings.push((v[a] + common[a] + 0.05e-9 * normal(&mut rng)) * 1e9);
-                }
-            }
-            line.push(l as f64);
-            time.push(t);
+            let reach: Vec<Dipole> = near
+                .iter()
+                .filter(|d| (d.position.x - x).abs() < 15.0)
+                .copied()
+                .collect();
+            survey.record(&reach, [x, y], heading, l, t);
             t += 0.1;
         }
         t += 5.0;
     }
-    cols.position_m = position.into();
-    cols.attitude_deg = attitude.into();
-    cols.readings_nt = readings.into();
-    cols.line = line.into();
-    cols.time_s = time.into();
-    let req = magtensor::jobs::targets::TargetsRequest {
-        gradiometer: GradiometerSpec::nominal(0.5),
-        samples: vec![],
-        sample_columns: Some(cols),
-        background: None,
-        noise: Some(NoiseModelSpec {
-            sigma_common_nt: Some(0.1),
-            attitude_sigma_deg: Some(0.005),
-            ..NoiseModelSpec::white(0.05)
-        }),
-        sigma_nt: None,
-        detect_snr: None,
-        false_alarms: None,
-        max_targets: None,
-        min_p_value: None,
-        lag: None,
-    };
-    (req, objects)
+    (survey.request(), objects)
 }
 
 /// Whole targets jobs on a dense site (`dense_survey`) in the process: the time, the targets
@@ -421,4 +311,97 @@ pub fn dense_bench(side_m: f64, per_ha: f64, reps: usize) {
                "merged": out.summary.merged, "reps": seconds.len(),
                "seconds_min": seconds[0], "seconds_median": seconds[seconds.len() / 2]})
     );
+}
+
+/// A simulated survey's columns as they are recorded on the nominal cross (h = 0.5 m), the
+/// Earth's field drifting (0.02, −0.01, 0.01 nT/s) and the noise both surveys draw: white
+/// (0.05 nT) and common-mode (0.1 nT) on the readings, the reported attitude 0.005° off per
+/// axis about roll 0.5°, pitch −1°.
+struct Recorder {
+    gradiometer: CrossGradiometer,
+    rng: rand_chacha::ChaCha8Rng,
+    position: Vec<f64>,
+    attitude: Vec<f64>,
+    readings: Vec<f64>,
+    line: Vec<f64>,
+    time: Vec<f64>,
+}
+
+impl Recorder {
+    fn new(rng: rand_chacha::ChaCha8Rng, samples: usize) -> Self {
+        Self {
+            gradiometer: CrossGradiometer::nominal(0.5).expect("gradiometer"),
+            rng,
+            position: Vec::with_capacity(3 * samples),
+            attitude: Vec::with_capacity(3 * samples),
+            readings: Vec::with_capacity(12 * samples),
+            line: Vec::with_capacity(samples),
+            time: Vec::with_capacity(samples),
+        }
+    }
+
+    /// One standard normal draw (Box–Muller).
+    fn normal(&mut self) -> f64 {
+        use rand::RngExt;
+        let u: f64 = self.rng.random_range(1e-300..1.0);
+        let v: f64 = self.rng.random_range(0.0..1.0);
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    /// A sample at `[x, y]` (m, z = 0) heading `heading` (degrees), on `line` at `t` s, over
+    /// `dipoles`.
+    fn record(&mut self, dipoles: &[Dipole], [x, y]: [f64; 2], heading: f64, line: usize, t: f64) {
+        use magtensor::physics::Pose;
+        let earth = Vec3::new(21000e-9, 1500e-9, -44000e-9);
+        let drift = Vec3::new(0.02e-9, -0.01e-9, 0.01e-9);
+        let pose = Pose::with_attitude(Vec3::new(x, y, 0.0), [0.5, -1.0, heading]);
+        let model = FieldModel {
+            dipoles: dipoles.to_vec(),
+            background: earth + drift * t,
+        };
+        let r = self.gradiometer.readings(&model, &pose).expect("readings");
+        let common = Vec3::new(self.normal(), self.normal(), self.normal()) * 0.1e-9;
+        self.position.extend([x, y, 0.0]);
+        let turn = [self.normal(), self.normal(), self.normal()].map(|d| 0.005 * d);
+        self.attitude
+            .extend([0.5 + turn[0], -1.0 + turn[1], heading + turn[2]]);
+        for v in &r {
+            for a in 0..3 {
+                let n = self.normal();
+                self.readings.push((v[a] + common[a] + 0.05e-9 * n) * 1e9);
+            }
+        }
+        self.line.push(line as f64);
+        self.time.push(t);
+    }
+
+    /// The targets request of the survey recorded, under its noise model.
+    fn request(self) -> magtensor::jobs::targets::TargetsRequest {
+        use magtensor::jobs::survey::NoiseModelSpec;
+        let cols = SampleColumns {
+            position_m: self.position.into(),
+            attitude_deg: self.attitude.into(),
+            readings_nt: self.readings.into(),
+            line: self.line.into(),
+            time_s: self.time.into(),
+            ..SampleColumns::default()
+        };
+        magtensor::jobs::targets::TargetsRequest {
+            gradiometer: GradiometerSpec::nominal(0.5),
+            samples: vec![],
+            sample_columns: Some(cols),
+            background: None,
+            noise: Some(NoiseModelSpec {
+                sigma_common_nt: Some(0.1),
+                attitude_sigma_deg: Some(0.005),
+                ..NoiseModelSpec::white(0.05)
+            }),
+            sigma_nt: None,
+            detect_snr: None,
+            false_alarms: None,
+            max_targets: None,
+            min_p_value: None,
+            lag: None,
+        }
+    }
 }

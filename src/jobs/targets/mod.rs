@@ -391,7 +391,7 @@ pub fn detect(
             })?;
             (found, lag.map(|l| (l.lag, Some(l.std))))
         }
-        LagSpec::Known { lag_s } => (
+        LagSpec::Known { .. } | LagSpec::None => (
             detection::find_targets(
                 &plan.gradiometer,
                 &plan.correction,
@@ -401,19 +401,10 @@ pub fn detect(
                 &go_on,
             )
             .map_err(physics_error)?,
-            Some((lag_s, None)),
-        ),
-        LagSpec::None => (
-            detection::find_targets(
-                &plan.gradiometer,
-                &plan.correction,
-                &survey,
-                &plan.noise,
-                &detect,
-                &go_on,
-            )
-            .map_err(physics_error)?,
-            None,
+            match plan.lag {
+                LagSpec::Known { lag_s } => Some((lag_s, None)),
+                _ => None,
+            },
         ),
     };
     let mut list: Vec<detection::Target> = found.targets;
