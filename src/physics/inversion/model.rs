@@ -23,6 +23,14 @@ pub(super) struct Station {
     arm1: Vec3,
 }
 
+/// From this many sources a fit's normal equations leave out the columns of a source at the
+/// stations it does not reach ([`SourceProblem::reaches`]).
+pub(crate) const SPARSE_FROM: usize = 4;
+
+/// How far a source's columns reach in the normal equations of a fit of many sources, in its
+/// depths below the station, horizontally.
+pub(crate) const COLUMN_DEPTHS: f64 = 6.0;
+
 /// The residual model shared by nonlinear localisation and blind calibration. Parameter
 /// layout: position (3), moment (3), then Δh (1) if `fit_delta_h`, then B0 (3) if fitted.
 pub(crate) struct SourceProblem<'a> {
@@ -250,6 +258,8 @@ pub(super) struct Normal {
     pub(super) g_d: Vec3,
     pub(super) js: Vec<SMatrix<f64, 12, 6>>,
     pub(super) jst: Vec<SMatrix<f64, 6, 12>>,
+    /// The sources whose columns the station has ([`SourceProblem::reaches`]).
+    pub(super) active: Vec<usize>,
 }
 
 impl Normal {
@@ -266,6 +276,7 @@ impl Normal {
             g_d: Vec3::zeros(),
             js: vec![SMatrix::zeros(); ns],
             jst: vec![SMatrix::zeros(); ns],
+            active: Vec::with_capacity(ns),
         }
     }
 
@@ -320,22 +331,70 @@ impl<'a> SourceProblem<'a> {
         };
     }
 
-    /// Station `i`'s terms of the normal equations at the sources `dipoles`, residuals `r`.
+    /// Whether source `d`'s columns are kept at station `st` in the normal equations of a fit
+    /// of `ns` sources: always below [`SPARSE_FROM`] sources; from there, when the station's
+    /// centre is within [`COLUMN_DEPTHS`] of the source's depth below it, or of `floor` (m)
+    /// where that is more, horizontally (or the source is not below it). A dipole's moment
+    /// columns fall as r⁻³ and its position's as r⁻⁴, so the stations past 6 depths hold
+    /// (1 + 36)⁻² ≈ 0.07 % of what the survey says of its moment and less of its position:
+    /// the fit's step and covariance are those of the full problem to that fraction, while a
+    /// station's cost falls from the square of the group's sources to that of the few near
+    /// it. The floor (the sources' median depth, [`Self::column_floor`]) keeps the columns
+    /// of a source gone near the sensors, which would otherwise reach no station and stall
+    /// where its field is largest. The residuals keep every source.
+    fn reaches(st: &Station, d: &Dipole, ns: usize, floor: f64) -> bool {
+        if ns < SPARSE_FROM {
+            return true;
+        }
+        let c = (st.sensors[0] + st.sensors[1] + st.sensors[2] + st.sensors[3]) * 0.25;
+        let depth = (c.z - d.position.z).max(floor);
+        let h2 = (c.x - d.position.x).powi(2) + (c.y - d.position.y).powi(2);
+        // A NaN (a source gone astray) keeps its columns.
+        !(depth > 0.0 && h2 > (COLUMN_DEPTHS * depth).powi(2))
+    }
+
+    /// The least depth a source's columns reach by ([`Self::reaches`]): the median of the
+    /// sources' depths below the stations' mean height, m (0 when none is below).
+    fn column_floor(&self, dipoles: &[Dipole]) -> f64 {
+        let n = self.stations.len().max(1) as f64;
+        let height = self
+            .stations
+            .iter()
+            .map(|st| st.sensors.iter().map(|p| p.z).sum::<f64>() * 0.25)
+            .sum::<f64>()
+            / n;
+        let mut depths: Vec<f64> = dipoles
+            .iter()
+            .map(|d| height - d.position.z)
+            .filter(|d| d.is_finite())
+            .collect();
+        depths.sort_by(f64::total_cmp);
+        depths.get(depths.len() / 2).map_or(0.0, |d| d.max(0.0))
+    }
+
+    /// Station `i`'s terms of the normal equations at the sources `dipoles`, residuals `r`:
+    /// the columns of the sources that reach it ([`Self::reaches`]).
     pub(super) fn add_station(
         &self,
         i: usize,
         dipoles: &[Dipole],
+        floor: f64,
         r: &DVector<f64>,
         drift: bool,
         acc: &mut Normal,
     ) {
         let ns = dipoles.len();
         let st = &self.stations[i];
-        let Normal { js, jst, .. } = acc;
+        let Normal {
+            js, jst, active, ..
+        } = acc;
+        active.clear();
+        active.extend((0..ns).filter(|&s| Self::reaches(st, &dipoles[s], ns, floor)));
         for k in 0..4 {
             let p = st.sensors[k];
             let rt = &st.rt[k];
-            for (j, d) in js.iter_mut().zip(dipoles) {
+            for &s in active.iter() {
+                let (j, d) = (&mut js[s], &dipoles[s]);
                 let (_, grad) = d.field_and_gradient(&p);
                 j.fixed_view_mut::<3, 3>(3 * k, 0)
                     .copy_from(&(rt * grad * NT_PER_T));
@@ -344,17 +403,17 @@ impl<'a> SourceProblem<'a> {
             }
         }
         if let Some(w) = self.whitener(i) {
-            for j in js.iter_mut() {
-                *j = w * *j;
+            for &s in active.iter() {
+                js[s] = w * js[s];
             }
         }
         let ri = r.fixed_rows::<12>(12 * i);
-        for (t, j) in jst.iter_mut().zip(js.iter()) {
-            *t = j.transpose();
+        for &s in active.iter() {
+            jst[s] = js[s].transpose();
         }
-        for s in 0..ns {
+        for (a, &s) in active.iter().enumerate() {
             acc.g_s[s] += acc.jst[s] * ri;
-            for t in s..ns {
+            for &t in &active[a..] {
                 acc.a_ss[s * ns + t] += acc.jst[s] * acc.js[t];
             }
         }
@@ -370,7 +429,7 @@ impl<'a> SourceProblem<'a> {
                 (true, Some(t)) => Some(t[i]),
                 _ => None,
             };
-            for s in 0..ns {
+            for &s in acc.active.iter() {
                 let cross = acc.jst[s] * jb;
                 acc.a_sb[s] += cross;
                 if let Some(t) = t {
@@ -473,6 +532,11 @@ impl Residuals for SourceProblem<'_> {
         let ns = self.sources;
         let dipoles: Vec<Dipole> = (0..ns).map(|s| Self::dipole(x, s)).collect();
         let drift = self.fit_drift();
+        let floor = if ns < SPARSE_FROM {
+            0.0
+        } else {
+            self.column_floor(&dipoles)
+        };
         // Runs of stations summed apart (in parallel for a large window) and then in order, so
         // that the sums do not depend on the threads.
         const NORMAL_RUN: usize = 512;
@@ -480,7 +544,7 @@ impl Residuals for SourceProblem<'_> {
         let sum = |from: usize| {
             let mut acc = Normal::new(ns);
             for i in from..(from + NORMAL_RUN).min(stations) {
-                self.add_station(i, &dipoles, r, drift, &mut acc);
+                self.add_station(i, &dipoles, floor, r, drift, &mut acc);
             }
             acc
         };

@@ -4,6 +4,7 @@ use super::*;
 use crate::physics::dipole::Dipole;
 use crate::physics::dipole::FieldModel;
 use crate::physics::euler::{EulerError, FirstOrderCorrection};
+use crate::physics::fit::Residuals as _;
 use crate::physics::fit::{Residuals, normal_equations_from_jacobian};
 use crate::physics::gradiometer::{CrossGradiometer, Pose, Readings};
 use crate::physics::gradiometer::{real_instrument, real_response};
@@ -481,6 +482,121 @@ fn two_sources_with_the_background_fitted_together_are_exact_and_honest() {
         }
     }
     assert!((chi2_over_dof - 1.0).abs() < 0.05, "χ²/ν {chi2_over_dof}");
+}
+
+/// A fit of six shallow sources 5 m apart on lines 1 m apart (2,613 stations): the normal
+/// equations leave out each source's columns past [`COLUMN_DEPTHS`] of its depth, and the
+/// answer is the full problem's to a small part of its standard errors. Reference: the full
+/// Jacobian (every source's columns at every station, [`SourceProblem::jacobian`]) at the
+/// fit's answer gives a Gauss–Newton step within a tenth of a standard error on every
+/// parameter (the two answers differ by the noise on what was left out: about the square root
+/// of its 0.07 % share of the information, 3 % of σ),
+/// and standard errors at most 2 % below the reported ones and none above (what is left out
+/// only widens them); and the two end sources' block,
+/// which the full problem has, is left out (the test is not of a problem too small to leave
+/// anything out).
+#[test]
+fn a_fit_of_many_sources_is_the_full_problems_answer() {
+    use crate::physics::noise::{NoiseModel, draw_survey_readings};
+    use rand::SeedableRng;
+    let g = CrossGradiometer::nominal(0.5).unwrap();
+    let truth: Vec<Dipole> = (0..6)
+        .map(|k| {
+            let x = -12.5 + 5.0 * k as f64;
+            let m = Vec3::new(
+                0.3 * k as f64 - 0.8,
+                0.6 - 0.2 * k as f64,
+                -1.0 - 0.1 * k as f64,
+            );
+            Dipole::new(Vec3::new(x, 0.3 * (k % 2) as f64, -1.5), m)
+        })
+        .collect();
+    let model = FieldModel {
+        dipoles: truth.clone(),
+        background: Vec3::new(1.8e-5, 2e-6, -4.5e-5),
+    };
+    let poses: Vec<Pose> = (0..13)
+        .flat_map(|l| {
+            let y = -6.0 + l as f64;
+            line_stations(Vec3::new(-20.0, y, 0.0), Vec3::new(20.0, y, 0.0), 201, 0.0).unwrap()
+        })
+        .collect();
+    let sigma = 0.1e-9;
+    let noise = NoiseModel {
+        sigma,
+        sigma_common: 0.0,
+        attitude_sigma: 0.0,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let readings: Vec<Readings> = poses
+        .iter()
+        .map(|p| draw_survey_readings(&g, &model, p, &noise, &mut rng).1)
+        .collect();
+    let times = vec![0.0; poses.len()];
+    let starts: Vec<Dipole> = truth
+        .iter()
+        .map(|d| Dipole::new(d.position + Vec3::new(0.2, -0.1, 0.15), d.moment * 1.2))
+        .collect();
+    let start_background = model.background + Vec3::new(2e-8, -1e-8, 3e-8);
+    let (shared, sources) = fit_sources(
+        &g,
+        &poses,
+        &readings,
+        &times,
+        &starts,
+        start_background,
+        None,
+        Weights::Sigma(Some(sigma)),
+    )
+    .unwrap();
+    assert!(shared.converged);
+    // The full problem at the answer, in units of σ.
+    let problem = SourceProblem::new(&g, &poses, &readings, shared.background, false, true)
+        .with_sources(truth.len());
+    let answer: Vec<Dipole> = sources.iter().map(|s| s.source).collect();
+    let x = problem.start_vector_of(&answer, 0.0);
+    let scale = 1.0 / (sigma * crate::physics::NT_PER_T);
+    let mut r = DVector::zeros(problem.n_residuals());
+    problem.residuals(&x, &mut r);
+    r *= scale;
+    let (mut full, mut grad) = (DMatrix::zeros(0, 0), DVector::zeros(0));
+    assert!(normal_equations_from_jacobian(
+        &problem, &x, &r, &mut full, &mut grad
+    ));
+    full *= scale * scale;
+    grad *= scale;
+    let (mut left_out, mut grad_left_out) = (DMatrix::zeros(0, 0), DVector::zeros(0));
+    assert!(problem.normal_equations(&x, &r, &mut left_out, &mut grad_left_out));
+    left_out *= scale * scale;
+    // The sources at the two ends, 25 m apart, share no station's columns.
+    let ends = |a: &DMatrix<f64>| a.view((0, 30), (6, 6)).norm();
+    assert!(
+        ends(&left_out) == 0.0 && ends(&full) > 0.0,
+        "nothing was left out"
+    );
+    let covariance = full.clone().cholesky().unwrap().inverse();
+    let step = -(covariance.clone() * grad);
+    for (s, fit) in sources.iter().enumerate() {
+        for a in 0..6 {
+            let k = 6 * s + a;
+            let std = covariance[(k, k)].sqrt();
+            assert!(
+                step[k].abs() < 0.1 * std,
+                "source {s} parameter {a}: step {:e} of σ {std:e}",
+                step[k]
+            );
+            let reported = if a < 3 {
+                fit.position_std[a]
+            } else {
+                fit.moment_std[a - 3]
+            }
+            .unwrap();
+            assert!(
+                (-1e-3..0.02).contains(&(reported / std - 1.0)),
+                "source {s} parameter {a}: σ {reported:e} against {std:e}"
+            );
+        }
+    }
 }
 
 /// A window of 30 tilted samples with the Earth's field drifting, a real response and a

@@ -7,6 +7,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::physics::NT_PER_T;
 use crate::physics::dipole::Dipole;
+#[cfg(doc)]
+use crate::physics::inversion::COLUMN_DEPTHS;
 use crate::physics::inversion::SourceFit;
 use crate::physics::inversion::{Weights, fit_sources_navigated, inverse_factor};
 use crate::physics::noise::{
@@ -105,32 +107,9 @@ pub(super) fn fit_groups(
     weights: Option<&SampleWhitening<'_>>,
     kept: &Arc<AtomicUsize>,
 ) -> Result<Vec<Option<GroupFit>>, PhysicsError> {
-    // Union–find over overlapping windows (two windows overlap when their reaches do).
-    let mut group: Vec<usize> = (0..found.len()).collect();
-    fn root(g: &mut [usize], mut i: usize) -> usize {
-        while g[i] != i {
-            g[i] = g[g[i]];
-            i = g[i];
-        }
-        i
-    }
-    for a in 0..found.len() {
-        for b in a + 1..found.len() {
-            let reach = WINDOW_DEPTHS * (found[a].depth + found[b].depth);
-            if horizontal(&found[a].source.position, &found[b].source.position) < reach {
-                let (ra, rb) = (root(&mut group, a), root(&mut group, b));
-                group[ra] = rb;
-            }
-        }
-    }
-    let mut groups: Vec<Vec<usize>> = vec![Vec::new(); found.len()];
-    for i in 0..found.len() {
-        let r = root(&mut group, i);
-        groups[r].push(i);
-    }
-    groups.retain(|g| !g.is_empty());
-    // The costliest first (a fit of n sources costs about n³ of one: n windows, n² blocks),
-    // one group a task, so that no large fit is left to run alone at the end.
+    let mut groups = overlapping(found);
+    // The costliest first (a fit of n sources costs about n of one: n windows, each station
+    // holding the few sources near it), one group a task, so that no large fit is left to run alone at the end.
     groups.sort_by_key(|g| {
         let dirty = g.iter().any(|&m| found[m].dirty || found[m].fit.is_none());
         std::cmp::Reverse((dirty, g.len()))
@@ -175,6 +154,38 @@ pub(super) fn fit_groups(
         }
     }
     Ok(out)
+}
+
+/// The groups of `found` (indices) whose windows overlap: two windows overlap when their
+/// reaches ([`WINDOW_DEPTHS`] of each one's depths) do, and a group is every candidate linked
+/// to another of it (union–find). On a dense site the links chain into groups of tens of
+/// candidates; a fit of n sources costs about n times one's (each station holds the columns
+/// of the few sources near it: [`COLUMN_DEPTHS`]), so they stay affordable.
+pub(super) fn overlapping(found: &[Candidate]) -> Vec<Vec<usize>> {
+    let mut group: Vec<usize> = (0..found.len()).collect();
+    fn root(g: &mut [usize], mut i: usize) -> usize {
+        while g[i] != i {
+            g[i] = g[g[i]];
+            i = g[i];
+        }
+        i
+    }
+    for a in 0..found.len() {
+        for b in a + 1..found.len() {
+            let reach = WINDOW_DEPTHS * (found[a].depth + found[b].depth);
+            if horizontal(&found[a].source.position, &found[b].source.position) < reach {
+                let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+                group[ra] = rb;
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = vec![Vec::new(); found.len()];
+    for i in 0..found.len() {
+        let r = root(&mut group, i);
+        groups[r].push(i);
+    }
+    groups.retain(|g| !g.is_empty());
+    groups
 }
 
 /// The fit of one group of candidates (`members` of `found`) over their windows' samples,
