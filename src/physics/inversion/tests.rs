@@ -4,7 +4,6 @@ use super::*;
 use crate::physics::dipole::Dipole;
 use crate::physics::dipole::FieldModel;
 use crate::physics::euler::{EulerError, FirstOrderCorrection};
-use crate::physics::fit::Residuals as _;
 use crate::physics::fit::{Residuals, normal_equations_from_jacobian};
 use crate::physics::gradiometer::{CrossGradiometer, Pose, Readings};
 use crate::physics::gradiometer::{real_instrument, real_response};
