@@ -177,6 +177,11 @@ pub async fn targets_bench(
     );
 }
 
+/// How far from an object of the dense site its field is drawn, m: at 50 m the largest
+/// (5 A·m²) gives 4 pT, a tenth of the white noise (a field cut off nearer leaves a step in
+/// the readings that no fit explains).
+const FELT_M: f64 = 50.0;
+
 /// A dense UXO site for the targets job: a square of `side_m` with lines along x 1 m apart
 /// flown both ways (east, then west) at 1 m/s, a sample every 0.1 m (ten a second), the
 /// sensors 0.5 m above flat ground; `per_ha` objects a hectare of 0.05–5 A·m² (log-uniform,
@@ -222,7 +227,7 @@ pub fn dense_survey(
         let east = l % 2 == 0;
         let near: Vec<Dipole> = objects
             .iter()
-            .filter(|d| (d.position.y - y).abs() < 15.0)
+            .filter(|d| (d.position.y - y).abs() < FELT_M)
             .copied()
             .collect();
         for k in 0..points {
@@ -234,7 +239,7 @@ pub fn dense_survey(
             let heading = if east { 0.0 } else { 180.0 };
             let reach: Vec<Dipole> = near
                 .iter()
-                .filter(|d| (d.position.x - x).abs() < 15.0)
+                .filter(|d| (d.position.x - x).abs() < FELT_M)
                 .copied()
                 .collect();
             survey.record(&reach, [x, y], heading, l, t);

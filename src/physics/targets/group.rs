@@ -160,9 +160,26 @@ pub(super) fn fit_groups(
 /// reaches ([`WINDOW_DEPTHS`] of each one's depths) do, and a group is every candidate linked
 /// to another of it (union–find). On a dense site the links chain into groups of tens of
 /// candidates; a fit of n sources costs about n times one's (each station holds the columns
-/// of the few sources near it: [`COLUMN_DEPTHS`]), so they stay affordable.
+/// of the few sources near it: [`COLUMN_DEPTHS`]), but its damping is that of its worst
+/// member, so a group of more than [`MAX_GROUP`] is cut in two at the median of its longer
+/// horizontal extent, and each half grouped again. The parts are fitted apart, each with the
+/// others taken out of its readings at their last estimate, and again until they settle.
 pub(super) fn overlapping(found: &[Candidate]) -> Vec<Vec<usize>> {
-    let mut group: Vec<usize> = (0..found.len()).collect();
+    let all: Vec<usize> = (0..found.len()).collect();
+    let mut groups = Vec::new();
+    split(found, all, &mut groups);
+    groups
+}
+
+/// The most candidates fitted as one group ([`overlapping`]).
+pub(super) const MAX_GROUP: usize = 48;
+
+/// `members` of `found` linked where their windows overlap; each part pushed to `groups`, or,
+/// when it holds more than [`MAX_GROUP`], cut in two halves along its longer horizontal
+/// extent and each grouped again.
+fn split(found: &[Candidate], members: Vec<usize>, groups: &mut Vec<Vec<usize>>) {
+    let n = members.len();
+    let mut group: Vec<usize> = (0..n).collect();
     fn root(g: &mut [usize], mut i: usize) -> usize {
         while g[i] != i {
             g[i] = g[g[i]];
@@ -170,22 +187,42 @@ pub(super) fn overlapping(found: &[Candidate]) -> Vec<Vec<usize>> {
         }
         i
     }
-    for a in 0..found.len() {
-        for b in a + 1..found.len() {
-            let reach = WINDOW_DEPTHS * (found[a].depth + found[b].depth);
-            if horizontal(&found[a].source.position, &found[b].source.position) < reach {
+    for a in 0..n {
+        for b in a + 1..n {
+            let (ca, cb) = (&found[members[a]], &found[members[b]]);
+            let reach = WINDOW_DEPTHS * (ca.depth + cb.depth);
+            if horizontal(&ca.source.position, &cb.source.position) < reach {
                 let (ra, rb) = (root(&mut group, a), root(&mut group, b));
                 group[ra] = rb;
             }
         }
     }
-    let mut groups: Vec<Vec<usize>> = vec![Vec::new(); found.len()];
-    for i in 0..found.len() {
+    let mut parts: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (i, &m) in members.iter().enumerate() {
         let r = root(&mut group, i);
-        groups[r].push(i);
+        parts[r].push(m);
     }
-    groups.retain(|g| !g.is_empty());
-    groups
+    for mut part in parts.into_iter().filter(|p| !p.is_empty()) {
+        if part.len() <= MAX_GROUP {
+            groups.push(part);
+            continue;
+        }
+        let at = |m: usize, axis: usize| found[m].source.position[axis];
+        let extent = |axis: usize| {
+            let (lo, hi) = part
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &m| {
+                    (l.min(at(m, axis)), h.max(at(m, axis)))
+                });
+            hi - lo
+        };
+        // A position that is not finite sorts last; the halves are never empty.
+        let axis = if extent(1) > extent(0) { 1 } else { 0 };
+        part.sort_by(|&a, &b| at(a, axis).total_cmp(&at(b, axis)));
+        let upper = part.split_off(part.len() / 2);
+        split(found, part, groups);
+        split(found, upper, groups);
+    }
 }
 
 /// The fit of one group of candidates (`members` of `found`) over their windows' samples,

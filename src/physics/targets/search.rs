@@ -49,14 +49,15 @@ impl Candidate {
     /// (r from this source to the window's nearest edge, its depth included), times the
     /// window's radius. What a uniform background and its drift cannot absorb, left in the
     /// window's readings, adds about 12 n (ε/σ)² to its χ²: at ε = σ/10, 1 % of ν. A strong
-    /// shallow source is felt well past [`OTHERS_DEPTHS`] of its depths. Only a candidate whose
-    /// last fit is `Ok` and below the sensors counts (another's flank, fitted, can hold any
-    /// moment).
+    /// shallow source is felt well past [`OTHERS_DEPTHS`] of its depths, and on a dense site
+    /// the many sources just past it add up. Only a candidate whose last fit settled (any
+    /// status but `Unconverged`: a dense site's targets are often `Inconsistent` until their
+    /// neighbours are fitted) and sits below the sensors counts.
     pub(super) fn felt_in(&self, member: &Candidate, sigma: f64) -> bool {
         let Some(fit) = self
             .fit
             .as_ref()
-            .filter(|t| t.status == TargetStatus::Ok && t.depth_m > 0.0)
+            .filter(|t| t.status != TargetStatus::Unconverged && t.depth_m > 0.0)
         else {
             return false;
         };

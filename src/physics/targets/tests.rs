@@ -770,3 +770,44 @@ fn a_lag_is_estimated_from_lines_flown_both_ways() {
     }
     assert!(plain[0] > 5.0, "without the lag: {plain:?}");
 }
+
+/// Candidates 1 m deep: a chain of 60, 2 m apart (every window overlaps the next: one
+/// component), and two more 100 m away, 1 m apart. The chain is cut into runs of
+/// neighbours (its members' ids consecutive along the chain) of at most [`MAX_GROUP`] and
+/// more than a quarter of it, and the pair stays one group; every candidate is in exactly one
+/// group.
+#[test]
+fn a_long_chain_of_overlapping_windows_is_split_into_runs() {
+    let candidate = |id: usize, x: f64| Candidate {
+        source: Dipole::new(Vec3::new(x, 0.0, -1.0), Vec3::new(0.0, 0.0, 1.0)),
+        depth: 1.0,
+        snr: 10.0,
+        fit: None,
+        dirty: true,
+        id,
+        group: None,
+    };
+    let mut found: Vec<Candidate> = (0..60).map(|k| candidate(k, 2.0 * k as f64)).collect();
+    found.push(candidate(60, 300.0));
+    found.push(candidate(61, 301.0));
+    let groups = overlapping(&found);
+    let mut seen = vec![0; found.len()];
+    for g in &groups {
+        assert!(g.len() <= MAX_GROUP, "{g:?}");
+        for &m in g {
+            seen[m] += 1;
+        }
+        let mut ids: Vec<usize> = g.iter().map(|&m| found[m].id).collect();
+        ids.sort_unstable();
+        assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "{ids:?}");
+    }
+    assert!(seen.iter().all(|&n| n == 1), "{seen:?}");
+    assert!(groups.iter().any(|g| g.len() == 2 && g.contains(&60)));
+    let chain: Vec<usize> = groups
+        .iter()
+        .filter(|g| !g.contains(&60))
+        .map(Vec::len)
+        .collect();
+    assert!(chain.len() >= 60usize.div_ceil(MAX_GROUP), "{chain:?}");
+    assert!(chain.iter().all(|&n| 4 * n > MAX_GROUP), "{chain:?}");
+}
