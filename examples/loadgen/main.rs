@@ -21,7 +21,8 @@
 //! (2, 2, 3 cm, τ 20 s, 0.05°) and `--estimate-lag` asks for the lag.
 //! `dense-job --side-m 50 --per-ha 160 --reps 3` runs the targets job in the process on a dense
 //! UXO site (`targets::dense_survey`: lines 1 m apart flown both ways, small objects just
-//! below the ground) and says how many of its detectable objects the list found.
+//! below the ground) and says how many of its detectable objects the list found (`--misses`:
+//! which were not, and the targets not `ok`, on stderr).
 //! `bulk` takes `--only-json`, `--only-columns` (protobuf over REST) or `--only-grpc-columns` to
 //! time one form alone (for profiling it). Every bulk form sends a body encoded once and reads
 //! the answer as it arrives without decoding it (gRPC: a framed message over tonic's channel,

@@ -253,7 +253,8 @@ pub fn dense_survey(
 /// Whole targets jobs on a dense site (`dense_survey`) in the process: the time, the targets
 /// listed, the objects found (a target within 0.5 m of one, horizontally) among those whose
 /// dipole alone reaches the detection ratio at a sample (the detectable ones), the targets
-/// that are no object, and how many were `ok`.
+/// that are no object, and how many were `ok`; with `--misses` on the command line, each
+/// detectable object not found and each target not `ok` on stderr.
 pub fn dense_bench(side_m: f64, per_ha: f64, reps: usize) {
     use magtensor::jobs::targets::TargetStatus;
     use magtensor::jobs::{JobContext, Limits};
@@ -293,6 +294,43 @@ pub fn dense_bench(side_m: f64, per_ha: f64, reps: usize) {
         })
     };
     let found = detectable.iter().filter(|d| near(d)).count();
+    // `--misses`: the detectable objects not found and the targets not `ok`, on stderr.
+    if std::env::args().any(|a| a == "--misses") {
+        for d in &detectable {
+            if !near(d) {
+                let above = Vec3::new(d.position.x, d.position.y.round(), 0.0);
+                let alone = FieldModel {
+                    dipoles: vec![**d],
+                    background: Vec3::zeros(),
+                };
+                let nearest = objects
+                    .iter()
+                    .filter(|o| o.position != d.position)
+                    .map(|o| (o.position.xy() - d.position.xy()).norm())
+                    .fold(f64::INFINITY, f64::min);
+                eprintln!(
+                    "MISSED at {:.1?} depth {:.2} |m| {:.2} snr {:.1} nearest obj {:.1} m",
+                    d.position.as_slice(),
+                    -d.position.z,
+                    d.moment.norm(),
+                    alone.gradient(&above).norm() / floor,
+                    nearest
+                );
+            }
+        }
+        for t in &out.targets {
+            if t.status != TargetStatus::Ok {
+                eprintln!(
+                    "NOTOK {:?} at {:.1?} |m| {:.2} own {:?} group {:?}",
+                    t.status,
+                    t.source.source_position_m,
+                    (t.source.moment_am2.iter().map(|v| v * v).sum::<f64>()).sqrt(),
+                    t.own,
+                    t.group
+                );
+            }
+        }
+    }
     let false_targets = out
         .targets
         .iter()

@@ -311,6 +311,7 @@ pub(super) fn absorbed(fits: &[Target], snr: f64) -> Vec<usize> {
                 < 0.5 * s.depth_m.max(t.depth_m)
         });
         let flank = weak(t)
+            && !stands_out(t)
             && fits.iter().any(|s| {
                 !weak(s)
                     && horizontal(&s.fit.source.position, &t.fit.source.position)
@@ -325,6 +326,29 @@ pub(super) fn absorbed(fits: &[Target], snr: f64) -> Vec<usize> {
         }
     }
     gone
+}
+
+/// How far a target's moment must stand out of its errors ([`stands_out`]) for it not to be
+/// taken for a flank of another's anomaly: χ² of 3 degrees of freedom above 25 (p ≈ 10⁻⁵).
+pub(super) const FLANK_WALD: f64 = 25.0;
+
+/// Whether `t`'s moment stands out of its standard errors, its fit's misfit allowed for: the
+/// Wald statistic Σ_i (m_i/σ_mi)² over the moment's axes (correlations left out), over the
+/// own fit's χ²/ν where that is above 1 (a misfit widens every error by its root), at least
+/// [`FLANK_WALD`]. A flank a neighbour's dipole explains leaves its own moment within its
+/// errors; an object beside a larger one, found from the residuals, does not.
+pub(super) fn stands_out(t: &Target) -> bool {
+    let wald: Option<f64> = t
+        .fit
+        .moment_std
+        .iter()
+        .zip(t.fit.source.moment.iter())
+        .map(|(s, m)| s.filter(|s| *s > 0.0).map(|s| (m / s).powi(2)))
+        .sum();
+    let misfit = t
+        .own
+        .map_or(1.0, |c| (c.chi2 / c.dof.max(1) as f64).max(1.0));
+    wald.is_some_and(|w| w / misfit >= FLANK_WALD)
 }
 
 /// `readings` (T, sensor frame, at `pose`) less what `model`'s field (its dipoles: its

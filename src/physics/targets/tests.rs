@@ -811,3 +811,53 @@ fn a_long_chain_of_overlapping_windows_is_split_into_runs() {
     assert!(chain.len() >= 60usize.div_ceil(MAX_GROUP), "{chain:?}");
     assert!(chain.iter().all(|&n| 4 * n > MAX_GROUP), "{chain:?}");
 }
+
+/// Targets of 88.8, 22, 7.1 and 2.1 A·m², the small ones 6.5–7.2 m from the large one, all
+/// 3 m below the sensors (lines 1 m apart, a sample every 0.2 m): in every one of 10 draws
+/// each is found once within 0.3 m, nothing else is listed, and the large one's fit
+/// explains its samples (χ²/ν below 1.1) — a small target merged into it would leave its
+/// anomaly in them.
+#[test]
+fn small_targets_beside_a_large_one_are_found() {
+    let g = real_instrument();
+    let truth = [
+        Dipole::new(Vec3::new(0.0, 0.0, -3.0), Vec3::new(40.0, -30.0, -73.5)),
+        Dipole::new(Vec3::new(6.5, 0.3, -3.0), Vec3::new(-10.0, 12.0, 15.0)),
+        Dipole::new(Vec3::new(-3.6, 6.2, -3.0), Vec3::new(4.0, 3.0, -5.0)),
+        Dipole::new(Vec3::new(-1.0, -6.8, -3.0), Vec3::new(-1.2, 1.0, 1.4)),
+    ];
+    let lines: Vec<f64> = (0..25).map(|l| -12.0 + l as f64).collect();
+    let xs: Vec<f64> = (0..151).map(|i| -15.0 + 0.2 * i as f64).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(88);
+    for draw in 0..10 {
+        let d = draw_survey_on(&g, &truth, &lines, &xs, &mut rng);
+        let found = detect(&g, &d);
+        let brief: Vec<String> = found
+            .targets
+            .iter()
+            .map(|t| {
+                format!(
+                    "{:.2?} |m| {:.2} {:?} own {:?}",
+                    t.fit.source.position.as_slice(),
+                    t.fit.source.moment.norm(),
+                    t.status,
+                    t.own
+                )
+            })
+            .collect();
+        assert_eq!(found.targets.len(), 4, "draw {draw}: {brief:#?}");
+        for (k, t) in truth.iter().enumerate() {
+            let near: Vec<&Target> = found
+                .targets
+                .iter()
+                .filter(|f| (f.fit.source.position - t.position).norm() < 0.3)
+                .collect();
+            assert_eq!(near.len(), 1, "draw {draw}: target {k} in {brief:#?}");
+            if k == 0 {
+                let own = near[0].own.expect("its own χ²");
+                let ratio = own.chi2 / own.dof as f64;
+                assert!(ratio < 1.1, "draw {draw}: χ²/ν {ratio} in {brief:#?}");
+            }
+        }
+    }
+}
