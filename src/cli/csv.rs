@@ -118,6 +118,7 @@ pub(super) fn csv_template(args: &LocalizeArgs) -> Result<LocalizeRequest, Failu
             ));
         }
         (_, Some(field)) => {
+            let field = Failure::three("--background-nt", "x,y,z", field)?;
             let mut known = serde_json::json!({ "mode": "known", "field_nt": field });
             if let Some(s) = args.background_sigma_nt {
                 known["sigma_nt"] = serde_json::json!(s);

@@ -146,8 +146,8 @@ pub struct LocalizeArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        num_args = 3,
-        allow_negative_numbers = true
+        allow_negative_numbers = true,
+        value_name = "X,Y,Z"
     )]
     pub background_nt: Option<Vec<f64>>,
     /// CSV: the known background's σ, nT per axis.
@@ -180,6 +180,17 @@ impl Failure {
             code: EXIT_IO,
             message: format!("{what}: {e}"),
         }
+    }
+
+    /// `values` of the comma-separated `flag` as three numbers (`names`, e.g. `x,y,z`), or
+    /// refused saying so.
+    pub(crate) fn three(flag: &str, names: &str, values: &[f64]) -> Result<[f64; 3], Self> {
+        <[f64; 3]>::try_from(values).map_err(|_| {
+            Self::refused(format!(
+                "{flag} takes three numbers {names} separated by commas; {} given",
+                values.len()
+            ))
+        })
     }
 
     pub(crate) fn refused(message: impl Into<String>) -> Self {

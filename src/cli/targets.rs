@@ -42,7 +42,7 @@ pub struct TargetsArgs {
     pub attitude_sigma_deg: Option<f64>,
     /// CSV: the reported positions' error σ, m, as east,north,up (a GNSS's: 0.02,0.02,0.03):
     /// marginalised in every fit.
-    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "E,N,U")]
+    #[arg(long, value_delimiter = ',', value_name = "E,N,U")]
     pub position_sigma_m: Option<Vec<f64>>,
     /// CSV: that error's correlation time, s (the CSV needs its time_s column).
     #[arg(long)]
@@ -151,11 +151,12 @@ fn navigation_flags(
     body: &mut serde_json::Map<String, serde_json::Value>,
     args: &TargetsArgs,
 ) -> Result<(), Failure> {
+    let position = match &args.position_sigma_m {
+        Some(v) => Some(Failure::three("--position-sigma-m", "east,north,up", v)?),
+        None => None,
+    };
     let flags = [
-        (
-            "position_sigma_m",
-            args.position_sigma_m.as_ref().map(|v| serde_json::json!(v)),
-        ),
+        ("position_sigma_m", position.map(|v| serde_json::json!(v))),
         (
             "position_correlation_s",
             args.position_correlation_s.map(|v| serde_json::json!(v)),

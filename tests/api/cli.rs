@@ -444,6 +444,29 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
     .await;
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("--background-nt"), "{}", stderr(&out));
+    // The known field as --help writes it, x,y,z (these readings carry none); two numbers are
+    // refused naming the flag.
+    let known = |field: &str| {
+        args(&[
+            "localize",
+            "--format",
+            "csv",
+            "--half-baseline-m",
+            "0.5",
+            "--background-nt",
+            field,
+        ])
+    };
+    let out = run(known("0,0,-0"), good.clone().into_bytes()).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let out = run(known("1,2"), good.clone().into_bytes()).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out)
+            .contains("--background-nt takes three numbers x,y,z separated by commas; 2 given"),
+        "{}",
+        stderr(&out)
+    );
     // A gradiometer the service refuses; and no gradiometer at all.
     let out = run(
         args(&["localize", "--format", "csv", "--half-baseline-m=-1"]),
