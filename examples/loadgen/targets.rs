@@ -445,6 +445,7 @@ impl Recorder {
             max_targets: None,
             min_p_value: None,
             lag: None,
+            sensor_height_m: None,
         }
     }
 }

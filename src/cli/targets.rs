@@ -223,13 +223,13 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
 }
 
 /// The columns of a target row.
-pub const TARGET_HEADER: [&str; 35] = [
+pub const TARGET_HEADER: [&str; 50] = [
     "id",
     "status",
     "source_x_m",
     "source_y_m",
     "source_z_m",
-    "depth_m",
+    "depth_below_sensors_m",
     "moment_x_am2",
     "moment_y_am2",
     "moment_z_am2",
@@ -258,6 +258,21 @@ pub const TARGET_HEADER: [&str; 35] = [
     "own_dof",
     "own_p_value",
     "own_samples",
+    "depth_below_ground_m",
+    "depth_below_ground_std_m",
+    "moment_magnitude_am2",
+    "moment_magnitude_std_am2",
+    "moment_inclination_deg",
+    "moment_inclination_std_deg",
+    "moment_declination_deg",
+    "moment_declination_std_deg",
+    "remanence_angle_deg",
+    "remanence_angle_std_deg",
+    "sphere_radius_m",
+    "sphere_radius_std_m",
+    "ambient_x_nt",
+    "ambient_y_nt",
+    "ambient_z_nt",
     "message",
 ];
 
@@ -289,9 +304,9 @@ fn numbers(t: &Target) -> Vec<f64> {
     let three = |v: Option<[f64; 3]>| v.unwrap_or([f64::NAN; 3]);
     let cov = s.position_covariance_m2.unwrap_or([[f64::NAN; 3]; 3]);
     let d = &t.diagnostics;
-    let mut v = Vec::with_capacity(32);
+    let mut v = Vec::with_capacity(TARGET_HEADER.len());
     v.extend(s.source_position_m);
-    v.push(t.depth_m);
+    v.push(t.depth_below_sensors_m);
     v.extend(s.moment_am2);
     v.extend(three(s.position_std_m));
     v.extend(three(s.moment_std_am2));
@@ -313,5 +328,22 @@ fn numbers(t: &Target) -> Vec<f64> {
         t.own.fit.p_value.unwrap_or(f64::NAN),
         t.own.samples as f64,
     ]);
+    let o = &t.object;
+    let or_nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    v.extend([
+        or_nan(o.depth_below_ground_m),
+        or_nan(o.depth_below_ground_std_m),
+        o.moment_magnitude_am2,
+        or_nan(o.moment_magnitude_std_am2),
+        o.moment_inclination_deg,
+        or_nan(o.moment_inclination_std_deg),
+        or_nan(o.moment_declination_deg),
+        or_nan(o.moment_declination_std_deg),
+        or_nan(o.remanence_angle_deg),
+        or_nan(o.remanence_angle_std_deg),
+        or_nan(o.sphere_radius_m),
+        or_nan(o.sphere_radius_std_m),
+    ]);
+    v.extend(o.ambient_field_nt);
     v
 }

@@ -30,6 +30,8 @@
 //! - [`uncertainty`]: the covariance of an Euler estimate under reading noise (first order).
 //! - [`noise`]: a real survey's reading noise (white, common-mode, the INS attitude error and its
 //!   lever arm) as a 12 × 12 covariance, its Woodbury inverse, and the χ² p-value of a fit.
+//! - [`object`]: what a fitted moment says of its object: size, direction, remanence angle,
+//!   equivalent sphere.
 //! - [`window`]: tensor Euler with a base level (and drift) over a sliding window of samples,
 //!   in O(1) a sample.
 
@@ -46,6 +48,7 @@ pub mod lag;
 pub mod lane;
 pub mod lanes;
 pub mod noise;
+pub mod object;
 pub mod offsets;
 pub mod residual;
 pub mod sensitivity;

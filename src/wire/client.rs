@@ -12,7 +12,7 @@ use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
 use crate::jobs::survey::NoiseEstimate;
 use crate::jobs::targets::{
-    OwnFit, Target, TargetDiagnostics, TargetStatus, TargetsResponse, TargetsSummary,
+    OwnFit, Target, TargetDiagnostics, TargetObject, TargetStatus, TargetsResponse, TargetsSummary,
 };
 use crate::jobs::{Diagnostics, Estimate, FitQuality, GainsFrame, GradiometerSpec, V3};
 use crate::wire::pb;
@@ -166,7 +166,22 @@ pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
             moment_std_am2: v(&t.moment_std_am2),
             position_covariance_m2: rows_from_proto(&t.position_covariance_m2),
         },
-        depth_m: t.depth_m,
+        depth_below_sensors_m: t.depth_below_sensors_m,
+        object: TargetObject {
+            depth_below_ground_m: t.depth_below_ground_m,
+            depth_below_ground_std_m: t.depth_below_ground_std_m,
+            moment_magnitude_am2: t.moment_magnitude_am2,
+            moment_magnitude_std_am2: t.moment_magnitude_std_am2,
+            moment_inclination_deg: t.moment_inclination_deg,
+            moment_inclination_std_deg: t.moment_inclination_std_deg,
+            moment_declination_deg: t.moment_declination_deg,
+            moment_declination_std_deg: t.moment_declination_std_deg,
+            remanence_angle_deg: t.remanence_angle_deg,
+            remanence_angle_std_deg: t.remanence_angle_std_deg,
+            sphere_radius_m: t.sphere_radius_m,
+            sphere_radius_std_m: t.sphere_radius_std_m,
+            ambient_field_nt: v0(&t.ambient_field_nt),
+        },
         snr: t.snr,
         model_snr: t.model_snr,
         group: t.group,
@@ -564,6 +579,7 @@ pub mod request {
             max_targets: r.max_targets,
             min_p_value: r.min_p_value,
             lag: r.lag.as_ref().map(lag),
+            sensor_height_m: r.sensor_height_m,
         }
     }
 
@@ -580,6 +596,7 @@ pub mod request {
                 max_targets: r.max_targets,
                 min_p_value: r.min_p_value,
                 lag: r.lag.as_ref().map(lag),
+                sensor_height_m: r.sensor_height_m,
             })),
         }
     }

@@ -408,6 +408,7 @@ impl FromProto for TargetsRequest {
             max_targets: p.max_targets,
             min_p_value: p.min_p_value,
             lag: s.lag(&p.lag, "/lag"),
+            sensor_height_m: p.sensor_height_m,
         };
         s.finish("invalid targets request", req)
     }
@@ -495,6 +496,7 @@ pub fn targets_stream_message(
                 max_targets: p.max_targets,
                 min_p_value: p.min_p_value,
                 lag: s.lag(&p.lag, "/config/lag"),
+                sensor_height_m: p.sensor_height_m,
             };
             Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
         }

@@ -90,6 +90,7 @@ impl ToProto for Estimate {
 /// A target as its message (`revised`: a stream sent it before).
 pub(crate) fn target(t: &Target, revised: bool) -> pb::Target {
     let d = &t.diagnostics;
+    let o = &t.object;
     pb::Target {
         id: t.id,
         status: pb::TargetStatus::from(t.status) as i32,
@@ -104,7 +105,20 @@ pub(crate) fn target(t: &Target, revised: bool) -> pb::Target {
             .flatten()
             .map(pv)
             .collect(),
-        depth_m: t.depth_m,
+        depth_below_sensors_m: t.depth_below_sensors_m,
+        depth_below_ground_m: o.depth_below_ground_m,
+        depth_below_ground_std_m: o.depth_below_ground_std_m,
+        moment_magnitude_am2: o.moment_magnitude_am2,
+        moment_magnitude_std_am2: o.moment_magnitude_std_am2,
+        moment_inclination_deg: o.moment_inclination_deg,
+        moment_inclination_std_deg: o.moment_inclination_std_deg,
+        moment_declination_deg: o.moment_declination_deg,
+        moment_declination_std_deg: o.moment_declination_std_deg,
+        remanence_angle_deg: o.remanence_angle_deg,
+        remanence_angle_std_deg: o.remanence_angle_std_deg,
+        sphere_radius_m: o.sphere_radius_m,
+        sphere_radius_std_m: o.sphere_radius_std_m,
+        ambient_field_nt: Some(pv(&o.ambient_field_nt)),
         snr: t.snr,
         model_snr: t.model_snr,
         diagnostics: Some(pb::TargetDiagnostics {

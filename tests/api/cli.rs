@@ -911,7 +911,7 @@ async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
     let text = std::fs::read_to_string(path("targets.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 35);
+    assert_eq!(header.len(), 50);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), rest.targets.len());
     let cell = |row: &[&str], name: &str| -> f64 {
@@ -933,7 +933,7 @@ async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
             ("source_x_m", s.source_position_m[0]),
             ("source_y_m", s.source_position_m[1]),
             ("source_z_m", s.source_position_m[2]),
-            ("depth_m", t.depth_m),
+            ("depth_below_sensors_m", t.depth_below_sensors_m),
             ("moment_x_am2", s.moment_am2[0]),
             ("moment_z_am2", s.moment_am2[2]),
             ("position_std_y_m", std[1]),
@@ -953,6 +953,9 @@ async fn the_targets_command_writes_the_rest_list_as_csv_and_json() {
             ("own_dof", f64::from(t.own.fit.dof.unwrap())),
             ("own_p_value", t.own.fit.p_value.unwrap()),
             ("own_samples", t.own.samples as f64),
+            ("moment_magnitude_am2", t.object.moment_magnitude_am2),
+            ("remanence_angle_deg", t.object.remanence_angle_deg.unwrap()),
+            ("ambient_z_nt", t.object.ambient_field_nt[2]),
         ] {
             assert_eq!(
                 cell(row, name).to_bits(),

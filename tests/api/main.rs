@@ -4,6 +4,7 @@ mod background;
 mod calibration;
 mod cli;
 mod connections;
+mod dig;
 mod errors;
 mod fuzz;
 mod grpc;

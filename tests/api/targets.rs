@@ -42,6 +42,7 @@ async fn targets_request(app: &TestApp) -> (TargetsRequest, SimulateRequest) {
         max_targets: None,
         min_p_value: None,
         lag: None,
+        sensor_height_m: None,
     };
     (req, sim)
 }
@@ -85,7 +86,7 @@ async fn a_survey_over_three_targets_lists_each_once_within_its_errors() {
             let z = (t.source.source_position_m[a] - source.position_m[a]) / s;
             assert!(z.abs() < 4.0, "{:?} axis {a}: {z} σ", source.position_m);
         }
-        assert!((t.depth_m + source.position_m[2]).abs() < 4.0 * std[2]);
+        assert!((t.depth_below_sensors_m + source.position_m[2]).abs() < 4.0 * std[2]);
         assert!(t.own.fit.p_value.expect("own p-value") > 1e-3);
         // Its group's members share the window: their own samples, χ² and degrees of freedom
         // add up to the group's (the degrees of freedom to rounding).
@@ -497,6 +498,7 @@ async fn false_alarms_set_the_threshold_and_bound_the_false_candidates() {
             max_targets: None,
             min_p_value: None,
             lag: None,
+            sensor_height_m: None,
         };
         let list = targets_json(&app, &req).await;
         let s = &list.summary;
@@ -578,6 +580,7 @@ async fn simulate_draws_the_navigation_errors_that_targets_marginalises() {
         max_targets: None,
         min_p_value: None,
         lag: None,
+        sensor_height_m: None,
     };
     let list = targets_json(&app, &req).await;
     assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
@@ -687,6 +690,7 @@ async fn a_lag_is_estimated_or_applied_and_reaches_every_wire() {
         max_targets: None,
         min_p_value: None,
         lag,
+        sensor_height_m: None,
     };
     use magtensor::jobs::survey::LagSpec;
     let worst = |list: &TargetsResponse| -> f64 {

@@ -240,15 +240,19 @@ def test_targets_lists_every_simulated_source_on_both_wires(client):
     noise = {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005}
     lists = [
         client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, line=sim.line.astype(float),
-                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire)
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire,
+                       sensor_height_m=1.5)
         for wire in ("protobuf", "json")
     ]
     pb_list, json_list = lists
     assert len(pb_list) == 3 and np.all(pb_list.ok)
     assert pb_list.summary == json_list.summary
     assert pb_list.summary["samples"] == 427 and pb_list.summary["lines"] == 7
-    for name in ("id", "source_position_m", "moment_am2", "depth_m", "position_std_m", "position_covariance_m2",
-                 "snr", "chi2", "dof", "p_value", "samples", "lines", "iterations", "group", "own_chi2",
+    for name in ("id", "source_position_m", "moment_am2", "depth_below_sensors_m", "depth_below_ground_m",
+                 "depth_below_ground_std_m", "moment_magnitude_am2", "moment_magnitude_std_am2",
+                 "moment_inclination_deg", "moment_declination_deg", "remanence_angle_deg",
+                 "remanence_angle_std_deg", "sphere_radius_m", "ambient_field_nt", "position_std_m",
+                 "position_covariance_m2", "snr", "chi2", "dof", "p_value", "samples", "lines", "iterations", "group", "own_chi2",
                  "own_dof", "own_p_value", "own_samples"):
         np.testing.assert_array_equal(getattr(pb_list, name), getattr(json_list, name), err_msg=name)
     # Each true source is one target, within four standard errors on every axis.
@@ -258,6 +262,10 @@ def test_targets_lists_every_simulated_source_on_both_wires(client):
         assert np.sum(d < 1.0) == 1
         z = (pb_list.source_position_m[k] - source["position_m"]) / pb_list.position_std_m[k]
         assert np.all(np.abs(z) < 4.0), (source, z)
+        # The ground 1.5 m below the sensors (at height 0), the moment's size as numpy gives it.
+        ground = (-1.5 - source["position_m"][2] - pb_list.depth_below_ground_m[k]) / pb_list.depth_below_ground_std_m[k]
+        assert abs(ground) < 4.0, (source, ground)
+        assert abs(pb_list.moment_magnitude_am2[k] - np.linalg.norm(pb_list.moment_am2[k])) < 1e-9
     # Detection needs the noise model: refused naming it.
     with pytest.raises(MagtensorError) as e:
         client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, gradiometer=survey["gradiometer"])
@@ -427,7 +435,8 @@ def test_the_navigation_errors_reach_both_wires_and_widen_the_errors(client):
              "heading_bias_sigma_deg": 0.05}
     pb_list, json_list = (
         client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, line=sim.line.astype(float),
-                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire)
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire,
+                       sensor_height_m=1.5)
         for wire in ("protobuf", "json")
     )
     assert len(pb_list) == 3

@@ -6,10 +6,12 @@
 //! - [`request`]: the contract (request, targets, summary).
 //! - [`stream`]: a survey searched as its samples are recorded (`TargetsStream`).
 
+pub mod object;
 pub mod picture;
 pub mod request;
 pub mod stream;
 
+pub use object::TargetObject;
 pub use request::{
     DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, MIN_FALSE_ALARMS_SNR,
     OwnFit, Target, TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse,
@@ -105,6 +107,15 @@ pub struct TargetsPlan {
     pub navigation: Option<Navigation>,
     /// When the readings were taken against their stamps.
     pub lag: LagSpec,
+    /// Where the survey is on the ground.
+    pub site: SiteSpec,
+}
+
+/// Where a survey is on the ground: the sensors' height above it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SiteSpec {
+    /// The sensors' height above the ground, m.
+    pub sensor_height_m: Option<f64>,
 }
 
 /// The request's terms (everything but the samples) validated, under `base` (`""` for a
@@ -120,9 +131,18 @@ pub fn plan(
     max_targets: Option<u32>,
     min_p_value: Option<f64>,
     lag: Option<LagSpec>,
+    site: SiteSpec,
     base: &str,
 ) -> Result<TargetsPlan, JobError> {
     let mut c = Check::default();
+    if let Some(h) = site.sensor_height_m
+        && !(h.is_finite() && h > 0.0)
+    {
+        c.fail(
+            format!("{base}/sensor_height_m"),
+            "must be a finite number > 0 (the sensors' height above the ground, m)",
+        );
+    }
     let lag = lag.unwrap_or(LagSpec::None);
     if let Some((field, rule)) = lag.problem() {
         c.fail(format!("{base}/lag{field}"), rule);
@@ -203,6 +223,7 @@ pub fn plan(
         false_alarms,
         navigation: setup.navigation,
         lag,
+        site,
     })
 }
 
@@ -422,7 +443,13 @@ pub fn detect(
                     groups.len() - 1
                 }
             };
-            target(k as u32 + 1, group as u32 + 1, t, detect.min_p_value)
+            target(
+                k as u32 + 1,
+                group as u32 + 1,
+                t,
+                detect.min_p_value,
+                plan.site.sensor_height_m,
+            )
         })
         .collect();
     Ok(TargetsResponse {
@@ -443,7 +470,13 @@ pub fn detect(
 }
 
 /// One target of the list as the contract gives it.
-fn target(id: u32, group: u32, t: &detection::Target, min_p_value: f64) -> Target {
+fn target(
+    id: u32,
+    group: u32,
+    t: &detection::Target,
+    min_p_value: f64,
+    sensor_height_m: Option<f64>,
+) -> Target {
     use detection::TargetStatus as S;
     let status = match t.status {
         S::Ok => TargetStatus::Ok,
@@ -485,7 +518,8 @@ fn target(id: u32, group: u32, t: &detection::Target, min_p_value: f64) -> Targe
             &t.fit.moment_std,
             t.fit.position_covariance.as_ref(),
         ),
-        depth_m: t.depth_m,
+        depth_below_sensors_m: t.depth_m,
+        object: TargetObject::of(t, sensor_height_m),
         snr: t.snr,
         model_snr: t.model_snr,
         group,
@@ -526,6 +560,9 @@ pub fn survey(
         req.max_targets,
         req.min_p_value,
         req.lag,
+        SiteSpec {
+            sensor_height_m: req.sensor_height_m,
+        },
         "",
     );
     let mut c = Check::default();
@@ -553,10 +590,12 @@ mod tests {
             position_std: [Some(0.01); 3],
             moment_std: [Some(0.1); 3],
             position_covariance: None,
+            moment_covariance: None,
         };
         let found = detection::Target {
             fit,
             depth_m: 3.0,
+            ambient: Vec3::new(0.0, 20e-6, -45e-6),
             snr: 40.0,
             model_snr: 42.0,
             status: detection::TargetStatus::Unconverged,
@@ -574,7 +613,7 @@ mod tests {
                 converged: false,
             },
         };
-        let t = target(1, 1, &found, 1e-3);
+        let t = target(1, 1, &found, 1e-3, None);
         assert_eq!(t.status, TargetStatus::Unconverged);
         assert_eq!(t.status.as_str(), "unconverged");
         let m = t.message.expect("a message");
@@ -584,7 +623,9 @@ mod tests {
             status: detection::TargetStatus::Inconsistent,
             ..found
         };
-        let m = target(1, 1, &settled, 1e-3).message.expect("a message");
+        let m = target(1, 1, &settled, 1e-3, None)
+            .message
+            .expect("a message");
         assert!(m.contains("below min_p_value 0.001"), "{m}");
     }
 }

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::object::TargetObject;
 use crate::jobs::columns::SampleColumns;
 use crate::jobs::survey::{BackgroundSpec, LagSpec, NoiseModelSpec};
 use crate::jobs::{FitQuality, GradiometerSpec, SampleSpec, SourceFit};
@@ -85,6 +86,12 @@ pub struct TargetsRequest {
     /// error takes the lag's share). Needs every sample's `time_s`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lag: Option<LagSpec>,
+    /// The sensors' height above the ground, m (> 0; the platform's, constant over the
+    /// survey): each target's `depth_below_ground_m` is then its depth below the sensors less
+    /// this.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
+    pub sensor_height_m: Option<f64>,
 }
 
 impl TargetsRequest {
@@ -177,7 +184,11 @@ pub struct Target {
     #[serde(flatten)]
     pub source: SourceFit,
     /// Depth below the mean sensor height of its window, m (positive down).
-    pub depth_m: f64,
+    pub depth_below_sensors_m: f64,
+    /// What the object is: depth below the ground, the moment's size and direction, its angle
+    /// to the ambient field, an equivalent sphere.
+    #[serde(flatten)]
+    pub object: TargetObject,
     /// The highest signal-to-noise ratio (amplitude over the noise floor) of the peaks it was
     /// found from.
     pub snr: f64,

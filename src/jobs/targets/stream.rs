@@ -11,7 +11,7 @@
 //! [`Message`], runs [`TargetsStream::step`] and [`TargetsStream::finish`] on the pool, one at a
 //! time (each search needs every sample before it), and encodes the answers.
 
-use super::{SurveySamples, TITLE, Target, TargetsPlan, TargetsSummary, detect, plan};
+use super::{SiteSpec, SurveySamples, TITLE, Target, TargetsPlan, TargetsSummary, detect, plan};
 use crate::jobs::survey::stream::{BATCH_TITLE, Message, empty_message, second_config};
 use crate::jobs::survey::{BackgroundSpec, LagSpec, NoiseModelSpec};
 use std::sync::{Arc, Mutex};
@@ -39,6 +39,7 @@ pub struct StreamConfig {
     pub max_targets: Option<u32>,
     pub min_p_value: Option<f64>,
     pub lag: Option<LagSpec>,
+    pub sensor_height_m: Option<f64>,
 }
 
 /// What the stream answers to a message.
@@ -111,6 +112,9 @@ impl TargetsStream {
             c.max_targets,
             c.min_p_value,
             c.lag,
+            SiteSpec {
+                sensor_height_m: c.sensor_height_m,
+            },
             "/config",
         )
         .map_err(|e| retitled(e, CONFIG_TITLE))?;
@@ -213,7 +217,8 @@ impl TargetsStream {
             let at = t.source.source_position_m;
             let near = |s: &Target| {
                 let p = s.source_position_m_xy();
-                (p[0] - at[0]).hypot(p[1] - at[1]) < 0.5 * s.depth_m.max(t.depth_m)
+                (p[0] - at[0]).hypot(p[1] - at[1])
+                    < 0.5 * s.depth_below_sensors_m.max(t.depth_below_sensors_m)
             };
             let before = (0..self.sent.len())
                 .filter(|&k| !matched[k] && near(&self.sent[k]))
@@ -235,7 +240,7 @@ impl TargetsStream {
                 }
                 None => {
                     let past = here.is_some_and(|c| {
-                        (c.x - at[0]).hypot(c.y - at[1]) > WINDOW_DEPTHS * t.depth_m
+                        (c.x - at[0]).hypot(c.y - at[1]) > WINDOW_DEPTHS * t.depth_below_sensors_m
                     });
                     if last || past {
                         self.next_id += 1;
@@ -369,7 +374,8 @@ mod tests {
         serde_json::from_value(serde_json::json!({
             "id": 0, "status": "ok",
             "source_position_m": [x, y, -depth], "moment_am2": [0.0, 0.0, moment],
-            "depth_m": depth, "snr": 50.0, "model_snr": 50.0, "group": 1,
+            "depth_below_sensors_m": depth, "moment_magnitude_am2": moment.abs(),
+            "moment_inclination_deg": 0.0, "ambient_field_nt": [0.0, 0.0, 0.0], "snr": 50.0, "model_snr": 50.0, "group": 1,
             "own": {"chi2": 100.0, "dof": 100, "p_value": 0.5, "samples": 10},
             "diagnostics": {"chi2": 100.0, "dof": 100, "p_value": 0.5, "samples": 10,
                             "lines": 1, "iterations": 3, "converged": true}

@@ -255,13 +255,15 @@ pub fn fit_window<'w>(
 }
 
 /// One source of a fit of several: its position (m) and moment (A·m²), world, their standard
-/// errors and the position's covariance (m², when every parameter is determined).
+/// errors and the covariances of the position (m²) and of the moment (A²·m⁴), when every
+/// parameter is determined.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SourceFit {
     pub source: Dipole,
     pub position_std: [Option<f64>; 3],
     pub moment_std: [Option<f64>; 3],
     pub position_covariance: Option<Mat3>,
+    pub moment_covariance: Option<Mat3>,
 }
 
 /// The most Jacobians of [`fit_sources`]: a fit that is still moving then (two sources
@@ -388,6 +390,10 @@ pub fn fit_sources_navigated<'w>(
                     .covariance
                     .as_ref()
                     .map(|c| c.fixed_view::<3, 3>(i, i).into()),
+                moment_covariance: out
+                    .covariance
+                    .as_ref()
+                    .map(|c| c.fixed_view::<3, 3>(i + 3, i + 3).into()),
             }
         })
         .collect();

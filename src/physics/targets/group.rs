@@ -440,6 +440,7 @@ pub(super) fn fit_group(
             m,
             Target {
                 depth_m: height - fit.source.position.z,
+                ambient: level.b0,
                 fit,
                 snr: found[m].snr,
                 model_snr,

@@ -32,7 +32,7 @@
 
 use super::inversion::{Navigation, SourceFit};
 use super::noise::Chi2;
-use super::{Pose, Readings};
+use super::{Pose, Readings, Vec3};
 
 /// A target's window reaches this many of its depths from it, horizontally.
 pub const WINDOW_DEPTHS: f64 = 3.0;
@@ -114,6 +114,9 @@ pub struct Target {
     pub fit: SourceFit,
     /// Depth below the mean sensor height of its window, m.
     pub depth_m: f64,
+    /// The background its group's fit estimated (B0 at the window's middle time), T, world:
+    /// the ambient field that magnetises it.
+    pub ambient: Vec3,
     /// The highest signal-to-noise ratio of the peaks it was found from.
     pub snr: f64,
     /// The highest A/F its fitted dipole alone gives at a sample of its window (the analytic

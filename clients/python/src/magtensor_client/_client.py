@@ -183,8 +183,13 @@ class TargetList:
     was made from.
 
     id: (m,) int; status: (m,) "ok" | "uncertain" | "inconsistent" | "unconverged"
-    source_position_m, moment_am2: (m, 3), world frame; depth_m: (m,) below the mean sensor
-        height of the target's window (positive down)
+    source_position_m, moment_am2: (m, 3), world frame; depth_below_sensors_m: (m,) below the
+        mean sensor height of the target's window (positive down); depth_below_ground_m and
+        its _std (NaN without sensor_height_m)
+    moment_magnitude_am2, moment_inclination_deg (below the horizontal),
+        moment_declination_deg (clockwise from north), remanence_angle_deg (to the ambient
+        field), sphere_radius_m (the steel sphere the ambient field would magnetise to the
+        moment: an estimate): (m,) each with its _std; ambient_field_nt: (m, 3)
     position_std_m, moment_std_am2: (m, 3); position_covariance_m2: (m, 3, 3); NaN where a
         standard error is not determined
     snr: (m,) the peak amplitude over the noise floor; model_snr: (m,) the fitted dipole's
@@ -203,7 +208,20 @@ class TargetList:
     status: np.ndarray
     source_position_m: np.ndarray
     moment_am2: np.ndarray
-    depth_m: np.ndarray
+    depth_below_sensors_m: np.ndarray
+    depth_below_ground_m: np.ndarray
+    depth_below_ground_std_m: np.ndarray
+    moment_magnitude_am2: np.ndarray
+    moment_magnitude_std_am2: np.ndarray
+    moment_inclination_deg: np.ndarray
+    moment_inclination_std_deg: np.ndarray
+    moment_declination_deg: np.ndarray
+    moment_declination_std_deg: np.ndarray
+    remanence_angle_deg: np.ndarray
+    remanence_angle_std_deg: np.ndarray
+    sphere_radius_m: np.ndarray
+    sphere_radius_std_m: np.ndarray
+    ambient_field_nt: np.ndarray
     position_std_m: np.ndarray
     moment_std_am2: np.ndarray
     position_covariance_m2: np.ndarray
@@ -255,7 +273,20 @@ def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:
         status=np.array([t["status"] for t in ts], dtype=object),
         source_position_m=vec("source_position_m"),
         moment_am2=vec("moment_am2"),
-        depth_m=scalar("depth_m"),
+        depth_below_sensors_m=scalar("depth_below_sensors_m"),
+        depth_below_ground_m=scalar("depth_below_ground_m"),
+        depth_below_ground_std_m=scalar("depth_below_ground_std_m"),
+        moment_magnitude_am2=scalar("moment_magnitude_am2"),
+        moment_magnitude_std_am2=scalar("moment_magnitude_std_am2"),
+        moment_inclination_deg=scalar("moment_inclination_deg"),
+        moment_inclination_std_deg=scalar("moment_inclination_std_deg"),
+        moment_declination_deg=scalar("moment_declination_deg"),
+        moment_declination_std_deg=scalar("moment_declination_std_deg"),
+        remanence_angle_deg=scalar("remanence_angle_deg"),
+        remanence_angle_std_deg=scalar("remanence_angle_std_deg"),
+        sphere_radius_m=scalar("sphere_radius_m"),
+        sphere_radius_std_m=scalar("sphere_radius_std_m"),
+        ambient_field_nt=vec("ambient_field_nt"),
         position_std_m=vec("position_std_m"),
         moment_std_am2=vec("moment_std_am2"),
         position_covariance_m2=_float(
@@ -296,7 +327,20 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
         status=np.array([_TARGET_STATUS.get(t.status, "inconsistent") for t in ts], dtype=object),
         source_position_m=_float(v for t in ts for v in vec(t, "source_position_m")).reshape(m, 3),
         moment_am2=_float(v for t in ts for v in vec(t, "moment_am2")).reshape(m, 3),
-        depth_m=_float(t.depth_m for t in ts),
+        depth_below_sensors_m=_float(t.depth_below_sensors_m for t in ts),
+        depth_below_ground_m=_float(t.depth_below_ground_m if t.HasField("depth_below_ground_m") else np.nan for t in ts),
+        depth_below_ground_std_m=_float(t.depth_below_ground_std_m if t.HasField("depth_below_ground_std_m") else np.nan for t in ts),
+        moment_magnitude_am2=_float(t.moment_magnitude_am2 for t in ts),
+        moment_magnitude_std_am2=_float(t.moment_magnitude_std_am2 if t.HasField("moment_magnitude_std_am2") else np.nan for t in ts),
+        moment_inclination_deg=_float(t.moment_inclination_deg for t in ts),
+        moment_inclination_std_deg=_float(t.moment_inclination_std_deg if t.HasField("moment_inclination_std_deg") else np.nan for t in ts),
+        moment_declination_deg=_float(t.moment_declination_deg if t.HasField("moment_declination_deg") else np.nan for t in ts),
+        moment_declination_std_deg=_float(t.moment_declination_std_deg if t.HasField("moment_declination_std_deg") else np.nan for t in ts),
+        remanence_angle_deg=_float(t.remanence_angle_deg if t.HasField("remanence_angle_deg") else np.nan for t in ts),
+        remanence_angle_std_deg=_float(t.remanence_angle_std_deg if t.HasField("remanence_angle_std_deg") else np.nan for t in ts),
+        sphere_radius_m=_float(t.sphere_radius_m if t.HasField("sphere_radius_m") else np.nan for t in ts),
+        sphere_radius_std_m=_float(t.sphere_radius_std_m if t.HasField("sphere_radius_std_m") else np.nan for t in ts),
+        ambient_field_nt=_float(v for t in ts for v in vec(t, "ambient_field_nt")).reshape(m, 3),
         position_std_m=_float(v for t in ts for v in vec(t, "position_std_m")).reshape(m, 3),
         moment_std_am2=_float(v for t in ts for v in vec(t, "moment_std_am2")).reshape(m, 3),
         position_covariance_m2=_float(v for t in ts for v in cov(t)).reshape(m, 3, 3),
@@ -825,6 +869,7 @@ class Client:
         wire: str = "protobuf",
         false_alarms: float | None = None,
         lag: Mapping[str, Any] | None = None,
+        sensor_height_m: float | None = None,
     ) -> TargetList:
         """A survey's target list: the samples as `localize` takes them — position_m (n, 3),
         readings_nt (n, 4, 3), heading_deg or attitude_deg, `line` (n,) integer line ids (a
@@ -836,7 +881,9 @@ class Client:
         window fits the background itself (`background` may only be "estimate" or
         {"mode": "estimate", "drift": "constant" | "linear"}). `lag` (needs `time_s`):
         {"mode": "none"}, {"mode": "known", "lag_s": τ} or {"mode": "estimate"} (one lag for the
-        survey, in the summary with its standard error). Both wires give the same numbers."""
+        survey, in the summary with its standard error). `sensor_height_m`: the sensors' height
+        above the ground, m, for each target's depth_below_ground_m. Both wires give the same
+        numbers."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         n = len(pos)
         lines = None if line is None else _array("line", line, [(n,)]).astype(float)
@@ -856,7 +903,7 @@ class Client:
             if noise is not None:
                 body["noise"] = dict(noise)
             for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value),
-                            ("false_alarms", false_alarms)):
+                            ("false_alarms", false_alarms), ("sensor_height_m", sensor_height_m)):
                 if value is not None:
                     body[name] = float(value)
             if max_targets is not None:
@@ -880,7 +927,7 @@ class Client:
         if noise is not None:
             msg.noise.CopyFrom(_noise_pb(noise))
         for name, value in (("sigma_nt", sigma_nt), ("detect_snr", detect_snr), ("min_p_value", min_p_value),
-                            ("false_alarms", false_alarms)):
+                            ("false_alarms", false_alarms), ("sensor_height_m", sensor_height_m)):
             if value is not None:
                 setattr(msg, name, float(value))
         if max_targets is not None:

@@ -764,7 +764,7 @@ class LocalizeStreamResponse(_message.Message):
     def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class TargetsRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms", "lag")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms", "lag", "sensor_height_m")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -776,6 +776,7 @@ class TargetsRequest(_message.Message):
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
     LAG_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_HEIGHT_M_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -787,7 +788,8 @@ class TargetsRequest(_message.Message):
     min_p_value: float
     false_alarms: float
     lag: Lag
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ...) -> None: ...
+    sensor_height_m: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ...) -> None: ...
 
 class Lag(_message.Message):
     __slots__ = ("mode", "lag_s")
@@ -828,7 +830,7 @@ class OwnFit(_message.Message):
     def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ...) -> None: ...
 
 class Target(_message.Message):
-    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_m", "snr", "model_snr", "diagnostics", "message", "revised", "group", "own")
+    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_below_sensors_m", "snr", "model_snr", "diagnostics", "message", "revised", "group", "own", "depth_below_ground_m", "depth_below_ground_std_m", "moment_magnitude_am2", "moment_magnitude_std_am2", "moment_inclination_deg", "moment_inclination_std_deg", "moment_declination_deg", "moment_declination_std_deg", "remanence_angle_deg", "remanence_angle_std_deg", "sphere_radius_m", "sphere_radius_std_m", "ambient_field_nt")
     ID_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
@@ -836,7 +838,7 @@ class Target(_message.Message):
     POSITION_STD_M_FIELD_NUMBER: _ClassVar[int]
     MOMENT_STD_AM2_FIELD_NUMBER: _ClassVar[int]
     POSITION_COVARIANCE_M2_FIELD_NUMBER: _ClassVar[int]
-    DEPTH_M_FIELD_NUMBER: _ClassVar[int]
+    DEPTH_BELOW_SENSORS_M_FIELD_NUMBER: _ClassVar[int]
     SNR_FIELD_NUMBER: _ClassVar[int]
     MODEL_SNR_FIELD_NUMBER: _ClassVar[int]
     DIAGNOSTICS_FIELD_NUMBER: _ClassVar[int]
@@ -844,6 +846,19 @@ class Target(_message.Message):
     REVISED_FIELD_NUMBER: _ClassVar[int]
     GROUP_FIELD_NUMBER: _ClassVar[int]
     OWN_FIELD_NUMBER: _ClassVar[int]
+    DEPTH_BELOW_GROUND_M_FIELD_NUMBER: _ClassVar[int]
+    DEPTH_BELOW_GROUND_STD_M_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_MAGNITUDE_AM2_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_MAGNITUDE_STD_AM2_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_INCLINATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_INCLINATION_STD_DEG_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_DECLINATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    MOMENT_DECLINATION_STD_DEG_FIELD_NUMBER: _ClassVar[int]
+    REMANENCE_ANGLE_DEG_FIELD_NUMBER: _ClassVar[int]
+    REMANENCE_ANGLE_STD_DEG_FIELD_NUMBER: _ClassVar[int]
+    SPHERE_RADIUS_M_FIELD_NUMBER: _ClassVar[int]
+    SPHERE_RADIUS_STD_M_FIELD_NUMBER: _ClassVar[int]
+    AMBIENT_FIELD_NT_FIELD_NUMBER: _ClassVar[int]
     id: int
     status: TargetStatus
     source_position_m: Vec3
@@ -851,7 +866,7 @@ class Target(_message.Message):
     position_std_m: Vec3
     moment_std_am2: Vec3
     position_covariance_m2: _containers.RepeatedCompositeFieldContainer[Vec3]
-    depth_m: float
+    depth_below_sensors_m: float
     snr: float
     model_snr: float
     diagnostics: TargetDiagnostics
@@ -859,7 +874,20 @@ class Target(_message.Message):
     revised: bool
     group: int
     own: OwnFit
-    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ...) -> None: ...
+    depth_below_ground_m: float
+    depth_below_ground_std_m: float
+    moment_magnitude_am2: float
+    moment_magnitude_std_am2: float
+    moment_inclination_deg: float
+    moment_inclination_std_deg: float
+    moment_declination_deg: float
+    moment_declination_std_deg: float
+    remanence_angle_deg: float
+    remanence_angle_std_deg: float
+    sphere_radius_m: float
+    sphere_radius_std_m: float
+    ambient_field_nt: Vec3
+    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_below_sensors_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ..., depth_below_ground_m: _Optional[float] = ..., depth_below_ground_std_m: _Optional[float] = ..., moment_magnitude_am2: _Optional[float] = ..., moment_magnitude_std_am2: _Optional[float] = ..., moment_inclination_deg: _Optional[float] = ..., moment_inclination_std_deg: _Optional[float] = ..., moment_declination_deg: _Optional[float] = ..., moment_declination_std_deg: _Optional[float] = ..., remanence_angle_deg: _Optional[float] = ..., remanence_angle_std_deg: _Optional[float] = ..., sphere_radius_m: _Optional[float] = ..., sphere_radius_std_m: _Optional[float] = ..., ambient_field_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
 
 class TargetsSummary(_message.Message):
     __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms", "lag_s", "lag_std_s")
@@ -894,7 +922,7 @@ class TargetsResponse(_message.Message):
     def __init__(self, targets: _Optional[_Iterable[_Union[Target, _Mapping]]] = ..., summary: _Optional[_Union[TargetsSummary, _Mapping]] = ...) -> None: ...
 
 class TargetsStreamConfig(_message.Message):
-    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "lag")
+    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "lag", "sensor_height_m")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
@@ -903,6 +931,7 @@ class TargetsStreamConfig(_message.Message):
     MAX_TARGETS_FIELD_NUMBER: _ClassVar[int]
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     LAG_FIELD_NUMBER: _ClassVar[int]
+    SENSOR_HEIGHT_M_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     background: Background
     noise: NoiseModel
@@ -911,7 +940,8 @@ class TargetsStreamConfig(_message.Message):
     max_targets: int
     min_p_value: float
     lag: Lag
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ...) -> None: ...
+    sensor_height_m: float
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ...) -> None: ...
 
 class TargetsStreamRequest(_message.Message):
     __slots__ = ("config", "batch")
