@@ -446,6 +446,7 @@ impl Recorder {
             min_p_value: None,
             lag: None,
             sensor_height_m: None,
+            crs: None,
         }
     }
 }

@@ -31,6 +31,7 @@ pub mod localize;
 pub mod picture;
 pub mod schema;
 pub mod simulate;
+pub mod site;
 pub mod spec;
 pub mod survey;
 pub mod targets;

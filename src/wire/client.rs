@@ -12,7 +12,8 @@ use crate::jobs::simulate::{SimulateResponse, SimulatedSample, Summary};
 use crate::jobs::spec::M3;
 use crate::jobs::survey::NoiseEstimate;
 use crate::jobs::targets::{
-    OwnFit, Target, TargetDiagnostics, TargetObject, TargetStatus, TargetsResponse, TargetsSummary,
+    OwnFit, Target, TargetDiagnostics, TargetObject, TargetPlace, TargetStatus, TargetsResponse,
+    TargetsSummary,
 };
 use crate::jobs::{Diagnostics, Estimate, FitQuality, GainsFrame, GradiometerSpec, V3};
 use crate::wire::pb;
@@ -182,6 +183,14 @@ pub fn target_from_proto(t: &pb::Target) -> (Target, bool) {
             sphere_radius_std_m: t.sphere_radius_std_m,
             ambient_field_nt: v0(&t.ambient_field_nt),
         },
+        place: t.place.map(|p| TargetPlace {
+            easting_m: p.easting_m,
+            northing_m: p.northing_m,
+            easting_std_m: p.easting_std_m,
+            northing_std_m: p.northing_std_m,
+            lat_deg: p.lat_deg,
+            lon_deg: p.lon_deg,
+        }),
         snr: t.snr,
         model_snr: t.model_snr,
         group: t.group,
@@ -222,6 +231,11 @@ pub fn targets_summary_from_proto(s: &pb::TargetsSummary) -> TargetsSummary {
         expected_false_alarms: s.expected_false_alarms,
         lag_s: s.lag_s,
         lag_std_s: s.lag_std_s,
+        crs: s.crs.clone(),
+        local_origin_deg: s
+            .local_origin_lat_deg
+            .zip(s.local_origin_lon_deg)
+            .map(|(a, b)| [a, b]),
     }
 }
 
@@ -244,6 +258,8 @@ impl From<pb::TargetsResponse> for TargetsResponse {
                     expected_false_alarms: f64::NAN,
                     lag_s: None,
                     lag_std_s: None,
+                    crs: None,
+                    local_origin_deg: None,
                 }),
         }
     }
@@ -580,6 +596,7 @@ pub mod request {
             min_p_value: r.min_p_value,
             lag: r.lag.as_ref().map(lag),
             sensor_height_m: r.sensor_height_m,
+            crs: r.crs.clone(),
         }
     }
 
@@ -597,6 +614,7 @@ pub mod request {
                 min_p_value: r.min_p_value,
                 lag: r.lag.as_ref().map(lag),
                 sensor_height_m: r.sensor_height_m,
+                crs: r.crs.clone(),
             })),
         }
     }

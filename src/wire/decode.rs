@@ -409,6 +409,7 @@ impl FromProto for TargetsRequest {
             min_p_value: p.min_p_value,
             lag: s.lag(&p.lag, "/lag"),
             sensor_height_m: p.sensor_height_m,
+            crs: p.crs,
         };
         s.finish("invalid targets request", req)
     }
@@ -497,6 +498,7 @@ pub fn targets_stream_message(
                 min_p_value: p.min_p_value,
                 lag: s.lag(&p.lag, "/config/lag"),
                 sensor_height_m: p.sensor_height_m,
+                crs: p.crs,
             };
             Message::Config(s.finish(targets_stream::CONFIG_TITLE, cfg))
         }

@@ -119,6 +119,14 @@ pub(crate) fn target(t: &Target, revised: bool) -> pb::Target {
         sphere_radius_m: o.sphere_radius_m,
         sphere_radius_std_m: o.sphere_radius_std_m,
         ambient_field_nt: Some(pv(&o.ambient_field_nt)),
+        place: t.place.map(|p| pb::TargetPlace {
+            easting_m: p.easting_m,
+            northing_m: p.northing_m,
+            easting_std_m: p.easting_std_m,
+            northing_std_m: p.northing_std_m,
+            lat_deg: p.lat_deg,
+            lon_deg: p.lon_deg,
+        }),
         snr: t.snr,
         model_snr: t.model_snr,
         diagnostics: Some(pb::TargetDiagnostics {
@@ -155,6 +163,9 @@ pub(crate) fn targets_summary(s: &TargetsSummary) -> pb::TargetsSummary {
         expected_false_alarms: s.expected_false_alarms,
         lag_s: s.lag_s,
         lag_std_s: s.lag_std_s,
+        crs: s.crs.clone(),
+        local_origin_lat_deg: s.local_origin_deg.map(|o| o[0]),
+        local_origin_lon_deg: s.local_origin_deg.map(|o| o[1]),
     }
 }
 

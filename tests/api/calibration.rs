@@ -514,6 +514,7 @@ async fn a_magnitude_calibration_is_aligned_before_a_known_background_is_used() 
         min_p_value: None,
         lag: None,
         sensor_height_m: None,
+        crs: None,
     };
     let resp = app.post_json("/v1/targets", &list).await;
     assert_eq!(resp.status(), 422);

@@ -132,3 +132,115 @@ async fn each_target_says_what_its_object_is_within_its_errors() {
         );
     }
 }
+
+/// pyproj 3 (PROJ 9), WGS 84 / UTM 33N (EPSG:32633) at 52° N, 18° E: the point's easting and
+/// northing, the grid convergence γ and the scale factor k there (`Proj.get_factors`). Over
+/// the survey's ±60 m the grid is this point's affine map of true east and north to 0.1 mm
+/// (pyproj gives 705899.1472, 5765282.0205 for the point 30 m west and 5 m south along the
+/// geodesic; the map 705899.1471, 5765282.0205).
+const E0: f64 = 705_928.918_947;
+const N0: f64 = 5_765_288.254_857;
+const GAMMA_DEG: f64 = 2.364_857_471_215_574;
+const K: f64 = 1.000_120_623_696_294;
+
+/// True east and north of (52° N, 18° E), m, as UTM 33N easting and northing.
+fn utm(x: f64, y: f64) -> [f64; 2] {
+    let (s, c) = GAMMA_DEG.to_radians().sin_cos();
+    [E0 + K * (c * x - s * y), N0 + K * (s * x + c * y)]
+}
+
+/// A survey flown in a true-north frame at 52° N, 18° E (3° east of zone 33's central
+/// meridian, where grid north is 2.36° off true north) and given to the service in UTM 33N:
+/// every target's easting and northing is within its standard errors of the truth's (RMS of
+/// error over σ in 0.5–1.6 over three draws of three targets; turning the readings by the grid
+/// instead of true north would put them a metre off), its latitude and longitude are its
+/// easting and northing's to 10⁻⁷° (through the ellipsoid's radii of curvature at 52°, an
+/// independent route), and protobuf carries the same.
+#[tokio::test]
+async fn a_survey_in_utm_gives_its_targets_on_the_grid_and_in_latitude_and_longitude() {
+    let app = spawn_app().await;
+    let mut z = Vec::new();
+    for seed in 0..3 {
+        let sim = survey(200 + seed);
+        let answer = simulate(&app, &sim).await;
+        let mut samples = samples_of(&answer);
+        for s in &mut samples {
+            let [e, n] = utm(s.position_m[0], s.position_m[1]);
+            s.position_m = [e, n, s.position_m[2]];
+        }
+        let mut req = request(&sim, samples);
+        req.crs = Some("EPSG:32633".to_string());
+        let resp = app.post_json("/v1/targets", &req).await;
+        assert_eq!(resp.status(), 200);
+        let list: TargetsResponse = resp.json().await.unwrap();
+        assert_eq!(list.summary.crs.as_deref(), Some("EPSG:32633"));
+        let origin = list.summary.local_origin_deg.expect("the local origin");
+        assert!((origin[0] - 52.0).abs() < 1e-3 && (origin[1] - 18.0).abs() < 1e-3);
+        assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
+        // WGS 84's meridional and prime-vertical radii of curvature at 52°.
+        let (a, e2) = (6_378_137.0, 6.694_379_990_14e-3);
+        let w = 1.0 - e2 * 52f64.to_radians().sin().powi(2);
+        let (m, n) = (a * (1.0 - e2) / w.powf(1.5), a / w.sqrt());
+        for source in sim.sources.as_ref().unwrap() {
+            let [e, nn] = utm(source.position_m[0], source.position_m[1]);
+            let t = list
+                .targets
+                .iter()
+                .find_map(|t| {
+                    t.place
+                        .filter(|p| (p.easting_m - e).hypot(p.northing_m - nn) < 1.0)
+                })
+                .expect("a target on the grid at each source");
+            z.push((t.easting_m - e) / t.easting_std_m.unwrap());
+            z.push((t.northing_m - nn) / t.northing_std_m.unwrap());
+            // Back to true east and north of (52°, 18°) by the map's inverse, then degrees.
+            let (s, c) = GAMMA_DEG.to_radians().sin_cos();
+            let (de, dn) = ((t.easting_m - E0) / K, (t.northing_m - N0) / K);
+            let (x, y) = (c * de + s * dn, -s * de + c * dn);
+            let lat = 52.0 + (y / m).to_degrees();
+            let lon = 18.0 + (x / (n * 52f64.to_radians().cos())).to_degrees();
+            assert!((t.lat_deg - lat).abs() < 1e-7, "{} vs {lat}", t.lat_deg);
+            assert!((t.lon_deg - lon).abs() < 1e-7, "{} vs {lon}", t.lon_deg);
+        }
+        let pb: magtensor::wire::pb::TargetsResponse = app
+            .post_protobuf(
+                "/v1/targets",
+                &magtensor::wire::client::request::targets(&req),
+            )
+            .await;
+        assert_eq!(TargetsResponse::from(pb), list);
+    }
+    let rms = (z.iter().map(|x| x * x).sum::<f64>() / z.len() as f64).sqrt();
+    assert!(rms > 0.5 && rms < 1.6, "RMS of error/σ {rms} over {z:?}");
+}
+
+/// A CRS the service does not take, and a latitude off the Earth, are refused naming the
+/// field and the rule.
+#[tokio::test]
+async fn a_crs_it_cannot_take_is_refused_naming_it() {
+    let app = spawn_app().await;
+    let sim = survey(1);
+    let answer = simulate(&app, &sim).await;
+    let mut req = request(&sim, samples_of(&answer));
+    req.crs = Some("EPSG:3857".to_string());
+    let resp = app.post_json("/v1/targets", &req).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/crs"]);
+    assert!(body.to_string().contains("EPSG:32601"), "{body}");
+    // Latitude and longitude near 52° N, 18° E, and one latitude off the Earth.
+    for s in &mut req.samples {
+        s.position_m = [
+            52.0 + s.position_m[1] / 111_000.0,
+            18.0 + s.position_m[0] / 68_000.0,
+            s.position_m[2],
+        ];
+    }
+    req.samples[5].position_m[0] = 95.0;
+    req.crs = Some("EPSG:4326".to_string());
+    let resp = app.post_json("/v1/targets", &req).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/samples/5/position_m"]);
+    assert!(body.to_string().contains("EPSG:4326"), "{body}");
+}

@@ -43,6 +43,7 @@ async fn targets_request(app: &TestApp) -> (TargetsRequest, SimulateRequest) {
         min_p_value: None,
         lag: None,
         sensor_height_m: None,
+        crs: None,
     };
     (req, sim)
 }
@@ -499,6 +500,7 @@ async fn false_alarms_set_the_threshold_and_bound_the_false_candidates() {
             min_p_value: None,
             lag: None,
             sensor_height_m: None,
+            crs: None,
         };
         let list = targets_json(&app, &req).await;
         let s = &list.summary;
@@ -581,6 +583,7 @@ async fn simulate_draws_the_navigation_errors_that_targets_marginalises() {
         min_p_value: None,
         lag: None,
         sensor_height_m: None,
+        crs: None,
     };
     let list = targets_json(&app, &req).await;
     assert_eq!(list.targets.len(), 3, "{:?}", list.targets);
@@ -691,6 +694,7 @@ async fn a_lag_is_estimated_or_applied_and_reaches_every_wire() {
         min_p_value: None,
         lag,
         sensor_height_m: None,
+        crs: None,
     };
     use magtensor::jobs::survey::LagSpec;
     let worst = |list: &TargetsResponse| -> f64 {

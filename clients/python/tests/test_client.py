@@ -266,6 +266,19 @@ def test_targets_lists_every_simulated_source_on_both_wires(client):
         ground = (-1.5 - source["position_m"][2] - pb_list.depth_below_ground_m[k]) / pb_list.depth_below_ground_std_m[k]
         assert abs(ground) < 4.0, (source, ground)
         assert abs(pb_list.moment_magnitude_am2[k] - np.linalg.norm(pb_list.moment_am2[k])) < 1e-9
+    # The survey moved onto UTM 33N's central meridian at 52° N (15° E, where grid north is true
+    # north): both wires give the same places, at 52° N, 15° E.
+    utm = sim.position_m + np.array([500000.0, 5761038.2, 0.0])
+    placed = [
+        client.targets(utm, sim.readings_nt, attitude_deg=sim.attitude_deg, line=sim.line.astype(float),
+                       time_s=sim.time_s, gradiometer=survey["gradiometer"], noise=noise, wire=wire,
+                       crs="EPSG:32633")
+        for wire in ("protobuf", "json")
+    ]
+    assert placed[0].summary == placed[1].summary and placed[0].summary["crs"] == "EPSG:32633"
+    for name in ("easting_m", "northing_m", "easting_std_m", "northing_std_m", "lat_deg", "lon_deg"):
+        np.testing.assert_array_equal(getattr(placed[0], name), getattr(placed[1], name), err_msg=name)
+    assert np.all(np.abs(placed[0].lat_deg - 52.0) < 0.01) and np.all(np.abs(placed[0].lon_deg - 15.0) < 0.01)
     # Detection needs the noise model: refused naming it.
     with pytest.raises(MagtensorError) as e:
         client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg, gradiometer=survey["gradiometer"])

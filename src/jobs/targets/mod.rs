@@ -14,16 +14,18 @@ pub mod stream;
 pub use object::TargetObject;
 pub use request::{
     DEFAULT_DETECT_SNR, DEFAULT_MAX_TARGETS, MAX_MAX_TARGETS, MIN_DETECT_SNR, MIN_FALSE_ALARMS_SNR,
-    OwnFit, Target, TargetDiagnostics, TargetStatus, TargetsRequest, TargetsResponse,
+    OwnFit, Target, TargetDiagnostics, TargetPlace, TargetStatus, TargetsRequest, TargetsResponse,
     TargetsSummary,
 };
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use super::survey::{
     BackgroundSpec, Batch, DEFAULT_MIN_P_VALUE, DriftSpec, LagSpec, Method, NoiseModelSpec, Setup,
     Terms, sample_count,
 };
+use crate::jobs::site::{CRS_RULE, Crs, Site, SiteError};
 use crate::jobs::spec::LineId;
 use crate::jobs::{Check, FitQuality, JobContext, JobError, SourceFit, T_PER_NT};
 use crate::physics::euler::FirstOrderCorrection;
@@ -107,15 +109,20 @@ pub struct TargetsPlan {
     pub navigation: Option<Navigation>,
     /// When the readings were taken against their stamps.
     pub lag: LagSpec,
-    /// Where the survey is on the ground.
-    pub site: SiteSpec,
+    /// The sensors' height above the ground, m.
+    pub sensor_height_m: Option<f64>,
+    /// The positions' CRS.
+    pub crs: Crs,
 }
 
-/// Where a survey is on the ground: the sensors' height above it.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// Where a survey is on the ground: the sensors' height above it and the CRS of its positions,
+/// as the request gives them.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct SiteSpec {
     /// The sensors' height above the ground, m.
     pub sensor_height_m: Option<f64>,
+    /// The positions' CRS (`None`: local).
+    pub crs: Option<String>,
 }
 
 /// The request's terms (everything but the samples) validated, under `base` (`""` for a
@@ -143,6 +150,14 @@ pub fn plan(
             "must be a finite number > 0 (the sensors' height above the ground, m)",
         );
     }
+    let crs = match site.crs.as_deref().map(Crs::parse) {
+        None => Crs::Local,
+        Some(Some(crs)) => crs,
+        Some(None) => {
+            c.fail(format!("{base}/crs"), CRS_RULE);
+            Crs::Local
+        }
+    };
     let lag = lag.unwrap_or(LagSpec::None);
     if let Some((field, rule)) = lag.problem() {
         c.fail(format!("{base}/lag{field}"), rule);
@@ -223,7 +238,8 @@ pub fn plan(
         false_alarms,
         navigation: setup.navigation,
         lag,
-        site,
+        sensor_height_m: site.sensor_height_m,
+        crs,
     })
 }
 
@@ -237,9 +253,21 @@ pub struct SurveySamples {
     pub times: Option<Vec<f64>>,
     /// Line ids by their number.
     ids: HashMap<Option<LineId>, usize>,
+    /// The CRS the batches' positions are in…
+    crs: Crs,
+    /// …and the local frame the poses were converted into (made from the first batch).
+    pub site: Option<Arc<Site>>,
 }
 
 impl SurveySamples {
+    /// No samples yet, their positions to come in `crs`.
+    pub fn in_crs(crs: Crs) -> Self {
+        Self {
+            crs,
+            ..Self::default()
+        }
+    }
+
     /// Lines in the survey.
     pub fn line_count(&self) -> usize {
         self.ids.len()
@@ -272,6 +300,7 @@ impl SurveySamples {
         if want_times && self.times.is_none() {
             self.times = Some(Vec::with_capacity(n));
         }
+        let first = self.poses.len();
         self.poses.reserve(n);
         self.readings.reserve(n);
         self.lines.reserve(n);
@@ -294,6 +323,42 @@ impl SurveySamples {
             self.lines.push(l);
             if let (Some(t), Some(ts)) = (time, self.times.as_mut()) {
                 ts.push(t);
+            }
+        }
+        self.move_into_frame(batch, first)
+    }
+
+    /// The poses from `first` on (batch `batch`'s) into the local frame, the frame made from
+    /// their mean when it is the first batch. A position that is not one of the CRS's refuses
+    /// the batch, naming it.
+    fn move_into_frame(&mut self, batch: &Batch, first: usize) -> Result<(), JobError> {
+        if self.crs == Crs::Local || first == self.poses.len() {
+            return Ok(());
+        }
+        let mut points: Vec<[f64; 3]> = self.poses[first..]
+            .iter()
+            .map(|p| [p.centre.x, p.centre.y, p.centre.z])
+            .collect();
+        let refused = |i: usize, e: SiteError| {
+            JobError::field(
+                TITLE,
+                batch.pointer(i, "position_m"),
+                format!("{e} ({})", self.crs.name()),
+            )
+        };
+        if self.site.is_none() {
+            let n = points.len() as f64;
+            let mean = points.iter().fold([0.0; 3], |m, p| {
+                [m[0] + p[0] / n, m[1] + p[1] / n, m[2] + p[2] / n]
+            });
+            self.site = Site::new(self.crs, mean)
+                .map_err(|e| refused(0, e))?
+                .map(Arc::new);
+        }
+        if let Some(site) = &self.site {
+            site.to_local(&mut points).map_err(|(i, e)| refused(i, e))?;
+            for (pose, p) in self.poses[first..].iter_mut().zip(points) {
+                pose.centre = crate::physics::Vec3::new(p[0], p[1], p[2]);
             }
         }
         Ok(())
@@ -448,7 +513,8 @@ pub fn detect(
                 group as u32 + 1,
                 t,
                 detect.min_p_value,
-                plan.site.sensor_height_m,
+                plan.sensor_height_m,
+                samples.site.as_deref(),
             )
         })
         .collect();
@@ -464,6 +530,8 @@ pub fn detect(
             expected_false_alarms,
             lag_s: lag.map(|l| l.0),
             lag_std_s: lag.and_then(|l| l.1),
+            crs: samples.site.as_ref().map(|s| s.grid().name()),
+            local_origin_deg: samples.site.as_ref().map(|s| s.origin_deg()),
         },
         targets,
     })
@@ -476,6 +544,7 @@ fn target(
     t: &detection::Target,
     min_p_value: f64,
     sensor_height_m: Option<f64>,
+    site: Option<&Site>,
 ) -> Target {
     use detection::TargetStatus as S;
     let status = match t.status {
@@ -520,6 +589,7 @@ fn target(
         ),
         depth_below_sensors_m: t.depth_m,
         object: TargetObject::of(t, sensor_height_m),
+        place: site.and_then(|site| place(site, t)),
         snr: t.snr,
         model_snr: t.model_snr,
         group,
@@ -536,6 +606,25 @@ fn target(
         },
         message,
     }
+}
+
+/// Where target `t` is on the Earth, from the local frame `site`; `None` where the
+/// projection fails (a target fitted far off the survey).
+fn place(site: &Site, t: &detection::Target) -> Option<TargetPlace> {
+    let p = t.fit.source.position;
+    let horizontal = t
+        .fit
+        .position_covariance
+        .map(|c| [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]);
+    let placed = site.place([p.x, p.y, p.z], horizontal).ok()?;
+    Some(TargetPlace {
+        easting_m: placed.easting_m,
+        northing_m: placed.northing_m,
+        easting_std_m: placed.easting_std_m,
+        northing_std_m: placed.northing_std_m,
+        lat_deg: placed.lat_deg,
+        lon_deg: placed.lon_deg,
+    })
 }
 
 /// Run a targets job.
@@ -562,6 +651,7 @@ pub fn survey(
         req.lag,
         SiteSpec {
             sensor_height_m: req.sensor_height_m,
+            crs: req.crs,
         },
         "",
     );
@@ -569,7 +659,7 @@ pub fn survey(
     sample_count(&mut c, &req.samples, req.sample_columns.as_ref(), ctx);
     let plan = JobError::either(plan, c.finish(TITLE))?;
     let batch = Batch::of(req.samples, req.sample_columns, TITLE)?;
-    let mut samples = SurveySamples::default();
+    let mut samples = SurveySamples::in_crs(plan.crs);
     samples.extend(&batch)?;
     Ok((plan, samples))
 }
@@ -613,7 +703,7 @@ mod tests {
                 converged: false,
             },
         };
-        let t = target(1, 1, &found, 1e-3, None);
+        let t = target(1, 1, &found, 1e-3, None, None);
         assert_eq!(t.status, TargetStatus::Unconverged);
         assert_eq!(t.status.as_str(), "unconverged");
         let m = t.message.expect("a message");
@@ -623,7 +713,7 @@ mod tests {
             status: detection::TargetStatus::Inconsistent,
             ..found
         };
-        let m = target(1, 1, &settled, 1e-3, None)
+        let m = target(1, 1, &settled, 1e-3, None, None)
             .message
             .expect("a message");
         assert!(m.contains("below min_p_value 0.001"), "{m}");

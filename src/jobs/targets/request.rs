@@ -92,6 +92,16 @@ pub struct TargetsRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0)]
     pub sensor_height_m: Option<f64>,
+    /// The coordinate reference system of the samples' positions: `"local"` (the default: the
+    /// request's own metres, x east, y north, z up), `"EPSG:4326"` (positions [latitude°,
+    /// longitude°, height m] on WGS 84) or a WGS 84 UTM zone, `"EPSG:32601"`–`"EPSG:32660"`
+    /// (north) or `"EPSG:32701"`–`"EPSG:32760"` (south) (positions [easting, northing,
+    /// height] m). The fits work in the survey's local frame (east, north, up, true north and
+    /// true metres at its centre): attitudes are taken in it (an INS's heading is from true
+    /// north, not grid north), `source_position_m` is in it, and each target also gets its
+    /// grid coordinates and latitude and longitude.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crs: Option<String>,
 }
 
 impl TargetsRequest {
@@ -195,6 +205,9 @@ pub struct Target {
     /// The highest signal-to-noise ratio its fitted dipole alone gives at a sample of its
     /// window.
     pub model_snr: f64,
+    /// Where it is on the Earth (the request's `crs` not local).
+    #[serde(flatten, default, skip_serializing_if = "Option::is_none")]
+    pub place: Option<TargetPlace>,
     /// Its group: targets fitted together (their windows overlap) share a number, 1, 2, … in
     /// the order the list first meets them.
     pub group: u32,
@@ -207,8 +220,29 @@ pub struct Target {
     pub message: Option<String>,
 }
 
-/// What the list was made from.
+/// Where a target is on the Earth: its grid coordinates in `summary.crs` with their standard
+/// errors (the local frame's horizontal covariance turned by the grid's convergence and scaled
+/// by its scale factor there), and its latitude and longitude on WGS 84.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TargetPlace {
+    /// Easting in `summary.crs`, m.
+    pub easting_m: f64,
+    /// Northing in `summary.crs`, m.
+    pub northing_m: f64,
+    /// The easting's standard error, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub easting_std_m: Option<f64>,
+    /// The northing's standard error, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub northing_std_m: Option<f64>,
+    /// Latitude, degrees (WGS 84).
+    pub lat_deg: f64,
+    /// Longitude, degrees (WGS 84).
+    pub lon_deg: f64,
+}
+
+/// What the list was made from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TargetsSummary {
     /// Samples in the survey.
     pub samples: u64,
@@ -239,6 +273,14 @@ pub struct TargetsSummary {
     /// lag. Both are absent when an estimated lag had no targets to be seen in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lag_std_s: Option<f64>,
+    /// The CRS of the targets' `easting_m` and `northing_m` (the request's `crs` not local):
+    /// the request's, or for `EPSG:4326` the WGS 84 UTM zone of the survey's centre.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crs: Option<String>,
+    /// The local frame's origin (the survey's centre), [latitude, longitude], degrees on WGS 84:
+    /// `source_position_m` is east, north and up of it, m (heights as given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub local_origin_deg: Option<[f64; 2]>,
 }
 
 /// The target list.

@@ -40,6 +40,7 @@ pub struct StreamConfig {
     pub min_p_value: Option<f64>,
     pub lag: Option<LagSpec>,
     pub sensor_height_m: Option<f64>,
+    pub crs: Option<String>,
 }
 
 /// What the stream answers to a message.
@@ -114,10 +115,12 @@ impl TargetsStream {
             c.lag,
             SiteSpec {
                 sensor_height_m: c.sensor_height_m,
+                crs: c.crs,
             },
             "/config",
         )
         .map_err(|e| retitled(e, CONFIG_TITLE))?;
+        self.samples = SurveySamples::in_crs(p.crs);
         self.plan = Some(p);
         Ok(())
     }

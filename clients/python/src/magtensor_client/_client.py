@@ -190,6 +190,8 @@ class TargetList:
         moment_declination_deg (clockwise from north), remanence_angle_deg (to the ambient
         field), sphere_radius_m (the steel sphere the ambient field would magnetise to the
         moment: an estimate): (m,) each with its _std; ambient_field_nt: (m, 3)
+    easting_m, northing_m (in summary["crs"]) with easting_std_m, northing_std_m, and lat_deg,
+        lon_deg (WGS 84): (m,), NaN unless the request's crs was not local
     position_std_m, moment_std_am2: (m, 3); position_covariance_m2: (m, 3, 3); NaN where a
         standard error is not determined
     snr: (m,) the peak amplitude over the noise floor; model_snr: (m,) the fitted dipole's
@@ -201,7 +203,7 @@ class TargetList:
     messages: id → why the status is not "ok"
     summary: {"samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m",
         "detect_snr", "expected_false_alarms"} and, with a lag, "lag_s" (and "lag_std_s" when
-        it was estimated)
+        it was estimated), with a crs, "crs" and "local_origin_deg"
     """
 
     id: np.ndarray
@@ -222,6 +224,12 @@ class TargetList:
     sphere_radius_m: np.ndarray
     sphere_radius_std_m: np.ndarray
     ambient_field_nt: np.ndarray
+    easting_m: np.ndarray
+    northing_m: np.ndarray
+    easting_std_m: np.ndarray
+    northing_std_m: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
     position_std_m: np.ndarray
     moment_std_am2: np.ndarray
     position_covariance_m2: np.ndarray
@@ -287,6 +295,13 @@ def _targets_from_json(answer: Mapping[str, Any]) -> TargetList:
         sphere_radius_m=scalar("sphere_radius_m"),
         sphere_radius_std_m=scalar("sphere_radius_std_m"),
         ambient_field_nt=vec("ambient_field_nt"),
+        easting_m=scalar("easting_m"),
+        northing_m=scalar("northing_m"),
+        easting_std_m=scalar("easting_std_m"),
+        northing_std_m=scalar("northing_std_m"),
+        lat_deg=scalar("lat_deg"),
+        lon_deg=scalar("lon_deg"),
+
         position_std_m=vec("position_std_m"),
         moment_std_am2=vec("moment_std_am2"),
         position_covariance_m2=_float(
@@ -341,6 +356,13 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
         sphere_radius_m=_float(t.sphere_radius_m if t.HasField("sphere_radius_m") else np.nan for t in ts),
         sphere_radius_std_m=_float(t.sphere_radius_std_m if t.HasField("sphere_radius_std_m") else np.nan for t in ts),
         ambient_field_nt=_float(v for t in ts for v in vec(t, "ambient_field_nt")).reshape(m, 3),
+        easting_m=_float(t.place.easting_m if t.HasField("place") else np.nan for t in ts),
+        northing_m=_float(t.place.northing_m if t.HasField("place") else np.nan for t in ts),
+        easting_std_m=_float(t.place.easting_std_m if t.HasField("place") and t.place.HasField("easting_std_m") else np.nan for t in ts),
+        northing_std_m=_float(t.place.northing_std_m if t.HasField("place") and t.place.HasField("northing_std_m") else np.nan for t in ts),
+        lat_deg=_float(t.place.lat_deg if t.HasField("place") else np.nan for t in ts),
+        lon_deg=_float(t.place.lon_deg if t.HasField("place") else np.nan for t in ts),
+
         position_std_m=_float(v for t in ts for v in vec(t, "position_std_m")).reshape(m, 3),
         moment_std_am2=_float(v for t in ts for v in vec(t, "moment_std_am2")).reshape(m, 3),
         position_covariance_m2=_float(v for t in ts for v in cov(t)).reshape(m, 3, 3),
@@ -369,6 +391,12 @@ def _targets_from_pb(answer: pb.TargetsResponse) -> TargetList:
             "expected_false_alarms": s.expected_false_alarms,
             **({"lag_s": s.lag_s} if s.HasField("lag_s") else {}),
             **({"lag_std_s": s.lag_std_s} if s.HasField("lag_std_s") else {}),
+            **({"crs": s.crs} if s.HasField("crs") else {}),
+            **(
+                {"local_origin_deg": [s.local_origin_lat_deg, s.local_origin_lon_deg]}
+                if s.HasField("local_origin_lat_deg") and s.HasField("local_origin_lon_deg")
+                else {}
+            ),
         },
     )
 
@@ -870,6 +898,7 @@ class Client:
         false_alarms: float | None = None,
         lag: Mapping[str, Any] | None = None,
         sensor_height_m: float | None = None,
+        crs: str | None = None,
     ) -> TargetList:
         """A survey's target list: the samples as `localize` takes them — position_m (n, 3),
         readings_nt (n, 4, 3), heading_deg or attitude_deg, `line` (n,) integer line ids (a
@@ -882,8 +911,10 @@ class Client:
         {"mode": "estimate", "drift": "constant" | "linear"}). `lag` (needs `time_s`):
         {"mode": "none"}, {"mode": "known", "lag_s": τ} or {"mode": "estimate"} (one lag for the
         survey, in the summary with its standard error). `sensor_height_m`: the sensors' height
-        above the ground, m, for each target's depth_below_ground_m. Both wires give the same
-        numbers."""
+        above the ground, m, for each target's depth_below_ground_m. `crs`: the positions'
+        coordinate reference system, "local" (default), "EPSG:4326" ([lat, lon, height]) or a
+        WGS 84 UTM zone "EPSG:326zz"/"EPSG:327zz" ([easting, northing, height]); each target
+        then has easting_m, northing_m and lat_deg, lon_deg. Both wires give the same numbers."""
         pos, readings, heading, attitude = _samples(position_m, readings_nt, heading_deg, attitude_deg)
         n = len(pos)
         lines = None if line is None else _array("line", line, [(n,)]).astype(float)
@@ -910,6 +941,8 @@ class Client:
                 body["max_targets"] = int(max_targets)
             if lag is not None:
                 body["lag"] = dict(lag)
+            if crs is not None:
+                body["crs"] = str(crs)
             return _targets_from_json(self.request("targets", body))
         if wire != "protobuf":
             raise ValueError(f"wire must be protobuf or json, got {wire!r}")
@@ -934,6 +967,8 @@ class Client:
             msg.max_targets = int(max_targets)
         if lag is not None:
             msg.lag.CopyFrom(_lag_pb(lag))
+        if crs is not None:
+            msg.crs = str(crs)
         r = self._post("/v1/targets", msg.SerializeToString(), PROTOBUF, PROTOBUF)
         return _targets_from_pb(pb.TargetsResponse.FromString(r.content))
 

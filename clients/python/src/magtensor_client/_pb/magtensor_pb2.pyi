@@ -764,7 +764,7 @@ class LocalizeStreamResponse(_message.Message):
     def __init__(self, first_index: _Optional[int] = ..., estimates: _Optional[_Iterable[_Union[Estimate, _Mapping]]] = ..., estimate_columns: _Optional[_Union[EstimateColumns, _Mapping]] = ..., error: _Optional[_Union[Problem, _Mapping]] = ..., noise_estimate: _Optional[_Union[NoiseEstimate, _Mapping]] = ..., warnings: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class TargetsRequest(_message.Message):
-    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms", "lag", "sensor_height_m")
+    __slots__ = ("gradiometer", "samples", "sample_columns", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "false_alarms", "lag", "sensor_height_m", "crs")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     SAMPLE_COLUMNS_FIELD_NUMBER: _ClassVar[int]
@@ -777,6 +777,7 @@ class TargetsRequest(_message.Message):
     FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
     LAG_FIELD_NUMBER: _ClassVar[int]
     SENSOR_HEIGHT_M_FIELD_NUMBER: _ClassVar[int]
+    CRS_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     samples: SampleList
     sample_columns: SampleColumns
@@ -789,7 +790,8 @@ class TargetsRequest(_message.Message):
     false_alarms: float
     lag: Lag
     sensor_height_m: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ...) -> None: ...
+    crs: str
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., samples: _Optional[_Union[SampleList, _Mapping]] = ..., sample_columns: _Optional[_Union[SampleColumns, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., false_alarms: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ..., crs: _Optional[str] = ...) -> None: ...
 
 class Lag(_message.Message):
     __slots__ = ("mode", "lag_s")
@@ -830,7 +832,7 @@ class OwnFit(_message.Message):
     def __init__(self, chi2: _Optional[float] = ..., dof: _Optional[int] = ..., p_value: _Optional[float] = ..., samples: _Optional[int] = ...) -> None: ...
 
 class Target(_message.Message):
-    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_below_sensors_m", "snr", "model_snr", "diagnostics", "message", "revised", "group", "own", "depth_below_ground_m", "depth_below_ground_std_m", "moment_magnitude_am2", "moment_magnitude_std_am2", "moment_inclination_deg", "moment_inclination_std_deg", "moment_declination_deg", "moment_declination_std_deg", "remanence_angle_deg", "remanence_angle_std_deg", "sphere_radius_m", "sphere_radius_std_m", "ambient_field_nt")
+    __slots__ = ("id", "status", "source_position_m", "moment_am2", "position_std_m", "moment_std_am2", "position_covariance_m2", "depth_below_sensors_m", "snr", "model_snr", "diagnostics", "message", "revised", "group", "own", "depth_below_ground_m", "depth_below_ground_std_m", "moment_magnitude_am2", "moment_magnitude_std_am2", "moment_inclination_deg", "moment_inclination_std_deg", "moment_declination_deg", "moment_declination_std_deg", "remanence_angle_deg", "remanence_angle_std_deg", "sphere_radius_m", "sphere_radius_std_m", "ambient_field_nt", "place")
     ID_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
     SOURCE_POSITION_M_FIELD_NUMBER: _ClassVar[int]
@@ -859,6 +861,7 @@ class Target(_message.Message):
     SPHERE_RADIUS_M_FIELD_NUMBER: _ClassVar[int]
     SPHERE_RADIUS_STD_M_FIELD_NUMBER: _ClassVar[int]
     AMBIENT_FIELD_NT_FIELD_NUMBER: _ClassVar[int]
+    PLACE_FIELD_NUMBER: _ClassVar[int]
     id: int
     status: TargetStatus
     source_position_m: Vec3
@@ -887,10 +890,27 @@ class Target(_message.Message):
     sphere_radius_m: float
     sphere_radius_std_m: float
     ambient_field_nt: Vec3
-    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_below_sensors_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ..., depth_below_ground_m: _Optional[float] = ..., depth_below_ground_std_m: _Optional[float] = ..., moment_magnitude_am2: _Optional[float] = ..., moment_magnitude_std_am2: _Optional[float] = ..., moment_inclination_deg: _Optional[float] = ..., moment_inclination_std_deg: _Optional[float] = ..., moment_declination_deg: _Optional[float] = ..., moment_declination_std_deg: _Optional[float] = ..., remanence_angle_deg: _Optional[float] = ..., remanence_angle_std_deg: _Optional[float] = ..., sphere_radius_m: _Optional[float] = ..., sphere_radius_std_m: _Optional[float] = ..., ambient_field_nt: _Optional[_Union[Vec3, _Mapping]] = ...) -> None: ...
+    place: TargetPlace
+    def __init__(self, id: _Optional[int] = ..., status: _Optional[_Union[TargetStatus, str]] = ..., source_position_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_std_m: _Optional[_Union[Vec3, _Mapping]] = ..., moment_std_am2: _Optional[_Union[Vec3, _Mapping]] = ..., position_covariance_m2: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ..., depth_below_sensors_m: _Optional[float] = ..., snr: _Optional[float] = ..., model_snr: _Optional[float] = ..., diagnostics: _Optional[_Union[TargetDiagnostics, _Mapping]] = ..., message: _Optional[str] = ..., revised: _Optional[bool] = ..., group: _Optional[int] = ..., own: _Optional[_Union[OwnFit, _Mapping]] = ..., depth_below_ground_m: _Optional[float] = ..., depth_below_ground_std_m: _Optional[float] = ..., moment_magnitude_am2: _Optional[float] = ..., moment_magnitude_std_am2: _Optional[float] = ..., moment_inclination_deg: _Optional[float] = ..., moment_inclination_std_deg: _Optional[float] = ..., moment_declination_deg: _Optional[float] = ..., moment_declination_std_deg: _Optional[float] = ..., remanence_angle_deg: _Optional[float] = ..., remanence_angle_std_deg: _Optional[float] = ..., sphere_radius_m: _Optional[float] = ..., sphere_radius_std_m: _Optional[float] = ..., ambient_field_nt: _Optional[_Union[Vec3, _Mapping]] = ..., place: _Optional[_Union[TargetPlace, _Mapping]] = ...) -> None: ...
+
+class TargetPlace(_message.Message):
+    __slots__ = ("easting_m", "northing_m", "easting_std_m", "northing_std_m", "lat_deg", "lon_deg")
+    EASTING_M_FIELD_NUMBER: _ClassVar[int]
+    NORTHING_M_FIELD_NUMBER: _ClassVar[int]
+    EASTING_STD_M_FIELD_NUMBER: _ClassVar[int]
+    NORTHING_STD_M_FIELD_NUMBER: _ClassVar[int]
+    LAT_DEG_FIELD_NUMBER: _ClassVar[int]
+    LON_DEG_FIELD_NUMBER: _ClassVar[int]
+    easting_m: float
+    northing_m: float
+    easting_std_m: float
+    northing_std_m: float
+    lat_deg: float
+    lon_deg: float
+    def __init__(self, easting_m: _Optional[float] = ..., northing_m: _Optional[float] = ..., easting_std_m: _Optional[float] = ..., northing_std_m: _Optional[float] = ..., lat_deg: _Optional[float] = ..., lon_deg: _Optional[float] = ...) -> None: ...
 
 class TargetsSummary(_message.Message):
-    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms", "lag_s", "lag_std_s")
+    __slots__ = ("samples", "lines", "candidates", "merged", "targets", "noise_floor_nt_per_m", "detect_snr", "expected_false_alarms", "lag_s", "lag_std_s", "crs", "local_origin_lat_deg", "local_origin_lon_deg")
     SAMPLES_FIELD_NUMBER: _ClassVar[int]
     LINES_FIELD_NUMBER: _ClassVar[int]
     CANDIDATES_FIELD_NUMBER: _ClassVar[int]
@@ -901,6 +921,9 @@ class TargetsSummary(_message.Message):
     EXPECTED_FALSE_ALARMS_FIELD_NUMBER: _ClassVar[int]
     LAG_S_FIELD_NUMBER: _ClassVar[int]
     LAG_STD_S_FIELD_NUMBER: _ClassVar[int]
+    CRS_FIELD_NUMBER: _ClassVar[int]
+    LOCAL_ORIGIN_LAT_DEG_FIELD_NUMBER: _ClassVar[int]
+    LOCAL_ORIGIN_LON_DEG_FIELD_NUMBER: _ClassVar[int]
     samples: int
     lines: int
     candidates: int
@@ -911,7 +934,10 @@ class TargetsSummary(_message.Message):
     expected_false_alarms: float
     lag_s: float
     lag_std_s: float
-    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ..., expected_false_alarms: _Optional[float] = ..., lag_s: _Optional[float] = ..., lag_std_s: _Optional[float] = ...) -> None: ...
+    crs: str
+    local_origin_lat_deg: float
+    local_origin_lon_deg: float
+    def __init__(self, samples: _Optional[int] = ..., lines: _Optional[int] = ..., candidates: _Optional[int] = ..., merged: _Optional[int] = ..., targets: _Optional[int] = ..., noise_floor_nt_per_m: _Optional[float] = ..., detect_snr: _Optional[float] = ..., expected_false_alarms: _Optional[float] = ..., lag_s: _Optional[float] = ..., lag_std_s: _Optional[float] = ..., crs: _Optional[str] = ..., local_origin_lat_deg: _Optional[float] = ..., local_origin_lon_deg: _Optional[float] = ...) -> None: ...
 
 class TargetsResponse(_message.Message):
     __slots__ = ("targets", "summary")
@@ -922,7 +948,7 @@ class TargetsResponse(_message.Message):
     def __init__(self, targets: _Optional[_Iterable[_Union[Target, _Mapping]]] = ..., summary: _Optional[_Union[TargetsSummary, _Mapping]] = ...) -> None: ...
 
 class TargetsStreamConfig(_message.Message):
-    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "lag", "sensor_height_m")
+    __slots__ = ("gradiometer", "background", "noise", "sigma_nt", "detect_snr", "max_targets", "min_p_value", "lag", "sensor_height_m", "crs")
     GRADIOMETER_FIELD_NUMBER: _ClassVar[int]
     BACKGROUND_FIELD_NUMBER: _ClassVar[int]
     NOISE_FIELD_NUMBER: _ClassVar[int]
@@ -932,6 +958,7 @@ class TargetsStreamConfig(_message.Message):
     MIN_P_VALUE_FIELD_NUMBER: _ClassVar[int]
     LAG_FIELD_NUMBER: _ClassVar[int]
     SENSOR_HEIGHT_M_FIELD_NUMBER: _ClassVar[int]
+    CRS_FIELD_NUMBER: _ClassVar[int]
     gradiometer: Gradiometer
     background: Background
     noise: NoiseModel
@@ -941,7 +968,8 @@ class TargetsStreamConfig(_message.Message):
     min_p_value: float
     lag: Lag
     sensor_height_m: float
-    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ...) -> None: ...
+    crs: str
+    def __init__(self, gradiometer: _Optional[_Union[Gradiometer, _Mapping]] = ..., background: _Optional[_Union[Background, _Mapping]] = ..., noise: _Optional[_Union[NoiseModel, _Mapping]] = ..., sigma_nt: _Optional[float] = ..., detect_snr: _Optional[float] = ..., max_targets: _Optional[int] = ..., min_p_value: _Optional[float] = ..., lag: _Optional[_Union[Lag, _Mapping]] = ..., sensor_height_m: _Optional[float] = ..., crs: _Optional[str] = ...) -> None: ...
 
 class TargetsStreamRequest(_message.Message):
     __slots__ = ("config", "batch")
