@@ -52,9 +52,10 @@ pub struct IoArgs {
     /// file beside it and renamed onto it when the run succeeds.
     #[arg(long, default_value = "-")]
     pub output: String,
-    /// json or csv; by default from --output's extension (.csv, .json), else the input's
-    /// format. CSV is for localize (one estimate a row) and simulate (its samples, as
-    /// localize reads them).
+    /// json or csv; by default from --output's extension (.csv, .json; targets also writes
+    /// .geojson and .svg), else the input's format (an extension of another format, .txt or
+    /// .png, is refused). CSV is for localize (one estimate a row), targets (one target a row)
+    /// and simulate (its samples, as localize reads them).
     #[arg(long, value_enum)]
     pub output_format: Option<FileFormat>,
     #[command(flatten)]
@@ -84,12 +85,40 @@ impl FileFormat {
     }
 }
 
+/// Extensions that name a format no command writes as JSON or CSV: an `--output` with one is
+/// refused, not filled with JSON or CSV (another extension, `.out`, takes the input's format).
+const OTHER_FORMATS: [&str; 14] = [
+    "svg", "geojson", "png", "pdf", "html", "xml", "xyz", "txt", "tsv", "xlsx", "kml", "shp",
+    "gpkg", "dxf",
+];
+
 impl IoArgs {
-    /// `--output-format`, else `--output`'s extension, else `input`.
-    fn output_format(&self, input: FileFormat) -> FileFormat {
-        self.output_format
+    /// `--output-format`, else `--output`'s extension, else `input`; an extension of another
+    /// format ([`OTHER_FORMATS`]) is refused, saying what the command `writes` (e.g. ".json or
+    /// .csv"), rather than filled with JSON or CSV.
+    fn output_format(&self, input: FileFormat, writes: &str) -> Result<FileFormat, Failure> {
+        if let Some(f) = self
+            .output_format
             .or_else(|| FileFormat::of_path(&self.output))
-            .unwrap_or(input)
+        {
+            return Ok(f);
+        }
+        match self.extension() {
+            Some(ext) if OTHER_FORMATS.contains(&ext.as_str()) => Err(Failure::refused(format!(
+                "--output {}: this command writes {writes}, not .{ext} (or give --output-format)",
+                self.output
+            ))),
+            _ => Ok(input),
+        }
+    }
+
+    /// `--output`'s extension, lowercase (none for stdout).
+    fn extension(&self) -> Option<String> {
+        if self.output == "-" {
+            return None;
+        }
+        let ext = std::path::Path::new(&self.output).extension()?.to_str()?;
+        Some(ext.to_ascii_lowercase())
     }
 }
 
@@ -241,7 +270,7 @@ where
     J::Request: FromProto,
     J::Answer: ToProto,
 {
-    if io.output_format(FileFormat::Json) == FileFormat::Csv {
+    if io.output_format(FileFormat::Json, ".json")? == FileFormat::Csv {
         return Err(Failure::refused(format!(
             "--output {}: this command writes JSON (CSV is for localize and simulate); \
              name a .json file or give --output-format json",
@@ -276,7 +305,7 @@ where
 /// `magtensor simulate`: the REST answer as JSON, or its samples as the CSV `localize` reads.
 pub fn run_simulate(io: &IoArgs) -> Result<(), Failure> {
     use crate::jobs::simulate::Simulate;
-    match io.output_format(FileFormat::Json) {
+    match io.output_format(FileFormat::Json, ".json or .csv")? {
         FileFormat::Json => run_json::<Simulate>(io),
         FileFormat::Csv => {
             let req = decode_json::<Simulate>(io)?;
@@ -293,7 +322,7 @@ pub fn run_localize(args: &LocalizeArgs) -> Result<(), Failure> {
         .format
         .or_else(|| FileFormat::of_path(&args.io.input))
         .unwrap_or(FileFormat::Json);
-    let output = args.io.output_format(input);
+    let output = args.io.output_format(input, ".json or .csv")?;
     match (input, output) {
         (FileFormat::Json, _) => {
             let csv_only = args.request.is_some()

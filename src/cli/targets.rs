@@ -68,6 +68,15 @@ pub struct TargetsArgs {
     /// summary gives it with its standard error.
     #[arg(long)]
     pub estimate_lag: bool,
+    /// CSV: the CRS of the positions: local (the default), EPSG:4326 (columns x, y, z are
+    /// latitude, longitude, height) or a WGS 84 UTM zone, EPSG:326zz or EPSG:327zz (easting,
+    /// northing, height). Each target then has its easting, northing, latitude and longitude.
+    #[arg(long)]
+    pub crs: Option<String>,
+    /// CSV: the sensors' height above the ground, m: each target then has its depth below
+    /// the ground.
+    #[arg(long)]
+    pub sensor_height_m: Option<f64>,
 }
 
 impl super::CliJob for Targets {
@@ -86,8 +95,21 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
         .format
         .or_else(|| FileFormat::of_path(&args.io.input))
         .unwrap_or(FileFormat::Json);
-    let output = args.io.output_format(input);
+    let written = match args.io.extension().as_deref() {
+        _ if args.io.output_format.is_some() => None,
+        Some("geojson") => Some(crate::jobs::picture::GEOJSON),
+        Some("svg") => Some(crate::jobs::picture::SVG),
+        _ => None,
+    };
+    let output = match written {
+        Some(_) => FileFormat::Json,
+        None => args
+            .io
+            .output_format(input, ".json, .csv, .geojson or .svg")?,
+    };
     let ctx = JobContext::new(args.io.limits.limits());
+    // The request, kept for the picture.
+    let mut kept: Option<TargetsRequest> = None;
     let answer = match input {
         FileFormat::Json => {
             let flags = args.request.is_some()
@@ -102,19 +124,25 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 || args.position_correlation_s.is_some()
                 || args.heading_bias_sigma_deg.is_some()
                 || args.lag_s.is_some()
-                || args.estimate_lag;
+                || args.estimate_lag
+                || args.crs.is_some()
+                || args.sensor_height_m.is_some();
             if flags {
                 return Err(Failure::refused(
                     "--request, --half-baseline-m, --sigma-nt, --sigma-common-nt, \
                      --attitude-sigma-deg, --position-sigma-m, --position-correlation-s, \
                      --heading-bias-sigma-deg, --detect-snr, --false-alarms, --max-targets, \
-                     --lag-s and --estimate-lag are for CSV input; a JSON body holds them itself",
+                     --lag-s, --estimate-lag, --crs and --sensor-height-m are for CSV input; a \
+                     JSON body holds them itself",
                 ));
             }
-            if output == FileFormat::Json {
+            if output == FileFormat::Json && written.is_none() {
                 return run_json::<Targets>(&args.io);
             }
             let req = decode_json::<Targets>(&args.io)?;
+            if written == Some(crate::jobs::picture::SVG) {
+                kept = Some(req.clone());
+            }
             codec::answer::<Targets>(req, &ctx).map_err(Failure::problem)?
         }
         FileFormat::Csv => {
@@ -128,9 +156,31 @@ pub fn run_targets(args: &TargetsArgs) -> Result<(), Failure> {
                 Failure::refused(format!("{}: no samples after the header", args.io.input))
             })?;
             req.sample_columns = Some(columns);
+            if written == Some(crate::jobs::picture::SVG) {
+                kept = Some(req.clone());
+            }
             codec::answer::<Targets>(req, &ctx).map_err(|e| reader.failure(&lines, e))?
         }
     };
+    if let Some(media) = written {
+        if media == crate::jobs::picture::GEOJSON && answer.summary.crs.is_none() {
+            return Err(Failure::refused(format!(
+                "--output {}: GeoJSON needs the survey's place on the Earth: give the CRS of \
+                 its positions (--crs EPSG:4326 or a UTM zone such as EPSG:32633, or crs in a \
+                 JSON body)",
+                args.io.output
+            )));
+        }
+        let document = match &kept {
+            Some(req) => crate::jobs::targets::picture::targets(req, &answer),
+            None => crate::jobs::targets::geojson::feature_collection(&answer),
+        }
+        .map_err(Failure::problem)?;
+        let mut out = Output::open(&args.io.output)?;
+        out.write_all(document.as_bytes())
+            .map_err(|e| out.error(e))?;
+        return out.finish();
+    }
     let mut out = Output::open(&args.io.output)?;
     match output {
         FileFormat::Json => {
@@ -218,6 +268,12 @@ fn template(args: &TargetsArgs) -> Result<TargetsRequest, Failure> {
     }
     if args.estimate_lag {
         body.insert("lag".into(), serde_json::json!({"mode": "estimate"}));
+    }
+    if let Some(crs) = &args.crs {
+        body.insert("crs".into(), serde_json::json!(crs));
+    }
+    if let Some(h) = args.sensor_height_m {
+        body.insert("sensor_height_m".into(), serde_json::json!(h));
     }
     body_into(body, from)
 }

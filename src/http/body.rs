@@ -21,8 +21,9 @@ pub struct Negotiated<J> {
     pub bytes: Bytes,
     pub input: Format,
     pub output: Format,
-    /// `Accept` asks for a picture (image/svg+xml) instead of the answer's data.
-    pub picture: bool,
+    /// `Accept` asks for a document (a picture, GeoJSON: one of
+    /// [`crate::jobs::picture::RENDERINGS`]) instead of the answer's data.
+    pub rendering: Option<&'static str>,
     /// What the job holds of the budget, by its body ([`Job::HELD_PER_BODY_BYTE`]).
     pub held: Held,
     job: std::marker::PhantomData<fn() -> J>,
@@ -51,8 +52,11 @@ impl<J: Job> FromRequest<super::AppState> for Negotiated<J> {
         state: &super::AppState,
     ) -> impl Future<Output = Result<Self, Self::Rejection>> + Send {
         let formats = formats(req.headers());
-        let picture = header_str(req.headers(), header::ACCEPT)
-            .is_some_and(|a| contains_ignore_case(a, crate::jobs::picture::SVG));
+        let rendering = header_str(req.headers(), header::ACCEPT).and_then(|a| {
+            crate::jobs::picture::RENDERINGS
+                .into_iter()
+                .find(|m| contains_ignore_case(a, m))
+        });
         let declared = req
             .headers()
             .get(header::CONTENT_LENGTH)
@@ -89,7 +93,7 @@ impl<J: Job> FromRequest<super::AppState> for Negotiated<J> {
                 bytes,
                 input,
                 output,
-                picture,
+                rendering,
                 held,
                 job: std::marker::PhantomData,
             })

@@ -92,12 +92,12 @@ where
         bytes,
         input,
         output,
-        picture,
+        rendering,
         mut held,
         ..
     } = body;
-    if picture {
-        return run_picture::<J>(state, bytes, input, held).await;
+    if let Some(media) = rendering {
+        return run_rendering::<J>(state, bytes, input, held, media).await;
     }
     let content_type = output.content_type();
     let result = if bytes.len() <= INLINE_BODY_BYTES {
@@ -144,28 +144,34 @@ where
     }
 }
 
-/// A job answered as a picture: decoded, run and drawn on the pool (drawing is not cheap); a
-/// job that draws none ([`Job::DRAWS`]) is 406 at once.
-async fn run_picture<J: Job>(
+/// A job answered as the document `media` (a picture, GeoJSON): decoded, run and rendered on
+/// the pool (drawing is not cheap); one the job does not render ([`Job::RENDERS`]) is 406 at
+/// once.
+async fn run_rendering<J: Job>(
     state: &AppState,
     bytes: bytes::Bytes,
     input: codec::Format,
     mut held: crate::pool::Held,
+    media: &'static str,
 ) -> Response
 where
     J::Request: FromProto,
 {
-    let not_acceptable = || {
+    let not_acceptable = move || {
         JobError::new(
             crate::jobs::JobErrorKind::NotAcceptable,
             "not acceptable",
             format!(
-                "{} answers application/json or application/x-protobuf, not image/svg+xml",
-                J::NAME
+                "{} answers application/json, application/x-protobuf{}, not {media}",
+                J::NAME,
+                J::RENDERS
+                    .iter()
+                    .map(|m| format!(" or {m}"))
+                    .collect::<String>()
             ),
         )
     };
-    if !J::DRAWS {
+    if !J::RENDERS.contains(&media) {
         return ApiError(not_acceptable()).into_response();
     }
     let result = state
@@ -175,16 +181,14 @@ where
             held.grow_to(J::held_by_request(&req))?;
             let kept = req.clone();
             let answer = J::run(req, ctx)?;
-            J::picture(&kept, &answer).unwrap_or_else(|| Err(not_acceptable()))
+            J::render(&kept, &answer, media).unwrap_or_else(|| Err(not_acceptable()))
         })
         .await;
     match result {
-        Ok(svg) => {
-            let mut r = (StatusCode::OK, svg).into_response();
-            r.headers_mut().insert(
-                header::CONTENT_TYPE,
-                HeaderValue::from_static(crate::jobs::picture::SVG),
-            );
+        Ok(document) => {
+            let mut r = (StatusCode::OK, document).into_response();
+            r.headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static(media));
             r
         }
         Err(e) => ApiError(e).into_response(),

@@ -55,6 +55,24 @@ impl utoipa::PartialSchema for Svg {
 
 impl utoipa::ToSchema for Svg {}
 
+/// The target list as GeoJSON (`Accept: application/geo+json`): a FeatureCollection.
+pub struct GeoJson;
+
+impl utoipa::PartialSchema for GeoJson {
+    fn schema() -> RefOr<Schema> {
+        ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .description(Some(
+                "A GeoJSON FeatureCollection (RFC 7946): each target a Feature whose geometry is \
+                 a Point [longitude, latitude] on WGS 84 and whose properties are the target's \
+                 fields as the JSON answer gives them (the request's crs not local).",
+            ))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for GeoJson {}
+
 /// The problems every job may answer, by status.
 const PROBLEMS: [(&str, &str); 5] = [
     ("400", "Malformed body"),
@@ -128,20 +146,24 @@ fn add_job<J: Job>(doc: &mut OpenApi) {
                 .schema(Some(reference::<Protobuf>()))
                 .build(),
         );
-    if J::DRAWS {
-        ok = ok.content(
-            "image/svg+xml",
-            ContentBuilder::new()
-                .schema(Some(reference::<Svg>()))
-                .build(),
-        );
+    for media in J::RENDERS {
+        let schema = match *media {
+            crate::jobs::picture::GEOJSON => reference::<GeoJson>(),
+            _ => reference::<Svg>(),
+        };
+        ok = ok.content(*media, ContentBuilder::new().schema(Some(schema)).build());
     }
     let mut responses = ResponsesBuilder::new().response("200", ok.build());
+    let others: Vec<&str> = crate::jobs::picture::RENDERINGS
+        .into_iter()
+        .filter(|m| !J::RENDERS.contains(m))
+        .collect();
     let not_drawn = format!(
-        "Accept asks for image/svg+xml, which {} does not draw",
+        "Accept asks for {}, which {} does not answer",
+        others.join(" or "),
         J::NAME
     );
-    let drawn = (!J::DRAWS).then_some(("406", not_drawn.as_str()));
+    let drawn = (!others.is_empty()).then_some(("406", not_drawn.as_str()));
     for (code, description) in PROBLEMS.iter().copied().chain(drawn) {
         responses = responses.response(code, problem(description));
     }
@@ -163,6 +185,7 @@ fn add_job<J: Job>(doc: &mut OpenApi) {
         (J::Answer::name().into_owned(), J::Answer::schema()),
         (Protobuf::name().into_owned(), Protobuf::schema()),
         (Svg::name().into_owned(), Svg::schema()),
+        (GeoJson::name().into_owned(), GeoJson::schema()),
     ];
     J::Request::schemas(&mut schemas);
     J::Answer::schemas(&mut schemas);

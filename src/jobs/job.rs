@@ -57,9 +57,10 @@ pub trait Job: 'static {
         0
     }
 
-    /// True when the job draws its answer ([`Job::picture`]): REST then answers
-    /// `Accept: image/svg+xml`, and 406 otherwise.
-    const DRAWS: bool = false;
+    /// The documents besides its data the job answers ([`Job::render`]), by media type from
+    /// [`crate::jobs::picture::RENDERINGS`]: REST answers an `Accept` of one of them, and 406
+    /// one of the others.
+    const RENDERS: &'static [&'static str] = &[];
 
     /// The request's fields that exclude each other, as the `oneOf` of its OpenAPI schema
     /// (`None`: no such fields).
@@ -67,8 +68,13 @@ pub trait Job: 'static {
         None
     }
 
-    /// The answer drawn as SVG, for the jobs that draw one (`None`: this job does not).
-    fn picture(_req: &Self::Request, _answer: &Self::Answer) -> Option<Result<String, JobError>> {
+    /// The answer as the document of media type `media` (one of [`Job::RENDERS`]: the
+    /// picture as SVG, the target list as GeoJSON); `None` for another.
+    fn render(
+        _req: &Self::Request,
+        _answer: &Self::Answer,
+        _media: &str,
+    ) -> Option<Result<String, JobError>> {
         None
     }
 

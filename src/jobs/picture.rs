@@ -1,4 +1,5 @@
-//! What the jobs' pictures share (`Accept: image/svg+xml`): the media type, the error of a
+//! What the jobs' pictures share (`Accept: image/svg+xml`; and the other documents a job may
+//! answer, GeoJSON): the media types, the error of a
 //! drawing that failed, distance along a survey. Each job draws its own picture in its folder
 //! (`simulate/picture.rs`, `calibrate/picture.rs`, `targets/picture.rs`) with
 //! [`crate::plots`].
@@ -7,6 +8,11 @@ use super::{JobError, JobErrorKind};
 
 /// The SVG media type.
 pub const SVG: &str = "image/svg+xml";
+/// The GeoJSON media type (RFC 7946).
+pub const GEOJSON: &str = "application/geo+json";
+/// Every document a job may answer besides its data, in the order an `Accept` is read for
+/// them.
+pub const RENDERINGS: [&str; 2] = [SVG, GEOJSON];
 
 /// The error of a picture that could not be drawn.
 pub(crate) fn drawing_failed(e: impl std::fmt::Display) -> JobError {

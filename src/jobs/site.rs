@@ -28,23 +28,26 @@ pub enum Crs {
     Geographic,
 }
 
+/// What `crs` may be, as the OpenAPI schema's pattern.
+pub const CRS_PATTERN: &str = "^(local|EPSG:4326|EPSG:32[67](0[1-9]|[1-5][0-9]|60))$";
+
 /// What `crs` may be, for a refusal.
 pub const CRS_RULE: &str = "must be \"local\", \"EPSG:4326\" (positions [latitude, longitude, \
      height]) or a WGS 84 UTM zone, \"EPSG:32601\" to \"EPSG:32660\" (north) or \"EPSG:32701\" \
      to \"EPSG:32760\" (south) (positions [easting, northing, height])";
 
 impl Crs {
-    /// `"local"`, `"EPSG:4326"`, `"EPSG:326zz"` or `"EPSG:327zz"` (case-insensitive), or
-    /// `None`.
+    /// `"local"`, `"EPSG:4326"`, `"EPSG:326zz"` or `"EPSG:327zz"` (as [`CRS_PATTERN`]
+    /// writes them), or `None`.
     pub fn parse(s: &str) -> Option<Self> {
-        let s = s.trim();
-        if s.eq_ignore_ascii_case("local") {
+        if s == "local" {
             return Some(Crs::Local);
         }
-        let code: u32 = s
-            .get(..5)
-            .filter(|p| p.eq_ignore_ascii_case("EPSG:"))
-            .and_then(|_| s[5..].parse().ok())?;
+        let digits = s.strip_prefix("EPSG:")?;
+        if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        let code: u32 = digits.parse().ok()?;
         match code {
             4326 => Some(Crs::Geographic),
             32601..=32660 => Some(Crs::Utm {
@@ -283,7 +286,7 @@ mod tests {
             ("local", Crs::Local),
             ("EPSG:4326", Crs::Geographic),
             (
-                "epsg:32633",
+                "EPSG:32633",
                 Crs::Utm {
                     zone: 33,
                     south: false,
@@ -301,6 +304,9 @@ mod tests {
             assert_eq!(Crs::parse(&c.name()), Some(c));
         }
         for bad in [
+            "epsg:32633",
+            "EPSG:+4326",
+            " local",
             "EPSG:32600",
             "EPSG:32661",
             "EPSG:3857",

@@ -9,12 +9,12 @@ use magtensor::jobs::{Estimate, SampleSpec};
 use std::io::Write;
 use std::process::{Command, Output, Stdio};
 
-fn bin() -> Command {
+pub(crate) fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_magtensor"))
 }
 
 /// Run the binary with `args`, `stdin` on its standard input.
-async fn run(args: Vec<String>, stdin: Vec<u8>) -> Output {
+pub(crate) async fn run(args: Vec<String>, stdin: Vec<u8>) -> Output {
     tokio::task::spawn_blocking(move || {
         let mut child = bin()
             .args(&args)
@@ -36,11 +36,11 @@ async fn run(args: Vec<String>, stdin: Vec<u8>) -> Output {
     .unwrap()
 }
 
-fn args(a: &[&str]) -> Vec<String> {
+pub(crate) fn args(a: &[&str]) -> Vec<String> {
     a.iter().map(|s| s.to_string()).collect()
 }
 
-fn stderr(o: &Output) -> String {
+pub(crate) fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 

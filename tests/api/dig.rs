@@ -12,7 +12,7 @@ const B0: [f64; 3] = [21000.0, 1500.0, -44000.0];
 /// The README's survey with its three sources replaced: two magnetised along B0 (induced) and
 /// one across it (east-west and horizontal: B0 has no part along (1.5, -21, 0)), the sensors
 /// 1.5 m above the ground, noise drawn with `seed`.
-fn survey(seed: u64) -> SimulateRequest {
+pub(crate) fn survey(seed: u64) -> SimulateRequest {
     let mut s: serde_json::Value =
         serde_json::from_str(include_str!("../../examples/survey.json")).unwrap();
     let b = (B0[0] * B0[0] + B0[1] * B0[1] + B0[2] * B0[2]).sqrt();
@@ -31,7 +31,10 @@ fn survey(seed: u64) -> SimulateRequest {
     serde_json::from_value(s).unwrap()
 }
 
-fn request(sim: &SimulateRequest, samples: Vec<magtensor::jobs::SampleSpec>) -> TargetsRequest {
+pub(crate) fn request(
+    sim: &SimulateRequest,
+    samples: Vec<magtensor::jobs::SampleSpec>,
+) -> TargetsRequest {
     serde_json::from_value(serde_json::json!({
         "gradiometer": sim.gradiometer,
         "samples": samples,
@@ -144,7 +147,7 @@ const GAMMA_DEG: f64 = 2.364_857_471_215_574;
 const K: f64 = 1.000_120_623_696_294;
 
 /// True east and north of (52° N, 18° E), m, as UTM 33N easting and northing.
-fn utm(x: f64, y: f64) -> [f64; 2] {
+pub(crate) fn utm(x: f64, y: f64) -> [f64; 2] {
     let (s, c) = GAMMA_DEG.to_radians().sin_cos();
     [E0 + K * (c * x - s * y), N0 + K * (s * x + c * y)]
 }
@@ -155,7 +158,7 @@ fn utm(x: f64, y: f64) -> [f64; 2] {
 /// error over σ in 0.5–1.6 over three draws of three targets; turning the readings by the grid
 /// instead of true north would put them a metre off), its latitude and longitude are its
 /// easting and northing's to 10⁻⁷° (through the ellipsoid's radii of curvature at 52°, an
-/// independent route), and protobuf carries the same.
+/// independent route), and protobuf and GeoJSON carry the same.
 #[tokio::test]
 async fn a_survey_in_utm_gives_its_targets_on_the_grid_and_in_latitude_and_longitude() {
     let app = spawn_app().await;
@@ -209,9 +212,72 @@ async fn a_survey_in_utm_gives_its_targets_on_the_grid_and_in_latitude_and_longi
             )
             .await;
         assert_eq!(TargetsResponse::from(pb), list);
+        if seed == 0 {
+            geojson_is_the_list(&app, &req, &list).await;
+        }
     }
     let rms = (z.iter().map(|x| x * x).sum::<f64>() / z.len() as f64).sqrt();
     assert!(rms > 0.5 && rms < 1.6, "RMS of error/σ {rms} over {z:?}");
+}
+
+/// `req` asked for as GeoJSON: a FeatureCollection of Points whose coordinates are the JSON
+/// answer's [lon_deg, lat_deg] exactly, whose properties are the JSON targets, and the summary.
+async fn geojson_is_the_list(app: &TestApp, req: &TargetsRequest, list: &TargetsResponse) {
+    let resp = post_geojson(app, "/v1/targets", req).await;
+    assert_eq!(resp.status(), 200);
+    assert_eq!(resp.headers()["content-type"], "application/geo+json");
+    let doc: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(doc["type"], "FeatureCollection");
+    let features = doc["features"].as_array().unwrap();
+    assert_eq!(features.len(), list.targets.len());
+    for (f, t) in features.iter().zip(&list.targets) {
+        let p = t.place.unwrap();
+        assert_eq!(f["type"], "Feature");
+        assert_eq!(f["geometry"]["type"], "Point");
+        assert_eq!(
+            f["geometry"]["coordinates"],
+            serde_json::json!([p.lon_deg, p.lat_deg])
+        );
+        let properties: Target = serde_json::from_value(f["properties"].clone()).unwrap();
+        assert_eq!(&properties, t);
+    }
+    assert_eq!(doc["summary"], serde_json::to_value(&list.summary).unwrap());
+}
+
+pub(crate) async fn post_geojson(
+    app: &TestApp,
+    path: &str,
+    body: &impl serde::Serialize,
+) -> reqwest::Response {
+    app.http
+        .post(app.url(path))
+        .header("content-type", "application/json")
+        .header("accept", "application/geo+json")
+        .body(serde_json::to_vec(body).unwrap())
+        .send()
+        .await
+        .unwrap()
+}
+
+/// GeoJSON of a survey with no place on the Earth is refused naming `crs`; a job that has no
+/// GeoJSON is 406 saying what it answers.
+#[tokio::test]
+async fn geojson_only_where_there_is_a_place() {
+    let app = spawn_app().await;
+    let sim = survey(3);
+    let answer = simulate(&app, &sim).await;
+    let resp = post_geojson(&app, "/v1/targets", &request(&sim, samples_of(&answer))).await;
+    assert_eq!(resp.status(), 422);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(problem_pointers(&body), ["/crs"]);
+    let resp = post_geojson(&app, "/v1/simulate", &sim).await;
+    assert_eq!(resp.status(), 406);
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert!(
+        body.to_string()
+            .contains("answers application/json, application/x-protobuf or image/svg+xml, not application/geo+json"),
+        "{body}"
+    );
 }
 
 /// A CRS the service does not take, and a latitude off the Earth, are refused naming the

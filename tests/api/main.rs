@@ -3,6 +3,7 @@
 mod background;
 mod calibration;
 mod cli;
+mod cli_dig;
 mod connections;
 mod dig;
 mod errors;

@@ -232,7 +232,7 @@ impl super::Job for Calibrate {
         "twelve_headings_known_source",
         include_str!("../../../examples/calibrate.json"),
     ));
-    const DRAWS: bool = true;
+    const RENDERS: &'static [&'static str] = &[crate::jobs::picture::SVG];
 
     fn run(req: CalibrateRequest, ctx: &super::JobContext) -> Result<CalibrateResponse, JobError> {
         calibrate(req, ctx)
@@ -246,11 +246,12 @@ impl super::Job for Calibrate {
         req.rotations.len()
     }
 
-    fn picture(
+    fn render(
         req: &CalibrateRequest,
         answer: &CalibrateResponse,
+        media: &str,
     ) -> Option<Result<String, JobError>> {
-        Some(picture::calibration(req, answer))
+        (media == crate::jobs::picture::SVG).then(|| picture::calibration(req, answer))
     }
 }
 

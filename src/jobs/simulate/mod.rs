@@ -467,7 +467,7 @@ impl super::Job for Simulate {
         "paper_line",
         include_str!("../../../examples/simulate.json"),
     ));
-    const DRAWS: bool = true;
+    const RENDERS: &'static [&'static str] = &[crate::jobs::picture::SVG];
 
     /// A simulation has `line` or `stations`.
     fn exclusive_fields() -> Option<serde_json::Value> {
@@ -504,11 +504,12 @@ impl super::Job for Simulate {
             .saturating_add(stations)
     }
 
-    fn picture(
+    fn render(
         req: &SimulateRequest,
         answer: &SimulateResponse,
+        media: &str,
     ) -> Option<Result<String, JobError>> {
-        Some(picture::survey(req, answer))
+        (media == crate::jobs::picture::SVG).then(|| picture::survey(req, answer))
     }
 
     /// The samples, the bulk of the answer, encoded in parallel.

@@ -6,6 +6,7 @@
 //! - [`request`]: the contract (request, targets, summary).
 //! - [`stream`]: a survey searched as its samples are recorded (`TargetsStream`).
 
+pub mod geojson;
 pub mod object;
 pub mod picture;
 pub mod request;
@@ -53,8 +54,9 @@ impl crate::jobs::Job for Targets {
     /// for surveys of 15 MB (`scripts/memory.sh`).
     const HELD_PER_BODY_BYTE: [f64; 2] = [5.0, 5.0];
     const SUMMARY: &'static str = "Make a target list of a survey: every target detected, fitted with the background, with its standard errors and the χ² of its fit, strongest first.";
-    const ANSWER: &'static str = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse";
-    const DRAWS: bool = true;
+    const ANSWER: &'static str = "The target list and its summary; with Accept: image/svg+xml, a plan view of the lines, the amplitude along them and each target with its 2-σ error ellipse; with Accept: application/geo+json (the request's crs not local), the targets as a GeoJSON FeatureCollection of Points";
+    const RENDERS: &'static [&'static str] =
+        &[crate::jobs::picture::SVG, crate::jobs::picture::GEOJSON];
 
     fn exclusive_fields() -> Option<serde_json::Value> {
         Some(crate::jobs::columns::samples_or_columns())
@@ -74,8 +76,16 @@ impl crate::jobs::Job for Targets {
 
     /// A plan view of the lines and the targets with their 2-σ ellipses, and the amplitude
     /// along each line.
-    fn picture(req: &TargetsRequest, answer: &TargetsResponse) -> Option<Result<String, JobError>> {
-        Some(picture::targets(req, answer))
+    fn render(
+        req: &TargetsRequest,
+        answer: &TargetsResponse,
+        media: &str,
+    ) -> Option<Result<String, JobError>> {
+        match media {
+            crate::jobs::picture::SVG => Some(picture::targets(req, answer)),
+            crate::jobs::picture::GEOJSON => Some(geojson::feature_collection(answer)),
+            _ => None,
+        }
     }
 
     /// The samples, the bulk of a large body, parsed on every core.

@@ -101,6 +101,7 @@ pub struct TargetsRequest {
     /// north, not grid north), `source_position_m` is in it, and each target also gets its
     /// grid coordinates and latitude and longitude.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(pattern = "^(local|EPSG:4326|EPSG:32[67](0[1-9]|[1-5][0-9]|60))$")]
     pub crs: Option<String>,
 }
 
