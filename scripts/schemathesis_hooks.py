@@ -106,6 +106,10 @@ CROSS_FIELD_RULES = (
     "(limit --",
     # The field overflows f64 for extreme moments at short range.
     "outside any physical range",
+    # What a position may be depends on the request's crs (latitude within ±90°, a UTM
+    # position within its zone's reach).
+    "is not a position of this CRS",
+    "the projection failed",
 )
 
 

@@ -3,7 +3,7 @@
 //! `localize` reads, so that a simulate answer can be localised from a file.
 
 use std::fs::File;
-use std::io::{BufReader, IsTerminal, Read, Write};
+use std::io::{BufRead, BufReader, IsTerminal, Read, Write};
 
 use super::output::Output;
 use super::{CliBackground, CliMethod, Failure, FileFormat, LocalizeArgs};
@@ -63,6 +63,41 @@ fn parse_header(header: &[String]) -> Option<(Orientation, [bool; 2])> {
             };
             Some((o, extras))
         })
+}
+
+/// Where `header` first departs from every header of samples: the column, what it may be
+/// there and what it is.
+fn header_mismatch(header: &[String]) -> String {
+    let heading = expected_header(Orientation::Heading);
+    let attitude = expected_header(Orientation::Attitude);
+    // The orientation whose columns the header follows the longer.
+    let agree = |h: &[String]| header.iter().zip(h).take_while(|(a, b)| a == b).count();
+    let fixed = if agree(&attitude) > agree(&heading) {
+        attitude
+    } else {
+        heading
+    };
+    let c = agree(&fixed);
+    let allowed: Vec<String> = match c {
+        3 => vec!["heading_deg".into(), "roll_deg".into()],
+        c if c < fixed.len() => vec![fixed[c].clone()],
+        _ => EXTRA_COLUMNS.iter().map(|s| s.to_string()).collect(),
+    };
+    let wanted = allowed
+        .iter()
+        .map(|a| format!("`{a}`"))
+        .collect::<Vec<_>>()
+        .join(" or ");
+    match header.get(c) {
+        Some(found) if c < fixed.len() => {
+            format!("column {} should be {wanted}, and is `{found}`", c + 1)
+        }
+        Some(found) => format!(
+            "column {} after the readings may be {wanted} (in that order), and is `{found}`",
+            c + 1
+        ),
+        None => format!("the header ends at column {c}, before {wanted}"),
+    }
 }
 
 /// The header a CSV of samples must have, for an orientation (the optional `line` and
@@ -275,43 +310,89 @@ impl Chunk {
 /// refused chunk's pointers become a line and a column.
 pub(super) struct SampleReader {
     input: String,
-    csv_in: csv::Reader<Box<dyn Read>>,
+    rows: Rows,
     header: Vec<String>,
     orientation: Orientation,
     record: csv::StringRecord,
     progress: indicatif::ProgressBar,
     read: u64,
+    /// Bytes of the input read.
+    bytes: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// Where a reader's rows come from: CSV, or Geosoft XYZ.
+enum Rows {
+    Csv(csv::Reader<Box<dyn Read>>),
+    Xyz(super::xyz::XyzRows),
+}
+
+/// The bytes read so far, counted for the progress bar.
+struct Counted<R> {
+    inner: R,
+    read: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl<R: Read> Read for Counted<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read
+            .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
 }
 
 impl SampleReader {
-    /// `input` (a file, or - for stdin) opened, its header read and checked.
+    /// `input` (a file, or - for stdin) opened, its header read and checked: Geosoft XYZ when
+    /// its extension is `.xyz` (or, on stdin, when its first byte is `/`, a comment), CSV
+    /// otherwise.
     pub(super) fn open(input: &str) -> Result<Self, Failure> {
-        let (reader, total): (Box<dyn Read>, Option<u64>) = if input == "-" {
-            (Box::new(std::io::stdin().lock()), None)
+        let (reader, total): (Box<dyn BufRead>, Option<u64>) = if input == "-" {
+            (Box::new(BufReader::new(std::io::stdin().lock())), None)
         } else {
             let f = File::open(input).map_err(|e| Failure::io(input, e))?;
             let len = f.metadata().ok().map(|m| m.len());
             (Box::new(BufReader::with_capacity(1 << 16, f)), len)
         };
-        let mut csv_in = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .has_headers(true)
-            // Rows of the wrong length are reported below, with the header's length.
-            .flexible(true)
-            .from_reader(reader);
-        let header: Vec<String> = csv_in
-            .headers()
-            .map_err(|e| Failure::refused(format!("{input}: line 1: {e}")))?
-            .iter()
-            .map(str::to_string)
-            .collect();
+        let mut reader = reader;
+        let xyz = if input == "-" {
+            let first = reader.fill_buf().map_err(|e| Failure::io(input, e))?;
+            first.first() == Some(&b'/')
+        } else {
+            std::path::Path::new(input)
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| e.eq_ignore_ascii_case("xyz"))
+        };
+        let read = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let reader: Box<dyn BufRead> = Box::new(BufReader::new(Counted {
+            inner: reader,
+            read: read.clone(),
+        }));
+        let (rows, header, header_line) = if xyz {
+            let (rows, header, line) = super::xyz::XyzRows::open(input, reader)?;
+            (Rows::Xyz(rows), header, line)
+        } else {
+            let mut csv_in = csv::ReaderBuilder::new()
+                .trim(csv::Trim::All)
+                .has_headers(true)
+                // Rows of the wrong length are reported below, with the header's length.
+                .flexible(true)
+                .from_reader(reader as Box<dyn Read>);
+            let header: Vec<String> = csv_in
+                .headers()
+                .map_err(|e| Failure::refused(format!("{input}: line 1: {e}")))?
+                .iter()
+                .map(str::to_string)
+                .collect();
+            (Rows::Csv(csv_in), header, 1)
+        };
         let (orientation, _) = parse_header(&header).ok_or_else(|| {
             Failure::refused(format!(
-                "{input}: line 1: the header must be `{}` or `{}`, optionally followed by \
-                 `line`, `time_s` or both; it is `{}`",
+                "{input}: line {header_line}: {}; the header must be `{}` or `{}`, optionally \
+                 followed by `line`, `time_s` or both",
+                header_mismatch(&header),
                 expected_header(Orientation::Heading).join(","),
                 expected_header(Orientation::Attitude).join(","),
-                header.join(",")
             ))
         })?;
         let progress = if std::io::stderr().is_terminal() {
@@ -329,7 +410,8 @@ impl SampleReader {
         };
         Ok(Self {
             input: input.to_string(),
-            csv_in,
+            rows,
+            bytes: read,
             header,
             orientation,
             record: csv::StringRecord::new(),
@@ -349,14 +431,19 @@ impl SampleReader {
         let per_orientation = self.orientation.columns();
         let mut chunk = Chunk::default();
         while chunk.len() < rows {
-            let more = self.csv_in.read_record(&mut self.record).map_err(|e| {
-                let line = e.position().map_or(0, |p| p.line());
-                Failure::refused(format!("{input}: line {line}: {e}"))
-            })?;
-            if !more {
+            let line = match &mut self.rows {
+                Rows::Csv(csv_in) => {
+                    let more = csv_in.read_record(&mut self.record).map_err(|e| {
+                        let line = e.position().map_or(0, |p| p.line());
+                        Failure::refused(format!("{input}: line {line}: {e}"))
+                    })?;
+                    more.then(|| self.record.position().map_or(0, |p| p.line()))
+                }
+                Rows::Xyz(xyz) => xyz.next(&self.header, &mut self.record)?,
+            };
+            let Some(line) = line else {
                 break;
-            }
-            let line = self.record.position().map_or(0, |p| p.line());
+            };
             if self.record.len() != width {
                 return Err(Failure::refused(format!(
                     "{input}: line {line}: {} fields, the header has {width}",
@@ -390,7 +477,8 @@ impl SampleReader {
             return Ok(None);
         }
         self.read += chunk.len() as u64;
-        self.progress.set_position(self.csv_in.position().byte());
+        self.progress
+            .set_position(self.bytes.load(std::sync::atomic::Ordering::Relaxed));
         self.progress.set_message(format!("{} samples", self.read));
         let (heading_deg, attitude_deg) = match self.orientation {
             Orientation::Heading => (chunk.orientation, Vec::new()),

@@ -16,6 +16,7 @@ mod csv;
 pub mod job;
 mod output;
 mod targets;
+mod xyz;
 
 pub use job::CliJob;
 pub use targets::{TargetsArgs, run_targets};
@@ -75,7 +76,8 @@ impl FileFormat {
     /// The format a path's extension names, if any.
     fn of_path(path: &str) -> Option<Self> {
         let ext = std::path::Path::new(path).extension()?.to_str()?;
-        if ext.eq_ignore_ascii_case("csv") {
+        // Geosoft XYZ is read as the CSV's samples are.
+        if ext.eq_ignore_ascii_case("csv") || ext.eq_ignore_ascii_case("xyz") {
             Some(Self::Csv)
         } else if ext.eq_ignore_ascii_case("json") {
             Some(Self::Json)
@@ -97,13 +99,12 @@ impl IoArgs {
     /// format ([`OTHER_FORMATS`]) is refused, saying what the command `writes` (e.g. ".json or
     /// .csv"), rather than filled with JSON or CSV.
     fn output_format(&self, input: FileFormat, writes: &str) -> Result<FileFormat, Failure> {
-        if let Some(f) = self
-            .output_format
-            .or_else(|| FileFormat::of_path(&self.output))
-        {
+        if let Some(f) = self.output_format {
             return Ok(f);
         }
         match self.extension() {
+            Some(ext) if ext == "json" => Ok(FileFormat::Json),
+            Some(ext) if ext == "csv" => Ok(FileFormat::Csv),
             Some(ext) if OTHER_FORMATS.contains(&ext.as_str()) => Err(Failure::refused(format!(
                 "--output {}: this command writes {writes}, not .{ext} (or give --output-format)",
                 self.output

@@ -396,7 +396,8 @@ async fn a_bad_csv_stops_with_its_line_and_column() {
     let out = localize_csv(good.replacen("heading_deg", "yaw_deg", 1).into_bytes()).await;
     assert_eq!(out.status.code(), Some(1));
     assert!(
-        stderr(&out).contains("line 1: the header must be"),
+        stderr(&out)
+            .contains("line 1: column 4 should be `heading_deg` or `roll_deg`, and is `yaw_deg`"),
         "{}",
         stderr(&out)
     );

@@ -70,3 +70,114 @@ async fn targets_writes_geojson_and_pictures_and_refuses_what_it_cannot_write() 
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The README's survey written as CSV by `simulate`, and the same samples written by the test
+/// as Geosoft XYZ (a comment naming the columns, `Line N` rows in place of the line column,
+/// values separated by spaces, a blank line and a comment between lines): both give the same target
+/// list, byte for byte; a `*` where a reading is needed is refused with its line in the file,
+/// and so is a header naming a column the CSV does not have (the attitude's heading renamed:
+/// its line and column named).
+#[tokio::test]
+async fn a_geosoft_xyz_file_gives_the_targets_its_csv_gives() {
+    let dir = std::env::temp_dir().join(format!("magtensor-cli-xyz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |name: &str| dir.join(name).to_string_lossy().into_owned();
+    let sim = run(
+        args(&[
+            "simulate",
+            "--input",
+            "examples/survey.json",
+            "--output",
+            &path("s.csv"),
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let csv = std::fs::read_to_string(path("s.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let line_col = header.iter().position(|h| *h == "line").unwrap();
+    let names: Vec<&str> = header
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != line_col)
+        .map(|(_, h)| *h)
+        .collect();
+    let mut xyz = format!("/ a survey, written by hand\n/ {}\n", names.join(" "));
+    let mut last = String::new();
+    let mut xyz_lines = Vec::new();
+    for row in rows {
+        let cells: Vec<&str> = row.split(',').collect();
+        if cells[line_col] != last {
+            last = cells[line_col].to_string();
+            if !xyz_lines.is_empty() {
+                xyz.push_str("\n/ the next line\n");
+            }
+            xyz.push_str(&format!("Line {}\n", last.trim_end_matches(".0")));
+        }
+        let values: Vec<&str> = cells
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != line_col)
+            .map(|(_, c)| *c)
+            .collect();
+        xyz.push_str(&values.join("  "));
+        xyz.push('\n');
+        xyz_lines.push(xyz.lines().count());
+    }
+    std::fs::write(path("s.xyz"), &xyz).unwrap();
+    let flags = [
+        "--half-baseline-m",
+        "0.5",
+        "--sigma-nt",
+        "0.05",
+        "--sigma-common-nt",
+        "0.1",
+        "--attitude-sigma-deg",
+        "0.005",
+        "--output-format",
+        "json",
+    ];
+    let targets = |input: String| {
+        let mut a = args(&["targets", "--input", &input]);
+        a.extend(args(&flags));
+        a
+    };
+    let from_csv = run(targets(path("s.csv")), vec![]).await;
+    assert!(from_csv.status.success(), "{}", stderr(&from_csv));
+    let from_xyz = run(targets(path("s.xyz")), vec![]).await;
+    assert!(from_xyz.status.success(), "{}", stderr(&from_xyz));
+    assert_eq!(from_xyz.stdout, from_csv.stdout);
+    let list: serde_json::Value = serde_json::from_slice(&from_csv.stdout).unwrap();
+    assert_eq!(list["summary"]["lines"], 7);
+    assert_eq!(list["targets"].as_array().unwrap().len(), 3);
+    // A dummy in the tenth sample's reading s1_z_nt (column 9 after x, y, z and the attitude).
+    let mut broken: Vec<String> = xyz.lines().map(str::to_string).collect();
+    let at = xyz_lines[9];
+    let mut cells: Vec<String> = broken[at - 1]
+        .split_whitespace()
+        .map(str::to_string)
+        .collect();
+    cells[8] = "*".to_string();
+    broken[at - 1] = cells.join(" ");
+    std::fs::write(path("d.xyz"), broken.join("\n")).unwrap();
+    let out = run(targets(path("d.xyz")), vec![]).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains(&format!(
+            "line {at}: column 9 (s1_z_nt) is * (Geosoft's dummy"
+        )),
+        "{}",
+        stderr(&out)
+    );
+    std::fs::write(path("h.xyz"), xyz.replacen("heading_deg", "yaw_deg", 1)).unwrap();
+    let out = run(targets(path("h.xyz")), vec![]).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("line 2: column 6 should be `heading_deg`, and is `yaw_deg`"),
+        "{}",
+        stderr(&out)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
