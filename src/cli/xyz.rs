@@ -1,8 +1,9 @@
 //! Geosoft XYZ (ASCII), the format field software writes: the samples the CSV holds, read row
 //! by row with the line of the file each came from.
 //!
-//! - Lines beginning with `/` are comments; the last one before the first sample names the
-//!   columns, with the CSV's names (`/ x_m y_m z_m heading_deg s1_x_nt … s4_z_nt time_s`).
+//! - Lines beginning with `/` are comments; the last one before the first sample that has as
+//!   many names as that sample has values (the last one, when none has) names the columns,
+//!   with the CSV's names (`/ x_m y_m z_m heading_deg s1_x_nt … s4_z_nt time_s`).
 //! - `Line N` and `Tie N` rows begin a survey line: without a `line` column, every sample below
 //!   one is on line N (a tie line on line −N, so that ties and lines are numbered apart).
 //! - Values are separated by spaces, tabs or commas; `*` is Geosoft's dummy (no value), and a
@@ -69,7 +70,7 @@ impl XyzRows {
             first: None,
             text: String::new(),
         };
-        let mut header: Option<(Vec<String>, u64)> = None;
+        let mut comments: Vec<(Vec<String>, u64)> = Vec::new();
         let mut line = None;
         loop {
             if !rows.read_line()? {
@@ -80,7 +81,7 @@ impl XyzRows {
             if let Some(comment) = text.strip_prefix('/') {
                 let names = split(comment);
                 if !names.is_empty() {
-                    header = Some((names.iter().map(|s| s.to_string()).collect(), rows.at));
+                    comments.push((names.iter().map(|s| s.to_string()).collect(), rows.at));
                 }
                 continue;
             }
@@ -92,13 +93,18 @@ impl XyzRows {
                 line = Some(n.map_err(|e| rows.refused(e))?);
                 continue;
             }
-            let (mut header, header_line) = header.ok_or_else(|| {
-                rows.refused(
-                    "a sample before any comment line naming the columns (`/ x_m y_m z_m …`, \
+            let named = comments
+                .iter()
+                .rposition(|(names, _)| names.len() == fields.len())
+                .or(comments.len().checked_sub(1));
+            let (mut header, header_line) =
+                named.map(|i| comments.swap_remove(i)).ok_or_else(|| {
+                    rows.refused(
+                        "a sample before any comment line naming the columns (`/ x_m y_m z_m …`, \
                      the CSV's names)"
-                        .to_string(),
-                )
-            })?;
+                            .to_string(),
+                    )
+                })?;
             rows.made_line = !header.iter().any(|h| h == "line");
             if rows.made_line {
                 header.push("line".to_string());

@@ -73,7 +73,7 @@ async fn targets_writes_geojson_and_pictures_and_refuses_what_it_cannot_write() 
 
 /// The README's survey written as CSV by `simulate`, and the same samples written by the test
 /// as Geosoft XYZ (a comment naming the columns, `Line N` rows in place of the line column,
-/// values separated by spaces, a blank line and a comment between lines): both give the same target
+/// values separated by spaces, a blank line and a comment before each line, the first too): both give the same target
 /// list, byte for byte; a `*` where a reading is needed is refused with its line in the file,
 /// and so is a header naming a column the CSV does not have (the attitude's heading renamed:
 /// its line and column named).
@@ -111,9 +111,7 @@ async fn a_geosoft_xyz_file_gives_the_targets_its_csv_gives() {
         let cells: Vec<&str> = row.split(',').collect();
         if cells[line_col] != last {
             last = cells[line_col].to_string();
-            if !xyz_lines.is_empty() {
-                xyz.push_str("\n/ the next line\n");
-            }
+            xyz.push_str("\n/ a line\n");
             xyz.push_str(&format!("Line {}\n", last.trim_end_matches(".0")));
         }
         let values: Vec<&str> = cells
@@ -179,5 +177,63 @@ async fn a_geosoft_xyz_file_gives_the_targets_its_csv_gives() {
         "{}",
         stderr(&out)
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The README's command from a Geosoft XYZ file in UTM 33N (`examples/survey-utm.xyz`, the
+/// README's survey moved to 52° N, 18° E) to GeoJSON: three `ok` targets, each within 0.5 m of a
+/// source of `examples/survey.json` at its latitude and longitude (through the ellipsoid's
+/// radii of curvature at 52°), and the summary's CRS the file's.
+#[tokio::test]
+async fn the_readme_s_xyz_file_becomes_a_geojson_dig_list() {
+    let dir = std::env::temp_dir().join(format!("magtensor-cli-readme-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out_path = dir.join("targets.geojson").to_string_lossy().into_owned();
+    let out = run(
+        args(&[
+            "targets",
+            "--input",
+            "examples/survey-utm.xyz",
+            "--crs",
+            "EPSG:32633",
+            "--output",
+            &out_path,
+            "--half-baseline-m",
+            "0.5",
+            "--sigma-nt",
+            "0.05",
+            "--sigma-common-nt",
+            "0.1",
+            "--attitude-sigma-deg",
+            "0.005",
+        ]),
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&out_path).unwrap()).unwrap();
+    assert_eq!(doc["summary"]["crs"], "EPSG:32633");
+    let features = doc["features"].as_array().unwrap();
+    assert_eq!(features.len(), 3);
+    let survey: serde_json::Value =
+        serde_json::from_str(include_str!("../../examples/survey.json")).unwrap();
+    let (a, e2) = (6_378_137.0, 6.694_379_990_14e-3);
+    let w = 1.0 - e2 * 52f64.to_radians().sin().powi(2);
+    let (m, n) = (a * (1.0 - e2) / w.powf(1.5), a / w.sqrt());
+    for source in survey["sources"].as_array().unwrap() {
+        let p = &source["position_m"];
+        let (x, y) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+        let lat = 52.0 + (y / m).to_degrees();
+        let lon = 18.0 + (x / (n * 52f64.to_radians().cos())).to_degrees();
+        let near = features.iter().find(|f| {
+            let c = &f["geometry"]["coordinates"];
+            let dy = (c[1].as_f64().unwrap() - lat).to_radians() * m;
+            let dx = (c[0].as_f64().unwrap() - lon).to_radians() * n * 52f64.to_radians().cos();
+            dx.hypot(dy) < 0.5
+        });
+        let f = near.unwrap_or_else(|| panic!("a target at {lat}, {lon}: {features:?}"));
+        assert_eq!(f["properties"]["status"], "ok");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -485,3 +485,45 @@ def test_a_lag_is_estimated_on_both_wires(client):
     assert lists[0].summary["lag_s"] == lists[1].summary["lag_s"]
     lag, std = lists[0].summary["lag_s"], lists[0].summary["lag_std_s"]
     assert 0 < std and abs(lag - 0.1) < 3 * std, (lag, std)
+
+
+def test_a_geosoft_xyz_file_reads_as_the_arrays_it_was_written_from(client, tmp_path):
+    """The README's survey written by the test as Geosoft XYZ (Line rows, a comment between
+    lines, the header the CSV's names) reads back to its arrays exactly, and gives the target
+    list the arrays give; a dummy is refused with its line and column."""
+    import json
+
+    from magtensor_client import read_xyz
+
+    survey = json.loads((HERE.parents[2] / "examples" / "survey.json").read_text())
+    sim = client.simulate(**survey)
+    names = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "heading_deg"]
+    names += [f"s{k}_{a}_nt" for k in range(1, 5) for a in "xyz"] + ["time_s"]
+    text = ["/ written by the test", "/ " + " ".join(names)]
+    last = None
+    for i in range(len(sim.position_m)):
+        if sim.line[i] != last:
+            last = sim.line[i]
+            text += ["", "/ a line", f"Line {int(last)}"]
+        values = [*sim.position_m[i], *sim.attitude_deg[i], *sim.readings_nt[i].ravel(), sim.time_s[i]]
+        text.append("  ".join(repr(float(v)) for v in values))
+    path = tmp_path / "survey.xyz"
+    path.write_text("\n".join(text) + "\n")
+    read = read_xyz(path)
+    for name, want in (("position_m", sim.position_m), ("attitude_deg", sim.attitude_deg),
+                       ("readings_nt", sim.readings_nt), ("time_s", sim.time_s), ("line", sim.line.astype(float))):
+        np.testing.assert_array_equal(read[name], want, err_msg=name)
+    noise = {"sigma_nt": 0.05, "sigma_common_nt": 0.1, "attitude_sigma_deg": 0.005}
+    from_xyz = client.targets(**read, gradiometer=survey["gradiometer"], noise=noise)
+    from_arrays = client.targets(sim.position_m, sim.readings_nt, attitude_deg=sim.attitude_deg,
+                                 line=sim.line.astype(float), time_s=sim.time_s,
+                                 gradiometer=survey["gradiometer"], noise=noise)
+    np.testing.assert_array_equal(from_xyz.source_position_m, from_arrays.source_position_m)
+    assert len(from_xyz) == 3
+    broken = text[:]
+    cells = broken[6].split()
+    cells[7] = "*"
+    broken[6] = " ".join(cells)
+    path.write_text("\n".join(broken) + "\n")
+    with pytest.raises(ValueError, match=r"line 7: column 8 \(s1_y_nt\) is \*"):
+        read_xyz(path)

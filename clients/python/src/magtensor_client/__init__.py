@@ -18,6 +18,7 @@ from ._client import (
     TargetList,
     gradiometer_pb,
 )
+from ._xyz import read_xyz
 
 __all__ = [
     "GRPC_MESSAGE_LIMIT",
@@ -28,5 +29,6 @@ __all__ = [
     "StreamBatchError",
     "TargetList",
     "gradiometer_pb",
+    "read_xyz",
 ]
 __version__ = "0.1.0"
