@@ -651,6 +651,36 @@ impl Estimates {
 }
 
 /// A refused chunk: each pointer into the columns becomes the row's line and column.
+/// The command-line flag that sets the request's field at `pointer` (a CSV run's request is
+/// made of flags and `--request`), the most specific first.
+fn flag_of(pointer: &str) -> Option<&'static str> {
+    const FLAGS: [(&str, &str); 19] = [
+        ("/gradiometer/half_baseline_m", "--half-baseline-m"),
+        ("/noise/sigma_common_nt", "--sigma-common-nt"),
+        ("/noise/attitude_sigma_deg", "--attitude-sigma-deg"),
+        ("/noise/position_sigma_m", "--position-sigma-m"),
+        ("/noise/position_correlation_s", "--position-correlation-s"),
+        ("/noise/heading_bias_sigma_deg", "--heading-bias-sigma-deg"),
+        ("/noise/sigma_nt", "--sigma-nt"),
+        ("/noise", "--sigma-nt"),
+        ("/sigma_nt", "--sigma-nt"),
+        ("/background/field_nt", "--background-nt"),
+        ("/background/sigma_nt", "--background-sigma-nt"),
+        ("/background", "--background"),
+        ("/detect_snr", "--detect-snr"),
+        ("/false_alarms", "--false-alarms"),
+        ("/max_targets", "--max-targets"),
+        ("/lag", "--lag-s or --estimate-lag"),
+        ("/crs", "--crs"),
+        ("/sensor_height_m", "--sensor-height-m"),
+        ("/method", "--method"),
+    ];
+    FLAGS
+        .iter()
+        .find(|(p, _)| pointer == *p || pointer.starts_with(&format!("{p}/")))
+        .map(|(_, flag)| *flag)
+}
+
 fn row_failure(
     input: &str,
     header: &[String],
@@ -690,7 +720,10 @@ fn row_failure(
                     c + 1,
                     header[c],
                 ),
-                None => format!("{}: {}", f.pointer, f.detail),
+                None => match flag_of(&f.pointer) {
+                    Some(flag) => format!("{flag} ({}): {}", f.pointer, f.detail),
+                    None => format!("{}: {}", f.pointer, f.detail),
+                },
             }
         })
         .collect();

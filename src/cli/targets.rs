@@ -21,7 +21,8 @@ use crate::jobs::targets::{Target, Targets, TargetsRequest, TargetsResponse};
 pub struct TargetsArgs {
     #[command(flatten)]
     pub io: IoArgs,
-    /// The input's format, json or csv; by default from --input's extension, json otherwise.
+    /// The input's format, json or csv (a .xyz file, Geosoft XYZ, is read as CSV's samples);
+    /// by default from --input's extension, json otherwise.
     #[arg(long, value_enum)]
     pub format: Option<FileFormat>,
     /// CSV: the rest of the request, a targets body without samples (gradiometer, noise,

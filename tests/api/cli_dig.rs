@@ -237,3 +237,47 @@ async fn the_readme_s_xyz_file_becomes_a_geojson_dig_list() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A CSV run's request is made of flags: a field it refuses is named by the flag that sets it
+/// (and its pointer).
+#[tokio::test]
+async fn a_csv_run_s_refusal_names_the_flag() {
+    let out = run(
+        args(&[
+            "targets",
+            "--input",
+            "examples/survey-utm.xyz",
+            "--half-baseline-m",
+            "0.5",
+        ]),
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("--sigma-nt (/noise): is required"),
+        "{}",
+        stderr(&out)
+    );
+    let out = run(
+        args(&[
+            "targets",
+            "--input",
+            "examples/survey-utm.xyz",
+            "--half-baseline-m",
+            "0.5",
+            "--sigma-nt",
+            "0.05",
+            "--crs",
+            "EPSG:3857",
+        ]),
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("--crs (/crs): must be"),
+        "{}",
+        stderr(&out)
+    );
+}
