@@ -15,6 +15,7 @@
 mod csv;
 pub mod job;
 mod output;
+mod samples;
 mod targets;
 mod xyz;
 
