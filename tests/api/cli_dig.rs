@@ -6,6 +6,18 @@ use crate::cli::{args, run, stderr};
 use crate::dig::{post_geojson, request, survey, utm};
 use crate::helpers::*;
 
+/// The instrument and noise of `examples/survey.json` as a CSV or XYZ run's flags.
+const SURVEY_FLAGS: [&str; 8] = [
+    "--half-baseline-m",
+    "0.5",
+    "--sigma-nt",
+    "0.05",
+    "--sigma-common-nt",
+    "0.1",
+    "--attitude-sigma-deg",
+    "0.005",
+];
+
 /// A targets body in UTM 33N written as `t.geojson` is the REST GeoJSON answer byte for byte,
 /// and as `t.svg` a picture; `t.txt` is refused naming what targets writes, as is a picture
 /// from localize; GeoJSON of a local survey is refused naming --crs.
@@ -125,21 +137,9 @@ async fn a_geosoft_xyz_file_gives_the_targets_its_csv_gives() {
         xyz_lines.push(xyz.lines().count());
     }
     std::fs::write(path("s.xyz"), &xyz).unwrap();
-    let flags = [
-        "--half-baseline-m",
-        "0.5",
-        "--sigma-nt",
-        "0.05",
-        "--sigma-common-nt",
-        "0.1",
-        "--attitude-sigma-deg",
-        "0.005",
-        "--output-format",
-        "json",
-    ];
     let targets = |input: String| {
-        let mut a = args(&["targets", "--input", &input]);
-        a.extend(args(&flags));
+        let mut a = args(&["targets", "--input", &input, "--output-format", "json"]);
+        a.extend(args(&SURVEY_FLAGS));
         a
     };
     let from_csv = run(targets(path("s.csv")), vec![]).await;
@@ -198,15 +198,10 @@ async fn the_readme_s_xyz_file_becomes_a_geojson_dig_list() {
             "EPSG:32633",
             "--output",
             &out_path,
-            "--half-baseline-m",
-            "0.5",
-            "--sigma-nt",
-            "0.05",
-            "--sigma-common-nt",
-            "0.1",
-            "--attitude-sigma-deg",
-            "0.005",
-        ]),
+        ])
+        .into_iter()
+        .chain(args(&SURVEY_FLAGS))
+        .collect(),
         vec![],
     )
     .await;
